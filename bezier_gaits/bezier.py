@@ -1,0 +1,1 @@
+"""Bezier polynomials (placeholder, being written)."""

@@ -1,0 +1,1 @@
+"""Poincare-map analysis of periodic walking gaits."""

@@ -1,0 +1,1 @@
+"""RABBIT hybrid model, HZD outputs, IO controller and hybrid simulator."""

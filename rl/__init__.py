@@ -1,0 +1,1 @@
+"""Reinforcement learning: hand-written DDPG and the RABBIT environment."""
