@@ -1,1 +1,21 @@
-"""RABBIT hybrid model, HZD outputs, IO controller and hybrid simulator."""
+"""RABBIT hybrid model, HZD outputs, IO controller and hybrid simulator.
+
+Public entry points::
+
+    from rabbit_hzd import RabbitParams, RabbitModel, simulate
+    plant = RabbitModel(RabbitParams().scaled(1.5))
+    result = simulate(plant, controller, x0, max_steps=20)
+
+Nothing is derived or compiled at import time: models build their compiled
+functions on first use (and cache them on disk).
+"""
+from .closed_loop import ClosedLoop, FailureLimits, Status
+from .feedback import FeedbackLaw, HeldTorque, JointPD
+from .model import ImpactResult, RabbitModel
+from .params import RabbitParams
+from .simulator import SimulationResult, Simulator, simulate
+
+__all__ = [
+    "RabbitParams", "RabbitModel", "ImpactResult", "simulate", "Simulator", "SimulationResult",
+    "FailureLimits", "Status", "ClosedLoop", "FeedbackLaw", "HeldTorque", "JointPD",
+]

@@ -1,0 +1,383 @@
+"""The compiled closed-loop vector field and its event-detecting stance integrator.
+
+For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
+:class:`~rabbit_hzd.feedback.FeedbackLaw`, two CasADi functions are generated:
+
+``rh_field(x, p, w) -> (xdot, u, lam, mon)``
+    ``u = clip(law(x, p_law, w), -u_max, u_max)``, ``xdot = [dq; a_p(x) + b_p(x) u]``
+    with the plant's constrained dynamics, ``lam`` the stance contact force and
+    ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
+    swing-foot x relative to the stance foot).  ``p = [u_max (4), p_law]``.
+``rh_monitor(x) -> mon``
+    The guard quantities alone (cheap; used while locating an event).
+
+They are compiled together with ``csrc/hybrid.c`` (RK4, guard location by
+Illinois regula falsi on the integrator's own partial step, failure checks),
+which :class:`StanceIntegrator` calls through ``ctypes``.  Without a compiler
+the same algorithm runs in Python on the SX functions (slow, for portability).
+"""
+from __future__ import annotations
+
+import ctypes
+import enum
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .compiled import FastFunction, build_or_fallback, source_digest
+from .feedback import FeedbackLaw
+from .kinematics import NQ, NU, NX
+from .model import RabbitModel
+
+__all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD"]
+
+N_RECORD = 1 + NX + NU + 2
+"""Columns of a recorded row: t, x (14), u (4), lambda (2)."""
+
+
+class Status(enum.IntEnum):
+    """Why :meth:`StanceIntegrator.integrate` returned."""
+
+    END = 0
+    IMPACT = 1
+    NON_FINITE = 2
+    HIP_TOO_LOW = 3
+    TORSO_LIMIT = 4
+    STANCE_FOOT_PULLING = 5
+    FRICTION_CONE = 6
+    SWING_FOOT_SCUFF = 7
+    FIELD_ERROR = 8
+    ALLOCATION = 9
+
+    @property
+    def reason(self) -> str:
+        """Snake-case stop reason used in simulation results."""
+        return {
+            Status.NON_FINITE: "non_finite_state",
+            Status.HIP_TOO_LOW: "hip_too_low",
+            Status.TORSO_LIMIT: "torso_limit",
+            Status.STANCE_FOOT_PULLING: "stance_foot_pulling",
+            Status.FRICTION_CONE: "friction_cone",
+            Status.SWING_FOOT_SCUFF: "swing_foot_scuff",
+            Status.FIELD_ERROR: "evaluation_error",
+            Status.ALLOCATION: "out_of_memory",
+            Status.IMPACT: "impact",
+            Status.END: "end",
+        }[self]
+
+
+@dataclass(frozen=True)
+class FailureLimits:
+    """When a stance phase counts as a fall or a failure."""
+
+    hip_min: float = 0.5
+    """Lowest hip height above the stance foot [m] (legs are 0.8 m)."""
+    torso_min: float = -0.8
+    """Most backward torso angle q5 [rad]."""
+    torso_max: float = 1.0
+    """Most forward torso angle q5 [rad]."""
+    lam_y_min: float = 0.0
+    """The stance normal force must stay above this [N] (else the foot pulls on the ground)."""
+    mu: float | None = None
+    """Friction coefficient of the check; None takes the plant's ``params.mu``."""
+    event_time_tol: float = 1e-10
+    """Width of the final bracket of a located guard crossing [s]."""
+    guard: bool = True
+    """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
+
+    def __post_init__(self) -> None:
+        for name in ("hip_min", "torso_min", "torso_max", "lam_y_min", "event_time_tol"):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ValueError(f"FailureLimits.{name} must be finite, got {v!r}")
+        if self.torso_min >= self.torso_max:
+            raise ValueError("FailureLimits.torso_min must be below torso_max")
+        if self.event_time_tol <= 0:
+            raise ValueError("FailureLimits.event_time_tol must be positive")
+        if self.mu is not None and not (np.isfinite(self.mu) and self.mu > 0):
+            raise ValueError(f"FailureLimits.mu must be positive, got {self.mu!r}")
+
+    def vector(self, plant_mu: float) -> np.ndarray:
+        """Packed form passed to the C integrator."""
+        mu = plant_mu if self.mu is None else self.mu
+        return np.array([self.hip_min, self.torso_min, self.torso_max, mu,
+                         self.lam_y_min, self.event_time_tol, float(self.guard)])
+
+
+class ClosedLoop:
+    """Plant dynamics + feedback law + saturation as compiled functions.
+
+    Parameters
+    ----------
+    plant : RabbitModel
+        The simulated robot (may differ from the controller's model).
+    law : FeedbackLaw
+        Torque law compiled into the vector field.
+    """
+
+    def __init__(self, plant: RabbitModel, law: FeedbackLaw) -> None:
+        if not isinstance(plant, RabbitModel):
+            raise ValueError(f"plant must be a RabbitModel, got {type(plant).__name__}")
+        if not isinstance(law, FeedbackLaw):
+            raise ValueError(f"law must be a FeedbackLaw, got {type(law).__name__}")
+        self.plant = plant
+        self.law = law
+
+    @property
+    def n_p(self) -> int:
+        """Length of the parameter vector p = [u_max (4), p_law]."""
+        return NU + self.law.n_params
+
+    def casadi_functions(self) -> list[ca.Function]:
+        """The SX functions ``rh_field`` and ``rh_monitor``."""
+        s = self.plant.symbolic
+        x = s.x
+        p = ca.SX.sym("p", self.n_p)
+        w = ca.SX.sym("w", max(self.law.n_hold, 1))
+        umax = p[:NU]
+        u_cmd = self.law.expression(x, p[NU:], w[:self.law.n_hold] if self.law.n_hold else w)
+        u = ca.fmin(ca.fmax(u_cmd, -umax), umax)
+        ddq = s.a + ca.mtimes(s.b, u)
+        lam = s.lam0 + ca.mtimes(s.lam1, u)
+        rel = s.swing_foot - s.stance_foot
+        vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
+        mon = ca.vertcat(rel[1], vrel[1], rel[0])
+        field = ca.Function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon],
+                            ["x", "p", "w"], ["xdot", "u", "lam", "mon"])
+        monitor = ca.Function("rh_monitor", [x], [mon], ["x"], ["mon"])
+        return [field, monitor]
+
+    @cached_property
+    def cache_key(self) -> str:
+        """Cache key: plant parameters, law structure, generating sources."""
+        return source_digest("closed-loop", self.plant.params.digest(), self.law.structure_key())
+
+    @cached_property
+    def _built(self):
+        src = Path(__file__).resolve().parent / "csrc" / "hybrid.c"
+        return build_or_fallback("rabbit_sim", self.casadi_functions(), self.cache_key, [src])
+
+    @property
+    def compiled(self) -> bool:
+        """True when the compiled C path is used (False: SX fallback)."""
+        return self._built[1] is not None
+
+    @cached_property
+    def field(self) -> FastFunction:
+        """Buffer-bound closed-loop vector field (x, p, w) -> (xdot, u, lam, mon)."""
+        return FastFunction(self._built[0]["rh_field"])
+
+    @cached_property
+    def monitor(self) -> FastFunction:
+        """Buffer-bound guard quantities x -> [g, dg, ahead]."""
+        return FastFunction(self._built[0]["rh_monitor"])
+
+    def integrator(self) -> "StanceIntegrator":
+        """A :class:`StanceIntegrator` on this closed loop."""
+        return StanceIntegrator(self)
+
+
+_dp = ctypes.POINTER(ctypes.c_double)
+
+
+class StanceIntegrator:
+    """Fixed-step RK4 over one stance phase with guard location and failure checks.
+
+    One call of :meth:`integrate` runs entirely in compiled code (when a
+    compiler is available): a whole walking step for a compiled controller, or
+    one controller period for a sampled one.
+    """
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        self.loop = loop
+        lib = loop._built[1]
+        self._c = None
+        if lib is not None:
+            dll = ctypes.CDLL(str(lib))
+            fn = dll.rh_integrate
+            fn.restype = ctypes.c_int
+            fn.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_double, _dp,
+                           _dp, ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long), _dp]
+            self._dll = dll  # keep the library loaded
+            self._c = fn
+        self._t = np.zeros(1)
+        self._x = np.zeros(NX)
+        self._info = np.zeros(4)
+        self._nrec = ctypes.c_long(0)
+
+    def integrate(self, t: float, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: float,
+                  h: float, limits: np.ndarray, record_every: int = 0
+                  ) -> tuple[Status, float, np.ndarray, np.ndarray | None, np.ndarray]:
+        """Integrate from ``(t, x)`` until ``t_end``, a guard crossing or a failure.
+
+        Parameters
+        ----------
+        t, x : float, ndarray (14)
+            Initial time [s] and state (stance foot at the origin).
+        p, w : ndarray
+            Vector-field parameters and held inputs.
+        t_end : float
+            Final time [s].
+        h : float
+            RK4 step [s] (the last step is shortened to land on ``t_end``).
+        limits : ndarray (7)
+            :meth:`FailureLimits.vector`.
+        record_every : int
+            Record every n-th step (0: record nothing).  The first and last
+            points are always recorded when recording.
+
+        Returns
+        -------
+        status, t, x, rec, info
+            ``rec`` is (n, 21) rows [t, x, u, lambda] or None; ``info`` is
+            [steps, field evaluations, final g, final event bracket width].
+        """
+        p = np.ascontiguousarray(p, dtype=float)
+        w = np.ascontiguousarray(w if len(w) else np.zeros(1), dtype=float)
+        if self._c is None:
+            return _integrate_python(self.loop, t, x, p, w, t_end, h, limits, record_every)
+        self._t[0] = t
+        self._x[:] = x
+        rec = None
+        self._nrec.value = 0
+        cap = 0
+        if record_every > 0:
+            cap = int(np.ceil(max(t_end - t, 0.0) / h / record_every)) + 4
+            rec = np.empty((cap, N_RECORD))
+        lim = np.ascontiguousarray(limits, dtype=float)
+        status = self._c(self._t.ctypes.data_as(_dp), self._x.ctypes.data_as(_dp),
+                         p.ctypes.data_as(_dp), w.ctypes.data_as(_dp), float(t_end), float(h),
+                         lim.ctypes.data_as(_dp),
+                         rec.ctypes.data_as(_dp) if rec is not None else None,
+                         cap, max(record_every, 1),
+                         ctypes.byref(self._nrec) if rec is not None else None,
+                         self._info.ctypes.data_as(_dp))
+        out_rec = rec[:self._nrec.value] if rec is not None else None
+        return Status(status), float(self._t[0]), self._x.copy(), out_rec, self._info.copy()
+
+
+def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every):
+    """Pure-Python mirror of ``rh_integrate`` (used without a C compiler)."""
+    field, monitor = loop.field, loop.monitor
+    n_eval = 0
+
+    def f(xx):
+        nonlocal n_eval
+        n_eval += 1
+        return field(xx, p, w)
+
+    def rk4(x0, k1, hh):
+        k2 = f(x0 + 0.5 * hh * k1)[0]
+        k3 = f(x0 + 0.5 * hh * k2)[0]
+        k4 = f(x0 + hh * k3)[0]
+        return x0 + hh / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def check(xx, e):
+        xdot, _, lam, _ = e
+        if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
+            return Status.NON_FINITE
+        if xx[1] < lim[0]:
+            return Status.HIP_TOO_LOW
+        if xx[6] < lim[1] or xx[6] > lim[2]:
+            return Status.TORSO_LIMIT
+        if not lam[1] > lim[4]:
+            return Status.STANCE_FOOT_PULLING
+        if abs(lam[0]) > lim[3] * lam[1]:
+            return Status.FRICTION_CONE
+        return Status.END
+
+    rows = []
+
+    def rec(tt, xx, e):
+        if record_every > 0:
+            rows.append(np.concatenate([[tt], xx, e[1], e[2]]))
+
+    x = np.array(x, float)
+    e0 = f(x)
+    k = 0
+    eps = 1e-12 * (1.0 + abs(t_end))
+    status = Status.END
+    while True:
+        status = check(x, e0)
+        at_end = t_end - t <= eps
+        if record_every > 0 and (k % record_every == 0 or status != Status.END or at_end):
+            rec(t, x, e0)
+        if status != Status.END or at_end:
+            break
+        hs = t_end - t if t_end - t < h * (1 + 1e-9) else h
+        x1 = rk4(x, e0[0], hs)
+        e1 = f(x1)
+        k += 1
+        g0, d0 = e0[3][0], e0[3][1]
+        g1, d1 = e1[3][0], e1[3][1]
+        hi, xhi, ghi, bracket = hs, x1, g1, False
+        if lim[6] == 0.0:
+            pass
+        elif g0 > 0 and g1 <= 0:
+            bracket = True
+        elif g0 > 0 and g1 > 0 and d0 < 0 and d1 > 0:
+            tau, gm = _hermite_min(g0, d0, g1, d1, hs)
+            if gm <= 0 and tau > 0:
+                xm = rk4(x, e0[0], tau)
+                gmv = monitor(xm)[0]
+                if gmv <= 0:
+                    bracket, hi, xhi, ghi = True, tau, xm, gmv
+        if bracket:
+            lo, glo, side = 0.0, g0, 0
+            for _ in range(200):
+                if hi - lo <= lim[5]:
+                    break
+                tau = (lo * ghi - hi * glo) / (ghi - glo)
+                if not lo < tau < hi:
+                    tau = 0.5 * (lo + hi)
+                xm = rk4(x, e0[0], tau)
+                gm = monitor(xm)[0]
+                if gm > 0:
+                    lo, glo = tau, gm
+                    if side == -1:
+                        ghi *= 0.5
+                    side = -1
+                else:
+                    hi, ghi, xhi = tau, gm, xm
+                    if side == 1:
+                        glo *= 0.5
+                    side = 1
+                if gm == 0.0:
+                    break
+            x, t = xhi, t + hi
+            e0 = f(x)
+            status = Status.IMPACT if e0[3][2] > 0 else Status.SWING_FOOT_SCUFF
+            if not np.all(np.isfinite(x)):
+                status = Status.NON_FINITE
+            rec(t, x, e0)
+            break
+        x, e0 = x1, e1
+        t = t_end if hs == t_end - t else t + hs
+    info = np.array([k, n_eval, e0[3][0], 0.0])
+    out = np.array(rows) if record_every > 0 else None
+    return status, float(t), x, out, info
+
+
+def _hermite_min(g0, d0, g1, d1, h):
+    """Minimum over (0, h) of the cubic Hermite interpolant of g: (tau, g_min)."""
+    a = 2 * g0 + h * d0 - 2 * g1 + h * d1
+    b = -3 * g0 - 2 * h * d0 + 3 * g1 - h * d1
+    c = h * d0
+    cands = []
+    if abs(a) > 1e-300:
+        disc = 4 * b * b - 12 * a * c
+        if disc >= 0:
+            r = np.sqrt(disc)
+            cands = [(-2 * b + r) / (6 * a), (-2 * b - r) / (6 * a)]
+    elif abs(b) > 1e-300:
+        cands = [-c / (2 * b)]
+    best_s, best = 0.0, g0
+    for s in cands:
+        if 0 < s < 1:
+            gs = ((a * s + b) * s + c) * s + g0
+            if gs < best:
+                best, best_s = gs, s
+    return best_s * h, best

@@ -1,0 +1,220 @@
+"""Compile CasADi functions to C, cache the shared library per user, call it copy-free.
+
+A set of :class:`casadi.Function` objects is generated into one C file (plus
+optional hand-written C sources, e.g. the hybrid integrator), compiled with the
+system C compiler (``gcc -O1``: as fast as ``-O3`` here and quicker to build)
+and stored in a per-user cache keyed by a caller-supplied digest (parameter
+values, structure, and the hash of the package sources that generate the code).
+A second process with the same key loads the library in milliseconds.
+
+Calls go through :meth:`casadi.Function.buffer`, which binds numpy arrays to the
+function's inputs and outputs once; evaluation then costs about a microsecond
+instead of the ~100 us of an ordinary ``f(x, u)`` call with DM conversion.
+
+Without a working compiler the SX virtual machine is used instead, with a
+one-line warning.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
+    "CompilerUnavailable", "compiler_path", "build_or_fallback",
+]
+
+
+class CompilerUnavailable(RuntimeError):
+    """Raised when no C compiler can build the generated code."""
+
+
+def cache_dir() -> Path:
+    """Directory of compiled libraries.
+
+    ``$RABBIT_HZD_CACHE`` if set, else ``$XDG_CACHE_HOME/rabbit_hzd``, else
+    ``~/.cache/rabbit_hzd``.
+    """
+    env = os.environ.get("RABBIT_HZD_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "rabbit_hzd"
+
+
+def source_digest(*extra: str) -> str:
+    """Hash of the package sources that generate code, plus ``extra`` strings.
+
+    Any edit to the derivation or to the hand-written C invalidates the cache.
+    """
+    h = hashlib.sha256()
+    pkg = Path(__file__).resolve().parent
+    for path in sorted(list(pkg.glob("*.py")) + list((pkg / "csrc").glob("*.[ch]"))):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    h.update(ca.__version__.encode())
+    for e in extra:
+        h.update(str(e).encode())
+    return h.hexdigest()[:20]
+
+
+def compiler_path() -> str | None:
+    """The C compiler used (``$CC``, else ``cc``/``gcc``/``clang`` on PATH), or None."""
+    cc = os.environ.get("CC")
+    if cc and shutil.which(cc):
+        return shutil.which(cc)
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def compile_library(name: str, functions: Sequence[ca.Function], key: str,
+                    extra_sources: Sequence[Path] = ()) -> Path:
+    """Generate, compile and cache a shared library holding ``functions``.
+
+    Parameters
+    ----------
+    name : str
+        Library stem (letters, digits, underscores).
+    functions : sequence of casadi.Function
+        Functions to generate; their names must be distinct.
+    key : str
+        Cache key; the library is ``cache_dir()/f"{name}_{key}.so"``.
+    extra_sources : sequence of Path
+        Hand-written C files compiled into the same library.
+
+    Returns
+    -------
+    Path
+        Path of the shared library.
+
+    Raises
+    ------
+    CompilerUnavailable
+        If no compiler is found or compilation fails.
+    """
+    names = [f.name() for f in functions]
+    if len(set(names)) != len(names):
+        raise ValueError(f"functions must have distinct names, got {names}")
+    out = cache_dir() / f"{name}_{key}.so"
+    if out.exists():
+        return out
+    cc = compiler_path()
+    if cc is None:
+        raise CompilerUnavailable("no C compiler found (set $CC or install gcc)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="rabbit_hzd_build_") as tmp:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double",
+                                              "casadi_int": "long long int"})
+        for f in functions:
+            gen.add(f)
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            gen.generate()
+        finally:
+            os.chdir(cwd)
+        srcs = [str(Path(tmp) / f"{name}.c")] + [str(s) for s in extra_sources]
+        tmp_so = Path(tmp) / f"{name}.so"
+        cmd = [cc, "-O1", "-fPIC", "-shared", "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise CompilerUnavailable(f"compilation failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
+        # atomic publish, safe against concurrent builders
+        fd, staged = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
+        os.close(fd)
+        shutil.copyfile(tmp_so, staged)
+        os.replace(staged, out)
+    return out
+
+
+def load_functions(lib: Path, names: Sequence[str]) -> dict[str, ca.Function]:
+    """Load compiled functions from a library as :func:`casadi.external`."""
+    return {n: ca.external(n, str(lib)) for n in names}
+
+
+class FastFunction:
+    """Copy-free numeric evaluation of a :class:`casadi.Function` with numpy arrays.
+
+    Inputs are copied into preallocated, Fortran-ordered float64 buffers bound to
+    the function once; outputs are returned as fresh numpy arrays shaped like the
+    function's outputs (vectors as 1-D).  The buffer object is kept alive on the
+    instance (a dropped buffer makes calls silently do nothing).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Compiled (external) or SX function with dense inputs and outputs.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        self.function = f
+        self._in = []
+        for i in range(f.n_in()):
+            sp = f.sparsity_in(i)
+            if not sp.is_dense():
+                raise ValueError(f"input {f.name_in(i)} of {f.name()} must be dense")
+            self._in.append(np.zeros((sp.size1(), sp.size2()), order="F"))
+        self._out = []
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            if not sp.is_dense():
+                raise ValueError(f"output {f.name_out(i)} of {f.name()} must be dense")
+            self._out.append(np.zeros((sp.size1(), sp.size2()), order="F"))
+        self._buf, self._eval = f.buffer()
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
+        for i, a in enumerate(self._out):
+            self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))
+        self._shapes_in = [a.shape for a in self._in]
+
+    @property
+    def name(self) -> str:
+        """Name of the wrapped function."""
+        return self.function.name()
+
+    def __call__(self, *args: np.ndarray) -> tuple[np.ndarray, ...] | np.ndarray:
+        """Evaluate; returns one array or a tuple of arrays (one per output)."""
+        if len(args) != len(self._in):
+            raise TypeError(f"{self.name} takes {len(self._in)} arguments "
+                            f"({', '.join(self.function.name_in())}), got {len(args)}")
+        for i, (a, buf) in enumerate(zip(args, self._in)):
+            arr = np.asarray(a, dtype=float)
+            if arr.size != buf.size:
+                raise ValueError(f"{self.name}: argument '{self.function.name_in(i)}' must have "
+                                 f"{buf.size} elements (shape {buf.shape}), got shape {arr.shape}")
+            buf[...] = arr.reshape(buf.shape, order="F")
+        self._eval()
+        outs = tuple(o[:, 0].copy() if o.shape[1] == 1 else o.copy() for o in self._out)
+        return outs[0] if len(outs) == 1 else outs
+
+
+def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
+                      extra_sources: Sequence[Path] = ()) -> tuple[dict[str, ca.Function], Path | None]:
+    """Compile ``functions`` (cached); on failure return the SX functions with a warning.
+
+    Returns
+    -------
+    (dict, Path or None)
+        Functions by name, and the library path (None when falling back).
+    """
+    try:
+        lib = compile_library(name, functions, key, extra_sources)
+    except CompilerUnavailable as exc:
+        first = str(exc).splitlines()[0]
+        warnings.warn(f"rabbit_hzd: {first}; using the (slower) CasADi SX virtual machine",
+                      RuntimeWarning, stacklevel=3)
+        return {f.name(): f for f in functions}, None
+    return load_functions(lib, [f.name() for f in functions]), lib
+

@@ -1,0 +1,246 @@
+/*
+ * Event-detecting RK4 integrator for one stance phase of RABBIT.
+ *
+ * Compiled into the same shared library as two CasADi-generated functions:
+ *
+ *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3])
+ *   rh_monitor(x[14])             -> (mon[3])
+ *
+ * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
+ * and the swing foot's horizontal position relative to the stance foot.
+ *
+ * rh_integrate advances the state with classical fixed-step RK4 (the last step
+ * shortened to land on t_end) until t_end, a guard crossing (g from > 0 to <= 0,
+ * also inside a step: a grazing dip seen by the cubic Hermite interpolant of g
+ * is confirmed on the integrator's own partial step) or a failure.  A crossing
+ * is located by Illinois regula falsi on tau -> g(RK4(x_k, tau)), the integrator's
+ * own solution, to the time tolerance lim[5].
+ *
+ * Written for this package; the only dependency is the generated code.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef long long int rh_int;
+
+int rh_field(const double **arg, double **res, rh_int *iw, double *w, int mem);
+int rh_field_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w);
+int rh_monitor(const double **arg, double **res, rh_int *iw, double *w, int mem);
+int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w);
+
+#define NX 14
+#define NREC 21 /* t, x(14), u(4), lam(2) */
+
+enum {
+    RH_END = 0,          /* reached t_end */
+    RH_IMPACT = 1,       /* guard crossed with the swing foot ahead */
+    RH_NONFINITE = 2,
+    RH_HIP_LOW = 3,
+    RH_TORSO = 4,
+    RH_PULL = 5,         /* stance normal force not positive */
+    RH_SLIP = 6,         /* stance force outside the friction cone */
+    RH_SCUFF = 7,        /* guard crossed with the swing foot behind */
+    RH_FIELD_ERROR = 8,
+    RH_ALLOC = 9
+};
+
+typedef struct {
+    const double *p, *w;
+    rh_int *iw;
+    double *work;
+    const double **arg;
+    double **res;
+    long n_eval;
+} rh_ctx;
+
+typedef struct {
+    double f[NX], u[4], lam[2], mon[3];
+} rh_eval;
+
+static int field(rh_ctx *c, const double *x, rh_eval *e) {
+    c->arg[0] = x; c->arg[1] = c->p; c->arg[2] = c->w;
+    c->res[0] = e->f; c->res[1] = e->u; c->res[2] = e->lam; c->res[3] = e->mon;
+    c->n_eval++;
+    return rh_field(c->arg, c->res, c->iw, c->work, 0);
+}
+
+static int monitor(rh_ctx *c, const double *x, double *mon) {
+    c->arg[0] = x; c->res[0] = mon;
+    return rh_monitor(c->arg, c->res, c->iw, c->work, 0);
+}
+
+/* One RK4 step of length h from x with k1 = f(x) given; result in xo. */
+static int rk4(rh_ctx *c, const double *x, const double *k1, double h, double *xo) {
+    double xs[NX], acc[NX];
+    rh_eval e;
+    int i;
+    for (i = 0; i < NX; i++) { xs[i] = x[i] + 0.5 * h * k1[i]; acc[i] = k1[i]; }
+    if (field(c, xs, &e)) return 1;
+    for (i = 0; i < NX; i++) { xs[i] = x[i] + 0.5 * h * e.f[i]; acc[i] += 2.0 * e.f[i]; }
+    if (field(c, xs, &e)) return 1;
+    for (i = 0; i < NX; i++) { xs[i] = x[i] + h * e.f[i]; acc[i] += 2.0 * e.f[i]; }
+    if (field(c, xs, &e)) return 1;
+    for (i = 0; i < NX; i++) xo[i] = x[i] + h / 6.0 * (acc[i] + e.f[i]);
+    return 0;
+}
+
+static int all_finite(const double *v, int n) {
+    int i;
+    for (i = 0; i < n; i++) if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on] */
+static int check(const double *x, const rh_eval *e, const double *lim) {
+    if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
+    if (x[1] < lim[0]) return RH_HIP_LOW;
+    if (x[6] < lim[1] || x[6] > lim[2]) return RH_TORSO;
+    if (!(e->lam[1] > lim[4])) return RH_PULL;
+    if (fabs(e->lam[0]) > lim[3] * e->lam[1]) return RH_SLIP;
+    return RH_END;
+}
+
+static void record(double *rec, long cap, long *n, double t, const double *x, const rh_eval *e) {
+    double *row;
+    if (!rec || *n >= cap) return;
+    row = rec + (*n) * NREC;
+    row[0] = t;
+    memcpy(row + 1, x, NX * sizeof(double));
+    memcpy(row + 1 + NX, e->u, 4 * sizeof(double));
+    memcpy(row + 5 + NX, e->lam, 2 * sizeof(double));
+    (*n)++;
+}
+
+/* Minimum over (0, h) of the cubic Hermite interpolant of g; returns tau of the minimum. */
+static double hermite_min(double g0, double d0, double g1, double d1, double h, double *gmin) {
+    /* g(s) = h00 g0 + h10 h d0 + h01 g1 + h11 h d1, s in [0,1] */
+    double a = 2 * g0 + h * d0 - 2 * g1 + h * d1;     /* s^3 */
+    double b = -3 * g0 - 2 * h * d0 + 3 * g1 - h * d1; /* s^2 */
+    double cc = h * d0;                               /* s^1 */
+    double best_s = 0.0, best = g0, s, gs;
+    double cand[2];
+    int nc = 0, i;
+    if (fabs(a) > 1e-300) {
+        double disc = 4 * b * b - 12 * a * cc;
+        if (disc >= 0) {
+            double r = sqrt(disc);
+            cand[nc++] = (-2 * b + r) / (6 * a);
+            cand[nc++] = (-2 * b - r) / (6 * a);
+        }
+    } else if (fabs(b) > 1e-300) {
+        cand[nc++] = -cc / (2 * b);
+    }
+    for (i = 0; i < nc; i++) {
+        s = cand[i];
+        if (s > 0 && s < 1) {
+            gs = ((a * s + b) * s + cc) * s + g0;
+            if (gs < best) { best = gs; best_s = s; }
+        }
+    }
+    *gmin = best;
+    return best_s * h;
+}
+
+/*
+ * Returns a status code (enum above).  On return *t and x hold the final time
+ * and state; info = [n_steps, n_field_evals, g_final, tau_bracket_width].
+ */
+int rh_integrate(double *t, double *x, const double *p, const double *w,
+                 double t_end, double h, const double *lim,
+                 double *rec, long rec_cap, long rec_every, long *n_rec,
+                 double *info) {
+    rh_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
+    rh_ctx c;
+    rh_eval e0, e1;
+    double x1[NX], xlo[NX], xhi[NX], xm[NX], mon[3];
+    double tt = *t, hs, lo, hi, glo, ghi, tau, gm;
+    long k = 0;
+    int status = RH_END, bracket, it;
+    void *mem;
+
+    rh_field_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+    rh_monitor_work(&a2, &r2, &i2, &w2);
+    if (a2 > sz_arg) sz_arg = a2;
+    if (r2 > sz_res) sz_res = r2;
+    if (i2 > sz_iw) sz_iw = i2;
+    if (w2 > sz_w) sz_w = w2;
+    mem = malloc(sizeof(double) * (size_t)(sz_w + 1) + sizeof(rh_int) * (size_t)(sz_iw + 1) +
+                 sizeof(double *) * (size_t)(sz_arg + sz_res + 2));
+    if (!mem) return RH_ALLOC;
+    c.work = (double *)mem;
+    c.iw = (rh_int *)(c.work + sz_w + 1);
+    c.arg = (const double **)(c.iw + sz_iw + 1);
+    c.res = (double **)(c.arg + sz_arg + 1);
+    c.p = p; c.w = w; c.n_eval = 0;
+    if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; }
+
+    if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
+    for (;;) {
+        status = check(x, &e0, lim);
+        if (n_rec && (k % rec_every == 0 || status != RH_END || t_end - tt <= 1e-12 * (1.0 + fabs(t_end))))
+            record(rec, rec_cap, n_rec, tt, x, &e0);
+        if (status != RH_END || t_end - tt <= 1e-12 * (1.0 + fabs(t_end))) break;
+        hs = t_end - tt < h * (1.0 + 1e-9) ? t_end - tt : h;
+        if (rk4(&c, x, e0.f, hs, x1)) { status = RH_FIELD_ERROR; break; }
+        if (field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+        k++;
+        bracket = 0;
+        hi = hs;
+        if (lim[6] == 0.0) {
+            /* guard disabled: continuous dynamics only */
+        } else if (e0.mon[0] > 0 && e1.mon[0] <= 0) {
+            bracket = 1;
+            memcpy(xhi, x1, sizeof x1);
+            ghi = e1.mon[0];
+        } else if (e0.mon[0] > 0 && e1.mon[0] > 0 && e0.mon[1] < 0 && e1.mon[1] > 0) {
+            /* grazing: g dips inside the step? confirm on the partial RK4 step */
+            tau = hermite_min(e0.mon[0], e0.mon[1], e1.mon[0], e1.mon[1], hs, &gm);
+            if (gm <= 0 && tau > 0) {
+                if (rk4(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; break; }
+                if (mon[0] <= 0) { bracket = 1; hi = tau; ghi = mon[0]; memcpy(xhi, xm, sizeof xm); }
+            }
+        }
+        if (bracket) {
+            /* Illinois regula falsi on tau in [lo, hi], g(lo) > 0 >= g(hi) */
+            int side = 0;
+            lo = 0.0; glo = e0.mon[0];
+            memcpy(xlo, x, sizeof xlo);
+            for (it = 0; it < 200 && hi - lo > lim[5]; it++) {
+                tau = (lo * ghi - hi * glo) / (ghi - glo);
+                if (!(tau > lo && tau < hi)) tau = 0.5 * (lo + hi);
+                if (rk4(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
+                if (mon[0] > 0) {
+                    lo = tau; glo = mon[0]; memcpy(xlo, xm, sizeof xm);
+                    if (side == -1) ghi *= 0.5;
+                    side = -1;
+                } else {
+                    hi = tau; ghi = mon[0]; memcpy(xhi, xm, sizeof xm);
+                    if (side == 1) glo *= 0.5;
+                    side = 1;
+                }
+                if (mon[0] == 0.0) break;
+            }
+            memcpy(x, xhi, sizeof xhi);
+            tt += hi;
+            if (info) info[3] = hi - lo;
+            if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
+            status = e0.mon[2] > 0 ? RH_IMPACT : RH_SCUFF;
+            if (!all_finite(x, NX)) status = RH_NONFINITE;
+            if (n_rec) record(rec, rec_cap, n_rec, tt, x, &e0);
+            break;
+        }
+        memcpy(x, x1, sizeof x1);
+        e0 = e1;
+        tt = (hs == t_end - tt) ? t_end : tt + hs;
+    }
+done:
+    *t = tt;
+    if (info) {
+        info[0] = (double)k;
+        info[1] = (double)c.n_eval;
+        info[2] = e0.mon[0];
+    }
+    free(mem);
+    return status;
+}

@@ -1,0 +1,275 @@
+"""Symbolic floating-base dynamics of RABBIT, derived once with CasADi SX.
+
+The Lagrangian of the seven-coordinate model gives
+
+.. math::
+
+    D(q)\\ddot q + C(q,\\dot q)\\dot q + G(q) = B u + J(q)^\\top \\lambda,
+    \\qquad J(q)\\ddot q + \\dot J(q,\\dot q)\\dot q = 0,
+
+with :math:`D` the inertia matrix, :math:`C` built from the Christoffel symbols
+(so :math:`\\dot D - 2C` is skew-symmetric), :math:`G = \\partial V/\\partial q`,
+:math:`B = [0_{2\\times4}; I_4; 0_{1\\times4}]`, :math:`J` the Jacobian of the
+stance-foot position and :math:`\\lambda` the ground reaction force on the stance
+foot (world x, y; N).  The constrained dynamics are solved through an explicit
+LDL^T factorization of D and the 2x2 Schur complement :math:`J D^{-1} J^\\top`,
+which gives the control-affine form
+
+.. math:: \\ddot q = a(x) + b(x) u, \\qquad \\lambda = \\lambda_0(x) + \\lambda_1(x) u.
+
+The rigid impact at swing-foot touchdown solves
+
+.. math:: \\begin{bmatrix} D & -E_2^\\top \\\\ E_2 & 0 \\end{bmatrix}
+          \\begin{bmatrix} \\dot q^+ \\\\ F \\end{bmatrix} =
+          \\begin{bmatrix} D \\dot q^- \\\\ 0 \\end{bmatrix}
+
+(:math:`E_2` the swing-foot Jacobian, F the impulse in N s), followed by leg
+relabelling and re-centring x at the new stance foot.
+
+Everything here is symbolic; :class:`rabbit_hzd.model.RabbitModel` turns it into
+compiled functions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from .kinematics import IQ1, IX, IY, NQ, NU, link_geometry, relabel_indices
+from .params import RabbitParams
+
+__all__ = [
+    "SymbolicRabbit", "derive", "ldl_solve", "input_matrix", "impact_expressions",
+    "angular_momentum_about",
+]
+
+
+def input_matrix() -> ca.DM:
+    """Actuation matrix B (7x4): torques act on q1..q4 (rows x, y, q1..q4, q5)."""
+    B = ca.DM.zeros(NQ, NU)
+    for i in range(NU):
+        B[IQ1 + i, i] = 1.0
+    return B
+
+
+def ldl_solve(A: ca.SX, rhs: ca.SX) -> ca.SX:
+    """Solve ``A X = rhs`` for symmetric positive-definite ``A`` by an unpivoted LDL^T.
+
+    Written out element by element so the generated code is a short straight
+    line (about n^3/6 multiplications) instead of a generic symbolic QR.
+    """
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        dj = A[j, j]
+        for k in range(j):
+            dj = dj - L[j][k] * L[j][k] * d[k]
+        d[j] = dj
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s = s - L[i][k] * L[j][k] * d[k]
+            L[i][j] = s / dj
+    cols = []
+    for c in range(rhs.shape[1]):
+        z = [None] * n
+        for i in range(n):
+            s = rhs[i, c]
+            for k in range(i):
+                s = s - L[i][k] * z[k]
+            z[i] = s
+        w = [z[i] / d[i] for i in range(n)]
+        xs = [None] * n
+        for i in reversed(range(n)):
+            s = w[i]
+            for k in range(i + 1, n):
+                s = s - L[k][i] * xs[k]
+            xs[i] = s
+        cols.append(ca.vertcat(*xs))
+    return ca.horzcat(*cols)
+
+
+def _inv2(S: ca.SX) -> ca.SX:
+    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+    return ca.vertcat(ca.horzcat(S[1, 1], -S[0, 1]), ca.horzcat(-S[1, 0], S[0, 0])) / det
+
+
+@dataclass(frozen=True)
+class SymbolicRabbit:
+    """Symbolic expressions of the RABBIT model (CasADi SX), derived by :func:`derive`."""
+
+    params: RabbitParams
+    """Parameters the expressions were derived for (baked in as constants)."""
+    q: ca.SX
+    """Generalized coordinates (7)."""
+    dq: ca.SX
+    """Generalized velocities (7)."""
+    u: ca.SX
+    """Joint torques (4) [N m]."""
+    D: ca.SX
+    """Inertia matrix (7x7)."""
+    C: ca.SX
+    """Coriolis/centrifugal matrix (7x7), Christoffel form."""
+    G: ca.SX
+    """Gravity vector (7)."""
+    B: ca.DM
+    """Actuation matrix (7x4)."""
+    J_stance: ca.SX
+    """Stance-foot Jacobian (2x7)."""
+    dJdq_stance: ca.SX
+    """dJ/dt * dq of the stance foot (2)."""
+    J_swing: ca.SX
+    """Swing-foot Jacobian (2x7)."""
+    dJdq_swing: ca.SX
+    """dJ/dt * dq of the swing foot (2)."""
+    stance_foot: ca.SX
+    """Stance-foot position (2)."""
+    swing_foot: ca.SX
+    """Swing-foot position (2)."""
+    swing_velocity: ca.SX
+    """Swing-foot velocity (2)."""
+    kinetic: ca.SX
+    """Kinetic energy [J]."""
+    potential: ca.SX
+    """Potential energy [J] (zero at y = 0)."""
+    a: ca.SX
+    """Drift of the constrained accelerations, ddq = a + b u (7)."""
+    b: ca.SX
+    """Input matrix of the constrained accelerations (7x4)."""
+    lam0: ca.SX
+    """Drift of the stance contact force, lambda = lam0 + lam1 u (2)."""
+    lam1: ca.SX
+    """Input matrix of the stance contact force (2x4)."""
+    points: ca.SX
+    """Stick-figure points (2x6): hip, head, stance knee, stance foot, swing knee, swing foot."""
+    com: ca.SX
+    """Whole-body centre of mass (2)."""
+
+    @property
+    def x(self) -> ca.SX:
+        """State x = [q; dq] (14)."""
+        return ca.vertcat(self.q, self.dq)
+
+
+def derive(params: RabbitParams) -> SymbolicRabbit:
+    """Derive D, C, G, B, J, dJ*dq, energies and the constrained dynamics.
+
+    Parameters
+    ----------
+    params : RabbitParams
+        Model parameters; they enter the expressions as numeric constants.
+
+    Returns
+    -------
+    SymbolicRabbit
+    """
+    p = params
+    q = ca.SX.sym("q", NQ)
+    dq = ca.SX.sym("dq", NQ)
+    u = ca.SX.sym("u", NU)
+    geo = link_geometry(q, p)
+    masses = (p.m_torso, p.m_femur, p.m_tibia, p.m_femur, p.m_tibia)
+    inertias = (p.I_torso, p.I_femur, p.I_tibia, p.I_femur, p.I_tibia)
+
+    kinetic = 0
+    potential = 0
+    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, masses, inertias):
+        pc = ca.vertcat(cx, cy)
+        vc = ca.jtimes(pc, q, dq)
+        w = ca.jtimes(phi, q, dq)
+        kinetic = kinetic + 0.5 * m * ca.dot(vc, vc) + 0.5 * inertia * w * w
+        potential = potential + m * p.g * cy
+    if p.rotor_inertia_on:
+        reflected = p.gear_ratio ** 2 * p.rotor_inertia
+        for i in range(NU):
+            kinetic = kinetic + 0.5 * reflected * dq[IQ1 + i] ** 2
+
+    D = ca.hessian(kinetic, dq)[0]
+    # Christoffel symbols: C_kj = sum_i 1/2 (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) dq_i
+    dD = [ca.jacobian(D[:, j], q) for j in range(NQ)]  # dD[j][k, i] = dD_kj / dq_i
+    C = ca.SX.zeros(NQ, NQ)
+    for k in range(NQ):
+        for j in range(NQ):
+            c = 0
+            for i in range(NQ):
+                c = c + 0.5 * (dD[j][k, i] + dD[i][k, j] - dD[j][i, k]) * dq[i]
+            C[k, j] = c
+    G = ca.gradient(potential, q)
+    B = input_matrix()
+
+    stance = ca.vertcat(*geo.stance_foot)
+    swing = ca.vertcat(*geo.swing_foot)
+    J1 = ca.jacobian(stance, q)
+    J2 = ca.jacobian(swing, q)
+    dJdq1 = ca.jtimes(ca.mtimes(J1, dq), q, dq)
+    dJdq2 = ca.jtimes(ca.mtimes(J2, dq), q, dq)
+
+    # constrained stance dynamics in control-affine form
+    tau0 = -ca.mtimes(C, dq) - G
+    Y = ldl_solve(D, ca.horzcat(tau0, ca.SX(B), J1.T))
+    Y0, Yb, YJ = Y[:, 0], Y[:, 1:1 + NU], Y[:, 1 + NU:]
+    Sinv = _inv2(ca.mtimes(J1, YJ))
+    lam0 = -ca.mtimes(Sinv, dJdq1 + ca.mtimes(J1, Y0))
+    lam1 = -ca.mtimes(Sinv, ca.mtimes(J1, Yb))
+    a = Y0 + ca.mtimes(YJ, lam0)
+    b = Yb + ca.mtimes(YJ, lam1)
+
+    pts = ca.horzcat(*[ca.vertcat(*pt) for pt in (geo.hip, geo.head, geo.stance_knee,
+                                                   geo.stance_foot, geo.swing_knee, geo.swing_foot)])
+    mtot = sum(masses)
+    com = ca.vertcat(sum(m * c[0] for m, c in zip(masses, geo.com)) / mtot,
+                     sum(m * c[1] for m, c in zip(masses, geo.com)) / mtot)
+    return SymbolicRabbit(
+        params=p, q=q, dq=dq, u=u, D=D, C=C, G=G, B=B,
+        J_stance=J1, dJdq_stance=dJdq1, J_swing=J2, dJdq_swing=dJdq2,
+        stance_foot=stance, swing_foot=swing, swing_velocity=ca.mtimes(J2, dq),
+        kinetic=kinetic, potential=potential, a=a, b=b, lam0=lam0, lam1=lam1,
+        points=pts, com=com,
+    )
+
+
+def impact_expressions(sym: SymbolicRabbit) -> dict[str, ca.SX]:
+    """Symbolic rigid impact map at swing-foot touchdown, with relabelling.
+
+    Returns a dict with ``x_plus`` (relabelled, re-centred post-impact state,
+    14), ``impulse`` (F, 2, N s, on the touching foot in world axes),
+    ``dq_plus`` (post-impact velocity before relabelling, 7) and
+    ``trailing_velocity`` (velocity of the old stance foot just after impact, 2).
+    """
+    q, dq, D = sym.q, sym.dq, sym.D
+    E2 = sym.J_swing
+    Y = ldl_solve(D, E2.T)
+    F = -ca.mtimes(_inv2(ca.mtimes(E2, Y)), ca.mtimes(E2, dq))
+    dq_plus = dq + ca.mtimes(Y, F)
+    perm = relabel_indices()
+    q_new = ca.vertcat(*[q[i] for i in perm])
+    q_new[IX] = q[IX] - sym.swing_foot[0]
+    q_new[IY] = q[IY] - sym.swing_foot[1]
+    dq_new = ca.vertcat(*[dq_plus[i] for i in perm])
+    return {
+        "x_plus": ca.vertcat(q_new, dq_new),
+        "impulse": F,
+        "dq_plus": dq_plus,
+        "trailing_velocity": ca.mtimes(sym.J_stance, dq_plus),
+    }
+
+
+def angular_momentum_about(sym: SymbolicRabbit, point: ca.SX) -> ca.SX:
+    """Angular momentum of the whole robot about a world point (clockwise positive) [kg m^2/s].
+
+    Uses the link COM velocities and angular rates; only for tests and diagnostics.
+    """
+    p = sym.params
+    geo = link_geometry(sym.q, p)
+    masses = (p.m_torso, p.m_femur, p.m_tibia, p.m_femur, p.m_tibia)
+    inertias = (p.I_torso, p.I_femur, p.I_tibia, p.I_femur, p.I_tibia)
+    h = 0
+    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, masses, inertias):
+        pc = ca.vertcat(cx, cy)
+        vc = ca.jtimes(pc, sym.q, sym.dq)
+        r = pc - point
+        # clockwise-positive planar cross product: -(r_x v_y - r_y v_x)
+        h = h - m * (r[0] * vc[1] - r[1] * vc[0]) + inertia * ca.jtimes(phi, sym.q, sym.dq)
+    return h
+

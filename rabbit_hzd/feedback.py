@@ -1,0 +1,94 @@
+"""Feedback laws that compile into the closed-loop vector field.
+
+A :class:`FeedbackLaw` returns the commanded torque as a CasADi expression of
+the state ``x`` (14), a parameter vector ``p`` fixed for a whole simulation and
+a *held* vector ``w`` that a Python callable may update once per controller
+period (zero-order hold).  The simulator saturates the result symmetrically
+before it reaches the plant.
+"""
+from __future__ import annotations
+
+import abc
+
+import casadi as ca
+import numpy as np
+
+from .kinematics import IQ1, NQ, NU
+
+__all__ = ["FeedbackLaw", "HeldTorque", "JointPD"]
+
+
+class FeedbackLaw(abc.ABC):
+    """A torque law u(x, p, w) written in CasADi (compiled with the dynamics)."""
+
+    #: number of parameters in ``p``
+    n_params: int = 0
+    #: number of held inputs in ``w`` (sampled from Python each controller period)
+    n_hold: int = 0
+
+    @abc.abstractmethod
+    def structure_key(self) -> str:
+        """String that identifies the law's *structure* (not its parameter values).
+
+        Two laws with the same key must generate the same code; it keys the
+        compiled-library cache.
+        """
+
+    @abc.abstractmethod
+    def expression(self, x: ca.SX, p: ca.SX, w: ca.SX) -> ca.SX:
+        """Commanded torque (4) before saturation [N m]."""
+
+    def parameters(self) -> np.ndarray:
+        """Numeric value of ``p`` for this law instance."""
+        return np.zeros(self.n_params)
+
+    def default_hold(self) -> np.ndarray:
+        """Value of ``w`` when no Python callable supplies it."""
+        return np.zeros(self.n_hold)
+
+
+class HeldTorque(FeedbackLaw):
+    """u = w: a torque computed in Python and held over each controller period."""
+
+    n_params = 0
+    n_hold = NU
+
+    def structure_key(self) -> str:
+        return "held-torque-v1"
+
+    def expression(self, x: ca.SX, p: ca.SX, w: ca.SX) -> ca.SX:
+        return w
+
+
+class JointPD(FeedbackLaw):
+    """Joint-space PD on the actuated coordinates: u = Kp (q_ref - q_a) - Kd dq_a.
+
+    Parameters
+    ----------
+    q_ref : array_like, shape (4,)
+        Reference for (q1, q2, q3, q4) [rad].
+    kp, kd : array_like or float
+        Proportional [N m/rad] and derivative [N m s/rad] gains.
+    """
+
+    n_params = 3 * NU
+    n_hold = 0
+
+    def __init__(self, q_ref, kp=300.0, kd=30.0) -> None:
+        self.q_ref = np.broadcast_to(np.asarray(q_ref, float), (NU,)).copy()
+        self.kp = np.broadcast_to(np.asarray(kp, float), (NU,)).copy()
+        self.kd = np.broadcast_to(np.asarray(kd, float), (NU,)).copy()
+        for name, v in (("q_ref", self.q_ref), ("kp", self.kp), ("kd", self.kd)):
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"JointPD.{name} must be finite, got {v}")
+
+    def structure_key(self) -> str:
+        return "joint-pd-v1"
+
+    def expression(self, x: ca.SX, p: ca.SX, w: ca.SX) -> ca.SX:
+        qa = x[IQ1:IQ1 + NU]
+        dqa = x[NQ + IQ1:NQ + IQ1 + NU]
+        return p[NU:2 * NU] * (p[0:NU] - qa) - p[2 * NU:3 * NU] * dqa
+
+    def parameters(self) -> np.ndarray:
+        return np.concatenate([self.q_ref, self.kp, self.kd])

@@ -1,0 +1,333 @@
+"""Hybrid closed-loop simulation of RABBIT: stance phases, impacts, falls.
+
+:func:`simulate` alternates compiled stance integration
+(:class:`~rabbit_hzd.closed_loop.StanceIntegrator`) with the rigid impact map
+and leg relabelling, for a controller that is either
+
+* a :class:`~rabbit_hzd.feedback.FeedbackLaw` compiled into the vector field
+  (the IO controller): a whole step is one call into C; or
+* a Python callable ``(t, x) -> u`` sampled every ``control_period`` and held
+  (zero-order hold), the integration between samples still in C; or
+* a FeedbackLaw with held inputs plus a callable ``hold(t, x) -> w`` (e.g. the
+  learned correction ``alpha(x) v + beta(x)`` of the RL-enhanced controller).
+
+Sampling restarts at every impact (a held value computed for the old leg
+labels is never applied after the legs swap names).
+
+Internally each stance phase is integrated with the stance foot at the origin;
+the result's ``x`` has the hip's x in world coordinates (the plant as it moved).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .closed_loop import N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
+from .feedback import FeedbackLaw, HeldTorque
+from .kinematics import NU, NX
+from .model import RabbitModel, check_vector
+
+__all__ = ["simulate", "SimulationResult", "Simulator", "STOP_REASONS"]
+
+STOP_REASONS = (
+    "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
+    "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
+    "evaluation_error", "out_of_memory", "controller_error",
+)
+"""Every value :attr:`SimulationResult.stop_reason` can take."""
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Time history and outcome of a hybrid simulation."""
+
+    t: np.ndarray
+    """Sample times (N) [s]; impact times appear twice (pre- and post-impact rows)."""
+    x: np.ndarray
+    """States (N x 14), model card order; hip x in world coordinates."""
+    u: np.ndarray
+    """Torques that reached the plant (N x 4) [N m] (after saturation)."""
+    lam: np.ndarray
+    """Stance contact force (N x 2) [N]."""
+    phase: np.ndarray
+    """Index of the stance phase (step) each sample belongs to (N)."""
+    stance_foot_x: np.ndarray
+    """World x of the stance foot for each sample (N) [m]."""
+    impact_times: np.ndarray
+    """Times of the impacts (K) [s]."""
+    pre_impact_states: np.ndarray
+    """States just before each impact, stance-foot frame (K x 14)."""
+    post_impact_states: np.ndarray
+    """States just after each impact, relabelled, stance-foot frame (K x 14)."""
+    impulses: np.ndarray
+    """Impact impulses (K x 2) [N s]."""
+    steps_completed: int
+    """Number of steps that ended in an admissible impact."""
+    stop_reason: str
+    """Why the simulation stopped (one of :data:`STOP_REASONS`)."""
+    stop_detail: str = ""
+    """Human-readable detail of the stop."""
+    stats: dict = field(default_factory=dict)
+    """Integrator statistics (RK4 steps, field evaluations, integrator calls)."""
+
+    @property
+    def x_local(self) -> np.ndarray:
+        """States with x measured from the current stance foot (N x 14)."""
+        out = self.x.copy()
+        out[:, 0] -= self.stance_foot_x
+        return out
+
+    @property
+    def fell(self) -> bool:
+        """True when the run ended in a failure rather than by a step or time budget."""
+        return self.stop_reason not in ("max_steps", "max_time")
+
+
+class Simulator:
+    """Reusable hybrid simulator for one plant and one feedback law.
+
+    Building compiles (or loads from cache) the closed-loop library once;
+    :meth:`run` can then be called many times (Poincare analysis, RL).
+
+    Parameters
+    ----------
+    plant : RabbitModel
+        Simulated robot.
+    law : FeedbackLaw
+        Torque law compiled into the vector field.
+    dt : float
+        RK4 step [s].
+    limits : FailureLimits
+        Fall and failure criteria.
+    """
+
+    def __init__(self, plant: RabbitModel, law: FeedbackLaw, dt: float = 1e-3,
+                 limits: FailureLimits | None = None) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive step size in seconds, got {dt!r}")
+        self.plant = plant
+        self.law = law
+        self.dt = float(dt)
+        self.limits = limits or FailureLimits()
+        self.loop = ClosedLoop(plant, law)
+        self.integrator: StanceIntegrator = self.loop.integrator()
+        self._lim = self.limits.vector(plant.params.mu)
+
+    def run(self, x0, *, max_steps: int = 10, torque_limit=None, hold: Callable | None = None,
+            control_period: float | None = None, step_timeout: float = 2.0,
+            t_max: float | None = None, record: bool = True, record_every: int = 1,
+            ) -> SimulationResult:
+        """Simulate from ``x0`` (stance foot on the ground) for up to ``max_steps`` steps.
+
+        Parameters
+        ----------
+        x0 : array_like (14)
+            Initial state; the stance foot is moved to the origin.
+        max_steps : int
+            Stop after this many completed steps.
+        torque_limit : float or array_like (4), optional
+            Symmetric saturation |u_i| <= limit [N m]; None means unlimited.
+        hold : callable (t, x) -> w, optional
+            Held inputs of the law, sampled every ``control_period`` and at each
+            impact.  Required when the law has held inputs it cannot default.
+        control_period : float, optional
+            Sampling period of ``hold`` [s]; required with ``hold``.
+        step_timeout : float
+            A stance phase longer than this is a failure [s].
+        t_max : float, optional
+            Stop (reason ``max_time``) at this simulated time [s].
+        record : bool
+            Record the time history (off: only impacts, faster).
+        record_every : int
+            Keep every n-th integrator step of the history.
+        """
+        x = check_vector(x0, NX, "x0").copy()
+        if int(max_steps) != max_steps or max_steps < 0:
+            raise ValueError(f"max_steps must be a non-negative integer, got {max_steps!r}")
+        if not (np.isfinite(step_timeout) and step_timeout > 0):
+            raise ValueError(f"step_timeout must be positive seconds, got {step_timeout!r}")
+        if hold is not None:
+            if control_period is None or not (np.isfinite(control_period) and control_period > 0):
+                raise ValueError("control_period must be a positive number of seconds when a "
+                                 f"sampled controller is given, got {control_period!r}")
+        umax = _torque_limit_vector(torque_limit)
+        p = np.concatenate([umax, self.law.parameters()])
+        w = self.law.default_hold()
+        stance = self.plant.foot_positions(x[:7])[0]
+        x[0] -= stance[0]
+        x[1] -= stance[1]
+        rec_every = max(int(record_every), 1) if record else 0
+
+        t = 0.0
+        offset = 0.0
+        steps = 0
+        chunks: list[np.ndarray] = []
+        phases: list[np.ndarray] = []
+        offsets: list[np.ndarray] = []
+        imp_t, pre, post, imps = [], [], [], []
+        n_rk = n_eval = n_calls = 0
+        reason, detail = "max_steps", ""
+        while steps < max_steps:
+            t_step_end = t + step_timeout
+            if t_max is not None:
+                t_step_end = min(t_step_end, t_max)
+            next_sample = t
+            status = Status.END
+            while True:
+                if hold is not None and t >= next_sample - 1e-12:
+                    try:
+                        w = _hold_vector(hold(t, self._world(x, offset)), self.law.n_hold)
+                    except ValueError as exc:
+                        reason, detail = "controller_error", str(exc)
+                        status = None
+                        break
+                    next_sample = t + control_period
+                t_end = min(next_sample, t_step_end) if hold is not None else t_step_end
+                status, t, x, rows, info = self.integrator.integrate(
+                    t, x, p, w, t_end, self.dt, self._lim, rec_every)
+                n_calls += 1
+                n_rk += int(info[0])
+                n_eval += int(info[1])
+                if rows is not None and len(rows):
+                    chunks.append(rows)
+                    phases.append(np.full(len(rows), steps))
+                    offsets.append(np.full(len(rows), offset))
+                if status != Status.END:
+                    break
+                if t >= t_step_end - 1e-12:
+                    break
+            if status is None:
+                break
+            if status == Status.END:
+                if t_max is not None and t >= t_max - 1e-12:
+                    reason = "max_time"
+                else:
+                    reason, detail = "step_timeout", f"no impact within {step_timeout} s"
+                break
+            if status != Status.IMPACT:
+                reason = status.reason
+                detail = f"at t = {t:.6f} s during step {steps + 1}"
+                break
+            res = self.plant.impact_details(x)
+            if not res.admissible:
+                reason, detail = "inadmissible_impact", "; ".join(res.reasons)
+                break
+            swing = self.plant.foot_positions(x[:7])[1]
+            imp_t.append(t)
+            pre.append(x.copy())
+            post.append(res.x_plus.copy())
+            imps.append(res.impulse.copy())
+            offset += swing[0]
+            x = res.x_plus.copy()
+            steps += 1
+        if steps >= max_steps and reason == "max_steps":
+            detail = f"{steps} steps"
+        if chunks:
+            allrows = np.concatenate(chunks)
+            ph = np.concatenate(phases)
+            off = np.concatenate(offsets)
+        else:
+            allrows = np.zeros((0, N_RECORD))
+            ph = np.zeros(0, int)
+            off = np.zeros(0)
+        xs = allrows[:, 1:1 + NX].copy()
+        xs[:, 0] += off
+        return SimulationResult(
+            t=allrows[:, 0], x=xs, u=allrows[:, 1 + NX:1 + NX + NU], lam=allrows[:, 1 + NX + NU:],
+            phase=ph, stance_foot_x=off,
+            impact_times=np.array(imp_t), pre_impact_states=np.array(pre).reshape(-1, NX),
+            post_impact_states=np.array(post).reshape(-1, NX), impulses=np.array(imps).reshape(-1, 2),
+            steps_completed=steps, stop_reason=reason, stop_detail=detail,
+            stats={"rk4_steps": n_rk, "field_evaluations": n_eval, "integrator_calls": n_calls,
+                   "compiled": self.loop.compiled, "final_state": x.copy(), "final_time": t},
+        )
+
+    @staticmethod
+    def _world(x: np.ndarray, offset: float) -> np.ndarray:
+        out = x.copy()
+        out[0] += offset
+        return out
+
+
+def _torque_limit_vector(torque_limit) -> np.ndarray:
+    if torque_limit is None:
+        return np.full(NU, np.inf)
+    lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (NU,)).copy()
+    if np.any(np.isnan(lim)) or np.any(lim <= 0):
+        raise ValueError(f"torque_limit must be positive (N m) or None for no saturation, got {torque_limit!r}")
+    return lim
+
+
+def _hold_vector(value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape[0] != n:
+        raise ValueError(f"the sampled controller must return {n} values, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"the sampled controller returned non-finite values: {arr}")
+    return arr
+
+
+def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
+             control_period: float = 1e-3, hold: Callable | None = None, dt: float = 1e-3,
+             torque_limit=None, limits: FailureLimits | None = None, step_timeout: float = 2.0,
+             t_max: float | None = None, record: bool = True, record_every: int = 1,
+             ) -> SimulationResult:
+    """Simulate RABBIT's hybrid closed loop.
+
+    Parameters
+    ----------
+    plant : RabbitModel
+        The robot being simulated.
+    controller : FeedbackLaw or callable
+        A law compiled into the vector field (e.g. the IO controller), or a
+        Python callable ``(t, x) -> u`` (4 torques) sampled every
+        ``control_period`` seconds and at each impact, and held in between.
+    x0 : array_like (14)
+        Initial state; the stance foot is placed at the origin.
+    max_steps : int
+        Number of steps (impacts) to simulate at most.
+    control_period : float
+        Sampling period of a Python controller or of ``hold`` [s].
+    hold : callable (t, x) -> w, optional
+        Held inputs of a FeedbackLaw with ``n_hold > 0`` (e.g. the learned
+        correction), sampled every ``control_period``.
+    dt : float
+        RK4 step [s].
+    torque_limit : float or array_like (4), optional
+        Symmetric saturation of the torque reaching the plant [N m].
+    limits : FailureLimits, optional
+        Fall and failure criteria.
+    step_timeout, t_max : float
+        Per-step and total time limits [s].
+    record, record_every
+        Time-history recording (see :meth:`Simulator.run`).
+
+    Returns
+    -------
+    SimulationResult
+        With ``t``, ``x``, ``u``, ``impact_times``, ``steps_completed``,
+        ``stop_reason`` among others.
+
+    Notes
+    -----
+    For repeated runs with the same plant and law build a :class:`Simulator`
+    once and call :meth:`Simulator.run`.
+    """
+    if not isinstance(plant, RabbitModel):
+        raise ValueError(f"plant must be a RabbitModel, got {type(plant).__name__}")
+    if isinstance(controller, FeedbackLaw):
+        law = controller
+    elif callable(controller):
+        if hold is not None:
+            raise ValueError("pass either a callable controller or hold=, not both")
+        law = HeldTorque()
+        hold = controller
+    else:
+        raise ValueError("controller must be a FeedbackLaw or a callable (t, x) -> u, "
+                         f"got {type(controller).__name__}")
+    sim = Simulator(plant, law, dt=dt, limits=limits)
+    return sim.run(x0, max_steps=max_steps, torque_limit=torque_limit, hold=hold,
+                   control_period=control_period if hold is not None else None,
+                   step_timeout=step_timeout, t_max=t_max, record=record, record_every=record_every)
