@@ -27,7 +27,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compiled import FastFunction, build_or_fallback, source_digest
+from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
 from .feedback import FeedbackLaw
 from .kinematics import NQ, NU, NX
 from .model import RabbitModel
@@ -83,7 +83,7 @@ class FailureLimits:
     """The stance normal force must stay above this [N] (else the foot pulls on the ground)."""
     mu: float | None = None
     """Friction coefficient of the check; None takes the plant's ``params.mu``."""
-    event_time_tol: float = 1e-10
+    event_time_tol: float = 1e-12
     """Width of the final bracket of a located guard crossing [s]."""
     guard: bool = True
     """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
@@ -145,9 +145,9 @@ class ClosedLoop:
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
         mon = ca.vertcat(rel[1], vrel[1], rel[0])
-        field = ca.Function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon],
-                            ["x", "p", "w"], ["xdot", "u", "lam", "mon"])
-        monitor = ca.Function("rh_monitor", [x], [mon], ["x"], ["mon"])
+        field = cse_function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon],
+                             ["x", "p", "w"], ["xdot", "u", "lam", "mon"])
+        monitor = cse_function("rh_monitor", [x], [mon], ["x"], ["mon"])
         return [field, monitor]
 
     @cached_property

@@ -30,7 +30,7 @@ import numpy as np
 
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
-    "CompilerUnavailable", "compiler_path", "build_or_fallback",
+    "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
 ]
 
 
@@ -65,6 +65,25 @@ def source_digest(*extra: str) -> str:
     for e in extra:
         h.update(str(e).encode())
     return h.hexdigest()[:20]
+
+
+def cse_function(name: str, inputs: Sequence[ca.SX], outputs: Sequence[ca.SX],
+                 in_names: Sequence[str], out_names: Sequence[str]) -> ca.Function:
+    """A dense SX Function after common-subexpression elimination across all outputs.
+
+    Symbolic differentiation rebuilds ``sin``/``cos`` of the same link angles many
+    times; eliminating them jointly over the outputs (one ``casadi.cse`` pass on
+    their concatenation) cuts, e.g., the closed-loop field from 67 trig calls to 10.
+    """
+    outs = [ca.densify(ca.SX(o)) for o in outputs]
+    sizes = [o.numel() for o in outs]
+    big = ca.cse(ca.vertcat(*[ca.vec(o) for o in outs]))
+    offsets = [0]
+    for n in sizes:
+        offsets.append(offsets[-1] + n)
+    parts = ca.vertsplit(big, offsets)
+    outs = [ca.reshape(part, o.shape) for part, o in zip(parts, outs)]
+    return ca.Function(name, list(inputs), outs, list(in_names), list(out_names))
 
 
 def compiler_path() -> str | None:

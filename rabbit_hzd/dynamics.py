@@ -205,8 +205,11 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     dJdq1 = ca.jtimes(ca.mtimes(J1, dq), q, dq)
     dJdq2 = ca.jtimes(ca.mtimes(J2, dq), q, dq)
 
+    # Coriolis/centrifugal vector C dq = dD/dt dq - dT/dq: the same vector as the
+    # Christoffel matrix times dq (tested), but about a third of the operations
+    coriolis = ca.jtimes(ca.mtimes(D, dq), q, dq) - ca.gradient(kinetic, q)
     # constrained stance dynamics in control-affine form
-    tau0 = -ca.mtimes(C, dq) - G
+    tau0 = -coriolis - G
     Y = ldl_solve(D, ca.horzcat(tau0, ca.SX(B), J1.T))
     Y0, Yb, YJ = Y[:, 0], Y[:, 1:1 + NU], Y[:, 1 + NU:]
     Sinv = _inv2(ca.mtimes(J1, YJ))

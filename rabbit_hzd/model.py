@@ -7,7 +7,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .compiled import FastFunction, build_or_fallback, source_digest
+from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
 from .dynamics import SymbolicRabbit, angular_momentum_about, derive, impact_expressions
 from .kinematics import NQ, NU, NX
 from .params import RabbitParams
@@ -46,11 +46,6 @@ class ImpactResult:
     """Vertical impulse > 0, impulse in the friction cone, and the trailing foot lifts off."""
     reasons: tuple[str, ...]
     """Why the impact is not admissible (empty when admissible)."""
-
-
-def _dense_function(name, inputs, outputs, in_names, out_names) -> ca.Function:
-    """A casadi.Function whose outputs are densified (the buffer path needs dense ports)."""
-    return ca.Function(name, inputs, [ca.densify(o) for o in outputs], in_names, out_names)
 
 
 class RabbitModel:
@@ -95,26 +90,26 @@ class RabbitModel:
         imp = impact_expressions(s)
         point = ca.SX.sym("point", 2)
         return [
-            _dense_function("D", [q], [s.D], ["q"], ["D"]),
-            _dense_function("C", [q, dq], [s.C], ["q", "dq"], ["C"]),
-            _dense_function("G", [q], [s.G], ["q"], ["G"]),
-            _dense_function("J_stance", [q], [s.J_stance], ["q"], ["J"]),
-            _dense_function("dJdq_stance", [q, dq], [s.dJdq_stance], ["q", "dq"], ["dJdq"]),
-            _dense_function("J_swing", [q], [s.J_swing], ["q"], ["J"]),
-            _dense_function("dJdq_swing", [q, dq], [s.dJdq_swing], ["q", "dq"], ["dJdq"]),
-            _dense_function("feet", [q], [s.stance_foot, s.swing_foot], ["q"], ["stance", "swing"]),
-            _dense_function("swing_velocity", [x], [s.swing_velocity], ["x"], ["v"]),
-            _dense_function("energy", [x], [s.kinetic, s.potential], ["x"], ["kinetic", "potential"]),
-            _dense_function("control_affine", [x], [s.a, s.b, s.lam0, s.lam1],
+            cse_function("D", [q], [s.D], ["q"], ["D"]),
+            cse_function("C", [q, dq], [s.C], ["q", "dq"], ["C"]),
+            cse_function("G", [q], [s.G], ["q"], ["G"]),
+            cse_function("J_stance", [q], [s.J_stance], ["q"], ["J"]),
+            cse_function("dJdq_stance", [q, dq], [s.dJdq_stance], ["q", "dq"], ["dJdq"]),
+            cse_function("J_swing", [q], [s.J_swing], ["q"], ["J"]),
+            cse_function("dJdq_swing", [q, dq], [s.dJdq_swing], ["q", "dq"], ["dJdq"]),
+            cse_function("feet", [q], [s.stance_foot, s.swing_foot], ["q"], ["stance", "swing"]),
+            cse_function("swing_velocity", [x], [s.swing_velocity], ["x"], ["v"]),
+            cse_function("energy", [x], [s.kinetic, s.potential], ["x"], ["kinetic", "potential"]),
+            cse_function("control_affine", [x], [s.a, s.b, s.lam0, s.lam1],
                         ["x"], ["a", "b", "lam0", "lam1"]),
-            _dense_function("forward_dynamics", [x, u],
+            cse_function("forward_dynamics", [x, u],
                         [s.a + ca.mtimes(s.b, u), s.lam0 + ca.mtimes(s.lam1, u)],
                         ["x", "u"], ["ddq", "lam"]),
-            _dense_function("impact", [x], [imp["x_plus"], imp["impulse"], imp["trailing_velocity"]],
+            cse_function("impact", [x], [imp["x_plus"], imp["impulse"], imp["trailing_velocity"]],
                         ["x_minus"], ["x_plus", "impulse", "trailing_velocity"]),
-            _dense_function("points", [q], [s.points], ["q"], ["points"]),
-            _dense_function("com", [q], [s.com], ["q"], ["com"]),
-            _dense_function("angular_momentum", [x, point], [angular_momentum_about(s, point)],
+            cse_function("points", [q], [s.points], ["q"], ["points"]),
+            cse_function("com", [q], [s.com], ["q"], ["com"]),
+            cse_function("angular_momentum", [x, point], [angular_momentum_about(s, point)],
                         ["x", "point"], ["H"]),
         ]
 

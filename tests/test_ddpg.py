@@ -306,3 +306,25 @@ def test_cli_train_and_evaluate_json(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "rl", "train", "--gamma", "2"], cwd=ROOT,
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "gamma" in bad.stderr
+
+
+def test_direct_fused_adam_step_is_bit_identical_to_optimizer_step(tmp_path):
+    cfg = replace(TINY, seed=4)
+    fast = DDPGAgent(3, -np.ones(2), np.ones(2), cfg)
+    slow = DDPGAgent(3, -np.ones(2), np.ones(2), cfg)
+    assert fast._actor_step.ok and fast._critic_step.ok
+    slow._actor_step.ok = slow._critic_step.ok = False  # use torch.optim.Adam.step()
+    buf = _random_buffer(64, 3, 2)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        idx = rng.integers(0, 64, 16)
+        assert torch.equal(fast.update(buf.gather(idx))[0], slow.update(buf.gather(idx))[0])
+    _assert_same_weights(fast, slow)
+    # After load_state_dict the direct step must act on the *loaded* optimiser state.
+    torch.save(fast.state_dict(), tmp_path / "a.pt")
+    fresh = DDPGAgent(3, -np.ones(2), np.ones(2), replace(cfg, seed=9))
+    fresh.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
+    for _ in range(5):
+        idx = rng.integers(0, 64, 16)
+        assert torch.equal(fresh.update(buf.gather(idx))[0], slow.update(buf.gather(idx))[0])
+    _assert_same_weights(fresh, slow)

@@ -1,0 +1,136 @@
+"""Benchmark: compiled dynamics per-call cost, and our hybrid simulator vs scipy's solve_ivp.
+
+Run:  python benchmarks/bench_simulator.py
+
+Part 1 times one evaluation of the constrained forward dynamics (x, u) -> (ddq, lambda)
+through the buffer path, the numpy wrapper, an ordinary CasADi call and the SX virtual
+machine.  Part 2 integrates one stance phase (joint PD from standing until the swing foot
+strikes, about 0.74 s) with our RK4 integrator and with solve_ivp (RK45, DOP853; rtol 1e-8,
+the same compiled vector field through the buffer path, a terminal guard event) and compares
+wall time per simulated second at equal final-state accuracy against a tight reference.
+The last line is ``speedup_vs_solve_ivp=<number>`` (read by scripts outside the project).
+"""
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
+from rabbit_hzd.cli import standing_state  # noqa: E402
+from rabbit_hzd.compiled import FastFunction  # noqa: E402
+
+
+def per_call_us(fn, number: int, repeat: int = 7) -> float:
+    return statistics.median(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+
+
+def part1(model: RabbitModel) -> None:
+    x = standing_state(model)
+    u = np.zeros(4)
+    fast = model.fast("forward_dynamics")
+    fast(x, u)
+    ext = model.functions["forward_dynamics"]
+    sx = {f.name(): f for f in model.casadi_functions()}["forward_dynamics"]
+    sx_fast = FastFunction(sx)
+    rows = [
+        ("compiled, Function.buffer() eval only", per_call_us(fast._eval, 200000)),
+        ("compiled, numpy wrapper (copy in/out)", per_call_us(lambda: fast(x, u), 50000)),
+        ("compiled, ordinary f(x, u) call", per_call_us(lambda: ext(x, u), 5000)),
+        ("SX virtual machine, buffer", per_call_us(sx_fast._eval, 20000)),
+        ("SX virtual machine, f(x, u) call", per_call_us(lambda: sx(x, u), 2000)),
+    ]
+    print("Constrained forward dynamics (x, u) -> (ddq, lambda), median per call")
+    print(f"  {'path':<42} {'us/call':>9}")
+    for name, us in rows:
+        print(f"  {name:<42} {us:>9.2f}")
+    print()
+
+
+def part2(model: RabbitModel) -> float:
+    x0 = standing_state(model)
+    law = JointPD(x0[2:6], kp=300.0, kd=30.0)
+    sim = Simulator(model, law, dt=1e-3)
+    p = np.r_[np.full(4, np.inf), law.parameters()]
+    w = np.zeros(1)
+    field = sim.loop.field
+    monitor = sim.loop.monitor
+    lim = sim.limits.vector(model.params.mu)
+
+    def ours(dt):
+        sim.dt = dt
+        return sim.integrator.integrate(0.0, x0, p, w, 2.0, dt, lim)
+
+    def rhs(t, x):
+        return field(x, p, w)[0]
+
+    def guard(t, x):
+        return monitor(x)[0] if t > 1e-6 else 1.0
+    guard.terminal = True
+    guard.direction = -1
+
+    def scipy_run(method, rtol, atol):
+        sol = solve_ivp(rhs, (0.0, 2.0), x0, method=method, rtol=rtol, atol=atol, events=guard)
+        assert sol.status == 1, f"solve_ivp {method} did not reach the guard: {sol.message}"
+        return sol.t_events[0][0], sol.y_events[0][0], sol.nfev
+
+    # tight reference: DOP853 at rtol 1e-13 (cross-checked against our RK4 at 1e-5 s)
+    t_ref, x_ref, _ = scipy_run("DOP853", 1e-13, 1e-13)
+    st, t_rk, x_rk, _, _ = ours(1e-5)
+    assert abs(t_rk - t_ref) < 1e-9 and np.abs(x_rk - x_ref).max() < 1e-7
+
+    def err(t, x):
+        return max(abs(t - t_ref), float(np.abs(x - x_ref).max()))
+
+    def timed(fn, repeat):
+        times, out = [], None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = fn()
+            times.append(time.perf_counter() - t0)
+        return statistics.median(times), out
+
+    rows = []
+    scipy_best = None
+    for method in ("RK45", "DOP853"):
+        wall, (te, xe, nfev) = timed(lambda: scipy_run(method, 1e-8, 1e-10), 5)
+        e = err(te, xe)
+        rows.append((f"solve_ivp {method} rtol=1e-8", wall, e, nfev))
+        if scipy_best is None or wall < scipy_best[1]:
+            scipy_best = (method, wall, e)
+    # our step size: the largest from a ladder whose error is at most the best solve_ivp's
+    chosen = None
+    for dt in (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4):
+        wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 21)
+        e = err(te, xe)
+        rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[1])))
+        if chosen is None and e <= scipy_best[2]:
+            chosen = (dt, wall, e)
+    if chosen is None:
+        chosen = (dt, wall, e)
+    print(f"One stance phase (joint PD from standing, impact at t = {t_ref:.6f} s), medians")
+    print(f"  {'integrator':<28} {'wall ms':>9} {'ms per sim s':>13} {'final error':>12} {'f evals':>8}")
+    for name, wall, e, nfev in rows:
+        print(f"  {name:<28} {wall * 1e3:>9.3f} {wall / t_ref * 1e3:>13.3f} {e:>12.2e} {nfev:>8}")
+    speedup = scipy_best[1] / chosen[1]
+    print(f"\nequal accuracy: ours at dt={chosen[0]:g} (error {chosen[2]:.1e}) vs solve_ivp "
+          f"{scipy_best[0]} (error {scipy_best[2]:.1e}), the faster solve_ivp method")
+    return speedup
+
+
+def main() -> None:
+    model = RabbitModel(RabbitParams())
+    part1(model)
+    speedup = part2(model)
+    print(f"speedup_vs_solve_ivp={speedup:.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,211 @@
+"""The hybrid simulator: constraint, guard location, grazing, sampling, saturation, failures."""
+import numpy as np
+import pytest
+
+from rabbit_hzd import FailureLimits, JointPD, Simulator, simulate
+from rabbit_hzd.closed_loop import ClosedLoop, Status, _integrate_python
+from rabbit_hzd.feedback import HeldTorque
+
+
+def lean_state(model, q2=np.pi - 0.45, dq=None):
+    """Standing on the stance leg, swing leg lifted forward, torso leaning forward."""
+    q = np.array([0.0, 0.0, np.pi - 0.1, q2, 0.05, 0.5, 0.1])
+    stance, _ = model.foot_positions(q)
+    q[:2] -= stance
+    v = np.zeros(7) if dq is None else np.asarray(dq, float)
+    J = model.J_stance(q)
+    v = v - np.linalg.pinv(J) @ (J @ v)
+    return np.r_[q, v]
+
+
+def hold_posture(x0):
+    return JointPD(x0[2:6], kp=300.0, kd=30.0)
+
+
+def test_pd_fall_onto_swing_foot_ends_in_impact(model):
+    x0 = lean_state(model)
+    res = simulate(model, hold_posture(x0), x0, max_steps=1)
+    assert res.steps_completed == 1 and res.stop_reason == "max_steps"
+    assert len(res.impact_times) == 1 and 0.3 < res.impact_times[0] < 1.5
+    # swing foot touched down ahead of the stance foot
+    st, sw = model.foot_positions(res.pre_impact_states[0][:7])
+    assert sw[0] > st[0] + 0.1 and abs(sw[1] - st[1]) < 1e-9
+
+
+def test_stance_constraint_holds_along_a_step(model):
+    x0 = lean_state(model)
+    res = simulate(model, hold_posture(x0), x0, max_steps=1)
+    feet = np.array([model.foot_positions(x[:7])[0] for x in res.x_local[res.phase == 0]])
+    assert np.abs(feet).max() < 1e-8
+
+
+def test_guard_located_to_1e9_on_integrators_own_solution(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    sim = Simulator(model, law, dt=1e-3)
+    p = np.r_[np.full(4, np.inf), law.parameters()]
+    lim = sim.limits.vector(model.params.mu)
+    st, t_imp, x_imp, _, info = sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, 1e-3, lim)
+    assert st == Status.IMPACT
+    assert info[3] < 1e-9  # final bracket width [s]
+    # the integrator's own solution just before / after the located time
+    lim_off = lim.copy()
+    lim_off[6] = 0.0
+    _, _, xb, _, _ = sim.integrator.integrate(0.0, x0, p, np.zeros(0), t_imp - 1e-9, 1e-3, lim)
+    _, _, xa, _, _ = sim.integrator.integrate(0.0, x0, p, np.zeros(0), t_imp + 1e-9, 1e-3, lim_off)
+    g = lambda x: model.foot_positions(x[:7])[1][1] - model.foot_positions(x[:7])[0][1]
+    assert g(xb) > 0 > g(xa)
+    assert abs(g(x_imp)) < 1e-9
+
+
+def test_impact_time_converges_with_step_size(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    t_coarse = simulate(model, law, x0, max_steps=1, dt=2e-3, record=False).impact_times[0]
+    t_ref = simulate(model, law, x0, max_steps=1, dt=1e-4, record=False).impact_times[0]
+    t_mid = simulate(model, law, x0, max_steps=1, dt=1e-3, record=False).impact_times[0]
+    assert abs(t_mid - t_ref) < 1e-7
+    # fourth order: halving the step shrinks the error by about 16
+    assert abs(t_coarse - t_ref) > abs(t_mid - t_ref)
+
+
+def _swing_through(model, knee):
+    """Swing leg behind, swinging forward fast; the knee bend sets the clearance at mid-swing."""
+    q = np.array([0.0, 0.0, np.pi, np.pi + 0.4, 0.05, knee, 0.05])
+    stance, _ = model.foot_positions(q)
+    q[:2] -= stance
+    dq = np.zeros(7)
+    dq[3] = -4.0
+    J = model.J_stance(q)
+    dq -= np.linalg.pinv(J) @ (J @ dq)
+    law = JointPD([np.pi, np.pi - 0.5, 0.05, knee], kp=[300, 60, 300, 300], kd=[30, 3, 30, 30])
+    return np.r_[q, dq], law
+
+
+def _run(model, knee, dt, t_end=0.25, guard=True, record=0):
+    x0, law = _swing_through(model, knee)
+    sim = Simulator(model, law, dt=dt)
+    p = np.r_[np.full(4, np.inf), law.parameters()]
+    lim = sim.limits.vector(model.params.mu)
+    lim[6] = float(guard)
+    return sim.integrator.integrate(0.0, x0, p, np.zeros(0), t_end, dt, lim, record_every=record)
+
+
+def _lowest_point(model, knee):
+    """Minimum swing-foot height (fine step, guard off), its time and first crossing time."""
+    _, _, _, rec, _ = _run(model, knee, 1e-5, guard=False, record=1)
+    g = np.array([model.foot_positions(r[1:8])[1][1] for r in rec])
+    i = int(np.argmin(g))
+    below = np.flatnonzero(g <= 0)
+    return g[i], rec[i, 0], (rec[below[0], 0] if len(below) else None)
+
+
+def test_grazing_touchdown_is_neither_missed_nor_doubled(model):
+    """The swing foot dips ~50 um below the ground for ~2 ms, inside one coarse RK4 step."""
+    lo, hi = 0.1, 0.2  # knee bends on either side of tangency
+    assert _lowest_point(model, lo)[0] < 0 < _lowest_point(model, hi)[0]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _lowest_point(model, mid)[0] < 0 else (lo, mid)
+    k_star = 0.5 * (lo + hi)
+    dk = 1e-3
+    while _lowest_point(model, k_star - dk)[0] > -5e-5:
+        dk *= 1.3
+    g_touch, t_min, t_cross = _lowest_point(model, k_star - dk)
+    g_miss, _, _ = _lowest_point(model, k_star + dk)
+    assert g_touch < -4e-5 and g_miss > 4e-5 and t_cross is not None
+    # a coarse step whose grid puts the lowest point mid-step: both ends are above ground
+    n = int(t_min / 8e-3)
+    coarse = t_min / (n + 0.5)
+    st, t_hit, x_hit, _, _ = _run(model, k_star - dk, coarse)
+    assert st == Status.IMPACT  # foot ahead of the stance foot
+    assert abs(t_hit - t_cross) < 2e-4
+    stance, swing = model.foot_positions(x_hit[:7])
+    assert abs(swing[1] - stance[1]) < 1e-9
+    st_miss, t_end, _, _, _ = _run(model, k_star + dk, coarse)
+    assert st_miss == Status.END and t_end == pytest.approx(0.25)
+
+
+def test_lift_off_after_impact_does_not_retrigger(model):
+    x0 = lean_state(model)
+    res = simulate(model, hold_posture(x0), x0, max_steps=1)
+    xp = res.post_impact_states[0]
+    # the new swing foot starts on the ground; the guard must not fire at t = 0+
+    lift = JointPD(xp[2:6] + np.array([0.0, -0.3, 0.0, 0.6]), kp=400.0, kd=40.0)
+    sim = Simulator(model, lift)
+    r2 = sim.run(xp, max_steps=1, step_timeout=0.05)
+    assert r2.steps_completed == 0 and r2.stop_reason != "swing_foot_scuff"
+    assert r2.t[-1] > 0.04 or r2.stop_reason in ("stance_foot_pulling", "friction_cone")
+
+
+def test_python_fallback_matches_compiled_integrator(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    loop = ClosedLoop(model, law)
+    integ = loop.integrator()
+    p = np.r_[np.full(4, 80.0), law.parameters()]
+    lim = FailureLimits().vector(model.params.mu)
+    c = integ.integrate(0.0, x0, p, np.zeros(0), 2.0, 2e-3, lim, record_every=5)
+    py = _integrate_python(loop, 0.0, x0, p, np.zeros(1), 2.0, 2e-3, lim, 5)
+    assert c[0] == py[0] == Status.IMPACT
+    assert c[1] == pytest.approx(py[1], abs=1e-12)
+    assert np.allclose(c[2], py[2], atol=1e-10)
+    assert c[3].shape == py[3].shape and np.allclose(c[3], py[3], atol=1e-9)
+
+
+def test_sampled_controller_is_held_between_samples(model):
+    x0 = lean_state(model)
+    calls = []
+    ref = x0[2:6]
+
+    def pd(t, x):
+        calls.append(t)
+        return 300 * (ref - x[2:6]) - 30 * x[9:13]
+
+    T = 4e-3
+    res = simulate(model, pd, x0, max_steps=1, control_period=T, dt=1e-3)
+    assert res.steps_completed == 1
+    t_imp = res.impact_times[0]
+    assert len(calls) == pytest.approx(t_imp / T, abs=2)
+    assert np.allclose(np.diff(calls), T, atol=1e-9)
+    # within a sample interval the applied torque is constant
+    k = np.searchsorted(res.t, calls[3], side="right")
+    seg = res.u[k:k + 3]
+    assert np.allclose(seg, seg[0])
+    # and the sampled and compiled PD agree closely at a fast rate
+    fast = simulate(model, pd, x0, max_steps=1, control_period=1e-3, dt=1e-3)
+    comp = simulate(model, hold_posture(x0), x0, max_steps=1, dt=1e-3)
+    assert fast.impact_times[0] == pytest.approx(comp.impact_times[0], abs=5e-3)
+
+
+def test_torque_saturation_clips_what_reaches_the_plant(model):
+    x0 = lean_state(model)
+    law = JointPD(x0[2:6] + 0.3, kp=800.0, kd=40.0)
+    res = simulate(model, law, x0, max_steps=1, torque_limit=25.0)
+    assert np.abs(res.u).max() <= 25.0 + 1e-12
+    assert np.isclose(np.abs(res.u).max(), 25.0)
+    with pytest.raises(ValueError, match="torque_limit must be positive"):
+        simulate(model, law, x0, max_steps=1, torque_limit=-1.0)
+
+
+def test_falls_are_detected_and_named(model):
+    x0 = lean_state(model, q2=np.pi + 0.3)
+    res = simulate(model, lambda t, x: np.zeros(4), x0, max_steps=3)
+    assert res.steps_completed == 0
+    assert res.stop_reason in ("hip_too_low", "torso_limit", "swing_foot_scuff",
+                               "stance_foot_pulling", "friction_cone")
+    assert res.fell
+
+
+def test_bad_input_is_refused(model):
+    x0 = lean_state(model)
+    with pytest.raises(ValueError, match="x0 contains non-finite"):
+        simulate(model, hold_posture(x0), np.full(14, np.nan))
+    with pytest.raises(ValueError, match=r"x0 must have shape \(14,\)"):
+        simulate(model, hold_posture(x0), x0[:7])
+    with pytest.raises(ValueError, match="dt must be a positive"):
+        simulate(model, hold_posture(x0), x0, dt=0.0)
+    with pytest.raises(ValueError, match="plant must be a RabbitModel"):
+        simulate("rabbit", hold_posture(x0), x0)
+    res = simulate(model, lambda t, x: np.zeros(3), x0, max_steps=1)
+    assert res.stop_reason == "controller_error" and "must return 4 values" in res.stop_detail
