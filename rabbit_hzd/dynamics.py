@@ -111,6 +111,8 @@ class SymbolicRabbit:
     """Inertia matrix (7x7)."""
     C: ca.SX
     """Coriolis/centrifugal matrix (7x7), Christoffel form."""
+    coriolis: ca.SX
+    """Coriolis/centrifugal vector C(q, dq) dq (7), computed as dD/dt dq - dT/dq."""
     G: ca.SX
     """Gravity vector (7)."""
     B: ca.DM
@@ -224,7 +226,7 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     com = ca.vertcat(sum(m * c[0] for m, c in zip(masses, geo.com)) / mtot,
                      sum(m * c[1] for m, c in zip(masses, geo.com)) / mtot)
     return SymbolicRabbit(
-        params=p, q=q, dq=dq, u=u, D=D, C=C, G=G, B=B,
+        params=p, q=q, dq=dq, u=u, D=D, C=C, coriolis=coriolis, G=G, B=B,
         J_stance=J1, dJdq_stance=dJdq1, J_swing=J2, dJdq_swing=dJdq2,
         stance_foot=stance, swing_foot=swing, swing_velocity=ca.mtimes(J2, dq),
         kinetic=kinetic, potential=potential, a=a, b=b, lam0=lam0, lam1=lam1,
