@@ -1,0 +1,185 @@
+"""``bezier-gaits`` / ``python -m bezier_gaits``: optimize, check and plot HZD gaits."""
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["main", "build_parser", "plot_gait"]
+
+# CLI flag -> GaitSpec field (the dataclass is the single source of defaults)
+_SPEC_FLAGS = {
+    "speed": ("--speed", float, "average walking speed [m/s]"),
+    "step_length": ("--step-length", float, "required step length [m] (default: free)"),
+    "duration": ("--duration", float, "required step duration [s] (default: free)"),
+    "max_hip_height": ("--max-hip-height", float, "upper bound on the hip height [m] (default: free)"),
+    "torque_limit": ("--torque-limit", float, "bound on every joint torque [N m]"),
+    "degree": ("--degree", int, "Bezier degree M"),
+    "nodes": ("--nodes", int, "number of collocation nodes (intervals = nodes - 1)"),
+    "clearance": ("--clearance", float, "minimum swing-foot height at mid-step [m]"),
+    "mu": ("--mu", float, "design friction coefficient (margin below the physical 0.6)"),
+    "max_iter": ("--max-iter", int, "IPOPT iteration limit"),
+}
+
+
+def _cmd_optimize(args: argparse.Namespace) -> int:
+    from .optimizer import GaitOptimizationError, GaitSpec, optimize_gait
+    from rabbit_hzd.params import RabbitParams
+
+    t0 = time.perf_counter()
+    kw = {f: getattr(args, f) for f in _SPEC_FLAGS if getattr(args, f) is not None}
+    try:
+        spec = GaitSpec(**kw)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    params = RabbitParams().scaled(args.scale) if args.scale != 1.0 else RabbitParams()
+    command = "python -m bezier_gaits " + " ".join(shlex.quote(a) for a in args.argv)
+    progress = None if args.quiet else (lambda line: print(line, flush=True))
+    if not args.quiet:
+        print(f"optimizing: {spec.nodes} nodes, Bezier degree {spec.degree}, speed {spec.speed} m/s")
+    try:
+        gait = optimize_gait(spec, params=params, name=args.name or Path(args.output).stem,
+                             description=args.description or "", command=command,
+                             progress=progress)
+    except GaitOptimizationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    path = gait.save(args.output)
+    wall = time.perf_counter() - t0
+    s = gait.solver
+    print(f"gait '{gait.name}' -> {path}")
+    print(f"  speed {gait.speed:.4f} m/s   step length {gait.step_length:.4f} m   "
+          f"duration {gait.duration:.4f} s   max hip height {gait.max_hip_height:.4f} m")
+    print(f"  max torque {gait.peak_torque:.2f} N m   cost {gait.cost:.4f} N^2 m s   "
+          f"IPOPT {s['status']} in {s['iterations']} iterations, "
+          f"solve {s['solve_seconds']:.2f} s, total {wall:.2f} s")
+    if args.check:
+        from .check import check_gait
+        c = check_gait(gait)
+        print(c.report())
+        return 0 if c.passed else 1
+    return 0
+
+
+def _load(path: str):
+    from .gait import GaitFileError, load_gait
+    try:
+        return load_gait(path)
+    except (GaitFileError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from .check import check_gait
+    gait = _load(args.gait)
+    if gait is None:
+        return 2
+    c = check_gait(gait)
+    if args.json:
+        print(json.dumps({"gait": gait.name, **c.to_dict()}))
+    else:
+        print(f"gait '{gait.name}': speed {gait.speed:.4f} m/s, step {gait.step_length:.4f} m, "
+              f"duration {gait.duration:.4f} s, peak torque {gait.peak_torque:.2f} N m")
+        print(c.report())
+    return 0 if c.passed else 1
+
+
+def plot_gait(gait, path=None):
+    """Joint trajectories against s, the phase portrait (theta, dtheta) and a stick-figure strip."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from rabbit_hzd.model import RabbitModel
+    from rabbit_hzd.plotting import plot_stick_strip
+
+    from .bezier import bezier
+
+    model = RabbitModel(gait.params)
+    X = gait.nodes_x
+    th = X[:, 6] + X[:, 2] + 0.5 * X[:, 4]
+    dth = X[:, 13] + X[:, 9] + 0.5 * X[:, 11]
+    s_nodes = gait.phase(th)
+    s = np.linspace(0, 1, 200)
+    hd = bezier(gait.alpha, s)
+    fig = plt.figure(figsize=(11, 8))
+    ax1 = fig.add_subplot(2, 2, 1)
+    for i, lbl in enumerate(["q1 stance hip", "q2 swing hip", "q3 stance knee", "q4 swing knee"]):
+        ax1.plot(s, hd[i], color=f"C{i}", label=lbl)
+        ax1.plot(s_nodes, X[:, 2 + i], "o", color=f"C{i}", ms=3)
+    ax1.set_xlabel("s")
+    ax1.set_ylabel("angle [rad]")
+    ax1.set_title("virtual constraints h_d(s) (lines) and nodes")
+    ax1.legend(fontsize=7)
+    ax2 = fig.add_subplot(2, 2, 2)
+    ax2.plot(th, dth, "o-", ms=3)
+    xp = gait.x_plus
+    ax2.plot([th[-1], xp[6] + xp[2] + 0.5 * xp[4]], [dth[-1], xp[13] + xp[9] + 0.5 * xp[11]], "r--",
+             label="impact")
+    ax2.set_xlabel("theta [rad]")
+    ax2.set_ylabel("dtheta/dt [rad/s]")
+    ax2.set_title("phase portrait")
+    ax2.legend(fontsize=7)
+    ax3 = fig.add_subplot(2, 1, 2)
+    idx = np.linspace(0, len(X) - 1, 7).astype(int)
+    plot_stick_strip(model, [X[i] for i in idx], ax=ax3,
+                     title=f"{gait.name}: {gait.speed:.2f} m/s, step {gait.step_length:.3f} m, "
+                           f"{gait.duration:.3f} s")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    gait = _load(args.gait)
+    if gait is None:
+        return 2
+    plot_gait(gait, args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of the ``bezier-gaits`` command."""
+    from .optimizer import GaitSpec
+    defaults = GaitSpec()
+    ap = argparse.ArgumentParser(prog="bezier-gaits",
+                                 description="Periodic HZD walking gaits for RABBIT.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    o = sub.add_parser("optimize", help="optimize a gait by direct collocation")
+    for field_name, (flag, typ, text) in _SPEC_FLAGS.items():
+        default = getattr(defaults, field_name)
+        o.add_argument(flag, dest=field_name, type=typ, default=None,
+                       help=f"{text} (default {default})")
+    o.add_argument("--scale", type=float, default=1.0,
+                   help="optimize for the plant with masses/inertias times this (default 1)")
+    o.add_argument("--name", help="gait name (default: output file stem)")
+    o.add_argument("--description", help="free-text description stored in the file")
+    o.add_argument("--check", action="store_true", help="verify the gait after solving")
+    o.add_argument("--quiet", action="store_true", help="no IPOPT progress lines")
+    o.add_argument("-o", "--output", required=True, help="gait JSON file to write")
+    o.set_defaults(func=_cmd_optimize)
+    c = sub.add_parser("check", help="re-verify a gait file and print the residuals")
+    c.add_argument("gait", help="gait file or shipped gait name")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.set_defaults(func=_cmd_check)
+    p = sub.add_parser("plot", help="plot a gait")
+    p.add_argument("gait", help="gait file or shipped gait name")
+    p.add_argument("-o", "--output", required=True, help="PNG to write")
+    p.set_defaults(func=_cmd_plot)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(argv)
+    args.argv = argv
+    return args.func(args)
