@@ -47,14 +47,20 @@ class PlainDDPG:
     Parameters
     ----------
     actor, critic : torch.nn.Module
-        Online networks (targets are deep copies).
+        Initial online networks; they are deep-copied (ReLUs made out-of-place),
+        and the targets are deep copies of those.
     config : DDPGConfig
         Uses ``actor_lr``, ``critic_lr``, ``gamma``, ``tau``, ``grad_clip``.
     """
 
     def __init__(self, actor: Actor, critic: Critic, config: DDPGConfig) -> None:
         self.config = config
-        self.actor, self.critic = actor, critic
+        self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
+        for net in (self.actor, self.critic):  # plain out-of-place ReLUs
+            for m in net.modules():
+                if isinstance(m, torch.nn.ReLU):
+                    m.inplace = False
+        actor, critic = self.actor, self.critic
         self.actor_target = copy.deepcopy(actor)
         self.critic_target = copy.deepcopy(critic)
         self.actor_opt = torch.optim.Adam(actor.parameters(), lr=config.actor_lr)

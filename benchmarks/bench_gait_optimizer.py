@@ -27,7 +27,7 @@ def main(repeat: int = 5) -> None:
     solves, builds, iters = [], [], []
     for _ in range(repeat):
         g = optimize_gait(GaitSpec(speed=0.75))
-        solves.append(g.solver["solve_seconds"] - g.solver["build_seconds"])
+        solves.append(g.solver["solve_seconds"])
         builds.append(g.solver["build_seconds"])
         iters.append(g.solver["iterations"])
     procs = []

@@ -491,7 +491,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         mid_t=t_pts[1::2], mid_x=Xs[1::2], mid_u=Us[1::2],
         cost=float(sol["f"]),
         solver={"status": status, "iterations": int(stats.get("iter_count", -1)),
-                "solve_seconds": float(t_solve), "constraint_violation": viol,
+                "solve_seconds": float(t_solve - t_build), "constraint_violation": viol,
                 "build_seconds": float(t_build)},
         command=command, spec=spec.to_dict(),
     )

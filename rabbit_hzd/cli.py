@@ -1,7 +1,14 @@
-"""Command-line interface of :mod:`rabbit_hzd`."""
+"""Command-line interface of :mod:`rabbit_hzd`: ``demo`` and ``simulate``.
+
+Gait files are read with :func:`bezier_gaits.load_gait` (imported lazily: the
+gait file format is data the application layer reads; the library modules of
+:mod:`rabbit_hzd` never import :mod:`bezier_gaits` beyond its Bezier math).
+"""
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
 from pathlib import Path
 
@@ -12,7 +19,7 @@ from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import simulate
 
-__all__ = ["main", "standing_state", "pd_fall_demo"]
+__all__ = ["main", "standing_state", "pd_fall_demo", "walking_demo"]
 
 
 def standing_state(model: RabbitModel) -> np.ndarray:
@@ -42,8 +49,98 @@ def pd_fall_demo(out: Path) -> str:
             f"{res.stats['rk4_steps']} RK4 steps in {wall * 1e3:.1f} ms; plot {out}")
 
 
+def _load_gait(name_or_path: str):
+    from bezier_gaits.gait import GaitFileError, load_gait
+    try:
+        return load_gait(name_or_path)
+    except (GaitFileError, FileNotFoundError, ValueError) as exc:
+        raise SystemExit(f"error: {exc}") from None
+
+
+def walking_demo(out: Path, steps: int = 20) -> str:
+    """The main job: walk the nominal gait on the nominal model and on the scale-1.5 plant."""
+    from .plotting import plot_stick_strip, plot_tracking_and_torques
+    from .walking import WalkConfig, walk
+
+    gait = _load_gait("nominal")
+    lines = [f"gait 'nominal': {gait.speed:.3f} m/s, step {gait.step_length:.3f} m, "
+             f"{gait.duration:.3f} s, peak torque {gait.peak_torque:.1f} N m",
+             f"{'plant':<26} {'controller':<10} {'steps':>5} {'stop reason':<22} "
+             f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}"]
+    runs = {}
+    reports = []
+    for scale in (1.0, 1.5):
+        t0 = time.perf_counter()
+        rep = walk(gait, WalkConfig(scale=scale, steps=steps))
+        wall = time.perf_counter() - t0
+        reports.append(rep)
+        r = rep.result
+        label = "nominal model" if scale == 1.0 else f"mass/inertia x {scale}"
+        lines.append(f"{label:<26} {'io':<10} {r.steps_completed:>5} {r.stop_reason:<22} "
+                     f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
+        runs[f"{label}: {r.steps_completed} steps, {r.stop_reason}"] = (
+            r.t, rep.y_norm, r.u, r.impact_times)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plot_tracking_and_torques(runs, path=out)
+    strip = out.with_name(out.stem + "_stick.png")
+    r0 = reports[0].result
+    idx = np.linspace(0, np.searchsorted(r0.t, min(r0.t[-1], 3 * gait.duration)) - 1, 12).astype(int)
+    plot_stick_strip(reports[0].extra["plant"], [r0.x[i] for i in idx], path=strip,
+                     title="nominal gait, first three steps")
+    lines.append(f"plots: {out}, {strip}")
+    return "\n".join(lines)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    print(pd_fall_demo(Path(args.out)))
+    if args.pd:
+        print(pd_fall_demo(Path(args.out)))
+    else:
+        print(walking_demo(Path(args.out), steps=args.steps))
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .walking import WalkConfig, walk
+
+    gait = _load_gait(args.gait)
+    try:
+        cfg = WalkConfig(scale=args.scale, torque_limit=args.torque_limit, steps=args.steps,
+                         epsilon=args.epsilon, a=args.a, controller=args.controller, dt=args.dt)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    rep = walk(gait, cfg)
+    wall = time.perf_counter() - t0
+    r = rep.result
+    summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall}
+    if args.output:
+        np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
+                            y_norm=rep.y_norm, impact_times=r.impact_times,
+                            post_impact_states=r.post_impact_states,
+                            pre_impact_states=r.pre_impact_states)
+    if args.plot:
+        from .plotting import plot_tracking_and_torques
+        plot_tracking_and_torques({f"{args.controller}, scale {args.scale}": (
+            r.t, rep.y_norm, r.u, r.impact_times)}, path=args.plot)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    lim = "none" if cfg.torque_limit is None else f"{cfg.torque_limit:g} N m"
+    print(f"gait '{gait.name}', plant scale {cfg.scale:g}, torque limit {lim}, controller "
+          f"{cfg.controller}, epsilon {cfg.epsilon:g}, a {cfg.a:g}")
+    print(f"steps walked: {r.steps_completed} of {cfg.steps}; stopped: {r.stop_reason}"
+          + (f" ({r.stop_detail})" if r.stop_detail else ""))
+    per = rep.per_step_max_error
+    if len(per):
+        shown = ", ".join(f"{v:.2e}" for v in per[:10]) + (" ..." if len(per) > 10 else "")
+        print(f"max ||y|| per step [rad]: {shown}")
+    print(f"max tracking error ||y||: {rep.max_tracking_error:.3e} rad; peak torque "
+          f"{rep.peak_torque:.2f} N m; simulated {summary['simulated_time']:.2f} s in {wall:.2f} s")
+    if args.output:
+        print(f"saved {args.output}")
+    if args.plot:
+        print(f"plot {args.plot}")
     return 0
 
 
@@ -52,8 +149,25 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m rabbit_hzd", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
     d = sub.add_parser("demo", help="run the main demonstration job")
-    d.add_argument("--out", default="demo_output/demo.png", help="PNG to write")
+    d.add_argument("--out", default="demo_output/walking.png", help="PNG to write")
+    d.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
+    d.add_argument("--pd", action="store_true",
+                   help="instead: joint PD from standing until the swing foot strikes")
     d.set_defaults(func=_cmd_demo)
+    s = sub.add_parser("simulate", help="walk a gait under the IO controller")
+    s.add_argument("--gait", default="nominal", help="shipped gait name or gait JSON file")
+    s.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale (default 1)")
+    s.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
+    s.add_argument("--steps", type=int, default=20, help="steps to walk (default 20)")
+    s.add_argument("--epsilon", type=float, default=0.1, help="psi_a epsilon [s] (default 0.1)")
+    s.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
+    s.add_argument("--controller", choices=["io", "oracle"], default="io",
+                   help="io: nominal model; oracle: the plant's true model")
+    s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
+    s.add_argument("--plot", help="PNG of ||y|| and the torques")
+    s.set_defaults(func=_cmd_simulate)
     return ap
 
 

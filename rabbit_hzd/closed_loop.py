@@ -3,11 +3,12 @@
 For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
 :class:`~rabbit_hzd.feedback.FeedbackLaw`, two CasADi functions are generated:
 
-``rh_field(x, p, w) -> (xdot, u, lam, mon)``
+``rh_field(x, p, w) -> (xdot, u, lam, mon, u_cmd)``
     ``u = clip(law(x, p_law, w), -u_max, u_max)``, ``xdot = [dq; a_p(x) + b_p(x) u]``
     with the plant's constrained dynamics, ``lam`` the stance contact force and
     ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
-    swing-foot x relative to the stance foot).  ``p = [u_max (4), p_law]``.
+    swing-foot x relative to the stance foot), ``u_cmd`` the torque before
+    saturation (a non-finite command stops the run).  ``p = [u_max (4), p_law]``.
 ``rh_monitor(x) -> mon``
     The guard quantities alone (cheap; used while locating an event).
 
@@ -51,6 +52,7 @@ class Status(enum.IntEnum):
     SWING_FOOT_SCUFF = 7
     FIELD_ERROR = 8
     ALLOCATION = 9
+    NON_FINITE_TORQUE = 10
 
     @property
     def reason(self) -> str:
@@ -64,6 +66,7 @@ class Status(enum.IntEnum):
             Status.SWING_FOOT_SCUFF: "swing_foot_scuff",
             Status.FIELD_ERROR: "evaluation_error",
             Status.ALLOCATION: "out_of_memory",
+            Status.NON_FINITE_TORQUE: "non_finite_torque",
             Status.IMPACT: "impact",
             Status.END: "end",
         }[self]
@@ -145,8 +148,8 @@ class ClosedLoop:
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
         mon = ca.vertcat(rel[1], vrel[1], rel[0])
-        field = cse_function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon],
-                             ["x", "p", "w"], ["xdot", "u", "lam", "mon"])
+        field = cse_function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon, u_cmd],
+                             ["x", "p", "w"], ["xdot", "u", "lam", "mon", "u_cmd"])
         monitor = cse_function("rh_monitor", [x], [mon], ["x"], ["mon"])
         return [field, monitor]
 
@@ -276,7 +279,9 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
         return x0 + hh / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
     def check(xx, e):
-        xdot, _, lam, _ = e
+        xdot, _, lam, _, u_cmd = e
+        if not np.all(np.isfinite(u_cmd)):
+            return Status.NON_FINITE_TORQUE
         if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
             return Status.NON_FINITE
         if xx[1] < lim[0]:

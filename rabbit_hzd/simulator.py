@@ -34,7 +34,7 @@ __all__ = ["simulate", "SimulationResult", "Simulator", "STOP_REASONS"]
 STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
-    "evaluation_error", "out_of_memory", "controller_error",
+    "evaluation_error", "out_of_memory", "controller_error", "non_finite_torque",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
 

@@ -3,7 +3,7 @@
  *
  * Compiled into the same shared library as two CasADi-generated functions:
  *
- *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3])
+ *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4])
  *   rh_monitor(x[14])             -> (mon[3])
  *
  * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
@@ -42,7 +42,8 @@ enum {
     RH_SLIP = 6,         /* stance force outside the friction cone */
     RH_SCUFF = 7,        /* guard crossed with the swing foot behind */
     RH_FIELD_ERROR = 8,
-    RH_ALLOC = 9
+    RH_ALLOC = 9,
+    RH_BAD_TORQUE = 10   /* controller produced a non-finite torque (singular decoupling) */
 };
 
 typedef struct {
@@ -55,12 +56,12 @@ typedef struct {
 } rh_ctx;
 
 typedef struct {
-    double f[NX], u[4], lam[2], mon[3];
+    double f[NX], u[4], lam[2], mon[3], ucmd[4];
 } rh_eval;
 
 static int field(rh_ctx *c, const double *x, rh_eval *e) {
     c->arg[0] = x; c->arg[1] = c->p; c->arg[2] = c->w;
-    c->res[0] = e->f; c->res[1] = e->u; c->res[2] = e->lam; c->res[3] = e->mon;
+    c->res[0] = e->f; c->res[1] = e->u; c->res[2] = e->lam; c->res[3] = e->mon; c->res[4] = e->ucmd;
     c->n_eval++;
     return rh_field(c->arg, c->res, c->iw, c->work, 0);
 }
@@ -93,6 +94,7 @@ static int all_finite(const double *v, int n) {
 
 /* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on] */
 static int check(const double *x, const rh_eval *e, const double *lim) {
+    if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
     if (x[1] < lim[0]) return RH_HIP_LOW;
     if (x[6] < lim[1] || x[6] > lim[2]) return RH_TORSO;

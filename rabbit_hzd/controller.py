@@ -1,0 +1,233 @@
+"""Input-output linearizing HZD controller with the finite-time feedback psi_a.
+
+For the outputs y(q) of :mod:`rabbit_hzd.outputs` (relative degree two) and the
+constrained stance dynamics of the *controller's model* ddq = a_m(x) + b_m(x) u,
+
+.. math::
+
+    \\ddot y = L_f^2 y(x) + L_g L_f y(x)\\, u, \\qquad
+    L_f^2 y = \\frac{\\partial \\dot y}{\\partial x}\\begin{bmatrix}\\dot q\\\\ a_m\\end{bmatrix},
+    \\qquad L_g L_f y = \\frac{\\partial y}{\\partial q} b_m,
+
+and the linearizing law (paper eq. 3, with the learned term of eq. 6)
+
+.. math::
+
+    u = (L_g L_f y)^{-1}(-L_f^2 y + v) + \\alpha(x) v + \\beta(x),
+    \\qquad v = \\frac{1}{\\epsilon^2}\\psi_a(y, \\epsilon\\dot y),
+
+with (paper eq. 4, elementwise)
+
+.. math::
+
+    \\psi_a(y, \\epsilon\\dot y) = -\\mathrm{sign}(\\epsilon\\dot y)|\\epsilon\\dot y|^a
+        - \\mathrm{sign}(\\phi_a)|\\phi_a|^{a/(2-a)}, \\qquad
+    \\phi_a = y + \\tfrac{1}{2-a}\\mathrm{sign}(\\epsilon\\dot y)|\\epsilon\\dot y|^{2-a}.
+
+Defaults: a = 0.9 and epsilon = 0.1 (Westervelt et al. 2007 use this pair for
+RABBIT).  For a -> 1, v tends to the critically damped PD -y/eps^2 - 2 dy/eps
+(bandwidth 1/eps = 10 rad/s, a time constant of a fifth of a nominal step); a < 1
+makes the convergence finite-time.  epsilon is a parameter of the compiled law,
+so a sweep recompiles nothing.
+
+The *plant* may differ from the controller's model (``RabbitParams().scaled(s)``);
+the oracle controller uses the plant's own parameters.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
+from .feedback import FeedbackLaw
+from .kinematics import NQ, NU, NX
+from .model import RabbitModel, check_vector
+from .outputs import output_jacobian, outputs
+from .params import RabbitParams
+
+__all__ = ["IOController", "psi_a", "finite_time_feedback", "DecouplingReport",
+           "SingularDecouplingError"]
+
+
+class SingularDecouplingError(RuntimeError):
+    """L_gL_f y is singular (or numerically so) where the controller must act."""
+
+
+def psi_a(y, edy, a):
+    """The finite-time feedback psi_a(y, eps*dy) of paper eq. (4), elementwise (CasADi)."""
+    phi = y + 1.0 / (2.0 - a) * ca.sign(edy) * ca.fabs(edy) ** (2.0 - a)
+    return -ca.sign(edy) * ca.fabs(edy) ** a - ca.sign(phi) * ca.fabs(phi) ** (a / (2.0 - a))
+
+
+def finite_time_feedback(y, dy, eps, a):
+    """v = psi_a(y, eps dy)/eps^2 (paper eq. 4)."""
+    return psi_a(y, eps * dy, a) / eps ** 2
+
+
+@dataclass(frozen=True)
+class DecouplingReport:
+    """Conditioning of L_gL_f y along a gait's nodes."""
+
+    min_singular_value: float
+    """Smallest singular value over the nodes."""
+    max_condition_number: float
+    """Largest 2-norm condition number over the nodes."""
+    condition_numbers: np.ndarray
+    """Condition number at each node."""
+
+
+class IOController(FeedbackLaw):
+    """Input-output linearizing controller on a (possibly mismatched) model.
+
+    Parameters
+    ----------
+    gait : bezier_gaits.Gait
+        Supplies alpha, theta+ and theta-.
+    model_params : RabbitParams, optional
+        The controller's model (nominal RABBIT by default; pass the plant's
+        parameters for the oracle controller).
+    epsilon : float
+        Convergence-rate parameter of psi_a [s] (default 0.1).
+    a : float
+        Exponent of psi_a, in (0, 1) (default 0.9).
+    correction : bool
+        Add the learned term alpha(x) v + beta(x) (paper eq. 6) from held
+        inputs w = [vec(alpha) (16, column-major), beta (4)] supplied by a
+        Python callable each controller period.
+    """
+
+    def __init__(self, gait, model_params: RabbitParams | None = None, epsilon: float = 0.1,
+                 a: float = 0.9, correction: bool = False) -> None:
+        if not (np.isfinite(epsilon) and epsilon > 0):
+            raise ValueError(f"epsilon must be positive (seconds), got {epsilon!r}")
+        if not (np.isfinite(a) and 0 < a < 1):
+            raise ValueError(f"a must lie in (0, 1), got {a!r}")
+        self.gait = gait
+        self.model_params = model_params or RabbitParams()
+        self.epsilon = float(epsilon)
+        self.a = float(a)
+        self.correction = bool(correction)
+        self.degree = int(np.asarray(gait.alpha).shape[1] - 1)
+        self.n_params = NU * (self.degree + 1) + 4
+        self.n_hold = NU * NU + NU if self.correction else 0
+
+    @classmethod
+    def oracle(cls, gait, plant: RabbitModel | RabbitParams, **kw) -> "IOController":
+        """The IO controller built on the plant's true parameters."""
+        params = plant.params if isinstance(plant, RabbitModel) else plant
+        return cls(gait, model_params=params, **kw)
+
+    def __repr__(self) -> str:
+        return (f"IOController(gait={getattr(self.gait, 'name', '?')!r}, epsilon={self.epsilon}, "
+                f"a={self.a}, correction={self.correction}, model={self.model_params.digest()})")
+
+    # -------------------------------------------------------------- symbolic
+    def structure_key(self) -> str:
+        return f"io-v1-M{self.degree}-corr{int(self.correction)}-model{self.model_params.digest()}"
+
+    def parameters(self) -> np.ndarray:
+        g = self.gait
+        return np.concatenate([np.asarray(g.alpha, float).T.ravel(),
+                               [g.theta_plus, g.theta_minus, self.epsilon, self.a]])
+
+    @cached_property
+    def _model(self) -> RabbitModel:
+        return RabbitModel(self.model_params)
+
+    def _unpack(self, p):
+        M1 = self.degree + 1
+        alpha = ca.reshape(p[:NU * M1], NU, M1)
+        th_p, th_m, eps, a = p[NU * M1], p[NU * M1 + 1], p[NU * M1 + 2], p[NU * M1 + 3]
+        return alpha, th_p, th_m, eps, a
+
+    def terms(self, x, p):
+        """Symbolic (y, dy, Lf2y, LgLfy, v, u_io) for state x and parameters p."""
+        s = self._model.symbolic
+        affine = ca.Function("affine", [s.x], [s.a, s.b])
+        a_m, b_m = affine(x)
+        q, dq = x[:NQ], x[NQ:]
+        alpha, th_p, th_m, eps, a = self._unpack(p)
+        y, dy = outputs(q, dq, alpha, th_p, th_m)
+        Jy = output_jacobian(q, alpha, th_p, th_m)
+        Lf2 = ca.jtimes(dy, x, ca.vertcat(dq, a_m))
+        LgLf = ca.mtimes(Jy, b_m)
+        v = finite_time_feedback(y, dy, eps, a)
+        u_io = ca.solve(LgLf, -Lf2 + v)
+        return y, dy, Lf2, LgLf, v, u_io
+
+    def expression(self, x, p, w):
+        _, _, _, _, v, u_io = self.terms(x, p)
+        if not self.correction:
+            return u_io
+        A = ca.reshape(w[:NU * NU], NU, NU)
+        beta = w[NU * NU:NU * NU + NU]
+        return u_io + ca.mtimes(A, v) + beta
+
+    # -------------------------------------------------------------- numeric
+    @cached_property
+    def _numeric(self) -> FastFunction:
+        x = ca.SX.sym("x", NX)
+        p = ca.SX.sym("p", self.n_params)
+        y, dy, Lf2, LgLf, v, u_io = self.terms(x, p)
+        f = cse_function("io_terms", [x, p], [u_io, v, y, dy, Lf2, LgLf],
+                         ["x", "p"], ["u_io", "v", "y", "dy", "Lf2y", "LgLfy"])
+        key = source_digest("io-terms", self.structure_key())
+        fns, _ = build_or_fallback("rabbit_io", [f], key)
+        return FastFunction(fns["io_terms"])
+
+    def evaluate(self, x) -> dict[str, np.ndarray]:
+        """Numeric u_IO(x), v(x), y, dy, Lf2y, LgLfy at state ``x`` (stance-foot frame).
+
+        Raises
+        ------
+        SingularDecouplingError
+            If L_gL_f y is singular at ``x`` (the torque would be infinite).
+        """
+        x = check_vector(x, NX, "x")
+        u, v, y, dy, Lf2, LgLf = self._numeric(x, self.parameters())
+        if not np.all(np.isfinite(u)) or np.linalg.cond(LgLf) > 1e12:
+            raise SingularDecouplingError(
+                f"L_gL_f y is singular at x (condition number {np.linalg.cond(LgLf):.3g})")
+        return {"u_io": u, "v": v, "y": y, "dy": dy, "Lf2y": Lf2, "LgLfy": LgLf}
+
+    def u_io(self, x) -> np.ndarray:
+        """Linearizing torque u_IO(x) = (L_gL_f y)^-1 (-L_f^2 y + v) [N m] (no saturation)."""
+        return self.evaluate(x)["u_io"]
+
+    def v(self, x) -> np.ndarray:
+        """Finite-time virtual input v(x) = psi_a(y, eps dy)/eps^2 [rad/s^2]."""
+        return self.evaluate(x)["v"]
+
+    def tracking_error(self, X: np.ndarray) -> np.ndarray:
+        """||y|| along an array of states (N x 14) [rad]."""
+        p = self.parameters()
+        f = self._numeric
+        return np.array([np.linalg.norm(f(x, p)[2]) for x in np.atleast_2d(X)])
+
+    def decoupling_report(self, states=None, max_condition: float = 1e6) -> DecouplingReport:
+        """Conditioning of L_gL_f y along the gait nodes (or given states).
+
+        Raises
+        ------
+        SingularDecouplingError
+            If any condition number exceeds ``max_condition``.
+        """
+        X = self.gait.nodes_x if states is None else np.atleast_2d(states)
+        p = self.parameters()
+        conds, smin = [], np.inf
+        for x in X:
+            LgLf = self._numeric(x, p)[5]
+            sv = np.linalg.svd(LgLf, compute_uv=False)
+            conds.append(sv[0] / sv[-1] if sv[-1] > 0 else np.inf)
+            smin = min(smin, sv[-1])
+        conds = np.array(conds)
+        if not np.all(conds < max_condition):
+            k = int(np.argmax(conds))
+            raise SingularDecouplingError(
+                f"L_gL_f y is ill-conditioned along the gait: condition number {conds[k]:.3g} at "
+                f"node {k} (limit {max_condition:g})")
+        return DecouplingReport(min_singular_value=float(smin),
+                                max_condition_number=float(conds.max()), condition_numbers=conds)

@@ -1,0 +1,148 @@
+"""Closed-loop walking experiments: a gait, a controller, a plant, a report.
+
+:func:`walk` is what the CLI, the demo, the baseline-experiment script and the
+notebooks share: it builds the (original or oracle) IO controller for a gait,
+simulates a possibly mismatched and saturated plant, and measures the tracking
+error ||y|| per step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controller import IOController
+from .model import RabbitModel
+from .params import RabbitParams
+from .simulator import SimulationResult, Simulator
+
+__all__ = ["WalkConfig", "WalkReport", "walk", "CONTROLLERS"]
+
+CONTROLLERS = ("io", "oracle")
+"""Controller names: the original IO controller (nominal model) and the oracle (plant model)."""
+
+
+@dataclass(frozen=True)
+class WalkConfig:
+    """One closed-loop walking experiment."""
+
+    scale: float = 1.0
+    """Plant mass/inertia scale (model-plant mismatch; the controller keeps the nominal model)."""
+    torque_limit: float | None = None
+    """Symmetric torque saturation [N m]; None for none."""
+    steps: int = 20
+    """Number of steps to walk at most."""
+    epsilon: float = 0.1
+    """psi_a convergence parameter [s]."""
+    a: float = 0.9
+    """psi_a exponent."""
+    controller: str = "io"
+    """'io' (original IO controller on the nominal model) or 'oracle' (plant's true model)."""
+    dt: float = 1e-3
+    """RK4 step [s]."""
+    record_every: int = 1
+    """Keep every n-th integrator step in the history."""
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"WalkConfig.controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"WalkConfig.scale must be positive, got {self.scale!r}")
+        if self.torque_limit is not None and not (np.isfinite(self.torque_limit) and self.torque_limit > 0):
+            raise ValueError(f"WalkConfig.torque_limit must be positive or None, got {self.torque_limit!r}")
+        if int(self.steps) != self.steps or self.steps < 1:
+            raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
+
+
+@dataclass(frozen=True)
+class WalkReport:
+    """Outcome of :func:`walk`."""
+
+    config: WalkConfig
+    """The experiment."""
+    result: SimulationResult
+    """Full simulation result."""
+    y_norm: np.ndarray
+    """Tracking error ||y|| at each recorded sample [rad]."""
+    per_step_max_error: np.ndarray
+    """max ||y|| within each stance phase [rad]."""
+    extra: dict = field(default_factory=dict)
+    """Anything else (e.g. the controller object)."""
+
+    @property
+    def steps_completed(self) -> int:
+        """Steps that ended in an admissible impact."""
+        return self.result.steps_completed
+
+    @property
+    def max_tracking_error(self) -> float:
+        """max ||y|| over the run [rad]."""
+        return float(self.y_norm.max()) if len(self.y_norm) else float("nan")
+
+    @property
+    def peak_torque(self) -> float:
+        """max |u_i| that reached the plant [N m]."""
+        return float(np.abs(self.result.u).max()) if len(self.result.u) else float("nan")
+
+    def tracking_error_over(self, n_steps: int) -> float:
+        """Euclidean norm of ||y|| samples over the first n steps, RMS in time [rad]."""
+        r = self.result
+        mask = r.phase < n_steps
+        if not mask.any():
+            return float("nan")
+        t = r.t[mask]
+        y = self.y_norm[mask]
+        if len(t) < 2 or t[-1] <= t[0]:
+            return float(np.sqrt(np.mean(y ** 2)))
+        dt = np.diff(t)
+        return float(np.sqrt(np.sum(0.5 * (y[1:] ** 2 + y[:-1] ** 2) * dt) / (t[-1] - t[0])))
+
+    def summary(self) -> dict:
+        """JSON-compatible summary (keys relied on by scripts outside the package)."""
+        c = self.config
+        r = self.result
+        return {
+            "steps_completed": int(r.steps_completed),
+            "stop_reason": r.stop_reason,
+            "stop_detail": r.stop_detail,
+            "max_tracking_error": self.max_tracking_error,
+            "peak_torque": self.peak_torque,
+            "tracking_error_per_step": [float(v) for v in self.per_step_max_error],
+            "rms_tracking_error_10_steps": self.tracking_error_over(10),
+            "rms_tracking_error_200_steps": self.tracking_error_over(200),
+            "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
+            "scale": c.scale, "torque_limit": c.torque_limit, "controller": c.controller,
+            "epsilon": c.epsilon, "a": c.a, "steps_requested": c.steps, "dt": c.dt,
+        }
+
+
+def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOController:
+    """The IO controller of ``config.controller`` for ``gait`` and ``plant``."""
+    model_params = plant.params if config.controller == "oracle" else RabbitParams()
+    return IOController(gait, model_params=model_params, epsilon=config.epsilon, a=config.a)
+
+
+def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
+    """Walk ``gait`` under the IO (or oracle) controller on a scaled, saturated plant.
+
+    Parameters
+    ----------
+    gait : bezier_gaits.Gait
+        The periodic orbit to track.
+    config : WalkConfig
+        The experiment (plant scale, saturation, controller, steps, epsilon).
+    x0 : array_like, optional
+        Initial state (default: the gait's post-impact state x+).
+    """
+    config = config or WalkConfig()
+    plant = RabbitModel(RabbitParams().scaled(config.scale) if config.scale != 1.0 else RabbitParams())
+    ctl = build_controller(gait, plant, config)
+    sim = Simulator(plant, ctl, dt=config.dt)
+    x0 = gait.x_plus if x0 is None else x0
+    res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
+                  record_every=config.record_every)
+    ynorm = ctl.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
+    n_phase = int(res.phase.max()) + 1 if len(res.phase) else 0
+    per_step = np.array([ynorm[res.phase == k].max() for k in range(n_phase)])
+    return WalkReport(config=config, result=res, y_norm=ynorm, per_step_max_error=per_step,
+                      extra={"controller": ctl, "plant": plant})
