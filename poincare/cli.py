@@ -1,0 +1,100 @@
+"""``python -m poincare``: Poincare analysis of RABBIT walking a gait under the IO controller."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["main", "build_parser", "analyze_gait"]
+
+
+def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
+                 controller: str = "io", epsilon: float = 0.1, a: float = 0.9, dt: float = 1e-3,
+                 warmup_steps: int = 30):
+    """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
+
+    Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
+    """
+    from rabbit_hzd.simulator import Simulator
+    from rabbit_hzd.walking import WalkConfig, build_controller
+    from rabbit_hzd.model import RabbitModel
+    from rabbit_hzd.params import RabbitParams
+
+    from .analysis import PoincareError
+    from .rabbit import analyze_walking
+
+    cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
+                     epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1))
+    plant = RabbitModel(RabbitParams().scaled(scale) if scale != 1.0 else RabbitParams())
+    sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt)
+    warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False)
+    info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason}
+    if warm.steps_completed < warmup_steps:
+        info["error"] = f"the closed loop fell during warm-up: {warm.stop_reason} {warm.stop_detail}"
+        return None, info
+    try:
+        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], torque_limit=torque_limit)
+    except PoincareError as exc:
+        info["error"] = str(exc)
+        return None, info
+    return analysis, info
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of ``python -m poincare``."""
+    ap = argparse.ArgumentParser(prog="python -m poincare",
+                                 description="Poincare-map stability of RABBIT's periodic gait.")
+    ap.add_argument("--gait", default="nominal", help="shipped gait name or gait JSON file")
+    ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
+    ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
+    ap.add_argument("--controller", choices=["io", "oracle"], default="io")
+    ap.add_argument("--epsilon", type=float, default=0.1, help="psi_a epsilon [s]")
+    ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
+    ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (0 also when unstable: the verdict is the output)."""
+    args = build_parser().parse_args(argv)
+    from bezier_gaits.gait import GaitFileError, load_gait
+    from .rabbit import COORDINATES
+    try:
+        gait = load_gait(args.gait)
+    except (GaitFileError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,
+                                  controller=args.controller, epsilon=args.epsilon, a=args.a,
+                                  dt=args.dt)
+    wall = time.perf_counter() - t0
+    head = {"gait": gait.name, "scale": args.scale, "torque_limit": args.torque_limit,
+            "controller": args.controller, "epsilon": args.epsilon, "a": args.a,
+            "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
+    if analysis is None:
+        out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False}
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(f"no periodic orbit: {info['error']}")
+        return 0
+    out = {**head, **analysis.to_dict()}
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"gait '{gait.name}', plant scale {args.scale:g}, torque limit {args.torque_limit}, "
+          f"controller {args.controller}, epsilon {args.epsilon:g}")
+    print(f"section: post-impact surface, coordinates {', '.join(COORDINATES)}")
+    print(f"fixed point residual ||P(z*) - z*||: {analysis.fixed_point_residual:.2e} "
+          f"({analysis.newton_iterations} Newton iterations)")
+    print(f"finite-difference step {analysis.step:g} (step-size study: "
+          + ", ".join(f"{h:g}: {d:.1e}" for h, d, _ in analysis.study) + ")")
+    print("eigenvalue magnitudes: " + " ".join(f"{v:.4f}" for v in analysis.eigenvalue_magnitudes))
+    verdict = "locally exponentially stable" if analysis.stable else "NOT stable"
+    print(f"dominant |lambda| = {analysis.dominant:.4f}: {verdict} ({wall:.2f} s)")
+    return 0

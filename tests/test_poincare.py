@@ -1,0 +1,106 @@
+"""Poincare analysis: a map with a known linearization, RABBIT's section and gait."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bezier_gaits import load_gait
+from poincare import (COORDINATES, PoincareError, PostImpactSection, ReturnMap, analyze,
+                      analyze_walking, fixed_point)
+from rabbit_hzd import Simulator
+from rabbit_hzd.controller import IOController
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _known_map():
+    """P(z) = z* + A (z - z*) + quadratic terms, A with eigenvalues 0.9, 0.5 +- 0.3i, -0.2."""
+    rng = np.random.default_rng(0)
+    V = rng.normal(size=(4, 4))
+    Lam = np.array([[0.9, 0, 0, 0], [0, 0.5, 0.3, 0], [0, -0.3, 0.5, 0], [0, 0, 0, -0.2]])
+    A = V @ Lam @ np.linalg.inv(V)
+    z_star = np.array([1.0, -2.0, 0.5, 3.0])
+    Q = rng.normal(size=(4, 4, 4)) * 0.1
+
+    def P(z):
+        d = np.asarray(z) - z_star
+        return z_star + A @ d + np.einsum("ijk,j,k->i", Q, d, d)
+    exact = np.array([0.9, 0.5 + 0.3j, 0.5 - 0.3j, -0.2])
+    return P, z_star, exact
+
+
+def test_known_map_eigenvalues_to_1e6():
+    P, z_star, exact = _known_map()
+    an = analyze(P, z_star + 0.05)
+    assert np.abs(an.fixed_point - z_star).max() < 1e-10
+    assert an.fixed_point_residual < 1e-11
+    ev = an.eigenvalues
+    assert abs(ev[0] - 0.9) < 1e-6
+    assert min(abs(ev[1] - exact[1]), abs(ev[1] - exact[2])) < 1e-6
+    assert abs(ev[1].conjugate() - ev[2]) < 1e-6
+    assert abs(ev[3] + 0.2) < 1e-6
+    assert np.all(np.diff(an.eigenvalue_magnitudes) <= 1e-12)  # sorted, largest first
+    assert an.stable
+
+
+def test_unstable_known_map_is_reported_unstable():
+    A = np.diag([1.3, 0.2])
+    an = analyze(lambda z: A @ (z - 1.0) + 1.0, np.array([1.2, 0.9]))
+    assert not an.stable and abs(an.dominant - 1.3) < 1e-8
+
+
+def test_newton_failure_is_loud():
+    with pytest.raises(PoincareError, match="did not converge"):
+        fixed_point(lambda z: z + 1.0, np.zeros(2), max_iter=3)
+
+
+def test_post_impact_section_coordinates(model):
+    gait = load_gait("nominal")
+    sec = PostImpactSection(model, gait.x_plus)
+    z = sec.to_coords(gait.x_plus)
+    assert len(z) == len(COORDINATES) == 9
+    assert np.abs(sec.to_state(z) - gait.x_plus).max() < 1e-12
+    x = sec.to_state(z + 0.01)
+    st, sw = model.foot_positions(x[:7])
+    assert np.allclose(st, 0, atol=1e-12) and abs(sw[1]) < 1e-12
+    assert np.abs(model.J_stance(x[:7]) @ x[7:]).max() < 1e-12
+
+
+@pytest.fixture(scope="module")
+def nominal_analysis():
+    gait = load_gait("nominal")
+    from rabbit_hzd import RabbitModel
+    sim = Simulator(RabbitModel(), IOController(gait))
+    an, P = analyze_walking(sim, gait.x_plus)
+    return an, P, gait
+
+
+def test_nominal_gait_is_locally_exponentially_stable(nominal_analysis):
+    an, P, gait = nominal_analysis
+    assert an.fixed_point_residual <= 1e-9
+    assert an.stable and 0.3 < an.dominant < 0.95
+    # the simulated fixed point is the gait's own post-impact state (to integrator accuracy)
+    x_star = P.section.to_state(an.fixed_point)
+    assert np.abs(x_star - gait.x_plus).max() < 1e-3
+
+
+def test_learned_controller_path_gives_the_same_spectrum(nominal_analysis):
+    an, P, gait = nominal_analysis
+    from rabbit_hzd import RabbitModel
+    sim = Simulator(RabbitModel(), IOController(gait, correction=True))
+    P2 = ReturnMap(sim, P.section, hold=lambda t, x: np.zeros(20), control_period=2e-3)
+    an2 = analyze(P2, an.fixed_point)
+    assert abs(an2.dominant - an.dominant) < 1e-3
+
+
+def test_cli_json_keys():
+    r = subprocess.run([sys.executable, "-m", "poincare", "--gait", "nominal", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    mags = d["eigenvalue_magnitudes"]
+    assert d["stable"] is True and d["fixed_point_residual"] <= 1e-9
+    assert len(mags) == 9 and mags == sorted(mags, reverse=True) and mags[0] < 1
