@@ -91,8 +91,6 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def plot_gait(gait, path=None):
     """Joint trajectories against s, the phase portrait (theta, dtheta) and a stick-figure strip."""
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 

@@ -31,8 +31,6 @@ def plot_stick_strip(model: RabbitModel, xs: Sequence[np.ndarray], path=None, ti
 
     Returns the matplotlib Figure; saves a PNG when ``path`` is given.
     """
-    import matplotlib
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     own = ax is None
@@ -69,8 +67,6 @@ def plot_tracking_and_torques(runs: dict, path=None, max_steps: int | None = Non
     path : path-like, optional
         Save the figure as PNG.
     """
-    import matplotlib
-    matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
