@@ -135,6 +135,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if len(per):
         shown = ", ".join(f"{v:.2e}" for v in per[:10]) + (" ..." if len(per) > 10 else "")
         print(f"max ||y|| per step [rad]: {shown}")
+    print(f"L_gL_f y along the gait nodes: condition number <= "
+          f"{summary['max_decoupling_condition']:.1f}")
     print(f"max tracking error ||y||: {rep.max_tracking_error:.3e} rad; peak torque "
           f"{rep.peak_torque:.2f} N m; simulated {summary['simulated_time']:.2f} s in {wall:.2f} s")
     if args.output:

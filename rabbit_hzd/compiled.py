@@ -31,6 +31,7 @@ import numpy as np
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
+    "compilation_enabled",
 ]
 
 
@@ -86,8 +87,15 @@ def cse_function(name: str, inputs: Sequence[ca.SX], outputs: Sequence[ca.SX],
     return ca.Function(name, list(inputs), outs, list(in_names), list(out_names))
 
 
+def compilation_enabled() -> bool:
+    """False when ``RABBIT_HZD_COMPILE=0`` forces the SX virtual machine (for tests and debugging)."""
+    return os.environ.get("RABBIT_HZD_COMPILE", "1") != "0"
+
+
 def compiler_path() -> str | None:
     """The C compiler used (``$CC``, else ``cc``/``gcc``/``clang`` on PATH), or None."""
+    if not compilation_enabled():
+        return None
     cc = os.environ.get("CC")
     if cc and shutil.which(cc):
         return shutil.which(cc)
@@ -126,6 +134,8 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     names = [f.name() for f in functions]
     if len(set(names)) != len(names):
         raise ValueError(f"functions must have distinct names, got {names}")
+    if not compilation_enabled():
+        raise CompilerUnavailable("compilation disabled by RABBIT_HZD_COMPILE=0")
     out = cache_dir() / f"{name}_{key}.so"
     if out.exists():
         return out

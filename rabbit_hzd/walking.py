@@ -113,6 +113,8 @@ class WalkReport:
             "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
             "scale": c.scale, "torque_limit": c.torque_limit, "controller": c.controller,
             "epsilon": c.epsilon, "a": c.a, "steps_requested": c.steps, "dt": c.dt,
+            "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
+                                         if "decoupling" in self.extra else None),
         }
 
 
@@ -137,6 +139,7 @@ def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
     config = config or WalkConfig()
     plant = RabbitModel(RabbitParams().scaled(config.scale) if config.scale != 1.0 else RabbitParams())
     ctl = build_controller(gait, plant, config)
+    decoupling = ctl.decoupling_report()  # raises SingularDecouplingError if ill-conditioned
     sim = Simulator(plant, ctl, dt=config.dt)
     x0 = gait.x_plus if x0 is None else x0
     res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
@@ -145,4 +148,4 @@ def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
     n_phase = int(res.phase.max()) + 1 if len(res.phase) else 0
     per_step = np.array([ynorm[res.phase == k].max() for k in range(n_phase)])
     return WalkReport(config=config, result=res, y_norm=ynorm, per_step_max_error=per_step,
-                      extra={"controller": ctl, "plant": plant})
+                      extra={"controller": ctl, "plant": plant, "decoupling": decoupling})

@@ -1,0 +1,46 @@
+"""Without a C compiler the package falls back to CasADi's SX virtual machine, with a warning."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_hzd import JointPD, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCRIPT = r"""
+import json, warnings
+import numpy as np
+from rabbit_hzd import RabbitModel, JointPD, simulate
+from rabbit_hzd.cli import standing_state
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    m = RabbitModel()
+    x0 = standing_state(m)
+    D = m.D(x0[:7])
+    res = simulate(m, JointPD(x0[2:6], kp=300.0, kd=30.0), x0, max_steps=1, dt=4e-3)
+print(json.dumps({"library": str(m.library), "D": D.tolist(), "t_impact": res.impact_times.tolist(),
+                  "compiled": res.stats["compiled"],
+                  "warnings": [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]}))
+"""
+
+
+def test_sx_fallback_without_compiler(model, tmp_path):
+    env = dict(os.environ, RABBIT_HZD_COMPILE="0", RABBIT_HZD_CACHE=str(tmp_path))
+    r = subprocess.run([sys.executable, "-c", SCRIPT], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["library"] == "None" and out["compiled"] is False
+    assert out["warnings"] and all("\n" not in w for w in out["warnings"])
+    assert any("virtual machine" in w for w in out["warnings"])
+    assert not list(tmp_path.glob("*.so"))
+    # same numbers as the compiled path
+    from rabbit_hzd.cli import standing_state
+    x0 = standing_state(model)
+    assert np.allclose(out["D"], model.D(x0[:7]), atol=1e-12)
+    ref = simulate(model, JointPD(x0[2:6], kp=300.0, kd=30.0), x0, max_steps=1, dt=4e-3)
+    assert abs(out["t_impact"][0] - ref.impact_times[0]) < 1e-10
