@@ -5,7 +5,7 @@ Run:  python benchmarks/bench_simulator.py
 Part 1 times one evaluation of the constrained forward dynamics (x, u) -> (ddq, lambda)
 through the buffer path, the numpy wrapper, an ordinary CasADi call and the SX virtual
 machine.  Part 2 integrates one stance phase (joint PD from standing until the swing foot
-strikes, about 0.74 s) with our RK4 integrator and with solve_ivp (RK45, DOP853; rtol 1e-8,
+strikes, about 0.74 s) with our integrators (fixed-step RK4, adaptive DOPRI5) and with solve_ivp (RK45, DOP853; rtol 1e-8,
 the same compiled vector field through the buffer path, a terminal guard event) and compares
 wall time per simulated second at equal final-state accuracy against a tight reference.
 The last line is ``speedup_vs_solve_ivp=<number>`` (read by scripts outside the project).
@@ -64,9 +64,9 @@ def part2(model: RabbitModel) -> float:
     monitor = sim.loop.monitor
     lim = sim.limits.vector(model.params.mu)
 
-    def ours(dt):
-        sim.dt = dt
-        return sim.integrator.integrate(0.0, x0, p, w, 2.0, dt, lim)
+    def ours(dt, method="rk4", rtol=1e-8):
+        return sim.integrator.integrate(0.0, x0, p, w, 2.0, dt, lim, method=method, rtol=rtol,
+                                        atol=rtol * 1e-2)
 
     def rhs(t, x):
         return field(x, p, w)[0]
@@ -105,23 +105,33 @@ def part2(model: RabbitModel) -> float:
         rows.append((f"solve_ivp {method} rtol=1e-8", wall, e, nfev))
         if scipy_best is None or wall < scipy_best[1]:
             scipy_best = (method, wall, e)
-    # our step size: the largest from a ladder whose error is at most the best solve_ivp's
-    chosen = None
+    # ours: every setting of a ladder; at equal accuracy the fastest one whose error is at
+    # most that of the faster solve_ivp method
+    candidates = []
     for dt in (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4):
         wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 21)
         e = err(te, xe)
         rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[1])))
-        if chosen is None and e <= scipy_best[2]:
-            chosen = (dt, wall, e)
-    if chosen is None:
-        chosen = (dt, wall, e)
+        candidates.append((f"RK4 dt={dt:g}", wall, e))
+    for rtol in (1e-7, 1e-8, 1e-9, 1e-10):
+        wall, (st, te, xe, _, info) = timed(lambda: ours(1e-3, "dopri5", rtol), 21)
+        e = err(te, xe)
+        rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[1])))
+        candidates.append((f"DOPRI5 rtol={rtol:g}", wall, e))
+    ok = [c for c in candidates if c[2] <= scipy_best[2]]
+    chosen = min(ok, key=lambda c: c[1]) if ok else min(candidates, key=lambda c: c[2])
     print(f"One stance phase (joint PD from standing, impact at t = {t_ref:.6f} s), medians")
     print(f"  {'integrator':<28} {'wall ms':>9} {'ms per sim s':>13} {'final error':>12} {'f evals':>8}")
     for name, wall, e, nfev in rows:
         print(f"  {name:<28} {wall * 1e3:>9.3f} {wall / t_ref * 1e3:>13.3f} {e:>12.2e} {nfev:>8}")
     speedup = scipy_best[1] / chosen[1]
-    print(f"\nequal accuracy: ours at dt={chosen[0]:g} (error {chosen[2]:.1e}) vs solve_ivp "
+    rk4_ok = [c for c in ok if c[0].startswith("RK4")]
+    print(f"\nequal accuracy: ours {chosen[0]} (error {chosen[2]:.1e}) vs solve_ivp "
           f"{scipy_best[0]} (error {scipy_best[2]:.1e}), the faster solve_ivp method")
+    if rk4_ok:
+        best_rk4 = min(rk4_ok, key=lambda c: c[1])
+        print(f"fixed-step RK4 alone at equal accuracy ({best_rk4[0]}): "
+              f"{scipy_best[1] / best_rk4[1]:.1f}x")
     return speedup
 
 

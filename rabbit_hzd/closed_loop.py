@@ -33,7 +33,10 @@ from .feedback import FeedbackLaw
 from .kinematics import NQ, NU, NX
 from .model import RabbitModel
 
-__all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD"]
+__all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS"]
+
+METHODS = ("rk4", "dopri5")
+"""Integration methods: fixed-step classical RK4 and adaptive Dormand-Prince 5(4)."""
 
 N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
@@ -53,6 +56,8 @@ class Status(enum.IntEnum):
     FIELD_ERROR = 8
     ALLOCATION = 9
     NON_FINITE_TORQUE = 10
+    STEP_TOO_SMALL = 11
+    RECORD_FULL = 12
 
     @property
     def reason(self) -> str:
@@ -67,6 +72,8 @@ class Status(enum.IntEnum):
             Status.FIELD_ERROR: "evaluation_error",
             Status.ALLOCATION: "out_of_memory",
             Status.NON_FINITE_TORQUE: "non_finite_torque",
+            Status.STEP_TOO_SMALL: "step_size_underflow",
+            Status.RECORD_FULL: "record_full",
             Status.IMPACT: "impact",
             Status.END: "end",
         }[self]
@@ -203,16 +210,18 @@ class StanceIntegrator:
             fn = dll.rh_integrate
             fn.restype = ctypes.c_int
             fn.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_double, _dp,
-                           _dp, ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long), _dp]
+                           _dp, ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long), _dp,
+                           ctypes.c_int, ctypes.c_double, ctypes.c_double]
             self._dll = dll  # keep the library loaded
             self._c = fn
         self._t = np.zeros(1)
         self._x = np.zeros(NX)
-        self._info = np.zeros(4)
+        self._info = np.zeros(6)
         self._nrec = ctypes.c_long(0)
 
     def integrate(self, t: float, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: float,
-                  h: float, limits: np.ndarray, record_every: int = 0
+                  h: float, limits: np.ndarray, record_every: int = 0, method: str = "rk4",
+                  rtol: float = 1e-8, atol: float = 1e-10,
                   ) -> tuple[Status, float, np.ndarray, np.ndarray | None, np.ndarray]:
         """Integrate from ``(t, x)`` until ``t_end``, a guard crossing or a failure.
 
@@ -225,39 +234,68 @@ class StanceIntegrator:
         t_end : float
             Final time [s].
         h : float
-            RK4 step [s] (the last step is shortened to land on ``t_end``).
+            RK4 step [s] (the last step is shortened to land on ``t_end``); for
+            ``method='dopri5'`` the initial step guess.
         limits : ndarray (7)
             :meth:`FailureLimits.vector`.
         record_every : int
             Record every n-th step (0: record nothing).  The first and last
             points are always recorded when recording.
+        method : {'rk4', 'dopri5'}
+            Fixed-step classical RK4, or adaptive Dormand-Prince 5(4) with the
+            error control ``atol + rtol |x_i|`` (compiled path only).
+        rtol, atol : float
+            Tolerances of ``dopri5``.
 
         Returns
         -------
         status, t, x, rec, info
             ``rec`` is (n, 21) rows [t, x, u, lambda] or None; ``info`` is
-            [steps, field evaluations, final g, final event bracket width].
+            [steps, field evaluations, final g, final event bracket width,
+            next step size, rejected steps].
         """
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         p = np.ascontiguousarray(p, dtype=float)
         w = np.ascontiguousarray(w if len(w) else np.zeros(1), dtype=float)
         if self._c is None:
+            if method != "rk4":
+                raise ValueError("method='dopri5' needs the compiled path (no C compiler here); "
+                                 "use method='rk4'")
             return _integrate_python(self.loop, t, x, p, w, t_end, h, limits, record_every)
+        lim = np.ascontiguousarray(limits, dtype=float)
+        chunks = []
+        info_total = np.zeros(6)
+        while True:
+            status, t, x, rec, info = self._call(t, x, p, w, t_end, h, lim, record_every,
+                                                  METHODS.index(method), rtol, atol)
+            info_total[[0, 1, 5]] += info[[0, 1, 5]]
+            info_total[[2, 3, 4]] = info[[2, 3, 4]]
+            if rec is not None:
+                chunks.append(rec)  # a continuation starts at the point not yet recorded
+            if status != Status.RECORD_FULL:
+                break
+            h = info[4] if method == "dopri5" else h
+        out_rec = np.concatenate(chunks) if chunks else None
+        return status, t, x, out_rec, info_total
+
+    def _call(self, t, x, p, w, t_end, h, lim, record_every, method_id, rtol, atol):
         self._t[0] = t
         self._x[:] = x
         rec = None
         self._nrec.value = 0
         cap = 0
         if record_every > 0:
-            cap = int(np.ceil(max(t_end - t, 0.0) / h / record_every)) + 4
+            expected = max(t_end - t, 0.0) / h / record_every
+            cap = int(np.ceil(expected if method_id == 0 else 4 * expected)) + 8
             rec = np.empty((cap, N_RECORD))
-        lim = np.ascontiguousarray(limits, dtype=float)
         status = self._c(self._t.ctypes.data_as(_dp), self._x.ctypes.data_as(_dp),
                          p.ctypes.data_as(_dp), w.ctypes.data_as(_dp), float(t_end), float(h),
                          lim.ctypes.data_as(_dp),
                          rec.ctypes.data_as(_dp) if rec is not None else None,
                          cap, max(record_every, 1),
                          ctypes.byref(self._nrec) if rec is not None else None,
-                         self._info.ctypes.data_as(_dp))
+                         self._info.ctypes.data_as(_dp), method_id, float(rtol), float(atol))
         out_rec = rec[:self._nrec.value] if rec is not None else None
         return Status(status), float(self._t[0]), self._x.copy(), out_rec, self._info.copy()
 
@@ -361,7 +399,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
             break
         x, e0 = x1, e1
         t = t_end if hs == t_end - t else t + hs
-    info = np.array([k, n_eval, e0[3][0], 0.0])
+    info = np.array([k, n_eval, e0[3][0], 0.0, h, 0.0])
     out = np.array(rows) if record_every > 0 else None
     return status, float(t), x, out, info
 

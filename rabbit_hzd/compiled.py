@@ -52,14 +52,23 @@ def cache_dir() -> Path:
     return Path(base) / "rabbit_hzd"
 
 
-def source_digest(*extra: str) -> str:
-    """Hash of the package sources that generate code, plus ``extra`` strings.
+_GENERATING_SOURCES = ("params.py", "kinematics.py", "dynamics.py", "outputs.py", "feedback.py",
+                       "controller.py", "closed_loop.py", "compiled.py", "model.py")
+"""Modules whose code determines generated C (edits to other modules keep the cache)."""
 
-    Any edit to the derivation or to the hand-written C invalidates the cache.
+
+def source_digest(*extra: str) -> str:
+    """Hash of the sources that generate code, plus ``extra`` strings.
+
+    Covers the derivation modules of :mod:`rabbit_hzd`, the hand-written C in
+    ``csrc/``, the Bezier math of :mod:`bezier_gaits.bezier` and the CasADi
+    version, so any edit to them invalidates the cache.
     """
     h = hashlib.sha256()
     pkg = Path(__file__).resolve().parent
-    for path in sorted(list(pkg.glob("*.py")) + list((pkg / "csrc").glob("*.[ch]"))):
+    files = [pkg / n for n in _GENERATING_SOURCES] + sorted((pkg / "csrc").glob("*.[ch]"))
+    files.append(pkg.parent / "bezier_gaits" / "bezier.py")
+    for path in files:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     h.update(ca.__version__.encode())

@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from .closed_loop import N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
+from .closed_loop import METHODS, N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
@@ -98,18 +98,32 @@ class Simulator:
     law : FeedbackLaw
         Torque law compiled into the vector field.
     dt : float
-        RK4 step [s].
+        RK4 step [s] (initial step guess for ``dopri5``).
     limits : FailureLimits
         Fall and failure criteria.
+    method : {'rk4', 'dopri5'}
+        Fixed-step classical RK4 (default: predictable cost per control period,
+        what RL and the Poincare analysis use) or adaptive Dormand-Prince 5(4).
+    rtol, atol : float
+        Error tolerances of ``dopri5`` (ignored by ``rk4``).
     """
 
     def __init__(self, plant: RabbitModel, law: FeedbackLaw, dt: float = 1e-3,
-                 limits: FailureLimits | None = None) -> None:
+                 limits: FailureLimits | None = None, method: str = "rk4",
+                 rtol: float = 1e-8, atol: float = 1e-10) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive step size in seconds, got {dt!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        for name, v in (("rtol", rtol), ("atol", atol)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive, got {v!r}")
         self.plant = plant
         self.law = law
         self.dt = float(dt)
+        self.method = method
+        self.rtol = float(rtol)
+        self.atol = float(atol)
         self.limits = limits or FailureLimits()
         self.loop = ClosedLoop(plant, law)
         self.integrator: StanceIntegrator = self.loop.integrator()
@@ -168,6 +182,7 @@ class Simulator:
         offsets: list[np.ndarray] = []
         imp_t, pre, post, imps = [], [], [], []
         n_rk = n_eval = n_calls = 0
+        h = self.dt
         reason, detail = "max_steps", ""
         while steps < max_steps:
             t_step_end = t + step_timeout
@@ -186,7 +201,9 @@ class Simulator:
                     next_sample = t + control_period
                 t_end = min(next_sample, t_step_end) if hold is not None else t_step_end
                 status, t, x, rows, info = self.integrator.integrate(
-                    t, x, p, w, t_end, self.dt, self._lim, rec_every)
+                    t, x, p, w, t_end, h, self._lim, rec_every, self.method, self.rtol, self.atol)
+                if self.method == "dopri5":
+                    h = float(info[4])  # carry the adapted step size across calls
                 n_calls += 1
                 n_rk += int(info[0])
                 n_eval += int(info[1])
@@ -273,6 +290,7 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
              control_period: float = 1e-3, hold: Callable | None = None, dt: float = 1e-3,
              torque_limit=None, limits: FailureLimits | None = None, step_timeout: float = 2.0,
              t_max: float | None = None, record: bool = True, record_every: int = 1,
+             method: str = "rk4", rtol: float = 1e-8, atol: float = 1e-10,
              ) -> SimulationResult:
     """Simulate RABBIT's hybrid closed loop.
 
@@ -294,7 +312,7 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
         Held inputs of a FeedbackLaw with ``n_hold > 0`` (e.g. the learned
         correction), sampled every ``control_period``.
     dt : float
-        RK4 step [s].
+        RK4 step [s] (initial step for ``dopri5``).
     torque_limit : float or array_like (4), optional
         Symmetric saturation of the torque reaching the plant [N m].
     limits : FailureLimits, optional
@@ -303,6 +321,8 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
         Per-step and total time limits [s].
     record, record_every
         Time-history recording (see :meth:`Simulator.run`).
+    method, rtol, atol
+        Integration method and ``dopri5`` tolerances (see :class:`Simulator`).
 
     Returns
     -------
@@ -327,7 +347,7 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
     else:
         raise ValueError("controller must be a FeedbackLaw or a callable (t, x) -> u, "
                          f"got {type(controller).__name__}")
-    sim = Simulator(plant, law, dt=dt, limits=limits)
+    sim = Simulator(plant, law, dt=dt, limits=limits, method=method, rtol=rtol, atol=atol)
     return sim.run(x0, max_steps=max_steps, torque_limit=torque_limit, hold=hold,
                    control_period=control_period if hold is not None else None,
                    step_timeout=step_timeout, t_max=t_max, record=record, record_every=record_every)

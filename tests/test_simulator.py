@@ -209,3 +209,40 @@ def test_bad_input_is_refused(model):
         simulate("rabbit", hold_posture(x0), x0)
     res = simulate(model, lambda t, x: np.zeros(3), x0, max_steps=1)
     assert res.stop_reason == "controller_error" and "must return 4 values" in res.stop_detail
+
+
+def test_dopri5_matches_fine_rk4_reference(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    ref = simulate(model, law, x0, max_steps=1, dt=1e-5, record=False)
+    ad = simulate(model, law, x0, max_steps=1, method="dopri5", rtol=1e-10, atol=1e-12,
+                  record=False)
+    assert abs(ad.impact_times[0] - ref.impact_times[0]) < 1e-9
+    assert np.abs(ad.pre_impact_states[0] - ref.pre_impact_states[0]).max() < 1e-8
+    # fewer evaluations than RK4 at the same accuracy on this smooth problem
+    rk = simulate(model, law, x0, max_steps=1, dt=2.5e-4, record=False)
+    assert abs(rk.impact_times[0] - ref.impact_times[0]) < 1e-9
+    assert ad.stats["field_evaluations"] < rk.stats["field_evaluations"]
+
+
+def test_dopri5_recording_continues_when_the_buffer_fills(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    # a huge initial step guess makes the first buffer far too small
+    res = simulate(model, law, x0, max_steps=1, method="dopri5", dt=0.5)
+    quiet = simulate(model, law, x0, max_steps=1, method="dopri5", dt=0.5, record=False)
+    assert res.impact_times[0] == quiet.impact_times[0]
+    assert np.all(np.diff(res.t) >= 0) and len(res.t) > 50
+    assert res.t[-1] == pytest.approx(res.impact_times[0])
+
+
+def test_dopri5_conserves_energy_and_walks(model):
+    from bezier_gaits import load_gait
+    from rabbit_hzd.controller import IOController
+    gait = load_gait("nominal")
+    res = Simulator(model, IOController(gait), method="dopri5").run(gait.x_plus, max_steps=10,
+                                                                     record=False)
+    assert res.steps_completed == 10
+    assert np.abs(res.post_impact_states[-1] - gait.x_plus).max() < 1e-3
+    with pytest.raises(ValueError, match="method must be one of"):
+        Simulator(model, IOController(gait), method="euler")

@@ -9,8 +9,10 @@
  * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
  * and the swing foot's horizontal position relative to the stance foot.
  *
- * rh_integrate advances the state with classical fixed-step RK4 (the last step
- * shortened to land on t_end) until t_end, a guard crossing (g from > 0 to <= 0,
+ * rh_integrate advances the state with classical fixed-step RK4 (method 0; the
+ * last step shortened to land on t_end) or adaptive Dormand-Prince 5(4)
+ * (method 1; local extrapolation, mixed absolute/relative error control),
+ * until t_end, a guard crossing (g from > 0 to <= 0,
  * also inside a step: a grazing dip seen by the cubic Hermite interpolant of g
  * is confirmed on the integrator's own partial step) or a failure.  A crossing
  * is located by Illinois regula falsi on tau -> g(RK4(x_k, tau)), the integrator's
@@ -43,7 +45,9 @@ enum {
     RH_SCUFF = 7,        /* guard crossed with the swing foot behind */
     RH_FIELD_ERROR = 8,
     RH_ALLOC = 9,
-    RH_BAD_TORQUE = 10   /* controller produced a non-finite torque (singular decoupling) */
+    RH_BAD_TORQUE = 10,  /* controller produced a non-finite torque (singular decoupling) */
+    RH_STEP_TOO_SMALL = 11, /* adaptive step size underflow */
+    RH_REC_FULL = 12     /* recording buffer full: call again from the returned (t, x) */
 };
 
 typedef struct {
@@ -53,6 +57,8 @@ typedef struct {
     const double **arg;
     double **res;
     long n_eval;
+    int method;          /* 0: RK4, 1: Dormand-Prince 5(4) */
+    double rtol, atol;
 } rh_ctx;
 
 typedef struct {
@@ -84,6 +90,64 @@ static int rk4(rh_ctx *c, const double *x, const double *k1, double h, double *x
     if (field(c, xs, &e)) return 1;
     for (i = 0; i < NX; i++) xo[i] = x[i] + h / 6.0 * (acc[i] + e.f[i]);
     return 0;
+}
+
+/* Dormand-Prince 5(4) coefficients (Dormand & Prince 1980) */
+static const double DP_A[5][5] = {
+    {1.0 / 5, 0, 0, 0, 0},
+    {3.0 / 40, 9.0 / 40, 0, 0, 0},
+    {44.0 / 45, -56.0 / 15, 32.0 / 9, 0, 0},
+    {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729, 0},
+    {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656},
+};
+static const double DP_B[6] = {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84};
+/* b5 - b4 (error weights), the 7th entry multiplies f(x1) */
+static const double DP_E[7] = {71.0 / 57600, 0, -71.0 / 16695, 71.0 / 1920, -17253.0 / 339200,
+                               22.0 / 525, -1.0 / 40};
+
+/* One Dormand-Prince step of length h from x with k1 = f(x) given: the 5th-order
+ * solution in xo; the stage derivatives in K (6 x NX) for the error estimate. */
+static int dopri5(rh_ctx *c, const double *x, const double *k1, double h, double *xo, double K[6][NX]) {
+    double xs[NX];
+    rh_eval e;
+    int i, s, j;
+    memcpy(K[0], k1, sizeof(double) * NX);
+    for (s = 1; s < 6; s++) {
+        for (i = 0; i < NX; i++) {
+            double acc = 0.0;
+            for (j = 0; j < s; j++) acc += DP_A[s - 1][j] * K[j][i];
+            xs[i] = x[i] + h * acc;
+        }
+        if (field(c, xs, &e)) return 1;
+        memcpy(K[s], e.f, sizeof(double) * NX);
+    }
+    for (i = 0; i < NX; i++) {
+        double acc = 0.0;
+        for (j = 0; j < 6; j++) acc += DP_B[j] * K[j][i];
+        xo[i] = x[i] + h * acc;
+    }
+    return 0;
+}
+
+/* Scaled RMS norm of the embedded error estimate; k7 = f(x1). */
+static double dopri5_error(const rh_ctx *c, const double *x, const double *x1, double K[6][NX],
+                           const double *k7, double h) {
+    double sum = 0.0;
+    int i, j;
+    for (i = 0; i < NX; i++) {
+        double e = DP_E[6] * k7[i], sc;
+        for (j = 0; j < 6; j++) e += DP_E[j] * K[j][i];
+        e *= h;
+        sc = c->atol + c->rtol * fmax(fabs(x[i]), fabs(x1[i]));
+        sum += (e / sc) * (e / sc);
+    }
+    return sqrt(sum / NX);
+}
+
+/* The integrator's own solution for a (partial) step of length h. */
+static int one_step(rh_ctx *c, const double *x, const double *k1, double h, double *xo) {
+    double K[6][NX];
+    return c->method == 1 ? dopri5(c, x, k1, h, xo, K) : rk4(c, x, k1, h, xo);
 }
 
 static int all_finite(const double *v, int n) {
@@ -146,18 +210,20 @@ static double hermite_min(double g0, double d0, double g1, double d1, double h, 
 
 /*
  * Returns a status code (enum above).  On return *t and x hold the final time
- * and state; info = [n_steps, n_field_evals, g_final, tau_bracket_width].
+ * and state; info = [n_steps, n_field_evals, g_final, tau_bracket_width,
+ * next_step_size, rejected_steps].  For method 1, h is the initial step guess.
  */
 int rh_integrate(double *t, double *x, const double *p, const double *w,
                  double t_end, double h, const double *lim,
                  double *rec, long rec_cap, long rec_every, long *n_rec,
-                 double *info) {
+                 double *info, int method, double rtol, double atol) {
     rh_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
     rh_ctx c;
     rh_eval e0, e1;
     double x1[NX], xlo[NX], xhi[NX], xm[NX], mon[3];
-    double tt = *t, hs, lo, hi, glo, ghi, tau, gm;
-    long k = 0;
+    double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0;
+    double K[6][NX];
+    long k = 0, n_rej = 0;
     int status = RH_END, bracket, it;
     void *mem;
 
@@ -175,17 +241,39 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     c.arg = (const double **)(c.iw + sz_iw + 1);
     c.res = (double **)(c.arg + sz_arg + 1);
     c.p = p; c.w = w; c.n_eval = 0;
-    if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; }
+    c.method = method; c.rtol = rtol; c.atol = atol;
+    if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; info[4] = h; info[5] = 0; }
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
     for (;;) {
+        if (n_rec && *n_rec >= rec_cap - 1) { status = RH_REC_FULL; break; }
         status = check(x, &e0, lim);
         if (n_rec && (k % rec_every == 0 || status != RH_END || t_end - tt <= 1e-12 * (1.0 + fabs(t_end))))
             record(rec, rec_cap, n_rec, tt, x, &e0);
         if (status != RH_END || t_end - tt <= 1e-12 * (1.0 + fabs(t_end))) break;
         hs = t_end - tt < h * (1.0 + 1e-9) ? t_end - tt : h;
-        if (rk4(&c, x, e0.f, hs, x1)) { status = RH_FIELD_ERROR; break; }
-        if (field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+        if (method == 1) {
+            double h_try = h;
+            long rej0 = n_rej;
+            /* adaptive: retry with smaller steps until the error estimate is accepted */
+            for (;;) {
+                if (dopri5(&c, x, e0.f, hs, x1, K) || field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+                err = dopri5_error(&c, x, x1, K, e1.f, hs);
+                if (err <= 1.0 && isfinite(err)) break;
+                n_rej++;
+                hs *= isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.2;
+                if (hs < 1e-12 * (1.0 + fabs(tt))) { status = RH_STEP_TOO_SMALL; break; }
+            }
+            if (status != RH_END) break;
+            {
+                double hn = hs * (err > 0 ? fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2))) : 5.0);
+                /* a step shortened to land on t_end says nothing against the longer one */
+                h = (hs < h_try && n_rej == rej0) ? fmax(h_try, hn) : hn;
+            }
+        } else {
+            if (rk4(&c, x, e0.f, hs, x1)) { status = RH_FIELD_ERROR; break; }
+            if (field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+        }
         k++;
         bracket = 0;
         hi = hs;
@@ -199,7 +287,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             /* grazing: g dips inside the step? confirm on the partial RK4 step */
             tau = hermite_min(e0.mon[0], e0.mon[1], e1.mon[0], e1.mon[1], hs, &gm);
             if (gm <= 0 && tau > 0) {
-                if (rk4(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; break; }
+                if (one_step(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; break; }
                 if (mon[0] <= 0) { bracket = 1; hi = tau; ghi = mon[0]; memcpy(xhi, xm, sizeof xm); }
             }
         }
@@ -211,7 +299,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             for (it = 0; it < 200 && hi - lo > lim[5]; it++) {
                 tau = (lo * ghi - hi * glo) / (ghi - glo);
                 if (!(tau > lo && tau < hi)) tau = 0.5 * (lo + hi);
-                if (rk4(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
+                if (one_step(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
                 if (mon[0] > 0) {
                     lo = tau; glo = mon[0]; memcpy(xlo, xm, sizeof xm);
                     if (side == -1) ghi *= 0.5;
@@ -242,6 +330,8 @@ done:
         info[0] = (double)k;
         info[1] = (double)c.n_eval;
         info[2] = e0.mon[0];
+        info[4] = h;
+        info[5] = (double)n_rej;
     }
     free(mem);
     return status;
