@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
 import timeit
 from pathlib import Path
 
@@ -22,6 +21,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _timing import timed  # noqa: E402
 
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
 from rabbit_hzd.cli import standing_state  # noqa: E402
@@ -88,14 +90,6 @@ def part2(model: RabbitModel) -> float:
 
     def err(t, x):
         return max(abs(t - t_ref), float(np.abs(x - x_ref).max()))
-
-    def timed(fn, repeat):
-        times, out = [], None
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            out = fn()
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times), out
 
     rows = []
     scipy_best = None

@@ -11,15 +11,16 @@ a reference run of ours at dt = 1e-4 s.  Medians over repeats.  The last line is
 """
 from __future__ import annotations
 
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _timing import timed  # noqa: E402
 
 from bezier_gaits import load_gait  # noqa: E402
 from poincare import analyze_walking  # noqa: E402
@@ -27,15 +28,6 @@ from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
 from rabbit_hzd.controller import IOController  # noqa: E402
 
 STEPS = 200
-
-
-def timed(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
 
 
 def scipy_walk(sim: Simulator, x0, method, steps=STEPS):
