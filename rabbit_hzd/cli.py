@@ -58,7 +58,11 @@ def _load_gait(name_or_path: str):
 
 
 def walking_demo(out: Path, steps: int = 20) -> str:
-    """The main job: walk the nominal gait on the nominal model and on the scale-1.5 plant."""
+    """The main job: walk the nominal gait on the nominal model and on the scale-1.5 plant.
+
+    The original IO controller (nominal model) runs on both plants; the oracle
+    (the plant's own model) on the heavier plant shows what a perfect model buys.
+    """
     from .plotting import plot_stick_strip, plot_tracking_and_torques
     from .walking import WalkConfig, walk
 
@@ -69,16 +73,16 @@ def walking_demo(out: Path, steps: int = 20) -> str:
              f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}"]
     runs = {}
     reports = []
-    for scale in (1.0, 1.5):
+    for scale, controller in ((1.0, "io"), (1.5, "io"), (1.5, "oracle")):
         t0 = time.perf_counter()
-        rep = walk(gait, WalkConfig(scale=scale, steps=steps))
+        rep = walk(gait, WalkConfig(scale=scale, steps=steps, controller=controller))
         wall = time.perf_counter() - t0
         reports.append(rep)
         r = rep.result
         label = "nominal model" if scale == 1.0 else f"mass/inertia x {scale}"
-        lines.append(f"{label:<26} {'io':<10} {r.steps_completed:>5} {r.stop_reason:<22} "
+        lines.append(f"{label:<26} {controller:<10} {r.steps_completed:>5} {r.stop_reason:<22} "
                      f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
-        runs[f"{label}: {r.steps_completed} steps, {r.stop_reason}"] = (
+        runs[f"{label}, {controller}: {r.steps_completed} steps, {r.stop_reason}"] = (
             r.t, rep.y_norm, r.u, r.impact_times)
     out.parent.mkdir(parents=True, exist_ok=True)
     plot_tracking_and_torques(runs, path=out)
