@@ -113,6 +113,9 @@ def part2(model: RabbitModel) -> float:
         rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[1])))
         candidates.append((f"DOPRI5 rtol={rtol:g}", wall, e))
     ok = [c for c in candidates if c[2] <= scipy_best[2]]
+    if not ok:
+        print("WARNING: no setting of ours reached solve_ivp's accuracy; the ratio below compares "
+              "the most accurate of ours at unequal accuracy")
     chosen = min(ok, key=lambda c: c[1]) if ok else min(candidates, key=lambda c: c[2])
     print(f"One stance phase (joint PD from standing, impact at t = {t_ref:.6f} s), medians")
     print(f"  {'integrator':<28} {'wall ms':>9} {'ms per sim s':>13} {'final error':>12} {'f evals':>8}")

@@ -130,9 +130,10 @@ def check_gait(gait: Gait, model: RabbitModel | None = None, substeps: int = 40)
     vc = max(float(np.abs(np.array(fy(x[:NQ], x[NQ:]))).max()) for x in X)
 
     h = float(gait.nodes_t[1] - gait.nodes_t[0])
+    # only the flow is compared here: no guard, no contact or posture limits
     sim = Simulator(model, HeldTorque(), dt=h / substeps,
                     limits=FailureLimits(hip_min=-10, torso_min=-10, torso_max=10,
-                                         lam_y_min=-1e9, mu=1e9, guard=False))
+                                         guard=False, contact=False))
     pos_err = vel_err = 0.0
     lam_all = [gait.nodes_lambda]
     for k in range(len(X) - 1):
@@ -143,6 +144,9 @@ def check_gait(gait: Gait, model: RabbitModel | None = None, substeps: int = 40)
             return _quadratic(u0, um, u1, min(1.0, (t + 0.5 * h / substeps) / h))
         res = sim.run(X[k], max_steps=1, hold=hold, control_period=h / substeps, t_max=h,
                       record=True, record_every=1)
+        if res.stop_reason != "max_time":
+            raise RuntimeError(f"interval {k}: the integration stopped early ({res.stop_reason}: "
+                               f"{res.stop_detail}); the gait's torques do not reproduce its nodes")
         xf = res.stats["final_state"]
         pos_err = max(pos_err, float(np.abs(xf[2:NQ] - X[k + 1][2:NQ]).max()))
         vel_err = max(vel_err, float(np.abs(xf[NQ:] - X[k + 1][NQ:]).max()))

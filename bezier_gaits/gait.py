@@ -52,6 +52,7 @@ _N_STATE = 14
 _N_INPUT = 4
 _N_OUTPUT = 4
 _N_LAMBDA = 2
+_X_TOL = 1e-8
 _T_TOL = 1e-9
 _SOLVER_KEYS = {"status": "str", "iterations": "int", "solve_seconds": "float", "constraint_violation": "float"}
 _OPTIONAL = ("mid_t", "mid_x", "mid_u")
@@ -206,10 +207,11 @@ def _validate(values: Mapping[str, Any]) -> dict[str, Any]:
 
     for key in ("theta_plus", "theta_minus", "duration", "step_length", "speed", "cost"):
         out[key] = _real(key, values[key])
-    if out["theta_minus"] == out["theta_plus"]:
+    if not out["theta_minus"] > out["theta_plus"]:
         raise _FieldError(
-            f"field 'theta_minus' must differ from theta_plus (the phase s = (theta - theta_plus)/"
-            f"(theta_minus - theta_plus) is undefined), got both = {out['theta_plus']!r}"
+            f"field 'theta_minus' must be greater than theta_plus (theta = q5 + q1 + q3/2 increases "
+            f"during a step, and s = (theta - theta_plus)/(theta_minus - theta_plus)), got "
+            f"theta_minus = {out['theta_minus']!r} and theta_plus = {out['theta_plus']!r}"
         )
     if out["duration"] <= 0:
         raise _FieldError(f"field 'duration' must be > 0 s, got {out['duration']!r}")
@@ -259,6 +261,19 @@ def _validate(values: Mapping[str, Any]) -> dict[str, Any]:
         out["mid_u"] = _array("mid_u", values["mid_u"], (n - 1, _N_INPUT), f"(N-1, 4) with N = {n} (from nodes_t)")
     else:
         out.update(mid_t=None, mid_x=None, mid_u=None)
+
+    # consistency between fields
+    if out["duration"] > 0 and abs(out["speed"] - out["step_length"] / out["duration"]) > 1e-9 * max(1.0, abs(out["speed"])):
+        raise _FieldError(
+            f"field 'speed' must equal step_length / duration = {out['step_length'] / out['duration']!r}, "
+            f"got {out['speed']!r}"
+        )
+    gap = float(np.abs(out["x_plus"] - out["nodes_x"][0]).max())
+    if gap > _X_TOL:
+        raise _FieldError(
+            f"field 'x_plus' must equal nodes_x[0] (the step starts at the post-impact state; "
+            f"tolerance {_X_TOL:g}), got a difference of {gap:.3g}"
+        )
 
     out["solver"] = _solver(values["solver"])
     spec = values["spec"]

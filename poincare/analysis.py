@@ -154,19 +154,24 @@ def fixed_point(P: Callable, z0: np.ndarray, *, tol: float = 1e-11, max_iter: in
     while hist[-1] > tol and it < max_iter:
         J = jacobian_fd(P, z, h)
         step = np.linalg.solve(J - np.eye(z.size), -r)
-        # damped if the full step increases the residual
-        lam = 1.0
+        # damped if the full step increases the residual or leaves the map's domain
+        lam, trial, last_error = 1.0, None, None
         for _ in range(8):
             z_new = z + lam * step
             try:
                 r_new = P(z_new) - z_new
-            except PoincareError:
+            except PoincareError as exc:
+                last_error = exc
                 lam *= 0.5
                 continue
+            trial = (z_new, r_new)
             if np.abs(r_new).max() < hist[-1] or lam < 1e-2:
                 break
             lam *= 0.5
-        z, r = z_new, r_new
+        if trial is None:
+            raise PoincareError(f"Newton step {it + 1}: the return map failed at every damped "
+                                f"trial (last: {last_error}); residuals so far {hist}")
+        z, r = trial
         it += 1
         hist.append(float(np.abs(r).max()))
     if hist[-1] > tol:

@@ -19,16 +19,14 @@ def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
     Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
     """
     from rabbit_hzd.simulator import Simulator
-    from rabbit_hzd.walking import WalkConfig, build_controller
-    from rabbit_hzd.model import RabbitModel
-    from rabbit_hzd.params import RabbitParams
+    from rabbit_hzd.walking import WalkConfig, build_controller, build_plant
 
     from .analysis import PoincareError
     from .rabbit import analyze_walking
 
     cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
                      epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1))
-    plant = RabbitModel(RabbitParams().scaled(scale) if scale != 1.0 else RabbitParams())
+    plant = build_plant(gait, cfg)
     sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt)
     warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason}
@@ -62,9 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (0 also when unstable: the verdict is the output)."""
     args = build_parser().parse_args(argv)
     from bezier_gaits.gait import GaitFileError, load_gait
+    from rabbit_hzd.walking import WalkConfig
+
     from .rabbit import COORDINATES
     try:
         gait = load_gait(args.gait)
+        WalkConfig(scale=args.scale, torque_limit=args.torque_limit, controller=args.controller,
+                   epsilon=args.epsilon, a=args.a, dt=args.dt)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

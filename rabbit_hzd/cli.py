@@ -128,7 +128,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         plot_tracking_and_torques({f"{args.controller}, scale {args.scale}": (
             r.t, rep.y_norm, r.u, r.impact_times)}, path=args.plot)
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary, allow_nan=False))
         return 0
     lim = "none" if cfg.torque_limit is None else f"{cfg.torque_limit:g} N m"
     print(f"gait '{gait.name}', plant scale {cfg.scale:g}, torque limit {lim}, controller "

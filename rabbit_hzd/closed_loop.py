@@ -97,6 +97,8 @@ class FailureLimits:
     """Width of the final bracket of a located guard crossing [s]."""
     guard: bool = True
     """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
+    contact: bool = True
+    """Check the stance force (normal force > lam_y_min, inside the friction cone); False pins the foot regardless."""
 
     def __post_init__(self) -> None:
         for name in ("hip_min", "torso_min", "torso_max", "lam_y_min", "event_time_tol"):
@@ -114,7 +116,8 @@ class FailureLimits:
         """Packed form passed to the C integrator."""
         mu = plant_mu if self.mu is None else self.mu
         return np.array([self.hip_min, self.torso_min, self.torso_max, mu,
-                         self.lam_y_min, self.event_time_tol, float(self.guard)])
+                         self.lam_y_min, self.event_time_tol, float(self.guard),
+                         float(self.contact)])
 
 
 class ClosedLoop:
@@ -236,7 +239,7 @@ class StanceIntegrator:
         h : float
             RK4 step [s] (the last step is shortened to land on ``t_end``); for
             ``method='dopri5'`` the initial step guess.
-        limits : ndarray (7)
+        limits : ndarray (8)
             :meth:`FailureLimits.vector`.
         record_every : int
             Record every n-th step (0: record nothing).  The first and last
@@ -304,11 +307,15 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
     """Pure-Python mirror of ``rh_integrate`` (used without a C compiler)."""
     field, monitor = loop.field, loop.monitor
     n_eval = 0
+    bad_torque = False
 
     def f(xx):
-        nonlocal n_eval
+        nonlocal n_eval, bad_torque
         n_eval += 1
-        return field(xx, p, w)
+        e = field(xx, p, w)
+        if not np.all(np.isfinite(e[4])):
+            bad_torque = True
+        return e
 
     def rk4(x0, k1, hh):
         k2 = f(x0 + 0.5 * hh * k1)[0]
@@ -326,10 +333,11 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
             return Status.HIP_TOO_LOW
         if xx[6] < lim[1] or xx[6] > lim[2]:
             return Status.TORSO_LIMIT
-        if not lam[1] > lim[4]:
-            return Status.STANCE_FOOT_PULLING
-        if abs(lam[0]) > lim[3] * lam[1]:
-            return Status.FRICTION_CONE
+        if lim[7] != 0.0:
+            if not lam[1] > lim[4]:
+                return Status.STANCE_FOOT_PULLING
+            if abs(lam[0]) > lim[3] * lam[1]:
+                return Status.FRICTION_CONE
         return Status.END
 
     rows = []
@@ -354,6 +362,9 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
         x1 = rk4(x, e0[0], hs)
         e1 = f(x1)
         k += 1
+        if bad_torque:
+            status = Status.NON_FINITE_TORQUE
+            break
         g0, d0 = e0[3][0], e0[3][1]
         g1, d1 = e1[3][0], e1[3][1]
         hi, xhi, ghi, bracket = hs, x1, g1, False
@@ -392,9 +403,9 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
                     break
             x, t = xhi, t + hi
             e0 = f(x)
-            status = Status.IMPACT if e0[3][2] > 0 else Status.SWING_FOOT_SCUFF
-            if not np.all(np.isfinite(x)):
-                status = Status.NON_FINITE
+            status = Status.NON_FINITE_TORQUE if bad_torque else check(x, e0)
+            if status == Status.END:
+                status = Status.IMPACT if e0[3][2] > 0 else Status.SWING_FOOT_SCUFF
             rec(t, x, e0)
             break
         x, e0 = x1, e1

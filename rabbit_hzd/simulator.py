@@ -7,7 +7,8 @@ and leg relabelling, for a controller that is either
 * a :class:`~rabbit_hzd.feedback.FeedbackLaw` compiled into the vector field
   (the IO controller): a whole step is one call into C; or
 * a Python callable ``(t, x) -> u`` sampled every ``control_period`` and held
-  (zero-order hold), the integration between samples still in C; or
+  (zero-order hold), the integration between samples still in C (``x`` in the
+  stance-foot frame); or
 * a FeedbackLaw with held inputs plus a callable ``hold(t, x) -> w`` (e.g. the
   learned correction ``alpha(x) v + beta(x)`` of the RL-enhanced controller).
 
@@ -35,6 +36,7 @@ STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
     "evaluation_error", "out_of_memory", "controller_error", "non_finite_torque",
+    "step_size_underflow",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
 
@@ -44,7 +46,7 @@ class SimulationResult:
     """Time history and outcome of a hybrid simulation."""
 
     t: np.ndarray
-    """Sample times (N) [s]; impact times appear twice (pre- and post-impact rows)."""
+    """Sample times (N) [s], non-decreasing; only impact times appear twice (pre- and post-impact rows)."""
     x: np.ndarray
     """States (N x 14), model card order; hip x in world coordinates."""
     u: np.ndarray
@@ -145,7 +147,8 @@ class Simulator:
             Symmetric saturation |u_i| <= limit [N m]; None means unlimited.
         hold : callable (t, x) -> w, optional
             Held inputs of the law, sampled every ``control_period`` and at each
-            impact.  Required when the law has held inputs it cannot default.
+            impact.  ``x`` is given in the stance-foot frame (hip x measured from
+            the stance foot), like the state the compiled laws see.
         control_period : float, optional
             Sampling period of ``hold`` [s]; required with ``hold``.
         step_timeout : float
@@ -173,6 +176,9 @@ class Simulator:
         x[0] -= stance[0]
         x[1] -= stance[1]
         rec_every = max(int(record_every), 1) if record else 0
+        # a sampled controller integrates one period per call: record every step in C and
+        # thin the merged phase afterwards (a per-call counter would restart each period)
+        call_rec_every = (1 if rec_every else 0) if hold is not None else rec_every
 
         t = 0.0
         offset = 0.0
@@ -190,10 +196,11 @@ class Simulator:
                 t_step_end = min(t_step_end, t_max)
             next_sample = t
             status = Status.END
+            phase_rows: list[np.ndarray] = []
             while True:
                 if hold is not None and t >= next_sample - 1e-12:
                     try:
-                        w = _hold_vector(hold(t, self._world(x, offset)), self.law.n_hold)
+                        w = _hold_vector(hold(t, x.copy()), self.law.n_hold)
                     except ValueError as exc:
                         reason, detail = "controller_error", str(exc)
                         status = None
@@ -201,20 +208,24 @@ class Simulator:
                     next_sample = t + control_period
                 t_end = min(next_sample, t_step_end) if hold is not None else t_step_end
                 status, t, x, rows, info = self.integrator.integrate(
-                    t, x, p, w, t_end, h, self._lim, rec_every, self.method, self.rtol, self.atol)
+                    t, x, p, w, t_end, h, self._lim, call_rec_every, self.method, self.rtol,
+                    self.atol)
                 if self.method == "dopri5":
                     h = float(info[4])  # carry the adapted step size across calls
                 n_calls += 1
                 n_rk += int(info[0])
                 n_eval += int(info[1])
                 if rows is not None and len(rows):
-                    chunks.append(rows)
-                    phases.append(np.full(len(rows), steps))
-                    offsets.append(np.full(len(rows), offset))
+                    phase_rows.append(rows)
                 if status != Status.END:
                     break
                 if t >= t_step_end - 1e-12:
                     break
+            if phase_rows:
+                rows = _merge_phase(phase_rows, rec_every if hold is not None else 1)
+                chunks.append(rows)
+                phases.append(np.full(len(rows), steps))
+                offsets.append(np.full(len(rows), offset))
             if status is None:
                 break
             if status == Status.END:
@@ -261,11 +272,21 @@ class Simulator:
                    "compiled": self.loop.compiled, "final_state": x.copy(), "final_time": t},
         )
 
-    @staticmethod
-    def _world(x: np.ndarray, offset: float) -> np.ndarray:
-        out = x.copy()
-        out[0] += offset
-        return out
+
+
+def _merge_phase(chunks: list[np.ndarray], thin: int) -> np.ndarray:
+    """Join the recordings of one stance phase made by successive integrator calls.
+
+    Each call records its first and last point; the last row of a call and the
+    first row of the next share the time and state, and the later one carries
+    the newly held torque, so the earlier is dropped.  ``thin`` keeps every
+    n-th row (and always the last).
+    """
+    rows = np.concatenate([c[:-1] for c in chunks[:-1]] + [chunks[-1]])
+    if thin > 1 and len(rows) > 1:
+        idx = np.unique(np.r_[np.arange(0, len(rows), thin), len(rows) - 1])
+        rows = rows[idx]
+    return rows
 
 
 def _torque_limit_vector(torque_limit) -> np.ndarray:
@@ -301,7 +322,8 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
     controller : FeedbackLaw or callable
         A law compiled into the vector field (e.g. the IO controller), or a
         Python callable ``(t, x) -> u`` (4 torques) sampled every
-        ``control_period`` seconds and at each impact, and held in between.
+        ``control_period`` seconds and at each impact, and held in between;
+        ``x`` is the state in the stance-foot frame.
     x0 : array_like (14)
         Initial state; the stance foot is placed at the origin.
     max_steps : int

@@ -16,7 +16,7 @@ from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
 
-__all__ = ["WalkConfig", "WalkReport", "walk", "CONTROLLERS"]
+__all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS"]
 
 CONTROLLERS = ("io", "oracle")
 """Controller names: the original IO controller (nominal model) and the oracle (plant model)."""
@@ -27,7 +27,7 @@ class WalkConfig:
     """One closed-loop walking experiment."""
 
     scale: float = 1.0
-    """Plant mass/inertia scale (model-plant mismatch; the controller keeps the nominal model)."""
+    """Plant mass/inertia scale relative to the gait's model (the controller keeps the gait's model)."""
     torque_limit: float | None = None
     """Symmetric torque saturation [N m]; None for none."""
     steps: int = 20
@@ -52,6 +52,12 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.torque_limit must be positive or None, got {self.torque_limit!r}")
         if int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
+        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
+            raise ValueError(f"WalkConfig.epsilon must be positive (seconds), got {self.epsilon!r}")
+        if not (np.isfinite(self.a) and 0 < self.a < 1):
+            raise ValueError(f"WalkConfig.a must lie in (0, 1), got {self.a!r}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
 
 
 @dataclass(frozen=True)
@@ -98,10 +104,13 @@ class WalkReport:
         return float(np.sqrt(np.sum(0.5 * (y[1:] ** 2 + y[:-1] ** 2) * dt) / (t[-1] - t[0])))
 
     def summary(self) -> dict:
-        """JSON-compatible summary (keys relied on by scripts outside the package)."""
+        """JSON-compatible summary (keys relied on by scripts outside the package).
+
+        Undefined numbers (e.g. the tracking error of a run with no samples) are None.
+        """
         c = self.config
         r = self.result
-        return {
+        out = {
             "steps_completed": int(r.steps_completed),
             "stop_reason": r.stop_reason,
             "stop_detail": r.stop_detail,
@@ -116,11 +125,24 @@ class WalkReport:
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
                                          if "decoupling" in self.extra else None),
         }
+        return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                for k, v in out.items()}
+
+
+def build_plant(gait, config: WalkConfig) -> RabbitModel:
+    """The plant: the gait's model with masses and inertias times ``config.scale``."""
+    base: RabbitParams = gait.params
+    return RabbitModel(base.scaled(config.scale) if config.scale != 1.0 else base)
 
 
 def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOController:
-    """The IO controller of ``config.controller`` for ``gait`` and ``plant``."""
-    model_params = plant.params if config.controller == "oracle" else RabbitParams()
+    """The IO controller of ``config.controller`` for ``gait`` and ``plant``.
+
+    The original controller uses the model the gait was optimized for
+    (``gait.params``, nominal RABBIT for the shipped gaits); the oracle uses the
+    plant's parameters.
+    """
+    model_params = plant.params if config.controller == "oracle" else gait.params
     return IOController(gait, model_params=model_params, epsilon=config.epsilon, a=config.a)
 
 
@@ -137,7 +159,7 @@ def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
         Initial state (default: the gait's post-impact state x+).
     """
     config = config or WalkConfig()
-    plant = RabbitModel(RabbitParams().scaled(config.scale) if config.scale != 1.0 else RabbitParams())
+    plant = build_plant(gait, config)
     ctl = build_controller(gait, plant, config)
     decoupling = ctl.decoupling_report()  # raises SingularDecouplingError if ill-conditioned
     sim = Simulator(plant, ctl, dt=config.dt)

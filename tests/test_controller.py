@@ -105,7 +105,7 @@ def test_oracle_correction_through_the_hook_walks_like_the_oracle(gait):
 
     def correction(t, x):
         # alpha = (LgLf_p)^-1 - (LgLf_m)^-1, beta = (LgLf_m)^-1 Lf2_m - (LgLf_p)^-1 Lf2_p
-        m, p = nominal.evaluate(x - np.r_[x[0], np.zeros(13)]), oracle.evaluate(x - np.r_[x[0], np.zeros(13)])
+        m, p = nominal.evaluate(x), oracle.evaluate(x)  # x in the stance-foot frame
         Am, Ap = np.linalg.inv(m["LgLfy"]), np.linalg.inv(p["LgLfy"])
         alpha = Ap - Am
         beta = Am @ m["Lf2y"] - Ap @ p["Lf2y"]

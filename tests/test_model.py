@@ -29,8 +29,7 @@ def test_Ddot_minus_2C_is_skew_symmetric(model):
         Ddot = (model.D(q + h * dq) - model.D(q - h * dq)) / (2 * h)
         N = Ddot - 2 * model.C(q, dq)
         assert np.abs(N + N.T).max() < 1e-6 * max(1.0, np.abs(N).max())
-        # and C dq is the true Coriolis vector: d/dt(D dq) - dT/dq at ddq = 0
-        assert np.abs(N).max() > 1e-3  # non-trivial
+        assert np.abs(N).max() > 1e-3  # the skew part is not trivially zero
 
 
 def test_gravity_is_gradient_of_potential(model):
@@ -117,8 +116,7 @@ def test_energy_conserved_in_unactuated_swing(model):
     dq -= np.linalg.pinv(J) @ (J @ dq)  # consistent with the pinned stance foot
     x0 = np.r_[q, dq]
     # pin the stance foot whatever the force, so only the dynamics are tested
-    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, lam_y_min=-1e12, mu=1e12,
-                          guard=False)
+    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, contact=False, guard=False)
     res = simulate(model, lambda t, x: np.zeros(4), x0, max_steps=1, t_max=0.5, dt=5e-4,
                    limits=loose, control_period=0.5)
     assert res.stop_reason == "max_time" and res.t[-1] == pytest.approx(0.5)

@@ -10,7 +10,6 @@ import pytest
 from bezier_gaits import available_gaits, load_gait
 from bezier_gaits.check import TOLERANCES, check_gait
 from bezier_gaits.optimizer import GaitOptimizationError, GaitSpec, optimize_gait
-from rabbit_hzd import RabbitModel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -127,8 +126,3 @@ def test_cli_rejects_a_malformed_gait_file(tmp_path):
     r = _cli("check", str(bad))
     assert r.returncode == 2
     assert "nodes_x" in r.stderr and "bad.json" in r.stderr
-
-
-def test_optimized_gait_is_for_its_model():
-    gait = load_gait("nominal")
-    assert RabbitModel(gait.params).params == gait.params

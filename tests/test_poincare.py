@@ -104,3 +104,12 @@ def test_cli_json_keys():
     mags = d["eigenvalue_magnitudes"]
     assert d["stable"] is True and d["fixed_point_residual"] <= 1e-9
     assert len(mags) == 9 and mags == sorted(mags, reverse=True) and mags[0] < 1
+
+
+def test_newton_reports_a_map_that_fails_everywhere_off_the_guess():
+    def P(z):
+        if np.abs(z - 0.3).max() > 1e-12:
+            raise PoincareError("fell")
+        return z * 0.5 + 0.2   # fixed point 0.4, but only z = 0.3 is evaluable
+    with pytest.raises(PoincareError, match="failed at every damped trial"):
+        fixed_point(P, np.array([0.3, 0.3]), h=1e-16)

@@ -66,7 +66,7 @@ def test_impact_time_converges_with_step_size(model):
     t_mid = simulate(model, law, x0, max_steps=1, dt=1e-3, record=False).impact_times[0]
     assert abs(t_mid - t_ref) < 1e-7
     # fourth order: halving the step shrinks the error by about 16
-    assert abs(t_coarse - t_ref) > abs(t_mid - t_ref)
+    assert abs(t_coarse - t_ref) > 8 * abs(t_mid - t_ref)
 
 
 def _swing_through(model, knee):
@@ -236,7 +236,7 @@ def test_dopri5_recording_continues_when_the_buffer_fills(model):
     assert res.t[-1] == pytest.approx(res.impact_times[0])
 
 
-def test_dopri5_conserves_energy_and_walks(model):
+def test_dopri5_walks_the_nominal_gait(model):
     from bezier_gaits import load_gait
     from rabbit_hzd.controller import IOController
     gait = load_gait("nominal")
@@ -246,3 +246,43 @@ def test_dopri5_conserves_energy_and_walks(model):
     assert np.abs(res.post_impact_states[-1] - gait.x_plus).max() < 1e-3
     with pytest.raises(ValueError, match="method must be one of"):
         Simulator(model, IOController(gait), method="euler")
+
+
+def test_sampled_history_repeats_only_impact_times(model):
+    x0 = lean_state(model)
+    ref = x0[2:6]
+
+    def pd(t, x):
+        return 300 * (ref - x[2:6]) - 30 * x[9:13]
+
+    res = simulate(model, pd, x0, max_steps=2, control_period=4e-3)
+    assert res.steps_completed >= 1
+    repeats = np.flatnonzero(np.diff(res.t) == 0)
+    assert len(repeats) == res.steps_completed if res.stop_reason == "max_steps" else len(
+        res.impact_times)
+    assert np.allclose(res.t[repeats], res.impact_times[:len(repeats)])
+    thin = simulate(model, pd, x0, max_steps=1, control_period=4e-3, record_every=8)
+    full = simulate(model, pd, x0, max_steps=1, control_period=4e-3)
+    assert len(full.t) / 10 < len(thin.t) < len(full.t) / 6
+    assert thin.t[-1] == full.t[-1]
+
+
+class _NaNBelowHip(HeldTorque):
+    """Torque sqrt(y - 0.79) - NaN once the hip drops below 0.79 m."""
+
+    n_hold = 0
+
+    def structure_key(self):
+        return "test-nan-below-hip"
+
+    def expression(self, x, p, w):
+        import casadi as ca
+        return ca.vertcat(*([ca.sqrt(x[1] - 0.79)] * 4))
+
+
+def test_nan_torque_is_not_hidden_by_saturation(model):
+    x0 = lean_state(model)
+    assert x0[1] > 0.79
+    res = simulate(model, _NaNBelowHip(), x0, max_steps=1, torque_limit=25.0)
+    assert res.stop_reason == "non_finite_torque"
+    assert np.all(np.isfinite(res.u)) and res.x_local[:, 1].min() >= 0.79 - 1e-3

@@ -59,17 +59,27 @@ typedef struct {
     long n_eval;
     int method;          /* 0: RK4, 1: Dormand-Prince 5(4) */
     double rtol, atol;
+    int bad_torque;      /* set when any stage saw a non-finite commanded torque */
 } rh_ctx;
 
 typedef struct {
     double f[NX], u[4], lam[2], mon[3], ucmd[4];
 } rh_eval;
 
+static int all_finite(const double *v, int n) {
+    int i;
+    for (i = 0; i < n; i++) if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
 static int field(rh_ctx *c, const double *x, rh_eval *e) {
     c->arg[0] = x; c->arg[1] = c->p; c->arg[2] = c->w;
     c->res[0] = e->f; c->res[1] = e->u; c->res[2] = e->lam; c->res[3] = e->mon; c->res[4] = e->ucmd;
     c->n_eval++;
-    return rh_field(c->arg, c->res, c->iw, c->work, 0);
+    if (rh_field(c->arg, c->res, c->iw, c->work, 0)) return 1;
+    /* saturation would turn a NaN command into a finite torque: catch it at every stage */
+    if (!all_finite(e->ucmd, 4)) c->bad_torque = 1;
+    return 0;
 }
 
 static int monitor(rh_ctx *c, const double *x, double *mon) {
@@ -150,20 +160,16 @@ static int one_step(rh_ctx *c, const double *x, const double *k1, double h, doub
     return c->method == 1 ? dopri5(c, x, k1, h, xo, K) : rk4(c, x, k1, h, xo);
 }
 
-static int all_finite(const double *v, int n) {
-    int i;
-    for (i = 0; i < n; i++) if (!isfinite(v[i])) return 0;
-    return 1;
-}
-
-/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on] */
+/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on] */
 static int check(const double *x, const rh_eval *e, const double *lim) {
     if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
     if (x[1] < lim[0]) return RH_HIP_LOW;
     if (x[6] < lim[1] || x[6] > lim[2]) return RH_TORSO;
-    if (!(e->lam[1] > lim[4])) return RH_PULL;
-    if (fabs(e->lam[0]) > lim[3] * e->lam[1]) return RH_SLIP;
+    if (lim[7] != 0.0) {
+        if (!(e->lam[1] > lim[4])) return RH_PULL;
+        if (fabs(e->lam[0]) > lim[3] * e->lam[1]) return RH_SLIP;
+    }
     return RH_END;
 }
 
@@ -241,7 +247,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     c.arg = (const double **)(c.iw + sz_iw + 1);
     c.res = (double **)(c.arg + sz_arg + 1);
     c.p = p; c.w = w; c.n_eval = 0;
-    c.method = method; c.rtol = rtol; c.atol = atol;
+    c.method = method; c.rtol = rtol; c.atol = atol; c.bad_torque = 0;
     if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; info[4] = h; info[5] = 0; }
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
@@ -275,6 +281,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             if (field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
         }
         k++;
+        if (c.bad_torque) { status = RH_BAD_TORQUE; break; }
         bracket = 0;
         hi = hs;
         if (lim[6] == 0.0) {
@@ -315,8 +322,9 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             tt += hi;
             if (info) info[3] = hi - lo;
             if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
-            status = e0.mon[2] > 0 ? RH_IMPACT : RH_SCUFF;
-            if (!all_finite(x, NX)) status = RH_NONFINITE;
+            /* a failure on the way to the touchdown point takes precedence */
+            status = c.bad_torque ? RH_BAD_TORQUE : check(x, &e0, lim);
+            if (status == RH_END) status = e0.mon[2] > 0 ? RH_IMPACT : RH_SCUFF;
             if (n_rec) record(rec, rec_cap, n_rec, tt, x, &e0);
             break;
         }
