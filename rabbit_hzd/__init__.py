@@ -10,12 +10,15 @@ Nothing is derived or compiled at import time: models build their compiled
 functions on first use (and cache them on disk).
 """
 from .closed_loop import ClosedLoop, FailureLimits, Status
+from .controller import IOController, SingularDecouplingError
 from .feedback import FeedbackLaw, HeldTorque, JointPD
 from .model import ImpactResult, RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator, simulate
+from .walking import WalkConfig, WalkReport, walk
 
 __all__ = [
     "RabbitParams", "RabbitModel", "ImpactResult", "simulate", "Simulator", "SimulationResult",
     "FailureLimits", "Status", "ClosedLoop", "FeedbackLaw", "HeldTorque", "JointPD",
+    "IOController", "SingularDecouplingError", "WalkConfig", "WalkReport", "walk",
 ]
