@@ -210,10 +210,12 @@ def config_field_docs() -> dict[str, str]:
 
 
 def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
+    # In-place ReLU is safe after a Linear layer (its backward does not need
+    # its output) and saves one allocation per layer; values are unchanged.
     layers: list[nn.Module] = []
     dim = in_dim
     for width in hidden:
-        layers += [nn.Linear(dim, width), nn.ReLU()]
+        layers += [nn.Linear(dim, width), nn.ReLU(inplace=True)]
         dim = width
     layers.append(nn.Linear(dim, out_dim))
     return nn.Sequential(*layers)
