@@ -529,7 +529,7 @@ class _FusedAdamStep:
     ``Adam.step`` issues (``_foreach_add_`` on the steps, ``_fused_adam_``),
     giving bit-identical results. Falls back to ``opt.step()`` when the
     optimiser is not a plain single-group fused Adam, or when the private
-    kernel's signature differs (probed once with empty lists).
+    kernel's signature differs (probed once on throw-away tensors).
     """
 
     def __init__(self, opt: torch.optim.Optimizer) -> None:
@@ -547,11 +547,12 @@ class _FusedAdamStep:
                    and not group.get("differentiable") and not group.get("capturable")
                    and not isinstance(group.get("lr"), torch.Tensor))
         if self.ok:
-            try:  # probe the private kernel's signature once (empty lists: no work)
-                torch._fused_adam_([], [], [], [], [], [], amsgrad=False, lr=1e-3, beta1=0.9,
-                                   beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False,
-                                   grad_scale=None, found_inf=None)
-            except (TypeError, RuntimeError):
+            try:  # probe the private kernel's signature once, on throw-away one-element tensors
+                probe = [[torch.zeros(1)] for _ in range(4)]
+                torch._fused_adam_(*probe, [], [torch.tensor(1.0)], amsgrad=False, lr=1e-3,
+                                   beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
+                                   maximize=False, grad_scale=None, found_inf=None)
+            except (TypeError, RuntimeError, NotImplementedError):
                 self.ok = False
         if not self.ok:
             return
