@@ -150,6 +150,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from .compiled import cache_dir
+    d = cache_dir()
+    libs = sorted(d.glob("*.so")) if d.exists() else []
+    size = sum(p.stat().st_size for p in libs)
+    print(f"compiled-function cache {d}: {len(libs)} libraries, {size / 1e6:.1f} MB")
+    if args.clear:
+        for p in libs:
+            p.unlink()
+        print(f"removed {len(libs)} libraries (they are rebuilt on first use)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m rabbit_hzd`` argument parser."""
     ap = argparse.ArgumentParser(prog="python -m rabbit_hzd", description=__doc__)
@@ -174,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")
     s.set_defaults(func=_cmd_simulate)
+    c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
+    c.add_argument("--clear", action="store_true", help="delete every cached library")
+    c.set_defaults(func=_cmd_cache)
     return ap
 
 

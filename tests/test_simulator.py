@@ -286,3 +286,15 @@ def test_nan_torque_is_not_hidden_by_saturation(model):
     res = simulate(model, _NaNBelowHip(), x0, max_steps=1, torque_limit=25.0)
     assert res.stop_reason == "non_finite_torque"
     assert np.all(np.isfinite(res.u)) and res.x_local[:, 1].min() >= 0.79 - 1e-3
+
+
+def test_cache_command_lists_and_clears(tmp_path):
+    import os
+    import subprocess
+    import sys
+    lib = tmp_path / "rabbit_model_dummy.so"
+    lib.write_bytes(b"x")
+    env = dict(os.environ, RABBIT_HZD_CACHE=str(tmp_path))
+    r = subprocess.run([sys.executable, "-m", "rabbit_hzd", "cache", "--clear"], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "1 libraries" in r.stdout and not lib.exists()
