@@ -249,3 +249,11 @@ def test_symbolic_C_is_christoffel_form(model):
     rng = np.random.default_rng(8)
     x = random_state(rng, model)
     assert np.abs(np.array(f(x[:7], x[7:]))).max() < 1e-10
+
+
+def test_impact_map_is_invariant_to_uniform_mass_scaling(model, heavy_model):
+    rng = np.random.default_rng(9)
+    x = _pre_impact_state(model, rng)
+    a, b = model.impact_details(x), heavy_model.impact_details(x)
+    assert np.allclose(a.x_plus, b.x_plus, atol=1e-12)
+    assert np.allclose(1.5 * a.impulse, b.impulse, rtol=1e-10)

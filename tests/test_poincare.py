@@ -113,3 +113,15 @@ def test_newton_reports_a_map_that_fails_everywhere_off_the_guess():
         return z * 0.5 + 0.2   # fixed point 0.4, but only z = 0.3 is evaluable
     with pytest.raises(PoincareError, match="failed at every damped trial"):
         fixed_point(P, np.array([0.3, 0.3]), h=1e-16)
+
+
+def test_oracle_closed_loop_is_invariant_to_uniform_mass_scaling(nominal_analysis):
+    """Scaling every mass and inertia by s scales D, C, G by s: the exactly linearized closed
+    loop and the impact map do not change, so the oracle's spectrum must not either."""
+    an, _, gait = nominal_analysis
+    from rabbit_hzd import RabbitModel, RabbitParams
+    plant = RabbitModel(RabbitParams().scaled(2.0))
+    sim = Simulator(plant, IOController.oracle(gait, plant))
+    an2, _ = analyze_walking(sim, gait.x_plus)
+    assert abs(an2.dominant - an.dominant) < 1e-6
+    assert np.abs(an2.fixed_point - an.fixed_point).max() < 1e-8
