@@ -193,15 +193,14 @@ class ClosedLoop:
         return StanceIntegrator(self)
 
 
-_dp = ctypes.POINTER(ctypes.c_double)
-
-
 class StanceIntegrator:
-    """Fixed-step RK4 over one stance phase with guard location and failure checks.
+    """RK4 (or DOPRI5) over one stance phase with guard location and failure checks.
 
     One call of :meth:`integrate` runs entirely in compiled code (when a
     compiler is available): a whole walking step for a compiled controller, or
-    one controller period for a sampled one.
+    one controller period for a sampled one.  The inputs are copied into
+    persistent buffers whose addresses are computed once, so a call from
+    Python costs a few microseconds beyond the integration itself.
     """
 
     def __init__(self, loop: ClosedLoop) -> None:
@@ -212,8 +211,9 @@ class StanceIntegrator:
             dll = ctypes.CDLL(str(lib))
             fn = dll.rh_integrate
             fn.restype = ctypes.c_int
-            fn.argtypes = [_dp, _dp, _dp, _dp, ctypes.c_double, ctypes.c_double, _dp,
-                           _dp, ctypes.c_long, ctypes.c_long, ctypes.POINTER(ctypes.c_long), _dp,
+            vp = ctypes.c_void_p
+            fn.argtypes = [vp, vp, vp, vp, ctypes.c_double, ctypes.c_double, vp,
+                           vp, ctypes.c_long, ctypes.c_long, vp, vp,
                            ctypes.c_int, ctypes.c_double, ctypes.c_double]
             self._dll = dll  # keep the library loaded
             self._c = fn
@@ -221,6 +221,13 @@ class StanceIntegrator:
         self._x = np.zeros(NX)
         self._info = np.zeros(6)
         self._nrec = ctypes.c_long(0)
+        self._p = np.zeros(loop.n_p)
+        self._w = np.zeros(max(loop.law.n_hold, 1))
+        self._lim = np.zeros(8)
+        # addresses of the persistent buffers (they are never reallocated)
+        self._addr = {name: getattr(self, name).ctypes.data
+                      for name in ("_t", "_x", "_info", "_p", "_w", "_lim")}
+        self._addr["_nrec"] = ctypes.addressof(self._nrec)
 
     def integrate(self, t: float, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: float,
                   h: float, limits: np.ndarray, record_every: int = 0, method: str = "rk4",
@@ -259,14 +266,21 @@ class StanceIntegrator:
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        p = np.ascontiguousarray(p, dtype=float)
-        w = np.ascontiguousarray(w if len(w) else np.zeros(1), dtype=float)
+        p = np.asarray(p, dtype=float)
+        w = np.asarray(w if len(w) else np.zeros(1), dtype=float)
+        if p.shape != (self.loop.n_p,):
+            raise ValueError(f"p must have {self.loop.n_p} entries ([u_max (4), law parameters]), "
+                             f"got shape {p.shape}")
+        if w.shape[0] > max(self.loop.law.n_hold, 1):
+            raise ValueError(f"w must have {self.loop.law.n_hold} entries, got {w.shape[0]}")
         if self._c is None:
             if method != "rk4":
                 raise ValueError("method='dopri5' needs the compiled path (no C compiler here); "
                                  "use method='rk4'")
             return _integrate_python(self.loop, t, x, p, w, t_end, h, limits, record_every)
-        lim = np.ascontiguousarray(limits, dtype=float)
+        lim = np.asarray(limits, dtype=float)
+        if lim.shape != (8,):
+            raise ValueError(f"limits must be FailureLimits.vector() (8 entries), got shape {lim.shape}")
         chunks = []
         info_total = np.zeros(6)
         while True:
@@ -285,20 +299,21 @@ class StanceIntegrator:
     def _call(self, t, x, p, w, t_end, h, lim, record_every, method_id, rtol, atol):
         self._t[0] = t
         self._x[:] = x
+        self._p[:] = p
+        self._w[:len(w)] = w
+        self._lim[:] = lim
         rec = None
         self._nrec.value = 0
         cap = 0
+        a = self._addr
         if record_every > 0:
             expected = max(t_end - t, 0.0) / h / record_every
             cap = int(np.ceil(expected if method_id == 0 else 4 * expected)) + 8
             rec = np.empty((cap, N_RECORD))
-        status = self._c(self._t.ctypes.data_as(_dp), self._x.ctypes.data_as(_dp),
-                         p.ctypes.data_as(_dp), w.ctypes.data_as(_dp), float(t_end), float(h),
-                         lim.ctypes.data_as(_dp),
-                         rec.ctypes.data_as(_dp) if rec is not None else None,
-                         cap, max(record_every, 1),
-                         ctypes.byref(self._nrec) if rec is not None else None,
-                         self._info.ctypes.data_as(_dp), method_id, float(rtol), float(atol))
+        status = self._c(a["_t"], a["_x"], a["_p"], a["_w"], float(t_end), float(h), a["_lim"],
+                         rec.ctypes.data if rec is not None else None, cap, max(record_every, 1),
+                         a["_nrec"] if rec is not None else None, a["_info"], method_id,
+                         float(rtol), float(atol))
         out_rec = rec[:self._nrec.value] if rec is not None else None
         return Status(status), float(self._t[0]), self._x.copy(), out_rec, self._info.copy()
 
