@@ -104,6 +104,16 @@ def main() -> None:
     print(f"  speedup_vs_solve_ivp below = the smaller of the two (conservative); "
           f"default dt=1e-3 vs RK45: {rows[-2][1] / wall_ours:.1f}x")
 
+    # the RL path: the learned-term hook sampled from Python every 2 ms (alpha = beta = 0)
+    hooked = Simulator(model, IOController(gait, correction=True), dt=1e-3)
+    zero = np.zeros(20)
+    hooked.run(gait.x_plus, max_steps=1, hold=lambda t, x: zero, control_period=2e-3, record=False)
+    wall_h, res_h = timed(lambda: hooked.run(gait.x_plus, max_steps=20, hold=lambda t, x: zero,
+                                             control_period=2e-3, record=False), 5)
+    calls = res_h.stats["integrator_calls"]
+    print(f"\nsampled learned-term hook, 2 ms period, 20 steps: {wall_h:.3f} s, {calls} controller "
+          f"periods, {wall_h / calls * 1e6:.1f} us per period (Python callback included)")
+
     pt, (an, _) = timed(lambda: analyze_walking(sim, gait.x_plus), 3)
     print(f"\nPoincare analysis (Newton fixed point + step-size study + eigenvalues): "
           f"{pt:.3f} s, {an.evaluations} return-map evaluations, residual "
