@@ -6,7 +6,6 @@ import json
 import sys
 import time
 
-import numpy as np
 
 __all__ = ["main", "build_parser", "analyze_gait"]
 

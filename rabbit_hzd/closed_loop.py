@@ -30,7 +30,7 @@ import numpy as np
 
 from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
 from .feedback import FeedbackLaw
-from .kinematics import NQ, NU, NX
+from .kinematics import NU, NX
 from .model import RabbitModel
 
 __all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS"]
