@@ -109,7 +109,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     gait = _load_gait(args.gait)
     try:
         cfg = WalkConfig(scale=args.scale, torque_limit=args.torque_limit, steps=args.steps,
-                         epsilon=args.epsilon, a=args.a, controller=args.controller, dt=args.dt)
+                         epsilon=args.epsilon, a=args.a, controller=args.controller, dt=args.dt,
+                         method=args.method)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -183,6 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", choices=["io", "oracle"], default="io",
                    help="io: nominal model; oracle: the plant's true model")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
+    s.add_argument("--method", choices=["rk4", "dopri5"], default="rk4",
+                   help="integrator: fixed-step RK4 (default) or adaptive Dormand-Prince 5(4)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")

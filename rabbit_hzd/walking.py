@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .closed_loop import METHODS
 from .controller import IOController
 from .model import RabbitModel
 from .params import RabbitParams
@@ -39,7 +40,9 @@ class WalkConfig:
     controller: str = "io"
     """'io' (original IO controller on the nominal model) or 'oracle' (plant's true model)."""
     dt: float = 1e-3
-    """RK4 step [s]."""
+    """RK4 step [s] (initial step for dopri5)."""
+    method: str = "rk4"
+    """Integrator: 'rk4' (fixed step) or 'dopri5' (adaptive, rtol 1e-8)."""
     record_every: int = 1
     """Keep every n-th integrator step in the history."""
 
@@ -58,6 +61,8 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.a must lie in (0, 1), got {self.a!r}")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"WalkConfig.method must be one of {METHODS}, got {self.method!r}")
 
 
 @dataclass(frozen=True)
@@ -122,6 +127,7 @@ class WalkReport:
             "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
             "scale": c.scale, "torque_limit": c.torque_limit, "controller": c.controller,
             "epsilon": c.epsilon, "a": c.a, "steps_requested": c.steps, "dt": c.dt,
+            "method": c.method,
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
                                          if "decoupling" in self.extra else None),
         }
@@ -162,7 +168,7 @@ def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
     plant = build_plant(gait, config)
     ctl = build_controller(gait, plant, config)
     decoupling = ctl.decoupling_report()  # raises SingularDecouplingError if ill-conditioned
-    sim = Simulator(plant, ctl, dt=config.dt)
+    sim = Simulator(plant, ctl, dt=config.dt, method=config.method)
     x0 = gait.x_plus if x0 is None else x0
     res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
                   record_every=config.record_every)

@@ -1,0 +1,49 @@
+"""The command lines whose output other scripts rely on: keys, arrays and exit codes."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_simulate_json_npz_and_plot(tmp_path):
+    npz, png = tmp_path / "run.npz", tmp_path / "run.png"
+    r = _run("rabbit_hzd", "simulate", "--gait", "nominal", "--scale", "1.5", "--steps", "3",
+             "--torque-limit", "105", "--json", "-o", str(npz), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    for key in ("steps_completed", "stop_reason", "max_tracking_error", "peak_torque"):
+        assert key in d
+    assert d["steps_completed"] == 3 and d["stop_reason"] == "max_steps"
+    assert 0.05 < d["max_tracking_error"] < 0.5 and 0 < d["peak_torque"] <= 105.0
+    with np.load(npz) as f:
+        t, x, u, imp = f["t"], f["x"], f["u"], f["impact_times"]
+    assert x.shape == (len(t), 14) and u.shape == (len(t), 4) and len(imp) == 3
+    assert np.all(np.diff(t) >= 0) and np.abs(u).max() <= 105.0 + 1e-9
+    # x as the plant moved: the hip advances by about one step length per step
+    assert x[-1, 0] - x[0, 0] > 2.5 * 0.3
+    assert png.stat().st_size > 10000
+
+
+def test_simulate_text_output_and_bad_arguments():
+    r = _run("rabbit_hzd", "simulate", "--steps", "2")
+    assert r.returncode == 0 and "steps walked: 2 of 2" in r.stdout and "peak torque" in r.stdout
+    r = _run("rabbit_hzd", "simulate", "--epsilon", "-1")
+    assert r.returncode == 2 and "epsilon must be positive" in r.stderr
+    r = _run("rabbit_hzd", "simulate", "--gait", "no_such_gait")
+    assert r.returncode != 0 and "no_such_gait" in (r.stderr + r.stdout)
+
+
+def test_demo_runs(tmp_path):
+    out = tmp_path / "demo.png"
+    r = _run("rabbit_hzd", "demo", "--steps", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "oracle" in r.stdout and out.exists()
