@@ -201,11 +201,32 @@ class IOController(FeedbackLaw):
         """Finite-time virtual input v(x) = psi_a(y, eps dy)/eps^2 [rad/s^2]."""
         return self.evaluate(x)["v"]
 
+    _BATCH = 1024
+
+    @cached_property
+    def _y_norm_batch(self) -> FastFunction:
+        """||y|| for a block of states (14 x _BATCH), gait parameters broadcast (SX VM)."""
+        x = ca.SX.sym("x", NX)
+        p = ca.SX.sym("p", self.n_params)
+        alpha, th_p, th_m, _, _ = self._unpack(p)
+        y, _ = outputs(x[:NQ], x[NQ:], alpha, th_p, th_m)
+        f = ca.Function("y_norm", [x, p], [ca.norm_2(y)], ["x", "p"], ["y_norm"])
+        return FastFunction(f.map("y_norm_map", "serial", self._BATCH, [1], []))  # p not repeated
+
     def tracking_error(self, X: np.ndarray) -> np.ndarray:
-        """||y|| along an array of states (N x 14) [rad]."""
+        """||y|| along an array of states (N x 14) [rad], evaluated in blocks."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[1] != NX:
+            raise ValueError(f"states must have shape (N, {NX}), got {X.shape}")
         p = self.parameters()
-        f = self._numeric
-        return np.array([np.linalg.norm(f(x, p)[2]) for x in np.atleast_2d(X)])
+        out = np.empty(len(X))
+        B = self._BATCH
+        block = np.zeros((NX, B), order="F")
+        for i in range(0, len(X), B):
+            n = min(B, len(X) - i)
+            block[:, :n] = X[i:i + n].T
+            out[i:i + n] = np.ravel(self._y_norm_batch(block, p))[:n]
+        return out
 
     def decoupling_report(self, states=None, max_condition: float = 1e6) -> DecouplingReport:
         """Conditioning of L_gL_f y along the gait nodes (or given states).
