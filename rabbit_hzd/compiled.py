@@ -198,24 +198,25 @@ class FastFunction:
 
     def __init__(self, f: ca.Function) -> None:
         self.function = f
-        self._in = []
-        for i in range(f.n_in()):
-            sp = f.sparsity_in(i)
-            if not sp.is_dense():
-                raise ValueError(f"input {f.name_in(i)} of {f.name()} must be dense")
-            self._in.append(np.zeros((sp.size1(), sp.size2()), order="F"))
-        self._out = []
-        for i in range(f.n_out()):
-            sp = f.sparsity_out(i)
-            if not sp.is_dense():
-                raise ValueError(f"output {f.name_out(i)} of {f.name()} must be dense")
-            self._out.append(np.zeros((sp.size1(), sp.size2()), order="F"))
+        self._in = self._dense(f, f.n_in(), f.sparsity_in, f.name_in, "input")
+        self._out = self._dense(f, f.n_out(), f.sparsity_out, f.name_out, "output")
         self._buf, self._eval = f.buffer()
         for i, a in enumerate(self._in):
             self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
         for i, a in enumerate(self._out):
             self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))
         self._shapes_in = [a.shape for a in self._in]
+
+    @staticmethod
+    def _dense(f, n, sparsity, names, kind) -> list[np.ndarray]:
+        """Fortran-ordered zero arrays for the (dense) ports of ``f``."""
+        out = []
+        for i in range(n):
+            sp = sparsity(i)
+            if not sp.is_dense():
+                raise ValueError(f"{kind} {names(i)} of {f.name()} must be dense")
+            out.append(np.zeros((sp.size1(), sp.size2()), order="F"))
+        return out
 
     @property
     def name(self) -> str:

@@ -226,7 +226,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     rh_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
     rh_ctx c;
     rh_eval e0, e1;
-    double x1[NX], xlo[NX], xhi[NX], xm[NX], mon[3];
+    double x1[NX], xhi[NX], xm[NX], mon[3];
     double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0;
     double K[6][NX];
     long k = 0, n_rej = 0;
@@ -302,13 +302,12 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             /* Illinois regula falsi on tau in [lo, hi], g(lo) > 0 >= g(hi) */
             int side = 0;
             lo = 0.0; glo = e0.mon[0];
-            memcpy(xlo, x, sizeof xlo);
             for (it = 0; it < 200 && hi - lo > lim[5]; it++) {
                 tau = (lo * ghi - hi * glo) / (ghi - glo);
                 if (!(tau > lo && tau < hi)) tau = 0.5 * (lo + hi);
                 if (one_step(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
                 if (mon[0] > 0) {
-                    lo = tau; glo = mon[0]; memcpy(xlo, xm, sizeof xm);
+                    lo = tau; glo = mon[0];
                     if (side == -1) ghi *= 0.5;
                     side = -1;
                 } else {
