@@ -67,7 +67,7 @@ def part2(model: RabbitModel) -> float:
     lim = sim.limits.vector(model.params.mu)
 
     def ours(dt, method="rk4", rtol=1e-8):
-        return sim.integrator.integrate(0.0, x0, p, w, 2.0, dt, lim, method=method, rtol=rtol,
+        return sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, dt, lim, method=method, rtol=rtol,
                                         atol=rtol * 1e-2)
 
     def rhs(t, x):

@@ -22,9 +22,10 @@ from typing import Callable
 
 import numpy as np
 
-from rabbit_hzd.kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX
+from rabbit_hzd.kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, NQ, NX
 from rabbit_hzd.model import RabbitModel, check_vector
 from rabbit_hzd.simulator import Simulator
+from rabbit_hzd.states import StateProjectionError, project_to_stance
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
@@ -49,36 +50,25 @@ class PostImpactSection:
 
     def __init__(self, model: RabbitModel, reference: np.ndarray) -> None:
         self.model = model
-        ref = check_vector(reference, NX, "reference")
-        self._phi_ref = ref[IQ5] + ref[IQ2] + ref[IQ4]
-        self.reference = ref
+        self.reference = check_vector(reference, NX, "reference")
 
     def to_coords(self, x: np.ndarray) -> np.ndarray:
         """z of a post-impact state x (14)."""
         return np.asarray(x, float)[_Z_IDX].copy()
 
     def to_state(self, z: np.ndarray) -> np.ndarray:
-        """Complete z to a post-impact state: swing foot on the ground, stance foot pinned and at rest."""
+        """Complete z to a post-impact state: swing foot on the ground, stance foot pinned and at rest.
+
+        The completion is :func:`rabbit_hzd.states.project_to_stance` (the
+        swing-knee branch nearest the reference state's).
+        """
         z = check_vector(z, len(COORDINATES), "z")
-        p = self.model.params
-        q1, q2, q3, q5 = z[:4]
-        a1, a3 = q5 + q1, q5 + q1 + q3
-        hip = -np.array([p.l_femur * np.sin(a1) + p.l_tibia * np.sin(a3),
-                         p.l_femur * np.cos(a1) + p.l_tibia * np.cos(a3)])
-        knee_y = hip[1] + p.l_femur * np.cos(q5 + q2)
-        c = -knee_y / p.l_tibia
-        if abs(c) > 1:
-            raise PoincareError(f"no swing-knee angle puts the swing foot on the ground for z = {z}")
-        base = np.arccos(c)
-        cands = np.array([base, -base])
-        cands = cands + 2 * np.pi * np.round((self._phi_ref - cands) / (2 * np.pi))
-        phi = cands[np.argmin(np.abs(cands - self._phi_ref))]
-        q = np.array([hip[0], hip[1], q1, q2, q3, phi - q5 - q2, q5])
-        dq = np.zeros(NQ)
-        dq[[IQ1, IQ2, IQ3, IQ4, IQ5]] = z[4:]
-        J = self.model.J_stance(q)
-        dq[[IX, IY]] = -J[:, 2:] @ dq[2:]
-        return np.concatenate([q, dq])
+        x = self.reference.copy()
+        x[_Z_IDX] = z
+        try:
+            return project_to_stance(self.model, x, reference=self.reference)
+        except StateProjectionError as exc:
+            raise PoincareError(f"{exc} (z = {z})") from None
 
 
 class ReturnMap:

@@ -3,12 +3,17 @@
 For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
 :class:`~rabbit_hzd.feedback.FeedbackLaw`, two CasADi functions are generated:
 
-``rh_field(x, p, w) -> (xdot, u, lam, mon, u_cmd)``
+``rh_field(x, p, w) -> (xdot, u, lam, mon, u_cmd, obs)``
     ``u = clip(law(x, p_law, w), -u_max, u_max)``, ``xdot = [dq; a_p(x) + b_p(x) u]``
     with the plant's constrained dynamics, ``lam`` the stance contact force and
     ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
     swing-foot x relative to the stance foot), ``u_cmd`` the torque before
     saturation (a non-finite command stops the run).  ``p = [u_max (4), p_law]``.
+    ``obs = [y, dy, v, ydd]`` (4 each, :data:`OBS_LAYOUT`) for a law with outputs
+    (:meth:`~rabbit_hzd.feedback.FeedbackLaw.output_terms`): the outputs, their
+    rates, the virtual input and the *plant's* output acceleration
+    ``ydd = d/dt dy`` along ``xdot`` with the applied torque, exact (no finite
+    differences); zeros otherwise.
 ``rh_monitor(x) -> mon``
     The guard quantities alone (cheap; used while locating an event).
 
@@ -31,15 +36,35 @@ import numpy as np
 from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
 from .feedback import FeedbackLaw
 from .kinematics import NU, NX
-from .model import RabbitModel
+from .model import RabbitModel, check_vector
 
-__all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS"]
+__all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS",
+           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "N_LIMITS", "N_INFO"]
 
 METHODS = ("rk4", "dopri5")
 """Integration methods: fixed-step classical RK4 and adaptive Dormand-Prince 5(4)."""
 
 N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
+
+OBS_LAYOUT = {"y": slice(0, 4), "dy": slice(4, 8), "v": slice(8, 12), "ydd": slice(12, 16),
+              "u": slice(16, 20), "loss": 20, "loss_integral": 21}
+"""Entries of the integrator's observation vector (``NOBS_OUT`` in ``csrc/hybrid.c``):
+outputs y [rad], rates dy [rad/s], virtual input v and plant output acceleration
+ydd [rad/s^2], applied torque u [N m] at the final state, the loss ||v - ydd||^2
+there [rad^2/s^4] and its integral over the call [rad^2/s^3]."""
+
+N_OBS = 16
+"""Length of the ``obs`` output of ``rh_field``: [y, dy, v, ydd]."""
+
+N_OBS_OUT = 22
+"""Length of the observation vector returned by :meth:`StanceIntegrator.integrate`."""
+
+N_LIMITS = 8
+"""Length of :meth:`FailureLimits.vector`."""
+
+N_INFO = 6
+"""Length of the integrator statistics vector ``info``."""
 
 
 class Status(enum.IntEnum):
@@ -158,8 +183,16 @@ class ClosedLoop:
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
         mon = ca.vertcat(rel[1], vrel[1], rel[0])
-        field = cse_function("rh_field", [x, p, w], [ca.vertcat(s.dq, ddq), u, lam, mon, u_cmd],
-                             ["x", "p", "w"], ["xdot", "u", "lam", "mon", "u_cmd"])
+        xdot = ca.vertcat(s.dq, ddq)
+        terms = self.law.output_terms(x, p[NU:])
+        if terms is None:
+            obs = ca.SX.zeros(N_OBS)
+        else:
+            y, dy, v = terms
+            # the plant's output acceleration under the applied torque: d/dt dy(x) along xdot
+            obs = ca.vertcat(y, dy, v, ca.jtimes(dy, x, xdot))
+        field = cse_function("rh_field", [x, p, w], [xdot, u, lam, mon, u_cmd, obs],
+                             ["x", "p", "w"], ["xdot", "u", "lam", "mon", "u_cmd", "obs"])
         monitor = cse_function("rh_monitor", [x], [mon], ["x"], ["mon"])
         return [field, monitor]
 
@@ -180,7 +213,7 @@ class ClosedLoop:
 
     @cached_property
     def field(self) -> FastFunction:
-        """Buffer-bound closed-loop vector field (x, p, w) -> (xdot, u, lam, mon)."""
+        """Buffer-bound closed-loop vector field (x, p, w) -> (xdot, u, lam, mon, u_cmd, obs)."""
         return FastFunction(self._built[0]["rh_field"])
 
     @cached_property
@@ -214,24 +247,44 @@ class StanceIntegrator:
             vp = ctypes.c_void_p
             fn.argtypes = [vp, vp, vp, vp, ctypes.c_double, ctypes.c_double, vp,
                            vp, ctypes.c_long, ctypes.c_long, vp, vp,
-                           ctypes.c_int, ctypes.c_double, ctypes.c_double]
+                           ctypes.c_int, ctypes.c_double, ctypes.c_double, vp]
             self._dll = dll  # keep the library loaded
             self._c = fn
         self._t = np.zeros(1)
         self._x = np.zeros(NX)
-        self._info = np.zeros(6)
+        self._info = np.zeros(N_INFO)
         self._nrec = ctypes.c_long(0)
         self._p = np.zeros(loop.n_p)
         self._w = np.zeros(max(loop.law.n_hold, 1))
-        self._lim = np.zeros(8)
+        self._lim = np.zeros(N_LIMITS)
+        self._obs = np.zeros(N_OBS_OUT)
         # addresses of the persistent buffers (they are never reallocated)
         self._addr = {name: getattr(self, name).ctypes.data
-                      for name in ("_t", "_x", "_info", "_p", "_w", "_lim")}
+                      for name in ("_t", "_x", "_info", "_p", "_w", "_lim", "_obs")}
         self._addr["_nrec"] = ctypes.addressof(self._nrec)
+
+    def check_hold(self, w) -> np.ndarray:
+        """``w`` as a finite float64 vector of exactly ``law.n_hold`` entries, or ``ValueError``.
+
+        A held input of the wrong length is refused (a short one would otherwise
+        leave the previous call's trailing entries in the persistent buffer).
+        """
+        n = self.loop.law.n_hold
+        try:
+            arr = np.asarray(w, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"w (held inputs) must be {n} numbers: {exc}") from None
+        if arr.ndim != 1 or arr.shape[0] != n:
+            raise ValueError(f"w (held inputs) must have shape ({n},) for {type(self.loop.law).__name__}"
+                             f" (n_hold = {n}), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"w (held inputs) contains non-finite values at indices "
+                             f"{np.flatnonzero(~np.isfinite(arr)).tolist()}")
+        return arr
 
     def integrate(self, t: float, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: float,
                   h: float, limits: np.ndarray, record_every: int = 0, method: str = "rk4",
-                  rtol: float = 1e-8, atol: float = 1e-10,
+                  rtol: float = 1e-8, atol: float = 1e-10, obs_out: np.ndarray | None = None,
                   ) -> tuple[Status, float, np.ndarray, np.ndarray | None, np.ndarray]:
         """Integrate from ``(t, x)`` until ``t_end``, a guard crossing or a failure.
 
@@ -239,8 +292,11 @@ class StanceIntegrator:
         ----------
         t, x : float, ndarray (14)
             Initial time [s] and state (stance foot at the origin).
-        p, w : ndarray
-            Vector-field parameters and held inputs.
+        p : ndarray
+            Vector-field parameters [u_max (4), law parameters].
+        w : ndarray (n_hold)
+            Held inputs, exactly ``law.n_hold`` finite values (empty for a law
+            without held inputs); see :meth:`check_hold`.
         t_end : float
             Final time [s].
         h : float
@@ -256,6 +312,11 @@ class StanceIntegrator:
             error control ``atol + rtol |x_i|`` (compiled path only).
         rtol, atol : float
             Tolerances of ``dopri5``.
+        obs_out : ndarray (22), optional
+            Filled in place with the observation vector (:data:`OBS_LAYOUT`):
+            y, dy, v, ydd, the applied u and the loss ||v - ydd||^2 at the final
+            state, and the integral of the loss over the call (trapezoid rule on
+            the integrator's steps).
 
         Returns
         -------
@@ -266,41 +327,61 @@ class StanceIntegrator:
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        x = check_vector(x, NX, "x")
         p = np.asarray(p, dtype=float)
-        w = np.asarray(w if len(w) else np.zeros(1), dtype=float)
         if p.shape != (self.loop.n_p,):
             raise ValueError(f"p must have {self.loop.n_p} entries ([u_max (4), law parameters]), "
                              f"got shape {p.shape}")
-        if w.shape[0] > max(self.loop.law.n_hold, 1):
-            raise ValueError(f"w must have {self.loop.law.n_hold} entries, got {w.shape[0]}")
+        w = self.check_hold(w)
+        lim = np.asarray(limits, dtype=float)
+        if lim.shape != (N_LIMITS,):
+            raise ValueError(f"limits must be FailureLimits.vector() ({N_LIMITS} entries), "
+                             f"got shape {lim.shape}")
+        if obs_out is not None and (not isinstance(obs_out, np.ndarray) or obs_out.shape != (N_OBS_OUT,)
+                                    or obs_out.dtype != np.float64):
+            raise ValueError(f"obs_out must be a float64 array of shape ({N_OBS_OUT},)")
+        return self._integrate(float(t), x, p, w, float(t_end), float(h), lim, int(record_every),
+                               method, float(rtol), float(atol), obs_out)
+
+    def _integrate(self, t, x, p, w, t_end, h, lim, record_every, method, rtol, atol, obs_out):
+        """:meth:`integrate` on inputs already validated (the stepper's fast path)."""
         if self._c is None:
             if method != "rk4":
                 raise ValueError("method='dopri5' needs the compiled path (no C compiler here); "
                                  "use method='rk4'")
-            return _integrate_python(self.loop, t, x, p, w, t_end, h, limits, record_every)
-        lim = np.asarray(limits, dtype=float)
-        if lim.shape != (8,):
-            raise ValueError(f"limits must be FailureLimits.vector() (8 entries), got shape {lim.shape}")
+            return _integrate_python(self.loop, t, x, p, w, t_end, h, lim, record_every, obs_out)
         chunks = []
-        info_total = np.zeros(6)
+        info_total = None
+        loss_int = 0.0
         while True:
             status, t, x, rec, info = self._call(t, x, p, w, t_end, h, lim, record_every,
                                                   METHODS.index(method), rtol, atol)
-            info_total[[0, 1, 5]] += info[[0, 1, 5]]
-            info_total[[2, 3, 4]] = info[[2, 3, 4]]
+            loss_int += self._obs[N_OBS_OUT - 1]
+            if info_total is None:
+                info_total = info
+            else:
+                info_total[[0, 1, 5]] += info[[0, 1, 5]]
+                info_total[[2, 3, 4]] = info[[2, 3, 4]]
             if rec is not None:
                 chunks.append(rec)  # a continuation starts at the point not yet recorded
             if status != Status.RECORD_FULL:
                 break
             h = info[4] if method == "dopri5" else h
-        out_rec = np.concatenate(chunks) if chunks else None
+        if obs_out is not None:
+            obs_out[:] = self._obs
+            obs_out[N_OBS_OUT - 1] = loss_int
+        if not chunks:
+            out_rec = None
+        else:
+            out_rec = chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
         return status, t, x, out_rec, info_total
 
     def _call(self, t, x, p, w, t_end, h, lim, record_every, method_id, rtol, atol):
         self._t[0] = t
         self._x[:] = x
         self._p[:] = p
-        self._w[:len(w)] = w
+        if len(w):
+            self._w[:] = w
         self._lim[:] = lim
         rec = None
         self._nrec.value = 0
@@ -310,19 +391,27 @@ class StanceIntegrator:
             expected = max(t_end - t, 0.0) / h / record_every
             cap = int(np.ceil(expected if method_id == 0 else 4 * expected)) + 8
             rec = np.empty((cap, N_RECORD))
-        status = self._c(a["_t"], a["_x"], a["_p"], a["_w"], float(t_end), float(h), a["_lim"],
+        status = self._c(a["_t"], a["_x"], a["_p"], a["_w"], t_end, h, a["_lim"],
                          rec.ctypes.data if rec is not None else None, cap, max(record_every, 1),
                          a["_nrec"] if rec is not None else None, a["_info"], method_id,
-                         float(rtol), float(atol))
+                         rtol, atol, a["_obs"])
         out_rec = rec[:self._nrec.value] if rec is not None else None
         return Status(status), float(self._t[0]), self._x.copy(), out_rec, self._info.copy()
 
 
-def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every):
+def _loss(e) -> float:
+    """||v - ydd||^2 of a field evaluation."""
+    d = e[5][8:12] - e[5][12:16]
+    return float(d @ d)
+
+
+def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every, obs_out=None):
     """Pure-Python mirror of ``rh_integrate`` (used without a C compiler)."""
     field, monitor = loop.field, loop.monitor
     n_eval = 0
     bad_torque = False
+    loss_int = 0.0
+    w = w if len(w) else np.zeros(1)
 
     def f(xx):
         nonlocal n_eval, bad_torque
@@ -339,7 +428,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
         return x0 + hh / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
     def check(xx, e):
-        xdot, _, lam, _, u_cmd = e
+        xdot, _, lam, _, u_cmd = e[:5]
         if not np.all(np.isfinite(u_cmd)):
             return Status.NON_FINITE_TORQUE
         if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
@@ -417,15 +506,23 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every)
                 if gm == 0.0:
                     break
             x, t = xhi, t + hi
+            loss0 = _loss(e0)
             e0 = f(x)
+            loss_int += 0.5 * hi * (loss0 + _loss(e0))
             status = Status.NON_FINITE_TORQUE if bad_torque else check(x, e0)
             if status == Status.END:
                 status = Status.IMPACT if e0[3][2] > 0 else Status.SWING_FOOT_SCUFF
             rec(t, x, e0)
             break
+        loss_int += 0.5 * hs * (_loss(e0) + _loss(e1))
         x, e0 = x1, e1
         t = t_end if hs == t_end - t else t + hs
     info = np.array([k, n_eval, e0[3][0], 0.0, h, 0.0])
+    if obs_out is not None:
+        obs_out[:N_OBS] = e0[5]
+        obs_out[N_OBS:N_OBS + NU] = e0[1]
+        obs_out[N_OBS + NU] = _loss(e0)
+        obs_out[N_OBS + NU + 1] = loss_int
     out = np.array(rows) if record_every > 0 else None
     return status, float(t), x, out, info
 

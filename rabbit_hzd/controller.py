@@ -158,6 +158,11 @@ class IOController(FeedbackLaw):
         u_io = ca.solve(LgLf, -Lf2 + v)
         return y, dy, Lf2, LgLf, v, u_io
 
+    def output_terms(self, x, p):
+        """(y, dy, v): the virtual-constraint outputs, their rates and psi_a's virtual input."""
+        y, dy, _, _, v, _ = self.terms(x, p)
+        return y, dy, v
+
     def expression(self, x, p, w):
         _, _, _, _, v, u_io = self.terms(x, p)
         if not self.correction:

@@ -46,6 +46,17 @@ class FeedbackLaw(abc.ABC):
         """Value of ``w`` when no Python callable supplies it."""
         return np.zeros(self.n_hold)
 
+    def output_terms(self, x: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:
+        """Outputs the law tracks, for the integrator's observation vector.
+
+        Returns ``(y, dy, v)`` (4 each): the outputs [rad], their rates [rad/s]
+        and the virtual input the law asks of their second derivative
+        [rad/s^2]; None (the default) for a law without outputs.  The closed
+        loop adds the plant's output acceleration ``ydd`` and the loss
+        ``||v - ydd||^2``.
+        """
+        return None
+
 
 class HeldTorque(FeedbackLaw):
     """u = w: a torque computed in Python and held over each controller period."""

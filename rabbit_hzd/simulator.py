@@ -25,12 +25,12 @@ from typing import Callable
 
 import numpy as np
 
-from .closed_loop import METHODS, N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
+from .closed_loop import METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
-__all__ = ["simulate", "SimulationResult", "Simulator", "STOP_REASONS"]
+__all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS"]
 
 STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
@@ -131,11 +131,38 @@ class Simulator:
         self.integrator: StanceIntegrator = self.loop.integrator()
         self._lim = self.limits.vector(plant.params.mu)
 
+    def start(self, x0, *, torque_limit=None, step_timeout: float = 2.0, t_max: float | None = None,
+              record: bool = True, record_every: int = 1) -> "Stepper":
+        """A resumable :class:`Stepper` at ``x0`` (stance foot on the ground).
+
+        Parameters
+        ----------
+        x0 : array_like (14)
+            Initial state; the stance foot is moved to the origin.
+        torque_limit : float or array_like (4), optional
+            Symmetric saturation |u_i| <= limit [N m] of the torque reaching the
+            plant; None means unlimited.
+        step_timeout : float
+            A stance phase longer than this is a failure [s].
+        t_max : float, optional
+            Stop (reason ``max_time``) at this simulated time [s].
+        record : bool
+            Record the time history (off: only impacts, faster).
+        record_every : int
+            Keep every n-th integrator step of the history.
+        """
+        return Stepper(self, x0, torque_limit=torque_limit, step_timeout=step_timeout, t_max=t_max,
+                       record=record, record_every=record_every)
+
     def run(self, x0, *, max_steps: int = 10, torque_limit=None, hold: Callable | None = None,
             control_period: float | None = None, step_timeout: float = 2.0,
             t_max: float | None = None, record: bool = True, record_every: int = 1,
             ) -> SimulationResult:
         """Simulate from ``x0`` (stance foot on the ground) for up to ``max_steps`` steps.
+
+        A loop over :meth:`start` / :meth:`Stepper.advance`: one call per
+        stance phase for a compiled law, one per ``control_period`` with
+        ``hold``.
 
         Parameters
         ----------
@@ -160,118 +187,256 @@ class Simulator:
         record_every : int
             Keep every n-th integrator step of the history.
         """
-        x = check_vector(x0, NX, "x0").copy()
         if int(max_steps) != max_steps or max_steps < 0:
             raise ValueError(f"max_steps must be a non-negative integer, got {max_steps!r}")
-        if not (np.isfinite(step_timeout) and step_timeout > 0):
-            raise ValueError(f"step_timeout must be positive seconds, got {step_timeout!r}")
         if hold is not None:
             if control_period is None or not (np.isfinite(control_period) and control_period > 0):
                 raise ValueError("control_period must be a positive number of seconds when a "
                                  f"sampled controller is given, got {control_period!r}")
-        umax = _torque_limit_vector(torque_limit)
-        p = np.concatenate([umax, self.law.parameters()])
-        w = self.law.default_hold()
-        stance = self.plant.foot_positions(x[:7])[0]
+        st = self.start(x0, torque_limit=torque_limit, step_timeout=step_timeout, t_max=t_max,
+                        record=record, record_every=record_every)
+        while st.steps < max_steps and not st.done:
+            if hold is None:
+                st.advance()
+                continue
+            try:
+                w = _hold_vector(hold(st.t, st.x), self.law.n_hold)
+            except ValueError as exc:
+                st.stop("controller_error", str(exc))
+                break
+            st.advance(w, control_period)
+        return st.result()
+
+
+@dataclass(frozen=True)
+class Impact:
+    """One swing-foot touchdown handled by a :class:`Stepper`."""
+
+    t: float
+    """Impact time [s]."""
+    x_minus: np.ndarray
+    """State just before the impact, stance-foot frame (14)."""
+    x_plus: np.ndarray
+    """State just after, legs relabelled, new stance foot at the origin (14)."""
+    impulse: np.ndarray
+    """Impulse on the touching foot (x, y) [N s]."""
+    step_length: float
+    """Horizontal distance from the old to the new stance foot [m]."""
+
+
+@dataclass(frozen=True)
+class Advance:
+    """Outcome of one :meth:`Stepper.advance` call."""
+
+    status: str
+    """'running' (the duration elapsed), 'impact' (an admissible impact ended the call; the
+    walk goes on from the relabelled state), or the stop reason (one of :data:`STOP_REASONS`)."""
+    t: float
+    """Time at the end of the call [s]."""
+    x: np.ndarray
+    """State at the end of the call (after the impact map on 'impact'), stance-foot frame (14)."""
+    impact: Impact | None
+    """The impact that ended the call, if any."""
+    obs: np.ndarray
+    """Observation vector at the end of the call, before any impact map
+    (:data:`~rabbit_hzd.closed_loop.OBS_LAYOUT`: y, dy, v, ydd, applied u, loss, loss integral)."""
+    duration: float
+    """Simulated time covered by the call [s]."""
+
+    @property
+    def done(self) -> bool:
+        """True when the simulation cannot continue (a failure or the time budget)."""
+        return self.status not in ("running", "impact")
+
+
+class Stepper:
+    """A hybrid simulation advanced one held input at a time (see :meth:`Simulator.start`).
+
+    The event logic of a walk lives here once: the stance integration in C, the
+    step timeout, the time budget, the impact map with its admissibility check,
+    the leg relabelling and the bookkeeping of the stance-foot frame and the
+    recorded history.  :meth:`Simulator.run`, the RL environment and the
+    Poincare map all go through it.
+
+    Attributes
+    ----------
+    t : float
+        Current time [s].
+    x : ndarray (14)
+        Current state, stance-foot frame (a copy on each access).
+    steps : int
+        Completed steps (admissible impacts).
+    stop_reason : str or None
+        Why the simulation ended (None while it can go on).
+    """
+
+    def __init__(self, sim: Simulator, x0, *, torque_limit=None, step_timeout: float = 2.0,
+                 t_max: float | None = None, record: bool = True, record_every: int = 1) -> None:
+        x = check_vector(x0, NX, "x0").copy()
+        if not (np.isfinite(step_timeout) and step_timeout > 0):
+            raise ValueError(f"step_timeout must be positive seconds, got {step_timeout!r}")
+        if t_max is not None and not (np.isfinite(t_max) and t_max >= 0):
+            raise ValueError(f"t_max must be a non-negative number of seconds or None, got {t_max!r}")
+        self.sim = sim
+        self._integ = sim.integrator
+        self.p = np.concatenate([_torque_limit_vector(torque_limit), sim.law.parameters()])
+        self._w_default = sim.law.default_hold()
+        stance = sim.plant.foot_positions(x[:7])[0]
         x[0] -= stance[0]
         x[1] -= stance[1]
-        rec_every = max(int(record_every), 1) if record else 0
-        # a sampled controller integrates one period per call: record every step in C and
-        # thin the merged phase afterwards (a per-call counter would restart each period)
-        call_rec_every = (1 if rec_every else 0) if hold is not None else rec_every
+        self._x = x
+        self.t = 0.0
+        self.step_timeout = float(step_timeout)
+        self.t_max = None if t_max is None else float(t_max)
+        self.rec_every = max(int(record_every), 1) if record else 0
+        self.offset = 0.0
+        self.steps = 0
+        self.phase_start = 0.0
+        self.stop_reason: str | None = None
+        self.stop_detail = ""
+        self._h = sim.dt
+        self._phase_rows: list[np.ndarray] = []
+        self._phase_thin = 1
+        self._chunks: list[np.ndarray] = []
+        self._phases: list[np.ndarray] = []
+        self._offsets: list[np.ndarray] = []
+        self.impacts: list[Impact] = []
+        self._stats = [0, 0, 0]
+        self._obs = np.zeros(N_OBS_OUT)
 
-        t = 0.0
-        offset = 0.0
-        steps = 0
-        chunks: list[np.ndarray] = []
-        phases: list[np.ndarray] = []
-        offsets: list[np.ndarray] = []
-        imp_t, pre, post, imps = [], [], [], []
-        n_rk = n_eval = n_calls = 0
-        h = self.dt
-        reason, detail = "max_steps", ""
-        while steps < max_steps:
-            t_step_end = t + step_timeout
-            if t_max is not None:
-                t_step_end = min(t_step_end, t_max)
-            next_sample = t
-            status = Status.END
-            phase_rows: list[np.ndarray] = []
-            while True:
-                if hold is not None and t >= next_sample - 1e-12:
-                    try:
-                        w = _hold_vector(hold(t, x.copy()), self.law.n_hold)
-                    except ValueError as exc:
-                        reason, detail = "controller_error", str(exc)
-                        status = None
-                        break
-                    next_sample = t + control_period
-                t_end = min(next_sample, t_step_end) if hold is not None else t_step_end
-                status, t, x, rows, info = self.integrator.integrate(
-                    t, x, p, w, t_end, h, self._lim, call_rec_every, self.method, self.rtol,
-                    self.atol)
-                if self.method == "dopri5":
-                    h = float(info[4])  # carry the adapted step size across calls
-                n_calls += 1
-                n_rk += int(info[0])
-                n_eval += int(info[1])
-                if rows is not None and len(rows):
-                    phase_rows.append(rows)
-                if status != Status.END:
-                    break
-                if t >= t_step_end - 1e-12:
-                    break
-            if phase_rows:
-                rows = _merge_phase(phase_rows, rec_every if hold is not None else 1)
-                chunks.append(rows)
-                phases.append(np.full(len(rows), steps))
-                offsets.append(np.full(len(rows), offset))
-            if status is None:
-                break
-            if status == Status.END:
-                if t_max is not None and t >= t_max - 1e-12:
-                    reason = "max_time"
-                else:
-                    reason, detail = "step_timeout", f"no impact within {step_timeout} s"
-                break
-            if status != Status.IMPACT:
-                reason = status.reason
-                detail = f"at t = {t:.6f} s during step {steps + 1}"
-                break
-            res = self.plant.impact_details(x)
+    @property
+    def x(self) -> np.ndarray:
+        """Current state, stance-foot frame (14), a copy."""
+        return self._x.copy()
+
+    @property
+    def done(self) -> bool:
+        """True once a stop reason is set."""
+        return self.stop_reason is not None
+
+    def advance(self, w=None, duration: float | None = None) -> Advance:
+        """Integrate with the held input ``w`` for ``duration`` seconds or until an event.
+
+        Parameters
+        ----------
+        w : array_like (n_hold), optional
+            Held inputs of the law (exactly ``law.n_hold`` finite values);
+            default: :meth:`FeedbackLaw.default_hold`.
+        duration : float, optional
+            Length of the hold [s]; None runs to the end of the stance phase
+            (impact, failure, step timeout or ``t_max``).
+
+        Returns
+        -------
+        Advance
+            'running' when the duration elapsed, 'impact' when an admissible
+            impact ended the call (the impact map is applied, legs relabelled,
+            sampling restarts from the new stance phase), otherwise the stop
+            reason.
+        """
+        if self.stop_reason is not None:
+            raise RuntimeError(f"the simulation has stopped ({self.stop_reason}); start a new one")
+        w = self._w_default if w is None else self._integ.check_hold(w)
+        t_phase_end = self.phase_start + self.step_timeout
+        if self.t_max is not None:
+            t_phase_end = min(t_phase_end, self.t_max)
+        if duration is None:
+            t_end = t_phase_end
+            rec_every, self._phase_thin = self.rec_every, 1
+        else:
+            if not (duration > 0 and np.isfinite(duration)):
+                raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+            t_end = min(self.t + duration, t_phase_end)
+            # several calls per phase: record every step in C, thin the merged phase afterwards
+            rec_every = 1 if self.rec_every else 0
+            self._phase_thin = max(self.rec_every, 1)
+        sim = self.sim
+        t0 = self.t
+        status, t, x, rows, info = self._integ._integrate(
+            t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
+            sim.atol, self._obs)
+        if sim.method == "dopri5":
+            self._h = float(info[4])  # carry the adapted step size across calls
+        self._stats[0] += int(info[0])
+        self._stats[1] += int(info[1])
+        self._stats[2] += 1
+        if rows is not None and len(rows):
+            self._phase_rows.append(rows)
+        self.t, self._x = t, x
+        obs = self._obs.copy()
+        impact = None
+        if status == Status.END:
+            if t < t_phase_end - 1e-12:
+                return Advance("running", t, x.copy(), None, obs, t - t0)
+            if self.t_max is not None and t >= self.t_max - 1e-12:
+                self._finish("max_time", "")
+            else:
+                self._finish("step_timeout", f"no impact within {self.step_timeout} s")
+        elif status != Status.IMPACT:
+            self._finish(status.reason, f"at t = {t:.6f} s during step {self.steps + 1}")
+        else:
+            res = sim.plant.impact_details(x)
             if not res.admissible:
-                reason, detail = "inadmissible_impact", "; ".join(res.reasons)
-                break
-            swing = self.plant.foot_positions(x[:7])[1]
-            imp_t.append(t)
-            pre.append(x.copy())
-            post.append(res.x_plus.copy())
-            imps.append(res.impulse.copy())
-            offset += swing[0]
-            x = res.x_plus.copy()
-            steps += 1
-        if steps >= max_steps and reason == "max_steps":
-            detail = f"{steps} steps"
-        if chunks:
-            allrows = np.concatenate(chunks)
-            ph = np.concatenate(phases)
-            off = np.concatenate(offsets)
+                self._finish("inadmissible_impact", "; ".join(res.reasons))
+            else:
+                swing = sim.plant.foot_positions(x[:7])[1]
+                impact = Impact(t=t, x_minus=x.copy(), x_plus=res.x_plus.copy(),
+                                impulse=res.impulse.copy(), step_length=float(swing[0]))
+                self._close_phase()
+                self.impacts.append(impact)
+                self.offset += swing[0]
+                self._x = res.x_plus.copy()
+                self.steps += 1
+                self.phase_start = t
+                return Advance("impact", t, self._x.copy(), impact, obs, t - t0)
+        return Advance(self.stop_reason, t, self._x.copy(), None, obs, t - t0)
+
+    def stop(self, reason: str, detail: str = "") -> None:
+        """End the simulation with ``reason`` (e.g. a controller error, or a budget reached)."""
+        if self.stop_reason is None:
+            self._finish(reason, detail)
+
+    def _finish(self, reason: str, detail: str) -> None:
+        self._close_phase()
+        self.stop_reason, self.stop_detail = reason, detail
+
+    def _close_phase(self) -> None:
+        if self._phase_rows:
+            rows = _merge_phase(self._phase_rows, self._phase_thin)
+            self._chunks.append(rows)
+            self._phases.append(np.full(len(rows), self.steps))
+            self._offsets.append(np.full(len(rows), self.offset))
+        self._phase_rows = []
+
+    def result(self) -> SimulationResult:
+        """The :class:`SimulationResult` so far (a running simulation is reported as 'max_steps')."""
+        self._close_phase()
+        reason, detail = self.stop_reason, self.stop_detail
+        if reason is None:
+            reason, detail = "max_steps", f"{self.steps} steps"
+        if self._chunks:
+            allrows = np.concatenate(self._chunks)
+            ph = np.concatenate(self._phases)
+            off = np.concatenate(self._offsets)
         else:
             allrows = np.zeros((0, N_RECORD))
             ph = np.zeros(0, int)
             off = np.zeros(0)
         xs = allrows[:, 1:1 + NX].copy()
         xs[:, 0] += off
+        imp = self.impacts
         return SimulationResult(
             t=allrows[:, 0], x=xs, u=allrows[:, 1 + NX:1 + NX + NU], lam=allrows[:, 1 + NX + NU:],
             phase=ph, stance_foot_x=off,
-            impact_times=np.array(imp_t), pre_impact_states=np.array(pre).reshape(-1, NX),
-            post_impact_states=np.array(post).reshape(-1, NX), impulses=np.array(imps).reshape(-1, 2),
-            steps_completed=steps, stop_reason=reason, stop_detail=detail,
-            stats={"rk4_steps": n_rk, "field_evaluations": n_eval, "integrator_calls": n_calls,
-                   "compiled": self.loop.compiled, "final_state": x.copy(), "final_time": t},
+            impact_times=np.array([i.t for i in imp]),
+            pre_impact_states=np.array([i.x_minus for i in imp]).reshape(-1, NX),
+            post_impact_states=np.array([i.x_plus for i in imp]).reshape(-1, NX),
+            impulses=np.array([i.impulse for i in imp]).reshape(-1, 2),
+            steps_completed=self.steps, stop_reason=reason, stop_detail=detail,
+            stats={"rk4_steps": self._stats[0], "field_evaluations": self._stats[1],
+                   "integrator_calls": self._stats[2], "compiled": self.sim.loop.compiled,
+                   "final_state": self._x.copy(), "final_time": self.t},
         )
-
 
 
 def _merge_phase(chunks: list[np.ndarray], thin: int) -> np.ndarray:

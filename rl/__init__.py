@@ -1,7 +1,9 @@
 """Reinforcement learning: hand-written DDPG and the RABBIT environment.
 
-``import rl`` is cheap: torch and gymnasium are imported only when one of the
-names below is first accessed (module ``__getattr__``).
+``import rl`` registers the gymnasium environment ``RabbitIO-v0``
+(:class:`rl.rabbit_env.RabbitIOEnv`; this imports gymnasium, about 0.15 s).
+torch, CasADi and the robot model are imported only when one of the names
+below is first accessed (module ``__getattr__``) or the environment is made.
 """
 
 from __future__ import annotations
@@ -20,7 +22,22 @@ __all__ = [
     "evaluate_checkpoint",
     "load_checkpoint",
     "save_checkpoint",
+    "RabbitIOEnv",
+    "ENV_IDS",
 ]
+
+ENV_IDS = ("RabbitIO-v0",)
+"""Environments registered by this package."""
+
+
+def _register_envs() -> None:
+    from gymnasium.envs.registration import register, registry
+
+    if "RabbitIO-v0" not in registry:
+        register(id="RabbitIO-v0", entry_point="rl.rabbit_env:RabbitIOEnv")
+
+
+_register_envs()
 
 _LAZY = {
     "DDPGConfig": "rl.ddpg",
@@ -33,6 +50,7 @@ _LAZY = {
     "evaluate_checkpoint": "rl.train",
     "load_checkpoint": "rl.train",
     "save_checkpoint": "rl.train",
+    "RabbitIOEnv": "rl.rabbit_env",
 }
 
 

@@ -6,6 +6,10 @@ Examples
 
     python -m rl train --env Pendulum-v1 --steps 20000 --seed 0 --out runs/pendulum
     python -m rl evaluate runs/pendulum/checkpoint.pt --episodes 10 [--json]
+    python -m rl train --env RabbitIO-v0 --env-kwargs '{"scale": 3.0}' --steps 50000 --out runs/s3
+
+The environment keyword arguments are stored in the checkpoint; ``evaluate``
+rebuilds the same environment (``--env-kwargs`` overrides some of them).
 
 Every :class:`rl.ddpg.DDPGConfig` field has a flag (``--actor-lr``,
 ``--noise-type`` ...); ``--env`` and ``--steps`` are the short names of
@@ -38,11 +42,25 @@ def _add_config_flags(parser: argparse.ArgumentParser) -> None:
         if hint is bool:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
                                 default=None, help=help_text)
+        elif hint is dict or typing.get_origin(hint) is dict:
+            parser.add_argument(flag, dest=f.name, type=_json_object, default=None, metavar="JSON",
+                                help=help_text)
         elif typing.get_origin(hint) is tuple:
             parser.add_argument(flag, dest=f.name, type=int, nargs="+", default=None,
                                 metavar="N", help=help_text)
         else:
             parser.add_argument(flag, dest=f.name, type=hint, default=None, help=help_text)
+
+
+def _json_object(text: str) -> dict:
+    """argparse type: a JSON object such as '{"scale": 3.0}'."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at character {exc.pos}): {text!r}")
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object like '{{\"scale\": 3.0}}', got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_eval.add_argument("--episodes", type=int, default=10, help="number of episodes (default: 10)")
     p_eval.add_argument("--seed", type=int, default=None, help="base reset seed (default: config eval_seed)")
     p_eval.add_argument("--env", default=None, help="override the environment id of the checkpoint")
+    p_eval.add_argument("--env-kwargs", dest="env_kwargs", type=_json_object, default=None,
+                        metavar="JSON", help="override some of the checkpoint's environment keyword "
+                        "arguments, e.g. '{\"gait\": \"trajectory2\"}'")
     p_eval.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
@@ -118,7 +139,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.episodes <= 0:
         print("error: --episodes must be positive", file=sys.stderr)
         return 2
-    res = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed, env_id=args.env)
+    res = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed, env_id=args.env,
+                              env_kwargs=args.env_kwargs)
     if args.json:
         print(json.dumps(res))
     else:

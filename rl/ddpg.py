@@ -23,6 +23,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import json
 import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Sequence
@@ -61,6 +62,8 @@ class DDPGConfig:
 
     env_id: str = "Pendulum-v1"
     """Environment id passed to ``gymnasium.make`` (``module:EnvId-v0`` works)."""
+    env_kwargs: dict = dataclasses.field(default_factory=dict, hash=False)
+    """Keyword arguments of the environment (JSON object), e.g. {"scale": 3.0} for RabbitIO-v0."""
     total_steps: int = 20_000
     """Total number of environment steps to train for."""
     seed: int = 0
@@ -127,6 +130,14 @@ class DDPGConfig:
             object.__setattr__(self, name, value)
         if not isinstance(self.env_id, str) or not self.env_id:
             raise ValueError(f"env_id must be a non-empty string, got {self.env_id!r}")
+        if not isinstance(self.env_kwargs, dict) or not all(isinstance(k, str) for k in self.env_kwargs):
+            raise ValueError(f"env_kwargs must be a JSON object (dict with string keys), got {self.env_kwargs!r}")
+        try:
+            kwargs = json.loads(json.dumps(self.env_kwargs, allow_nan=False))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"env_kwargs must hold JSON values only (numbers, strings, lists, "
+                             f"null): {exc}") from None
+        object.__setattr__(self, "env_kwargs", kwargs)
         positive_int = ("total_steps", "batch_size", "buffer_size", "train_freq",
                         "gradient_steps", "eval_episodes", "torch_threads", "log_every")
         for name in positive_int:
@@ -163,6 +174,7 @@ class DDPGConfig:
             JSON- and ``torch.load(weights_only=True)``-safe mapping.
         """
         out = dataclasses.asdict(self)
+        out["env_kwargs"] = json.loads(json.dumps(self.env_kwargs))
         out["actor_hidden"] = list(self.actor_hidden)
         out["critic_hidden"] = list(self.critic_hidden)
         return out

@@ -116,7 +116,7 @@ def make_env(env_id: str, **kwargs: Any) -> Any:
 
 
 def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_id: str, episodes: int,
-                    seed: int, env: Any = None) -> np.ndarray:
+                    seed: int, env: Any = None, env_kwargs: dict | None = None) -> np.ndarray:
     """Run ``episodes`` episodes of a deterministic policy.
 
     Parameters
@@ -131,6 +131,8 @@ def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_id: str, epi
         Base reset seed.
     env : gymnasium.Env, optional
         Reuse this environment instead of making one.
+    env_kwargs : dict, optional
+        Keyword arguments of the environment made (ignored if ``env`` is given).
 
     Returns
     -------
@@ -139,7 +141,7 @@ def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_id: str, epi
     """
     own = env is None
     if own:
-        env = make_env(env_id)
+        env = make_env(env_id, **(env_kwargs or {}))
     returns = np.zeros(episodes)
     try:
         for i in range(episodes):
@@ -214,7 +216,7 @@ def agent_from_checkpoint(ckpt: dict[str, Any]) -> DDPGAgent:
 
 
 def evaluate_checkpoint(path: str | os.PathLike[str], episodes: int = 10, seed: int | None = None,
-                        env_id: str | None = None) -> dict[str, Any]:
+                        env_id: str | None = None, env_kwargs: dict | None = None) -> dict[str, Any]:
     """Evaluate the deterministic policy of a checkpoint.
 
     Parameters
@@ -226,21 +228,27 @@ def evaluate_checkpoint(path: str | os.PathLike[str], episodes: int = 10, seed: 
     seed : int, optional
         Base reset seed (default: the checkpoint config's ``eval_seed``).
     env_id : str, optional
-        Override the environment id stored in the checkpoint.
+        Override the environment id stored in the checkpoint (the stored
+        keyword arguments are then dropped).
+    env_kwargs : dict, optional
+        Override some of the stored environment keyword arguments.
 
     Returns
     -------
     dict
-        ``mean_return``, ``std_return``, ``returns``, ``episodes``, ``env_id``, ``step``.
+        ``mean_return``, ``std_return``, ``returns``, ``episodes``, ``env_id``,
+        ``env_kwargs``, ``step``.
     """
     ckpt = load_checkpoint(path)
     agent = agent_from_checkpoint(ckpt)
+    kwargs = dict(agent.config.env_kwargs) if env_id in (None, agent.config.env_id) else {}
+    kwargs.update(env_kwargs or {})
     env_id = env_id or agent.config.env_id
     seed = agent.config.eval_seed if seed is None else seed
-    returns = evaluate_policy(agent.act, env_id, episodes, seed)
+    returns = evaluate_policy(agent.act, env_id, episodes, seed, env_kwargs=kwargs)
     return {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
             "returns": [float(r) for r in returns], "episodes": int(episodes),
-            "env_id": env_id, "step": int(ckpt["step"])}
+            "env_id": env_id, "env_kwargs": kwargs, "step": int(ckpt["step"])}
 
 
 class _CsvLog:
@@ -300,7 +308,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     cfg = config
     torch.set_num_threads(cfg.torch_threads)
 
-    env = make_env(cfg.env_id)
+    env = make_env(cfg.env_id, **cfg.env_kwargs)
     obs_dim = env.observation_space.shape[0]
     low = env.action_space.low.astype(np.float32)
     high = env.action_space.high.astype(np.float32)
@@ -357,7 +365,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     def run_eval() -> tuple[float, float]:
         nonlocal eval_env
         if eval_env is None:
-            eval_env = make_env(cfg.env_id)
+            eval_env = make_env(cfg.env_id, **cfg.env_kwargs)
         rets = evaluate_policy(agent.act, cfg.env_id, cfg.eval_episodes, cfg.eval_seed, env=eval_env)
         m, s = float(rets.mean()), float(rets.std())
         result.evals.append((step, m, s))
@@ -451,7 +459,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     result.wall_time = time.perf_counter() - t_start
     if out is not None:
         save_checkpoint(out / "checkpoint.pt", agent, step, checkpoint_extra(obs is None))
-        summary = {"env_id": cfg.env_id, "seed": cfg.seed, "steps": step,
+        summary = {"env_id": cfg.env_id, "env_kwargs": cfg.env_kwargs, "seed": cfg.seed, "steps": step,
                    "mean_return": result.final_eval[0], "std_return": result.final_eval[1],
                    "eval_episodes": cfg.eval_episodes, "wall_time_s": result.wall_time,
                    "config": cfg.to_dict()}

@@ -3,11 +3,15 @@
  *
  * Compiled into the same shared library as two CasADi-generated functions:
  *
- *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4])
+ *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4], obs[16])
  *   rh_monitor(x[14])             -> (mon[3])
  *
  * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
- * and the swing foot's horizontal position relative to the stance foot.
+ * and the swing foot's horizontal position relative to the stance foot, and
+ * obs = [y, dy, v, ydd] (4 each): the law's outputs, their rates, its virtual
+ * input and the plant's output acceleration under the applied torque (zeros
+ * for a law without outputs).  The linearization loss ||v - ydd||^2 is
+ * integrated over each call (trapezoid rule on the accepted steps).
  *
  * rh_integrate advances the state with classical fixed-step RK4 (method 0; the
  * last step shortened to land on t_end) or adaptive Dormand-Prince 5(4)
@@ -33,6 +37,8 @@ int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w)
 
 #define NX 14
 #define NREC 21 /* t, x(14), u(4), lam(2) */
+#define NOBS 16 /* y(4), dy(4), v(4), ydd(4) */
+#define NOBS_OUT 22 /* obs(16), u(4), loss at the end, integral of the loss over the call */
 
 enum {
     RH_END = 0,          /* reached t_end */
@@ -63,8 +69,16 @@ typedef struct {
 } rh_ctx;
 
 typedef struct {
-    double f[NX], u[4], lam[2], mon[3], ucmd[4];
+    double f[NX], u[4], lam[2], mon[3], ucmd[4], obs[NOBS];
 } rh_eval;
+
+/* Linearization loss ||v - ydd||^2 of an evaluation. */
+static double loss_of(const rh_eval *e) {
+    double s = 0.0, d;
+    int i;
+    for (i = 0; i < 4; i++) { d = e->obs[8 + i] - e->obs[12 + i]; s += d * d; }
+    return s;
+}
 
 static int all_finite(const double *v, int n) {
     int i;
@@ -75,6 +89,7 @@ static int all_finite(const double *v, int n) {
 static int field(rh_ctx *c, const double *x, rh_eval *e) {
     c->arg[0] = x; c->arg[1] = c->p; c->arg[2] = c->w;
     c->res[0] = e->f; c->res[1] = e->u; c->res[2] = e->lam; c->res[3] = e->mon; c->res[4] = e->ucmd;
+    c->res[5] = e->obs;
     c->n_eval++;
     if (rh_field(c->arg, c->res, c->iw, c->work, 0)) return 1;
     /* saturation would turn a NaN command into a finite torque: catch it at every stage */
@@ -218,16 +233,18 @@ static double hermite_min(double g0, double d0, double g1, double d1, double h, 
  * Returns a status code (enum above).  On return *t and x hold the final time
  * and state; info = [n_steps, n_field_evals, g_final, tau_bracket_width,
  * next_step_size, rejected_steps].  For method 1, h is the initial step guess.
+ * obs_out (NOBS_OUT, may be NULL) receives [obs, u, loss] at the final state
+ * and the integral of the loss over [t, t_final] [rad^2/s^3].
  */
 int rh_integrate(double *t, double *x, const double *p, const double *w,
                  double t_end, double h, const double *lim,
                  double *rec, long rec_cap, long rec_every, long *n_rec,
-                 double *info, int method, double rtol, double atol) {
+                 double *info, int method, double rtol, double atol, double *obs_out) {
     rh_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
     rh_ctx c;
     rh_eval e0, e1;
     double x1[NX], xhi[NX], xm[NX], mon[3];
-    double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0;
+    double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0, loss0, loss_int = 0.0;
     double K[6][NX];
     long k = 0, n_rej = 0;
     int status = RH_END, bracket, it;
@@ -249,6 +266,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     c.p = p; c.w = w; c.n_eval = 0;
     c.method = method; c.rtol = rtol; c.atol = atol; c.bad_torque = 0;
     if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; info[4] = h; info[5] = 0; }
+    memset(&e0, 0, sizeof e0);
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
     for (;;) {
@@ -320,7 +338,9 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             memcpy(x, xhi, sizeof xhi);
             tt += hi;
             if (info) info[3] = hi - lo;
+            loss0 = loss_of(&e0);
             if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
+            loss_int += 0.5 * hi * (loss0 + loss_of(&e0));
             /* a failure on the way to the touchdown point takes precedence */
             status = c.bad_torque ? RH_BAD_TORQUE : check(x, &e0, lim);
             if (status == RH_END) status = e0.mon[2] > 0 ? RH_IMPACT : RH_SCUFF;
@@ -328,11 +348,18 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             break;
         }
         memcpy(x, x1, sizeof x1);
+        loss_int += 0.5 * hs * (loss_of(&e0) + loss_of(&e1));
         e0 = e1;
         tt = (hs == t_end - tt) ? t_end : tt + hs;
     }
 done:
     *t = tt;
+    if (obs_out) {
+        memcpy(obs_out, e0.obs, NOBS * sizeof(double));
+        memcpy(obs_out + NOBS, e0.u, 4 * sizeof(double));
+        obs_out[NOBS + 4] = loss_of(&e0);
+        obs_out[NOBS + 5] = loss_int;
+    }
     if (info) {
         info[0] = (double)k;
         info[1] = (double)c.n_eval;

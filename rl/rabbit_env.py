@@ -1,0 +1,407 @@
+"""``RabbitIO-v0``: learning the correction of RABBIT's input-output linearizing controller.
+
+The environment of Castañeda et al. (L4DC 2020), sections 3 and 4.3: the agent
+observes RABBIT's state and chooses the learned terms of
+
+.. math::
+
+    u = \\underbrace{(L_gL_f y)^{-1}(-L_f^2 y + v)}_{u_{IO}\\text{ (nominal model)}}
+        + \\alpha(x)\\, v + \\beta(x), \\qquad v = \\psi_a(y, \\epsilon\\dot y)/\\epsilon^2,
+
+held over one agent period, on a plant whose masses and inertias are scaled
+(model-plant mismatch) and whose torques may saturate.  The simulation goes
+through :meth:`rabbit_hzd.Simulator.start` (compiled stance integration, impact
+map, failure checks); one agent period is one call into C.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rabbit_hzd import IOController, RabbitModel, Simulator
+from rabbit_hzd.closed_loop import OBS_LAYOUT
+from rabbit_hzd.kinematics import NU, NX
+from rabbit_hzd.model import check_vector
+from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
+
+__all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
+           "exact_correction", "N_ACTIONS", "REFERENCE_SCALE"]
+
+EPISODES = ("step", "walk")
+"""Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
+
+DEFAULT_AGENT_PERIOD = 10e-3
+"""Default agent period [s] (see ``docs/rl_env.md`` for the sweep behind it)."""
+
+N_ACTIONS = NU * NU + NU
+"""Action dimension: vec(alpha) (16, column-major) and beta (4)."""
+
+REFERENCE_SCALE = 3.0
+"""Plant scale whose exact correction sizes the default action box (the paper's largest)."""
+
+_Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
+_LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
+
+
+def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The correction that makes the IO controller exact on a uniformly scaled plant.
+
+    With every mass and inertia of the plant ``scale`` times the model's, the
+    plant's constrained dynamics are ``ddq = a_m + b_m u / s`` (the drift is
+    unchanged), so ``u = s u_IO`` linearizes exactly:
+
+    .. math::
+
+        \\alpha^* = (s - 1)(L_gL_f y)^{-1}, \\qquad
+        \\beta^* = -(s - 1)(L_gL_f y)^{-1} L_f^2 y
+
+    with the Lie derivatives of the controller's (nominal) model at ``x``.
+
+    Parameters
+    ----------
+    controller : IOController
+        The original controller (its model is the nominal one).
+    x : array_like (14)
+        State, stance-foot frame.
+    scale : float
+        Plant mass/inertia scale s.
+
+    Returns
+    -------
+    alpha : ndarray (4, 4) [N m s^2/rad]
+    beta : ndarray (4) [N m]
+    """
+    e = controller.evaluate(x)
+    inv = np.linalg.inv(e["LgLfy"])
+    return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
+
+
+def correction_scales(controller: IOController, reference_scale: float = REFERENCE_SCALE,
+                      margin: float = 1.5, beta_floor: float = 5.0) -> np.ndarray:
+    """Half-widths of the action box from the exact correction along the gait.
+
+    Over the gait's collocation nodes (and midpoints), the largest ``|alpha*_ij|``
+    and ``|beta*_i|`` of :func:`exact_correction` at ``reference_scale``, times
+    ``margin``; beta's at least ``beta_floor`` [N m].
+
+    Returns
+    -------
+    ndarray (20)
+        [vec(alpha) column-major (16) [N m s^2/rad], beta (4) [N m]].
+    """
+    gait = controller.gait
+    states = [gait.nodes_x] + ([gait.mid_x] if getattr(gait, "mid_x", None) is not None else [])
+    amax = np.zeros((NU, NU))
+    bmax = np.zeros(NU)
+    for x in np.concatenate(states):
+        al, be = exact_correction(controller, x, reference_scale)
+        amax = np.maximum(amax, np.abs(al))
+        bmax = np.maximum(bmax, np.abs(be))
+    return np.concatenate([margin * amax.ravel(order="F"), np.maximum(margin * bmax, beta_floor)])
+
+
+def _resolve_gait(gait: Any):
+    from bezier_gaits import Gait, load_gait
+
+    if isinstance(gait, Gait):
+        return gait
+    if isinstance(gait, (str, os.PathLike)):
+        try:
+            return load_gait(gait)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"gait: {exc}") from None
+    raise ValueError(f"gait must be a shipped gait name, a path to a gait file or a Gait, "
+                     f"got {type(gait).__name__}")
+
+
+def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        value = float(value)
+        ok = np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        kind = "a non-negative" if allow_zero else "a positive"
+        raise ValueError(f"{name} must be {kind} finite number, got {value!r}")
+    return value
+
+
+def _torque_limit(value: Any) -> np.ndarray | None:
+    if value is None:
+        return None
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.ndim != 1 or arr.shape[0] not in (1, NU) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"torque_limit must be None, a positive number or {NU} positive numbers "
+                         f"[N m] (one per joint q1..q4), got {value!r}")
+    return np.broadcast_to(arr, (NU,)).copy()
+
+
+class RabbitIOEnv(gym.Env):
+    """RABBIT walking under the RL-enhanced IO controller ``u = u_IO + alpha(x) v + beta(x)``.
+
+    ``gymnasium.make("RabbitIO-v0", **kwargs)`` (registered on ``import rl``;
+    ``"rl:RabbitIO-v0"`` works without importing it first).
+
+    **Action space** -- ``Box(-1, 1, (20,), float32)``, mapped linearly (zero
+    action = the original IO controller) to the learned terms, held for one
+    agent period (actions outside the box are clipped):
+
+    =====  ==================================  ======================
+    index  meaning                             unit (after scaling)
+    =====  ==================================  ======================
+    0-15   vec(alpha), column-major 4 x 4      N m s^2/rad
+    16-19  beta (hip st., hip sw., knee st.,   N m
+           knee sw.)
+    =====  ==================================  ======================
+
+    ``alpha = a[:16] * action_scale[:16]`` (reshaped column-major), ``beta =
+    a[16:] * action_scale[16:]``.  The default ``action_scale`` is 1.5 times the
+    largest entries of the exact correction for a plant of scale 3 along the
+    gait (:func:`correction_scales`); pass the 20 numbers of a trained policy's
+    card to keep its map on another gait.  Use
+    :meth:`action_to_correction` / :meth:`correction_to_action`.
+
+    **Observation space** -- ``Box(-inf, inf, (14,), float64)``: the state in
+    the stance-foot frame (model card order).
+
+    =====  ===================================================  ======
+    index  meaning                                              unit
+    =====  ===================================================  ======
+    0      hip x, relative to the stance foot                   m
+    1      hip y, relative to the stance foot                   m
+    2, 3   q1, q2: stance / swing femur relative to the torso   rad
+    4, 5   q3, q4: stance / swing knee                          rad
+    6      q5: absolute torso angle (clockwise from up)         rad
+    7-13   the rates of 0-6                                     m/s, rad/s
+    =====  ===================================================  ======
+
+    After an impact the legs are relabelled and the observation is the
+    post-impact state of the new stance leg.  After a numerical failure
+    (non-finite state) it is the last finite state.
+
+    **Reward** -- per agent period of length T,
+
+    .. math::
+
+        r = -\\min\\Big(\\frac{1}{c\\,T}\\int_t^{t+T} \\|v - \\ddot y\\|^2\\,d\\tau,\\ \\ell_{max}\\Big)
+            + R_e,
+
+    the paper's loss ``||v - W_theta||^2`` with ``ydd`` the *plant's* output
+    acceleration under the applied torque, computed exactly from the plant's
+    constrained dynamics in the compiled vector field (the limit of the
+    paper's finite difference), integrated by the trapezoid rule on the RK4
+    steps.  ``c = loss_scale`` (default: the mean loss of the uncorrected
+    controller over its first step from x+ on this plant, at least 1
+    rad^2/s^4, so the original controller scores about -1 per period),
+    ``l_max = loss_clip``.  ``R_e = alive_bonus`` while walking and
+    ``-fall_penalty`` on the period that ends in a fall.
+
+    **Start state** -- the gait's post-impact state x+ with Gaussian noise
+    (``init_noise``: std of the joint angles [rad] and joint rates [rad/s]),
+    projected back onto the post-impact surface (stance foot pinned and at
+    rest, swing foot on the ground and lifting;
+    :func:`rabbit_hzd.states.perturb_post_impact`).  ``reset(options={"x0":
+    x})`` starts from a given state instead (projected onto the stance
+    constraint).
+
+    **Episode end** -- ``terminated`` on a fall: any failure of the simulator
+    (hip too low, torso limit, stance foot pulling or slipping, swing-foot
+    scuff, inadmissible impact, no impact within ``step_timeout``, numerical
+    failure); the fall is named in ``info["stop_reason"]``.  ``truncated``
+    when the episode's budget is reached while the robot still walks: in
+    ``"step"`` episodes (the paper's) at the first impact, in ``"walk"``
+    episodes at the ``max_steps``-th impact.  A truncated episode ends on a
+    walking robot, so a learner must bootstrap from the final observation.
+
+    **info** -- ``y``, ``dy``, ``v``, ``ydd``, ``u`` (applied torque, after
+    saturation) at the end of the period (before an impact map), ``loss`` (the
+    period-mean ``||v - ydd||^2`` [rad^2/s^4]), ``stop_reason`` ('running',
+    'impact' or the fall), ``steps`` (completed steps), ``t`` [s].
+
+    **Arguments** (all keyword; names are a stable interface)
+
+    ==============  ==================  ==================================================
+    name            default             meaning
+    ==============  ==================  ==================================================
+    gait            "nominal"           shipped gait name, path of a gait file, or a Gait
+    scale           1.0                 plant mass/inertia scale (controller keeps the
+                                        gait's model)
+    torque_limit    None                |u_i| <= limit on the *total* torque [N m]: None,
+                                        one number or 4
+    epsilon         0.1                 psi_a convergence parameter [s]
+    a               0.9                 psi_a exponent, in (0, 1)
+    agent_period    0.01                hold of each action [s]
+    episode         "step"              "step" or "walk"
+    max_steps       200                 steps of a "walk" episode
+    init_noise      (0.01, 0.05)        start-state noise (angles [rad], rates [rad/s]);
+                                        one number for both
+    torque_noise    0.0                 std of the additive torque noise w of the paper's
+                                        eq. 8 [N m], drawn each period, added before
+                                        saturation
+    dt              1e-3                RK4 step [s]
+    step_timeout    2.0                 a stance phase longer than this is a fall [s]
+    action_scale    None                20 half-widths of the action box (see above)
+    loss_scale      None                c above [rad^2/s^4]
+    loss_clip       4.0                 l_max above
+    alive_bonus     1.0                 R_e while walking
+    fall_penalty    20.0                -R_e on a fall
+    ==============  ==================  ==================================================
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, gait: Any = "nominal", scale: float = 1.0, torque_limit: Any = None,
+                 epsilon: float = 0.1, a: float = 0.9, agent_period: float = DEFAULT_AGENT_PERIOD,
+                 episode: str = "step", max_steps: int = 200, init_noise: Any = (0.01, 0.05),
+                 torque_noise: float = 0.0, dt: float = 1e-3, step_timeout: float = 2.0,
+                 action_scale: Any = None, loss_scale: float | None = None, loss_clip: float = 4.0,
+                 alive_bonus: float = 1.0, fall_penalty: float = 20.0,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
+        self.gait = _resolve_gait(gait)
+        self.scale = _positive("scale", scale)
+        self.torque_limit = _torque_limit(torque_limit)
+        self.epsilon = _positive("epsilon", epsilon)
+        a = _positive("a", a)
+        if not a < 1:
+            raise ValueError(f"a must lie in (0, 1), got {a!r}")
+        self.a = a
+        self.agent_period = _positive("agent_period", agent_period)
+        if episode not in EPISODES:
+            raise ValueError(f"episode must be one of {EPISODES}, got {episode!r}")
+        self.episode = episode
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        self.max_steps = int(max_steps)
+        try:
+            self.init_noise = parse_sigma(init_noise)
+        except ValueError:
+            raise ValueError(f"init_noise must be a non-negative number or a pair (angles [rad], "
+                             f"rates [rad/s]), got {init_noise!r}") from None
+        self.torque_noise = _positive("torque_noise", torque_noise, allow_zero=True)
+        self.dt = _positive("dt", dt)
+        self.step_timeout = _positive("step_timeout", step_timeout)
+        self.loss_clip = _positive("loss_clip", loss_clip)
+        self.alive_bonus = float(alive_bonus)
+        if not np.isfinite(self.alive_bonus):
+            raise ValueError(f"alive_bonus must be finite, got {alive_bonus!r}")
+        self.fall_penalty = _positive("fall_penalty", fall_penalty, allow_zero=True)
+
+        base = self.gait.params
+        self.model = RabbitModel(base)
+        self.plant = RabbitModel(base.scaled(self.scale)) if self.scale != 1.0 else self.model
+        self.controller = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a,
+                                       correction=True)
+        self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
+        self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
+
+        if action_scale is None:
+            self.action_scale = correction_scales(self._original)
+        else:
+            try:
+                arr = np.asarray(action_scale, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                arr = np.zeros(0)
+            if arr.shape != (N_ACTIONS,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"action_scale must be None or {N_ACTIONS} positive numbers "
+                                 f"(vec(alpha) column-major, then beta), got {action_scale!r}")
+            self.action_scale = arr.copy()
+        self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (NX,), np.float64)
+        self.loss_scale = (self._uncorrected_loss() if loss_scale is None
+                           else _positive("loss_scale", loss_scale))
+        self._stepper = None
+        self._act = np.zeros(N_ACTIONS)
+        self._w = np.zeros(N_ACTIONS)
+
+    # ----------------------------------------------------------- action map
+    def action_to_correction(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """(alpha (4 x 4) [N m s^2/rad], beta (4) [N m]) of an action (no clipping)."""
+        a = check_vector(action, N_ACTIONS, "action")
+        w = a * self.action_scale
+        return w[:NU * NU].reshape(NU, NU, order="F"), w[NU * NU:].copy()
+
+    def correction_to_action(self, alpha, beta) -> np.ndarray:
+        """The action (20, not clipped) whose correction is ``alpha`` (4 x 4), ``beta`` (4)."""
+        al = np.asarray(alpha, dtype=float)
+        if al.shape != (NU, NU) or not np.all(np.isfinite(al)):
+            raise ValueError(f"alpha must be a finite {NU} x {NU} array, got shape {al.shape}")
+        be = check_vector(beta, NU, "beta")
+        return np.concatenate([al.ravel(order="F"), be]) / self.action_scale
+
+    def exact_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The exact correction for this env's plant at ``x`` (:func:`exact_correction`)."""
+        return exact_correction(self._original, x, self.scale)
+
+    # ------------------------------------------------------------ internals
+    def _start(self, x0):
+        return self.simulator.start(x0, torque_limit=self.torque_limit,
+                                    step_timeout=self.step_timeout, record=False)
+
+    def _uncorrected_loss(self) -> float:
+        """Mean ||v - ydd||^2 of the uncorrected controller over its first step from x+ (>= 1)."""
+        st = self._start(self.gait.x_plus)
+        zero = np.zeros(N_ACTIONS)
+        total, time = 0.0, 0.0
+        while True:
+            out = st.advance(zero, self.agent_period)
+            total += out.obs[_LOSS_INT]
+            time += out.duration
+            if out.status != "running":
+                break
+        return max(total / time if time > 0 else 0.0, 1.0)
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"x0"}
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'x0')")
+        if "x0" in options:
+            x0 = project_to_stance(self.model, check_vector(options["x0"], NX, "options['x0']"),
+                                   swing_on_ground=False)
+        else:
+            x0 = perturb_post_impact(self.model, self.gait.x_plus, self.init_noise, self.np_random)
+        self._stepper = self._start(x0)
+        return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0}
+
+    def step(self, action):
+        st = self._stepper
+        if st is None or st.done:
+            raise RuntimeError("call reset() before step() (and after an episode ends)")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (N_ACTIONS,):
+            raise ValueError(f"action must have shape ({N_ACTIONS},), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action contains non-finite values: {a}")
+        w = self._w
+        np.clip(a, -1.0, 1.0, out=self._act)
+        np.multiply(self._act, self.action_scale, out=w)
+        if self.torque_noise:
+            w[NU * NU:] += self.torque_noise * self.np_random.standard_normal(NU)
+        x_prev = st._x
+        out = st.advance(w, self.agent_period)
+        obs = out.obs
+        loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
+        fell = out.done
+        reward = -min(loss / self.loss_scale, self.loss_clip) if np.isfinite(loss) else -self.loss_clip
+        reward += -self.fall_penalty if fell else self.alive_bonus
+        truncated = (not fell and out.status == "impact"
+                     and (self.episode == "step" or st.steps >= self.max_steps))
+        x = out.x
+        if not np.isfinite(x).all():
+            x = x_prev.copy()
+        info = {"y": obs[_Y].copy(), "dy": obs[_DY].copy(), "v": obs[_V].copy(),
+                "ydd": obs[_YDD].copy(), "u": obs[_U].copy(), "loss": float(loss),
+                "stop_reason": out.status, "steps": st.steps, "t": out.t}
+        if truncated:
+            st.stop("episode_end")
+        return x, float(reward), fell, truncated, info

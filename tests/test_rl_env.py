@@ -1,0 +1,238 @@
+"""RabbitIO-v0: the RL-enhanced IO controller as a gymnasium environment.
+
+The tests check the physics the environment stands for (the zero correction is
+the original closed loop, the exact correction of a uniform scale linearizes
+the plant), not only that it runs.
+"""
+import json
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rl  # noqa: F401  (registers RabbitIO-v0)
+from bezier_gaits import load_gait
+from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
+from rl.rabbit_env import N_ACTIONS, RabbitIOEnv
+
+
+@pytest.fixture(scope="module")
+def env3():
+    return RabbitIOEnv(scale=3.0, episode="walk", max_steps=3, init_noise=0.0)
+
+
+def run_episode(env, policy, seed=0, options=None):
+    obs, _ = env.reset(seed=seed, options=options)
+    rewards, infos, observations = [], [], [obs]
+    while True:
+        obs, r, term, trunc, info = env.step(policy(obs))
+        rewards.append(r)
+        infos.append(info)
+        observations.append(obs)
+        if term or trunc:
+            return np.array(rewards), infos, np.array(observations), term, trunc
+
+
+def test_registered_and_made_by_id():
+    from gymnasium.envs.registration import registry
+
+    assert "RabbitIO-v0" in registry
+    env = gym.make("rl:RabbitIO-v0", scale=1.5)
+    assert env.action_space.shape == (20,) and env.observation_space.shape == (14,)
+    assert env.unwrapped.scale == 1.5
+    env.close()
+
+
+def test_gymnasium_env_checker_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    env = RabbitIOEnv(scale=1.5, torque_noise=1.0)
+    with warnings.catch_warnings():
+        # unbounded observations (rates) are intended, as in gymnasium's MuJoCo envs
+        warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum).*")
+        check_env(env, skip_render_check=True)
+
+
+def test_sb3_env_checker_passes():
+    sb3_check = pytest.importorskip("stable_baselines3.common.env_checker").check_env
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sb3_check(RabbitIOEnv(scale=1.5), warn=True)
+
+
+def test_zero_correction_reproduces_the_original_io_closed_loop():
+    """alpha = beta = 0 held per period is the original controller's run, to 1e-9."""
+    gait = load_gait("nominal")
+    env = RabbitIOEnv(scale=1.5, episode="walk", max_steps=3, init_noise=0.0)
+    _, infos, obs, term, trunc = run_episode(env, lambda o: np.zeros(N_ACTIONS),
+                                             options={"x0": gait.x_plus})
+    assert trunc and not term and infos[-1]["steps"] == 3
+    plant = RabbitModel(RabbitParams().scaled(1.5))
+    res = Simulator(plant, IOController(gait)).run(gait.x_plus, max_steps=3)
+    assert res.steps_completed == 3
+    # the post-impact observations of the env are the simulator's post-impact states
+    impact_rows = [i + 1 for i, info in enumerate(infos) if info["stop_reason"] == "impact"]
+    assert len(impact_rows) == 3
+    np.testing.assert_allclose(obs[impact_rows], res.post_impact_states, atol=1e-9, rtol=0)
+    np.testing.assert_allclose([infos[i - 1]["t"] for i in impact_rows], res.impact_times, atol=1e-9)
+
+
+def test_action_map_round_trip(env3):
+    rng = np.random.default_rng(0)
+    alpha, beta = rng.normal(size=(4, 4)), rng.normal(size=4)
+    a = env3.correction_to_action(alpha, beta)
+    al2, be2 = env3.action_to_correction(a)
+    np.testing.assert_allclose(al2, alpha, rtol=1e-14)
+    np.testing.assert_allclose(be2, beta, rtol=1e-14)
+    # column-major: entry (1, 0) of alpha is action 1
+    e = np.zeros(N_ACTIONS)
+    e[1] = 1.0
+    al, be = env3.action_to_correction(e)
+    assert al[1, 0] == env3.action_scale[1] and np.count_nonzero(al) == 1 and not be.any()
+
+
+def test_exact_correction_linearizes_the_scaled_plant(env3):
+    """The exact correction fits the action box, cuts the loss and completes the walk."""
+    # at a state, u_IO + alpha* v + beta* = s u_IO, the torque of the plant's own IO controller
+    x = env3.gait.nodes_x[7]
+    alpha, beta = env3.exact_correction(x)
+    e = env3._original.evaluate(x)
+    np.testing.assert_allclose(e["u_io"] + alpha @ e["v"] + beta, 3.0 * e["u_io"], rtol=1e-10, atol=1e-9)
+
+    def exact(obs):
+        a = env3.correction_to_action(*env3.exact_correction(obs))
+        assert np.abs(a).max() <= 1.0
+        return a
+
+    opts = {"x0": env3.gait.x_plus}
+    r_ex, i_ex, _, term, trunc = run_episode(env3, exact, options=opts)
+    assert trunc and not term and i_ex[-1]["steps"] == 3
+    r_zero, i_zero, _, term0, _ = run_episode(env3, lambda o: np.zeros(N_ACTIONS), options=opts)
+    assert term0  # the original controller falls at scale 3 (first impact)
+    n = len(i_zero) - 1  # compare over the periods the original survived
+    loss_ex = np.mean([i["loss"] for i in i_ex[:n]])
+    loss_zero = np.mean([i["loss"] for i in i_zero[:n]])
+    # held over 10 ms the correction is exact only at the samples: measured ratio 4e-4
+    assert loss_ex < 2e-3 * loss_zero
+    assert np.all(r_ex > 0.99)  # reward per period: 1 - loss/E0 with the loss about 1e-4 E0
+
+
+def test_fall_terminates_with_the_penalty():
+    env = RabbitIOEnv(scale=3.0, init_noise=0.0, fall_penalty=20.0)
+    rewards, infos, obs, term, trunc = run_episode(env, lambda o: np.zeros(N_ACTIONS))
+    assert term and not trunc
+    assert infos[-1]["stop_reason"] == "inadmissible_impact"
+    assert rewards[-1] <= -20.0 and np.all(rewards[:-1] > -20.0)
+    assert np.all(np.isfinite(obs))
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(N_ACTIONS))
+
+
+def test_step_episode_truncates_at_the_first_impact():
+    env = RabbitIOEnv(scale=1.0, init_noise=0.0)
+    _, infos, obs, term, trunc = run_episode(env, lambda o: np.zeros(N_ACTIONS))
+    assert trunc and not term and infos[-1]["stop_reason"] == "impact" and infos[-1]["steps"] == 1
+    gait = env.gait
+    np.testing.assert_allclose(obs[-1], gait.x_plus, atol=1e-3)  # back on the periodic orbit
+
+
+def test_torque_limit_applies_to_the_total_torque():
+    limit = np.array([3.0, 2.5, 2.0, 1.5])
+    env = RabbitIOEnv(scale=1.0, torque_limit=limit, init_noise=0.0)
+    env.reset(seed=0)
+    # beta at +1 of its range pushes every joint past its limit
+    a = np.zeros(N_ACTIONS, np.float32)
+    a[16:] = 1.0
+    _, _, _, _, info = env.step(a)
+    np.testing.assert_allclose(np.abs(info["u"]), limit)
+    env2 = RabbitIOEnv(scale=1.0, torque_limit=25.0, init_noise=0.0)
+    env2.reset(seed=0)
+    _, _, _, _, info = env2.step(a)
+    assert np.all(np.abs(info["u"]) <= 25.0 + 1e-12) and np.isclose(np.abs(info["u"]).max(), 25.0)
+
+
+def test_same_seed_same_episode():
+    env = RabbitIOEnv(scale=1.5, init_noise=(0.02, 0.1), torque_noise=2.0)
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-0.2, 0.2, size=(400, N_ACTIONS))
+    k = iter(range(400))
+    r1, _, o1, *_ = run_episode(env, lambda o: actions[next(k)], seed=7)
+    k = iter(range(400))
+    r2, _, o2, *_ = run_episode(env, lambda o: actions[next(k)], seed=7)
+    np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(r1, r2)
+    x_a, _ = env.reset(seed=7)
+    x_b, _ = env.reset(seed=8)
+    assert not np.allclose(x_a, x_b)
+
+
+def test_perturbed_start_states_are_consistent():
+    env = RabbitIOEnv(init_noise=(0.03, 0.2))
+    model = env.model
+    for seed in range(5):
+        x, _ = env.reset(seed=seed)
+        stance, swing = model.foot_positions(x[:7])
+        np.testing.assert_allclose(stance, 0.0, atol=1e-12)
+        assert abs(swing[1]) < 1e-12  # swing foot on the ground
+        np.testing.assert_allclose(model.J_stance(x[:7]) @ x[7:], 0.0, atol=1e-12)
+        assert model.swing_foot_velocity(x)[1] > 0  # and lifting off
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"scale": -1.0}, "scale"), ({"scale": "big"}, "scale"),
+    ({"torque_limit": [1, 2, 3]}, "torque_limit"), ({"torque_limit": 0}, "torque_limit"),
+    ({"epsilon": 0.0}, "epsilon"), ({"a": 1.2}, "a"), ({"agent_period": 0}, "agent_period"),
+    ({"episode": "forever"}, "episode"), ({"max_steps": 0}, "max_steps"),
+    ({"init_noise": -0.1}, "init_noise"), ({"init_noise": [1, 2, 3]}, "init_noise"),
+    ({"torque_noise": float("nan")}, "torque_noise"), ({"gait": "no_such_gait"}, "gait"),
+    ({"gait": 3}, "gait"), ({"action_scale": [1.0] * 19}, "action_scale"),
+    ({"loss_scale": -1}, "loss_scale"),
+])
+def test_bad_kwargs_name_the_argument(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name}\b"):
+        RabbitIOEnv(**kwargs)
+
+
+def test_bad_actions_and_reset_options_are_refused(env3):
+    env3.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env3.step(np.zeros(16))
+    with pytest.raises(ValueError, match="non-finite"):
+        env3.step(np.full(N_ACTIONS, np.nan))
+    with pytest.raises(ValueError, match="unknown keys"):
+        env3.reset(options={"x_0": 1})
+    with pytest.raises(ValueError, match="non-finite"):
+        env3.reset(options={"x0": np.full(14, np.nan)})
+
+
+def test_default_loss_scale_is_the_uncorrected_loss(env3):
+    """Reward ~ alive_bonus - 1 on average for the original controller over its first step."""
+    gait = env3.gait
+    rewards, infos, *_ = run_episode(env3, lambda o: np.zeros(N_ACTIONS), options={"x0": gait.x_plus})
+    t = np.array([0.0] + [i["t"] for i in infos])
+    mean_loss = np.sum(np.diff(t) * np.array([i["loss"] for i in infos])) / t[-1]
+    assert mean_loss == pytest.approx(env3.loss_scale, rel=1e-9)
+
+
+def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--env-kwargs",
+           '{"scale": 3.0, "init_noise": 0.0}', "--steps", "120", "--learning-starts", "60",
+           "--batch-size", "32", "--eval-every", "0", "--eval-episodes", "1", "--no-progress",
+           "--seed", "1", "--out", str(out), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env_kwargs"] == {"scale": 3.0, "init_noise": 0.0}
+    proc = subprocess.run([sys.executable, "-m", "rl", "evaluate", str(out / "checkpoint.pt"),
+                           "--episodes", "1", "--json"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["env_id"] == "RabbitIO-v0" and res["env_kwargs"] == {"scale": 3.0, "init_noise": 0.0}
+    # the evaluation return is the one the final training evaluation reported (same env, same seed)
+    assert res["mean_return"] == pytest.approx(summary["mean_return"], rel=1e-12)
+    bad = subprocess.run(cmd[:7] + ["[1, 2]", "--steps", "10"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "JSON object" in bad.stderr

@@ -1,0 +1,172 @@
+"""The resumable stepper of the simulator, its observation vector, held-input checks, state projection."""
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bezier_gaits import load_gait
+from poincare.rabbit import PostImpactSection
+from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
+from rabbit_hzd.closed_loop import (N_INFO, N_LIMITS, N_OBS, N_OBS_OUT, N_RECORD, OBS_LAYOUT, Status,
+                                    _integrate_python)
+from rabbit_hzd.states import StateProjectionError, perturb_post_impact, project_to_stance
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def gait():
+    return load_gait("nominal")
+
+
+@pytest.fixture(scope="module")
+def corrected(gait):
+    """Scale-1.5 plant under the IO controller with the learned-term inputs."""
+    plant = RabbitModel(RabbitParams().scaled(1.5))
+    return Simulator(plant, IOController(gait, correction=True))
+
+
+def test_c_and_python_layouts_agree():
+    src = (ROOT / "rabbit_hzd" / "csrc" / "hybrid.c").read_text()
+    defs = dict(re.findall(r"#define (\w+) (\d+)", src))
+    assert int(defs["NOBS"]) == N_OBS and int(defs["NOBS_OUT"]) == N_OBS_OUT
+    assert int(defs["NREC"]) == N_RECORD
+    assert "lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on]" in src
+    assert N_LIMITS == 8 and N_INFO == 6
+    assert OBS_LAYOUT["loss_integral"] == N_OBS_OUT - 1
+
+
+def test_short_held_input_is_refused(corrected, gait):
+    """A too-short w no longer reuses the previous call's trailing entries."""
+    integ = corrected.integrator
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    w = np.zeros(20)
+    w[16:] = 50.0
+    integ.integrate(0.0, gait.x_plus, p, w, 0.01, 1e-3, lim)
+    for bad in (np.zeros(16), np.zeros(21), np.zeros((4, 5)), [0.0] * 19 + [np.nan], "abc"):
+        with pytest.raises(ValueError, match="w \\(held inputs\\)"):
+            integ.integrate(0.0, gait.x_plus, p, bad, 0.01, 1e-3, lim)
+    # the zero correction after the beta = 50 call is the zero correction
+    _, _, xa, _, _ = integ.integrate(0.0, gait.x_plus, p, np.zeros(20), 0.05, 1e-3, lim)
+    plain = Simulator(corrected.plant, IOController(gait))
+    _, _, xb, _, _ = plain.integrator.integrate(0.0, gait.x_plus, p[:plain.loop.n_p], np.zeros(0),
+                                                0.05, 1e-3, lim)
+    np.testing.assert_allclose(xa, xb, atol=1e-12)
+    with pytest.raises(ValueError, match="shape \\(0,\\)"):
+        plain.integrator.integrate(0.0, gait.x_plus, p[:plain.loop.n_p], np.zeros(1), 0.05, 1e-3, lim)
+
+
+def test_run_is_a_loop_over_the_stepper(corrected, gait):
+    hold = lambda t, x: np.r_[np.zeros(16), 0.5 * np.sin(10 * t) * np.ones(4)]
+    res = corrected.run(gait.x_plus, max_steps=3, hold=hold, control_period=4e-3, record_every=3)
+    st = corrected.start(gait.x_plus, record_every=3)
+    statuses = []
+    while st.steps < 3:
+        out = st.advance(hold(st.t, st.x), 4e-3)
+        statuses.append(out.status)
+        assert not out.done
+    manual = st.result()
+    assert statuses.count("impact") == 3 and set(statuses) == {"running", "impact"}
+    for name in ("t", "x", "u", "lam", "phase", "stance_foot_x", "impact_times", "post_impact_states"):
+        np.testing.assert_array_equal(getattr(res, name), getattr(manual, name))
+    assert res.stop_reason == manual.stop_reason == "max_steps"
+
+
+def test_advance_reports_impact_and_refuses_after_a_stop(gait):
+    plant = RabbitModel(RabbitParams().scaled(3.0))
+    sim = Simulator(plant, IOController(gait))
+    st = sim.start(gait.x_plus)
+    out = st.advance()  # whole stance phase in one call
+    assert out.status == "inadmissible_impact" and out.done and st.done
+    with pytest.raises(RuntimeError, match="stopped"):
+        st.advance()
+    sim1 = Simulator(RabbitModel(), IOController(gait))
+    st = sim1.start(gait.x_plus)
+    out = st.advance()
+    assert out.status == "impact" and out.impact is not None and st.steps == 1
+    np.testing.assert_allclose(out.x, plant.impact(out.impact.x_minus), atol=1e-12)
+    assert out.impact.step_length == pytest.approx(gait.step_length, abs=1e-3)
+    with pytest.raises(ValueError, match="duration"):
+        st.advance(None, -1.0)
+
+
+def test_step_timeout_and_time_budget(gait):
+    sim = Simulator(RabbitModel(), IOController(gait))
+    st = sim.start(gait.x_plus, step_timeout=0.1)
+    out = st.advance(None, 0.06)
+    assert out.status == "running" and out.t == pytest.approx(0.06)
+    out = st.advance(None, 0.06)
+    assert out.status == "step_timeout" and out.t == pytest.approx(0.1)
+    st = sim.start(gait.x_plus, t_max=0.05)
+    assert st.advance().status == "max_time"
+
+
+def test_observation_vector_matches_the_controller_and_finite_differences(corrected, gait):
+    integ = corrected.integrator
+    law = corrected.law
+    p = np.r_[np.full(4, np.inf), law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    w = np.r_[0.1 * np.eye(4).ravel(), [1.0, -2.0, 0.5, 0.0]]
+    obs = np.zeros(N_OBS_OUT)
+    _, t, x, _, _ = integ.integrate(0.0, gait.x_plus, p, w, 0.1, 1e-3, lim, obs_out=obs)
+    e = IOController(gait).evaluate(x)
+    np.testing.assert_allclose(obs[OBS_LAYOUT["y"]], e["y"], atol=1e-12)
+    np.testing.assert_allclose(obs[OBS_LAYOUT["v"]], e["v"], rtol=1e-9, atol=1e-9)
+    # applied torque: u_IO + alpha v + beta
+    u = e["u_io"] + 0.1 * e["v"] + w[16:]
+    np.testing.assert_allclose(obs[OBS_LAYOUT["u"]], u, rtol=1e-9, atol=1e-9)
+    # plant's output acceleration: central difference of dy along the plant's flow
+    h = 1e-5
+    dys = []
+    for t_end in (t - h, t + h):
+        _, _, xs, _, _ = integ.integrate(0.0, gait.x_plus, p, w, t_end, 1e-3, lim)
+        dys.append(IOController(gait).evaluate(xs)["dy"])
+    fd = (dys[1] - dys[0]) / (2 * h)
+    np.testing.assert_allclose(obs[OBS_LAYOUT["ydd"]], fd, rtol=1e-4, atol=1e-3)
+    d = obs[OBS_LAYOUT["v"]] - obs[OBS_LAYOUT["ydd"]]
+    assert obs[OBS_LAYOUT["loss"]] == pytest.approx(d @ d, rel=1e-12)
+
+
+def test_loss_integral_c_matches_python_mirror(corrected, gait):
+    integ = corrected.integrator
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    w = np.zeros(20)
+    oc, op = np.zeros(N_OBS_OUT), np.zeros(N_OBS_OUT)
+    st_c, t_c, x_c, _, _ = integ.integrate(0.0, gait.x_plus, p, w, 2.0, 1e-3, lim, obs_out=oc)
+    st_p, t_p, x_p, _, _ = _integrate_python(corrected.loop, 0.0, gait.x_plus, p, w, 2.0, 1e-3, lim, 0,
+                                             op)
+    assert st_c == st_p == Status.IMPACT and t_c == pytest.approx(t_p, abs=1e-10)
+    np.testing.assert_allclose(oc, op, rtol=1e-8, atol=1e-8)
+    # the integral over the step is the sum over shorter calls
+    total, t, x = 0.0, 0.0, gait.x_plus
+    while True:
+        status, t, x, _, _ = integ.integrate(t, x, p, w, t + 0.01, 1e-3, lim, obs_out=op)
+        total += op[OBS_LAYOUT["loss_integral"]]
+        if status != Status.END:
+            break
+    assert total == pytest.approx(oc[OBS_LAYOUT["loss_integral"]], rel=1e-3)
+
+
+def test_project_to_stance_and_perturbed_starts(model, gait):
+    x = project_to_stance(model, gait.x_plus)
+    np.testing.assert_allclose(x, gait.x_plus, atol=1e-10)
+    section = PostImpactSection(model, gait.x_plus)
+    np.testing.assert_allclose(section.to_state(section.to_coords(gait.x_plus)), x, atol=1e-14)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        xp = perturb_post_impact(model, gait.x_plus, (0.05, 0.3), rng)
+        stance, swing = model.foot_positions(xp[:7])
+        assert np.abs(stance).max() < 1e-12 and abs(swing[1]) < 1e-12
+        assert np.abs(model.J_stance(xp[:7]) @ xp[7:]).max() < 1e-12
+        assert model.swing_foot_velocity(xp)[1] > 0
+    bad = gait.x_plus.copy()
+    bad[3] += 2.0  # swing femur pointing up: the swing foot cannot reach the ground
+    with pytest.raises(StateProjectionError, match="swing-knee"):
+        project_to_stance(model, bad)
+    with pytest.raises(StateProjectionError, match="smaller sigma"):
+        perturb_post_impact(model, bad, (1e-3, 1e-3), rng, max_tries=5)
+    with pytest.raises(ValueError, match="sigma"):
+        perturb_post_impact(model, gait.x_plus, -1.0, rng)
