@@ -314,7 +314,7 @@ class Stepper:
         """True once a stop reason is set."""
         return self.stop_reason is not None
 
-    def advance(self, w=None, duration: float | None = None) -> Advance:
+    def advance(self, w=None, duration: float | None = None, *, check: bool = True) -> Advance:
         """Integrate with the held input ``w`` for ``duration`` seconds or until an event.
 
         Parameters
@@ -325,6 +325,10 @@ class Stepper:
         duration : float, optional
             Length of the hold [s]; None runs to the end of the stance phase
             (impact, failure, step timeout or ``t_max``).
+        check : bool
+            Validate ``w`` (:meth:`StanceIntegrator.check_hold`); a caller that
+            builds ``w`` itself as a finite float64 vector of the right length
+            (the RL environment) may skip it.
 
         Returns
         -------
@@ -336,7 +340,10 @@ class Stepper:
         """
         if self.stop_reason is not None:
             raise RuntimeError(f"the simulation has stopped ({self.stop_reason}); start a new one")
-        w = self._w_default if w is None else self._integ.check_hold(w)
+        if w is None:
+            w = self._w_default
+        elif check:
+            w = self._integ.check_hold(w)
         t_phase_end = self.phase_start + self.step_timeout
         if self.t_max is not None:
             t_phase_end = min(t_phase_end, self.t_max)
@@ -344,7 +351,7 @@ class Stepper:
             t_end = t_phase_end
             rec_every, self._phase_thin = self.rec_every, 1
         else:
-            if not (duration > 0 and np.isfinite(duration)):
+            if not (0 < duration < np.inf):
                 raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
             t_end = min(self.t + duration, t_phase_end)
             # several calls per phase: record every step in C, thin the merged phase afterwards

@@ -318,7 +318,6 @@ class RabbitIOEnv(gym.Env):
         self.loss_scale = (self._uncorrected_loss() if loss_scale is None
                            else _positive("loss_scale", loss_scale))
         self._stepper = None
-        self._act = np.zeros(N_ACTIONS)
         self._w = np.zeros(N_ACTIONS)
 
     # ----------------------------------------------------------- action map
@@ -383,12 +382,13 @@ class RabbitIOEnv(gym.Env):
         if not np.isfinite(a).all():
             raise ValueError(f"action contains non-finite values: {a}")
         w = self._w
-        np.clip(a, -1.0, 1.0, out=self._act)
-        np.multiply(self._act, self.action_scale, out=w)
+        np.minimum(a, 1.0, out=w)
+        np.maximum(w, -1.0, out=w)
+        w *= self.action_scale
         if self.torque_noise:
             w[NU * NU:] += self.torque_noise * self.np_random.standard_normal(NU)
         x_prev = st._x
-        out = st.advance(w, self.agent_period)
+        out = st.advance(w, self.agent_period, check=False)  # w: finite float64 (20) built here
         obs = out.obs
         loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
         fell = out.done
@@ -397,10 +397,11 @@ class RabbitIOEnv(gym.Env):
         truncated = (not fell and out.status == "impact"
                      and (self.episode == "step" or st.steps >= self.max_steps))
         x = out.x
-        if not np.isfinite(x).all():
+        if out.status == "non_finite_state" or (fell and not np.isfinite(x).all()):
             x = x_prev.copy()
-        info = {"y": obs[_Y].copy(), "dy": obs[_DY].copy(), "v": obs[_V].copy(),
-                "ydd": obs[_YDD].copy(), "u": obs[_U].copy(), "loss": float(loss),
+        # out.obs is this call's own copy: its slices need no further copies
+        info = {"y": obs[_Y], "dy": obs[_DY], "v": obs[_V], "ydd": obs[_YDD], "u": obs[_U],
+                "loss": float(loss),
                 "stop_reason": out.status, "steps": st.steps, "t": out.t}
         if truncated:
             st.stop("episode_end")

@@ -90,7 +90,15 @@ def main(argv=None) -> int:
         es = f"{e['steps']} ({e['reason']})" if e["reason"] != "max_steps" else str(e["steps"])
         lines.append(f"| {scale} | {period * 1e3:g} | {zs} | {z['loss']:.4g} | {es} | {e['loss']:.4g} | "
                      f"{e['loss'] / z['loss']:.2e} | {e['peak']:.1f} | {e['amax']:.2f} |")
-    lines += ["", f"Default agent period: {DEFAULT_AGENT_PERIOD * 1e3:g} ms.", "",
+    lines += ["", f"Default agent period: {DEFAULT_AGENT_PERIOD * 1e3:g} ms. The hold costs little at any",
+              "period swept: the held exact correction walks every step up to 40 ms and keeps the",
+              "loss below 1 % of the original controller's up to 20 ms at both scales, so the sweep",
+              "does not force a short period. Training time is set by the DDPG updates, one per agent",
+              "period, so the period sets the updates per simulated step: 10 ms gives about 50",
+              "decisions per 0.5 s step, half the updates of 5 ms, while the psi_a feedback inside",
+              "u_IO stays continuous (compiled into the vector field); only alpha and beta are held.",
+              "The exact correction needs at most 0.17 (scale 1.5) and 0.7 (scale 3) of the default",
+              "action box (1.5 x the scale-3 correction's largest entries).", "",
               f"Sweep wall time: {time.perf_counter() - t0:.1f} s."]
     text = "\n".join(lines) + "\n"
     if args.write:
