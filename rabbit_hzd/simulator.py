@@ -36,7 +36,7 @@ STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
     "evaluation_error", "out_of_memory", "controller_error", "non_finite_torque",
-    "step_size_underflow",
+    "step_size_underflow", "episode_end",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
 
@@ -347,9 +347,13 @@ class Stepper:
         t_phase_end = self.phase_start + self.step_timeout
         if self.t_max is not None:
             t_phase_end = min(t_phase_end, self.t_max)
-        if duration is None:
+        if duration is None and not self._phase_rows:
             t_end = t_phase_end
             rec_every, self._phase_thin = self.rec_every, 1
+        elif duration is None:
+            # the rest of a phase already sampled in pieces: keep recording every step
+            t_end = t_phase_end
+            rec_every = 1 if self.rec_every else 0
         else:
             if not (0 < duration < np.inf):
                 raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
@@ -416,15 +420,23 @@ class Stepper:
         self._phase_rows = []
 
     def result(self) -> SimulationResult:
-        """The :class:`SimulationResult` so far (a running simulation is reported as 'max_steps')."""
-        self._close_phase()
+        """The :class:`SimulationResult` so far (a running simulation is reported as 'max_steps').
+
+        Calling it does not change the simulation: it may be called mid-walk and again later.
+        """
         reason, detail = self.stop_reason, self.stop_detail
         if reason is None:
             reason, detail = "max_steps", f"{self.steps} steps"
-        if self._chunks:
-            allrows = np.concatenate(self._chunks)
-            ph = np.concatenate(self._phases)
-            off = np.concatenate(self._offsets)
+        chunks, phases, offsets = list(self._chunks), list(self._phases), list(self._offsets)
+        if self._phase_rows:  # the open phase, merged without closing it
+            rows = _merge_phase(self._phase_rows, self._phase_thin)
+            chunks.append(rows)
+            phases.append(np.full(len(rows), self.steps))
+            offsets.append(np.full(len(rows), self.offset))
+        if chunks:
+            allrows = np.concatenate(chunks)
+            ph = np.concatenate(phases)
+            off = np.concatenate(offsets)
         else:
             allrows = np.zeros((0, N_RECORD))
             ph = np.zeros(0, int)

@@ -15,6 +15,8 @@ hip - l_f (sin(q5+q1), cos(q5+q1)) - l_t (sin(q5+q1+q3), cos(q5+q1+q3)).
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from .kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX
@@ -91,7 +93,8 @@ def project_to_stance(model: RabbitModel, x, *, swing_on_ground: bool = True,
 
 
 def perturb_post_impact(model: RabbitModel, x_plus, sigma, rng: np.random.Generator, *,
-                        max_tries: int = 100) -> np.ndarray:
+                        max_tries: int = 100, accept: Callable[[np.ndarray], str] | None = None,
+                        ) -> np.ndarray:
     """A random consistent post-impact state around ``x_plus``.
 
     Adds independent Gaussian noise to the joint angles q1, q2, q3, q5 (std
@@ -99,7 +102,8 @@ def perturb_post_impact(model: RabbitModel, x_plus, sigma, rng: np.random.Genera
     [rad/s]), then :func:`project_to_stance` with the swing foot on the
     ground (q4 follows from the other angles).  Draws in which the swing foot
     would not lift off (vertical velocity <= 0) or cannot reach the ground are
-    rejected and redrawn.
+    rejected and redrawn, and so are draws that ``accept`` refuses (e.g. a
+    stance force outside the friction cone under the controller's torque).
 
     Parameters
     ----------
@@ -113,6 +117,9 @@ def perturb_post_impact(model: RabbitModel, x_plus, sigma, rng: np.random.Genera
         Source of the noise (seeded by the caller).
     max_tries : int
         Give up after this many rejected draws.
+    accept : callable x -> str, optional
+        Further check of a projected draw: returns "" to accept it, or the
+        reason it is refused.
 
     Returns
     -------
@@ -137,9 +144,12 @@ def perturb_post_impact(model: RabbitModel, x_plus, sigma, rng: np.random.Genera
         except StateProjectionError as exc:
             last = str(exc)
             continue
-        if model.swing_foot_velocity(x)[1] > 0:
+        if not model.swing_foot_velocity(x)[1] > 0:
+            last = "the swing foot would not lift off"
+            continue
+        last = accept(x) if accept is not None else ""
+        if not last:
             return x
-        last = "the swing foot would not lift off"
     raise StateProjectionError(f"no admissible perturbed post-impact state in {max_tries} draws "
                                f"with sigma = {sigma!r} ({last}); use a smaller sigma")
 

@@ -81,7 +81,11 @@ class DDPGConfig:
     buffer_size: int = 1_000_000
     """Replay buffer capacity in transitions (ring buffer)."""
     learning_starts: int = 1_000
-    """Steps of uniformly random actions before acting with the actor and learning."""
+    """Steps before learning starts (acting uniformly at random, unless warmup_random is off)."""
+    warmup_random: bool = True
+    """Act uniformly at random before learning_starts; off: the actor plus exploration noise."""
+    actor_zero_init: bool = False
+    """Zero the actor's last layer, so the initial policy is the box centre (RabbitIO-v0: no correction)."""
     train_freq: int = 1
     """Perform gradient steps every this many environment steps."""
     gradient_steps: int = 1
@@ -616,6 +620,11 @@ class DDPGAgent:
             torch.manual_seed(config.seed)
             self.actor = Actor(obs_dim, action_low, action_high, config.actor_hidden)
             self.critic = Critic(obs_dim, self.actor.action_dim, config.critic_hidden)
+        if config.actor_zero_init:
+            last = [m for m in self.actor.net if isinstance(m, nn.Linear)][-1]
+            with torch.no_grad():
+                last.weight.zero_()
+                last.bias.zero_()
         self.actor_target = Actor(obs_dim, action_low, action_high, config.actor_hidden)
         self.critic_target = Critic(obs_dim, self.actor.action_dim, config.critic_hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())

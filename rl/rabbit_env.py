@@ -301,6 +301,9 @@ class RabbitIOEnv(gym.Env):
                                        correction=True)
         self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
         self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
+        limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
+        self._p_field = np.concatenate([limit, self.controller.parameters()])
+        self._w_zero = np.zeros(N_ACTIONS)
 
         if action_scale is None:
             self.action_scale = correction_scales(self._original)
@@ -317,6 +320,15 @@ class RabbitIOEnv(gym.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, (NX,), np.float64)
         self.loss_scale = (self._uncorrected_loss() if loss_scale is None
                            else _positive("loss_scale", loss_scale))
+        self._given = {"gait": gait if isinstance(gait, str) else str(gait) if isinstance(gait, os.PathLike)
+                       else self.gait.name, "scale": self.scale,
+                       "torque_limit": None if self.torque_limit is None else
+                       [float(v) for v in self.torque_limit],
+                       "epsilon": self.epsilon, "a": self.a, "agent_period": self.agent_period,
+                       "episode": self.episode, "max_steps": self.max_steps,
+                       "init_noise": list(self.init_noise), "torque_noise": self.torque_noise,
+                       "dt": self.dt, "step_timeout": self.step_timeout, "loss_clip": self.loss_clip,
+                       "alive_bonus": self.alive_bonus, "fall_penalty": self.fall_penalty}
         self._stepper = None
         self._w = np.zeros(N_ACTIONS)
 
@@ -339,7 +351,30 @@ class RabbitIOEnv(gym.Env):
         """The exact correction for this env's plant at ``x`` (:func:`exact_correction`)."""
         return exact_correction(self._original, x, self.scale)
 
+    def resolved_kwargs(self) -> dict:
+        """The keyword arguments that rebuild this environment exactly (JSON-safe).
+
+        The given arguments plus the derived ``action_scale`` and ``loss_scale``,
+        so that a policy evaluated on another gait keeps its action map and its
+        reward scale.  :func:`rl.train.train` stores them in the checkpoint.
+        """
+        out = dict(self._given)
+        out["action_scale"] = [float(v) for v in self.action_scale]
+        out["loss_scale"] = float(self.loss_scale)
+        return out
+
     # ------------------------------------------------------------ internals
+    def _contact_refusal(self, x) -> str:
+        """Why a start state is refused ("" if not): the stance force under the uncorrected torque."""
+        lam = self.simulator.loop.field(x, self._p_field, self._w_zero)[2]
+        mu = self.plant.params.mu
+        if not lam[1] > 0:
+            return f"the stance foot would pull on the ground (normal force {lam[1]:.3g} N)"
+        if abs(lam[0]) > mu * lam[1]:
+            return (f"the stance force is outside the friction cone (|Fx|/Fy = "
+                    f"{abs(lam[0]) / lam[1]:.3f} > {mu})")
+        return ""
+
     def _start(self, x0):
         return self.simulator.start(x0, torque_limit=self.torque_limit,
                                     step_timeout=self.step_timeout, record=False)
@@ -351,8 +386,9 @@ class RabbitIOEnv(gym.Env):
         total, time = 0.0, 0.0
         while True:
             out = st.advance(zero, self.agent_period)
-            total += out.obs[_LOSS_INT]
-            time += out.duration
+            if np.isfinite(out.obs[_LOSS_INT]):  # a numerical failure ends with a non-finite loss
+                total += out.obs[_LOSS_INT]
+                time += out.duration
             if out.status != "running":
                 break
         return max(total / time if time > 0 else 0.0, 1.0)
@@ -367,8 +403,16 @@ class RabbitIOEnv(gym.Env):
         if "x0" in options:
             x0 = project_to_stance(self.model, check_vector(options["x0"], NX, "options['x0']"),
                                    swing_on_ground=False)
+            height = self.model.foot_positions(x0[:7])[1][1]
+            if height < -1e-9:
+                raise ValueError(f"options['x0']: the swing foot is {-height:.4g} m below the ground; "
+                                 "start from a stance state with the swing foot on or above it")
+            refused = self._contact_refusal(x0)
+            if refused:
+                raise ValueError(f"options['x0']: {refused} under the original controller's torque")
         else:
-            x0 = perturb_post_impact(self.model, self.gait.x_plus, self.init_noise, self.np_random)
+            x0 = perturb_post_impact(self.model, self.gait.x_plus, self.init_noise, self.np_random,
+                                     accept=self._contact_refusal)
         self._stepper = self._start(x0)
         return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0}
 

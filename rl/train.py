@@ -276,7 +276,8 @@ def _tensorboard_writer(log_dir: Path) -> Any:
 
 
 def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
-          resume: str | os.PathLike[str] | None = None, total_steps: int | None = None) -> TrainResult:
+          resume: str | os.PathLike[str] | None = None, total_steps: int | None = None,
+          on_eval: Callable[[int, DDPGAgent], Any] | None = None) -> TrainResult:
     """Train DDPG on ``config.env_id``.
 
     Parameters
@@ -290,6 +291,10 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
         Checkpoint to continue from (see the module docstring for exactness).
     total_steps : int, optional
         Override ``config.total_steps`` (global step count to reach).
+    on_eval : callable (step, agent) -> Any, optional
+        Called after every periodic and the final evaluation (e.g. a walking
+        evaluation that keeps the best checkpoint); a return value of ``True``
+        stops training early.
 
     Returns
     -------
@@ -309,6 +314,11 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     torch.set_num_threads(cfg.torch_threads)
 
     env = make_env(cfg.env_id, **cfg.env_kwargs)
+    resolved = getattr(env.unwrapped, "resolved_kwargs", None)
+    if callable(resolved):
+        # store what the env derived from its arguments (e.g. RabbitIO-v0's action map), so
+        # that evaluation with other arguments keeps them
+        cfg = config = replace(cfg, env_kwargs=resolved())
     obs_dim = env.observation_space.shape[0]
     low = env.action_space.low.astype(np.float32)
     high = env.action_space.high.astype(np.float32)
@@ -405,7 +415,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
                     noise.reset()
                 ep_return, ep_len = 0.0, 0
 
-            if step < cfg.learning_starts:
+            if step < cfg.learning_starts and cfg.warmup_random:
                 action = rng.uniform(low, high).astype(np.float32)
             else:
                 action = agent.act(obs)
@@ -445,6 +455,8 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
                     tb.add_scalar("train/actor_loss", a, step)
             if cfg.eval_every and step % cfg.eval_every == 0 and step < cfg.total_steps:
                 run_eval()
+                if on_eval is not None and on_eval(step, agent) is True:
+                    break
             if out is not None and cfg.checkpoint_every and step % cfg.checkpoint_every == 0:
                 save_checkpoint(out / "checkpoint.pt", agent, step, checkpoint_extra(obs is None))
             if bar is not None:
@@ -454,6 +466,8 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
             bar.close()
 
     result.final_eval = run_eval()
+    if on_eval is not None:
+        on_eval(step, agent)
     result.steps = step
     result.buffer = buffer
     result.wall_time = time.perf_counter() - t_start

@@ -328,3 +328,18 @@ def test_direct_fused_adam_step_is_bit_identical_to_optimizer_step(tmp_path):
         idx = rng.integers(0, 64, 16)
         assert torch.equal(fresh.update(buf.gather(idx))[0], slow.update(buf.gather(idx))[0])
     _assert_same_weights(fresh, slow)
+
+
+def test_zero_init_actor_warmup_from_the_actor_and_on_eval_hook():
+    """actor_zero_init starts at the box centre; warmup_random=False explores around it; on_eval stops."""
+    cfg = replace(TINY, actor_zero_init=True, warmup_random=False, noise_type="none",
+                  total_steps=300, learning_starts=250, eval_every=100)
+    agent = DDPGAgent(3, -2 * np.ones(1, np.float32), 2 * np.ones(1, np.float32), cfg)
+    assert np.all(agent.act(np.random.default_rng(0).normal(size=(5, 3))) == 0.0)
+    calls = []
+    res = train(cfg, on_eval=lambda step, ag: calls.append(step) or step >= 200)
+    # no noise and a zero actor: every warm-up action is the box centre (random warm-up is not)
+    assert np.all(res.buffer.actions[:250] == 0.0)
+    assert calls == [100, 200, 200] and res.steps == 200  # stopped early at 200, then final call
+    res_random = train(replace(cfg, warmup_random=True, eval_every=0))
+    assert np.abs(res_random.buffer.actions[:250]).max() > 0.5

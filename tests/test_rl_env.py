@@ -170,15 +170,50 @@ def test_same_seed_same_episode():
 
 
 def test_perturbed_start_states_are_consistent():
-    env = RabbitIOEnv(init_noise=(0.03, 0.2))
+    """Feet placed and at rest, swing foot lifting, stance force feasible: no fall at t = 0."""
+    env = RabbitIOEnv(init_noise=(0.05, 0.5))
     model = env.model
-    for seed in range(5):
+    p = env._p_field
+    for seed in range(40):
         x, _ = env.reset(seed=seed)
         stance, swing = model.foot_positions(x[:7])
         np.testing.assert_allclose(stance, 0.0, atol=1e-12)
         assert abs(swing[1]) < 1e-12  # swing foot on the ground
         np.testing.assert_allclose(model.J_stance(x[:7]) @ x[7:], 0.0, atol=1e-12)
         assert model.swing_foot_velocity(x)[1] > 0  # and lifting off
+        lam = env.simulator.loop.field(x, p, np.zeros(N_ACTIONS))[2]
+        assert lam[1] > 0 and abs(lam[0]) <= env.plant.params.mu * lam[1]
+        _, _, term, _, info = env.step(np.zeros(N_ACTIONS))
+        assert not (term and info["t"] < 1e-9), info["stop_reason"]
+
+
+def test_reset_from_a_given_state_refuses_a_foot_in_the_ground():
+    env = RabbitIOEnv()
+    x = env.gait.x_plus.copy()
+    x[5] -= 0.3  # swing knee bent back: the swing foot dips below the ground
+    with pytest.raises(ValueError, match="below the ground"):
+        env.reset(options={"x0": x})
+    obs, _ = env.reset(options={"x0": env.gait.x_plus})
+    np.testing.assert_allclose(obs, env.gait.x_plus, atol=1e-10)
+
+
+def test_non_finite_end_state_gives_the_last_finite_observation(monkeypatch):
+    """A numerical failure terminates with a finite observation and a finite reward."""
+    from rabbit_hzd.simulator import Advance, Stepper
+
+    env = RabbitIOEnv(init_noise=0.0)
+    x0, _ = env.reset(seed=0)
+
+    def blow_up(self, w=None, duration=None, *, check=True):
+        self.stop_reason = "non_finite_state"
+        obs = np.full(22, np.nan)
+        return Advance("non_finite_state", 0.004, np.full(14, np.nan), None, obs, 0.004)
+
+    monkeypatch.setattr(Stepper, "advance", blow_up)
+    obs, r, term, trunc, info = env.step(np.zeros(N_ACTIONS))
+    assert term and not trunc and info["stop_reason"] == "non_finite_state"
+    np.testing.assert_array_equal(obs, x0)
+    assert r == pytest.approx(-env.loss_clip - env.fall_penalty)
 
 
 @pytest.mark.parametrize("kwargs, name", [
@@ -208,13 +243,27 @@ def test_bad_actions_and_reset_options_are_refused(env3):
         env3.reset(options={"x0": np.full(14, np.nan)})
 
 
-def test_default_loss_scale_is_the_uncorrected_loss(env3):
-    """Reward ~ alive_bonus - 1 on average for the original controller over its first step."""
-    gait = env3.gait
-    rewards, infos, *_ = run_episode(env3, lambda o: np.zeros(N_ACTIONS), options={"x0": gait.x_plus})
-    t = np.array([0.0] + [i["t"] for i in infos])
-    mean_loss = np.sum(np.diff(t) * np.array([i["loss"] for i in infos])) / t[-1]
-    assert mean_loss == pytest.approx(env3.loss_scale, rel=1e-9)
+def test_default_loss_scale_is_the_uncorrected_loss():
+    """loss_scale is the time mean of ||v - ydd||^2 of the original controller over its first step.
+
+    Checked independently of the integrator's observation vector: on a plant of
+    uniform scale s under u = u_IO, ydd = Lf2y + (v - Lf2y)/s, so
+    v - ydd = (1 - 1/s)(v - Lf2y), from the controller's own Lie derivatives along
+    the recorded trajectory.
+    """
+    s = 1.5
+    env = RabbitIOEnv(scale=s, init_noise=0.0)
+    gait = env.gait
+    res = Simulator(env.plant, IOController(gait)).run(gait.x_plus, max_steps=1)
+    ctl = IOController(gait)
+    loss = []
+    for x in res.x_local[res.phase == 0]:
+        e = ctl.evaluate(x)
+        d = (1 - 1 / s) * (e["v"] - e["Lf2y"])
+        loss.append(d @ d)
+    t = res.t[res.phase == 0]
+    mean = np.sum(0.5 * (np.array(loss[1:]) + loss[:-1]) * np.diff(t)) / (t[-1] - t[0])
+    assert env.loss_scale == pytest.approx(mean, rel=1e-6)
 
 
 def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
@@ -226,13 +275,22 @@ def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["env_kwargs"] == {"scale": 3.0, "init_noise": 0.0}
+    kw = summary["env_kwargs"]
+    assert kw["scale"] == 3.0 and kw["init_noise"] == [0.0, 0.0]
+    # the derived action map and reward scale are stored, so evaluation elsewhere keeps them
+    env = RabbitIOEnv(scale=3.0, init_noise=0.0)
+    np.testing.assert_allclose(kw["action_scale"], env.action_scale, rtol=1e-15)
+    assert kw["loss_scale"] == pytest.approx(env.loss_scale, rel=1e-15)
     proc = subprocess.run([sys.executable, "-m", "rl", "evaluate", str(out / "checkpoint.pt"),
                            "--episodes", "1", "--json"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
-    assert res["env_id"] == "RabbitIO-v0" and res["env_kwargs"] == {"scale": 3.0, "init_noise": 0.0}
+    assert res["env_id"] == "RabbitIO-v0" and res["env_kwargs"] == kw
     # the evaluation return is the one the final training evaluation reported (same env, same seed)
     assert res["mean_return"] == pytest.approx(summary["mean_return"], rel=1e-12)
     bad = subprocess.run(cmd[:7] + ["[1, 2]", "--steps", "10"], capture_output=True, text=True)
     assert bad.returncode == 2 and "JSON object" in bad.stderr
+    # another gait: the stored action map is kept, not recomputed from that gait
+    other = RabbitIOEnv(**dict(kw, gait="trajectory3"))
+    np.testing.assert_array_equal(other.action_scale, env.action_scale)
+    assert not np.allclose(RabbitIOEnv(gait="trajectory3", scale=3.0).action_scale, env.action_scale)

@@ -48,7 +48,8 @@ def test_short_held_input_is_refused(corrected, gait):
     for bad in (np.zeros(16), np.zeros(21), np.zeros((4, 5)), [0.0] * 19 + [np.nan], "abc"):
         with pytest.raises(ValueError, match="w \\(held inputs\\)"):
             integ.integrate(0.0, gait.x_plus, p, bad, 0.01, 1e-3, lim)
-    # the zero correction after the beta = 50 call is the zero correction
+    # (the bug: 16 values after the beta = 50 call used to run with beta = 50 from the stale
+    # buffer; the loop above shows they are refused).  A full zero w is the plain controller:
     _, _, xa, _, _ = integ.integrate(0.0, gait.x_plus, p, np.zeros(20), 0.05, 1e-3, lim)
     plain = Simulator(corrected.plant, IOController(gait))
     _, _, xb, _, _ = plain.integrator.integrate(0.0, gait.x_plus, p[:plain.loop.n_p], np.zeros(0),
@@ -56,6 +57,30 @@ def test_short_held_input_is_refused(corrected, gait):
     np.testing.assert_allclose(xa, xb, atol=1e-12)
     with pytest.raises(ValueError, match="shape \\(0,\\)"):
         plain.integrator.integrate(0.0, gait.x_plus, p[:plain.loop.n_p], np.zeros(1), 0.05, 1e-3, lim)
+
+
+def test_sampled_run_matches_an_independent_loop(corrected, gait):
+    """Simulator.run with hold equals integrate-per-period plus the impact map, written out here."""
+    hold = lambda t, x: np.r_[0.001 * np.arange(16), [2.0, -1.0, 0.5, 1.5]] * np.cos(7 * t)
+    res = corrected.run(gait.x_plus, max_steps=2, hold=hold, control_period=6e-3, record=False)
+    integ, plant = corrected.integrator, corrected.plant
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(plant.params.mu)
+    t, x, phase_start, impacts, posts = 0.0, gait.x_plus.copy(), 0.0, [], []
+    while len(impacts) < 2:
+        t_end = min(t + 6e-3, phase_start + 2.0)
+        status, t, x, _, _ = integ.integrate(t, x, p, hold(t, x), t_end, 1e-3, lim)
+        if status == Status.IMPACT:
+            imp = plant.impact_details(x)
+            assert imp.admissible
+            impacts.append(t)
+            x = imp.x_plus
+            posts.append(x)
+            phase_start = t
+        else:
+            assert status == Status.END
+    np.testing.assert_array_equal(res.impact_times, impacts)
+    np.testing.assert_array_equal(res.post_impact_states, posts)
 
 
 def test_run_is_a_loop_over_the_stepper(corrected, gait):
@@ -86,10 +111,34 @@ def test_advance_reports_impact_and_refuses_after_a_stop(gait):
     st = sim1.start(gait.x_plus)
     out = st.advance()
     assert out.status == "impact" and out.impact is not None and st.steps == 1
-    np.testing.assert_allclose(out.x, plant.impact(out.impact.x_minus), atol=1e-12)
+    np.testing.assert_allclose(out.x, sim1.plant.impact(out.impact.x_minus), atol=1e-12)
     assert out.impact.step_length == pytest.approx(gait.step_length, abs=1e-3)
     with pytest.raises(ValueError, match="duration"):
         st.advance(None, -1.0)
+
+
+def test_result_mid_walk_does_not_change_the_history(corrected, gait):
+    hold = np.zeros(20)
+    ref = corrected.run(gait.x_plus, max_steps=2, hold=lambda t, x: hold, control_period=5e-3,
+                        record_every=3)
+    st = corrected.start(gait.x_plus, record_every=3)
+    k = 0
+    while st.steps < 2:
+        st.advance(hold, 5e-3)
+        k += 1
+        if k % 17 == 0:
+            st.result()
+    out = st.result()
+    np.testing.assert_array_equal(out.t, ref.t)
+    np.testing.assert_array_equal(out.x, ref.x)
+    # finishing a phase with one call after sampled ones keeps the thinning of the phase
+    st = corrected.start(gait.x_plus, record_every=3)
+    for _ in range(10):
+        st.advance(hold, 5e-3)
+    st.advance(hold)
+    mixed = st.result()
+    sel = mixed.phase == 0
+    np.testing.assert_allclose(mixed.t[sel], ref.t[ref.phase == 0], rtol=0, atol=1e-12)
 
 
 def test_step_timeout_and_time_budget(gait):
@@ -108,14 +157,15 @@ def test_observation_vector_matches_the_controller_and_finite_differences(correc
     law = corrected.law
     p = np.r_[np.full(4, np.inf), law.parameters()]
     lim = corrected.limits.vector(corrected.plant.params.mu)
-    w = np.r_[0.1 * np.eye(4).ravel(), [1.0, -2.0, 0.5, 0.0]]
+    A = 0.05 * np.arange(16.0).reshape(4, 4) - 0.3  # not symmetric: w holds it column-major
+    w = np.r_[A.ravel(order="F"), [1.0, -2.0, 0.5, 0.0]]
     obs = np.zeros(N_OBS_OUT)
     _, t, x, _, _ = integ.integrate(0.0, gait.x_plus, p, w, 0.1, 1e-3, lim, obs_out=obs)
     e = IOController(gait).evaluate(x)
     np.testing.assert_allclose(obs[OBS_LAYOUT["y"]], e["y"], atol=1e-12)
     np.testing.assert_allclose(obs[OBS_LAYOUT["v"]], e["v"], rtol=1e-9, atol=1e-9)
     # applied torque: u_IO + alpha v + beta
-    u = e["u_io"] + 0.1 * e["v"] + w[16:]
+    u = e["u_io"] + A @ e["v"] + w[16:]
     np.testing.assert_allclose(obs[OBS_LAYOUT["u"]], u, rtol=1e-9, atol=1e-9)
     # plant's output acceleration: central difference of dy along the plant's flow
     h = 1e-5
