@@ -12,8 +12,11 @@ __all__ = ["main", "build_parser", "analyze_gait"]
 
 def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
                  controller: str = "io", epsilon: float = 0.1, a: float = 0.9, dt: float = 1e-3,
-                 warmup_steps: int = 30):
+                 warmup_steps: int = 30, hold=None, control_period: float = 0.01):
     """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
+
+    With controller 'rl', ``hold`` supplies the learned terms (sampled every
+    ``control_period`` and at each impact; e.g. ``rl.load_policy(name).hold``).
 
     Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
     """
@@ -24,16 +27,23 @@ def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
     from .rabbit import analyze_walking
 
     cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
-                     epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1))
+                     epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1),
+                     control_period=control_period)
+    if (controller == "rl") != (hold is not None):
+        raise ValueError("controller 'rl' needs hold= (the learned terms)" if hold is None
+                         else "hold= is only used with controller 'rl'")
     plant = build_plant(gait, cfg)
     sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt)
-    warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False)
+    sampled = {"hold": hold, "control_period": control_period} if hold is not None else {}
+    warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False,
+                   **sampled)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason}
     if warm.steps_completed < warmup_steps:
         info["error"] = f"the closed loop fell during warm-up: {warm.stop_reason} {warm.stop_detail}"
         return None, info
     try:
-        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], torque_limit=torque_limit)
+        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], torque_limit=torque_limit,
+                                      **sampled)
     except PoincareError as exc:
         info["error"] = str(exc)
         return None, info
@@ -44,11 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
     """Argument parser of ``python -m poincare``."""
     ap = argparse.ArgumentParser(prog="python -m poincare",
                                  description="Poincare-map stability of RABBIT's periodic gait.")
-    ap.add_argument("--gait", default="nominal", help="shipped gait name or gait JSON file")
+    ap.add_argument("--gait", default=None,
+                    help="shipped gait name or gait JSON file (default: nominal, or the policy's)")
     ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
     ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
-    ap.add_argument("--controller", choices=["io", "oracle"], default="io")
-    ap.add_argument("--epsilon", type=float, default=0.1, help="psi_a epsilon [s]")
+    ap.add_argument("--controller", choices=["io", "oracle", "rl"], default="io")
+    ap.add_argument("--policy", default=None,
+                    help="trained policy for --controller rl: a shipped name or a .pt file")
+    ap.add_argument("--epsilon", type=float, default=None,
+                    help="psi_a epsilon [s] (default 0.1, or the policy's)")
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -59,23 +73,29 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (0 also when unstable: the verdict is the output)."""
     args = build_parser().parse_args(argv)
     from bezier_gaits.gait import GaitFileError, load_gait
+    from rabbit_hzd.cli import load_rl_policy
     from rabbit_hzd.walking import WalkConfig
 
     from .rabbit import COORDINATES
+    policy = load_rl_policy(args.policy, args.controller)
+    args.epsilon = args.epsilon if args.epsilon is not None else (policy.epsilon if policy else 0.1)
+    period = policy.agent_period if policy else 0.01
     try:
-        gait = load_gait(args.gait)
+        gait = load_gait(args.gait or (policy.gait if policy else "nominal"))
         WalkConfig(scale=args.scale, torque_limit=args.torque_limit, controller=args.controller,
-                   epsilon=args.epsilon, a=args.a, dt=args.dt)
+                   epsilon=args.epsilon, a=args.a, dt=args.dt, control_period=period)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,
                                   controller=args.controller, epsilon=args.epsilon, a=args.a,
-                                  dt=args.dt)
+                                  dt=args.dt, hold=policy.hold if policy else None,
+                                  control_period=period)
     wall = time.perf_counter() - t0
     head = {"gait": gait.name, "scale": args.scale, "torque_limit": args.torque_limit,
             "controller": args.controller, "epsilon": args.epsilon, "a": args.a,
+            "policy": policy.name if policy else None,
             "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
     if analysis is None:
         out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False}

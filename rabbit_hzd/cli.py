@@ -103,22 +103,56 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def load_rl_policy(name: str | None, controller: str):
+    """The policy of ``--policy`` for ``--controller rl`` (imports :mod:`rl` lazily), or None.
+
+    The RL-enhanced controller's learned terms live in the application package
+    :mod:`rl`; the library modules of :mod:`rabbit_hzd` take them as a plain
+    ``hold`` callable.
+    """
+    if controller != "rl":
+        if name is not None:
+            raise SystemExit("error: --policy is only used with --controller rl")
+        return None
+    if name is None:
+        raise SystemExit("error: --controller rl needs --policy NAME (a shipped policy or a .pt file)")
+    from rl.policy import PolicyError, load_policy
+    try:
+        return load_policy(name)
+    except PolicyError as exc:
+        raise SystemExit(f"error: --policy: {exc}") from None
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .walking import WalkConfig, walk
 
-    gait = _load_gait(args.gait)
+    policy = load_rl_policy(args.policy, args.controller)
+    gait = _load_gait(args.gait or (policy.gait if policy else "nominal"))
+    epsilon = args.epsilon if args.epsilon is not None else (policy.epsilon if policy else 0.1)
     try:
         cfg = WalkConfig(scale=args.scale, torque_limit=args.torque_limit, steps=args.steps,
-                         epsilon=args.epsilon, a=args.a, controller=args.controller, dt=args.dt,
-                         method=args.method)
+                         epsilon=epsilon, a=args.a, controller=args.controller, dt=args.dt,
+                         method=args.method,
+                         control_period=policy.agent_period if policy else 0.01)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    x0 = None
+    if args.perturb is not None:
+        from .states import StateProjectionError, perturb_post_impact
+        try:
+            x0 = perturb_post_impact(RabbitModel(gait.params), gait.x_plus, args.perturb,
+                                     np.random.default_rng(args.seed))
+        except (StateProjectionError, ValueError) as exc:
+            print(f"error: --perturb: {exc}", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
-    rep = walk(gait, cfg)
+    rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None)
     wall = time.perf_counter() - t0
     r = rep.result
-    summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall}
+    summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall,
+               "policy": policy.name if policy else None, "perturb": args.perturb,
+               "seed": args.seed if args.perturb is not None else None}
     if args.output:
         np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
                             y_norm=rep.y_norm, impact_times=r.impact_times,
@@ -133,7 +167,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return 0
     lim = "none" if cfg.torque_limit is None else f"{cfg.torque_limit:g} N m"
     print(f"gait '{gait.name}', plant scale {cfg.scale:g}, torque limit {lim}, controller "
-          f"{cfg.controller}, epsilon {cfg.epsilon:g}, a {cfg.a:g}")
+          f"{cfg.controller}" + (f" (policy {policy.name})" if policy else "")
+          + f", epsilon {cfg.epsilon:g}, a {cfg.a:g}"
+          + (f", start perturbed by {args.perturb:g} (seed {args.seed})" if args.perturb is not None
+             else ""))
     print(f"steps walked: {r.steps_completed} of {cfg.steps}; stopped: {r.stop_reason}"
           + (f" ({r.stop_detail})" if r.stop_detail else ""))
     per = rep.per_step_max_error
@@ -175,14 +212,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead: joint PD from standing until the swing foot strikes")
     d.set_defaults(func=_cmd_demo)
     s = sub.add_parser("simulate", help="walk a gait under the IO controller")
-    s.add_argument("--gait", default="nominal", help="shipped gait name or gait JSON file")
+    s.add_argument("--gait", default=None,
+                   help="shipped gait name or gait JSON file (default: nominal, or the policy's)")
     s.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale (default 1)")
     s.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
     s.add_argument("--steps", type=int, default=20, help="steps to walk (default 20)")
-    s.add_argument("--epsilon", type=float, default=0.1, help="psi_a epsilon [s] (default 0.1)")
+    s.add_argument("--epsilon", type=float, default=None,
+                   help="psi_a epsilon [s] (default 0.1, or the policy's)")
     s.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
-    s.add_argument("--controller", choices=["io", "oracle"], default="io",
-                   help="io: nominal model; oracle: the plant's true model")
+    s.add_argument("--controller", choices=["io", "oracle", "rl"], default="io",
+                   help="io: nominal model; oracle: the plant's true model; rl: the RL-enhanced "
+                   "controller of --policy")
+    s.add_argument("--policy", default=None,
+                   help="trained policy for --controller rl: a shipped name or a .pt file")
+    s.add_argument("--perturb", type=float, default=None, metavar="SIGMA",
+                   help="start from x+ with Gaussian noise of SIGMA on the joint angles [rad] and "
+                   "rates [rad/s], projected onto the post-impact surface")
+    s.add_argument("--seed", type=int, default=0, help="seed of --perturb (default 0)")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
     s.add_argument("--method", choices=["rk4", "dopri5"], default="rk4",
                    help="integrator: fixed-step RK4 (default) or adaptive Dormand-Prince 5(4)")

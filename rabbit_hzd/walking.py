@@ -19,8 +19,10 @@ from .simulator import SimulationResult, Simulator
 
 __all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS"]
 
-CONTROLLERS = ("io", "oracle")
-"""Controller names: the original IO controller (nominal model) and the oracle (plant model)."""
+CONTROLLERS = ("io", "oracle", "rl")
+"""Controller names: the original IO controller (nominal model), the oracle (plant model), and
+the RL-enhanced controller u_IO + alpha(x) v + beta(x) (nominal model; the learned terms come
+from a ``hold`` callable, e.g. ``rl.load_policy(name).hold``)."""
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,9 @@ class WalkConfig:
     a: float = 0.9
     """psi_a exponent."""
     controller: str = "io"
-    """'io' (original IO controller on the nominal model) or 'oracle' (plant's true model)."""
+    """'io' (original IO controller on the nominal model), 'oracle' (plant's true model) or 'rl'."""
+    control_period: float = 0.01
+    """Period of the learned terms' zero-order hold for controller 'rl' [s]."""
     dt: float = 1e-3
     """RK4 step [s] (initial step for dopri5)."""
     method: str = "rk4"
@@ -63,6 +67,9 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:
             raise ValueError(f"WalkConfig.method must be one of {METHODS}, got {self.method!r}")
+        if not (np.isfinite(self.control_period) and self.control_period > 0):
+            raise ValueError(f"WalkConfig.control_period must be positive (seconds), got "
+                             f"{self.control_period!r}")
 
 
 @dataclass(frozen=True)
@@ -149,11 +156,12 @@ def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOControll
     plant's parameters.
     """
     model_params = plant.params if config.controller == "oracle" else gait.params
-    return IOController(gait, model_params=model_params, epsilon=config.epsilon, a=config.a)
+    return IOController(gait, model_params=model_params, epsilon=config.epsilon, a=config.a,
+                        correction=config.controller == "rl")
 
 
-def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
-    """Walk ``gait`` under the IO (or oracle) controller on a scaled, saturated plant.
+def walk(gait, config: WalkConfig | None = None, x0=None, hold=None) -> WalkReport:
+    """Walk ``gait`` under the IO, oracle or RL-enhanced controller on a scaled, saturated plant.
 
     Parameters
     ----------
@@ -163,15 +171,23 @@ def walk(gait, config: WalkConfig | None = None, x0=None) -> WalkReport:
         The experiment (plant scale, saturation, controller, steps, epsilon).
     x0 : array_like, optional
         Initial state (default: the gait's post-impact state x+).
+    hold : callable (t, x) -> [vec(alpha), beta], optional
+        The learned terms, sampled every ``config.control_period`` (required with
+        controller 'rl', refused otherwise).
     """
     config = config or WalkConfig()
+    if (config.controller == "rl") != (hold is not None):
+        raise ValueError("controller 'rl' needs hold= (the learned terms, e.g. rl.load_policy(name).hold)"
+                         if hold is None else f"hold= is only used with controller 'rl', not "
+                         f"{config.controller!r}")
     plant = build_plant(gait, config)
     ctl = build_controller(gait, plant, config)
     decoupling = ctl.decoupling_report()  # raises SingularDecouplingError if ill-conditioned
     sim = Simulator(plant, ctl, dt=config.dt, method=config.method)
     x0 = gait.x_plus if x0 is None else x0
     res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
-                  record_every=config.record_every)
+                  record_every=config.record_every, hold=hold,
+                  control_period=config.control_period if hold is not None else None)
     ynorm = ctl.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
     n_phase = int(res.phase.max()) + 1 if len(res.phase) else 0
     per_step = np.array([ynorm[res.phase == k].max() for k in range(n_phase)])

@@ -23,6 +23,10 @@ __all__ = [
     "load_checkpoint",
     "save_checkpoint",
     "RabbitIOEnv",
+    "Policy",
+    "load_policy",
+    "save_policy",
+    "shipped_policies",
     "ENV_IDS",
 ]
 
@@ -51,6 +55,10 @@ _LAZY = {
     "load_checkpoint": "rl.train",
     "save_checkpoint": "rl.train",
     "RabbitIOEnv": "rl.rabbit_env",
+    "Policy": "rl.policy",
+    "load_policy": "rl.policy",
+    "save_policy": "rl.policy",
+    "shipped_policies": "rl.policy",
 }
 
 

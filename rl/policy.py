@@ -1,0 +1,218 @@
+"""Trained RL-enhanced controllers: the actor's weights plus a JSON card, loaded safely.
+
+A policy file pair ``NAME.pt`` / ``NAME.json``:
+
+* ``NAME.pt`` -- a dict of tensors only (``torch.load(..., weights_only=True)``):
+  the actor's layers ``"0.weight"``, ``"0.bias"``, ... (the ``Linear`` layers of
+  the MLP, in order) and the observation normalization ``"obs_mean"``,
+  ``"obs_std"`` (14 each; zeros and ones when none was used);
+* ``NAME.json`` -- the card: ``env_id``, ``env_kwargs`` (with the action map
+  ``action_scale``), ``hidden``, ``steps``, ``seed``, ``wall_time_s``,
+  ``command`` and ``evaluation``.
+
+``rl.load_policy("scale3")`` loads a shipped policy (``rl/policies/``); a path
+loads any other.  The policy maps a state (stance-foot frame) to the action of
+``RabbitIO-v0`` and to the learned terms alpha(x), beta(x) of
+u = u_IO + alpha(x) v + beta(x); :meth:`Policy.hold` plugs it into
+:meth:`rabbit_hzd.Simulator.run` as the held input of
+``IOController(gait, correction=True)``, exactly as the environment applies it.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "PolicyError", "POLICY_DIR"]
+
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+"""Directory of the shipped policies."""
+
+_CARD_KEYS = ("env_id", "env_kwargs", "hidden")
+
+
+class PolicyError(ValueError):
+    """A policy file or card is missing, unreadable or inconsistent."""
+
+
+def shipped_policies() -> list[str]:
+    """Names of the policies shipped with the package."""
+    if not POLICY_DIR.is_dir():
+        return []
+    return sorted(p.stem for p in POLICY_DIR.glob("*.pt") if p.with_suffix(".json").exists())
+
+
+class Policy:
+    """A deterministic actor ``a = tanh(MLP((x - mean)/std))`` with its card.
+
+    Parameters
+    ----------
+    layers : list of (W, b)
+        Weights (out x in) and biases of the MLP's Linear layers, ReLU between them.
+    obs_mean, obs_std : ndarray (14)
+        Observation normalization applied before the MLP.
+    card : dict
+        The JSON card (``env_kwargs`` must hold ``action_scale``).
+    name : str
+        Name (file stem).
+    """
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], obs_mean: np.ndarray,
+                 obs_std: np.ndarray, card: dict, name: str = "") -> None:
+        self.layers = [(np.asarray(W, np.float64), np.asarray(b, np.float64)) for W, b in layers]
+        self.obs_mean = np.asarray(obs_mean, np.float64)
+        self.obs_std = np.asarray(obs_std, np.float64)
+        self.card = card
+        self.name = name
+        kw = card.get("env_kwargs", {})
+        scale = np.asarray(kw.get("action_scale", []), np.float64)
+        n_act = self.layers[-1][0].shape[0]
+        if scale.shape != (n_act,):
+            raise PolicyError(f"policy {name!r}: card env_kwargs.action_scale must hold {n_act} "
+                              f"numbers, got {kw.get('action_scale')!r}")
+        self.action_scale = scale
+        n_obs = self.layers[0][0].shape[1]
+        if self.obs_mean.shape != (n_obs,) or self.obs_std.shape != (n_obs,) or np.any(self.obs_std <= 0):
+            raise PolicyError(f"policy {name!r}: obs_mean/obs_std must be {n_obs} numbers (std > 0)")
+        for (W, b), (W2, _) in zip(self.layers, self.layers[1:]):
+            if W2.shape[1] != W.shape[0] or b.shape != (W.shape[0],):
+                raise PolicyError(f"policy {name!r}: layer shapes do not chain: {W.shape} then {W2.shape}")
+
+    def __repr__(self) -> str:
+        kw = self.env_kwargs
+        return (f"Policy({self.name!r}, gait={kw.get('gait')!r}, scale={kw.get('scale')}, "
+                f"torque_limit={kw.get('torque_limit')}, epsilon={kw.get('epsilon')})")
+
+    @property
+    def env_kwargs(self) -> dict:
+        """Keyword arguments of the environment the policy was trained in (a copy)."""
+        return json.loads(json.dumps(self.card.get("env_kwargs", {})))
+
+    @property
+    def gait(self) -> str:
+        """The training gait (default wherever the policy is used)."""
+        return self.env_kwargs.get("gait", "nominal")
+
+    @property
+    def epsilon(self) -> float:
+        """The training psi_a epsilon (default wherever the policy is used)."""
+        return float(self.env_kwargs.get("epsilon", 0.1))
+
+    @property
+    def agent_period(self) -> float:
+        """The period over which each action is held [s]."""
+        from .rabbit_env import DEFAULT_AGENT_PERIOD
+
+        return float(self.env_kwargs.get("agent_period", DEFAULT_AGENT_PERIOD))
+
+    def act(self, obs) -> np.ndarray:
+        """Action in [-1, 1]^20 for a state (14) or a batch (N x 14)."""
+        h = (np.asarray(obs, np.float64) - self.obs_mean) / self.obs_std
+        for W, b in self.layers[:-1]:
+            h = np.maximum(h @ W.T + b, 0.0)
+        W, b = self.layers[-1]
+        return np.tanh(h @ W.T + b)
+
+    def __call__(self, obs) -> np.ndarray:
+        return self.act(obs)
+
+    def correction(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The learned terms at state ``x``: alpha (4 x 4) [N m s^2/rad], beta (4) [N m]."""
+        w = self.hold(0.0, x)
+        return w[:16].reshape(4, 4, order="F"), w[16:]
+
+    def hold(self, t: float, x) -> np.ndarray:
+        """Held input ``[vec(alpha), beta]`` (20) for ``Simulator.run(hold=...)``."""
+        return np.clip(self.act(x), -1.0, 1.0) * self.action_scale
+
+    def make_env(self, **overrides: Any):
+        """The training environment, with some keyword arguments replaced."""
+        from .rabbit_env import RabbitIOEnv
+
+        kw = self.env_kwargs
+        kw.update(overrides)
+        return RabbitIOEnv(**kw)
+
+
+def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,
+                obs_mean: np.ndarray | None = None, obs_std: np.ndarray | None = None) -> Path:
+    """Write ``path`` (.pt, tensors only) and its card (.json) from a DDPG agent's actor.
+
+    Returns the path of the ``.pt`` file.
+    """
+    import torch
+    from torch import nn
+
+    path = Path(path).with_suffix(".pt")
+    for key in _CARD_KEYS:
+        if key not in card:
+            raise PolicyError(f"card must hold {key!r}")
+    linears = [m for m in agent.actor.net if isinstance(m, nn.Linear)]
+    n_obs = linears[0].in_features
+    mean = np.zeros(n_obs) if obs_mean is None else np.asarray(obs_mean, float)
+    std = np.ones(n_obs) if obs_std is None else np.asarray(obs_std, float)
+    scale = agent.actor.action_scale.detach().cpu().numpy()
+    bias = agent.actor.action_bias.detach().cpu().numpy()
+    if not (np.allclose(scale, 1.0) and np.allclose(bias, 0.0)):
+        raise PolicyError("the actor's action box must be [-1, 1] (RabbitIO-v0's)")
+    tensors = {}
+    for i, m in enumerate(linears):
+        tensors[f"{i}.weight"] = m.weight.detach().cpu().clone()
+        tensors[f"{i}.bias"] = m.bias.detach().cpu().clone()
+    tensors["obs_mean"] = torch.as_tensor(mean, dtype=torch.float64)
+    tensors["obs_std"] = torch.as_tensor(std, dtype=torch.float64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(tensors, path)
+    path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
+    return path
+
+
+def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
+    """Load a shipped policy by name, or a policy file (``.pt`` with its ``.json`` card).
+
+    Loaded with ``torch.load(..., weights_only=True)``.
+
+    Raises
+    ------
+    PolicyError
+        With one line naming the problem (unknown name, missing card, not a policy file).
+    """
+    import torch
+
+    text = os.fspath(name_or_path)
+    if text in shipped_policies():
+        path = POLICY_DIR / f"{text}.pt"
+    else:
+        path = Path(text)
+        if path.suffix != ".pt":
+            path = path.with_suffix(".pt")
+        if not path.exists():
+            raise PolicyError(f"no policy {text!r}: not a shipped name ({', '.join(shipped_policies()) or 'none'}) "
+                              f"and no file {path}")
+    card_path = path.with_suffix(".json")
+    if not card_path.exists():
+        raise PolicyError(f"policy {path} has no card {card_path}")
+    try:
+        card = json.loads(card_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise PolicyError(f"card {card_path} is not valid JSON: {exc}") from None
+    if not isinstance(card, dict) or any(k not in card for k in _CARD_KEYS):
+        raise PolicyError(f"card {card_path} must be a JSON object with {', '.join(_CARD_KEYS)}")
+    try:
+        tensors = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for non-checkpoint files
+        raise PolicyError(f"{path} is not a policy file ({type(exc).__name__}: "
+                          f"{str(exc).splitlines()[0][:120]})") from None
+    if not isinstance(tensors, dict) or "0.weight" not in tensors:
+        raise PolicyError(f"{path} is not a policy file (no actor layers)")
+    layers, i = [], 0
+    while f"{i}.weight" in tensors:
+        layers.append((tensors[f"{i}.weight"].double().numpy(), tensors[f"{i}.bias"].double().numpy()))
+        i += 1
+    n_obs = layers[0][0].shape[1]
+    mean = tensors.get("obs_mean", torch.zeros(n_obs)).double().numpy()
+    std = tensors.get("obs_std", torch.ones(n_obs)).double().numpy()
+    return Policy(layers, mean, std, card, name=path.stem)
