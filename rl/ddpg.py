@@ -84,6 +84,8 @@ class DDPGConfig:
     """Steps before learning starts (acting uniformly at random, unless warmup_random is off)."""
     warmup_random: bool = True
     """Act uniformly at random before learning_starts; off: the actor plus exploration noise."""
+    normalize_obs: bool = False
+    """Normalize observations by the mean and std of the first learning_starts ones (fixed after)."""
     actor_zero_init: bool = False
     """Zero the actor's last layer, so the initial policy is the box centre (RabbitIO-v0: no correction)."""
     train_freq: int = 1
@@ -267,10 +269,17 @@ class Actor(nn.Module):
         self.net = _mlp(self.obs_dim, hidden, self.action_dim)
         self.register_buffer("action_scale", torch.from_numpy((high - low) / 2.0))
         self.register_buffer("action_bias", torch.from_numpy((high + low) / 2.0))
+        self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
+        self.register_buffer("obs_std", torch.ones(self.obs_dim))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Map observations ``(B, obs_dim)`` to actions ``(B, action_dim)`` within bounds."""
-        return torch.tanh(self.net(obs)) * self.action_scale + self.action_bias
+        """Map observations ``(B, obs_dim)`` to actions ``(B, action_dim)`` within bounds.
+
+        The observation is normalized first, ``(obs - obs_mean) / obs_std`` (identity by
+        default; see ``DDPGConfig.normalize_obs``).
+        """
+        h = (obs - self.obs_mean) / self.obs_std
+        return torch.tanh(self.net(h)) * self.action_scale + self.action_bias
 
 
 class Critic(nn.Module):
@@ -287,10 +296,12 @@ class Critic(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, hidden: Sequence[int] = (400, 300)) -> None:
         super().__init__()
         self.net = _mlp(int(obs_dim) + int(action_dim), hidden, 1)
+        self.register_buffer("obs_mean", torch.zeros(int(obs_dim)))
+        self.register_buffer("obs_std", torch.ones(int(obs_dim)))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Return ``Q(s, a)`` of shape ``(B, 1)``."""
-        return self.net(torch.cat([obs, action], dim=-1))
+        """Return ``Q(s, a)`` of shape ``(B, 1)`` (observation normalized as the actor's)."""
+        return self.net(torch.cat([(obs - self.obs_mean) / self.obs_std, action], dim=-1))
 
 
 class Batch(NamedTuple):
@@ -653,6 +664,22 @@ class DDPGAgent:
         return self.actor.action_dim
 
     # ------------------------------------------------------------------ acting
+    def set_obs_normalization(self, mean: Any, std: Any) -> None:
+        """Fix the observation normalization of the actor, the critic and their targets.
+
+        Parameters
+        ----------
+        mean, std : array_like (obs_dim)
+            Networks see ``(obs - mean) / std``; ``std`` must be positive.
+        """
+        m = torch.as_tensor(np.asarray(mean, np.float32).reshape(-1))
+        sd = torch.as_tensor(np.asarray(std, np.float32).reshape(-1))
+        if m.shape != (self.obs_dim,) or sd.shape != (self.obs_dim,) or not bool((sd > 0).all()):
+            raise ValueError(f"obs normalization needs mean and positive std of shape ({self.obs_dim},)")
+        for net in (self.actor, self.critic, self.actor_target, self.critic_target):
+            net.obs_mean.copy_(m)
+            net.obs_std.copy_(sd)
+
     def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         # ``detach().numpy()`` views share memory with the parameters, which the
         # optimiser and ``load_state_dict`` update in place: the cache never
@@ -662,6 +689,8 @@ class DDPGAgent:
             self._np_layers = [(m.weight.detach().numpy().T, m.bias.detach().numpy()) for m in linears]
             self._np_scale = self.actor.action_scale.numpy()
             self._np_bias = self.actor.action_bias.numpy()
+            self._np_mean = self.actor.obs_mean.numpy()  # views: follow set_obs_normalization
+            self._np_std = self.actor.obs_std.numpy()
         return self._np_layers
 
     def act(self, obs: Any) -> np.ndarray:
@@ -678,7 +707,7 @@ class DDPGAgent:
             float32 action(s) within the action bounds.
         """
         layers = self._numpy_layers()
-        x = np.asarray(obs, dtype=np.float32)
+        x = (np.asarray(obs, dtype=np.float32) - self._np_mean) / self._np_std
         for w_t, b in layers[:-1]:
             x = x @ w_t
             x += b

@@ -141,6 +141,8 @@ def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,
                 obs_mean: np.ndarray | None = None, obs_std: np.ndarray | None = None) -> Path:
     """Write ``path`` (.pt, tensors only) and its card (.json) from a DDPG agent's actor.
 
+    The observation normalization is the actor's own unless ``obs_mean``/``obs_std`` are given.
+
     Returns the path of the ``.pt`` file.
     """
     import torch
@@ -151,9 +153,8 @@ def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,
         if key not in card:
             raise PolicyError(f"card must hold {key!r}")
     linears = [m for m in agent.actor.net if isinstance(m, nn.Linear)]
-    n_obs = linears[0].in_features
-    mean = np.zeros(n_obs) if obs_mean is None else np.asarray(obs_mean, float)
-    std = np.ones(n_obs) if obs_std is None else np.asarray(obs_std, float)
+    mean = agent.actor.obs_mean.detach().cpu().numpy() if obs_mean is None else np.asarray(obs_mean, float)
+    std = agent.actor.obs_std.detach().cpu().numpy() if obs_std is None else np.asarray(obs_std, float)
     scale = agent.actor.action_scale.detach().cpu().numpy()
     bias = agent.actor.action_bias.detach().cpu().numpy()
     if not (np.allclose(scale, 1.0) and np.allclose(bias, 0.0)):

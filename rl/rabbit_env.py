@@ -29,7 +29,7 @@ from rabbit_hzd.model import check_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
 __all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
-           "exact_correction", "N_ACTIONS", "REFERENCE_SCALE"]
+           "box_reference_scale", "exact_correction", "N_ACTIONS", "MIN_BOX_MISMATCH"]
 
 EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
@@ -40,8 +40,9 @@ DEFAULT_AGENT_PERIOD = 10e-3
 N_ACTIONS = NU * NU + NU
 """Action dimension: vec(alpha) (16, column-major) and beta (4)."""
 
-REFERENCE_SCALE = 3.0
-"""Plant scale whose exact correction sizes the default action box (the paper's largest)."""
+MIN_BOX_MISMATCH = 0.5
+"""The default action box is sized for a mismatch |s - 1| of at least this (s = 1.5, the paper's
+smallest), so a plant without mismatch (the saturation experiments) still gets a usable box."""
 
 _Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
 _LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
@@ -80,13 +81,24 @@ def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndar
     return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
 
 
-def correction_scales(controller: IOController, reference_scale: float = REFERENCE_SCALE,
+def box_reference_scale(scale: float) -> float:
+    """The plant scale whose exact correction sizes the default action box for ``scale``.
+
+    ``scale`` itself, unless the mismatch is smaller than :data:`MIN_BOX_MISMATCH`:
+    then ``1 +- MIN_BOX_MISMATCH`` (the exact correction is linear in s - 1).
+    """
+    d = scale - 1.0
+    return 1.0 + (d if abs(d) >= MIN_BOX_MISMATCH else MIN_BOX_MISMATCH * (1.0 if d >= 0 else -1.0))
+
+
+def correction_scales(controller: IOController, reference_scale: float,
                       margin: float = 1.5, beta_floor: float = 5.0) -> np.ndarray:
     """Half-widths of the action box from the exact correction along the gait.
 
     Over the gait's collocation nodes (and midpoints), the largest ``|alpha*_ij|``
     and ``|beta*_i|`` of :func:`exact_correction` at ``reference_scale``, times
-    ``margin``; beta's at least ``beta_floor`` [N m].
+    ``margin``; beta's at least ``beta_floor`` [N m].  With the default margin the
+    exact correction of ``reference_scale`` needs at most 2/3 of the box.
 
     Returns
     -------
@@ -162,9 +174,13 @@ class RabbitIOEnv(gym.Env):
 
     ``alpha = a[:16] * action_scale[:16]`` (reshaped column-major), ``beta =
     a[16:] * action_scale[16:]``.  The default ``action_scale`` is 1.5 times the
-    largest entries of the exact correction for a plant of scale 3 along the
-    gait (:func:`correction_scales`); pass the 20 numbers of a trained policy's
-    card to keep its map on another gait.  Use
+    largest entries of the exact correction for this plant along the gait
+    (:func:`correction_scales`; for a mismatch below 0.5 that of scale 1.5,
+    :func:`box_reference_scale`), so the exact correction needs at most 2/3 of
+    the box and the box's corners are still near it: a learner that pushes
+    actions to the bounds (as DDPG's critic extrapolation does early on) stays
+    within 1.5 times the right correction.  Pass the 20 numbers of a trained
+    policy's card to keep its map on another gait.  Use
     :meth:`action_to_correction` / :meth:`correction_to_action`.
 
     **Observation space** -- ``Box(-inf, inf, (14,), float64)``: the state in
@@ -306,7 +322,7 @@ class RabbitIOEnv(gym.Env):
         self._w_zero = np.zeros(N_ACTIONS)
 
         if action_scale is None:
-            self.action_scale = correction_scales(self._original)
+            self.action_scale = correction_scales(self._original, box_reference_scale(self.scale))
         else:
             try:
                 arr = np.asarray(action_scale, dtype=float).reshape(-1)

@@ -429,6 +429,11 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
             ep_len += 1
             step += 1
 
+            if step == max(cfg.learning_starts, 1) and cfg.normalize_obs:
+                n = len(buffer)
+                mean = buffer.obs[:n].mean(axis=0)
+                std = np.maximum(buffer.obs[:n].std(axis=0), 1e-2)
+                agent.set_obs_normalization(mean, std)
             if step > cfg.learning_starts and step % cfg.train_freq == 0:
                 for _ in range(cfg.gradient_steps):
                     losses = agent.update(buffer.sample(cfg.batch_size, rng))

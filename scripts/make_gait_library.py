@@ -28,6 +28,16 @@ LIBRARY = {
     "demanding": ("--speed 1.4 --step-length 0.55",
                   "fast, long steps (1.4 m/s, 0.55 m): peak torque well above 45 N m, for the "
                   "torque-saturation experiments"),
+    "rl_trajectory1": ("--speed 1.26",
+                       "1.26 m/s minimum-torque gait (peak 60 N m), the RL experiments' trajectory 1: "
+                       "the original IO controller falls in the first step at scales 1.5 and 3 and "
+                       "within two steps at 45 N m (see docs/rl_results.md for the sweep)"),
+    "rl_trajectory2": ("--speed 1.26 --max-hip-height 0.756",
+                       "1.26 m/s with the hip kept below 0.756 m (0.014 m below rl_trajectory1): "
+                       "close to it (the RL experiments' trajectory 2)"),
+    "rl_trajectory3": ("--speed 1.26 --max-hip-height 0.711",
+                       "1.26 m/s with the hip kept below 0.711 m (0.059 m below rl_trajectory1): "
+                       "noticeably different (the RL experiments' trajectory 3)"),
 }
 
 

@@ -343,3 +343,16 @@ def test_zero_init_actor_warmup_from_the_actor_and_on_eval_hook():
     assert calls == [100, 200, 200] and res.steps == 200  # stopped early at 200, then final call
     res_random = train(replace(cfg, warmup_random=True, eval_every=0))
     assert np.abs(res_random.buffer.actions[:250]).max() > 0.5
+
+
+def test_normalize_obs_fixes_the_statistics_of_the_warmup_observations():
+    cfg = replace(TINY, normalize_obs=True, total_steps=150, learning_starts=100)
+    res = train(cfg)
+    obs = res.buffer.obs[:100]
+    for net in (res.agent.actor, res.agent.critic, res.agent.actor_target, res.agent.critic_target):
+        np.testing.assert_allclose(net.obs_mean.numpy(), obs.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(net.obs_std.numpy(), np.maximum(obs.std(0), 1e-2), rtol=1e-5)
+    x = np.random.default_rng(0).normal(size=(4, 3)).astype(np.float32)
+    np.testing.assert_allclose(res.agent.act(x), res.agent.act_torch(x), atol=1e-5)
+    plain = train(replace(cfg, normalize_obs=False))
+    assert np.all(plain.agent.actor.obs_mean.numpy() == 0) and np.all(plain.agent.actor.obs_std.numpy() == 1)
