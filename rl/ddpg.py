@@ -86,6 +86,9 @@ class DDPGConfig:
     """Act uniformly at random before learning_starts; off: the actor plus exploration noise."""
     normalize_obs: bool = False
     """Normalize observations by the mean and std of the first learning_starts ones (fixed after)."""
+    init_from: str = ""
+    """Checkpoint whose actor and critic (with their targets and observation normalization)
+    start this run (fine-tuning; optimisers, buffer and counters start fresh); empty: none."""
     actor_zero_init: bool = False
     """Zero the actor's last layer, so the initial policy is the box centre (RabbitIO-v0: no correction)."""
     train_freq: int = 1
@@ -134,6 +137,8 @@ class DDPGConfig:
             if len(value) == 0 or any(v <= 0 for v in value):
                 raise ValueError(f"{name} must be a non-empty sequence of positive ints, got {value!r}")
             object.__setattr__(self, name, value)
+        if not isinstance(self.init_from, str):
+            raise ValueError(f"init_from must be a checkpoint path or empty, got {self.init_from!r}")
         if not isinstance(self.env_id, str) or not self.env_id:
             raise ValueError(f"env_id must be a non-empty string, got {self.env_id!r}")
         if not isinstance(self.env_kwargs, dict) or not all(isinstance(k, str) for k in self.env_kwargs):

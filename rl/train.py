@@ -326,6 +326,11 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     scale = (high.astype(np.float64) - low) / 2.0
 
     agent = DDPGAgent(obs_dim, low, high, cfg)
+    if cfg.init_from and ckpt is None:
+        src = load_checkpoint(cfg.init_from)["agent"]
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            getattr(agent, name).load_state_dict(src[name])
+        agent._np_layers = None
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)  # np.zeros: pages are committed lazily
     noise = make_noise(cfg, scale)
     rng = np.random.default_rng(cfg.seed)
@@ -429,7 +434,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
             ep_len += 1
             step += 1
 
-            if step == max(cfg.learning_starts, 1) and cfg.normalize_obs:
+            if step == max(cfg.learning_starts, 1) and cfg.normalize_obs and not cfg.init_from:
                 n = len(buffer)
                 mean = buffer.obs[:n].mean(axis=0)
                 std = np.maximum(buffer.obs[:n].std(axis=0), 1e-2)

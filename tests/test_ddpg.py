@@ -356,3 +356,15 @@ def test_normalize_obs_fixes_the_statistics_of_the_warmup_observations():
     np.testing.assert_allclose(res.agent.act(x), res.agent.act_torch(x), atol=1e-5)
     plain = train(replace(cfg, normalize_obs=False))
     assert np.all(plain.agent.actor.obs_mean.numpy() == 0) and np.all(plain.agent.actor.obs_std.numpy() == 1)
+
+
+def test_init_from_starts_from_a_checkpoints_networks(tmp_path):
+    first = train(replace(TINY, normalize_obs=True, total_steps=150, learning_starts=100), out_dir=tmp_path)
+    cfg = replace(TINY, normalize_obs=True, init_from=str(tmp_path / "checkpoint.pt"), total_steps=1,
+                  learning_starts=100)
+    second = train(cfg)
+    _assert_same_weights(first.agent, second.agent)  # no update yet: the loaded networks
+    assert torch.equal(second.agent.actor.obs_mean, first.agent.actor.obs_mean)
+    assert second.agent.n_updates == 0  # counters and optimisers start fresh
+    with pytest.raises(ValueError, match="init_from"):
+        DDPGConfig(init_from=3)

@@ -1,0 +1,302 @@
+"""The paper's RL results (section 4.3, figures 2-4, the eigenvalue table), reproduced; writes docs/rl_results.md.
+
+Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep]
+
+1. The training gait: a speed sweep of minimum-torque gaits (``bezier_gaits optimize``)
+   with the original IO controller at scales 1.5 and 3 and at 45 N m, and the oracle at
+   1.5 / 105 N m and 3 / 155 N m; the chosen speed is the one where all the paper's
+   baseline statements hold (see the text written with the table).
+2. Scales 1.5 and 3: the original IO controller, the RL-enhanced controller (shipped
+   policies ``scale1.5``, ``scale3``, trained without saturation), the same with 105 /
+   155 N m at test time, and the oracle: steps walked (of 200), RMS ||y|| over 10 and
+   200 steps, peak torque, and the dominant Poincare |lambda| next to the paper's.
+3. Scale 1 at 45 N m: the original and the ``sat45`` policy (trained with the limit).
+4. Untrained trajectories: the ``scale3`` policy on ``rl_trajectory2`` and ``rl_trajectory3``.
+5. The learned alpha, beta against the exact correction along the orbit.
+6. With ``--runs``: training time to the first 200-step checkpoint over seeds, and the
+   training curves (``docs/rl_training.png``).
+7. Perturbed starts: each shipped policy from 10 perturbed post-impact states.
+
+Nothing here trains; the numbers are those of the shipped policies and the run directories.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bezier_gaits import load_gait  # noqa: E402
+from poincare.cli import analyze_gait  # noqa: E402
+from rabbit_hzd import RabbitModel  # noqa: E402
+from rabbit_hzd.states import perturb_post_impact  # noqa: E402
+from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
+from rl.policy import load_policy, shipped_policies  # noqa: E402
+
+PAPER_EIG = {(1.5, None): 0.67, (1.5, 105.0): 0.78, (3.0, None): 0.76, (3.0, 155.0): 0.83}
+SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
+STEPS = 200
+
+
+def fmt(v, spec=".3g"):
+    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
+    cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
+                     epsilon=policy.epsilon if policy else 0.1, record_every=2,
+                     control_period=policy.agent_period if policy else 0.01)
+    rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None)
+    row = rep.summary()
+    row["dominant"] = None
+    if poincare and rep.steps_completed == steps:
+        an, _ = analyze_gait(gait, scale=scale, torque_limit=limit, controller=controller,
+                             epsilon=cfg.epsilon, hold=policy.hold if policy else None,
+                             control_period=cfg.control_period)
+        if an is not None:
+            row["dominant"] = an.dominant
+    return row
+
+
+def gait_sweep(lines):
+    lines += ["## 1. The training gait", "",
+              "The shipped 0.75 m/s nominal gait (peak 19.7 N m) does not reproduce the paper's",
+              "setting: there the original controller walks indefinitely at scale 1.5, and the",
+              "paper's 45 / 105 / 155 N m limits never bind (docs/results.md). The sweep below",
+              "optimizes a minimum-torque gait at each speed (`python -m bezier_gaits optimize",
+              "--speed V`) and walks 20 steps with epsilon = 0.1 (fraction: how far into the last",
+              "step the run got before it stopped).", "",
+              "| speed [m/s] | peak torque [N m] | max hip [m] | original 1.5 | original 3 | "
+              "original 1 / 45 N m | oracle 1.5 / 105 N m | oracle 3 / 155 N m |",
+              "|---|---|---|---|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for v in SWEEP_SPEEDS:
+            path = Path(tmp) / f"g{v}.json"
+            subprocess.run([sys.executable, "-m", "bezier_gaits", "optimize", "--speed", str(v),
+                            "--quiet", "-o", str(path)], check=True, capture_output=True, cwd=ROOT)
+            g = load_gait(path)
+            cells = []
+            for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
+                                    (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
+                r = walk(g, WalkConfig(scale=scale, torque_limit=lim, controller=ctl, steps=20)).result
+                last = r.impact_times[-1] if len(r.impact_times) else 0.0
+                frac = (r.t[-1] - last) / g.duration
+                cells.append(f"{r.steps_completed}" if r.steps_completed == 20 else
+                             f"{r.steps_completed} + {frac:.2f} ({r.stop_reason})")
+            lines.append(f"| {v} | {g.peak_torque:.1f} | {g.max_hip_height:.3f} | " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
+    lines += ["",
+              "Chosen: 1.26 m/s (`rl_trajectory1`, peak 59.9 N m), the slowest speed of the sweep",
+              "at which all of the paper's baseline statements hold at once: the original",
+              "controller falls at scale 1.5 (at 96 % of the first step: it works for most of a",
+              "step, the paper's stated condition for training) and at scale 3 (about half-way",
+              "through the first step), it fails within two steps at 45 N m on the nominal plant,",
+              "and the oracle walks at 1.5 / 105 N m and 3 / 155 N m (so the paper's limits bind",
+              "but can be met). At 1.25 m/s the original still walks 5 steps at 45 N m; from 1.28",
+              "m/s the oracle no longer walks at 3 / 155 N m. Trajectories 2 and 3 keep the speed",
+              "and lower the maximum hip height by 0.014 m and 0.059 m, as the nominal library's",
+              "trajectory2 and trajectory3 do for the 0.75 m/s gait. epsilon stays 0.1.", ""]
+
+
+def main_table(lines, policies):
+    gait = load_gait("rl_trajectory1")
+    lines += ["## 2. Model-plant mismatch (paper figure 2 and the eigenvalue table)", "",
+              f"Gait `rl_trajectory1`, epsilon 0.1, a 0.9, {STEPS} steps from x+, RK4 1 ms; the",
+              "RL-enhanced controller holds alpha, beta for its agent period (10 ms). Torque limits",
+              "of the RL rows are applied at test time only (the policies were trained without).",
+              "Poincare |lambda|: dominant eigenvalue magnitude of the return map on the",
+              "post-impact surface (only where the run completed every step).", "",
+              "| scale | controller | torque limit [N m] | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps "
+              "| RMS \\|\\|y\\|\\| 200 steps | peak \\|u\\| [N m] | dominant \\|λ\\| | paper \\|λ\\| |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for scale, lim in ((1.5, 105.0), (3.0, 155.0)):
+        name = "scale1.5" if scale == 1.5 else "scale3"
+        pol = policies.get(name)
+        cases = [("original IO", "io", None, None), ("RL-enhanced", "rl", None, pol),
+                 ("RL-enhanced", "rl", lim, pol), ("oracle", "oracle", None, None),
+                 ("oracle", "oracle", lim, None)]
+        for label, ctl, limit, p in cases:
+            if ctl == "rl" and p is None:
+                lines.append(f"| {scale} | {label} | {limit or 'none'} | (no shipped policy) |||||||")
+                continue
+            r = run_row(gait, scale, limit, ctl, policy=p)
+            paper = PAPER_EIG.get((scale, limit)) if ctl == "rl" else None
+            lines.append(f"| {scale} | {label} | {limit or 'none'} | {r['steps_completed']} | "
+                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
+                         f"{fmt(r['rms_tracking_error_200_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
+                         f"{fmt(r['dominant'], '.3f')} | {fmt(paper, '.2f')} |")
+            print(lines[-1], flush=True)
+    lines.append("")
+
+
+def saturation_table(lines, policies):
+    gait = load_gait("rl_trajectory1")
+    lines += ["## 3. Torque saturation without mismatch (paper figure 3)", "",
+              "Nominal plant, 45 N m limit (0.75 x the gait's peak torque of 59.9 N m); the `sat45`",
+              "policy was trained with the limit.", "",
+              "| controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] | dominant \\|λ\\| |",
+              "|---|---|---|---|---|---|"]
+    for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (sat45)", "rl", policies.get("sat45"))):
+        if ctl == "rl" and p is None:
+            lines.append(f"| {label} | (no shipped policy) |||||")
+            continue
+        r = run_row(gait, 1.0, 45.0, ctl, policy=p)
+        lines.append(f"| {label} | {r['steps_completed']} | {r['stop_reason']} | "
+                     f"{fmt(r['rms_tracking_error_10_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
+                     f"{fmt(r['dominant'], '.3f')} |")
+        print(lines[-1], flush=True)
+    lines.append("")
+
+
+def untrained_table(lines, policies):
+    pol = policies.get("scale3")
+    lines += ["## 4. Untrained trajectories (paper figure 4)", "",
+              "The `scale3` policy (trained on `rl_trajectory1`, its action map kept) on scale 3",
+              "following gaits it was not trained on; the original and the oracle for reference.", "",
+              "| gait | max hip [m] | controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] |",
+              "|---|---|---|---|---|---|---|"]
+    for name in ("rl_trajectory1", "rl_trajectory2", "rl_trajectory3"):
+        g = load_gait(name)
+        for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (scale3)", "rl", pol),
+                              ("oracle", "oracle", None)):
+            if ctl == "rl" and p is None:
+                continue
+            r = run_row(g, 3.0, None, ctl, policy=p, poincare=False)
+            lines.append(f"| {name} | {g.max_hip_height:.3f} | {label} | {r['steps_completed']} | "
+                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
+                         f"{fmt(r['peak_torque'], '.1f')} |")
+            print(lines[-1], flush=True)
+    lines.append("")
+
+
+def correction_table(lines, policies):
+    from rl.rabbit_env import exact_correction
+    from rabbit_hzd import IOController
+
+    gait = load_gait("rl_trajectory1")
+    ctl = IOController(gait)
+    lines += ["## 5. Learned against exact correction", "",
+              "Along the gait's nodes: relative error ||alpha - alpha*||_F / ||alpha*||_F and",
+              "||beta - beta*|| / ||beta*|| of the learned terms against the exact correction of the",
+              "plant's scale (alpha* = (s-1)(LgLf y)^-1, beta* = -(s-1)(LgLf y)^-1 Lf^2 y), medians over",
+              "the nodes; and the same for the torque they add on the orbit (where v = 0).", "",
+              "| policy | median rel. error alpha | median rel. error beta | median rel. error of the added torque |",
+              "|---|---|---|---|"]
+    for name, scale in (("scale1.5", 1.5), ("scale3", 3.0)):
+        pol = policies.get(name)
+        if pol is None:
+            continue
+        ea, eb, eu = [], [], []
+        for x in gait.nodes_x:
+            al, be = pol.correction(x)
+            als, bes = exact_correction(ctl, x, scale)
+            v = ctl.evaluate(x)["v"]
+            ea.append(np.linalg.norm(al - als) / np.linalg.norm(als))
+            eb.append(np.linalg.norm(be - bes) / np.linalg.norm(bes))
+            eu.append(np.linalg.norm(al @ v + be - als @ v - bes) / np.linalg.norm(als @ v + bes))
+        lines.append(f"| {name} | {np.median(ea):.2f} | {np.median(eb):.2f} | {np.median(eu):.2f} |")
+    lines.append("")
+
+
+def perturbed_table(lines, policies):
+    lines += ["## 7. Perturbed starts", "",
+              "Each shipped policy from 10 perturbed post-impact states (Gaussian noise of std",
+              "0.01 rad on the joint angles and 0.05 rad/s on the rates, projected onto the",
+              "post-impact surface; `simulate --perturb` uses the same helper), 200 steps each.", "",
+              "| policy | setting | steps walked (10 starts) |", "|---|---|---|"]
+    for name, pol in policies.items():
+        kw = pol.env_kwargs
+        gait = load_gait(kw["gait"])
+        lim = kw.get("torque_limit")
+        lim = None if lim is None else float(np.max(lim))
+        walked = []
+        for seed in range(10):
+            x0 = perturb_post_impact(RabbitModel(gait.params), gait.x_plus, (0.01, 0.05),
+                                     np.random.default_rng(seed))
+            r = run_row(gait, kw["scale"], lim, "rl", policy=pol, poincare=False, x0=x0)
+            walked.append(r["steps_completed"])
+        lines.append(f"| {name} | scale {kw['scale']}, limit {lim or 'none'} | {walked} |")
+        print(lines[-1], flush=True)
+    lines.append("")
+
+
+def training_table(lines, runs: Path):
+    lines += ["## 6. Training time", "",
+              "`python scripts/train_rabbit_policies.py run SETTING --seed S` on this 2-core machine",
+              "(two runs at a time, one per core). Time to the first checkpoint that walks 200",
+              "steps from x+ and from 4 perturbed starts (walking evaluation every 5000 environment",
+              "steps; wall time includes the evaluations).", "",
+              "| setting | seed | first 200-step walker: env steps | wall [min] | best: steps | best RMS \\|\\|y\\|\\| | best peak \\|u\\| |",
+              "|---|---|---|---|---|---|---|"]
+    curves = {}
+    for d in sorted(runs.glob("*-s*")):
+        st = d / "state.json"
+        if not st.exists():
+            continue
+        s = json.loads(st.read_text())
+        first = s.get("first_success")
+        best = s.get("best") or {}
+        lines.append(f"| {s['setting']} | {s['seed']} | {first['step'] if first else 'not yet'} | "
+                     f"{first['wall_s'] / 60:.1f} |" if first else
+                     f"| {s['setting']} | {s['seed']} | not within {s.get('last_eval_step', 0)} steps | "
+                     f"{s.get('wall_now', 0) / 60:.1f} (budget used) |")
+        lines[-1] += (f" {best.get('step', '—')} | {fmt(best.get('rms_y'))} | "
+                      f"{fmt(best.get('peak_torque'), '.0f')} |")
+        ev = d / "evals.jsonl"
+        if ev.exists():
+            curves[d.name] = [json.loads(line) for line in ev.read_text().splitlines() if line]
+    lines.append("")
+    if curves:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, evs in curves.items():
+            ax.plot([e["wall_s"] / 60 for e in evs], [e["walked"][0] for e in evs], marker=".",
+                    label=name)
+        ax.set_xlabel("training wall time [min]")
+        ax.set_ylabel("steps walked from x+ (of 200)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(ROOT / "docs" / "rl_training.png", dpi=90)
+        lines += ["Training curves: ![steps walked against wall time](rl_training.png)", ""]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "rl_results.md"))
+    ap.add_argument("--no-sweep", action="store_true", help="skip the gait sweep (about a minute)")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    policies = {name: load_policy(name) for name in shipped_policies()}
+    lines = ["# RL-enhanced IO controller: the paper's results, reproduced", "",
+             "Generated by `python scripts/rl_experiments.py" + (f" --runs {args.runs}" if args.runs else "")
+             + "` from the shipped policies (" + (", ".join(policies) or "none") + ").", ""]
+    if not args.no_sweep:
+        gait_sweep(lines)
+    main_table(lines, policies)
+    saturation_table(lines, policies)
+    untrained_table(lines, policies)
+    correction_table(lines, policies)
+    if args.runs:
+        training_table(lines, Path(args.runs))
+    perturbed_table(lines, policies)
+    lines.append(f"Generated in {time.perf_counter() - t0:.0f} s.")
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
