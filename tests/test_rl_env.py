@@ -141,14 +141,15 @@ def test_step_episode_truncates_at_the_first_impact():
 
 def test_torque_limit_applies_to_the_total_torque():
     limit = np.array([3.0, 2.5, 2.0, 1.5])
-    env = RabbitIOEnv(scale=1.0, torque_limit=limit, init_noise=0.0)
+    big_beta = [1.0] * 16 + [100.0] * 4  # beta's half-range far beyond u_IO on the orbit
+    env = RabbitIOEnv(scale=1.0, torque_limit=limit, init_noise=0.0, action_scale=big_beta)
     env.reset(seed=0)
     # beta at +1 of its range pushes every joint past its limit
     a = np.zeros(N_ACTIONS, np.float32)
     a[16:] = 1.0
     _, _, _, _, info = env.step(a)
     np.testing.assert_allclose(np.abs(info["u"]), limit)
-    env2 = RabbitIOEnv(scale=1.0, torque_limit=25.0, init_noise=0.0)
+    env2 = RabbitIOEnv(scale=1.0, torque_limit=25.0, init_noise=0.0, action_scale=big_beta)
     env2.reset(seed=0)
     _, _, _, _, info = env2.step(a)
     assert np.all(np.abs(info["u"]) <= 25.0 + 1e-12) and np.isclose(np.abs(info["u"]).max(), 25.0)
