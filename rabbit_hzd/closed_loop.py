@@ -48,17 +48,23 @@ N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
 
 OBS_LAYOUT = {"y": slice(0, 4), "dy": slice(4, 8), "v": slice(8, 12), "ydd": slice(12, 16),
-              "u": slice(16, 20), "loss": 20, "loss_integral": 21}
+              "u": slice(16, 20), "loss": 20, "loss_integral": 21, "friction_use_max": 22,
+              "normal_force_min": 23}
 """Entries of the integrator's observation vector (``NOBS_OUT`` in ``csrc/hybrid.c``):
 outputs y [rad], rates dy [rad/s], virtual input v and plant output acceleration
 ydd [rad/s^2], applied torque u [N m] at the final state, the loss ||v - ydd||^2
-there [rad^2/s^4] and its integral over the call [rad^2/s^3]."""
+there [rad^2/s^4] and its integral over the call [rad^2/s^3]; over the call's step
+points, the largest use of the friction cone |lam_x|/(mu lam_y) (1e6 where lam_y <= 0)
+and the smallest stance normal force lam_y [N]."""
 
 N_OBS = 16
 """Length of the ``obs`` output of ``rh_field``: [y, dy, v, ydd]."""
 
-N_OBS_OUT = 22
+N_OBS_OUT = 24
 """Length of the observation vector returned by :meth:`StanceIntegrator.integrate`."""
+
+_I_LOSS_INT, _I_FUSE, _I_FY = (OBS_LAYOUT[k] for k in ("loss_integral", "friction_use_max",
+                                                        "normal_force_min"))
 
 N_LIMITS = 8
 """Length of :meth:`FailureLimits.vector`."""
@@ -352,11 +358,13 @@ class StanceIntegrator:
             return _integrate_python(self.loop, t, x, p, w, t_end, h, lim, record_every, obs_out)
         chunks = []
         info_total = None
-        loss_int = 0.0
+        loss_int, fuse, fy = 0.0, 0.0, np.inf
         while True:
             status, t, x, rec, info = self._call(t, x, p, w, t_end, h, lim, record_every,
                                                   METHODS.index(method), rtol, atol)
-            loss_int += self._obs[N_OBS_OUT - 1]
+            loss_int += self._obs[_I_LOSS_INT]
+            fuse = max(fuse, self._obs[_I_FUSE])
+            fy = min(fy, self._obs[_I_FY])
             if info_total is None:
                 info_total = info
             else:
@@ -369,7 +377,9 @@ class StanceIntegrator:
             h = info[4] if method == "dopri5" else h
         if obs_out is not None:
             obs_out[:] = self._obs
-            obs_out[N_OBS_OUT - 1] = loss_int
+            obs_out[_I_LOSS_INT] = loss_int
+            obs_out[_I_FUSE] = fuse
+            obs_out[_I_FY] = fy
         if not chunks:
             out_rec = None
         else:
@@ -412,6 +422,13 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
     bad_torque = False
     loss_int = 0.0
     w = w if len(w) else np.zeros(1)
+    contact = [0.0, np.inf]  # largest friction-cone use, smallest normal force
+
+    def track(e):
+        lam = e[2]
+        use = abs(lam[0]) / (lim[3] * lam[1]) if lam[1] > 0 else 1e6
+        contact[0] = max(contact[0], use)
+        contact[1] = min(contact[1], lam[1])
 
     def f(xx):
         nonlocal n_eval, bad_torque
@@ -452,6 +469,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
 
     x = np.array(x, float)
     e0 = f(x)
+    track(e0)
     k = 0
     eps = 1e-12 * (1.0 + abs(t_end))
     status = Status.END
@@ -509,12 +527,14 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
             loss0 = _loss(e0)
             e0 = f(x)
             loss_int += 0.5 * hi * (loss0 + _loss(e0))
+            track(e0)
             status = Status.NON_FINITE_TORQUE if bad_torque else check(x, e0)
             if status == Status.END:
                 status = Status.IMPACT if e0[3][2] > 0 else Status.SWING_FOOT_SCUFF
             rec(t, x, e0)
             break
         loss_int += 0.5 * hs * (_loss(e0) + _loss(e1))
+        track(e1)
         x, e0 = x1, e1
         t = t_end if hs == t_end - t else t + hs
     info = np.array([k, n_eval, e0[3][0], 0.0, h, 0.0])
@@ -522,7 +542,8 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         obs_out[:N_OBS] = e0[5]
         obs_out[N_OBS:N_OBS + NU] = e0[1]
         obs_out[N_OBS + NU] = _loss(e0)
-        obs_out[N_OBS + NU + 1] = loss_int
+        obs_out[_I_LOSS_INT] = loss_int
+        obs_out[_I_FUSE], obs_out[_I_FY] = contact
     out = np.array(rows) if record_every > 0 else None
     return status, float(t), x, out, info
 

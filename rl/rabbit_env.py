@@ -46,6 +46,7 @@ smallest), so a plant without mismatch (the saturation experiments) still gets a
 
 _Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
 _LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
+_FUSE, _FY = OBS_LAYOUT["friction_use_max"], OBS_LAYOUT["normal_force_min"]
 
 
 def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +207,7 @@ class RabbitIOEnv(gym.Env):
     .. math::
 
         r = -\\min\\Big(\\frac{1}{c\\,T}\\int_t^{t+T} \\|v - \\ddot y\\|^2\\,d\\tau,\\ \\ell_{max}\\Big)
-            + R_e,
+            + R_e - w_c (p_f + p_n),
 
     the paper's loss ``||v - W_theta||^2`` with ``ydd`` the *plant's* output
     acceleration under the applied torque, computed exactly from the plant's
@@ -217,6 +218,12 @@ class RabbitIOEnv(gym.Env):
     rad^2/s^4, so the original controller scores about -1 per period),
     ``l_max = loss_clip``.  ``R_e = alive_bonus`` while walking and
     ``-fall_penalty`` on the period that ends in a fall.
+    The contact terms (off by default, ``contact_weight`` = w_c = 0: the paper's
+    reward) penalize a stance force near the end of its feasible set over the
+    period: with the largest use of the friction cone ``f = max |F_x|/(mu F_y)`` and
+    the smallest normal force ``F_y``, ``p_f = min(((f - m)/(1 - m))_+^2, 4)``
+    (``m = contact_margin``) and ``p_n = min(((F_0 - F_y)/F_0)_+^2, 4)`` with ``F_0 =
+    0.2 m g`` (a fifth of the robot's weight).
 
     **Start state** -- the gait's post-impact state x+ with Gaussian noise
     (``init_noise``: std of the joint angles [rad] and joint rates [rad/s]),
@@ -237,7 +244,8 @@ class RabbitIOEnv(gym.Env):
 
     **info** -- ``y``, ``dy``, ``v``, ``ydd``, ``u`` (applied torque, after
     saturation) at the end of the period (before an impact map), ``loss`` (the
-    period-mean ``||v - ydd||^2`` [rad^2/s^4]), ``stop_reason`` ('running',
+    period-mean ``||v - ydd||^2`` [rad^2/s^4]), ``friction_use`` and ``normal_force``
+    (largest cone use and smallest normal force [N] over the period), ``stop_reason`` ('running',
     'impact' or the fall), ``steps`` (completed steps), ``t`` [s].
 
     **Arguments** (all keyword; names are a stable interface)
@@ -267,6 +275,8 @@ class RabbitIOEnv(gym.Env):
     loss_clip       4.0                 l_max above
     alive_bonus     1.0                 R_e while walking
     fall_penalty    20.0                -R_e on a fall
+    contact_weight  0.0                 w_c above (0: the paper's reward)
+    contact_margin  0.8                 m above: friction-cone use penalized from here
     ==============  ==================  ==================================================
     """
 
@@ -278,6 +288,7 @@ class RabbitIOEnv(gym.Env):
                  torque_noise: float = 0.0, dt: float = 1e-3, step_timeout: float = 2.0,
                  action_scale: Any = None, loss_scale: float | None = None, loss_clip: float = 4.0,
                  alive_bonus: float = 1.0, fall_penalty: float = 20.0,
+                 contact_weight: float = 0.0, contact_margin: float = 0.8,
                  render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
@@ -309,6 +320,10 @@ class RabbitIOEnv(gym.Env):
         if not np.isfinite(self.alive_bonus):
             raise ValueError(f"alive_bonus must be finite, got {alive_bonus!r}")
         self.fall_penalty = _positive("fall_penalty", fall_penalty, allow_zero=True)
+        self.contact_weight = _positive("contact_weight", contact_weight, allow_zero=True)
+        self.contact_margin = _positive("contact_margin", contact_margin, allow_zero=True)
+        if not self.contact_margin < 1:
+            raise ValueError(f"contact_margin must lie in [0, 1), got {contact_margin!r}")
 
         base = self.gait.params
         self.model = RabbitModel(base)
@@ -317,6 +332,7 @@ class RabbitIOEnv(gym.Env):
                                        correction=True)
         self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
         self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
+        self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
         self._p_field = np.concatenate([limit, self.controller.parameters()])
         self._w_zero = np.zeros(N_ACTIONS)
@@ -344,7 +360,8 @@ class RabbitIOEnv(gym.Env):
                        "episode": self.episode, "max_steps": self.max_steps,
                        "init_noise": list(self.init_noise), "torque_noise": self.torque_noise,
                        "dt": self.dt, "step_timeout": self.step_timeout, "loss_clip": self.loss_clip,
-                       "alive_bonus": self.alive_bonus, "fall_penalty": self.fall_penalty}
+                       "alive_bonus": self.alive_bonus, "fall_penalty": self.fall_penalty,
+                       "contact_weight": self.contact_weight, "contact_margin": self.contact_margin}
         self._stepper = None
         self._w = np.zeros(N_ACTIONS)
 
@@ -454,6 +471,12 @@ class RabbitIOEnv(gym.Env):
         fell = out.done
         reward = -min(loss / self.loss_scale, self.loss_clip) if np.isfinite(loss) else -self.loss_clip
         reward += -self.fall_penalty if fell else self.alive_bonus
+        if self.contact_weight:
+            m = self.contact_margin
+            pf = min((max(obs[_FUSE] - m, 0.0) / (1.0 - m)) ** 2, 4.0)
+            pn = min((max(self._f0 - obs[_FY], 0.0) / self._f0) ** 2, 4.0)
+            if np.isfinite(pf + pn):
+                reward -= self.contact_weight * (pf + pn)
         truncated = (not fell and out.status == "impact"
                      and (self.episode == "step" or st.steps >= self.max_steps))
         x = out.x
@@ -461,7 +484,7 @@ class RabbitIOEnv(gym.Env):
             x = x_prev.copy()
         # out.obs is this call's own copy: its slices need no further copies
         info = {"y": obs[_Y], "dy": obs[_DY], "v": obs[_V], "ydd": obs[_YDD], "u": obs[_U],
-                "loss": float(loss),
+                "loss": float(loss), "friction_use": float(obs[_FUSE]), "normal_force": float(obs[_FY]),
                 "stop_reason": out.status, "steps": st.steps, "t": out.t}
         if truncated:
             st.stop("episode_end")

@@ -87,12 +87,39 @@ def walk_score(agent_act, env_kwargs: dict, n_perturbed: int, max_steps: int = W
             "rms_y": float(np.sqrt(np.mean(y2))), "peak_torque": peak}
 
 
+def run_curriculum(setting: str, seed: int, out: Path, steps: int, eval_every: int,
+                   n_perturbed: int, stages: list[float], extra: dict | None = None,
+                   polish: int = 0, env_extra: dict | None = None) -> dict:
+    """Train through plant scales ``stages`` (each until its first 200-step walker), then ``setting``.
+
+    Each stage starts from the previous stage's best networks (``init_from``); the
+    action box follows the stage's own scale, so the exact correction is the same
+    action at every stage (it is linear in s - 1, and so is the box).  The reported
+    wall time of the final stage includes the earlier stages'.
+    """
+    init, wall = (extra or {}).get("init_from", ""), 0.0
+    for k, scale in enumerate(stages):
+        sub = out / f"stage{k}-scale{scale:g}"
+        kw = dict(SETTINGS[setting], **(env_extra or {}), scale=float(scale))
+        st = run(setting, seed, sub, steps, eval_every, n_perturbed,
+                 dict(extra or {}, init_from=init), env_kwargs=kw, wall_offset=wall)
+        if st.get("first_success") is None:
+            print(f"curriculum stage scale {scale:g} found no walker within {steps} steps: stop")
+            return st
+        init, wall = str(sub / "best_agent.pt"), st["first_success"]["wall_s"]
+    return run(setting, seed, out, steps, eval_every, n_perturbed, dict(extra or {}, init_from=init),
+               polish=polish, wall_offset=wall, env_kwargs=dict(SETTINGS[setting], **(env_extra or {})))
+
+
 def run(setting: str, seed: int, out: Path, steps: int, eval_every: int, n_perturbed: int,
-        extra: dict | None = None, polish: int = 0) -> dict:
+        extra: dict | None = None, polish: int = 0, env_kwargs: dict | None = None,
+        wall_offset: float = 0.0) -> dict:
     """Train (or resume) one setting and seed; returns the run summary.
 
     Training stops ``polish`` environment steps after the first evaluation that walks
     200 steps from every start (0: at it); the best checkpoint is kept throughout.
+    ``env_kwargs`` replaces the setting's (curriculum stages); ``wall_offset`` is added
+    to the reported wall time (time spent in earlier stages).
     """
     from rl.ddpg import DDPGConfig
     from rl.policy import save_policy
@@ -100,14 +127,15 @@ def run(setting: str, seed: int, out: Path, steps: int, eval_every: int, n_pertu
     from rl.train import save_checkpoint, train
 
     out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = dict(SETTINGS[setting])
+    env_kwargs = dict(SETTINGS[setting]) if env_kwargs is None else dict(env_kwargs)
     ddpg = dict(DDPG, **(extra or {}))
     cfg = DDPGConfig(env_id="RabbitIO-v0", env_kwargs=env_kwargs, total_steps=steps, seed=seed,
                      eval_every=eval_every, eval_episodes=3, checkpoint_every=eval_every,
                      progress=False, log_every=eval_every, **ddpg)
     state_path = out / "state.json"
     state = json.loads(state_path.read_text()) if state_path.exists() else {
-        "setting": setting, "seed": seed, "wall_before": 0.0, "best": None, "first_success": None,
+        "setting": setting, "seed": seed, "wall_before": float(wall_offset), "best": None,
+        "first_success": None,
         "ddpg": ddpg, "env_kwargs": env_kwargs}
     ckpt = out / "checkpoint.pt"
     resume = ckpt if ckpt.exists() else None
@@ -186,8 +214,11 @@ def main(argv=None) -> int:
     r.add_argument("--perturbed", type=int, default=4, help="perturbed starts in the walking eval")
     r.add_argument("--ddpg", default="{}", help="JSON overrides of the DDPG settings (ablations)")
     r.add_argument("--tag", default="", help="suffix of the run directory (ablations)")
+    r.add_argument("--env", default="{}", help="JSON overrides of the setting's env kwargs (ablations)")
     r.add_argument("--polish", type=int, default=0,
                    help="keep training this many steps after the first 200-step walker")
+    r.add_argument("--curriculum", type=float, nargs="*", default=None, metavar="SCALE",
+                   help="train through these plant scales first (each until its first walker)")
     s = sub.add_parser("ship", help="copy a run's best policy into rl/policies/")
     s.add_argument("setting", choices=sorted(SETTINGS))
     s.add_argument("run_dir")
@@ -199,8 +230,15 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.cmd == "run":
         out = Path(args.out) / f"{args.setting}-s{args.seed}{args.tag}"
-        run(args.setting, args.seed, out, args.steps, args.eval_every, args.perturbed,
-            json.loads(args.ddpg), polish=args.polish)
+        env_extra = json.loads(args.env)
+        if args.curriculum:
+            run_curriculum(args.setting, args.seed, out, args.steps, args.eval_every, args.perturbed,
+                           args.curriculum, json.loads(args.ddpg), polish=args.polish,
+                           env_extra=env_extra)
+        else:
+            run(args.setting, args.seed, out, args.steps, args.eval_every, args.perturbed,
+                json.loads(args.ddpg), polish=args.polish,
+                env_kwargs=dict(SETTINGS[args.setting], **env_extra))
     elif args.cmd == "ship":
         ship(args.setting, Path(args.run_dir))
     else:

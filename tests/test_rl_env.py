@@ -207,7 +207,7 @@ def test_non_finite_end_state_gives_the_last_finite_observation(monkeypatch):
 
     def blow_up(self, w=None, duration=None, *, check=True):
         self.stop_reason = "non_finite_state"
-        obs = np.full(22, np.nan)
+        obs = np.full(24, np.nan)
         return Advance("non_finite_state", 0.004, np.full(14, np.nan), None, obs, 0.004)
 
     monkeypatch.setattr(Stepper, "advance", blow_up)
@@ -295,3 +295,22 @@ def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     other = RabbitIOEnv(**dict(kw, gait="trajectory3"))
     np.testing.assert_array_equal(other.action_scale, env.action_scale)
     assert not np.allclose(RabbitIOEnv(gait="trajectory3", scale=3.0).action_scale, env.action_scale)
+
+
+def test_contact_terms_of_the_reward():
+    """w_c = 0 is the paper's reward; w_c > 0 subtracts the documented contact penalties."""
+    kw = dict(scale=3.0, init_noise=0.0)
+    plain, shaped = RabbitIOEnv(**kw), RabbitIOEnv(**kw, contact_weight=2.0, contact_margin=0.3)
+    r0, i0, *_ = run_episode(plain, lambda o: np.zeros(N_ACTIONS), options={"x0": plain.gait.x_plus})
+    r1, i1, *_ = run_episode(shaped, lambda o: np.zeros(N_ACTIONS), options={"x0": plain.gait.x_plus})
+    assert len(r0) == len(r1)
+    f0 = 0.2 * shaped.plant.params.total_mass * shaped.plant.params.g
+    pen = []
+    for info in i1:
+        pf = min((max(info["friction_use"] - 0.3, 0) / 0.7) ** 2, 4)
+        pn = min((max(f0 - info["normal_force"], 0) / f0) ** 2, 4)
+        pen.append(2.0 * (pf + pn))
+    np.testing.assert_allclose(r0 - r1, pen, rtol=1e-12, atol=1e-12)
+    assert max(pen) > 0  # the original controller at scale 3 nears the edge of the cone
+    with pytest.raises(ValueError, match="^contact_margin"):
+        RabbitIOEnv(contact_margin=1.0)

@@ -34,7 +34,7 @@ def test_c_and_python_layouts_agree():
     assert int(defs["NREC"]) == N_RECORD
     assert "lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on]" in src
     assert N_LIMITS == 8 and N_INFO == 6
-    assert OBS_LAYOUT["loss_integral"] == N_OBS_OUT - 1
+    assert OBS_LAYOUT["normal_force_min"] == N_OBS_OUT - 1
 
 
 def test_short_held_input_is_refused(corrected, gait):
@@ -220,3 +220,19 @@ def test_project_to_stance_and_perturbed_starts(model, gait):
         perturb_post_impact(model, bad, (1e-3, 1e-3), rng, max_tries=5)
     with pytest.raises(ValueError, match="sigma"):
         perturb_post_impact(model, gait.x_plus, -1.0, rng)
+
+
+def test_contact_margins_over_a_call(corrected, gait):
+    """The largest friction-cone use and smallest normal force are those of the step points."""
+    integ = corrected.integrator
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    obs = np.zeros(N_OBS_OUT)
+    _, _, _, rec, _ = integ.integrate(0.0, gait.x_plus, p, np.zeros(20), 0.2, 1e-3, lim,
+                                      record_every=1, obs_out=obs)
+    lam = rec[:, -2:]
+    mu = corrected.plant.params.mu
+    assert obs[OBS_LAYOUT["friction_use_max"]] == pytest.approx(np.max(np.abs(lam[:, 0]) / (mu * lam[:, 1])),
+                                                                rel=1e-12)
+    assert obs[OBS_LAYOUT["normal_force_min"]] == pytest.approx(lam[:, 1].min(), rel=1e-12)
+    assert 0 < obs[OBS_LAYOUT["friction_use_max"]] < 1 and obs[OBS_LAYOUT["normal_force_min"]] > 0

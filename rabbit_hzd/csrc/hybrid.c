@@ -38,7 +38,8 @@ int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w)
 #define NX 14
 #define NREC 21 /* t, x(14), u(4), lam(2) */
 #define NOBS 16 /* y(4), dy(4), v(4), ydd(4) */
-#define NOBS_OUT 22 /* obs(16), u(4), loss at the end, integral of the loss over the call */
+#define NOBS_OUT 24 /* obs(16), u(4), loss at the end, integral of the loss over the call,
+                      largest friction-cone use |Fx|/(mu Fy), smallest normal force Fy */
 
 enum {
     RH_END = 0,          /* reached t_end */
@@ -71,6 +72,11 @@ typedef struct {
 typedef struct {
     double f[NX], u[4], lam[2], mon[3], ucmd[4], obs[NOBS];
 } rh_eval;
+
+/* Use of the friction cone |lam_x|/(mu lam_y) of an evaluation (1e6 when lam_y <= 0). */
+static double friction_use(const rh_eval *e, double mu) {
+    return e->lam[1] > 0 ? fabs(e->lam[0]) / (mu * e->lam[1]) : 1e6;
+}
 
 /* Linearization loss ||v - ydd||^2 of an evaluation. */
 static double loss_of(const rh_eval *e) {
@@ -233,8 +239,9 @@ static double hermite_min(double g0, double d0, double g1, double d1, double h, 
  * Returns a status code (enum above).  On return *t and x hold the final time
  * and state; info = [n_steps, n_field_evals, g_final, tau_bracket_width,
  * next_step_size, rejected_steps].  For method 1, h is the initial step guess.
- * obs_out (NOBS_OUT, may be NULL) receives [obs, u, loss] at the final state
- * and the integral of the loss over [t, t_final] [rad^2/s^3].
+ * obs_out (NOBS_OUT, may be NULL) receives [obs, u, loss] at the final state,
+ * the integral of the loss over [t, t_final] [rad^2/s^3], and the largest
+ * friction-cone use and smallest stance normal force [N] over the step points.
  */
 int rh_integrate(double *t, double *x, const double *p, const double *w,
                  double t_end, double h, const double *lim,
@@ -245,6 +252,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     rh_eval e0, e1;
     double x1[NX], xhi[NX], xm[NX], mon[3];
     double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0, loss0, loss_int = 0.0;
+    double fuse_max = 0.0, fy_min = INFINITY;
     double K[6][NX];
     long k = 0, n_rej = 0;
     int status = RH_END, bracket, it;
@@ -269,6 +277,8 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     memset(&e0, 0, sizeof e0);
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
+    fuse_max = friction_use(&e0, lim[3]);
+    fy_min = e0.lam[1];
     for (;;) {
         if (n_rec && *n_rec >= rec_cap - 1) { status = RH_REC_FULL; break; }
         status = check(x, &e0, lim);
@@ -341,6 +351,8 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             loss0 = loss_of(&e0);
             if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
             loss_int += 0.5 * hi * (loss0 + loss_of(&e0));
+            fuse_max = fmax(fuse_max, friction_use(&e0, lim[3]));
+            fy_min = fmin(fy_min, e0.lam[1]);
             /* a failure on the way to the touchdown point takes precedence */
             status = c.bad_torque ? RH_BAD_TORQUE : check(x, &e0, lim);
             if (status == RH_END) status = e0.mon[2] > 0 ? RH_IMPACT : RH_SCUFF;
@@ -349,6 +361,8 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
         }
         memcpy(x, x1, sizeof x1);
         loss_int += 0.5 * hs * (loss_of(&e0) + loss_of(&e1));
+        fuse_max = fmax(fuse_max, friction_use(&e1, lim[3]));
+        fy_min = fmin(fy_min, e1.lam[1]);
         e0 = e1;
         tt = (hs == t_end - tt) ? t_end : tt + hs;
     }
@@ -359,6 +373,8 @@ done:
         memcpy(obs_out + NOBS, e0.u, 4 * sizeof(double));
         obs_out[NOBS + 4] = loss_of(&e0);
         obs_out[NOBS + 5] = loss_int;
+        obs_out[NOBS + 6] = fuse_max;
+        obs_out[NOBS + 7] = fy_min;
     }
     if (info) {
         info[0] = (double)k;
