@@ -310,9 +310,13 @@ def test_load_gait_path(tmp_path: Path, gait: Gait) -> None:
 
 
 def test_shipped_gaits_load() -> None:
+    from rabbit_hzd import RabbitModel
+
     for name in available_gaits():
         g = load_gait(name)
-        assert isinstance(g, Gait)
+        assert g.name == name and g.n_nodes >= 2
+        # a periodic orbit: the impact map takes the gait's x- to its x+
+        np.testing.assert_allclose(RabbitModel(g.params).impact(g.x_minus), g.x_plus, atol=1e-8)
 
 
 def test_lazy_package_attributes() -> None:

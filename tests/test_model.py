@@ -197,7 +197,10 @@ def test_relabelling_twice_is_identity():
 def test_impact_admissibility_flags(model):
     rng = np.random.default_rng(7)
     x = _pre_impact_state(model, rng)
-    assert isinstance(model.impact_details(x).admissible, bool)
+    d = model.impact_details(x)
+    F, v = d.impulse, d.trailing_foot_velocity
+    expected = bool(F[1] > 0 and abs(F[0]) <= model.params.mu * F[1] and v[1] > 0)
+    assert d.admissible is expected and (len(d.reasons) == 0) is expected
     # a foot moving *up* at "impact" gets a non-positive vertical impulse: inadmissible
     x_up = x.copy()
     x_up[7:] = -x[7:]
@@ -257,3 +260,16 @@ def test_impact_map_is_invariant_to_uniform_mass_scaling(model, heavy_model):
     a, b = model.impact_details(x), heavy_model.impact_details(x)
     assert np.allclose(a.x_plus, b.x_plus, atol=1e-12)
     assert np.allclose(1.5 * a.impulse, b.impulse, rtol=1e-10)
+
+
+def test_impulse_outside_the_friction_cone_is_inadmissible():
+    """The original IO controller on the 3x plant lands with |F_x| > mu F_y (docs/results.md)."""
+    from bezier_gaits import load_gait
+    from rabbit_hzd.walking import WalkConfig, walk
+
+    rep = walk(load_gait("nominal"), WalkConfig(scale=3.0, steps=1))
+    r = rep.result
+    assert r.stop_reason == "inadmissible_impact" and "friction cone" in r.stop_detail
+    plant = rep.extra["plant"]
+    d = plant.impact_details(r.stats["final_state"])
+    assert not d.admissible and abs(d.impulse[0]) > plant.params.mu * d.impulse[1] > 0

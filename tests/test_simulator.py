@@ -258,8 +258,8 @@ def test_sampled_history_repeats_only_impact_times(model):
     res = simulate(model, pd, x0, max_steps=2, control_period=4e-3)
     assert res.steps_completed >= 1
     repeats = np.flatnonzero(np.diff(res.t) == 0)
-    assert len(repeats) == res.steps_completed if res.stop_reason == "max_steps" else len(
-        res.impact_times)
+    # one repeated time per completed impact (its pre- and post-impact rows), however the run ended
+    assert len(repeats) == len(res.impact_times) == res.steps_completed
     assert np.allclose(res.t[repeats], res.impact_times[:len(repeats)])
     thin = simulate(model, pd, x0, max_steps=1, control_period=4e-3, record_every=8)
     full = simulate(model, pd, x0, max_steps=1, control_period=4e-3)
