@@ -111,3 +111,26 @@ def test_simulate_and_poincare_cli_with_a_policy(zero_policy):
     ref = json.loads(run("poincare", "--json").stdout)
     assert res["policy"] == "zero" and res["stable"]
     assert res["eigenvalue_magnitudes"][0] == pytest.approx(ref["eigenvalue_magnitudes"][0], abs=2e-3)
+
+
+@pytest.mark.parametrize("name", sorted(__import__("rl.policy", fromlist=["x"]).shipped_policies()))
+def test_shipped_policy_walks_its_setting(name):
+    """Each shipped policy loads safely, states its setting, and walks 20 steps in it from x+."""
+    pol = load_policy(name)
+    card = pol.card
+    assert card["name"] == name and card["env_id"] == "RabbitIO-v0"
+    for key in ("steps", "seed", "wall_time_s", "command", "evaluation"):
+        assert key in card, key
+    assert card["command"].startswith("python scripts/train_rabbit_policies.py")
+    kw = pol.env_kwargs
+    gait = load_gait(kw["gait"])
+    lim = kw.get("torque_limit")
+    cfg = WalkConfig(scale=kw["scale"], torque_limit=None if lim is None else float(np.max(lim)),
+                     steps=20, controller="rl", epsilon=pol.epsilon, control_period=pol.agent_period)
+    rep = walk(gait, cfg, hold=pol.hold)
+    assert rep.steps_completed == 20, rep.result.stop_reason
+    # and the original controller does not, in the same setting (what the policy is for)
+    orig = walk(gait, WalkConfig(scale=cfg.scale, torque_limit=cfg.torque_limit, steps=20))
+    assert orig.steps_completed < 20
+    if lim is not None:
+        assert np.abs(rep.result.u).max() <= float(np.max(lim)) + 1e-9
