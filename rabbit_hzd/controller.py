@@ -35,6 +35,7 @@ the oracle controller uses the plant's own parameters.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -84,8 +85,8 @@ class IOController(FeedbackLaw):
 
     Parameters
     ----------
-    gait : bezier_gaits.Gait
-        Supplies alpha, theta+ and theta-.
+    gait : bezier_gaits.Gait or str or path
+        Supplies alpha, theta+ and theta-; a shipped gait name or a gait file is loaded.
     model_params : RabbitParams, optional
         The controller's model (nominal RABBIT by default; pass the plant's
         parameters for the oracle controller).
@@ -101,6 +102,14 @@ class IOController(FeedbackLaw):
 
     def __init__(self, gait, model_params: RabbitParams | None = None, epsilon: float = 0.1,
                  a: float = 0.9, correction: bool = False) -> None:
+        if isinstance(gait, (str, os.PathLike)):
+            from bezier_gaits.gait import load_gait  # the gait file format (application data)
+
+            gait = load_gait(gait)
+        missing = [k for k in ("alpha", "theta_plus", "theta_minus", "nodes_x") if not hasattr(gait, k)]
+        if missing:
+            raise ValueError(f"gait must be a Gait (or a shipped gait name / gait file path), got "
+                             f"{type(gait).__name__} without {', '.join(missing)}")
         if not (np.isfinite(epsilon) and epsilon > 0):
             raise ValueError(f"epsilon must be positive (seconds), got {epsilon!r}")
         if not (np.isfinite(a) and 0 < a < 1):
@@ -221,8 +230,12 @@ class IOController(FeedbackLaw):
     def tracking_error(self, X: np.ndarray) -> np.ndarray:
         """||y|| along an array of states (N x 14) [rad], evaluated in blocks."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        if X.shape[1] != NX:
+        if X.ndim != 2 or X.shape[1] != NX:
             raise ValueError(f"states must have shape (N, {NX}), got {X.shape}")
+        if not np.all(np.isfinite(X)):
+            rows = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
+            raise ValueError(f"states contain non-finite values in rows {rows[:10].tolist()}"
+                             + (" ..." if len(rows) > 10 else "") + ": refusing to evaluate")
         p = self.parameters()
         out = np.empty(len(X))
         B = self._BATCH

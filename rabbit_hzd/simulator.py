@@ -191,8 +191,12 @@ class Simulator:
             raise ValueError(f"max_steps must be a non-negative integer, got {max_steps!r}")
         if hold is not None:
             if control_period is None or not (np.isfinite(control_period) and control_period > 0):
-                raise ValueError("control_period must be a positive number of seconds when a "
-                                 f"sampled controller is given, got {control_period!r}")
+                raise ValueError("control_period (the sampling period of hold, in seconds) is "
+                                 f"required with hold= and must be positive, got {control_period!r}")
+        elif self.law.n_hold:
+            raise ValueError(f"{type(self.law).__name__} takes {self.law.n_hold} held inputs "
+                             "(e.g. IOController(correction=True): vec(alpha), beta): pass hold=(t, x) "
+                             "-> w and control_period=")
         st = self.start(x0, torque_limit=torque_limit, step_timeout=step_timeout, t_max=t_max,
                         record=record, record_every=record_every)
         while st.steps < max_steps and not st.done:
@@ -476,10 +480,14 @@ def _merge_phase(chunks: list[np.ndarray], thin: int) -> np.ndarray:
 def _torque_limit_vector(torque_limit) -> np.ndarray:
     if torque_limit is None:
         return np.full(NU, np.inf)
-    lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (NU,)).copy()
-    if np.any(np.isnan(lim)) or np.any(lim <= 0):
-        raise ValueError(f"torque_limit must be positive (N m) or None for no saturation, got {torque_limit!r}")
-    return lim
+    try:
+        arr = np.atleast_1d(np.asarray(torque_limit, dtype=float))
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.ndim != 1 or arr.shape[0] not in (1, NU) or np.any(np.isnan(arr)) or np.any(arr <= 0):
+        raise ValueError(f"torque_limit must be None, a positive number or {NU} positive numbers "
+                         f"[N m] (one per joint q1..q4), got {torque_limit!r}")
+    return np.broadcast_to(arr, (NU,)).copy()
 
 
 def _hold_vector(value, n: int) -> np.ndarray:

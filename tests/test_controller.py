@@ -138,3 +138,27 @@ def test_controller_rejects_bad_parameters_and_states(gait):
         IOController(gait).evaluate(np.full(14, np.nan))
     with pytest.raises(ValueError, match="WalkConfig.controller"):
         WalkConfig(controller="pid")
+
+
+def test_input_checks_name_what_is_wrong():
+    from bezier_gaits import load_gait
+    from rabbit_hzd import RabbitModel
+
+    gait = load_gait("nominal")
+    ctl = IOController("nominal")  # a shipped name is loaded
+    assert ctl.gait == gait
+    with pytest.raises(ValueError, match="gait must be a Gait"):
+        IOController(3.0)
+    with pytest.raises(ValueError, match="non-finite values in rows \\[1\\]"):
+        ctl.tracking_error(np.vstack([gait.x_plus, np.full(14, np.nan)]))
+    sim = Simulator(RabbitModel(), IOController(gait, correction=True))
+    with pytest.raises(ValueError, match="pass hold="):
+        sim.run(gait.x_plus, max_steps=1)
+    with pytest.raises(ValueError, match="control_period .* is required with hold="):
+        sim.run(gait.x_plus, max_steps=1, hold=lambda t, x: np.zeros(20))
+    plain = Simulator(RabbitModel(), ctl)
+    for bad in ([1, 2, 3], [[1, 2], [3, 4]], "x", -1.0):
+        with pytest.raises(ValueError, match="torque_limit must be None, a positive number or 4"):
+            plain.run(gait.x_plus, max_steps=1, torque_limit=bad)
+    res = plain.run(gait.x_plus, max_steps=1, torque_limit=[30, 30, 25, 25])
+    assert np.all(np.abs(res.u) <= np.array([30, 30, 25, 25]) + 1e-12)

@@ -184,7 +184,7 @@ def test_torque_saturation_clips_what_reaches_the_plant(model):
     res = simulate(model, law, x0, max_steps=1, torque_limit=25.0)
     assert np.abs(res.u).max() <= 25.0 + 1e-12
     assert np.isclose(np.abs(res.u).max(), 25.0)
-    with pytest.raises(ValueError, match="torque_limit must be positive"):
+    with pytest.raises(ValueError, match="torque_limit must be None, a positive number"):
         simulate(model, law, x0, max_steps=1, torque_limit=-1.0)
 
 
