@@ -20,7 +20,8 @@ the walking evaluations; wall time is accumulated across sessions).
 
 Settings (``SETTINGS``): ``scale1.5`` and ``scale3`` (plant masses/inertias x1.5 / x3,
 no saturation in training) and ``sat45`` (nominal plant, 45 N m limit in training),
-all on the ``rl_trajectory1`` gait with epsilon 0.1.
+all on the ``rl_trajectory1`` gait with epsilon 0.1; scale3 and sat45 with the reward's
+contact terms (the shipped ones were trained with the same values passed as ``--env``).
 """
 from __future__ import annotations
 
@@ -40,10 +41,11 @@ sys.path.insert(0, str(ROOT))
 GAIT = "rl_trajectory1"
 SETTINGS = {
     "scale1.5": {"gait": GAIT, "scale": 1.5},
-    "scale3": {"gait": GAIT, "scale": 3.0},
-    "sat45": {"gait": GAIT, "scale": 1.0, "torque_limit": 45.0},
+    "scale3": {"gait": GAIT, "scale": 3.0, "contact_weight": 1.0},
+    "sat45": {"gait": GAIT, "scale": 1.0, "torque_limit": 45.0, "contact_weight": 1.0},
 }
-"""Environment keyword arguments of each shipped policy."""
+"""Environment keyword arguments of each shipped policy (scale 3 and the saturation policy add
+the reward's contact terms; ``--env '{"contact_weight": 0}'`` is the paper's reward)."""
 
 DDPG = {"batch_size": 64, "learning_starts": 1000, "warmup_random": False, "actor_zero_init": True,
         "normalize_obs": True, "noise_sigma": 0.1, "gamma": 0.9, "actor_lr": 1e-4,
