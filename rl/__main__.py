@@ -22,12 +22,15 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 import typing
+from pathlib import Path
 from typing import Any, Sequence
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
 _SHORT_NAMES = {"env_id": "--env", "total_steps": "--steps"}
+_EXTRA_HELP = {"total_steps": " (the total, also with --resume)"}
 
 
 def _add_config_flags(parser: argparse.ArgumentParser) -> None:
@@ -37,7 +40,8 @@ def _add_config_flags(parser: argparse.ArgumentParser) -> None:
     hints = typing.get_type_hints(DDPGConfig)
     for f in dataclasses.fields(DDPGConfig):
         flag = _SHORT_NAMES.get(f.name, "--" + f.name.replace("_", "-"))
-        help_text = f"{docs.get(f.name, '')} (default: {f.default!r})"
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        help_text = f"{docs.get(f.name, '')}{_EXTRA_HELP.get(f.name, '')} (default: {default!r})"
         hint = hints[f.name]
         if hint is bool:
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
@@ -68,8 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m rl", description="Hand-written PyTorch DDPG.")
     sub = parser.add_subparsers(dest="command", required=True)
     p_train = sub.add_parser("train", help="train DDPG and write a run directory")
-    p_train.add_argument("--out", default=None, help="run directory (CSVs, checkpoint.pt, summary.json)")
-    p_train.add_argument("--resume", default=None, help="checkpoint to continue from")
+    p_train.add_argument("--out", default=None,
+                         help="run directory (CSVs, checkpoint.pt, summary.json); default "
+                         "runs/<env>-s<seed>-<timestamp>; an existing non-empty one needs --force")
+    p_train.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p_train.add_argument("--resume", default=None,
+                         help="checkpoint to continue from; --steps is the total step count to reach")
     p_train.add_argument("--json", action="store_true", help="print the final summary as JSON")
     _add_config_flags(p_train)
     p_eval = sub.add_parser("evaluate", help="evaluate a checkpoint's deterministic policy")
@@ -111,36 +119,134 @@ def _resume_config(args: argparse.Namespace) -> Any:
     return dataclasses.replace(saved, **{k: v for k, v in given.items() if k in _RUN_FIELDS})
 
 
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def _load_checkpoint_or_fail(path: str) -> tuple[dict | None, str]:
+    """The checkpoint at ``path``, or (None, a one-line reason)."""
+    from .train import load_checkpoint
+
+    p = Path(path)
+    if not p.exists():
+        return None, f"no such checkpoint: {path}"
+    if p.is_dir():
+        hint = " (did you mean " + str(p / "checkpoint.pt") + "?)" if (p / "checkpoint.pt").exists() else ""
+        return None, f"{path} is a directory, not a checkpoint file{hint}"
+    try:
+        ckpt = load_checkpoint(p)
+    except Exception as exc:  # torch raises several types for files that are not checkpoints
+        first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else ""
+        if not first or first.isdigit():  # e.g. KeyError: 101 for a text file
+            first = "not a torch file"
+        return None, f"{path} is not a checkpoint written by 'python -m rl train' ({first})"
+    if not isinstance(ckpt, dict) or not {"config", "agent", "obs_dim", "step"} <= set(ckpt):
+        return None, f"{path} is a torch file but not a checkpoint of 'python -m rl train'"
+    return ckpt, ""
+
+
+def _close_ids(env_id: str) -> list[str]:
+    import difflib
+
+    from gymnasium.envs.registration import registry
+
+    return difflib.get_close_matches(env_id, list(registry), n=5, cutoff=0.5)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m rl``; returns the process exit code."""
     args = build_parser().parse_args(argv)
     if args.command == "train":
-        from .train import train
+        return _train(args)
+    return _evaluate(args)
 
-        try:
-            if args.resume is not None:
-                config = _resume_config(args)
-            else:
-                config = config_from_args(args)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        result = train(config, out_dir=args.out, resume=args.resume)
-        mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
-        if args.json:
-            print(json.dumps({"mean_return": mean, "std_return": std, "steps": result.steps,
-                              "wall_time_s": result.wall_time, "out": args.out}))
-        else:
-            print(f"{config.env_id}: {result.steps} steps in {result.wall_time:.1f} s, "
-                  f"eval return {mean:.1f} +- {std:.1f} ({config.eval_episodes} episodes)")
-        return 0
-    from .train import evaluate_checkpoint
+
+def _train(args: argparse.Namespace) -> int:
+    from .train import train
+
+    if args.resume is not None:
+        ckpt, why = _load_checkpoint_or_fail(args.resume)
+        if ckpt is None:
+            return _fail(f"--resume: {why}")
+    try:
+        config = _resume_config(args) if args.resume is not None else config_from_args(args)
+    except ValueError as exc:
+        return _fail(str(exc))
+    from gymnasium.envs.registration import registry
+
+    env_id = config.env_id
+    if env_id not in registry and ":" not in env_id:
+        close = _close_ids(env_id)
+        return _fail(f"unknown environment id {env_id!r}"
+                     + (f"; registered ids that look close: {', '.join(close)}" if close else ""))
+    if args.resume is not None and int(ckpt["step"]) >= config.total_steps:
+        return _fail(f"the checkpoint is already at step {int(ckpt['step'])} >= --steps "
+                     f"{config.total_steps} (--steps is the total step count to reach)")
+    if config.total_steps <= config.learning_starts:
+        print(f"warning: --steps {config.total_steps} <= --learning-starts {config.learning_starts}: "
+              "no gradient step will be taken; the evaluation is of the untrained policy",
+              file=sys.stderr)
+    out = args.out
+    if out is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = str(Path("runs") / f"{env_id.replace(':', '_').replace('/', '_')}-s{config.seed}-{stamp}")
+    out_path = Path(out)
+    if out_path.exists() and not out_path.is_dir():
+        return _fail(f"--out {out} exists and is not a directory")
+    resuming_here = args.resume is not None and Path(args.resume).resolve().parent == out_path.resolve()
+    if out_path.is_dir() and any(out_path.iterdir()) and not args.force and not resuming_here:
+        return _fail(f"--out {out} is not empty: pass --force to overwrite it, or another --out")
+    try:
+        out_path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    print(f"run directory: {out}", file=sys.stderr)
+    result = train(config, out_dir=out, resume=args.resume)
+    mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
+    if args.json:
+        print(json.dumps({"mean_return": mean, "std_return": std, "steps": result.steps,
+                          "wall_time_s": result.wall_time, "out": out}))
+    else:
+        print(f"{config.env_id}: {result.steps} steps in {result.wall_time:.1f} s, "
+              f"eval return {mean:.1f} +- {std:.1f} ({config.eval_episodes} episodes); saved {out}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from .train import agent_from_checkpoint, evaluate_policy
 
     if args.episodes <= 0:
-        print("error: --episodes must be positive", file=sys.stderr)
-        return 2
-    res = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed, env_id=args.env,
-                              env_kwargs=args.env_kwargs)
+        return _fail("--episodes must be positive")
+    ckpt, why = _load_checkpoint_or_fail(args.checkpoint)
+    if ckpt is None:
+        return _fail(why)
+    try:
+        agent = agent_from_checkpoint(ckpt)
+    except (ValueError, KeyError, RuntimeError) as exc:
+        return _fail(f"{args.checkpoint}: the networks do not load ({str(exc).splitlines()[0][:120]})")
+    env_id = args.env or agent.config.env_id
+    kwargs = dict(agent.config.env_kwargs) if env_id == agent.config.env_id else {}
+    kwargs.update(args.env_kwargs or {})
+    from .train import make_env
+
+    try:
+        env = make_env(env_id, **kwargs)
+    except Exception as exc:  # gymnasium raises its own error types for unknown ids
+        close = _close_ids(env_id)
+        return _fail(f"cannot make {env_id!r}: {str(exc).splitlines()[0][:150]}"
+                     + (f" (close ids: {', '.join(close)})" if close else ""))
+    obs_dim = env.observation_space.shape[0]
+    if obs_dim != agent.obs_dim or env.action_space.shape[0] != agent.action_dim:
+        return _fail(f"the checkpoint's networks take {agent.obs_dim} observations and give "
+                     f"{agent.action_dim} actions; {env_id} has {obs_dim} and "
+                     f"{env.action_space.shape[0]}")
+    seed = agent.config.eval_seed if args.seed is None else args.seed
+    returns = evaluate_policy(agent.act, env_id, args.episodes, seed, env=env)
+    env.close()
+    res = {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
+           "returns": [float(r) for r in returns], "episodes": int(args.episodes),
+           "env_id": env_id, "env_kwargs": kwargs, "step": int(ckpt["step"])}
     if args.json:
         print(json.dumps(res))
     else:

@@ -368,3 +368,49 @@ def test_init_from_starts_from_a_checkpoints_networks(tmp_path):
     assert second.agent.n_updates == 0  # counters and optimisers start fresh
     with pytest.raises(ValueError, match="init_from"):
         DDPGConfig(init_from=3)
+
+
+def test_cli_errors_are_one_line_and_runs_are_not_lost(tmp_path):
+    """Missing/bad checkpoints, unknown ids, --out and --resume edges: one line, a clear fix."""
+    def rl(*args, cwd=ROOT):
+        return subprocess.run([sys.executable, "-m", "rl", *args], cwd=cwd, capture_output=True,
+                              text=True, timeout=180)
+
+    def one_line_error(proc, text):
+        assert proc.returncode == 2, proc.stderr
+        lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and text in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+        assert "weights_only=False" not in proc.stderr
+
+    text = tmp_path / "notes.pt"
+    text.write_text("hello")
+    torch.save({"a": torch.zeros(2)}, tmp_path / "tensor.pt")
+    one_line_error(rl("evaluate", str(tmp_path / "missing.pt")), "no such checkpoint")
+    one_line_error(rl("evaluate", str(tmp_path)), "is a directory")
+    one_line_error(rl("evaluate", str(text)), "not a checkpoint")
+    one_line_error(rl("evaluate", str(tmp_path / "tensor.pt")), "not a checkpoint")
+    one_line_error(rl("train", "--env", "Pendulm-v1", "--steps", "10"), "Pendulum-v1")
+
+    small = ["--learning-starts", "100", "--batch-size", "16", "--actor-hidden", "16", "16",
+             "--critic-hidden", "16", "16", "--eval-episodes", "1", "--no-progress"]
+    out = tmp_path / "run"
+    first = rl("train", "--env", "Pendulum-v1", "--steps", "200", "--out", str(out), *small)
+    assert first.returncode == 0, first.stderr
+    # a non-empty --out is not overwritten without --force
+    one_line_error(rl("train", "--env", "Pendulum-v1", "--steps", "200", "--out", str(out), *small),
+                   "--force")
+    # --steps is the total: a resume that is already there stops with a message
+    one_line_error(rl("train", "--resume", str(out / "checkpoint.pt"), "--steps", "150", "--out",
+                      str(out), "--no-progress"), "already at step 200")
+    # fewer steps than learning starts: trained nothing, said so
+    warn = rl("train", "--env", "Pendulum-v1", "--steps", "50", "--out", str(tmp_path / "w"), *small)
+    assert warn.returncode == 0 and "no gradient step" in warn.stderr
+    # an evaluation with another observation size is refused by name
+    one_line_error(rl("evaluate", str(out / "checkpoint.pt"), "--env", "MountainCarContinuous-v0"),
+                   "observations")
+    # no --out: a default run directory is made and printed
+    default = rl("train", "--env", "Pendulum-v1", "--steps", "120", *small, cwd=tmp_path)
+    assert default.returncode == 0, default.stderr
+    made = list((tmp_path / "runs").glob("Pendulum-v1-s0-*"))
+    assert len(made) == 1 and (made[0] / "checkpoint.pt").exists()
+    assert "runs/Pendulum-v1-s0-" in default.stderr
