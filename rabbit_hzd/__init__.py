@@ -14,11 +14,11 @@ from .controller import IOController, SingularDecouplingError
 from .feedback import FeedbackLaw, HeldTorque, JointPD
 from .model import ImpactResult, RabbitModel
 from .params import RabbitParams
-from .simulator import SimulationResult, Simulator, simulate
+from .simulator import ControllerError, SimulationResult, Simulator, simulate
 from .walking import WalkConfig, WalkReport, walk
 
 __all__ = [
     "RabbitParams", "RabbitModel", "ImpactResult", "simulate", "Simulator", "SimulationResult",
     "FailureLimits", "Status", "ClosedLoop", "FeedbackLaw", "HeldTorque", "JointPD",
-    "IOController", "SingularDecouplingError", "WalkConfig", "WalkReport", "walk",
+    "IOController", "SingularDecouplingError", "WalkConfig", "WalkReport", "walk", "ControllerError",
 ]

@@ -30,12 +30,17 @@ from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
-__all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS"]
+__all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS",
+           "ControllerError"]
+
+
+class ControllerError(ValueError):
+    """A sampled controller (``hold`` or a Python controller) returned a wrong shape or non-finite values."""
 
 STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
-    "evaluation_error", "out_of_memory", "controller_error", "non_finite_torque",
+    "evaluation_error", "out_of_memory", "non_finite_torque",
     "step_size_underflow", "episode_end",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
@@ -203,11 +208,13 @@ class Simulator:
             if hold is None:
                 st.advance()
                 continue
+            t = st.t
             try:
-                w = _hold_vector(hold(st.t, st.x), self.law.n_hold)
+                w = _hold_vector(hold(t, st.x), self.law.n_hold)
             except ValueError as exc:
-                st.stop("controller_error", str(exc))
-                break
+                # a bug in the caller's code, never a fall of the robot
+                raise ControllerError(f"the sampled controller at t = {t:.6f} s (step "
+                                      f"{st.steps + 1}): {exc}") from None
             st.advance(w, control_period)
         return st.result()
 
@@ -491,7 +498,12 @@ def _torque_limit_vector(torque_limit) -> np.ndarray:
 
 
 def _hold_vector(value, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    if value is None:
+        raise ValueError(f"it returned None instead of {n} values")
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"it must return {n} numbers: {exc}") from None
     if arr.shape[0] != n:
         raise ValueError(f"the sampled controller must return {n} values, got shape {np.shape(value)}")
     if not np.all(np.isfinite(arr)):

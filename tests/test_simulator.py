@@ -207,8 +207,15 @@ def test_bad_input_is_refused(model):
         simulate(model, hold_posture(x0), x0, dt=0.0)
     with pytest.raises(ValueError, match="plant must be a RabbitModel"):
         simulate("rabbit", hold_posture(x0), x0)
-    res = simulate(model, lambda t, x: np.zeros(3), x0, max_steps=1)
-    assert res.stop_reason == "controller_error" and "must return 4 values" in res.stop_detail
+    from rabbit_hzd.simulator import ControllerError
+
+    # a controller bug raises (it is never counted as a fall)
+    with pytest.raises(ControllerError, match="must return 4 values"):
+        simulate(model, lambda t, x: np.zeros(3), x0, max_steps=1)
+    with pytest.raises(ControllerError, match="returned None"):
+        simulate(model, lambda t, x: None, x0, max_steps=1)
+    with pytest.raises(ControllerError, match="non-finite"):
+        simulate(model, lambda t, x: np.full(4, np.nan), x0, max_steps=1)
 
 
 def test_dopri5_matches_fine_rk4_reference(model):
