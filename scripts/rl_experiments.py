@@ -228,89 +228,79 @@ def perturbed_table(lines, policies):
     lines.append("")
 
 
+def _recipe(state: dict) -> str:
+    kw = state.get("env_kwargs", {})
+    parts = [f"contact {kw.get('contact_weight', 0.0):g}"]
+    init = (state.get("ddpg") or {}).get("init_from", "")
+    if init:
+        parts.append(f"from {Path(init).parent.name}/{Path(init).name}")
+    return ", ".join(parts)
+
+
 def training_table(lines, runs: Path):
-    lines += ["## 6. Training time", "",
+    lines += ["## 6. Training time and the ablation of the recipe", "",
               "`python scripts/train_rabbit_policies.py run SETTING --seed S` on this 2-core machine",
-              "(two runs at a time, one per core). Time to the first checkpoint that walks 200",
-              "steps from x+ and from 4 perturbed starts (walking evaluation every 5000 environment",
-              "steps; wall time includes the evaluations).", "",
-              "| setting | seed | first 200-step walker: env steps | wall [min] | best: steps | best RMS \\|\\|y\\|\\| | best peak \\|u\\| |",
-              "|---|---|---|---|---|---|---|"]
+              "(two runs at a time, one per core, while other work ran too: the wall times are upper",
+              "bounds). Time to the first checkpoint that walks 200 steps from x+ and from 4",
+              "perturbed starts (walking evaluation every 5000 environment steps, included in the",
+              "wall time); runs without one were stopped at the step count shown. Recipe: the",
+              "reward's contact weight, and the networks a run started from (fine-tuning,",
+              "curriculum stages at intermediate scales: `stageK-scaleS`).", "",
+              "| run | setting | recipe | seed | first 200-step walker: env steps | wall [min] | best: steps | "
+              "best RMS \\|\\|y\\|\\| | best peak \\|u\\| [N m] |",
+              "|---|---|---|---|---|---|---|---|---|"]
     curves = {}
-    for d in sorted(runs.glob("*-s*")):
-        st = d / "state.json"
-        if not st.exists():
-            continue
+    dirs = sorted(list(runs.glob("*-s*/state.json")) + list(runs.glob("*-s*/stage*/state.json")))
+    for st in dirs:
+        d = st.parent
         s = json.loads(st.read_text())
         first = s.get("first_success")
         best = s.get("best") or {}
-        lines.append(f"| {s['setting']} | {s['seed']} | {first['step'] if first else 'not yet'} | "
-                     f"{first['wall_s'] / 60:.1f} |" if first else
-                     f"| {s['setting']} | {s['seed']} | not within {s.get('last_eval_step', 0)} steps | "
-                     f"{s.get('wall_now', 0) / 60:.1f} (budget used) |")
-        lines[-1] += (f" {best.get('step', '—')} | {fmt(best.get('rms_y'))} | "
-                      f"{fmt(best.get('peak_torque'), '.0f')} |")
-        ev = d / "evals.jsonl"
-        if ev.exists():
-            curves[d.name] = [json.loads(line) for line in ev.read_text().splitlines() if line]
+        name = d.name if d.parent == runs else f"{d.parent.name}/{d.name}"
+        scale = s.get("env_kwargs", {}).get("scale")
+        evs = [json.loads(line) for line in (d / "evals.jsonl").read_text().splitlines() if line] \
+            if (d / "evals.jsonl").exists() else []
+        last = s.get("last_eval_step", evs[-1]["step"] if evs else 0)
+        if first:
+            found = f"{first['step']} | {first['wall_s'] / 60:.1f}"
+        else:
+            found = f"none within {last} | {s.get('wall_now', evs[-1]['wall_s'] if evs else 0) / 60:.1f}"
+        lines.append(f"| {name} | {s['setting']} (scale {scale:g}) | {_recipe(s)} | {s['seed']} | {found} | "
+                     f"{best.get('step', '—')} | {fmt(best.get('rms_y'))} | "
+                     f"{fmt(best.get('peak_torque'), '.0f')} |")
+        if evs and d.parent == runs:
+            curves[name] = evs
     lines.append("")
     if curves:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(7, 3.5))
+        import csv
+
+        fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
         for name, evs in curves.items():
-            ax.plot([e["wall_s"] / 60 for e in evs], [e["walked"][0] for e in evs], marker=".",
-                    label=name)
-        ax.set_xlabel("training wall time [min]")
+            wall = np.array([e["wall_s"] / 60 for e in evs])
+            steps = np.array([e["step"] for e in evs])
+            line, = ax.plot(wall, [e["walked"][0] for e in evs], marker=".", lw=0.8, label=name)
+            ret_file = runs / name / "evals.csv"
+            if ret_file.exists():
+                with open(ret_file) as fh:
+                    rows = [(int(r["step"]), float(r["mean_return"])) for r in csv.DictReader(fh)]
+                if rows:
+                    st, ret = np.array(rows).T
+                    ax2.plot(np.interp(st, steps, wall), ret, lw=0.8, color=line.get_color())
         ax.set_ylabel("steps walked from x+ (of 200)")
-        ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
+        ax2.set_ylabel("training-env return (3 episodes)")
+        ax2.set_xlabel("training wall time [min]")
+        ax.legend(fontsize=6, ncol=2)
+        for a in (ax, ax2):
+            a.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(ROOT / "docs" / "rl_training.png", dpi=90)
-        lines += ["Training curves: ![steps walked against wall time](rl_training.png)", ""]
-
-
-RECIPE = """## How the policies are trained (and where that departs from the paper)
-
-`python scripts/train_rabbit_policies.py run SETTING --seed S` (the exact command of each
-shipped policy is in its card, `rl/policies/NAME.json`).
-
-- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20
-  entries of alpha, beta out. Not stated in the paper and chosen here: batch 64, actor
-  learning rate 1e-4 (critic 1e-3), tau 0.005, Gaussian exploration noise of 0.1 of the
-  action half-range, discount 0.9 (a horizon of about 10 agent periods, 0.1 s: the loss
-  term is a per-period quantity whose greedy optimum is the exact correction), one update
-  per environment step.
-- **Start of training:** the actor's last layer is zero-initialised and the 1000 warm-up
-  steps act with that actor plus noise instead of uniformly at random, so training starts
-  from the original IO controller (uniform random corrections make RABBIT fall at once);
-  observations are normalized by the mean and standard deviation of those 1000 warm-up
-  observations (fixed afterwards, stored with the policy).
-- **Episodes and start states (the paper's):** one walking step or a fall, from the
-  gait's x+ perturbed by 0.01 rad / 0.05 rad/s on the joint angles / rates, projected onto
-  the post-impact surface (draws with an infeasible stance force are redrawn).
-- **Reward:** the paper's -||v - ydd||^2 (ydd exact from the plant's dynamics), scaled by
-  the original controller's mean loss and clipped, +1 per period alive, -20 on a fall.
-  For scale 3 and for the saturation policy a contact term is added (`contact_weight` 1,
-  `contact_margin` 0.8): every fall seen in training was a contact failure (stance force
-  outside the friction cone, stance foot pulling, inadmissible impact), which the
-  linearization loss does not see coming. Without it no scale-3 run found a walker (see
-  the ablation below). The paper's simulation may not have checked contact forces at
-  all; this package's does (friction coefficient 0.6, unilateral contact).
-- **Action box:** 1.5 times the largest entries of the exact correction of the training
-  plant along the gait (for the saturation policy, of scale 1.5). First runs used the
-  scale-3 box at scale 1.5: DDPG drove every action to the bounds of the box within 5000
-  steps (its critic extrapolates linearly beyond the explored actions), 3 to 6 times the
-  needed correction, and the robot fell; with the box sized for the training plant the
-  bounds are at most 1.5 times the exact correction, which still walks.
-- **Checkpoint selection:** every 5000 environment steps the deterministic policy walks up
-  to 200 steps from x+ and from 4 perturbed starts; the first checkpoint that walks 200
-  steps from all 5 is the run's success (time reported below), the best so far (most steps
-  walked, then smallest RMS ||y|| from x+) is what is shipped. Training returns of the
-  one-step episodes did not predict walking.
-"""
+        fig.savefig(ROOT / "docs" / "rl_training.png", dpi=80)
+        lines += ["Training curves (top: walking evaluation from x+; bottom: the return of 3",
+                  "one-step training episodes, which does not predict walking):", "",
+                  "![steps walked and return against wall time](rl_training.png)", ""]
 
 
 def main(argv=None) -> int:
