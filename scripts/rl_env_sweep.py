@@ -97,8 +97,8 @@ def main(argv=None) -> int:
               "period, so the period sets the updates per simulated step: 10 ms gives about 50",
               "decisions per 0.5 s step, half the updates of 5 ms, while the psi_a feedback inside",
               "u_IO stays continuous (compiled into the vector field); only alpha and beta are held.",
-              "The exact correction needs at most 0.17 (scale 1.5) and 0.7 (scale 3) of the default",
-              "action box (1.5 x the scale-3 correction's largest entries).", "",
+              "The default action box is 1.5 x the largest entries of the env's own exact correction",
+              "along the gait, so the exact correction uses at most about 2/3 of it (last column).", "",
               f"Sweep wall time: {time.perf_counter() - t0:.1f} s."]
     text = "\n".join(lines) + "\n"
     if args.write:
