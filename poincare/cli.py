@@ -70,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit code (0 also when unstable: the verdict is the output)."""
+    """Entry point; returns the exit code: 0 with an analysis (stable or not: the verdict is the
+    output), 1 when no periodic orbit was found, 2 on bad arguments."""
     args = build_parser().parse_args(argv)
     from bezier_gaits.gait import GaitFileError, load_gait
     from rabbit_hzd.cli import load_rl_policy
@@ -98,12 +99,13 @@ def main(argv: list[str] | None = None) -> int:
             "policy": policy.name if policy else None,
             "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
     if analysis is None:
-        out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False}
+        out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False,
+               "reason": info["error"]}
         if args.json:
             print(json.dumps(out))
         else:
             print(f"no periodic orbit: {info['error']}")
-        return 0
+        return 1
     out = {**head, **analysis.to_dict()}
     if args.json:
         print(json.dumps(out))

@@ -135,8 +135,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                          method=args.method,
                          control_period=policy.agent_period if policy else 0.01)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_cli_names(str(exc))}", file=sys.stderr)
         return 2
+    for flag, path in (("-o/--output", args.output), ("--plot", args.plot)):
+        if path:
+            parent = Path(path).resolve().parent
+            if not parent.is_dir():
+                print(f"error: {flag} {path}: directory {parent} does not exist", file=sys.stderr)
+                return 2
     x0 = None
     if args.perturb is not None:
         from .states import StateProjectionError, perturb_post_impact
@@ -154,6 +160,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                "policy": policy.name if policy else None, "perturb": args.perturb,
                "seed": args.seed if args.perturb is not None else None}
     if args.output:
+        if not str(args.output).endswith(".npz"):
+            args.output = f"{args.output}.npz"  # the path numpy writes
         np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
                             y_norm=rep.y_norm, impact_times=r.impact_times,
                             post_impact_states=r.post_impact_states,
@@ -164,7 +172,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             r.t, rep.y_norm, r.u, r.impact_times)}, path=args.plot)
     if args.json:
         print(json.dumps(summary, allow_nan=False))
-        return 0
+        return _numerical_exit(r)
     lim = "none" if cfg.torque_limit is None else f"{cfg.torque_limit:g} N m"
     print(f"gait '{gait.name}', plant scale {cfg.scale:g}, torque limit {lim}, controller "
           f"{cfg.controller}" + (f" (policy {policy.name})" if policy else "")
@@ -185,7 +193,24 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"saved {args.output}")
     if args.plot:
         print(f"plot {args.plot}")
+    return _numerical_exit(r)
+
+
+def _numerical_exit(result) -> int:
+    """Exit code 3 with a warning when the integration (not the robot) failed, else 0."""
+    if result.numerical_failure:
+        print(f"warning: the simulation stopped on a numerical failure ({result.stop_reason}: "
+              f"{result.stop_detail}), not a fall: use a smaller --dt or a larger --epsilon",
+              file=sys.stderr)
+        return 3
     return 0
+
+
+def _cli_names(message: str) -> str:
+    """Name the command-line flags instead of the WalkConfig fields in a validation message."""
+    import re
+
+    return re.sub(r"WalkConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), message)
 
 
 def _cmd_cache(args: argparse.Namespace) -> int:

@@ -66,7 +66,7 @@ N_OBS_OUT = 24
 _I_LOSS_INT, _I_FUSE, _I_FY = (OBS_LAYOUT[k] for k in ("loss_integral", "friction_use_max",
                                                         "normal_force_min"))
 
-N_LIMITS = 8
+N_LIMITS = 9
 """Length of :meth:`FailureLimits.vector`."""
 
 N_INFO = 6
@@ -89,6 +89,7 @@ class Status(enum.IntEnum):
     NON_FINITE_TORQUE = 10
     STEP_TOO_SMALL = 11
     RECORD_FULL = 12
+    DIVERGED = 13
 
     @property
     def reason(self) -> str:
@@ -105,6 +106,7 @@ class Status(enum.IntEnum):
             Status.NON_FINITE_TORQUE: "non_finite_torque",
             Status.STEP_TOO_SMALL: "step_size_underflow",
             Status.RECORD_FULL: "record_full",
+            Status.DIVERGED: "numerical_divergence",
             Status.IMPACT: "impact",
             Status.END: "end",
         }[self]
@@ -130,8 +132,13 @@ class FailureLimits:
     """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
     contact: bool = True
     """Check the stance force (normal force > lam_y_min, inside the friction cone); False pins the foot regardless."""
+    diverge_torque: float = 1e4
+    """A commanded torque beyond this [N m] means the integration diverged (RABBIT's joints give
+    about 100-200 N m), a numerical failure and not a fall: stop reason 'numerical_divergence'."""
 
     def __post_init__(self) -> None:
+        if not (self.diverge_torque > 0):
+            raise ValueError(f"FailureLimits.diverge_torque must be positive, got {self.diverge_torque!r}")
         for name in ("hip_min", "torso_min", "torso_max", "lam_y_min", "event_time_tol"):
             v = getattr(self, name)
             if not np.isfinite(v):
@@ -148,7 +155,7 @@ class FailureLimits:
         mu = plant_mu if self.mu is None else self.mu
         return np.array([self.hip_min, self.torso_min, self.torso_max, mu,
                          self.lam_y_min, self.event_time_tol, float(self.guard),
-                         float(self.contact)])
+                         float(self.contact), self.diverge_torque])
 
 
 class ClosedLoop:
@@ -448,6 +455,8 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         xdot, _, lam, _, u_cmd = e[:5]
         if not np.all(np.isfinite(u_cmd)):
             return Status.NON_FINITE_TORQUE
+        if np.any(np.abs(u_cmd) > lim[8]):
+            return Status.DIVERGED
         if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
             return Status.NON_FINITE
         if xx[1] < lim[0]:

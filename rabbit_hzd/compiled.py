@@ -3,9 +3,11 @@
 A set of :class:`casadi.Function` objects is generated into one C file (plus
 optional hand-written C sources, e.g. the hybrid integrator), compiled with the
 system C compiler (``gcc -O1``: as fast as ``-O3`` here and quicker to build)
-and stored in a per-user cache keyed by a caller-supplied digest (parameter
-values, structure, and the hash of the package sources that generate the code).
-A second process with the same key loads the library in milliseconds.
+and stored in a per-user cache keyed by the SHA-256 of the generated C code itself
+(plus the hand-written sources, the compiler and its flags): whatever changes the
+code builds a new library, and nothing else does.  A second process generating
+the same code loads the library in milliseconds; the least recently used
+libraries beyond ``$RABBIT_HZD_CACHE_MAX`` (default 64) are deleted.
 
 Calls go through :meth:`casadi.Function.buffer`, which binds numpy arrays to the
 function's inputs and outputs once; evaluation then costs about a microsecond
@@ -31,7 +33,7 @@ import numpy as np
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
-    "compilation_enabled",
+    "compilation_enabled", "cache_limit", "CFLAGS", "DEFAULT_CACHE_MAX",
 ]
 
 
@@ -52,29 +54,55 @@ def cache_dir() -> Path:
     return Path(base) / "rabbit_hzd"
 
 
-_GENERATING_SOURCES = ("params.py", "kinematics.py", "dynamics.py", "outputs.py", "feedback.py",
-                       "controller.py", "closed_loop.py", "compiled.py", "model.py")
-"""Modules whose code determines generated C (edits to other modules keep the cache)."""
-
-
 def source_digest(*extra: str) -> str:
-    """Hash of the sources that generate code, plus ``extra`` strings.
+    """Short hash of ``extra`` strings and the CasADi version: a readable label of a library.
 
-    Covers the derivation modules of :mod:`rabbit_hzd`, the hand-written C in
-    ``csrc/``, the Bezier math of :mod:`bezier_gaits.bezier` and the CasADi
-    version, so any edit to them invalidates the cache.
+    The compile cache itself is keyed by the generated C code (see
+    :func:`compile_library`), so a label that fails to change with the code can
+    never serve a stale library.
     """
     h = hashlib.sha256()
-    pkg = Path(__file__).resolve().parent
-    files = [pkg / n for n in _GENERATING_SOURCES] + sorted((pkg / "csrc").glob("*.[ch]"))
-    files.append(pkg.parent / "bezier_gaits" / "bezier.py")
-    for path in files:
-        h.update(path.name.encode())
-        h.update(path.read_bytes())
     h.update(ca.__version__.encode())
     for e in extra:
         h.update(str(e).encode())
     return h.hexdigest()[:20]
+
+
+CFLAGS = ("-O1", "-fPIC", "-shared")
+"""Compiler flags of the generated libraries (part of the cache key)."""
+
+DEFAULT_CACHE_MAX = 64
+"""Libraries kept in the cache (``$RABBIT_HZD_CACHE_MAX``); the least recently used go first."""
+
+
+def cache_limit() -> int:
+    """Most libraries the cache keeps (``$RABBIT_HZD_CACHE_MAX`` or :data:`DEFAULT_CACHE_MAX`)."""
+    raw = os.environ.get("RABBIT_HZD_CACHE_MAX")
+    if raw is None:
+        return DEFAULT_CACHE_MAX
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"RABBIT_HZD_CACHE_MAX must be a positive integer, got {raw!r}") from None
+    if value < 1:
+        raise ValueError(f"RABBIT_HZD_CACHE_MAX must be a positive integer, got {raw!r}")
+    return value
+
+
+def _evict(directory: Path, keep: Path) -> list[Path]:
+    """Delete the least recently used libraries beyond :func:`cache_limit` (never ``keep``)."""
+    libs = sorted(directory.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+    limit = cache_limit()
+    removed = []
+    for p in libs[limit:]:
+        if p == keep:
+            continue
+        try:
+            p.unlink()  # a process that has it loaded keeps its mapping
+            removed.append(p)
+        except OSError:
+            pass
+    return removed
 
 
 def cse_function(name: str, inputs: Sequence[ca.SX], outputs: Sequence[ca.SX],
@@ -126,7 +154,10 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     functions : sequence of casadi.Function
         Functions to generate; their names must be distinct.
     key : str
-        Cache key; the library is ``cache_dir()/f"{name}_{key}.so"``.
+        A label mixed into the cache key.  The key is the SHA-256 of the generated
+        C code, the hand-written sources, the compiler and the flags, so a change
+        in any of them builds a new library; the least recently used libraries
+        beyond :func:`cache_limit` are deleted after a build.
     extra_sources : sequence of Path
         Hand-written C files compiled into the same library.
 
@@ -145,18 +176,34 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         raise ValueError(f"functions must have distinct names, got {names}")
     if not compilation_enabled():
         raise CompilerUnavailable("compilation disabled by RABBIT_HZD_COMPILE=0")
-    out = cache_dir() / f"{name}_{key}.so"
-    if out.exists():
-        return out
     cc = compiler_path()
     if cc is None:
         raise CompilerUnavailable("no C compiler found (set $CC or install gcc)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="rabbit_hzd_build_") as tmp:
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double",
-                                              "casadi_int": "long long int"})
+    opts = {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
+
+    def generator() -> ca.CodeGenerator:
+        gen = ca.CodeGenerator(f"{name}.c", opts)
         for f in functions:
             gen.add(f)
+        return gen
+
+    # the key is the code itself: generated C, hand-written C, compiler, flags
+    h = hashlib.sha256()
+    for part in (name, key, generator().dump(), cc, " ".join(CFLAGS), ca.__version__):
+        h.update(str(part).encode())
+        h.update(b"\0")
+    for src in extra_sources:
+        h.update(Path(src).read_bytes())
+    out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    if out.exists():
+        try:
+            os.utime(out)  # most recently used
+        except OSError:
+            pass
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="rabbit_hzd_build_") as tmp:
+        gen = generator()
         cwd = os.getcwd()
         try:
             os.chdir(tmp)
@@ -165,7 +212,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
             os.chdir(cwd)
         srcs = [str(Path(tmp) / f"{name}.c")] + [str(s) for s in extra_sources]
         tmp_so = Path(tmp) / f"{name}.so"
-        cmd = [cc, "-O1", "-fPIC", "-shared", "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
+        cmd = [cc, *CFLAGS, "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
             raise CompilerUnavailable(f"compilation failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
@@ -174,6 +221,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         os.close(fd)
         shutil.copyfile(tmp_so, staged)
         os.replace(staged, out)
+    _evict(out.parent, keep=out)
     return out
 
 

@@ -31,7 +31,7 @@ from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
 __all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS",
-           "ControllerError"]
+           "ControllerError", "NUMERICAL_FAILURES"]
 
 
 class ControllerError(ValueError):
@@ -40,10 +40,14 @@ class ControllerError(ValueError):
 STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
-    "evaluation_error", "out_of_memory", "non_finite_torque",
+    "evaluation_error", "out_of_memory", "non_finite_torque", "numerical_divergence",
     "step_size_underflow", "episode_end",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
+
+NUMERICAL_FAILURES = ("numerical_divergence", "non_finite_state", "non_finite_torque",
+                      "step_size_underflow", "evaluation_error", "out_of_memory")
+"""Stop reasons that are failures of the computation, not falls of the robot."""
 
 
 @dataclass(frozen=True)
@@ -88,8 +92,13 @@ class SimulationResult:
 
     @property
     def fell(self) -> bool:
-        """True when the run ended in a failure rather than by a step or time budget."""
-        return self.stop_reason not in ("max_steps", "max_time")
+        """True when the robot fell: a failure that is not a budget and not a numerical one."""
+        return self.stop_reason not in ("max_steps", "max_time") and not self.numerical_failure
+
+    @property
+    def numerical_failure(self) -> bool:
+        """True when the run stopped because the integration failed, not the robot."""
+        return self.stop_reason in NUMERICAL_FAILURES
 
 
 class Simulator:

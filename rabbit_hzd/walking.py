@@ -67,6 +67,10 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:
             raise ValueError(f"WalkConfig.method must be one of {METHODS}, got {self.method!r}")
+        if self.method == "rk4" and self.dt > self.epsilon / 4:
+            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for WalkConfig.epsilon = "
+                             f"{self.epsilon:g} s (psi_a acts on the time scale epsilon): use "
+                             f"WalkConfig.dt <= epsilon/4 = {self.epsilon / 4:g} s")
         if not (np.isfinite(self.control_period) and self.control_period > 0):
             raise ValueError(f"WalkConfig.control_period must be positive (seconds), got "
                              f"{self.control_period!r}")

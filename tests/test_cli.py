@@ -47,3 +47,18 @@ def test_demo_runs(tmp_path):
     r = _run("rabbit_hzd", "demo", "--steps", "2", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert "oracle" in r.stdout and out.exists()
+
+
+def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
+    import json
+
+    run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True,
+                                    cwd=tmp_path, timeout=300)
+    p = run("rabbit_hzd", "simulate", "--steps", "1", "-o", str(tmp_path / "nodir" / "run.npz"))
+    assert p.returncode == 2 and "does not exist" in p.stderr and "Traceback" not in p.stderr
+    p = run("rabbit_hzd", "simulate", "--steps", "1", "-o", "run_noext")
+    assert p.returncode == 0 and "saved run_noext.npz" in p.stdout and (tmp_path / "run_noext.npz").exists()
+    p = run("poincare", "--scale", "3", "--json")  # the original controller falls at scale 3
+    assert p.returncode == 1
+    out = json.loads(p.stdout)
+    assert out["stable"] is False and "fell" in out["reason"]

@@ -1,8 +1,12 @@
 """The hybrid simulator: constraint, guard location, grazing, sampling, saturation, failures."""
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-from rabbit_hzd import FailureLimits, JointPD, Simulator, simulate
+from rabbit_hzd import FailureLimits, JointPD, RabbitModel, Simulator, simulate
 from rabbit_hzd.closed_loop import ClosedLoop, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
 
@@ -305,3 +309,56 @@ def test_cache_command_lists_and_clears(tmp_path):
     r = subprocess.run([sys.executable, "-m", "rabbit_hzd", "cache", "--clear"], env=env,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "1 libraries" in r.stdout and not lib.exists()
+
+
+def test_compile_cache_is_keyed_by_the_generated_code(tmp_path, monkeypatch):
+    """Same name and label but different code: a new library, never the stale one; LRU cap."""
+    import casadi as ca
+
+    from rabbit_hzd.compiled import compile_library, load_functions
+
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+
+    def build(k):
+        f = ca.Function("f", [x], [k * x], ["x"], ["y"])
+        lib = compile_library("t", [f], "same-label")
+        return lib, float(load_functions(lib, ["f"])["f"](1.0))
+
+    lib2, y2 = build(2.0)
+    lib3, y3 = build(3.0)
+    assert (y2, y3) == (2.0, 3.0) and lib2 != lib3
+    assert build(2.0)[0] == lib2  # same code: the cached library
+    monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "2")
+    build(2.0)  # lib2 is now the most recently used
+    lib4, _ = build(4.0)
+    left = set(tmp_path.glob("*.so"))
+    assert left == {lib2, lib4}  # lib3, the least recently used, was evicted
+    monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "zero")
+    with pytest.raises(ValueError, match="RABBIT_HZD_CACHE_MAX"):
+        build(5.0)
+
+
+def test_numerical_divergence_is_not_a_fall():
+    from bezier_gaits import load_gait
+    from rabbit_hzd import IOController
+
+    gait = load_gait("nominal")
+    r = Simulator(RabbitModel(), IOController(gait), dt=0.5).run(gait.x_plus, max_steps=1)
+    assert r.stop_reason == "numerical_divergence" and r.numerical_failure and not r.fell
+    r = Simulator(RabbitModel(), IOController(gait, epsilon=1e-5)).run(gait.x_plus, max_steps=1)
+    assert r.stop_reason == "numerical_divergence" and r.t[-1] <= 2e-3
+    ok = Simulator(RabbitModel(), IOController(gait)).run(gait.x_plus, max_steps=1)
+    assert not ok.numerical_failure and not ok.fell
+
+
+def test_simulate_cli_refuses_coarse_steps_and_flags_numerical_failures():
+    run = lambda *a: subprocess.run([sys.executable, "-m", "rabbit_hzd", "simulate", *a],
+                                    capture_output=True, text=True, timeout=300)
+    p = run("--dt", "0.5", "--steps", "1")
+    assert p.returncode == 2 and "--dt" in p.stderr and "--epsilon" in p.stderr
+    assert "WalkConfig" not in p.stderr
+    p = run("--method", "dopri5", "--dt", "0.5", "--epsilon", "1e-5", "--steps", "1", "--json")
+    assert p.returncode == 3 and "numerical failure" in p.stderr
+    assert json.loads(p.stdout)["stop_reason"] in ("numerical_divergence", "non_finite_torque",
+                                                   "step_size_underflow")

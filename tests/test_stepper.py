@@ -32,8 +32,8 @@ def test_c_and_python_layouts_agree():
     defs = dict(re.findall(r"#define (\w+) (\d+)", src))
     assert int(defs["NOBS"]) == N_OBS and int(defs["NOBS_OUT"]) == N_OBS_OUT
     assert int(defs["NREC"]) == N_RECORD
-    assert "lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on]" in src
-    assert N_LIMITS == 8 and N_INFO == 6
+    assert "lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge]" in src
+    assert N_LIMITS == 9 and N_INFO == 6
     assert OBS_LAYOUT["normal_force_min"] == N_OBS_OUT - 1
 
 
