@@ -91,8 +91,46 @@ def walking_demo(out: Path, steps: int = 20) -> str:
     idx = np.linspace(0, np.searchsorted(r0.t, min(r0.t[-1], 3 * gait.duration)) - 1, 12).astype(int)
     plot_stick_strip(reports[0].extra["plant"], [r0.x[i] for i in idx], path=strip,
                      title="nominal gait, first three steps")
-    lines.append(f"plots: {out}, {strip}")
+    lines += _rl_demo(steps, out)
+    lines.append(f"plots: {out}, {strip}, {out.with_name(out.stem + '_rl.png')}")
     return "\n".join(lines)
+
+
+def _rl_demo(steps: int, out: Path) -> list[str]:
+    """The paper's result with the shipped policies: where the original falls, RL-enhanced walks."""
+    from .plotting import plot_tracking_and_torques
+    from .walking import WalkConfig, walk
+
+    from rl.policy import load_policy, shipped_policies  # the application layer (lazy)
+
+    gait = _load_gait("rl_trajectory1")
+    lines = ["", f"gait 'rl_trajectory1': {gait.speed:.3f} m/s, peak torque {gait.peak_torque:.1f} N m "
+             "(the RL experiments' trajectory 1; docs/rl_results.md)",
+             f"{'plant':<26} {'controller':<10} {'steps':>5} {'stop reason':<22} "
+             f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}"]
+    runs = {}
+    cases = [(1.5, None, "scale1.5"), (3.0, None, "scale3"), (1.0, 45.0, "sat45")]
+    for scale, limit, name in cases:
+        if name not in shipped_policies():
+            continue
+        pol = load_policy(name)
+        for controller in ("io", "rl"):
+            cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
+                             control_period=pol.agent_period)
+            t0 = time.perf_counter()
+            rep = walk(gait, cfg, hold=pol.hold if controller == "rl" else None)
+            wall = time.perf_counter() - t0
+            r = rep.result
+            label = f"mass/inertia x {scale}" + (f", {limit:g} N m" if limit else "")
+            ctl = "rl:" + name if controller == "rl" else "io"
+            lines.append(f"{label:<26} {ctl:<10} {r.steps_completed:>5} {r.stop_reason:<22} "
+                         f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
+            if scale == 3.0:
+                runs[f"scale 3, {ctl}: {r.steps_completed} steps, {r.stop_reason}"] = (
+                    r.t, rep.y_norm, r.u, r.impact_times)
+    if runs:
+        plot_tracking_and_torques(runs, path=out.with_name(out.stem + "_rl.png"))
+    return lines
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
