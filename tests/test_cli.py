@@ -47,6 +47,11 @@ def test_demo_runs(tmp_path):
     r = _run("rabbit_hzd", "demo", "--steps", "2", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert "oracle" in r.stdout and out.exists()
+    # the RL part: each shipped policy walks (2 steps here) where the original controller falls
+    for name in ("rl:scale1.5", "rl:scale3", "rl:sat45"):
+        line = next(ln for ln in r.stdout.splitlines() if name in ln)
+        assert line.split()[-5] == "2" and "max_steps" in line, line
+    assert (tmp_path / "demo_rl.png").exists()
 
 
 def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
