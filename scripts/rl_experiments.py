@@ -303,6 +303,53 @@ def training_table(lines, runs: Path):
                   "![steps walked and return against wall time](rl_training.png)", ""]
 
 
+RECIPE = """## How the policies are trained (and where that departs from the paper)
+
+`python scripts/train_rabbit_policies.py run SETTING --seed S` (the exact command of each
+shipped policy is in its card, `rl/policies/NAME.json`).
+
+- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20
+  entries of alpha, beta out. Not stated in the paper and chosen here: batch 64, actor
+  learning rate 1e-4 (critic 1e-3), tau 0.005, Gaussian exploration noise of 0.1 of the
+  action half-range, discount 0.9 (a horizon of about 10 agent periods, 0.1 s: the loss
+  term is a per-period quantity whose greedy optimum is the exact correction), one update
+  per environment step.
+- **Start of training:** the actor's last layer is zero-initialised and the 1000 warm-up
+  steps act with that actor plus noise instead of uniformly at random, so training starts
+  from the original IO controller (uniform random corrections make RABBIT fall at once);
+  observations are normalized by the mean and standard deviation of those 1000 warm-up
+  observations (fixed afterwards, stored with the policy).
+- **Episodes and start states (the paper's):** one walking step or a fall, from the
+  gait's x+ perturbed by 0.01 rad / 0.05 rad/s on the joint angles / rates, projected onto
+  the post-impact surface (draws with an infeasible stance force are redrawn).
+- **Reward:** the paper's -||v - ydd||^2 (ydd exact from the plant's dynamics), scaled by
+  the original controller's mean loss and clipped, +1 per period alive, -20 on a fall.
+  For scale 3 (and for the shipped saturation policy) a contact term is added
+  (`contact_weight` 1, `contact_margin` 0.8): the falls seen in training were contact
+  failures (stance force outside the friction cone, stance foot pulling, inadmissible
+  impact), which the linearization loss does not see coming. Without it no scale-3 run
+  found a walker (the ablation below); the saturation setting learns without it too. The
+  paper's simulation may not have checked contact forces at all; this package's does
+  (friction coefficient 0.6, unilateral contact, impulse in the cone).
+- **Action box:** 1.5 times the largest entries of the exact correction of the training
+  plant along the gait (for the saturation policy, of scale 1.5). The first, exploratory
+  runs (a scratch copy of the training loop on the same environment, not kept in the
+  repository) used the scale-3 box at scales 1.5 and 3, with discount 0.99, 0.9 and 0.5,
+  actor learning rates 1e-3 and 1e-4, with and without the observation normalization,
+  for 20 000 to 90 000 steps each: none of the seven walked a single step from x+. A
+  diagnostic run showed why: DDPG drove every action to the bounds of the box within
+  5000 steps (the critic, fit near the explored actions, extrapolates linearly beyond
+  them) while its values ranked the exact correction below the zero action. With the
+  box sized for the training plant the bounds are at most 1.5 times the exact
+  correction, which still walks, and the first scale-1.5 run walked after 5000 steps.
+- **Checkpoint selection:** every 5000 environment steps the deterministic policy walks up
+  to 200 steps from x+ and from 4 perturbed starts; the first checkpoint that walks 200
+  steps from all 5 is the run's success (time reported below), the best so far (most steps
+  walked, then smallest RMS ||y|| from x+) is what is shipped. Training returns of the
+  one-step episodes did not predict walking.
+"""
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
