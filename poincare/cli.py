@@ -86,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
         WalkConfig(scale=args.scale, torque_limit=args.torque_limit, controller=args.controller,
                    epsilon=args.epsilon, a=args.a, dt=args.dt, control_period=period)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        from rabbit_hzd.cli import _cli_names
+
+        print(f"error: {_cli_names(str(exc))}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,

@@ -43,6 +43,7 @@ from rl.policy import load_policy, shipped_policies  # noqa: E402
 
 PAPER_EIG = {(1.5, None): 0.67, (1.5, 105.0): 0.78, (3.0, None): 0.76, (3.0, 155.0): 0.83}
 SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
+SWEEP_STEPS = 50
 STEPS = 200
 
 
@@ -72,8 +73,8 @@ def gait_sweep(lines):
               "setting: there the original controller walks indefinitely at scale 1.5, and the",
               "paper's 45 / 105 / 155 N m limits never bind (docs/results.md). The sweep below",
               "optimizes a minimum-torque gait at each speed (`python -m bezier_gaits optimize",
-              "--speed V`) and walks 20 steps with epsilon = 0.1 (fraction: how far into the last",
-              "step the run got before it stopped).", "",
+              f"--speed V`) and walks {SWEEP_STEPS} steps with epsilon = 0.1 (a + f (reason): a steps",
+              "walked, then a fall a fraction f into the next step).", "",
               "| speed [m/s] | peak torque [N m] | max hip [m] | original 1.5 | original 3 | "
               "original 1 / 45 N m | oracle 1.5 / 105 N m | oracle 3 / 155 N m |",
               "|---|---|---|---|---|---|---|---|"]
@@ -86,10 +87,11 @@ def gait_sweep(lines):
             cells = []
             for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
                                     (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
-                r = walk(g, WalkConfig(scale=scale, torque_limit=lim, controller=ctl, steps=20)).result
+                r = walk(g, WalkConfig(scale=scale, torque_limit=lim, controller=ctl,
+                                       steps=SWEEP_STEPS)).result
                 last = r.impact_times[-1] if len(r.impact_times) else 0.0
                 frac = (r.t[-1] - last) / g.duration
-                cells.append(f"{r.steps_completed}" if r.steps_completed == 20 else
+                cells.append(f"{r.steps_completed}" if r.steps_completed == SWEEP_STEPS else
                              f"{r.steps_completed} + {frac:.2f} ({r.stop_reason})")
             lines.append(f"| {v} | {g.peak_torque:.1f} | {g.max_hip_height:.3f} | " + " | ".join(cells) + " |")
             print(lines[-1], flush=True)
@@ -101,7 +103,7 @@ def gait_sweep(lines):
               "through the first step), it fails within two steps at 45 N m on the nominal plant,",
               "and the oracle walks at 1.5 / 105 N m and 3 / 155 N m (so the paper's limits bind",
               "but can be met). At 1.25 m/s the original still walks 5 steps at 45 N m; from 1.28",
-              "m/s the oracle no longer walks at 3 / 155 N m. Trajectories 2 and 3 keep the speed",
+              f"m/s the oracle falls within {SWEEP_STEPS} steps at 3 / 155 N m. Trajectories 2 and 3 keep the speed",
               "and lower the maximum hip height by 0.014 m and 0.059 m, as the nominal library's",
               "trajectory2 and trajectory3 do for the 0.75 m/s gait. epsilon stays 0.1.", ""]
 

@@ -236,3 +236,57 @@ def test_contact_margins_over_a_call(corrected, gait):
                                                                 rel=1e-12)
     assert obs[OBS_LAYOUT["normal_force_min"]] == pytest.approx(lam[:, 1].min(), rel=1e-12)
     assert 0 < obs[OBS_LAYOUT["friction_use_max"]] < 1 and obs[OBS_LAYOUT["normal_force_min"]] > 0
+
+
+def test_hold_is_resampled_right_after_each_impact(corrected, gait):
+    """The first sample of a step is taken at the impact time, from the relabelled state."""
+    calls = []
+
+    def hold(t, x):
+        calls.append((t, x.copy()))
+        return np.zeros(20)
+
+    res = corrected.run(gait.x_plus, max_steps=2, hold=hold, control_period=7e-3, record=False)
+    times = np.array([t for t, _ in calls])
+    for t_imp, x_plus in zip(res.impact_times[:-1], res.post_impact_states[:-1]):  # no step after the last
+        k = int(np.flatnonzero(times == t_imp)[0])
+        np.testing.assert_array_equal(calls[k][1], x_plus)
+        assert times[k] - times[k - 1] < 7e-3 + 1e-12  # the hold before it was cut by the impact
+
+
+def test_dopri5_and_the_python_fallback_with_a_hold(corrected, gait):
+    """The sampled learned-term path is the same physics with adaptive steps and without C."""
+    hold = lambda t, x: np.r_[np.zeros(16), [3.0, -2.0, 1.0, 0.5]]
+    ref = corrected.run(gait.x_plus, max_steps=1, hold=hold, control_period=5e-3)
+    ad = Simulator(corrected.plant, corrected.law, method="dopri5", rtol=1e-9, atol=1e-11).run(
+        gait.x_plus, max_steps=1, hold=hold, control_period=5e-3)
+    assert ad.steps_completed == ref.steps_completed == 1
+    assert ad.impact_times[0] == pytest.approx(ref.impact_times[0], abs=1e-5)
+    np.testing.assert_allclose(ad.post_impact_states[0], ref.post_impact_states[0], atol=1e-4)
+    # the Python mirror of the C integrator on the same held input, one period
+    integ = corrected.integrator
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    w = hold(0.0, gait.x_plus)
+    oc, op = np.zeros(N_OBS_OUT), np.zeros(N_OBS_OUT)
+    c = integ.integrate(0.0, gait.x_plus, p, w, 5e-3, 1e-3, lim, obs_out=oc)
+    py = _integrate_python(corrected.loop, 0.0, gait.x_plus, p, w, 5e-3, 1e-3, lim, 0, op)
+    np.testing.assert_allclose(c[2], py[2], atol=1e-12)
+    np.testing.assert_allclose(oc, op, rtol=1e-10, atol=1e-10)
+
+
+def test_saturation_applies_to_u_io_plus_the_correction(corrected, gait):
+    """The limit clips the total command u_IO + alpha v + beta, not its parts."""
+    integ = corrected.integrator
+    law = corrected.law
+    limit = np.array([40.0, 20.0, 3.0, 0.5])
+    p = np.r_[limit, law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    A = 0.02 * np.arange(16.0).reshape(4, 4)
+    w = np.r_[A.ravel(order="F"), [15.0, -25.0, 12.0, -4.0]]
+    obs = np.zeros(N_OBS_OUT)
+    _, _, x, _, _ = integ.integrate(0.0, gait.x_plus, p, w, 0.03, 1e-3, lim, obs_out=obs)
+    e = IOController(gait).evaluate(x)
+    total = e["u_io"] + A @ e["v"] + w[16:]
+    np.testing.assert_allclose(obs[OBS_LAYOUT["u"]], np.clip(total, -limit, limit), rtol=1e-9, atol=1e-9)
+    assert np.any(np.abs(total) > limit)  # the case exercises the clip
