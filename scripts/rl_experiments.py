@@ -247,7 +247,11 @@ def training_table(lines, runs: Path):
               "perturbed starts (walking evaluation every 5000 environment steps, included in the",
               "wall time); runs without one were stopped at the step count shown. Recipe: the",
               "reward's contact weight, and the networks a run started from (fine-tuning,",
-              "curriculum stages at intermediate scales: `stageK-scaleS`).", "",
+              "curriculum stages at intermediate scales: `stageK-scaleS`; `init15.pt` is the",
+              "checkpoint of scale1.5-s0 at 35 000 steps, a 200-step walker at scale 1.5). The",
+              "run summaries (`state.json`, `evals.jsonl`, `evals.csv`) are kept in `docs/rl_runs/`;",
+              "scale3-s1-c1 and the scale3-s0-c1 polish were restarted from their checkpoints once",
+              "(the wall time lost after the last checkpoint is not counted).", "",
               "| run | setting | recipe | seed | first 200-step walker: env steps | wall [min] | best: steps | "
               "best RMS \\|\\|y\\|\\| | best peak \\|u\\| [N m] |",
               "|---|---|---|---|---|---|---|---|---|"]
