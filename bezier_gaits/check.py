@@ -76,25 +76,45 @@ class GaitCheck:
         return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v))
                 for k, v in asdict(self).items()}
 
-    def report(self) -> str:
-        """Multi-line human-readable report."""
+    def failures(self) -> list[str]:
+        """Names of the criteria that fail (empty when :attr:`passed`)."""
         t = TOLERANCES
-        lines = [
-            f"periodicity |Delta(x-) - x+|      {self.periodicity:10.2e}   (<= {t['periodicity']:g})",
-            f"virtual constraints max |y|,|dy|  {self.virtual_constraints:10.2e}   "
-            f"(<= {t['virtual_constraints']:g})",
-            f"interval integration: angles      {self.interval_position:10.2e} rad "
-            f"(<= {t['interval_position']:g})",
-            f"interval integration: velocities  {self.interval_velocity:10.2e} rad/s "
-            f"(<= {t['interval_velocity']:g})",
-            f"min stance normal force           {self.min_normal_force:10.2f} N",
-            f"max stance |Fx|/Fy                {self.max_friction_ratio:10.3f}   (<= mu = {self.mu})",
-            f"impact impulse |Fx|/Fy            {self.impulse_friction_ratio:10.3f}",
-            f"trailing-foot lift-off velocity   {self.liftoff_velocity:10.3f} m/s",
-            f"swing clearance min / mid-step    {self.min_clearance:10.4f} / {self.mid_step_clearance:.4f} m",
-            f"impact admissible                 {self.impact_admissible}",
-            f"verdict                           {'PASS' if self.passed else 'FAIL'}",
+        crit = {
+            "periodicity": self.periodicity <= t["periodicity"],
+            "virtual_constraints": self.virtual_constraints <= t["virtual_constraints"],
+            "interval_position": self.interval_position <= t["interval_position"],
+            "interval_velocity": self.interval_velocity <= t["interval_velocity"],
+            "min_normal_force": self.min_normal_force > 0,
+            "max_friction_ratio": self.max_friction_ratio <= self.mu,
+            "impact_admissible": bool(self.impact_admissible),
+            "min_clearance": self.min_clearance >= -1e-9,
+        }
+        return [k for k, ok in crit.items() if not ok]
+
+    def report(self) -> str:
+        """Multi-line human-readable report; each criterion is marked ``ok`` or ``FAIL``."""
+        t = TOLERANCES
+        bad = set(self.failures())
+        mark = lambda key: "  FAIL" if key in bad else "  ok" if key else ""  # noqa: E731
+        rows = [
+            ("periodicity", f"periodicity |Delta(x-) - x+|      {self.periodicity:10.2e}   (<= {t['periodicity']:g})"),
+            ("virtual_constraints", f"virtual constraints max |y|,|dy|  {self.virtual_constraints:10.2e}   "
+             f"(<= {t['virtual_constraints']:g})"),
+            ("interval_position", f"interval integration: angles      {self.interval_position:10.2e} rad "
+             f"(<= {t['interval_position']:g})"),
+            ("interval_velocity", f"interval integration: velocities  {self.interval_velocity:10.2e} rad/s "
+             f"(<= {t['interval_velocity']:g})"),
+            ("min_normal_force", f"min stance normal force           {self.min_normal_force:10.2f} N   (> 0)"),
+            ("max_friction_ratio", f"max stance |Fx|/Fy                {self.max_friction_ratio:10.3f}   (<= mu = {self.mu})"),
+            ("", f"impact impulse |Fx|/Fy            {self.impulse_friction_ratio:10.3f}"),
+            ("", f"trailing-foot lift-off velocity   {self.liftoff_velocity:10.3f} m/s"),
+            ("min_clearance", f"swing clearance min / mid-step    {self.min_clearance:10.4f} / "
+             f"{self.mid_step_clearance:.4f} m   (min >= 0)"),
+            ("impact_admissible", f"impact admissible                 {self.impact_admissible}"),
         ]
+        lines = [text + mark(key) for key, text in rows]
+        verdict = "PASS" if self.passed else "FAIL (" + ", ".join(sorted(bad)) + ")"
+        lines.append(f"verdict                           {verdict}")
         return "\n".join(lines)
 
 

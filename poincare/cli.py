@@ -66,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--no-check", action="store_true",
+                    help="analyze a gait that fails its consistency checks")
     return ap
 
 
@@ -90,6 +92,14 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"error: {_cli_names(str(exc))}", file=sys.stderr)
         return 2
+    if not args.no_check:
+        from rabbit_hzd.walking import gait_consistency
+
+        failed = gait_consistency(gait)
+        if failed:
+            print(f"error: gait {gait.name!r} fails its consistency checks: {'; '.join(failed)} "
+                  "(--no-check to analyze it anyway)", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
     analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,
                                   controller=args.controller, epsilon=args.epsilon, a=args.a,

@@ -191,7 +191,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             print(f"error: --perturb: {exc}", file=sys.stderr)
             return 2
     t0 = time.perf_counter()
-    rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None)
+    from .walking import GaitInconsistentError
+    try:
+        rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None, check=not args.no_check)
+    except GaitInconsistentError as exc:
+        print(f"error: {str(exc).replace('check=False / --no-check', '--no-check')}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     r = rep.result
     summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall,
@@ -292,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start from x+ with Gaussian noise of SIGMA on the joint angles [rad] and "
                    "rates [rad/s], projected onto the post-impact surface")
     s.add_argument("--seed", type=int, default=0, help="seed of --perturb (default 0)")
+    s.add_argument("--no-check", action="store_true",
+                   help="simulate a gait that fails its consistency checks (periodicity, virtual "
+                   "constraints at the ends)")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
     s.add_argument("--method", choices=["rk4", "dopri5"], default="rk4",
                    help="integrator: fixed-step RK4 (default) or adaptive Dormand-Prince 5(4)")

@@ -17,7 +17,15 @@ from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
 
-__all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS"]
+__all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS",
+           "gait_consistency", "GaitInconsistentError", "CONSISTENCY_TOL"]
+
+CONSISTENCY_TOL = 1e-6
+"""Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
+
+
+class GaitInconsistentError(ValueError):
+    """A gait fails the cheap consistency checks run before simulating it."""
 
 CONTROLLERS = ("io", "oracle", "rl")
 """Controller names: the original IO controller (nominal model), the oracle (plant model), and
@@ -164,7 +172,31 @@ def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOControll
                         correction=config.controller == "rl")
 
 
-def walk(gait, config: WalkConfig | None = None, x0=None, hold=None) -> WalkReport:
+def gait_consistency(gait, tol: float = CONSISTENCY_TOL) -> list[str]:
+    """The cheap consistency checks of a gait; returns one line per failed check (empty: ok).
+
+    * periodicity: the impact map takes the gait's x- to its x+,
+      ``max |Delta(x-) - x+| <= tol``;
+    * virtual constraints at the ends: ``max |y|, |dy| <= tol`` at x+ and at x-
+      (the Bezier coefficients agree with the orbit).
+
+    ``python -m bezier_gaits check`` is the full, independent verification.
+    """
+    model = RabbitModel(gait.params)
+    lines = []
+    per = float(np.max(np.abs(model.impact(gait.x_minus) - gait.x_plus)))
+    if not per <= tol:
+        lines.append(f"periodicity |Delta(x-) - x+| = {per:.3g} > {tol:g}")
+    ctl = IOController(gait, model_params=gait.params)
+    for label, x in (("x+", gait.x_plus), ("x-", gait.x_minus)):
+        e = ctl.evaluate(x)
+        vc = float(max(np.max(np.abs(e["y"])), np.max(np.abs(e["dy"]))))
+        if not vc <= tol:
+            lines.append(f"virtual constraints at {label}: max |y|, |dy| = {vc:.3g} > {tol:g}")
+    return lines
+
+
+def walk(gait, config: WalkConfig | None = None, x0=None, hold=None, check: bool = True) -> WalkReport:
     """Walk ``gait`` under the IO, oracle or RL-enhanced controller on a scaled, saturated plant.
 
     Parameters
@@ -178,7 +210,16 @@ def walk(gait, config: WalkConfig | None = None, x0=None, hold=None) -> WalkRepo
     hold : callable (t, x) -> [vec(alpha), beta], optional
         The learned terms, sampled every ``config.control_period`` (required with
         controller 'rl', refused otherwise).
+    check : bool
+        Refuse a gait that fails :func:`gait_consistency` (raises
+        :class:`GaitInconsistentError` naming the failed checks).
     """
+    if check:
+        failed = gait_consistency(gait)
+        if failed:
+            raise GaitInconsistentError(f"gait {getattr(gait, 'name', '?')!r} fails its consistency "
+                                        "checks: " + "; ".join(failed) + " (check=False / --no-check "
+                                        "to simulate it anyway)")
     config = config or WalkConfig()
     if (config.controller == "rl") != (hold is not None):
         raise ValueError("controller 'rl' needs hold= (the learned terms, e.g. rl.load_policy(name).hold)"

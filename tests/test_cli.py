@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -67,3 +68,50 @@ def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
     assert p.returncode == 1
     out = json.loads(p.stdout)
     assert out["stable"] is False and "fell" in out["reason"]
+
+
+def _shifted_gait(tmp_path):
+    from bezier_gaits import load_gait
+    from bezier_gaits.gait import Gait
+
+    d = load_gait("nominal").to_dict()
+    alpha = np.array(d["alpha"])
+    alpha[0, 0] += 0.3  # the first Bezier coefficient of q1 no longer matches x+
+    d["alpha"] = alpha.tolist()
+    return Gait.from_dict(d).save(tmp_path / "shifted.json")
+
+
+def test_inconsistent_gaits_are_refused_unless_asked(tmp_path):
+    from bezier_gaits import load_gait
+    from rabbit_hzd.walking import GaitInconsistentError, WalkConfig, gait_consistency, walk
+
+    path = _shifted_gait(tmp_path)
+    r = _run("rabbit_hzd", "simulate", "--gait", str(path), "--steps", "2")
+    assert r.returncode == 2 and "virtual constraints at x+" in r.stderr and "--no-check" in r.stderr
+    r = _run("rabbit_hzd", "simulate", "--gait", str(path), "--steps", "2", "--no-check", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["max_tracking_error"] > 0.29
+    assert gait_consistency(load_gait("nominal")) == []
+    with pytest.raises(GaitInconsistentError, match="virtual constraints at x\\+"):
+        walk(load_gait(path), WalkConfig(steps=1))
+    assert walk(load_gait(path), WalkConfig(steps=1), check=False).steps_completed == 1
+    # the full check marks the failing line, not only the verdict
+    r = _run("bezier_gaits", "check", str(path))
+    lines = r.stdout.splitlines()
+    assert r.returncode != 0
+    assert any(ln.startswith("virtual constraints") and ln.endswith("FAIL") for ln in lines)
+    assert any(ln.startswith("periodicity") and ln.endswith("ok") for ln in lines)
+    assert "FAIL (" in lines[-1] and "virtual_constraints" in lines[-1]
+
+
+def test_check_output_into_a_closed_pipe_is_quiet():
+    p = subprocess.Popen([sys.executable, "-m", "bezier_gaits", "check", "nominal"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()  # the reader is gone before the report is written, like `| head -0`
+    err = p.stderr.read()
+    p.wait(timeout=300)
+    assert "BrokenPipeError" not in err and "Traceback" not in err
+
+
+def test_poincare_refuses_an_inconsistent_gait(tmp_path):
+    r = _run("poincare", "--gait", str(_shifted_gait(tmp_path)))
+    assert r.returncode == 2 and "consistency" in r.stderr and "--no-check" in r.stderr
