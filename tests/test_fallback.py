@@ -22,7 +22,12 @@ with warnings.catch_warnings(record=True) as caught:
     x0 = standing_state(m)
     D = m.D(x0[:7])
     res = simulate(m, JointPD(x0[2:6], kp=300.0, kd=30.0), x0, max_steps=1, dt=4e-3)
+    # a held input sampled from Python (the RL path) on the SX fallback
+    ref = x0[2:6]
+    held = simulate(m, lambda t, x: 300 * (ref - x[2:6]) - 30 * x[9:13], x0, max_steps=1,
+                    control_period=8e-3, dt=4e-3)
 print(json.dumps({"library": str(m.library), "D": D.tolist(), "t_impact": res.impact_times.tolist(),
+                  "t_impact_held": held.impact_times.tolist(), "x_plus_held": held.post_impact_states.tolist(),
                   "compiled": res.stats["compiled"],
                   "warnings": [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]}))
 """
@@ -44,3 +49,9 @@ def test_sx_fallback_without_compiler(model, tmp_path):
     assert np.allclose(out["D"], model.D(x0[:7]), atol=1e-12)
     ref = simulate(model, JointPD(x0[2:6], kp=300.0, kd=30.0), x0, max_steps=1, dt=4e-3)
     assert abs(out["t_impact"][0] - ref.impact_times[0]) < 1e-10
+    q = x0[2:6]
+    held = simulate(model, lambda t, x: 300 * (q - x[2:6]) - 30 * x[9:13], x0, max_steps=1,
+                    control_period=8e-3, dt=4e-3)
+    assert len(out["t_impact_held"]) == 1
+    assert abs(out["t_impact_held"][0] - held.impact_times[0]) < 1e-10
+    assert np.allclose(out["x_plus_held"], held.post_impact_states, atol=1e-9)
