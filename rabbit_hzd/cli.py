@@ -148,17 +148,21 @@ def load_rl_policy(name: str | None, controller: str):
     :mod:`rl`; the library modules of :mod:`rabbit_hzd` take them as a plain
     ``hold`` callable.
     """
+    def fail(message: str):
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)  # bad arguments
+
     if controller != "rl":
         if name is not None:
-            raise SystemExit("error: --policy is only used with --controller rl")
+            fail("--policy is only used with --controller rl")
         return None
     if name is None:
-        raise SystemExit("error: --controller rl needs --policy NAME (a shipped policy or a .pt file)")
+        fail("--controller rl needs --policy NAME (a shipped policy or a .pt file)")
     from rl.policy import PolicyError, load_policy
     try:
         return load_policy(name)
     except PolicyError as exc:
-        raise SystemExit(f"error: --policy: {exc}") from None
+        fail(f"--policy: {exc}")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

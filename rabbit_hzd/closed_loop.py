@@ -66,7 +66,7 @@ N_OBS_OUT = 24
 _I_LOSS_INT, _I_FUSE, _I_FY = (OBS_LAYOUT[k] for k in ("loss_integral", "friction_use_max",
                                                         "normal_force_min"))
 
-N_LIMITS = 9
+N_LIMITS = 10
 """Length of :meth:`FailureLimits.vector`."""
 
 N_INFO = 6
@@ -132,13 +132,19 @@ class FailureLimits:
     """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
     contact: bool = True
     """Check the stance force (normal force > lam_y_min, inside the friction cone); False pins the foot regardless."""
-    diverge_torque: float = 1e4
-    """A commanded torque beyond this [N m] means the integration diverged (RABBIT's joints give
-    about 100-200 N m), a numerical failure and not a fall: stop reason 'numerical_divergence'."""
+    diverge_torque: float = 1e6
+    """A commanded torque beyond this [N m] means the integration diverged: a numerical failure,
+    not a fall (stop reason 'numerical_divergence').  Far above any command of a working
+    controller (RABBIT's joints give about 100-200 N m; psi_a with a small epsilon and a large
+    error commands 1e4), and far below what a diverging RK step produces (1e12 and more)."""
+    diverge_rate: float = 1e3
+    """A joint rate or hip velocity beyond this [rad/s, m/s] means the integration diverged
+    (also under saturation, where the torque stays bounded)."""
 
     def __post_init__(self) -> None:
-        if not (self.diverge_torque > 0):
-            raise ValueError(f"FailureLimits.diverge_torque must be positive, got {self.diverge_torque!r}")
+        for name in ("diverge_torque", "diverge_rate"):
+            if not (getattr(self, name) > 0):
+                raise ValueError(f"FailureLimits.{name} must be positive, got {getattr(self, name)!r}")
         for name in ("hip_min", "torso_min", "torso_max", "lam_y_min", "event_time_tol"):
             v = getattr(self, name)
             if not np.isfinite(v):
@@ -155,7 +161,7 @@ class FailureLimits:
         mu = plant_mu if self.mu is None else self.mu
         return np.array([self.hip_min, self.torso_min, self.torso_max, mu,
                          self.lam_y_min, self.event_time_tol, float(self.guard),
-                         float(self.contact), self.diverge_torque])
+                         float(self.contact), self.diverge_torque, self.diverge_rate])
 
 
 class ClosedLoop:
@@ -455,7 +461,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         xdot, _, lam, _, u_cmd = e[:5]
         if not np.all(np.isfinite(u_cmd)):
             return Status.NON_FINITE_TORQUE
-        if np.any(np.abs(u_cmd) > lim[8]):
+        if np.any(np.abs(u_cmd) > lim[8]) or np.any(np.abs(xx[7:]) > lim[9]):
             return Status.DIVERGED
         if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
             return Status.NON_FINITE

@@ -89,13 +89,30 @@ def cache_limit() -> int:
     return value
 
 
+EVICT_MIN_AGE = 600.0
+"""A library used within this many seconds is never evicted (another process may be loading it)."""
+
+
 def _evict(directory: Path, keep: Path) -> list[Path]:
-    """Delete the least recently used libraries beyond :func:`cache_limit` (never ``keep``)."""
-    libs = sorted(directory.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+    """Delete the least recently used libraries beyond :func:`cache_limit`.
+
+    Never ``keep``, never one used in the last :data:`EVICT_MIN_AGE` seconds, and
+    safe against other processes removing files at the same time.
+    """
+    import time
+
+    stamped = []
+    for p in directory.glob("*.so"):
+        try:
+            stamped.append((p.stat().st_mtime, p))
+        except OSError:  # removed meanwhile by another process
+            continue
+    stamped.sort(reverse=True)
     limit = cache_limit()
+    now = time.time()
     removed = []
-    for p in libs[limit:]:
-        if p == keep:
+    for mtime, p in stamped[limit:]:
+        if p == keep or now - mtime < EVICT_MIN_AGE:
             continue
         try:
             p.unlink()  # a process that has it loaded keeps its mapping

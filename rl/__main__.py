@@ -188,6 +188,8 @@ def _train(args: argparse.Namespace) -> int:
               "no gradient step will be taken; the evaluation is of the untrained policy",
               file=sys.stderr)
     out = args.out
+    if out is None and args.resume is not None:
+        out = str(Path(args.resume).parent)  # continue the run in its own directory
     if out is None:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = str(Path("runs") / f"{env_id.replace(':', '_').replace('/', '_')}-s{config.seed}-{stamp}")

@@ -787,11 +787,16 @@ class DDPGAgent:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore from :meth:`state_dict` (parameters are copied in place)."""
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.actor_target.load_state_dict(state["actor_target"])
-        self.critic_target.load_state_dict(state["critic_target"])
+        """Restore from :meth:`state_dict` (parameters are copied in place).
+
+        Checkpoints written before the observation normalization existed load with
+        the identity normalization.
+        """
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            net_state = dict(state[name])
+            net_state.setdefault("obs_mean", torch.zeros(self.obs_dim))
+            net_state.setdefault("obs_std", torch.ones(self.obs_dim))
+            getattr(self, name).load_state_dict(net_state)
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.n_updates = int(state["n_updates"])

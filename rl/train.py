@@ -329,7 +329,10 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     if cfg.init_from and ckpt is None:
         src = load_checkpoint(cfg.init_from)["agent"]
         for name in ("actor", "critic", "actor_target", "critic_target"):
-            getattr(agent, name).load_state_dict(src[name])
+            net_state = dict(src[name])
+            net_state.setdefault("obs_mean", torch.zeros(obs_dim))
+            net_state.setdefault("obs_std", torch.ones(obs_dim))
+            getattr(agent, name).load_state_dict(net_state)
         agent._np_layers = None
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)  # np.zeros: pages are committed lazily
     noise = make_noise(cfg, scale)

@@ -100,12 +100,17 @@ def gait_sweep(lines):
               "at which all of the paper's baseline statements hold at once: the original",
               "controller falls at scale 1.5 (at 96 % of the first step: it works for most of a",
               "step, the paper's stated condition for training) and at scale 3 (about half-way",
-              "through the first step), it fails within two steps at 45 N m on the nominal plant,",
-              "and the oracle walks at 1.5 / 105 N m and 3 / 155 N m (so the paper's limits bind",
-              "but can be met). At 1.25 m/s the original still walks 5 steps at 45 N m; from 1.28",
+              "through the first step), it falls at 45 N m on the nominal plant after at most two",
+              "completed steps, and the oracle walks at 1.5 / 105 N m and 3 / 155 N m (155 N m",
+              "binds: unsaturated the oracle needs more at scale 3, table 2; 105 N m binds for the",
+              "RL-enhanced controller at 1.5). At 1.25 m/s the original still walks 5 steps at 45 N m; from 1.28",
               f"m/s the oracle falls within {SWEEP_STEPS} steps at 3 / 155 N m. Trajectories 2 and 3 keep the speed",
               "and lower the maximum hip height by 0.014 m and 0.059 m, as the nominal library's",
               "trajectory2 and trajectory3 do for the 0.75 m/s gait. epsilon stays 0.1.", ""]
+
+
+MEASURED: dict = {}
+"""Rows measured by the tables, for the comparison with the paper."""
 
 
 def main_table(lines, policies):
@@ -130,6 +135,7 @@ def main_table(lines, policies):
                 lines.append(f"| {scale} | {label} | {limit or 'none'} | (no shipped policy) |||||||")
                 continue
             r = run_row(gait, scale, limit, ctl, policy=p)
+            MEASURED[(ctl, scale, limit)] = r
             paper = PAPER_EIG.get((scale, limit)) if ctl == "rl" else None
             lines.append(f"| {scale} | {label} | {limit or 'none'} | {r['steps_completed']} | "
                          f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
@@ -151,6 +157,7 @@ def saturation_table(lines, policies):
             lines.append(f"| {label} | (no shipped policy) |||||")
             continue
         r = run_row(gait, 1.0, 45.0, ctl, policy=p)
+        MEASURED[(ctl, 1.0, 45.0)] = r
         lines.append(f"| {label} | {r['steps_completed']} | {r['stop_reason']} | "
                      f"{fmt(r['rms_tracking_error_10_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
                      f"{fmt(r['dominant'], '.3f')} |")
@@ -172,6 +179,7 @@ def untrained_table(lines, policies):
             if ctl == "rl" and p is None:
                 continue
             r = run_row(g, 3.0, None, ctl, policy=p, poincare=False)
+            MEASURED[("untrained", ctl, name)] = r
             lines.append(f"| {name} | {g.max_hip_height:.3f} | {label} | {r['steps_completed']} | "
                          f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
                          f"{fmt(r['peak_torque'], '.1f')} |")
@@ -189,23 +197,68 @@ def correction_table(lines, policies):
               "Along the gait's nodes: relative error ||alpha - alpha*||_F / ||alpha*||_F and",
               "||beta - beta*|| / ||beta*|| of the learned terms against the exact correction of the",
               "plant's scale (alpha* = (s-1)(LgLf y)^-1, beta* = -(s-1)(LgLf y)^-1 Lf^2 y), medians over",
-              "the nodes; and the same for the torque they add on the orbit (where v = 0).", "",
-              "| policy | median rel. error alpha | median rel. error beta | median rel. error of the added torque |",
-              "|---|---|---|---|"]
+              "the nodes (on the orbit v = 0, so beta is the whole torque the learned term adds there).", "",
+              "| policy | median rel. error alpha | median rel. error beta |",
+              "|---|---|---|"]
     for name, scale in (("scale1.5", 1.5), ("scale3", 3.0)):
         pol = policies.get(name)
         if pol is None:
             continue
-        ea, eb, eu = [], [], []
+        ea, eb = [], []
         for x in gait.nodes_x:
             al, be = pol.correction(x)
             als, bes = exact_correction(ctl, x, scale)
-            v = ctl.evaluate(x)["v"]
             ea.append(np.linalg.norm(al - als) / np.linalg.norm(als))
             eb.append(np.linalg.norm(be - bes) / np.linalg.norm(bes))
-            eu.append(np.linalg.norm(al @ v + be - als @ v - bes) / np.linalg.norm(als @ v + bes))
-        lines.append(f"| {name} | {np.median(ea):.2f} | {np.median(eb):.2f} | {np.median(eu):.2f} |")
+        lines.append(f"| {name} | {np.median(ea):.2f} | {np.median(eb):.2f} |")
     lines.append("")
+
+
+def differences(lines):
+    """Where the measurements agree with the paper and where they do not (from the tables)."""
+    def walked(key):
+        r = MEASURED.get(key)
+        return None if r is None else (r["steps_completed"], r["stop_reason"], r.get("dominant"),
+                                       r["peak_torque"])
+
+    lines += ["## Against the paper", ""]
+    for (scale, limit), paper in PAPER_EIG.items():
+        w = walked(("rl", scale, limit))
+        if w is None:
+            continue
+        n, why, lam, _ = w
+        what = f"RL-enhanced, scale {scale:g}" + (f", {limit:g} N m at test time" if limit else "")
+        if n == STEPS:
+            lines.append(f"- {what}: walks {STEPS} steps, dominant |lambda| {lam:.3f} "
+                         f"(paper {paper}): {'agrees' if lam is not None and lam < 1 else 'differs'}"
+                         " in kind (stable walking), not in value.")
+        else:
+            lines.append(f"- {what}: **does not reproduce** the paper's stable walking (|lambda| "
+                         f"{paper}): falls after {n} steps ({why}).")
+    rl3, or3 = walked(("rl", 3.0, None)), walked(("oracle", 3.0, None))
+    rl15, or15 = walked(("rl", 1.5, None)), walked(("oracle", 1.5, None))
+    if rl3 and or3 and rl15 and or15:
+        lines.append(f"- Torques: the paper's RL-enhanced controller needs no more torque than the original; "
+                     f"here it peaks at {rl15[3]:.0f} N m at scale 1.5 and {rl3[3]:.0f} N m at scale 3, "
+                     f"against the oracle's {or15[3]:.0f} and {or3[3]:.0f} N m (the original falls in the "
+                     "first step, so its torques are not comparable). The peaks come right after the "
+                     "impacts (`make demo` plots the scale-3 torques, `demo_output/walking_rl.png`); "
+                     "limited to 155 N m at test time, the scale-3 policy falls in its second step.")
+    sat = walked(("rl", 1.0, 45.0))
+    if sat:
+        lines.append(f"- Saturation at 45 N m without mismatch: the RL-enhanced controller walks {sat[0]} "
+                     f"of {STEPS} steps (paper: 10 shown); the original falls after "
+                     f"{walked(('io', 1.0, 45.0))[0]} completed steps.")
+    t2, t3 = walked(("untrained", "rl", "rl_trajectory2")), walked(("untrained", "rl", "rl_trajectory3"))
+    if t2 and t3:
+        verdict = "agrees" if t2[0] == STEPS and t3[0] < STEPS else "**does not reproduce** the paper"
+        lines.append(f"- Untrained trajectories (paper: trajectory 2 tracked indefinitely, 3 not): the "
+                     f"scale-3 policy walks {t2[0]} steps on trajectory 2 and {t3[0]} on trajectory 3: "
+                     f"{verdict}.")
+    lines += ["- The learned alpha, beta do not resemble the exact correction (section 5): many",
+              "  corrections walk (20 steps with 0.6 to 1.3 times the exact one at scale 3, 0.3 to 1.3 at",
+              "  scale 1.5, held over 10 ms), and DDPG finds one far from it.",
+              ""]
 
 
 def perturbed_table(lines, policies):
@@ -244,8 +297,12 @@ def training_table(lines, runs: Path):
               "`python scripts/train_rabbit_policies.py run SETTING --seed S` on this 2-core machine",
               "(two runs at a time, one per core, while other work ran too: the wall times are upper",
               "bounds). Time to the first checkpoint that walks 200 steps from x+ and from 4",
-              "perturbed starts (walking evaluation every 5000 environment steps, included in the",
-              "wall time); runs without one were stopped at the step count shown. Recipe: the",
+              "perturbed starts (walking evaluation every 5000 environment steps; the wall time is",
+              "read when an evaluation starts, so it includes the earlier evaluations but not that",
+              "one's own few seconds); runs without one were stopped at the step count shown. The",
+              "wall time of a curriculum stage includes the stages before it. Peak torque here is",
+              "the largest |u| at the ends of the 10 ms agent periods of the walk from x+ (the",
+              "tables above give the true peak over the recorded integration steps). Recipe: the",
               "reward's contact weight, and the networks a run started from (fine-tuning,",
               "curriculum stages at intermediate scales: `stageK-scaleS`; `init15.pt` is the",
               "checkpoint of scale1.5-s0 at 35 000 steps, a 200-step walker at scale 1.5). The",
@@ -253,7 +310,7 @@ def training_table(lines, runs: Path):
               "scale3-s1-c1 and the scale3-s0-c1 polish were restarted from their checkpoints once",
               "(the wall time lost after the last checkpoint is not counted).", "",
               "| run | setting | recipe | seed | first 200-step walker: env steps | wall [min] | best: steps | "
-              "best RMS \\|\\|y\\|\\| | best peak \\|u\\| [N m] |",
+              "best RMS \\|\\|y\\|\\| | best peak \\|u\\| at period ends [N m] |",
               "|---|---|---|---|---|---|---|---|---|"]
     curves = {}
     dirs = sorted(list(runs.glob("*-s*/state.json")) + list(runs.glob("*-s*/stage*/state.json")))
@@ -364,7 +421,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     policies = {name: load_policy(name) for name in shipped_policies()}
-    lines = ["# RL-enhanced IO controller: the paper's results, reproduced", "",
+    lines = ["# RL-enhanced IO controller: the paper's results as measured here", "",
              "Generated by `python scripts/rl_experiments.py" + (f" --runs {args.runs}" if args.runs else "")
              + "` from the shipped policies (" + (", ".join(policies) or "none") + ").", ""]
     if not args.no_sweep:
@@ -377,6 +434,7 @@ def main(argv=None) -> int:
     if args.runs:
         training_table(lines, Path(args.runs))
     perturbed_table(lines, policies)
+    differences(lines)
     lines.append(f"Generated in {time.perf_counter() - t0:.0f} s.")
     Path(args.out).write_text("\n".join(lines) + "\n")
     print(f"wrote {args.out}")

@@ -151,9 +151,12 @@ def run(setting: str, seed: int, out: Path, steps: int, eval_every: int, n_pertu
     t_start = time.perf_counter()
     command = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name if sys.argv else "", *sys.argv[1:]])
 
+    seen: set[int] = set()  # steps evaluated by this process (a resume re-reaches older ones)
+
     def on_eval(step: int, agent) -> bool:
-        if state.get("last_eval_step") == step:  # the final call after an early stop
+        if step in seen:  # train's final call after an early stop, at the same step
             return True
+        seen.add(step)
         state["last_eval_step"] = step
         wall = state["wall_before"] + time.perf_counter() - t_start
         score = walk_score(agent.act, resolved, n_perturbed)

@@ -45,13 +45,16 @@ def test_simulate_text_output_and_bad_arguments():
 
 def test_demo_runs(tmp_path):
     out = tmp_path / "demo.png"
-    r = _run("rabbit_hzd", "demo", "--steps", "2", "--out", str(out))
+    r = _run("rabbit_hzd", "demo", "--steps", "3", "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert "oracle" in r.stdout and out.exists()
-    # the RL part: each shipped policy walks (2 steps here) where the original controller falls
+    # the RL part: each shipped policy walks (3 steps here) where the original controller falls
+    rl_part = r.stdout.split("rl_trajectory1")[1].splitlines()
     for name in ("rl:scale1.5", "rl:scale3", "rl:sat45"):
-        line = next(ln for ln in r.stdout.splitlines() if name in ln)
-        assert line.split()[-5] == "2" and "max_steps" in line, line
+        line = next(ln for ln in rl_part if name in ln)
+        assert line.split()[-5] == "3" and "max_steps" in line, line
+    originals = [ln for ln in rl_part if " io " in ln]
+    assert len(originals) == 3 and all(int(ln.split()[-5]) < 3 for ln in originals), originals
     assert (tmp_path / "demo_rl.png").exists()
 
 

@@ -366,6 +366,10 @@ def test_init_from_starts_from_a_checkpoints_networks(tmp_path):
     _assert_same_weights(first.agent, second.agent)  # no update yet: the loaded networks
     assert torch.equal(second.agent.actor.obs_mean, first.agent.actor.obs_mean)
     assert second.agent.n_updates == 0  # counters and optimisers start fresh
+    # past learning_starts the loaded normalization is kept, not recomputed from the new run
+    third = train(replace(cfg, total_steps=150))
+    assert third.agent.n_updates > 0
+    assert torch.equal(third.agent.actor.obs_mean, first.agent.actor.obs_mean)
     with pytest.raises(ValueError, match="init_from"):
         DDPGConfig(init_from=3)
 

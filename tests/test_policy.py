@@ -50,6 +50,11 @@ def test_round_trip_matches_the_agent(tmp_path, env):
     np.testing.assert_allclose(al, al_env, rtol=1e-14)
     np.testing.assert_allclose(be, be_env, rtol=1e-14)
     assert pol.gait == "nominal" and pol.epsilon == 0.1 and pol.agent_period == env.agent_period
+    # by default the actor's own normalization is saved (the path the shipped policies took)
+    agent.set_obs_normalization(mean, std)
+    own = load_policy(save_policy(tmp_path / "own", agent, _card(env)))
+    np.testing.assert_allclose(own.act(x), agent.act(x), atol=1e-6)
+    np.testing.assert_allclose(own.obs_mean, mean, rtol=1e-6)
 
 
 def test_zero_policy_walks_exactly_like_the_original_controller(zero_policy):

@@ -329,14 +329,21 @@ def test_compile_cache_is_keyed_by_the_generated_code(tmp_path, monkeypatch):
     lib3, y3 = build(3.0)
     assert (y2, y3) == (2.0, 3.0) and lib2 != lib3
     assert build(2.0)[0] == lib2  # same code: the cached library
+    import os
+    import time
+
+    now = time.time()
+    os.utime(lib2, (now - 7200, now - 7200))
+    os.utime(lib3, (now - 3600, now - 3600))
+    build(2.0)  # a cache hit: lib2 is now the most recently used, lib3 the least
     monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "2")
-    build(2.0)  # lib2 is now the most recently used
     lib4, _ = build(4.0)
-    left = set(tmp_path.glob("*.so"))
-    assert left == {lib2, lib4}  # lib3, the least recently used, was evicted
+    assert set(tmp_path.glob("*.so")) == {lib2, lib4}  # lib3 (least recently used) was evicted
+    lib5, _ = build(5.0)  # over the cap again, but lib2 and lib4 were used just now: kept
+    assert set(tmp_path.glob("*.so")) == {lib2, lib4, lib5}
     monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "zero")
     with pytest.raises(ValueError, match="RABBIT_HZD_CACHE_MAX"):
-        build(5.0)
+        build(6.0)
 
 
 def test_numerical_divergence_is_not_a_fall():
@@ -350,6 +357,14 @@ def test_numerical_divergence_is_not_a_fall():
     assert r.stop_reason == "numerical_divergence" and r.t[-1] <= 2e-3
     ok = Simulator(RabbitModel(), IOController(gait)).run(gait.x_plus, max_steps=1)
     assert not ok.numerical_failure and not ok.fell
+    # a large command of a working controller under saturation is not a divergence: psi_a with
+    # a small epsilon far from the orbit commands about 1e4 N m, clipped to 45
+    from rabbit_hzd.states import perturb_post_impact
+
+    g1 = load_gait("rl_trajectory1")
+    x0 = perturb_post_impact(RabbitModel(), g1.x_plus, 0.1, np.random.default_rng(2))
+    big = Simulator(RabbitModel(), IOController(g1, epsilon=0.02)).run(x0, max_steps=1, torque_limit=45.0)
+    assert big.stop_reason != "numerical_divergence" and np.abs(big.u).max() <= 45.0 + 1e-9
 
 
 def test_simulate_cli_refuses_coarse_steps_and_flags_numerical_failures():

@@ -32,8 +32,9 @@ def test_c_and_python_layouts_agree():
     defs = dict(re.findall(r"#define (\w+) (\d+)", src))
     assert int(defs["NOBS"]) == N_OBS and int(defs["NOBS_OUT"]) == N_OBS_OUT
     assert int(defs["NREC"]) == N_RECORD
-    assert "lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge]" in src
-    assert N_LIMITS == 9 and N_INFO == 6
+    assert ("lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge,\n"
+            " *        rate_diverge]") in src
+    assert N_LIMITS == 10 and N_INFO == 6
     assert OBS_LAYOUT["normal_force_min"] == N_OBS_OUT - 1
 
 
@@ -251,7 +252,8 @@ def test_hold_is_resampled_right_after_each_impact(corrected, gait):
     for t_imp, x_plus in zip(res.impact_times[:-1], res.post_impact_states[:-1]):  # no step after the last
         k = int(np.flatnonzero(times == t_imp)[0])
         np.testing.assert_array_equal(calls[k][1], x_plus)
-        assert times[k] - times[k - 1] < 7e-3 + 1e-12  # the hold before it was cut by the impact
+        assert times[k] - times[k - 1] < 7e-3 - 1e-9  # the hold before it was cut by the impact
+        assert times[k + 1] == t_imp + 7e-3  # and the sampling grid restarts at the impact
 
 
 def test_dopri5_and_the_python_fallback_with_a_hold(corrected, gait):
@@ -290,3 +292,14 @@ def test_saturation_applies_to_u_io_plus_the_correction(corrected, gait):
     total = e["u_io"] + A @ e["v"] + w[16:]
     np.testing.assert_allclose(obs[OBS_LAYOUT["u"]], np.clip(total, -limit, limit), rtol=1e-9, atol=1e-9)
     assert np.any(np.abs(total) > limit)  # the case exercises the clip
+
+
+def test_divergence_branch_of_the_python_mirror(corrected, gait):
+    """A diverging RK step is flagged the same way by C and by the Python mirror."""
+    integ = corrected.integrator
+    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    lim = corrected.limits.vector(corrected.plant.params.mu)
+    w = np.zeros(20)
+    c = integ.integrate(0.0, gait.x_plus, p, w, 2.0, 0.5, lim)
+    py = _integrate_python(corrected.loop, 0.0, gait.x_plus, p, w, 2.0, 0.5, lim, 0)
+    assert c[0] == py[0] == Status.DIVERGED and c[1] == py[1]

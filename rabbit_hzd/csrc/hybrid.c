@@ -182,11 +182,13 @@ static int one_step(rh_ctx *c, const double *x, const double *k1, double h, doub
     return c->method == 1 ? dopri5(c, x, k1, h, xo, K) : rk4(c, x, k1, h, xo);
 }
 
-/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge] */
+/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge,
+ *        rate_diverge] */
 static int check(const double *x, const rh_eval *e, const double *lim) {
     int i;
     if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
     for (i = 0; i < 4; i++) if (fabs(e->ucmd[i]) > lim[8]) return RH_DIVERGED;
+    for (i = 7; i < NX; i++) if (fabs(x[i]) > lim[9]) return RH_DIVERGED;
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
     if (x[1] < lim[0]) return RH_HIP_LOW;
     if (x[6] < lim[1] || x[6] > lim[2]) return RH_TORSO;
