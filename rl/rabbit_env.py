@@ -277,6 +277,7 @@ class RabbitIOEnv(gym.Env):
     fall_penalty    20.0                -R_e on a fall
     contact_weight  0.0                 w_c above (0: the paper's reward)
     contact_margin  0.8                 m above: friction-cone use penalized from here
+    check           True                refuse a gait failing its consistency checks
     ==============  ==================  ==================================================
     """
 
@@ -289,10 +290,17 @@ class RabbitIOEnv(gym.Env):
                  action_scale: Any = None, loss_scale: float | None = None, loss_clip: float = 4.0,
                  alive_bonus: float = 1.0, fall_penalty: float = 20.0,
                  contact_weight: float = 0.0, contact_margin: float = 0.8,
-                 render_mode: str | None = None) -> None:
+                 check: bool = True, render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
         self.gait = _resolve_gait(gait)
+        if check:
+            from rabbit_hzd.walking import gait_consistency
+
+            failed = gait_consistency(self.gait)
+            if failed:
+                raise ValueError(f"gait {self.gait.name!r} fails its consistency checks: "
+                                 + "; ".join(failed) + " (check=False to use it anyway)")
         self.scale = _positive("scale", scale)
         self.torque_limit = _torque_limit(torque_limit)
         self.epsilon = _positive("epsilon", epsilon)

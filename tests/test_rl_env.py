@@ -314,3 +314,16 @@ def test_contact_terms_of_the_reward():
     assert max(pen) > 0  # the original controller at scale 3 nears the edge of the cone
     with pytest.raises(ValueError, match="^contact_margin"):
         RabbitIOEnv(contact_margin=1.0)
+
+
+def test_an_inconsistent_gait_is_refused(tmp_path):
+    from bezier_gaits.gait import Gait
+
+    d = load_gait("nominal").to_dict()
+    alpha = np.array(d["alpha"])
+    alpha[1, 0] -= 0.2
+    d["alpha"] = alpha.tolist()
+    path = Gait.from_dict(d).save(tmp_path / "bad.json")
+    with pytest.raises(ValueError, match="^gait .*consistency"):
+        RabbitIOEnv(gait=str(path))
+    assert RabbitIOEnv(gait=str(path), check=False).gait.name == "nominal"
