@@ -31,7 +31,7 @@ from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
 __all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS",
-           "ControllerError", "NUMERICAL_FAILURES"]
+           "ControllerError", "NUMERICAL_FAILURES", "torque_limit_vector"]
 
 
 class ControllerError(ValueError):
@@ -224,7 +224,7 @@ class Simulator:
                 # a bug in the caller's code, never a fall of the robot
                 raise ControllerError(f"the sampled controller at t = {t:.6f} s (step "
                                       f"{st.steps + 1}): {exc}") from None
-            st.advance(w, control_period)
+            st.advance(w, control_period, check=False)  # checked just above
         return st.result()
 
 
@@ -299,7 +299,7 @@ class Stepper:
             raise ValueError(f"t_max must be a non-negative number of seconds or None, got {t_max!r}")
         self.sim = sim
         self._integ = sim.integrator
-        self.p = np.concatenate([_torque_limit_vector(torque_limit), sim.law.parameters()])
+        self.p = np.concatenate([torque_limit_vector(torque_limit), sim.law.parameters()])
         self._w_default = sim.law.default_hold()
         stance = sim.plant.foot_positions(x[:7])[0]
         x[0] -= stance[0]
@@ -493,7 +493,8 @@ def _merge_phase(chunks: list[np.ndarray], thin: int) -> np.ndarray:
     return rows
 
 
-def _torque_limit_vector(torque_limit) -> np.ndarray:
+def torque_limit_vector(torque_limit) -> np.ndarray:
+    """Per-joint limits (4) [N m] of None (inf), a positive number or 4; ValueError naming it."""
     if torque_limit is None:
         return np.full(NU, np.inf)
     try:

@@ -227,10 +227,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         agent = agent_from_checkpoint(ckpt)
     except (ValueError, KeyError, RuntimeError) as exc:
         return _fail(f"{args.checkpoint}: the networks do not load ({str(exc).splitlines()[0][:120]})")
-    env_id = args.env or agent.config.env_id
-    kwargs = dict(agent.config.env_kwargs) if env_id == agent.config.env_id else {}
-    kwargs.update(args.env_kwargs or {})
-    from .train import make_env
+    from .train import evaluation_env, make_env
+
+    env_id, kwargs = evaluation_env(agent.config, args.env, args.env_kwargs)
 
     try:
         env = make_env(env_id, **kwargs)

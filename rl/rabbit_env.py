@@ -26,6 +26,7 @@ from rabbit_hzd import IOController, RabbitModel, Simulator
 from rabbit_hzd.closed_loop import OBS_LAYOUT
 from rabbit_hzd.kinematics import NU, NX
 from rabbit_hzd.model import check_vector
+from rabbit_hzd.simulator import torque_limit_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
 __all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
@@ -140,19 +141,6 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
         kind = "a non-negative" if allow_zero else "a positive"
         raise ValueError(f"{name} must be {kind} finite number, got {value!r}")
     return value
-
-
-def _torque_limit(value: Any) -> np.ndarray | None:
-    if value is None:
-        return None
-    try:
-        arr = np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        arr = np.zeros(0)
-    if arr.ndim != 1 or arr.shape[0] not in (1, NU) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"torque_limit must be None, a positive number or {NU} positive numbers "
-                         f"[N m] (one per joint q1..q4), got {value!r}")
-    return np.broadcast_to(arr, (NU,)).copy()
 
 
 class RabbitIOEnv(gym.Env):
@@ -302,7 +290,7 @@ class RabbitIOEnv(gym.Env):
                 raise ValueError(f"gait {self.gait.name!r} fails its consistency checks: "
                                  + "; ".join(failed) + " (check=False to use it anyway)")
         self.scale = _positive("scale", scale)
-        self.torque_limit = _torque_limit(torque_limit)
+        self.torque_limit = None if torque_limit is None else torque_limit_vector(torque_limit)
         self.epsilon = _positive("epsilon", epsilon)
         a = _positive("a", a)
         if not a < 1:
@@ -488,7 +476,7 @@ class RabbitIOEnv(gym.Env):
         truncated = (not fell and out.status == "impact"
                      and (self.episode == "step" or st.steps >= self.max_steps))
         x = out.x
-        if out.status == "non_finite_state" or (fell and not np.isfinite(x).all()):
+        if fell and not np.isfinite(x).all():
             x = x_prev.copy()
         # out.obs is this call's own copy: its slices need no further copies
         info = {"y": obs[_Y], "dy": obs[_DY], "v": obs[_V], "ydd": obs[_YDD], "u": obs[_U],

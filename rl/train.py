@@ -46,6 +46,7 @@ __all__ = [
     "load_checkpoint",
     "make_env",
     "agent_from_checkpoint",
+    "evaluation_env",
 ]
 
 CHECKPOINT_VERSION = 1
@@ -215,6 +216,18 @@ def agent_from_checkpoint(ckpt: dict[str, Any]) -> DDPGAgent:
     return agent
 
 
+def evaluation_env(config: DDPGConfig, env_id: str | None = None,
+                   env_kwargs: dict | None = None) -> tuple[str, dict]:
+    """The environment id and keyword arguments to evaluate a checkpoint's agent on.
+
+    The stored ones, with ``env_kwargs`` overriding some of them; another ``env_id``
+    drops the stored keyword arguments (they belong to the training environment).
+    """
+    kwargs = dict(config.env_kwargs) if env_id in (None, config.env_id) else {}
+    kwargs.update(env_kwargs or {})
+    return env_id or config.env_id, kwargs
+
+
 def evaluate_checkpoint(path: str | os.PathLike[str], episodes: int = 10, seed: int | None = None,
                         env_id: str | None = None, env_kwargs: dict | None = None) -> dict[str, Any]:
     """Evaluate the deterministic policy of a checkpoint.
@@ -241,9 +254,7 @@ def evaluate_checkpoint(path: str | os.PathLike[str], episodes: int = 10, seed: 
     """
     ckpt = load_checkpoint(path)
     agent = agent_from_checkpoint(ckpt)
-    kwargs = dict(agent.config.env_kwargs) if env_id in (None, agent.config.env_id) else {}
-    kwargs.update(env_kwargs or {})
-    env_id = env_id or agent.config.env_id
+    env_id, kwargs = evaluation_env(agent.config, env_id, env_kwargs)
     seed = agent.config.eval_seed if seed is None else seed
     returns = evaluate_policy(agent.act, env_id, episodes, seed, env_kwargs=kwargs)
     return {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
