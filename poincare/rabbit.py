@@ -29,7 +29,7 @@ from rabbit_hzd.states import StateProjectionError, project_to_stance
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
-__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking"]
+__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait"]
 
 COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
 """Names of the independent coordinates on the post-impact surface."""
@@ -109,3 +109,39 @@ def analyze_walking(simulator: Simulator, x_guess: np.ndarray, *, tol: float = 1
     section = PostImpactSection(simulator.plant, x_guess)
     P = ReturnMap(simulator, section, **run_kwargs)
     return analyze(P, section.to_coords(x_guess), tol=tol), P
+
+
+def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
+                 controller: str = "io", epsilon: float = 0.1, a: float = 0.9, dt: float = 1e-3,
+                 warmup_steps: int = 30, hold=None, control_period: float = 0.01):
+    """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
+
+    With controller 'rl', ``hold`` supplies the learned terms (sampled every
+    ``control_period`` and at each impact; e.g. ``rl.load_policy(name).hold``).
+
+    Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
+    """
+    from rabbit_hzd.walking import WalkConfig, build_controller, build_plant
+
+    cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
+                     epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1),
+                     control_period=control_period)
+    if (controller == "rl") != (hold is not None):
+        raise ValueError("controller 'rl' needs hold= (the learned terms)" if hold is None
+                         else "hold= is only used with controller 'rl'")
+    plant = build_plant(gait, cfg)
+    sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt)
+    sampled = {"hold": hold, "control_period": control_period} if hold is not None else {}
+    warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False,
+                   **sampled)
+    info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason}
+    if warm.steps_completed < warmup_steps:
+        info["error"] = f"the closed loop fell during warm-up: {warm.stop_reason} {warm.stop_detail}"
+        return None, info
+    try:
+        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], torque_limit=torque_limit,
+                                      **sampled)
+    except PoincareError as exc:
+        info["error"] = str(exc)
+        return None, info
+    return analysis, info

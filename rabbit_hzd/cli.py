@@ -57,64 +57,95 @@ def _load_gait(name_or_path: str):
         raise SystemExit(f"error: {exc}") from None
 
 
-def walking_demo(out: Path, steps: int = 20) -> str:
-    """The main job: walk the nominal gait on the nominal model and on the scale-1.5 plant.
+HEADLINE_STEPS_SHOWN = 10
+"""Steps shown in the demo's torque panels (the paper's figures show 10)."""
 
-    The original IO controller (nominal model) runs on both plants; the oracle
-    (the plant's own model) on the heavier plant shows what a perfect model buys.
+
+def _demo_row(label: str, ctl: str, rep, wall: float) -> str:
+    r = rep.result
+    return (f"{label:<26} {ctl:<12} {r.steps_completed:>5} {r.stop_reason:<22} "
+            f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
+
+
+_DEMO_HEADER = (f"{'plant':<26} {'controller':<12} {'steps':>5} {'stop reason':<22} "
+                f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}")
+
+
+def walking_demo(out: Path, steps: int = 20, animation: bool = True,
+                 steps_shown: int = HEADLINE_STEPS_SHOWN) -> str:
+    """The main job: the paper's headline with the shipped policies, then the nominal gait.
+
+    1. Gait ``rl_trajectory1`` on the plant with masses and inertias x 3: the original IO
+       controller (nominal model) falls, the RL-enhanced controller (shipped policy
+       ``scale3``) walks, the oracle (the plant's own model) beside them. Written to
+       ``out`` (figure), ``<stem>_scale3.gif`` (animation) and ``<stem>_summary.md`` (table).
+    2. The other shipped policies (scale 1.5, 45 N m) against the original: ``<stem>_rl.png``.
+    3. The 0.75 m/s ``nominal`` gait on the nominal and the x1.5 plant: ``<stem>_nominal.png``,
+       ``<stem>_stick.png``.
     """
-    from .plotting import plot_stick_strip, plot_tracking_and_torques
+    from .plotting import Trace, animate, plot_stick_strip, plot_tracking
     from .walking import WalkConfig, walk
 
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shown = max(1, min(steps_shown, steps))
+    lines, md = _rl_demo(steps, out, shown, animation)
+
     gait = _load_gait("nominal")
-    lines = [f"gait 'nominal': {gait.speed:.3f} m/s, step {gait.step_length:.3f} m, "
-             f"{gait.duration:.3f} s, peak torque {gait.peak_torque:.1f} N m",
-             f"{'plant':<26} {'controller':<10} {'steps':>5} {'stop reason':<22} "
-             f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}"]
-    runs = {}
+    lines += ["", f"gait 'nominal': {gait.speed:.3f} m/s, step {gait.step_length:.3f} m, "
+              f"{gait.duration:.3f} s, peak torque {gait.peak_torque:.1f} N m", _DEMO_HEADER]
+    traces = []
     reports = []
     for scale, controller in ((1.0, "io"), (1.5, "io"), (1.5, "oracle")):
         t0 = time.perf_counter()
         rep = walk(gait, WalkConfig(scale=scale, steps=steps, controller=controller))
         wall = time.perf_counter() - t0
         reports.append(rep)
-        r = rep.result
         label = "nominal model" if scale == 1.0 else f"mass/inertia x {scale}"
-        lines.append(f"{label:<26} {controller:<10} {r.steps_completed:>5} {r.stop_reason:<22} "
-                     f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
-        runs[f"{label}, {controller}: {r.steps_completed} steps, {r.stop_reason}"] = (
-            r.t, rep.y_norm, r.u, r.impact_times)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    plot_tracking_and_torques(runs, path=out)
+        lines.append(_demo_row(label, controller, rep, wall))
+        traces.append(Trace.from_report(rep, f"{label}, {controller}",
+                                        **({"ls": "--"} if controller == "oracle" else {})))
+    nominal_png = out.with_name(out.stem + "_nominal.png")
+    plot_tracking(traces, steps_shown=shown, path=nominal_png,
+                  title="nominal gait (0.75 m/s): original IO and oracle")
     strip = out.with_name(out.stem + "_stick.png")
     r0 = reports[0].result
     idx = np.linspace(0, np.searchsorted(r0.t, min(r0.t[-1], 3 * gait.duration)) - 1, 12).astype(int)
     plot_stick_strip(reports[0].extra["plant"], [r0.x[i] for i in idx], path=strip,
                      title="nominal gait, first three steps")
-    lines += _rl_demo(steps, out)
-    lines.append(f"plots: {out}, {strip}, {out.with_name(out.stem + '_rl.png')}")
+    written = [out, out.with_name(out.stem + "_rl.png"), nominal_png, strip]
+    if animation:
+        written.insert(1, out.with_name(out.stem + "_scale3.gif"))
+    summary = out.with_name(out.stem + "_summary.md")
+    summary.write_text("\n".join(md + ["", "```", *lines, "```", ""]))
+    written.append(summary)
+    lines.append("wrote " + ", ".join(str(p) for p in written if p.exists()))
     return "\n".join(lines)
 
 
-def _rl_demo(steps: int, out: Path) -> list[str]:
+def _rl_demo(steps: int, out: Path, shown: int, animation: bool) -> tuple[list[str], list[str]]:
     """The paper's result with the shipped policies: where the original falls, RL-enhanced walks."""
-    from .plotting import plot_tracking_and_torques
+    from .plotting import Trace, animate, plot_tracking
     from .walking import WalkConfig, walk
 
     from rl.policy import load_policy, shipped_policies  # the application layer (lazy)
 
     gait = _load_gait("rl_trajectory1")
-    lines = ["", f"gait 'rl_trajectory1': {gait.speed:.3f} m/s, peak torque {gait.peak_torque:.1f} N m "
-             "(the RL experiments' trajectory 1; docs/rl_results.md)",
-             f"{'plant':<26} {'controller':<10} {'steps':>5} {'stop reason':<22} "
-             f"{'max ||y||':>10} {'peak |u|':>9} {'wall s':>7}"]
-    runs = {}
-    cases = [(1.5, None, "scale1.5"), (3.0, None, "scale3"), (1.0, 45.0, "sat45")]
-    for scale, limit, name in cases:
-        if name not in shipped_policies():
+    lines = [f"gait 'rl_trajectory1': {gait.speed:.3f} m/s, peak torque {gait.peak_torque:.1f} N m "
+             "(the RL experiments' trajectory 1; docs/rl_results.md)", _DEMO_HEADER]
+    md = ["# `make demo`: the RL-enhanced IO controller on RABBIT", "",
+          f"Gait `rl_trajectory1` ({gait.speed:.2f} m/s), {steps} steps from x+, epsilon 0.1.", "",
+          "| plant | controller | steps | stop reason | max \\|\\|y\\|\\| [rad] | peak \\|u\\| [N m] |",
+          "|---|---|---|---|---|---|"]
+    available = shipped_policies()
+    cases = [(3.0, None, "scale3", ("io", "rl", "oracle")), (1.5, None, "scale1.5", ("io", "rl")),
+             (1.0, 45.0, "sat45", ("io", "rl"))]
+    headline, others, reports3 = [], [], {}
+    for scale, limit, name, controllers in cases:
+        if name not in available:
+            lines.append(f"(shipped policy {name!r} missing: its rows are skipped)")
             continue
         pol = load_policy(name)
-        for controller in ("io", "rl"):
+        for controller in controllers:
             cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
                              control_period=pol.agent_period)
             t0 = time.perf_counter()
@@ -122,22 +153,40 @@ def _rl_demo(steps: int, out: Path) -> list[str]:
             wall = time.perf_counter() - t0
             r = rep.result
             label = f"mass/inertia x {scale}" + (f", {limit:g} N m" if limit else "")
-            ctl = "rl:" + name if controller == "rl" else "io"
-            lines.append(f"{label:<26} {ctl:<10} {r.steps_completed:>5} {r.stop_reason:<22} "
-                         f"{rep.max_tracking_error:>10.2e} {rep.peak_torque:>9.1f} {wall:>7.2f}")
+            ctl = {"rl": "rl:" + name, "io": "io", "oracle": "oracle"}[controller]
+            lines.append(_demo_row(label, ctl, rep, wall))
+            md.append(f"| {label} | {ctl} | {r.steps_completed} | {r.stop_reason} | "
+                      f"{rep.max_tracking_error:.3g} | {rep.peak_torque:.1f} |")
+            nice = {"io": "original IO", "rl": f"RL-enhanced ({name})", "oracle": "oracle"}[controller]
+            style = {"ls": "--", "color": "0.35"} if controller == "oracle" else {}
+            tr = Trace.from_report(rep, nice if scale == 3.0 else f"{label}: {nice}", **style)
+            (headline if scale == 3.0 else others).append(tr)
             if scale == 3.0:
-                runs[f"scale 3, {ctl}: {r.steps_completed} steps, {r.stop_reason}"] = (
-                    r.t, rep.y_norm, r.u, r.impact_times)
-    if runs:
-        plot_tracking_and_torques(runs, path=out.with_name(out.stem + "_rl.png"))
-    return lines
+                reports3[controller] = rep
+    if headline:
+        plot_tracking(headline, steps_shown=shown, path=out,
+                      title="masses and inertias x 3 (paper Fig. 2, right): original IO falls, "
+                      "RL-enhanced walks")
+        md += ["", f"![tracking error and torques]({out.name})"]
+    if others:
+        plot_tracking(others, steps_shown=shown, path=out.with_name(out.stem + "_rl.png"),
+                      title="scale 1.5 and 45 N m (paper Figs. 2 left, 3): original IO and RL-enhanced")
+    if animation and "rl" in reports3:
+        gif = out.with_name(out.stem + "_scale3.gif")
+        t_max = min(3.0, float(reports3["rl"].result.t[-1]))
+        animate({"RL-enhanced (scale3 policy)": reports3["rl"],
+                 "original IO controller": reports3["io"]}, t_max=t_max, fps=20, dpi=60, path=gif,
+                title="masses and inertias x 3")
+        md += ["", f"![animation]({gif.name})"]
+    return lines, md
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     if args.pd:
         print(pd_fall_demo(Path(args.out)))
     else:
-        print(walking_demo(Path(args.out), steps=args.steps))
+        print(walking_demo(Path(args.out), steps=args.steps, animation=not args.no_animation,
+                           steps_shown=args.steps_shown))
     return 0
 
 
@@ -212,11 +261,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
                             y_norm=rep.y_norm, impact_times=r.impact_times,
                             post_impact_states=r.post_impact_states,
-                            pre_impact_states=r.pre_impact_states)
+                            pre_impact_states=r.pre_impact_states,
+                            stance_foot_x=r.stance_foot_x, stop_reason=np.str_(r.stop_reason),
+                            fell=np.bool_(r.fell),
+                            label=np.str_(f"{gait.name}, scale {cfg.scale:g}, {cfg.controller}"
+                                          + (f" ({policy.name})" if policy else "")),
+                            params=np.str_(json.dumps(gait.params.to_dict())))
     if args.plot:
-        from .plotting import plot_tracking_and_torques
-        plot_tracking_and_torques({f"{args.controller}, scale {args.scale}": (
-            r.t, rep.y_norm, r.u, r.impact_times)}, path=args.plot)
+        from .plotting import Trace, plot_tracking
+        plot_tracking([Trace.from_report(rep, f"{args.controller}, scale {args.scale:g}")],
+                      steps_shown=args.steps_shown, path=args.plot,
+                      title=f"gait '{gait.name}'")
     if args.json:
         print(json.dumps(summary, allow_nan=False))
         return _numerical_exit(r)
@@ -260,6 +315,56 @@ def _cli_names(message: str) -> str:
     return re.sub(r"WalkConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), message)
 
 
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from .plotting import animate
+
+    out = Path(args.output)
+    if args.mp4 and out.suffix.lower() != ".mp4":
+        out = out.with_suffix(".mp4")
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        print(f"error: -o/--output {out}: use a .gif or .mp4 file name", file=sys.stderr)
+        return 2
+    if not out.resolve().parent.is_dir():
+        print(f"error: -o/--output {out}: directory {out.resolve().parent} does not exist",
+              file=sys.stderr)
+        return 2
+    if out.suffix.lower() == ".mp4":
+        import shutil
+        if shutil.which("ffmpeg") is None:
+            print("error: --mp4 needs ffmpeg on the PATH (e.g. `apt install ffmpeg`); write a .gif "
+                  "instead", file=sys.stderr)
+            return 2
+    labels = args.labels.split(",") if args.labels else None
+    if labels is not None and len(labels) != len(args.runs):
+        print(f"error: --labels gives {len(labels)} labels for {len(args.runs)} runs", file=sys.stderr)
+        return 2
+    runs, model = {}, None
+    for k, path in enumerate(args.runs):
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                run = {key: data[key] for key in data.files}
+        except (OSError, ValueError) as exc:
+            print(f"error: {path}: not a run file written by `simulate -o` ({exc})", file=sys.stderr)
+            return 2
+        missing = [key for key in ("t", "x", "phase") if key not in run]
+        if missing:
+            print(f"error: {path}: no {', '.join(missing)} (write runs with `python -m rabbit_hzd "
+                  "simulate -o RUN.npz`)", file=sys.stderr)
+            return 2
+        if model is None and "params" in run:
+            model = RabbitModel(RabbitParams.from_dict(json.loads(str(run["params"]))))
+        label = labels[k] if labels else str(run.get("label", Path(path).stem))
+        runs[f"{label}" if label not in runs else f"{label} ({k + 1})"] = run
+    try:
+        anim = animate(runs, model, speed=args.speed, fps=args.fps, t_max=args.t_max,
+                       dpi=args.dpi, path=out)
+    except (ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}: {anim.n_frames} frames at {args.fps} fps, speed {args.speed:g}x real time")
+    return 0
+
+
 def _cmd_cache(args: argparse.Namespace) -> int:
     from .compiled import cache_dir
     d = cache_dir()
@@ -273,6 +378,16 @@ def _cmd_cache(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m rabbit_hzd`` argument parser."""
     ap = argparse.ArgumentParser(prog="python -m rabbit_hzd", description=__doc__)
@@ -280,6 +395,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the main demonstration job")
     d.add_argument("--out", default="demo_output/walking.png", help="PNG to write")
     d.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
+    d.add_argument("--steps-shown", type=_positive_int, default=HEADLINE_STEPS_SHOWN,
+                   help="steps shown in the torque panels (default 10, the paper's)")
+    d.add_argument("--no-animation", action="store_true", help="skip the GIF (a few seconds)")
     d.add_argument("--pd", action="store_true",
                    help="instead: joint PD from standing until the swing foot strikes")
     d.set_defaults(func=_cmd_demo)
@@ -310,7 +428,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")
+    s.add_argument("--steps-shown", type=_positive_int, default=HEADLINE_STEPS_SHOWN,
+                   help="steps shown in --plot's torque panels (default 10, the paper's)")
     s.set_defaults(func=_cmd_simulate)
+    an = sub.add_parser("animate", help="stick-figure animation (GIF/MP4) of runs saved by simulate -o")
+    an.add_argument("runs", nargs="+", help="run files (.npz) written by `simulate -o`; one panel each")
+    an.add_argument("-o", "--output", default="walk.gif", help="output .gif (or .mp4) (default walk.gif)")
+    an.add_argument("--mp4", action="store_true", help="write MP4 with ffmpeg instead of a GIF")
+    an.add_argument("--speed", type=float, default=1.0,
+                    help="playback speed relative to real time (default 1)")
+    an.add_argument("--fps", type=_positive_int, default=25, help="frames per second (default 25)")
+    an.add_argument("--t-max", type=float, default=None, help="stop at this simulated time [s]")
+    an.add_argument("--dpi", type=int, default=80, help="resolution (default 80)")
+    an.add_argument("--labels", default=None, help="comma-separated panel titles")
+    an.set_defaults(func=_cmd_animate)
     c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
     c.add_argument("--clear", action="store_true", help="delete every cached library")
     c.set_defaults(func=_cmd_cache)

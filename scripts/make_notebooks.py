@@ -118,6 +118,179 @@ for scale in (1.5, 3.0):
     print(f"scale {scale}: " + ", ".join(out))"""),
 ]
 
+MISMATCH = [
+    ("md", """# The RL-enhanced IO controller under model-plant mismatch (paper Fig. 2 and the eigenvalue table)
+
+Castañeda et al. (L4DC 2020), section 4.3: the original IO controller is built on the nominal model
+and the plant's link masses and inertias are scaled by 1.5 or 3. The RL-enhanced controller adds the
+learned terms, u = u_IO + α(x) v + β(x), held for 10 ms; the shipped policies `scale1.5` and `scale3`
+were trained without torque limits, and the paper's 105 / 155 N m limits are applied at test time.
+The oracle (the controller built on the plant's own model) is the dashed reference.
+
+Everything comes from `rl.paper` on the shipped gait and policies; nothing is trained here. Each
+run's numbers are checked against `docs/rl_results.md` (written by `scripts/rl_experiments.py`)."""),
+    ("code", """import numpy as np
+import matplotlib.pyplot as plt
+from rl import paper
+results = paper.read_results()
+
+def check(reports):
+    problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+    assert not problems, problems
+    for case, rep in reports:
+        r = rep.result
+        print(f"{case.label:<24} {r.steps_completed:>3} steps ({r.stop_reason}), RMS ||y|| 10 steps "
+              f"{rep.tracking_error_over(10):.3g} rad, peak |u| {rep.peak_torque:.1f} N m")"""),
+    ("md", "## Masses and inertias × 1.5 (Fig. 2, left)"),
+    ("code", """fig, reports15 = paper.figure2(1.5)
+check(reports15)"""),
+    ("md", "## Masses and inertias × 3 (Fig. 2, right)"),
+    ("code", """fig, reports3 = paper.figure2(3.0)
+check(reports3)"""),
+    ("md", """## Dominant Poincaré eigenvalues beside the paper's
+
+Return map on the post-impact surface in nine independent coordinates (`poincare`), fixed point by
+Newton, Jacobian by central differences. The paper reports 0.67 / 0.78 (scale 1.5 without / with
+105 N m) and 0.76 / 0.83 (scale 3 without / with 155 N m)."""),
+    ("code", """rows = paper.eigenvalue_rows()
+print(f"{'controller':<28} {'scale':>5} {'limit':>7} {'|λ| here':>9} {'paper':>6}")
+for r in rows:
+    lam = "no orbit" if r.dominant is None else f"{r.dominant:.3f}"
+    lim = "none" if r.case.torque_limit is None else f"{r.case.torque_limit:g}"
+    print(f"{r.case.label:<28} {r.case.scale:>5g} {lim:>7} {lam:>9} {'—' if r.paper is None else r.paper:>6}")
+problems = [p for r in rows for p in paper.compare_with_results(r.case, None, results, r.dominant,
+                                                                 check_dominant=True)]
+assert not problems, problems
+paper.plot_eigenvalue_rows(rows);"""),
+    ("md", """## Against the paper
+
+The cell below states, from the runs above, where the reproduction agrees with the paper and where it
+does not (the same comparison closes `docs/rl_results.md`)."""),
+    ("code", """for r in rows:
+    if r.paper is None:
+        continue
+    what = f"RL-enhanced, scale {r.case.scale:g}" + (f", {r.case.torque_limit:g} N m" if r.case.torque_limit else "")
+    if r.dominant is None:
+        print(f"{what}: no periodic orbit here ({r.note[:80]}); the paper reports |λ| {r.paper}: does not reproduce")
+    else:
+        print(f"{what}: |λ| {r.dominant:.3f} against the paper's {r.paper}: "
+              + ("stable in both (agrees in kind, not in value)" if r.dominant < 1 else "unstable here"))
+peak = {c.label: rep.peak_torque for c, rep in reports3}
+print(f"peak torque at scale 3: RL-enhanced {peak['RL-enhanced']:.0f} N m, oracle {peak['oracle']:.0f} N m")"""),
+]
+
+SATURATION = [
+    ("md", """# Torque saturation without mismatch (paper Fig. 3)
+
+The nominal plant with every torque limited to 45 N m (0.75 × the training gait's peak of 60 N m):
+the original IO controller falls after a couple of steps (the cross marks where), the policy
+`sat45`, trained with the limit, keeps walking. Checked against `docs/rl_results.md`."""),
+    ("code", """import numpy as np
+from rl import paper
+results = paper.read_results()
+fig, reports = paper.figure3()
+problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+assert not problems, problems"""),
+    ("code", """for case, rep in reports:
+    r = rep.result
+    line = f"{case.label:<30} {r.steps_completed:>3} steps, stop {r.stop_reason}"
+    if r.fell:
+        last = r.impact_times[-1] if len(r.impact_times) else 0.0
+        line += f" at t = {r.t[-1]:.3f} s ({r.t[-1] - last:.3f} s into step {r.steps_completed + 1})"
+    print(line + f"; peak |u| {rep.peak_torque:.1f} N m")"""),
+    ("md", """The saturated policy has the same dominant Poincaré eigenvalue test as the mismatch policies
+(notebook 03's table, last row)."""),
+]
+
+UNTRAINED = [
+    ("md", """# Untrained trajectories (paper Fig. 4)
+
+Left: the phase portraits (θ, dθ/dt) of trajectories 1–3, θ = q5 + q1 + q3/2; trajectories 2 and 3
+keep the speed of trajectory 1 (1.26 m/s) and lower the maximum hip height. Right: the `scale3`
+policy, trained on trajectory 1 only, at scale 3 on trajectories 2 and 3 (its action map kept).
+The paper tracks trajectory 2 indefinitely and loses trajectory 3; the runs below say what happens
+here. Checked against `docs/rl_results.md`."""),
+    ("code", """from rl import paper
+results = paper.read_results()
+fig, reports = paper.figure4()
+problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+assert not problems, problems
+for case, rep in reports:
+    r = rep.result
+    print(f"{case.label:<40} {r.steps_completed:>3} steps, stop {r.stop_reason} at t = {r.t[-1]:.3f} s")
+paper_says = {"rl_trajectory2": "tracked indefinitely", "rl_trajectory3": "not tracked"}
+for case, rep in reports:
+    ok = (rep.steps_completed == paper.STEPS) == (case.gait == "rl_trajectory2")
+    print(f"{case.gait}: paper {paper_says[case.gait]}; here {rep.steps_completed} steps: "
+          + ("agrees" if ok else "does not reproduce"))"""),
+]
+
+TRAINING = [
+    ("md", """# Training a policy yourself
+
+The shipped policies were trained with `scripts/train_rabbit_policies.py` (the command of each is in
+its card, `rl/policies/NAME.json`). The cell below trains a short scale-1.5 run (10 000 environment
+steps, a couple of minutes on one core) when `RUN_TRAINING` is true; the test suite leaves it off
+and executes the rest. Set it (or the environment variable `RABBIT_NOTEBOOK_TRAIN=1`) to run it."""),
+    ("code", """import os, subprocess, sys, tempfile, time
+from pathlib import Path
+import numpy as np
+from rl import paper
+from rl.policy import load_policy
+RUN_TRAINING = os.environ.get("RABBIT_NOTEBOOK_TRAIN") == "1"
+ROOT = Path.cwd().parent"""),
+    ("code", """if RUN_TRAINING:
+    out = Path(tempfile.mkdtemp())
+    cmd = [sys.executable, str(ROOT / "scripts" / "train_rabbit_policies.py"), "run", "scale1.5",
+           "--seed", "0", "--out", str(out), "--steps", "10000"]
+    print(" ".join(cmd))
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True)
+    print(f"trained in {(time.perf_counter() - t0) / 60:.1f} min")
+    mine = load_policy(out / "scale1.5-s0" / "best.pt")
+    from bezier_gaits import load_gait
+    from rabbit_hzd.walking import WalkConfig, walk
+    r = walk(load_gait(paper.TRAINING_GAIT), WalkConfig(scale=1.5, steps=20, controller="rl",
+                                                       control_period=mine.agent_period), hold=mine.hold)
+    print(f"my policy walks {r.steps_completed} of 20 steps at scale 1.5 ({r.result.stop_reason}); "
+          f"the original IO controller falls in the first step")
+else:
+    print("training skipped (RUN_TRAINING is False)")"""),
+    ("md", """## Training curves of the shipped policies
+
+From their run logs in `docs/rl_runs/` (walking evaluation every 5000 environment steps; the
+training return of one-step episodes does not predict walking, which is why checkpoints are chosen
+by walking)."""),
+    ("code", """logs = {}
+for name in ("scale1.5", "scale3", "sat45"):
+    run = paper.run_dir_of(load_policy(name))
+    logs[f"{name} ({run.name})"] = log = paper.read_run_log(run)
+    first = np.flatnonzero(log["walked"] >= 200)
+    when = f"first 200-step walk at {int(log['step'][first[0]])} steps, {log['wall_min'][first[0]]:.1f} min" if len(first) else "no 200-step walk"
+    print(f"{name}: {len(log['step'])} evaluations, {when}")
+paper.plot_training_curves(logs);"""),
+    ("md", """## Learned α, β against the exact correction along the orbit
+
+For a plant whose masses and inertias are s × the model's, the correction that restores exact
+linearization is α* = (s − 1)(L_g L_f y)⁻¹ and β* = −(s − 1)(L_g L_f y)⁻¹ L_f² y. DDPG is not asked
+to find it, only to walk with a small linearization loss."""),
+    ("code", """for name in ("scale1.5", "scale3"):
+    corr = paper.correction_along_orbit(load_policy(name))
+    ea = np.linalg.norm(corr["alpha"] - corr["alpha_exact"], axis=(1, 2)) / np.linalg.norm(corr["alpha_exact"], axis=(1, 2))
+    eb = np.linalg.norm(corr["beta"] - corr["beta_exact"], axis=1) / np.linalg.norm(corr["beta_exact"], axis=1)
+    print(f"{name}: median relative error α {np.median(ea):.2f}, β {np.median(eb):.2f}")
+    paper.plot_learned_correction(corr, title=f"policy {name}")"""),
+    ("md", """## Animation
+
+`rabbit_hzd.plotting.animate` draws a recorded run as a stick figure (also `python -m rabbit_hzd
+animate RUN.npz -o walk.gif`)."""),
+    ("code", """from IPython.display import HTML
+from rabbit_hzd.plotting import animate
+rep = paper.run_case(paper.figure2_cases(3.0)[1], steps=4)
+anim = animate({"RL-enhanced, scale 3": rep}, t_max=1.0, fps=10)
+HTML(anim.to_jshtml())"""),
+]
+
 
 def build(cells):
     nb = new_notebook()
@@ -126,7 +299,9 @@ def build(cells):
     return nb
 
 
-NOTEBOOKS = {"01_gaits.ipynb": GAITS, "02_io_controller_baseline.ipynb": BASELINE}
+NOTEBOOKS = {"01_gaits.ipynb": GAITS, "02_io_controller_baseline.ipynb": BASELINE,
+             "03_rl_enhanced_mismatch.ipynb": MISMATCH, "04_torque_saturation.ipynb": SATURATION,
+             "05_untrained_trajectories.ipynb": UNTRAINED, "06_training.ipynb": TRAINING}
 
 
 def main() -> None:

@@ -35,13 +35,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bezier_gaits import load_gait  # noqa: E402
-from poincare.cli import analyze_gait  # noqa: E402
+from poincare import analyze_gait  # noqa: E402
 from rabbit_hzd import RabbitModel  # noqa: E402
 from rabbit_hzd.states import perturb_post_impact  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
+from rl.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG  # noqa: E402
 from rl.policy import load_policy, shipped_policies  # noqa: E402
 
-PAPER_EIG = {(1.5, None): 0.67, (1.5, 105.0): 0.78, (3.0, None): 0.76, (3.0, 155.0): 0.83}
 SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
 SWEEP_STEPS = 50
 STEPS = 200
@@ -53,7 +53,7 @@ def fmt(v, spec=".3g"):
 
 def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
     cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
-                     epsilon=policy.epsilon if policy else 0.1, record_every=2,
+                     epsilon=policy.epsilon if policy else 0.1, record_every=1,
                      control_period=policy.agent_period if policy else 0.01)
     rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None)
     row = rep.summary()
@@ -242,7 +242,7 @@ def differences(lines):
                      f"here it peaks at {rl15[3]:.0f} N m at scale 1.5 and {rl3[3]:.0f} N m at scale 3, "
                      f"against the oracle's {or15[3]:.0f} and {or3[3]:.0f} N m (the original falls in the "
                      "first step, so its torques are not comparable). The peaks come right after the "
-                     "impacts (`make demo` plots the scale-3 torques, `demo_output/walking_rl.png`); "
+                     "impacts (`docs/figures/fig2_scale3.png`; `make demo` plots them in `demo_output/walking.png`); "
                      "limited to 155 N m at test time, the scale-3 policy falls in its second step.")
     sat = walked(("rl", 1.0, 45.0))
     if sat:

@@ -47,15 +47,58 @@ def test_demo_runs(tmp_path):
     out = tmp_path / "demo.png"
     r = _run("rabbit_hzd", "demo", "--steps", "3", "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert "oracle" in r.stdout and out.exists()
-    # the RL part: each shipped policy walks (3 steps here) where the original controller falls
-    rl_part = r.stdout.split("rl_trajectory1")[1].splitlines()
+    # the headline comes first: at scale 3 the original falls, RL-enhanced and the oracle walk
+    rl_part = r.stdout.split("gait 'nominal'")[0].splitlines()
+    head = [ln for ln in rl_part if ln.startswith("mass/inertia x 3.0")]
+    assert [ln.split()[3] for ln in head] == ["io", "rl:scale3", "oracle"], head
+    assert int(head[0].split()[-5]) < 3 and head[1].split()[-5] == head[2].split()[-5] == "3"
+    # each shipped policy walks (3 steps here) where the original controller falls
     for name in ("rl:scale1.5", "rl:scale3", "rl:sat45"):
         line = next(ln for ln in rl_part if name in ln)
         assert line.split()[-5] == "3" and "max_steps" in line, line
     originals = [ln for ln in rl_part if " io " in ln]
     assert len(originals) == 3 and all(int(ln.split()[-5]) < 3 for ln in originals), originals
-    assert (tmp_path / "demo_rl.png").exists()
+    assert "oracle" in r.stdout.split("gait 'nominal'")[1]
+    for name in ("demo.png", "demo_rl.png", "demo_nominal.png", "demo_stick.png", "demo_scale3.gif",
+                 "demo_summary.md"):
+        assert (tmp_path / name).exists(), name
+    summary = (tmp_path / "demo_summary.md").read_text()
+    assert "| mass/inertia x 3.0 | rl:scale3 | 3 | max_steps |" in summary
+    from PIL import Image
+    with Image.open(tmp_path / "demo_scale3.gif") as im:
+        assert im.n_frames > 10
+
+
+def test_animate_cli_from_simulate_runs(tmp_path):
+    a, b = tmp_path / "rl.npz", tmp_path / "io.npz"
+    r = _run("rabbit_hzd", "simulate", "--gait", "rl_trajectory1", "--scale", "3", "--controller", "rl",
+             "--policy", "scale3", "--steps", "2", "-o", str(a))
+    assert r.returncode == 0, r.stderr
+    r = _run("rabbit_hzd", "simulate", "--gait", "rl_trajectory1", "--scale", "3", "--steps", "2",
+             "-o", str(b))
+    assert r.returncode == 0, r.stderr
+    with np.load(b) as f:
+        assert bool(f["fell"]) and str(f["stop_reason"]) != "max_steps"
+    gif = tmp_path / "walk.gif"
+    r = _run("rabbit_hzd", "animate", str(a), str(b), "-o", str(gif), "--fps", "10", "--t-max", "0.5",
+             "--labels", "RL,original")
+    assert r.returncode == 0, r.stderr
+    assert "6 frames at 10 fps" in r.stdout and gif.exists()
+    r = _run("rabbit_hzd", "animate", str(a), "-o", str(tmp_path / "w.gif"), "--labels", "a,b")
+    assert r.returncode == 2 and "--labels" in r.stderr
+    r = _run("rabbit_hzd", "animate", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "w.gif"))
+    assert r.returncode == 2 and "missing.npz" in r.stderr and "Traceback" not in r.stderr
+    np.savez(tmp_path / "bad.npz", t=np.zeros(3))
+    r = _run("rabbit_hzd", "animate", str(tmp_path / "bad.npz"), "-o", str(tmp_path / "w.gif"))
+    assert r.returncode == 2 and "no x, phase" in r.stderr
+    r = _run("rabbit_hzd", "animate", str(a), "-o", str(tmp_path / "w.png"))
+    assert r.returncode == 2 and ".gif or .mp4" in r.stderr
+    r = _run("rabbit_hzd", "animate", str(a), "--fps", "0")
+    assert r.returncode == 2 and "--fps" in r.stderr
+    import shutil
+    if shutil.which("ffmpeg") is None:
+        r = _run("rabbit_hzd", "animate", str(a), "--mp4", "-o", str(tmp_path / "w.mp4"))
+        assert r.returncode == 2 and "ffmpeg" in r.stderr
 
 
 def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):

@@ -1,0 +1,75 @@
+"""rl.paper: the paper's experiments read back the documented tables and the run logs."""
+import numpy as np
+import pytest
+
+from rl import paper
+from rl.policy import load_policy
+
+
+def test_results_tables_are_read_with_escaped_bars():
+    res = paper.read_results()
+    rows = [r for title, rs in res.items() if title.startswith("2.") for r in rs]
+    assert len(rows) == 10
+    row = next(r for r in rows if r["controller"] == "RL-enhanced" and r["scale"] == "1.5"
+               and r["torque limit [N m]"] == "none")
+    assert set(row) >= {"steps / 200", "RMS ||y|| 10 steps", "peak |u| [N m]", "dominant |λ|"}
+    assert float(row["dominant |λ|"]) < 1
+
+
+def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path):
+    case = paper.figure3_cases()[0]  # the original controller at 45 N m: falls after 2 steps
+    rep = paper.run_case(case)
+    assert rep.result.fell
+    assert paper.compare_with_results(case, rep, paper.read_results()) == []
+    text = paper.RESULTS_PATH.read_text()
+    row = next(ln for ln in text.splitlines() if ln.startswith("| original IO |"))
+    cells = row.split("|")
+    cells[2] = f" {rep.steps_completed + 1} "
+    doc = tmp_path / "rl_results.md"
+    doc.write_text(text.replace(row, "|".join(cells)))
+    problems = paper.compare_with_results(case, rep, paper.read_results(doc))
+    assert len(problems) == 1 and "steps / 200" in problems[0]
+    missing = paper.Case("x", paper.TRAINING_GAIT, 2.0, None, "io", table_label="original IO")
+    assert "not in docs/rl_results.md" in paper.compare_with_results(missing, rep, paper.read_results())[0]
+
+
+def test_shipped_policies_name_their_run_logs():
+    for name in ("scale1.5", "scale3", "sat45"):
+        log = paper.read_run_log(paper.run_dir_of(load_policy(name)))
+        assert len(log["step"]) >= 1 and np.all(np.diff(log["step"]) > 0)
+        assert log["walked"].max() == 200  # the shipped checkpoint walked 200 steps in training
+
+
+def test_exact_correction_along_the_orbit_has_the_documented_form():
+    corr = paper.correction_along_orbit(load_policy("scale1.5"))
+    assert corr["scale"] == 1.5 and corr["alpha"].shape == corr["alpha_exact"].shape
+    # alpha* = (s - 1) (LgLf y)^-1: half the inverse decoupling matrix at s = 1.5
+    from bezier_gaits import load_gait
+    from rabbit_hzd import IOController
+    ctl = IOController(load_gait(paper.TRAINING_GAIT))
+    x = load_gait(paper.TRAINING_GAIT).nodes_x[3]
+    LgLf = ctl.evaluate(x)["LgLfy"]
+    assert np.allclose(corr["alpha_exact"][3], 0.5 * np.linalg.inv(LgLf), rtol=1e-8)
+
+
+def test_case_lists_match_the_paper():
+    assert [c.controller for c in paper.figure2_cases(3.0)] == ["io", "rl", "rl", "oracle"]
+    assert paper.figure2_cases(1.5)[2].torque_limit == 105.0
+    with pytest.raises(ValueError, match="scale"):
+        paper.figure2_cases(2.0)
+    assert [c.gait for c in paper.figure4_cases()] == list(paper.UNTRAINED_GAITS)
+
+
+def test_readme_headline_numbers_are_the_documented_ones():
+    readme = (paper.RESULTS_PATH.parents[1] / "README.md").read_text()
+    head = readme.split("## Quick start")[0]
+    doc = paper.RESULTS_PATH.read_text()
+    row = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+               if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "none")
+    assert f"|λ| {row['dominant |λ|']}" in head
+    assert f"{float(row['peak |u| [N m]']):.0f} N m" in head
+    oracle = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+                  if r["scale"] == "3.0" and r["controller"] == "oracle" and r["torque limit [N m]"] == "none")
+    peak = float(oracle["peak |u| [N m]"])  # printed to 0.1 N m in the table, to 1 N m in the README
+    assert any(f"{v:.0f} N m for the oracle" in head for v in (np.floor(peak), np.ceil(peak)))
+    assert "falls in its second step" in doc and "falls in its second step" in head
