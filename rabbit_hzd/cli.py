@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -83,7 +84,7 @@ def walking_demo(out: Path, steps: int = 20, animation: bool = True,
     3. The 0.75 m/s ``nominal`` gait on the nominal and the x1.5 plant: ``<stem>_nominal.png``,
        ``<stem>_stick.png``.
     """
-    from .plotting import Trace, animate, plot_stick_strip, plot_tracking
+    from .plotting import Trace, plot_stick_strip, plot_tracking
     from .walking import WalkConfig, walk
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -147,7 +148,7 @@ def _rl_demo(steps: int, out: Path, shown: int, animation: bool) -> tuple[list[s
         pol = load_policy(name)
         for controller in controllers:
             cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
-                             control_period=pol.agent_period)
+                             epsilon=pol.epsilon, control_period=pol.agent_period)
             t0 = time.perf_counter()
             rep = walk(gait, cfg, hold=pol.hold if controller == "rl" else None)
             wall = time.perf_counter() - t0
@@ -334,6 +335,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             print("error: --mp4 needs ffmpeg on the PATH (e.g. `apt install ffmpeg`); write a .gif "
                   "instead", file=sys.stderr)
             return 2
+    if not (np.isfinite(args.speed) and args.speed > 0):
+        print(f"error: --speed must be positive, got {args.speed:g}", file=sys.stderr)
+        return 2
+    if args.t_max is not None and not (np.isfinite(args.t_max) and args.t_max > 0):
+        print(f"error: --t-max must be a positive time [s], got {args.t_max:g}", file=sys.stderr)
+        return 2
     labels = args.labels.split(",") if args.labels else None
     if labels is not None and len(labels) != len(args.runs):
         print(f"error: --labels gives {len(labels)} labels for {len(args.runs)} runs", file=sys.stderr)
@@ -341,15 +348,25 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     runs, model = {}, None
     for k, path in enumerate(args.runs):
         try:
-            with np.load(path, allow_pickle=False) as data:
-                run = {key: data[key] for key in data.files}
+            data = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as exc:
             print(f"error: {path}: not a run file written by `simulate -o` ({exc})", file=sys.stderr)
             return 2
+        if not hasattr(data, "files"):
+            print(f"error: {path}: a single array, not a run file (.npz) written by `simulate -o`",
+                  file=sys.stderr)
+            return 2
+        with data:
+            run = {key: data[key] for key in data.files}
         missing = [key for key in ("t", "x", "phase") if key not in run]
         if missing:
             print(f"error: {path}: no {', '.join(missing)} (write runs with `python -m rabbit_hzd "
                   "simulate -o RUN.npz`)", file=sys.stderr)
+            return 2
+        n = len(run["t"])
+        if run["x"].shape != (n, 14) or run["phase"].shape != (n,) or n < 1:
+            print(f"error: {path}: t ({n}), x {run['x'].shape} and phase {run['phase'].shape} do not "
+                  "agree (x must be N x 14, phase N)", file=sys.stderr)
             return 2
         if model is None and "params" in run:
             model = RabbitModel(RabbitParams.from_dict(json.loads(str(run["params"]))))
@@ -362,6 +379,82 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {out}: {anim.n_frames} frames at {args.fps} fps, speed {args.speed:g}x real time")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import SweepFileError, make_grid, parse_limits, parse_range, plot_sweep, read_rows, run_sweep
+
+    def fail(msg: str) -> int:
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
+                         parse_range(args.scales, "--scales"), parse_limits(args.torque_limits),
+                         parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
+                         steps=args.steps, perturb=args.perturb, a=args.a)
+    except ValueError as exc:
+        return fail(str(exc))
+    out = Path(args.output)
+    parquet = out.suffix.lower() == ".parquet"
+    if out.suffix.lower() not in (".csv", ".parquet"):
+        return fail(f"-o/--output {out}: use a .csv or .parquet file name")
+    if not out.resolve().parent.is_dir():
+        return fail(f"-o/--output {out}: directory {out.resolve().parent} does not exist")
+    if parquet:
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return fail("Parquet output needs pyarrow (pip install pyarrow, or the [cluster] "
+                        "extra); or write a .csv")
+    rows_csv = out.with_name(out.name + ".csv") if parquet else out  # the rows, as they complete
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            return fail("--ray needs Ray: pip install '.[cluster]' (or pip install ray)")
+    for c in {c for c in args.controllers.split(",") if c.startswith("rl:")}:
+        try:
+            load_rl_policy(c[3:], "rl")  # fail here, not in every worker
+        except SystemExit:
+            return 2
+    try:
+        before = len(read_rows(rows_csv))
+    except SweepFileError as exc:
+        return fail(str(exc))
+    workers = args.workers or os.cpu_count() or 1
+    engine = (f"Ray ({args.ray or 'local'})" if args.ray is not None else
+              f"{workers} worker process{'es' if workers > 1 else ''}")
+    print(f"sweep: {len(grid)} runs ({before} already in {rows_csv}), on {engine}", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        new = run_sweep(grid, rows_csv, workers=workers, use_ray=args.ray is not None,
+                        ray_address=args.ray or None, progress=not args.quiet)
+    except SweepFileError as exc:
+        return fail(str(exc))
+    wall = time.perf_counter() - t0
+    keys = {t.key() for t in grid}
+    from .sweep import task_key
+    rows = [r for r in read_rows(rows_csv) if task_key(r) in keys]
+    if parquet:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+        table = pacsv.read_csv(rows_csv, convert_options=pacsv.ConvertOptions(
+            null_values=["none"], strings_can_be_null=False))
+        pq.write_table(table, out)
+        del pa
+    by_ctl: dict[str, list[int]] = {}
+    for r in rows:
+        by_ctl.setdefault(r["controller"], []).append(int(r["steps_walked"]) == int(r["steps"]))
+    print(f"{len(new)} runs in {wall:.1f} s ({len(new) / wall if wall > 0 else 0:.2f} runs/s); "
+          f"{len(rows)} rows in {out}")
+    for ctl, ok in by_ctl.items():
+        print(f"  {ctl:<16} walked every step in {sum(ok)} of {len(ok)} runs")
+    if args.plot:
+        plot_sweep(rows, path=args.plot)
+        print(f"plot {args.plot}")
     return 0
 
 
@@ -439,9 +532,32 @@ def build_parser() -> argparse.ArgumentParser:
                     help="playback speed relative to real time (default 1)")
     an.add_argument("--fps", type=_positive_int, default=25, help="frames per second (default 25)")
     an.add_argument("--t-max", type=float, default=None, help="stop at this simulated time [s]")
-    an.add_argument("--dpi", type=int, default=80, help="resolution (default 80)")
+    an.add_argument("--dpi", type=_positive_int, default=80, help="resolution (default 80)")
     an.add_argument("--labels", default=None, help="comma-separated panel titles")
     an.set_defaults(func=_cmd_animate)
+    sw = sub.add_parser("sweep", help="robustness map: walk a grid of scale x torque limit x epsilon")
+    sw.add_argument("--gait", default="nominal", help="shipped gait name or gait file (default nominal)")
+    sw.add_argument("--controllers", default="io,oracle",
+                    help="comma-separated: io, oracle, rl:POLICY (default io,oracle)")
+    sw.add_argument("--scales", default="1,1.5,3", help="start:stop:step or a list (default 1,1.5,3)")
+    sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
+    sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
+    sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
+    sw.add_argument("--steps", type=_positive_int, default=50, help="steps per run (default 50)")
+    sw.add_argument("--seeds", type=_positive_int, default=1,
+                    help="perturbed starts per grid point (needs --perturb; default 1)")
+    sw.add_argument("--perturb", type=float, default=None, metavar="SIGMA",
+                    help="start from x+ perturbed by SIGMA [rad, rad/s] (default: from x+)")
+    sw.add_argument("-o", "--output", default="sweep.csv",
+                    help="rows, written as they complete (.csv; .parquet needs pyarrow); an "
+                    "existing file is resumed (default sweep.csv)")
+    sw.add_argument("--plot", default=None, help="PNG of the heat maps")
+    sw.add_argument("--workers", type=_positive_int, default=None,
+                    help="local worker processes (default: the machine's cores)")
+    sw.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                    help="run on Ray (ray.init(address=ADDRESS); local Ray without an address)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
     c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
     c.add_argument("--clear", action="store_true", help="delete every cached library")
     c.set_defaults(func=_cmd_cache)

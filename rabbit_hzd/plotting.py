@@ -238,8 +238,9 @@ def plot_tracking(runs: Mapping[str, Any] | Sequence[Trace], *, steps_shown: int
                 ax.plot(tr.t[-1], tr.u[-1, j], marker="X", ms=8, color=style["color"], mec="k",
                         ls="none")
     ax_short.set_xlim(0.0, t_short)
-    ax_short.set_ylabel("||y|| [rad]")
-    ax_short.set_title(f"first {steps_shown} steps", fontsize=9)
+    ax_short.set_ylabel(f"||y|| [rad] (floor {_FALL_FLOOR:g})")
+    ax_short.set_title(f"until the longest run's impact {steps_shown} (first {steps_shown} steps)",
+                       fontsize=9)
     if long_view:
         n_long = max(tr.steps for tr in traces)
         ax_long.set_title(f"whole run ({n_long} steps)", fontsize=9)
@@ -423,6 +424,8 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
 
     if not (np.isfinite(speed) and speed > 0):
         raise ValueError(f"animate: speed must be positive, got {speed}")
+    if t_max is not None and not (np.isfinite(t_max) and t_max > 0):
+        raise ValueError(f"animate: t_max must be a positive time [s], got {t_max}")
     if not (isinstance(fps, (int, np.integer)) and fps >= 1):
         raise ValueError(f"animate: fps must be a positive integer, got {fps!r}")
     if isinstance(runs, Mapping) and not ("t" in runs and "x" in runs):
@@ -434,8 +437,9 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
     if not items:
         raise ValueError("animate: no runs")
     for it in items:
-        if len(it.t) < 1 or it.x.ndim != 2 or it.x.shape[1] != 14 or len(it.x) != len(it.t):
-            raise ValueError(f"animate: run {it.label!r} needs t (N) and x (N x 14) with N >= 1")
+        if (len(it.t) < 1 or it.x.ndim != 2 or it.x.shape[1] != 14 or len(it.x) != len(it.t)
+                or len(it.phase) != len(it.t)):
+            raise ValueError(f"animate: run {it.label!r} needs t (N), x (N x 14) and phase (N), N >= 1")
         if not np.all(np.isfinite(it.x)):
             raise ValueError(f"animate: run {it.label!r} has non-finite states")
     model = model or RabbitModel(RabbitParams())

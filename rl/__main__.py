@@ -79,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_train.add_argument("--resume", default=None,
                          help="checkpoint to continue from; --steps is the total step count to reach")
     p_train.add_argument("--json", action="store_true", help="print the final summary as JSON")
+    p_train.add_argument("--seeds", default=None,
+                         help="train one run per seed (e.g. 0-4 or 0,3,7) into --out/seed<S>, with "
+                         "the summary of all seeds in --out/seeds_summary.json (replaces --seed)")
+    p_train.add_argument("--workers", type=int, default=1,
+                         help="with --seeds: seeds trained at once in local processes (default 1)")
+    p_train.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                         help="with --seeds: train on Ray (ray.init(address=ADDRESS); local without one)")
     _add_config_flags(p_train)
     p_eval = sub.add_parser("evaluate", help="evaluate a checkpoint's deterministic policy")
     p_eval.add_argument("checkpoint", help="path to checkpoint.pt")
@@ -165,6 +172,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _train(args: argparse.Namespace) -> int:
     from .train import train
 
+    if args.seeds is not None:
+        return _train_seeds(args)
+    if args.workers != 1 or args.ray is not None:
+        return _fail("--workers and --ray are for --seeds (several runs at once)")
     if args.resume is not None:
         ckpt, why = _load_checkpoint_or_fail(args.resume)
         if ckpt is None:
@@ -212,6 +223,59 @@ def _train(args: argparse.Namespace) -> int:
     else:
         print(f"{config.env_id}: {result.steps} steps in {result.wall_time:.1f} s, "
               f"eval return {mean:.1f} +- {std:.1f} ({config.eval_episodes} episodes); saved {out}")
+    return 0
+
+
+def _train_seeds(args: argparse.Namespace) -> int:
+    from .seeds import SUMMARY_NAME, parse_seeds, train_seeds
+
+    if args.resume is not None:
+        return _fail("--seeds resumes each seed from its own checkpoint: drop --resume")
+    try:
+        seeds = parse_seeds(args.seeds)
+        config = config_from_args(args)
+    except ValueError as exc:
+        return _fail(str(exc))
+    if args.workers < 1:
+        return _fail("--workers must be >= 1")
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            return _fail("--ray needs Ray: pip install '.[cluster]' (or pip install ray)")
+    from gymnasium.envs.registration import registry
+
+    if config.env_id not in registry and ":" not in config.env_id:
+        return _fail(f"unknown environment id {config.env_id!r}")
+    out = Path(args.out or Path("runs") / f"{config.env_id.replace(':', '_').replace('/', '_')}-seeds")
+    if out.exists() and not out.is_dir():
+        return _fail(f"--out {out} exists and is not a directory")
+    if out.is_dir() and not args.force:
+        foreign = [p.name for p in out.iterdir() if not (p.name.startswith("seed") and (
+            p.is_dir() or p.name == SUMMARY_NAME))]
+        if foreign:
+            return _fail(f"--out {out} holds other files ({', '.join(foreign[:3])}): another --out, "
+                         "or --force")
+    walk_eval = 4 if config.env_id == "RabbitIO-v0" else None
+    print(f"seeds {seeds} into {out}/seed<S> on "
+          + (f"Ray ({args.ray or 'local'})" if args.ray is not None else f"{args.workers} process(es)"),
+          file=sys.stderr)
+    summary = train_seeds(config, seeds, out, workers=args.workers, use_ray=args.ray is not None,
+                          ray_address=args.ray or None, walk_eval=walk_eval)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    for s, m, st, w, first in zip(summary["seeds"], summary["final_mean_return"],
+                                  summary["final_std_return"], summary["wall_s"],
+                                  summary["first_success"]):
+        line = f"seed {s}: eval return {m:.1f} +- {st:.1f}, {w:.0f} s"
+        if summary["walking_evaluation"]:
+            line += (f", first 200-step walker at {first['step']} steps ({first['wall_s'] / 60:.1f} min)"
+                     if first else ", no 200-step walker")
+        print(line)
+    if summary["walking_evaluation"]:
+        print(f"{summary['success_count']} of {len(seeds)} seeds found a walker")
+    print(f"summary {out / SUMMARY_NAME}")
     return 0
 
 

@@ -257,8 +257,17 @@ def plot_eigenvalue_rows(rows: Sequence[EigenRow], path=None):
     from rabbit_hzd.plotting import plot_eigenvalues
 
     ev = {f"{r.case.label}, scale {r.case.scale:g}": r.eigenvalues for r in rows if len(r.eigenvalues)}
-    return plot_eigenvalues(ev, path=path, title="Poincare eigenvalues of the return map\n(paper's "
-                            "dominant |λ|: 0.67 / 0.78 at x1.5, 0.76 / 0.83 at x3)")
+    none = [f"{r.case.label}, scale {r.case.scale:g}" for r in rows if not len(r.eigenvalues)]
+    paper = ", ".join(f"{v} (x{s:g}" + (f", {lim:g} N m)" if lim else ")")
+                      for (s, lim), v in PAPER_DOMINANT_EIGENVALUE.items())
+    fig = plot_eigenvalues(ev, title=f"Poincare eigenvalues of the return map\npaper's dominant |λ|: "
+                           f"{paper}")
+    if none:
+        fig.axes[0].text(0.02, 0.98, "no periodic orbit (fell): " + "; ".join(none),
+                         transform=fig.axes[0].transAxes, va="top", fontsize=7, color="C3")
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
 
 
 def _cells(line: str) -> list[str]:
@@ -342,8 +351,12 @@ def compare_with_results(case: Case, report, results: dict, dominant: float | No
         if "dominant |λ|" not in row:
             return [f"{case.label}: docs/rl_results.md gives no dominant |λ| for it"]
         measured["dominant |λ|"] = fmt(dominant, ".3f")
-    return [f"{case.label} (scale {case.scale:g}, {case.gait}): {k} is {v}, docs/rl_results.md "
-            f"says {row[k]}" for k, v in measured.items() if k in row and row[k] != v]
+    if not measured:
+        raise ValueError("compare_with_results: nothing to compare (give a report or check_dominant)")
+    where = f"{case.label} (scale {case.scale:g}, {case.gait})"
+    missing = [f"{where}: docs/rl_results.md has no column {k!r}" for k in measured if k not in row]
+    return missing + [f"{where}: {k} is {v}, docs/rl_results.md says {row[k]}"
+                      for k, v in measured.items() if k in row and row[k] != v]
 
 
 def run_dir_of(policy, runs: str | Path = RUNS_PATH) -> Path:

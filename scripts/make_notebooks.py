@@ -251,6 +251,7 @@ ROOT = Path.cwd().parent"""),
     from bezier_gaits import load_gait
     from rabbit_hzd.walking import WalkConfig, walk
     r = walk(load_gait(paper.TRAINING_GAIT), WalkConfig(scale=1.5, steps=20, controller="rl",
+                                                       epsilon=mine.epsilon,
                                                        control_period=mine.agent_period), hold=mine.hold)
     print(f"my policy walks {r.steps_completed} of 20 steps at scale 1.5 ({r.result.stop_reason}); "
           f"the original IO controller falls in the first step")

@@ -236,14 +236,21 @@ def differences(lines):
             lines.append(f"- {what}: **does not reproduce** the paper's stable walking (|lambda| "
                          f"{paper}): falls after {n} steps ({why}).")
     rl3, or3 = walked(("rl", 3.0, None)), walked(("oracle", 3.0, None))
+    rl3lim = walked(("rl", 3.0, 155.0))
+    io15, io3 = walked(("io", 1.5, None)), walked(("io", 3.0, None))
+    ordinal = {1: "first", 2: "second", 3: "third", 4: "fourth", 5: "fifth"}
     rl15, or15 = walked(("rl", 1.5, None)), walked(("oracle", 1.5, None))
     if rl3 and or3 and rl15 and or15:
         lines.append(f"- Torques: the paper's RL-enhanced controller needs no more torque than the original; "
                      f"here it peaks at {rl15[3]:.0f} N m at scale 1.5 and {rl3[3]:.0f} N m at scale 3, "
-                     f"against the oracle's {or15[3]:.0f} and {or3[3]:.0f} N m (the original falls in the "
-                     "first step, so its torques are not comparable). The peaks come right after the "
-                     "impacts (`docs/figures/fig2_scale3.png`; `make demo` plots them in `demo_output/walking.png`); "
-                     "limited to 155 N m at test time, the scale-3 policy falls in its second step.")
+                     f"against the oracle's {or15[3]:.0f} and {or3[3]:.0f} N m"
+                     + (" (the original falls in the first step, so its torques are not comparable)"
+                        if io15 and io3 and io15[0] == io3[0] == 0 else "")
+                     + ". The peaks come right after the impacts (`docs/figures/fig2_scale3.png`; "
+                     "`make demo` plots them in `demo_output/walking.png`)"
+                     + (f"; limited to 155 N m at test time, the scale-3 policy falls in its "
+                        f"{ordinal.get(rl3lim[0] + 1, f'step {rl3lim[0] + 1}')} step ({rl3lim[1]})."
+                        if rl3lim and rl3lim[0] < STEPS else "."))
     sat = walked(("rl", 1.0, 45.0))
     if sat:
         lines.append(f"- Saturation at 45 N m without mismatch: the RL-enhanced controller walks {sat[0]} "

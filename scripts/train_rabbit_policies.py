@@ -52,41 +52,7 @@ DDPG = {"batch_size": 64, "learning_starts": 1000, "warmup_random": False, "acto
         "critic_lr": 1e-3, "tau": 0.005}
 """DDPG settings (the rest are DDPGConfig's defaults); see docs/rl_results.md for the ablation."""
 
-WALK_STEPS = 200
-PERTURB_EVAL = (0.01, 0.05)
-
-
-def walk_score(agent_act, env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS) -> dict:
-    """Steps walked (of ``max_steps``) from x+ and from ``n_perturbed`` perturbed starts."""
-    from rl.rabbit_env import RabbitIOEnv
-
-    kw = dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
-              init_noise=list(PERTURB_EVAL))
-    env = RabbitIOEnv(**kw)
-    walked, reasons = [], []
-    y2, peak = [], 0.0
-    for k in range(n_perturbed + 1):
-        options = {"x0": env.gait.x_plus} if k == 0 else None
-        obs, _ = env.reset(seed=10_000 + k, options=options)
-        steps = 0
-        for target in (20, max_steps):  # stop early on a policy that cannot walk 20 steps
-            while True:
-                obs, _, term, trunc, info = env.step(agent_act(obs))
-                if k == 0:
-                    y2.append(float(info["y"] @ info["y"]))
-                    peak = max(peak, float(np.abs(info["u"]).max()))
-                if term or trunc or info["steps"] >= target:
-                    break
-            steps = info["steps"]
-            if term or steps < target:
-                break
-        walked.append(int(steps))
-        reasons.append(info["stop_reason"] if term else "walking")
-        if k == 0 and steps < 20:
-            break  # not a walker from x+: do not spend time on the perturbed starts
-    return {"walked": walked, "reasons": reasons, "total": int(sum(walked)),
-            "success": len(walked) == n_perturbed + 1 and min(walked) >= max_steps,
-            "rms_y": float(np.sqrt(np.mean(y2))), "peak_torque": peak}
+from rl.walk_eval import PERTURB_EVAL, WALK_STEPS, walk_score  # noqa: E402,F401  (the library's)
 
 
 def run_curriculum(setting: str, seed: int, out: Path, steps: int, eval_every: int,

@@ -161,3 +161,27 @@ def test_check_output_into_a_closed_pipe_is_quiet():
 def test_poincare_refuses_an_inconsistent_gait(tmp_path):
     r = _run("poincare", "--gait", str(_shifted_gait(tmp_path)))
     assert r.returncode == 2 and "consistency" in r.stderr and "--no-check" in r.stderr
+
+
+def test_animate_cli_refuses_bad_values(tmp_path):
+    a = tmp_path / "rl.npz"
+    r = _run("rabbit_hzd", "simulate", "--steps", "1", "-o", str(a))
+    assert r.returncode == 0, r.stderr
+    np.save(tmp_path / "arr.npy", np.zeros(3))
+    with np.load(a) as f:
+        d = {k: f[k] for k in f.files}
+    d["phase"] = d["phase"][:-1]
+    np.savez(tmp_path / "short.npz", **d)
+    for args, msg in (([str(tmp_path / "arr.npy")], "single array"), ([str(a), "--dpi", "0"], "--dpi"),
+                      ([str(tmp_path / "short.npz")], "do not agree"), ([str(a), "--t-max", "-1"], "--t-max"),
+                      ([str(a), "--speed", "0"], "--speed")):
+        r = _run("rabbit_hzd", "animate", *args, "-o", str(tmp_path / "w.gif"))
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+
+
+def test_make_figures_checks_its_numbers_against_the_documented_tables(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_figures.py"), "--only", "fig3",
+                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "fig3_saturation.png").exists()
+    assert "every number checked agrees with docs/rl_results.md" in r.stdout

@@ -72,4 +72,8 @@ def test_readme_headline_numbers_are_the_documented_ones():
                   if r["scale"] == "3.0" and r["controller"] == "oracle" and r["torque limit [N m]"] == "none")
     peak = float(oracle["peak |u| [N m]"])  # printed to 0.1 N m in the table, to 1 N m in the README
     assert any(f"{v:.0f} N m for the oracle" in head for v in (np.floor(peak), np.ceil(peak)))
-    assert "falls in its second step" in doc and "falls in its second step" in head
+    lim = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+               if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "155.0")
+    nth = {"0": "first", "1": "second", "2": "third"}[lim["steps / 200"]]
+    assert f"falls in its {nth} step ({lim['stop']})" in doc  # the sentence is built from the row
+    assert f"falls in its {nth} step" in head

@@ -37,7 +37,7 @@ def test_torques_show_the_first_steps_only_and_falls_are_marked(runs):
     # step boundaries drawn within the short window: 4 impacts of the nominal run
     vlines = [ln for ln in axes[0].lines if ln.get_linestyle() == ":" and
               np.allclose(ln.get_xdata()[0], ln.get_xdata()[-1])]
-    assert len(vlines) >= 4
+    assert len(vlines) == 4
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert any("fell: " + falls.result.stop_reason in s for s in labels)
     assert "impact (step boundary)" in labels and "fall" in labels

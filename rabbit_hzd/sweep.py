@@ -1,0 +1,467 @@
+"""Robustness sweeps: many independent walking runs over a grid, on a process pool or on Ray.
+
+A sweep is a list of :class:`SweepTask` (a grid point and a seed); :func:`run_task` walks one
+and returns its row (:data:`ROW_FIELDS`); :func:`run_sweep` runs them on one process, a local
+process pool or Ray, appends each row to a CSV file as it completes and, when that file
+already holds some of the rows, skips them (an interrupted sweep resumes where it stopped).
+
+Rows are deterministic functions of their task: the same grid gives the same rows on one
+worker, on N workers and on Ray (only ``wall_seconds`` and the order of completion differ).
+Each worker process builds the plant, the controller and the compiled closed loop once per
+(gait, controller, scale, epsilon, a) and reuses them for every torque limit and seed
+(:func:`_context`, a per-process cache).
+
+The RL-enhanced controller of a task ``rl:NAME`` is the policy NAME, loaded in the worker by
+``policy_loader`` (default ``rl.policy:load_policy``, imported when first needed: the library
+layers below :mod:`rl` never import it).
+"""
+from __future__ import annotations
+
+import csv
+import importlib
+import itertools
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
+           "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "plot_sweep", "SweepFileError",
+           "DEFAULT_POLICY_LOADER", "PAPER_SETTINGS"]
+
+DEFAULT_POLICY_LOADER = "rl.policy:load_policy"
+"""``module:function`` that turns a policy name into an object with ``hold``, ``agent_period``."""
+
+KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "steps", "perturb",
+              "seed")
+"""The fields that identify a run (a grid point and a seed)."""
+
+ROW_FIELDS = KEY_FIELDS + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
+                           "max_tracking_error", "peak_torque", "wall_seconds")
+"""Columns of a sweep file, in order (relied on outside the package)."""
+
+PAPER_SETTINGS = ((1.5, None), (1.5, 105.0), (3.0, None), (3.0, 155.0), (1.0, 45.0))
+"""The paper's (scale, torque limit) settings, outlined in :func:`plot_sweep`."""
+
+
+class SweepFileError(ValueError):
+    """A sweep file that cannot be resumed (other columns, other grid, unreadable)."""
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One run of a sweep: a grid point and a seed."""
+
+    gait: str
+    """Shipped gait name or gait file."""
+    controller: str
+    """'io' (original), 'oracle', or 'rl:NAME' (RL-enhanced with the policy NAME)."""
+    scale: float
+    """Plant mass/inertia scale."""
+    torque_limit: float | None
+    """Torque saturation [N m] (None: none)."""
+    epsilon: float
+    """psi_a epsilon [s]."""
+    a: float = 0.9
+    """psi_a exponent."""
+    steps: int = 50
+    """Steps to walk at most."""
+    perturb: float | None = None
+    """Std of the start perturbation on the joint angles [rad] and rates [rad/s] (None: from x+)."""
+    seed: int = 0
+    """Seed of the perturbation."""
+
+    def key(self) -> str:
+        """Canonical identity of the run (the same in memory and read back from a file)."""
+        return task_key(asdict(self))
+
+
+def _num(v: Any) -> str:
+    if v is None or (isinstance(v, str) and v.strip().lower() in ("", "none")):
+        return "none"
+    return repr(float(v))
+
+
+def task_key(fields: dict) -> str:
+    """The key of a task or of a row (values as written in a file or as Python values)."""
+    return "|".join([str(fields["gait"]), str(fields["controller"]), _num(fields["scale"]),
+                     _num(fields["torque_limit"]), _num(fields["epsilon"]), _num(fields["a"]),
+                     str(int(fields["steps"])), _num(fields["perturb"]), str(int(fields["seed"]))])
+
+
+def parse_range(text: str, name: str = "--scales") -> list[float]:
+    """``'1:4:0.25'`` (start:stop:step, stop included) or ``'1,1.5,3'`` -> values."""
+    try:
+        if ":" in text:
+            start, stop, step = (float(v) for v in text.split(":"))
+            if not step > 0 or stop < start:
+                raise ValueError
+            n = int(math.floor((stop - start) / step + 1e-9)) + 1
+            return [round(start + k * step, 12) for k in range(n)]
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{name} {text!r}: use start:stop:step (step > 0, stop >= start) or a "
+                         "comma-separated list, e.g. 1:4:0.25 or 1,1.5,3") from None
+
+
+def parse_limits(text: str) -> list[float | None]:
+    """``'none,45,105'`` -> [None, 45.0, 105.0]."""
+    out: list[float | None] = []
+    for v in text.split(","):
+        v = v.strip()
+        if v.lower() == "none":
+            out.append(None)
+            continue
+        try:
+            f = float(v)
+        except ValueError:
+            raise ValueError(f"--torque-limits {text!r}: {v!r} is neither 'none' nor a number") from None
+        if not f > 0:
+            raise ValueError(f"--torque-limits: {f:g} must be positive (or 'none')")
+        out.append(f)
+    return out
+
+
+def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
+              torque_limits: Sequence[float | None], epsilons: Sequence[float], seeds: int = 1,
+              steps: int = 50, perturb: float | None = None, a: float = 0.9) -> list[SweepTask]:
+    """Every combination, ordered so that consecutive tasks share a compiled closed loop.
+
+    Without ``perturb`` every seed would repeat the same run: ``seeds`` must then be 1.
+    """
+    for c in controllers:
+        if c not in ("io", "oracle") and not (c.startswith("rl:") and len(c) > 3):
+            raise ValueError(f"controller {c!r}: use io, oracle or rl:POLICY (e.g. rl:scale3)")
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    if perturb is None and seeds != 1:
+        raise ValueError("seeds > 1 needs a perturbation (--perturb SIGMA): from x+ every seed "
+                         "repeats the same run")
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    for s in scales:
+        if not s > 0:
+            raise ValueError(f"scale {s:g} must be positive")
+    for e in epsilons:
+        if not e > 0:
+            raise ValueError(f"epsilon {e:g} must be positive")
+    return [SweepTask(gait, c, float(s), None if lim is None else float(lim), float(e), a, steps,
+                      perturb, seed)
+            for c, s, e, lim, seed in itertools.product(controllers, scales, epsilons,
+                                                        torque_limits, range(seeds))]
+
+
+@lru_cache(maxsize=64)
+def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float,
+             policy_loader: str):
+    """Per-process cache: (gait, plant, controller, simulator, policy) of a grid point."""
+    from .simulator import Simulator
+    from .walking import WalkConfig, build_controller, build_plant
+
+    gait = _checked_gait(gait_name)
+    policy = None
+    kind = controller
+    if controller.startswith("rl:"):
+        module, _, func = policy_loader.partition(":")
+        policy = getattr(importlib.import_module(module), func)(controller[3:])
+        kind = "rl"
+    cfg = WalkConfig(scale=scale, controller=kind, epsilon=epsilon, a=a,
+                     control_period=policy.agent_period if policy else 0.01)
+    plant = build_plant(gait, cfg)
+    ctl = build_controller(gait, plant, cfg)
+    ctl.decoupling_report()
+    return gait, plant, ctl, Simulator(plant, ctl, dt=cfg.dt), policy
+
+
+@lru_cache(maxsize=16)
+def _checked_gait(name: str):
+    """Per-process cache: the gait, loaded and checked once (:func:`walking.gait_consistency`)."""
+    from .walking import gait_consistency
+
+    # the gait file format lives in bezier_gaits for now (the structure issue moves it down)
+    gait = importlib.import_module("bezier_gaits.gait").load_gait(name)
+    failed = gait_consistency(gait)
+    if failed:
+        raise ValueError(f"gait {name!r} fails its consistency checks: {'; '.join(failed)}")
+    return gait
+
+
+def run_task(task: SweepTask, policy_loader: str = DEFAULT_POLICY_LOADER) -> dict:
+    """Walk one task and return its row (:data:`ROW_FIELDS`).
+
+    The metrics are those of :func:`rabbit_hzd.walking.walk`: steps completed, stop reason,
+    RMS in time and max of ||y|| over the run [rad], peak |u| that reached the plant [N m].
+    """
+    t0 = time.perf_counter()
+    gait, plant, ctl, sim, policy = _context(task.gait, task.controller, float(task.scale),
+                                             float(task.epsilon), float(task.a), policy_loader)
+    x0 = gait.x_plus
+    if task.perturb is not None:
+        from .states import perturb_post_impact
+        x0 = perturb_post_impact(plant, gait.x_plus, task.perturb,
+                                 np.random.default_rng(task.seed))
+    sampled = {"hold": policy.hold, "control_period": policy.agent_period} if policy else {}
+    res = sim.run(x0, max_steps=task.steps, torque_limit=task.torque_limit, **sampled)
+    ynorm = ctl.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
+    if len(res.t) >= 2 and res.t[-1] > res.t[0]:
+        rms = float(np.sqrt(np.sum(0.5 * (ynorm[1:] ** 2 + ynorm[:-1] ** 2) * np.diff(res.t))
+                            / (res.t[-1] - res.t[0])))
+    else:
+        rms = float(np.sqrt(np.mean(ynorm ** 2))) if len(ynorm) else float("nan")
+    row = asdict(task)
+    row.update(steps_walked=int(res.steps_completed), stop_reason=res.stop_reason,
+               fell=bool(res.fell), rms_tracking_error=rms,
+               max_tracking_error=float(ynorm.max()) if len(ynorm) else float("nan"),
+               peak_torque=float(np.abs(res.u).max()) if len(res.u) else float("nan"),
+               wall_seconds=time.perf_counter() - t0)
+    return row
+
+
+def _format(row: dict) -> dict:
+    out = {}
+    for k in ROW_FIELDS:
+        v = row[k]
+        if v is None:
+            out[k] = "none"
+        elif isinstance(v, float):
+            out[k] = repr(v)
+        else:
+            out[k] = str(v)
+    return out
+
+
+def read_rows(path: str | Path) -> list[dict]:
+    """The rows of a sweep CSV file (strings), after dropping a partly written last line."""
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return []
+    raw = path.read_bytes()
+    if not raw.endswith(b"\n"):  # interrupted while writing a row: that row is not kept
+        raw = raw[:raw.rfind(b"\n") + 1]
+        path.write_bytes(raw)
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        if tuple(reader.fieldnames or ()) != ROW_FIELDS:
+            raise SweepFileError(f"{path}: its columns {reader.fieldnames} are not a sweep file's "
+                                 f"{list(ROW_FIELDS)}; write to another -o")
+        return list(reader)
+
+
+class _Writer:
+    """Appends rows to a CSV file (header once), flushed per row."""
+
+    def __init__(self, path: Path | None):
+        self.path = path
+        self.fh = None
+        if path is not None:
+            new = not path.exists() or path.stat().st_size == 0
+            self.fh = open(path, "a", newline="")
+            self.w = csv.DictWriter(self.fh, fieldnames=ROW_FIELDS)
+            if new:
+                self.w.writeheader()
+                self.fh.flush()
+
+    def write(self, row: dict) -> None:
+        if self.fh is not None:
+            self.w.writerow(_format(row))
+            self.fh.flush()
+            os.fsync(self.fh.fileno())
+
+    def close(self) -> None:
+        if self.fh is not None:
+            self.fh.close()
+
+
+def _context_key(t: SweepTask) -> tuple:
+    return (t.gait, t.controller, float(t.scale), float(t.epsilon), float(t.a))
+
+
+def chunks(tasks: Sequence[SweepTask], workers: int) -> list[list[SweepTask]]:
+    """Tasks grouped by the closed loop they share, so that a worker builds few contexts.
+
+    Groups are split until there are at least ``2 * workers`` chunks (or one task each),
+    which keeps the workers balanced when some runs fall early and others walk.
+    """
+    groups: dict[tuple, list[SweepTask]] = {}
+    for t in tasks:
+        groups.setdefault(_context_key(t), []).append(t)
+    out = list(groups.values())
+    while len(out) < 2 * workers and any(len(c) > 1 for c in out):
+        out.sort(key=len, reverse=True)
+        big = out.pop(0)
+        half = (len(big) + 1) // 2
+        out += [big[:half], big[half:]]
+    return out
+
+
+def run_chunk(tasks: Sequence[SweepTask], policy_loader: str = DEFAULT_POLICY_LOADER) -> list[dict]:
+    """:func:`run_task` for each task of a chunk (one job of a pool or a Ray task)."""
+    return [run_task(t, policy_loader) for t in tasks]
+
+
+def _ray_results(tasks, policy_loader, address, workers):
+    import ray
+
+    if not ray.is_initialized():
+        kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                              "configure_logging": False}
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=workers, **kw)
+    remote = ray.remote(run_chunk)
+    pending = [remote.remote(c, policy_loader) for c in chunks(tasks, workers)]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            yield from ray.get(ref)
+
+
+def _pool_results(tasks, policy_loader, workers):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(run_chunk, c, policy_loader) for c in chunks(tasks, workers)]
+        try:
+            for f in as_completed(futures):
+                yield from f.result()
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, workers: int = 1,
+              ray_address: str | None = None, use_ray: bool = False,
+              policy_loader: str = DEFAULT_POLICY_LOADER, progress: bool = False,
+              on_row: Callable[[dict], Any] | None = None) -> list[dict]:
+    """Run the tasks (skipping those already in ``out``) and return the new rows.
+
+    Parameters
+    ----------
+    tasks : iterable of SweepTask
+        The runs.
+    out : path-like, optional
+        CSV file the rows are appended to as they complete (created with a header); rows
+        already present are not run again.
+    workers : int
+        1: in this process; N > 1: a local pool of N spawned processes; with Ray, the
+        number of CPUs of a local Ray instance.
+    use_ray, ray_address : bool, str
+        Run on Ray (``ray.init(address=ray_address)``; a local instance when None).
+    progress : bool
+        A progress bar (finished, remaining, estimated time) on stderr.
+    on_row : callable, optional
+        Called with every new row.
+    """
+    tasks = list(tasks)
+    keys = [t.key() for t in tasks]
+    if len(set(keys)) != len(keys):
+        raise ValueError("the sweep has duplicate tasks")
+    path = None if out is None else Path(out)
+    if path is not None and path.suffix.lower() != ".csv":
+        raise ValueError(f"sweep file {str(path)!r}: rows are written to a .csv file")
+    done = {task_key(r) for r in read_rows(path)} if path is not None else set()
+    todo = [t for t in tasks if t.key() not in done]
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="run", dynamic_ncols=True,
+                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} done{postfix} "
+                   "[{elapsed}<{remaining}]")
+        bar.set_postfix_str(f"{len(todo)} left")
+    if use_ray:
+        results = _ray_results(todo, policy_loader, ray_address, workers)
+    elif workers > 1 and len(todo) > 1:
+        results = _pool_results(todo, policy_loader, workers)
+    else:
+        results = (run_task(t, policy_loader) for t in todo)
+    writer = _Writer(path)
+    rows = []
+    try:
+        for row in results:
+            writer.write(row)
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{len(todo) - len(rows)} left")
+    finally:
+        writer.close()
+        if bar is not None:
+            bar.close()
+    return rows
+
+
+_REASON_MARK = {"max_steps": "", "friction_cone": "F", "inadmissible_impact": "I",
+                "swing_foot_scuff": "S", "stance_foot_pulling": "P", "hip_too_low": "H",
+                "torso_limit": "T", "step_timeout": "O", "max_time": "M"}
+
+
+def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
+    """Heat maps, one per controller and epsilon: scale x torque limit, colour = steps walked
+    (mean over seeds) of the maximum; letters mark the most common stop reason of the cell
+    (F friction cone, I inadmissible impact, S swing-foot scuff, P stance foot pulling, H hip
+    too low, T torso limit, O step timeout, others (numerical failures) N); the paper's
+    settings are outlined."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    if not rows:
+        raise ValueError("plot_sweep: no rows")
+
+    def f(v):
+        return None if str(v).lower() == "none" else float(v)
+
+    panels = sorted({(r["controller"], f(r["epsilon"])) for r in rows}, key=lambda p: (p[1], p[0]))
+    scales = sorted({f(r["scale"]) for r in rows})
+    limits = sorted({f(r["torque_limit"]) for r in rows}, key=lambda v: (v is not None, v or 0))
+    fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 0.55 * len(limits) * len(panels) + 1.5,
+                                                     1.6 + 0.32 * len(scales)),
+                             squeeze=False, layout="constrained")
+    im = None
+    for ax, (ctl, eps) in zip(axes[0], panels):
+        M = np.full((len(scales), len(limits)), np.nan)
+        marks = [["" for _ in limits] for _ in scales]
+        for i, s in enumerate(scales):
+            for j, lim in enumerate(limits):
+                cell = [r for r in rows if r["controller"] == ctl and f(r["epsilon"]) == eps
+                        and f(r["scale"]) == s and f(r["torque_limit"]) == lim]
+                if not cell:
+                    continue
+                M[i, j] = np.mean([int(r["steps_walked"]) / int(r["steps"]) for r in cell])
+                reasons = [r["stop_reason"] for r in cell if r["stop_reason"] != "max_steps"]
+                if reasons:
+                    top = max(set(reasons), key=reasons.count)
+                    marks[i][j] = _REASON_MARK.get(top, "N")
+        im = ax.imshow(M, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
+                       extent=(-0.5, len(limits) - 0.5, -0.5, len(scales) - 0.5))
+        for i in range(len(scales)):
+            for j in range(len(limits)):
+                if marks[i][j]:
+                    ax.text(j, i, marks[i][j], ha="center", va="center", fontsize=7,
+                            color="w" if (np.isnan(M[i, j]) or M[i, j] < 0.6) else "k")
+        for s, lim in PAPER_SETTINGS:
+            if s in scales and lim in limits:
+                ax.add_patch(Rectangle((limits.index(lim) - 0.5, scales.index(s) - 0.5), 1, 1,
+                                       fill=False, ec="r", lw=1.6))
+        ax.set_xticks(range(len(limits)), ["none" if v is None else f"{v:g}" for v in limits])
+        ax.set_yticks(range(len(scales)), [f"{v:g}" for v in scales])
+        ax.set_xlabel("torque limit [N m]")
+        ax.set_ylabel("mass/inertia scale")
+        ax.set_title(f"{ctl}, ε = {eps:g} s", fontsize=9)
+    fig.colorbar(im, ax=axes[0].tolist(), label="steps walked / steps")
+    fig.suptitle(title or "where each controller keeps walking (red: the paper's settings; "
+                 "letters: stop reason)", fontsize=10)
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig

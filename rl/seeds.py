@@ -1,0 +1,173 @@
+"""Multi-seed training: one DDPG run per seed, on one process, a local process pool or Ray.
+
+``python -m rl train ... --seeds 0-4 --out DIR [--workers N | --ray [ADDRESS]]`` writes one run
+directory per seed (``DIR/seed<S>``, the layout of a single ``rl train``) and, next to them,
+``DIR/seeds_summary.json``: per seed the final evaluation return, the steps, the wall time and,
+on ``RabbitIO-v0``, the walking evaluation of every checkpoint
+(:func:`rl.walk_eval.walk_score`) with the first one that walked 200 steps from x+ and from the
+perturbed starts; over the seeds the success count and the median time to that first walker.
+
+A seed whose run directory already holds a finished run is not trained again; one with a
+checkpoint resumes from it (runs interrupted with the session continue).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+__all__ = ["parse_seeds", "train_seed", "train_seeds", "summarize", "SUMMARY_NAME"]
+
+SUMMARY_NAME = "seeds_summary.json"
+"""File name of the summary written next to the seed directories (relied on outside the package)."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``'0-4'`` -> [0, 1, 2, 3, 4]; ``'0,3,7'`` -> [0, 3, 7]."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = (int(v) for v in part.split("-"))
+                if hi < lo:
+                    raise ValueError
+                out += list(range(lo, hi + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: use a range like 0-4 or a list like 0,3,7 "
+                         "(non-negative integers)") from None
+    if not out or min(out) < 0 or len(set(out)) != len(out):
+        raise ValueError(f"--seeds {text!r}: give distinct non-negative seeds, e.g. 0-4")
+    return out
+
+
+def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) -> dict:
+    """Train one seed (resuming its checkpoint if there is one); returns its summary.
+
+    Parameters
+    ----------
+    config_dict : dict
+        ``dataclasses.asdict`` of the run's :class:`rl.ddpg.DDPGConfig` (seed included).
+    out_dir : str
+        The seed's run directory.
+    walk_eval : int, optional
+        On RabbitIO-v0: perturbed starts of the walking evaluation run at every evaluation
+        (None: no walking evaluation).
+    """
+    import torch
+
+    from .ddpg import DDPGConfig
+    from .train import train
+
+    torch.set_num_threads(1)  # one core per seed: runs in parallel do not compete for threads
+    fields = {f.name for f in dataclasses.fields(DDPGConfig)}
+    config = DDPGConfig(**{k: (tuple(v) if isinstance(v, list) else v)
+                           for k, v in config_dict.items() if k in fields})
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / "seed_state.json"
+    state = json.loads(state_path.read_text()) if state_path.exists() else {
+        "seed": config.seed, "wall_before": 0.0, "evaluations": [], "first_success": None}
+    if state.get("done"):
+        return state
+    ckpt = out / "checkpoint.pt"
+    t0 = time.perf_counter()
+    seen: set[int] = {e["step"] for e in state["evaluations"]}
+
+    def on_eval(step: int, agent) -> bool:
+        if walk_eval is None or step in seen:
+            return False
+        from .train import evaluation_env
+        from .walk_eval import walk_score
+
+        seen.add(step)
+        _, kwargs = evaluation_env(agent.config)
+        from .rabbit_env import RabbitIOEnv
+        score = walk_score(agent.act, RabbitIOEnv(**kwargs).resolved_kwargs(), walk_eval)
+        wall = state["wall_before"] + time.perf_counter() - t0
+        state["evaluations"].append({"step": step, "wall_s": wall, **score})
+        if score["success"] and state["first_success"] is None:
+            state["first_success"] = {"step": step, "wall_s": wall}
+        state["wall_now"] = wall
+        state_path.write_text(json.dumps(state, indent=1))
+        return False
+
+    result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
+    mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
+    state.update(done=True, steps=int(result.steps), final_mean_return=float(mean),
+                 final_std_return=float(std), out=str(out),
+                 wall_s=state["wall_before"] + time.perf_counter() - t0)
+    state_path.write_text(json.dumps(state, indent=1))
+    return state
+
+
+def summarize(states: Sequence[dict]) -> dict:
+    """Success count, time to the first walker (median over the successful seeds), final returns."""
+    states = sorted(states, key=lambda s: s["seed"])
+    firsts = [s["first_success"] for s in states if s.get("first_success")]
+    walking = any(s.get("evaluations") for s in states)
+    return {
+        "seeds": [s["seed"] for s in states],
+        "final_mean_return": [s.get("final_mean_return") for s in states],
+        "final_std_return": [s.get("final_std_return") for s in states],
+        "steps": [s.get("steps") for s in states],
+        "wall_s": [s.get("wall_s") for s in states],
+        "walking_evaluation": walking,
+        "success_count": len(firsts) if walking else None,
+        "first_success": [s.get("first_success") for s in states],
+        "median_steps_to_first_success": statistics.median(f["step"] for f in firsts) if firsts else None,
+        "median_wall_s_to_first_success": statistics.median(f["wall_s"] for f in firsts) if firsts else None,
+        "runs": [s.get("out") for s in states],
+    }
+
+
+def train_seeds(config, seeds: Sequence[int], out: str | Path, *, workers: int = 1,
+                use_ray: bool = False, ray_address: str | None = None,
+                walk_eval: int | None = None) -> dict:
+    """Train ``config`` once per seed into ``out/seed<S>``; write and return the summary.
+
+    Parameters
+    ----------
+    config : rl.ddpg.DDPGConfig
+        The run's configuration (its ``seed`` is replaced by each seed).
+    seeds : sequence of int
+        Seeds to train.
+    out : path-like
+        Parent directory of the seed directories and of :data:`SUMMARY_NAME`.
+    workers : int
+        1: one seed after another in this process; N > 1: a local pool of N spawned
+        processes; with Ray, the CPUs of a local Ray instance.
+    use_ray, ray_address : bool, str
+        Train on Ray (``ray.init(address=ray_address)``; local when None), one CPU per seed.
+    walk_eval : int, optional
+        Perturbed starts of the walking evaluation (RabbitIO-v0 only; None: none).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(dataclasses.asdict(dataclasses.replace(config, seed=int(s))), str(out / f"seed{s}"),
+             walk_eval) for s in seeds]
+    if use_ray:
+        import ray
+
+        if not ray.is_initialized():
+            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "configure_logging": False}
+            ray.init(address=ray_address, **kw) if ray_address else ray.init(num_cpus=workers, **kw)
+        remote = ray.remote(num_cpus=1)(train_seed)
+        states = ray.get([remote.remote(*j) for j in jobs])
+    elif workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            states = list(pool.map(train_seed, *zip(*jobs)))
+    else:
+        states = [train_seed(*j) for j in jobs]
+    summary = summarize(states)
+    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=1))
+    return summary

@@ -1,0 +1,73 @@
+"""Multi-seed training: one run directory per seed, a summary, the same results locally and on Ray."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rl.seeds import SUMMARY_NAME, parse_seeds
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = ["--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100", "--batch-size", "32",
+        "--eval-every", "300", "--eval-episodes", "1", "--json"]
+
+
+def _train(tmp, *extra):
+    r = subprocess.run([sys.executable, "-m", "rl", "train", *BASE, *extra], capture_output=True,
+                       text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-3") == [0, 1, 2, 3] and parse_seeds("0,3,7") == [0, 3, 7]
+    for bad in ("3-1", "a", "", "1,1", "-2"):
+        with pytest.raises(ValueError, match="--seeds"):
+            parse_seeds(bad)
+
+
+@pytest.mark.slow
+def test_seeds_locally_in_a_pool_and_on_ray_give_the_same_runs(tmp_path):
+    one = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
+    pool = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "pool"), "--workers", "2")
+    ray = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "ray"), "--ray")
+    for s in (one, pool, ray):
+        assert s["seeds"] == [0, 1] and s["steps"] == [300, 300] and s["walking_evaluation"] is False
+    assert one["final_mean_return"] == pool["final_mean_return"] == ray["final_mean_return"]
+    assert one["final_mean_return"][0] != one["final_mean_return"][1]  # the seeds differ
+    for d in ("one", "pool", "ray"):
+        assert (tmp_path / d / SUMMARY_NAME).exists()
+        assert (tmp_path / d / "seed1" / "checkpoint.pt").exists()
+    # a finished seed directory is not trained again
+    again = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
+    assert again["final_mean_return"] == one["final_mean_return"] and again["wall_s"] == one["wall_s"]
+
+
+def test_seeds_flags_are_checked(tmp_path):
+    def run(*a):
+        return subprocess.run([sys.executable, "-m", "rl", "train", *BASE, *a], capture_output=True,
+                              text=True, cwd=ROOT, timeout=300)
+    r = run("--workers", "2")
+    assert r.returncode == 2 and "--seeds" in r.stderr
+    r = run("--seeds", "2-1", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "--seeds" in r.stderr
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("x")
+    r = run("--seeds", "0", "--out", str(tmp_path / "busy"))
+    assert r.returncode == 2 and "other files" in r.stderr
+
+
+def test_rabbit_seeds_record_the_walking_evaluation(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--env-kwargs",
+                        '{"scale": 1.5, "gait": "rl_trajectory1"}', "--steps", "200",
+                        "--learning-starts", "100", "--batch-size", "32", "--eval-every", "200",
+                        "--eval-episodes", "1", "--seeds", "3", "--out", str(tmp_path / "r"), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["walking_evaluation"] is True and s["success_count"] == 0  # 200 steps: no walker yet
+    state = json.loads((tmp_path / "r" / "seed3" / "seed_state.json").read_text())
+    ev = state["evaluations"]
+    assert len(ev) == 1 and ev[0]["step"] == 200 and ev[0]["walked"][0] < 200
+    assert ev[0]["reasons"][0] != "walking"

@@ -1,0 +1,128 @@
+"""Robustness sweeps: rows are the same on one worker, a process pool and Ray; resumes lose nothing."""
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bezier_gaits import load_gait
+from rabbit_hzd.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
+                              parse_range, read_rows, run_sweep, run_task, task_key)
+from rabbit_hzd.walking import WalkConfig, walk
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _grid():
+    # original IO walks at scale 1 and falls at 3 on this gait; 45 N m binds
+    return make_grid("rl_trajectory1", ["io", "oracle"], [1.0, 3.0], [None, 45.0], [0.1], steps=3)
+
+
+def _strip(rows):
+    """Rows as written to a file, without the wall time, in key order."""
+    from rabbit_hzd.sweep import _format
+    out = [_format(r) if not all(isinstance(v, str) for v in r.values()) else dict(r) for r in rows]
+    return sorted(({k: v for k, v in r.items() if k != "wall_seconds"} for r in out), key=task_key)
+
+
+def test_grid_and_parsers():
+    assert parse_range("1:2:0.25") == [1.0, 1.25, 1.5, 1.75, 2.0]
+    assert parse_range("1,1.5,3") == [1.0, 1.5, 3.0]
+    assert parse_limits("none,45,105") == [None, 45.0, 105.0]
+    for bad, call in (("1:0:0.5", parse_range), ("1:2:0", parse_range), ("x", parse_range),
+                      ("none,-1", parse_limits), ("none,abc", parse_limits)):
+        with pytest.raises(ValueError):
+            call(bad)
+    g = _grid()
+    assert len(g) == 8 and len({t.key() for t in g}) == 8
+    with pytest.raises(ValueError, match="--perturb"):
+        make_grid("nominal", ["io"], [1.0], [None], [0.1], seeds=3)
+    with pytest.raises(ValueError, match="rl:POLICY"):
+        make_grid("nominal", ["rl"], [1.0], [None], [0.1])
+    t = SweepTask("nominal", "io", 1.5, None, 0.1)
+    assert task_key({k: str(v) if v is not None else "none" for k, v in t.__dict__.items()}) == t.key()
+
+
+def test_a_row_has_the_metrics_of_walk():
+    task = SweepTask("rl_trajectory1", "rl:scale1.5", 1.5, 105.0, 0.1, steps=4, perturb=0.01, seed=2)
+    row = run_task(task)
+    from rabbit_hzd.states import perturb_post_impact
+    from rabbit_hzd import RabbitModel
+    from rl.policy import load_policy
+    g = load_gait("rl_trajectory1")
+    pol = load_policy("scale1.5")
+    x0 = perturb_post_impact(RabbitModel(g.params.scaled(1.5)), g.x_plus, 0.01,
+                             np.random.default_rng(2))
+    rep = walk(g, WalkConfig(scale=1.5, torque_limit=105.0, steps=4, controller="rl",
+                             control_period=pol.agent_period), x0=x0, hold=pol.hold)
+    assert row["steps_walked"] == rep.steps_completed == 4
+    assert row["stop_reason"] == rep.result.stop_reason and row["fell"] is False
+    assert row["peak_torque"] == pytest.approx(rep.peak_torque, rel=1e-12)
+    assert row["max_tracking_error"] == pytest.approx(rep.max_tracking_error, rel=1e-12)
+    assert row["rms_tracking_error"] == pytest.approx(rep.tracking_error_over(4), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_same_rows_on_one_worker_a_pool_and_ray(tmp_path):
+    grid = _grid()
+    one = run_sweep(grid, tmp_path / "one.csv", workers=1)
+    pool = run_sweep(grid, tmp_path / "pool.csv", workers=2)
+    import ray  # the [cluster] extra, part of the dev install: tested for real
+    try:
+        on_ray = run_sweep(grid, tmp_path / "ray.csv", workers=2, use_ray=True)
+    finally:
+        ray.shutdown()
+    assert _strip(one) == _strip(pool) == _strip(on_ray)
+    walked = {(r["controller"], r["scale"], r["torque_limit"]): r["steps_walked"] for r in one}
+    assert walked[("io", 1.0, None)] == 3 and walked[("io", 3.0, None)] == 0
+    assert walked[("oracle", 3.0, None)] == 3
+    # the files hold the same rows as the returned ones
+    for name in ("one", "pool", "ray"):
+        assert _strip(read_rows(tmp_path / f"{name}.csv")) == _strip(one)
+
+
+def test_resume_skips_written_rows_and_drops_a_torn_line(tmp_path):
+    grid = _grid()
+    out = tmp_path / "s.csv"
+    first = run_sweep(grid[:3], out)
+    assert len(first) == 3
+    with open(out, "a") as fh:
+        fh.write("rl_trajectory1,io,3.0,none,0.1")  # a row torn by an interruption
+    seen = []
+    rest = run_sweep(grid, out, on_row=seen.append)
+    assert len(rest) == len(grid) - 3 == len(seen)
+    rows = read_rows(out)
+    assert len(rows) == len(grid) and len({task_key(r) for r in rows}) == len(grid)
+    assert run_sweep(grid, out) == []  # complete: nothing runs again
+    with open(out) as fh:
+        assert next(csv.reader(fh)) == list(ROW_FIELDS)
+    other = tmp_path / "other.csv"
+    other.write_text("a,b\n1,2\n")
+    with pytest.raises(SweepFileError, match="columns"):
+        run_sweep(grid, other)
+
+
+def test_sweep_cli_writes_rows_plot_and_parquet(tmp_path):
+    base = [sys.executable, "-m", "rabbit_hzd", "sweep", "--gait", "rl_trajectory1",
+            "--controllers", "io,rl:sat45", "--scales", "1", "--torque-limits", "none,45",
+            "--steps", "3", "--workers", "1", "--quiet"]
+    r = subprocess.run(base + ["-o", str(tmp_path / "s.csv"), "--plot", str(tmp_path / "m.png")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = read_rows(tmp_path / "s.csv")
+    assert len(rows) == 4 and (tmp_path / "m.png").exists()
+    got = {(x["controller"], x["torque_limit"]): int(x["steps_walked"]) for x in rows}
+    assert got[("rl:sat45", "45.0")] == 3 and got[("io", "45.0")] < 3  # the paper's Fig. 3 claim
+    import pyarrow.parquet as pq  # the [cluster] extra, part of the dev install
+    r = subprocess.run(base + ["-o", str(tmp_path / "s.parquet")], capture_output=True, text=True,
+                       cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    table = pq.read_table(tmp_path / "s.parquet")
+    assert table.num_rows == 4 and table.column_names == list(ROW_FIELDS)
+    for args, msg in ((["--scales", "2:1:1"], "--scales"), (["--controllers", "pid"], "rl:POLICY"),
+                      (["--controllers", "rl:nosuch"], "nosuch"), (["-o", "x.txt"], ".csv or .parquet"),
+                      (["--seeds", "2"], "--perturb")):
+        r = subprocess.run(base + args, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
