@@ -383,7 +383,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SweepFileError, make_grid, parse_limits, parse_range, plot_sweep, read_rows, run_sweep
+    from .sweep import (SweepFileError, make_grid, parse_limits, parse_range, plot_sweep, read_rows,
+                        run_sweep, task_key)
 
     def fail(msg: str) -> int:
         print(f"error: {msg}", file=sys.stderr)
@@ -435,16 +436,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return fail(str(exc))
     wall = time.perf_counter() - t0
     keys = {t.key() for t in grid}
-    from .sweep import task_key
     rows = [r for r in read_rows(rows_csv) if task_key(r) in keys]
     if parquet:
-        import pyarrow as pa
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
-        table = pacsv.read_csv(rows_csv, convert_options=pacsv.ConvertOptions(
-            null_values=["none"], strings_can_be_null=False))
+        table = pacsv.read_csv(rows_csv, convert_options=pacsv.ConvertOptions(null_values=["none"]))
         pq.write_table(table, out)
-        del pa
     by_ctl: dict[str, list[int]] = {}
     for r in rows:
         by_ctl.setdefault(r["controller"], []).append(int(r["steps_walked"]) == int(r["steps"]))

@@ -159,9 +159,8 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
 @lru_cache(maxsize=64)
 def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float,
              policy_loader: str):
-    """Per-process cache: (gait, plant, controller, simulator, policy) of a grid point."""
-    from .simulator import Simulator
-    from .walking import WalkConfig, build_controller, build_plant
+    """Per-process cache: (gait, plant, controller, simulator, policy, config) of a grid point."""
+    from .walking import WalkConfig, closed_loop
 
     gait = _checked_gait(gait_name)
     policy = None
@@ -172,10 +171,8 @@ def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: f
         kind = "rl"
     cfg = WalkConfig(scale=scale, controller=kind, epsilon=epsilon, a=a,
                      control_period=policy.agent_period if policy else 0.01)
-    plant = build_plant(gait, cfg)
-    ctl = build_controller(gait, plant, cfg)
-    ctl.decoupling_report()
-    return gait, plant, ctl, Simulator(plant, ctl, dt=cfg.dt), policy
+    plant, ctl, sim, _ = closed_loop(gait, cfg)
+    return gait, plant, ctl, sim, policy, cfg
 
 
 @lru_cache(maxsize=16)
@@ -197,9 +194,13 @@ def run_task(task: SweepTask, policy_loader: str = DEFAULT_POLICY_LOADER) -> dic
     The metrics are those of :func:`rabbit_hzd.walking.walk`: steps completed, stop reason,
     RMS in time and max of ||y|| over the run [rad], peak |u| that reached the plant [N m].
     """
+    from dataclasses import replace
+
+    from .walking import make_report
+
     t0 = time.perf_counter()
-    gait, plant, ctl, sim, policy = _context(task.gait, task.controller, float(task.scale),
-                                             float(task.epsilon), float(task.a), policy_loader)
+    gait, plant, ctl, sim, policy, cfg = _context(task.gait, task.controller, float(task.scale),
+                                                  float(task.epsilon), float(task.a), policy_loader)
     x0 = gait.x_plus
     if task.perturb is not None:
         from .states import perturb_post_impact
@@ -207,17 +208,11 @@ def run_task(task: SweepTask, policy_loader: str = DEFAULT_POLICY_LOADER) -> dic
                                  np.random.default_rng(task.seed))
     sampled = {"hold": policy.hold, "control_period": policy.agent_period} if policy else {}
     res = sim.run(x0, max_steps=task.steps, torque_limit=task.torque_limit, **sampled)
-    ynorm = ctl.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
-    if len(res.t) >= 2 and res.t[-1] > res.t[0]:
-        rms = float(np.sqrt(np.sum(0.5 * (ynorm[1:] ** 2 + ynorm[:-1] ** 2) * np.diff(res.t))
-                            / (res.t[-1] - res.t[0])))
-    else:
-        rms = float(np.sqrt(np.mean(ynorm ** 2))) if len(ynorm) else float("nan")
+    rep = make_report(replace(cfg, steps=task.steps, torque_limit=task.torque_limit), res, ctl)
     row = asdict(task)
     row.update(steps_walked=int(res.steps_completed), stop_reason=res.stop_reason,
-               fell=bool(res.fell), rms_tracking_error=rms,
-               max_tracking_error=float(ynorm.max()) if len(ynorm) else float("nan"),
-               peak_torque=float(np.abs(res.u).max()) if len(res.u) else float("nan"),
+               fell=bool(res.fell), rms_tracking_error=rep.tracking_error_over(task.steps),
+               max_tracking_error=rep.max_tracking_error, peak_torque=rep.peak_torque,
                wall_seconds=time.perf_counter() - t0)
     return row
 

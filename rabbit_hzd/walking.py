@@ -18,7 +18,8 @@ from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
 
 __all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS",
-           "gait_consistency", "GaitInconsistentError", "CONSISTENCY_TOL"]
+           "gait_consistency", "GaitInconsistentError", "CONSISTENCY_TOL", "closed_loop",
+           "make_report"]
 
 CONSISTENCY_TOL = 1e-6
 """Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
@@ -225,16 +226,32 @@ def walk(gait, config: WalkConfig | None = None, x0=None, hold=None, check: bool
         raise ValueError("controller 'rl' needs hold= (the learned terms, e.g. rl.load_policy(name).hold)"
                          if hold is None else f"hold= is only used with controller 'rl', not "
                          f"{config.controller!r}")
-    plant = build_plant(gait, config)
-    ctl = build_controller(gait, plant, config)
-    decoupling = ctl.decoupling_report()  # raises SingularDecouplingError if ill-conditioned
-    sim = Simulator(plant, ctl, dt=config.dt, method=config.method)
+    plant, ctl, sim, decoupling = closed_loop(gait, config)
     x0 = gait.x_plus if x0 is None else x0
     res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
                   record_every=config.record_every, hold=hold,
                   control_period=config.control_period if hold is not None else None)
-    ynorm = ctl.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
+    return make_report(config, res, ctl, plant=plant, decoupling=decoupling)
+
+
+def closed_loop(gait, config: WalkConfig):
+    """The plant, controller and simulator of an experiment (built once, reusable for many runs).
+
+    Returns ``(plant, controller, simulator, decoupling report)``; raises
+    ``SingularDecouplingError`` when L_gL_f y is ill-conditioned along the gait.
+    """
+    plant = build_plant(gait, config)
+    ctl = build_controller(gait, plant, config)
+    decoupling = ctl.decoupling_report()
+    return plant, ctl, Simulator(plant, ctl, dt=config.dt, method=config.method), decoupling
+
+
+def make_report(config: WalkConfig, result: SimulationResult, controller: IOController,
+                **extra) -> WalkReport:
+    """The :class:`WalkReport` of a run: ||y|| at every sample and its maximum per step."""
+    res = result
+    ynorm = controller.tracking_error(res.x_local) if len(res.t) else np.zeros(0)
     n_phase = int(res.phase.max()) + 1 if len(res.phase) else 0
     per_step = np.array([ynorm[res.phase == k].max() for k in range(n_phase)])
     return WalkReport(config=config, result=res, y_norm=ynorm, per_step_max_error=per_step,
-                      extra={"controller": ctl, "plant": plant, "decoupling": decoupling})
+                      extra={"controller": controller, **extra})

@@ -78,17 +78,20 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
     ckpt = out / "checkpoint.pt"
     t0 = time.perf_counter()
     seen: set[int] = {e["step"] for e in state["evaluations"]}
+    resolved: dict = {}  # the environment's resolved keyword arguments, made at the first evaluation
 
     def on_eval(step: int, agent) -> bool:
         if walk_eval is None or step in seen:
             return False
-        from .train import evaluation_env
         from .walk_eval import walk_score
 
         seen.add(step)
-        _, kwargs = evaluation_env(agent.config)
-        from .rabbit_env import RabbitIOEnv
-        score = walk_score(agent.act, RabbitIOEnv(**kwargs).resolved_kwargs(), walk_eval)
+        if not resolved:
+            from .rabbit_env import RabbitIOEnv
+            from .train import evaluation_env
+
+            resolved.update(RabbitIOEnv(**evaluation_env(agent.config)[1]).resolved_kwargs())
+        score = walk_score(agent.act, resolved, walk_eval)
         wall = state["wall_before"] + time.perf_counter() - t0
         state["evaluations"].append({"step": step, "wall_s": wall, **score})
         if score["success"] and state["first_success"] is None:

@@ -35,11 +35,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bezier_gaits import load_gait  # noqa: E402
-from poincare import analyze_gait  # noqa: E402
 from rabbit_hzd import RabbitModel  # noqa: E402
 from rabbit_hzd.states import perturb_post_impact  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
 from rl.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG  # noqa: E402
+from rl.paper import Case, analyze_case, run_case  # noqa: E402
 from rl.policy import load_policy, shipped_policies  # noqa: E402
 
 SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
@@ -52,16 +52,15 @@ def fmt(v, spec=".3g"):
 
 
 def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
-    cfg = WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
-                     epsilon=policy.epsilon if policy else 0.1, record_every=1,
-                     control_period=policy.agent_period if policy else 0.01)
-    rep = walk(gait, cfg, x0=x0, hold=policy.hold if policy else None)
+    """One table row: :func:`rl.paper.run_case` (the figures' runs) and, where every step was
+    walked, the dominant |lambda| of :func:`rl.paper.analyze_case`."""
+    case = Case("", gait.name, scale, limit, controller, policy.name if policy else None)
+    cache = {policy.name: policy} if policy else None
+    rep = run_case(case, steps, x0=x0, policies=cache)
     row = rep.summary()
     row["dominant"] = None
     if poincare and rep.steps_completed == steps:
-        an, _ = analyze_gait(gait, scale=scale, torque_limit=limit, controller=controller,
-                             epsilon=cfg.epsilon, hold=policy.hold if policy else None,
-                             control_period=cfg.control_period)
+        an, _ = analyze_case(case, policies=cache)
         if an is not None:
             row["dominant"] = an.dominant
     return row
