@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import timed  # noqa: E402
 
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
-from rabbit_hzd.cli import standing_state  # noqa: E402
+from rabbit_hzd.states import standing_state  # noqa: E402
 from rabbit_hzd.compiled import FastFunction  # noqa: E402
 
 

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _timing import timed  # noqa: E402
 
-from bezier_gaits import load_gait  # noqa: E402
+from rabbit_hzd.gait import load_gait  # noqa: E402
 from poincare import analyze_walking  # noqa: E402
 from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
 from rabbit_hzd.controller import IOController  # noqa: E402
@@ -32,7 +32,7 @@ STEPS = 200
 
 def scipy_walk(sim: Simulator, x0, method, steps=STEPS):
     field, monitor = sim.loop.field, sim.loop.monitor
-    p = np.r_[np.full(4, np.inf), sim.law.parameters()]
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
     w = np.zeros(1)
     plant = sim.plant
 

@@ -1,22 +1,24 @@
-"""Bezier HZD gaits for RABBIT: Bezier math, gait files and the trajectory optimizer.
+"""Bezier HZD gaits for RABBIT: the trajectory optimizer, the independent gait check and the CLI.
 
-Only :mod:`bezier_gaits.bezier` is imported eagerly, because :mod:`rabbit_hzd`
-(which sits *below* the optimizer in the layering) uses the Bezier math.  The
-gait container and the optimizer are loaded on first attribute access, so
-``import rabbit_hzd`` never imports the optimizer (no import cycle).
+The Bezier math, the :class:`Gait` type with its file format and the shipped gait
+library live in :mod:`rabbit_hzd` (:mod:`rabbit_hzd.bezier`, :mod:`rabbit_hzd.gait`),
+below the controller that consumes them; they are re-exported here, so
+``from bezier_gaits import load_gait, Gait, bezier`` keeps working.  Layers run one
+way: :mod:`bezier_gaits` imports :mod:`rabbit_hzd`, never the reverse.  The
+optimizer (CasADi + IPOPT) is loaded on first attribute access.
 """
 from importlib import import_module as _import_module
 
-from . import bezier
+from rabbit_hzd import bezier
+from rabbit_hzd.gait import Gait, GaitFileError, available_gaits, load_gait
 
-__all__ = ["bezier", "Gait", "load_gait", "available_gaits", "optimize_gait", "GaitSpec"]
+__all__ = ["bezier", "Gait", "GaitFileError", "load_gait", "available_gaits", "optimize_gait", "GaitSpec",
+           "check_gait"]
 
 _LAZY = {
-    "Gait": "bezier_gaits.gait",
-    "load_gait": "bezier_gaits.gait",
-    "available_gaits": "bezier_gaits.gait",
     "optimize_gait": "bezier_gaits.optimizer",
     "GaitSpec": "bezier_gaits.optimizer",
+    "check_gait": "bezier_gaits.check",
 }
 
 

@@ -10,6 +10,15 @@ from pathlib import Path
 
 __all__ = ["main", "build_parser", "plot_gait"]
 
+
+def __getattr__(name):
+    # plot_gait moved to the library (rabbit_hzd.plotting); the old import path keeps working
+    if name == "plot_gait":
+        from rabbit_hzd.plotting import plot_gait
+
+        return plot_gait
+    raise AttributeError(f"module 'bezier_gaits.cli' has no attribute {name!r}")
+
 # CLI flag -> GaitSpec field (the dataclass is the single source of defaults)
 _SPEC_FLAGS = {
     "speed": ("--speed", float, "average walking speed [m/s]"),
@@ -89,56 +98,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return 0 if c.passed else 1
 
 
-def plot_gait(gait, path=None):
-    """Joint trajectories against s, the phase portrait (theta, dtheta) and a stick-figure strip."""
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from rabbit_hzd.model import RabbitModel
-    from rabbit_hzd.plotting import plot_stick_strip
-
-    from .bezier import bezier
-
-    model = RabbitModel(gait.params)
-    X = gait.nodes_x
-    th = X[:, 6] + X[:, 2] + 0.5 * X[:, 4]
-    dth = X[:, 13] + X[:, 9] + 0.5 * X[:, 11]
-    s_nodes = gait.phase(th)
-    s = np.linspace(0, 1, 200)
-    hd = bezier(gait.alpha, s)
-    fig = plt.figure(figsize=(11, 8))
-    ax1 = fig.add_subplot(2, 2, 1)
-    for i, lbl in enumerate(["q1 stance hip", "q2 swing hip", "q3 stance knee", "q4 swing knee"]):
-        ax1.plot(s, hd[i], color=f"C{i}", label=lbl)
-        ax1.plot(s_nodes, X[:, 2 + i], "o", color=f"C{i}", ms=3)
-    ax1.set_xlabel("s")
-    ax1.set_ylabel("angle [rad]")
-    ax1.set_title("virtual constraints h_d(s) (lines) and nodes")
-    ax1.legend(fontsize=7)
-    ax2 = fig.add_subplot(2, 2, 2)
-    ax2.plot(th, dth, "o-", ms=3)
-    xp = gait.x_plus
-    ax2.plot([th[-1], xp[6] + xp[2] + 0.5 * xp[4]], [dth[-1], xp[13] + xp[9] + 0.5 * xp[11]], "r--",
-             label="impact")
-    ax2.set_xlabel("theta [rad]")
-    ax2.set_ylabel("dtheta/dt [rad/s]")
-    ax2.set_title("phase portrait")
-    ax2.legend(fontsize=7)
-    ax3 = fig.add_subplot(2, 1, 2)
-    idx = np.linspace(0, len(X) - 1, 7).astype(int)
-    plot_stick_strip(model, [X[i] for i in idx], ax=ax3,
-                     title=f"{gait.name}: {gait.speed:.2f} m/s, step {gait.step_length:.3f} m, "
-                           f"{gait.duration:.3f} s")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=110)
-    return fig
-
-
 def _cmd_plot(args: argparse.Namespace) -> int:
     gait = _load(args.gait)
     if gait is None:
         return 2
+    from rabbit_hzd.plotting import plot_gait
+
     plot_gait(gait, args.output)
     print(f"wrote {args.output}")
     return 0

@@ -51,7 +51,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from rabbit_hzd.kinematics import IQ1, IQ5, IX, IY, NQ, NU, NX, relabel_indices
+from rabbit_hzd.kinematics import (IQ1, IQ5, IX, IY, NQ, NU, NX, hip_from_stance_foot, relabel,
+                                   relabel_indices, stance_leg_angle, stance_leg_rate)
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
 from rabbit_hzd.params import RabbitParams
@@ -211,10 +212,7 @@ def initial_guess(spec: GaitSpec, params: RabbitParams, n_points: int) -> dict[s
     q[:, IQ1 + 1] = sw - q5 - knee_sw / 2
     q[:, IQ1 + 3] = knee_sw
     # hip from the stance foot at the origin
-    a_f = q[:, IQ5] + q[:, IQ1]
-    a_t = a_f + q[:, IQ1 + 2]
-    q[:, IX] = -(params.l_femur * np.sin(a_f) + params.l_tibia * np.sin(a_t))
-    q[:, IY] = -(params.l_femur * np.cos(a_f) + params.l_tibia * np.cos(a_t))
+    q[:, IX], q[:, IY] = hip_from_stance_foot(q, params)
     dq = np.gradient(q, s * T, axis=0)
     return {"x": np.hstack([q, dq]), "T": np.array(T), "L": np.array(L)}
 
@@ -323,7 +321,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     lay = _Layout()
     T = lay.var("T", 1, initial.duration if initial is not None else guess["T"], 0.15, 2.0)
     s_guess = np.linspace(0, 1, npts)
-    th_g = X0[:, IQ5] + X0[:, IQ1] + 0.5 * X0[:, IQ1 + 2]
+    th_g = stance_leg_angle(X0.T)
     th_plus = lay.var("theta_plus", 1, th_g[0], 2.0, math.pi)
     th_minus = lay.var("theta_minus", 1, th_g[-1], math.pi, 4.3)
     s_fit = (th_g - th_g[0]) / (th_g[-1] - th_g[0]) if th_g[-1] != th_g[0] else s_guess
@@ -373,7 +371,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         y, dy = outputs(X[j][:NQ], X[j][NQ:], alpha_m, th_plus, th_minus)
         lay.eq(f"y@node{j // 2}", y)
         lay.eq(f"dy@node{j // 2}", dy)
-    thetas = [X[j][IQ5] + X[j][IQ1] + 0.5 * X[j][IQ1 + 2] for j in range(npts)]
+    thetas = [stance_leg_angle(X[j][:NQ]) for j in range(npts)]
     lay.eq("theta_plus", thetas[0] - th_plus)
     lay.eq("theta_minus", thetas[-1] - th_minus)
     # -- swing foot, contact and phase-rate inequalities
@@ -387,7 +385,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         lay.con(f"normal_force@{j}", LAM[j][1], spec.min_normal_force, np.inf)
         lay.con(f"friction_cone@{j}", ca.vertcat(spec.mu * LAM[j][1] - LAM[j][0],
                                                  spec.mu * LAM[j][1] + LAM[j][0]), 0.0, np.inf)
-        lay.con(f"theta_rate@{j}", X[j][NQ + IQ5] + X[j][NQ + IQ1] + 0.5 * X[j][NQ + IQ1 + 2],
+        lay.con(f"theta_rate@{j}", stance_leg_rate(X[j]),
                 spec.min_theta_rate, np.inf)
         if spec.max_hip_height is not None:
             lay.con(f"max_hip_height@{j}", q[IY], -np.inf, spec.max_hip_height)
@@ -403,10 +401,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     lay.con("impulse_cone", ca.vertcat(spec.mu * F[1] - F[0], spec.mu * F[1] + F[0]), 0.0, np.inf)
     v_trail = ca.mtimes(fn["J1"](qN), dq_plus)
     lay.con("trailing_foot_liftoff", v_trail[1], spec.min_liftoff_velocity, np.inf)
-    q_new = ca.vertcat(*[qN[i] for i in perm])
-    q_new[IX] = qN[IX] - swN[0]
-    q_new[IY] = qN[IY] - swN[1]
-    dq_new = ca.vertcat(*[dq_plus[i] for i in perm])
+    q_new, dq_new = relabel(qN, dq_plus, (swN[0], swN[1]))
     lay.eq("periodicity", X[0] - ca.vertcat(q_new, dq_new))
     # -- requested properties
     lay.eq("speed", L - spec.speed * T)

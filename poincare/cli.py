@@ -37,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code: 0 with an analysis (stable or not: the verdict is the
     output), 1 when no periodic orbit was found, 2 on bad arguments."""
     args = build_parser().parse_args(argv)
-    from bezier_gaits.gait import GaitFileError, load_gait
+    from rabbit_hzd.gait import GaitFileError, load_gait
     from rabbit_hzd.cli import load_rl_policy
     from rabbit_hzd.walking import WalkConfig
 

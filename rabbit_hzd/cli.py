@@ -1,8 +1,7 @@
 """Command-line interface of :mod:`rabbit_hzd`: ``demo`` and ``simulate``.
 
-Gait files are read with :func:`bezier_gaits.load_gait` (imported lazily: the
-gait file format is data the application layer reads; the library modules of
-:mod:`rabbit_hzd` never import :mod:`bezier_gaits` beyond its Bezier math).
+Gait files are read with :func:`rabbit_hzd.gait.load_gait` (names of shipped gaits
+or paths of gait files).
 """
 from __future__ import annotations
 
@@ -19,16 +18,9 @@ from .feedback import JointPD
 from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import simulate
+from .states import standing_state
 
 __all__ = ["main", "standing_state", "pd_fall_demo", "walking_demo"]
-
-
-def standing_state(model: RabbitModel) -> np.ndarray:
-    """Standing on the stance leg, swing leg lifted forward, torso leaning slightly forward."""
-    q = np.array([0.0, 0.0, np.pi - 0.1, np.pi - 0.45, 0.05, 0.5, 0.1])
-    stance, _ = model.foot_positions(q)
-    q[:2] -= stance
-    return np.r_[q, np.zeros(7)]
 
 
 def pd_fall_demo(out: Path) -> str:
@@ -51,7 +43,7 @@ def pd_fall_demo(out: Path) -> str:
 
 
 def _load_gait(name_or_path: str):
-    from bezier_gaits.gait import GaitFileError, load_gait
+    from .gait import GaitFileError, load_gait
     try:
         return load_gait(name_or_path)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
@@ -128,7 +120,13 @@ def _rl_demo(steps: int, out: Path, shown: int, animation: bool) -> tuple[list[s
     from .plotting import Trace, animate, plot_tracking
     from .walking import WalkConfig, walk
 
-    from rl.policy import load_policy, shipped_policies  # the application layer (lazy)
+    from .policies import PolicySourceError, policy_source
+
+    try:
+        source = policy_source()
+    except PolicySourceError as exc:
+        raise SystemExit(f"error: the demo needs the shipped RL policies: {exc}") from None
+    load_policy, shipped_policies = source.load, source.available
 
     gait = _load_gait("rl_trajectory1")
     lines = [f"gait 'rl_trajectory1': {gait.speed:.3f} m/s, peak torque {gait.peak_torque:.1f} N m "
@@ -192,11 +190,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def load_rl_policy(name: str | None, controller: str):
-    """The policy of ``--policy`` for ``--controller rl`` (imports :mod:`rl` lazily), or None.
+    """The policy of ``--policy`` for ``--controller rl``, or None.
 
-    The RL-enhanced controller's learned terms live in the application package
-    :mod:`rl`; the library modules of :mod:`rabbit_hzd` take them as a plain
-    ``hold`` callable.
+    Policies are looked up through the policy source ``rl`` (:mod:`rabbit_hzd.policies`, an
+    entry point registered by the :mod:`rl` package): :mod:`rabbit_hzd` never imports
+    :mod:`rl`, and the library modules take the learned terms as a plain ``hold`` callable.
     """
     def fail(message: str):
         print(f"error: {message}", file=sys.stderr)
@@ -208,10 +206,14 @@ def load_rl_policy(name: str | None, controller: str):
         return None
     if name is None:
         fail("--controller rl needs --policy NAME (a shipped policy or a .pt file)")
-    from rl.policy import PolicyError, load_policy
+    from .policies import PolicySourceError, policy_source
     try:
-        return load_policy(name)
-    except PolicyError as exc:
+        source = policy_source()
+    except PolicySourceError as exc:
+        fail(f"--policy: {exc}")
+    try:
+        return source.load(name)
+    except source.errors as exc:
         fail(f"--policy: {exc}")
 
 

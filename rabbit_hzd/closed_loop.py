@@ -4,7 +4,7 @@ For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
 :class:`~rabbit_hzd.feedback.FeedbackLaw`, two CasADi functions are generated:
 
 ``rh_field(x, p, w) -> (xdot, u, lam, mon, u_cmd, obs)``
-    ``u = clip(law(x, p_law, w), -u_max, u_max)``, ``xdot = [dq; a_p(x) + b_p(x) u]``
+    ``u = clip(law(x, p_law, w), -u_max, u_max)``, ``xdot = [dq; f_p(x) + g_p(x) u]``
     with the plant's constrained dynamics, ``lam`` the stance contact force and
     ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
     swing-foot x relative to the stance foot), ``u_cmd`` the torque before
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import enum
-from dataclasses import dataclass
+from dataclasses import InitVar, dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -39,7 +39,8 @@ from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
 __all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS",
-           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "N_LIMITS", "N_INFO"]
+           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "N_LIMITS", "N_INFO", "LIMIT_FIELDS", "INFO_FIELDS",
+           "IntegrationInfo"]
 
 METHODS = ("rk4", "dopri5")
 """Integration methods: fixed-step classical RK4 and adaptive Dormand-Prince 5(4)."""
@@ -66,11 +67,24 @@ N_OBS_OUT = 24
 _I_LOSS_INT, _I_FUSE, _I_FY = (OBS_LAYOUT[k] for k in ("loss_integral", "friction_use_max",
                                                         "normal_force_min"))
 
-N_LIMITS = 10
+LIMIT_FIELDS = ("hip_min", "torso_min", "torso_max", "mu", "lam_y_min", "event_time_tol", "guard",
+                "check_contact_forces", "diverge_torque", "diverge_rate")
+"""The entries of :meth:`FailureLimits.vector`, in order (``LIM_*`` in ``csrc/hybrid.c``)."""
+
+N_LIMITS = len(LIMIT_FIELDS)
 """Length of :meth:`FailureLimits.vector`."""
 
-N_INFO = 6
+_LIM = {name: i for i, name in enumerate(LIMIT_FIELDS)}
+
+INFO_FIELDS = ("steps", "evaluations", "final_guard", "event_bracket", "next_step", "rejected")
+"""The entries of the integrator statistics vector ``info``, in order (``INFO_*`` in ``csrc/hybrid.c``):
+accepted steps, field evaluations, final guard value g [m], width of the final event bracket [s],
+next step size [s], rejected adaptive steps."""
+
+N_INFO = len(INFO_FIELDS)
 """Length of the integrator statistics vector ``info``."""
+
+_INFO = {name: i for i, name in enumerate(INFO_FIELDS)}
 
 
 class Status(enum.IntEnum):
@@ -130,7 +144,7 @@ class FailureLimits:
     """Width of the final bracket of a located guard crossing [s]."""
     guard: bool = True
     """Detect swing-foot touchdown; False lets the swing foot pass the ground (tests of the flow)."""
-    contact: bool = True
+    check_contact_forces: bool = True
     """Check the stance force (normal force > lam_y_min, inside the friction cone); False pins the foot regardless."""
     diverge_torque: float = 1e6
     """A commanded torque beyond this [N m] means the integration diverged: a numerical failure,
@@ -140,8 +154,12 @@ class FailureLimits:
     diverge_rate: float = 1e3
     """A joint rate or hip velocity beyond this [rad/s, m/s] means the integration diverged
     (also under saturation, where the torque stays bounded)."""
+    contact: InitVar[bool | None] = None
+    """Older name of ``check_contact_forces`` (keyword only; it read as "no contact")."""
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, contact: bool | None = None) -> None:
+        if contact is not None:
+            object.__setattr__(self, "check_contact_forces", bool(contact))
         for name in ("diverge_torque", "diverge_rate"):
             if not (getattr(self, name) > 0):
                 raise ValueError(f"FailureLimits.{name} must be positive, got {getattr(self, name)!r}")
@@ -157,11 +175,40 @@ class FailureLimits:
             raise ValueError(f"FailureLimits.mu must be positive, got {self.mu!r}")
 
     def vector(self, plant_mu: float) -> np.ndarray:
-        """Packed form passed to the C integrator."""
-        mu = plant_mu if self.mu is None else self.mu
-        return np.array([self.hip_min, self.torso_min, self.torso_max, mu,
-                         self.lam_y_min, self.event_time_tol, float(self.guard),
-                         float(self.contact), self.diverge_torque, self.diverge_rate])
+        """Packed form passed to the C integrator, in :data:`LIMIT_FIELDS` order."""
+        values = {name: getattr(self, name) for name in LIMIT_FIELDS}
+        values["mu"] = plant_mu if self.mu is None else self.mu
+        return np.array([float(values[name]) for name in LIMIT_FIELDS])
+
+
+del FailureLimits.contact  # the InitVar's class attribute; read the field check_contact_forces
+
+
+@dataclass(frozen=True)
+class IntegrationInfo:
+    """The integrator statistics vector ``info`` (:data:`INFO_FIELDS`) with names."""
+
+    steps: int
+    """Accepted integrator steps."""
+    evaluations: int
+    """Closed-loop field evaluations."""
+    final_guard: float
+    """Swing-foot height above the stance foot at the final state [m]."""
+    event_bracket: float
+    """Width of the final bracket of a located guard crossing [s] (0 without one)."""
+    next_step: float
+    """Step size the next call would start with [s]."""
+    rejected: int
+    """Rejected adaptive steps."""
+
+    @classmethod
+    def from_vector(cls, info: np.ndarray) -> "IntegrationInfo":
+        """Name the entries of a raw ``info`` vector."""
+        v = np.asarray(info, dtype=float)
+        if v.shape != (N_INFO,):
+            raise ValueError(f"info must have {N_INFO} entries ({', '.join(INFO_FIELDS)}), got {v.shape}")
+        counts = ("steps", "evaluations", "rejected")
+        return cls(**{name: int(v[i]) if name in counts else float(v[i]) for name, i in _INFO.items()})
 
 
 class ClosedLoop:
@@ -188,6 +235,18 @@ class ClosedLoop:
         """Length of the parameter vector p = [u_max (4), p_law]."""
         return NU + self.law.n_params
 
+    def pack_parameters(self, u_max) -> np.ndarray:
+        """The field's parameter vector p = [u_max (4) [N m], p_law (``law.parameters()``)]."""
+        u_max = np.asarray(u_max, dtype=float)
+        if u_max.shape != (NU,):
+            raise ValueError(f"u_max must have {NU} entries (one torque limit per joint), got {u_max.shape}")
+        return np.concatenate([u_max, self.law.parameters()])
+
+    @staticmethod
+    def torque_limits_of(p) -> np.ndarray:
+        """The u_max entries (4) [N m] of a field parameter vector p."""
+        return np.asarray(p, dtype=float)[:NU].copy()
+
     def casadi_functions(self) -> list[ca.Function]:
         """The SX functions ``rh_field`` and ``rh_monitor``."""
         s = self.plant.symbolic
@@ -197,7 +256,7 @@ class ClosedLoop:
         umax = p[:NU]
         u_cmd = self.law.expression(x, p[NU:], w[:self.law.n_hold] if self.law.n_hold else w)
         u = ca.fmin(ca.fmax(u_cmd, -umax), umax)
-        ddq = s.a + ca.mtimes(s.b, u)
+        ddq = s.ddq_drift + ca.mtimes(s.ddq_gain, u)
         lam = s.lam0 + ca.mtimes(s.lam1, u)
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
@@ -321,8 +380,8 @@ class StanceIntegrator:
         h : float
             RK4 step [s] (the last step is shortened to land on ``t_end``); for
             ``method='dopri5'`` the initial step guess.
-        limits : ndarray (8)
-            :meth:`FailureLimits.vector`.
+        limits : ndarray (10)
+            :meth:`FailureLimits.vector` (:data:`LIMIT_FIELDS`).
         record_every : int
             Record every n-th step (0: record nothing).  The first and last
             points are always recorded when recording.
@@ -331,7 +390,7 @@ class StanceIntegrator:
             error control ``atol + rtol |x_i|`` (compiled path only).
         rtol, atol : float
             Tolerances of ``dopri5``.
-        obs_out : ndarray (22), optional
+        obs_out : ndarray (24), optional
             Filled in place with the observation vector (:data:`OBS_LAYOUT`):
             y, dy, v, ydd, the applied u and the loss ||v - ydd||^2 at the final
             state, and the integral of the loss over the call (trapezoid rule on
@@ -340,9 +399,9 @@ class StanceIntegrator:
         Returns
         -------
         status, t, x, rec, info
-            ``rec`` is (n, 21) rows [t, x, u, lambda] or None; ``info`` is
-            [steps, field evaluations, final g, final event bracket width,
-            next step size, rejected steps].
+            ``rec`` is (n, 21) rows [t, x, u, lambda] or None; ``info`` is the
+            statistics vector of :data:`INFO_FIELDS` (named by
+            :meth:`IntegrationInfo.from_vector`).
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -381,13 +440,15 @@ class StanceIntegrator:
             if info_total is None:
                 info_total = info
             else:
-                info_total[[0, 1, 5]] += info[[0, 1, 5]]
-                info_total[[2, 3, 4]] = info[[2, 3, 4]]
+                summed = [_INFO["steps"], _INFO["evaluations"], _INFO["rejected"]]
+                latest = [_INFO["final_guard"], _INFO["event_bracket"], _INFO["next_step"]]
+                info_total[summed] += info[summed]
+                info_total[latest] = info[latest]
             if rec is not None:
                 chunks.append(rec)  # a continuation starts at the point not yet recorded
             if status != Status.RECORD_FULL:
                 break
-            h = info[4] if method == "dopri5" else h
+            h = info[_INFO["next_step"]] if method == "dopri5" else h
         if obs_out is not None:
             obs_out[:] = self._obs
             obs_out[_I_LOSS_INT] = loss_int
@@ -439,7 +500,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
 
     def track(e):
         lam = e[2]
-        use = abs(lam[0]) / (lim[3] * lam[1]) if lam[1] > 0 else 1e6
+        use = abs(lam[0]) / (lim[_LIM["mu"]] * lam[1]) if lam[1] > 0 else 1e6
         contact[0] = max(contact[0], use)
         contact[1] = min(contact[1], lam[1])
 
@@ -461,18 +522,19 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         xdot, _, lam, _, u_cmd = e[:5]
         if not np.all(np.isfinite(u_cmd)):
             return Status.NON_FINITE_TORQUE
-        if np.any(np.abs(u_cmd) > lim[8]) or np.any(np.abs(xx[7:]) > lim[9]):
+        if (np.any(np.abs(u_cmd) > lim[_LIM["diverge_torque"]])
+                or np.any(np.abs(xx[7:]) > lim[_LIM["diverge_rate"]])):
             return Status.DIVERGED
         if not (np.all(np.isfinite(xx)) and np.all(np.isfinite(xdot)) and np.all(np.isfinite(lam))):
             return Status.NON_FINITE
-        if xx[1] < lim[0]:
+        if xx[1] < lim[_LIM["hip_min"]]:
             return Status.HIP_TOO_LOW
-        if xx[6] < lim[1] or xx[6] > lim[2]:
+        if xx[6] < lim[_LIM["torso_min"]] or xx[6] > lim[_LIM["torso_max"]]:
             return Status.TORSO_LIMIT
-        if lim[7] != 0.0:
-            if not lam[1] > lim[4]:
+        if lim[_LIM["check_contact_forces"]] != 0.0:
+            if not lam[1] > lim[_LIM["lam_y_min"]]:
                 return Status.STANCE_FOOT_PULLING
-            if abs(lam[0]) > lim[3] * lam[1]:
+            if abs(lam[0]) > lim[_LIM["mu"]] * lam[1]:
                 return Status.FRICTION_CONE
         return Status.END
 
@@ -505,7 +567,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         g0, d0 = e0[3][0], e0[3][1]
         g1, d1 = e1[3][0], e1[3][1]
         hi, xhi, ghi, bracket = hs, x1, g1, False
-        if lim[6] == 0.0:
+        if lim[_LIM["guard"]] == 0.0:
             pass
         elif g0 > 0 and g1 <= 0:
             bracket = True
@@ -519,7 +581,7 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         if bracket:
             lo, glo, side = 0.0, g0, 0
             for _ in range(200):
-                if hi - lo <= lim[5]:
+                if hi - lo <= lim[_LIM["event_time_tol"]]:
                     break
                 tau = (lo * ghi - hi * glo) / (ghi - glo)
                 if not lo < tau < hi:
@@ -552,7 +614,9 @@ def _integrate_python(loop: ClosedLoop, t, x, p, w, t_end, h, lim, record_every,
         track(e1)
         x, e0 = x1, e1
         t = t_end if hs == t_end - t else t + hs
-    info = np.array([k, n_eval, e0[3][0], 0.0, h, 0.0])
+    info = np.zeros(N_INFO)  # the Python path does not report the event bracket
+    info[[_INFO["steps"], _INFO["evaluations"], _INFO["final_guard"], _INFO["next_step"]]] = (
+        k, n_eval, e0[3][0], h)
     if obs_out is not None:
         obs_out[:N_OBS] = e0[5]
         obs_out[N_OBS:N_OBS + NU] = e0[1]

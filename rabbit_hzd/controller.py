@@ -1,13 +1,13 @@
 """Input-output linearizing HZD controller with the finite-time feedback psi_a.
 
 For the outputs y(q) of :mod:`rabbit_hzd.outputs` (relative degree two) and the
-constrained stance dynamics of the *controller's model* ddq = a_m(x) + b_m(x) u,
+constrained stance dynamics of the *controller's model* ddq = f_m(x) + g_m(x) u,
 
 .. math::
 
     \\ddot y = L_f^2 y(x) + L_g L_f y(x)\\, u, \\qquad
-    L_f^2 y = \\frac{\\partial \\dot y}{\\partial x}\\begin{bmatrix}\\dot q\\\\ a_m\\end{bmatrix},
-    \\qquad L_g L_f y = \\frac{\\partial y}{\\partial q} b_m,
+    L_f^2 y = \\frac{\\partial \\dot y}{\\partial x}\\begin{bmatrix}\\dot q\\\\ f_m\\end{bmatrix},
+    \\qquad L_g L_f y = \\frac{\\partial y}{\\partial q} g_m,
 
 and the linearizing law (paper eq. 3, with the learned term of eq. 6)
 
@@ -44,13 +44,14 @@ import numpy as np
 
 from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
 from .feedback import FeedbackLaw
+from .gait import Gait, load_gait
 from .kinematics import NQ, NU, NX
 from .model import RabbitModel, check_vector
 from .outputs import output_jacobian, outputs
 from .params import RabbitParams
 
-__all__ = ["IOController", "psi_a", "finite_time_feedback", "DecouplingReport",
-           "SingularDecouplingError"]
+__all__ = ["IOController", "psi_a", "finite_time_feedback", "check_psi_parameters",
+           "DecouplingReport", "SingularDecouplingError"]
 
 
 class SingularDecouplingError(RuntimeError):
@@ -66,6 +67,22 @@ def psi_a(y, edy, a):
 def finite_time_feedback(y, dy, eps, a):
     """v = psi_a(y, eps dy)/eps^2 (paper eq. 4)."""
     return psi_a(y, eps * dy, a) / eps ** 2
+
+
+def check_psi_parameters(epsilon: float, a: float, owner: str = "") -> None:
+    """Raise ``ValueError`` unless epsilon > 0 [s] and 0 < a < 1 (the domain of psi_a).
+
+    The one check of the two parameters, for the controller, :class:`~rabbit_hzd.walking.WalkConfig`
+    and the RL environment; ``owner`` prefixes the field names in the message (e.g.
+    ``"WalkConfig."``).
+    """
+    def real(v):
+        return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+
+    if not (real(epsilon) and np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"{owner}epsilon must be positive (seconds), got {epsilon!r}")
+    if not (real(a) and np.isfinite(a) and 0 < a < 1):
+        raise ValueError(f"{owner}a must lie in (0, 1) (the exponent of psi_a), got {a!r}")
 
 
 @dataclass(frozen=True)
@@ -85,8 +102,9 @@ class IOController(FeedbackLaw):
 
     Parameters
     ----------
-    gait : bezier_gaits.Gait or str or path
-        Supplies alpha, theta+ and theta-; a shipped gait name or a gait file is loaded.
+    gait : Gait or str or path
+        The virtual constraints: Bezier coefficients ``alpha``, theta+ and theta- (a shipped
+        gait name or a gait file path is loaded with :func:`rabbit_hzd.gait.load_gait`).
     model_params : RabbitParams, optional
         The controller's model (nominal RABBIT by default; pass the plant's
         parameters for the oracle controller).
@@ -100,20 +118,14 @@ class IOController(FeedbackLaw):
         Python callable each controller period.
     """
 
-    def __init__(self, gait, model_params: RabbitParams | None = None, epsilon: float = 0.1,
-                 a: float = 0.9, correction: bool = False) -> None:
+    def __init__(self, gait: Gait | str | os.PathLike, model_params: RabbitParams | None = None,
+                 epsilon: float = 0.1, a: float = 0.9, correction: bool = False) -> None:
         if isinstance(gait, (str, os.PathLike)):
-            from bezier_gaits.gait import load_gait  # the gait file format (application data)
-
             gait = load_gait(gait)
-        missing = [k for k in ("alpha", "theta_plus", "theta_minus", "nodes_x") if not hasattr(gait, k)]
-        if missing:
-            raise ValueError(f"gait must be a Gait (or a shipped gait name / gait file path), got "
-                             f"{type(gait).__name__} without {', '.join(missing)}")
-        if not (np.isfinite(epsilon) and epsilon > 0):
-            raise ValueError(f"epsilon must be positive (seconds), got {epsilon!r}")
-        if not (np.isfinite(a) and 0 < a < 1):
-            raise ValueError(f"a must lie in (0, 1), got {a!r}")
+        if not isinstance(gait, Gait):
+            raise ValueError(f"gait must be a Gait (rabbit_hzd.gait.Gait), a shipped gait name or a gait "
+                             f"file path, got {type(gait).__name__}")
+        check_psi_parameters(epsilon, a)
         self.gait = gait
         self.model_params = model_params or RabbitParams()
         self.epsilon = float(epsilon)
@@ -137,32 +149,49 @@ class IOController(FeedbackLaw):
     def structure_key(self) -> str:
         return f"io-v1-M{self.degree}-corr{int(self.correction)}-model{self.model_params.digest()}"
 
+    def parameter_layout(self) -> dict[str, slice]:
+        """Where each parameter sits in :meth:`parameters`: ``alpha`` (vec of the 4 x (M+1)
+        Bezier coefficients, column-major), ``theta_plus``, ``theta_minus`` [rad], ``epsilon`` [s]
+        and ``a`` (the psi_a exponent)."""
+        n = NU * (self.degree + 1)
+        names = ("theta_plus", "theta_minus", "epsilon", "a")
+        return {"alpha": slice(0, n), **{k: slice(n + i, n + i + 1) for i, k in enumerate(names)}}
+
     def parameters(self) -> np.ndarray:
+        """The law's parameter vector p_law, laid out as :meth:`parameter_layout` says."""
         g = self.gait
         return np.concatenate([np.asarray(g.alpha, float).T.ravel(),
                                [g.theta_plus, g.theta_minus, self.epsilon, self.a]])
+
+    def unpack_parameters(self, p) -> dict[str, np.ndarray | float]:
+        """Name the entries of a numeric p_law: ``alpha`` (4 x (M+1)) and the four scalars."""
+        p = check_vector(p, self.n_params, "p")
+        out: dict[str, np.ndarray | float] = {k: float(p[s][0]) for k, s in self.parameter_layout().items()
+                                               if k != "alpha"}
+        out["alpha"] = p[self.parameter_layout()["alpha"]].reshape(self.degree + 1, NU).T.copy()
+        return out
 
     @cached_property
     def _model(self) -> RabbitModel:
         return RabbitModel(self.model_params)
 
     def _unpack(self, p):
-        M1 = self.degree + 1
-        alpha = ca.reshape(p[:NU * M1], NU, M1)
-        th_p, th_m, eps, a = p[NU * M1], p[NU * M1 + 1], p[NU * M1 + 2], p[NU * M1 + 3]
-        return alpha, th_p, th_m, eps, a
+        """Symbolic (alpha, theta+, theta-, epsilon, a) of a p_law (:meth:`parameter_layout`)."""
+        lay = self.parameter_layout()
+        alpha = ca.reshape(p[lay["alpha"]], NU, self.degree + 1)
+        return (alpha, *(p[lay[k].start] for k in ("theta_plus", "theta_minus", "epsilon", "a")))
 
     def terms(self, x, p):
         """Symbolic (y, dy, Lf2y, LgLfy, v, u_io) for state x and parameters p."""
         s = self._model.symbolic
-        affine = ca.Function("affine", [s.x], [s.a, s.b])
-        a_m, b_m = affine(x)
+        affine = ca.Function("affine", [s.x], [s.ddq_drift, s.ddq_gain])
+        f_m, g_m = affine(x)
         q, dq = x[:NQ], x[NQ:]
         alpha, th_p, th_m, eps, a = self._unpack(p)
         y, dy = outputs(q, dq, alpha, th_p, th_m)
         Jy = output_jacobian(q, alpha, th_p, th_m)
-        Lf2 = ca.jtimes(dy, x, ca.vertcat(dq, a_m))
-        LgLf = ca.mtimes(Jy, b_m)
+        Lf2 = ca.jtimes(dy, x, ca.vertcat(dq, f_m))
+        LgLf = ca.mtimes(Jy, g_m)
         v = finite_time_feedback(y, dy, eps, a)
         u_io = ca.solve(LgLf, -Lf2 + v)
         return y, dy, Lf2, LgLf, v, u_io

@@ -15,7 +15,9 @@ foot (world x, y; N).  The constrained dynamics are solved through an explicit
 LDL^T factorization of D and the 2x2 Schur complement :math:`J D^{-1} J^\\top`,
 which gives the control-affine form
 
-.. math:: \\ddot q = a(x) + b(x) u, \\qquad \\lambda = \\lambda_0(x) + \\lambda_1(x) u.
+.. math:: \\ddot q = f_0(x) + g_0(x) u, \\qquad \\lambda = \\lambda_0(x) + \\lambda_1(x) u
+
+(``ddq_drift`` and ``ddq_gain``: the letter ``a`` is kept for the exponent of psi_a).
 
 The rigid impact at swing-foot touchdown solves
 
@@ -35,7 +37,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .kinematics import IQ1, IX, IY, NQ, NU, link_geometry, relabel_indices
+from .kinematics import IQ1, NQ, NU, link_geometry, relabel
 from .params import RabbitParams
 
 __all__ = [
@@ -135,9 +137,9 @@ class SymbolicRabbit:
     """Kinetic energy [J]."""
     potential: ca.SX
     """Potential energy [J] (zero at y = 0)."""
-    a: ca.SX
-    """Drift of the constrained accelerations, ddq = a + b u (7)."""
-    b: ca.SX
+    ddq_drift: ca.SX
+    """Drift of the constrained accelerations, ddq = ddq_drift + ddq_gain u (7)."""
+    ddq_gain: ca.SX
     """Input matrix of the constrained accelerations (7x4)."""
     lam0: ca.SX
     """Drift of the stance contact force, lambda = lam0 + lam1 u (2)."""
@@ -171,8 +173,7 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     dq = ca.SX.sym("dq", NQ)
     u = ca.SX.sym("u", NU)
     geo = link_geometry(q, p)
-    masses = (p.m_torso, p.m_femur, p.m_tibia, p.m_femur, p.m_tibia)
-    inertias = (p.I_torso, p.I_femur, p.I_tibia, p.I_femur, p.I_tibia)
+    masses, inertias = p.link_masses, p.link_inertias
 
     kinetic = 0
     potential = 0
@@ -217,8 +218,8 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     Sinv = _inv2(ca.mtimes(J1, YJ))
     lam0 = -ca.mtimes(Sinv, dJdq1 + ca.mtimes(J1, Y0))
     lam1 = -ca.mtimes(Sinv, ca.mtimes(J1, Yb))
-    a = Y0 + ca.mtimes(YJ, lam0)
-    b = Yb + ca.mtimes(YJ, lam1)
+    ddq_drift = Y0 + ca.mtimes(YJ, lam0)
+    ddq_gain = Yb + ca.mtimes(YJ, lam1)
 
     pts = ca.horzcat(*[ca.vertcat(*pt) for pt in (geo.hip, geo.head, geo.stance_knee,
                                                    geo.stance_foot, geo.swing_knee, geo.swing_foot)])
@@ -229,7 +230,7 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
         params=p, q=q, dq=dq, u=u, D=D, C=C, coriolis=coriolis, G=G, B=B,
         J_stance=J1, dJdq_stance=dJdq1, J_swing=J2, dJdq_swing=dJdq2,
         stance_foot=stance, swing_foot=swing, swing_velocity=ca.mtimes(J2, dq),
-        kinetic=kinetic, potential=potential, a=a, b=b, lam0=lam0, lam1=lam1,
+        kinetic=kinetic, potential=potential, ddq_drift=ddq_drift, ddq_gain=ddq_gain, lam0=lam0, lam1=lam1,
         points=pts, com=com,
     )
 
@@ -247,11 +248,7 @@ def impact_expressions(sym: SymbolicRabbit) -> dict[str, ca.SX]:
     Y = ldl_solve(D, E2.T)
     F = -ca.mtimes(_inv2(ca.mtimes(E2, Y)), ca.mtimes(E2, dq))
     dq_plus = dq + ca.mtimes(Y, F)
-    perm = relabel_indices()
-    q_new = ca.vertcat(*[q[i] for i in perm])
-    q_new[IX] = q[IX] - sym.swing_foot[0]
-    q_new[IY] = q[IY] - sym.swing_foot[1]
-    dq_new = ca.vertcat(*[dq_plus[i] for i in perm])
+    q_new, dq_new = relabel(q, dq_plus, (sym.swing_foot[0], sym.swing_foot[1]))
     return {
         "x_plus": ca.vertcat(q_new, dq_new),
         "impulse": F,
@@ -263,14 +260,14 @@ def impact_expressions(sym: SymbolicRabbit) -> dict[str, ca.SX]:
 def angular_momentum_about(sym: SymbolicRabbit, point: ca.SX) -> ca.SX:
     """Angular momentum of the whole robot about a world point (clockwise positive) [kg m^2/s].
 
-    Uses the link COM velocities and angular rates; only for tests and diagnostics.
+    Uses the link COM velocities and angular rates.  Public diagnostic (exported as
+    :meth:`RabbitModel.angular_momentum`); the controller and simulator do not use it, the
+    impact tests do (conservation about the impact point).
     """
     p = sym.params
     geo = link_geometry(sym.q, p)
-    masses = (p.m_torso, p.m_femur, p.m_tibia, p.m_femur, p.m_tibia)
-    inertias = (p.I_torso, p.I_femur, p.I_tibia, p.I_femur, p.I_tibia)
     h = 0
-    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, masses, inertias):
+    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, p.link_masses, p.link_inertias):
         pc = ca.vertcat(cx, cy)
         vc = ca.jtimes(pc, sym.q, sym.dq)
         r = pc - point

@@ -16,13 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from .params import RabbitParams
 
 __all__ = [
     "IX", "IY", "IQ1", "IQ2", "IQ3", "IQ4", "IQ5", "NQ", "NX", "NU",
-    "LINKS", "LinkGeometry", "link_angles", "link_geometry", "stance_leg_angle",
-    "relabel_indices",
+    "LINKS", "LinkGeometry", "link_angles", "link_geometry", "stance_leg_angle", "stance_leg_rate",
+    "relabel_indices", "relabel", "hip_from_stance_foot",
 ]
 
 IX, IY, IQ1, IQ2, IQ3, IQ4, IQ5 = range(7)
@@ -37,14 +38,6 @@ LINKS = ("torso", "stance_femur", "stance_tibia", "swing_femur", "swing_tibia")
 """Link names, in the order used by :func:`link_geometry`."""
 
 
-def _sin(v: Any) -> Any:
-    return ca.sin(v)
-
-
-def _cos(v: Any) -> Any:
-    return ca.cos(v)
-
-
 def link_angles(q: Any) -> tuple[Any, Any, Any, Any, Any]:
     """Absolute link angles (clockwise from the upward vertical) [rad].
 
@@ -55,8 +48,31 @@ def link_angles(q: Any) -> tuple[Any, Any, Any, Any, Any]:
 
 
 def stance_leg_angle(q: Any) -> Any:
-    """Stance-leg angle theta = q5 + q1 + q3/2 [rad] (the gait's phase variable)."""
+    r"""Stance-leg angle :math:`\theta = q_5 + q_1 + q_3/2` [rad], the gait's phase variable.
+
+    The one place the phase variable is written down (its gradient, where code needs
+    it, is :func:`rabbit_hzd.outputs.theta_jacobian`, derived from this function).
+
+    Parameters
+    ----------
+    q : sequence, numpy.ndarray or casadi expression
+        Generalized coordinates (7), or anything indexed like them along its *first*
+        axis: a state x = [q, dq] (14) or a (7, N) / (14, N) array of N configurations
+        or states (pass ``X.T`` for an (N, 14) array such as ``gait.nodes_x``).
+
+    Returns
+    -------
+    float, numpy.ndarray or casadi expression
+    """
     return q[IQ5] + q[IQ1] + 0.5 * q[IQ3]
+
+
+def stance_leg_rate(x: Any) -> Any:
+    r"""Rate :math:`\dot\theta = \dot q_5 + \dot q_1 + \dot q_3/2` [rad/s] of a state x = [q, dq].
+
+    ``x`` is a state (14) or a (14, N) array of states (``X.T`` for an (N, 14) array).
+    """
+    return stance_leg_angle(x[NQ:])
 
 
 @dataclass(frozen=True)
@@ -95,7 +111,7 @@ def link_geometry(q: Any, p: RabbitParams) -> LinkGeometry:
     hx, hy = q[IX], q[IY]
 
     def along(base, phi, dist):
-        return (base[0] + dist * _sin(phi), base[1] + dist * _cos(phi))
+        return (base[0] + dist * ca.sin(phi), base[1] + dist * ca.cos(phi))
 
     hip = (hx, hy)
     head = along(hip, th_t, p.l_torso)
@@ -121,3 +137,63 @@ def relabel_indices() -> list[int]:
     ``q_new = q_old[relabel_indices()]``; applying it twice is the identity.
     """
     return [IX, IY, IQ2, IQ1, IQ4, IQ3, IQ5]
+
+
+def hip_from_stance_foot(q: Any, p: RabbitParams) -> tuple[Any, Any]:
+    r"""Hip position (x, y) [m] that puts the stance foot at the origin, from the joint angles.
+
+    :math:`(x, y) = -l_f(\sin a_f, \cos a_f) - l_t(\sin a_t, \cos a_t)` with the stance femur
+    and tibia angles :math:`a_f = q_5 + q_1`, :math:`a_t = a_f + q_3` (the hip entries of ``q``
+    are ignored).
+
+    Parameters
+    ----------
+    q : numpy.ndarray or casadi expression
+        Configuration (7), or a numpy array of configurations / states along its last axis.
+    p : RabbitParams
+        Link lengths.
+    """
+    if isinstance(q, np.ndarray):
+        sin, cos = np.sin, np.cos
+        a_f = q[..., IQ5] + q[..., IQ1]
+        a_t = a_f + q[..., IQ3]
+    else:
+        sin, cos = ca.sin, ca.cos
+        a_f = q[IQ5] + q[IQ1]
+        a_t = a_f + q[IQ3]
+    return (-(p.l_femur * sin(a_f) + p.l_tibia * sin(a_t)),
+            -(p.l_femur * cos(a_f) + p.l_tibia * cos(a_t)))
+
+
+def relabel(q: Any, dq: Any, foot: tuple[Any, Any]) -> tuple[Any, Any]:
+    r"""Swap the legs and re-centre at the new stance foot: the coordinate part of the impact map.
+
+    :math:`q^+ = R q^-` with the hip moved to :math:`(x - x_f, y - y_f)` (``foot`` the
+    touching swing foot, which becomes the stance foot at the origin), and
+    :math:`\dot q^+_{new} = R \dot q^+`, R the permutation of :func:`relabel_indices`.
+
+    Parameters
+    ----------
+    q : casadi expression or numpy array
+        Pre-impact configuration (7).
+    dq : casadi expression or numpy array
+        Post-impact velocity before relabelling (7).
+    foot : tuple
+        Position of the touching foot (x, y) in the same frame as ``q``.
+
+    Returns
+    -------
+    q_new, dq_new
+        CasADi column vectors for CasADi input, numpy arrays otherwise.
+    """
+    perm = relabel_indices()
+    if isinstance(q, (ca.SX, ca.MX, ca.DM)) or isinstance(dq, (ca.SX, ca.MX, ca.DM)):
+        q_new = ca.vertcat(*[q[i] for i in perm])
+        q_new[IX] = q[IX] - foot[0]
+        q_new[IY] = q[IY] - foot[1]
+        return q_new, ca.vertcat(*[dq[i] for i in perm])
+    q = np.asarray(q, dtype=float)
+    q_new = q[perm].copy()
+    q_new[IX] = q[IX] - foot[0]
+    q_new[IY] = q[IY] - foot[1]
+    return q_new, np.asarray(dq, dtype=float)[perm].copy()

@@ -100,10 +100,10 @@ class RabbitModel:
             cse_function("feet", [q], [s.stance_foot, s.swing_foot], ["q"], ["stance", "swing"]),
             cse_function("swing_velocity", [x], [s.swing_velocity], ["x"], ["v"]),
             cse_function("energy", [x], [s.kinetic, s.potential], ["x"], ["kinetic", "potential"]),
-            cse_function("control_affine", [x], [s.a, s.b, s.lam0, s.lam1],
-                        ["x"], ["a", "b", "lam0", "lam1"]),
+            cse_function("control_affine", [x], [s.ddq_drift, s.ddq_gain, s.lam0, s.lam1],
+                        ["x"], ["ddq_drift", "ddq_gain", "lam0", "lam1"]),
             cse_function("forward_dynamics", [x, u],
-                        [s.a + ca.mtimes(s.b, u), s.lam0 + ca.mtimes(s.lam1, u)],
+                        [s.ddq_drift + ca.mtimes(s.ddq_gain, u), s.lam0 + ca.mtimes(s.lam1, u)],
                         ["x", "u"], ["ddq", "lam"]),
             cse_function("impact", [x], [imp["x_plus"], imp["impulse"], imp["trailing_velocity"]],
                         ["x_minus"], ["x_plus", "impulse", "trailing_velocity"]),
@@ -151,7 +151,11 @@ class RabbitModel:
         return self._fast["D"](check_vector(q, NQ, "q"))
 
     def C(self, q, dq) -> np.ndarray:
-        """Coriolis matrix C(q, dq) (7x7) in Christoffel form."""
+        """Coriolis matrix C(q, dq) (7x7) in Christoffel form (dD/dt - 2C skew-symmetric).
+
+        Public API for analysis: the dynamics themselves use the cheaper vector C(q, dq) dq,
+        which the tests check against this matrix.
+        """
         return self._fast["C"](check_vector(q, NQ, "q"), check_vector(dq, NQ, "dq"))
 
     def G(self, q) -> np.ndarray:
@@ -183,7 +187,7 @@ class RabbitModel:
         return self._fast["forward_dynamics"](check_vector(x, NX, "x"), check_vector(u, NU, "u"))
 
     def control_affine(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(a, b, lam0, lam1) with ddq = a + b u and lambda = lam0 + lam1 u."""
+        """(ddq_drift, ddq_gain, lam0, lam1) with ddq = ddq_drift + ddq_gain u, lambda = lam0 + lam1 u."""
         return self._fast["control_affine"](check_vector(x, NX, "x"))
 
     def impact_details(self, x_minus) -> ImpactResult:
@@ -223,6 +227,10 @@ class RabbitModel:
         return self._fast["com"](check_vector(q, NQ, "q"))
 
     def angular_momentum(self, x, point) -> float:
-        """Angular momentum about a world point, clockwise positive [kg m^2/s]."""
+        """Angular momentum about a world point, clockwise positive [kg m^2/s].
+
+        Public API for analysis (e.g. conservation about the impact point, which the tests
+        check); the controller and the simulator do not need it.
+        """
         return float(self._fast["angular_momentum"](check_vector(x, NX, "x"),
                                                      check_vector(point, 2, "point"))[0])

@@ -26,20 +26,17 @@ from typing import Any
 
 import casadi as ca
 
-from bezier_gaits.bezier import bezier, bezier_derivative
+from .bezier import bezier, bezier_derivative
 
-from .kinematics import IQ1, IQ3, IQ5, NQ, NU, stance_leg_angle
+from .kinematics import IQ1, NQ, NU, stance_leg_angle
 
 __all__ = ["phase", "phase_rate", "outputs", "output_jacobian", "theta_jacobian"]
 
 
 def theta_jacobian() -> ca.DM:
-    """Row vector c with theta = c q (1 x 7)."""
-    c = ca.DM.zeros(1, NQ)
-    c[IQ5] = 1.0
-    c[IQ1] = 1.0
-    c[IQ3] = 0.5
-    return c
+    """Row vector c with theta = c q (1 x 7): the gradient of :func:`~rabbit_hzd.kinematics.stance_leg_angle`."""
+    q = ca.SX.sym("q", NQ)
+    return ca.densify(ca.evalf(ca.jacobian(stance_leg_angle(q), q)))
 
 
 def phase(q: Any, theta_plus: Any, theta_minus: Any) -> Any:
@@ -48,7 +45,7 @@ def phase(q: Any, theta_plus: Any, theta_minus: Any) -> Any:
 
 
 def phase_rate(dq: Any, theta_plus: Any, theta_minus: Any) -> Any:
-    """ds/dt = (dq5 + dq1 + dq3/2)/(theta- - theta+) [1/s]."""
+    """ds/dt = (dq5 + dq1 + dq3/2)/(theta- - theta+) [1/s] (theta is linear in q)."""
     return stance_leg_angle(dq) / (theta_minus - theta_plus)
 
 

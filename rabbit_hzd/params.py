@@ -107,6 +107,17 @@ class RabbitParams:
         return self.m_torso + 2.0 * (self.m_femur + self.m_tibia)
 
     @property
+    def link_masses(self) -> tuple[float, float, float, float, float]:
+        """Link masses [kg] in :data:`rabbit_hzd.kinematics.LINKS` order (torso, stance femur,
+        stance tibia, swing femur, swing tibia)."""
+        return (self.m_torso, self.m_femur, self.m_tibia, self.m_femur, self.m_tibia)
+
+    @property
+    def link_inertias(self) -> tuple[float, float, float, float, float]:
+        """Link inertias about their centres of mass [kg m^2], in the order of :attr:`link_masses`."""
+        return (self.I_torso, self.I_femur, self.I_tibia, self.I_femur, self.I_tibia)
+
+    @property
     def leg_length(self) -> float:
         """Length of a straight leg, hip to foot [m]."""
         return self.l_femur + self.l_tibia

@@ -6,6 +6,7 @@
 * :func:`plot_eigenvalues` — Poincare eigenvalues in the complex plane with the unit circle.
 * :func:`plot_phase_portraits` — (theta, dtheta/dt) of periodic orbits.
 * :func:`plot_stick_strip` — overlaid stick figures of RABBIT.
+* :func:`plot_gait` — one gait: virtual constraints, phase portrait, stick figures.
 * :func:`animate` — a stick-figure animation of one or several recorded runs (GIF / MP4,
   or inline in a notebook with ``anim.to_jshtml()``).
 
@@ -20,13 +21,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .kinematics import stance_leg_angle
+from .gait import Gait
+from .kinematics import stance_leg_angle, stance_leg_rate
 from .model import RabbitModel
 from .params import RabbitParams
 
 __all__ = ["Trace", "stick_figure", "plot_stick_strip", "plot_tracking", "plot_tracking_and_torques",
            "plot_eigenvalues", "plot_phase_portraits", "AnimatedRun", "animate", "save_animation",
-           "TORQUE_NAMES", "STICK_LEGEND"]
+           "TORQUE_NAMES", "STICK_LEGEND", "plot_gait"]
 
 TORQUE_NAMES = ("u1 stance hip", "u2 swing hip", "u3 stance knee", "u4 swing knee")
 """Labels of the four joint torques (model card order)."""
@@ -100,20 +102,24 @@ def _coincide(a: Trace, b: Trace, rtol: float = 1e-6) -> bool:
             and np.allclose(a.y_norm, b.y_norm, rtol=rtol, atol=1e-12))
 
 
-def stick_figure(ax, model: RabbitModel, x: np.ndarray, color="C0", alpha: float = 1.0,
-                 lw: float = 2.0, swing_color=None) -> list:
+def stick_figure(ax, model: RabbitModel, x: np.ndarray, color="C0", opacity: float = 1.0,
+                 lw: float = 2.0, swing_color=None, *, alpha: float | None = None) -> list:
     """Draw RABBIT at state ``x`` (world frame) on ``ax``; returns the three Line2D artists.
 
     Stance leg solid, swing leg dashed (in ``swing_color`` when given), torso thicker.
+    ``opacity`` in [0, 1] (``alpha=`` is its older name: in this package "alpha" means the
+    Bezier coefficients).
     """
+    if alpha is not None:
+        opacity = alpha
     pts = model.points(np.asarray(x, float)[:7])
     hip, head, k1, f1, k2, f2 = pts.T
     torso, = ax.plot([hip[0], head[0]], [hip[1], head[1]], color="0.25" if swing_color else color,
-                     lw=lw * 1.6, alpha=alpha, solid_capstyle="round")
+                     lw=lw * 1.6, alpha=opacity, solid_capstyle="round")
     stance, = ax.plot([hip[0], k1[0], f1[0]], [hip[1], k1[1], f1[1]], color=color, lw=lw,
-                      alpha=alpha)
+                      alpha=opacity)
     swing, = ax.plot([hip[0], k2[0], f2[0]], [hip[1], k2[1], f2[1]], color=swing_color or color,
-                     lw=lw, alpha=alpha, ls="--")
+                     lw=lw, alpha=opacity, ls="--")
     return [torso, stance, swing]
 
 
@@ -135,7 +141,7 @@ def plot_stick_strip(model: RabbitModel, xs: Sequence[np.ndarray], path=None, ti
     n = len(xs)
     for i, x in enumerate(xs):
         stick_figure(ax, model, x, color=plt.cm.viridis(i / max(n - 1, 1)),
-                     alpha=0.35 + 0.65 * i / max(n - 1, 1))
+                     opacity=0.35 + 0.65 * i / max(n - 1, 1))
     lo = min(model.points(np.asarray(x)[:7])[0].min() for x in xs) - 0.2
     hi = max(model.points(np.asarray(x)[:7])[0].max() for x in xs) + 0.2
     ax.plot([lo, hi], [0, 0], color="k", lw=1)
@@ -155,6 +161,64 @@ def plot_stick_strip(model: RabbitModel, xs: Sequence[np.ndarray], path=None, ti
         fig.tight_layout()
         if path is not None:
             fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_gait(gait: Gait, path: Any = None) -> Any:
+    r"""Figure of one gait: the virtual constraints, the phase portrait and a stick-figure strip.
+
+    Top left: :math:`h_d(s)` (lines) and the joint angles at the collocation nodes
+    (dots) against the normalized phase s; top right: the phase portrait
+    :math:`(\theta, \dot\theta)` with the impact jump to :math:`x^+`; bottom: seven
+    stick figures along the step.
+
+    Parameters
+    ----------
+    gait : rabbit_hzd.gait.Gait
+        The gait.
+    path : str or path, optional
+        Where to save the PNG (110 dpi).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    from .bezier import bezier
+
+    model = RabbitModel(gait.params)
+    X = gait.nodes_x
+    th = stance_leg_angle(X.T)
+    dth = stance_leg_rate(X.T)
+    s_nodes = gait.phase(th)
+    s = np.linspace(0, 1, 200)
+    hd = bezier(gait.alpha, s)
+    fig = plt.figure(figsize=(11, 8))
+    ax1 = fig.add_subplot(2, 2, 1)
+    for i, lbl in enumerate(["q1 stance hip", "q2 swing hip", "q3 stance knee", "q4 swing knee"]):
+        ax1.plot(s, hd[i], color=f"C{i}", label=lbl)
+        ax1.plot(s_nodes, X[:, 2 + i], "o", color=f"C{i}", ms=3)
+    ax1.set_xlabel("s")
+    ax1.set_ylabel("angle [rad]")
+    ax1.set_title("virtual constraints h_d(s) (lines) and nodes")
+    ax1.legend(fontsize=7)
+    ax2 = fig.add_subplot(2, 2, 2)
+    ax2.plot(th, dth, "o-", ms=3)
+    xp = gait.x_plus
+    ax2.plot([th[-1], stance_leg_angle(xp)], [dth[-1], stance_leg_rate(xp)], "r--", label="impact")
+    ax2.set_xlabel("theta [rad]")
+    ax2.set_ylabel("dtheta/dt [rad/s]")
+    ax2.set_title("phase portrait")
+    ax2.legend(fontsize=7)
+    ax3 = fig.add_subplot(2, 1, 2)
+    idx = np.linspace(0, len(X) - 1, 7).astype(int)
+    plot_stick_strip(model, [X[i] for i in idx], ax=ax3,
+                     title=f"{gait.name}: {gait.speed:.2f} m/s, step {gait.step_length:.3f} m, "
+                           f"{gait.duration:.3f} s")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
     return fig
 
 
@@ -331,7 +395,7 @@ def plot_phase_portraits(orbits: Mapping[str, np.ndarray], ax=None, title: str =
     for k, (label, X) in enumerate(orbits.items()):
         X = np.asarray(X, float)
         th = stance_leg_angle(X[:, :7].T)
-        dth = stance_leg_angle(X[:, 7:].T)
+        dth = stance_leg_rate(X.T)
         ax.plot(th, dth, "-", color=f"C{k}", lw=1.6, label=label)
         ax.plot(th[[0, -1]], dth[[0, -1]], ls="none", marker="o", ms=4, color=f"C{k}")
     ax.set_xlabel("θ = q5 + q1 + q3/2 [rad]")

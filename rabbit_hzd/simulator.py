@@ -25,7 +25,8 @@ from typing import Callable
 
 import numpy as np
 
-from .closed_loop import METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits, StanceIntegrator, Status
+from .closed_loop import (_INFO, METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits,
+                          StanceIntegrator, Status)
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
@@ -111,8 +112,9 @@ class Simulator:
     ----------
     plant : RabbitModel
         Simulated robot.
-    law : FeedbackLaw
-        Torque law compiled into the vector field.
+    controller : FeedbackLaw
+        Torque law compiled into the vector field (the same argument as :func:`simulate`'s
+        ``controller``; ``law=`` is its older keyword name, still accepted).
     dt : float
         RK4 step [s] (initial step guess for ``dopri5``).
     limits : FailureLimits
@@ -124,9 +126,16 @@ class Simulator:
         Error tolerances of ``dopri5`` (ignored by ``rk4``).
     """
 
-    def __init__(self, plant: RabbitModel, law: FeedbackLaw, dt: float = 1e-3,
+    def __init__(self, plant: RabbitModel, controller: FeedbackLaw | None = None, dt: float = 1e-3,
                  limits: FailureLimits | None = None, method: str = "rk4",
-                 rtol: float = 1e-8, atol: float = 1e-10) -> None:
+                 rtol: float = 1e-8, atol: float = 1e-10, *, law: FeedbackLaw | None = None) -> None:
+        if law is not None:
+            if controller is not None:
+                raise TypeError("Simulator: pass controller or its older name law, not both")
+            controller = law
+        if controller is None:
+            raise TypeError("Simulator needs a controller (a FeedbackLaw, e.g. an IOController)")
+        law = controller
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive step size in seconds, got {dt!r}")
         if method not in METHODS:
@@ -136,6 +145,7 @@ class Simulator:
                 raise ValueError(f"{name} must be positive, got {v!r}")
         self.plant = plant
         self.law = law
+        """The compiled feedback law (also :attr:`controller`)."""
         self.dt = float(dt)
         self.method = method
         self.rtol = float(rtol)
@@ -144,6 +154,11 @@ class Simulator:
         self.loop = ClosedLoop(plant, law)
         self.integrator: StanceIntegrator = self.loop.integrator()
         self._lim = self.limits.vector(plant.params.mu)
+
+    @property
+    def controller(self) -> FeedbackLaw:
+        """The compiled feedback law (the ``controller`` argument)."""
+        return self.law
 
     def start(self, x0, *, torque_limit=None, step_timeout: float = 2.0, t_max: float | None = None,
               record: bool = True, record_every: int = 1) -> "Stepper":
@@ -299,7 +314,7 @@ class Stepper:
             raise ValueError(f"t_max must be a non-negative number of seconds or None, got {t_max!r}")
         self.sim = sim
         self._integ = sim.integrator
-        self.p = np.concatenate([torque_limit_vector(torque_limit), sim.law.parameters()])
+        self.p = sim.loop.pack_parameters(torque_limit_vector(torque_limit))
         self._w_default = sim.law.default_hold()
         stance = sim.plant.foot_positions(x[:7])[0]
         x[0] -= stance[0]
@@ -387,9 +402,9 @@ class Stepper:
             t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
             sim.atol, self._obs)
         if sim.method == "dopri5":
-            self._h = float(info[4])  # carry the adapted step size across calls
-        self._stats[0] += int(info[0])
-        self._stats[1] += int(info[1])
+            self._h = float(info[_INFO["next_step"]])  # carry the adapted step size across calls
+        self._stats[0] += int(info[_INFO["steps"]])
+        self._stats[1] += int(info[_INFO["evaluations"]])
         self._stats[2] += 1
         if rows is not None and len(rows):
             self._phase_rows.append(rows)
@@ -423,7 +438,15 @@ class Stepper:
         return Advance(self.stop_reason, t, self._x.copy(), None, obs, t - t0)
 
     def stop(self, reason: str, detail: str = "") -> None:
-        """End the simulation with ``reason`` (e.g. a controller error, or a budget reached)."""
+        """End the simulation with ``reason`` (e.g. a controller error, or a budget reached).
+
+        Raises
+        ------
+        ValueError
+            If ``reason`` is not one of :data:`STOP_REASONS`.
+        """
+        if reason not in STOP_REASONS:
+            raise ValueError(f"stop reason must be one of {STOP_REASONS}, got {reason!r}")
         if self.stop_reason is None:
             self._finish(reason, detail)
 

@@ -19,10 +19,11 @@ from typing import Callable
 
 import numpy as np
 
-from .kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX
+from .kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX, hip_from_stance_foot
 from .model import RabbitModel, check_vector
 
-__all__ = ["project_to_stance", "perturb_post_impact", "parse_sigma", "StateProjectionError"]
+__all__ = ["project_to_stance", "project_velocity", "perturb_post_impact", "parse_sigma",
+           "standing_state", "StateProjectionError"]
 
 
 class StateProjectionError(ValueError):
@@ -69,9 +70,7 @@ def project_to_stance(model: RabbitModel, x, *, swing_on_ground: bool = True,
     ref = x if reference is None else check_vector(reference, NX, "reference")
     p = model.params
     q1, q2, q3, q5 = x[IQ1], x[IQ2], x[IQ3], x[IQ5]
-    a1, a3 = q5 + q1, q5 + q1 + q3
-    hip = -np.array([p.l_femur * np.sin(a1) + p.l_tibia * np.sin(a3),
-                     p.l_femur * np.cos(a1) + p.l_tibia * np.cos(a3)])
+    hip = hip_from_stance_foot(x[:NQ], p)
     x[IX], x[IY] = hip
     if swing_on_ground:
         knee_y = hip[1] + p.l_femur * np.cos(q5 + q2)
@@ -90,6 +89,32 @@ def project_to_stance(model: RabbitModel, x, *, swing_on_ground: bool = True,
     J = model.J_stance(x[:NQ])
     x[NQ + IX:NQ + IY + 1] = -J[:, 2:] @ x[NQ + 2:]
     return x
+
+
+def project_velocity(model: RabbitModel, q, dq) -> np.ndarray:
+    r"""Velocities consistent with a pinned stance foot: the orthogonal projection onto ker J_st(q).
+
+    :math:`\dot q \mapsto \dot q - J^+ J \dot q` with :math:`J = J_{st}(q)` (2 x 7) and
+    :math:`J^+` its pseudo-inverse: the nearest (Euclidean) velocity with :math:`J\dot q = 0`.
+    Unlike :func:`project_to_stance` it changes every rate, not only the hip's.
+
+    Parameters
+    ----------
+    model : RabbitModel
+        Supplies the stance Jacobian.
+    q : array_like (7)
+        Configuration.
+    dq : array_like (7)
+        Velocities to project [rad/s, m/s].
+
+    Returns
+    -------
+    ndarray (7)
+    """
+    q = check_vector(q, NQ, "q")
+    dq = check_vector(dq, NQ, "dq")
+    J = model.J_stance(q)
+    return dq - np.linalg.pinv(J) @ (J @ dq)
 
 
 def perturb_post_impact(model: RabbitModel, x_plus, sigma, rng: np.random.Generator, *,
@@ -161,3 +186,15 @@ def parse_sigma(sigma) -> tuple[float, float]:
         raise ValueError(f"sigma must be a non-negative number or a pair (angles [rad], rates "
                          f"[rad/s]), got {sigma!r}")
     return (float(arr[0]), float(arr[-1]))
+
+
+def standing_state(model: RabbitModel) -> np.ndarray:
+    """A state at rest on the stance leg: swing leg lifted forward, torso leaning slightly forward.
+
+    The stance foot is at the origin and all velocities are zero (used by the joint-PD demo
+    and the simulator benchmarks as a start that is not on any gait).
+    """
+    q = np.array([0.0, 0.0, np.pi - 0.1, np.pi - 0.45, 0.05, 0.5, 0.1])
+    stance, _ = model.foot_positions(q)
+    q[:2] -= stance
+    return np.r_[q, np.zeros(NQ)]

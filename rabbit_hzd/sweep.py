@@ -11,14 +11,14 @@ Each worker process builds the plant, the controller and the compiled closed loo
 (gait, controller, scale, epsilon, a) and reuses them for every torque limit and seed
 (:func:`_context`, a per-process cache).
 
-The RL-enhanced controller of a task ``rl:NAME`` is the policy NAME, loaded in the worker by
-``policy_loader`` (default ``rl.policy:load_policy``, imported when first needed: the library
-layers below :mod:`rl` never import it).
+The RL-enhanced controller of a task ``rl:NAME`` is the policy NAME, loaded in the worker from
+the policy source ``policy_loader`` (:mod:`rabbit_hzd.policies`: default ``rl``, the entry point
+the :mod:`rl` package registers; ``module:attribute`` paths work too), so this module never
+imports :mod:`rl`.
 """
 from __future__ import annotations
 
 import csv
-import importlib
 import itertools
 import math
 import os
@@ -30,12 +30,15 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .policies import DEFAULT_SOURCE, policy_source
+
 __all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "plot_sweep", "SweepFileError",
            "DEFAULT_POLICY_LOADER", "PAPER_SETTINGS"]
 
-DEFAULT_POLICY_LOADER = "rl.policy:load_policy"
-"""``module:function`` that turns a policy name into an object with ``hold``, ``agent_period``."""
+DEFAULT_POLICY_LOADER = DEFAULT_SOURCE
+"""Policy source of ``rl:NAME`` tasks (:mod:`rabbit_hzd.policies`): an installed source's name, or a
+``module:attribute`` path (a source, or a function name -> object with ``hold``, ``agent_period``)."""
 
 KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "steps", "perturb",
               "seed")
@@ -166,8 +169,7 @@ def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: f
     policy = None
     kind = controller
     if controller.startswith("rl:"):
-        module, _, func = policy_loader.partition(":")
-        policy = getattr(importlib.import_module(module), func)(controller[3:])
+        policy = policy_source(policy_loader).load(controller[3:])
         kind = "rl"
     cfg = WalkConfig(scale=scale, controller=kind, epsilon=epsilon, a=a,
                      control_period=policy.agent_period if policy else 0.01)
@@ -180,8 +182,9 @@ def _checked_gait(name: str):
     """Per-process cache: the gait, loaded and checked once (:func:`walking.gait_consistency`)."""
     from .walking import gait_consistency
 
-    # the gait file format lives in bezier_gaits for now (the structure issue moves it down)
-    gait = importlib.import_module("bezier_gaits.gait").load_gait(name)
+    from .gait import load_gait
+
+    gait = load_gait(name)
     failed = gait_consistency(gait)
     if failed:
         raise ValueError(f"gait {name!r} fails its consistency checks: {'; '.join(failed)}")

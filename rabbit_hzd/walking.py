@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .closed_loop import METHODS
-from .controller import IOController
+from .controller import IOController, check_psi_parameters
+from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
@@ -68,10 +69,7 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.torque_limit must be positive or None, got {self.torque_limit!r}")
         if int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
-        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
-            raise ValueError(f"WalkConfig.epsilon must be positive (seconds), got {self.epsilon!r}")
-        if not (np.isfinite(self.a) and 0 < self.a < 1):
-            raise ValueError(f"WalkConfig.a must lie in (0, 1), got {self.a!r}")
+        check_psi_parameters(self.epsilon, self.a, "WalkConfig.")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:
@@ -161,7 +159,7 @@ def build_plant(gait, config: WalkConfig) -> RabbitModel:
     return RabbitModel(base.scaled(config.scale) if config.scale != 1.0 else base)
 
 
-def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOController:
+def build_controller(gait: Gait, plant: RabbitModel, config: WalkConfig) -> IOController:
     """The IO controller of ``config.controller`` for ``gait`` and ``plant``.
 
     The original controller uses the model the gait was optimized for
@@ -173,7 +171,7 @@ def build_controller(gait, plant: RabbitModel, config: WalkConfig) -> IOControll
                         correction=config.controller == "rl")
 
 
-def gait_consistency(gait, tol: float = CONSISTENCY_TOL) -> list[str]:
+def gait_consistency(gait: Gait, tol: float = CONSISTENCY_TOL) -> list[str]:
     """The cheap consistency checks of a gait; returns one line per failed check (empty: ok).
 
     * periodicity: the impact map takes the gait's x- to its x+,
@@ -181,7 +179,7 @@ def gait_consistency(gait, tol: float = CONSISTENCY_TOL) -> list[str]:
     * virtual constraints at the ends: ``max |y|, |dy| <= tol`` at x+ and at x-
       (the Bezier coefficients agree with the orbit).
 
-    ``python -m bezier_gaits check`` is the full, independent verification.
+    ``python -m bezier_gaits check`` (the optimizer package) is the full, independent verification.
     """
     model = RabbitModel(gait.params)
     lines = []
@@ -197,12 +195,13 @@ def gait_consistency(gait, tol: float = CONSISTENCY_TOL) -> list[str]:
     return lines
 
 
-def walk(gait, config: WalkConfig | None = None, x0=None, hold=None, check: bool = True) -> WalkReport:
+def walk(gait: Gait, config: WalkConfig | None = None, x0=None, hold=None,
+         check: bool = True) -> WalkReport:
     """Walk ``gait`` under the IO, oracle or RL-enhanced controller on a scaled, saturated plant.
 
     Parameters
     ----------
-    gait : bezier_gaits.Gait
+    gait : rabbit_hzd.gait.Gait
         The periodic orbit to track.
     config : WalkConfig
         The experiment (plant scale, saturation, controller, steps, epsilon).
@@ -234,7 +233,7 @@ def walk(gait, config: WalkConfig | None = None, x0=None, hold=None, check: bool
     return make_report(config, res, ctl, plant=plant, decoupling=decoupling)
 
 
-def closed_loop(gait, config: WalkConfig):
+def closed_loop(gait: Gait, config: WalkConfig):
     """The plant, controller and simulator of an experiment (built once, reusable for many runs).
 
     Returns ``(plant, controller, simulator, decoupling report)``; raises

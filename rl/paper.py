@@ -104,7 +104,7 @@ def run_case(case: Case, steps: int = STEPS, x0=None, record_every: int = 1,
     The RL-enhanced controller holds the learned terms for the policy's agent period and
     uses the policy's epsilon (0.1 for the shipped ones); the others use epsilon 0.1.
     """
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, walk
 
     pol = _policy(case.policy, policies) if case.controller == "rl" else None
@@ -116,7 +116,7 @@ def run_case(case: Case, steps: int = STEPS, x0=None, record_every: int = 1,
 
 def analyze_case(case: Case, policies: dict | None = None):
     """Poincare analysis of ``case`` (:func:`poincare.analyze_gait`): ``(analysis or None, info)``."""
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from poincare import analyze_gait
 
     pol = _policy(case.policy, policies) if case.controller == "rl" else None
@@ -231,7 +231,7 @@ def figure4(steps: int = STEPS, steps_shown: int = 10, reports=None, path=None):
     untrained trajectories 2 and 3, ||y|| and torques over 10 steps (right)."""
     import matplotlib.pyplot as plt
 
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plotting import plot_phase_portraits, plot_tracking
 
     if reports is None:
@@ -438,9 +438,10 @@ def correction_along_orbit(policy, gait_name: str = TRAINING_GAIT, scale: float 
     The exact correction of a plant with masses and inertias x s is
     alpha* = (s - 1) (L_g L_f y)^-1 (nominal model) and beta* = -(s - 1) (L_g L_f y)^-1 L_f^2 y
     (:func:`rl.rabbit_env.exact_correction`). Returns arrays ``theta`` (N) [rad],
-    ``alpha``, ``alpha_exact`` (N x 4 x 4) [N m s^2/rad] and ``beta``, ``beta_exact`` (N x 4) [N m].
+    ``gain``, ``gain_exact`` (the gain alpha(x), N x 4 x 4) [N m s^2/rad] and ``beta``,
+    ``beta_exact`` (N x 4) [N m].
     """
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
     from rabbit_hzd.kinematics import stance_leg_angle
 
@@ -449,13 +450,13 @@ def correction_along_orbit(policy, gait_name: str = TRAINING_GAIT, scale: float 
     gait = load_gait(gait_name)
     scale = float(policy.env_kwargs.get("scale", 1.0)) if scale is None else scale
     ctl = IOController(gait)
-    al, be, als, bes = [], [], [], []
+    gains, be, gains_exact, bes = [], [], [], []
     for x in gait.nodes_x:
-        a, b = policy.correction(x)
-        a_s, b_s = exact_correction(ctl, x, scale)
-        al.append(a), be.append(b), als.append(a_s), bes.append(b_s)
+        gain, beta = policy.correction(x)
+        gain_s, beta_s = exact_correction(ctl, x, scale)
+        gains.append(gain), be.append(beta), gains_exact.append(gain_s), bes.append(beta_s)
     return {"theta": np.array([stance_leg_angle(x[:7]) for x in gait.nodes_x]),
-            "alpha": np.array(al), "alpha_exact": np.array(als),
+            "gain": np.array(gains), "gain_exact": np.array(gains_exact),
             "beta": np.array(be), "beta_exact": np.array(bes), "scale": scale}
 
 
@@ -474,8 +475,8 @@ def plot_learned_correction(corr: dict, title: str = "", path=None):
         ax.set_title(f"β for {TORQUE_NAMES[j]}", fontsize=9)
         ax.set_ylabel("[N m]")
     ax = axes[4]
-    ax.plot(th, np.linalg.norm(corr["alpha"], axis=(1, 2)), "-", color="C1", label="learned ||α||_F")
-    ax.plot(th, np.linalg.norm(corr["alpha_exact"], axis=(1, 2)), "--", color="k",
+    ax.plot(th, np.linalg.norm(corr["gain"], axis=(1, 2)), "-", color="C1", label="learned ||α||_F")
+    ax.plot(th, np.linalg.norm(corr["gain_exact"], axis=(1, 2)), "--", color="k",
             label="exact ||α*||_F")
     ax.set_title("||α||_F", fontsize=9)
     ax.set_ylabel("[N m s²/rad]")

@@ -26,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "PolicyError", "POLICY_DIR"]
+from rabbit_hzd.policies import PolicySource
+
+__all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "PolicyError", "POLICY_DIR",
+           "policy_source"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 """Directory of the shipped policies."""
@@ -120,7 +123,7 @@ class Policy:
         return self.act(obs)
 
     def correction(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """The learned terms at state ``x``: alpha (4 x 4) [N m s^2/rad], beta (4) [N m]."""
+        """The learned terms at state ``x``: the gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]."""
         w = self.hold(0.0, x)
         return w[:16].reshape(4, 4, order="F"), w[16:]
 
@@ -217,3 +220,13 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
     mean = tensors.get("obs_mean", torch.zeros(n_obs)).double().numpy()
     std = tensors.get("obs_std", torch.ones(n_obs)).double().numpy()
     return Policy(layers, mean, std, card, name=path.stem)
+
+
+def policy_source() -> PolicySource:
+    """This package's policy source for :mod:`rabbit_hzd.policies` (entry point ``rl``).
+
+    Registered in ``pyproject.toml`` under ``rabbit_hzd.policy_sources``, it lets the
+    ``rabbit_hzd`` command line, demo and sweeps load the shipped policies by name without
+    importing :mod:`rl`.
+    """
+    return PolicySource(name="rl", load=load_policy, available=shipped_policies, errors=(PolicyError,))

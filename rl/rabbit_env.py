@@ -24,6 +24,8 @@ from gymnasium import spaces
 
 from rabbit_hzd import IOController, RabbitModel, Simulator
 from rabbit_hzd.closed_loop import OBS_LAYOUT
+from rabbit_hzd.gait import Gait, load_gait
+from rabbit_hzd.controller import check_psi_parameters
 from rabbit_hzd.kinematics import NU, NX
 from rabbit_hzd.model import check_vector
 from rabbit_hzd.simulator import torque_limit_vector
@@ -54,7 +56,7 @@ def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndar
     """The correction that makes the IO controller exact on a uniformly scaled plant.
 
     With every mass and inertia of the plant ``scale`` times the model's, the
-    plant's constrained dynamics are ``ddq = a_m + b_m u / s`` (the drift is
+    plant's constrained dynamics are ``ddq = f_m + g_m u / s`` (the drift is
     unchanged), so ``u = s u_IO`` linearizes exactly:
 
     .. math::
@@ -119,8 +121,6 @@ def correction_scales(controller: IOController, reference_scale: float,
 
 
 def _resolve_gait(gait: Any):
-    from bezier_gaits import Gait, load_gait
-
     if isinstance(gait, Gait):
         return gait
     if isinstance(gait, (str, os.PathLike)):
@@ -291,11 +291,8 @@ class RabbitIOEnv(gym.Env):
                                  + "; ".join(failed) + " (check=False to use it anyway)")
         self.scale = _positive("scale", scale)
         self.torque_limit = None if torque_limit is None else torque_limit_vector(torque_limit)
-        self.epsilon = _positive("epsilon", epsilon)
-        a = _positive("a", a)
-        if not a < 1:
-            raise ValueError(f"a must lie in (0, 1), got {a!r}")
-        self.a = a
+        check_psi_parameters(epsilon, a)
+        self.epsilon, self.a = float(epsilon), float(a)
         self.agent_period = _positive("agent_period", agent_period)
         if episode not in EPISODES:
             raise ValueError(f"episode must be one of {EPISODES}, got {episode!r}")
@@ -330,7 +327,7 @@ class RabbitIOEnv(gym.Env):
         self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
         self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
-        self._p_field = np.concatenate([limit, self.controller.parameters()])
+        self._p_field = self.simulator.loop.pack_parameters(limit)
         self._w_zero = np.zeros(N_ACTIONS)
 
         if action_scale is None:
@@ -363,16 +360,23 @@ class RabbitIOEnv(gym.Env):
 
     # ----------------------------------------------------------- action map
     def action_to_correction(self, action) -> tuple[np.ndarray, np.ndarray]:
-        """(alpha (4 x 4) [N m s^2/rad], beta (4) [N m]) of an action (no clipping)."""
+        """(gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]) of an action (no clipping)."""
         a = check_vector(action, N_ACTIONS, "action")
         w = a * self.action_scale
         return w[:NU * NU].reshape(NU, NU, order="F"), w[NU * NU:].copy()
 
-    def correction_to_action(self, alpha, beta) -> np.ndarray:
-        """The action (20, not clipped) whose correction is ``alpha`` (4 x 4), ``beta`` (4)."""
-        al = np.asarray(alpha, dtype=float)
+    def correction_to_action(self, gain=None, beta=None, *, alpha=None) -> np.ndarray:
+        """The action (20, not clipped) whose correction is the gain alpha(x) ``gain`` (4 x 4) and
+        ``beta`` (4).  ``alpha=`` is the older keyword for ``gain``."""
+        if alpha is not None:
+            if gain is not None:
+                raise TypeError("correction_to_action: pass gain or its older name alpha, not both")
+            gain = alpha
+        if gain is None or beta is None:
+            raise TypeError("correction_to_action needs gain (4 x 4) and beta (4)")
+        al = np.asarray(gain, dtype=float)
         if al.shape != (NU, NU) or not np.all(np.isfinite(al)):
-            raise ValueError(f"alpha must be a finite {NU} x {NU} array, got shape {al.shape}")
+            raise ValueError(f"gain must be a finite {NU} x {NU} array, got shape {al.shape}")
         be = check_vector(beta, NU, "beta")
         return np.concatenate([al.ravel(order="F"), be]) / self.action_scale
 

@@ -23,8 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bezier_gaits import load_gait  # noqa: E402
-from poincare.cli import analyze_gait  # noqa: E402
+from rabbit_hzd.gait import load_gait  # noqa: E402
+from poincare import analyze_gait  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
 
 CASES = [(1.0, None), (1.5, None), (3.0, None), (1.5, 105.0), (3.0, 155.0), (1.0, 45.0)]

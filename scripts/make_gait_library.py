@@ -1,4 +1,4 @@
-"""Re-generate the shipped gait library (bezier_gaits/data/*.json) and docs/gaits.md.
+"""Re-generate the shipped gait library (rabbit_hzd/data/*.json) and docs/gaits.md.
 
 Run:  python scripts/make_gait_library.py
 
@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "bezier_gaits" / "data"
+DATA = ROOT / "rabbit_hzd" / "data"
 
 # name -> (optimize flags, description)
 LIBRARY = {
@@ -44,7 +44,7 @@ LIBRARY = {
 def main() -> None:
     sys.path.insert(0, str(ROOT))
     from bezier_gaits.check import check_gait
-    from bezier_gaits.gait import Gait
+    from rabbit_hzd.gait import Gait
 
     DATA.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()

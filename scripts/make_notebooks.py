@@ -26,10 +26,11 @@ independently by `bezier_gaits.check.check_gait`."""),
     ("code", """import time
 import numpy as np
 import matplotlib.pyplot as plt
-from bezier_gaits import load_gait, available_gaits
+from rabbit_hzd.gait import load_gait, available_gaits
+from rabbit_hzd.kinematics import stance_leg_angle, stance_leg_rate
+from rabbit_hzd.plotting import plot_gait
 from bezier_gaits.optimizer import GaitSpec, optimize_gait
 from bezier_gaits.check import check_gait
-from bezier_gaits.cli import plot_gait
 print(available_gaits())"""),
     ("md", "## Optimize a 0.75 m/s gait from the built-in initial guess"),
     ("code", """t0 = time.perf_counter()
@@ -45,9 +46,7 @@ the training gait, trajectory 3 noticeably different."""),
     ("code", """fig, ax = plt.subplots(figsize=(6, 4))
 for name in ("nominal", "trajectory2", "trajectory3"):
     g = load_gait(name)
-    X = g.nodes_x
-    th = X[:, 6] + X[:, 2] + 0.5 * X[:, 4]
-    dth = X[:, 13] + X[:, 9] + 0.5 * X[:, 11]
+    th, dth = stance_leg_angle(g.nodes_x.T), stance_leg_rate(g.nodes_x.T)
     ax.plot(th, dth, "o-", ms=3, label=f"{name} (max hip {g.max_hip_height:.3f} m)")
 ax.set_xlabel("θ [rad]"); ax.set_ylabel("dθ/dt [rad/s]"); ax.legend(); ax.set_title("phase portraits");"""),
 ]
@@ -62,9 +61,9 @@ the Poincaré analysis of the resulting periodic gaits.  The full table is produ
 `scripts/baseline_experiments.py` into `docs/results.md`."""),
     ("code", """import numpy as np
 import matplotlib.pyplot as plt
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, walk
-from poincare.cli import analyze_gait
+from poincare import analyze_gait
 nominal = load_gait("nominal")
 demanding = load_gait("demanding")"""),
     ("md", "## Tracking error and torques over 10 steps (style of the paper's Fig. 2)"),
@@ -248,7 +247,7 @@ ROOT = Path.cwd().parent"""),
     subprocess.run(cmd, check=True)
     print(f"trained in {(time.perf_counter() - t0) / 60:.1f} min")
     mine = load_policy(out / "scale1.5-s0" / "best.pt")
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, walk
     r = walk(load_gait(paper.TRAINING_GAIT), WalkConfig(scale=1.5, steps=20, controller="rl",
                                                        epsilon=mine.epsilon,
@@ -277,7 +276,7 @@ linearization is α* = (s − 1)(L_g L_f y)⁻¹ and β* = −(s − 1)(L_g L_f 
 to find it, only to walk with a small linearization loss."""),
     ("code", """for name in ("scale1.5", "scale3"):
     corr = paper.correction_along_orbit(load_policy(name))
-    ea = np.linalg.norm(corr["alpha"] - corr["alpha_exact"], axis=(1, 2)) / np.linalg.norm(corr["alpha_exact"], axis=(1, 2))
+    ea = np.linalg.norm(corr["gain"] - corr["gain_exact"], axis=(1, 2)) / np.linalg.norm(corr["gain_exact"], axis=(1, 2))
     eb = np.linalg.norm(corr["beta"] - corr["beta_exact"], axis=1) / np.linalg.norm(corr["beta_exact"], axis=1)
     print(f"{name}: median relative error α {np.median(ea):.2f}, β {np.median(eb):.2f}")
     paper.plot_learned_correction(corr, title=f"policy {name}")"""),

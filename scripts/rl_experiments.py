@@ -34,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bezier_gaits import load_gait  # noqa: E402
+from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd import RabbitModel  # noqa: E402
 from rabbit_hzd.states import perturb_post_impact  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402

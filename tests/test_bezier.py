@@ -1,4 +1,4 @@
-"""Tests of bezier_gaits.bezier against scipy's Bernstein polynomials and CasADi."""
+"""Tests of rabbit_hzd.bezier against scipy's Bernstein polynomials and CasADi."""
 from __future__ import annotations
 
 from math import comb
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import BPoly
 
-from bezier_gaits.bezier import (
+from rabbit_hzd.bezier import (
     bernstein_basis,
     bezier,
     bezier_derivative,

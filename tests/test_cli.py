@@ -117,8 +117,8 @@ def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
 
 
 def _shifted_gait(tmp_path):
-    from bezier_gaits import load_gait
-    from bezier_gaits.gait import Gait
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.gait import Gait
 
     d = load_gait("nominal").to_dict()
     alpha = np.array(d["alpha"])
@@ -128,7 +128,7 @@ def _shifted_gait(tmp_path):
 
 
 def test_inconsistent_gaits_are_refused_unless_asked(tmp_path):
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import GaitInconsistentError, WalkConfig, gait_consistency, walk
 
     path = _shifted_gait(tmp_path)

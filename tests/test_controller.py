@@ -2,10 +2,11 @@
 import numpy as np
 import pytest
 
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd import RabbitModel, RabbitParams, Simulator
 from rabbit_hzd.controller import IOController, SingularDecouplingError
 from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_hzd.states import project_velocity
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +49,7 @@ def test_finite_time_convergence_matches_psi_a_prediction(gait, model):
     x0[4] += 0.02  # perturb the stance knee: y3(0) ~ 0.02 rad off the surface
     st, _ = model.foot_positions(x0[:7])
     x0[:2] -= st
-    J = model.J_stance(x0[:7])
-    x0[7:] -= np.linalg.pinv(J) @ (J @ x0[7:])  # stance foot at rest
+    x0[7:] = project_velocity(model, x0[:7], x0[7:])  # stance foot at rest
     res = Simulator(model, ctl, dt=5e-4).run(x0, max_steps=1)
     ev = [ctl.evaluate(x) for x in res.x_local[res.phase == 0]]
     y = np.array([e["y"] for e in ev])
@@ -141,7 +141,7 @@ def test_controller_rejects_bad_parameters_and_states(gait):
 
 
 def test_input_checks_name_what_is_wrong():
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import RabbitModel
 
     gait = load_gait("nominal")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from rl.testing import PlainDDPG
 from rl.ddpg import (Actor, Batch, DDPGAgent, DDPGConfig, GaussianNoise, OrnsteinUhlenbeckNoise,
                      ReplayBuffer, td_target)
 from rl.train import agent_from_checkpoint, load_checkpoint, train
@@ -36,14 +36,6 @@ def _assert_same_weights(a: DDPGAgent, b: DDPGAgent) -> None:
     assert len(wa) == len(wb)
     for x, y in zip(wa, wb):
         assert torch.equal(x, y)
-
-
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("bench_ddpg", ROOT / "benchmarks" / "bench_ddpg.py")
-    mod = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(mod)
-    return mod
 
 
 # --------------------------------------------------------------------- config
@@ -247,10 +239,9 @@ def test_resume_equals_straight(tmp_path, noise_type):
 
 
 def test_fast_update_matches_plain_reference():
-    bench = _load_bench()
     cfg = DDPGConfig(actor_hidden=(32, 24), critic_hidden=(32, 24), batch_size=16, seed=5, grad_clip=0.0)
     ours = DDPGAgent(5, -2 * np.ones(3), 2 * np.ones(3), cfg)
-    plain = bench.PlainDDPG(ours.actor.__class__(5, -2 * np.ones(3), 2 * np.ones(3), (32, 24)),
+    plain = PlainDDPG(ours.actor.__class__(5, -2 * np.ones(3), 2 * np.ones(3), (32, 24)),
                             ours.critic.__class__(5, 3, (32, 24)), cfg)
     plain.actor.load_state_dict(ours.actor.state_dict())
     plain.critic.load_state_dict(ours.critic.state_dict())

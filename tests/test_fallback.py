@@ -15,7 +15,7 @@ SCRIPT = r"""
 import json, warnings
 import numpy as np
 from rabbit_hzd import RabbitModel, JointPD, simulate
-from rabbit_hzd.cli import standing_state
+from rabbit_hzd.states import standing_state
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     m = RabbitModel()
@@ -44,7 +44,7 @@ def test_sx_fallback_without_compiler(model, tmp_path):
     assert any("virtual machine" in w for w in out["warnings"])
     assert not list(tmp_path.glob("*.so"))
     # same numbers as the compiled path
-    from rabbit_hzd.cli import standing_state
+    from rabbit_hzd.states import standing_state
     x0 = standing_state(model)
     assert np.allclose(out["D"], model.D(x0[:7]), atol=1e-12)
     ref = simulate(model, JointPD(x0[2:6], kp=300.0, kd=30.0), x0, max_steps=1, dt=4e-3)

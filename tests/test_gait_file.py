@@ -1,4 +1,4 @@
-"""Tests of the Gait container and its JSON gait files (bezier_gaits.gait)."""
+"""Tests of the Gait container and its JSON gait files (rabbit_hzd.gait)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,7 +9,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from bezier_gaits.gait import Gait, GaitFileError, available_gaits, load_gait
+from rabbit_hzd.gait import Gait, GaitFileError, available_gaits, load_gait
 from rabbit_hzd.params import RabbitParams
 
 

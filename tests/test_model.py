@@ -7,6 +7,7 @@ from rabbit_hzd import RabbitModel, RabbitParams
 from rabbit_hzd.kinematics import relabel_indices
 
 from .conftest import random_state
+from rabbit_hzd.states import project_velocity
 
 
 def test_inertia_matrix_symmetric_positive_definite(model):
@@ -75,8 +76,8 @@ def test_forward_dynamics_solves_constrained_equations(model):
         res = model.D(q) @ ddq + model.C(q, dq) @ dq + model.G(q) - B @ u - J.T @ lam
         assert np.abs(res).max() < 1e-8
         assert np.abs(J @ ddq + model.dJdq_stance(q, dq)).max() < 1e-9
-        a, b, lam0, lam1 = model.control_affine(x)
-        assert np.allclose(a + b @ u, ddq, atol=1e-9)
+        drift, gain, lam0, lam1 = model.control_affine(x)
+        assert np.allclose(drift + gain @ u, ddq, atol=1e-9)
         assert np.allclose(lam0 + lam1 @ u, lam, atol=1e-7)
 
 
@@ -112,8 +113,7 @@ def test_energy_conserved_in_unactuated_swing(model):
     stance, _ = model.foot_positions(q)
     q[:2] -= stance
     dq = np.array([0.2, 0.0, 0.3, -0.5, 0.2, 0.4, -0.1])
-    J = model.J_stance(q)
-    dq -= np.linalg.pinv(J) @ (J @ dq)  # consistent with the pinned stance foot
+    dq = project_velocity(model, q, dq)  # consistent with the pinned stance foot
     x0 = np.r_[q, dq]
     # pin the stance foot whatever the force, so only the dynamics are tested
     loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, contact=False, guard=False)
@@ -152,8 +152,7 @@ def _pre_impact_state(model, rng):
         dq = np.array([0.6, -0.1, -1.0, 2.0, 0.5, -0.5, 0.1]) * rng.uniform(0.5, 1.5)
         x = np.r_[q, dq]
         # stance foot at rest (project dq onto the constraint), swing foot moving down
-        J = model.J_stance(q)
-        dq = dq - np.linalg.pinv(J) @ (J @ dq)
+        dq = project_velocity(model, q, dq)
         x = np.r_[q, dq]
         if model.swing_foot_velocity(x)[1] < -0.1:
             return x
@@ -264,7 +263,7 @@ def test_impact_map_is_invariant_to_uniform_mass_scaling(model, heavy_model):
 
 def test_impulse_outside_the_friction_cone_is_inadmissible():
     """The original IO controller on the 3x plant lands with |F_x| > mu F_y (docs/results.md)."""
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, walk
 
     rep = walk(load_gait("nominal"), WalkConfig(scale=3.0, steps=1))

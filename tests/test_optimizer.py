@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bezier_gaits import available_gaits, load_gait
+from rabbit_hzd.gait import available_gaits, load_gait
 from bezier_gaits.check import TOLERANCES, check_gait
 from bezier_gaits.optimizer import GaitOptimizationError, GaitSpec, optimize_gait
 

@@ -42,14 +42,14 @@ def test_shipped_policies_name_their_run_logs():
 
 def test_exact_correction_along_the_orbit_has_the_documented_form():
     corr = paper.correction_along_orbit(load_policy("scale1.5"))
-    assert corr["scale"] == 1.5 and corr["alpha"].shape == corr["alpha_exact"].shape
+    assert corr["scale"] == 1.5 and corr["gain"].shape == corr["gain_exact"].shape
     # alpha* = (s - 1) (LgLf y)^-1: half the inverse decoupling matrix at s = 1.5
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
     ctl = IOController(load_gait(paper.TRAINING_GAIT))
     x = load_gait(paper.TRAINING_GAIT).nodes_x[3]
     LgLf = ctl.evaluate(x)["LgLfy"]
-    assert np.allclose(corr["alpha_exact"][3], 0.5 * np.linalg.inv(LgLf), rtol=1e-8)
+    assert np.allclose(corr["gain_exact"][3], 0.5 * np.linalg.inv(LgLf), rtol=1e-8)
 
 
 def test_case_lists_match_the_paper():

@@ -7,7 +7,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib import pyplot as plt  # noqa: E402
 
-from bezier_gaits import load_gait  # noqa: E402
+from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.plotting import (AnimatedRun, Trace, animate, plot_eigenvalues,  # noqa: E402
                                  plot_phase_portraits, plot_tracking, save_animation)
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from poincare import (COORDINATES, PoincareError, PostImpactSection, ReturnMap, analyze,
                       analyze_walking, fixed_point)
 from rabbit_hzd import Simulator

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, walk
 from rl.ddpg import DDPGAgent, DDPGConfig
 from rl.policy import PolicyError, load_policy, save_policy

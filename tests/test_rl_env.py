@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import rl  # noqa: F401  (registers RabbitIO-v0)
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
 from rl.rabbit_env import N_ACTIONS, RabbitIOEnv
 
@@ -317,7 +317,7 @@ def test_contact_terms_of_the_reward():
 
 
 def test_an_inconsistent_gait_is_refused(tmp_path):
-    from bezier_gaits.gait import Gait
+    from rabbit_hzd.gait import Gait
 
     d = load_gait("nominal").to_dict()
     alpha = np.array(d["alpha"])

@@ -9,6 +9,7 @@ import pytest
 from rabbit_hzd import FailureLimits, JointPD, RabbitModel, Simulator, simulate
 from rabbit_hzd.closed_loop import ClosedLoop, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
+from rabbit_hzd.states import project_velocity
 
 
 def lean_state(model, q2=np.pi - 0.45, dq=None):
@@ -17,8 +18,7 @@ def lean_state(model, q2=np.pi - 0.45, dq=None):
     stance, _ = model.foot_positions(q)
     q[:2] -= stance
     v = np.zeros(7) if dq is None else np.asarray(dq, float)
-    J = model.J_stance(q)
-    v = v - np.linalg.pinv(J) @ (J @ v)
+    v = project_velocity(model, q, v)
     return np.r_[q, v]
 
 
@@ -80,8 +80,7 @@ def _swing_through(model, knee):
     q[:2] -= stance
     dq = np.zeros(7)
     dq[3] = -4.0
-    J = model.J_stance(q)
-    dq -= np.linalg.pinv(J) @ (J @ dq)
+    dq = project_velocity(model, q, dq)
     law = JointPD([np.pi, np.pi - 0.5, 0.05, knee], kp=[300, 60, 300, 300], kd=[30, 3, 30, 30])
     return np.r_[q, dq], law
 
@@ -248,7 +247,7 @@ def test_dopri5_recording_continues_when_the_buffer_fills(model):
 
 
 def test_dopri5_walks_the_nominal_gait(model):
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.controller import IOController
     gait = load_gait("nominal")
     res = Simulator(model, IOController(gait), method="dopri5").run(gait.x_plus, max_steps=10,
@@ -347,7 +346,7 @@ def test_compile_cache_is_keyed_by_the_generated_code(tmp_path, monkeypatch):
 
 
 def test_numerical_divergence_is_not_a_fall():
-    from bezier_gaits import load_gait
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
 
     gait = load_gait("nominal")

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from poincare.rabbit import PostImpactSection
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
 from rabbit_hzd.closed_loop import (N_INFO, N_LIMITS, N_OBS, N_OBS_OUT, N_RECORD, OBS_LAYOUT, Status,

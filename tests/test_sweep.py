@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bezier_gaits import load_gait
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
                               parse_range, read_rows, run_sweep, run_task, task_key)
 from rabbit_hzd.walking import WalkConfig, walk

@@ -20,7 +20,7 @@
  * also inside a step: a grazing dip seen by the cubic Hermite interpolant of g
  * is confirmed on the integrator's own partial step) or a failure.  A crossing
  * is located by Illinois regula falsi on tau -> g(RK4(x_k, tau)), the integrator's
- * own solution, to the time tolerance lim[5].
+ * own solution, to the time tolerance lim[LIM_EVENT_TOL].
  *
  * Written for this package; the only dependency is the generated code.
  */
@@ -40,6 +40,36 @@ int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w)
 #define NOBS 16 /* y(4), dy(4), v(4), ydd(4) */
 #define NOBS_OUT 24 /* obs(16), u(4), loss at the end, integral of the loss over the call,
                       largest friction-cone use |Fx|/(mu Fy), smallest normal force Fy */
+
+/* Entries of the failure-limit vector lim[] (FailureLimits.vector() in closed_loop.py, whose
+   LIMIT_FIELDS lists the same order; a test checks the two against each other). */
+#define LIM_HIP_MIN 0        /* lowest hip height [m] */
+#define LIM_TORSO_MIN 1      /* torso angle bounds [rad] */
+#define LIM_TORSO_MAX 2
+#define LIM_MU 3             /* friction coefficient of the check */
+#define LIM_LAM_Y_MIN 4      /* normal force floor [N] */
+#define LIM_EVENT_TOL 5      /* final bracket of a located crossing [s] */
+#define LIM_GUARD 6          /* 0: ignore the touchdown guard */
+#define LIM_CHECK_CONTACT 7  /* 0: pin the stance foot whatever the force */
+#define LIM_DIVERGE_TORQUE 8 /* commanded torque meaning divergence [N m] */
+#define LIM_DIVERGE_RATE 9   /* rate meaning divergence [rad/s, m/s] */
+#define NLIM 10
+
+/* Entries of the statistics vector info[] (INFO_FIELDS in closed_loop.py). */
+#define INFO_STEPS 0         /* accepted integrator steps */
+#define INFO_EVALS 1         /* field evaluations */
+#define INFO_GUARD 2         /* final guard value g [m] */
+#define INFO_BRACKET 3       /* width of the final event bracket [s] */
+#define INFO_NEXT_H 4        /* next step size [s] */
+#define INFO_REJECTED 5      /* rejected adaptive steps */
+#define NINFO 6
+
+/* Entries of obs_out[] after the NOBS law observations (OBS_LAYOUT in closed_loop.py). */
+#define OBS_U NOBS                 /* applied torque u (4) [N m] */
+#define OBS_LOSS (NOBS + 4)        /* ||v - ydd||^2 at the final state */
+#define OBS_LOSS_INT (NOBS + 5)    /* its integral over the call */
+#define OBS_FUSE_MAX (NOBS + 6)    /* largest friction-cone use */
+#define OBS_FY_MIN (NOBS + 7)      /* smallest normal force [N] */
 
 enum {
     RH_END = 0,          /* reached t_end */
@@ -187,14 +217,14 @@ static int one_step(rh_ctx *c, const double *x, const double *k1, double h, doub
 static int check(const double *x, const rh_eval *e, const double *lim) {
     int i;
     if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
-    for (i = 0; i < 4; i++) if (fabs(e->ucmd[i]) > lim[8]) return RH_DIVERGED;
-    for (i = 7; i < NX; i++) if (fabs(x[i]) > lim[9]) return RH_DIVERGED;
+    for (i = 0; i < 4; i++) if (fabs(e->ucmd[i]) > lim[LIM_DIVERGE_TORQUE]) return RH_DIVERGED;
+    for (i = 7; i < NX; i++) if (fabs(x[i]) > lim[LIM_DIVERGE_RATE]) return RH_DIVERGED;
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
-    if (x[1] < lim[0]) return RH_HIP_LOW;
-    if (x[6] < lim[1] || x[6] > lim[2]) return RH_TORSO;
-    if (lim[7] != 0.0) {
-        if (!(e->lam[1] > lim[4])) return RH_PULL;
-        if (fabs(e->lam[0]) > lim[3] * e->lam[1]) return RH_SLIP;
+    if (x[1] < lim[LIM_HIP_MIN]) return RH_HIP_LOW;
+    if (x[6] < lim[LIM_TORSO_MIN] || x[6] > lim[LIM_TORSO_MAX]) return RH_TORSO;
+    if (lim[LIM_CHECK_CONTACT] != 0.0) {
+        if (!(e->lam[1] > lim[LIM_LAM_Y_MIN])) return RH_PULL;
+        if (fabs(e->lam[0]) > lim[LIM_MU] * e->lam[1]) return RH_SLIP;
     }
     return RH_END;
 }
@@ -278,11 +308,11 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     c.res = (double **)(c.arg + sz_arg + 1);
     c.p = p; c.w = w; c.n_eval = 0;
     c.method = method; c.rtol = rtol; c.atol = atol; c.bad_torque = 0;
-    if (info) { info[0] = 0; info[1] = 0; info[2] = NAN; info[3] = 0; info[4] = h; info[5] = 0; }
+    if (info) { info[INFO_STEPS] = 0; info[INFO_EVALS] = 0; info[INFO_GUARD] = NAN; info[INFO_BRACKET] = 0; info[INFO_NEXT_H] = h; info[INFO_REJECTED] = 0; }
     memset(&e0, 0, sizeof e0);
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
-    fuse_max = friction_use(&e0, lim[3]);
+    fuse_max = friction_use(&e0, lim[LIM_MU]);
     fy_min = e0.lam[1];
     for (;;) {
         if (n_rec && *n_rec >= rec_cap - 1) { status = RH_REC_FULL; break; }
@@ -317,7 +347,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
         if (c.bad_torque) { status = RH_BAD_TORQUE; break; }
         bracket = 0;
         hi = hs;
-        if (lim[6] == 0.0) {
+        if (lim[LIM_GUARD] == 0.0) {
             /* guard disabled: continuous dynamics only */
         } else if (e0.mon[0] > 0 && e1.mon[0] <= 0) {
             bracket = 1;
@@ -335,7 +365,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             /* Illinois regula falsi on tau in [lo, hi], g(lo) > 0 >= g(hi) */
             int side = 0;
             lo = 0.0; glo = e0.mon[0];
-            for (it = 0; it < 200 && hi - lo > lim[5]; it++) {
+            for (it = 0; it < 200 && hi - lo > lim[LIM_EVENT_TOL]; it++) {
                 tau = (lo * ghi - hi * glo) / (ghi - glo);
                 if (!(tau > lo && tau < hi)) tau = 0.5 * (lo + hi);
                 if (one_step(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
@@ -352,11 +382,11 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             }
             memcpy(x, xhi, sizeof xhi);
             tt += hi;
-            if (info) info[3] = hi - lo;
+            if (info) info[INFO_BRACKET] = hi - lo;
             loss0 = loss_of(&e0);
             if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
             loss_int += 0.5 * hi * (loss0 + loss_of(&e0));
-            fuse_max = fmax(fuse_max, friction_use(&e0, lim[3]));
+            fuse_max = fmax(fuse_max, friction_use(&e0, lim[LIM_MU]));
             fy_min = fmin(fy_min, e0.lam[1]);
             /* a failure on the way to the touchdown point takes precedence */
             status = c.bad_torque ? RH_BAD_TORQUE : check(x, &e0, lim);
@@ -366,7 +396,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
         }
         memcpy(x, x1, sizeof x1);
         loss_int += 0.5 * hs * (loss_of(&e0) + loss_of(&e1));
-        fuse_max = fmax(fuse_max, friction_use(&e1, lim[3]));
+        fuse_max = fmax(fuse_max, friction_use(&e1, lim[LIM_MU]));
         fy_min = fmin(fy_min, e1.lam[1]);
         e0 = e1;
         tt = (hs == t_end - tt) ? t_end : tt + hs;
@@ -375,18 +405,18 @@ done:
     *t = tt;
     if (obs_out) {
         memcpy(obs_out, e0.obs, NOBS * sizeof(double));
-        memcpy(obs_out + NOBS, e0.u, 4 * sizeof(double));
-        obs_out[NOBS + 4] = loss_of(&e0);
-        obs_out[NOBS + 5] = loss_int;
-        obs_out[NOBS + 6] = fuse_max;
-        obs_out[NOBS + 7] = fy_min;
+        memcpy(obs_out + OBS_U, e0.u, 4 * sizeof(double));
+        obs_out[OBS_LOSS] = loss_of(&e0);
+        obs_out[OBS_LOSS_INT] = loss_int;
+        obs_out[OBS_FUSE_MAX] = fuse_max;
+        obs_out[OBS_FY_MIN] = fy_min;
     }
     if (info) {
-        info[0] = (double)k;
-        info[1] = (double)c.n_eval;
-        info[2] = e0.mon[0];
-        info[4] = h;
-        info[5] = (double)n_rej;
+        info[INFO_STEPS] = (double)k;
+        info[INFO_EVALS] = (double)c.n_eval;
+        info[INFO_GUARD] = e0.mon[0];
+        info[INFO_NEXT_H] = h;
+        info[INFO_REJECTED] = (double)n_rej;
     }
     free(mem);
     return status;
