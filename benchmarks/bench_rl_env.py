@@ -78,7 +78,7 @@ def bench_period(period: float, n: int, repeats: int) -> dict:
 
     sim = env.simulator
     integ = sim.integrator
-    p = np.r_[np.full(4, np.inf), sim.law.parameters()]
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
     lim = sim.limits.vector(sim.plant.params.mu)
     w = np.zeros(20)
 

@@ -28,6 +28,7 @@ from _timing import timed  # noqa: E402
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
 from rabbit_hzd.states import standing_state  # noqa: E402
 from rabbit_hzd.compiled import FastFunction  # noqa: E402
+from rabbit_hzd.closed_loop import INFO_INDEX  # noqa: E402
 
 
 def per_call_us(fn, number: int, repeat: int = 7) -> float:
@@ -60,7 +61,7 @@ def part2(model: RabbitModel) -> float:
     x0 = standing_state(model)
     law = JointPD(x0[2:6], kp=300.0, kd=30.0)
     sim = Simulator(model, law, dt=1e-3)
-    p = np.r_[np.full(4, np.inf), law.parameters()]
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
     w = np.zeros(1)
     field = sim.loop.field
     monitor = sim.loop.monitor
@@ -105,12 +106,12 @@ def part2(model: RabbitModel) -> float:
     for dt in (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4):
         wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 21)
         e = err(te, xe)
-        rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[1])))
+        rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
         candidates.append((f"RK4 dt={dt:g}", wall, e))
     for rtol in (1e-7, 1e-8, 1e-9, 1e-10):
         wall, (st, te, xe, _, info) = timed(lambda: ours(1e-3, "dopri5", rtol), 21)
         e = err(te, xe)
-        rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[1])))
+        rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
         candidates.append((f"DOPRI5 rtol={rtol:g}", wall, e))
     ok = [c for c in candidates if c[2] <= scipy_best[2]]
     if not ok:

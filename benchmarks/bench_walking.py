@@ -3,11 +3,20 @@
 Run:  python benchmarks/bench_walking.py
 
 Nominal gait, nominal model, original IO controller (epsilon 0.1, a 0.9), impacts and
-event detection included.  solve_ivp (RK45 and DOP853, rtol 1e-8, atol 1e-10) uses the
-same compiled closed-loop field through the buffer path, a terminal guard event and
-the same compiled impact map.  Accuracy: the post-impact state after 200 steps against
-a reference run of ours at dt = 1e-4 s.  Medians over repeats.  The last line is
-``walk200_seconds=<n> speedup_vs_solve_ivp=<n> poincare_seconds=<n>``.
+event detection included.  solve_ivp (RK45 and DOP853, atol = rtol/100) uses the same
+compiled closed-loop field through the buffer path, a terminal guard event and the same
+compiled impact map.  Accuracy: max |x+ - x+_ref| of the post-impact state after 200 steps,
+against a reference run of ours with the adaptive Dormand-Prince 8(5,3) at rtol 1e-13 (its
+distance to an independent RK4 run at dt = 2.5e-5 s is printed).  Medians over repeats
+(the long solve_ivp runs once each).
+
+Equal accuracy at 1e-6 and 1e-8: for each integrator the cheapest run of its ladder (RK4 step
+sizes, tolerances) whose error is at most the target; the ratio is the faster of solve_ivp's
+RK45 / DOP853 over the faster of ours.  A solve_ivp ladder stops once a run takes longer than
+the other solve_ivp method's best at that target without reaching it (a tighter tolerance
+only costs more).  The last line is ``walk200_seconds=<n> speedup_vs_solve_ivp=<n>
+poincare_seconds=<n> speedup_1e-6=<n> speedup_1e-8=<n>``; ``speedup_vs_solve_ivp`` is the
+ratio at the strictest target, 1e-8.
 """
 from __future__ import annotations
 
@@ -23,14 +32,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import timed  # noqa: E402
 
 from rabbit_hzd.gait import load_gait  # noqa: E402
-from poincare import analyze_walking  # noqa: E402
+from poincare import analyze_gait, analyze_walking  # noqa: E402
 from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
 from rabbit_hzd.controller import IOController  # noqa: E402
 
 STEPS = 200
 
 
-def scipy_walk(sim: Simulator, x0, method, steps=STEPS):
+TARGETS = (1e-6, 1e-8)
+"""Accuracies of the equal-accuracy comparison (max |x+ - x+_ref| after 200 steps)."""
+RK4_LADDER = (2e-3, 1.5e-3, 7e-4, 5e-4, 3.5e-4, 2.5e-4, 1.5e-4, 1e-4)
+DOP853_LADDER = (1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 1e-11)
+SCIPY_LADDER = (1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 3e-11, 1e-11)
+
+
+def scipy_walk(sim: Simulator, x0, method, steps=STEPS, rtol=1e-8):
     field, monitor = sim.loop.field, sim.loop.monitor
     p = sim.loop.pack_parameters(np.full(4, np.inf))
     w = np.zeros(1)
@@ -46,7 +62,7 @@ def scipy_walk(sim: Simulator, x0, method, steps=STEPS):
     x, t, nfev = np.array(x0, float), 0.0, 0
     for _ in range(steps):
         # start the event search just after lift-off (the guard is zero at t0)
-        sol = solve_ivp(rhs, (t, t + 2.0), x, method=method, rtol=1e-8, atol=1e-10,
+        sol = solve_ivp(rhs, (t, t + 2.0), x, method=method, rtol=rtol, atol=rtol * 1e-2,
                         events=guard, first_step=1e-4)
         nfev += sol.nfev
         if sol.status != 1:
@@ -62,8 +78,11 @@ def main() -> None:
     ctl = IOController(gait)
     sim = Simulator(model, ctl, dt=1e-3)
     sim.run(gait.x_plus, max_steps=1, record=False)  # load the compiled libraries
-    ref = Simulator(model, ctl, dt=1e-4).run(gait.x_plus, max_steps=STEPS, record=False)
+    ref = Simulator(model, ctl, method="dop853", rtol=1e-13, atol=1e-15).run(
+        gait.x_plus, max_steps=STEPS, record=False)
     x_ref = ref.post_impact_states[-1]
+    check = Simulator(model, ctl, dt=2.5e-5).run(gait.x_plus, max_steps=STEPS, record=False)
+    ref_gap = float(np.abs(check.post_impact_states[-1] - x_ref).max())
 
     rows = []
     wall_ours, res = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS, record=False), 5)
@@ -75,34 +94,118 @@ def main() -> None:
                  float(np.abs(res_rec.post_impact_states[-1] - x_ref).max()),
                  res_rec.stats["field_evaluations"]))
     ladder = []
-    for dt in (2e-3, 1.5e-3, 7e-4, 5e-4, 3.5e-4, 2.5e-4):
+    ours_runs = []  # (label, wall, error) of every run of ours, for the equal-accuracy targets
+    for dt in RK4_LADDER:
         s_dt = Simulator(model, ctl, dt=dt)
         wall, r = timed(lambda: s_dt.run(gait.x_plus, max_steps=STEPS, record=False), 3)
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         ladder.append((dt, wall, e))
         rows.append((f"ours RK4 dt={dt:g}", wall, e, r.stats["field_evaluations"]))
+        ours_runs.append((f"RK4 dt={dt:g}", wall, e))
     ladder.append((1e-3, wall_ours, err_ours))
+    ours_runs.append(("RK4 dt=0.001", wall_ours, err_ours))
+    for rtol in DOP853_LADDER:
+        s8 = Simulator(model, ctl, method="dop853", rtol=rtol, atol=rtol * 1e-2)
+        s8.run(gait.x_plus, max_steps=1, record=False)
+        wall, r = timed(lambda: s8.run(gait.x_plus, max_steps=STEPS, record=False), 3)
+        e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
+        rows.append((f"ours DOP853 rtol={rtol:g}", wall, e, r.stats["field_evaluations"]))
+        ours_runs.append((f"DOP853 rtol={rtol:g}", wall, e))
     ladder.sort(key=lambda row: -row[0])
     ratios = {}
+    scipy_done = {}  # (method, rtol) -> (wall, error, nfev)
     for method in ("RK45", "DOP853"):
         wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method), 1)
         err = float(np.abs(xe - x_ref).max())
+        scipy_done[method, 1e-8] = (wall, err, nfev)
         rows.append((f"solve_ivp {method} rtol=1e-8", wall, err, nfev))
         # our cheapest step size that is at least as accurate
         match = next((row for row in ladder if row[2] <= err), ladder[-1])
         ratios[method] = (wall / match[1], match[0], err, match[2])
+    # solve_ivp ladders for the equal-accuracy targets (the rtol 1e-8 runs above are reused);
+    # DOP853 first, so that the RK45 ladder can stop once it is slower than DOP853's best
+    scipy_runs = {"DOP853": [], "RK45": []}
+    for method in scipy_runs:
+        for rtol in SCIPY_LADDER:
+            runs = scipy_runs[method]
+            if runs and runs[-1][2] <= TARGETS[-1]:
+                break  # the strictest target is reached: tighter runs only cost more
+            other = [w for m, rs in scipy_runs.items() if m != method for _, w, e, _ in rs
+                     if e <= TARGETS[-1]]
+            if other and runs and runs[-1][1] > min(other):
+                break  # slower than the other method's best at the strictest target already
+            if (method, rtol) in scipy_done:
+                wall, err, nfev = scipy_done[method, rtol]
+            else:
+                wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method, rtol=rtol), 1)
+                err = float(np.abs(xe - x_ref).max())
+            runs.append((rtol, wall, err, nfev))
+    for method, runs in scipy_runs.items():
+        for rtol, wall, err, nfev in runs:
+            if rtol != 1e-8:
+                rows.append((f"solve_ivp {method} rtol={rtol:g}", wall, err, nfev))
+    def reliable(runs, target):
+        """Runs (loosest first) from which on every tighter run of the same ladder meets target."""
+        out = []
+        for i, run in enumerate(runs):
+            if all(r[2] <= target for r in runs[i:]):
+                out.append(run)
+        return out
+
+    rk4_runs = sorted((r for r in ours_runs if r[0].startswith("RK4")),
+                      key=lambda r: -float(r[0].split("=")[1]))
+    d8_runs = [r for r in ours_runs if r[0].startswith("DOP853")]
+    targets = {}
+    for target in TARGETS:
+        # ours: the cheapest setting from which on every finer one meets the target too (the
+        # error is not monotone in the tolerance: psi_a is not smooth)
+        ok = reliable(rk4_runs, target) + reliable(d8_runs, target)
+        best_ours = min(ok, key=lambda r: r[1], default=None)
+        best_rk4 = min(reliable(rk4_runs, target), key=lambda r: r[1], default=None)
+        cands = [(m, rtol, wall, err) for m, runs in scipy_runs.items() for rtol, wall, err, _ in runs
+                 if err <= target]
+        best_scipy = min(cands, key=lambda c: c[2], default=None)
+        per_method = {m: min(((rtol, wall, err) for rtol, wall, err, _ in runs if err <= target),
+                             key=lambda c: c[1], default=None) for m, runs in scipy_runs.items()}
+        targets[target] = (best_ours, best_rk4, best_scipy, per_method)
+
     sim_time = float(res.stats["final_time"])
     print(f"{STEPS} walking steps, nominal gait and model, IO controller "
           f"({sim_time:.1f} s simulated), medians; error = max |x+ - x+_ref| after {STEPS} steps")
+    print(f"  reference: ours DOP853 rtol=1e-13; an independent RK4 dt=2.5e-5 run is {ref_gap:.1e} "
+          f"from it")
     print(f"  {'integrator':<32} {'wall s':>8} {'x real time':>11} {'error vs ref':>13} {'f evals':>9}")
     for name, wall, err, nfev in rows:
         print(f"  {name:<32} {wall:>8.3f} {sim_time / wall:>11.0f} {err:>13.2e} {nfev:>9}")
     for method, (ratio, dt, err, e_ours) in ratios.items():
         print(f"  equal accuracy vs {method}: ours at dt={dt:g} (error {e_ours:.1e} <= {err:.1e}) "
               f"is {ratio:.1f}x faster")
-    speedup = min(r[0] for r in ratios.values())
-    print(f"  speedup_vs_solve_ivp below = the smaller of the two (conservative); "
-          f"default dt=1e-3 vs RK45: {rows[-2][1] / wall_ours:.1f}x")
+    rk45_wall = next(w for n, w, _, _ in rows if n == "solve_ivp RK45 rtol=1e-8")
+    print(f"  default dt=1e-3 vs solve_ivp RK45 rtol=1e-8: {rk45_wall / wall_ours:.1f}x")
+    speedups = {}
+    print("\nequal accuracy (ours: the cheapest setting from which on every finer one has error <= "
+          "target; solve_ivp: the cheapest run with error <= target; 'no (rtol=r) >t': the ladder "
+          "stopped at r, already slower than the other method's best, without reaching it):")
+    print(f"  {'target':>7} {'ours (fastest)':<24} {'wall s':>7} {'RK4 alone':<18} {'wall s':>7} "
+          f"{'solve_ivp RK45':<18} {'wall s':>7} {'solve_ivp DOP853':<18} {'wall s':>7} {'ratio':>6}")
+    for target, (best, rk4, best_scipy, per_method) in targets.items():
+        if best is None or best_scipy is None:
+            print(f"  {target:>7.0e} not reached by {'ours' if best is None else 'solve_ivp'}")
+            continue
+        ratio = best_scipy[2] / best[1]
+        speedups[target] = ratio
+
+        def cell(run, method):
+            if run is not None:
+                return f"{'rtol=' + format(run[0], 'g'):<18} {run[1]:>7.3f}"
+            last = scipy_runs[method][-1]  # the ladder stopped: already slower, target not met
+            return f"{'no (rtol=' + format(last[0], 'g') + ')':<18} {'>' + format(last[1], '.2f'):>7}"
+        rk4_cell = f"{'-':<18} {'-':>7}" if rk4 is None else f"{rk4[0]:<18} {rk4[1]:>7.3f}"
+        print(f"  {target:>7.0e} {best[0]:<24} {best[1]:>7.3f} {rk4_cell} "
+              f"{cell(per_method['RK45'], 'RK45')} {cell(per_method['DOP853'], 'DOP853')} {ratio:>5.1f}x")
+    speedup = speedups.get(TARGETS[-1], float("nan"))
+    print(f"  speedup_vs_solve_ivp below = the ratio at {TARGETS[-1]:g} against the faster solve_ivp "
+          f"method (the smaller of the two ratios)")
 
     # the RL path: the learned-term hook sampled from Python every 2 ms (alpha = beta = 0)
     hooked = Simulator(model, IOController(gait, correction=True), dt=1e-3)
@@ -114,11 +217,60 @@ def main() -> None:
     print(f"\nsampled learned-term hook, 2 ms period, 20 steps: {wall_h:.3f} s, {calls} controller "
           f"periods, {wall_h / calls * 1e6:.1f} us per period (Python callback included)")
 
+    # which integrator for the RL environment: the scale-3 policy's learned terms held for its
+    # 10 ms agent period (the environment's path), 20 steps, error against a DOP853 rtol=1e-12 run
+    from rabbit_hzd import RabbitParams
+    from rl.policy import load_policy
+
+    pol = load_policy("scale3")
+    g1 = load_gait(pol.gait)
+    heavy = RabbitModel(RabbitParams().scaled(3.0))
+    corr = IOController(g1, correction=True, epsilon=pol.epsilon)
+
+    def held_run(method, **kw):
+        s = Simulator(heavy, corr, method=method, **kw)
+        s.run(g1.x_plus, max_steps=1, hold=pol.hold, control_period=pol.agent_period, record=False)
+        return timed(lambda: s.run(g1.x_plus, max_steps=20, hold=pol.hold,
+                                   control_period=pol.agent_period, record=False), 7)
+
+    _, held_ref = held_run("dop853", rtol=1e-12, atol=1e-14)
+    print(f"\nthe RL environment's path (policy scale3, plant x 3, learned terms held for "
+          f"{pol.agent_period * 1e3:g} ms, 20 steps; error vs DOP853 rtol=1e-12):")
+    print(f"  {'integrator':<26} {'wall s':>7} {'error':>9} {'f evals':>8}")
+    for label, method, kw in (("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}),
+                              ("RK4 dt=5e-4", "rk4", {"dt": 5e-4}),
+                              ("DOP853 rtol=1e-5", "dop853", {"rtol": 1e-5, "atol": 1e-7}),
+                              ("DOP853 rtol=1e-6", "dop853", {"rtol": 1e-6, "atol": 1e-8}),
+                              ("DOP853 rtol=1e-7", "dop853", {"rtol": 1e-7, "atol": 1e-9}),
+                              ("DOPRI5 rtol=1e-6", "dopri5", {"rtol": 1e-6, "atol": 1e-8})):
+        w_h, r_h = held_run(method, **kw)
+        e_h = float(np.abs(r_h.post_impact_states[-1] - held_ref.post_impact_states[-1]).max())
+        print(f"  {label:<26} {w_h:>7.3f} {e_h:>9.1e} {r_h.stats['field_evaluations']:>8}")
+
     pt, (an, _) = timed(lambda: analyze_walking(sim, gait.x_plus), 3)
     print(f"\nPoincare analysis (Newton fixed point + step-size study + eigenvalues): "
           f"{pt:.3f} s, {an.evaluations} return-map evaluations, residual "
           f"{an.fixed_point_residual:.1e}, dominant |lambda| {an.dominant:.4f}")
-    print(f"walk200_seconds={wall_ours:.3f} speedup_vs_solve_ivp={speedup:.1f} poincare_seconds={pt:.3f}")
+    print("\nPoincare eigenvalues against integration accuracy (analyze_gait, nominal gait, plant "
+          "x 1.5, original IO controller):")
+    print(f"  {'integrator':<24} {'wall s':>7} {'Newton tol':>10} {'FD step':>8} {'|lambda_1|':>10} "
+          f"{'|lambda_2|':>10} {'|lambda_4|':>10}")
+    for label, kw in (("RK4 dt=1e-3 (default)", {}), ("RK4 dt=5e-4", {"dt": 5e-4}),
+                      ("RK4 dt=2.5e-4", {"dt": 2.5e-4}),
+                      ("DOP853 rtol=1e-9", {"accuracy": "high", "rtol": 1e-9}),
+                      ("DOP853 rtol=1e-10", {"accuracy": "high", "rtol": 1e-10}),
+                      ("DOP853 rtol=1e-11 (high)", {"accuracy": "high"}),
+                      ("DOP853 rtol=1e-12", {"accuracy": "high", "rtol": 1e-12})):
+        wall, (an_s, info_s) = timed(lambda: analyze_gait(gait, scale=1.5, **kw), 1)
+        if an_s is None:
+            print(f"  {label:<24} {wall:>7.2f} no orbit: {info_s.get('error')}")
+            continue
+        mags = an_s.eigenvalue_magnitudes
+        print(f"  {label:<24} {wall:>7.2f} {info_s['newton_tol']:>10.0e} {an_s.step:>8.0e} "
+              f"{mags[0]:>10.6f} {mags[1]:>10.6f} {mags[3]:>10.6f}")
+    print(f"walk200_seconds={wall_ours:.3f} speedup_vs_solve_ivp={speedup:.1f} poincare_seconds={pt:.3f} "
+          f"speedup_1e-6={speedups.get(1e-6, float('nan')):.1f} "
+          f"speedup_1e-8={speedups.get(1e-8, float('nan')):.1f}")
 
 
 if __name__ == "__main__":

@@ -153,7 +153,7 @@ def check_gait(gait: Gait, model: RabbitModel | None = None, substeps: int = 40)
     # only the flow is compared here: no guard, no contact or posture limits
     sim = Simulator(model, HeldTorque(), dt=h / substeps,
                     limits=FailureLimits(hip_min=-10, torso_min=-10, torso_max=10,
-                                         guard=False, contact=False))
+                                         guard=False, check_contact_forces=False))
     pos_err = vel_err = 0.0
     lam_all = [gait.nodes_lambda]
     for k in range(len(X) - 1):

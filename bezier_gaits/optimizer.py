@@ -51,7 +51,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from rabbit_hzd.kinematics import (IQ1, IQ5, IX, IY, NQ, NU, NX, hip_from_stance_foot, relabel,
+from rabbit_hzd.kinematics import (IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NU, NX, hip_from_stance_foot, relabel,
                                    relabel_indices, stance_leg_angle, stance_leg_rate)
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
@@ -206,13 +206,14 @@ def initial_guess(spec: GaitSpec, params: RabbitParams, n_points: int) -> dict[s
     sw = math.pi + beta - 2 * beta * s                    # swing leg: behind -> ahead
     knee_sw = knee_st + 0.6 * np.sin(np.pi * s)
     q = np.zeros((n_points, NQ))
+    # th, sw are the legs' angles theta = q5 + q1 + q3/2 (and the swing leg's q5 + q2 + q4/2)
     q[:, IQ5] = q5
     q[:, IQ1] = th - q5 - knee_st / 2
-    q[:, IQ1 + 2] = knee_st
-    q[:, IQ1 + 1] = sw - q5 - knee_sw / 2
-    q[:, IQ1 + 3] = knee_sw
+    q[:, IQ3] = knee_st
+    q[:, IQ2] = sw - q5 - knee_sw / 2
+    q[:, IQ4] = knee_sw
     # hip from the stance foot at the origin
-    q[:, IX], q[:, IY] = hip_from_stance_foot(q, params)
+    q[:, IX], q[:, IY] = hip_from_stance_foot(q.T, params)
     dq = np.gradient(q, s * T, axis=0)
     return {"x": np.hstack([q, dq]), "T": np.array(T), "L": np.array(L)}
 

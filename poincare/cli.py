@@ -27,6 +27,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="psi_a epsilon [s] (default 0.1, or the policy's)")
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    ap.add_argument("--accuracy", choices=["default", "high"], default="default",
+                    help="integrator: default = RK4 at --dt; high = adaptive Dormand-Prince 8(5,3) at "
+                    "rtol 1e-11 (see docs/benchmarks.md)")
+    ap.add_argument("--rtol", type=float, default=None,
+                    help="relative tolerance with --accuracy high (default 1e-11)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--no-check", action="store_true",
                     help="analyze a gait that fails its consistency checks")
@@ -66,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,
                                   controller=args.controller, epsilon=args.epsilon, a=args.a,
                                   dt=args.dt, hold=policy.hold if policy else None,
-                                  control_period=period)
+                                  control_period=period, accuracy=args.accuracy,
+                                  rtol=args.rtol, atol=None if args.rtol is None else args.rtol * 1e-2)
     wall = time.perf_counter() - t0
     head = {"gait": gait.name, "scale": args.scale, "torque_limit": args.torque_limit,
             "controller": args.controller, "epsilon": args.epsilon, "a": args.a,

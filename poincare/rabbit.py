@@ -22,6 +22,7 @@ from typing import Callable
 
 import numpy as np
 
+from rabbit_hzd.gait import Gait
 from rabbit_hzd.kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, NQ, NX
 from rabbit_hzd.model import RabbitModel, check_vector
 from rabbit_hzd.simulator import Simulator
@@ -29,7 +30,7 @@ from rabbit_hzd.states import StateProjectionError, project_to_stance
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
-__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait"]
+__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY"]
 
 COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
 """Names of the independent coordinates on the post-impact surface."""
@@ -111,36 +112,67 @@ def analyze_walking(simulator: Simulator, x_guess: np.ndarray, *, tol: float = 1
     return analyze(P, section.to_coords(x_guess), tol=tol), P
 
 
-def analyze_gait(gait, *, scale: float = 1.0, torque_limit: float | None = None,
+ACCURACY = {
+    "default": {"method": "rk4"},
+    "high": {"method": "dop853", "rtol": 1e-11, "atol": 1e-13},
+}
+"""Integrator presets of :func:`analyze_gait`: ``default`` is fixed-step RK4 at ``dt`` (what the
+RL environment and the figures use); ``high`` is the adaptive Dormand-Prince 8(5,3) at rtol 1e-11
+(about 2e-10 after 200 steps of the nominal gait; ``docs/benchmarks.md`` shows the eigenvalues
+under both)."""
+
+
+def analyze_gait(gait: Gait, *, scale: float = 1.0, torque_limit: float | None = None,
                  controller: str = "io", epsilon: float = 0.1, a: float = 0.9, dt: float = 1e-3,
-                 warmup_steps: int = 30, hold=None, control_period: float = 0.01):
+                 warmup_steps: int = 30, hold=None, control_period: float = 0.01,
+                 accuracy: str = "default", method: str | None = None, rtol: float | None = None,
+                 atol: float | None = None, tol: float | None = None):
     """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
 
     With controller 'rl', ``hold`` supplies the learned terms (sampled every
     ``control_period`` and at each impact; e.g. ``rl.load_policy(name).hold``).
+    ``accuracy`` picks the integrator (:data:`ACCURACY`: 'default' RK4 at ``dt``, 'high' the
+    adaptive 8th-order method); ``method``, ``rtol`` and ``atol`` override the preset.
+    ``tol`` is Newton's tolerance on ||P(z) - z||: 1e-11 for RK4, whose fixed step makes P
+    smooth in z, and 100 rtol for an adaptive method, whose step sequence changes with z and
+    makes P(z) rough at the level of its tolerance (Newton cannot go below that).
 
     Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
+    The info dict names the integrator used (``method``, ``rtol``).
     """
     from rabbit_hzd.walking import WalkConfig, build_controller, build_plant
 
+    if accuracy not in ACCURACY:
+        raise ValueError(f"accuracy must be one of {tuple(ACCURACY)}, got {accuracy!r}")
+    integ = dict(ACCURACY[accuracy])
+    for key, value in (("method", method), ("rtol", rtol), ("atol", atol)):
+        if value is not None:
+            integ[key] = value
+    integ.setdefault("rtol", 1e-8)
+    integ.setdefault("atol", integ["rtol"] * 1e-2)
     cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
                      epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1),
-                     control_period=control_period)
+                     control_period=control_period, **integ)
     if (controller == "rl") != (hold is not None):
         raise ValueError("controller 'rl' needs hold= (the learned terms)" if hold is None
                          else "hold= is only used with controller 'rl'")
     plant = build_plant(gait, cfg)
-    sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt)
+    sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt, method=cfg.method,
+                    rtol=cfg.rtol, atol=cfg.atol)
     sampled = {"hold": hold, "control_period": control_period} if hold is not None else {}
     warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False,
                    **sampled)
-    info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason}
+    info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason,
+            "method": cfg.method, "rtol": cfg.rtol if cfg.method != "rk4" else None}
     if warm.steps_completed < warmup_steps:
         info["error"] = f"the closed loop fell during warm-up: {warm.stop_reason} {warm.stop_detail}"
         return None, info
     try:
-        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], torque_limit=torque_limit,
-                                      **sampled)
+        newton_tol = tol if tol is not None else (
+            1e-11 if cfg.method == "rk4" else max(1e-11, 100 * cfg.rtol))
+        info["newton_tol"] = newton_tol
+        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], tol=newton_tol,
+                                      torque_limit=torque_limit, **sampled)
     except PoincareError as exc:
         info["error"] = str(exc)
         return None, info

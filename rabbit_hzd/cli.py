@@ -17,6 +17,7 @@ import numpy as np
 from .feedback import JointPD
 from .model import RabbitModel
 from .params import RabbitParams
+from .closed_loop import METHODS
 from .simulator import simulate
 from .states import standing_state
 
@@ -226,7 +227,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     try:
         cfg = WalkConfig(scale=args.scale, torque_limit=args.torque_limit, steps=args.steps,
                          epsilon=epsilon, a=args.a, controller=args.controller, dt=args.dt,
-                         method=args.method,
+                         method=args.method, rtol=args.rtol, atol=args.rtol * 1e-2,
                          control_period=policy.agent_period if policy else 0.01)
     except ValueError as exc:
         print(f"error: {_cli_names(str(exc))}", file=sys.stderr)
@@ -515,8 +516,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulate a gait that fails its consistency checks (periodicity, virtual "
                    "constraints at the ends)")
     s.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 1e-3)")
-    s.add_argument("--method", choices=["rk4", "dopri5"], default="rk4",
-                   help="integrator: fixed-step RK4 (default) or adaptive Dormand-Prince 5(4)")
+    s.add_argument("--method", choices=list(METHODS), default="rk4",
+                   help="integrator: fixed-step RK4 (default), adaptive Dormand-Prince 5(4) or "
+                   "8(5,3) (high accuracy; with --rtol)")
+    s.add_argument("--rtol", type=float, default=1e-8,
+                   help="relative tolerance of the adaptive methods (atol = rtol/100; default 1e-8)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import enum
-from dataclasses import InitVar, dataclass
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -39,11 +39,16 @@ from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
 
 __all__ = ["Status", "FailureLimits", "ClosedLoop", "StanceIntegrator", "N_RECORD", "METHODS",
-           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "N_LIMITS", "N_INFO", "LIMIT_FIELDS", "INFO_FIELDS",
+           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "N_LIMITS", "ADAPTIVE", "N_INFO", "LIMIT_FIELDS", "INFO_FIELDS",
+           "LIMIT_INDEX", "INFO_INDEX",
            "IntegrationInfo"]
 
-METHODS = ("rk4", "dopri5")
-"""Integration methods: fixed-step classical RK4 and adaptive Dormand-Prince 5(4)."""
+METHODS = ("rk4", "dopri5", "dop853")
+"""Integration methods: fixed-step classical RK4, adaptive Dormand-Prince 5(4) and adaptive
+Dormand-Prince 8(5,3) (the high-accuracy option: ``docs/benchmarks.md``)."""
+
+ADAPTIVE = ("dopri5", "dop853")
+"""The adaptive methods (error control ``atol + rtol |x_i|``; ``h`` is the initial step guess)."""
 
 N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
@@ -74,7 +79,9 @@ LIMIT_FIELDS = ("hip_min", "torso_min", "torso_max", "mu", "lam_y_min", "event_t
 N_LIMITS = len(LIMIT_FIELDS)
 """Length of :meth:`FailureLimits.vector`."""
 
-_LIM = {name: i for i, name in enumerate(LIMIT_FIELDS)}
+LIMIT_INDEX = {name: i for i, name in enumerate(LIMIT_FIELDS)}
+"""Position of each :data:`LIMIT_FIELDS` entry in the packed limit vector."""
+_LIM = LIMIT_INDEX
 
 INFO_FIELDS = ("steps", "evaluations", "final_guard", "event_bracket", "next_step", "rejected")
 """The entries of the integrator statistics vector ``info``, in order (``INFO_*`` in ``csrc/hybrid.c``):
@@ -84,7 +91,9 @@ next step size [s], rejected adaptive steps."""
 N_INFO = len(INFO_FIELDS)
 """Length of the integrator statistics vector ``info``."""
 
-_INFO = {name: i for i, name in enumerate(INFO_FIELDS)}
+INFO_INDEX = {name: i for i, name in enumerate(INFO_FIELDS)}
+"""Position of each :data:`INFO_FIELDS` entry in the statistics vector."""
+_INFO = INFO_INDEX
 
 
 class Status(enum.IntEnum):
@@ -154,12 +163,8 @@ class FailureLimits:
     diverge_rate: float = 1e3
     """A joint rate or hip velocity beyond this [rad/s, m/s] means the integration diverged
     (also under saturation, where the torque stays bounded)."""
-    contact: InitVar[bool | None] = None
-    """Older name of ``check_contact_forces`` (keyword only; it read as "no contact")."""
 
-    def __post_init__(self, contact: bool | None = None) -> None:
-        if contact is not None:
-            object.__setattr__(self, "check_contact_forces", bool(contact))
+    def __post_init__(self) -> None:
         for name in ("diverge_torque", "diverge_rate"):
             if not (getattr(self, name) > 0):
                 raise ValueError(f"FailureLimits.{name} must be positive, got {getattr(self, name)!r}")
@@ -181,7 +186,22 @@ class FailureLimits:
         return np.array([float(values[name]) for name in LIMIT_FIELDS])
 
 
-del FailureLimits.contact  # the InitVar's class attribute; read the field check_contact_forces
+_failure_limits_init = FailureLimits.__init__
+
+
+def _failure_limits_init_with_old_keyword(self, *args, contact: bool | None = None, **kwargs) -> None:
+    # ``contact=`` is the older keyword of ``check_contact_forces`` (it read as "no contact")
+    if contact is not None:
+        if "check_contact_forces" in kwargs:
+            raise TypeError("FailureLimits: pass check_contact_forces or its older name contact, not both")
+        kwargs["check_contact_forces"] = bool(contact)
+    _failure_limits_init(self, *args, **kwargs)
+
+
+_failure_limits_init_with_old_keyword.__doc__ = _failure_limits_init.__doc__
+FailureLimits.__init__ = _failure_limits_init_with_old_keyword
+FailureLimits.contact = property(lambda self: self.check_contact_forces,
+                                 doc="Older name of :attr:`check_contact_forces` (read only).")
 
 
 @dataclass(frozen=True)
@@ -379,17 +399,17 @@ class StanceIntegrator:
             Final time [s].
         h : float
             RK4 step [s] (the last step is shortened to land on ``t_end``); for
-            ``method='dopri5'`` the initial step guess.
+            an adaptive method the initial step guess.
         limits : ndarray (10)
             :meth:`FailureLimits.vector` (:data:`LIMIT_FIELDS`).
         record_every : int
             Record every n-th step (0: record nothing).  The first and last
             points are always recorded when recording.
-        method : {'rk4', 'dopri5'}
-            Fixed-step classical RK4, or adaptive Dormand-Prince 5(4) with the
-            error control ``atol + rtol |x_i|`` (compiled path only).
+        method : {'rk4', 'dopri5', 'dop853'}
+            Fixed-step classical RK4, or adaptive Dormand-Prince 5(4) / 8(5,3) with
+            the error control ``atol + rtol |x_i|`` (compiled path only).
         rtol, atol : float
-            Tolerances of ``dopri5``.
+            Tolerances of the adaptive methods.
         obs_out : ndarray (24), optional
             Filled in place with the observation vector (:data:`OBS_LAYOUT`):
             y, dy, v, ydd, the applied u and the loss ||v - ydd||^2 at the final
@@ -425,7 +445,7 @@ class StanceIntegrator:
         """:meth:`integrate` on inputs already validated (the stepper's fast path)."""
         if self._c is None:
             if method != "rk4":
-                raise ValueError("method='dopri5' needs the compiled path (no C compiler here); "
+                raise ValueError(f"method={method!r} needs the compiled path (no C compiler here); "
                                  "use method='rk4'")
             return _integrate_python(self.loop, t, x, p, w, t_end, h, lim, record_every, obs_out)
         chunks = []
@@ -448,7 +468,7 @@ class StanceIntegrator:
                 chunks.append(rec)  # a continuation starts at the point not yet recorded
             if status != Status.RECORD_FULL:
                 break
-            h = info[_INFO["next_step"]] if method == "dopri5" else h
+            h = info[_INFO["next_step"]] if method in ADAPTIVE else h
         if obs_out is not None:
             obs_out[:] = self._obs
             obs_out[_I_LOSS_INT] = loss_int

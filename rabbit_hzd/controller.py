@@ -76,8 +76,10 @@ def check_psi_parameters(epsilon: float, a: float, owner: str = "") -> None:
     and the RL environment; ``owner`` prefixes the field names in the message (e.g.
     ``"WalkConfig."``).
     """
-    def real(v):
-        return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+    def real(v):  # a real scalar (0-d arrays too), not a bool
+        if isinstance(v, (bool, np.bool_)) or np.ndim(v) != 0:
+            return False
+        return np.issubdtype(np.asarray(v).dtype, np.number) and np.isrealobj(v)
 
     if not (real(epsilon) and np.isfinite(epsilon) and epsilon > 0):
         raise ValueError(f"{owner}epsilon must be positive (seconds), got {epsilon!r}")

@@ -32,7 +32,8 @@ from typing import Any, Mapping, Optional, Union
 
 import numpy as np
 
-from rabbit_hzd.params import RabbitParams
+from .kinematics import NU, NX
+from .params import RabbitParams
 
 __all__ = [
     "GAIT_FORMAT",
@@ -48,10 +49,10 @@ GAIT_FORMAT = "rabbit-hzd-gait"
 SCHEMA_VERSION = 1
 """The (only) supported ``"schema_version"`` of gait files."""
 
-_N_STATE = 14
-_N_INPUT = 4
-_N_OUTPUT = 4
-_N_LAMBDA = 2
+_N_STATE = NX
+_N_INPUT = NU
+_N_OUTPUT = NU  # one virtual constraint per actuated joint
+_N_LAMBDA = 2  # stance contact force (x, y)
 _X_TOL = 1e-8
 _T_TOL = 1e-9
 _SOLVER_KEYS = {"status": "str", "iterations": "int", "solve_seconds": "float", "constraint_violation": "float"}

@@ -149,18 +149,15 @@ def hip_from_stance_foot(q: Any, p: RabbitParams) -> tuple[Any, Any]:
     Parameters
     ----------
     q : numpy.ndarray or casadi expression
-        Configuration (7), or a numpy array of configurations / states along its last axis.
+        Configuration (7), indexed along its *first* axis like :func:`stance_leg_angle`: a
+        state (14) or a (7, N) array of configurations works too.
     p : RabbitParams
         Link lengths.
     """
-    if isinstance(q, np.ndarray):
-        sin, cos = np.sin, np.cos
-        a_f = q[..., IQ5] + q[..., IQ1]
-        a_t = a_f + q[..., IQ3]
-    else:
-        sin, cos = ca.sin, ca.cos
-        a_f = q[IQ5] + q[IQ1]
-        a_t = a_f + q[IQ3]
+    numeric = isinstance(q, np.ndarray)
+    sin, cos = (np.sin, np.cos) if numeric else (ca.sin, ca.cos)
+    a_f = q[IQ5] + q[IQ1]
+    a_t = a_f + q[IQ3]
     return (-(p.l_femur * sin(a_f) + p.l_tibia * sin(a_t)),
             -(p.l_femur * cos(a_f) + p.l_tibia * cos(a_t)))
 

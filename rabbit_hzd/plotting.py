@@ -111,6 +111,8 @@ def stick_figure(ax, model: RabbitModel, x: np.ndarray, color="C0", opacity: flo
     Bezier coefficients).
     """
     if alpha is not None:
+        if opacity != 1.0:
+            raise TypeError("stick_figure: pass opacity or its older name alpha, not both")
         opacity = alpha
     pts = model.points(np.asarray(x, float)[:7])
     hip, head, k1, f1, k2, f2 = pts.T

@@ -25,7 +25,7 @@ from importlib.metadata import entry_points
 from typing import Any, Callable
 
 __all__ = ["ENTRY_POINT_GROUP", "DEFAULT_SOURCE", "PolicySource", "PolicySourceError",
-           "installed_sources", "policy_source", "load_policy"]
+           "installed_sources", "policy_source", "source_path", "load_policy"]
 
 ENTRY_POINT_GROUP = "rabbit_hzd.policy_sources"
 """Entry-point group under which packages register their policy sources."""
@@ -73,7 +73,7 @@ def _as_source(obj: Any, name: str) -> PolicySource:
             raise PolicySourceError(f"policy source {name!r} returned a {type(made).__name__}, "
                                     "not a PolicySource")
         # a plain load(name) function: the older "module:function" form
-        return PolicySource(name=name, load=obj, available=lambda: [])
+        return PolicySource(name=name, load=obj, available=lambda: [], errors=(ValueError, OSError))
     raise PolicySourceError(f"policy source {name!r} is a {type(obj).__name__}, not a PolicySource "
                             "or a function returning one")
 
@@ -101,6 +101,25 @@ def policy_source(name: str = DEFAULT_SOURCE) -> PolicySource:
             f"that registers it under the entry-point group {ENTRY_POINT_GROUP!r} (for 'rl': "
             "`pip install -e .` in this repository), or name one as 'module:attribute'")
     return _as_source(found[0].load(), name)
+
+
+def source_path(name: str = DEFAULT_SOURCE) -> str:
+    """The import path ``module:attribute`` of a policy source (``name`` itself if it is one).
+
+    Worker processes that may lack the package metadata (a Ray ``runtime_env``, a bare
+    ``PYTHONPATH`` checkout) get this path instead of the entry-point name.
+
+    Raises
+    ------
+    PolicySourceError
+        If no source ``name`` is installed.
+    """
+    if ":" in name:
+        return name
+    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
+    if not found:
+        policy_source(name)  # raises with the list of installed sources and the fix
+    return found[0].value
 
 
 def load_policy(name: str, source: str = DEFAULT_SOURCE) -> Any:

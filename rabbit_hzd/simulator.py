@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from .closed_loop import (_INFO, METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits,
+from .closed_loop import (INFO_INDEX, METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits,
                           StanceIntegrator, Status)
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
@@ -116,14 +116,16 @@ class Simulator:
         Torque law compiled into the vector field (the same argument as :func:`simulate`'s
         ``controller``; ``law=`` is its older keyword name, still accepted).
     dt : float
-        RK4 step [s] (initial step guess for ``dopri5``).
+        RK4 step [s] (initial step guess for the adaptive methods).
     limits : FailureLimits
         Fall and failure criteria.
-    method : {'rk4', 'dopri5'}
+    method : {'rk4', 'dopri5', 'dop853'}
         Fixed-step classical RK4 (default: predictable cost per control period,
-        what RL and the Poincare analysis use) or adaptive Dormand-Prince 5(4).
+        what RL and the Poincare analysis use by default), adaptive Dormand-Prince 5(4),
+        or adaptive Dormand-Prince 8(5,3), the high-accuracy option (about 10x fewer field
+        evaluations than RK4 below 1e-7: ``docs/benchmarks.md``).
     rtol, atol : float
-        Error tolerances of ``dopri5`` (ignored by ``rk4``).
+        Error tolerances of the adaptive methods (ignored by ``rk4``).
     """
 
     def __init__(self, plant: RabbitModel, controller: FeedbackLaw | None = None, dt: float = 1e-3,
@@ -401,10 +403,10 @@ class Stepper:
         status, t, x, rows, info = self._integ._integrate(
             t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
             sim.atol, self._obs)
-        if sim.method == "dopri5":
-            self._h = float(info[_INFO["next_step"]])  # carry the adapted step size across calls
-        self._stats[0] += int(info[_INFO["steps"]])
-        self._stats[1] += int(info[_INFO["evaluations"]])
+        if sim.method != "rk4":
+            self._h = float(info[INFO_INDEX["next_step"]])  # carry the adapted step size across calls
+        self._stats[0] += int(info[INFO_INDEX["steps"]])
+        self._stats[1] += int(info[INFO_INDEX["evaluations"]])
         self._stats[2] += 1
         if rows is not None and len(rows):
             self._phase_rows.append(rows)
@@ -571,7 +573,7 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
         Held inputs of a FeedbackLaw with ``n_hold > 0`` (e.g. the learned
         correction), sampled every ``control_period``.
     dt : float
-        RK4 step [s] (initial step for ``dopri5``).
+        RK4 step [s] (initial step for the adaptive methods).
     torque_limit : float or array_like (4), optional
         Symmetric saturation of the torque reaching the plant [N m].
     limits : FailureLimits, optional
@@ -581,7 +583,7 @@ def simulate(plant: RabbitModel, controller, x0, max_steps: int = 10, *,
     record, record_every
         Time-history recording (see :meth:`Simulator.run`).
     method, rtol, atol
-        Integration method and ``dopri5`` tolerances (see :class:`Simulator`).
+        Integration method and the adaptive methods' tolerances (see :class:`Simulator`).
 
     Returns
     -------

@@ -9,9 +9,8 @@ x+ for training, a Poincare-map argument -- must be projected back onto these
 relations, or the simulation starts from a robot whose feet are in the ground
 or sliding.  This module does it once for the whole package.
 
-Geometry follows ``shared/rabbit-model-card.md``: a link at absolute angle phi
-(clockwise from up) points along (sin phi, cos phi); the stance foot is at
-hip - l_f (sin(q5+q1), cos(q5+q1)) - l_t (sin(q5+q1+q3), cos(q5+q1+q3)).
+Geometry follows ``shared/rabbit-model-card.md`` through :mod:`rabbit_hzd.kinematics`
+(:func:`~rabbit_hzd.kinematics.hip_from_stance_foot`, :func:`~rabbit_hzd.kinematics.link_geometry`).
 """
 from __future__ import annotations
 
@@ -19,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from .kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX, hip_from_stance_foot
+from .kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NX, hip_from_stance_foot, link_geometry
 from .model import RabbitModel, check_vector
 
 __all__ = ["project_to_stance", "project_velocity", "perturb_post_impact", "parse_sigma",
@@ -73,7 +72,7 @@ def project_to_stance(model: RabbitModel, x, *, swing_on_ground: bool = True,
     hip = hip_from_stance_foot(x[:NQ], p)
     x[IX], x[IY] = hip
     if swing_on_ground:
-        knee_y = hip[1] + p.l_femur * np.cos(q5 + q2)
+        knee_y = link_geometry(x[:NQ], p).swing_knee[1]
         c = -knee_y / p.l_tibia
         if abs(c) > 1:
             raise StateProjectionError(

@@ -30,7 +30,8 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .policies import DEFAULT_SOURCE, policy_source
+from .controller import check_psi_parameters
+from .policies import DEFAULT_SOURCE, policy_source, source_path
 
 __all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "plot_sweep", "SweepFileError",
@@ -151,8 +152,7 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
         if not s > 0:
             raise ValueError(f"scale {s:g} must be positive")
     for e in epsilons:
-        if not e > 0:
-            raise ValueError(f"epsilon {e:g} must be positive")
+        check_psi_parameters(e, a)
     return [SweepTask(gait, c, float(s), None if lim is None else float(lim), float(e), a, steps,
                       perturb, seed)
             for c, s, e, lim, seed in itertools.product(controllers, scales, epsilons,
@@ -376,6 +376,9 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} done{postfix} "
                    "[{elapsed}<{remaining}]")
         bar.set_postfix_str(f"{len(todo)} left")
+    if any(task.controller.startswith("rl:") for task in todo):
+        # workers get the source's import path: they may lack the package metadata (Ray)
+        policy_loader = source_path(policy_loader)
     if use_ray:
         results = _ray_results(todo, policy_loader, ray_address, workers)
     elif workers > 1 and len(todo) > 1:

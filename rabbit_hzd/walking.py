@@ -56,7 +56,11 @@ class WalkConfig:
     dt: float = 1e-3
     """RK4 step [s] (initial step for dopri5)."""
     method: str = "rk4"
-    """Integrator: 'rk4' (fixed step) or 'dopri5' (adaptive, rtol 1e-8)."""
+    """Integrator: 'rk4' (fixed step), 'dopri5' or 'dop853' (adaptive, tolerances rtol and atol)."""
+    rtol: float = 1e-8
+    """Relative tolerance of the adaptive methods (ignored by rk4)."""
+    atol: float = 1e-10
+    """Absolute tolerance of the adaptive methods (ignored by rk4)."""
     record_every: int = 1
     """Keep every n-th integrator step in the history."""
 
@@ -74,6 +78,10 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:
             raise ValueError(f"WalkConfig.method must be one of {METHODS}, got {self.method!r}")
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0 < v < 1):
+                raise ValueError(f"WalkConfig.{name} must lie in (0, 1), got {v!r}")
         if self.method == "rk4" and self.dt > self.epsilon / 4:
             raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for WalkConfig.epsilon = "
                              f"{self.epsilon:g} s (psi_a acts on the time scale epsilon): use "
@@ -145,7 +153,7 @@ class WalkReport:
             "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
             "scale": c.scale, "torque_limit": c.torque_limit, "controller": c.controller,
             "epsilon": c.epsilon, "a": c.a, "steps_requested": c.steps, "dt": c.dt,
-            "method": c.method,
+            "method": c.method, "rtol": c.rtol if c.method != "rk4" else None,
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
                                          if "decoupling" in self.extra else None),
         }
@@ -242,7 +250,8 @@ def closed_loop(gait: Gait, config: WalkConfig):
     plant = build_plant(gait, config)
     ctl = build_controller(gait, plant, config)
     decoupling = ctl.decoupling_report()
-    return plant, ctl, Simulator(plant, ctl, dt=config.dt, method=config.method), decoupling
+    sim = Simulator(plant, ctl, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
+    return plant, ctl, sim, decoupling
 
 
 def make_report(config: WalkConfig, result: SimulationResult, controller: IOController,

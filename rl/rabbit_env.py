@@ -77,7 +77,8 @@ def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndar
 
     Returns
     -------
-    alpha : ndarray (4, 4) [N m s^2/rad]
+    gain : ndarray (4, 4) [N m s^2/rad]
+        The gain alpha*(x).
     beta : ndarray (4) [N m]
     """
     e = controller.evaluate(x)

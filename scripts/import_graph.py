@@ -2,7 +2,10 @@
 
 Every ``import`` and ``from ... import`` statement counts, at any depth (function-level,
 lazy imports included), and so does ``importlib.import_module("literal")``: a lazy import is
-still a dependency.  ``if TYPE_CHECKING:`` blocks are skipped (annotations only).  Prints the
+still a dependency.  ``if TYPE_CHECKING:`` blocks are skipped (annotations only).  Not seen:
+``import_module`` with a computed name, ``__import__``, and entry-point loads (the plug-in
+mechanism of :mod:`rabbit_hzd.policies`, by design a run-time link that is not an import);
+only the four packages are scanned (not ``scripts/``, ``benchmarks/``, ``tests/``).  Prints the
 package-level edges with the modules that create them, then any cycle among packages and
 among modules, and exits 1 if there is one.
 

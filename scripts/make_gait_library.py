@@ -71,6 +71,8 @@ def main() -> None:
         "Every gait is a periodic orbit of the full hybrid model, optimized by",
         "`python -m bezier_gaits optimize` (Hermite-Simpson, 21 nodes, Bezier degree 5, design",
         "friction coefficient 0.5) and re-verified with `python -m bezier_gaits check`.",
+        "The files live in `rabbit_hzd/data/` (moved from `bezier_gaits/data/` byte for byte, so the `-o`",
+        "path in a file's recorded `command` may still name the old folder).",
         "",
         "| name | command flags | speed [m/s] | step [m] | duration [s] | max hip [m] | peak torque [N m] "
         "| IPOPT iters | periodicity | VC residual | interval angle err [rad] | interval vel err [rad/s] "

@@ -107,7 +107,8 @@ def test_kinematics_follow_the_model_card(model):
     assert swing[0] > 0.2
 
 
-def test_energy_conserved_in_unactuated_swing(model):
+@pytest.mark.parametrize("method", ["rk4", "dop853"])
+def test_energy_conserved_in_unactuated_swing(model, method):
     from rabbit_hzd import FailureLimits, simulate
     q = np.array([0.0, 0.0, np.pi - 0.05, np.pi - 0.6, 0.1, 1.4, 0.05])
     stance, _ = model.foot_positions(q)
@@ -116,9 +117,10 @@ def test_energy_conserved_in_unactuated_swing(model):
     dq = project_velocity(model, q, dq)  # consistent with the pinned stance foot
     x0 = np.r_[q, dq]
     # pin the stance foot whatever the force, so only the dynamics are tested
-    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, contact=False, guard=False)
+    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, check_contact_forces=False,
+                          guard=False)
     res = simulate(model, lambda t, x: np.zeros(4), x0, max_steps=1, t_max=0.5, dt=5e-4,
-                   limits=loose, control_period=0.5)
+                   limits=loose, control_period=0.5, method=method, rtol=1e-11, atol=1e-13)
     assert res.stop_reason == "max_time" and res.t[-1] == pytest.approx(0.5)
     E = np.array([sum(model.energy(x)) for x in res.x_local])
     assert np.ptp(E) / abs(E[0]) < 1e-8

@@ -125,3 +125,29 @@ def test_oracle_closed_loop_is_invariant_to_uniform_mass_scaling(nominal_analysi
     an2, _ = analyze_walking(sim, gait.x_plus)
     assert abs(an2.dominant - an.dominant) < 1e-6
     assert np.abs(an2.fixed_point - an.fixed_point).max() < 1e-8
+
+
+def test_high_accuracy_option_uses_the_8th_order_integrator():
+    from poincare import ACCURACY, analyze_gait
+
+    gait = load_gait("nominal")
+    default, info_d = analyze_gait(gait, scale=1.5)
+    high, info_h = analyze_gait(gait, scale=1.5, accuracy="high")
+    assert info_d["method"] == "rk4" and info_d["newton_tol"] == 1e-11
+    assert info_h["method"] == "dop853" and info_h["rtol"] == ACCURACY["high"]["rtol"]
+    assert info_h["newton_tol"] == pytest.approx(100 * ACCURACY["high"]["rtol"])
+    assert high.fixed_point_residual < info_h["newton_tol"] and high.stable
+    # the spectrum agrees with the fixed-step one to the accuracy docs/benchmarks.md reports
+    assert abs(high.dominant - default.dominant) < 2e-4
+    np.testing.assert_allclose(high.eigenvalue_magnitudes[:3], default.eigenvalue_magnitudes[:3],
+                               atol=2e-3)
+    with pytest.raises(ValueError, match="accuracy must be one of"):
+        analyze_gait(gait, accuracy="best")
+
+
+def test_cli_accuracy_flag():
+    out = subprocess.run([sys.executable, "-m", "poincare", "--scale", "1.5", "--accuracy", "high",
+                          "--json"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert d["method"] == "dop853" and d["stable"] and 0.5 < d["eigenvalue_magnitudes"][0] < 0.52

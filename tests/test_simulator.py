@@ -26,9 +26,10 @@ def hold_posture(x0):
     return JointPD(x0[2:6], kp=300.0, kd=30.0)
 
 
-def test_pd_fall_onto_swing_foot_ends_in_impact(model):
+@pytest.mark.parametrize("method", ["rk4", "dop853"])
+def test_pd_fall_onto_swing_foot_ends_in_impact(model, method):
     x0 = lean_state(model)
-    res = simulate(model, hold_posture(x0), x0, max_steps=1)
+    res = simulate(model, hold_posture(x0), x0, max_steps=1, method=method)
     assert res.steps_completed == 1 and res.stop_reason == "max_steps"
     assert len(res.impact_times) == 1 and 0.3 < res.impact_times[0] < 1.5
     # swing foot touched down ahead of the stance foot
@@ -36,9 +37,10 @@ def test_pd_fall_onto_swing_foot_ends_in_impact(model):
     assert sw[0] > st[0] + 0.1 and abs(sw[1] - st[1]) < 1e-9
 
 
-def test_stance_constraint_holds_along_a_step(model):
+@pytest.mark.parametrize("method", ["rk4", "dop853"])
+def test_stance_constraint_holds_along_a_step(model, method):
     x0 = lean_state(model)
-    res = simulate(model, hold_posture(x0), x0, max_steps=1)
+    res = simulate(model, hold_posture(x0), x0, max_steps=1, method=method)
     feet = np.array([model.foot_positions(x[:7])[0] for x in res.x_local[res.phase == 0]])
     assert np.abs(feet).max() < 1e-8
 
@@ -258,6 +260,87 @@ def test_dopri5_walks_the_nominal_gait(model):
         Simulator(model, IOController(gait), method="euler")
 
 
+def test_dop853_tableau_is_the_published_one():
+    """The coefficients in csrc/hybrid.c are Hairer's DOP853 (as tabulated in scipy)."""
+    import re
+    from pathlib import Path
+
+    import scipy.integrate._ivp.dop853_coefficients as d
+
+    src = (Path(__file__).resolve().parents[1] / "rabbit_hzd" / "csrc" / "hybrid.c").read_text()
+
+    def table(name):
+        body = re.search(rf"static const double {name}\[[^=]*= \{{(.*?)\}};", src, re.S).group(1)
+        return np.array([float(v) for v in re.findall(r"-?\d[\d.e+-]*", body)])
+
+    np.testing.assert_array_equal(table("D8_C"), d.C[:12])
+    np.testing.assert_array_equal(table("D8_A").reshape(12, 12), d.A[:12, :12])
+    np.testing.assert_array_equal(table("D8_B"), d.B)
+    np.testing.assert_array_equal(table("D8_E3"), d.E3)
+    np.testing.assert_array_equal(table("D8_E5"), d.E5)
+    # consistency of the tableau itself: row sums are the nodes, the weights sum to one
+    np.testing.assert_allclose(d.A[:12, :12].sum(axis=1), d.C[:12], atol=1e-15)
+    assert d.B.sum() == pytest.approx(1.0, abs=1e-15)
+
+
+def test_dop853_matches_fine_rk4_reference_with_fewer_evaluations(model):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    ref = simulate(model, law, x0, max_steps=1, dt=1e-5, record=False)
+    d8 = simulate(model, law, x0, max_steps=1, method="dop853", rtol=1e-10, atol=1e-12, record=False)
+    d5 = simulate(model, law, x0, max_steps=1, method="dopri5", rtol=1e-10, atol=1e-12, record=False)
+    for res in (d8, d5):
+        assert res.stop_reason == "max_steps" and res.steps_completed == 1
+        assert abs(res.impact_times[0] - ref.impact_times[0]) < 1e-9
+        assert np.abs(res.pre_impact_states[0] - ref.pre_impact_states[0]).max() < 1e-8
+    # the 8th-order pair needs fewer field evaluations than the 5th-order one at this accuracy
+    assert d8.stats["field_evaluations"] < 0.7 * d5.stats["field_evaluations"]
+    # and the error falls with the tolerance (an error-controlled method, not a fixed step)
+    errs = []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        r = simulate(model, law, x0, max_steps=1, method="dop853", rtol=rtol, atol=rtol * 1e-2,
+                     record=False)
+        errs.append(np.abs(r.pre_impact_states[0] - ref.pre_impact_states[0]).max())
+    assert errs[0] > errs[1] > errs[2]
+
+
+@pytest.mark.parametrize("method", ["rk4", "dopri5", "dop853"])
+def test_guard_located_to_1e9_with_every_method(model, method):
+    x0 = lean_state(model)
+    law = hold_posture(x0)
+    sim = Simulator(model, law, dt=1e-3, method=method, rtol=1e-9, atol=1e-11)
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
+    lim = sim.limits.vector(model.params.mu)
+    st, t_imp, x_imp, _, info = sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, 1e-3, lim,
+                                                          method=method, rtol=1e-9, atol=1e-11)
+    assert st == Status.IMPACT
+    assert info[3] < 1e-9  # final bracket width [s]
+    g = model.foot_positions(x_imp[:7])[1][1] - model.foot_positions(x_imp[:7])[0][1]
+    assert abs(g) < 1e-9
+    # the fall checks are the same for every method: a hip limit above the start height is a fall
+    high = FailureLimits(hip_min=float(x0[1]) + 0.01)
+    res = Simulator(model, law, method=method, limits=high).run(x0, max_steps=1)
+    assert res.stop_reason == "hip_too_low" and res.fell
+
+
+def test_dop853_walks_and_records_across_buffer_refills(model):
+    from rabbit_hzd.controller import IOController
+    from rabbit_hzd.gait import load_gait
+
+    gait = load_gait("nominal")
+    ctl = IOController(gait)
+    res = Simulator(model, ctl, method="dop853", rtol=1e-9, atol=1e-11).run(gait.x_plus, max_steps=5)
+    ref = Simulator(model, ctl, dt=2.5e-4).run(gait.x_plus, max_steps=5, record=False)
+    assert res.steps_completed == 5
+    np.testing.assert_allclose(res.impact_times, ref.impact_times, atol=1e-7)
+    np.testing.assert_allclose(res.post_impact_states[-1], ref.post_impact_states[-1], atol=1e-6)
+    assert np.all(np.diff(res.t) >= 0) and res.t[-1] == pytest.approx(res.impact_times[-1])
+    x0 = lean_state(model)
+    big = simulate(model, hold_posture(x0), x0, max_steps=1, method="dop853", dt=0.5)
+    quiet = simulate(model, hold_posture(x0), x0, max_steps=1, method="dop853", dt=0.5, record=False)
+    assert big.impact_times[0] == quiet.impact_times[0]
+
+
 def test_sampled_history_repeats_only_impact_times(model):
     x0 = lean_state(model)
     ref = x0[2:6]
@@ -372,7 +455,10 @@ def test_simulate_cli_refuses_coarse_steps_and_flags_numerical_failures():
     p = run("--dt", "0.5", "--steps", "1")
     assert p.returncode == 2 and "--dt" in p.stderr and "--epsilon" in p.stderr
     assert "WalkConfig" not in p.stderr
-    p = run("--method", "dopri5", "--dt", "0.5", "--epsilon", "1e-5", "--steps", "1", "--json")
+    # a loose tolerance on a very stiff law diverges (at rtol 1e-8 the same run walks: a stage of
+    # a rejected trial step no longer counts as a non-finite torque)
+    p = run("--method", "dopri5", "--dt", "0.5", "--epsilon", "1e-5", "--rtol", "0.5", "--steps", "1",
+            "--json")
     assert p.returncode == 3 and "numerical failure" in p.stderr
     assert json.loads(p.stdout)["stop_reason"] in ("numerical_divergence", "non_finite_torque",
                                                    "step_size_underflow")

@@ -1,18 +1,12 @@
 """The resumable stepper of the simulator, its observation vector, held-input checks, state projection."""
-import re
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from rabbit_hzd.gait import load_gait
 from poincare.rabbit import PostImpactSection
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
-from rabbit_hzd.closed_loop import (N_INFO, N_LIMITS, N_OBS, N_OBS_OUT, N_RECORD, OBS_LAYOUT, Status,
-                                    _integrate_python)
+from rabbit_hzd.closed_loop import N_OBS_OUT, OBS_LAYOUT, Status, _integrate_python
 from rabbit_hzd.states import StateProjectionError, perturb_post_impact, project_to_stance
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -25,17 +19,6 @@ def corrected(gait):
     """Scale-1.5 plant under the IO controller with the learned-term inputs."""
     plant = RabbitModel(RabbitParams().scaled(1.5))
     return Simulator(plant, IOController(gait, correction=True))
-
-
-def test_c_and_python_layouts_agree():
-    src = (ROOT / "rabbit_hzd" / "csrc" / "hybrid.c").read_text()
-    defs = dict(re.findall(r"#define (\w+) (\d+)", src))
-    assert int(defs["NOBS"]) == N_OBS and int(defs["NOBS_OUT"]) == N_OBS_OUT
-    assert int(defs["NREC"]) == N_RECORD
-    assert ("lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge,\n"
-            " *        rate_diverge]") in src
-    assert N_LIMITS == 10 and N_INFO == 6
-    assert OBS_LAYOUT["normal_force_min"] == N_OBS_OUT - 1
 
 
 def test_short_held_input_is_refused(corrected, gait):

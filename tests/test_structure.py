@@ -32,7 +32,7 @@ def test_import_graph_has_no_cycle():
 
     out = json.loads(proc.stdout)
     assert out["package_cycles"] == [] and out["module_cycles"] == []
-    # the layers of DEVELOPERS.md: rabbit_hzd at the bottom imports none of the others
+    # the layers of the README: rabbit_hzd at the bottom imports none of the others
     assert out["packages"]["rabbit_hzd"] == {}
     assert set(out["packages"]["bezier_gaits"]) == {"rabbit_hzd"}
     assert "rl" not in out["packages"]["poincare"]
@@ -194,7 +194,15 @@ def test_failure_limits_vector_is_named():
     assert dict(zip(LIMIT_FIELDS, FailureLimits().vector(0.5)))["mu"] == 0.5
     old = FailureLimits(contact=False)  # the older keyword
     assert old.check_contact_forces is False and old == FailureLimits(check_contact_forces=False)
-    assert not hasattr(FailureLimits(), "contact")
+    assert old.contact is False and FailureLimits().contact is True  # read-only older name
+    import dataclasses
+    import pickle
+
+    moved = dataclasses.replace(old, hip_min=0.1)
+    assert moved.check_contact_forces is False and moved.hip_min == 0.1
+    assert pickle.loads(pickle.dumps(old)) == old and hash(old) == hash(FailureLimits(contact=False))
+    with pytest.raises(TypeError, match="not both"):
+        FailureLimits(contact=False, check_contact_forces=True)
 
 
 def test_integration_info_and_stop_reasons(model):
@@ -284,7 +292,7 @@ def test_hip_from_stance_foot_and_theta(model):
     rng = np.random.default_rng(3)
     Q = np.column_stack([np.zeros((5, 2)), np.pi + rng.uniform(-0.4, 0.4, (5, 2)),
                          rng.uniform(0, 0.6, (5, 2)), rng.uniform(-0.2, 0.2, 5)])
-    hx, hy = hip_from_stance_foot(Q, model.params)
+    hx, hy = hip_from_stance_foot(Q.T, model.params)
     for q, x, y in zip(Q, hx, hy):
         q = q.copy()
         q[:2] = x, y

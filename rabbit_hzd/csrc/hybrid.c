@@ -14,8 +14,9 @@
  * integrated over each call (trapezoid rule on the accepted steps).
  *
  * rh_integrate advances the state with classical fixed-step RK4 (method 0; the
- * last step shortened to land on t_end) or adaptive Dormand-Prince 5(4)
- * (method 1; local extrapolation, mixed absolute/relative error control),
+ * last step shortened to land on t_end), adaptive Dormand-Prince 5(4)
+ * (method 1; local extrapolation, mixed absolute/relative error control) or adaptive
+ * Dormand-Prince 8(5,3) (method 2; the same control on the combined 5th/3rd-order estimate),
  * until t_end, a guard crossing (g from > 0 to <= 0,
  * also inside a step: a grazing dip seen by the cubic Hermite interpolant of g
  * is confirmed on the integrator's own partial step) or a failure.  A crossing
@@ -95,7 +96,7 @@ typedef struct {
     const double **arg;
     double **res;
     long n_eval;
-    int method;          /* 0: RK4, 1: Dormand-Prince 5(4) */
+    int method;          /* 0: RK4, 1: Dormand-Prince 5(4), 2: Dormand-Prince 8(5,3) */
     double rtol, atol;
     int bad_torque;      /* set when any stage saw a non-finite commanded torque */
 } rh_ctx;
@@ -167,17 +168,20 @@ static const double DP_B[6] = {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0
 static const double DP_E[7] = {71.0 / 57600, 0, -71.0 / 16695, 71.0 / 1920, -17253.0 / 339200,
                                22.0 / 525, -1.0 / 40};
 
-/* One Dormand-Prince step of length h from x with k1 = f(x) given: the 5th-order
- * solution in xo; the stage derivatives in K (6 x NX) for the error estimate. */
-static int dopri5(rh_ctx *c, const double *x, const double *k1, double h, double *xo, double K[6][NX]) {
+/* One step of an explicit Runge-Kutta method with ns stages, length h, from x with
+ * k1 = f(x) given: the stage derivatives in K[0..ns-1], the solution in xo.  The row of stage
+ * s (1 <= s < ns) in the coefficient table A (row stride lda) is s - a_shift. */
+static int erk_step(rh_ctx *c, const double *x, const double *k1, double h, double *xo,
+                    double K[13][NX], int ns, const double *A, int lda, int a_shift, const double *B) {
     double xs[NX];
     rh_eval e;
     int i, s, j;
     memcpy(K[0], k1, sizeof(double) * NX);
-    for (s = 1; s < 6; s++) {
+    for (s = 1; s < ns; s++) {
+        const double *a = A + (s - a_shift) * lda;
         for (i = 0; i < NX; i++) {
             double acc = 0.0;
-            for (j = 0; j < s; j++) acc += DP_A[s - 1][j] * K[j][i];
+            for (j = 0; j < s; j++) acc += a[j] * K[j][i];
             xs[i] = x[i] + h * acc;
         }
         if (field(c, xs, &e)) return 1;
@@ -185,14 +189,19 @@ static int dopri5(rh_ctx *c, const double *x, const double *k1, double h, double
     }
     for (i = 0; i < NX; i++) {
         double acc = 0.0;
-        for (j = 0; j < 6; j++) acc += DP_B[j] * K[j][i];
+        for (j = 0; j < ns; j++) acc += B[j] * K[j][i];
         xo[i] = x[i] + h * acc;
     }
     return 0;
 }
 
+/* One Dormand-Prince 5(4) step: the 5th-order solution in xo, the 6 stages in K. */
+static int dopri5(rh_ctx *c, const double *x, const double *k1, double h, double *xo, double K[13][NX]) {
+    return erk_step(c, x, k1, h, xo, K, 6, &DP_A[0][0], 5, 1, DP_B);
+}
+
 /* Scaled RMS norm of the embedded error estimate; k7 = f(x1). */
-static double dopri5_error(const rh_ctx *c, const double *x, const double *x1, double K[6][NX],
+static double dopri5_error(const rh_ctx *c, const double *x, const double *x1, double K[13][NX],
                            const double *k7, double h) {
     double sum = 0.0;
     int i, j;
@@ -206,14 +215,58 @@ static double dopri5_error(const rh_ctx *c, const double *x, const double *x1, d
     return sqrt(sum / NX);
 }
 
+/* Dormand-Prince 8(5,3) (Hairer, Norsett & Wanner, Solving ODEs I, sec. II.10; the published
+ * coefficients, as tabulated in scipy.integrate._ivp.dop853_coefficients; a test compares them). */
+static const double D8_C[12] = {0.0, 0.05260015195876773, 0.0789002279381516, 0.1183503419072274, 0.2816496580927726, 0.3333333333333333, 0.25, 0.3076923076923077, 0.6512820512820513, 0.6, 0.8571428571428571, 1.0};
+static const double D8_A[12][12] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.05260015195876773, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.0197250569845379, 0.0591751709536137, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.02958758547680685, 0.0, 0.08876275643042054, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.2413651341592667, 0.0, -0.8845494793282861, 0.924834003261792, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037037037037037035, 0.0, 0.0, 0.17082860872947386, 0.12546768756682242, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.037109375, 0.0, 0.0, 0.17025221101954405, 0.06021653898045596, -0.017578125, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.03709200011850479, 0.0, 0.0, 0.17038392571223998, 0.10726203044637328, -0.015319437748624402, 0.008273789163814023, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.6241109587160757, 0.0, 0.0, -3.3608926294469414, -0.868219346841726, 27.59209969944671, 20.154067550477894, -43.48988418106996, 0.0, 0.0, 0.0, 0.0},
+    {0.47766253643826434, 0.0, 0.0, -2.4881146199716677, -0.590290826836843, 21.230051448181193, 15.279233632882423, -33.28821096898486, -0.020331201708508627, 0.0, 0.0, 0.0},
+    {-0.9371424300859873, 0.0, 0.0, 5.186372428844064, 1.0914373489967295, -8.149787010746927, -18.52006565999696, 22.739487099350505, 2.4936055526796523, -3.0467644718982196, 0.0, 0.0},
+    {2.273310147516538, 0.0, 0.0, -10.53449546673725, -2.0008720582248625, -17.9589318631188, 27.94888452941996, -2.8589982771350235, -8.87285693353063, 12.360567175794303, 0.6433927460157636, 0.0},
+};
+static const double D8_B[12] = {0.054293734116568765, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, 0.3111643669578199, -0.1521609496625161, 0.20136540080403034, 0.04471061572777259};
+static const double D8_E3[13] = {-0.18980075407240762, 0.0, 0.0, 0.0, 0.0, 4.450312892752409, 1.8915178993145003, -5.801203960010585, -0.4226823213237919, -0.1521609496625161, 0.20136540080403034, 0.02265179219836082, 0.0};
+static const double D8_E5[13] = {0.01312004499419488, 0.0, 0.0, 0.0, 0.0, -1.2251564463762044, -0.4957589496572502, 1.6643771824549864, -0.35032884874997366, 0.3341791187130175, 0.08192320648511571, -0.022355307863886294, 0.0};
+
+/* One Dormand-Prince 8(5,3) step: the 8th-order solution in xo, the 12 stages in K (K[12] is
+ * left for f(xo)). */
+static int dop853(rh_ctx *c, const double *x, const double *k1, double h, double *xo, double K[13][NX]) {
+    return erk_step(c, x, k1, h, xo, K, 12, &D8_A[0][0], 12, 0, D8_B);
+}
+
+/* Error norm of DOP853 (the 5th- and 3rd-order estimates combined as Hairer's DOP853 does):
+ * |h| ||e5||^2 / sqrt((||e5||^2 + 0.01 ||e3||^2) NX), scaled by atol + rtol max(|x|, |x1|). */
+static double dop853_error(const rh_ctx *c, const double *x, const double *x1, double K[13][NX],
+                           const double *k13, double h) {
+    double s5 = 0.0, s3 = 0.0;
+    int i, j;
+    for (i = 0; i < NX; i++) {
+        double e5 = D8_E5[12] * k13[i], e3 = D8_E3[12] * k13[i];
+        double sc = c->atol + c->rtol * fmax(fabs(x[i]), fabs(x1[i]));
+        for (j = 0; j < 12; j++) { e5 += D8_E5[j] * K[j][i]; e3 += D8_E3[j] * K[j][i]; }
+        s5 += (e5 / sc) * (e5 / sc);
+        s3 += (e3 / sc) * (e3 / sc);
+    }
+    if (s5 == 0.0 && s3 == 0.0) return 0.0;
+    return fabs(h) * s5 / sqrt((s5 + 0.01 * s3) * NX);
+}
+
 /* The integrator's own solution for a (partial) step of length h. */
 static int one_step(rh_ctx *c, const double *x, const double *k1, double h, double *xo) {
-    double K[6][NX];
+    double K[13][NX];
+    if (c->method == 2) return dop853(c, x, k1, h, xo, K);
     return c->method == 1 ? dopri5(c, x, k1, h, xo, K) : rk4(c, x, k1, h, xo);
 }
 
-/* lim = [hip_min, torso_min, torso_max, mu, lam_y_min, t_tol, guard_on, contact_on, u_diverge,
- *        rate_diverge] */
+/* Failure checks at a step point; lim[] is laid out by the LIM_* indices above. */
 static int check(const double *x, const rh_eval *e, const double *lim) {
     int i;
     if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
@@ -288,7 +341,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     double x1[NX], xhi[NX], xm[NX], mon[3];
     double tt = *t, hs, lo, hi, glo, ghi, tau, gm, err = 0.0, loss0, loss_int = 0.0;
     double fuse_max = 0.0, fy_min = INFINITY;
-    double K[6][NX];
+    double K[13][NX];
     long k = 0, n_rej = 0;
     int status = RH_END, bracket, it;
     void *mem;
@@ -321,21 +374,35 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             record(rec, rec_cap, n_rec, tt, x, &e0);
         if (status != RH_END || t_end - tt <= 1e-12 * (1.0 + fabs(t_end))) break;
         hs = t_end - tt < h * (1.0 + 1e-9) ? t_end - tt : h;
-        if (method == 1) {
+        if (method == 1 || method == 2) {
             double h_try = h;
+            /* error exponent -1/(q+1) of the lower order q of the pair, largest growth factor */
+            double ex = method == 2 ? -0.125 : -0.2, grow = method == 2 ? 10.0 : 5.0;
             long rej0 = n_rej;
             /* adaptive: retry with smaller steps until the error estimate is accepted */
             for (;;) {
-                if (dopri5(&c, x, e0.f, hs, x1, K) || field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
-                err = dopri5_error(&c, x, x1, K, e1.f, hs);
+                /* a non-finite torque at a stage of a trial step only rejects that trial (a far
+                   too long first step can reach absurd states); at an accepted point it stops */
+                c.bad_torque = 0;
+                if (method == 2) {
+                    if (dop853(&c, x, e0.f, hs, x1, K) || field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+                    err = dop853_error(&c, x, x1, K, e1.f, hs);
+                } else {
+                    if (dopri5(&c, x, e0.f, hs, x1, K) || field(&c, x1, &e1)) { status = RH_FIELD_ERROR; break; }
+                    err = dopri5_error(&c, x, x1, K, e1.f, hs);
+                }
+                if (c.bad_torque) err = INFINITY;
                 if (err <= 1.0 && isfinite(err)) break;
                 n_rej++;
-                hs *= isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.2)) : 0.2;
-                if (hs < 1e-12 * (1.0 + fabs(tt))) { status = RH_STEP_TOO_SMALL; break; }
+                hs *= isfinite(err) ? fmax(0.2, 0.9 * pow(err, ex)) : 0.2;
+                if (hs < 1e-12 * (1.0 + fabs(tt))) {
+                    status = c.bad_torque ? RH_BAD_TORQUE : RH_STEP_TOO_SMALL;
+                    break;
+                }
             }
             if (status != RH_END) break;
             {
-                double hn = hs * (err > 0 ? fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2))) : 5.0);
+                double hn = hs * (err > 0 ? fmin(grow, fmax(0.2, 0.9 * pow(err, ex))) : grow);
                 /* a step shortened to land on t_end says nothing against the longer one */
                 h = (hs < h_try && n_rej == rej0) ? fmax(h_try, hn) : hn;
             }
