@@ -20,7 +20,9 @@ ratio at the strictest target, 1e-8.
 """
 from __future__ import annotations
 
+import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -227,25 +229,35 @@ def main() -> None:
     heavy = RabbitModel(RabbitParams().scaled(3.0))
     corr = IOController(g1, correction=True, epsilon=pol.epsilon)
 
-    def held_run(method, **kw):
+    def held(method, **kw):
         s = Simulator(heavy, corr, method=method, **kw)
         s.run(g1.x_plus, max_steps=1, hold=pol.hold, control_period=pol.agent_period, record=False)
-        return timed(lambda: s.run(g1.x_plus, max_steps=20, hold=pol.hold,
-                                   control_period=pol.agent_period, record=False), 7)
+        return lambda: s.run(g1.x_plus, max_steps=20, hold=pol.hold,
+                             control_period=pol.agent_period, record=False)
 
-    _, held_ref = held_run("dop853", rtol=1e-12, atol=1e-14)
+    held_ref = held("dop853", rtol=1e-12, atol=1e-14)()
+    configs = [("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}),
+               ("RK4 dt=5e-4", "rk4", {"dt": 5e-4})]
+    configs += [(f"DOP853 rtol={r:g}", "dop853", {"rtol": r, "atol": r * 1e-2})
+                for r in (1e-4, 3e-5, 1e-5, 1e-6)]
+    configs += [(f"DOPRI5 rtol={r:g}", "dopri5", {"rtol": r, "atol": r * 1e-2}) for r in (1e-5, 1e-6)]
+    runners = {label: held(m, **kw) for label, m, kw in configs}
+    times = {label: [] for label in runners}
+    last = {}
+    for _ in range(15):  # interleaved: the machine's drift hits every configuration alike
+        for label, fn in runners.items():
+            t0 = time.perf_counter()
+            last[label] = fn()
+            times[label].append(time.perf_counter() - t0)
     print(f"\nthe RL environment's path (policy scale3, plant x 3, learned terms held for "
-          f"{pol.agent_period * 1e3:g} ms, 20 steps; error vs DOP853 rtol=1e-12):")
+          f"{pol.agent_period * 1e3:g} ms, 20 steps, {last[configs[0][0]].stats['integrator_calls']} "
+          f"periods; error vs DOP853 rtol=1e-12; medians of 15 interleaved runs):")
     print(f"  {'integrator':<26} {'wall s':>7} {'error':>9} {'f evals':>8}")
-    for label, method, kw in (("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}),
-                              ("RK4 dt=5e-4", "rk4", {"dt": 5e-4}),
-                              ("DOP853 rtol=1e-5", "dop853", {"rtol": 1e-5, "atol": 1e-7}),
-                              ("DOP853 rtol=1e-6", "dop853", {"rtol": 1e-6, "atol": 1e-8}),
-                              ("DOP853 rtol=1e-7", "dop853", {"rtol": 1e-7, "atol": 1e-9}),
-                              ("DOPRI5 rtol=1e-6", "dopri5", {"rtol": 1e-6, "atol": 1e-8})):
-        w_h, r_h = held_run(method, **kw)
+    for label, _, _ in configs:
+        r_h = last[label]
         e_h = float(np.abs(r_h.post_impact_states[-1] - held_ref.post_impact_states[-1]).max())
-        print(f"  {label:<26} {w_h:>7.3f} {e_h:>9.1e} {r_h.stats['field_evaluations']:>8}")
+        print(f"  {label:<26} {statistics.median(times[label]):>7.4f} {e_h:>9.1e} "
+              f"{r_h.stats['field_evaluations']:>8}")
 
     pt, (an, _) = timed(lambda: analyze_walking(sim, gait.x_plus), 3)
     print(f"\nPoincare analysis (Newton fixed point + step-size study + eigenvalues): "

@@ -42,6 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code: 0 with an analysis (stable or not: the verdict is the
     output), 1 when no periodic orbit was found, 2 on bad arguments."""
     args = build_parser().parse_args(argv)
+    if args.rtol is not None and args.accuracy != "high":
+        print("error: --rtol is the tolerance of --accuracy high (the default RK4 uses --dt)",
+              file=sys.stderr)
+        return 2
     from rabbit_hzd.gait import GaitFileError, load_gait
     from rabbit_hzd.cli import load_rl_policy
     from rabbit_hzd.walking import WalkConfig

@@ -493,7 +493,9 @@ class StanceIntegrator:
         a = self._addr
         if record_every > 0:
             expected = max(t_end - t, 0.0) / h / record_every
-            cap = int(np.ceil(expected if method_id == 0 else 4 * expected)) + 8
+            # at most 2**18 rows per call (a tiny step guess would ask for more): the C side stops
+            # with RECORD_FULL and the call continues where it stopped
+            cap = int(min(np.ceil(expected if method_id == 0 else 4 * expected), 2 ** 18)) + 8
             rec = np.empty((cap, N_RECORD))
         status = self._c(a["_t"], a["_x"], a["_p"], a["_w"], t_end, h, a["_lim"],
                          rec.ctypes.data if rec is not None else None, cap, max(record_every, 1),

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rabbit_hzd import FailureLimits, JointPD, RabbitModel, Simulator, simulate
-from rabbit_hzd.closed_loop import ClosedLoop, Status, _integrate_python
+from rabbit_hzd.closed_loop import INFO_INDEX, ClosedLoop, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
 from rabbit_hzd.states import project_velocity
 
@@ -53,7 +53,7 @@ def test_guard_located_to_1e9_on_integrators_own_solution(model):
     lim = sim.limits.vector(model.params.mu)
     st, t_imp, x_imp, _, info = sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, 1e-3, lim)
     assert st == Status.IMPACT
-    assert info[3] < 1e-9  # final bracket width [s]
+    assert info[INFO_INDEX["event_bracket"]] < 1e-9  # final bracket width [s]
     # the integrator's own solution just before / after the located time
     lim_off = lim.copy()
     lim_off[6] = 0.0
@@ -314,16 +314,24 @@ def test_guard_located_to_1e9_with_every_method(model, method):
     st, t_imp, x_imp, _, info = sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, 1e-3, lim,
                                                           method=method, rtol=1e-9, atol=1e-11)
     assert st == Status.IMPACT
-    assert info[3] < 1e-9  # final bracket width [s]
+    assert info[INFO_INDEX["event_bracket"]] < 1e-9  # final bracket width [s]
     g = model.foot_positions(x_imp[:7])[1][1] - model.foot_positions(x_imp[:7])[0][1]
     assert abs(g) < 1e-9
-    # the fall checks are the same for every method: a hip limit above the start height is a fall
-    high = FailureLimits(hip_min=float(x0[1]) + 0.01)
-    res = Simulator(model, law, method=method, limits=high).run(x0, max_steps=1)
+    # the fall checks are the same for every method: a hip limit crossed mid-step is found at
+    # an accepted step point just past the crossing, not at the start
+    free = Simulator(model, law, method=method, rtol=1e-9, atol=1e-11).run(x0, max_steps=1)
+    hip = free.x_local[:, 1]
+    assert hip[0] - hip.min() > 0.005
+    limit = float(hip[0] - 0.004)
+    res = Simulator(model, law, method=method, rtol=1e-9, atol=1e-11,
+                    limits=FailureLimits(hip_min=limit)).run(x0, max_steps=1)
     assert res.stop_reason == "hip_too_low" and res.fell
+    t_cross = free.t[np.argmax(hip < limit)]
+    assert res.t[-1] > 0.01 and res.t[-1] <= t_cross + 1e-12
+    assert res.x_local[-1, 1] < limit <= res.x_local[-2, 1]
 
 
-def test_dop853_walks_and_records_across_buffer_refills(model):
+def test_dop853_walks_and_records_across_a_buffer_refill(model):
     from rabbit_hzd.controller import IOController
     from rabbit_hzd.gait import load_gait
 
@@ -335,10 +343,14 @@ def test_dop853_walks_and_records_across_buffer_refills(model):
     np.testing.assert_allclose(res.impact_times, ref.impact_times, atol=1e-7)
     np.testing.assert_allclose(res.post_impact_states[-1], ref.post_impact_states[-1], atol=1e-6)
     assert np.all(np.diff(res.t) >= 0) and res.t[-1] == pytest.approx(res.impact_times[-1])
+    # a huge first step guess makes the first record buffer far too small: the call continues
     x0 = lean_state(model)
     big = simulate(model, hold_posture(x0), x0, max_steps=1, method="dop853", dt=0.5)
     quiet = simulate(model, hold_posture(x0), x0, max_steps=1, method="dop853", dt=0.5, record=False)
     assert big.impact_times[0] == quiet.impact_times[0]
+    # the first buffer holds 4 * (2 s timeout / 0.5 s) + 8 = 24 rows; the step takes ~70
+    assert big.stats["integrator_calls"] == 1 and len(big.t) > 24
+    assert np.all(np.diff(big.t) > 0)
 
 
 def test_sampled_history_repeats_only_impact_times(model):
@@ -373,10 +385,13 @@ class _NaNBelowHip(HeldTorque):
         return ca.vertcat(*([ca.sqrt(x[1] - 0.79)] * 4))
 
 
-def test_nan_torque_is_not_hidden_by_saturation(model):
+@pytest.mark.parametrize("method", ["rk4", "dopri5", "dop853"])
+def test_nan_torque_is_not_hidden_by_saturation(model, method):
+    # the adaptive methods reject a trial step whose stage saw a NaN torque, but stop at an
+    # accepted point that has one
     x0 = lean_state(model)
     assert x0[1] > 0.79
-    res = simulate(model, _NaNBelowHip(), x0, max_steps=1, torque_limit=25.0)
+    res = simulate(model, _NaNBelowHip(), x0, max_steps=1, torque_limit=25.0, method=method)
     assert res.stop_reason == "non_finite_torque"
     assert np.all(np.isfinite(res.u)) and res.x_local[:, 1].min() >= 0.79 - 1e-3
 

@@ -216,7 +216,8 @@ static double dopri5_error(const rh_ctx *c, const double *x, const double *x1, d
 }
 
 /* Dormand-Prince 8(5,3) (Hairer, Norsett & Wanner, Solving ODEs I, sec. II.10; the published
- * coefficients, as tabulated in scipy.integrate._ivp.dop853_coefficients; a test compares them). */
+ * coefficients, as tabulated in scipy.integrate._ivp.dop853_coefficients; a test compares them).
+ * D8_C (the nodes, the row sums of D8_A) is not needed by the autonomous field; kept for the check. */
 static const double D8_C[12] = {0.0, 0.05260015195876773, 0.0789002279381516, 0.1183503419072274, 0.2816496580927726, 0.3333333333333333, 0.25, 0.3076923076923077, 0.6512820512820513, 0.6, 0.8571428571428571, 1.0};
 static const double D8_A[12][12] = {
     {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
@@ -376,7 +377,8 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
         hs = t_end - tt < h * (1.0 + 1e-9) ? t_end - tt : h;
         if (method == 1 || method == 2) {
             double h_try = h;
-            /* error exponent -1/(q+1) of the lower order q of the pair, largest growth factor */
+            /* step-size exponent (-1/5 for 5(4); -1/8 for 8(5,3), the convention of Hairer's DOP853
+               and scipy) and largest growth factor */
             double ex = method == 2 ? -0.125 : -0.2, grow = method == 2 ? 10.0 : 5.0;
             long rej0 = n_rej;
             /* adaptive: retry with smaller steps until the error estimate is accepted */
@@ -403,6 +405,8 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             if (status != RH_END) break;
             {
                 double hn = hs * (err > 0 ? fmin(grow, fmax(0.2, 0.9 * pow(err, ex))) : grow);
+                /* no growth right after a rejection (Hairer & Wanner's safeguard) */
+                if (n_rej > rej0) hn = fmin(hn, hs);
                 /* a step shortened to land on t_end says nothing against the longer one */
                 h = (hs < h_try && n_rej == rej0) ? fmax(h_try, hn) : hn;
             }
