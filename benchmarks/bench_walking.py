@@ -96,23 +96,21 @@ def main() -> None:
                  float(np.abs(res_rec.post_impact_states[-1] - x_ref).max()),
                  res_rec.stats["field_evaluations"]))
     ladder = []
-    ours_runs = []  # (label, wall, error) of every run of ours, for the equal-accuracy targets
+    d8_runs = []  # (label, wall, error) of the DOP853 ladder, loosest first
     for dt in RK4_LADDER:
         s_dt = Simulator(model, ctl, dt=dt)
         wall, r = timed(lambda: s_dt.run(gait.x_plus, max_steps=STEPS, record=False), 3)
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         ladder.append((dt, wall, e))
         rows.append((f"ours RK4 dt={dt:g}", wall, e, r.stats["field_evaluations"]))
-        ours_runs.append((f"RK4 dt={dt:g}", wall, e))
     ladder.append((1e-3, wall_ours, err_ours))
-    ours_runs.append(("RK4 dt=0.001", wall_ours, err_ours))
     for rtol in DOP853_LADDER:
         s8 = Simulator(model, ctl, method="dop853", rtol=rtol, atol=rtol * 1e-2)
         s8.run(gait.x_plus, max_steps=1, record=False)
         wall, r = timed(lambda: s8.run(gait.x_plus, max_steps=STEPS, record=False), 3)
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         rows.append((f"ours DOP853 rtol={rtol:g}", wall, e, r.stats["field_evaluations"]))
-        ours_runs.append((f"DOP853 rtol={rtol:g}", wall, e))
+        d8_runs.append((f"DOP853 rtol={rtol:g}", wall, e))
     ladder.sort(key=lambda row: -row[0])
     ratios = {}
     scipy_done = {}  # (method, rtol) -> (wall, error, nfev)
@@ -154,9 +152,8 @@ def main() -> None:
                 out.append(run)
         return out
 
-    rk4_runs = sorted((r for r in ours_runs if r[0].startswith("RK4")),
-                      key=lambda r: -float(r[0].split("=")[1]))
-    d8_runs = [r for r in ours_runs if r[0].startswith("DOP853")]
+    # the RK4 ladder (1 ms included), coarsest first
+    rk4_runs = [(f"RK4 dt={dt:g}", wall, e) for dt, wall, e in ladder]
     targets = {}
     for target in TARGETS:
         # ours: the cheapest setting from which on every finer one meets the target too (the

@@ -93,8 +93,9 @@ def test_old_import_paths_keep_working():
     assert isinstance(load_gait("nominal"), rabbit_hzd.gait.Gait)
 
 
-def test_shipped_gaits_moved_byte_for_byte():
-    """The library moved to rabbit_hzd/data; a gait file names its own path only in its recorded command."""
+def test_shipped_gait_library_lives_in_rabbit_hzd():
+    """The library moved to rabbit_hzd/data (byte for byte: checked by sha256 when it moved, see
+    docs/gaits.md); nothing is left in the old folder."""
     from rabbit_hzd.gait import available_gaits
 
     names = available_gaits()
