@@ -6,6 +6,7 @@ or paths of gait files).
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
@@ -221,6 +222,14 @@ def load_rl_policy(name: str | None, controller: str):
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .walking import WalkConfig, walk
 
+    if args.seed < 0:
+        print(f"error: --seed must be a non-negative integer, got {args.seed}", file=sys.stderr)
+        return 2
+    if args.rtol is not None and args.method not in ("dopri5", "dop853"):
+        print(f"error: --rtol is the tolerance of the adaptive methods (--method dopri5 or dop853); "
+              f"{args.method} steps with --dt", file=sys.stderr)
+        return 2
+    args.rtol = 1e-8 if args.rtol is None else args.rtol
     policy = load_rl_policy(args.policy, args.controller)
     gait = _load_gait(args.gait or (policy.gait if policy else "nominal"))
     epsilon = args.epsilon if args.epsilon is not None else (policy.epsilon if policy else 0.1)
@@ -352,15 +361,22 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     for k, path in enumerate(args.runs):
         try:
             data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            print(f"error: {path}: not a run file written by `simulate -o` ({exc})", file=sys.stderr)
+        except Exception as exc:  # OSError, ValueError, zipfile.BadZipFile, EOFError ...
+            print(f"error: {path}: not a run file written by `simulate -o` ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:100] if str(exc) else ''})", file=sys.stderr)
             return 2
         if not hasattr(data, "files"):
             print(f"error: {path}: a single array, not a run file (.npz) written by `simulate -o`",
                   file=sys.stderr)
             return 2
-        with data:
-            run = {key: data[key] for key in data.files}
+        try:
+            with data:
+                run = {key: data[key] for key in data.files}
+        except Exception as exc:  # a truncated member, or an object array (never unpickled)
+            print(f"error: {path}: a damaged run file ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:100] if str(exc) else ''}); write it again with "
+                  "`simulate -o`", file=sys.stderr)
+            return 2
         missing = [key for key in ("t", "x", "phase") if key not in run]
         if missing:
             print(f"error: {path}: no {', '.join(missing)} (write runs with `python -m rabbit_hzd "
@@ -372,7 +388,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                   "agree (x must be N x 14, phase N)", file=sys.stderr)
             return 2
         if model is None and "params" in run:
-            model = RabbitModel(RabbitParams.from_dict(json.loads(str(run["params"]))))
+            try:
+                model = RabbitModel(RabbitParams.from_dict(json.loads(str(run["params"]))))
+            except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                print(f"error: {path}: its params are not the JSON of RabbitParams ({type(exc).__name__}: "
+                      f"{str(exc).splitlines()[0][:100] if str(exc) else ''})", file=sys.stderr)
+                return 2
         label = labels[k] if labels else str(run.get("label", Path(path).stem))
         runs[f"{label}" if label not in runs else f"{label} ({k + 1})"] = run
     try:
@@ -386,8 +407,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import (SweepFileError, make_grid, parse_limits, parse_range, plot_sweep, read_rows,
-                        run_sweep, task_key)
+    from .sweep import (SweepFileError, check_grid_file, make_grid, parse_limits, parse_range, plot_sweep,
+                        read_rows, run_sweep, task_key)
 
     def fail(msg: str) -> int:
         print(f"error: {msg}", file=sys.stderr)
@@ -400,12 +421,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                          steps=args.steps, perturb=args.perturb, a=args.a)
     except ValueError as exc:
         return fail(str(exc))
+    try:
+        _load_gait(args.gait)
+    except SystemExit as exc:
+        return fail(f"--gait: {str(exc.code).removeprefix('error: ')}")
     out = Path(args.output)
     parquet = out.suffix.lower() == ".parquet"
     if out.suffix.lower() not in (".csv", ".parquet"):
         return fail(f"-o/--output {out}: use a .csv or .parquet file name")
     if not out.resolve().parent.is_dir():
         return fail(f"-o/--output {out}: directory {out.resolve().parent} does not exist")
+    if args.plot and not Path(args.plot).resolve().parent.is_dir():
+        return fail(f"--plot {args.plot}: directory {Path(args.plot).resolve().parent} does not exist")
     if parquet:
         try:
             import pyarrow  # noqa: F401
@@ -423,8 +450,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             load_rl_policy(c[3:], "rl")  # fail here, not in every worker
         except SystemExit:
             return 2
+    keys = {t.key() for t in grid}
     try:
-        before = len(read_rows(rows_csv))
+        check_grid_file(rows_csv, grid, append=args.append)  # before anything is written
+        before = sum(task_key(r) in keys for r in read_rows(rows_csv))
     except SweepFileError as exc:
         return fail(str(exc))
     workers = args.workers or os.cpu_count() or 1
@@ -434,16 +463,24 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         new = run_sweep(grid, rows_csv, workers=workers, use_ray=args.ray is not None,
-                        ray_address=args.ray or None, progress=not args.quiet)
+                        ray_address=args.ray or None, progress=not args.quiet, append=args.append)
     except SweepFileError as exc:
         return fail(str(exc))
     wall = time.perf_counter() - t0
-    keys = {t.key() for t in grid}
     rows = [r for r in read_rows(rows_csv) if task_key(r) in keys]
-    if parquet:
+    if parquet:  # this grid's rows only
+        import io
+
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
-        table = pacsv.read_csv(rows_csv, convert_options=pacsv.ConvertOptions(null_values=["none"]))
+
+        from .sweep import ROW_FIELDS
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=ROW_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+        table = pacsv.read_csv(io.BytesIO(buf.getvalue().encode()),
+                               convert_options=pacsv.ConvertOptions(null_values=["none"]))
         pq.write_table(table, out)
     by_ctl: dict[str, list[int]] = {}
     for r in rows:
@@ -519,7 +556,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=list(METHODS), default="rk4",
                    help="integrator: fixed-step RK4 (default), adaptive Dormand-Prince 5(4) or "
                    "8(5,3) (high accuracy; with --rtol)")
-    s.add_argument("--rtol", type=float, default=1e-8,
+    s.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the adaptive methods (atol = rtol/100; default 1e-8)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
@@ -560,6 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                     help="run on Ray (ray.init(address=ADDRESS); local Ray without an address)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--append", action="store_true",
+                    help="add this grid's rows to an output that holds another grid's (refused without)")
     sw.set_defaults(func=_cmd_sweep)
     c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
     c.add_argument("--clear", action="store_true", help="delete every cached library")

@@ -9,11 +9,13 @@ For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
     ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
     swing-foot x relative to the stance foot), ``u_cmd`` the torque before
     saturation (a non-finite command stops the run).  ``p = [u_max (4), p_law]``.
-    ``obs = [y, dy, v, ydd]`` (4 each, :data:`OBS_LAYOUT`) for a law with outputs
+    ``obs = [y, dy, v, ydd, defect]`` (4 each, :data:`OBS_LAYOUT`) for a law with outputs
     (:meth:`~rabbit_hzd.feedback.FeedbackLaw.output_terms`): the outputs, their
-    rates, the virtual input and the *plant's* output acceleration
+    rates, the virtual input, the *plant's* output acceleration
     ``ydd = d/dt dy`` along ``xdot`` with the applied torque, exact (no finite
-    differences); zeros otherwise.
+    differences), and the linearization defect ``W (v - ydd)`` in the law's loss
+    metric ``W`` (:meth:`~rabbit_hzd.feedback.FeedbackLaw.loss_metric`; the identity
+    by default, so the loss is the paper's ``||v - ydd||^2``); zeros otherwise.
 ``rh_monitor(x) -> mon``
     The guard quantities alone (cheap; used while locating an event).
 
@@ -54,19 +56,20 @@ N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
 
 OBS_LAYOUT = {"y": slice(0, 4), "dy": slice(4, 8), "v": slice(8, 12), "ydd": slice(12, 16),
-              "u": slice(16, 20), "loss": 20, "loss_integral": 21, "friction_use_max": 22,
-              "normal_force_min": 23}
+              "defect": slice(16, 20), "u": slice(20, 24), "loss": 24, "loss_integral": 25,
+              "friction_use_max": 26, "normal_force_min": 27}
 """Entries of the integrator's observation vector (``NOBS_OUT`` in ``csrc/hybrid.c``):
 outputs y [rad], rates dy [rad/s], virtual input v and plant output acceleration
-ydd [rad/s^2], applied torque u [N m] at the final state, the loss ||v - ydd||^2
-there [rad^2/s^4] and its integral over the call [rad^2/s^3]; over the call's step
+ydd [rad/s^2], the defect W (v - ydd) in the law's loss metric (W = I: [rad/s^2]),
+applied torque u [N m] at the final state, the loss ||W (v - ydd)||^2 there (W = I:
+[rad^2/s^4]) and its integral over the call; over the call's step
 points, the largest use of the friction cone |lam_x|/(mu lam_y) (1e6 where lam_y <= 0)
 and the smallest stance normal force lam_y [N]."""
 
-N_OBS = 16
-"""Length of the ``obs`` output of ``rh_field``: [y, dy, v, ydd]."""
+N_OBS = 20
+"""Length of the ``obs`` output of ``rh_field``: [y, dy, v, ydd, defect]."""
 
-N_OBS_OUT = 24
+N_OBS_OUT = 28
 """Length of the observation vector returned by :meth:`StanceIntegrator.integrate`."""
 
 _I_LOSS_INT, _I_FUSE, _I_FY = (OBS_LAYOUT[k] for k in ("loss_integral", "friction_use_max",
@@ -282,13 +285,16 @@ class ClosedLoop:
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
         mon = ca.vertcat(rel[1], vrel[1], rel[0])
         xdot = ca.vertcat(s.dq, ddq)
-        terms = self.law.output_terms(x, p[NU:])
+        terms = self.law.output_terms(x, p[NU:], w[:self.law.n_hold] if self.law.n_hold else None)
         if terms is None:
             obs = ca.SX.zeros(N_OBS)
         else:
             y, dy, v = terms
             # the plant's output acceleration under the applied torque: d/dt dy(x) along xdot
-            obs = ca.vertcat(y, dy, v, ca.jtimes(dy, x, xdot))
+            ydd = ca.jtimes(dy, x, xdot)
+            metric = self.law.loss_metric(x, p[NU:])
+            defect = v - ydd if metric is None else ca.mtimes(metric, v - ydd)
+            obs = ca.vertcat(y, dy, v, ydd, defect)
         field = cse_function("rh_field", [x, p, w], [xdot, u, lam, mon, u_cmd, obs],
                              ["x", "p", "w"], ["xdot", "u", "lam", "mon", "u_cmd", "obs"])
         monitor = cse_function("rh_monitor", [x], [mon], ["x"], ["mon"])
@@ -410,11 +416,11 @@ class StanceIntegrator:
             the error control ``atol + rtol |x_i|`` (compiled path only).
         rtol, atol : float
             Tolerances of the adaptive methods.
-        obs_out : ndarray (24), optional
+        obs_out : ndarray (28), optional
             Filled in place with the observation vector (:data:`OBS_LAYOUT`):
-            y, dy, v, ydd, the applied u and the loss ||v - ydd||^2 at the final
-            state, and the integral of the loss over the call (trapezoid rule on
-            the integrator's steps).
+            y, dy, v, ydd, the defect W (v - ydd), the applied u and the loss
+            ||W (v - ydd)||^2 at the final state, and the integral of the loss over
+            the call (trapezoid rule on the integrator's steps).
 
         Returns
         -------
@@ -506,8 +512,8 @@ class StanceIntegrator:
 
 
 def _loss(e) -> float:
-    """||v - ydd||^2 of a field evaluation."""
-    d = e[5][8:12] - e[5][12:16]
+    """||W (v - ydd)||^2 of a field evaluation (the defect block of obs)."""
+    d = e[5][16:20]
     return float(d @ d)
 
 

@@ -51,7 +51,10 @@ from .outputs import output_jacobian, outputs
 from .params import RabbitParams
 
 __all__ = ["IOController", "psi_a", "finite_time_feedback", "check_psi_parameters",
-           "DecouplingReport", "SingularDecouplingError"]
+           "DecouplingReport", "SingularDecouplingError", "LOSS_METRICS"]
+
+LOSS_METRICS = ("output", "torque")
+"""Metrics of the linearization loss (:class:`IOController` ``loss_metric``)."""
 
 
 class SingularDecouplingError(RuntimeError):
@@ -118,10 +121,26 @@ class IOController(FeedbackLaw):
         Add the learned term alpha(x) v + beta(x) (paper eq. 6) from held
         inputs w = [vec(alpha) (16, column-major), beta (4)] supplied by a
         Python callable each controller period.
+    v_offset : bool
+        With ``correction``: four more held inputs ``w_v`` [rad/s^2] added to the
+        virtual input, ``v = psi_a(y, eps dy)/eps^2 + w_v``, everywhere v appears
+        (u_IO, alpha v, and the loss ``||v - ydd||^2`` of the closed loop).  Random
+        ``w_v`` is exploration in v: it makes alpha identifiable from the loss
+        (``rl.RabbitIOEnv(v_noise=...)``).  Zero ``w_v`` is the plain correction.
+    loss_metric : {"output", "torque"}
+        The metric of the linearization loss the closed loop integrates (it does not change
+        the torque): ``"output"`` the paper's ``||v - ydd||^2`` [rad^2/s^4]; ``"torque"``
+        ``||(L_gL_f y)^-1 (v - ydd)||^2`` [N^2 m^2] with the *model's* decoupling matrix, the
+        defect in torque units.  On a uniformly scaled plant (scale s) and without saturation
+        the latter is exactly ``||du* - du||^2 / s^2``, the error of the added torque, whatever
+        the conditioning of L_gL_f y (the output metric weighs torque errors by its singular
+        values, which span a factor of about 40 on RABBIT's gait); in general it is
+        ``||s u_IO - u||^2 / s^2`` with u the applied (possibly saturated) torque.
     """
 
     def __init__(self, gait: Gait | str | os.PathLike, model_params: RabbitParams | None = None,
-                 epsilon: float = 0.1, a: float = 0.9, correction: bool = False) -> None:
+                 epsilon: float = 0.1, a: float = 0.9, correction: bool = False,
+                 v_offset: bool = False, loss_metric: str = "output") -> None:
         if isinstance(gait, (str, os.PathLike)):
             gait = load_gait(gait)
         if not isinstance(gait, Gait):
@@ -133,9 +152,15 @@ class IOController(FeedbackLaw):
         self.epsilon = float(epsilon)
         self.a = float(a)
         self.correction = bool(correction)
+        self.v_offset = bool(v_offset)
+        if loss_metric not in LOSS_METRICS:
+            raise ValueError(f"loss_metric must be one of {LOSS_METRICS}, got {loss_metric!r}")
+        self.loss_metric_name = loss_metric
+        if self.v_offset and not self.correction:
+            raise ValueError("v_offset=True needs correction=True (the offset is a held input)")
         self.degree = int(np.asarray(gait.alpha).shape[1] - 1)
         self.n_params = NU * (self.degree + 1) + 4
-        self.n_hold = NU * NU + NU if self.correction else 0
+        self.n_hold = (NU * NU + NU + (NU if self.v_offset else 0)) if self.correction else 0
 
     @classmethod
     def oracle(cls, gait, plant: RabbitModel | RabbitParams, **kw) -> "IOController":
@@ -149,7 +174,10 @@ class IOController(FeedbackLaw):
 
     # -------------------------------------------------------------- symbolic
     def structure_key(self) -> str:
-        return f"io-v1-M{self.degree}-corr{int(self.correction)}-model{self.model_params.digest()}"
+        vo = "-voff" if self.v_offset else ""
+        lm = "-lossT" if self.loss_metric_name == "torque" else ""
+        return (f"io-v1-M{self.degree}-corr{int(self.correction)}{vo}{lm}-"
+                f"model{self.model_params.digest()}")
 
     def parameter_layout(self) -> dict[str, slice]:
         """Where each parameter sits in :meth:`parameters`: ``alpha`` (vec of the 4 x (M+1)
@@ -183,8 +211,9 @@ class IOController(FeedbackLaw):
         alpha = ca.reshape(p[lay["alpha"]], NU, self.degree + 1)
         return (alpha, *(p[lay[k].start] for k in ("theta_plus", "theta_minus", "epsilon", "a")))
 
-    def terms(self, x, p):
-        """Symbolic (y, dy, Lf2y, LgLfy, v, u_io) for state x and parameters p."""
+    def terms(self, x, p, v_offset=None):
+        """Symbolic (y, dy, Lf2y, LgLfy, v, u_io) for state x and parameters p
+        (``v_offset``, if given, is added to psi_a's virtual input)."""
         s = self._model.symbolic
         affine = ca.Function("affine", [s.x], [s.ddq_drift, s.ddq_gain])
         f_m, g_m = affine(x)
@@ -195,16 +224,31 @@ class IOController(FeedbackLaw):
         Lf2 = ca.jtimes(dy, x, ca.vertcat(dq, f_m))
         LgLf = ca.mtimes(Jy, g_m)
         v = finite_time_feedback(y, dy, eps, a)
+        if v_offset is not None:
+            v = v + v_offset
         u_io = ca.solve(LgLf, -Lf2 + v)
         return y, dy, Lf2, LgLf, v, u_io
 
-    def output_terms(self, x, p):
-        """(y, dy, v): the virtual-constraint outputs, their rates and psi_a's virtual input."""
-        y, dy, _, _, v, _ = self.terms(x, p)
+    def output_terms(self, x, p, w=None):
+        """(y, dy, v): the virtual-constraint outputs, their rates and the virtual input
+        (psi_a's, plus the held offset with ``v_offset``)."""
+        y, dy, _, _, v, _ = self.terms(x, p, self._v_offset(w))
         return y, dy, v
 
+    def loss_metric(self, x, p):
+        """The model's (L_gL_f y)^-1 with ``loss_metric="torque"``; None (identity) otherwise."""
+        if self.loss_metric_name != "torque":
+            return None
+        _, _, _, LgLf, _, _ = self.terms(x, p)
+        return ca.inv(LgLf)
+
+    def _v_offset(self, w):
+        if not self.v_offset or w is None:
+            return None
+        return w[NU * NU + NU:NU * NU + 2 * NU]
+
     def expression(self, x, p, w):
-        _, _, _, _, v, u_io = self.terms(x, p)
+        _, _, _, _, v, u_io = self.terms(x, p, self._v_offset(w))
         if not self.correction:
             return u_io
         A = ca.reshape(w[:NU * NU], NU, NU)

@@ -46,8 +46,9 @@ class FeedbackLaw(abc.ABC):
         """Value of ``w`` when no Python callable supplies it."""
         return np.zeros(self.n_hold)
 
-    def output_terms(self, x: ca.SX, p: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX] | None:
-        """Outputs the law tracks, for the integrator's observation vector.
+    def output_terms(self, x: ca.SX, p: ca.SX, w: ca.SX | None = None) -> tuple[ca.SX, ca.SX, ca.SX] | None:
+        """Outputs the law tracks, for the integrator's observation vector (``w``: the held
+        inputs, for a law whose virtual input depends on them).
 
         Returns ``(y, dy, v)`` (4 each): the outputs [rad], their rates [rad/s]
         and the virtual input the law asks of their second derivative
@@ -55,6 +56,12 @@ class FeedbackLaw(abc.ABC):
         loop adds the plant's output acceleration ``ydd`` and the loss
         ``||v - ydd||^2``.
         """
+        return None
+
+    def loss_metric(self, x: ca.SX, p: ca.SX) -> ca.SX | None:
+        """Weight W (4 x 4) of the linearization defect ``W (v - ydd)`` whose squared norm the
+        closed loop integrates as the loss; None (the default) is the identity, the paper's
+        ``||v - ydd||^2``."""
         return None
 
 

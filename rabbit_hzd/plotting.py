@@ -448,6 +448,10 @@ class AnimatedRun:
                    np.asarray(run["phase"], int), reason, fell)
 
 
+MAX_FRAMES = 20_000
+"""Most frames :func:`animate` renders (about 13 minutes at 25 fps)."""
+
+
 def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, fps: int = 25,
             t_max: float | None = None, width: float = 2.4, dpi: int = 80, path=None,
             title: str = ""):
@@ -508,9 +512,16 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
             raise ValueError(f"animate: run {it.label!r} needs t (N), x (N x 14) and phase (N), N >= 1")
         if not np.all(np.isfinite(it.x)):
             raise ValueError(f"animate: run {it.label!r} has non-finite states")
+        t = np.asarray(it.t, float)
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            raise ValueError(f"animate: run {it.label!r}: its times are not finite and non-decreasing "
+                             "(not a recorded run)")
     model = model or RabbitModel(RabbitParams())
     t_end = max(float(it.t[-1]) for it in items) if t_max is None else float(t_max)
     n_frames = max(int(np.floor(t_end / speed * fps)) + 1, 1)
+    if n_frames > MAX_FRAMES:
+        raise ValueError(f"animate: {n_frames} frames ({t_end:.3g} s at speed {speed:g} and {fps} fps), more "
+                         f"than {MAX_FRAMES}: raise the speed, lower fps or set t_max")
     frame_t = np.minimum(np.arange(n_frames) * speed / fps, t_end)
 
     height = 1.58 / width * 6.2 + 0.9  # the panel's box: equal aspect, a fixed window

@@ -35,7 +35,14 @@ from .policies import DEFAULT_SOURCE, policy_source, source_path
 
 __all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "plot_sweep", "SweepFileError",
-           "DEFAULT_POLICY_LOADER", "PAPER_SETTINGS"]
+           "DEFAULT_POLICY_LOADER", "PAPER_SETTINGS", "MAX_RUNS", "MAX_VALUES",
+           "check_grid_file", "output_lock"]
+
+MAX_VALUES = 10_000
+"""Most values one range (``start:stop:step``) may expand to."""
+
+MAX_RUNS = 1_000_000
+"""Most runs one sweep may hold (the count is in the refusal)."""
 
 DEFAULT_POLICY_LOADER = DEFAULT_SOURCE
 """Policy source of ``rl:NAME`` tasks (:mod:`rabbit_hzd.policies`): an installed source's name, or a
@@ -99,18 +106,36 @@ def task_key(fields: dict) -> str:
 
 
 def parse_range(text: str, name: str = "--scales") -> list[float]:
-    """``'1:4:0.25'`` (start:stop:step, stop included) or ``'1,1.5,3'`` -> values."""
+    """``'1:4:0.25'`` (start:stop:step, stop included) or ``'1,1.5,3'`` -> values.
+
+    Refuses an empty list, non-finite values, duplicates and a range of more than
+    :data:`MAX_VALUES` values, naming the flag.
+    """
+    usage = "use start:stop:step (step > 0, stop >= start) or a comma-separated list, e.g. 1:4:0.25 or 1,1.5,3"
     try:
         if ":" in text:
             start, stop, step = (float(v) for v in text.split(":"))
-            if not step > 0 or stop < start:
+            if not all(math.isfinite(v) for v in (start, stop, step)) or not step > 0 or stop < start:
                 raise ValueError
             n = int(math.floor((stop - start) / step + 1e-9)) + 1
-            return [round(start + k * step, 12) for k in range(n)]
-        return [float(v) for v in text.split(",") if v.strip()]
+            if n > MAX_VALUES:
+                raise OverflowError(n)
+            values = [round(start + k * step, 12) for k in range(n)]
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except OverflowError as exc:
+        raise ValueError(f"{name} {text!r} expands to {exc.args[0]} values, more than {MAX_VALUES}: "
+                         "use a larger step") from None
     except ValueError:
-        raise ValueError(f"{name} {text!r}: use start:stop:step (step > 0, stop >= start) or a "
-                         "comma-separated list, e.g. 1:4:0.25 or 1,1.5,3") from None
+        raise ValueError(f"{name} {text!r}: {usage}") from None
+    if not values:
+        raise ValueError(f"{name} {text!r} gives no values: {usage}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{name} {text!r}: values must be finite numbers")
+    dup = sorted({v for v in values if values.count(v) > 1})
+    if dup:
+        raise ValueError(f"{name} {text!r} repeats {', '.join(f'{v:g}' for v in dup)}: give each value once")
+    return values
 
 
 def parse_limits(text: str) -> list[float | None]:
@@ -125,9 +150,11 @@ def parse_limits(text: str) -> list[float | None]:
             f = float(v)
         except ValueError:
             raise ValueError(f"--torque-limits {text!r}: {v!r} is neither 'none' nor a number") from None
-        if not f > 0:
-            raise ValueError(f"--torque-limits: {f:g} must be positive (or 'none')")
+        if not (math.isfinite(f) and f > 0):
+            raise ValueError(f"--torque-limits: {f:g} must be a positive finite number (or 'none')")
         out.append(f)
+    if len(set(out)) != len(out):
+        raise ValueError(f"--torque-limits {text!r} repeats a value: give each limit once")
     return out
 
 
@@ -138,6 +165,18 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
 
     Without ``perturb`` every seed would repeat the same run: ``seeds`` must then be 1.
     """
+    if not controllers:
+        raise ValueError("--controllers gives no controller: use io, oracle or rl:POLICY, e.g. io,oracle")
+    if len(set(controllers)) != len(controllers):
+        raise ValueError(f"--controllers {','.join(controllers)} repeats a controller: give each once")
+    for name, values in (("--scales", scales), ("--torque-limits", torque_limits), ("--epsilons", epsilons)):
+        if not values:
+            raise ValueError(f"{name} gives no values")
+    if perturb is not None and not (math.isfinite(perturb) and perturb >= 0):
+        raise ValueError(f"--perturb must be a non-negative finite number [rad, rad/s], got {perturb!r}")
+    n = len(controllers) * len(scales) * len(torque_limits) * len(epsilons) * seeds
+    if n > MAX_RUNS:
+        raise ValueError(f"the grid has {n} runs, more than {MAX_RUNS}: use coarser ranges or fewer seeds")
     for c in controllers:
         if c not in ("io", "oracle") and not (c.startswith("rl:") and len(c) > 3):
             raise ValueError(f"controller {c!r}: use io, oracle or rl:POLICY (e.g. rl:scale3)")
@@ -233,21 +272,88 @@ def _format(row: dict) -> dict:
     return out
 
 
-def read_rows(path: str | Path) -> list[dict]:
-    """The rows of a sweep CSV file (strings), after dropping a partly written last line."""
+def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
+    """The rows of a sweep CSV file (strings), checked.
+
+    A file whose header is not :data:`ROW_FIELDS`, that is not text, or with a damaged row
+    (wrong number of fields, a non-numeric number) is refused with :class:`SweepFileError`
+    *before* anything is changed; only then, with ``repair``, is a partly written last line (an
+    interrupted write) dropped from the file.
+    """
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
         return []
     raw = path.read_bytes()
-    if not raw.endswith(b"\n"):  # interrupted while writing a row: that row is not kept
-        raw = raw[:raw.rfind(b"\n") + 1]
-        path.write_bytes(raw)
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        if tuple(reader.fieldnames or ()) != ROW_FIELDS:
-            raise SweepFileError(f"{path}: its columns {reader.fieldnames} are not a sweep file's "
-                                 f"{list(ROW_FIELDS)}; write to another -o")
-        return list(reader)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SweepFileError(f"{path} is not a text file (a sweep's CSV): write to another -o") from None
+    header = text.split("\n", 1)[0].rstrip("\r")
+    if tuple(header.split(",")) != ROW_FIELDS:
+        raise SweepFileError(f"{path}: its first line {header[:120]!r} is not a sweep file's header "
+                             f"{','.join(ROW_FIELDS)}; write to another -o")
+    complete = text if text.endswith("\n") else text[:text.rfind("\n") + 1]
+    rows = list(csv.DictReader(complete.splitlines()))
+    numeric = ("scale", "epsilon", "a", "steps", "seed", "steps_walked", "wall_seconds")
+    for i, r in enumerate(rows, start=2):
+        if None in r or any(v is None for v in r.values()):
+            raise SweepFileError(f"{path}: line {i} has {len([v for v in r.values() if v is not None])} "
+                                 f"fields, not {len(ROW_FIELDS)}: the file is damaged; repair or delete that line")
+        for k in numeric:
+            try:
+                float(r[k])
+            except ValueError:
+                raise SweepFileError(f"{path}: line {i}: {k} {r[k]!r} is not a number: the file is damaged; "
+                                     "repair or delete that line") from None
+    if repair and complete != text:  # interrupted while writing a row: that row is not kept
+        path.write_text(complete)
+    return rows
+
+
+def check_grid_file(path: str | Path, tasks: Sequence["SweepTask"], append: bool = False) -> None:
+    """Refuse to resume ``path`` with a grid its rows do not belong to (:class:`SweepFileError`).
+
+    Every row of a sweep file identifies its run (:data:`KEY_FIELDS`), so the rows are their
+    grid's identity: a file is resumed (or extended by a larger grid) when each of its rows is a
+    run of ``tasks``, and refused otherwise unless ``append`` (rows of several grids in one file,
+    on purpose).  Nothing is written here.
+    """
+    rows = read_rows(path, repair=False)
+    keys = {t.key() for t in tasks}
+    foreign = [r for r in rows if task_key(r) not in keys]
+    if foreign and not append:
+        raise SweepFileError(f"{path} holds {len(foreign)} rows of another grid (e.g. "
+                             f"{task_key(foreign[0])}): write to another -o, or pass --append to add "
+                             "this grid's rows to it")
+
+
+class output_lock:
+    """An exclusive lock on a sweep's output (``PATH.lock``, ``fcntl.flock``): a second sweep on
+    the same file is refused with :class:`SweepFileError` instead of writing every row twice."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path).with_name(Path(path).name + ".lock")
+        self.fh = None
+
+    def __enter__(self) -> "output_lock":
+        import fcntl
+
+        self.fh = open(self.path, "a")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            self.fh = None
+            raise SweepFileError(f"another sweep is writing {self.path.with_suffix('')} (it holds "
+                                 f"{self.path}): wait for it, or write to another -o") from None
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fh is not None:
+            import fcntl
+
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
+            self.fh.close()
 
 
 class _Writer:
@@ -338,7 +444,7 @@ def _pool_results(tasks, policy_loader, workers):
 def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, workers: int = 1,
               ray_address: str | None = None, use_ray: bool = False,
               policy_loader: str = DEFAULT_POLICY_LOADER, progress: bool = False,
-              on_row: Callable[[dict], Any] | None = None) -> list[dict]:
+              on_row: Callable[[dict], Any] | None = None, append: bool = False) -> list[dict]:
     """Run the tasks (skipping those already in ``out``) and return the new rows.
 
     Parameters
@@ -357,6 +463,10 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
         A progress bar (finished, remaining, estimated time) on stderr.
     on_row : callable, optional
         Called with every new row.
+    append : bool
+        Add this grid's rows to a file that holds another grid's (:func:`check_grid_file`).
+
+    The output is locked for the whole sweep (:class:`output_lock`).
     """
     tasks = list(tasks)
     keys = [t.key() for t in tasks]
@@ -365,7 +475,15 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
     path = None if out is None else Path(out)
     if path is not None and path.suffix.lower() != ".csv":
         raise ValueError(f"sweep file {str(path)!r}: rows are written to a .csv file")
-    done = {task_key(r) for r in read_rows(path)} if path is not None else set()
+    if path is None:
+        return _run_sweep(tasks, None, workers, ray_address, use_ray, policy_loader, progress, on_row, set())
+    with output_lock(path):
+        check_grid_file(path, tasks, append)
+        done = {task_key(r) for r in read_rows(path)}
+        return _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progress, on_row, done)
+
+
+def _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progress, on_row, done):
     todo = [t for t in tasks if t.key() not in done]
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")

@@ -1,4 +1,4 @@
-"""Command line interface: ``python -m rl train ...`` and ``python -m rl evaluate ...``.
+"""Command line interface: ``python -m rl train ...``, ``evaluate ...`` and ``quality ...``.
 
 Examples
 --------
@@ -6,7 +6,9 @@ Examples
 
     python -m rl train --env Pendulum-v1 --steps 20000 --seed 0 --out runs/pendulum
     python -m rl evaluate runs/pendulum/checkpoint.pt --episodes 10 [--json]
-    python -m rl train --env RabbitIO-v0 --env-kwargs '{"scale": 3.0}' --steps 50000 --out runs/s3
+    python -m rl train --recipe scale3 --seed 0 --out runs/s3          # a shipped policy's recipe
+    python -m rl train --recipe scale3 --seeds 0-2 --workers 2 --out runs/s3-seeds
+    python -m rl quality scale3 [--json]        # what a policy does on the plant (rl.quality)
 
 The environment keyword arguments are stored in the checkpoint; ``evaluate``
 rebuilds the same environment (``--env-kwargs`` overrides some of them).
@@ -86,6 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
                          help="with --seeds: seeds trained at once in local processes (default 1)")
     p_train.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                          help="with --seeds: train on Ray (ray.init(address=ADDRESS); local without one)")
+    p_train.add_argument("--recipe", default=None,
+                         help="train RabbitIO-v0 with a named recipe (rl.recipes: scale1.5, scale3, "
+                         "sat45, and the legacy *-v1): its setting, reward, DDPG settings, budget, "
+                         "walking evaluation and checkpoint selection; --steps overrides the budget")
+    p_train.add_argument("--no-recipe", dest="no_recipe", action="store_true",
+                         help="train RabbitIO-v0 from the DDPG flags as given, without a recipe")
     _add_config_flags(p_train)
     p_eval = sub.add_parser("evaluate", help="evaluate a checkpoint's deterministic policy")
     p_eval.add_argument("checkpoint", help="path to checkpoint.pt")
@@ -96,6 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="JSON", help="override some of the checkpoint's environment keyword "
                         "arguments, e.g. '{\"gait\": \"trajectory2\"}'")
     p_eval.add_argument("--json", action="store_true", help="print one JSON object")
+    p_q = sub.add_parser("quality", help="measure a policy on its card's setting against the exact "
+                         "correction and the oracle (rl.quality)")
+    p_q.add_argument("policy", help="a shipped policy name (scale1.5, scale3, sat45) or a policy .pt path")
+    p_q.add_argument("--json", action="store_true", help="print one JSON object (keys: rl.quality)")
+    p_q.add_argument("--quick", action="store_true",
+                     help="short ladders (torque limits every 25 N m from 50 to 300, scales every 0.5 "
+                     "from 0.5 to 5): for a first look")
     return parser
 
 
@@ -153,6 +168,45 @@ def _load_checkpoint_or_fail(path: str) -> tuple[dict | None, str]:
     return ckpt, ""
 
 
+def _other_run(out: Path, ckpt: dict) -> str:
+    """What run ``out`` holds if it is not the one of checkpoint ``ckpt`` ('' if none or the same)."""
+    mine = (ckpt["config"].get("env_id"), json.dumps(ckpt["config"].get("env_kwargs", {}), sort_keys=True))
+    summary = out / "summary.json"
+    theirs = None
+    if (out / "checkpoint.pt").exists():
+        from .train import load_checkpoint
+
+        try:
+            c = load_checkpoint(out / "checkpoint.pt")["config"]
+            theirs = (c.get("env_id"), json.dumps(c.get("env_kwargs", {}), sort_keys=True))
+        except Exception:  # not a checkpoint: the directory is someone else's
+            return f"an unreadable checkpoint ({out / 'checkpoint.pt'})"
+    elif summary.exists():
+        try:
+            d = json.loads(summary.read_text())
+            theirs = (d.get("env_id"), json.dumps(d.get("env_kwargs", {}), sort_keys=True))
+        except (ValueError, AttributeError):
+            return f"an unreadable {summary}"
+    if theirs is None or theirs == mine:
+        return ""
+    return f"{theirs[0]!r}" + (" with other env kwargs" if theirs[0] == mine[0] else "")
+
+
+def _env_refusal(env_id: str, kwargs: dict) -> str:
+    """Why ``make_env(env_id, **kwargs)`` fails, in one line ('' if it does not)."""
+    from .train import make_env
+
+    try:
+        env = make_env(env_id, **kwargs)
+    except Exception as exc:  # gymnasium and the environments raise their own types
+        close = _close_ids(env_id)
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        return (f"cannot make {env_id!r} with --env-kwargs {json.dumps(kwargs)}: {first}"
+                + (f" (close ids: {', '.join(close)})" if close else ""))
+    env.close()
+    return ""
+
+
 def _close_ids(env_id: str) -> list[str]:
     import difflib
 
@@ -166,12 +220,128 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "train":
         return _train(args)
+    if args.command == "quality":
+        return _quality(args)
     return _evaluate(args)
+
+
+def _quality(args: argparse.Namespace) -> int:
+    from .policy import PolicyError, load_policy
+    from .quality import QualityConfig, format_quality, quality
+
+    try:
+        pol = load_policy(args.policy)
+    except PolicyError as exc:
+        return _fail(str(exc))
+    cfg = QualityConfig()
+    if args.quick:
+        cfg = QualityConfig(torque_ladder=tuple(float(v) for v in range(50, 301, 25)),
+                            scale_ladder=tuple(0.5 * k for k in range(1, 11)))
+    q = quality(pol, cfg, progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    print(json.dumps(q) if args.json else format_quality(q))
+    return 0
+
+
+def _train_recipe(args: argparse.Namespace) -> int:
+    """``rl train --recipe NAME [--seed S | --seeds ...] [--steps N] --out DIR``."""
+    from .recipes import RecipeError, get_recipe, train_recipe
+
+    try:
+        rec = get_recipe(args.recipe)
+    except RecipeError as exc:
+        return _fail(f"--recipe: {exc}")
+    given = sorted(f.name for f in dataclasses.fields(_config_cls())
+                   if getattr(args, f.name, None) is not None
+                   and f.name not in ("seed", "total_steps", "progress"))
+    if given:
+        flags = ", ".join(_SHORT_NAMES.get(n, "--" + n.replace("_", "-")) for n in given)
+        return _fail(f"--recipe {rec.name} fixes the DDPG and environment settings; drop {flags} "
+                     "(or derive a recipe in Python: rl.recipes.get_recipe(name).replace(...))")
+    if args.resume is not None:
+        return _fail("--recipe resumes from its --out directory's checkpoint: drop --resume")
+    steps = args.total_steps
+    if steps is not None and steps < 1:
+        return _fail(f"--steps must be a positive integer, got {steps}")
+    if args.seeds is not None:
+        from .seeds import SUMMARY_NAME, parse_seeds, train_recipe_seeds
+
+        try:
+            seeds = parse_seeds(args.seeds)
+        except ValueError as exc:
+            return _fail(str(exc))
+        if args.workers < 1:
+            return _fail("--workers must be >= 1")
+        out = Path(args.out or Path("runs") / f"{rec.name}-seeds")
+        if out.exists() and not out.is_dir():
+            return _fail(f"--out {out} exists and is not a directory")
+        from .recipes import check_run_dir
+
+        for s_ in seeds:  # refuse another run's directory here, not inside a worker
+            try:
+                check_run_dir(rec, s_, out / f"seed{s_}")
+            except RecipeError as exc:
+                return _fail(str(exc))
+        summary = train_recipe_seeds(rec, seeds, out, steps=steps, workers=args.workers,
+                                     use_ray=args.ray is not None, ray_address=args.ray or None)
+        if args.json:
+            print(json.dumps(summary))
+        else:
+            for s, first, best in zip(summary["seeds"], summary["first_walker"], summary["best"]):
+                line = f"seed {s}: " + (f"first walker at {first['step']} steps ({first['wall_s'] / 60:.1f} min)"
+                                        if first else "no walker")
+                if best:
+                    line += f"; selected step {best['step']} (loss {best['loss']})"
+                print(line)
+            print(f"{summary['walker_count']} of {len(seeds)} seeds found a walker; summary {out / SUMMARY_NAME}")
+        return 0
+    if args.workers != 1 or args.ray is not None:
+        return _fail("--workers and --ray are for --seeds (several runs at once)")
+    seed = 0 if args.seed is None else args.seed
+    out = Path(args.out or Path("runs") / f"{rec.name}-s{seed}")
+    if out.exists() and not out.is_dir():
+        return _fail(f"--out {out} exists and is not a directory")
+    command = "python -m rl " + " ".join(sys.argv[1:]) if argv_is_cli() else ""
+    try:
+        state = train_recipe(rec, seed, out, steps=steps, command=command,
+                             log=lambda m: print(m, file=sys.stderr))
+    except RecipeError as exc:
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps(state))
+    else:
+        first = state.get("first_walker")
+        print(f"{rec.name} seed {seed}: {state.get('steps')} steps in {state['wall_s']:.0f} s; "
+              + (f"first walker at {first['step']} steps" if first else "no walker")
+              + f"; best policy {out / 'best.pt'}")
+    return 0
+
+
+def argv_is_cli() -> bool:
+    """True when this process was started as ``python -m rl`` (the card records the command)."""
+    return bool(sys.argv and sys.argv[0].endswith(("__main__.py", "rabbit-rl")))
+
+
+def _config_cls():
+    from .ddpg import DDPGConfig
+
+    return DDPGConfig
 
 
 def _train(args: argparse.Namespace) -> int:
     from .train import train
 
+    if args.no_recipe and args.recipe is not None:
+        return _fail("--recipe and --no-recipe exclude each other")
+    if args.recipe is not None:
+        return _train_recipe(args)
+    if not args.no_recipe and ((args.env_id or "") == "RabbitIO-v0"
+                               or (args.env_id or "").endswith(":RabbitIO-v0")):
+        from .recipes import recipe_names
+
+        return _fail("RabbitIO-v0 needs a training recipe: pass --recipe NAME (one of "
+                     f"{', '.join(recipe_names())}); DDPGConfig's generic defaults (random warm-up, "
+                     "discount 0.99) make RABBIT fall at once. For a hand-made configuration pass "
+                     "--no-recipe with the DDPG flags you want")
     if args.seeds is not None:
         return _train_seeds(args)
     if args.workers != 1 or args.ray is not None:
@@ -208,12 +378,25 @@ def _train(args: argparse.Namespace) -> int:
     if out_path.exists() and not out_path.is_dir():
         return _fail(f"--out {out} exists and is not a directory")
     resuming_here = args.resume is not None and Path(args.resume).resolve().parent == out_path.resolve()
+    if args.resume is not None and out_path.is_dir():
+        clash = _other_run(out_path, ckpt)
+        if clash:
+            return _fail(f"--out {out} holds a run of {clash}; --resume {args.resume} is of "
+                         f"{ckpt['config'].get('env_id')!r} with other settings: its rows would mix with "
+                         "that run's. Resume into the checkpoint's own directory or an empty --out")
     if out_path.is_dir() and any(out_path.iterdir()) and not args.force and not resuming_here:
         return _fail(f"--out {out} is not empty: pass --force to overwrite it, or another --out")
     try:
         out_path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         return _fail(f"--out {out}: cannot create the directory ({exc.strerror})")
+    if config.init_from:
+        init, why = _load_checkpoint_or_fail(config.init_from)
+        if init is None:
+            return _fail(f"--init-from: {why}")
+    why = _env_refusal(config.env_id, config.env_kwargs)
+    if why:
+        return _fail(why)
     print(f"run directory: {out}", file=sys.stderr)
     result = train(config, out_dir=out, resume=args.resume)
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
@@ -247,6 +430,9 @@ def _train_seeds(args: argparse.Namespace) -> int:
 
     if config.env_id not in registry and ":" not in config.env_id:
         return _fail(f"unknown environment id {config.env_id!r}")
+    why = _env_refusal(config.env_id, config.env_kwargs)
+    if why:
+        return _fail(why)
     out = Path(args.out or Path("runs") / f"{config.env_id.replace(':', '_').replace('/', '_')}-seeds")
     if out.exists() and not out.is_dir():
         return _fail(f"--out {out} exists and is not a directory")
@@ -284,6 +470,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if args.episodes <= 0:
         return _fail("--episodes must be positive")
+    if args.seed is not None and args.seed < 0:
+        return _fail(f"--seed must be a non-negative integer, got {args.seed}")
     ckpt, why = _load_checkpoint_or_fail(args.checkpoint)
     if ckpt is None:
         return _fail(why)

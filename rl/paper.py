@@ -360,11 +360,17 @@ def compare_with_results(case: Case, report, results: dict, dominant: float | No
 
 
 def run_dir_of(policy, runs: str | Path = RUNS_PATH) -> Path:
-    """The run directory a shipped policy came from, read off the command in its card.
+    """The run directory a shipped policy came from.
 
-    ``scripts/train_rabbit_policies.py run SETTING --seed S [--tag=T]`` writes ``SETTING-sS T``.
+    A policy trained by a recipe (:mod:`rl.recipes`; its card holds ``recipe`` and ``seed``)
+    comes from ``RECIPE/seedS`` (the layout of ``python -m rl train --recipe NAME --seeds ...``);
+    an older card's ``scripts/train_rabbit_policies.py run SETTING --seed S [--tag=T]`` command
+    from ``SETTING-sS T``.
     """
     import shlex
+
+    if isinstance(policy.card.get("recipe"), dict):
+        return Path(runs) / str(policy.card["recipe"]["name"]) / f"seed{int(policy.card.get('seed', 0))}"
 
     argv = shlex.split(policy.card.get("command", ""))
     if "run" not in argv:

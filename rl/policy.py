@@ -29,7 +29,7 @@ import numpy as np
 from rabbit_hzd.policies import PolicySource
 
 __all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "PolicyError", "POLICY_DIR",
-           "policy_source"]
+           "policy_source", "check_card"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 """Directory of the shipped policies."""
@@ -122,14 +122,38 @@ class Policy:
     def __call__(self, obs) -> np.ndarray:
         return self.act(obs)
 
+    @property
+    def action_map(self) -> str:
+        """How the action's last four components are read (``RabbitIO-v0``'s ``action_map``)."""
+        return str(self.card.get("env_kwargs", {}).get("action_map", "alpha_beta"))
+
+    def _virtual_input(self, x) -> np.ndarray | None:
+        """psi_a's v(x) of the training gait's controller (``action_map="alpha_du"`` only)."""
+        if self.action_map == "alpha_beta":
+            return None
+        ctl = getattr(self, "_controller", None)
+        if ctl is None:
+            from rabbit_hzd import IOController
+            from rabbit_hzd.gait import load_gait
+
+            kw = self.env_kwargs
+            ctl = IOController(load_gait(self.gait), epsilon=self.epsilon, a=float(kw.get("a", 0.9)))
+            self._controller = ctl
+        return ctl.evaluate(x)["v"]
+
     def correction(self, x) -> tuple[np.ndarray, np.ndarray]:
         """The learned terms at state ``x``: the gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]."""
-        w = self.hold(0.0, x)
-        return w[:16].reshape(4, 4, order="F"), w[16:]
+        from .rabbit_env import correction_from_action
+
+        return correction_from_action(np.clip(self.act(x), -1.0, 1.0), self.action_scale,
+                                      self.action_map, self._virtual_input(x))
 
     def hold(self, t: float, x) -> np.ndarray:
         """Held input ``[vec(alpha), beta]`` (20) for ``Simulator.run(hold=...)``."""
-        return np.clip(self.act(x), -1.0, 1.0) * self.action_scale
+        if self.action_map == "alpha_beta":
+            return np.clip(self.act(x), -1.0, 1.0) * self.action_scale
+        gain, beta = self.correction(x)
+        return np.concatenate([gain.ravel(order="F"), beta])
 
     def make_env(self, **overrides: Any):
         """The training environment, with some keyword arguments replaced."""
@@ -187,6 +211,9 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
     import torch
 
     text = os.fspath(name_or_path)
+    if not text.strip():
+        raise PolicyError(f"no policy given (an empty name): pass a shipped name "
+                          f"({', '.join(shipped_policies()) or 'none'}) or a .pt file")
     if text in shipped_policies():
         path = POLICY_DIR / f"{text}.pt"
     else:
@@ -212,14 +239,100 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
                           f"{str(exc).splitlines()[0][:120]})") from None
     if not isinstance(tensors, dict) or "0.weight" not in tensors:
         raise PolicyError(f"{path} is not a policy file (no actor layers)")
+    layers = _layers_of(tensors, path)
+    n_obs = layers[0][0].shape[1]
+    mean = _tensor(tensors.get("obs_mean", torch.zeros(n_obs)), path, "obs_mean")
+    std = _tensor(tensors.get("obs_std", torch.ones(n_obs)), path, "obs_std")
+    check_card(card, layers, card_path)
+    return Policy(layers, mean, std, card, name=path.stem)
+
+
+def _tensor(value: Any, path: Path, key: str) -> np.ndarray:
+    """A tensor of a policy file as finite float64 numbers, or a one-line PolicyError."""
+    import torch
+
+    if not isinstance(value, torch.Tensor) or not (value.is_floating_point()):
+        raise PolicyError(f"{path}: {key!r} must be a floating-point tensor, got {type(value).__name__}"
+                          + (f" of {value.dtype}" if isinstance(value, torch.Tensor) else ""))
+    arr = value.double().numpy()
+    if not np.all(np.isfinite(arr)):
+        raise PolicyError(f"{path}: {key!r} holds non-finite values (NaN or inf): the weights are damaged")
+    return arr
+
+
+def _layers_of(tensors: dict, path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The consecutive ``i.weight`` / ``i.bias`` pairs of a policy file, checked."""
     layers, i = [], 0
     while f"{i}.weight" in tensors:
-        layers.append((tensors[f"{i}.weight"].double().numpy(), tensors[f"{i}.bias"].double().numpy()))
+        if f"{i}.bias" not in tensors:
+            raise PolicyError(f"{path}: layer {i} has a weight but no {i}.bias: not a complete policy file")
+        W, b = _tensor(tensors[f"{i}.weight"], path, f"{i}.weight"), _tensor(tensors[f"{i}.bias"], path, f"{i}.bias")
+        if W.ndim != 2 or b.shape != (W.shape[0],):
+            raise PolicyError(f"{path}: layer {i} has weight {W.shape} and bias {b.shape}: not a Linear layer")
+        if layers and W.shape[1] != layers[-1][0].shape[0]:
+            raise PolicyError(f"{path}: layer {i} takes {W.shape[1]} inputs but layer {i - 1} gives "
+                              f"{layers[-1][0].shape[0]}")
+        layers.append((W, b))
         i += 1
-    n_obs = layers[0][0].shape[1]
-    mean = tensors.get("obs_mean", torch.zeros(n_obs)).double().numpy()
-    std = tensors.get("obs_std", torch.ones(n_obs)).double().numpy()
-    return Policy(layers, mean, std, card, name=path.stem)
+    from rabbit_hzd.kinematics import NX
+
+    from .rabbit_env import N_ACTIONS
+
+    if layers[0][0].shape[1] != NX or layers[-1][0].shape[0] != N_ACTIONS:
+        raise PolicyError(f"{path}: the actor maps {layers[0][0].shape[1]} inputs to "
+                          f"{layers[-1][0].shape[0]} outputs; a RabbitIO-v0 policy maps {NX} states "
+                          f"to {N_ACTIONS} actions")
+    return layers
+
+
+def check_card(card: dict, layers: list[tuple[np.ndarray, np.ndarray]], card_path: Path | str) -> None:
+    """Check a policy card against its weights and against ``RabbitIO-v0``'s own argument checks.
+
+    Raises :class:`PolicyError` naming the card file and the field: ``env_id`` must be
+    ``RabbitIO-v0``; ``hidden`` must be the widths of the weights' hidden layers; ``env_kwargs``
+    must be an object whose ``action_scale`` holds 20 positive finite numbers, whose ``epsilon``
+    and ``a`` pass :func:`rabbit_hzd.controller.check_psi_parameters`, whose ``agent_period`` and
+    ``scale`` are positive, and whose ``action_map`` and ``loss_metric`` are known.
+    """
+    from rabbit_hzd.controller import LOSS_METRICS, check_psi_parameters
+
+    from .rabbit_env import ACTION_MAPS, N_ACTIONS, action_scale_vector
+
+    where = f"card {card_path}"
+    if card.get("env_id") != "RabbitIO-v0":
+        raise PolicyError(f"{where}: env_id must be 'RabbitIO-v0' (the environment these policies act in), "
+                          f"got {card.get('env_id')!r}")
+    widths = [int(W.shape[0]) for W, _ in layers[:-1]]
+    hidden = card.get("hidden")
+    if not isinstance(hidden, list) or [h for h in hidden] != widths:
+        raise PolicyError(f"{where}: hidden is {hidden!r} but the weights have hidden layers {widths}")
+    kw = card.get("env_kwargs")
+    if not isinstance(kw, dict):
+        raise PolicyError(f"{where}: env_kwargs must be a JSON object, got {type(kw).__name__}")
+    scale = kw.get("action_scale")
+    if action_scale_vector(scale) is None:
+        raise PolicyError(f"{where}: env_kwargs.action_scale must be {N_ACTIONS} positive finite numbers "
+                          f"(the action box's half-widths), got {scale!r}")
+    for key in ("epsilon", "a"):
+        v = kw.get(key, 0.1 if key == "epsilon" else 0.9)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise PolicyError(f"{where}: env_kwargs.{key} must be a number, got {v!r}")
+    try:
+        check_psi_parameters(float(kw.get("epsilon", 0.1)), float(kw.get("a", 0.9)))
+    except ValueError as exc:
+        raise PolicyError(f"{where}: env_kwargs: {exc}") from None
+    for key in ("agent_period", "scale"):
+        v = kw.get(key, 0.01 if key == "agent_period" else 1.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v) and v > 0):
+            raise PolicyError(f"{where}: env_kwargs.{key} must be a positive finite number, got {v!r}")
+    if kw.get("action_map", "alpha_beta") not in ACTION_MAPS:
+        raise PolicyError(f"{where}: env_kwargs.action_map must be one of {ACTION_MAPS}, "
+                          f"got {kw.get('action_map')!r}")
+    if kw.get("loss_metric", "output") not in LOSS_METRICS:
+        raise PolicyError(f"{where}: env_kwargs.loss_metric must be one of {LOSS_METRICS}, "
+                          f"got {kw.get('loss_metric')!r}")
+    if not isinstance(kw.get("gait", "nominal"), str):
+        raise PolicyError(f"{where}: env_kwargs.gait must be a gait name or path, got {kw.get('gait')!r}")
 
 
 def policy_source() -> PolicySource:

@@ -32,13 +32,31 @@ from rabbit_hzd.simulator import torque_limit_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
 __all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
-           "box_reference_scale", "exact_correction", "N_ACTIONS", "MIN_BOX_MISMATCH"]
+           "box_reference_scale", "exact_correction", "N_ACTIONS", "MIN_BOX_MISMATCH",
+           "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
+           "action_scale_vector"]
+
+ACTION_MAPS = ("alpha_beta", "alpha_du")
+"""How the last four action components are read: ``"alpha_beta"`` beta itself (the paper's),
+``"alpha_du"`` the added torque du = alpha v + beta at the period start, beta = du - alpha v(x)."""
+
+LOSS_TRANSFORMS = ("clip", "log", "sqrt")
+"""How the period loss enters the reward: ``"clip"`` -min(l/c, l_max) (linear), ``"log"``
+-log10(min(l/c, l_max) + l_floor) (every factor of ten toward zero loss is worth the same),
+``"sqrt"`` -sqrt(min(l/c, l_max)) (the RMS tracking defect: a cone in the added torque, whose
+slope does not vanish at the optimum as the loss's own does)."""
 
 EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
 
 DEFAULT_AGENT_PERIOD = 10e-3
 """Default agent period [s] (see ``docs/rl_env.md`` for the sweep behind it)."""
+
+MIN_AGENT_PERIOD = 1e-4
+"""Shortest agent period accepted [s] (shorter ones make an episode millions of calls)."""
+
+MIN_DT = 1e-6
+"""Shortest RK4 step accepted [s]."""
 
 N_ACTIONS = NU * NU + NU
 """Action dimension: vec(alpha) (16, column-major) and beta (4)."""
@@ -84,6 +102,38 @@ def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndar
     e = controller.evaluate(x)
     inv = np.linalg.inv(e["LgLfy"])
     return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
+
+
+def correction_from_action(action, action_scale, action_map: str = "alpha_beta",
+                           v=None) -> tuple[np.ndarray, np.ndarray]:
+    """The gain alpha (4 x 4) [N m s^2/rad] and beta (4) [N m] of an action (no clipping).
+
+    ``w = action * action_scale``; ``alpha = w[:16]`` (column-major).  With ``"alpha_beta"``
+    ``beta = w[16:]``; with ``"alpha_du"`` ``w[16:]`` is the added torque ``du`` at the state
+    whose virtual input is ``v`` [rad/s^2], and ``beta = du - alpha v``.  Either way the
+    applied correction is ``alpha v + beta`` of the paper, a function of the state.
+    """
+    w = np.asarray(action, float) * np.asarray(action_scale, float)
+    gain = w[:NU * NU].reshape(NU, NU, order="F")
+    tail = w[NU * NU:NU * NU + NU].copy()
+    if action_map == "alpha_beta":
+        return gain, tail
+    if action_map == "alpha_du":
+        if v is None:
+            raise ValueError("action_map 'alpha_du' needs the virtual input v at the state")
+        return gain, tail - gain @ np.asarray(v, float)
+    raise ValueError(f"action_map must be one of {ACTION_MAPS}, got {action_map!r}")
+
+
+def action_scale_vector(value) -> np.ndarray | None:
+    """``value`` as the 20 positive finite half-widths of the action box, or None if it is not."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (N_ACTIONS,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        return None
+    return arr
 
 
 def box_reference_scale(scale: float) -> float:
@@ -163,7 +213,12 @@ class RabbitIOEnv(gym.Env):
     =====  ==================================  ======================
 
     ``alpha = a[:16] * action_scale[:16]`` (reshaped column-major), ``beta =
-    a[16:] * action_scale[16:]``.  The default ``action_scale`` is 1.5 times the
+    a[16:] * action_scale[16:]`` (``action_map="alpha_beta"``, the paper's).  With
+    ``action_map="alpha_du"`` the last four components are instead the torque the learned
+    term adds at the period start, ``du = a[16:] * action_scale[16:]``, and ``beta = du -
+    alpha v(x)`` (:func:`correction_from_action`): the same controller, but the loss, which
+    sees alpha and beta only through du, then depends on four action components, not on a
+    16-dimensional mixture of all twenty.  The default ``action_scale`` is 1.5 times the
     largest entries of the exact correction for this plant along the gait
     (:func:`correction_scales`; for a mismatch below 0.5 that of scale 1.5,
     :func:`box_reference_scale`), so the exact correction needs at most 2/3 of
@@ -191,12 +246,18 @@ class RabbitIOEnv(gym.Env):
     post-impact state of the new stance leg.  After a numerical failure
     (non-finite state) it is the last finite state.
 
-    **Reward** -- per agent period of length T,
+    **Reward** -- per agent period of length T, with the period loss
+    :math:`\\ell = \\frac{1}{c\\,T}\\int_t^{t+T} \\|v - \\ddot y\\|^2\\,d\\tau`,
 
     .. math::
 
-        r = -\\min\\Big(\\frac{1}{c\\,T}\\int_t^{t+T} \\|v - \\ddot y\\|^2\\,d\\tau,\\ \\ell_{max}\\Big)
-            + R_e - w_c (p_f + p_n),
+        r = -\\phi(\\ell) + R_e - w_c (p_f + p_n) - w_a \\|a_{0:16}\\|^2,
+
+    with :math:`\\phi(\\ell) = \\min(\\ell, \\ell_{max})` (``loss_transform="clip"``, the
+    default), :math:`\\log_{10}(\\min(\\ell, \\ell_{max}) + \\ell_{floor})` (``"log"``) or
+    :math:`\\sqrt{\\min(\\ell, \\ell_{max})}` (``"sqrt"``), and
+    :math:`w_a` = ``action_penalty`` on the 16 alpha components of the action (a prior toward
+    the smallest alpha on the part of the action the loss does not see).
 
     the paper's loss ``||v - W_theta||^2`` with ``ydd`` the *plant's* output
     acceleration under the applied torque, computed exactly from the plant's
@@ -205,7 +266,7 @@ class RabbitIOEnv(gym.Env):
     steps.  ``c = loss_scale`` (default: the mean loss of the uncorrected
     controller over its first step from x+ on this plant, at least 1
     rad^2/s^4, so the original controller scores about -1 per period),
-    ``l_max = loss_clip``.  ``R_e = alive_bonus`` while walking and
+    ``l_max = loss_clip``, ``l_floor = loss_floor``.  ``R_e = alive_bonus`` while walking and
     ``-fall_penalty`` on the period that ends in a fall.
     The contact terms (off by default, ``contact_weight`` = w_c = 0: the paper's
     reward) penalize a stance force near the end of its feasible set over the
@@ -213,6 +274,16 @@ class RabbitIOEnv(gym.Env):
     the smallest normal force ``F_y``, ``p_f = min(((f - m)/(1 - m))_+^2, 4)``
     (``m = contact_margin``) and ``p_n = min(((F_0 - F_y)/F_0)_+^2, 4)`` with ``F_0 =
     0.2 m g`` (a fifth of the robot's weight).
+
+    **Exploration in v** (``v_noise`` = sigma_v > 0, off by default) -- each period a
+    Gaussian ``w_v ~ N(0, sigma_v^2 I)`` [rad/s^2] is added to the virtual input,
+    ``v = psi_a/eps^2 + w_v``, in u_IO, in alpha v and in the loss
+    (:class:`~rabbit_hzd.controller.IOController` ``v_offset``).  At a state the loss sees
+    alpha and beta only through ``alpha v + beta``, and with v a function of the state a
+    16-dimensional set of actions scores the same; with random ``w_v`` the expected loss
+    gains ``sigma_v^2 ||I - L_gL_f y_p ((L_gL_f y_m)^-1 + alpha)||_F^2``, zero only at the
+    exact alpha, so the loss identifies alpha as well (as in Westenbroek et al.'s training on
+    random virtual inputs).
 
     **Start state** -- the gait's post-impact state x+ with Gaussian noise
     (``init_noise``: std of the joint angles [rad] and joint rates [rad/s]),
@@ -266,6 +337,14 @@ class RabbitIOEnv(gym.Env):
     fall_penalty    20.0                -R_e on a fall
     contact_weight  0.0                 w_c above (0: the paper's reward)
     contact_margin  0.8                 m above: friction-cone use penalized from here
+    loss_transform  "clip"              "clip", "log" or "sqrt" (phi above)
+    loss_floor      1e-4                l_floor above ("log" only)
+    action_penalty  0.0                 w_a above
+    v_noise         0.0                 sigma_v above [rad/s^2] (exploration in v)
+    action_map      "alpha_beta"        "alpha_beta" or "alpha_du" (see Action space)
+    loss_metric     "output"            "output": the paper's ||v - ydd||^2; "torque":
+                                        ||(L_gL_f y)^-1 (v - ydd)||^2 with the model's
+                                        decoupling matrix (the added torque's error)
     check           True                refuse a gait failing its consistency checks
     ==============  ==================  ==================================================
     """
@@ -279,7 +358,9 @@ class RabbitIOEnv(gym.Env):
                  action_scale: Any = None, loss_scale: float | None = None, loss_clip: float = 4.0,
                  alive_bonus: float = 1.0, fall_penalty: float = 20.0,
                  contact_weight: float = 0.0, contact_margin: float = 0.8,
-                 check: bool = True, render_mode: str | None = None) -> None:
+                 loss_transform: str = "clip", loss_floor: float = 1e-4,
+                 action_penalty: float = 0.0, v_noise: float = 0.0, action_map: str = "alpha_beta",
+                 loss_metric: str = "output", check: bool = True, render_mode: str | None = None) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
         self.gait = _resolve_gait(gait)
@@ -308,6 +389,14 @@ class RabbitIOEnv(gym.Env):
                              f"rates [rad/s]), got {init_noise!r}") from None
         self.torque_noise = _positive("torque_noise", torque_noise, allow_zero=True)
         self.dt = _positive("dt", dt)
+        if self.agent_period < MIN_AGENT_PERIOD:
+            raise ValueError(f"agent_period must be at least {MIN_AGENT_PERIOD:g} s (one step of RABBIT "
+                             f"would take over {0.4 / MIN_AGENT_PERIOD:.0f} agent periods), got {agent_period!r}")
+        if self.dt < MIN_DT:
+            raise ValueError(f"dt must be at least {MIN_DT:g} s (the RK4 step), got {dt!r}")
+        if self.dt > self.agent_period:
+            raise ValueError(f"dt ({self.dt:g} s, the RK4 step) must not exceed agent_period "
+                             f"({self.agent_period:g} s, the hold of each action): pass dt <= agent_period")
         self.step_timeout = _positive("step_timeout", step_timeout)
         self.loss_clip = _positive("loss_clip", loss_clip)
         self.alive_bonus = float(alive_bonus)
@@ -318,30 +407,42 @@ class RabbitIOEnv(gym.Env):
         self.contact_margin = _positive("contact_margin", contact_margin, allow_zero=True)
         if not self.contact_margin < 1:
             raise ValueError(f"contact_margin must lie in [0, 1), got {contact_margin!r}")
+        if loss_transform not in LOSS_TRANSFORMS:
+            raise ValueError(f"loss_transform must be one of {LOSS_TRANSFORMS}, got {loss_transform!r}")
+        self.loss_transform = loss_transform
+        self.loss_floor = _positive("loss_floor", loss_floor)
+        self.action_penalty = _positive("action_penalty", action_penalty, allow_zero=True)
+        self.v_noise = _positive("v_noise", v_noise, allow_zero=True)
+        if action_map not in ACTION_MAPS:
+            raise ValueError(f"action_map must be one of {ACTION_MAPS}, got {action_map!r}")
+        self.action_map = action_map
+        from rabbit_hzd.controller import LOSS_METRICS
+
+        if loss_metric not in LOSS_METRICS:
+            raise ValueError(f"loss_metric must be one of {LOSS_METRICS}, got {loss_metric!r}")
+        self.loss_metric = loss_metric
 
         base = self.gait.params
         self.model = RabbitModel(base)
         self.plant = RabbitModel(base.scaled(self.scale)) if self.scale != 1.0 else self.model
         self.controller = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a,
-                                       correction=True)
+                                       correction=True, v_offset=self.v_noise > 0,
+                                       loss_metric=self.loss_metric)
         self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
         self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
         self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
         self._p_field = self.simulator.loop.pack_parameters(limit)
-        self._w_zero = np.zeros(N_ACTIONS)
+        self._w_zero = np.zeros(self.controller.n_hold)
 
         if action_scale is None:
             self.action_scale = correction_scales(self._original, box_reference_scale(self.scale))
         else:
-            try:
-                arr = np.asarray(action_scale, dtype=float).reshape(-1)
-            except (TypeError, ValueError):
-                arr = np.zeros(0)
-            if arr.shape != (N_ACTIONS,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            arr = action_scale_vector(action_scale)
+            if arr is None:
                 raise ValueError(f"action_scale must be None or {N_ACTIONS} positive numbers "
                                  f"(vec(alpha) column-major, then beta), got {action_scale!r}")
-            self.action_scale = arr.copy()
+            self.action_scale = arr
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (NX,), np.float64)
         self.loss_scale = (self._uncorrected_loss() if loss_scale is None
@@ -355,20 +456,25 @@ class RabbitIOEnv(gym.Env):
                        "init_noise": list(self.init_noise), "torque_noise": self.torque_noise,
                        "dt": self.dt, "step_timeout": self.step_timeout, "loss_clip": self.loss_clip,
                        "alive_bonus": self.alive_bonus, "fall_penalty": self.fall_penalty,
-                       "contact_weight": self.contact_weight, "contact_margin": self.contact_margin}
+                       "contact_weight": self.contact_weight, "contact_margin": self.contact_margin,
+                       "loss_transform": self.loss_transform, "loss_floor": self.loss_floor,
+                       "action_penalty": self.action_penalty, "v_noise": self.v_noise,
+                       "action_map": self.action_map, "loss_metric": self.loss_metric}
         self._stepper = None
-        self._w = np.zeros(N_ACTIONS)
+        self._w = np.zeros(self.controller.n_hold)
 
     # ----------------------------------------------------------- action map
-    def action_to_correction(self, action) -> tuple[np.ndarray, np.ndarray]:
-        """(gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]) of an action (no clipping)."""
+    def action_to_correction(self, action, x=None) -> tuple[np.ndarray, np.ndarray]:
+        """(gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]) of an action (no clipping);
+        ``action_map="alpha_du"`` needs the state ``x`` (for v(x))."""
         a = check_vector(action, N_ACTIONS, "action")
-        w = a * self.action_scale
-        return w[:NU * NU].reshape(NU, NU, order="F"), w[NU * NU:].copy()
+        v = None if self.action_map == "alpha_beta" or x is None else self._original.evaluate(x)["v"]
+        return correction_from_action(a, self.action_scale, self.action_map, v)
 
-    def correction_to_action(self, gain=None, beta=None, *, alpha=None) -> np.ndarray:
+    def correction_to_action(self, gain=None, beta=None, *, alpha=None, x=None) -> np.ndarray:
         """The action (20, not clipped) whose correction is the gain alpha(x) ``gain`` (4 x 4) and
-        ``beta`` (4).  ``alpha=`` is the older keyword for ``gain``."""
+        ``beta`` (4) (``action_map="alpha_du"``: at the state ``x``).  ``alpha=`` is the older
+        keyword for ``gain``."""
         if alpha is not None:
             if gain is not None:
                 raise TypeError("correction_to_action: pass gain or its older name alpha, not both")
@@ -379,6 +485,10 @@ class RabbitIOEnv(gym.Env):
         if al.shape != (NU, NU) or not np.all(np.isfinite(al)):
             raise ValueError(f"gain must be a finite {NU} x {NU} array, got shape {al.shape}")
         be = check_vector(beta, NU, "beta")
+        if self.action_map == "alpha_du":
+            if x is None:
+                raise TypeError("correction_to_action: action_map 'alpha_du' needs the state x")
+            be = be + al @ self._original.evaluate(x)["v"]
         return np.concatenate([al.ravel(order="F"), be]) / self.action_scale
 
     def exact_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
@@ -416,7 +526,7 @@ class RabbitIOEnv(gym.Env):
     def _uncorrected_loss(self) -> float:
         """Mean ||v - ydd||^2 of the uncorrected controller over its first step from x+ (>= 1)."""
         st = self._start(self.gait.x_plus)
-        zero = np.zeros(N_ACTIONS)
+        zero = self._w_zero
         total, time = 0.0, 0.0
         while True:
             out = st.advance(zero, self.agent_period)
@@ -460,18 +570,30 @@ class RabbitIOEnv(gym.Env):
         if not np.isfinite(a).all():
             raise ValueError(f"action contains non-finite values: {a}")
         w = self._w
-        np.minimum(a, 1.0, out=w)
-        np.maximum(w, -1.0, out=w)
-        w *= self.action_scale
+        wa = w[:N_ACTIONS]
+        np.minimum(a, 1.0, out=wa)
+        np.maximum(wa, -1.0, out=wa)
+        penalty = self.action_penalty * float(wa[:NU * NU] @ wa[:NU * NU]) if self.action_penalty else 0.0
+        wa *= self.action_scale
+        if self.action_map == "alpha_du":  # beta = du - alpha v(x) at the period start
+            wa[NU * NU:] -= wa[:NU * NU].reshape(NU, NU, order="F") @ self._original.evaluate(st._x)["v"]
         if self.torque_noise:
-            w[NU * NU:] += self.torque_noise * self.np_random.standard_normal(NU)
+            w[NU * NU:N_ACTIONS] += self.torque_noise * self.np_random.standard_normal(NU)
+        if self.v_noise:
+            w[N_ACTIONS:] = self.v_noise * self.np_random.standard_normal(NU)
         x_prev = st._x
-        out = st.advance(w, self.agent_period, check=False)  # w: finite float64 (20) built here
+        out = st.advance(w, self.agent_period, check=False)  # w: finite float64 (n_hold) built here
         obs = out.obs
         loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
         fell = out.done
-        reward = -min(loss / self.loss_scale, self.loss_clip) if np.isfinite(loss) else -self.loss_clip
-        reward += -self.fall_penalty if fell else self.alive_bonus
+        ell = min(loss / self.loss_scale, self.loss_clip) if np.isfinite(loss) else self.loss_clip
+        if self.loss_transform == "log":
+            reward = -np.log10(ell + self.loss_floor)
+        elif self.loss_transform == "sqrt":
+            reward = -np.sqrt(ell)
+        else:
+            reward = -ell
+        reward += (-self.fall_penalty if fell else self.alive_bonus) - penalty
         if self.contact_weight:
             m = self.contact_margin
             pf = min((max(obs[_FUSE] - m, 0.0) / (1.0 - m)) ** 2, 4.0)

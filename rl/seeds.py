@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["parse_seeds", "train_seed", "train_seeds", "summarize", "SUMMARY_NAME"]
+__all__ = ["parse_seeds", "train_seed", "train_seeds", "summarize", "SUMMARY_NAME",
+           "train_recipe_seed", "train_recipe_seeds"]
 
 SUMMARY_NAME = "seeds_summary.json"
 """File name of the summary written next to the seed directories (relied on outside the package)."""
@@ -75,38 +76,105 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
         "seed": config.seed, "wall_before": 0.0, "evaluations": [], "first_success": None}
     if state.get("done"):
         return state
-    ckpt = out / "checkpoint.pt"
-    t0 = time.perf_counter()
-    seen: set[int] = {e["step"] for e in state["evaluations"]}
-    resolved: dict = {}  # the environment's resolved keyword arguments, made at the first evaluation
+    if walk_eval is not None:
+        # the walking evaluation and checkpoint selection live once, in rl.recipes.train_recipe
+        from .recipes import Recipe, train_recipe
 
-    def on_eval(step: int, agent) -> bool:
-        if walk_eval is None or step in seen:
-            return False
-        from .walk_eval import walk_score
-
-        seen.add(step)
-        if not resolved:
-            from .rabbit_env import RabbitIOEnv
-            from .train import evaluation_env
-
-            resolved.update(RabbitIOEnv(**evaluation_env(agent.config)[1]).resolved_kwargs())
-        score = walk_score(agent.act, resolved, walk_eval)
-        wall = state["wall_before"] + time.perf_counter() - t0
-        state["evaluations"].append({"step": step, "wall_s": wall, **score})
-        if score["success"] and state["first_success"] is None:
-            state["first_success"] = {"step": step, "wall_s": wall}
-        state["wall_now"] = wall
+        rec = Recipe.from_config(config, perturbed=int(walk_eval))
+        rstate = train_recipe(rec, config.seed, out, log=None)
+        evals = _read_evals(out)
+        state.update(done=True, steps=int(rstate.get("steps", 0)), out=str(out),
+                     wall_s=float(rstate["wall_s"]), evaluations=evals,
+                     first_success=rstate.get("first_walker"), best=rstate.get("best"),
+                     final_mean_return=_final_return(out)[0], final_std_return=_final_return(out)[1])
         state_path.write_text(json.dumps(state, indent=1))
-        return False
-
-    result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
+        return state
+    t0 = time.perf_counter()
+    result = train(config, out_dir=out, resume=out / "checkpoint.pt" if (out / "checkpoint.pt").exists()
+                   else None)
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
     state.update(done=True, steps=int(result.steps), final_mean_return=float(mean),
                  final_std_return=float(std), out=str(out),
                  wall_s=state["wall_before"] + time.perf_counter() - t0)
     state_path.write_text(json.dumps(state, indent=1))
     return state
+
+
+def _read_evals(out: Path) -> list[dict]:
+    path = out / "evals.jsonl"
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _final_return(out: Path) -> tuple[float, float]:
+    """The final evaluation return of rl.train's summary.json (NaN if none)."""
+    path = out / "summary.json"
+    if not path.exists():
+        return float("nan"), float("nan")
+    s = json.loads(path.read_text())
+    return float(s.get("mean_return", float("nan"))), float(s.get("std_return", float("nan")))
+
+
+def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | None = None) -> dict:
+    """One seed of a recipe (a worker of :func:`train_recipe_seeds`): :func:`rl.recipes.train_recipe`."""
+    import torch
+
+    from .recipes import Recipe, train_recipe
+
+    torch.set_num_threads(1)
+    rec = Recipe.from_dict(recipe_dict)
+    state = train_recipe(rec, seed, out_dir, steps=steps, log=None,
+                         command=f"python -m rl train --recipe {rec.name} --seed {seed}")
+    return dict(state, out=str(out_dir))
+
+
+def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: int | None = None,
+                       workers: int = 1, use_ray: bool = False, ray_address: str | None = None) -> dict:
+    """Train a recipe once per seed into ``out/seed<S>`` (:func:`rl.recipes.train_recipe`, resumable).
+
+    Writes and returns ``out/seeds_summary.json``: per seed the first walking evaluation, the
+    selected evaluation (``best``) and the wall time; the walker count and the median time to
+    the first walker.
+    """
+    from .recipes import get_recipe
+
+    rec = get_recipe(recipe)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(rec.to_dict(), int(s), str(out / f"seed{s}"), steps) for s in seeds]
+    states = _run_jobs(train_recipe_seed, jobs, workers, use_ray, ray_address)
+    firsts = [s.get("first_walker") for s in states]
+    ok = [f for f in firsts if f]
+    summary = {"recipe": rec.name, "seeds": [int(s) for s in seeds],
+               "first_walker": firsts, "best": [s.get("best") for s in states],
+               "steps": [s.get("steps") for s in states], "wall_s": [s.get("wall_s") for s in states],
+               "walker_count": len(ok),
+               "median_steps_to_first_walker": statistics.median(f["step"] for f in ok) if ok else None,
+               "median_wall_s_to_first_walker": statistics.median(f["wall_s"] for f in ok) if ok else None,
+               "runs": [s.get("out") for s in states]}
+    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def _run_jobs(fn, jobs: list[tuple], workers: int, use_ray: bool, ray_address: str | None) -> list:
+    """``fn(*job)`` for every job: in this process, a spawned process pool, or on Ray."""
+    if use_ray:
+        import ray
+
+        if not ray.is_initialized():
+            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "configure_logging": False}
+            ray.init(address=ray_address, **kw) if ray_address else ray.init(num_cpus=workers, **kw)
+        remote = ray.remote(num_cpus=1)(fn)
+        return ray.get([remote.remote(*j) for j in jobs])
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            return list(pool.map(fn, *zip(*jobs)))
+    return [fn(*j) for j in jobs]
 
 
 def summarize(states: Sequence[dict]) -> dict:
@@ -154,23 +222,7 @@ def train_seeds(config, seeds: Sequence[int], out: str | Path, *, workers: int =
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(dataclasses.asdict(dataclasses.replace(config, seed=int(s))), str(out / f"seed{s}"),
              walk_eval) for s in seeds]
-    if use_ray:
-        import ray
-
-        if not ray.is_initialized():
-            kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "configure_logging": False}
-            ray.init(address=ray_address, **kw) if ray_address else ray.init(num_cpus=workers, **kw)
-        remote = ray.remote(num_cpus=1)(train_seed)
-        states = ray.get([remote.remote(*j) for j in jobs])
-    elif workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            states = list(pool.map(train_seed, *zip(*jobs)))
-    else:
-        states = [train_seed(*j) for j in jobs]
+    states = _run_jobs(train_seed, jobs, workers, use_ray, ray_address)
     summary = summarize(states)
     (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=1))
     return summary

@@ -99,7 +99,8 @@ def main(argv=None) -> int:
         logs = {}
         for name in ("scale1.5", "scale3", "sat45"):
             pol = load_policy(name)
-            logs[f"{name} ({paper.run_dir_of(pol).name})"] = paper.read_run_log(paper.run_dir_of(pol))
+            run = paper.run_dir_of(pol)
+            logs[f"{name} ({run.parent.name}/{run.name})"] = paper.read_run_log(paper.run_dir_of(pol))
         paper.plot_training_curves(logs, path=out / "training_curves.png")
         done("training_curves.png")
     if "correction" in only:

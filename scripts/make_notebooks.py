@@ -227,44 +227,43 @@ for case, rep in reports:
 TRAINING = [
     ("md", """# Training a policy yourself
 
-The shipped policies were trained with `scripts/train_rabbit_policies.py` (the command of each is in
-its card, `rl/policies/NAME.json`). The cell below trains a short scale-1.5 run (10 000 environment
-steps, a couple of minutes on one core) when `RUN_TRAINING` is true; the test suite leaves it off
-and executes the rest. Set it (or the environment variable `RABBIT_NOTEBOOK_TRAIN=1`) to run it."""),
-    ("code", """import os, subprocess, sys, tempfile, time
+Each shipped policy is made by a named recipe, `rl.recipes.RECIPES[NAME]` (the setting, the
+reward, the DDPG settings, the budget, the walking evaluation and the checkpoint selection), and
+`rl.recipes.train_recipe` trains it (`python -m rl train --recipe NAME --seed S` from a shell).
+The cell below trains the scale-1.5 recipe for 10 000 environment steps (about a minute on one
+core) when `RUN_TRAINING` is true; the test suite leaves it off and executes the rest. Set it (or
+the environment variable `RABBIT_NOTEBOOK_TRAIN=1`) to run it."""),
+    ("code", """import os, tempfile, time
 from pathlib import Path
 import numpy as np
 from rl import paper
 from rl.policy import load_policy
+from rl.quality import core_measures
+from rl.recipes import RECIPES, train_recipe
 RUN_TRAINING = os.environ.get("RABBIT_NOTEBOOK_TRAIN") == "1"
-ROOT = Path.cwd().parent"""),
+ROOT = Path.cwd().parent
+for line in RECIPES["scale1.5"].changes:
+    print("-", line)"""),
     ("code", """if RUN_TRAINING:
-    out = Path(tempfile.mkdtemp())
-    cmd = [sys.executable, str(ROOT / "scripts" / "train_rabbit_policies.py"), "run", "scale1.5",
-           "--seed", "0", "--out", str(out), "--steps", "10000"]
-    print(" ".join(cmd))
+    out = Path(tempfile.mkdtemp()) / "scale1.5-s0"
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True)
-    print(f"trained in {(time.perf_counter() - t0) / 60:.1f} min")
-    mine = load_policy(out / "scale1.5-s0" / "best.pt")
-    from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.walking import WalkConfig, walk
-    r = walk(load_gait(paper.TRAINING_GAIT), WalkConfig(scale=1.5, steps=20, controller="rl",
-                                                       epsilon=mine.epsilon,
-                                                       control_period=mine.agent_period), hold=mine.hold)
-    print(f"my policy walks {r.steps_completed} of 20 steps at scale 1.5 ({r.result.stop_reason}); "
-          f"the original IO controller falls in the first step")
+    state = train_recipe("scale1.5", 0, out, steps=10_000)
+    print(f"trained in {(time.perf_counter() - t0) / 60:.1f} min; first walker {state['first_walker']}")
+    mine = load_policy(out / "best.pt")
+    m = core_measures(lambda x: mine.hold(0.0, x), mine.act, mine.env_kwargs)
+    print({k: round(m[k], 3) for k in ("loss_ratio_exact", "saturated_fraction",
+                                        "peak_torque_ratio_oracle", "added_torque_rel_error")})
 else:
     print("training skipped (RUN_TRAINING is False)")"""),
     ("md", """## Training curves of the shipped policies
 
-From their run logs in `docs/rl_runs/` (walking evaluation every 5000 environment steps; the
-training return of one-step episodes does not predict walking, which is why checkpoints are chosen
-by walking)."""),
+From their run logs in `docs/rl_runs/RECIPE/seedS/` (walking evaluation every 5000 environment
+steps; the training return does not predict walking, which is why checkpoints are chosen by
+walking)."""),
     ("code", """logs = {}
 for name in ("scale1.5", "scale3", "sat45"):
     run = paper.run_dir_of(load_policy(name))
-    logs[f"{name} ({run.name})"] = log = paper.read_run_log(run)
+    logs[f"{name} ({run.parent.name}/{run.name})"] = log = paper.read_run_log(run)
     first = np.flatnonzero(log["walked"] >= 200)
     when = f"first 200-step walk at {int(log['step'][first[0]])} steps, {log['wall_min'][first[0]]:.1f} min" if len(first) else "no 200-step walk"
     print(f"{name}: {len(log['step'])} evaluations, {when}")
@@ -272,8 +271,9 @@ paper.plot_training_curves(logs);"""),
     ("md", """## Learned α, β against the exact correction along the orbit
 
 For a plant whose masses and inertias are s × the model's, the correction that restores exact
-linearization is α* = (s − 1)(L_g L_f y)⁻¹ and β* = −(s − 1)(L_g L_f y)⁻¹ L_f² y. DDPG is not asked
-to find it, only to walk with a small linearization loss."""),
+linearization is α* = (s − 1)(L_g L_f y)⁻¹ and β* = −(s − 1)(L_g L_f y)⁻¹ L_f² y. The loss sees α
+and β only through the torque they add, α v + β, so α and β alone are not identified (on the
+orbit v ≈ 0); the added torque is (`python -m rl quality NAME`, key `added_torque_rel_error`)."""),
     ("code", """for name in ("scale1.5", "scale3"):
     corr = paper.correction_along_orbit(load_policy(name))
     ea = np.linalg.norm(corr["gain"] - corr["gain_exact"], axis=(1, 2)) / np.linalg.norm(corr["gain_exact"], axis=(1, 2))

@@ -261,10 +261,14 @@ def differences(lines):
         lines.append(f"- Untrained trajectories (paper: trajectory 2 tracked indefinitely, 3 not): the "
                      f"scale-3 policy walks {t2[0]} steps on trajectory 2 and {t3[0]} on trajectory 3: "
                      f"{verdict}.")
-    lines += ["- The learned alpha, beta do not resemble the exact correction (section 5): many",
-              "  corrections walk (20 steps with 0.6 to 1.3 times the exact one at scale 3, 0.3 to 1.3 at",
-              "  scale 1.5, held over 10 ms), and DDPG finds one far from it.",
-              ""]
+    q = QUALITY
+    if q.get("scale3") and q.get("scale1.5"):
+        lines.append(f"- The learned correction against the exact one (section 8): the torque it adds is "
+                     f"{q['scale1.5']['added_torque_rel_error']:.2f} / {q['scale3']['added_torque_rel_error']:.2f} "
+                     "(scale 1.5 / 3, median relative error along the policy's own walk) from the exact "
+                     "correction's; alpha and beta alone are not identified by the loss and differ more "
+                     f"({q['scale3']['alpha_rel_error']:.2f} and {q['scale3']['beta_rel_error']:.2f} at scale 3).")
+    lines.append("")
 
 
 def perturbed_table(lines, policies):
@@ -289,134 +293,188 @@ def perturbed_table(lines, policies):
     lines.append("")
 
 
-def _recipe(state: dict) -> str:
-    kw = state.get("env_kwargs", {})
-    parts = [f"contact {kw.get('contact_weight', 0.0):g}"]
-    init = (state.get("ddpg") or {}).get("init_from", "")
-    if init:
-        parts.append(f"from {Path(init).parent.name}/{Path(init).name}")
-    return ", ".join(parts)
-
-
 def training_table(lines, runs: Path):
-    lines += ["## 6. Training time and the ablation of the recipe", "",
-              "`python scripts/train_rabbit_policies.py run SETTING --seed S` on this 2-core machine",
-              "(two runs at a time, one per core, while other work ran too: the wall times are upper",
-              "bounds). Time to the first checkpoint that walks 200 steps from x+ and from 4",
-              "perturbed starts (walking evaluation every 5000 environment steps; the wall time is",
-              "read when an evaluation starts, so it includes the earlier evaluations but not that",
-              "one's own few seconds); runs without one were stopped at the step count shown. The",
-              "wall time of a curriculum stage includes the stages before it. Peak torque here is",
-              "the largest |u| at the ends of the 10 ms agent periods of the walk from x+ (the",
-              "tables above give the true peak over the recorded integration steps). Recipe: the",
-              "reward's contact weight, and the networks a run started from (fine-tuning,",
-              "curriculum stages at intermediate scales: `stageK-scaleS`; `init15.pt` is the",
-              "checkpoint of scale1.5-s0 at 35 000 steps, a 200-step walker at scale 1.5). The",
-              "run summaries (`state.json`, `evals.jsonl`, `evals.csv`) are kept in `docs/rl_runs/`;",
-              "scale3-s1-c1 and the scale3-s0-c1 polish were restarted from their checkpoints once",
-              "(the wall time lost after the last checkpoint is not counted).", "",
-              "| run | setting | recipe | seed | first 200-step walker: env steps | wall [min] | best: steps | "
-              "best RMS \\|\\|y\\|\\| | best peak \\|u\\| at period ends [N m] |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    """Section 6: every seed of every recipe in ``runs/RECIPE/seedS`` (``rl train --recipe --seeds``)."""
+    from rl.recipes import RECIPES
+
+    lines += ["## 6. Training time over seeds", "",
+              f"`python -m rl train --recipe NAME --seeds 0-2 --workers 2 --out {runs}/NAME` on this",
+              "2-core machine (two seeds at a time, one per core). Every 5000 environment steps the",
+              "deterministic policy walks 200 steps from x+ and from 4 perturbed starts (a *walker*",
+              "walks them all) and 20 steps from x+, where its measures of section 8 are taken",
+              "(*goals*: a walker whose 20-step loss ratio, saturated fraction, torque ratios and",
+              "added-torque error all meet their goals; reported, not used to select). The selected",
+              "policy (the walker with the smallest training loss on the 20-step walk) is the one",
+              "shipped for seed 0. Wall time includes the evaluations; env steps/s is the training",
+              "rate without them (one DDPG update per environment step).", "",
+              "| recipe | seed | first walker: steps | [min] | first goals: steps | [min] | selected step | "
+              "env steps/s | loss / exact | saturated | peak / oracle | du error |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     curves = {}
-    dirs = sorted(list(runs.glob("*-s*/state.json")) + list(runs.glob("*-s*/stage*/state.json")))
-    for st in dirs:
-        d = st.parent
-        s = json.loads(st.read_text())
-        first = s.get("first_success")
-        best = s.get("best") or {}
-        name = d.name if d.parent == runs else f"{d.parent.name}/{d.name}"
-        scale = s.get("env_kwargs", {}).get("scale")
-        evs = [json.loads(line) for line in (d / "evals.jsonl").read_text().splitlines() if line] \
-            if (d / "evals.jsonl").exists() else []
-        last = s.get("last_eval_step", evs[-1]["step"] if evs else 0)
-        if first:
-            found = f"{first['step']} | {first['wall_s'] / 60:.1f}"
-        else:
-            found = f"none within {last} | {s.get('wall_now', evs[-1]['wall_s'] if evs else 0) / 60:.1f}"
-        lines.append(f"| {name} | {s['setting']} (scale {scale:g}) | {_recipe(s)} | {s['seed']} | {found} | "
-                     f"{best.get('step', '—')} | {fmt(best.get('rms_y'))} | "
-                     f"{fmt(best.get('peak_torque'), '.0f')} |")
-        if evs and d.parent == runs:
-            curves[name] = evs
+    for name in RECIPES:
+        for st_path in sorted((runs / name).glob("seed*/state.json")):
+            d = st_path.parent
+            st = json.loads(st_path.read_text())
+            evs = [json.loads(x) for x in (d / "evals.jsonl").read_text().splitlines() if x.strip()]
+            fw, fg, best = st.get("first_walker"), st.get("first_core_goals"), st.get("best") or {}
+            sel = next((e for e in evs if e["step"] == best.get("step")), {})
+            m = sel.get("measures", {})
+            train_wall = st["wall_s"] - sum(e.get("eval_wall_s", 0.0) for e in evs)
+            rate = st.get("steps", 0) / train_wall if train_wall > 0 else float("nan")
+
+            def when(f):
+                return f"{f['step']} | {f['wall_s'] / 60:.1f}" if f else f"none in {st.get('steps')} | —"
+
+            lines.append(f"| {name} | {st['seed']} | {when(fw)} | {when(fg)} | {best.get('step', '—')} | "
+                         f"{rate:.0f} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
+                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
+                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} |")
+            curves[f"{name} seed {st['seed']}"] = evs
     lines.append("")
     if curves:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        import csv
-
         fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for name, evs in curves.items():
+        for k, (name, evs) in enumerate(curves.items()):
             wall = np.array([e["wall_s"] / 60 for e in evs])
-            steps = np.array([e["step"] for e in evs])
-            line, = ax.plot(wall, [e["walked"][0] for e in evs], marker=".", lw=0.8, label=name)
-            ret_file = runs / name / "evals.csv"
-            if ret_file.exists():
-                with open(ret_file) as fh:
-                    rows = [(int(r["step"]), float(r["mean_return"])) for r in csv.DictReader(fh)]
-                if rows:
-                    st, ret = np.array(rows).T
-                    ax2.plot(np.interp(st, steps, wall), ret, lw=0.8, color=line.get_color())
-        ax.set_ylabel("steps walked from x+ (of 200)")
-        ax2.set_ylabel("training-env return (3 episodes)")
+            ax.plot(wall, [min(e["walked"]) for e in evs], marker=".", lw=0.8, label=name, color=f"C{k % 10}")
+            ax2.semilogy(wall, [e["measures"].get("added_torque_rel_error") or np.nan for e in evs],
+                         marker=".", lw=0.8, color=f"C{k % 10}")
+        ax.set_ylabel("fewest steps walked (5 starts)")
+        ax2.set_ylabel("added-torque error (20 steps)")
+        ax2.axhline(0.2, color="k", ls=":", lw=0.8)
         ax2.set_xlabel("training wall time [min]")
-        ax.legend(fontsize=6, ncol=2)
-        for a in (ax, ax2):
-            a.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=3)
+        for a_ in (ax, ax2):
+            a_.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(ROOT / "docs" / "rl_training.png", dpi=80)
-        lines += ["Training curves (top: walking evaluation from x+; bottom: the return of 3",
-                  "one-step training episodes, which does not predict walking):", "",
-                  "![steps walked and return against wall time](rl_training.png)", ""]
+        lines += ["Training curves (top: the walking evaluation; bottom: the added-torque error of the",
+                  "20-step walk, goal 0.2 dotted):", "", "![training curves](rl_training.png)", ""]
 
 
-RECIPE = """## How the policies are trained (and where that departs from the paper)
+QUALITY: dict = {}
+"""The ``rl quality`` result of each shipped policy (filled by :func:`quality_table`)."""
 
-`python scripts/train_rabbit_policies.py run SETTING --seed S` (the exact command of each
-shipped policy is in its card, `rl/policies/NAME.json`).
+QUALITY_ROWS = (("loss_ratio_exact", "loss / held exact correction's", "<= 1", ".2f"),
+                ("saturated_fraction", "action components at the bound", "<= 0.1", ".2f"),
+                ("mean_torque_ratio_oracle", "mean \\|u\\| / oracle's", "<= 1.05", ".2f"),
+                ("peak_torque_ratio_oracle", "peak \\|u\\| / oracle's", "<= 1.1", ".2f"),
+                ("min_torque_limit", "smallest limit walking 50 steps [N m]", "<= 1.1 x oracle's", ".0f"),
+                ("oracle_min_torque_limit", "(the oracle's)", "", ".0f"),
+                ("added_torque_rel_error", "added-torque error", "<= 0.2", ".2f"),
+                ("alpha_rel_error", "alpha error (information)", "", ".2f"),
+                ("beta_rel_error", "beta error (information)", "", ".2f"))
 
-- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20
-  entries of alpha, beta out. Not stated in the paper and chosen here: batch 64, actor
-  learning rate 1e-4 (critic 1e-3), tau 0.005, Gaussian exploration noise of 0.1 of the
-  action half-range, discount 0.9 (a horizon of about 10 agent periods, 0.1 s: the loss
-  term is a per-period quantity whose greedy optimum is the exact correction), one update
-  per environment step.
-- **Start of training:** the actor's last layer is zero-initialised and the 1000 warm-up
-  steps act with that actor plus noise instead of uniformly at random, so training starts
-  from the original IO controller (uniform random corrections make RABBIT fall at once);
-  observations are normalized by the mean and standard deviation of those 1000 warm-up
-  observations (fixed afterwards, stored with the policy).
-- **Episodes and start states (the paper's):** one walking step or a fall, from the
-  gait's x+ perturbed by 0.01 rad / 0.05 rad/s on the joint angles / rates, projected onto
-  the post-impact surface (draws with an infeasible stance force are redrawn).
-- **Reward:** the paper's -||v - ydd||^2 (ydd exact from the plant's dynamics), scaled by
-  the original controller's mean loss and clipped, +1 per period alive, -20 on a fall.
-  For scale 3 (and for the shipped saturation policy) a contact term is added
-  (`contact_weight` 1, `contact_margin` 0.8): the falls seen in training were contact
-  failures (stance force outside the friction cone, stance foot pulling, inadmissible
-  impact), which the linearization loss does not see coming. Without it no scale-3 run
-  found a walker (the ablation below); the saturation setting learns without it too. The
-  paper's simulation may not have checked contact forces at all; this package's does
-  (friction coefficient 0.6, unilateral contact, impulse in the cone).
-- **Action box:** 1.5 times the largest entries of the exact correction of the training
-  plant along the gait (for the saturation policy, of scale 1.5). The first, exploratory
-  runs (a scratch copy of the training loop on the same environment, not kept in the
-  repository) used the scale-3 box at scales 1.5 and 3, with discount 0.99, 0.9 and 0.5,
-  actor learning rates 1e-3 and 1e-4, with and without the observation normalization,
-  for 20 000 to 90 000 steps each: none of the seven walked a single step from x+. A
-  diagnostic run showed why: DDPG drove every action to the bounds of the box within
-  5000 steps (the critic, fit near the explored actions, extrapolates linearly beyond
-  them) while its values ranked the exact correction below the zero action. With the
-  box sized for the training plant the bounds are at most 1.5 times the exact
-  correction, which still walks, and the first scale-1.5 run walked after 5000 steps.
-- **Checkpoint selection:** every 5000 environment steps the deterministic policy walks up
-  to 200 steps from x+ and from 4 perturbed starts; the first checkpoint that walks 200
-  steps from all 5 is the run's success (time reported below), the best so far (most steps
-  walked, then smallest RMS ||y|| from x+) is what is shipped. Training returns of the
-  one-step episodes did not predict walking.
-"""
+
+def _band(q):
+    b = q["scale_band"]
+    return "none" if b["low"] is None else f"[{b['low']:g}, {b['high']:g}]" + ("" if b["contiguous"] else " (gaps)")
+
+
+def quality_table(lines, policies, old: Path | None):
+    """Section 8: ``python -m rl quality`` of each shipped policy, next to the policies shipped before."""
+    from rl.quality import quality
+
+    before = json.loads(old.read_text()) if old is not None and old.exists() else {}
+    lines += ["## 8. What the learned correction does on the plant (`python -m rl quality`)", "",
+              "Each shipped policy on its own setting (20-step walks from x+ for the loss, action and",
+              "torque rows; test-time torque limits every 10 N m from 10 to 400; plant scales every",
+              "0.25 from 0.5 to 5; untrained gaits 200 steps), next to the policies shipped before",
+              "issue 19 (`v1`, measured with the same command on the files of git history"
+              + (f", `{old.name}`" if before else "") + "). The held exact correction and the oracle",
+              "are walked on the same plant.", "",
+              "| measure | goal | " + " | ".join(f"{n} | {n} v1" for n in policies) + " |",
+              "|---|---|" + "---|---|" * len(policies)]
+    for name, pol in policies.items():
+        QUALITY[name] = quality(pol)
+    for key, label, goal, spec in QUALITY_ROWS:
+        cells = []
+        for name in policies:
+            cells += [fmt(QUALITY[name].get(key), spec), fmt((before.get(name) or {}).get(key), spec)]
+        lines.append(f"| {label} | {goal} | " + " | ".join(cells) + " |")
+    cells = []
+    for name in policies:
+        cells += [_band(QUALITY[name]), _band(before[name]) if name in before else "—"]
+    lines.append("| plant scales walked 50 steps | contiguous | " + " | ".join(cells) + " |")
+    for g in ("rl_trajectory2", "rl_trajectory3"):
+        cells = []
+        for name in policies:
+            for q in (QUALITY[name], before.get(name)):
+                u = (q or {}).get("untrained", {}).get(g)
+                cells.append("—" if not u else f"{u['steps']}/200, peak {fmt(u['peak_torque_ratio_oracle'], '.2f')} x")
+        lines.append(f"| untrained {g} | scale3: 200, <= 1.2 x | " + " | ".join(cells) + " |")
+    cells = []
+    for name in policies:
+        for q in (QUALITY[name], before.get(name)):
+            w = (q or {}).get("walking")
+            cells.append("—" if not w else f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}")
+    lines.append("| starts walked 200 steps (x+ and 4 perturbed) | all | " + " | ".join(cells) + " |")
+    lines.append("")
+    missed = [f"{name}: {k}" for name, q in QUALITY.items() for k, g in q["goals"].items() if g["met"] is False]
+    lines += [("Goals missed: " + "; ".join(missed) + ".") if missed else "Every goal of the table is met.", ""]
+    if Path(ROOT / "docs").is_dir():
+        (ROOT / "docs" / "rl_quality.json").write_text(json.dumps(QUALITY, indent=1) + "\n")
+
+
+def ablation_table(lines, path: Path):
+    """Section 9: the ablation rows of ``scripts/rl_ablation.py`` (``docs/rl_ablation.json``)."""
+    if not path.exists():
+        return
+    rows = json.loads(path.read_text())
+    lines += ["## 9. Ablation: each change from the paper undone", "",
+              "`python scripts/rl_ablation.py --seeds 0 1` (the recipe with one change undone, the",
+              "same budget, seeds 0 and 1). Per seed: the first walker and the first evaluation meeting",
+              "the 20-step goals (environment steps, `—`: none in the budget), and the selected",
+              "policy's loss / exact, saturated fraction, peak torque / oracle's, added-torque error,",
+              "steps walked at the paper's test-time limit (of 50; 45 N m for sat45) and on trajectory",
+              "2 (of 200). Each row selects by its own training loss (so the output-metric rows also",
+              "select by the output metric).", "",
+              "| row | undoes | seed | walker | goals | loss / exact | saturated | peak / oracle | du error | "
+              "at the limit | trajectory 2 |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for s_ in r["seeds"]:
+            m = s_.get("measures", {})
+            fw, fg = s_.get("first_walker"), s_.get("first_core_goals")
+            lines.append(f"| {r['row']} | {r['undoes']} | {s_['seed']} | {fw['step'] if fw else '—'} | "
+                         f"{fg['step'] if fg else '—'} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
+                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
+                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} | {s_.get('walks_50_at_test_limit', '—')} | "
+                         f"{s_.get('trajectory2_steps', '—')} |")
+    lines.append("")
+
+
+def recipe_text() -> list[str]:
+    """The section on the recipes, written from :mod:`rl.recipes` (the presets themselves)."""
+    from rl.recipes import RECIPES, _LEARNER
+
+    out = ["## How the policies are trained (and where that departs from the paper)", "",
+           "Each shipped policy is made by a named recipe, `rl.recipes.RECIPES[NAME]` (library API;",
+           "`python -m rl train --recipe NAME --seed S` and `scripts/train_rabbit_policies.py run NAME`",
+           "run the same function, `rl.recipes.train_recipe`; the card `rl/policies/NAME.json` holds",
+           "the recipe and the command).", "",
+           "- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20",
+           f"  entries of alpha, beta out; batch {_LEARNER['batch_size']}, actor learning rate "
+           f"{_LEARNER['actor_lr']:g} (critic {_LEARNER['critic_lr']:g}), tau {_LEARNER['tau']:g}, "
+           f"Gaussian exploration noise of {_LEARNER['noise_sigma']:g} of the action half-range, one",
+           "  update per environment step (none of these is stated in the paper).",
+           "- **Start of training:** the actor's last layer is zero-initialised (the original IO",
+           "  controller) and the 1000 warm-up steps act with that actor plus noise; observations are",
+           "  normalized by the mean and std of those steps (stored with the policy).",
+           "- **Action box:** 1.5 times the largest entries of the exact correction of the training",
+           "  plant along the gait (for the saturation policy, of scale 1.5).",
+           "- **Checkpoint selection:** every 5000 environment steps the deterministic policy walks 200",
+           "  steps from x+ and from 4 perturbed starts; among the evaluations that walk them all, the",
+           "  one with the smallest training loss on a 20-step walk from x+ is kept.", ""]
+    for name, rec in RECIPES.items():
+        env = ", ".join(f"{k} {v}" for k, v in rec.env.items())
+        out += [f"**{name}** ({rec.setting}; budget {rec.steps} steps; discount {rec.ddpg.get('gamma')}; "
+                f"env: {env}). Changes from the paper:", ""]
+        out += [f"- {c}" for c in rec.changes] + [""]
+    return out
 
 
 def main(argv=None) -> int:
@@ -424,6 +482,9 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
     ap.add_argument("--out", default=str(ROOT / "docs" / "rl_results.md"))
     ap.add_argument("--no-sweep", action="store_true", help="skip the gait sweep (about a minute)")
+    ap.add_argument("--quality-v1", default=str(ROOT / "docs" / "rl_quality_v1.json"),
+                    help="rl quality --json of the policies shipped before issue 19 (one object per name)")
+    ap.add_argument("--ablation", default=str(ROOT / "docs" / "rl_ablation.json"))
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     policies = {name: load_policy(name) for name in shipped_policies()}
@@ -432,7 +493,7 @@ def main(argv=None) -> int:
              + "` from the shipped policies (" + (", ".join(policies) or "none") + ").", ""]
     if not args.no_sweep:
         gait_sweep(lines)
-    lines += RECIPE.splitlines() + [""]
+    lines += recipe_text()
     main_table(lines, policies)
     saturation_table(lines, policies)
     untrained_table(lines, policies)
@@ -440,6 +501,8 @@ def main(argv=None) -> int:
     if args.runs:
         training_table(lines, Path(args.runs))
     perturbed_table(lines, policies)
+    quality_table(lines, policies, Path(args.quality_v1))
+    ablation_table(lines, Path(args.ablation))
     differences(lines)
     lines.append(f"Generated in {time.perf_counter() - t0:.0f} s.")
     Path(args.out).write_text("\n".join(lines) + "\n")

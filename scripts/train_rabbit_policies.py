@@ -1,223 +1,146 @@
-"""Train the RL-enhanced IO controllers for RABBIT and (optionally) ship the best ones.
+"""Train the RL-enhanced IO controllers for RABBIT with their recipes, and ship the selected ones.
 
-Each run trains DDPG (:func:`rl.train.train`) on ``RabbitIO-v0`` for one setting and
-seed and, every ``--eval-every`` environment steps, evaluates the deterministic
-policy *by walking*: from the gait's x+ and from ``--perturbed`` perturbed starts
-(``init_noise`` of the env), each up to 200 steps (first 20; 200 only once 20
-are walked).  Checkpoint selection uses that walking score, not the training
-return: one-step episodes solved in training do not carry over to walking, and
-walkers appear and vanish as training goes on.  The best policy so far is kept
-in ``DIR/best.pt`` (+ ``best.json`` card); the run stops at the first evaluation
-that walks 200 steps from every start (success), or at ``--steps``.
+Every run is :func:`rl.recipes.train_recipe` (the recipes are library API: ``rl.recipes.RECIPES``;
+``python -m rl train --recipe NAME`` runs the same function): DDPG on ``RabbitIO-v0`` with the
+recipe's setting, reward and settings, a walking evaluation every ``eval_every`` steps, and the
+selected policy kept as ``DIR/best.pt`` + ``best.json``.  Runs are resumable (a second call
+continues from ``DIR/checkpoint.pt``).
 
-Runs are resumable: ``DIR/checkpoint.pt`` is written every evaluation and a
-second call with the same arguments continues from it (``DIR/evals.jsonl`` holds
-the walking evaluations; wall time is accumulated across sessions).
-
-    python scripts/train_rabbit_policies.py run scale1.5 --seed 0 --out runs/rabbit
-    python scripts/train_rabbit_policies.py ship scale1.5 runs/rabbit/scale1.5-s0
+    python scripts/train_rabbit_policies.py run scale3 --seed 0 --out runs/rabbit   # runs/rabbit/scale3/seed0
+    python scripts/train_rabbit_policies.py ship scale3 runs/rabbit/scale3/seed0
     python scripts/train_rabbit_policies.py all --seeds 0 1 2 --out runs/rabbit   # everything
 
-Settings (``SETTINGS``): ``scale1.5`` and ``scale3`` (plant masses/inertias x1.5 / x3,
-no saturation in training) and ``sat45`` (nominal plant, 45 N m limit in training),
-all on the ``rl_trajectory1`` gait with epsilon 0.1; scale3 and sat45 with the reward's
-contact terms (the shipped ones were trained with the same values passed as ``--env``).
+Ablations derive a variant of a recipe: ``--env '{"action_penalty": 0}' --tag=-nopen`` (JSON
+merged into the recipe's env / DDPG settings; the variant's name, and its directory, get the tag).
+The layout is the one of ``python -m rl train --recipe NAME --seeds ...``: ``OUT/NAME/seedS``.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
-import shutil
 import sys
-import time
+import tempfile
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-GAIT = "rl_trajectory1"
-SETTINGS = {
-    "scale1.5": {"gait": GAIT, "scale": 1.5},
-    "scale3": {"gait": GAIT, "scale": 3.0, "contact_weight": 1.0},
-    "sat45": {"gait": GAIT, "scale": 1.0, "torque_limit": 45.0, "contact_weight": 1.0},
-}
-"""Environment keyword arguments of each shipped policy (scale 3 and the saturation policy add
-the reward's contact terms; ``--env '{"contact_weight": 0}'`` is the paper's reward)."""
 
-DDPG = {"batch_size": 64, "learning_starts": 1000, "warmup_random": False, "actor_zero_init": True,
-        "normalize_obs": True, "noise_sigma": 0.1, "gamma": 0.9, "actor_lr": 1e-4,
-        "critic_lr": 1e-3, "tau": 0.005}
-"""DDPG settings (the rest are DDPGConfig's defaults); see docs/rl_results.md for the ablation."""
-
-from rl.walk_eval import PERTURB_EVAL, WALK_STEPS, walk_score  # noqa: E402,F401  (the library's)
+def _json_object(flag: str, text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"error: {flag}: not valid JSON ({exc.msg} at character {exc.pos}): {text!r}")
+    if not isinstance(value, dict):
+        raise SystemExit(f"error: {flag} must be a JSON object, got {text!r}")
+    return value
 
 
-def run_curriculum(setting: str, seed: int, out: Path, steps: int, eval_every: int,
-                   n_perturbed: int, stages: list[float], extra: dict | None = None,
-                   polish: int = 0, env_extra: dict | None = None) -> dict:
-    """Train through plant scales ``stages`` (each until its first 200-step walker), then ``setting``.
+def run(setting: str, seed: int, out: Path, steps: int | None = None, env: dict | None = None,
+        ddpg: dict | None = None, tag: str = "") -> dict:
+    """Train (or resume) one recipe and seed into ``out``; returns the run state."""
+    from rl.recipes import RecipeError, get_recipe, train_recipe
 
-    Each stage starts from the previous stage's best networks (``init_from``); the
-    action box follows the stage's own scale, so the exact correction is the same
-    action at every stage (it is linear in s - 1, and so is the box).  The reported
-    wall time of the final stage includes the earlier stages'.
+    rec = get_recipe(setting)
+    if env or ddpg:
+        rec = rec.replace(name=rec.name + (tag or "-variant"), env=env or {}, ddpg=ddpg or {})
+        try:
+            rec.config(seed)  # refuses unknown DDPG fields and bad values, naming them
+        except (TypeError, ValueError) as exc:
+            raise SystemExit(f"error: --ddpg/--env: {exc}") from None
+    command = " ".join(shlex.quote(a) for a in ["python", "scripts/" + Path(sys.argv[0]).name, *sys.argv[1:]])
+    try:
+        return train_recipe(rec, seed, out, steps=steps, command=command)
+    except RecipeError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    except (TypeError, ValueError) as exc:  # the environment refuses a value of --env
+        raise SystemExit(f"error: --env/--ddpg: {str(exc).splitlines()[0]}") from None
+
+
+def ship(setting: str, run_dir: Path, dest: Path | None = None) -> Path:
+    """Copy a run's selected policy into ``rl/policies/<setting>.pt/.json``, checked first.
+
+    The candidate must load safely as a policy (``torch.load(weights_only=True)``), its card must
+    be of this setting (gait, scale, torque limit) and its weights must match the card; the pair
+    is written through temporary files and renamed, so a failure leaves the shipped pair as it was.
+    ``dest`` is the policy directory (default ``rl/policies``).
     """
-    init, wall = (extra or {}).get("init_from", ""), 0.0
-    for k, scale in enumerate(stages):
-        sub = out / f"stage{k}-scale{scale:g}"
-        kw = dict(SETTINGS[setting], **(env_extra or {}), scale=float(scale))
-        st = run(setting, seed, sub, steps, eval_every, n_perturbed,
-                 dict(extra or {}, init_from=init), env_kwargs=kw, wall_offset=wall)
-        if st.get("first_success") is None:
-            print(f"curriculum stage scale {scale:g} found no walker within {steps} steps: stop")
-            return st
-        init, wall = str(sub / "best_agent.pt"), st["first_success"]["wall_s"]
-    return run(setting, seed, out, steps, eval_every, n_perturbed, dict(extra or {}, init_from=init),
-               polish=polish, wall_offset=wall, env_kwargs=dict(SETTINGS[setting], **(env_extra or {})))
+    from rl.policy import PolicyError, load_policy
+    from rl.recipes import get_recipe
 
-
-def run(setting: str, seed: int, out: Path, steps: int, eval_every: int, n_perturbed: int,
-        extra: dict | None = None, polish: int = 0, env_kwargs: dict | None = None,
-        wall_offset: float = 0.0) -> dict:
-    """Train (or resume) one setting and seed; returns the run summary.
-
-    Training stops ``polish`` environment steps after the first evaluation that walks
-    200 steps from every start (0: at it); the best checkpoint is kept throughout.
-    ``env_kwargs`` replaces the setting's (curriculum stages); ``wall_offset`` is added
-    to the reported wall time (time spent in earlier stages).
-    """
-    from rl.ddpg import DDPGConfig
-    from rl.policy import save_policy
-    from rl.rabbit_env import RabbitIOEnv
-    from rl.train import save_checkpoint, train
-
-    out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = dict(SETTINGS[setting]) if env_kwargs is None else dict(env_kwargs)
-    ddpg = dict(DDPG, **(extra or {}))
-    cfg = DDPGConfig(env_id="RabbitIO-v0", env_kwargs=env_kwargs, total_steps=steps, seed=seed,
-                     eval_every=eval_every, eval_episodes=3, checkpoint_every=eval_every,
-                     progress=False, log_every=eval_every, **ddpg)
-    state_path = out / "state.json"
-    state = json.loads(state_path.read_text()) if state_path.exists() else {
-        "setting": setting, "seed": seed, "wall_before": float(wall_offset), "best": None,
-        "first_success": None,
-        "ddpg": ddpg, "env_kwargs": env_kwargs}
-    ckpt = out / "checkpoint.pt"
-    resume = ckpt if ckpt.exists() else None
-    first = state.get("first_success")
-    if first is not None and state.get("last_eval_step", 0) >= first["step"] + polish:
-        print(f"{out}: done (first 200-step walker at step {first['step']})")
-        return state
-    # the checkpoint is the one of the last evaluation: the wall time after it is lost work
-    state["wall_before"] = state.get("wall_now", state["wall_before"])
-    resolved = RabbitIOEnv(**env_kwargs).resolved_kwargs()  # what training stores (deterministic)
-    t_start = time.perf_counter()
-    command = " ".join(shlex.quote(a) for a in [Path(sys.argv[0]).name if sys.argv else "", *sys.argv[1:]])
-
-    seen: set[int] = set()  # steps evaluated by this process (a resume re-reaches older ones)
-
-    def on_eval(step: int, agent) -> bool:
-        if step in seen:  # train's final call after an early stop, at the same step
-            return True
-        seen.add(step)
-        state["last_eval_step"] = step
-        wall = state["wall_before"] + time.perf_counter() - t_start
-        score = walk_score(agent.act, resolved, n_perturbed)
-        rec = {"step": step, "wall_s": wall, **score}
-        with open(out / "evals.jsonl", "a") as fh:
-            fh.write(json.dumps(rec) + "\n")
-        print(f"{setting} s{seed} step {step:7d} {wall:7.1f} s: walked {score['walked']} "
-              f"{score['reasons'][0]} rms_y {score['rms_y']:.3f} peak {score['peak_torque']:.0f}",
-              flush=True)
-        best = state["best"]
-        # more steps walked wins; among full walkers, the smaller tracking error from x+
-        if best is None or (score["total"], -score["rms_y"]) > (best["total"], -best["rms_y"]):
-            card = {"env_id": "RabbitIO-v0", "env_kwargs": resolved,
-                    "hidden": list(agent.config.actor_hidden), "steps": step, "seed": seed,
-                    "wall_time_s": wall, "command": f"python scripts/{command}", "ddpg": ddpg,
-                    "evaluation": {"walked": score["walked"], "reasons": score["reasons"],
-                                   "perturbation": list(PERTURB_EVAL), "max_steps": WALK_STEPS}}
-            save_policy(out / "best", agent, card)
-            save_checkpoint(out / "best_agent.pt", agent, step)  # networks only: a fine-tuning start
-            state["best"] = {"step": step, "wall_s": wall, "total": score["total"],
-                             "walked": score["walked"], "rms_y": score["rms_y"],
-                             "peak_torque": score["peak_torque"]}
-        if score["success"] and state["first_success"] is None:
-            state["first_success"] = {"step": step, "wall_s": wall}
-        state["wall_now"] = wall
-        state_path.write_text(json.dumps(state, indent=2))
-        first = state["first_success"]
-        return first is not None and step >= first["step"] + polish
-
-    train(cfg, out_dir=out, resume=resume, on_eval=on_eval)
-    state["wall_before"] = state.get("wall_now", state["wall_before"])
-    state_path.write_text(json.dumps(state, indent=2))
-    return state
-
-
-def ship(setting: str, run_dir: Path) -> Path:
-    """Copy a run's best policy into rl/policies/<setting>.pt/.json."""
     src = run_dir / "best.pt"
-    if not src.exists():
-        raise SystemExit(f"{run_dir} has no best.pt")
-    dst = ROOT / "rl" / "policies" / f"{setting}.pt"
+    if not src.exists() or not src.with_suffix(".json").exists():
+        raise SystemExit(f"error: {run_dir} has no best.pt/best.json (train it with 'run' first)")
+    try:
+        pol = load_policy(src)
+    except PolicyError as exc:
+        raise SystemExit(f"error: {src} is not a shippable policy: {exc}") from None
+    want = get_recipe(setting).setting
+    kw = pol.env_kwargs
+    for key in ("gait", "scale"):
+        if kw.get(key) != want.get(key):
+            raise SystemExit(f"error: {src} was trained with {key} {kw.get(key)!r}, not {setting}'s "
+                             f"{want.get(key)!r}: ship it under its own setting")
+    lim = kw.get("torque_limit")
+    lim = None if lim is None else float(max(lim))
+    if lim != want.get("torque_limit"):
+        raise SystemExit(f"error: {src} was trained with torque limit {lim!r}, not {setting}'s "
+                         f"{want.get('torque_limit')!r}")
+    card = dict(pol.card, name=setting)
+    dst = (ROOT / "rl" / "policies" if dest is None else Path(dest)) / f"{setting}.pt"
     dst.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dst)
-    card = json.loads((run_dir / "best.json").read_text())
-    card["name"] = setting
-    dst.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
-    print(f"shipped {dst} (walked {card['evaluation']['walked']})")
+    pairs = []
+    for path, data in ((dst, src.read_bytes()), (dst.with_suffix(".json"),
+                                                   (json.dumps(card, indent=2) + "\n").encode())):
+        fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{path.name}.")
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        pairs.append((tmp, path))
+    for tmp, path in pairs:
+        os.replace(tmp, path)
+    print(f"shipped {dst} (step {card['steps']}, walked {card['evaluation']['walked']})")
     return dst
 
 
 def main(argv=None) -> int:
+    from rl.recipes import RECIPES, recipe_names
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="train one setting and seed (resumable)")
-    r.add_argument("setting", choices=sorted(SETTINGS))
+    r = sub.add_parser("run", help="train one recipe and seed (resumable)")
+    r.add_argument("setting", choices=recipe_names())
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", default="runs/rabbit")
-    r.add_argument("--steps", type=int, default=300_000, help="environment-step budget")
-    r.add_argument("--eval-every", type=int, default=5000)
-    r.add_argument("--perturbed", type=int, default=4, help="perturbed starts in the walking eval")
-    r.add_argument("--ddpg", default="{}", help="JSON overrides of the DDPG settings (ablations)")
-    r.add_argument("--tag", default="", help="suffix of the run directory (ablations)")
-    r.add_argument("--env", default="{}", help="JSON overrides of the setting's env kwargs (ablations)")
-    r.add_argument("--polish", type=int, default=0,
-                   help="keep training this many steps after the first 200-step walker")
-    r.add_argument("--curriculum", type=float, nargs="*", default=None, metavar="SCALE",
-                   help="train through these plant scales first (each until its first walker)")
-    s = sub.add_parser("ship", help="copy a run's best policy into rl/policies/")
-    s.add_argument("setting", choices=sorted(SETTINGS))
+    r.add_argument("--out", default="runs/rabbit", help="parent of the run directory SETTING-sSEED[TAG]")
+    r.add_argument("--steps", type=int, default=None, help="environment-step budget (default: the recipe's)")
+    r.add_argument("--ddpg", default="{}", help="JSON merged into the recipe's DDPG settings (ablations)")
+    r.add_argument("--env", default="{}", help="JSON merged into the recipe's env kwargs (ablations)")
+    r.add_argument("--tag", default="", help="suffix of the run directory and the variant's name")
+    s = sub.add_parser("ship", help="copy a run's selected policy into rl/policies/")
+    s.add_argument("setting", choices=sorted(RECIPES))
     s.add_argument("run_dir")
-    a = sub.add_parser("all", help="train every setting for the given seeds, then ship seed 0's")
+    a = sub.add_parser("all", help="train every shipped recipe for the given seeds, then ship seed 0's")
     a.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     a.add_argument("--out", default="runs/rabbit")
-    a.add_argument("--steps", type=int, default=300_000)
-    a.add_argument("--polish", type=int, default=50_000)
     args = ap.parse_args(argv)
     if args.cmd == "run":
-        out = Path(args.out) / f"{args.setting}-s{args.seed}{args.tag}"
-        env_extra = json.loads(args.env)
-        if args.curriculum:
-            run_curriculum(args.setting, args.seed, out, args.steps, args.eval_every, args.perturbed,
-                           args.curriculum, json.loads(args.ddpg), polish=args.polish,
-                           env_extra=env_extra)
-        else:
-            run(args.setting, args.seed, out, args.steps, args.eval_every, args.perturbed,
-                json.loads(args.ddpg), polish=args.polish,
-                env_kwargs=dict(SETTINGS[args.setting], **env_extra))
+        if args.steps is not None and args.steps < 1:
+            raise SystemExit(f"error: --steps must be a positive integer, got {args.steps}")
+        if args.seed < 0:
+            raise SystemExit(f"error: --seed must be a non-negative integer, got {args.seed}")
+        env = _json_object("--env", args.env)
+        ddpg = _json_object("--ddpg", args.ddpg)
+        name = args.setting + ((args.tag or "-variant") if (env or ddpg) else "")
+        out = Path(args.out) / name / f"seed{args.seed}"
+        run(args.setting, args.seed, out, args.steps, env, ddpg, args.tag)
     elif args.cmd == "ship":
         ship(args.setting, Path(args.run_dir))
     else:
-        for setting in SETTINGS:
+        for setting in RECIPES:
             for seed in args.seeds:
-                run(setting, seed, Path(args.out) / f"{setting}-s{seed}", args.steps, 5000, 4,
-                    polish=args.polish)
-            ship(setting, Path(args.out) / f"{setting}-s{args.seeds[0]}")
+                run(setting, seed, Path(args.out) / setting / f"seed{seed}")
+            ship(setting, Path(args.out) / setting / f"seed{args.seeds[0]}")
     return 0
 
 

@@ -16,6 +16,7 @@ import pytest
 import rl  # noqa: F401  (registers RabbitIO-v0)
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
+from rabbit_hzd.closed_loop import N_OBS_OUT
 from rl.rabbit_env import N_ACTIONS, RabbitIOEnv
 
 
@@ -207,7 +208,7 @@ def test_non_finite_end_state_gives_the_last_finite_observation(monkeypatch):
 
     def blow_up(self, w=None, duration=None, *, check=True):
         self.stop_reason = "non_finite_state"
-        obs = np.full(24, np.nan)
+        obs = np.full(N_OBS_OUT, np.nan)
         return Advance("non_finite_state", 0.004, np.full(14, np.nan), None, obs, 0.004)
 
     monkeypatch.setattr(Stepper, "advance", blow_up)
@@ -269,7 +270,7 @@ def test_default_loss_scale_is_the_uncorrected_loss():
 
 def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--env-kwargs",
+    cmd = [sys.executable, "-m", "rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
            '{"scale": 3.0, "init_noise": 0.0}', "--steps", "120", "--learning-starts", "60",
            "--batch-size", "32", "--eval-every", "0", "--eval-episodes", "1", "--no-progress",
            "--seed", "1", "--out", str(out), "--json"]
@@ -289,7 +290,7 @@ def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     assert res["env_id"] == "RabbitIO-v0" and res["env_kwargs"] == kw
     # the evaluation return is the one the final training evaluation reported (same env, same seed)
     assert res["mean_return"] == pytest.approx(summary["mean_return"], rel=1e-12)
-    bad = subprocess.run(cmd[:7] + ["[1, 2]", "--steps", "10"], capture_output=True, text=True)
+    bad = subprocess.run(cmd[:8] + ["[1, 2]", "--steps", "10"], capture_output=True, text=True)
     assert bad.returncode == 2 and "JSON object" in bad.stderr
     # another gait: the stored action map is kept, not recomputed from that gait
     other = RabbitIOEnv(**dict(kw, gait="trajectory3"))
@@ -327,3 +328,65 @@ def test_an_inconsistent_gait_is_refused(tmp_path):
     with pytest.raises(ValueError, match="^gait .*consistency"):
         RabbitIOEnv(gait=str(path))
     assert RabbitIOEnv(gait=str(path), check=False).gait.name == "nominal"
+
+
+# ------------------------------------------------------------ issue 19: reward and action options
+def test_loss_transforms_and_the_alpha_penalty():
+    """The reward is -phi(l/c) - w_a ||a_alpha||^2 with phi of loss_transform (alive/fall off)."""
+    base = dict(gait="rl_trajectory1", scale=3.0, alive_bonus=0.0, fall_penalty=0.0, init_noise=0.0)
+    rng = np.random.default_rng(1)
+    a = np.clip(rng.normal(scale=0.3, size=N_ACTIONS), -1, 1)
+    for transform, phi in (("clip", lambda l: l), ("log", lambda l: np.log10(l + 1e-4)),
+                           ("sqrt", np.sqrt)):
+        env = RabbitIOEnv(loss_transform=transform, action_penalty=0.2, **base)
+        env.reset(seed=0, options={"x0": env.gait.x_plus})
+        _, r, _, _, info = env.step(a)
+        ell = min(info["loss"] / env.loss_scale, env.loss_clip)
+        assert r == pytest.approx(-phi(ell) - 0.2 * float(a[:16] @ a[:16]), rel=1e-12)
+    with pytest.raises(ValueError, match="loss_transform"):
+        RabbitIOEnv(loss_transform="exp")
+    with pytest.raises(ValueError, match="action_penalty"):
+        RabbitIOEnv(action_penalty=-1.0)
+
+
+def test_exploration_in_v_identifies_alpha():
+    """With a held offset w_v on v, the exact correction still linearizes (defect 0) and a wrong
+    alpha shows in the defect in proportion to w_v: the loss sees alpha, not only alpha v + beta."""
+    env = RabbitIOEnv(gait="rl_trajectory1", scale=3.0, v_noise=1.0, init_noise=(0.02, 0.2))
+    assert env.controller.n_hold == N_ACTIONS + 4
+    x, _ = env.reset(seed=3)  # off the orbit: v != 0
+    assert np.abs(env._original.evaluate(x)["v"]).max() > 0.1
+    g, b = env.exact_correction(x)
+    exact = np.concatenate([g.ravel(order="F"), b])
+    for wv in (np.zeros(4), np.array([3.0, -2.0, 1.0, 5.0])):
+        obs = env.simulator.loop.field(x, env._p_field, np.concatenate([exact, wv]))[5]
+        assert np.abs(obs[16:20]).max() < 1e-8
+    # a wrong alpha with the beta that gives the same added torque at w_v = 0
+    v = env._original.evaluate(x)["v"]
+    g2 = g + np.eye(4)
+    b2 = b - np.eye(4) @ v
+    wrong = np.concatenate([g2.ravel(order="F"), b2])
+    d0 = env.simulator.loop.field(x, env._p_field, np.concatenate([wrong, np.zeros(4)]))[5][16:20]
+    d1 = env.simulator.loop.field(x, env._p_field, np.concatenate([wrong, np.ones(4)]))[5][16:20]
+    assert np.abs(d0).max() < 1e-8 and np.abs(d1).max() > 1e-3
+
+
+def test_alpha_du_action_map_is_the_same_controller():
+    """action_map 'alpha_du': the last four components are the added torque at the period start."""
+    from rl.rabbit_env import correction_from_action
+
+    env = RabbitIOEnv(gait="rl_trajectory1", scale=3.0, action_map="alpha_du", init_noise=(0.02, 0.2))
+    x, _ = env.reset(seed=3)  # off the orbit: v != 0
+    assert np.abs(env._original.evaluate(x)["v"]).max() > 0.1
+    g, b = env.exact_correction(x)
+    a = env.correction_to_action(g, b, x=x)
+    g2, b2 = env.action_to_correction(a, x=x)
+    np.testing.assert_allclose(g2, g, rtol=1e-12)
+    np.testing.assert_allclose(b2, b, rtol=1e-10, atol=1e-10)
+    v = env._original.evaluate(x)["v"]
+    du = a[16:] * env.action_scale[16:]
+    np.testing.assert_allclose(g @ v + b, du, rtol=1e-10, atol=1e-10)
+    ga, ba = correction_from_action(a, env.action_scale, "alpha_beta")
+    assert not np.allclose(ba, b)  # the same action read the paper's way is another correction
+    with pytest.raises(TypeError, match="needs the state"):
+        env.correction_to_action(g, b)

@@ -59,7 +59,7 @@ def test_seeds_flags_are_checked(tmp_path):
 
 
 def test_rabbit_seeds_record_the_walking_evaluation(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--env-kwargs",
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
                         '{"scale": 1.5, "gait": "rl_trajectory1"}', "--steps", "200",
                         "--learning-starts", "100", "--batch-size", "32", "--eval-every", "200",
                         "--eval-episodes", "1", "--seeds", "3", "--out", str(tmp_path / "r"), "--json"],

@@ -100,7 +100,7 @@ def test_resume_skips_written_rows_and_drops_a_torn_line(tmp_path):
         assert next(csv.reader(fh)) == list(ROW_FIELDS)
     other = tmp_path / "other.csv"
     other.write_text("a,b\n1,2\n")
-    with pytest.raises(SweepFileError, match="columns"):
+    with pytest.raises(SweepFileError, match="not a sweep file.s header"):
         run_sweep(grid, other)
 
 

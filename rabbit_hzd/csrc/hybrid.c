@@ -3,14 +3,15 @@
  *
  * Compiled into the same shared library as two CasADi-generated functions:
  *
- *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4], obs[16])
+ *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4], obs[20])
  *   rh_monitor(x[14])             -> (mon[3])
  *
  * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
  * and the swing foot's horizontal position relative to the stance foot, and
- * obs = [y, dy, v, ydd] (4 each): the law's outputs, their rates, its virtual
- * input and the plant's output acceleration under the applied torque (zeros
- * for a law without outputs).  The linearization loss ||v - ydd||^2 is
+ * obs = [y, dy, v, ydd, d] (4 each): the law's outputs, their rates, its virtual
+ * input, the plant's output acceleration under the applied torque and the
+ * linearization defect d = W (v - ydd) in the law's loss metric W (the identity
+ * unless the law sets one; zeros for a law without outputs).  The loss ||d||^2 is
  * integrated over each call (trapezoid rule on the accepted steps).
  *
  * rh_integrate advances the state with classical fixed-step RK4 (method 0; the
@@ -38,8 +39,8 @@ int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w)
 
 #define NX 14
 #define NREC 21 /* t, x(14), u(4), lam(2) */
-#define NOBS 16 /* y(4), dy(4), v(4), ydd(4) */
-#define NOBS_OUT 24 /* obs(16), u(4), loss at the end, integral of the loss over the call,
+#define NOBS 20 /* y(4), dy(4), v(4), ydd(4), defect W (v - ydd) (4) */
+#define NOBS_OUT 28 /* obs(20), u(4), loss at the end, integral of the loss over the call,
                       largest friction-cone use |Fx|/(mu Fy), smallest normal force Fy */
 
 /* Entries of the failure-limit vector lim[] (FailureLimits.vector() in closed_loop.py, whose
@@ -67,7 +68,7 @@ int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w)
 
 /* Entries of obs_out[] after the NOBS law observations (OBS_LAYOUT in closed_loop.py). */
 #define OBS_U NOBS                 /* applied torque u (4) [N m] */
-#define OBS_LOSS (NOBS + 4)        /* ||v - ydd||^2 at the final state */
+#define OBS_LOSS (NOBS + 4)        /* ||W (v - ydd)||^2 at the final state */
 #define OBS_LOSS_INT (NOBS + 5)    /* its integral over the call */
 #define OBS_FUSE_MAX (NOBS + 6)    /* largest friction-cone use */
 #define OBS_FY_MIN (NOBS + 7)      /* smallest normal force [N] */
@@ -110,11 +111,11 @@ static double friction_use(const rh_eval *e, double mu) {
     return e->lam[1] > 0 ? fabs(e->lam[0]) / (mu * e->lam[1]) : 1e6;
 }
 
-/* Linearization loss ||v - ydd||^2 of an evaluation. */
+/* Linearization loss ||W (v - ydd)||^2 of an evaluation (the defect is obs[16:20]). */
 static double loss_of(const rh_eval *e) {
     double s = 0.0, d;
     int i;
-    for (i = 0; i < 4; i++) { d = e->obs[8 + i] - e->obs[12 + i]; s += d * d; }
+    for (i = 0; i < 4; i++) { d = e->obs[16 + i]; s += d * d; }
     return s;
 }
 

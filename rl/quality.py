@@ -1,0 +1,428 @@
+"""What a learned correction does on the plant: ``python -m rl quality POLICY [--json]``.
+
+A policy of ``RabbitIO-v0`` is judged on its card's own setting (gait, plant scale, torque
+limit, epsilon, agent period), by walking, against two references built on the same plant:
+
+* the **held exact correction** -- for a uniform mass/inertia scale s the correction that makes
+  the IO controller exact, ``alpha* = (s-1)(L_gL_f y)^-1``, ``beta* = -(s-1)(L_gL_f y)^-1 L_f^2 y``
+  (:func:`rl.rabbit_env.exact_correction`), sampled and held for the agent period exactly as a
+  policy's action is;
+* the **oracle** -- the IO controller built on the plant's own parameters (no learned term).
+
+The measures (JSON keys relied on outside the package):
+
+==========================  ==========================================================  ======
+key                         meaning                                                     goal
+==========================  ==========================================================  ======
+loss_ratio_exact            mean per-period ||v - ydd||^2 of the policy / that of the   <= 1
+                            held exact correction (20-step walks from x+)
+saturated_fraction          fraction of action components with |a| > 0.99              <= 0.1
+mean_torque_ratio_oracle    mean |u_i| over the integration steps / the oracle's        <= 1.05
+peak_torque_ratio_oracle    peak |u_i| / the oracle's                                   <= 1.1
+min_torque_limit            smallest limit of the ladder at which it walks 50 steps     <= 1.1 x
+                            [N m] (next to ``oracle_min_torque_limit``)                 oracle's
+scale_band                  the plant scales of the ladder it walks 50 steps on         contiguous
+untrained                   per untrained gait: steps walked (of 200), peak |u| / the
+                            oracle's on that gait
+added_torque_rel_error      median ||du - du*|| / ||du*|| along the policy's own walk,  <= 0.2
+                            du = alpha(x) v(x) + beta(x), du* the exact one at the
+                            same state and v
+walking                     steps walked (of 200) from x+ and from 4 perturbed starts   all 200
+                            on the card's setting (its training torque limit included)
+==========================  ==========================================================  ======
+
+``alpha_rel_error`` and ``beta_rel_error`` (median Frobenius / Euclidean relative errors) are
+information only: the loss sees alpha and beta only through du, so they are not identified.
+Without mismatch (s = 1) the exact correction is zero: the loss and du keys are ``None``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+__all__ = ["QualityConfig", "Rollout", "rollout", "quality", "GOALS", "format_quality",
+           "exact_hold", "UNTRAINED_GAITS", "core_measures"]
+
+UNTRAINED_GAITS = ("rl_trajectory2", "rl_trajectory3")
+"""The paper's untrained trajectories 2 and 3 (its Fig. 4), for policies trained on trajectory 1."""
+
+GOALS = {"loss_ratio_exact": 1.0, "saturated_fraction": 0.1, "mean_torque_ratio_oracle": 1.05,
+         "peak_torque_ratio_oracle": 1.1, "min_torque_limit_ratio_oracle": 1.1,
+         "added_torque_rel_error": 0.2}
+"""Upper bounds of issue 19's goals on the keys of :func:`quality` (``min_torque_limit`` as a
+ratio to the oracle's)."""
+
+
+@dataclass(frozen=True)
+class QualityConfig:
+    """What :func:`quality` measures and on which ladders."""
+
+    walk_steps: int = 20
+    """Steps of the walks from x+ behind the loss, action, torque and du keys."""
+    ladder_steps: int = 50
+    """Steps a walk must reach to count in the torque-limit and scale ladders."""
+    torque_ladder: tuple[float, ...] = tuple(float(v) for v in range(10, 401, 10))
+    """Test-time torque limits tried [N m] (the smallest that walks is reported)."""
+    scale_ladder: tuple[float, ...] = tuple(0.25 * k for k in range(2, 21))
+    """Plant scales tried for ``scale_band``."""
+    untrained_gaits: tuple[str, ...] = UNTRAINED_GAITS
+    """Gaits the policy was not trained on (walked from their x+)."""
+    untrained_steps: int = 200
+    """Steps of the walks on the untrained gaits."""
+    walking_perturbed: int = 4
+    """Perturbed starts of the ``walking`` key (besides x+), as in training's evaluation."""
+    saturation_threshold: float = 0.99
+    """|a| above which an action component counts as at the box bound."""
+
+    def __post_init__(self) -> None:
+        for name in ("walk_steps", "ladder_steps", "untrained_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"QualityConfig.{name} must be a positive integer, got {v!r}")
+        for name in ("torque_ladder", "scale_ladder"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if not v or not all(np.isfinite(x) and x > 0 for x in v):
+                raise ValueError(f"QualityConfig.{name} must be positive finite numbers, got {v!r}")
+            object.__setattr__(self, name, tuple(sorted(set(v))))
+        object.__setattr__(self, "untrained_gaits", tuple(str(g) for g in self.untrained_gaits))
+        if not 0 < self.saturation_threshold <= 1:
+            raise ValueError("QualityConfig.saturation_threshold must lie in (0, 1]")
+
+
+@dataclass
+class Rollout:
+    """One walk under a held correction (or the oracle), period by period."""
+
+    steps: int
+    """Completed steps."""
+    stop_reason: str
+    """'walking' (the step budget was reached) or the fall."""
+    mean_abs_torque: float
+    """Mean of |u_i| over the recorded integration steps and the four joints [N m]."""
+    peak_torque: float
+    """Largest |u_i| [N m]."""
+    loss: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Per-period mean ||v - ydd||^2 [rad^2/s^4] (periods of non-zero length)."""
+    actions: np.ndarray = field(default_factory=lambda: np.zeros((0, 20)))
+    """Actions in [-1, 1]^20 at each period start (policies only)."""
+    du_rel: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """||du - du*|| / ||du*|| at each period start (policies with a mismatch)."""
+    alpha_rel: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """||alpha - alpha*||_F / ||alpha*||_F at each period start."""
+    beta_rel: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """||beta - beta*|| / ||beta*|| at each period start."""
+
+
+def exact_hold(controller, scale: float) -> Callable[[np.ndarray], np.ndarray]:
+    """The held input [vec(alpha*), beta*] (20) of the exact correction at a state."""
+    from .rabbit_env import exact_correction
+
+    def hold(x):
+        g, b = exact_correction(controller, x, scale)
+        return np.concatenate([g.ravel(order="F"), b])
+    return hold
+
+
+def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.ndarray] | None = None,
+            action: Callable[[np.ndarray], np.ndarray] | None = None,
+            torque_limit=None, epsilon: float = 0.1, a: float = 0.9, agent_period: float = 0.01,
+            x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output") -> Rollout:
+    """Walk ``steps`` steps on a plant scaled by ``scale`` (from ``x0``, default the gait's x+).
+
+    ``hold`` maps a state to the held input [vec(alpha), beta] (20) (``action``, if given, to
+    the policy's action in [-1, 1]^20, recorded for the saturation count); without ``hold``
+    the oracle walks: the IO controller on the plant's parameters.  ``measure`` also records, at every
+    period start, the relative errors of du, alpha and beta against the exact correction.
+    ``loss_metric`` is the metric of the recorded loss (:class:`rabbit_hzd.IOController`; the
+    paper's ``"output"`` by default).
+    """
+    from rabbit_hzd import IOController, RabbitModel, Simulator
+    from rabbit_hzd.closed_loop import OBS_LAYOUT
+    from rabbit_hzd.gait import load_gait
+
+    from .rabbit_env import exact_correction
+
+    g = load_gait(gait) if isinstance(gait, str) else gait
+    base = g.params
+    plant = RabbitModel(base.scaled(scale)) if scale != 1.0 else RabbitModel(base)
+    x_start = g.x_plus if x0 is None else x0
+    if hold is None:
+        ctl = IOController.oracle(g, plant, epsilon=epsilon, a=a)
+        st = Simulator(plant, ctl).start(x_start, torque_limit=torque_limit, record=record)
+        while st.steps < steps and not st.done:
+            st.advance()
+        return _finish(st, steps, record)
+    ctl = IOController(g, model_params=base, epsilon=epsilon, a=a, correction=True,
+                       loss_metric=loss_metric)
+    st = Simulator(plant, ctl).start(x_start, torque_limit=torque_limit, record=record)
+    losses, acts, du_rel, al_rel, be_rel = [], [], [], [], []
+    i_loss = OBS_LAYOUT["loss_integral"]
+    while st.steps < steps and not st.done:
+        x = st.x
+        w = np.asarray(hold(x), float)
+        if action is not None:
+            acts.append(np.clip(np.asarray(action(x), float), -1.0, 1.0))
+        if measure and scale != 1.0:
+            al, be = w[:16].reshape(4, 4, order="F"), w[16:20]
+            gs, bs = exact_correction(ctl, x, scale)
+            v = ctl.evaluate(x)["v"]
+            du, dus = al @ v + be, gs @ v + bs
+            du_rel.append(np.linalg.norm(du - dus) / max(np.linalg.norm(dus), 1e-12))
+            al_rel.append(np.linalg.norm(al - gs) / np.linalg.norm(gs))
+            be_rel.append(np.linalg.norm(be - bs) / max(np.linalg.norm(bs), 1e-12))
+        out = st.advance(w, agent_period, check=False)
+        if out.duration > 0 and np.isfinite(out.obs[i_loss]):
+            losses.append(out.obs[i_loss] / out.duration)
+    r = _finish(st, steps, record)
+    r.loss = np.asarray(losses)
+    r.actions = np.asarray(acts).reshape(-1, 20)
+    r.du_rel, r.alpha_rel, r.beta_rel = (np.asarray(v) for v in (du_rel, al_rel, be_rel))
+    return r
+
+
+def _finish(st, steps: int, record: bool) -> Rollout:
+    walking = st.steps >= steps and not st.done
+    if st.steps >= steps and not st.done:
+        st.stop("max_steps")
+    res = st.result()
+    u = np.abs(res.u) if record and len(res.u) else np.zeros((1, 4))
+    return Rollout(steps=int(st.steps if walking else res.steps_completed),
+                   stop_reason="walking" if walking else res.stop_reason,
+                   mean_abs_torque=float(u.mean()), peak_torque=float(u.max()))
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or not b > 0:
+        return None
+    return float(a / b)
+
+
+def _min_walking(walk: Callable[[float], int], ladder: Sequence[float], need: int) -> tuple[float | None, list]:
+    """Smallest ladder value whose walk reaches ``need`` steps, and every value's steps."""
+    rows = []
+    best = None
+    for lim in ladder:
+        n = walk(lim)
+        rows.append([float(lim), int(n)])
+        if n >= need and best is None:
+            best = float(lim)
+    return best, rows
+
+
+def _setting(env_kwargs: dict) -> dict:
+    kw = env_kwargs
+    lim = kw.get("torque_limit")
+    return {"gait": kw.get("gait", "nominal"), "scale": float(kw.get("scale", 1.0)),
+            "torque_limit": None if lim is None else [float(v) for v in np.broadcast_to(lim, (4,))],
+            "epsilon": float(kw.get("epsilon", 0.1)), "a": float(kw.get("a", 0.9)),
+            "agent_period": float(kw.get("agent_period", 0.01))}
+
+
+def _references(setting: dict, steps: int, cache: dict | None) -> tuple[Rollout | None, Rollout]:
+    """(held exact correction, oracle) walks of a setting; kept in ``cache`` (the caller's) if given."""
+    cache = {} if cache is None else cache
+    key = json.dumps([setting, steps], sort_keys=True)
+    if key not in cache:
+        from rabbit_hzd import IOController
+        from rabbit_hzd.gait import load_gait
+
+        st = setting
+        common = dict(epsilon=st["epsilon"], a=st["a"], agent_period=st["agent_period"],
+                      torque_limit=st["torque_limit"])
+        re = None
+        if st["scale"] != 1.0:
+            ctl = IOController(load_gait(st["gait"]), epsilon=st["epsilon"], a=st["a"])
+            re = rollout(st["gait"], st["scale"], steps=steps, hold=exact_hold(ctl, st["scale"]), **common)
+        cache[key] = (re, rollout(st["gait"], st["scale"], steps=steps, **common))
+    return cache[key]
+
+
+def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np.ndarray], np.ndarray],
+                  env_kwargs: dict, config: QualityConfig | None = None,
+                  references: dict | None = None) -> dict[str, Any]:
+    """The keys of one ``walk_steps`` walk from x+ (loss, saturation, torques, du errors).
+
+    ``hold`` and ``action`` map a state to the held input (20) and to the action in
+    [-1, 1]^20; ``env_kwargs`` give the setting (a card's or an environment's
+    ``resolved_kwargs()``).  The references (held exact correction, oracle) are walked once
+    per setting when the caller passes the same dict ``references`` each time (training does).
+    Used by :func:`quality` and by the training's evaluations.
+    """
+    cfg = config or QualityConfig()
+    st = _setting(env_kwargs)
+    common = dict(epsilon=st["epsilon"], a=st["a"], agent_period=st["agent_period"],
+                  torque_limit=st["torque_limit"])
+    rp = rollout(st["gait"], st["scale"], steps=cfg.walk_steps, measure=True, hold=hold, action=action,
+                 **common)
+    re, ro = _references(st, cfg.walk_steps, references)
+    out: dict[str, Any] = {"setting": st, "walk": {"steps": rp.steps, "stop_reason": rp.stop_reason,
+                                                   "of": cfg.walk_steps}}
+    out["loss"] = float(rp.loss.mean()) if rp.loss.size else None
+    if re is not None:
+        out["loss_exact"] = float(re.loss.mean()) if re.loss.size else None
+        out["loss_ratio_exact"] = _ratio(out["loss"], out["loss_exact"])
+        out["added_torque_rel_error"] = float(np.median(rp.du_rel)) if rp.du_rel.size else None
+        out["alpha_rel_error"] = float(np.median(rp.alpha_rel)) if rp.alpha_rel.size else None
+        out["beta_rel_error"] = float(np.median(rp.beta_rel)) if rp.beta_rel.size else None
+    else:
+        out.update(loss_exact=None, loss_ratio_exact=None, added_torque_rel_error=None,
+                   alpha_rel_error=None, beta_rel_error=None)
+    out["saturated_fraction"] = (float(np.mean(np.abs(rp.actions) > cfg.saturation_threshold))
+                                 if rp.actions.size else None)
+    out["mean_torque"], out["peak_torque"] = rp.mean_abs_torque, rp.peak_torque
+    out["mean_torque_oracle"], out["peak_torque_oracle"] = ro.mean_abs_torque, ro.peak_torque
+    out["mean_torque_ratio_oracle"] = _ratio(rp.mean_abs_torque, ro.mean_abs_torque)
+    out["peak_torque_ratio_oracle"] = _ratio(rp.peak_torque, ro.peak_torque)
+    out["core_goals_met"] = bool(rp.steps >= cfg.walk_steps and all(
+        out[k] is None or out[k] <= GOALS[k]
+        for k in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
+                  "peak_torque_ratio_oracle", "added_torque_rel_error")))
+    return out
+
+
+def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[str], None] | None = None
+            ) -> dict[str, Any]:
+    """Measure a policy on its card's setting (see the module docstring for the keys).
+
+    Parameters
+    ----------
+    policy : rl.policy.Policy or str
+        A loaded policy, a shipped name or a ``.pt`` path.
+    config : QualityConfig, optional
+        Walk lengths and ladders.
+    progress : callable (str) -> None, optional
+        Called with a short line before each group of walks.
+
+    Returns
+    -------
+    dict
+        The keys of the module docstring, plus ``setting`` (what was measured), the references'
+        own values (``loss_exact``, ``mean_torque_oracle``, ...), the ladders' rows and
+        ``goals`` (each goal: the bound and whether it is met).
+    """
+    from .policy import load_policy
+
+    cfg = config or QualityConfig()
+    pol = load_policy(policy) if not hasattr(policy, "act") else policy
+    say = progress or (lambda _m: None)
+    kw = pol.env_kwargs
+    gait, scale = kw.get("gait", "nominal"), float(kw.get("scale", 1.0))
+    limit = kw.get("torque_limit")
+    common = dict(epsilon=float(kw.get("epsilon", 0.1)), a=float(kw.get("a", 0.9)),
+                  agent_period=pol.agent_period)
+    act = dict(hold=lambda x: pol.hold(0.0, x), action=pol.act, **common)
+
+    say(f"walks of {cfg.walk_steps} steps from x+ (policy, exact correction, oracle)")
+    out: dict[str, Any] = {"policy": pol.name}
+    out.update(core_measures(act["hold"], pol.act, kw, cfg))
+    say(f"torque-limit ladder ({len(cfg.torque_ladder)} limits, {cfg.ladder_steps} steps)")
+    need = cfg.ladder_steps
+    out["min_torque_limit"], out["torque_ladder"] = _min_walking(
+        lambda lim: rollout(gait, scale, steps=need, torque_limit=lim, record=False, **act).steps,
+        cfg.torque_ladder, need)
+    out["oracle_min_torque_limit"], out["oracle_torque_ladder"] = _min_walking(
+        lambda lim: rollout(gait, scale, steps=need, torque_limit=lim, record=False, **common).steps,
+        cfg.torque_ladder, need)
+    out["min_torque_limit_ratio_oracle"] = _ratio(out["min_torque_limit"], out["oracle_min_torque_limit"])
+
+    say(f"scale ladder ({len(cfg.scale_ladder)} plants, {need} steps, torque limit {limit})")
+    rows = [[s, rollout(gait, s, steps=need, torque_limit=limit, record=False, **act).steps]
+            for s in cfg.scale_ladder]
+    walked = [s for s, n in rows if n >= need]
+    out["scale_ladder"] = rows
+    out["scale_band"] = _band(walked, cfg.scale_ladder, scale)
+
+    say(f"untrained gaits {', '.join(cfg.untrained_gaits)} ({cfg.untrained_steps} steps)")
+    untrained = {}
+    for g in cfg.untrained_gaits:
+        if g == gait:
+            continue
+        rg = rollout(g, scale, steps=cfg.untrained_steps, torque_limit=limit, **act)
+        og = rollout(g, scale, steps=cfg.untrained_steps, torque_limit=limit, **common)
+        untrained[g] = {"steps": rg.steps, "of": cfg.untrained_steps, "stop_reason": rg.stop_reason,
+                        "peak_torque": rg.peak_torque, "peak_torque_oracle": og.peak_torque,
+                        "oracle_steps": og.steps,
+                        "peak_torque_ratio_oracle": _ratio(rg.peak_torque, og.peak_torque)}
+    out["untrained"] = untrained
+
+    say(f"walks of 200 steps from x+ and {cfg.walking_perturbed} perturbed starts")
+    from .walk_eval import walk_score
+
+    score = walk_score(pol.act, dict(kw, v_noise=0.0), cfg.walking_perturbed)
+    out["walking"] = {"walked": score["walked"], "reasons": score["reasons"],
+                      "success": bool(score["success"])}
+    out["goals"] = _goals(out)
+    return out
+
+
+def _band(walked: list[float], ladder: Sequence[float], scale: float) -> dict[str, Any]:
+    """The contiguous run of walked ladder scales around the training scale."""
+    lad = list(ladder)
+    ok = set(walked)
+    if not ok:
+        return {"walked": [], "low": None, "high": None, "contiguous": False}
+    i0 = min(range(len(lad)), key=lambda i: abs(lad[i] - scale))
+    if lad[i0] not in ok:
+        return {"walked": sorted(ok), "low": None, "high": None, "contiguous": False}
+    lo = hi = i0
+    while lo > 0 and lad[lo - 1] in ok:
+        lo -= 1
+    while hi < len(lad) - 1 and lad[hi + 1] in ok:
+        hi += 1
+    return {"walked": sorted(ok), "low": lad[lo], "high": lad[hi],
+            "contiguous": len(ok) == hi - lo + 1}
+
+
+def _goals(q: dict[str, Any]) -> dict[str, Any]:
+    goals = {}
+    for key, bound in GOALS.items():
+        v = q.get(key)
+        goals[key] = {"bound": bound, "value": v, "met": None if v is None else bool(v <= bound)}
+    return goals
+
+
+def format_quality(q: dict[str, Any]) -> str:
+    """A plain-text table of :func:`quality`'s result."""
+    def f(v, fmt="{:.3g}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    s = q["setting"]
+    lines = [f"policy {q['policy']}: gait {s['gait']}, scale {s['scale']:g}, torque limit {s['torque_limit']}, "
+             f"epsilon {s['epsilon']:g}, agent period {s['agent_period']:g} s",
+             f"walk from x+: {q['walk']['steps']} of {q['walk']['of']} steps ({q['walk']['stop_reason']})"]
+    rows = [("loss_ratio_exact", f(q["loss_ratio_exact"]), f"loss {f(q['loss'])} vs exact {f(q['loss_exact'])} rad^2/s^4"),
+            ("saturated_fraction", f(q["saturated_fraction"]), ""),
+            ("mean_torque_ratio_oracle", f(q["mean_torque_ratio_oracle"]),
+             f"{f(q['mean_torque'])} vs {f(q['mean_torque_oracle'])} N m"),
+            ("peak_torque_ratio_oracle", f(q["peak_torque_ratio_oracle"]),
+             f"{f(q['peak_torque'])} vs {f(q['peak_torque_oracle'])} N m"),
+            ("min_torque_limit", f(q["min_torque_limit"], "{:g}"),
+             f"oracle {f(q['oracle_min_torque_limit'], '{:g}')} N m"),
+            ("scale_band", f"[{f(q['scale_band']['low'], '{:g}')}, {f(q['scale_band']['high'], '{:g}')}]",
+             "contiguous" if q["scale_band"]["contiguous"] else "not contiguous"),
+            ("added_torque_rel_error", f(q["added_torque_rel_error"]),
+             f"alpha {f(q['alpha_rel_error'])}, beta {f(q['beta_rel_error'])} (information)")]
+    w = q["walking"]
+    rows.append(("walking", f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}",
+                 "starts walked 200 steps: " + ", ".join(str(n) for n in w["walked"])))
+    for g, u in q["untrained"].items():
+        rows.append((f"untrained {g}", f"{u['steps']}/{u['of']}",
+                     f"peak {f(u['peak_torque_ratio_oracle'])} x oracle ({u['stop_reason']})"))
+    width = max(len(r[0]) for r in rows)
+    for k, v, note in rows:
+        goal = q["goals"].get(k)
+        mark = "" if goal is None or goal["met"] is None else ("  ok" if goal["met"] else "  MISSED")
+        lines.append(f"  {k:<{width}}  {v:>10}  {note}{mark}")
+    return "\n".join(lines)
+
+
+def to_json(q: dict[str, Any]) -> str:
+    """JSON text of :func:`quality`'s result."""
+    return json.dumps(q, indent=2)
+
+
+def _config_dict(cfg: QualityConfig) -> dict:
+    return asdict(cfg)

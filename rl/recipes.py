@@ -1,0 +1,431 @@
+"""Training recipes for ``RabbitIO-v0``: named, frozen presets and the one function that trains them.
+
+A :class:`Recipe` is everything that made a shipped policy: the setting (gait, plant scale,
+training torque limit), the reward and action map of the environment, the DDPG settings, the
+step budget and the walking evaluation that selects the checkpoint.  :func:`train_recipe` trains
+one seed of a recipe into a run directory (resumable), evaluating the deterministic policy every
+``eval_every`` steps by walking (:func:`rl.walk_eval.walk_score`) and by the paper's loss on a
+20-step walk (:func:`rl.quality.rollout`), and keeps the best policy so far as ``best.pt`` /
+``best.json`` (a shippable policy pair).  It is what ``python -m rl train --recipe NAME``,
+``python -m rl train --recipe NAME --seeds 0-2`` and ``scripts/train_rabbit_policies.py`` run.
+
+=========  ========================================================================
+recipe     setting
+=========  ========================================================================
+scale1.5   masses and inertias x 1.5, no torque limit in training (paper Fig. 2)
+scale3     masses and inertias x 3, no torque limit in training (paper Fig. 2)
+sat45      nominal plant, |u_i| <= 45 N m in training (paper Fig. 3)
+=========  ========================================================================
+
+All on the ``rl_trajectory1`` gait with epsilon 0.1 and a 10 ms agent period.  Each recipe's
+``changes`` lists, one line each, how it departs from the paper (``docs/rl_results.md`` holds
+the ablation row of each).  ``LEGACY`` holds the recipes of the policies shipped before (for
+the ablation).
+
+Checkpoint selection: an evaluation *walks* when the policy walks 200 steps from x+ and from
+``perturbed`` perturbed starts; among walking evaluations the one with the smallest mean
+per-period training loss (the environment's ``loss_metric``: ||v - ydd||^2, the paper's, or its
+torque-unit form) on a 20-step walk from x+ is kept; before the first walker, the one that
+walked most.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+__all__ = ["Recipe", "RECIPES", "LEGACY", "get_recipe", "train_recipe", "recipe_names",
+           "selection_key", "RecipeError", "TRAINING_GAIT", "check_run_dir"]
+
+TRAINING_GAIT = "rl_trajectory1"
+"""The gait every recipe trains on (the paper's trajectory 1)."""
+
+
+class RecipeError(ValueError):
+    """An unknown recipe, or a run directory that belongs to another recipe."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A named training preset of ``RabbitIO-v0`` (frozen; :meth:`replace` derives variants)."""
+
+    name: str
+    """The recipe's name (the shipped policy's name for the three shipped ones)."""
+    setting: dict = field(default_factory=dict, hash=False)
+    """Environment keyword arguments of the setting: gait, scale, torque_limit, epsilon."""
+    env: dict = field(default_factory=dict, hash=False)
+    """Environment keyword arguments of the method: reward terms, action map, noise."""
+    ddpg: dict = field(default_factory=dict, hash=False)
+    """DDPGConfig fields that differ from its defaults."""
+    steps: int = 60_000
+    """Environment-step budget of one seed."""
+    eval_every: int = 5_000
+    """Walking evaluation (and checkpoint) every this many environment steps."""
+    perturbed: int = 4
+    """Perturbed starts of the walking evaluation (besides x+)."""
+    stop_after_walker: int | None = None
+    """Stop this many steps after the first walking evaluation (None: use the whole budget)."""
+    changes: tuple[str, ...] = ()
+    """One line per departure from the paper's method."""
+
+    def __post_init__(self) -> None:
+        for key in ("setting", "env", "ddpg"):  # own copies: recipes never share a mutable dict
+            value = getattr(self, key)
+            if not isinstance(value, dict):
+                raise RecipeError(f"Recipe.{key} must be a dict, got {type(value).__name__}")
+            object.__setattr__(self, key, json.loads(json.dumps(value)))
+        if not isinstance(self.name, str) or not self.name:
+            raise RecipeError(f"Recipe.name must be a non-empty string, got {self.name!r}")
+        for name in ("steps", "eval_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise RecipeError(f"Recipe.{name} must be a positive integer, got {v!r}")
+        if isinstance(self.perturbed, bool) or not isinstance(self.perturbed, int) or self.perturbed < 0:
+            raise RecipeError(f"Recipe.perturbed must be a non-negative integer, got {self.perturbed!r}")
+        s = self.stop_after_walker
+        if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 0):
+            raise RecipeError(f"Recipe.stop_after_walker must be None or a non-negative integer, got {s!r}")
+        object.__setattr__(self, "changes", tuple(str(c) for c in self.changes))
+
+    def env_kwargs(self) -> dict:
+        """The environment's keyword arguments: the setting, then the method's."""
+        return json.loads(json.dumps({**self.setting, **self.env}))
+
+    def config(self, seed: int = 0, steps: int | None = None):
+        """The :class:`rl.ddpg.DDPGConfig` of one seed."""
+        from .ddpg import DDPGConfig
+
+        kw = dict(self.ddpg)
+        kw.update(env_id="RabbitIO-v0", env_kwargs=self.env_kwargs(), seed=int(seed),
+                  total_steps=int(steps or self.steps), eval_every=self.eval_every,
+                  checkpoint_every=self.eval_every, log_every=min(1000, self.eval_every),
+                  eval_episodes=kw.get("eval_episodes", 1), progress=kw.get("progress", False))
+        return DDPGConfig(**kw)
+
+    def replace(self, **changes: Any) -> "Recipe":
+        """A copy with some fields replaced; ``env=`` and ``ddpg=`` dicts are merged, not replaced."""
+        for key in ("env", "ddpg", "setting"):
+            if key in changes:
+                changes[key] = {**getattr(self, key), **changes[key]}
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-safe form (stored in run directories and policy cards)."""
+        d = dataclasses.asdict(self)
+        d["changes"] = list(self.changes)
+        return json.loads(json.dumps(d))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Recipe":
+        """The recipe of :meth:`to_dict` output (unknown keys raise :class:`RecipeError`)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise RecipeError(f"unknown Recipe fields: {sorted(unknown)}")
+        return cls(**data)
+
+    @classmethod
+    def from_config(cls, config, perturbed: int = 4, name: str = "custom") -> "Recipe":
+        """A recipe that trains exactly ``config`` (a :class:`rl.ddpg.DDPGConfig` of RabbitIO-v0)."""
+        skip = {"env_id", "env_kwargs", "seed", "total_steps", "eval_every", "checkpoint_every",
+                "log_every", "progress"}
+        ddpg = {k: v for k, v in config.to_dict().items() if k not in skip}
+        return cls(name=name, env=dict(config.env_kwargs), ddpg=ddpg, steps=int(config.total_steps),
+                   eval_every=int(config.eval_every or config.total_steps), perturbed=int(perturbed))
+
+
+_SETTINGS = {
+    "scale1.5": {"gait": TRAINING_GAIT, "scale": 1.5, "torque_limit": None, "epsilon": 0.1},
+    "scale3": {"gait": TRAINING_GAIT, "scale": 3.0, "torque_limit": None, "epsilon": 0.1},
+    "sat45": {"gait": TRAINING_GAIT, "scale": 1.0, "torque_limit": 45.0, "epsilon": 0.1},
+}
+
+# the learner shared by every recipe (DDPG 400-300 ReLU, the paper's): changes from DDPGConfig's
+# generic defaults that RABBIT needs (no random warm-up: random corrections make it fall at once)
+_LEARNER = {"batch_size": 64, "learning_starts": 1000, "warmup_random": False, "actor_zero_init": True,
+            "normalize_obs": True, "noise_sigma": 0.1, "actor_lr": 1e-4, "critic_lr": 1e-3,
+            "tau": 0.005}
+
+# the method (issue 19): the paper's loss, in torque units, as a one-period contextual bandit,
+# log-scaled, on the policy's own walks, with a prior toward the smallest alpha on the part of
+# the action the loss does not identify
+_METHOD_ENV = {"alive_bonus": 0.0, "fall_penalty": 0.0, "contact_weight": 0.0,
+               "loss_transform": "log", "loss_metric": "torque", "action_penalty": 0.1,
+               "episode": "walk", "max_steps": 10, "init_noise": [0.03, 0.15]}
+_METHOD_DDPG = {**_LEARNER, "gamma": 0.0}
+_CHANGES = (
+    "the loss in torque units, ||(L_gL_f y)^-1 (v - ydd)||^2 with the model's decoupling matrix: "
+    "on a uniformly scaled plant exactly the added torque's error ||du* - du||^2 / s^2; the "
+    "paper's ||v - ydd||^2 weighs torque errors by the singular values of L_gL_f y (a factor "
+    "of ~40 apart on the gait), so it barely sees the weakest direction",
+    "discount 0: the loss of one agent period is the whole return (a contextual bandit); its "
+    "greedy optimum is the exact correction",
+    "no alive bonus, no fall penalty: the reward is the loss alone",
+    "the loss log-scaled, -log10(min(l/c, 4) + 1e-4): each factor of ten toward the exact "
+    "correction is worth as much as the first",
+    "a penalty 0.1 ||a_alpha||^2 on the 16 alpha components of the action: a prior toward the "
+    "smallest alpha on the part of the action the loss does not identify",
+    "episodes of up to 10 steps (the paper: one step), from x+ perturbed by 0.03 rad and 0.15 "
+    "rad/s (3 x the environment's default): the start states include the policy's own "
+    "post-impact states and a wider neighbourhood of the orbit",
+    "the actor starts at the box centre (no correction) and explores with Gaussian noise from the "
+    "first step (no random warm-up)",
+)
+
+# torque saturation without mismatch (sat45): the exact correction is zero and what keeps the
+# robot up under 45 N m is a matter of many periods, not one, so the discount, the alive bonus
+# and the fall penalty stay (a one-period bandit found a walker at 10 k steps and lost it again)
+_SAT_ENV = {"alive_bonus": 1.0, "fall_penalty": 20.0, "contact_weight": 1.0,
+            "loss_transform": "clip", "loss_metric": "torque", "action_penalty": 0.1,
+            "episode": "walk", "max_steps": 10}
+_SAT_DDPG = {**_LEARNER, "gamma": 0.9}
+_SAT_CHANGES = (
+    _CHANGES[0],
+    "discount 0.9 with an alive bonus 1 and a fall penalty 20 (the paper gives neither its "
+    "discount nor R_e): under saturation staying up is a many-period matter",
+    "the reward's contact terms (weight 1): a stance force near the end of the friction cone or "
+    "a normal force below a fifth of the weight is penalized",
+    _CHANGES[4],
+    "episodes of up to 10 steps (the paper: one step): the start states include the policy's "
+    "own post-impact states",
+    _CHANGES[6],
+)
+
+RECIPES: dict[str, Recipe] = {
+    "scale1.5": Recipe(name="scale1.5", setting=_SETTINGS["scale1.5"], env=dict(_METHOD_ENV),
+                       ddpg=dict(_METHOD_DDPG), steps=25_000, eval_every=5_000, perturbed=4,
+                       changes=_CHANGES),
+    "scale3": Recipe(name="scale3", setting=_SETTINGS["scale3"], env=dict(_METHOD_ENV),
+                     ddpg=dict(_METHOD_DDPG), steps=40_000, eval_every=5_000, perturbed=4,
+                     changes=_CHANGES),
+    "sat45": Recipe(name="sat45", setting=_SETTINGS["sat45"], env=dict(_SAT_ENV), ddpg=dict(_SAT_DDPG),
+                    steps=40_000, eval_every=5_000, perturbed=4, changes=_SAT_CHANGES),
+}
+"""The recipes of the shipped policies (``rl/policies/NAME.json`` names its recipe)."""
+
+_LEGACY_DDPG = {**_LEARNER, "gamma": 0.9}
+LEGACY: dict[str, Recipe] = {
+    "scale1.5-v1": Recipe(name="scale1.5-v1", setting=_SETTINGS["scale1.5"], ddpg=_LEGACY_DDPG,
+                          steps=300_000, stop_after_walker=0),
+    "scale3-v1": Recipe(name="scale3-v1", setting=_SETTINGS["scale3"], env={"contact_weight": 1.0},
+                        ddpg=_LEGACY_DDPG, steps=300_000, stop_after_walker=0),
+    "sat45-v1": Recipe(name="sat45-v1", setting=_SETTINGS["sat45"], env={"contact_weight": 1.0},
+                       ddpg=_LEGACY_DDPG, steps=300_000, stop_after_walker=0),
+}
+"""The recipes of the policies shipped before issue 19 (gamma 0.9, clipped loss, alive bonus 1,
+fall penalty 20; scale3 and sat45 with the contact terms): the ablation's baseline."""
+
+
+def recipe_names() -> list[str]:
+    """Every recipe name (shipped first, then the legacy ones)."""
+    return list(RECIPES) + list(LEGACY)
+
+
+def get_recipe(name: str | Recipe) -> Recipe:
+    """The recipe called ``name`` (a :class:`Recipe` is returned as is)."""
+    if isinstance(name, Recipe):
+        return name
+    rec = RECIPES.get(name) or LEGACY.get(name)
+    if rec is None:
+        raise RecipeError(f"unknown recipe {name!r}; known: {', '.join(recipe_names())}")
+    return rec
+
+
+def selection_key(ev: dict) -> tuple:
+    """Sort key of an evaluation (larger is better): walking, then the smallest loss, then steps."""
+    loss = ev.get("loss")
+    loss = math.inf if loss is None or not math.isfinite(loss) else float(loss)
+    return (bool(ev.get("success")), -loss if ev.get("success") else ev.get("total", 0),
+            -loss)
+
+
+def _hold_of(act: Callable, env_kwargs: dict) -> Callable:
+    """state -> held input [vec(alpha), beta] of an actor on an environment's action map."""
+    import numpy as np
+
+    from .rabbit_env import correction_from_action
+
+    kw = env_kwargs
+    amap = kw.get("action_map", "alpha_beta")
+    ctl = None
+    if amap != "alpha_beta":
+        from rabbit_hzd import IOController
+        from rabbit_hzd.gait import load_gait
+
+        ctl = IOController(load_gait(kw["gait"]), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9))
+
+    def hold(x):
+        a = np.clip(np.asarray(act(x), float), -1.0, 1.0)
+        g, b = correction_from_action(a, kw["action_scale"], amap,
+                                      None if ctl is None else ctl.evaluate(x)["v"])
+        return np.concatenate([g.ravel(order="F"), b])
+    return hold
+
+
+def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
+    """The training loss (mean per period, the env's own loss metric), completed steps, peak |u|
+    [N m] and the fraction of saturated action components of a walk of ``steps`` steps from x+."""
+    import numpy as np
+
+    from .quality import rollout
+
+    kw = env_kwargs
+    hold = _hold_of(act, kw)
+    r = rollout(kw["gait"], float(kw.get("scale", 1.0)), steps=steps, hold=hold, action=act,
+                torque_limit=kw.get("torque_limit"), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9),
+                agent_period=kw.get("agent_period", 0.01), loss_metric=kw.get("loss_metric", "output"))
+    return {"loss": float(r.loss.mean()) if r.loss.size else None, "walk20": r.steps,
+            "peak_torque_20": r.peak_torque,
+            "saturated_fraction": float(np.mean(np.abs(r.actions) > 0.99)) if r.actions.size else None}
+
+
+def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike) -> dict | None:
+    """The run state of ``out`` if it is a run of this recipe and seed (None for a new directory).
+
+    Raises :class:`RecipeError` for a run of another recipe, seed or recipe version (the budget
+    may differ), or a training run that is not a recipe's.
+    """
+    rec = get_recipe(recipe)
+    out = Path(out)
+    state_path = out / "state.json"
+    if state_path.exists():
+        try:
+            state = json.loads(state_path.read_text())
+        except ValueError:
+            raise RecipeError(f"{state_path} is not a run state (not JSON): use another directory") from None
+        if not isinstance(state, dict) or not isinstance(state.get("recipe"), dict):
+            raise RecipeError(f"{state_path} is not a recipe's run state: use another directory")
+        if state["recipe"].get("name") != rec.name or state.get("seed") != int(seed):
+            raise RecipeError(f"{out} holds a run of recipe {state['recipe'].get('name')!r} "
+                              f"seed {state.get('seed')!r}, not {rec.name!r} seed {seed}: use another "
+                              "directory")
+
+        def same(d):  # the budget may grow between calls; nothing else may change
+            return {k: v for k, v in d.items() if k != "steps"}
+
+        if same(state["recipe"]) != same(rec.to_dict()):
+            raise RecipeError(f"{out} holds a run of an earlier version of recipe {rec.name!r}: use "
+                              "another directory")
+        return state
+    if (out / "checkpoint.pt").exists() or (out / "summary.json").exists():
+        raise RecipeError(f"{out} holds a training run that is not a recipe's (no state.json): use "
+                          "another directory")
+    return None
+
+
+def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, steps: int | None = None,
+                 command: str = "", log: Callable[[str], None] | None = print) -> dict:
+    """Train one seed of a recipe into ``out`` (resuming its checkpoint); returns the run state.
+
+    Writes ``out/checkpoint.pt`` (every evaluation), ``out/evals.jsonl`` (one line per
+    evaluation: step, wall time, walking score, 20-step loss), ``out/best.pt`` + ``best.json``
+    (the selected policy and its card, with the recipe), ``out/best_agent.pt`` (its networks)
+    and ``out/state.json`` (recipe, seed, wall time across sessions, the best and the first
+    walking evaluation, the first walking evaluation whose 20-step measures meet issue 19's
+    goals (``first_core_goals``, :func:`rl.quality.core_measures`; reported, not used to
+    select), ``done``), besides :func:`rl.train.train`'s CSV logs.
+
+    A second call on the same directory continues from the checkpoint and re-evaluates
+    nothing; a directory of another recipe or seed is refused (:class:`RecipeError`).
+
+    Parameters
+    ----------
+    recipe : str or Recipe
+        A name of :data:`RECIPES` / :data:`LEGACY`, or a recipe.
+    seed : int
+        Training seed (network initialisation, noise, minibatches, start states).
+    out : path-like
+        Run directory.
+    steps : int, optional
+        Budget override (default: the recipe's).
+    command : str
+        The command line recorded in the card.
+    log : callable or None
+        Progress lines (one per evaluation).
+    """
+    from .policy import save_policy
+    from .rabbit_env import RabbitIOEnv
+    from .train import load_checkpoint, save_checkpoint, train
+    from .walk_eval import PERTURB_EVAL, WALK_STEPS, walk_score
+
+    rec = get_recipe(recipe)
+    say = log or (lambda _m: None)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = rec.config(seed, steps)
+    state_path = out / "state.json"
+    state = check_run_dir(rec, seed, out)
+    if state is not None:
+        state["recipe"] = rec.to_dict()
+    else:
+        state = {"recipe": rec.to_dict(), "seed": int(seed), "wall_s": 0.0, "best": None,
+                 "first_walker": None, "first_core_goals": None, "last_eval_step": 0, "done": False}
+    ckpt = out / "checkpoint.pt"
+    at = int(load_checkpoint(ckpt)["step"]) if ckpt.exists() else 0
+    if state.get("done") and (at >= config.total_steps or state.get("stopped_early")):
+        say(f"{out}: done ({at} steps)")
+        return state
+    resolved = RabbitIOEnv(**config.env_kwargs).resolved_kwargs()
+    eval_kw = dict(resolved, v_noise=0.0)  # evaluation without exploration
+    wall_before = float(state["wall_s"])
+    t0 = time.perf_counter()
+    references: dict = {}  # the exact-correction and oracle walks, once per run
+
+    def on_eval(step: int, agent) -> bool:
+        # a resumed run re-reaches the checkpoint's step, and train() calls again after an early stop
+        if step <= int(state.get("last_eval_step", 0)):
+            return False
+        wall = wall_before + time.perf_counter() - t0
+        score = walk_score(agent.act, eval_kw, rec.perturbed)
+        ev = {"step": step, "wall_s": wall, **score, **_walk_loss(agent.act, eval_kw)}
+        # what the policy does on the plant (issue 19's keys of a 20-step walk): reported, never
+        # used for the selection (it needs the plant's exact correction)
+        from .quality import core_measures
+
+        cm = core_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references=references)
+        ev["measures"] = {k: cm[k] for k in ("loss_ratio_exact", "saturated_fraction",
+                                             "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
+                                             "added_torque_rel_error", "core_goals_met")}
+        ev["eval_wall_s"] = wall_before + time.perf_counter() - t0 - wall
+        with open(out / "evals.jsonl", "a") as fh:
+            fh.write(json.dumps(ev) + "\n")
+        loss = ev["loss"]
+        say(f"{rec.name} s{seed} step {step:7d} {wall:7.1f} s: walked {score['walked']} "
+            f"loss {loss if loss is None else round(loss, 1)} peak {ev['peak_torque_20']:.0f} N m")
+        best = state["best"]
+        if best is None or selection_key(ev) > selection_key(best):
+            card = {"env_id": "RabbitIO-v0", "env_kwargs": eval_kw,
+                    "hidden": list(agent.config.actor_hidden), "steps": step, "seed": int(seed),
+                    "wall_time_s": wall, "command": command, "recipe": rec.to_dict(),
+                    "ddpg": {k: v for k, v in config.to_dict().items() if k in rec.ddpg},
+                    "evaluation": {"walked": score["walked"], "reasons": score["reasons"],
+                                   "perturbation": list(PERTURB_EVAL), "max_steps": WALK_STEPS,
+                                   "loss": loss}}
+            save_policy(out / "best", agent, card)
+            save_checkpoint(out / "best_agent.pt", agent, step)
+            state["best"] = {k: ev[k] for k in ("step", "wall_s", "success", "total", "walked", "loss",
+                                                "peak_torque_20")}
+        if score["success"] and state["first_walker"] is None:
+            state["first_walker"] = {"step": step, "wall_s": wall}
+        if score["success"] and cm["core_goals_met"] and state.get("first_core_goals") is None:
+            state["first_core_goals"] = {"step": step, "wall_s": wall}
+        first = state["first_walker"]
+        stop = (rec.stop_after_walker is not None and first is not None
+                and step >= first["step"] + rec.stop_after_walker)
+        state["last_eval_step"] = step
+        state["stopped_early"] = bool(stop)
+        state["wall_s"] = wall_before + time.perf_counter() - t0  # the evaluation included
+        state_path.write_text(json.dumps(state, indent=1))
+        return stop
+
+    result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
+    state["wall_s"] = wall_before + time.perf_counter() - t0
+    state["steps"] = int(result.steps)
+    state["done"] = True
+    state_path.write_text(json.dumps(state, indent=1))
+    return state

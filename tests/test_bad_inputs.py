@@ -1,0 +1,354 @@
+"""Bad and edge inputs on the newest surfaces (issue 20): one row each, run in-process.
+
+A row is (id, call, expected exit code, a fragment of the one-line message, files that must be
+unchanged afterwards).  ``call(tmp)`` runs a command line (``main(argv)`` of a CLI, so no
+interpreter start-up per row) or a library call, inside a scratch directory ``tmp`` prepared by
+the row's own ``setup``; a library call "exits" 2 when it raises the documented error type.
+Later surfaces add rows here.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+import torch
+
+from rl.policy import POLICY_DIR, PolicyError, load_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------ helpers
+def _rl(*argv: str) -> int:
+    from rl.__main__ import main
+
+    return main(list(argv))
+
+
+def _sim(*argv: str) -> int:
+    from rabbit_hzd.cli import main
+
+    try:
+        return main(list(argv))
+    except SystemExit as exc:  # argparse and the policy loader exit
+        return int(exc.code) if isinstance(exc.code, int) else 2
+
+
+def _poincare(*argv: str) -> int:
+    from poincare.cli import main
+
+    try:
+        return main(list(argv))
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+
+
+def _ship(*argv: str) -> int:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_rabbit_policies",
+                                                  ROOT / "scripts" / "train_rabbit_policies.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    try:
+        return mod.main(list(argv))
+    except SystemExit as exc:
+        if isinstance(exc.code, str):
+            print(exc.code)
+            return 2
+        return int(exc.code or 0)
+
+
+def _policy_copy(tmp: Path, name: str = "scale3", card=None, tensors=None) -> Path:
+    """A copy of a shipped policy pair in tmp, with its card and weights edited."""
+    card0 = json.loads((POLICY_DIR / f"{name}.json").read_text())
+    t0 = torch.load(POLICY_DIR / f"{name}.pt", weights_only=True)
+    if card:
+        card(card0)
+    if tensors:
+        tensors(t0)
+    path = tmp / "p.pt"
+    torch.save(t0, path)
+    (tmp / "p.json").write_text(json.dumps(card0))
+    return path
+
+
+def _load(path) -> int:
+    try:
+        load_policy(path)
+    except PolicyError as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
+def _set(keys, value):
+    def edit(d):
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = value
+    return edit
+
+
+def _pickle_payload(path: Path) -> None:
+    import pickle
+
+    class Boom:
+        def __reduce__(self):
+            return (print, ("PAYLOAD RAN",))
+
+    path.write_bytes(pickle.dumps({"0.weight": Boom()}))
+
+
+def _env(**kw) -> int:
+    from rl.rabbit_env import RabbitIOEnv
+
+    try:
+        RabbitIOEnv(**kw)
+    except ValueError as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
+def _fake_run(tmp: Path, setting_policy: str) -> Path:
+    """A run directory whose best.pt/best.json are a copy of a shipped policy."""
+    run = tmp / "run"
+    run.mkdir()
+    shutil.copyfile(POLICY_DIR / f"{setting_policy}.pt", run / "best.pt")
+    shutil.copyfile(POLICY_DIR / f"{setting_policy}.json", run / "best.json")
+    return run
+
+
+# ------------------------------------------------------------------ the table
+SHIPPED = [POLICY_DIR / f"{n}.{e}" for n in ("scale1.5", "scale3", "sat45") for e in ("pt", "json")]
+
+ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
+    # 4. resume into another run's directory
+    ("resume-into-other-env", lambda t: (
+        _rl("train", "--env", "Pendulum-v1", "--steps", "60", "--learning-starts", "30", "--eval-every", "0",
+            "--eval-episodes", "1", "--no-progress", "--out", str(t / "pend")),
+        _rl("train", "--env", "MountainCarContinuous-v0", "--steps", "60", "--learning-starts", "30",
+            "--eval-every", "0", "--eval-episodes", "1", "--no-progress", "--out", str(t / "car")),
+        _rl("train", "--resume", str(t / "pend" / "checkpoint.pt"), "--steps", "90", "--out", str(t / "car"),
+            "--force", "--no-progress"))[-1], 2, "would mix", []),
+    # 5. ship: another setting's candidate, a pickle payload, a directory without best.json
+    ("ship-other-setting", lambda t: _ship("ship", "sat45", str(_fake_run(t, "scale1.5"))), 2,
+     "not sat45", SHIPPED),
+    ("ship-pickle", lambda t: (_fake_run(t, "sat45"), _pickle_payload(t / "run" / "best.pt"),
+                               _ship("ship", "sat45", str(t / "run")))[-1], 2, "not a shippable", SHIPPED),
+    ("ship-no-card", lambda t: ((t / "empty").mkdir(), _ship("ship", "sat45", str(t / "empty")))[-1], 2,
+     "no best.pt/best.json", SHIPPED),
+    # 7. card against weights
+    ("card-hidden", lambda t: _load(_policy_copy(t, card=_set(["hidden"], [64, 64]))), 2,
+     "hidden", []),
+    ("card-negated-scale", lambda t: _load(_policy_copy(t, card=lambda c: c["env_kwargs"].__setitem__(
+        "action_scale", [-v for v in c["env_kwargs"]["action_scale"]]))), 2, "action_scale", []),
+    ("card-env-id", lambda t: _load(_policy_copy(t, card=_set(["env_id"], "Pendulum-v1"))), 2, "env_id", []),
+    # 13. cards and weights that used to end in a traceback
+    ("card-scale-abc", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "action_scale"], "abc"))), 2,
+     "action_scale", []),
+    ("card-scale-nan", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "action_scale"], [float("nan")] * 20))),
+     2, "action_scale", []),
+    ("card-epsilon-x", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "epsilon"], "x"))), 2,
+     "env_kwargs.epsilon", []),
+    ("card-epsilon-0", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "epsilon"], 0))), 2,
+     "p.json", []),
+    ("card-period-0", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "agent_period"], 0))), 2,
+     "env_kwargs.agent_period", []),
+    ("card-kwargs-list", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs"], [1, 2]))), 2,
+     "env_kwargs must be a JSON object", []),
+    ("weights-nan", lambda t: _load(_policy_copy(t, tensors=lambda d: d["0.weight"].fill_(float("nan")))),
+     2, "non-finite", []),
+    ("weights-missing-bias", lambda t: _load(_policy_copy(t, tensors=lambda d: d.pop("1.bias"))), 2,
+     "1.bias", []),
+    ("weights-13-inputs", lambda t: _load(_policy_copy(t, tensors=lambda d: d.__setitem__(
+        "0.weight", d["0.weight"][:, :13].clone()))), 2, "13 inputs", []),
+    ("weights-string", lambda t: _load(_policy_copy(t, tensors=lambda d: d.__setitem__("2.bias", "x"))), 2,
+     "2.bias", []),
+    ("simulate-policy-empty", lambda t: _sim("simulate", "--controller", "rl", "--policy", "", "--steps", "1"),
+     2, "empty name", []),
+    ("poincare-policy-empty", lambda t: _poincare("--controller", "rl", "--policy", ""), 2, "empty name", []),
+    # 10 and 12: the environment's time steps
+    ("env-dt-above-period", lambda t: _env(dt=1.0), 2, "dt <= agent_period", []),
+    ("env-period-tiny", lambda t: _env(agent_period=1e-9), 2, "at least", []),
+    # 16 and 17: training and evaluation flags
+    ("train-rabbit-no-recipe", lambda t: _rl("train", "--env", "RabbitIO-v0", "--steps", "10",
+                                            "--out", str(t / "r")), 2, "--recipe", []),
+    ("train-bad-env-kwargs", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
+                                          '{"scale": "x"}', "--steps", "10", "--out", str(t / "r")), 2,
+     "scale", []),
+    ("train-bad-agent-period", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
+                                            '{"agent_period": 0}', "--steps", "10", "--out", str(t / "r")), 2,
+     "agent_period", []),
+    ("train-init-from-pickle", lambda t: (_pickle_payload(t / "evil.pt"),
+                                          _rl("train", "--env", "Pendulum-v1", "--init-from", str(t / "evil.pt"),
+                                              "--steps", "10", "--out", str(t / "r")))[-1], 2, "--init-from", []),
+    ("evaluate-seed-negative", lambda t: (
+        _rl("train", "--env", "Pendulum-v1", "--steps", "40", "--learning-starts", "20", "--eval-every", "0",
+            "--eval-episodes", "1", "--no-progress", "--out", str(t / "p")),
+        _rl("evaluate", str(t / "p" / "checkpoint.pt"), "--seed", "-1"))[-1], 2, "--seed", []),
+    ("script-env-bad-json", lambda t: _ship("run", "scale3", "--env", "{bad", "--out", str(t)), 2, "--env", []),
+    ("script-ddpg-unknown", lambda t: _ship("run", "scale3", "--ddpg", '{"nosuch": 1}', "--out", str(t)), 2,
+     "nosuch", []),
+    ("script-steps-0", lambda t: _ship("run", "scale3", "--steps", "0", "--out", str(t)), 2, "--steps", []),
+    ("script-env-bad-value", lambda t: _ship("run", "scale3", "--env", '{"loss_transform": "exp"}', "--steps", "10",
+                                             "--out", str(t)), 2, "loss_transform", []),
+]
+
+
+def _sweep(t: Path, *argv: str) -> int:
+    return _sim("sweep", "--gait", "rl_trajectory1", "--controllers", "io", "--steps", "1", "--quiet",
+                *argv)
+
+
+def _write(path: Path, text: str | bytes) -> Path:
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return path
+
+
+SWEEP_HEADER = ("gait,controller,scale,torque_limit,epsilon,a,steps,perturb,seed,steps_walked,stop_reason,"
+                "fell,rms_tracking_error,max_tracking_error,peak_torque,wall_seconds\n")
+SWEEP_ROW = "rl_trajectory1,io,1.0,none,0.1,0.9,1,none,0,1,max_steps,False,0.01,0.02,30.0,0.1\n"
+
+SWEEP_ROWS = [
+    # 1. a file that is not a sweep's is refused before it is touched
+    ("sweep-foreign-file", lambda t: (_write(t / "u.csv", "name,value\nalpha,1\nbeta,2"),
+                                      _sweep(t, "--scales", "1", "-o", str(t / "u.csv")))[-1], 2,
+     "not a sweep file's header", ["u.csv"]),
+    # 2. another grid's file
+    ("sweep-other-grid", lambda t: (_write(t / "g.csv", SWEEP_HEADER + SWEEP_ROW),
+                                    _sweep(t, "--scales", "3", "-o", str(t / "g.csv")))[-1], 2,
+     "another grid", ["g.csv"]),
+    # 8. empty grids
+    ("sweep-scales-empty", lambda t: _sweep(t, "--scales", "", "-o", str(t / "e.csv")), 2, "no values", []),
+    ("sweep-scales-comma", lambda t: _sweep(t, "--scales", ",", "-o", str(t / "e.csv")), 2, "no values", []),
+    ("sweep-controllers-empty", lambda t: _sim("sweep", "--controllers", "", "-o", str(t / "e.csv")), 2,
+     "no controller", []),
+    ("sweep-epsilons-empty", lambda t: _sweep(t, "--epsilons", "", "-o", str(t / "e.csv")), 2, "no values", []),
+    # 12 and 14: unbounded, infinite, duplicated, negative
+    ("sweep-grid-huge", lambda t: _sweep(t, "--scales", "1:1e9:1e-9", "-o", str(t / "e.csv")), 2,
+     "more than", []),
+    ("sweep-scales-inf", lambda t: _sweep(t, "--scales", "1:inf:1", "-o", str(t / "e.csv")), 2, "--scales", []),
+    ("sweep-scales-duplicate", lambda t: _sweep(t, "--scales", "1,1", "-o", str(t / "e.csv")), 2, "repeats", []),
+    ("sweep-perturb-negative", lambda t: _sweep(t, "--scales", "1", "--perturb", "-1", "-o", str(t / "e.csv")),
+     2, "--perturb", []),
+    ("sweep-perturb-nan", lambda t: _sweep(t, "--scales", "1", "--perturb", "nan", "-o", str(t / "e.csv")),
+     2, "--perturb", []),
+    ("sweep-gait-bogus", lambda t: _sim("sweep", "--gait", "bogus", "--scales", "1", "-o", str(t / "e.csv")),
+     2, "--gait", []),
+    ("sweep-plot-missing-dir", lambda t: _sweep(t, "--scales", "1", "--plot", str(t / "no" / "map.png"),
+                                               "-o", str(t / "e.csv")), 2, "--plot", []),
+    ("sweep-damaged-middle", lambda t: (_write(t / "d.csv", SWEEP_HEADER + "rl_trajectory1,io,1.0\n" + SWEEP_ROW),
+                                        _sweep(t, "--scales", "1", "-o", str(t / "d.csv")))[-1], 2,
+     "line 2", ["d.csv"]),
+    ("sweep-non-numeric", lambda t: (_write(t / "n.csv", SWEEP_HEADER + SWEEP_ROW.replace(",1,max_steps", ",x,max_steps")),
+                                     _sweep(t, "--scales", "1", "-o", str(t / "n.csv")))[-1], 2,
+     "steps_walked", ["n.csv"]),
+    ("sweep-binary", lambda t: (_write(t / "b.csv", bytes(range(256))),
+                                _sweep(t, "--scales", "1", "-o", str(t / "b.csv")))[-1], 2, "not a text file",
+     ["b.csv"]),
+]
+ROWS += SWEEP_ROWS
+
+
+def _npz(where: Path, **arrays) -> Path:
+    path = where / "run.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+def _animate(t: Path, run: Path, *extra: str) -> int:
+    return _sim("animate", str(run), "-o", str(t / "a.gif"), *extra)
+
+
+_T = np.linspace(0, 1, 11)
+_X = np.tile(np.r_[0.0, 0.8, 3.3, 3.0, 0.2, 0.2, 0.0, np.zeros(7)], (11, 1))
+OTHER_ROWS = [
+    # 10 and 11: simulate flags
+    ("simulate-seed-negative", lambda t: _sim("simulate", "--perturb", "0.01", "--seed", "-1", "--steps", "1"),
+     2, "--seed", []),
+    ("simulate-rtol-with-rk4", lambda t: _sim("simulate", "--rtol", "1e-6", "--steps", "1"), 2, "--rtol", []),
+    # 10, 12 and 15: animate
+    ("animate-time-backwards", lambda t: _animate(t, _npz(t, t=_T[::-1].copy(), x=_X, phase=np.zeros(11))), 2,
+     "non-decreasing", []),
+    ("animate-speed-tiny", lambda t: _animate(t, _npz(t, t=_T, x=_X, phase=np.zeros(11)), "--speed", "1e-4"), 2,
+     "frames", []),
+    ("animate-truncated", lambda t: (_npz(t, t=_T, x=_X, phase=np.zeros(11)),
+                                     _write(t / "cut.npz", (t / "run.npz").read_bytes()[:300]),
+                                     _animate(t, t / "cut.npz"))[-1], 2, "cut.npz", []),
+    ("animate-params-not-json", lambda t: _animate(t, _npz(t, t=_T, x=_X, phase=np.zeros(11),
+                                                           params=np.array("{not json"))), 2, "params", []),
+    ("animate-object-array", lambda t: _animate(t, _npz(t, t=_T, x=_X, phase=np.array([{"a": 1}] * 11, dtype=object))),
+     2, "damaged run file", []),
+]
+ROWS += OTHER_ROWS
+
+
+def _digest(paths: list[Path]) -> dict:
+    return {str(p): hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else None for p in paths}
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r[0] for r in ROWS])
+def test_bad_input(row, tmp_path, capsys):
+    name, call, code, fragment, keep = row
+    # files relative to tmp_path are snapshot after the row's own setup: take the digest lazily
+    shipped = [p for p in keep if isinstance(p, Path)]
+    before = _digest(shipped)
+    prepared: dict = {}
+    real_write = _write
+
+    def recording_write(path, text):  # the content a row prepares is what must survive it
+        prepared[str(path)] = hashlib.sha256(text if isinstance(text, bytes) else text.encode()).hexdigest()
+        return real_write(path, text)
+
+    globals()["_write"] = recording_write
+    try:
+        rc = call(tmp_path)
+    finally:
+        globals()["_write"] = real_write
+    out = capsys.readouterr()
+    text = out.out + out.err
+    assert rc == code, text
+    assert fragment in text, text
+    assert "Traceback" not in text and "PAYLOAD RAN" not in text
+    assert _digest(shipped) == before
+    for rel in (p for p in keep if not isinstance(p, Path)):
+        path = tmp_path / rel
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == prepared[str(path)], f"{rel} was changed"
+
+
+def test_resume_into_other_run_leaves_its_logs_alone(tmp_path, capsys):
+    """Row resume-into-other-env, with the run directory's files checked byte for byte."""
+    common = ["--steps", "60", "--learning-starts", "30", "--eval-every", "0", "--eval-episodes", "1",
+              "--no-progress"]
+    assert _rl("train", "--env", "Pendulum-v1", *common, "--out", str(tmp_path / "pend")) == 0
+    assert _rl("train", "--env", "MountainCarContinuous-v0", *common, "--out", str(tmp_path / "car")) == 0
+    files = sorted((tmp_path / "car").glob("*.csv")) + [tmp_path / "car" / "summary.json"]
+    before = _digest(files)
+    rc = _rl("train", "--resume", str(tmp_path / "pend" / "checkpoint.pt"), "--steps", "90",
+             "--out", str(tmp_path / "car"), "--force", "--no-progress")
+    assert rc == 2 and "would mix" in capsys.readouterr().err
+    assert _digest(files) == before
+
+
+def test_ship_writes_a_valid_candidate_atomically(tmp_path):
+    """ship of a right candidate writes the pair (into a scratch policy directory)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_rabbit_policies",
+                                                  ROOT / "scripts" / "train_rabbit_policies.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = _fake_run(tmp_path, "sat45")
+    dest = tmp_path / "policies"
+    mod.ship("sat45", run, dest=dest)
+    assert (dest / "sat45.pt").read_bytes() == (run / "best.pt").read_bytes()
+    assert json.loads((dest / "sat45.json").read_text())["name"] == "sat45"
+    assert sorted(p.name for p in dest.iterdir()) == ["sat45.json", "sat45.pt"]  # no temporary files
+    load_policy(dest / "sat45.pt")

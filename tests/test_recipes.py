@@ -1,0 +1,134 @@
+"""rl.recipes: the training recipes as library API, one training loop for every front end."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rl.policy import load_policy, shipped_policies
+from rl.recipes import LEGACY, RECIPES, Recipe, RecipeError, get_recipe, selection_key, train_recipe
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tiny(name="scale3"):
+    return get_recipe(name).replace(steps=300, eval_every=150,
+                                    ddpg={"learning_starts": 100, "batch_size": 32})
+
+
+def test_recipes_are_frozen_and_complete():
+    assert set(RECIPES) == {"scale1.5", "scale3", "sat45"}
+    for rec in list(RECIPES.values()) + list(LEGACY.values()):
+        cfg = rec.config(seed=2)
+        assert cfg.env_id == "RabbitIO-v0" and cfg.seed == 2 and cfg.total_steps == rec.steps
+        assert cfg.warmup_random is False  # random warm-up makes RABBIT fall at once
+        assert Recipe.from_dict(rec.to_dict()) == rec
+        with pytest.raises(Exception):
+            rec.steps = 1  # frozen
+    for rec in RECIPES.values():
+        assert rec.changes and all(isinstance(c, str) and c for c in rec.changes)
+    with pytest.raises(RecipeError, match="unknown recipe"):
+        get_recipe("scale2")
+    with pytest.raises(RecipeError, match="steps"):
+        Recipe(name="x", steps=0)
+
+
+def test_shipped_policies_name_their_recipe():
+    """Each shipped card records the recipe that made it, and the setting matches."""
+    assert set(shipped_policies()) == set(RECIPES)
+    for name in shipped_policies():
+        card = load_policy(name).card
+        rec = Recipe.from_dict(card["recipe"])
+        assert rec == RECIPES[name]
+        kw = card["env_kwargs"]
+        for key, value in rec.env_kwargs().items():
+            if key == "torque_limit" and value is not None:
+                assert kw[key] == [value] * 4
+            else:
+                assert kw[key] == value, key
+        assert card["command"].startswith(("python -m rl train --recipe", "python scripts/train_rabbit_policies.py"))
+
+
+def test_selection_prefers_walkers_then_the_smallest_loss():
+    walker = {"success": True, "total": 1000, "loss": 5.0}
+    better = {"success": True, "total": 1000, "loss": 2.0}
+    faller = {"success": False, "total": 900, "loss": 0.1}
+    assert selection_key(better) > selection_key(walker) > selection_key(faller)
+    assert selection_key({"success": False, "total": 901, "loss": None}) > selection_key(faller)
+
+
+def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_path):
+    rec = _tiny()
+    out = tmp_path / "run"
+    st = train_recipe(rec, 0, out, log=None)
+    assert st["done"] and st["steps"] == 300 and st["last_eval_step"] == 300
+    lines = (out / "evals.jsonl").read_text().splitlines()
+    assert [json.loads(line)["step"] for line in lines] == [150, 300]
+    card = json.loads((out / "best.json").read_text())
+    assert card["recipe"] == rec.to_dict() and card["env_kwargs"]["scale"] == 3.0
+    load_policy(out / "best.pt")  # a shippable pair
+    wall = st["wall_s"]
+    again = train_recipe(rec, 0, out, log=None)  # nothing to do: no new evaluation, no wall time
+    assert (out / "evals.jsonl").read_text().splitlines() == lines and again["wall_s"] == wall
+    more = train_recipe(rec, 0, out, steps=450, log=None)  # a larger budget continues
+    assert more["steps"] == 450
+    assert [json.loads(x)["step"] for x in (out / "evals.jsonl").read_text().splitlines()] == [150, 300, 450]
+    with pytest.raises(RecipeError, match="seed"):
+        train_recipe(rec, 1, out, log=None)
+    with pytest.raises(RecipeError, match="recipe"):
+        train_recipe(_tiny("scale1.5"), 0, out, log=None)
+
+
+def test_cli_rabbit_without_recipe_is_refused_with_the_flag_to_pass(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--steps", "10",
+                        "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "--recipe" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "scale3", "--actor-lr", "0.1",
+                        "--out", str(tmp_path / "y")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "--actor-lr" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "nosuch"], capture_output=True,
+                       text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and "unknown recipe" in r.stderr
+
+
+def test_cli_recipe_seeds_go_through_the_same_loop(tmp_path):
+    out = tmp_path / "seeds"
+    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "sat45", "--steps", "200",
+                        "--seeds", "0-1", "--workers", "2", "--out", str(out), "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["recipe"] == "sat45" and summary["seeds"] == [0, 1] and summary["steps"] == [200, 200]
+    for s in (0, 1):
+        state = json.loads((out / f"seed{s}" / "state.json").read_text())
+        assert state["recipe"]["name"] == "sat45" and state["seed"] == s
+        assert (out / f"seed{s}" / "best.pt").exists()
+    assert json.loads((out / "seeds_summary.json").read_text()) == summary
+
+
+def test_an_early_stop_evaluates_once_and_stays_stopped(tmp_path, monkeypatch):
+    """stop_after_walker=0: training stops at the first walking evaluation, which is logged once,
+    and a second call on the directory trains no further."""
+    import rl.walk_eval
+
+    def walker(act, kw, n, max_steps=200):
+        return {"walked": [200] * (n + 1), "reasons": ["walking"] * (n + 1), "total": 200 * (n + 1),
+                "success": True, "rms_y": 0.01, "peak_torque": 50.0}
+
+    monkeypatch.setattr(rl.walk_eval, "walk_score", walker)
+    rec = _tiny().replace(stop_after_walker=0, steps=600)
+    out = tmp_path / "run"
+    st = train_recipe(rec, 0, out, log=None)
+    assert st["stopped_early"] and st["first_walker"]["step"] == 150 and st["steps"] == 150
+    assert [json.loads(x)["step"] for x in (out / "evals.jsonl").read_text().splitlines()] == [150]
+    again = train_recipe(rec, 0, out, log=None)
+    assert again["steps"] == 150
+    assert len((out / "evals.jsonl").read_text().splitlines()) == 1
+
+
+def test_a_plain_training_run_is_not_resumed_as_a_recipe(tmp_path):
+    (tmp_path / "summary.json").write_text("{}")
+    with pytest.raises(RecipeError, match="not a recipe"):
+        train_recipe(_tiny(), 0, tmp_path, log=None)
