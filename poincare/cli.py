@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --rtol is the tolerance of --accuracy high (the default RK4 uses --dt)",
               file=sys.stderr)
         return 2
+    if args.rtol is not None and not (1e-14 <= args.rtol <= 1e-3):
+        print(f"error: --rtol must lie in [1e-14, 1e-3] (a relative tolerance of DOP853), got {args.rtol:g}",
+              file=sys.stderr)
+        return 2
     from rabbit_hzd.gait import GaitFileError, load_gait
     from rabbit_hzd.cli import load_rl_policy
     from rabbit_hzd.walking import WalkConfig

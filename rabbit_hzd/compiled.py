@@ -231,6 +231,13 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         tmp_so = Path(tmp) / f"{name}.so"
         cmd = [cc, *CFLAGS, "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode < 0:  # the compiler was killed: an interrupt is the user's, not a fallback
+            import signal
+
+            if -proc.returncode == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise RuntimeError(f"the C compiler was killed by signal {-proc.returncode} while building "
+                               f"{name}: {' '.join(cmd)}")
         if proc.returncode != 0:
             raise CompilerUnavailable(f"compilation failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
         # atomic publish, safe against concurrent builders

@@ -352,6 +352,10 @@ class output_lock:
         if self.fh is not None:
             import fcntl
 
+            try:
+                self.path.unlink()  # while still held: no lock file is left behind
+            except OSError:
+                pass
             fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
             self.fh.close()
 

@@ -44,7 +44,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 __all__ = ["QualityConfig", "Rollout", "rollout", "quality", "GOALS", "format_quality",
-           "exact_hold", "UNTRAINED_GAITS", "core_measures"]
+           "exact_hold", "UNTRAINED_GAITS", "core_measures", "SCALE_BAND_GOALS"]
 
 UNTRAINED_GAITS = ("rl_trajectory2", "rl_trajectory3")
 """The paper's untrained trajectories 2 and 3 (its Fig. 4), for policies trained on trajectory 1."""
@@ -64,8 +64,9 @@ class QualityConfig:
     """Steps of the walks from x+ behind the loss, action, torque and du keys."""
     ladder_steps: int = 50
     """Steps a walk must reach to count in the torque-limit and scale ladders."""
-    torque_ladder: tuple[float, ...] = tuple(float(v) for v in range(10, 401, 10))
-    """Test-time torque limits tried [N m] (the smallest that walks is reported)."""
+    torque_ladder: tuple[float, ...] = tuple(sorted({float(v) for v in range(10, 401, 10)} | {45.0, 105.0, 155.0}))
+    """Test-time torque limits tried [N m]: every 10 N m and the paper's 45, 105 and 155 (the smallest
+    that walks is reported)."""
     scale_ladder: tuple[float, ...] = tuple(0.25 * k for k in range(2, 21))
     """Plant scales tried for ``scale_band``."""
     untrained_gaits: tuple[str, ...] = UNTRAINED_GAITS
@@ -376,11 +377,29 @@ def _band(walked: list[float], ladder: Sequence[float], scale: float) -> dict[st
             "contiguous": len(ok) == hi - lo + 1}
 
 
+SCALE_BAND_GOALS = {1.5: (1.0, 3.0), 3.0: (1.5, 4.0)}
+"""Issue 19's band of plant scales a policy trained at a scale must walk 50 steps on."""
+
+
 def _goals(q: dict[str, Any]) -> dict[str, Any]:
     goals = {}
     for key, bound in GOALS.items():
         v = q.get(key)
         goals[key] = {"bound": bound, "value": v, "met": None if v is None else bool(v <= bound)}
+    band = SCALE_BAND_GOALS.get(q["setting"]["scale"])
+    if band is not None:
+        b = q["scale_band"]
+        met = bool(b["contiguous"] and b["low"] is not None and b["low"] <= band[0] and b["high"] >= band[1])
+        goals["scale_band"] = {"bound": list(band), "value": [b["low"], b["high"]], "met": met}
+    u = q.get("untrained", {}).get("rl_trajectory2")
+    if q["setting"]["scale"] == 3.0 and u is not None:  # the paper's claim for the scale-3 policy
+        met = bool(u["steps"] >= u["of"] and u["peak_torque_ratio_oracle"] is not None
+                   and u["peak_torque_ratio_oracle"] <= 1.2)
+        goals["untrained_rl_trajectory2"] = {"bound": "200 steps, peak <= 1.2 x the oracle's",
+                                             "value": [u["steps"], u["peak_torque_ratio_oracle"]], "met": met}
+    w = q.get("walking")
+    if w is not None:
+        goals["walking"] = {"bound": "every start 200 steps", "value": w["walked"], "met": bool(w["success"])}
     return goals
 
 

@@ -398,14 +398,15 @@ def quality_table(lines, policies, old: Path | None):
     cells = []
     for name in policies:
         cells += [_band(QUALITY[name]), _band(before[name]) if name in before else "—"]
-    lines.append("| plant scales walked 50 steps | contiguous | " + " | ".join(cells) + " |")
+    lines.append("| plant scales walked 50 steps | scale1.5: [1, 3]; scale3: [1.5, 4] | " + " | ".join(cells) + " |")
     for g in ("rl_trajectory2", "rl_trajectory3"):
         cells = []
         for name in policies:
             for q in (QUALITY[name], before.get(name)):
                 u = (q or {}).get("untrained", {}).get(g)
                 cells.append("—" if not u else f"{u['steps']}/200, peak {fmt(u['peak_torque_ratio_oracle'], '.2f')} x")
-        lines.append(f"| untrained {g} | scale3: 200, <= 1.2 x | " + " | ".join(cells) + " |")
+        goal = "scale3: 200, <= 1.2 x" if g == "rl_trajectory2" else "(reported)"
+        lines.append(f"| untrained {g} | {goal} | " + " | ".join(cells) + " |")
     cells = []
     for name in policies:
         for q in (QUALITY[name], before.get(name)):
@@ -413,8 +414,20 @@ def quality_table(lines, policies, old: Path | None):
             cells.append("—" if not w else f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}")
     lines.append("| starts walked 200 steps (x+ and 4 perturbed) | all | " + " | ".join(cells) + " |")
     lines.append("")
-    missed = [f"{name}: {k}" for name, q in QUALITY.items() for k, g in q["goals"].items() if g["met"] is False]
-    lines += [("Goals missed: " + "; ".join(missed) + ".") if missed else "Every goal of the table is met.", ""]
+    missed = [f"{name}: {k} ({g['value']}; goal {g['bound']})" for name, q in QUALITY.items()
+              for k, g in q["goals"].items() if g["met"] is False]
+    lines += [("**Goals missed:** " + "; ".join(missed) + ".") if missed else "Every goal of the table is met.", ""]
+    if missed:
+        lines += ["What is known of why: a policy that has learned its own plant's exact correction adds",
+                  "s_train u_IO where another plant needs s u_IO, so away from its training scale it is",
+                  "a mismatched IO controller again (the scale-1.5 policy holds 1.25-1.75; why the",
+                  "scale-3 policy holds a wider band, 1.25-5, was not studied); the policies shipped",
+                  "before held wider bands while over-correcting, at 1.4-2.8 x the oracle's peak torque. On the",
+                  "untrained trajectory 2 the scale-3 policy walks but its corrections on states it never",
+                  "saw add torque spikes after the impacts; across seeds and recipe variants (section 9)",
+                  "walking trajectory 2 at all is a coin toss (e.g. without the alpha penalty both seeds",
+                  "walk it, with the environment's start noise one of two), so no change tried here",
+                  "makes it reliable, and selecting on it would train on the test.", ""]
     if Path(ROOT / "docs").is_dir():
         (ROOT / "docs" / "rl_quality.json").write_text(json.dumps(QUALITY, indent=1) + "\n")
 

@@ -92,9 +92,13 @@ def main(argv=None) -> int:
     n3, _ = walked("rl:scale1.5", 3.0, None)
     n3l, _ = walked("rl:scale1.5", 3.0, 155.0)
     lines += [f"- Not in the paper: the policy trained at scale 1.5 walks at scale 3 in {n3}/{seeds} runs "
-              f"and at scale 3 with 155 N m in {n3l}/{seeds}, where the policy trained at scale 3 does "
-              f"in {walked('rl:scale3', 3.0, 155.0)[0]}/{seeds}: the scale-3 policy works only in a band "
-              f"around its training scale ({band('rl:scale3', None)}).",
+              f"and at scale 3 with 155 N m in {n3l}/{seeds}; the policy trained at scale 3 walks there in "
+              f"{walked('rl:scale3', 3.0, 155.0)[0]}/{seeds}, and without a limit at scales "
+              f"{band('rl:scale3', None)}; the policy trained at scale 1.5 at {band('rl:scale1.5', None)} "
+              "(a policy that learned its own plant's exact correction adds s_train u_IO where another "
+              "plant needs s u_IO).",
+              "- The rows of `rl:NAME` are keyed by the policy's name: after a policy is re-shipped, "
+              "delete the sweep file (this report was written from a fresh one).",
               f"- 50 steps is shorter than the 200 of docs/rl_results.md: a cell that walks here can "
               "still fall later.", ""]
     (ROOT / "docs" / "robustness.md").write_text("\n".join(lines))

@@ -174,6 +174,8 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     ("simulate-policy-empty", lambda t: _sim("simulate", "--controller", "rl", "--policy", "", "--steps", "1"),
      2, "empty name", []),
     ("poincare-policy-empty", lambda t: _poincare("--controller", "rl", "--policy", ""), 2, "empty name", []),
+    ("poincare-rtol-0", lambda t: _poincare("--accuracy", "high", "--rtol", "0"), 2, "--rtol", []),
+    ("poincare-rtol-2", lambda t: _poincare("--accuracy", "high", "--rtol", "2"), 2, "--rtol", []),
     # 10 and 12: the environment's time steps
     ("env-dt-above-period", lambda t: _env(dt=1.0), 2, "dt <= agent_period", []),
     ("env-period-tiny", lambda t: _env(agent_period=1e-9), 2, "at least", []),
@@ -352,3 +354,27 @@ def test_ship_writes_a_valid_candidate_atomically(tmp_path):
     assert json.loads((dest / "sat45.json").read_text())["name"] == "sat45"
     assert sorted(p.name for p in dest.iterdir()) == ["sat45.json", "sat45.pt"]  # no temporary files
     load_policy(dest / "sat45.pt")
+
+
+def test_an_interrupted_compiler_interrupts_instead_of_falling_back(monkeypatch, tmp_path):
+    """9: SIGINT reached the C compiler (same process group) and the build fell back to the SX
+    virtual machine with a warning, so the sweep went on; now the interrupt propagates."""
+    import subprocess
+
+    import casadi as ca
+
+    from rabbit_hzd import compiled
+
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path / "cache"))
+    x = ca.SX.sym("x")
+    f = ca.Function("f_interrupt_test", [x], [x * x])
+
+    def killed(cmd, **kw):
+        return subprocess.CompletedProcess(cmd, -2, "", "")
+
+    monkeypatch.setattr(compiled.subprocess, "run", killed)
+    with pytest.raises(KeyboardInterrupt):
+        compiled.build_or_fallback("interrupt_test", [f], "interrupt-test-key")
+    monkeypatch.setattr(compiled.subprocess, "run", lambda cmd, **kw: subprocess.CompletedProcess(cmd, -9, "", ""))
+    with pytest.raises(RuntimeError, match="killed by signal 9"):
+        compiled.build_or_fallback("interrupt_test", [f], "interrupt-test-key2")

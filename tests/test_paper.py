@@ -74,6 +74,11 @@ def test_readme_headline_numbers_are_the_documented_ones():
     assert any(f"{v:.0f} N m for the oracle" in head for v in (np.floor(peak), np.ceil(peak)))
     lim = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "155.0")
-    nth = {"0": "first", "1": "second", "2": "third"}[lim["steps / 200"]]
-    assert f"falls in its {nth} step ({lim['stop']})" in doc  # the sentence is built from the row
-    assert f"falls in its {nth} step" in head
+    if lim["steps / 200"] == "200":
+        assert "limited to 155 N m at test time it keeps walking" in head
+        assert f"|λ| {lim['dominant |λ|']}" in head
+        assert "scale 3, 155 N m at test time: walks 200 steps" in doc  # built from the row
+    else:
+        nth = {"0": "first", "1": "second", "2": "third"}[lim["steps / 200"]]
+        assert f"falls in its {nth} step ({lim['stop']})" in doc  # the sentence is built from the row
+        assert f"falls in its {nth} step" in head

@@ -132,3 +132,17 @@ def test_a_plain_training_run_is_not_resumed_as_a_recipe(tmp_path):
     (tmp_path / "summary.json").write_text("{}")
     with pytest.raises(RecipeError, match="not a recipe"):
         train_recipe(_tiny(), 0, tmp_path, log=None)
+
+
+def test_a_recipe_run_is_reproducible(tmp_path):
+    """The same recipe and seed give the same selected policy, bit for bit (the shipped cards'
+    commands rely on it)."""
+    import torch
+
+    rec = _tiny().replace(steps=200, eval_every=200)
+    a = train_recipe(rec, 3, tmp_path / "a", log=None)
+    b = train_recipe(rec, 3, tmp_path / "b", log=None)
+    assert a["best"]["step"] == b["best"]["step"] == 200
+    ta = torch.load(tmp_path / "a" / "best.pt", weights_only=True)
+    tb = torch.load(tmp_path / "b" / "best.pt", weights_only=True)
+    assert ta.keys() == tb.keys() and all(torch.equal(ta[k], tb[k]) for k in ta)
