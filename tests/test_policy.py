@@ -126,7 +126,7 @@ def test_shipped_policy_walks_its_setting(name):
     assert card["name"] == name and card["env_id"] == "RabbitIO-v0"
     for key in ("steps", "seed", "wall_time_s", "command", "evaluation"):
         assert key in card, key
-    assert card["command"].startswith("python scripts/train_rabbit_policies.py")
+    assert card["command"] == f"python -m rl train --recipe {name} --seed {card['seed']}"
     kw = pol.env_kwargs
     gait = load_gait(kw["gait"])
     lim = kw.get("torque_limit")
