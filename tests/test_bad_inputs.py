@@ -179,6 +179,11 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     # 10 and 12: the environment's time steps
     ("env-dt-above-period", lambda t: _env(dt=1.0), 2, "dt <= agent_period", []),
     ("env-period-tiny", lambda t: _env(agent_period=1e-9), 2, "at least", []),
+    ("env-action-map", lambda t: _env(action_map="beta_only"), 2, "action_map", []),
+    ("env-loss-metric", lambda t: _env(loss_metric="joint"), 2, "loss_metric", []),
+    ("env-loss-transform", lambda t: _env(loss_transform="exp"), 2, "loss_transform", []),
+    ("env-v-noise-negative", lambda t: _env(v_noise=-1.0), 2, "v_noise", []),
+    ("env-action-penalty-nan", lambda t: _env(action_penalty=float("nan")), 2, "action_penalty", []),
     # 16 and 17: training and evaluation flags
     ("train-rabbit-no-recipe", lambda t: _rl("train", "--env", "RabbitIO-v0", "--steps", "10",
                                             "--out", str(t / "r")), 2, "--recipe", []),
