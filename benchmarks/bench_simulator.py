@@ -28,7 +28,7 @@ from _timing import timed  # noqa: E402
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
 from rabbit_hzd.states import standing_state  # noqa: E402
 from rabbit_hzd.compiled import FastFunction  # noqa: E402
-from rabbit_hzd.closed_loop import INFO_INDEX  # noqa: E402
+from rabbit_hzd.stance_field import INFO_INDEX  # noqa: E402
 
 
 def per_call_us(fn, number: int, repeat: int = 7) -> float:

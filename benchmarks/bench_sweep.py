@@ -5,7 +5,7 @@ none, 20, 30 N m, 2 seeds of a 0.01 perturbation, 50 steps each (48 runs). Every
 configuration starts cold (worker processes and their compiled-function contexts built
 inside the timing, the on-disk compile cache warm), and runs the same tasks:
 
-* ``1 worker``  -- :func:`rabbit_hzd.sweep.run_sweep` in this process (its per-process
+* ``1 worker``  -- :func:`rabbit_lab.sweep.run_sweep` in this process (its per-process
   context cache cleared first);
 * ``pool``      -- a local pool of ``os.cpu_count()`` spawned processes;
 * ``ray``       -- local Ray with as many CPUs (``ray.init`` itself is timed separately and

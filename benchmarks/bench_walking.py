@@ -34,9 +34,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import timed  # noqa: E402
 
 from rabbit_hzd.gait import load_gait  # noqa: E402
-from poincare import analyze_gait, analyze_walking  # noqa: E402
+from poincare import analyze_gait, analyze_walking, integrator_settings  # noqa: E402
 from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
 from rabbit_hzd.controller import IOController  # noqa: E402
+from rabbit_hzd.walking import WalkConfig  # noqa: E402
 
 STEPS = 200
 
@@ -270,7 +271,9 @@ def main() -> None:
                       ("DOP853 rtol=1e-10", {"accuracy": "high", "rtol": 1e-10}),
                       ("DOP853 rtol=1e-11 (high)", {"accuracy": "high"}),
                       ("DOP853 rtol=1e-12", {"accuracy": "high", "rtol": 1e-12})):
-        wall, (an_s, info_s) = timed(lambda: analyze_gait(gait, scale=1.5, **kw), 1)
+        integ = integrator_settings(kw.pop("accuracy", "default"), rtol=kw.pop("rtol", None))
+        cfg = WalkConfig(scale=1.5, **integ, **kw)
+        wall, (an_s, info_s) = timed(lambda: analyze_gait(gait, cfg), 1)
         if an_s is None:
             print(f"  {label:<24} {wall:>7.2f} no orbit: {info_s.get('error')}")
             continue

@@ -2,9 +2,9 @@
 
 The Bezier math, the :class:`Gait` type with its file format and the shipped gait
 library live in :mod:`rabbit_hzd` (:mod:`rabbit_hzd.bezier`, :mod:`rabbit_hzd.gait`),
-below the controller that consumes them; they are re-exported here, so
-``from bezier_gaits import load_gait, Gait, bezier`` keeps working.  Layers run one
-way: :mod:`bezier_gaits` imports :mod:`rabbit_hzd`, never the reverse.  The
+below the controller that consumes them; this package re-exports the names a gait user
+needs (``from bezier_gaits import load_gait, Gait, bezier``).  Layers run one way:
+:mod:`bezier_gaits` imports :mod:`rabbit_hzd`, never the reverse.  The
 optimizer (CasADi + IPOPT) is loaded on first attribute access.
 """
 from importlib import import_module as _import_module

@@ -20,14 +20,14 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from rabbit_hzd.closed_loop import FailureLimits
+from rabbit_hzd.stance_field import FailureLimits
 from rabbit_hzd.feedback import HeldTorque
 from rabbit_hzd.kinematics import NQ
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
 from rabbit_hzd.simulator import Simulator
 
-from .gait import Gait
+from rabbit_hzd.gait import Gait
 
 __all__ = ["GaitCheck", "check_gait", "TOLERANCES"]
 

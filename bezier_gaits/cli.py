@@ -8,16 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_parser", "plot_gait"]
-
-
-def __getattr__(name):
-    # plot_gait moved to the library (rabbit_hzd.plotting); the old import path keeps working
-    if name == "plot_gait":
-        from rabbit_hzd.plotting import plot_gait
-
-        return plot_gait
-    raise AttributeError(f"module 'bezier_gaits.cli' has no attribute {name!r}")
+__all__ = ["main", "build_parser"]
 
 # CLI flag -> GaitSpec field (the dataclass is the single source of defaults)
 _SPEC_FLAGS = {
@@ -75,7 +66,7 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def _load(path: str):
-    from .gait import GaitFileError, load_gait
+    from rabbit_hzd.gait import GaitFileError, load_gait
     try:
         return load_gait(path)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:

@@ -57,8 +57,8 @@ from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
 from rabbit_hzd.params import RabbitParams
 
-from .bezier import bernstein_basis
-from .gait import Gait
+from rabbit_hzd.bezier import bernstein_basis
+from rabbit_hzd.gait import Gait
 
 __all__ = ["GaitSpec", "GaitOptimizationError", "optimize_gait", "initial_guess"]
 

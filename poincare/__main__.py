@@ -1,9 +1,11 @@
-"""``python -m poincare``."""
+"""``python -m poincare``: a thin entry point into the applications' command line
+(:func:`rabbit_lab.cli.poincare_main`, which adds ``--controller rl --policy NAME`` to
+:mod:`poincare.cli`)."""
 import sys
-
-from .cli import main
 
 __all__: list[str] = []
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from rabbit_lab.cli import poincare_main
+
+    sys.exit(poincare_main())

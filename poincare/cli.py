@@ -1,4 +1,9 @@
-"""``python -m poincare``: Poincare analysis of RABBIT walking a gait under the IO controller."""
+"""Poincare analysis of RABBIT walking a gait under the IO controller, from the command line.
+
+``python -m poincare`` runs it through the applications' command line
+(:func:`rabbit_lab.cli.poincare_main`), which adds the RL-enhanced controller (``--controller rl
+--policy NAME``); this module holds the arguments and the analysis for a resolved controller.
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,24 +12,18 @@ import sys
 import time
 
 
-from .rabbit import analyze_gait  # noqa: F401  (moved to the library; kept importable from here)
-
-__all__ = ["main", "build_parser", "analyze_gait"]
+__all__ = ["main", "build_parser", "add_arguments", "cmd_analyze", "check_args"]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Argument parser of ``python -m poincare``."""
-    ap = argparse.ArgumentParser(prog="python -m poincare",
-                                 description="Poincare-map stability of RABBIT's periodic gait.")
-    ap.add_argument("--gait", default=None,
-                    help="shipped gait name or gait JSON file (default: nominal, or the policy's)")
+def add_arguments(ap: argparse.ArgumentParser, controllers=("io", "oracle"),
+                  gait_help: str = "shipped gait name or gait JSON file (default: nominal)",
+                  epsilon_help: str = "psi_a epsilon [s] (default 0.1)") -> None:
+    """The arguments of the analysis (the applications add ``--policy`` and ``rl``)."""
+    ap.add_argument("--gait", default=None, help=gait_help)
     ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
     ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
-    ap.add_argument("--controller", choices=["io", "oracle", "rl"], default="io")
-    ap.add_argument("--policy", default=None,
-                    help="trained policy for --controller rl: a shipped name or a .pt file")
-    ap.add_argument("--epsilon", type=float, default=None,
-                    help="psi_a epsilon [s] (default 0.1, or the policy's)")
+    ap.add_argument("--controller", choices=list(controllers), default="io")
+    ap.add_argument("--epsilon", type=float, default=None, help=epsilon_help)
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
     ap.add_argument("--accuracy", choices=["default", "high"], default="default",
@@ -35,37 +34,54 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--no-check", action="store_true",
                     help="analyze a gait that fails its consistency checks")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Argument parser of ``python -m poincare.cli`` (controllers io and oracle)."""
+    ap = argparse.ArgumentParser(prog="python -m poincare.cli",
+                                 description="Poincare-map stability of RABBIT's periodic gait.")
+    add_arguments(ap)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit code: 0 with an analysis (stable or not: the verdict is the
-    output), 1 when no periodic orbit was found, 2 on bad arguments."""
-    args = build_parser().parse_args(argv)
+def check_args(args: argparse.Namespace) -> str | None:
+    """The first error of the integrator flags (``--rtol``), or None."""
     if args.rtol is not None and args.accuracy != "high":
-        print("error: --rtol is the tolerance of --accuracy high (the default RK4 uses --dt)",
-              file=sys.stderr)
-        return 2
+        return "--rtol is the tolerance of --accuracy high (the default RK4 uses --dt)"
     if args.rtol is not None and not (1e-14 <= args.rtol <= 1e-3):
-        print(f"error: --rtol must lie in [1e-14, 1e-3] (a relative tolerance of DOP853), got {args.rtol:g}",
-              file=sys.stderr)
+        return f"--rtol must lie in [1e-14, 1e-3] (a relative tolerance of DOP853), got {args.rtol:g}"
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the analysis with the io and oracle controllers (``python -m poincare`` adds
+    the RL-enhanced one through the applications' command line)."""
+    return cmd_analyze(build_parser().parse_args(argv))
+
+
+def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nominal") -> int:
+    """Run the analysis of ``args`` under ``spec`` (default: ``--controller``, ``--epsilon``,
+    ``--a``, ``--torque-limit``); returns the exit code: 0 with an analysis (stable or not: the
+    verdict is the output), 1 when no periodic orbit was found, 2 on bad arguments."""
+    problem = check_args(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
+    from rabbit_hzd.cli import cli_names
     from rabbit_hzd.gait import GaitFileError, load_gait
-    from rabbit_hzd.cli import load_rl_policy
-    from rabbit_hzd.walking import WalkConfig
+    from rabbit_hzd.walking import ControllerSpec, WalkConfig
 
-    from .rabbit import COORDINATES
-    policy = load_rl_policy(args.policy, args.controller)
-    args.epsilon = args.epsilon if args.epsilon is not None else (policy.epsilon if policy else 0.1)
-    period = policy.agent_period if policy else 0.01
+    from .rabbit import COORDINATES, analyze_gait, integrator_settings
     try:
-        gait = load_gait(args.gait or (policy.gait if policy else "nominal"))
-        WalkConfig(scale=args.scale, torque_limit=args.torque_limit, controller=args.controller,
-                   epsilon=args.epsilon, a=args.a, dt=args.dt, control_period=period)
+        gait = load_gait(args.gait or default_gait)
+        if spec is None:
+            spec = ControllerSpec(model=args.controller, epsilon=0.1 if args.epsilon is None else args.epsilon,
+                                  a=args.a, torque_limit=args.torque_limit)
+        integ = integrator_settings(args.accuracy, rtol=args.rtol,
+                                    atol=None if args.rtol is None else args.rtol * 1e-2)
+        cfg = WalkConfig(scale=args.scale, controller=spec, dt=args.dt, **integ)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
-        from rabbit_hzd.cli import _cli_names
-
-        print(f"error: {_cli_names(str(exc))}", file=sys.stderr)
+        print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
     if not args.no_check:
         from rabbit_hzd.walking import gait_consistency
@@ -76,15 +92,11 @@ def main(argv: list[str] | None = None) -> int:
                   "(--no-check to analyze it anyway)", file=sys.stderr)
             return 2
     t0 = time.perf_counter()
-    analysis, info = analyze_gait(gait, scale=args.scale, torque_limit=args.torque_limit,
-                                  controller=args.controller, epsilon=args.epsilon, a=args.a,
-                                  dt=args.dt, hold=policy.hold if policy else None,
-                                  control_period=period, accuracy=args.accuracy,
-                                  rtol=args.rtol, atol=None if args.rtol is None else args.rtol * 1e-2)
+    analysis, info = analyze_gait(gait, cfg)
     wall = time.perf_counter() - t0
-    head = {"gait": gait.name, "scale": args.scale, "torque_limit": args.torque_limit,
-            "controller": args.controller, "epsilon": args.epsilon, "a": args.a,
-            "policy": policy.name if policy else None,
+    head = {"gait": gait.name, "scale": args.scale, "torque_limit": spec.torque_limit,
+            "controller": spec.name, "epsilon": spec.epsilon, "a": spec.a,
+            "policy": spec.correction.source or None if spec.correction is not None else None,
             "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
     if analysis is None:
         out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False,
@@ -98,8 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"gait '{gait.name}', plant scale {args.scale:g}, torque limit {args.torque_limit}, "
-          f"controller {args.controller}, epsilon {args.epsilon:g}")
+    print(f"gait '{gait.name}', plant scale {args.scale:g}, torque limit {spec.torque_limit}, "
+          f"controller {spec.name}, epsilon {spec.epsilon:g}")
     print(f"section: post-impact surface, coordinates {', '.join(COORDINATES)}")
     print(f"fixed point residual ||P(z*) - z*||: {analysis.fixed_point_residual:.2e} "
           f"({analysis.newton_iterations} Newton iterations)")

@@ -27,10 +27,12 @@ from rabbit_hzd.kinematics import IQ1, IQ2, IQ3, IQ4, IQ5, NQ, NX
 from rabbit_hzd.model import RabbitModel, check_vector
 from rabbit_hzd.simulator import Simulator
 from rabbit_hzd.states import StateProjectionError, project_to_stance
+from rabbit_hzd.walking import WalkConfig
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
-__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY"]
+__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
+           "integrator_settings"]
 
 COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
 """Names of the independent coordinates on the post-impact surface."""
@@ -122,26 +124,13 @@ RL environment and the figures use); ``high`` is the adaptive Dormand-Prince 8(5
 under both)."""
 
 
-def analyze_gait(gait: Gait, *, scale: float = 1.0, torque_limit: float | None = None,
-                 controller: str = "io", epsilon: float = 0.1, a: float = 0.9, dt: float = 1e-3,
-                 warmup_steps: int = 30, hold=None, control_period: float = 0.01,
-                 accuracy: str = "default", method: str | None = None, rtol: float | None = None,
-                 atol: float | None = None, tol: float | None = None):
-    """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
+def integrator_settings(accuracy: str = "default", method: str | None = None, rtol: float | None = None,
+                        atol: float | None = None) -> dict:
+    """The :class:`~rabbit_hzd.walking.WalkConfig` integrator fields of a preset of :data:`ACCURACY`.
 
-    With controller 'rl', ``hold`` supplies the learned terms (sampled every
-    ``control_period`` and at each impact; e.g. ``rl.load_policy(name).hold``).
-    ``accuracy`` picks the integrator (:data:`ACCURACY`: 'default' RK4 at ``dt``, 'high' the
-    adaptive 8th-order method); ``method``, ``rtol`` and ``atol`` override the preset.
-    ``tol`` is Newton's tolerance on ||P(z) - z||: 1e-11 for RK4, whose fixed step makes P
-    smooth in z, and 100 rtol for an adaptive method, whose step sequence changes with z and
-    makes P(z) rough at the level of its tolerance (Newton cannot go below that).
-
-    Returns ``(analysis or None, info dict)``; ``None`` when no periodic orbit was found.
-    The info dict names the integrator used (``method``, ``rtol``).
+    ``method``, ``rtol`` and ``atol`` override the preset; ``rtol`` defaults to 1e-8 and
+    ``atol`` to rtol/100.  Returns ``{"method", "rtol", "atol"}``.
     """
-    from rabbit_hzd.walking import WalkConfig, build_controller, build_plant
-
     if accuracy not in ACCURACY:
         raise ValueError(f"accuracy must be one of {tuple(ACCURACY)}, got {accuracy!r}")
     integ = dict(ACCURACY[accuracy])
@@ -150,29 +139,52 @@ def analyze_gait(gait: Gait, *, scale: float = 1.0, torque_limit: float | None =
             integ[key] = value
     integ.setdefault("rtol", 1e-8)
     integ.setdefault("atol", integ["rtol"] * 1e-2)
-    cfg = WalkConfig(scale=scale, torque_limit=torque_limit, controller=controller,
-                     epsilon=epsilon, a=a, dt=dt, steps=max(warmup_steps, 1),
-                     control_period=control_period, **integ)
-    if (controller == "rl") != (hold is not None):
-        raise ValueError("controller 'rl' needs hold= (the learned terms)" if hold is None
-                         else "hold= is only used with controller 'rl'")
-    plant = build_plant(gait, cfg)
-    sim = Simulator(plant, build_controller(gait, plant, cfg), dt=dt, method=cfg.method,
-                    rtol=cfg.rtol, atol=cfg.atol)
-    sampled = {"hold": hold, "control_period": control_period} if hold is not None else {}
-    warm = sim.run(gait.x_plus, max_steps=warmup_steps, torque_limit=torque_limit, record=False,
-                   **sampled)
+    return integ
+
+
+def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: int = 30,
+                 tol: float | None = None):
+    """Walk ``warmup_steps`` to approach the orbit, then run the Poincare analysis.
+
+    Parameters
+    ----------
+    gait : Gait
+        The orbit the controller tracks (the warm-up starts at its x+).
+    config : WalkConfig, optional
+        Plant scale, controller specification (model, psi_a, torque limit, held correction)
+        and integrator (:func:`integrator_settings` gives the presets of :data:`ACCURACY`);
+        ``config.steps`` is ignored.
+    warmup_steps : int
+        Steps walked before the fixed-point search.
+    tol : float, optional
+        Newton's tolerance on ||P(z) - z||: default 1e-11 for RK4, whose fixed step makes P
+        smooth in z, and 100 rtol for an adaptive method, whose step sequence changes with z
+        and makes P(z) rough at the level of its tolerance (Newton cannot go below that).
+
+    Returns
+    -------
+    (PoincareAnalysis or None, dict)
+        ``None`` when no periodic orbit was found; the info dict names the integrator used
+        (``method``, ``rtol``), the warm-up's outcome and Newton's tolerance.
+    """
+    from dataclasses import replace
+
+    from rabbit_hzd.walking import build_closed_loop
+
+    config = config or WalkConfig()
+    loop = build_closed_loop(gait, replace(config, steps=max(warmup_steps, 1)))
+    warm = loop.run(steps=warmup_steps, record=False)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason,
-            "method": cfg.method, "rtol": cfg.rtol if cfg.method != "rk4" else None}
+            "method": config.method, "rtol": config.rtol if config.method != "rk4" else None}
     if warm.steps_completed < warmup_steps:
         info["error"] = f"the closed loop fell during warm-up: {warm.stop_reason} {warm.stop_detail}"
         return None, info
     try:
         newton_tol = tol if tol is not None else (
-            1e-11 if cfg.method == "rk4" else max(1e-11, 100 * cfg.rtol))
+            1e-11 if config.method == "rk4" else max(1e-11, 100 * config.rtol))
         info["newton_tol"] = newton_tol
-        analysis, _ = analyze_walking(sim, warm.post_impact_states[-1], tol=newton_tol,
-                                      torque_limit=torque_limit, **sampled)
+        analysis, _ = analyze_walking(loop.simulator, warm.post_impact_states[-1], tol=newton_tol,
+                                      **config.controller.run_kwargs())
     except PoincareError as exc:
         info["error"] = str(exc)
         return None, info

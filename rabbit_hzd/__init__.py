@@ -9,16 +9,16 @@ Public entry points::
 Nothing is derived or compiled at import time: models build their compiled
 functions on first use (and cache them on disk).
 """
-from .closed_loop import ClosedLoop, FailureLimits, Status
+from .stance_field import FailureLimits, StanceField, Status
 from .controller import IOController, SingularDecouplingError
 from .feedback import FeedbackLaw, HeldTorque, JointPD
 from .model import ImpactResult, RabbitModel
 from .params import RabbitParams
 from .simulator import ControllerError, SimulationResult, Simulator, simulate
-from .walking import WalkConfig, WalkReport, walk
+from .walking import ClosedLoop, ControllerSpec, HeldCorrection, WalkConfig, WalkReport, build_closed_loop, walk
 
 __all__ = [
     "RabbitParams", "RabbitModel", "ImpactResult", "simulate", "Simulator", "SimulationResult",
-    "FailureLimits", "Status", "ClosedLoop", "FeedbackLaw", "HeldTorque", "JointPD",
+    "FailureLimits", "Status", "StanceField", "ClosedLoop", "ControllerSpec", "HeldCorrection", "build_closed_loop", "FeedbackLaw", "HeldTorque", "JointPD",
     "IOController", "SingularDecouplingError", "WalkConfig", "WalkReport", "walk", "ControllerError",
 ]

@@ -25,7 +25,7 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -161,7 +161,7 @@ def compiler_path() -> str | None:
 
 
 def compile_library(name: str, functions: Sequence[ca.Function], key: str,
-                    extra_sources: Sequence[Path] = ()) -> Path:
+                    extra_sources: Sequence[Path] = (), headers: Mapping[str, str] | None = None) -> Path:
     """Generate, compile and cache a shared library holding ``functions``.
 
     Parameters
@@ -177,6 +177,9 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         beyond :func:`cache_limit` are deleted after a build.
     extra_sources : sequence of Path
         Hand-written C files compiled into the same library.
+    headers : mapping of file name -> text, optional
+        Generated headers written next to the generated code (on the include path of
+        ``extra_sources``; part of the cache key), e.g. array layouts generated from Python.
 
     Returns
     -------
@@ -211,6 +214,8 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         h.update(b"\0")
     for src in extra_sources:
         h.update(Path(src).read_bytes())
+    for fname, text in sorted((headers or {}).items()):
+        h.update(fname.encode() + b"\0" + text.encode() + b"\0")
     out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
     if out.exists():
         try:
@@ -227,6 +232,8 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
             gen.generate()
         finally:
             os.chdir(cwd)
+        for fname, text in (headers or {}).items():
+            (Path(tmp) / fname).write_text(text)
         srcs = [str(Path(tmp) / f"{name}.c")] + [str(s) for s in extra_sources]
         tmp_so = Path(tmp) / f"{name}.so"
         cmd = [cc, *CFLAGS, "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
@@ -312,7 +319,8 @@ class FastFunction:
 
 
 def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
-                      extra_sources: Sequence[Path] = ()) -> tuple[dict[str, ca.Function], Path | None]:
+                      extra_sources: Sequence[Path] = (), headers: Mapping[str, str] | None = None,
+                      ) -> tuple[dict[str, ca.Function], Path | None]:
     """Compile ``functions`` (cached); on failure return the SX functions with a warning.
 
     Returns
@@ -321,7 +329,7 @@ def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
         Functions by name, and the library path (None when falling back).
     """
     try:
-        lib = compile_library(name, functions, key, extra_sources)
+        lib = compile_library(name, functions, key, extra_sources, headers)
     except CompilerUnavailable as exc:
         first = str(exc).splitlines()[0]
         warnings.warn(f"rabbit_hzd: {first}; using the (slower) CasADi SX virtual machine",

@@ -1,21 +1,19 @@
-"""Matplotlib figures and animations of walking runs.
+"""Matplotlib figures of one gait or one walking run (the core's own outputs).
 
 * :func:`plot_tracking` — the paper's Figs. 2-4 layout: ||y|| over the first steps (and
   optionally over the whole run) and the four joint torques over the first steps, with
   the step boundaries and the falls marked.
-* :func:`plot_eigenvalues` — Poincare eigenvalues in the complex plane with the unit circle.
-* :func:`plot_phase_portraits` — (theta, dtheta/dt) of periodic orbits.
-* :func:`plot_stick_strip` — overlaid stick figures of RABBIT.
+* :func:`plot_stick_strip` — overlaid stick figures of RABBIT (:func:`stick_figure`).
 * :func:`plot_gait` — one gait: virtual constraints, phase portrait, stick figures.
-* :func:`animate` — a stick-figure animation of one or several recorded runs (GIF / MP4,
-  or inline in a notebook with ``anim.to_jshtml()``).
+
+Figures that compare experiments (Poincare eigenvalues, phase portraits of several orbits,
+sweep heat maps) and animations are the applications' (:mod:`rabbit_lab.plots`).
 
 Matplotlib is imported inside the functions (no import-time work); the figures use
 the model card's conventions: stance leg solid, swing leg dashed, torso thick.
 """
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -24,11 +22,9 @@ import numpy as np
 from .gait import Gait
 from .kinematics import stance_leg_angle, stance_leg_rate
 from .model import RabbitModel
-from .params import RabbitParams
 
-__all__ = ["Trace", "stick_figure", "plot_stick_strip", "plot_tracking", "plot_tracking_and_torques",
-           "plot_eigenvalues", "plot_phase_portraits", "AnimatedRun", "animate", "save_animation",
-           "TORQUE_NAMES", "STICK_LEGEND", "plot_gait"]
+__all__ = ["Trace", "stick_figure", "plot_stick_strip", "plot_tracking", "TORQUE_NAMES", "STICK_LEGEND",
+           "plot_gait", "LEG_COLOURS"]
 
 TORQUE_NAMES = ("u1 stance hip", "u2 swing hip", "u3 stance knee", "u4 swing knee")
 """Labels of the four joint torques (model card order)."""
@@ -37,7 +33,8 @@ STICK_LEGEND = ("solid: stance leg, dashed: swing leg, thick: torso; "
                 "colour: the physical leg (it alternates as stance leg at each impact)")
 """What the stick figure's line styles and colours mean (used as caption / legend text)."""
 
-_LEG_COLOURS = ("C0", "C3")
+LEG_COLOURS = ("C0", "C3")
+"""Colours of the two physical legs (they alternate as stance leg at each impact)."""
 _FALL_FLOOR = 1e-8  # ||y|| is drawn on a log axis: values below this are drawn at it
 
 
@@ -103,17 +100,12 @@ def _coincide(a: Trace, b: Trace, rtol: float = 1e-6) -> bool:
 
 
 def stick_figure(ax, model: RabbitModel, x: np.ndarray, color="C0", opacity: float = 1.0,
-                 lw: float = 2.0, swing_color=None, *, alpha: float | None = None) -> list:
+                 lw: float = 2.0, swing_color=None) -> list:
     """Draw RABBIT at state ``x`` (world frame) on ``ax``; returns the three Line2D artists.
 
-    Stance leg solid, swing leg dashed (in ``swing_color`` when given), torso thicker.
-    ``opacity`` in [0, 1] (``alpha=`` is its older name: in this package "alpha" means the
-    Bezier coefficients).
+    Stance leg solid, swing leg dashed (in ``swing_color`` when given), torso thicker,
+    ``opacity`` in [0, 1].
     """
-    if alpha is not None:
-        if opacity != 1.0:
-            raise TypeError("stick_figure: pass opacity or its older name alpha, not both")
-        opacity = alpha
     pts = model.points(np.asarray(x, float)[:7])
     hip, head, k1, f1, k2, f2 = pts.T
     torso, = ax.plot([hip[0], head[0]], [hip[1], head[1]], color="0.25" if swing_color else color,
@@ -330,274 +322,3 @@ def plot_tracking(runs: Mapping[str, Any] | Sequence[Trace], *, steps_shown: int
     if path is not None:
         fig.savefig(path, dpi=dpi)
     return fig
-
-
-def plot_tracking_and_torques(runs: Mapping[str, Any], path=None, max_steps: int | None = None,
-                              steps_shown: int = 10, title: str = ""):
-    """Compatibility wrapper of :func:`plot_tracking` (``max_steps`` is the old name of ``steps_shown``).
-
-    ``runs`` maps a label to ``(t, y_norm, u, impact_times)`` or to a WalkReport.
-    """
-    return plot_tracking(runs, steps_shown=max_steps or steps_shown, path=path, title=title)
-
-
-def plot_eigenvalues(eigenvalues: Mapping[str, np.ndarray], ax=None, title: str = "", path=None):
-    """Poincare-map eigenvalues in the complex plane, with the unit circle (stability boundary).
-
-    Parameters
-    ----------
-    eigenvalues : mapping
-        ``label -> complex array`` (e.g. ``PoincareAnalysis.eigenvalues``).
-    """
-    import matplotlib.pyplot as plt
-
-    own = ax is None
-    if own:
-        fig, ax = plt.subplots(figsize=(9, 5.2), layout="constrained")
-    else:
-        fig = ax.figure
-    th = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(np.cos(th), np.sin(th), color="k", lw=0.8, label="unit circle")
-    markers = "osD^v<>p*h"
-    for k, (label, ev) in enumerate(eigenvalues.items()):
-        ev = np.asarray(ev, complex)
-        dom = float(np.max(np.abs(ev))) if len(ev) else float("nan")
-        ax.plot(ev.real, ev.imag, ls="none", marker=markers[k % len(markers)], ms=7,
-                mfc="none", mew=1.4, color=f"C{k}", label=f"{label} (max |λ| {dom:.3f})")
-    ax.axhline(0, color="0.7", lw=0.5)
-    ax.axvline(0, color="0.7", lw=0.5)
-    ax.set_aspect("equal")
-    ax.set_xlim(-1.15, 1.15)
-    ax.set_ylim(-1.15, 1.15)
-    ax.set_xlabel("Re λ")
-    ax.set_ylabel("Im λ")
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    if title:
-        ax.set_title(title, fontsize=10)
-    if own and path is not None:
-        fig.savefig(path, dpi=110)
-    return fig
-
-
-def plot_phase_portraits(orbits: Mapping[str, np.ndarray], ax=None, title: str = ""):
-    """Phase portraits (theta, dtheta/dt) of periodic orbits; theta = q5 + q1 + q3/2.
-
-    Parameters
-    ----------
-    orbits : mapping
-        ``label -> states (N x 14)`` along one step of each orbit (e.g. ``gait.nodes_x``).
-    """
-    import matplotlib.pyplot as plt
-
-    own = ax is None
-    if own:
-        fig, ax = plt.subplots(figsize=(6, 4.5))
-    else:
-        fig = ax.figure
-    for k, (label, X) in enumerate(orbits.items()):
-        X = np.asarray(X, float)
-        th = stance_leg_angle(X[:, :7].T)
-        dth = stance_leg_rate(X.T)
-        ax.plot(th, dth, "-", color=f"C{k}", lw=1.6, label=label)
-        ax.plot(th[[0, -1]], dth[[0, -1]], ls="none", marker="o", ms=4, color=f"C{k}")
-    ax.set_xlabel("θ = q5 + q1 + q3/2 [rad]")
-    ax.set_ylabel("dθ/dt [rad/s]")
-    ax.grid(alpha=0.25)
-    ax.legend(fontsize=8)
-    if title:
-        ax.set_title(title, fontsize=10)
-    return fig
-
-
-# --------------------------------------------------------------------------- animation
-
-@dataclass(frozen=True)
-class AnimatedRun:
-    """What :func:`animate` needs of a run: the recorded states and where the steps end."""
-
-    label: str
-    """Panel title."""
-    t: np.ndarray
-    """Sample times (N) [s]."""
-    x: np.ndarray
-    """States (N x 14), hip x in world coordinates."""
-    phase: np.ndarray
-    """Step index of each sample (N)."""
-    stop_reason: str = ""
-    """Why the run stopped."""
-    fell: bool = False
-    """Whether it ended in a fall."""
-
-    @classmethod
-    def of(cls, run: Any, label: str = "") -> "AnimatedRun":
-        """From a SimulationResult, a WalkReport, an AnimatedRun or a mapping (e.g. ``np.load(npz)``)."""
-        if isinstance(run, AnimatedRun):
-            return run
-        if hasattr(run, "result"):
-            run = run.result
-        if hasattr(run, "x") and hasattr(run, "phase"):
-            return cls(label, np.asarray(run.t), np.asarray(run.x), np.asarray(run.phase),
-                       str(run.stop_reason), bool(run.fell))
-        for key in ("t", "x", "phase"):
-            if key not in run:
-                raise ValueError(f"animate: the run has no {key!r} (a .npz written by "
-                                 "`python -m rabbit_hzd simulate -o RUN.npz` has t, x and phase)")
-        reason = str(np.asarray(run["stop_reason"])) if "stop_reason" in run else ""
-        fell = bool(np.asarray(run["fell"])) if "fell" in run else False
-        return cls(label, np.asarray(run["t"], float), np.asarray(run["x"], float),
-                   np.asarray(run["phase"], int), reason, fell)
-
-
-MAX_FRAMES = 20_000
-"""Most frames :func:`animate` renders (about 13 minutes at 25 fps)."""
-
-
-def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, fps: int = 25,
-            t_max: float | None = None, width: float = 2.4, dpi: int = 80, path=None,
-            title: str = ""):
-    """Stick-figure animation of recorded runs, one panel per run, in real time by default.
-
-    Parameters
-    ----------
-    runs : run or mapping or sequence
-        One run (SimulationResult, WalkReport, mapping with ``t``, ``x``, ``phase``), a
-        mapping ``label -> run`` or a sequence of :class:`AnimatedRun`. Panels are stacked
-        and share the clock.
-    model : RabbitModel, optional
-        Kinematics for drawing (default: nominal RABBIT; a mass/inertia scale does not
-        change the link lengths).
-    speed : float
-        Playback speed relative to real time (1: real time).
-    fps : int
-        Frames per second of the animation.
-    t_max : float, optional
-        Stop the animation at this simulated time [s] (default: the longest run).
-    width : float
-        Width of the window that follows the hip [m].
-    path : path-like, optional
-        Save it (``.gif`` with Pillow, ``.mp4`` with ffmpeg): see :func:`save_animation`.
-
-    Returns
-    -------
-    matplotlib.animation.FuncAnimation
-        In a notebook: ``IPython.display.HTML(anim.to_jshtml())``.
-
-    Notes
-    -----
-    Stance leg solid, swing leg dashed; the colour follows the physical leg, which
-    alternates as stance leg at every impact. Each panel shows the time, the step
-    counter and, once the run has stopped, why.
-    """
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation
-    from matplotlib.lines import Line2D
-
-    if not (np.isfinite(speed) and speed > 0):
-        raise ValueError(f"animate: speed must be positive, got {speed}")
-    if t_max is not None and not (np.isfinite(t_max) and t_max > 0):
-        raise ValueError(f"animate: t_max must be a positive time [s], got {t_max}")
-    if not (isinstance(fps, (int, np.integer)) and fps >= 1):
-        raise ValueError(f"animate: fps must be a positive integer, got {fps!r}")
-    if isinstance(runs, Mapping) and not ("t" in runs and "x" in runs):
-        items = [AnimatedRun.of(v, label) for label, v in runs.items()]
-    elif isinstance(runs, (list, tuple)):
-        items = [AnimatedRun.of(v, getattr(v, "label", "")) for v in runs]
-    else:
-        items = [AnimatedRun.of(runs)]
-    if not items:
-        raise ValueError("animate: no runs")
-    for it in items:
-        if (len(it.t) < 1 or it.x.ndim != 2 or it.x.shape[1] != 14 or len(it.x) != len(it.t)
-                or len(it.phase) != len(it.t)):
-            raise ValueError(f"animate: run {it.label!r} needs t (N), x (N x 14) and phase (N), N >= 1")
-        if not np.all(np.isfinite(it.x)):
-            raise ValueError(f"animate: run {it.label!r} has non-finite states")
-        t = np.asarray(it.t, float)
-        if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
-            raise ValueError(f"animate: run {it.label!r}: its times are not finite and non-decreasing "
-                             "(not a recorded run)")
-    model = model or RabbitModel(RabbitParams())
-    t_end = max(float(it.t[-1]) for it in items) if t_max is None else float(t_max)
-    n_frames = max(int(np.floor(t_end / speed * fps)) + 1, 1)
-    if n_frames > MAX_FRAMES:
-        raise ValueError(f"animate: {n_frames} frames ({t_end:.3g} s at speed {speed:g} and {fps} fps), more "
-                         f"than {MAX_FRAMES}: raise the speed, lower fps or set t_max")
-    frame_t = np.minimum(np.arange(n_frames) * speed / fps, t_end)
-
-    height = 1.58 / width * 6.2 + 0.9  # the panel's box: equal aspect, a fixed window
-    fig, axes = plt.subplots(len(items), 1, figsize=(7, height * len(items) + 0.5), squeeze=False)
-    axes = axes[:, 0]
-    artists = []
-    for ax, it in zip(axes, items):
-        ax.set_aspect("equal")
-        hip0 = model.points(it.x[0, :7])[0, 0]
-        ax.set_xlim(hip0 - 0.5 * width, hip0 + 0.5 * width)
-        ax.set_ylim(-0.08, 1.5)
-        ax.set_yticks([0, 0.5, 1.0, 1.5])
-        ax.set_ylabel("y [m]")
-        ax.set_title(it.label, fontsize=9)
-        ground_x = np.arange(np.floor(it.x[:, 0].min()) - 2, np.ceil(it.x[:, 0].max()) + 3, 0.25)
-        ax.plot([ground_x[0], ground_x[-1]], [0, 0], color="k", lw=1)
-        for gx in ground_x:
-            ax.plot([gx, gx - 0.06], [0, -0.05], color="0.5", lw=0.6)
-        lines = stick_figure(ax, model, it.x[0], color=_LEG_COLOURS[0], swing_color=_LEG_COLOURS[1])
-        text = ax.text(0.01, 0.95, "", transform=ax.transAxes, va="top", fontsize=8,
-                       family="monospace")
-        artists.append((ax, it, lines, text))
-    axes[-1].set_xlabel("x [m]")
-    fig.legend(handles=[Line2D([], [], color="0.3", lw=2, label="stance leg"),
-                        Line2D([], [], color="0.3", lw=2, ls="--", label="swing leg"),
-                        Line2D([], [], color=_LEG_COLOURS[0], lw=2, label="leg A"),
-                        Line2D([], [], color=_LEG_COLOURS[1], lw=2, label="leg B")],
-               loc="lower center", ncol=4, fontsize=7, frameon=False)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.95 if title else 1))
-
-    def draw(i):
-        out = []
-        for ax, it, lines, text in artists:
-            tf = frame_t[i]
-            k = int(np.clip(np.searchsorted(it.t, tf, side="right") - 1, 0, len(it.t) - 1))
-            x = it.x[k]
-            pts = model.points(x[:7])
-            hip, head, k1, f1, k2, f2 = pts.T
-            step = int(it.phase[k])
-            stance_c, swing_c = (_LEG_COLOURS[step % 2], _LEG_COLOURS[(step + 1) % 2])
-            lines[0].set_data([hip[0], head[0]], [hip[1], head[1]])
-            lines[1].set_data([hip[0], k1[0], f1[0]], [hip[1], k1[1], f1[1]])
-            lines[1].set_color(stance_c)
-            lines[2].set_data([hip[0], k2[0], f2[0]], [hip[1], k2[1], f2[1]])
-            lines[2].set_color(swing_c)
-            ax.set_xlim(hip[0] - 0.5 * width, hip[0] + 0.5 * width)
-            status = f"t = {tf:5.2f} s  step {step + 1}"
-            if tf >= it.t[-1] and it.stop_reason:
-                status += f"\n{'fell' if it.fell else 'stopped'}: {it.stop_reason}"
-            text.set_text(status)
-            out += lines + [text]
-        return out
-
-    anim = FuncAnimation(fig, draw, frames=n_frames, interval=1000.0 / fps, blit=False)
-    anim.n_frames = n_frames  # for callers and tests
-    if path is not None:
-        save_animation(anim, path, fps=fps, dpi=dpi)
-    return anim
-
-
-def save_animation(anim, path, fps: int = 25, dpi: int = 80) -> None:
-    """Write an animation: ``.gif`` with Pillow, ``.mp4`` with ffmpeg (a clear error without it)."""
-    from pathlib import Path
-
-    from matplotlib.animation import FFMpegWriter, PillowWriter
-
-    path = Path(path)
-    if path.suffix.lower() == ".gif":
-        writer = PillowWriter(fps=fps)
-    elif path.suffix.lower() == ".mp4":
-        if shutil.which("ffmpeg") is None:
-            raise RuntimeError("writing .mp4 needs ffmpeg on the PATH (e.g. `apt install ffmpeg`); "
-                               "write a .gif instead")
-        writer = FFMpegWriter(fps=fps)
-    else:
-        raise ValueError(f"animation path {str(path)!r}: use a .gif or .mp4 file name")
-    anim.save(str(path), writer=writer, dpi=dpi)

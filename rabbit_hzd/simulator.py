@@ -1,7 +1,7 @@
 """Hybrid closed-loop simulation of RABBIT: stance phases, impacts, falls.
 
 :func:`simulate` alternates compiled stance integration
-(:class:`~rabbit_hzd.closed_loop.StanceIntegrator`) with the rigid impact map
+(:class:`~rabbit_hzd.stance_field.StanceIntegrator`) with the rigid impact map
 and leg relabelling, for a controller that is either
 
 * a :class:`~rabbit_hzd.feedback.FeedbackLaw` compiled into the vector field
@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from .closed_loop import (INFO_INDEX, METHODS, N_OBS_OUT, N_RECORD, ClosedLoop, FailureLimits,
+from .stance_field import (INFO_INDEX, METHODS, N_OBS_OUT, N_RECORD, StanceField, FailureLimits,
                           StanceIntegrator, Status)
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
@@ -112,9 +112,9 @@ class Simulator:
     ----------
     plant : RabbitModel
         Simulated robot.
-    controller : FeedbackLaw
-        Torque law compiled into the vector field (the same argument as :func:`simulate`'s
-        ``controller``; ``law=`` is its older keyword name, still accepted).
+    law : FeedbackLaw
+        Torque law compiled into the vector field (e.g. an
+        :class:`~rabbit_hzd.controller.IOController`).
     dt : float
         RK4 step [s] (initial step guess for the adaptive methods).
     limits : FailureLimits
@@ -128,16 +128,9 @@ class Simulator:
         Error tolerances of the adaptive methods (ignored by ``rk4``).
     """
 
-    def __init__(self, plant: RabbitModel, controller: FeedbackLaw | None = None, dt: float = 1e-3,
+    def __init__(self, plant: RabbitModel, law: FeedbackLaw, dt: float = 1e-3,
                  limits: FailureLimits | None = None, method: str = "rk4",
-                 rtol: float = 1e-8, atol: float = 1e-10, *, law: FeedbackLaw | None = None) -> None:
-        if law is not None:
-            if controller is not None:
-                raise TypeError("Simulator: pass controller or its older name law, not both")
-            controller = law
-        if controller is None:
-            raise TypeError("Simulator needs a controller (a FeedbackLaw, e.g. an IOController)")
-        law = controller
+                 rtol: float = 1e-8, atol: float = 1e-10) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive step size in seconds, got {dt!r}")
         if method not in METHODS:
@@ -147,20 +140,15 @@ class Simulator:
                 raise ValueError(f"{name} must be positive, got {v!r}")
         self.plant = plant
         self.law = law
-        """The compiled feedback law (also :attr:`controller`)."""
+        """The compiled feedback law."""
         self.dt = float(dt)
         self.method = method
         self.rtol = float(rtol)
         self.atol = float(atol)
         self.limits = limits or FailureLimits()
-        self.loop = ClosedLoop(plant, law)
+        self.loop = StanceField(plant, law)
         self.integrator: StanceIntegrator = self.loop.integrator()
         self._lim = self.limits.vector(plant.params.mu)
-
-    @property
-    def controller(self) -> FeedbackLaw:
-        """The compiled feedback law (the ``controller`` argument)."""
-        return self.law
 
     def start(self, x0, *, torque_limit=None, step_timeout: float = 2.0, t_max: float | None = None,
               record: bool = True, record_every: int = 1) -> "Stepper":
@@ -276,7 +264,7 @@ class Advance:
     """The impact that ended the call, if any."""
     obs: np.ndarray
     """Observation vector at the end of the call, before any impact map
-    (:data:`~rabbit_hzd.closed_loop.OBS_LAYOUT`: y, dy, v, ydd, applied u, loss, loss integral)."""
+    (:data:`~rabbit_hzd.stance_field.OBS_LAYOUT`: y, dy, v, ydd, applied u, loss, loss integral)."""
     duration: float
     """Simulated time covered by the call [s]."""
 

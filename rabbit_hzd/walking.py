@@ -1,26 +1,32 @@
-"""Closed-loop walking experiments: a gait, a controller, a plant, a report.
+"""Closed-loop walking experiments: a gait, a controller specification, a plant, a report.
 
-:func:`walk` is what the CLI, the demo, the baseline-experiment script and the
-notebooks share: it builds the (original or oracle) IO controller for a gait,
-simulates a possibly mismatched and saturated plant, and measures the tracking
-error ||y|| per step.
+What runs on the plant is a :class:`ControllerSpec`: the IO controller on the nominal model
+(``'io'``, the gait's) or on the plant's own (``'oracle'``), its psi_a parameters, the torque
+limit, and optionally a :class:`HeldCorrection`, learned terms alpha(x), beta(x) added as
+u = u_IO + alpha(x) v + beta(x), sampled every ``period`` and held.  The core knows nothing of who
+made a correction (:mod:`rl` makes its policies' into one).
+
+:func:`build_closed_loop` assembles the plant, the controller and the simulator of a
+:class:`WalkConfig` (a :class:`ClosedLoop`, reusable for many runs); :func:`walk` runs it from a
+state and measures the tracking error ||y|| per step (a :class:`WalkReport`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-from .closed_loop import METHODS
 from .controller import IOController, check_psi_parameters
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
+from .stance_field import METHODS
 
-__all__ = ["WalkConfig", "WalkReport", "walk", "build_plant", "build_controller", "CONTROLLERS",
-           "gait_consistency", "GaitInconsistentError", "CONSISTENCY_TOL", "closed_loop",
-           "make_report"]
+__all__ = ["CONTROLLERS", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
+           "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
+           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report"]
 
 CONSISTENCY_TOL = 1e-6
 """Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
@@ -29,30 +35,93 @@ CONSISTENCY_TOL = 1e-6
 class GaitInconsistentError(ValueError):
     """A gait fails the cheap consistency checks run before simulating it."""
 
-CONTROLLERS = ("io", "oracle", "rl")
-"""Controller names: the original IO controller (nominal model), the oracle (plant model), and
-the RL-enhanced controller u_IO + alpha(x) v + beta(x) (nominal model; the learned terms come
-from a ``hold`` callable, e.g. ``rl.load_policy(name).hold``)."""
+
+CONTROLLERS = ("io", "oracle")
+"""Models of the IO controller: 'io' the nominal model (the gait's), 'oracle' the plant's own."""
 
 
 @dataclass(frozen=True)
-class WalkConfig:
-    """One closed-loop walking experiment."""
+class HeldCorrection:
+    """Learned terms of u = u_IO + alpha(x) v + beta(x), sampled every ``period`` and held.
 
-    scale: float = 1.0
-    """Plant mass/inertia scale relative to the gait's model (the controller keeps the gait's model)."""
-    torque_limit: float | None = None
-    """Symmetric torque saturation [N m]; None for none."""
-    steps: int = 20
-    """Number of steps to walk at most."""
+    ``hold(t, x)`` returns ``[vec(alpha) (16, column-major), beta (4)]`` at the sampling instants
+    (every ``period`` and at each impact); the simulator holds it in between (zero-order hold).
+    """
+
+    hold: Callable[[float, np.ndarray], np.ndarray]
+    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] [N m per rad/s^2, N m]."""
+    period: float
+    """Sampling period of the hold [s]."""
+    kind: str = "corrected"
+    """The controller's name in reports (e.g. the name the applications give the RL-enhanced one)."""
+    source: str = ""
+    """Where the terms come from (e.g. a policy's name), for reports."""
+
+    def __post_init__(self) -> None:
+        if not callable(self.hold):
+            raise ValueError(f"HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta], got "
+                             f"{type(self.hold).__name__}")
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"HeldCorrection.period must be positive (seconds), got {self.period!r}")
+        if not self.kind or self.kind in CONTROLLERS:
+            raise ValueError(f"HeldCorrection.kind must name the corrected controller (not empty, not one "
+                             f"of {CONTROLLERS}), got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """What runs on the plant: the IO controller, its model, psi_a, the torque limit, a correction."""
+
+    model: str = "io"
+    """'io' (the nominal model the gait was optimized for) or 'oracle' (the plant's own model)."""
     epsilon: float = 0.1
     """psi_a convergence parameter [s]."""
     a: float = 0.9
     """psi_a exponent."""
-    controller: str = "io"
-    """'io' (original IO controller on the nominal model), 'oracle' (plant's true model) or 'rl'."""
-    control_period: float = 0.01
-    """Period of the learned terms' zero-order hold for controller 'rl' [s]."""
+    torque_limit: float | None = None
+    """Symmetric torque saturation at the plant [N m]; None for none."""
+    correction: HeldCorrection | None = None
+    """Learned terms added to the IO controller (None: the IO controller alone)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in CONTROLLERS:
+            raise ValueError(f"ControllerSpec.model must be one of {CONTROLLERS}, got {self.model!r}")
+        check_psi_parameters(self.epsilon, self.a, "ControllerSpec.")
+        if self.torque_limit is not None and not (np.isfinite(self.torque_limit) and self.torque_limit > 0):
+            raise ValueError(f"ControllerSpec.torque_limit must be positive or None, got {self.torque_limit!r}")
+        if self.correction is not None and not isinstance(self.correction, HeldCorrection):
+            raise ValueError(f"ControllerSpec.correction must be a HeldCorrection or None, got "
+                             f"{type(self.correction).__name__}")
+
+    @property
+    def name(self) -> str:
+        """'io', 'oracle', or the correction's kind."""
+        return self.correction.kind if self.correction is not None else self.model
+
+    @property
+    def label(self) -> str:
+        """:attr:`name`, with the correction's source (``kind:source``)."""
+        c = self.correction
+        return f"{c.kind}:{c.source}" if c is not None and c.source else self.name
+
+    def run_kwargs(self) -> dict:
+        """The keywords of :meth:`Simulator.run` this controller needs (torque limit, hold, period)."""
+        out: dict = {"torque_limit": self.torque_limit}
+        if self.correction is not None:
+            out.update(hold=self.correction.hold, control_period=self.correction.period)
+        return out
+
+
+@dataclass(frozen=True)
+class WalkConfig:
+    """One closed-loop walking experiment: a plant, a controller, a number of steps, an integrator."""
+
+    scale: float = 1.0
+    """Plant mass/inertia scale relative to the gait's model (the controller keeps the gait's model)."""
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    """What runs on the plant (:class:`ControllerSpec`)."""
+    steps: int = 20
+    """Number of steps to walk at most."""
     dt: float = 1e-3
     """RK4 step [s] (initial step for dopri5)."""
     method: str = "rk4"
@@ -65,15 +134,12 @@ class WalkConfig:
     """Keep every n-th integrator step in the history."""
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"WalkConfig.controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not isinstance(self.controller, ControllerSpec):
+            raise ValueError(f"WalkConfig.controller must be a ControllerSpec, got {self.controller!r}")
         if not (np.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"WalkConfig.scale must be positive, got {self.scale!r}")
-        if self.torque_limit is not None and not (np.isfinite(self.torque_limit) and self.torque_limit > 0):
-            raise ValueError(f"WalkConfig.torque_limit must be positive or None, got {self.torque_limit!r}")
         if int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
-        check_psi_parameters(self.epsilon, self.a, "WalkConfig.")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:
@@ -82,13 +148,13 @@ class WalkConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and 0 < v < 1):
                 raise ValueError(f"WalkConfig.{name} must lie in (0, 1), got {v!r}")
-        if self.method == "rk4" and self.dt > self.epsilon / 4:
-            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for WalkConfig.epsilon = "
-                             f"{self.epsilon:g} s (psi_a acts on the time scale epsilon): use "
-                             f"WalkConfig.dt <= epsilon/4 = {self.epsilon / 4:g} s")
-        if not (np.isfinite(self.control_period) and self.control_period > 0):
-            raise ValueError(f"WalkConfig.control_period must be positive (seconds), got "
-                             f"{self.control_period!r}")
+        eps = self.controller.epsilon
+        if self.method == "rk4" and self.dt > eps / 4:
+            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for ControllerSpec.epsilon = "
+                             f"{eps:g} s (psi_a acts on the time scale epsilon): use "
+                             f"WalkConfig.dt <= epsilon/4 = {eps / 4:g} s")
+        if int(self.record_every) != self.record_every or self.record_every < 1:
+            raise ValueError(f"WalkConfig.record_every must be a positive integer, got {self.record_every!r}")
 
 
 @dataclass(frozen=True)
@@ -151,8 +217,8 @@ class WalkReport:
             "rms_tracking_error_10_steps": self.tracking_error_over(10),
             "rms_tracking_error_200_steps": self.tracking_error_over(200),
             "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
-            "scale": c.scale, "torque_limit": c.torque_limit, "controller": c.controller,
-            "epsilon": c.epsilon, "a": c.a, "steps_requested": c.steps, "dt": c.dt,
+            "scale": c.scale, "torque_limit": c.controller.torque_limit, "controller": c.controller.name,
+            "epsilon": c.controller.epsilon, "a": c.controller.a, "steps_requested": c.steps, "dt": c.dt,
             "method": c.method, "rtol": c.rtol if c.method != "rk4" else None,
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
                                          if "decoupling" in self.extra else None),
@@ -167,16 +233,17 @@ def build_plant(gait, config: WalkConfig) -> RabbitModel:
     return RabbitModel(base.scaled(config.scale) if config.scale != 1.0 else base)
 
 
-def build_controller(gait: Gait, plant: RabbitModel, config: WalkConfig) -> IOController:
-    """The IO controller of ``config.controller`` for ``gait`` and ``plant``.
+def build_controller(gait: Gait, plant: RabbitModel, spec: ControllerSpec) -> IOController:
+    """The IO controller of ``spec`` for ``gait`` and ``plant``.
 
     The original controller uses the model the gait was optimized for
     (``gait.params``, nominal RABBIT for the shipped gaits); the oracle uses the
-    plant's parameters.
+    plant's parameters.  With a correction the controller takes the held terms
+    alpha, beta (``IOController(correction=True)``).
     """
-    model_params = plant.params if config.controller == "oracle" else gait.params
-    return IOController(gait, model_params=model_params, epsilon=config.epsilon, a=config.a,
-                        correction=config.controller == "rl")
+    model_params = plant.params if spec.model == "oracle" else gait.params
+    return IOController(gait, model_params=model_params, epsilon=spec.epsilon, a=spec.a,
+                        correction=spec.correction is not None)
 
 
 def gait_consistency(gait: Gait, tol: float = CONSISTENCY_TOL) -> list[str]:
@@ -203,21 +270,66 @@ def gait_consistency(gait: Gait, tol: float = CONSISTENCY_TOL) -> list[str]:
     return lines
 
 
-def walk(gait: Gait, config: WalkConfig | None = None, x0=None, hold=None,
-         check: bool = True) -> WalkReport:
-    """Walk ``gait`` under the IO, oracle or RL-enhanced controller on a scaled, saturated plant.
+@dataclass(frozen=True)
+class ClosedLoop:
+    """The plant, controller and simulator of a :class:`WalkConfig`, built once for many runs."""
+
+    gait: Gait
+    """The orbit the controller tracks."""
+    config: WalkConfig
+    """The experiment."""
+    plant: RabbitModel
+    """The simulated robot (masses and inertias x ``config.scale``)."""
+    controller: IOController
+    """The IO controller on its model (nominal or the plant's)."""
+    simulator: Simulator
+    """The compiled hybrid simulator of plant + controller."""
+    decoupling: object
+    """The controller's decoupling report along the gait (L_gL_f y's condition numbers)."""
+
+    def run(self, x0=None, steps: int | None = None, **kwargs) -> SimulationResult:
+        """Simulate from ``x0`` (default x+) for ``steps`` (default ``config.steps``) steps.
+
+        The controller's torque limit and held correction are applied; other keywords go to
+        :meth:`Simulator.run` (e.g. ``record=False``).
+        """
+        x0 = self.gait.x_plus if x0 is None else x0
+        steps = self.config.steps if steps is None else steps
+        kw = {"record_every": self.config.record_every, **self.config.controller.run_kwargs(), **kwargs}
+        return self.simulator.run(x0, max_steps=steps, **kw)
+
+    def report(self, result: SimulationResult, **changes) -> "WalkReport":
+        """The :class:`WalkReport` of a run of this loop (``changes`` replace config fields)."""
+        from dataclasses import replace
+
+        cfg = replace(self.config, **changes) if changes else self.config
+        return make_report(cfg, result, self.controller, plant=self.plant, decoupling=self.decoupling)
+
+
+def build_closed_loop(gait: Gait, config: WalkConfig) -> ClosedLoop:
+    """Assemble the :class:`ClosedLoop` of an experiment (plant, controller, simulator).
+
+    Raises ``SingularDecouplingError`` when L_gL_f y is ill-conditioned along the gait.
+    """
+    plant = build_plant(gait, config)
+    ctl = build_controller(gait, plant, config.controller)
+    decoupling = ctl.decoupling_report()
+    sim = Simulator(plant, ctl, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
+    return ClosedLoop(gait=gait, config=config, plant=plant, controller=ctl, simulator=sim,
+                      decoupling=decoupling)
+
+
+def walk(gait: Gait, config: WalkConfig | None = None, x0=None, check: bool = True) -> WalkReport:
+    """Walk ``gait`` under ``config.controller`` on a scaled, saturated plant.
 
     Parameters
     ----------
     gait : rabbit_hzd.gait.Gait
         The periodic orbit to track.
     config : WalkConfig
-        The experiment (plant scale, saturation, controller, steps, epsilon).
+        The experiment (plant scale, controller specification, steps, integrator).
     x0 : array_like, optional
         Initial state (default: the gait's post-impact state x+).
-    hold : callable (t, x) -> [vec(alpha), beta], optional
-        The learned terms, sampled every ``config.control_period`` (required with
-        controller 'rl', refused otherwise).
     check : bool
         Refuse a gait that fails :func:`gait_consistency` (raises
         :class:`GaitInconsistentError` naming the failed checks).
@@ -228,30 +340,8 @@ def walk(gait: Gait, config: WalkConfig | None = None, x0=None, hold=None,
             raise GaitInconsistentError(f"gait {getattr(gait, 'name', '?')!r} fails its consistency "
                                         "checks: " + "; ".join(failed) + " (check=False / --no-check "
                                         "to simulate it anyway)")
-    config = config or WalkConfig()
-    if (config.controller == "rl") != (hold is not None):
-        raise ValueError("controller 'rl' needs hold= (the learned terms, e.g. rl.load_policy(name).hold)"
-                         if hold is None else f"hold= is only used with controller 'rl', not "
-                         f"{config.controller!r}")
-    plant, ctl, sim, decoupling = closed_loop(gait, config)
-    x0 = gait.x_plus if x0 is None else x0
-    res = sim.run(x0, max_steps=config.steps, torque_limit=config.torque_limit,
-                  record_every=config.record_every, hold=hold,
-                  control_period=config.control_period if hold is not None else None)
-    return make_report(config, res, ctl, plant=plant, decoupling=decoupling)
-
-
-def closed_loop(gait: Gait, config: WalkConfig):
-    """The plant, controller and simulator of an experiment (built once, reusable for many runs).
-
-    Returns ``(plant, controller, simulator, decoupling report)``; raises
-    ``SingularDecouplingError`` when L_gL_f y is ill-conditioned along the gait.
-    """
-    plant = build_plant(gait, config)
-    ctl = build_controller(gait, plant, config)
-    decoupling = ctl.decoupling_report()
-    sim = Simulator(plant, ctl, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
-    return plant, ctl, sim, decoupling
+    loop = build_closed_loop(gait, config or WalkConfig())
+    return loop.report(loop.run(x0))
 
 
 def make_report(config: WalkConfig, result: SimulationResult, controller: IOController,

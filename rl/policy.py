@@ -26,10 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from rabbit_hzd.policies import PolicySource
 
 __all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "PolicyError", "POLICY_DIR",
-           "policy_source", "check_card"]
+           "check_card"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 """Directory of the shipped policies."""
@@ -333,13 +332,3 @@ def check_card(card: dict, layers: list[tuple[np.ndarray, np.ndarray]], card_pat
                           f"got {kw.get('loss_metric')!r}")
     if not isinstance(kw.get("gait", "nominal"), str):
         raise PolicyError(f"{where}: env_kwargs.gait must be a gait name or path, got {kw.get('gait')!r}")
-
-
-def policy_source() -> PolicySource:
-    """This package's policy source for :mod:`rabbit_hzd.policies` (entry point ``rl``).
-
-    Registered in ``pyproject.toml`` under ``rabbit_hzd.policy_sources``, it lets the
-    ``rabbit_hzd`` command line, demo and sweeps load the shipped policies by name without
-    importing :mod:`rl`.
-    """
-    return PolicySource(name="rl", load=load_policy, available=shipped_policies, errors=(PolicyError,))

@@ -141,7 +141,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     paper's ``"output"`` by default).
     """
     from rabbit_hzd import IOController, RabbitModel, Simulator
-    from rabbit_hzd.closed_loop import OBS_LAYOUT
+    from rabbit_hzd.stance_field import OBS_LAYOUT
     from rabbit_hzd.gait import load_gait
 
     from .rabbit_env import exact_correction

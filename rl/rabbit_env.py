@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rabbit_hzd import IOController, RabbitModel, Simulator
-from rabbit_hzd.closed_loop import OBS_LAYOUT
+from rabbit_hzd.stance_field import OBS_LAYOUT
 from rabbit_hzd.gait import Gait, load_gait
 from rabbit_hzd.controller import check_psi_parameters
 from rabbit_hzd.kinematics import NU, NX
@@ -471,16 +471,9 @@ class RabbitIOEnv(gym.Env):
         v = None if self.action_map == "alpha_beta" or x is None else self._original.evaluate(x)["v"]
         return correction_from_action(a, self.action_scale, self.action_map, v)
 
-    def correction_to_action(self, gain=None, beta=None, *, alpha=None, x=None) -> np.ndarray:
+    def correction_to_action(self, gain, beta, *, x=None) -> np.ndarray:
         """The action (20, not clipped) whose correction is the gain alpha(x) ``gain`` (4 x 4) and
-        ``beta`` (4) (``action_map="alpha_du"``: at the state ``x``).  ``alpha=`` is the older
-        keyword for ``gain``."""
-        if alpha is not None:
-            if gain is not None:
-                raise TypeError("correction_to_action: pass gain or its older name alpha, not both")
-            gain = alpha
-        if gain is None or beta is None:
-            raise TypeError("correction_to_action needs gain (4 x 4) and beta (4)")
+        ``beta`` (4) (``action_map="alpha_du"``: at the state ``x``)."""
         al = np.asarray(gain, dtype=float)
         if al.shape != (NU, NU) or not np.all(np.isfinite(al)):
             raise ValueError(f"gain must be a finite {NU} x {NU} array, got shape {al.shape}")

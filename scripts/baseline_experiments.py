@@ -25,20 +25,19 @@ sys.path.insert(0, str(ROOT))
 
 from rabbit_hzd.gait import load_gait  # noqa: E402
 from poincare import analyze_gait  # noqa: E402
-from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
+from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk  # noqa: E402
 
 CASES = [(1.0, None), (1.5, None), (3.0, None), (1.5, 105.0), (3.0, 155.0), (1.0, 45.0)]
 EPSILONS = (0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
 
 
 def run_case(gait, scale, limit, controller, steps, epsilon=0.1, poincare=True):
-    rep = walk(gait, WalkConfig(scale=scale, torque_limit=limit, steps=steps, controller=controller,
-                                epsilon=epsilon, record_every=5))
+    spec = ControllerSpec(model=controller, epsilon=epsilon, torque_limit=limit)
+    rep = walk(gait, WalkConfig(scale=scale, controller=spec, steps=steps, record_every=5))
     row = rep.summary()
     row["dominant_eigenvalue"] = None
     if poincare and rep.steps_completed == steps:
-        an, info = analyze_gait(gait, scale=scale, torque_limit=limit, controller=controller,
-                                epsilon=epsilon)
+        an, info = analyze_gait(gait, WalkConfig(scale=scale, controller=spec))
         if an is not None:
             row["dominant_eigenvalue"] = an.dominant
             row["fixed_point_residual"] = an.fixed_point_residual

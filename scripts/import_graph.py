@@ -3,11 +3,15 @@
 Every ``import`` and ``from ... import`` statement counts, at any depth (function-level,
 lazy imports included), and so does ``importlib.import_module("literal")``: a lazy import is
 still a dependency.  ``if TYPE_CHECKING:`` blocks are skipped (annotations only).  Not seen:
-``import_module`` with a computed name, ``__import__``, and entry-point loads (the plug-in
-mechanism of :mod:`rabbit_hzd.policies`, by design a run-time link that is not an import);
-only the four packages are scanned (not ``scripts/``, ``benchmarks/``, ``tests/``).  Prints the
-package-level edges with the modules that create them, then any cycle among packages and
-among modules, and exits 1 if there is one.
+``import_module`` with a computed name and ``__import__``; only the five packages are scanned
+(not ``scripts/``, ``benchmarks/``, ``tests/``).
+
+``__main__`` modules are entry points (``python -m PKG``): nothing imports them, so they cannot
+close a cycle, and they may import upward (``rabbit_hzd/__main__.py`` runs the applications'
+command line); they are listed apart and left out of the package edges.  Every other edge
+must go down the layers of :data:`LAYERS`.  Prints the package-level edges with the modules
+that create them, the entry points, then any cycle among packages and among modules and any
+edge that goes up a layer, and exits 1 if there is one.
 
 Usage::
 
@@ -20,12 +24,19 @@ import argparse
 import ast
 import json
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("rabbit_hzd", "bezier_gaits", "poincare", "rl")
+PACKAGES = ("rabbit_hzd", "bezier_gaits", "poincare", "rl", "rabbit_lab")
 """The packages of the distribution, in their intended layer order (lowest first)."""
+
+LAYERS = {"rabbit_hzd": 0, "bezier_gaits": 1, "poincare": 2, "rl": 2, "rabbit_lab": 3}
+"""Layer of each package: a module imports only packages of lower layers (or its own)."""
+
+
+def is_entry_point(module: str) -> bool:
+    """``pkg.__main__``: run by ``python -m pkg``, imported by nothing."""
+    return module.rsplit(".", 1)[-1] == "__main__"
 
 
 def module_name(path: Path) -> str:
@@ -99,6 +110,8 @@ def package_graph(modules: dict[str, set[str]]) -> dict[str, dict[str, list[str]
     """package -> {imported package: [importing modules]} (edges between different packages)."""
     out: dict[str, dict[str, list[str]]] = {pkg: {} for pkg in PACKAGES}
     for mod, deps in modules.items():
+        if is_entry_point(mod):
+            continue
         src = mod.split(".")[0]
         for dep in sorted(deps):
             dst = dep.split(".")[0]
@@ -155,18 +168,26 @@ def main(argv: list[str] | None = None) -> int:
     packages = package_graph(modules)
     pkg_cycles = cycles({p: set(d) for p, d in packages.items()})
     mod_cycles = cycles(modules)
+    upward = [f"{mod} -> {dst}" for src, edges in packages.items() for dst, mods in edges.items()
+              if LAYERS[dst] >= LAYERS[src] for mod in mods]
+    entry = {mod: sorted({d.split(".")[0] for d in deps} - {mod.split(".")[0]})
+             for mod, deps in sorted(modules.items()) if is_entry_point(mod)}
     if args.json:
         print(json.dumps({"packages": packages, "package_cycles": pkg_cycles,
-                          "module_cycles": mod_cycles}, indent=1))
+                          "module_cycles": mod_cycles, "upward_imports": upward,
+                          "entry_points": entry}, indent=1))
     else:
         print("package-level imports (lazy ones included):")
         for src in PACKAGES:
             for dst, mods in sorted(packages[src].items()):
                 print(f"  {src:<13} -> {dst:<13} ({len(mods)} modules: {', '.join(mods[:4])}"
                       + (", ..." if len(mods) > 4 else "") + ")")
+        print("entry points (python -m PKG; may import upward): " + ", ".join(
+            f"{m} -> {', '.join(d) or 'its own package'}" for m, d in entry.items()))
         print(f"package cycles: {pkg_cycles or 'none'}")
         print(f"module cycles: {mod_cycles or 'none'}")
-    return 1 if pkg_cycles or mod_cycles else 0
+        print(f"imports up a layer: {upward or 'none'}")
+    return 1 if pkg_cycles or mod_cycles or upward else 0
 
 
 if __name__ == "__main__":

@@ -50,8 +50,8 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rabbit_hzd.plotting import animate
-    from rl import paper
+    from rabbit_lab.plots import animate
+    from rabbit_lab import paper
     from rl.policy import load_policy
 
     out = Path(args.out)

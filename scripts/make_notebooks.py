@@ -62,7 +62,7 @@ the Poincaré analysis of the resulting periodic gaits.  The full table is produ
     ("code", """import numpy as np
 import matplotlib.pyplot as plt
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
 from poincare import analyze_gait
 nominal = load_gait("nominal")
 demanding = load_gait("demanding")"""),
@@ -84,9 +84,10 @@ demanding = load_gait("demanding")"""),
 
 show(nominal, {
     "original IO, scale 1.5": WalkConfig(scale=1.5, steps=10),
-    "oracle, scale 1.5": WalkConfig(scale=1.5, steps=10, controller="oracle"),
+    "oracle, scale 1.5": WalkConfig(scale=1.5, steps=10, controller=ControllerSpec("oracle")),
     "original IO, scale 3": WalkConfig(scale=3.0, steps=10),
-    "oracle, scale 3, 155 N m": WalkConfig(scale=3.0, steps=10, controller="oracle", torque_limit=155.0),
+    "oracle, scale 3, 155 N m": WalkConfig(scale=3.0, steps=10,
+                                           controller=ControllerSpec("oracle", torque_limit=155.0)),
 }, title="nominal gait")"""),
     ("md", """## Severe saturation, 45 N m, on the demanding gait (style of the paper's Fig. 3)
 
@@ -94,13 +95,14 @@ The minimum-torque nominal gait never asks for 45 N m, so the saturation experim
 shipped `demanding` gait (1.4 m/s, nominal peak 83 N m)."""),
     ("code", """show(demanding, {
     "original IO, no limit": WalkConfig(steps=10),
-    "original IO, 45 N m": WalkConfig(steps=10, torque_limit=45.0),
+    "original IO, 45 N m": WalkConfig(steps=10, controller=ControllerSpec(torque_limit=45.0)),
 }, title="demanding gait, scale 1")"""),
     ("md", "## Poincaré analysis: dominant eigenvalue where a periodic orbit exists"),
     ("code", """rows = []
 for ctl, scale, limit in [("io", 1.0, None), ("io", 1.5, None), ("io", 1.5, 105.0),
                           ("oracle", 1.5, None), ("oracle", 3.0, None), ("oracle", 3.0, 155.0)]:
-    an, info = analyze_gait(nominal, scale=scale, torque_limit=limit, controller=ctl)
+    spec = ControllerSpec(model=ctl, torque_limit=limit)
+    an, info = analyze_gait(nominal, WalkConfig(scale=scale, controller=spec))
     dom = f"{an.dominant:.3f}" if an is not None else info.get("error", "")[:60]
     rows.append((ctl, scale, limit, dom))
     print(f"{ctl:7s} scale {scale:3g} limit {str(limit):6s} dominant |λ| = {dom}")"""),
@@ -112,7 +114,8 @@ even at scale 3; the default ε = 0.1 falls at scale 3."""),
 for scale in (1.5, 3.0):
     out = []
     for e in eps:
-        rep = walk(nominal, WalkConfig(scale=scale, steps=50, epsilon=e, record_every=10))
+        rep = walk(nominal, WalkConfig(scale=scale, steps=50, controller=ControllerSpec(epsilon=e),
+                                       record_every=10))
         out.append(f"ε={e:g}: {rep.steps_completed}")
     print(f"scale {scale}: " + ", ".join(out))"""),
 ]
@@ -126,39 +129,46 @@ learned terms, u = u_IO + α(x) v + β(x), held for 10 ms; the shipped policies 
 were trained without torque limits, and the paper's 105 / 155 N m limits are applied at test time.
 The oracle (the controller built on the plant's own model) is the dashed reference.
 
-Everything comes from `rl.paper` on the shipped gait and policies; nothing is trained here. Each
-run's numbers are checked against `docs/rl_results.md` (written by `scripts/rl_experiments.py`)."""),
-    ("code", """import numpy as np
+Everything comes from `rabbit_lab.paper` on the shipped gait and policies; nothing is trained here. Each
+run's numbers are checked against `docs/rl_results.md` (written by `scripts/rl_experiments.py`).
+
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 20
+steps instead of 200 and skips the comparison with the documented tables (checked once, by
+`tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
+    ("code", """import os
+import numpy as np
 import matplotlib.pyplot as plt
-from rl import paper
+from rabbit_lab import paper
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
+STEPS = 20 if QUICK else paper.STEPS
 results = paper.read_results()
 
 def check(reports):
-    problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+    problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
     assert not problems, problems
     for case, rep in reports:
         r = rep.result
         print(f"{case.label:<24} {r.steps_completed:>3} steps ({r.stop_reason}), RMS ||y|| 10 steps "
               f"{rep.tracking_error_over(10):.3g} rad, peak |u| {rep.peak_torque:.1f} N m")"""),
     ("md", "## Masses and inertias × 1.5 (Fig. 2, left)"),
-    ("code", """fig, reports15 = paper.figure2(1.5)
+    ("code", """fig, reports15 = paper.figure2(1.5, steps=STEPS)
 check(reports15)"""),
     ("md", "## Masses and inertias × 3 (Fig. 2, right)"),
-    ("code", """fig, reports3 = paper.figure2(3.0)
+    ("code", """fig, reports3 = paper.figure2(3.0, steps=STEPS)
 check(reports3)"""),
     ("md", """## Dominant Poincaré eigenvalues beside the paper's
 
 Return map on the post-impact surface in nine independent coordinates (`poincare`), fixed point by
 Newton, Jacobian by central differences. The paper reports 0.67 / 0.78 (scale 1.5 without / with
 105 N m) and 0.76 / 0.83 (scale 3 without / with 155 N m)."""),
-    ("code", """rows = paper.eigenvalue_rows()
+    ("code", """rows = paper.eigenvalue_rows(scales=(3.0,), saturation=False) if QUICK else paper.eigenvalue_rows()
 print(f"{'controller':<28} {'scale':>5} {'limit':>7} {'|λ| here':>9} {'paper':>6}")
 for r in rows:
     lam = "no orbit" if r.dominant is None else f"{r.dominant:.3f}"
     lim = "none" if r.case.torque_limit is None else f"{r.case.torque_limit:g}"
     print(f"{r.case.label:<28} {r.case.scale:>5g} {lim:>7} {lam:>9} {'—' if r.paper is None else r.paper:>6}")
-problems = [p for r in rows for p in paper.compare_with_results(r.case, None, results, r.dominant,
-                                                                 check_dominant=True)]
+problems = [] if QUICK else [p for r in rows for p in paper.compare_with_results(
+    r.case, None, results, r.dominant, check_dominant=True)]
 assert not problems, problems
 paper.plot_eigenvalue_rows(rows);"""),
     ("md", """## Against the paper
@@ -183,12 +193,18 @@ SATURATION = [
 
 The nominal plant with every torque limited to 45 N m (0.75 × the training gait's peak of 60 N m):
 the original IO controller falls after a couple of steps (the cross marks where), the policy
-`sat45`, trained with the limit, keeps walking. Checked against `docs/rl_results.md`."""),
-    ("code", """import numpy as np
-from rl import paper
+`sat45`, trained with the limit, keeps walking. Checked against `docs/rl_results.md`.
+
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 20
+steps instead of 200 and skips the comparison with the documented tables (checked once, by
+`tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
+    ("code", """import os
+import numpy as np
+from rabbit_lab import paper
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 results = paper.read_results()
-fig, reports = paper.figure3()
-problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+fig, reports = paper.figure3(steps=20 if QUICK else paper.STEPS)
+problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems"""),
     ("code", """for case, rep in reports:
     r = rep.result
@@ -208,18 +224,25 @@ Left: the phase portraits (θ, dθ/dt) of trajectories 1–3, θ = q5 + q1 + q3/
 keep the speed of trajectory 1 (1.26 m/s) and lower the maximum hip height. Right: the `scale3`
 policy, trained on trajectory 1 only, at scale 3 on trajectories 2 and 3 (its action map kept).
 The paper tracks trajectory 2 indefinitely and loses trajectory 3; the runs below say what happens
-here. Checked against `docs/rl_results.md`."""),
-    ("code", """from rl import paper
+here. Checked against `docs/rl_results.md`.
+
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 20
+steps instead of 200 and skips the comparison with the documented tables (checked once, by
+`tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
+    ("code", """import os
+from rabbit_lab import paper
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
+STEPS = 20 if QUICK else paper.STEPS
 results = paper.read_results()
-fig, reports = paper.figure4()
-problems = [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
+fig, reports = paper.figure4(steps=STEPS)
+problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems
 for case, rep in reports:
     r = rep.result
     print(f"{case.label:<40} {r.steps_completed:>3} steps, stop {r.stop_reason} at t = {r.t[-1]:.3f} s")
 paper_says = {"rl_trajectory2": "tracked indefinitely", "rl_trajectory3": "not tracked"}
 for case, rep in reports:
-    ok = (rep.steps_completed == paper.STEPS) == (case.gait == "rl_trajectory2")
+    ok = (rep.steps_completed == STEPS) == (case.gait == "rl_trajectory2")
     print(f"{case.gait}: paper {paper_says[case.gait]}; here {rep.steps_completed} steps: "
           + ("agrees" if ok else "does not reproduce"))"""),
 ]
@@ -236,7 +259,7 @@ the environment variable `RABBIT_NOTEBOOK_TRAIN=1`) to run it."""),
     ("code", """import os, tempfile, time
 from pathlib import Path
 import numpy as np
-from rl import paper
+from rabbit_lab import paper
 from rl.policy import load_policy
 from rl.quality import core_measures
 from rl.recipes import RECIPES, train_recipe
@@ -282,10 +305,10 @@ orbit v ≈ 0); the added torque is (`python -m rl quality NAME`, key `added_tor
     paper.plot_learned_correction(corr, title=f"policy {name}")"""),
     ("md", """## Animation
 
-`rabbit_hzd.plotting.animate` draws a recorded run as a stick figure (also `python -m rabbit_hzd
+`rabbit_lab.plots.animate` draws a recorded run as a stick figure (also `python -m rabbit_hzd
 animate RUN.npz -o walk.gif`)."""),
     ("code", """from IPython.display import HTML
-from rabbit_hzd.plotting import animate
+from rabbit_lab.plots import animate
 rep = paper.run_case(paper.figure2_cases(3.0)[1], steps=4)
 anim = animate({"RL-enhanced, scale 3": rep}, t_max=1.0, fps=10)
 HTML(anim.to_jshtml())"""),

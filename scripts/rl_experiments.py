@@ -37,9 +37,9 @@ sys.path.insert(0, str(ROOT))
 from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd import RabbitModel  # noqa: E402
 from rabbit_hzd.states import perturb_post_impact  # noqa: E402
-from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
-from rl.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG  # noqa: E402
-from rl.paper import Case, analyze_case, run_case  # noqa: E402
+from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk  # noqa: E402
+from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG  # noqa: E402
+from rabbit_lab.paper import Case, analyze_case, run_case  # noqa: E402
 from rl.policy import load_policy, shipped_policies  # noqa: E402
 
 SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
@@ -52,8 +52,8 @@ def fmt(v, spec=".3g"):
 
 
 def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
-    """One table row: :func:`rl.paper.run_case` (the figures' runs) and, where every step was
-    walked, the dominant |lambda| of :func:`rl.paper.analyze_case`."""
+    """One table row: :func:`rabbit_lab.paper.run_case` (the figures' runs) and, where every step was
+    walked, the dominant |lambda| of :func:`rabbit_lab.paper.analyze_case`."""
     case = Case("", gait.name, scale, limit, controller, policy.name if policy else None)
     cache = {policy.name: policy} if policy else None
     rep = run_case(case, steps, x0=x0, policies=cache)
@@ -86,7 +86,7 @@ def gait_sweep(lines):
             cells = []
             for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
                                     (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
-                r = walk(g, WalkConfig(scale=scale, torque_limit=lim, controller=ctl,
+                r = walk(g, WalkConfig(scale=scale, controller=ControllerSpec(model=ctl, torque_limit=lim),
                                        steps=SWEEP_STEPS)).result
                 last = r.impact_times[-1] if len(r.impact_times) else 0.0
                 frac = (r.t[-1] - last) / g.duration

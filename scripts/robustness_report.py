@@ -33,7 +33,7 @@ def main(argv=None) -> int:
                                            if args.ray is not None else [])
     subprocess.run([sys.executable, "-m", "rabbit_hzd", "sweep", *SWEEP, *extra, "--quiet"],
                    check=True, cwd=ROOT)
-    from rabbit_hzd.sweep import read_rows
+    from rabbit_lab.sweep import read_rows
 
     rows = read_rows(ROOT / "docs" / "robustness" / "sweep.csv")
 

@@ -25,3 +25,50 @@ def random_state(rng: np.random.Generator, model: RabbitModel, speed: float = 1.
     q[1] -= stance[1]
     dq = rng.normal(scale=speed, size=7)
     return np.concatenate([q, dq])
+
+
+_CLI_MAINS = {
+    "rabbit_hzd": ("rabbit_lab.cli", "main"),
+    "rabbit_lab": ("rabbit_lab.cli", "main"),
+    "poincare": ("rabbit_lab.cli", "poincare_main"),
+    "bezier_gaits": ("bezier_gaits.cli", "main"),
+    "rl": ("rl.__main__", "main"),
+}
+
+
+def run_cli(module: str, *argv: str, cwd=None):
+    """``python -m MODULE ARGV`` in this process: a CompletedProcess with the exit code and the
+    captured stdout / stderr (argparse's exits included).  In-process calls skip the interpreter
+    start-up and the torch / CasADi imports of a subprocess; one subprocess test per console
+    script (tests/test_cli.py) keeps the entry points honest."""
+    import contextlib
+    import importlib
+    import io
+    import os
+    import subprocess
+
+    mod, func = _CLI_MAINS[module]
+    main = getattr(importlib.import_module(mod), func)
+    out, err = io.StringIO(), io.StringIO()
+    old = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in argv])
+            except SystemExit as exc:
+                if isinstance(exc.code, int) or exc.code is None:
+                    code = exc.code or 0
+                else:  # SystemExit("error: ...") prints the message and exits 1
+                    print(exc.code, file=err)
+                    code = 1
+    finally:
+        os.chdir(old)
+    return subprocess.CompletedProcess([module, *argv], code, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture
+def cli():
+    """:func:`run_cli` as a fixture."""
+    return run_cli

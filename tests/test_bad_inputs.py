@@ -31,7 +31,7 @@ def _rl(*argv: str) -> int:
 
 
 def _sim(*argv: str) -> int:
-    from rabbit_hzd.cli import main
+    from rabbit_lab.cli import main
 
     try:
         return main(list(argv))
@@ -40,7 +40,7 @@ def _sim(*argv: str) -> int:
 
 
 def _poincare(*argv: str) -> int:
-    from poincare.cli import main
+    from rabbit_lab.cli import poincare_main as main
 
     try:
         return main(list(argv))

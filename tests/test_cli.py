@@ -1,4 +1,9 @@
-"""The command lines whose output other scripts rely on: keys, arrays and exit codes."""
+"""The command lines whose output other scripts rely on: keys, arrays and exit codes.
+
+The commands run in this process (:func:`tests.conftest.run_cli`: the same ``main(argv)`` the
+console scripts call); :func:`test_console_scripts_start` runs each entry point once as a
+subprocess.
+"""
 import json
 import subprocess
 import sys
@@ -7,12 +12,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from .conftest import run_cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
+    return run_cli(*args, cwd=ROOT)
+
+
+@pytest.mark.parametrize("argv", [
+    ["rabbit_hzd", "simulate", "--steps", "1", "--json"],
+    ["poincare", "--help"],
+    ["bezier_gaits", "--help"],
+    ["rl", "--help"],
+])
+def test_console_scripts_start(argv):
+    """Each ``python -m`` entry point (the console scripts' targets) starts in a fresh interpreter."""
+    r = subprocess.run([sys.executable, "-m", *argv], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    if "--json" in argv:
+        assert json.loads(r.stdout)["steps_completed"] == 1
+    else:
+        assert "usage:" in r.stdout
 
 
 def test_simulate_json_npz_and_plot(tmp_path):
@@ -104,8 +126,7 @@ def test_animate_cli_from_simulate_runs(tmp_path):
 def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
     import json
 
-    run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True,
-                                    cwd=tmp_path, timeout=300)
+    run = lambda *a: run_cli(*a, cwd=tmp_path)
     p = run("rabbit_hzd", "simulate", "--steps", "1", "-o", str(tmp_path / "nodir" / "run.npz"))
     assert p.returncode == 2 and "does not exist" in p.stderr and "Traceback" not in p.stderr
     p = run("rabbit_hzd", "simulate", "--steps", "1", "-o", "run_noext")

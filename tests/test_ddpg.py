@@ -18,6 +18,8 @@ from rl.ddpg import (Actor, Batch, DDPGAgent, DDPGConfig, GaussianNoise, Ornstei
                      ReplayBuffer, td_target)
 from rl.train import agent_from_checkpoint, load_checkpoint, train
 
+from .conftest import run_cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # Tiny networks and budgets: Pendulum episodes are 200 steps long.
@@ -281,21 +283,18 @@ def test_grad_clip_bounds_update():
 # --------------------------------------------------------------------- CLI
 def test_cli_train_and_evaluate_json(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "rl", "train", "--env", "Pendulum-v1", "--steps", "250", "--seed", "0",
+    cmd = ["rl", "train", "--env", "Pendulum-v1", "--steps", "250", "--seed", "0",
            "--out", str(out), "--learning-starts", "100", "--batch-size", "16", "--actor-hidden", "16",
            "16", "--critic-hidden", "16", "16", "--eval-episodes", "1", "--no-progress"]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    proc = run_cli(*cmd, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert (out / "checkpoint.pt").exists()
-    proc = subprocess.run([sys.executable, "-m", "rl", "evaluate", str(out / "checkpoint.pt"),
-                           "--episodes", "2", "--json"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=120)
+    proc = run_cli("rl", "evaluate", str(out / "checkpoint.pt"), "--episodes", "2", "--json", cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     assert {"mean_return", "std_return"} <= set(res) and len(res["returns"]) == 2
     assert res["mean_return"] == pytest.approx(np.mean(res["returns"]))
-    bad = subprocess.run([sys.executable, "-m", "rl", "train", "--gamma", "2"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+    bad = run_cli("rl", "train", "--gamma", "2", cwd=ROOT)
     assert bad.returncode != 0 and "gamma" in bad.stderr
 
 
@@ -368,8 +367,7 @@ def test_init_from_starts_from_a_checkpoints_networks(tmp_path):
 def test_cli_errors_are_one_line_and_runs_are_not_lost(tmp_path):
     """Missing/bad checkpoints, unknown ids, --out and --resume edges: one line, a clear fix."""
     def rl(*args, cwd=ROOT):
-        return subprocess.run([sys.executable, "-m", "rl", *args], cwd=cwd, capture_output=True,
-                              text=True, timeout=180)
+        return run_cli("rl", *args, cwd=cwd)
 
     def one_line_error(proc, text):
         assert proc.returncode == 2, proc.stderr

@@ -1,7 +1,5 @@
 """The HZD gait optimizer, the gait check and the shipped gait library."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +8,8 @@ import pytest
 from rabbit_hzd.gait import available_gaits, load_gait
 from bezier_gaits.check import TOLERANCES, check_gait
 from bezier_gaits.optimizer import GaitOptimizationError, GaitSpec, optimize_gait
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,8 +99,7 @@ def test_spec_validation_names_the_field():
 
 
 def _cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, "-m", "bezier_gaits", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+    return run_cli("bezier_gaits", *args, cwd=cwd)
 
 
 def test_cli_optimize_check_and_plot(tmp_path):

@@ -1,8 +1,8 @@
-"""rl.paper: the paper's experiments read back the documented tables and the run logs."""
+"""rabbit_lab.paper: the paper's experiments read back the documented tables and the run logs."""
 import numpy as np
 import pytest
 
-from rl import paper
+from rabbit_lab import paper
 from rl.policy import load_policy
 
 
@@ -16,10 +16,30 @@ def test_results_tables_are_read_with_escaped_bars():
     assert float(row["dominant |λ|"]) < 1
 
 
-def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path):
-    case = paper.figure3_cases()[0]  # the original controller at 45 N m: falls after 2 steps
-    rep = paper.run_case(case)
-    assert rep.result.fell
+@pytest.fixture(scope="module")
+def documented_runs():
+    """Every run of the paper's figures 2-4, 200 steps each, shared by the tests below."""
+    policies: dict = {}
+    cases = paper.figure2_cases(1.5) + paper.figure2_cases(3.0) + paper.figure3_cases() + paper.figure4_cases()
+    return [(case, paper.run_case(case, policies=policies)) for case in cases]
+
+
+@pytest.mark.slow
+def test_the_documented_numbers_are_what_the_library_computes(documented_runs):
+    """The one check of docs/rl_results.md against the runs (the notebooks run short walks in the
+    suite): figures 2-4 and the eigenvalue table."""
+    results = paper.read_results()
+    problems = [p for case, rep in documented_runs for p in paper.compare_with_results(case, rep, results)]
+    assert problems == [], problems
+    rows = paper.eigenvalue_rows()
+    problems = [p for r in rows for p in paper.compare_with_results(r.case, None, results, r.dominant,
+                                                                    check_dominant=True)]
+    assert problems == [], problems
+
+
+def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path, documented_runs):
+    case, rep = next((c, r) for c, r in documented_runs if c == paper.figure3_cases()[0])
+    assert rep.result.fell  # the original controller at 45 N m: falls after 2 steps
     assert paper.compare_with_results(case, rep, paper.read_results()) == []
     text = paper.RESULTS_PATH.read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| original IO |"))

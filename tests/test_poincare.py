@@ -1,7 +1,5 @@
 """Poincare analysis: a map with a known linearization, RABBIT's section and gait."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,8 @@ from poincare import (COORDINATES, PoincareError, PostImpactSection, ReturnMap, 
                       analyze_walking, fixed_point)
 from rabbit_hzd import Simulator
 from rabbit_hzd.controller import IOController
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,8 +97,7 @@ def test_learned_controller_path_gives_the_same_spectrum(nominal_analysis):
 
 
 def test_cli_json_keys():
-    r = subprocess.run([sys.executable, "-m", "poincare", "--gait", "nominal", "--json"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    r = run_cli("poincare", "--gait", "nominal", "--json", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     mags = d["eigenvalue_magnitudes"]
@@ -131,8 +130,11 @@ def test_high_accuracy_option_uses_the_8th_order_integrator():
     from poincare import ACCURACY, analyze_gait
 
     gait = load_gait("nominal")
-    default, info_d = analyze_gait(gait, scale=1.5)
-    high, info_h = analyze_gait(gait, scale=1.5, accuracy="high")
+    from poincare import integrator_settings
+    from rabbit_hzd.walking import WalkConfig
+
+    default, info_d = analyze_gait(gait, WalkConfig(scale=1.5))
+    high, info_h = analyze_gait(gait, WalkConfig(scale=1.5, **integrator_settings("high")))
     assert info_d["method"] == "rk4" and info_d["newton_tol"] == 1e-11
     assert info_h["method"] == "dop853" and info_h["rtol"] == ACCURACY["high"]["rtol"]
     assert info_h["newton_tol"] == pytest.approx(100 * ACCURACY["high"]["rtol"])
@@ -142,12 +144,11 @@ def test_high_accuracy_option_uses_the_8th_order_integrator():
     np.testing.assert_allclose(high.eigenvalue_magnitudes[:3], default.eigenvalue_magnitudes[:3],
                                atol=2e-3)
     with pytest.raises(ValueError, match="accuracy must be one of"):
-        analyze_gait(gait, accuracy="best")
+        integrator_settings("best")
 
 
 def test_cli_accuracy_flag():
-    out = subprocess.run([sys.executable, "-m", "poincare", "--scale", "1.5", "--accuracy", "high",
-                          "--json"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = run_cli("poincare", "--scale", "1.5", "--accuracy", "high", "--json", cwd=ROOT)
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
     assert d["method"] == "dop853" and d["stable"] and 0.5 < d["eigenvalue_magnitudes"][0] < 0.52

@@ -1,7 +1,5 @@
 """Trained-policy files: safe loading, the policy as the simulator's held input, the CLIs."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,10 +7,12 @@ import pytest
 import torch
 
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, walk
 from rl.ddpg import DDPGAgent, DDPGConfig
 from rl.policy import PolicyError, load_policy, save_policy
 from rl.rabbit_env import RabbitIOEnv
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,14 +60,15 @@ def test_round_trip_matches_the_agent(tmp_path, env):
 def test_zero_policy_walks_exactly_like_the_original_controller(zero_policy):
     gait = load_gait("nominal")
     pol = load_policy(zero_policy)
-    rl_run = walk(gait, WalkConfig(scale=1.5, steps=4, controller="rl",
-                                   control_period=pol.agent_period), hold=pol.hold)
+    spec = ControllerSpec(correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
+    rl_run = walk(gait, WalkConfig(scale=1.5, steps=4, controller=spec))
     io_run = walk(gait, WalkConfig(scale=1.5, steps=4))
     assert rl_run.steps_completed == io_run.steps_completed == 4
+    assert rl_run.summary()["controller"] == "rl" and io_run.summary()["controller"] == "io"
     np.testing.assert_allclose(rl_run.result.post_impact_states, io_run.result.post_impact_states,
                                atol=1e-9)
-    with pytest.raises(ValueError, match="needs hold"):
-        walk(gait, WalkConfig(controller="rl"))
+    with pytest.raises(ValueError, match="HeldCorrection.period"):
+        HeldCorrection(pol.hold, 0.0, kind="rl")
 
 
 def test_bad_policy_files_get_one_line_errors(tmp_path, zero_policy):
@@ -91,8 +92,7 @@ def test_bad_policy_files_get_one_line_errors(tmp_path, zero_policy):
 
 
 def test_simulate_and_poincare_cli_with_a_policy(zero_policy):
-    run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True,
-                                    cwd=ROOT, timeout=300)
+    run = lambda *a: run_cli(*a, cwd=ROOT)
     p = run("rabbit_hzd", "simulate", "--controller", "rl", "--policy", str(zero_policy), "--steps",
             "3", "--scale", "1.5", "--json")
     assert p.returncode == 0, p.stderr
@@ -130,12 +130,14 @@ def test_shipped_policy_walks_its_setting(name):
     kw = pol.env_kwargs
     gait = load_gait(kw["gait"])
     lim = kw.get("torque_limit")
-    cfg = WalkConfig(scale=kw["scale"], torque_limit=None if lim is None else float(np.max(lim)),
-                     steps=20, controller="rl", epsilon=pol.epsilon, control_period=pol.agent_period)
-    rep = walk(gait, cfg, hold=pol.hold)
+    limit = None if lim is None else float(np.max(lim))
+    spec = ControllerSpec(epsilon=pol.epsilon, torque_limit=limit,
+                          correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl", source=name))
+    cfg = WalkConfig(scale=kw["scale"], steps=20, controller=spec)
+    rep = walk(gait, cfg)
     assert rep.steps_completed == 20, rep.result.stop_reason
     # and the original controller does not, in the same setting (what the policy is for)
-    orig = walk(gait, WalkConfig(scale=cfg.scale, torque_limit=cfg.torque_limit, steps=20))
+    orig = walk(gait, WalkConfig(scale=cfg.scale, controller=ControllerSpec(torque_limit=limit), steps=20))
     assert orig.steps_completed < 20
     if lim is not None:
         assert np.abs(rep.result.u).max() <= float(np.max(lim)) + 1e-9

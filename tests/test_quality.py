@@ -1,7 +1,5 @@
 """rl.quality: the measures of a learned correction on the plant, and the shipped policies' goals."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +10,8 @@ from rabbit_hzd.gait import load_gait
 from rl.policy import load_policy
 from rl.quality import GOALS, QualityConfig, exact_hold, quality, rollout
 from rl.rabbit_env import RabbitIOEnv, exact_correction
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 GAIT = "rl_trajectory1"
@@ -152,8 +152,7 @@ def test_no_mismatch_has_no_exact_correction_keys(measured):
 
 def test_cli_json_keys(tmp_path):
     """``python -m rl quality POLICY --json`` prints the contract keys (relied on outside)."""
-    r = subprocess.run([sys.executable, "-m", "rl", "quality", "sat45", "--json", "--quick"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    r = run_cli("rl", "quality", "sat45", "--json", "--quick", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     q = json.loads(r.stdout)
     for key in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
@@ -161,8 +160,7 @@ def test_cli_json_keys(tmp_path):
                 "scale_band", "untrained", "added_torque_rel_error", "alpha_rel_error",
                 "beta_rel_error"):
         assert key in q, key
-    bad = subprocess.run([sys.executable, "-m", "rl", "quality", "nosuch"], capture_output=True,
-                         text=True, cwd=ROOT, timeout=120)
+    bad = run_cli("rl", "quality", "nosuch", cwd=ROOT)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and "Traceback" not in bad.stderr
 
 

@@ -1,13 +1,13 @@
 """rl.recipes: the training recipes as library API, one training loop for every front end."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from rl.policy import load_policy, shipped_policies
 from rl.recipes import LEGACY, RECIPES, Recipe, RecipeError, get_recipe, selection_key, train_recipe
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -81,23 +81,19 @@ def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_pat
 
 
 def test_cli_rabbit_without_recipe_is_refused_with_the_flag_to_pass(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--env", "RabbitIO-v0", "--steps", "10",
-                        "--out", str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = run_cli("rl", "train", "--env", "RabbitIO-v0", "--steps", "10", "--out", str(tmp_path / "x"), cwd=ROOT)
     assert r.returncode == 2 and "--recipe" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x").exists()
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "scale3", "--actor-lr", "0.1",
-                        "--out", str(tmp_path / "y")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = run_cli("rl", "train", "--recipe", "scale3", "--actor-lr", "0.1", "--out", str(tmp_path / "y"), cwd=ROOT)
     assert r.returncode == 2 and "--actor-lr" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "nosuch"], capture_output=True,
-                       text=True, cwd=ROOT, timeout=120)
+    r = run_cli("rl", "train", "--recipe", "nosuch", cwd=ROOT)
     assert r.returncode == 2 and "unknown recipe" in r.stderr
 
 
 def test_cli_recipe_seeds_go_through_the_same_loop(tmp_path):
     out = tmp_path / "seeds"
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--recipe", "sat45", "--steps", "200",
-                        "--seeds", "0-1", "--workers", "2", "--out", str(out), "--json"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    r = run_cli("rl", "train", "--recipe", "sat45", "--steps", "200", "--seeds", "0-1", "--workers", "2",
+                "--out", str(out), "--json", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["recipe"] == "sat45" and summary["seeds"] == [0, 1] and summary["steps"] == [200, 200]

@@ -5,8 +5,6 @@ the original closed loop, the exact correction of a uniform scale linearizes
 the plant), not only that it runs.
 """
 import json
-import subprocess
-import sys
 import warnings
 
 import gymnasium as gym
@@ -16,8 +14,10 @@ import pytest
 import rl  # noqa: F401  (registers RabbitIO-v0)
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
-from rabbit_hzd.closed_loop import N_OBS_OUT
+from rabbit_hzd.stance_field import N_OBS_OUT
 from rl.rabbit_env import N_ACTIONS, RabbitIOEnv
+
+from .conftest import run_cli
 
 
 @pytest.fixture(scope="module")
@@ -270,11 +270,11 @@ def test_default_loss_scale_is_the_uncorrected_loss():
 
 def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
+    cmd = ["rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
            '{"scale": 3.0, "init_noise": 0.0}', "--steps", "120", "--learning-starts", "60",
            "--batch-size", "32", "--eval-every", "0", "--eval-episodes", "1", "--no-progress",
            "--seed", "1", "--out", str(out), "--json"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    proc = run_cli(*cmd)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     kw = summary["env_kwargs"]
@@ -283,14 +283,13 @@ def test_train_cli_stores_env_kwargs_and_evaluate_rebuilds_the_env(tmp_path):
     env = RabbitIOEnv(scale=3.0, init_noise=0.0)
     np.testing.assert_allclose(kw["action_scale"], env.action_scale, rtol=1e-15)
     assert kw["loss_scale"] == pytest.approx(env.loss_scale, rel=1e-15)
-    proc = subprocess.run([sys.executable, "-m", "rl", "evaluate", str(out / "checkpoint.pt"),
-                           "--episodes", "1", "--json"], capture_output=True, text=True, timeout=300)
+    proc = run_cli("rl", "evaluate", str(out / "checkpoint.pt"), "--episodes", "1", "--json")
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
     assert res["env_id"] == "RabbitIO-v0" and res["env_kwargs"] == kw
     # the evaluation return is the one the final training evaluation reported (same env, same seed)
     assert res["mean_return"] == pytest.approx(summary["mean_return"], rel=1e-12)
-    bad = subprocess.run(cmd[:8] + ["[1, 2]", "--steps", "10"], capture_output=True, text=True)
+    bad = run_cli(*cmd[:6], "[1, 2]", "--steps", "10")
     assert bad.returncode == 2 and "JSON object" in bad.stderr
     # another gait: the stored action map is kept, not recomputed from that gait
     other = RabbitIOEnv(**dict(kw, gait="trajectory3"))

@@ -1,12 +1,12 @@
 """Multi-seed training: one run directory per seed, a summary, the same results locally and on Ray."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from rl.seeds import SUMMARY_NAME, parse_seeds
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ["--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100", "--batch-size", "32",
@@ -14,8 +14,7 @@ BASE = ["--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100", "-
 
 
 def _train(tmp, *extra):
-    r = subprocess.run([sys.executable, "-m", "rl", "train", *BASE, *extra], capture_output=True,
-                       text=True, cwd=ROOT, timeout=900)
+    r = run_cli("rl", "train", *BASE, *extra, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -27,16 +26,15 @@ def test_parse_seeds():
             parse_seeds(bad)
 
 
-@pytest.mark.slow
-def test_seeds_locally_in_a_pool_and_on_ray_give_the_same_runs(tmp_path):
+def test_seeds_in_one_process_and_in_a_pool_give_the_same_runs(tmp_path):
+    """(On Ray too: tests/test_ray.py, the one test that starts Ray.)"""
     one = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
     pool = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "pool"), "--workers", "2")
-    ray = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "ray"), "--ray")
-    for s in (one, pool, ray):
+    for s in (one, pool):
         assert s["seeds"] == [0, 1] and s["steps"] == [300, 300] and s["walking_evaluation"] is False
-    assert one["final_mean_return"] == pool["final_mean_return"] == ray["final_mean_return"]
+    assert one["final_mean_return"] == pool["final_mean_return"]
     assert one["final_mean_return"][0] != one["final_mean_return"][1]  # the seeds differ
-    for d in ("one", "pool", "ray"):
+    for d in ("one", "pool"):
         assert (tmp_path / d / SUMMARY_NAME).exists()
         assert (tmp_path / d / "seed1" / "checkpoint.pt").exists()
     # a finished seed directory is not trained again
@@ -46,8 +44,7 @@ def test_seeds_locally_in_a_pool_and_on_ray_give_the_same_runs(tmp_path):
 
 def test_seeds_flags_are_checked(tmp_path):
     def run(*a):
-        return subprocess.run([sys.executable, "-m", "rl", "train", *BASE, *a], capture_output=True,
-                              text=True, cwd=ROOT, timeout=300)
+        return run_cli("rl", "train", *BASE, *a, cwd=ROOT)
     r = run("--workers", "2")
     assert r.returncode == 2 and "--seeds" in r.stderr
     r = run("--seeds", "2-1", "--out", str(tmp_path / "x"))
@@ -59,11 +56,10 @@ def test_seeds_flags_are_checked(tmp_path):
 
 
 def test_rabbit_seeds_record_the_walking_evaluation(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
-                        '{"scale": 1.5, "gait": "rl_trajectory1"}', "--steps", "200",
-                        "--learning-starts", "100", "--batch-size", "32", "--eval-every", "200",
-                        "--eval-episodes", "1", "--seeds", "3", "--out", str(tmp_path / "r"), "--json"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=900)
+    r = run_cli("rl", "train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
+                '{"scale": 1.5, "gait": "rl_trajectory1"}', "--steps", "200",
+                "--learning-starts", "100", "--batch-size", "32", "--eval-every", "200",
+                "--eval-episodes", "1", "--seeds", "3", "--out", str(tmp_path / "r"), "--json", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
     assert s["walking_evaluation"] is True and s["success_count"] == 0  # 200 steps: no walker yet

@@ -1,15 +1,15 @@
 """The hybrid simulator: constraint, guard location, grazing, sampling, saturation, failures."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from rabbit_hzd import FailureLimits, JointPD, RabbitModel, Simulator, simulate
-from rabbit_hzd.closed_loop import INFO_INDEX, ClosedLoop, Status, _integrate_python
+from rabbit_hzd.stance_field import INFO_INDEX, StanceField, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
 from rabbit_hzd.states import project_velocity
+
+from .conftest import run_cli
 
 
 def lean_state(model, q2=np.pi - 0.45, dq=None):
@@ -146,7 +146,7 @@ def test_lift_off_after_impact_does_not_retrigger(model):
 def test_python_fallback_matches_compiled_integrator(model):
     x0 = lean_state(model)
     law = hold_posture(x0)
-    loop = ClosedLoop(model, law)
+    loop = StanceField(model, law)
     integ = loop.integrator()
     p = np.r_[np.full(4, 80.0), law.parameters()]
     lim = FailureLimits().vector(model.params.mu)
@@ -396,15 +396,11 @@ def test_nan_torque_is_not_hidden_by_saturation(model, method):
     assert np.all(np.isfinite(res.u)) and res.x_local[:, 1].min() >= 0.79 - 1e-3
 
 
-def test_cache_command_lists_and_clears(tmp_path):
-    import os
-    import subprocess
-    import sys
+def test_cache_command_lists_and_clears(tmp_path, monkeypatch):
     lib = tmp_path / "rabbit_model_dummy.so"
     lib.write_bytes(b"x")
-    env = dict(os.environ, RABBIT_HZD_CACHE=str(tmp_path))
-    r = subprocess.run([sys.executable, "-m", "rabbit_hzd", "cache", "--clear"], env=env,
-                       capture_output=True, text=True, timeout=120)
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
+    r = run_cli("rabbit_hzd", "cache", "--clear")
     assert r.returncode == 0 and "1 libraries" in r.stdout and not lib.exists()
 
 
@@ -465,8 +461,7 @@ def test_numerical_divergence_is_not_a_fall():
 
 
 def test_simulate_cli_refuses_coarse_steps_and_flags_numerical_failures():
-    run = lambda *a: subprocess.run([sys.executable, "-m", "rabbit_hzd", "simulate", *a],
-                                    capture_output=True, text=True, timeout=300)
+    run = lambda *a: run_cli("rabbit_hzd", "simulate", *a)
     p = run("--dt", "0.5", "--steps", "1")
     assert p.returncode == 2 and "--dt" in p.stderr and "--epsilon" in p.stderr
     assert "WalkConfig" not in p.stderr

@@ -5,7 +5,7 @@ import pytest
 from rabbit_hzd.gait import load_gait
 from poincare.rabbit import PostImpactSection
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
-from rabbit_hzd.closed_loop import N_OBS_OUT, OBS_LAYOUT, Status, _integrate_python
+from rabbit_hzd.stance_field import N_OBS_OUT, OBS_LAYOUT, Status, _integrate_python
 from rabbit_hzd.states import StateProjectionError, perturb_post_impact, project_to_stance
 
 

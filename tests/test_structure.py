@@ -1,4 +1,4 @@
-"""Package structure: one-way layers, C/Python layouts that agree, one home per concept, old names kept."""
+"""Package structure: one-way layers, C layouts generated from Python, one home per concept."""
 import re
 import subprocess
 import sys
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rabbit_hzd import FailureLimits, IOController, RabbitModel, RabbitParams, Simulator
-from rabbit_hzd.closed_loop import (INFO_FIELDS, LIMIT_FIELDS, N_INFO, N_LIMITS, N_OBS, N_OBS_OUT,
+from rabbit_hzd.stance_field import (INFO_FIELDS, LIMIT_FIELDS, N_INFO, N_LIMITS, N_OBS, N_OBS_OUT,
                                     N_RECORD, OBS_LAYOUT, IntegrationInfo, Status)
 from rabbit_hzd.controller import check_psi_parameters
 from rabbit_hzd.gait import load_gait
@@ -31,11 +31,15 @@ def test_import_graph_has_no_cycle():
     import json
 
     out = json.loads(proc.stdout)
-    assert out["package_cycles"] == [] and out["module_cycles"] == []
-    # the layers of the README: rabbit_hzd at the bottom imports none of the others
+    assert out["package_cycles"] == [] and out["module_cycles"] == [] and out["upward_imports"] == []
+    # the layers of the README: the core at the bottom imports none of the others; its one
+    # upward import is the entry point python -m rabbit_hzd (the applications' command line)
     assert out["packages"]["rabbit_hzd"] == {}
     assert set(out["packages"]["bezier_gaits"]) == {"rabbit_hzd"}
-    assert "rl" not in out["packages"]["poincare"]
+    assert set(out["packages"]["poincare"]) == {"rabbit_hzd"}
+    assert set(out["packages"]["rl"]) == {"rabbit_hzd"}
+    assert set(out["packages"]["rabbit_lab"]) == {"rabbit_hzd", "poincare", "rl"}
+    assert out["entry_points"]["rabbit_hzd.__main__"] == ["rabbit_lab"]
 
 
 def test_import_graph_sees_lazy_imports(tmp_path, monkeypatch):
@@ -65,32 +69,17 @@ def test_import_graph_sees_lazy_imports(tmp_path, monkeypatch):
 
 
 def test_rabbit_hzd_sources_never_name_the_packages_above():
+    """The core imports none of the packages above (nor Ray), knows no policies, and names no
+    controller 'rl': only its entry point ``__main__`` runs the applications' command line."""
     for path in (ROOT / "rabbit_hzd").rglob("*.py"):
         text = path.read_text()
-        for pkg in ("bezier_gaits", "rl", "poincare"):
+        if path.name == "__main__.py":
+            continue
+        for pkg in ("bezier_gaits", "rl", "poincare", "rabbit_lab", "ray"):
             assert not re.search(rf"^\s*(from|import) {pkg}\b", text, re.M), f"{path} imports {pkg}"
-
-
-def test_old_import_paths_keep_working():
-    import bezier_gaits
-    import bezier_gaits.cli
-    import bezier_gaits.gait
-    import rabbit_hzd.bezier
-    import rabbit_hzd.cli
-    import rabbit_hzd.gait
-    import rabbit_hzd.plotting
-    import rabbit_hzd.states
-    from bezier_gaits import Gait, bezier, load_gait  # noqa: F401  (the issue's example)
-    from poincare import analyze_gait
-    from poincare.cli import analyze_gait as old_analyze_gait
-
-    assert bezier is rabbit_hzd.bezier and bezier_gaits.bezier.bezier is rabbit_hzd.bezier.bezier
-    assert bezier_gaits.gait.Gait is rabbit_hzd.gait.Gait is Gait
-    assert bezier_gaits.gait.load_gait is rabbit_hzd.gait.load_gait
-    assert bezier_gaits.cli.plot_gait is rabbit_hzd.plotting.plot_gait
-    assert rabbit_hzd.cli.standing_state is rabbit_hzd.states.standing_state
-    assert old_analyze_gait is analyze_gait
-    assert isinstance(load_gait("nominal"), rabbit_hzd.gait.Gait)
+        assert not re.search(r"[\"']rl[\"':]", text), f"{path} names the controller 'rl'"
+    assert not (ROOT / "rabbit_hzd" / "policies.py").exists()
+    assert not (ROOT / "rabbit_hzd" / "sweep.py").exists()
 
 
 def test_shipped_gait_library_lives_in_rabbit_hzd():
@@ -109,69 +98,35 @@ def test_console_scripts_for_every_cli():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
     scripts = meta["project"]["scripts"]
     targets = {v.split(":")[0] for v in scripts.values()}
-    assert targets == {"bezier_gaits.cli", "rabbit_hzd.cli", "poincare.cli", "rl.__main__"}
+    assert targets == {"bezier_gaits.cli", "rabbit_lab.cli", "rl.__main__"}
     import importlib
 
     for value in scripts.values():
         module, _, func = value.partition(":")
         assert callable(getattr(importlib.import_module(module), func))
-    assert meta["project"]["entry-points"]["rabbit_hzd.policy_sources"] == {"rl": "rl.policy:policy_source"}
-
-
-# ----------------------------------------------------------- policy plug-in
-def test_policy_source_plugin():
-    from rabbit_hzd.policies import PolicySourceError, installed_sources, load_policy, policy_source
-
-    assert "rl" in installed_sources()
-    src = policy_source()
-    assert {"scale3", "scale1.5", "sat45"} <= set(src.available())
-    pol = load_policy("scale1.5")
-    assert pol.name == "scale1.5" and pol.hold(0.0, load_gait(pol.gait).x_plus).shape == (20,)
-    with pytest.raises(src.errors):
-        src.load("no-such-policy")
-    with pytest.raises(PolicySourceError, match="installed: .*rl"):
-        policy_source("no-such-source")
-    old = policy_source("rl.policy:load_policy")  # the older "module:function" form
-    assert old.load("scale1.5").name == "scale1.5"
-    with pytest.raises(PolicySourceError, match="no_such_module"):
-        policy_source("no_such_module:thing")
+    assert "entry-points" not in meta["project"]  # no plug-in indirection left
 
 
 # --------------------------------------------------------- C / Python layouts
-def _c_defines() -> dict[str, str]:
+def test_c_layouts_are_generated_from_the_python_layout():
+    """csrc/hybrid.c defines no layout itself: the header it includes is generated from
+    LIMIT_FIELDS, INFO_FIELDS and OBS_LAYOUT, and every name it uses is defined there."""
+    from rabbit_hzd.stance_field import c_layout_header
+
     text = HYBRID_C.read_text()
-    return dict(re.findall(r"^#define (\w+) (\([^)]*\)|\S+)", text, re.M))
-
-
-def _c_int(defs: dict[str, str], name: str) -> int:
-    expr = defs[name]
-    for key in sorted(defs, key=len, reverse=True):
-        expr = re.sub(rf"\b{key}\b", f"({defs[key]})", expr)
-    return int(eval(expr, {"__builtins__": {}}))  # only integers and + here
-
-
-def test_c_and_python_layouts_agree():
-    defs = _c_defines()
-    assert _c_int(defs, "NX") == 14
-    assert _c_int(defs, "NREC") == N_RECORD
-    assert _c_int(defs, "NOBS") == N_OBS
-    assert _c_int(defs, "NOBS_OUT") == N_OBS_OUT
-    assert _c_int(defs, "NLIM") == N_LIMITS == len(LIMIT_FIELDS)
-    assert _c_int(defs, "NINFO") == N_INFO == len(INFO_FIELDS)
-    lim_c = {"hip_min": "LIM_HIP_MIN", "torso_min": "LIM_TORSO_MIN", "torso_max": "LIM_TORSO_MAX",
-             "mu": "LIM_MU", "lam_y_min": "LIM_LAM_Y_MIN", "event_time_tol": "LIM_EVENT_TOL",
-             "guard": "LIM_GUARD", "check_contact_forces": "LIM_CHECK_CONTACT",
-             "diverge_torque": "LIM_DIVERGE_TORQUE", "diverge_rate": "LIM_DIVERGE_RATE"}
-    assert [_c_int(defs, lim_c[name]) for name in LIMIT_FIELDS] == list(range(N_LIMITS))
-    info_c = {"steps": "INFO_STEPS", "evaluations": "INFO_EVALS", "final_guard": "INFO_GUARD",
-              "event_bracket": "INFO_BRACKET", "next_step": "INFO_NEXT_H", "rejected": "INFO_REJECTED"}
-    assert [_c_int(defs, info_c[name]) for name in INFO_FIELDS] == list(range(N_INFO))
-    assert _c_int(defs, "OBS_U") == OBS_LAYOUT["u"].start
-    for name, key in (("OBS_LOSS", "loss"), ("OBS_LOSS_INT", "loss_integral"),
-                      ("OBS_FUSE_MAX", "friction_use_max"), ("OBS_FY_MIN", "normal_force_min")):
-        assert _c_int(defs, name) == OBS_LAYOUT[key]
+    assert '#include "rh_layout.h"' in text
+    assert not re.search(r"^#define (NX|NREC|NOBS|NOBS_OUT|NLIM|NINFO|LIM_\w+|INFO_\w+|OBS_\w+)\b", text, re.M)
+    header = c_layout_header()
+    defs = {k: int(v) for k, v in re.findall(r"^#define (\w+) (\d+)$", header, re.M)}
+    assert (defs["NX"], defs["NREC"], defs["NOBS"], defs["NOBS_OUT"]) == (14, N_RECORD, N_OBS, N_OBS_OUT)
+    assert defs["NLIM"] == N_LIMITS == len(LIMIT_FIELDS) and defs["NINFO"] == N_INFO == len(INFO_FIELDS)
+    assert [defs[f"LIM_{n.upper()}"] for n in LIMIT_FIELDS] == list(range(N_LIMITS))
+    assert [defs[f"INFO_{n.upper()}"] for n in INFO_FIELDS] == list(range(N_INFO))
+    for name, where in OBS_LAYOUT.items():
+        assert defs[f"OBS_{name.upper()}"] == (where.start if isinstance(where, slice) else where)
+    used = set(re.findall(r"\b((?:LIM|INFO|OBS)_[A-Z_]+|NOBS_OUT|NOBS|NREC|NLIM|NINFO)\b", text))
+    assert used - {"OBS_LAYOUT", "INFO_FIELDS"} <= set(defs), used - set(defs)
     # no raw numeric index into lim[] / info[] is left in the C source
-    text = HYBRID_C.read_text()
     assert not re.search(r"\b(lim|info)\[\d", text)
     enum = dict((k, int(v)) for k, v in re.findall(r"\b(RH_\w+) = (\d+)", text))
     c_of_status = {"END": "RH_END", "IMPACT": "RH_IMPACT", "NON_FINITE": "RH_NONFINITE",
@@ -193,17 +148,8 @@ def test_failure_limits_vector_is_named():
     assert named["hip_min"] == 0.4 and named["mu"] == 0.7 and named["check_contact_forces"] == 0.0
     assert named["guard"] == 0.0 and named["diverge_rate"] == lim.diverge_rate
     assert dict(zip(LIMIT_FIELDS, FailureLimits().vector(0.5)))["mu"] == 0.5
-    old = FailureLimits(contact=False)  # the older keyword
-    assert old.check_contact_forces is False and old == FailureLimits(check_contact_forces=False)
-    assert old.contact is False and FailureLimits().contact is True  # read-only older name
-    import dataclasses
-    import pickle
-
-    moved = dataclasses.replace(old, hip_min=0.1)
-    assert moved.check_contact_forces is False and moved.hip_min == 0.1
-    assert pickle.loads(pickle.dumps(old)) == old and hash(old) == hash(FailureLimits(contact=False))
-    with pytest.raises(TypeError, match="not both"):
-        FailureLimits(contact=False, check_contact_forces=True)
+    with pytest.raises(TypeError):
+        FailureLimits(contact=False)  # the older keyword is gone (CHANGELOG)
 
 
 def test_integration_info_and_stop_reasons(model):
@@ -226,15 +172,6 @@ def test_integration_info_and_stop_reasons(model):
     assert st.result().stop_reason == "episode_end"
 
 
-def test_simulator_and_simulate_name_the_controller_alike(model):
-    ctl = IOController("nominal")
-    assert Simulator(model, ctl).controller is ctl
-    assert Simulator(model, law=ctl).law is ctl  # the older keyword
-    assert Simulator(model, controller=ctl).law is ctl
-    with pytest.raises(TypeError, match="not both"):
-        Simulator(model, ctl, law=ctl)
-
-
 def test_controller_parameters_are_named():
     ctl = IOController("nominal", epsilon=0.07, a=0.8)
     lay = ctl.parameter_layout()
@@ -253,7 +190,7 @@ def test_controller_parameters_are_named():
 
 
 def test_psi_parameters_checked_in_one_place():
-    from rabbit_hzd.walking import WalkConfig
+    from rabbit_hzd.walking import ControllerSpec
 
     check_psi_parameters(0.1, 0.9)
     for eps, a, match in ((0.0, 0.9, "epsilon must be positive"), (0.1, 1.0, r"a must lie in \(0, 1\)"),
@@ -262,8 +199,8 @@ def test_psi_parameters_checked_in_one_place():
             check_psi_parameters(eps, a)
         with pytest.raises(ValueError, match=match):
             IOController("nominal", epsilon=eps, a=a)
-        with pytest.raises(ValueError, match="WalkConfig." + match.split()[0]):
-            WalkConfig(epsilon=eps, a=a)
+        with pytest.raises(ValueError, match="ControllerSpec." + match.split()[0]):
+            ControllerSpec(epsilon=eps, a=a)
 
 
 # ------------------------------------------------------- one home per concept

@@ -1,16 +1,16 @@
 """Robustness sweeps: rows are the same on one worker, a process pool and Ray; resumes lose nothing."""
 import csv
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
+from rabbit_lab.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
                               parse_range, read_rows, run_sweep, run_task, task_key)
-from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, walk
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,7 +22,7 @@ def _grid():
 
 def _strip(rows):
     """Rows as written to a file, without the wall time, in key order."""
-    from rabbit_hzd.sweep import _format
+    from rabbit_lab.sweep import _format
     out = [_format(r) if not all(isinstance(v, str) for v in r.values()) else dict(r) for r in rows]
     return sorted(({k: v for k, v in r.items() if k != "wall_seconds"} for r in out), key=task_key)
 
@@ -55,8 +55,9 @@ def test_a_row_has_the_metrics_of_walk():
     pol = load_policy("scale1.5")
     x0 = perturb_post_impact(RabbitModel(g.params.scaled(1.5)), g.x_plus, 0.01,
                              np.random.default_rng(2))
-    rep = walk(g, WalkConfig(scale=1.5, torque_limit=105.0, steps=4, controller="rl",
-                             control_period=pol.agent_period), x0=x0, hold=pol.hold)
+    spec = ControllerSpec(epsilon=pol.epsilon, torque_limit=105.0,
+                          correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
+    rep = walk(g, WalkConfig(scale=1.5, steps=4, controller=spec), x0=x0)
     assert row["steps_walked"] == rep.steps_completed == 4
     assert row["stop_reason"] == rep.result.stop_reason and row["fell"] is False
     assert row["peak_torque"] == pytest.approx(rep.peak_torque, rel=1e-12)
@@ -64,22 +65,17 @@ def test_a_row_has_the_metrics_of_walk():
     assert row["rms_tracking_error"] == pytest.approx(rep.tracking_error_over(4), rel=1e-12)
 
 
-@pytest.mark.slow
-def test_same_rows_on_one_worker_a_pool_and_ray(tmp_path):
+def test_same_rows_on_one_worker_and_a_pool(tmp_path):
+    """(On Ray too: tests/test_ray.py, the one test that starts Ray.)"""
     grid = _grid()
     one = run_sweep(grid, tmp_path / "one.csv", workers=1)
     pool = run_sweep(grid, tmp_path / "pool.csv", workers=2)
-    import ray  # the [cluster] extra, part of the dev install: tested for real
-    try:
-        on_ray = run_sweep(grid, tmp_path / "ray.csv", workers=2, use_ray=True)
-    finally:
-        ray.shutdown()
-    assert _strip(one) == _strip(pool) == _strip(on_ray)
+    assert _strip(one) == _strip(pool)
     walked = {(r["controller"], r["scale"], r["torque_limit"]): r["steps_walked"] for r in one}
     assert walked[("io", 1.0, None)] == 3 and walked[("io", 3.0, None)] == 0
     assert walked[("oracle", 3.0, None)] == 3
     # the files hold the same rows as the returned ones
-    for name in ("one", "pool", "ray"):
+    for name in ("one", "pool"):
         assert _strip(read_rows(tmp_path / f"{name}.csv")) == _strip(one)
 
 
@@ -105,24 +101,22 @@ def test_resume_skips_written_rows_and_drops_a_torn_line(tmp_path):
 
 
 def test_sweep_cli_writes_rows_plot_and_parquet(tmp_path):
-    base = [sys.executable, "-m", "rabbit_hzd", "sweep", "--gait", "rl_trajectory1",
+    base = ["rabbit_hzd", "sweep", "--gait", "rl_trajectory1",
             "--controllers", "io,rl:sat45", "--scales", "1", "--torque-limits", "none,45",
             "--steps", "3", "--workers", "1", "--quiet"]
-    r = subprocess.run(base + ["-o", str(tmp_path / "s.csv"), "--plot", str(tmp_path / "m.png")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    r = run_cli(*base, "-o", str(tmp_path / "s.csv"), "--plot", str(tmp_path / "m.png"), cwd=ROOT)
     assert r.returncode == 0, r.stderr
     rows = read_rows(tmp_path / "s.csv")
     assert len(rows) == 4 and (tmp_path / "m.png").exists()
     got = {(x["controller"], x["torque_limit"]): int(x["steps_walked"]) for x in rows}
     assert got[("rl:sat45", "45.0")] == 3 and got[("io", "45.0")] < 3  # the paper's Fig. 3 claim
     import pyarrow.parquet as pq  # the [cluster] extra, part of the dev install
-    r = subprocess.run(base + ["-o", str(tmp_path / "s.parquet")], capture_output=True, text=True,
-                       cwd=ROOT, timeout=600)
+    r = run_cli(*base, "-o", str(tmp_path / "s.parquet"), cwd=ROOT)
     assert r.returncode == 0, r.stderr
     table = pq.read_table(tmp_path / "s.parquet")
     assert table.num_rows == 4 and table.column_names == list(ROW_FIELDS)
     for args, msg in ((["--scales", "2:1:1"], "--scales"), (["--controllers", "pid"], "rl:POLICY"),
                       (["--controllers", "rl:nosuch"], "nosuch"), (["-o", "x.txt"], ".csv or .parquet"),
                       (["--seeds", "2"], "--perturb")):
-        r = subprocess.run(base + args, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        r = run_cli(*base, *args, cwd=tmp_path)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)

@@ -22,7 +22,7 @@
  * also inside a step: a grazing dip seen by the cubic Hermite interpolant of g
  * is confirmed on the integrator's own partial step) or a failure.  A crossing
  * is located by Illinois regula falsi on tau -> g(RK4(x_k, tau)), the integrator's
- * own solution, to the time tolerance lim[LIM_EVENT_TOL].
+ * own solution, to the time tolerance lim[LIM_EVENT_TIME_TOL].
  *
  * Written for this package; the only dependency is the generated code.
  */
@@ -37,41 +37,10 @@ int rh_field_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w);
 int rh_monitor(const double **arg, double **res, rh_int *iw, double *w, int mem);
 int rh_monitor_work(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w);
 
-#define NX 14
-#define NREC 21 /* t, x(14), u(4), lam(2) */
-#define NOBS 20 /* y(4), dy(4), v(4), ydd(4), defect W (v - ydd) (4) */
-#define NOBS_OUT 28 /* obs(20), u(4), loss at the end, integral of the loss over the call,
-                      largest friction-cone use |Fx|/(mu Fy), smallest normal force Fy */
-
-/* Entries of the failure-limit vector lim[] (FailureLimits.vector() in closed_loop.py, whose
-   LIMIT_FIELDS lists the same order; a test checks the two against each other). */
-#define LIM_HIP_MIN 0        /* lowest hip height [m] */
-#define LIM_TORSO_MIN 1      /* torso angle bounds [rad] */
-#define LIM_TORSO_MAX 2
-#define LIM_MU 3             /* friction coefficient of the check */
-#define LIM_LAM_Y_MIN 4      /* normal force floor [N] */
-#define LIM_EVENT_TOL 5      /* final bracket of a located crossing [s] */
-#define LIM_GUARD 6          /* 0: ignore the touchdown guard */
-#define LIM_CHECK_CONTACT 7  /* 0: pin the stance foot whatever the force */
-#define LIM_DIVERGE_TORQUE 8 /* commanded torque meaning divergence [N m] */
-#define LIM_DIVERGE_RATE 9   /* rate meaning divergence [rad/s, m/s] */
-#define NLIM 10
-
-/* Entries of the statistics vector info[] (INFO_FIELDS in closed_loop.py). */
-#define INFO_STEPS 0         /* accepted integrator steps */
-#define INFO_EVALS 1         /* field evaluations */
-#define INFO_GUARD 2         /* final guard value g [m] */
-#define INFO_BRACKET 3       /* width of the final event bracket [s] */
-#define INFO_NEXT_H 4        /* next step size [s] */
-#define INFO_REJECTED 5      /* rejected adaptive steps */
-#define NINFO 6
-
-/* Entries of obs_out[] after the NOBS law observations (OBS_LAYOUT in closed_loop.py). */
-#define OBS_U NOBS                 /* applied torque u (4) [N m] */
-#define OBS_LOSS (NOBS + 4)        /* ||W (v - ydd)||^2 at the final state */
-#define OBS_LOSS_INT (NOBS + 5)    /* its integral over the call */
-#define OBS_FUSE_MAX (NOBS + 6)    /* largest friction-cone use */
-#define OBS_FY_MIN (NOBS + 7)      /* smallest normal force [N] */
+/* Array layouts (NX, NREC, NOBS, NOBS_OUT, the LIM_*, INFO_* and OBS_* indices) are generated
+   from the Python layout (stance_field.c_layout_header(): LIMIT_FIELDS, INFO_FIELDS,
+   OBS_LAYOUT), the one source of truth, and written next to the generated code. */
+#include "rh_layout.h"
 
 enum {
     RH_END = 0,          /* reached t_end */
@@ -277,7 +246,7 @@ static int check(const double *x, const rh_eval *e, const double *lim) {
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
     if (x[1] < lim[LIM_HIP_MIN]) return RH_HIP_LOW;
     if (x[6] < lim[LIM_TORSO_MIN] || x[6] > lim[LIM_TORSO_MAX]) return RH_TORSO;
-    if (lim[LIM_CHECK_CONTACT] != 0.0) {
+    if (lim[LIM_CHECK_CONTACT_FORCES] != 0.0) {
         if (!(e->lam[1] > lim[LIM_LAM_Y_MIN])) return RH_PULL;
         if (fabs(e->lam[0]) > lim[LIM_MU] * e->lam[1]) return RH_SLIP;
     }
@@ -363,7 +332,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
     c.res = (double **)(c.arg + sz_arg + 1);
     c.p = p; c.w = w; c.n_eval = 0;
     c.method = method; c.rtol = rtol; c.atol = atol; c.bad_torque = 0;
-    if (info) { info[INFO_STEPS] = 0; info[INFO_EVALS] = 0; info[INFO_GUARD] = NAN; info[INFO_BRACKET] = 0; info[INFO_NEXT_H] = h; info[INFO_REJECTED] = 0; }
+    if (info) { info[INFO_STEPS] = 0; info[INFO_EVALUATIONS] = 0; info[INFO_FINAL_GUARD] = NAN; info[INFO_EVENT_BRACKET] = 0; info[INFO_NEXT_STEP] = h; info[INFO_REJECTED] = 0; }
     memset(&e0, 0, sizeof e0);
 
     if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; goto done; }
@@ -437,7 +406,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             /* Illinois regula falsi on tau in [lo, hi], g(lo) > 0 >= g(hi) */
             int side = 0;
             lo = 0.0; glo = e0.mon[0];
-            for (it = 0; it < 200 && hi - lo > lim[LIM_EVENT_TOL]; it++) {
+            for (it = 0; it < 200 && hi - lo > lim[LIM_EVENT_TIME_TOL]; it++) {
                 tau = (lo * ghi - hi * glo) / (ghi - glo);
                 if (!(tau > lo && tau < hi)) tau = 0.5 * (lo + hi);
                 if (one_step(&c, x, e0.f, tau, xm) || monitor(&c, xm, mon)) { status = RH_FIELD_ERROR; goto done; }
@@ -454,7 +423,7 @@ int rh_integrate(double *t, double *x, const double *p, const double *w,
             }
             memcpy(x, xhi, sizeof xhi);
             tt += hi;
-            if (info) info[INFO_BRACKET] = hi - lo;
+            if (info) info[INFO_EVENT_BRACKET] = hi - lo;
             loss0 = loss_of(&e0);
             if (field(&c, x, &e0)) { status = RH_FIELD_ERROR; break; }
             loss_int += 0.5 * hi * (loss0 + loss_of(&e0));
@@ -479,15 +448,15 @@ done:
         memcpy(obs_out, e0.obs, NOBS * sizeof(double));
         memcpy(obs_out + OBS_U, e0.u, 4 * sizeof(double));
         obs_out[OBS_LOSS] = loss_of(&e0);
-        obs_out[OBS_LOSS_INT] = loss_int;
-        obs_out[OBS_FUSE_MAX] = fuse_max;
-        obs_out[OBS_FY_MIN] = fy_min;
+        obs_out[OBS_LOSS_INTEGRAL] = loss_int;
+        obs_out[OBS_FRICTION_USE_MAX] = fuse_max;
+        obs_out[OBS_NORMAL_FORCE_MIN] = fy_min;
     }
     if (info) {
         info[INFO_STEPS] = (double)k;
-        info[INFO_EVALS] = (double)c.n_eval;
-        info[INFO_GUARD] = e0.mon[0];
-        info[INFO_NEXT_H] = h;
+        info[INFO_EVALUATIONS] = (double)c.n_eval;
+        info[INFO_FINAL_GUARD] = e0.mon[0];
+        info[INFO_NEXT_STEP] = h;
         info[INFO_REJECTED] = (double)n_rej;
     }
     free(mem);

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["PAPER_DOMINANT_EIGENVALUE", "TRAINING_GAIT", "UNTRAINED_GAITS", "TEST_TORQUE_LIMIT",
-           "MISMATCH_POLICY", "SATURATION_POLICY", "SATURATION_LIMIT", "STEPS", "Case", "run_case",
+           "MISMATCH_POLICY", "SATURATION_POLICY", "SATURATION_LIMIT", "STEPS", "Case", "run_case", "case_spec",
            "analyze_case", "figure2_cases", "figure3_cases", "figure4_cases", "EigenRow",
            "eigenvalue_rows", "figure2", "figure3", "figure4", "plot_eigenvalue_rows",
            "read_results", "RESULTS_PATH", "documented_row", "compare_with_results", "RUNS_PATH",
@@ -85,45 +85,35 @@ class Case:
         return {"ls": "--", "color": "0.35"} if self.controller == "oracle" else {}
 
 
-def _policy(name: str | None, cache: dict | None = None):
-    from .policy import load_policy
+def case_spec(case: Case, policies: dict | None = None):
+    """The :class:`~rabbit_hzd.walking.ControllerSpec` of ``case`` (:func:`rabbit_lab.controllers.resolve`):
+    the RL-enhanced controller holds the learned terms for the policy's agent period and uses
+    the policy's epsilon (0.1 for the shipped ones); the others use epsilon 0.1."""
+    from .controllers import resolve
 
-    if name is None:
-        return None
-    if cache is not None:
-        if name not in cache:
-            cache[name] = load_policy(name)
-        return cache[name]
-    return load_policy(name)
+    name = f"rl:{case.policy}" if case.controller == "rl" else case.controller
+    return resolve(name, torque_limit=case.torque_limit, policies=policies).spec
 
 
 def run_case(case: Case, steps: int = STEPS, x0=None, record_every: int = 1,
              policies: dict | None = None):
-    """Walk ``case`` for at most ``steps`` steps from x+ (or ``x0``); returns the WalkReport.
-
-    The RL-enhanced controller holds the learned terms for the policy's agent period and
-    uses the policy's epsilon (0.1 for the shipped ones); the others use epsilon 0.1.
-    """
+    """Walk ``case`` for at most ``steps`` steps from x+ (or ``x0``); returns the WalkReport."""
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, walk
 
-    pol = _policy(case.policy, policies) if case.controller == "rl" else None
-    cfg = WalkConfig(scale=case.scale, torque_limit=case.torque_limit, steps=steps,
-                     controller=case.controller, epsilon=pol.epsilon if pol else 0.1,
-                     control_period=pol.agent_period if pol else 0.01, record_every=record_every)
-    return walk(load_gait(case.gait), cfg, x0=x0, hold=pol.hold if pol else None)
+    cfg = WalkConfig(scale=case.scale, controller=case_spec(case, policies), steps=steps,
+                     record_every=record_every)
+    return walk(load_gait(case.gait), cfg, x0=x0)
 
 
 def analyze_case(case: Case, policies: dict | None = None):
     """Poincare analysis of ``case`` (:func:`poincare.analyze_gait`): ``(analysis or None, info)``."""
-    from rabbit_hzd.gait import load_gait
     from poincare import analyze_gait
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import WalkConfig
 
-    pol = _policy(case.policy, policies) if case.controller == "rl" else None
-    return analyze_gait(load_gait(case.gait), scale=case.scale, torque_limit=case.torque_limit,
-                        controller=case.controller, epsilon=pol.epsilon if pol else 0.1,
-                        hold=pol.hold if pol else None,
-                        control_period=pol.agent_period if pol else 0.01)
+    return analyze_gait(load_gait(case.gait), WalkConfig(scale=case.scale,
+                                                         controller=case_spec(case, policies)))
 
 
 def figure2_cases(scale: float) -> list[Case]:
@@ -172,16 +162,20 @@ class EigenRow:
         return float(np.abs(self.eigenvalues[0])) if len(self.eigenvalues) else None
 
 
-def eigenvalue_rows(policies: dict | None = None) -> list[EigenRow]:
+def eigenvalue_rows(policies: dict | None = None, scales: Sequence[float] = (1.5, 3.0),
+                    saturation: bool = True) -> list[EigenRow]:
     """Dominant Poincare |lambda| of the RL-enhanced controller (with and without the test-time
-    limits), the saturation policy and the oracle, beside the paper's values."""
+    limits), the saturation policy and the oracle, beside the paper's values.
+
+    ``scales`` (of 1.5 and 3) and ``saturation`` (the 45 N m row) choose the rows."""
     policies = {} if policies is None else policies
     cases = []
-    for scale in (1.5, 3.0):
+    for scale in scales:
         c = figure2_cases(scale)
         cases += [c[1], c[2], c[3], replace(c[3], label=f"oracle, {TEST_TORQUE_LIMIT[scale]:g} N m",
                                             torque_limit=TEST_TORQUE_LIMIT[scale])]
-    cases.append(figure3_cases()[1])
+    if saturation:
+        cases.append(figure3_cases()[1])
     rows = []
     for case in cases:
         an, info = analyze_case(case, policies)
@@ -232,7 +226,9 @@ def figure4(steps: int = STEPS, steps_shown: int = 10, reports=None, path=None):
     import matplotlib.pyplot as plt
 
     from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.plotting import plot_phase_portraits, plot_tracking
+    from rabbit_hzd.plotting import plot_tracking
+
+    from .plots import plot_phase_portraits
 
     if reports is None:
         reports = [(c, run_case(c, steps)) for c in figure4_cases()]
@@ -254,7 +250,7 @@ def figure4(steps: int = STEPS, steps_shown: int = 10, reports=None, path=None):
 
 def plot_eigenvalue_rows(rows: Sequence[EigenRow], path=None):
     """The eigenvalue table's spectra in the complex plane, with the unit circle."""
-    from rabbit_hzd.plotting import plot_eigenvalues
+    from .plots import plot_eigenvalues
 
     ev = {f"{r.case.label}, scale {r.case.scale:g}": r.eigenvalues for r in rows if len(r.eigenvalues)}
     none = [f"{r.case.label}, scale {r.case.scale:g}" for r in rows if not len(r.eigenvalues)]
@@ -451,7 +447,7 @@ def correction_along_orbit(policy, gait_name: str = TRAINING_GAIT, scale: float 
     from rabbit_hzd import IOController
     from rabbit_hzd.kinematics import stance_leg_angle
 
-    from .rabbit_env import exact_correction
+    from rl.rabbit_env import exact_correction
 
     gait = load_gait(gait_name)
     scale = float(policy.env_kwargs.get("scale", 1.0)) if scale is None else scale

@@ -11,10 +11,9 @@ Each worker process builds the plant, the controller and the compiled closed loo
 (gait, controller, scale, epsilon, a) and reuses them for every torque limit and seed
 (:func:`_context`, a per-process cache).
 
-The RL-enhanced controller of a task ``rl:NAME`` is the policy NAME, loaded in the worker from
-the policy source ``policy_loader`` (:mod:`rabbit_hzd.policies`: default ``rl``, the entry point
-the :mod:`rl` package registers; ``module:attribute`` paths work too), so this module never
-imports :mod:`rl`.
+A task's controller is a name (:mod:`rabbit_lab.controllers`: ``io``, ``oracle``, ``rl:NAME``);
+each worker resolves it once into a :class:`~rabbit_hzd.walking.ControllerSpec` (the policy
+NAME is loaded in the worker, :func:`rl.policy.load_policy`).
 """
 from __future__ import annotations
 
@@ -30,23 +29,19 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .controller import check_psi_parameters
-from .policies import DEFAULT_SOURCE, policy_source, source_path
+from rabbit_hzd.controller import check_psi_parameters
+
+from .controllers import check_controller_name
 
 __all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
-           "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "plot_sweep", "SweepFileError",
-           "DEFAULT_POLICY_LOADER", "PAPER_SETTINGS", "MAX_RUNS", "MAX_VALUES",
-           "check_grid_file", "output_lock"]
+           "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
+           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock"]
 
 MAX_VALUES = 10_000
 """Most values one range (``start:stop:step``) may expand to."""
 
 MAX_RUNS = 1_000_000
 """Most runs one sweep may hold (the count is in the refusal)."""
-
-DEFAULT_POLICY_LOADER = DEFAULT_SOURCE
-"""Policy source of ``rl:NAME`` tasks (:mod:`rabbit_hzd.policies`): an installed source's name, or a
-``module:attribute`` path (a source, or a function name -> object with ``hold``, ``agent_period``)."""
 
 KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "steps", "perturb",
               "seed")
@@ -55,9 +50,6 @@ KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "st
 ROW_FIELDS = KEY_FIELDS + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
                            "max_tracking_error", "peak_torque", "wall_seconds")
 """Columns of a sweep file, in order (relied on outside the package)."""
-
-PAPER_SETTINGS = ((1.5, None), (1.5, 105.0), (3.0, None), (3.0, 155.0), (1.0, 45.0))
-"""The paper's (scale, torque limit) settings, outlined in :func:`plot_sweep`."""
 
 
 class SweepFileError(ValueError):
@@ -178,8 +170,7 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
     if n > MAX_RUNS:
         raise ValueError(f"the grid has {n} runs, more than {MAX_RUNS}: use coarser ranges or fewer seeds")
     for c in controllers:
-        if c not in ("io", "oracle") and not (c.startswith("rl:") and len(c) > 3):
-            raise ValueError(f"controller {c!r}: use io, oracle or rl:POLICY (e.g. rl:scale3)")
+        check_controller_name(c)
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if perturb is None and seeds != 1:
@@ -199,29 +190,22 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
 
 
 @lru_cache(maxsize=64)
-def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float,
-             policy_loader: str):
-    """Per-process cache: (gait, plant, controller, simulator, policy, config) of a grid point."""
-    from .walking import WalkConfig, closed_loop
+def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float):
+    """Per-process cache: the :class:`~rabbit_hzd.walking.ClosedLoop` of a grid point."""
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
+
+    from .controllers import resolve
 
     gait = _checked_gait(gait_name)
-    policy = None
-    kind = controller
-    if controller.startswith("rl:"):
-        policy = policy_source(policy_loader).load(controller[3:])
-        kind = "rl"
-    cfg = WalkConfig(scale=scale, controller=kind, epsilon=epsilon, a=a,
-                     control_period=policy.agent_period if policy else 0.01)
-    plant, ctl, sim, _ = closed_loop(gait, cfg)
-    return gait, plant, ctl, sim, policy, cfg
+    spec = resolve(controller, epsilon=epsilon, a=a).spec
+    return build_closed_loop(gait, WalkConfig(scale=scale, controller=spec))
 
 
 @lru_cache(maxsize=16)
 def _checked_gait(name: str):
     """Per-process cache: the gait, loaded and checked once (:func:`walking.gait_consistency`)."""
-    from .walking import gait_consistency
-
-    from .gait import load_gait
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import gait_consistency
 
     gait = load_gait(name)
     failed = gait_consistency(gait)
@@ -230,7 +214,7 @@ def _checked_gait(name: str):
     return gait
 
 
-def run_task(task: SweepTask, policy_loader: str = DEFAULT_POLICY_LOADER) -> dict:
+def run_task(task: SweepTask) -> dict:
     """Walk one task and return its row (:data:`ROW_FIELDS`).
 
     The metrics are those of :func:`rabbit_hzd.walking.walk`: steps completed, stop reason,
@@ -238,19 +222,16 @@ def run_task(task: SweepTask, policy_loader: str = DEFAULT_POLICY_LOADER) -> dic
     """
     from dataclasses import replace
 
-    from .walking import make_report
-
     t0 = time.perf_counter()
-    gait, plant, ctl, sim, policy, cfg = _context(task.gait, task.controller, float(task.scale),
-                                                  float(task.epsilon), float(task.a), policy_loader)
-    x0 = gait.x_plus
+    loop = _context(task.gait, task.controller, float(task.scale), float(task.epsilon), float(task.a))
+    x0 = loop.gait.x_plus
     if task.perturb is not None:
-        from .states import perturb_post_impact
-        x0 = perturb_post_impact(plant, gait.x_plus, task.perturb,
+        from rabbit_hzd.states import perturb_post_impact
+        x0 = perturb_post_impact(loop.plant, loop.gait.x_plus, task.perturb,
                                  np.random.default_rng(task.seed))
-    sampled = {"hold": policy.hold, "control_period": policy.agent_period} if policy else {}
-    res = sim.run(x0, max_steps=task.steps, torque_limit=task.torque_limit, **sampled)
-    rep = make_report(replace(cfg, steps=task.steps, torque_limit=task.torque_limit), res, ctl)
+    spec = replace(loop.config.controller, torque_limit=task.torque_limit)
+    res = loop.run(x0, steps=task.steps, **spec.run_kwargs())
+    rep = loop.report(res, steps=task.steps, controller=spec)
     row = asdict(task)
     row.update(steps_walked=int(res.steps_completed), stop_reason=res.stop_reason,
                fell=bool(res.fell), rms_tracking_error=rep.tracking_error_over(task.steps),
@@ -407,12 +388,12 @@ def chunks(tasks: Sequence[SweepTask], workers: int) -> list[list[SweepTask]]:
     return out
 
 
-def run_chunk(tasks: Sequence[SweepTask], policy_loader: str = DEFAULT_POLICY_LOADER) -> list[dict]:
+def run_chunk(tasks: Sequence[SweepTask]) -> list[dict]:
     """:func:`run_task` for each task of a chunk (one job of a pool or a Ray task)."""
-    return [run_task(t, policy_loader) for t in tasks]
+    return [run_task(t) for t in tasks]
 
 
-def _ray_results(tasks, policy_loader, address, workers):
+def _ray_results(tasks, address, workers):
     import ray
 
     if not ray.is_initialized():
@@ -423,19 +404,19 @@ def _ray_results(tasks, policy_loader, address, workers):
         else:
             ray.init(num_cpus=workers, **kw)
     remote = ray.remote(run_chunk)
-    pending = [remote.remote(c, policy_loader) for c in chunks(tasks, workers)]
+    pending = [remote.remote(c) for c in chunks(tasks, workers)]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
         for ref in done:
             yield from ray.get(ref)
 
 
-def _pool_results(tasks, policy_loader, workers):
+def _pool_results(tasks, workers):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_chunk, c, policy_loader) for c in chunks(tasks, workers)]
+        futures = [pool.submit(run_chunk, c) for c in chunks(tasks, workers)]
         try:
             for f in as_completed(futures):
                 yield from f.result()
@@ -446,8 +427,7 @@ def _pool_results(tasks, policy_loader, workers):
 
 
 def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, workers: int = 1,
-              ray_address: str | None = None, use_ray: bool = False,
-              policy_loader: str = DEFAULT_POLICY_LOADER, progress: bool = False,
+              ray_address: str | None = None, use_ray: bool = False, progress: bool = False,
               on_row: Callable[[dict], Any] | None = None, append: bool = False) -> list[dict]:
     """Run the tasks (skipping those already in ``out``) and return the new rows.
 
@@ -480,14 +460,14 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
     if path is not None and path.suffix.lower() != ".csv":
         raise ValueError(f"sweep file {str(path)!r}: rows are written to a .csv file")
     if path is None:
-        return _run_sweep(tasks, None, workers, ray_address, use_ray, policy_loader, progress, on_row, set())
+        return _run_sweep(tasks, None, workers, ray_address, use_ray, progress, on_row, set())
     with output_lock(path):
         check_grid_file(path, tasks, append)
         done = {task_key(r) for r in read_rows(path)}
-        return _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progress, on_row, done)
+        return _run_sweep(tasks, path, workers, ray_address, use_ray, progress, on_row, done)
 
 
-def _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progress, on_row, done):
+def _run_sweep(tasks, path, workers, ray_address, use_ray, progress, on_row, done):
     todo = [t for t in tasks if t.key() not in done]
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -498,15 +478,12 @@ def _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progre
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} done{postfix} "
                    "[{elapsed}<{remaining}]")
         bar.set_postfix_str(f"{len(todo)} left")
-    if any(task.controller.startswith("rl:") for task in todo):
-        # workers get the source's import path: they may lack the package metadata (Ray)
-        policy_loader = source_path(policy_loader)
     if use_ray:
-        results = _ray_results(todo, policy_loader, ray_address, workers)
+        results = _ray_results(todo, ray_address, workers)
     elif workers > 1 and len(todo) > 1:
-        results = _pool_results(todo, policy_loader, workers)
+        results = _pool_results(todo, workers)
     else:
-        results = (run_task(t, policy_loader) for t in todo)
+        results = (run_task(t) for t in todo)
     writer = _Writer(path)
     rows = []
     try:
@@ -523,68 +500,3 @@ def _run_sweep(tasks, path, workers, ray_address, use_ray, policy_loader, progre
         if bar is not None:
             bar.close()
     return rows
-
-
-_REASON_MARK = {"max_steps": "", "friction_cone": "F", "inadmissible_impact": "I",
-                "swing_foot_scuff": "S", "stance_foot_pulling": "P", "hip_too_low": "H",
-                "torso_limit": "T", "step_timeout": "O", "max_time": "M"}
-
-
-def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
-    """Heat maps, one per controller and epsilon: scale x torque limit, colour = steps walked
-    (mean over seeds) of the maximum; letters mark the most common stop reason of the cell
-    (F friction cone, I inadmissible impact, S swing-foot scuff, P stance foot pulling, H hip
-    too low, T torso limit, O step timeout, others (numerical failures) N); the paper's
-    settings are outlined."""
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    if not rows:
-        raise ValueError("plot_sweep: no rows")
-
-    def f(v):
-        return None if str(v).lower() == "none" else float(v)
-
-    panels = sorted({(r["controller"], f(r["epsilon"])) for r in rows}, key=lambda p: (p[1], p[0]))
-    scales = sorted({f(r["scale"]) for r in rows})
-    limits = sorted({f(r["torque_limit"]) for r in rows}, key=lambda v: (v is not None, v or 0))
-    fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 0.55 * len(limits) * len(panels) + 1.5,
-                                                     1.6 + 0.32 * len(scales)),
-                             squeeze=False, layout="constrained")
-    im = None
-    for ax, (ctl, eps) in zip(axes[0], panels):
-        M = np.full((len(scales), len(limits)), np.nan)
-        marks = [["" for _ in limits] for _ in scales]
-        for i, s in enumerate(scales):
-            for j, lim in enumerate(limits):
-                cell = [r for r in rows if r["controller"] == ctl and f(r["epsilon"]) == eps
-                        and f(r["scale"]) == s and f(r["torque_limit"]) == lim]
-                if not cell:
-                    continue
-                M[i, j] = np.mean([int(r["steps_walked"]) / int(r["steps"]) for r in cell])
-                reasons = [r["stop_reason"] for r in cell if r["stop_reason"] != "max_steps"]
-                if reasons:
-                    top = max(set(reasons), key=reasons.count)
-                    marks[i][j] = _REASON_MARK.get(top, "N")
-        im = ax.imshow(M, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
-                       extent=(-0.5, len(limits) - 0.5, -0.5, len(scales) - 0.5))
-        for i in range(len(scales)):
-            for j in range(len(limits)):
-                if marks[i][j]:
-                    ax.text(j, i, marks[i][j], ha="center", va="center", fontsize=7,
-                            color="w" if (np.isnan(M[i, j]) or M[i, j] < 0.6) else "k")
-        for s, lim in PAPER_SETTINGS:
-            if s in scales and lim in limits:
-                ax.add_patch(Rectangle((limits.index(lim) - 0.5, scales.index(s) - 0.5), 1, 1,
-                                       fill=False, ec="r", lw=1.6))
-        ax.set_xticks(range(len(limits)), ["none" if v is None else f"{v:g}" for v in limits])
-        ax.set_yticks(range(len(scales)), [f"{v:g}" for v in scales])
-        ax.set_xlabel("torque limit [N m]")
-        ax.set_ylabel("mass/inertia scale")
-        ax.set_title(f"{ctl}, ε = {eps:g} s", fontsize=9)
-    fig.colorbar(im, ax=axes[0].tolist(), label="steps walked / steps")
-    fig.suptitle(title or "where each controller keeps walking (red: the paper's settings; "
-                 "letters: stop reason)", fontsize=10)
-    if path is not None:
-        fig.savefig(path, dpi=110)
-    return fig

@@ -1,0 +1,345 @@
+"""The applications' command line: ``python -m rabbit_hzd {demo,simulate,animate,sweep,cache}``.
+
+``python -m rabbit_hzd`` (and the ``rabbit-hzd`` script) run :func:`main`; ``python -m poincare``
+(and ``rabbit-poincare``) run :func:`poincare_main`.  They extend the core's commands
+(:mod:`rabbit_hzd.cli`, :mod:`poincare.cli`) with the RL-enhanced controller
+(``--controller rl --policy NAME``, resolved by :mod:`rabbit_lab.controllers`) and add the demo,
+robustness sweeps and animations.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_hzd.cli import (HEADLINE_STEPS_SHOWN, add_cache_arguments, add_simulate_arguments, check_simulate_args,
+                            cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, positive_int)
+from rabbit_hzd.model import RabbitModel
+from rabbit_hzd.params import RabbitParams
+
+from .controllers import RL_KIND, resolve
+
+__all__ = ["main", "build_parser", "poincare_main", "build_poincare_parser", "policy_spec"]
+
+
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def policy_spec(args: argparse.Namespace):
+    """The controller of ``--controller``/``--policy`` (plus ``--epsilon``, ``--a``, ``--torque-limit``).
+
+    Returns ``(spec or None, default gait, error message or None)``: ``None`` for io / oracle
+    (the core builds their spec), the policy's spec and training gait for ``rl``.
+    """
+    if args.controller != RL_KIND:
+        if args.policy is not None:
+            return None, "nominal", "--policy is only used with --controller rl"
+        return None, "nominal", None
+    if args.policy is None:
+        return None, "nominal", "--controller rl needs --policy NAME (a shipped policy or a .pt file)"
+    try:
+        resolved = resolve(f"{RL_KIND}:{args.policy}", epsilon=args.epsilon, a=args.a,
+                           torque_limit=args.torque_limit)
+    except ValueError as exc:
+        message = cli_names(str(exc))
+        if "ControllerSpec" in str(exc) or message.startswith("--"):
+            return None, "nominal", message
+        return None, "nominal", f"--policy: {message}"
+    return resolved.spec, resolved.gait, None
+
+
+def _with_controller(args: argparse.Namespace, check, command) -> int:
+    """Check the flags (``check(args)``: an error or None), resolve ``--controller``/``--policy``,
+    then run ``command(args, spec=, default_gait=)`` of the core."""
+    problem = check(args)
+    if problem:
+        return _fail(problem)
+    spec, gait, problem = policy_spec(args)
+    if problem:
+        return _fail(problem)
+    return command(args, spec=spec, default_gait=gait)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    return _with_controller(args, check_simulate_args, cmd_simulate)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import pd_fall_demo, walking_demo
+
+    if args.pd:
+        print(pd_fall_demo(Path(args.out)))
+    else:
+        print(walking_demo(Path(args.out), steps=args.steps, animation=not args.no_animation,
+                           steps_shown=args.steps_shown))
+    return 0
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from .plots import animate
+
+    out = Path(args.output)
+    if args.mp4 and out.suffix.lower() != ".mp4":
+        out = out.with_suffix(".mp4")
+    if out.suffix.lower() not in (".gif", ".mp4"):
+        print(f"error: -o/--output {out}: use a .gif or .mp4 file name", file=sys.stderr)
+        return 2
+    if not out.resolve().parent.is_dir():
+        print(f"error: -o/--output {out}: directory {out.resolve().parent} does not exist",
+              file=sys.stderr)
+        return 2
+    if out.suffix.lower() == ".mp4":
+        import shutil
+        if shutil.which("ffmpeg") is None:
+            print("error: --mp4 needs ffmpeg on the PATH (e.g. `apt install ffmpeg`); write a .gif "
+                  "instead", file=sys.stderr)
+            return 2
+    if not (np.isfinite(args.speed) and args.speed > 0):
+        print(f"error: --speed must be positive, got {args.speed:g}", file=sys.stderr)
+        return 2
+    if args.t_max is not None and not (np.isfinite(args.t_max) and args.t_max > 0):
+        print(f"error: --t-max must be a positive time [s], got {args.t_max:g}", file=sys.stderr)
+        return 2
+    labels = args.labels.split(",") if args.labels else None
+    if labels is not None and len(labels) != len(args.runs):
+        print(f"error: --labels gives {len(labels)} labels for {len(args.runs)} runs", file=sys.stderr)
+        return 2
+    runs, model = {}, None
+    for k, path in enumerate(args.runs):
+        try:
+            data = np.load(path, allow_pickle=False)
+        except Exception as exc:  # OSError, ValueError, zipfile.BadZipFile, EOFError ...
+            print(f"error: {path}: not a run file written by `simulate -o` ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:100] if str(exc) else ''})", file=sys.stderr)
+            return 2
+        if not hasattr(data, "files"):
+            print(f"error: {path}: a single array, not a run file (.npz) written by `simulate -o`",
+                  file=sys.stderr)
+            return 2
+        try:
+            with data:
+                run = {key: data[key] for key in data.files}
+        except Exception as exc:  # a truncated member, or an object array (never unpickled)
+            print(f"error: {path}: a damaged run file ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:100] if str(exc) else ''}); write it again with "
+                  "`simulate -o`", file=sys.stderr)
+            return 2
+        missing = [key for key in ("t", "x", "phase") if key not in run]
+        if missing:
+            print(f"error: {path}: no {', '.join(missing)} (write runs with `python -m rabbit_hzd "
+                  "simulate -o RUN.npz`)", file=sys.stderr)
+            return 2
+        n = len(run["t"])
+        if run["x"].shape != (n, 14) or run["phase"].shape != (n,) or n < 1:
+            print(f"error: {path}: t ({n}), x {run['x'].shape} and phase {run['phase'].shape} do not "
+                  "agree (x must be N x 14, phase N)", file=sys.stderr)
+            return 2
+        if model is None and "params" in run:
+            try:
+                model = RabbitModel(RabbitParams.from_dict(json.loads(str(run["params"]))))
+            except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                print(f"error: {path}: its params are not the JSON of RabbitParams ({type(exc).__name__}: "
+                      f"{str(exc).splitlines()[0][:100] if str(exc) else ''})", file=sys.stderr)
+                return 2
+        label = labels[k] if labels else str(run.get("label", Path(path).stem))
+        runs[f"{label}" if label not in runs else f"{label} ({k + 1})"] = run
+    try:
+        anim = animate(runs, model, speed=args.speed, fps=args.fps, t_max=args.t_max,
+                       dpi=args.dpi, path=out)
+    except (ValueError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}: {anim.n_frames} frames at {args.fps} fps, speed {args.speed:g}x real time")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .plots import plot_sweep
+    from .sweep import (SweepFileError, check_grid_file, make_grid, parse_limits, parse_range, read_rows,
+                        run_sweep, task_key)
+
+    def fail(msg: str) -> int:
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
+                         parse_range(args.scales, "--scales"), parse_limits(args.torque_limits),
+                         parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
+                         steps=args.steps, perturb=args.perturb, a=args.a)
+    except ValueError as exc:
+        return fail(str(exc))
+    try:
+        _load_gait(args.gait)
+    except SystemExit as exc:
+        return fail(f"--gait: {str(exc.code).removeprefix('error: ')}")
+    out = Path(args.output)
+    parquet = out.suffix.lower() == ".parquet"
+    if out.suffix.lower() not in (".csv", ".parquet"):
+        return fail(f"-o/--output {out}: use a .csv or .parquet file name")
+    if not out.resolve().parent.is_dir():
+        return fail(f"-o/--output {out}: directory {out.resolve().parent} does not exist")
+    if args.plot and not Path(args.plot).resolve().parent.is_dir():
+        return fail(f"--plot {args.plot}: directory {Path(args.plot).resolve().parent} does not exist")
+    if parquet:
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return fail("Parquet output needs pyarrow (pip install pyarrow, or the [cluster] "
+                        "extra); or write a .csv")
+    rows_csv = out.with_name(out.name + ".csv") if parquet else out  # the rows, as they complete
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            return fail("--ray needs Ray: pip install '.[cluster]' (or pip install ray)")
+    for c in sorted({c for c in args.controllers.split(",") if c.startswith("rl:")}):
+        try:
+            resolve(c.strip())  # fail here, not in every worker
+        except ValueError as exc:
+            return fail(f"--controllers {c}: {exc}")
+    keys = {t.key() for t in grid}
+    try:
+        check_grid_file(rows_csv, grid, append=args.append)  # before anything is written
+        before = sum(task_key(r) in keys for r in read_rows(rows_csv))
+    except SweepFileError as exc:
+        return fail(str(exc))
+    workers = args.workers or os.cpu_count() or 1
+    engine = (f"Ray ({args.ray or 'local'})" if args.ray is not None else
+              f"{workers} worker process{'es' if workers > 1 else ''}")
+    print(f"sweep: {len(grid)} runs ({before} already in {rows_csv}), on {engine}", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        new = run_sweep(grid, rows_csv, workers=workers, use_ray=args.ray is not None,
+                        ray_address=args.ray or None, progress=not args.quiet, append=args.append)
+    except SweepFileError as exc:
+        return fail(str(exc))
+    wall = time.perf_counter() - t0
+    rows = [r for r in read_rows(rows_csv) if task_key(r) in keys]
+    if parquet:  # this grid's rows only
+        import io
+
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+
+        from .sweep import ROW_FIELDS
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=ROW_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+        table = pacsv.read_csv(io.BytesIO(buf.getvalue().encode()),
+                               convert_options=pacsv.ConvertOptions(null_values=["none"]))
+        pq.write_table(table, out)
+    by_ctl: dict[str, list[int]] = {}
+    for r in rows:
+        by_ctl.setdefault(r["controller"], []).append(int(r["steps_walked"]) == int(r["steps"]))
+    print(f"{len(new)} runs in {wall:.1f} s ({len(new) / wall if wall > 0 else 0:.2f} runs/s); "
+          f"{len(rows)} rows in {out}")
+    for ctl, ok in by_ctl.items():
+        print(f"  {ctl:<16} walked every step in {sum(ok)} of {len(ok)} runs")
+    if args.plot:
+        plot_sweep(rows, path=args.plot)
+        print(f"plot {args.plot}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``python -m rabbit_hzd`` argument parser."""
+    ap = argparse.ArgumentParser(prog="python -m rabbit_hzd", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("demo", help="run the main demonstration job")
+    d.add_argument("--out", default="demo_output/walking.png", help="PNG to write")
+    d.add_argument("--steps", type=int, default=20, help="steps per run (default 20)")
+    d.add_argument("--steps-shown", type=positive_int, default=HEADLINE_STEPS_SHOWN,
+                   help="steps shown in the torque panels (default 10, the paper's)")
+    d.add_argument("--no-animation", action="store_true", help="skip the GIF (a few seconds)")
+    d.add_argument("--pd", action="store_true",
+                   help="instead: joint PD from standing until the swing foot strikes")
+    d.set_defaults(func=_cmd_demo)
+    s = sub.add_parser("simulate", help="walk a gait under the IO controller")
+    add_simulate_arguments(
+        s, controllers=("io", "oracle", RL_KIND),
+        controller_help="io: nominal model; oracle: the plant's true model; rl: the RL-enhanced "
+        "controller of --policy",
+        gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
+        epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
+    s.add_argument("--policy", default=None,
+                   help="trained policy for --controller rl: a shipped name or a .pt file")
+    s.set_defaults(func=_cmd_simulate)
+    an = sub.add_parser("animate", help="stick-figure animation (GIF/MP4) of runs saved by simulate -o")
+    an.add_argument("runs", nargs="+", help="run files (.npz) written by `simulate -o`; one panel each")
+    an.add_argument("-o", "--output", default="walk.gif", help="output .gif (or .mp4) (default walk.gif)")
+    an.add_argument("--mp4", action="store_true", help="write MP4 with ffmpeg instead of a GIF")
+    an.add_argument("--speed", type=float, default=1.0,
+                    help="playback speed relative to real time (default 1)")
+    an.add_argument("--fps", type=positive_int, default=25, help="frames per second (default 25)")
+    an.add_argument("--t-max", type=float, default=None, help="stop at this simulated time [s]")
+    an.add_argument("--dpi", type=positive_int, default=80, help="resolution (default 80)")
+    an.add_argument("--labels", default=None, help="comma-separated panel titles")
+    an.set_defaults(func=_cmd_animate)
+    sw = sub.add_parser("sweep", help="robustness map: walk a grid of scale x torque limit x epsilon")
+    sw.add_argument("--gait", default="nominal", help="shipped gait name or gait file (default nominal)")
+    sw.add_argument("--controllers", default="io,oracle",
+                    help="comma-separated: io, oracle, rl:POLICY (default io,oracle)")
+    sw.add_argument("--scales", default="1,1.5,3", help="start:stop:step or a list (default 1,1.5,3)")
+    sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
+    sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
+    sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
+    sw.add_argument("--steps", type=positive_int, default=50, help="steps per run (default 50)")
+    sw.add_argument("--seeds", type=positive_int, default=1,
+                    help="perturbed starts per grid point (needs --perturb; default 1)")
+    sw.add_argument("--perturb", type=float, default=None, metavar="SIGMA",
+                    help="start from x+ perturbed by SIGMA [rad, rad/s] (default: from x+)")
+    sw.add_argument("-o", "--output", default="sweep.csv",
+                    help="rows, written as they complete (.csv; .parquet needs pyarrow); an "
+                    "existing file is resumed (default sweep.csv)")
+    sw.add_argument("--plot", default=None, help="PNG of the heat maps")
+    sw.add_argument("--workers", type=positive_int, default=None,
+                    help="local worker processes (default: the machine's cores)")
+    sw.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                    help="run on Ray (ray.init(address=ADDRESS); local Ray without an address)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--append", action="store_true",
+                    help="add this grid's rows to an output that holds another grid's (refused without)")
+    sw.set_defaults(func=_cmd_sweep)
+    c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
+    add_cache_arguments(c)
+    c.set_defaults(func=cmd_cache)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m rabbit_hzd``; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+def build_poincare_parser() -> argparse.ArgumentParser:
+    """The ``python -m poincare`` argument parser (io, oracle and rl)."""
+    from poincare.cli import add_arguments
+
+    ap = argparse.ArgumentParser(prog="python -m poincare",
+                                 description="Poincare-map stability of RABBIT's periodic gait.")
+    add_arguments(ap, controllers=("io", "oracle", RL_KIND),
+                  gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
+                  epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
+    ap.add_argument("--policy", default=None,
+                    help="trained policy for --controller rl: a shipped name or a .pt file")
+    return ap
+
+
+def poincare_main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m poincare``: exit 0 with an analysis (stable or not), 1 when no
+    periodic orbit was found, 2 on bad arguments."""
+    from poincare.cli import check_args, cmd_analyze
+
+    return _with_controller(build_poincare_parser().parse_args(argv), check_args, cmd_analyze)

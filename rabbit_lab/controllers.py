@@ -1,0 +1,106 @@
+"""Controllers by name: ``io``, ``oracle`` and ``rl:POLICY`` as one :class:`~rabbit_hzd.walking.ControllerSpec`.
+
+The core runs a :class:`~rabbit_hzd.walking.ControllerSpec` (the IO controller on the nominal
+or the plant's model, psi_a, the torque limit, and optionally a held correction).  The
+applications name controllers with short strings; this module is where a name becomes a
+spec, once, for the command lines, the sweeps, the Poincare analyses and the experiments:
+
+============  =====================================================================
+name          controller
+============  =====================================================================
+``io``        the original IO controller on the nominal model (the gait's)
+``oracle``    the IO controller on the plant's own model
+``rl:NAME``   the RL-enhanced controller u_IO + alpha(x) v + beta(x) of the policy NAME
+              (a shipped name or a ``.pt`` file, :func:`rl.policy.load_policy`): the
+              policy's terms held for its agent period, its epsilon unless one is given
+============  =====================================================================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rabbit_hzd.walking import ControllerSpec, HeldCorrection
+
+__all__ = ["RL_KIND", "policy_correction", "controller_spec", "ResolvedController", "resolve",
+           "check_controller_name"]
+
+RL_KIND = "rl"
+"""The name of the RL-enhanced controller in reports (``controller`` of a summary)."""
+
+
+def policy_correction(policy: Any) -> HeldCorrection:
+    """The held correction of a loaded policy (:class:`rl.policy.Policy`): its ``hold``, held
+    for its agent period [s]."""
+    return HeldCorrection(hold=policy.hold, period=float(policy.agent_period), kind=RL_KIND,
+                          source=str(policy.name))
+
+
+def check_controller_name(name: str) -> None:
+    """Refuse a controller name that is not ``io``, ``oracle`` or ``rl:POLICY`` (ValueError).
+
+    The policy itself is checked when it loads (:func:`resolve`)."""
+    if name in ("io", "oracle") or name.startswith(RL_KIND + ":"):
+        return
+    raise ValueError(f"controller {name!r}: use io, oracle or rl:POLICY (e.g. rl:scale3)")
+
+
+@dataclass(frozen=True)
+class ResolvedController:
+    """A controller name made concrete: its spec, and the policy behind it (if any)."""
+
+    spec: ControllerSpec
+    """What runs on the plant."""
+    policy: Any = None
+    """The loaded policy of ``rl:NAME`` (None otherwise)."""
+
+    @property
+    def gait(self) -> str | None:
+        """The policy's training gait (the default gait of an RL-enhanced run), or None."""
+        return None if self.policy is None else self.policy.gait
+
+
+def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
+            torque_limit: float | None = None, policies: dict | None = None) -> ResolvedController:
+    """The :class:`ResolvedController` of ``name`` (``io``, ``oracle`` or ``rl:POLICY``).
+
+    Parameters
+    ----------
+    name : str
+        The controller's name.
+    epsilon : float, optional
+        psi_a epsilon [s]; default 0.1, or the policy's for ``rl:POLICY``.
+    a : float
+        psi_a exponent.
+    torque_limit : float, optional
+        Saturation at the plant [N m].
+    policies : dict, optional
+        A cache of loaded policies by name (filled as they load).
+
+    Raises
+    ------
+    ValueError
+        A bad name, or a policy that does not load (:class:`rl.policy.PolicyError`, the file's
+        errors) -- the message names the policy.
+    """
+    check_controller_name(name)
+    if name in ("io", "oracle"):
+        return ResolvedController(ControllerSpec(model=name, epsilon=0.1 if epsilon is None else epsilon,
+                                                 a=a, torque_limit=torque_limit))
+    from rl.policy import load_policy
+
+    policy_name = name.split(":", 1)[1]
+    if policies is not None and policy_name in policies:
+        policy = policies[policy_name]
+    else:
+        policy = load_policy(policy_name)
+        if policies is not None:
+            policies[policy_name] = policy
+    spec = ControllerSpec(model="io", epsilon=policy.epsilon if epsilon is None else epsilon, a=a,
+                          torque_limit=torque_limit, correction=policy_correction(policy))
+    return ResolvedController(spec, policy)
+
+
+def controller_spec(name: str, **kwargs) -> ControllerSpec:
+    """The :class:`~rabbit_hzd.walking.ControllerSpec` of ``name`` (see :func:`resolve`)."""
+    return resolve(name, **kwargs).spec
