@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from .controller import IOController, check_psi_parameters
+from .controller import DecouplingReport, IOController, check_psi_parameters
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
@@ -284,7 +284,7 @@ class ClosedLoop:
     """The IO controller on its model (nominal or the plant's)."""
     simulator: Simulator
     """The compiled hybrid simulator of plant + controller."""
-    decoupling: object
+    decoupling: DecouplingReport
     """The controller's decoupling report along the gait (L_gL_f y's condition numbers)."""
 
     def run(self, x0=None, steps: int | None = None, **kwargs) -> SimulationResult:

@@ -31,9 +31,10 @@ import numpy as np
 
 __all__ = ["PAPER_DOMINANT_EIGENVALUE", "TRAINING_GAIT", "UNTRAINED_GAITS", "TEST_TORQUE_LIMIT",
            "MISMATCH_POLICY", "SATURATION_POLICY", "SATURATION_LIMIT", "STEPS", "Case", "run_case", "case_spec",
+           "table_row",
            "analyze_case", "figure2_cases", "figure3_cases", "figure4_cases", "EigenRow",
            "eigenvalue_rows", "figure2", "figure3", "figure4", "plot_eigenvalue_rows",
-           "read_results", "RESULTS_PATH", "documented_row", "compare_with_results", "RUNS_PATH",
+           "read_results", "documented_row", "compare_with_results",
            "run_dir_of", "read_run_log", "plot_training_curves", "correction_along_orbit",
            "plot_learned_correction"]
 
@@ -54,10 +55,6 @@ SATURATION_LIMIT = 45.0
 """The paper's severe saturation [N m]."""
 STEPS = 200
 """Steps walked by each run (the paper's long panel)."""
-RESULTS_PATH = Path(__file__).resolve().parents[1] / "docs" / "rl_results.md"
-"""The tables written by ``scripts/rl_experiments.py``."""
-RUNS_PATH = Path(__file__).resolve().parents[1] / "docs" / "rl_runs"
-"""The run summaries of the training runs (``state.json``, ``evals.jsonl``, ``evals.csv``)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +75,8 @@ class Case:
     """Shipped policy name for controller 'rl'."""
     table_label: str = ""
     """The controller's name in docs/rl_results.md."""
+    epsilon: float | None = None
+    """psi_a epsilon [s]; None: 0.1, or the policy's for controller 'rl'."""
 
     @property
     def style(self) -> dict:
@@ -92,7 +91,7 @@ def case_spec(case: Case, policies: dict | None = None):
     from .controllers import resolve
 
     name = f"rl:{case.policy}" if case.controller == "rl" else case.controller
-    return resolve(name, torque_limit=case.torque_limit, policies=policies).spec
+    return resolve(name, epsilon=case.epsilon, torque_limit=case.torque_limit, policies=policies).spec
 
 
 def run_case(case: Case, steps: int = STEPS, x0=None, record_every: int = 1,
@@ -104,6 +103,22 @@ def run_case(case: Case, steps: int = STEPS, x0=None, record_every: int = 1,
     cfg = WalkConfig(scale=case.scale, controller=case_spec(case, policies), steps=steps,
                      record_every=record_every)
     return walk(load_gait(case.gait), cfg, x0=x0)
+
+
+def table_row(case: Case, steps: int = STEPS, *, poincare: bool = True, x0=None, record_every: int = 1,
+              policies: dict | None = None) -> dict:
+    """One row of a results table: :func:`run_case` (``WalkReport.summary()``) and, where every
+    step was walked and ``poincare``, the dominant |lambda| and the fixed-point residual of
+    :func:`analyze_case` (``dominant``, ``fixed_point_residual``: None otherwise)."""
+    rep = run_case(case, steps, x0=x0, record_every=record_every, policies=policies)
+    row = rep.summary()
+    row["dominant"] = row["fixed_point_residual"] = None
+    if poincare and rep.steps_completed == steps:
+        an, _ = analyze_case(case, policies)
+        if an is not None:
+            row["dominant"] = an.dominant
+            row["fixed_point_residual"] = an.fixed_point_residual
+    return row
 
 
 def analyze_case(case: Case, policies: dict | None = None):
@@ -272,8 +287,9 @@ def _cells(line: str) -> list[str]:
     return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", inner)]
 
 
-def read_results(path: str | Path = RESULTS_PATH) -> dict[str, list[dict[str, str]]]:
-    """The tables of ``docs/rl_results.md``: section heading -> rows (column header -> cell text).
+def read_results(path: str | Path) -> dict[str, list[dict[str, str]]]:
+    """The tables of a results page (``docs/rl_results.md`` in the repository, written by
+    ``scripts/rl_experiments.py``): section heading -> rows (column header -> cell text).
 
     Used to check that a figure's numbers are the documented ones.
     """
@@ -355,7 +371,7 @@ def compare_with_results(case: Case, report, results: dict, dominant: float | No
                       for k, v in measured.items() if k in row and row[k] != v]
 
 
-def run_dir_of(policy, runs: str | Path = RUNS_PATH) -> Path:
+def run_dir_of(policy, runs: str | Path) -> Path:
     """The run directory a shipped policy came from.
 
     A policy trained by a recipe (:mod:`rl.recipes`; its card holds ``recipe`` and ``seed``)

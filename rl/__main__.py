@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 import typing
@@ -111,6 +112,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_q.add_argument("--quick", action="store_true",
                      help="short ladders (torque limits every 25 N m from 50 to 300, scales every 0.5 "
                      "from 0.5 to 5): for a first look")
+    p_q.add_argument("--torque-ladder", default=None, metavar="LIMITS",
+                     help="comma-separated test-time torque limits [N m] of min_torque_limit "
+                     "(default every 10 N m from 10 to 400, and 45, 105, 155)")
+    p_q.add_argument("--scale-ladder", default=None, metavar="SCALES",
+                     help="comma-separated plant scales of scale_band (default every 0.25 from 0.5 to 5)")
+    p_q.add_argument("--untrained", default=None, metavar="GAITS",
+                     help="comma-separated gaits of the untrained key, or 'none' (default "
+                     "rl_trajectory2,rl_trajectory3)")
     return parser
 
 
@@ -237,6 +246,31 @@ def _quality(args: argparse.Namespace) -> int:
     if args.quick:
         cfg = QualityConfig(torque_ladder=tuple(float(v) for v in range(50, 301, 25)),
                             scale_ladder=tuple(0.5 * k for k in range(1, 11)))
+    changes: dict = {}
+    for flag, field, text in (("--torque-ladder", "torque_ladder", args.torque_ladder),
+                              ("--scale-ladder", "scale_ladder", args.scale_ladder)):
+        if text is None:
+            continue
+        try:
+            values = tuple(float(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            return _fail(f"{flag} {text!r}: give comma-separated numbers, e.g. 45,105,155")
+        if not values or not all(math.isfinite(v) and v > 0 for v in values):
+            return _fail(f"{flag} {text!r}: give positive finite numbers, e.g. 45,105,155")
+        changes[field] = tuple(sorted(set(values)))
+    if args.untrained is not None:
+        gaits = () if args.untrained.strip().lower() == "none" else tuple(
+            g.strip() for g in args.untrained.split(",") if g.strip())
+        from rabbit_hzd.gait import GaitFileError, load_gait
+        for g in gaits:
+            try:
+                load_gait(g)
+            except (GaitFileError, FileNotFoundError, ValueError) as exc:
+                return _fail(f"--untrained: {exc}")
+        changes["untrained_gaits"] = gaits
+    if changes:
+        from dataclasses import replace
+        cfg = replace(cfg, **changes)
     q = quality(pol, cfg, progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
     print(json.dumps(q) if args.json else format_quality(q))
     return 0

@@ -24,24 +24,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rabbit_hzd.gait import load_gait  # noqa: E402
-from poincare import analyze_gait  # noqa: E402
-from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk  # noqa: E402
+from rabbit_lab.paper import Case, table_row  # noqa: E402
 
 CASES = [(1.0, None), (1.5, None), (3.0, None), (1.5, 105.0), (3.0, 155.0), (1.0, 45.0)]
 EPSILONS = (0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)
 
 
 def run_case(gait, scale, limit, controller, steps, epsilon=0.1, poincare=True):
-    spec = ControllerSpec(model=controller, epsilon=epsilon, torque_limit=limit)
-    rep = walk(gait, WalkConfig(scale=scale, controller=spec, steps=steps, record_every=5))
-    row = rep.summary()
-    row["dominant_eigenvalue"] = None
-    if poincare and rep.steps_completed == steps:
-        an, info = analyze_gait(gait, WalkConfig(scale=scale, controller=spec))
-        if an is not None:
-            row["dominant_eigenvalue"] = an.dominant
-            row["fixed_point_residual"] = an.fixed_point_residual
-    return row
+    """One table row (:func:`rabbit_lab.paper.table_row`; the history kept every 5th step)."""
+    case = Case("", gait.name, scale, limit, controller, epsilon=epsilon)
+    return table_row(case, steps, poincare=poincare, record_every=5)
 
 
 def fmt_limit(limit, gait):
@@ -58,7 +50,7 @@ def table(gait, rows, steps):
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (ctl, scale, limit), r in rows:
-        lam = f"{r['dominant_eigenvalue']:.3f}" if r["dominant_eigenvalue"] is not None else "–"
+        lam = f"{r['dominant']:.3f}" if r["dominant"] is not None else "–"
         out.append(
             f"| {ctl} | {scale:g} | {fmt_limit(limit, gait)} | {r['steps_completed']} | "
             f"{r['stop_reason']} | {r['rms_tracking_error_10_steps']:.2e} | "

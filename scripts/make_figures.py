@@ -56,7 +56,7 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = None if args.no_check else paper.read_results()
+    results = None if args.no_check else paper.read_results(ROOT / "docs" / "rl_results.md")
     problems: list[str] = []
     t0 = time.perf_counter()
 
@@ -99,8 +99,8 @@ def main(argv=None) -> int:
         logs = {}
         for name in ("scale1.5", "scale3", "sat45"):
             pol = load_policy(name)
-            run = paper.run_dir_of(pol)
-            logs[f"{name} ({run.parent.name}/{run.name})"] = paper.read_run_log(paper.run_dir_of(pol))
+            run = paper.run_dir_of(pol, ROOT / "docs" / "rl_runs")
+            logs[f"{name} ({run.parent.name}/{run.name})"] = paper.read_run_log(run)
         paper.plot_training_curves(logs, path=out / "training_curves.png")
         done("training_curves.png")
     if "correction" in only:

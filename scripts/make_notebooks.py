@@ -136,12 +136,13 @@ run's numbers are checked against `docs/rl_results.md` (written by `scripts/rl_e
 steps instead of 200 and skips the comparison with the documented tables (checked once, by
 `tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
     ("code", """import os
+from pathlib import Path
 import numpy as np
 import matplotlib.pyplot as plt
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 STEPS = 20 if QUICK else paper.STEPS
-results = paper.read_results()
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
 
 def check(reports):
     problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
@@ -199,10 +200,11 @@ the original IO controller falls after a couple of steps (the cross marks where)
 steps instead of 200 and skips the comparison with the documented tables (checked once, by
 `tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
     ("code", """import os
+from pathlib import Path
 import numpy as np
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
-results = paper.read_results()
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
 fig, reports = paper.figure3(steps=20 if QUICK else paper.STEPS)
 problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems"""),
@@ -230,10 +232,11 @@ here. Checked against `docs/rl_results.md`.
 steps instead of 200 and skips the comparison with the documented tables (checked once, by
 `tests/test_paper.py`); leave it off to reproduce the documented numbers."""),
     ("code", """import os
+from pathlib import Path
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 STEPS = 20 if QUICK else paper.STEPS
-results = paper.read_results()
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
 fig, reports = paper.figure4(steps=STEPS)
 problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems
@@ -285,7 +288,7 @@ steps; the training return does not predict walking, which is why checkpoints ar
 walking)."""),
     ("code", """logs = {}
 for name in ("scale1.5", "scale3", "sat45"):
-    run = paper.run_dir_of(load_policy(name))
+    run = paper.run_dir_of(load_policy(name), ROOT / "docs" / "rl_runs")
     logs[f"{name} ({run.parent.name}/{run.name})"] = log = paper.read_run_log(run)
     first = np.flatnonzero(log["walked"] >= 200)
     when = f"first 200-step walk at {int(log['step'][first[0]])} steps, {log['wall_min'][first[0]]:.1f} min" if len(first) else "no 200-step walk"

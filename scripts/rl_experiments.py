@@ -39,7 +39,7 @@ from rabbit_hzd import RabbitModel  # noqa: E402
 from rabbit_hzd.states import perturb_post_impact  # noqa: E402
 from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk  # noqa: E402
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG  # noqa: E402
-from rabbit_lab.paper import Case, analyze_case, run_case  # noqa: E402
+from rabbit_lab.paper import Case, table_row  # noqa: E402
 from rl.policy import load_policy, shipped_policies  # noqa: E402
 
 SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
@@ -52,18 +52,10 @@ def fmt(v, spec=".3g"):
 
 
 def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
-    """One table row: :func:`rabbit_lab.paper.run_case` (the figures' runs) and, where every step was
-    walked, the dominant |lambda| of :func:`rabbit_lab.paper.analyze_case`."""
+    """One table row (:func:`rabbit_lab.paper.table_row`, the figures' runs)."""
     case = Case("", gait.name, scale, limit, controller, policy.name if policy else None)
-    cache = {policy.name: policy} if policy else None
-    rep = run_case(case, steps, x0=x0, policies=cache)
-    row = rep.summary()
-    row["dominant"] = None
-    if poincare and rep.steps_completed == steps:
-        an, _ = analyze_case(case, policies=cache)
-        if an is not None:
-            row["dominant"] = an.dominant
-    return row
+    return table_row(case, steps, poincare=poincare, x0=x0,
+                     policies={policy.name: policy} if policy else None)
 
 
 def gait_sweep(lines):

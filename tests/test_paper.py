@@ -2,12 +2,18 @@
 import numpy as np
 import pytest
 
+from pathlib import Path
+
 from rabbit_lab import paper
 from rl.policy import load_policy
 
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "rl_results.md"
+RUNS = ROOT / "docs" / "rl_runs"
+
 
 def test_results_tables_are_read_with_escaped_bars():
-    res = paper.read_results()
+    res = paper.read_results(RESULTS)
     rows = [r for title, rs in res.items() if title.startswith("2.") for r in rs]
     assert len(rows) == 10
     row = next(r for r in rows if r["controller"] == "RL-enhanced" and r["scale"] == "1.5"
@@ -28,7 +34,7 @@ def documented_runs():
 def test_the_documented_numbers_are_what_the_library_computes(documented_runs):
     """The one check of docs/rl_results.md against the runs (the notebooks run short walks in the
     suite): figures 2-4 and the eigenvalue table."""
-    results = paper.read_results()
+    results = paper.read_results(RESULTS)
     problems = [p for case, rep in documented_runs for p in paper.compare_with_results(case, rep, results)]
     assert problems == [], problems
     rows = paper.eigenvalue_rows()
@@ -40,8 +46,8 @@ def test_the_documented_numbers_are_what_the_library_computes(documented_runs):
 def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path, documented_runs):
     case, rep = next((c, r) for c, r in documented_runs if c == paper.figure3_cases()[0])
     assert rep.result.fell  # the original controller at 45 N m: falls after 2 steps
-    assert paper.compare_with_results(case, rep, paper.read_results()) == []
-    text = paper.RESULTS_PATH.read_text()
+    assert paper.compare_with_results(case, rep, paper.read_results(RESULTS)) == []
+    text = RESULTS.read_text()
     row = next(ln for ln in text.splitlines() if ln.startswith("| original IO |"))
     cells = row.split("|")
     cells[2] = f" {rep.steps_completed + 1} "
@@ -50,12 +56,12 @@ def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path, do
     problems = paper.compare_with_results(case, rep, paper.read_results(doc))
     assert len(problems) == 1 and "steps / 200" in problems[0]
     missing = paper.Case("x", paper.TRAINING_GAIT, 2.0, None, "io", table_label="original IO")
-    assert "not in docs/rl_results.md" in paper.compare_with_results(missing, rep, paper.read_results())[0]
+    assert "not in docs/rl_results.md" in paper.compare_with_results(missing, rep, paper.read_results(RESULTS))[0]
 
 
 def test_shipped_policies_name_their_run_logs():
     for name in ("scale1.5", "scale3", "sat45"):
-        log = paper.read_run_log(paper.run_dir_of(load_policy(name)))
+        log = paper.read_run_log(paper.run_dir_of(load_policy(name), RUNS))
         assert len(log["step"]) >= 1 and np.all(np.diff(log["step"]) > 0)
         assert log["walked"].max() == 200  # the shipped checkpoint walked 200 steps in training
 
@@ -81,18 +87,18 @@ def test_case_lists_match_the_paper():
 
 
 def test_readme_headline_numbers_are_the_documented_ones():
-    readme = (paper.RESULTS_PATH.parents[1] / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text()
     head = readme.split("## Quick start")[0]
-    doc = paper.RESULTS_PATH.read_text()
-    row = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+    doc = RESULTS.read_text()
+    row = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "none")
     assert f"|λ| {row['dominant |λ|']}" in head
     assert f"{float(row['peak |u| [N m]']):.0f} N m" in head
-    oracle = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+    oracle = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
                   if r["scale"] == "3.0" and r["controller"] == "oracle" and r["torque limit [N m]"] == "none")
     peak = float(oracle["peak |u| [N m]"])  # printed to 0.1 N m in the table, to 1 N m in the README
     assert any(f"{v:.0f} N m for the oracle" in head for v in (np.floor(peak), np.ceil(peak)))
-    lim = next(r for r in paper.read_results()[next(t for t in paper.read_results() if t.startswith("2."))]
+    lim = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "155.0")
     if lim["steps / 200"] == "200":
         assert "limited to 155 N m at test time it keeps walking" in head

@@ -152,7 +152,8 @@ def test_no_mismatch_has_no_exact_correction_keys(measured):
 
 def test_cli_json_keys(tmp_path):
     """``python -m rl quality POLICY --json`` prints the contract keys (relied on outside)."""
-    r = run_cli("rl", "quality", "sat45", "--json", "--quick", cwd=ROOT)
+    r = run_cli("rl", "quality", "sat45", "--json", "--torque-ladder", "45,50", "--scale-ladder", "1",
+                "--untrained", "none", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     q = json.loads(r.stdout)
     for key in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
@@ -160,8 +161,14 @@ def test_cli_json_keys(tmp_path):
                 "scale_band", "untrained", "added_torque_rel_error", "alpha_rel_error",
                 "beta_rel_error"):
         assert key in q, key
+    assert q["min_torque_limit"] == 45.0 and [lim for lim, _ in q["torque_ladder"]] == [45.0, 50.0]
+    assert q["untrained"] == {}
     bad = run_cli("rl", "quality", "nosuch", cwd=ROOT)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and "Traceback" not in bad.stderr
+    for args, msg in ((["--torque-ladder", "45,x"], "--torque-ladder"), (["--scale-ladder", "-1"], "--scale-ladder"),
+                      (["--untrained", "no_such_gait"], "--untrained")):
+        bad = run_cli("rl", "quality", "sat45", *args, cwd=ROOT)
+        assert bad.returncode == 2 and msg in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
 
 
 @pytest.mark.parametrize("name", ["scale1.5", "scale3", "sat45"])
