@@ -42,7 +42,6 @@ LIBRARY = {
 
 
 def main() -> None:
-    sys.path.insert(0, str(ROOT))
     from bezier_gaits.check import check_gait
     from rabbit_hzd.gait import Gait
 

@@ -1,0 +1,525 @@
+"""The paper's RL results (section 4.3, figures 2-4, the eigenvalue table), reproduced; writes docs/rl_results.md.
+
+Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep]
+
+1. The training gait: a speed sweep of minimum-torque gaits (``bezier_gaits optimize``)
+   with the original IO controller at scales 1.5 and 3 and at 45 N m, and the oracle at
+   1.5 / 105 N m and 3 / 155 N m; the chosen speed is the one where all the paper's
+   baseline statements hold (see the text written with the table).
+2. Scales 1.5 and 3: the original IO controller, the RL-enhanced controller (shipped
+   policies ``scale1.5``, ``scale3``, trained without saturation), the same with 105 /
+   155 N m at test time, and the oracle: steps walked (of 200), RMS ||y|| over 10 and
+   200 steps, peak torque, and the dominant Poincare |lambda| next to the paper's.
+3. Scale 1 at 45 N m: the original and the ``sat45`` policy (trained with the limit).
+4. Untrained trajectories: the ``scale3`` policy on ``rl_trajectory2`` and ``rl_trajectory3``.
+5. The learned alpha, beta against the exact correction along the orbit.
+6. With ``--runs``: training time to the first 200-step checkpoint over seeds, and the
+   training curves (``docs/rl_training.png``).
+7. Perturbed starts: each shipped policy from 10 perturbed post-impact states.
+
+Nothing here trains; the numbers are those of the shipped policies and the run directories.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd import RabbitModel
+from rabbit_hzd.states import perturb_post_impact
+from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
+from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
+from rabbit_lab.paper import Case, table_row
+from rl.policy import load_policy, shipped_policies
+
+SWEEP_SPEEDS = (1.1, 1.2, 1.25, 1.26, 1.27, 1.28, 1.3, 1.4)
+SWEEP_STEPS = 50
+STEPS = 200
+
+
+def fmt(v, spec=".3g"):
+    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=STEPS, x0=None):
+    """One table row (:func:`rabbit_lab.paper.table_row`, the figures' runs)."""
+    case = Case("", gait.name, scale, limit, controller, policy.name if policy else None)
+    return table_row(case, steps, poincare=poincare, x0=x0,
+                     policies={policy.name: policy} if policy else None)
+
+
+def gait_sweep(lines):
+    lines += ["## 1. The training gait", "",
+              "The shipped 0.75 m/s nominal gait (peak 19.7 N m) does not reproduce the paper's",
+              "setting: there the original controller walks indefinitely at scale 1.5, and the",
+              "paper's 45 / 105 / 155 N m limits never bind (docs/results.md). The sweep below",
+              "optimizes a minimum-torque gait at each speed (`python -m bezier_gaits optimize",
+              f"--speed V`) and walks {SWEEP_STEPS} steps with epsilon = 0.1 (a + f (reason): a steps",
+              "walked, then a fall a fraction f into the next step).", "",
+              "| speed [m/s] | peak torque [N m] | max hip [m] | original 1.5 | original 3 | "
+              "original 1 / 45 N m | oracle 1.5 / 105 N m | oracle 3 / 155 N m |",
+              "|---|---|---|---|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for v in SWEEP_SPEEDS:
+            path = Path(tmp) / f"g{v}.json"
+            subprocess.run([sys.executable, "-m", "bezier_gaits", "optimize", "--speed", str(v),
+                            "--quiet", "-o", str(path)], check=True, capture_output=True)
+            g = load_gait(path)
+            cells = []
+            for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
+                                    (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
+                r = walk(g, WalkConfig(scale=scale, controller=ControllerSpec(model=ctl, torque_limit=lim),
+                                       steps=SWEEP_STEPS)).result
+                last = r.impact_times[-1] if len(r.impact_times) else 0.0
+                frac = (r.t[-1] - last) / g.duration
+                cells.append(f"{r.steps_completed}" if r.steps_completed == SWEEP_STEPS else
+                             f"{r.steps_completed} + {frac:.2f} ({r.stop_reason})")
+            lines.append(f"| {v} | {g.peak_torque:.1f} | {g.max_hip_height:.3f} | " + " | ".join(cells) + " |")
+            print(lines[-1], flush=True)
+    lines += ["",
+              "Chosen: 1.26 m/s (`rl_trajectory1`, peak 59.9 N m), the slowest speed of the sweep",
+              "at which all of the paper's baseline statements hold at once: the original",
+              "controller falls at scale 1.5 (at 96 % of the first step: it works for most of a",
+              "step, the paper's stated condition for training) and at scale 3 (about half-way",
+              "through the first step), it falls at 45 N m on the nominal plant after at most two",
+              "completed steps, and the oracle walks at 1.5 / 105 N m and 3 / 155 N m (155 N m",
+              "binds: unsaturated the oracle needs more at scale 3, table 2; 105 N m binds for the",
+              "RL-enhanced controller at 1.5). At 1.25 m/s the original still walks 5 steps at 45 N m; from 1.28",
+              f"m/s the oracle falls within {SWEEP_STEPS} steps at 3 / 155 N m. Trajectories 2 and 3 keep the speed",
+              "and lower the maximum hip height by 0.014 m and 0.059 m, as the nominal library's",
+              "trajectory2 and trajectory3 do for the 0.75 m/s gait. epsilon stays 0.1.", ""]
+
+
+MEASURED: dict = {}
+"""Rows measured by the tables, for the comparison with the paper."""
+
+
+def main_table(lines, policies):
+    gait = load_gait("rl_trajectory1")
+    lines += ["## 2. Model-plant mismatch (paper figure 2 and the eigenvalue table)", "",
+              f"Gait `rl_trajectory1`, epsilon 0.1, a 0.9, {STEPS} steps from x+, RK4 1 ms; the",
+              "RL-enhanced controller holds alpha, beta for its agent period (10 ms). Torque limits",
+              "of the RL rows are applied at test time only (the policies were trained without).",
+              "Poincare |lambda|: dominant eigenvalue magnitude of the return map on the",
+              "post-impact surface (only where the run completed every step).", "",
+              "| scale | controller | torque limit [N m] | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps "
+              "| RMS \\|\\|y\\|\\| 200 steps | peak \\|u\\| [N m] | dominant \\|λ\\| | paper \\|λ\\| |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for scale, lim in ((1.5, 105.0), (3.0, 155.0)):
+        name = "scale1.5" if scale == 1.5 else "scale3"
+        pol = policies.get(name)
+        cases = [("original IO", "io", None, None), ("RL-enhanced", "rl", None, pol),
+                 ("RL-enhanced", "rl", lim, pol), ("oracle", "oracle", None, None),
+                 ("oracle", "oracle", lim, None)]
+        for label, ctl, limit, p in cases:
+            if ctl == "rl" and p is None:
+                lines.append(f"| {scale} | {label} | {limit or 'none'} | (no shipped policy) |||||||")
+                continue
+            r = run_row(gait, scale, limit, ctl, policy=p)
+            MEASURED[(ctl, scale, limit)] = r
+            paper = PAPER_EIG.get((scale, limit)) if ctl == "rl" else None
+            lines.append(f"| {scale} | {label} | {limit or 'none'} | {r['steps_completed']} | "
+                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
+                         f"{fmt(r['rms_tracking_error_200_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
+                         f"{fmt(r['dominant'], '.3f')} | {fmt(paper, '.2f')} |")
+            print(lines[-1], flush=True)
+    lines.append("")
+
+
+def saturation_table(lines, policies):
+    gait = load_gait("rl_trajectory1")
+    lines += ["## 3. Torque saturation without mismatch (paper figure 3)", "",
+              "Nominal plant, 45 N m limit (0.75 x the gait's peak torque of 59.9 N m); the `sat45`",
+              "policy was trained with the limit.", "",
+              "| controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] | dominant \\|λ\\| |",
+              "|---|---|---|---|---|---|"]
+    for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (sat45)", "rl", policies.get("sat45"))):
+        if ctl == "rl" and p is None:
+            lines.append(f"| {label} | (no shipped policy) |||||")
+            continue
+        r = run_row(gait, 1.0, 45.0, ctl, policy=p)
+        MEASURED[(ctl, 1.0, 45.0)] = r
+        lines.append(f"| {label} | {r['steps_completed']} | {r['stop_reason']} | "
+                     f"{fmt(r['rms_tracking_error_10_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
+                     f"{fmt(r['dominant'], '.3f')} |")
+        print(lines[-1], flush=True)
+    lines.append("")
+
+
+def untrained_table(lines, policies):
+    pol = policies.get("scale3")
+    lines += ["## 4. Untrained trajectories (paper figure 4)", "",
+              "The `scale3` policy (trained on `rl_trajectory1`, its action map kept) on scale 3",
+              "following gaits it was not trained on; the original and the oracle for reference.", "",
+              "| gait | max hip [m] | controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] |",
+              "|---|---|---|---|---|---|---|"]
+    for name in ("rl_trajectory1", "rl_trajectory2", "rl_trajectory3"):
+        g = load_gait(name)
+        for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (scale3)", "rl", pol),
+                              ("oracle", "oracle", None)):
+            if ctl == "rl" and p is None:
+                continue
+            r = run_row(g, 3.0, None, ctl, policy=p, poincare=False)
+            MEASURED[("untrained", ctl, name)] = r
+            lines.append(f"| {name} | {g.max_hip_height:.3f} | {label} | {r['steps_completed']} | "
+                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
+                         f"{fmt(r['peak_torque'], '.1f')} |")
+            print(lines[-1], flush=True)
+    lines.append("")
+
+
+def correction_table(lines, policies):
+    from rl.rabbit_env import exact_correction
+    from rabbit_hzd import IOController
+
+    gait = load_gait("rl_trajectory1")
+    ctl = IOController(gait)
+    lines += ["## 5. Learned against exact correction", "",
+              "Along the gait's nodes: relative error ||alpha - alpha*||_F / ||alpha*||_F and",
+              "||beta - beta*|| / ||beta*|| of the learned terms against the exact correction of the",
+              "plant's scale (alpha* = (s-1)(LgLf y)^-1, beta* = -(s-1)(LgLf y)^-1 Lf^2 y), medians over",
+              "the nodes (on the orbit v = 0, so beta is the whole torque the learned term adds there).", "",
+              "| policy | median rel. error alpha | median rel. error beta |",
+              "|---|---|---|"]
+    for name, scale in (("scale1.5", 1.5), ("scale3", 3.0)):
+        pol = policies.get(name)
+        if pol is None:
+            continue
+        ea, eb = [], []
+        for x in gait.nodes_x:
+            al, be = pol.correction(x)
+            als, bes = exact_correction(ctl, x, scale)
+            ea.append(np.linalg.norm(al - als) / np.linalg.norm(als))
+            eb.append(np.linalg.norm(be - bes) / np.linalg.norm(bes))
+        lines.append(f"| {name} | {np.median(ea):.2f} | {np.median(eb):.2f} |")
+    lines.append("")
+
+
+def differences(lines):
+    """Where the measurements agree with the paper and where they do not (from the tables)."""
+    def walked(key):
+        r = MEASURED.get(key)
+        return None if r is None else (r["steps_completed"], r["stop_reason"], r.get("dominant"),
+                                       r["peak_torque"])
+
+    lines += ["## Against the paper", ""]
+    for (scale, limit), paper in PAPER_EIG.items():
+        w = walked(("rl", scale, limit))
+        if w is None:
+            continue
+        n, why, lam, _ = w
+        what = f"RL-enhanced, scale {scale:g}" + (f", {limit:g} N m at test time" if limit else "")
+        if n == STEPS:
+            lines.append(f"- {what}: walks {STEPS} steps, dominant |lambda| {lam:.3f} "
+                         f"(paper {paper}): {'agrees' if lam is not None and lam < 1 else 'differs'}"
+                         " in kind (stable walking), not in value.")
+        else:
+            lines.append(f"- {what}: **does not reproduce** the paper's stable walking (|lambda| "
+                         f"{paper}): falls after {n} steps ({why}).")
+    rl3, or3 = walked(("rl", 3.0, None)), walked(("oracle", 3.0, None))
+    rl3lim = walked(("rl", 3.0, 155.0))
+    io15, io3 = walked(("io", 1.5, None)), walked(("io", 3.0, None))
+    ordinal = {1: "first", 2: "second", 3: "third", 4: "fourth", 5: "fifth"}
+    rl15, or15 = walked(("rl", 1.5, None)), walked(("oracle", 1.5, None))
+    if rl3 and or3 and rl15 and or15:
+        lines.append(f"- Torques: the paper's RL-enhanced controller needs no more torque than the original; "
+                     f"here it peaks at {rl15[3]:.0f} N m at scale 1.5 and {rl3[3]:.0f} N m at scale 3, "
+                     f"against the oracle's {or15[3]:.0f} and {or3[3]:.0f} N m"
+                     + (" (the original falls in the first step, so its torques are not comparable)"
+                        if io15 and io3 and io15[0] == io3[0] == 0 else "")
+                     + ". The peaks come right after the impacts (`docs/figures/fig2_scale3.png`; "
+                     "`make demo` plots them in `demo_output/walking.png`)"
+                     + (f"; limited to 155 N m at test time, the scale-3 policy falls in its "
+                        f"{ordinal.get(rl3lim[0] + 1, f'step {rl3lim[0] + 1}')} step ({rl3lim[1]})."
+                        if rl3lim and rl3lim[0] < STEPS else "."))
+    sat = walked(("rl", 1.0, 45.0))
+    if sat:
+        lines.append(f"- Saturation at 45 N m without mismatch: the RL-enhanced controller walks {sat[0]} "
+                     f"of {STEPS} steps (paper: 10 shown); the original falls after "
+                     f"{walked(('io', 1.0, 45.0))[0]} completed steps.")
+    t2, t3 = walked(("untrained", "rl", "rl_trajectory2")), walked(("untrained", "rl", "rl_trajectory3"))
+    if t2 and t3:
+        verdict = "agrees" if t2[0] == STEPS and t3[0] < STEPS else "**does not reproduce** the paper"
+        lines.append(f"- Untrained trajectories (paper: trajectory 2 tracked indefinitely, 3 not): the "
+                     f"scale-3 policy walks {t2[0]} steps on trajectory 2 and {t3[0]} on trajectory 3: "
+                     f"{verdict}.")
+    q = QUALITY
+    if q.get("scale3") and q.get("scale1.5"):
+        lines.append(f"- The learned correction against the exact one (section 8): the torque it adds is "
+                     f"{q['scale1.5']['added_torque_rel_error']:.2f} / {q['scale3']['added_torque_rel_error']:.2f} "
+                     "(scale 1.5 / 3, median relative error along the policy's own walk) from the exact "
+                     "correction's; alpha and beta alone are not identified by the loss and differ more "
+                     f"({q['scale3']['alpha_rel_error']:.2f} and {q['scale3']['beta_rel_error']:.2f} at scale 3).")
+    lines.append("")
+
+
+def perturbed_table(lines, policies):
+    lines += ["## 7. Perturbed starts", "",
+              "Each shipped policy from 10 perturbed post-impact states (Gaussian noise of std",
+              "0.01 rad on the joint angles and 0.05 rad/s on the rates, projected onto the",
+              "post-impact surface; `simulate --perturb` uses the same helper), 200 steps each.", "",
+              "| policy | setting | steps walked (10 starts) |", "|---|---|---|"]
+    for name, pol in policies.items():
+        kw = pol.env_kwargs
+        gait = load_gait(kw["gait"])
+        lim = kw.get("torque_limit")
+        lim = None if lim is None else float(np.max(lim))
+        walked = []
+        for seed in range(10):
+            x0 = perturb_post_impact(RabbitModel(gait.params), gait.x_plus, (0.01, 0.05),
+                                     np.random.default_rng(seed))
+            r = run_row(gait, kw["scale"], lim, "rl", policy=pol, poincare=False, x0=x0)
+            walked.append(r["steps_completed"])
+        lines.append(f"| {name} | scale {kw['scale']}, limit {lim or 'none'} | {walked} |")
+        print(lines[-1], flush=True)
+    lines.append("")
+
+
+def training_table(lines, runs: Path, docs: Path):
+    """Section 6: every seed of every recipe in ``runs/RECIPE/seedS`` (``rl train --recipe --seeds``)."""
+    from rl.recipes import RECIPES
+
+    lines += ["## 6. Training time over seeds", "",
+              f"`python -m rl train --recipe NAME --seeds 0-2 --workers 2 --out {runs}/NAME` on this",
+              "2-core machine (two seeds at a time, one per core). Every 5000 environment steps the",
+              "deterministic policy walks 200 steps from x+ and from 4 perturbed starts (a *walker*",
+              "walks them all) and 20 steps from x+, where its measures of section 8 are taken",
+              "(*goals*: a walker whose 20-step loss ratio, saturated fraction, torque ratios and",
+              "added-torque error all meet their goals; reported, not used to select). The selected",
+              "policy (the walker with the smallest training loss on the 20-step walk) is the one",
+              "shipped for seed 0. Wall time includes the evaluations; env steps/s is the training",
+              "rate without them (one DDPG update per environment step).", "",
+              "| recipe | seed | first walker: steps | [min] | first goals: steps | [min] | selected step | "
+              "env steps/s | loss / exact | saturated | peak / oracle | du error |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    curves = {}
+    for name in RECIPES:
+        for st_path in sorted((runs / name).glob("seed*/state.json")):
+            d = st_path.parent
+            st = json.loads(st_path.read_text())
+            evs = [json.loads(x) for x in (d / "evals.jsonl").read_text().splitlines() if x.strip()]
+            fw, fg, best = st.get("first_walker"), st.get("first_core_goals"), st.get("best") or {}
+            sel = next((e for e in evs if e["step"] == best.get("step")), {})
+            m = sel.get("measures", {})
+            train_wall = st["wall_s"] - sum(e.get("eval_wall_s", 0.0) for e in evs)
+            rate = st.get("steps", 0) / train_wall if train_wall > 0 else float("nan")
+
+            def when(f):
+                return f"{f['step']} | {f['wall_s'] / 60:.1f}" if f else f"none in {st.get('steps')} | —"
+
+            lines.append(f"| {name} | {st['seed']} | {when(fw)} | {when(fg)} | {best.get('step', '—')} | "
+                         f"{rate:.0f} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
+                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
+                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} |")
+            curves[f"{name} seed {st['seed']}"] = evs
+    lines.append("")
+    if curves:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for k, (name, evs) in enumerate(curves.items()):
+            wall = np.array([e["wall_s"] / 60 for e in evs])
+            ax.plot(wall, [min(e["walked"]) for e in evs], marker=".", lw=0.8, label=name, color=f"C{k % 10}")
+            ax2.semilogy(wall, [e["measures"].get("added_torque_rel_error") or np.nan for e in evs],
+                         marker=".", lw=0.8, color=f"C{k % 10}")
+        ax.set_ylabel("fewest steps walked (5 starts)")
+        ax2.set_ylabel("added-torque error (20 steps)")
+        ax2.axhline(0.2, color="k", ls=":", lw=0.8)
+        ax2.set_xlabel("training wall time [min]")
+        ax.legend(fontsize=6, ncol=3)
+        for a_ in (ax, ax2):
+            a_.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(docs / "rl_training.png", dpi=80)
+        lines += ["Training curves (top: the walking evaluation; bottom: the added-torque error of the",
+                  "20-step walk, goal 0.2 dotted):", "", "![training curves](rl_training.png)", ""]
+
+
+QUALITY: dict = {}
+"""The ``rl quality`` result of each shipped policy (filled by :func:`quality_table`)."""
+
+QUALITY_ROWS = (("loss_ratio_exact", "loss / held exact correction's", "<= 1", ".2f"),
+                ("saturated_fraction", "action components at the bound", "<= 0.1", ".2f"),
+                ("mean_torque_ratio_oracle", "mean \\|u\\| / oracle's", "<= 1.05", ".2f"),
+                ("peak_torque_ratio_oracle", "peak \\|u\\| / oracle's", "<= 1.1", ".2f"),
+                ("min_torque_limit", "smallest limit walking 50 steps [N m]", "<= 1.1 x oracle's", ".0f"),
+                ("oracle_min_torque_limit", "(the oracle's)", "", ".0f"),
+                ("added_torque_rel_error", "added-torque error", "<= 0.2", ".2f"),
+                ("alpha_rel_error", "alpha error (information)", "", ".2f"),
+                ("beta_rel_error", "beta error (information)", "", ".2f"))
+
+
+def _band(q):
+    b = q["scale_band"]
+    return "none" if b["low"] is None else f"[{b['low']:g}, {b['high']:g}]" + ("" if b["contiguous"] else " (gaps)")
+
+
+def quality_table(lines, policies, old: Path | None, docs: Path):
+    """Section 8: ``python -m rl quality`` of each shipped policy, next to the policies shipped before."""
+    from rl.quality import quality
+
+    before = json.loads(old.read_text()) if old is not None and old.exists() else {}
+    lines += ["## 8. What the learned correction does on the plant (`python -m rl quality`)", "",
+              "Each shipped policy on its own setting (20-step walks from x+ for the loss, action and",
+              "torque rows; test-time torque limits every 10 N m from 10 to 400; plant scales every",
+              "0.25 from 0.5 to 5; untrained gaits 200 steps), next to the policies shipped before",
+              "issue 19 (`v1`, measured with the same command on the files of git history"
+              + (f", `{old.name}`" if before else "") + "). The held exact correction and the oracle",
+              "are walked on the same plant.", "",
+              "| measure | goal | " + " | ".join(f"{n} | {n} v1" for n in policies) + " |",
+              "|---|---|" + "---|---|" * len(policies)]
+    for name, pol in policies.items():
+        QUALITY[name] = quality(pol)
+    for key, label, goal, spec in QUALITY_ROWS:
+        cells = []
+        for name in policies:
+            cells += [fmt(QUALITY[name].get(key), spec), fmt((before.get(name) or {}).get(key), spec)]
+        lines.append(f"| {label} | {goal} | " + " | ".join(cells) + " |")
+    cells = []
+    for name in policies:
+        cells += [_band(QUALITY[name]), _band(before[name]) if name in before else "—"]
+    lines.append("| plant scales walked 50 steps | scale1.5: [1, 3]; scale3: [1.5, 4] | " + " | ".join(cells) + " |")
+    for g in ("rl_trajectory2", "rl_trajectory3"):
+        cells = []
+        for name in policies:
+            for q in (QUALITY[name], before.get(name)):
+                u = (q or {}).get("untrained", {}).get(g)
+                cells.append("—" if not u else f"{u['steps']}/200, peak {fmt(u['peak_torque_ratio_oracle'], '.2f')} x")
+        goal = "scale3: 200, <= 1.2 x" if g == "rl_trajectory2" else "(reported)"
+        lines.append(f"| untrained {g} | {goal} | " + " | ".join(cells) + " |")
+    cells = []
+    for name in policies:
+        for q in (QUALITY[name], before.get(name)):
+            w = (q or {}).get("walking")
+            cells.append("—" if not w else f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}")
+    lines.append("| starts walked 200 steps (x+ and 4 perturbed) | all | " + " | ".join(cells) + " |")
+    lines.append("")
+    missed = [f"{name}: {k} ({g['value']}; goal {g['bound']})" for name, q in QUALITY.items()
+              for k, g in q["goals"].items() if g["met"] is False]
+    lines += [("**Goals missed:** " + "; ".join(missed) + ".") if missed else "Every goal of the table is met.", ""]
+    if missed:
+        lines += ["What is known of why: a policy that has learned its own plant's exact correction adds",
+                  "s_train u_IO where another plant needs s u_IO, so away from its training scale it is",
+                  "a mismatched IO controller again (the scale-1.5 policy holds 1.25-1.75; why the",
+                  "scale-3 policy holds a wider band, 1.25-5, was not studied); the policies shipped",
+                  "before held wider bands while over-correcting, at 1.4-2.8 x the oracle's peak torque. On the",
+                  "untrained trajectory 2 the scale-3 policy walks but its corrections on states it never",
+                  "saw add torque spikes after the impacts; across seeds and recipe variants (section 9)",
+                  "walking trajectory 2 at all is a coin toss (e.g. without the alpha penalty both seeds",
+                  "walk it, with the environment's start noise one of two), so no change tried here",
+                  "makes it reliable, and selecting on it would train on the test.", ""]
+    if Path(docs).is_dir():
+        (docs / "rl_quality.json").write_text(json.dumps(QUALITY, indent=1) + "\n")
+
+
+def ablation_table(lines, path: Path):
+    """Section 9: the ablation rows of ``scripts/rl_ablation.py`` (``docs/rl_ablation.json``)."""
+    if not path.exists():
+        return
+    rows = json.loads(path.read_text())
+    lines += ["## 9. Ablation: each change from the paper undone", "",
+              "`python scripts/rl_ablation.py --seeds 0 1` (the recipe with one change undone, the",
+              "same budget, seeds 0 and 1). Per seed: the first walker and the first evaluation meeting",
+              "the 20-step goals (environment steps, `—`: none in the budget), and the selected",
+              "policy's loss / exact, saturated fraction, peak torque / oracle's, added-torque error,",
+              "steps walked at the paper's test-time limit (of 50; 45 N m for sat45) and on trajectory",
+              "2 (of 200). Each row selects by its own training loss (so the output-metric rows also",
+              "select by the output metric).", "",
+              "| row | undoes | seed | walker | goals | loss / exact | saturated | peak / oracle | du error | "
+              "at the limit | trajectory 2 |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        for s_ in r["seeds"]:
+            m = s_.get("measures", {})
+            fw, fg = s_.get("first_walker"), s_.get("first_core_goals")
+            lines.append(f"| {r['row']} | {r['undoes']} | {s_['seed']} | {fw['step'] if fw else '—'} | "
+                         f"{fg['step'] if fg else '—'} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
+                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
+                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} | {s_.get('walks_50_at_test_limit', '—')} | "
+                         f"{s_.get('trajectory2_steps', '—')} |")
+    lines.append("")
+
+
+def recipe_text() -> list[str]:
+    """The section on the recipes, written from :mod:`rl.recipes` (the presets themselves)."""
+    from rl.recipes import RECIPES, _LEARNER
+
+    out = ["## How the policies are trained (and where that departs from the paper)", "",
+           "Each shipped policy is made by a named recipe, `rl.recipes.RECIPES[NAME]` (library API;",
+           "`python -m rl train --recipe NAME --seed S` and `scripts/train_rabbit_policies.py run NAME`",
+           "run the same function, `rl.recipes.train_recipe`; the card `rl/policies/NAME.json` holds",
+           "the recipe and the command).", "",
+           "- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20",
+           f"  entries of alpha, beta out; batch {_LEARNER['batch_size']}, actor learning rate "
+           f"{_LEARNER['actor_lr']:g} (critic {_LEARNER['critic_lr']:g}), tau {_LEARNER['tau']:g}, "
+           f"Gaussian exploration noise of {_LEARNER['noise_sigma']:g} of the action half-range, one",
+           "  update per environment step (none of these is stated in the paper).",
+           "- **Start of training:** the actor's last layer is zero-initialised (the original IO",
+           "  controller) and the 1000 warm-up steps act with that actor plus noise; observations are",
+           "  normalized by the mean and std of those steps (stored with the policy).",
+           "- **Action box:** 1.5 times the largest entries of the exact correction of the training",
+           "  plant along the gait (for the saturation policy, of scale 1.5).",
+           "- **Checkpoint selection:** every 5000 environment steps the deterministic policy walks 200",
+           "  steps from x+ and from 4 perturbed starts; among the evaluations that walk them all, the",
+           "  one with the smallest training loss on a 20-step walk from x+ is kept.", ""]
+    for name, rec in RECIPES.items():
+        env = ", ".join(f"{k} {v}" for k, v in rec.env.items())
+        out += [f"**{name}** ({rec.setting}; budget {rec.steps} steps; discount {rec.ddpg.get('gamma')}; "
+                f"env: {env}). Changes from the paper:", ""]
+        out += [f"- {c}" for c in rec.changes] + [""]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--no-sweep", action="store_true", help="skip the gait sweep (about a minute)")
+    ap.add_argument("--quality-v1", default=None,
+                    help="rl quality --json of the policies shipped before issue 19 (one object per name)")
+    ap.add_argument("--ablation", default=None)
+    args = ap.parse_args(argv)
+    docs = Path(args.docs)
+    if args.out is None:
+        args.out = str(docs / "rl_results.md")
+    if args.quality_v1 is None:
+        args.quality_v1 = str(docs / "rl_quality_v1.json")
+    if args.ablation is None:
+        args.ablation = str(docs / "rl_ablation.json")
+    t0 = time.perf_counter()
+    policies = {name: load_policy(name) for name in shipped_policies()}
+    lines = ["# RL-enhanced IO controller: the paper's results as measured here", "",
+             "Generated by `python scripts/rl_experiments.py" + (f" --runs {args.runs}" if args.runs else "")
+             + "` from the shipped policies (" + (", ".join(policies) or "none") + ").", ""]
+    if not args.no_sweep:
+        gait_sweep(lines)
+    lines += recipe_text()
+    main_table(lines, policies)
+    saturation_table(lines, policies)
+    untrained_table(lines, policies)
+    correction_table(lines, policies)
+    if args.runs:
+        training_table(lines, Path(args.runs), docs)
+    perturbed_table(lines, policies)
+    quality_table(lines, policies, Path(args.quality_v1), docs)
+    ablation_table(lines, Path(args.ablation))
+    differences(lines)
+    lines.append(f"Generated in {time.perf_counter() - t0:.0f} s.")
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
