@@ -16,7 +16,8 @@ recipe selects (the walking evaluation with the smallest training loss), SB3's t
 (SB3 has no walking selection of its own).  Results go to ``--out`` as JSON.  The last
 line is ``ours_steps_to_walker= sb3_best_steps_to_walker= ratio=`` (medians over seeds; a
 learner without a walker in a seed counts as the budget plus one; ratio = SB3's best / ours;
-relied on outside the package).
+relied on outside the package).  Each finished run is kept in ``--out`` as it completes, so an
+interrupted benchmark resumes where it stopped.
 
     python benchmarks/bench_rl_learners.py --setting scale3 --seeds 0 1 2 --steps 40000
 
@@ -142,15 +143,30 @@ def main(argv=None) -> int:
         for with_recipe in (False, True):
             jobs += [("sb3", algo, args.setting, s, args.steps, args.eval_every, with_recipe)
                      for s in args.seeds]
-    if args.workers > 1:
+    out = Path(args.out)
+
+    def result_path(job: tuple) -> Path:  # one file per finished run: an interrupted benchmark resumes
+        if job[0] == "ours":
+            return out / f"result-ours-{job[1]}-s{job[2]}-{job[3]}.json"
+        _, algo, setting, seed, steps, _, with_recipe = job
+        return out / f"result-{algo}{'+recipe' if with_recipe else ''}-{setting}-s{seed}-{steps}.json"
+
+    todo = [j for j in jobs if not result_path(j).exists()]
+    if len(todo) < len(jobs):
+        print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} runs already in {out}", file=sys.stderr)
+    if args.workers > 1 and len(todo) > 1:
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
-            results = list(pool.map(_job, jobs))
+            futures = {pool.submit(_job, j): j for j in todo}
+            for f in as_completed(futures):
+                result_path(futures[f]).write_text(json.dumps(f.result(), indent=1))
     else:
-        results = [_job(j) for j in jobs]
-    (Path(args.out) / f"{args.setting}.json").write_text(json.dumps(results, indent=1))
+        for j in todo:
+            result_path(j).write_text(json.dumps(_job(j), indent=1))
+    results = [json.loads(result_path(j).read_text()) for j in jobs]
+    (out / f"{args.setting}.json").write_text(json.dumps(results, indent=1))
 
     def fmt(v, f="{:.2f}"):
         return "-" if v is None else f.format(v)

@@ -109,7 +109,7 @@ def test_grazing_touchdown_is_neither_missed_nor_doubled(model):
     """The swing foot dips ~50 um below the ground for ~2 ms, inside one coarse RK4 step."""
     lo, hi = 0.1, 0.2  # knee bends on either side of tangency
     assert _lowest_point(model, lo)[0] < 0 < _lowest_point(model, hi)[0]
-    for _ in range(40):
+    for _ in range(20):  # to 1e-7 in the knee angle, far below the offsets dk >= 1e-3 used below
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if _lowest_point(model, mid)[0] < 0 else (lo, mid)
     k_star = 0.5 * (lo + hi)

@@ -1,6 +1,6 @@
-"""The paper's section 4.3 baseline experiments; writes docs/results.md.
+"""The paper's section 4.3 baseline experiments; writes docs/results.json and, from it, docs/results.md.
 
-Run:  python scripts/baseline_experiments.py [--steps 200] [--out docs/results.md]
+Run:  python scripts/baseline_experiments.py [--steps 200] [--render]
 
 For the original IO controller (nominal model) and the oracle (plant's model),
 on the nominal gait and on the demanding gait: plant scale 1, 1.5 and 3 without
@@ -15,6 +15,7 @@ a = 0.9 throughout the main tables.
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import time
 from pathlib import Path
@@ -33,44 +34,76 @@ def run_case(gait, scale, limit, controller, steps, epsilon=0.1, poincare=True):
     return table_row(case, steps, poincare=poincare, record_every=5)
 
 
-def fmt_limit(limit, gait):
+def fmt_limit(limit, peak_torque):
     if limit is None:
         return "none"
-    return f"{limit:g} ({limit / gait.peak_torque:.2f}x)"
+    return f"{limit:g} ({limit / peak_torque:.2f}x)"
 
 
-def table(gait, rows, steps):
+def table(gait: dict, steps: int) -> list[str]:
+    """The Markdown table of one gait's rows (``gait`` as in :func:`measure`'s ``gaits``)."""
     out = [
         f"| controller | scale | torque limit [N m] (x gait peak) | steps / {steps} | stop reason "
         "| RMS \\|\\|y\\|\\| 10 steps | RMS \\|\\|y\\|\\| 200 steps | max \\|\\|y\\|\\| | peak \\|u\\| [N m] "
         "| dominant \\|λ\\| |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (ctl, scale, limit), r in rows:
+    for r in gait["rows"]:
         lam = f"{r['dominant']:.3f}" if r["dominant"] is not None else "–"
         out.append(
-            f"| {ctl} | {scale:g} | {fmt_limit(limit, gait)} | {r['steps_completed']} | "
+            f"| {r['controller']} | {r['scale']:g} | {fmt_limit(r['torque_limit'], gait['peak_torque'])} | "
+            f"{r['steps_completed']} | "
             f"{r['stop_reason']} | {r['rms_tracking_error_10_steps']:.2e} | "
             f"{r['rms_tracking_error_200_steps']:.2e} | {r['max_tracking_error']:.2e} | "
             f"{r['peak_torque']:.1f} | {lam} |")
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
-    ap.add_argument("--out", default=None)
-    args = ap.parse_args(argv)
-    docs = Path(args.docs)
-    if args.out is None:
-        args.out = str(docs / "results.md")
+def measure(steps: int = 200) -> dict:
+    """Run every case: the data of the page (JSON-safe; :func:`render` writes the Markdown).
+
+    ``gaits[name]``: the gait's speed, step length and peak torque, and one row per case
+    (``WalkReport.summary()`` keys with ``dominant``); ``epsilon_sweep``: per gait and case,
+    steps completed and stop reason at each epsilon of :data:`EPSILONS`.
+    """
     t0 = time.perf_counter()
+    data: dict = {"steps": steps, "python": platform.python_version(), "machine": platform.machine(),
+                  "epsilons": list(EPSILONS), "gaits": {}, "epsilon_sweep": []}
+    for gname in ("nominal", "demanding"):
+        gait = load_gait(gname)
+        rows = []
+        for scale, limit in CASES:
+            for ctl in ("io", "oracle"):
+                r = run_case(gait, scale, limit, ctl, steps)
+                rows.append({"controller": ctl, **r, "scale": scale, "torque_limit": limit})
+                print(f"{gname:9s} {ctl:6s} scale {scale:3g} limit {str(limit):5s}: "
+                      f"{r['steps_completed']:3d} steps, {r['stop_reason']}", flush=True)
+        data["gaits"][gname] = {"speed": gait.speed, "step_length": gait.step_length,
+                                "peak_torque": gait.peak_torque, "rows": rows}
+    for gname in ("nominal", "demanding"):
+        gait = load_gait(gname)
+        for scale, limit in CASES:
+            cells = []
+            for eps in EPSILONS:
+                r = run_case(gait, scale, limit, "io", steps, epsilon=eps, poincare=False)
+                cells.append({"epsilon": eps, "steps_completed": r["steps_completed"],
+                              "stop_reason": r["stop_reason"]})
+            print(f"sweep {gname} scale {scale} limit {limit}: "
+                  f"{[c['steps_completed'] for c in cells]}", flush=True)
+            data["epsilon_sweep"].append({"gait": gname, "scale": scale, "torque_limit": limit,
+                                          "peak_torque": gait.peak_torque, "runs": cells})
+    data["wall_s"] = time.perf_counter() - t0
+    return data
+
+
+def render(data: dict) -> str:
+    """The Markdown page of :func:`measure`'s data."""
+    steps = data["steps"]
     lines = [
         "# Baseline experiments (paper section 4.3): original IO controller and oracle",
         "",
-        f"Generated by `python scripts/baseline_experiments.py --steps {args.steps}` "
-        f"(Python {platform.python_version()}, {platform.machine()}).",
+        f"Generated by `python scripts/baseline_experiments.py --steps {steps}` "
+        f"(Python {data['python']}, {data['machine']}).",
         "",
         "Setup: plant = RABBIT with every link mass and inertia times *scale*; the original IO",
         "controller keeps the nominal model, the oracle uses the plant's own parameters.",
@@ -86,42 +119,52 @@ def main(argv: list[str] | None = None) -> int:
         "Poincaré eigenvalue magnitude (`python -m poincare`) where the run completed every step.",
         "",
     ]
-    for gname in ("nominal", "demanding"):
-        gait = load_gait(gname)
-        rows = []
-        for scale, limit in CASES:
-            for ctl in ("io", "oracle"):
-                rows.append(((ctl, scale, limit), run_case(gait, scale, limit, ctl, args.steps)))
-                r = rows[-1][1]
-                print(f"{gname:9s} {ctl:6s} scale {scale:3g} limit {str(limit):5s}: "
-                      f"{r['steps_completed']:3d} steps, {r['stop_reason']}", flush=True)
-        lines += [f"## Gait `{gname}`: {gait.speed:.2f} m/s, step {gait.step_length:.3f} m, "
-                  f"nominal peak torque {gait.peak_torque:.1f} N m", ""]
-        lines += table(gait, rows, args.steps)
+    for gname, gait in data["gaits"].items():
+        lines += [f"## Gait `{gname}`: {gait['speed']:.2f} m/s, step {gait['step_length']:.3f} m, "
+                  f"nominal peak torque {gait['peak_torque']:.1f} N m", ""]
+        lines += table(gait, steps)
         lines.append("")
-
     lines += ["## Sweep over epsilon: where the original IO controller stops walking", "",
-              f"Steps completed out of {args.steps} (stop reason in brackets when it fell), "
+              f"Steps completed out of {steps} (stop reason in brackets when it fell), "
               "original IO controller.", ""]
-    for gname in ("nominal", "demanding"):
-        gait = load_gait(gname)
-        header = "| gait | scale | limit | " + " | ".join(f"ε={e:g}" for e in EPSILONS) + " |"
-        lines += [header, "|" + "---|" * (3 + len(EPSILONS))]
-        for scale, limit in CASES:
-            cells = []
-            for eps in EPSILONS:
-                r = run_case(gait, scale, limit, "io", args.steps, epsilon=eps, poincare=False)
-                cell = str(r["steps_completed"])
-                if r["steps_completed"] < args.steps:
-                    cell += f" ({r['stop_reason']})"
-                cells.append(cell)
-            print(f"sweep {gname} scale {scale} limit {limit}: {cells}", flush=True)
-            lines.append(f"| {gname} | {scale:g} | {fmt_limit(limit, gait)} | " + " | ".join(cells) + " |")
-        lines.append("")
-    lines.append(f"Total wall time {time.perf_counter() - t0:.0f} s.")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    last = None
+    for row in data["epsilon_sweep"]:
+        if row["gait"] != last:
+            if last is not None:
+                lines.append("")
+            lines += ["| gait | scale | limit | " + " | ".join(f"ε={e:g}" for e in data["epsilons"]) + " |",
+                      "|" + "---|" * (3 + len(data["epsilons"]))]
+            last = row["gait"]
+        cells = [str(c["steps_completed"]) + (f" ({c['stop_reason']})" if c["steps_completed"] < steps else "")
+                 for c in row["runs"]]
+        lines.append(f"| {row['gait']} | {row['scale']:g} | {fmt_limit(row['torque_limit'], row['peak_torque'])} | "
+                     + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(f"Total wall time {data['wall_s']:.0f} s.")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--out", default=None, help="the page (default DOCS/results.md)")
+    ap.add_argument("--json", default=None, help="the data (default DOCS/results.json)")
+    ap.add_argument("--render", action="store_true", help="write the page from the data, without running")
+    args = ap.parse_args(argv)
+    docs = Path(args.docs)
+    out = Path(args.out or docs / "results.md")
+    data_path = Path(args.json or docs / "results.json")
+    if args.render:
+        data = json.loads(data_path.read_text())
+    else:
+        data = measure(args.steps)
+        data_path.parent.mkdir(parents=True, exist_ok=True)
+        data_path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+        print(f"wrote {data_path}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(render(data))
+    print(f"wrote {out}")
     return 0
 
 
