@@ -20,7 +20,7 @@ GAIT = "rl_trajectory1"
 # of scale from 0.5 to 5: minutes, not seconds; docs/rl_results.md holds those)
 LADDERS = {
     "scale1.5": QualityConfig(torque_ladder=(105.0,), scale_ladder=(1.25, 1.5, 1.75),
-                              untrained_gaits=("rl_trajectory2",), untrained_steps=50),
+                              untrained_gaits=(), untrained_steps=1),
     "scale3": QualityConfig(torque_ladder=(155.0,), scale_ladder=(1.5, 3.0, 4.0),
                             untrained_gaits=("rl_trajectory2",), untrained_steps=200),
     "sat45": QualityConfig(torque_ladder=(45.0,), scale_ladder=(1.0,),
