@@ -58,14 +58,20 @@ Reproduces the baseline half of the paper's section 4.3 with the library: the *o
 controller* (equation 7, nominal model) against the *oracle* (the plant's true model) on plants
 whose link masses and inertias are scaled by 1.5 and 3, with and without torque saturation, and
 the Poincaré analysis of the resulting periodic gaits.  The full table is produced by
-`scripts/baseline_experiments.py` into `docs/results.md`."""),
-    ("code", """import numpy as np
+`scripts/baseline_experiments.py` into `docs/results.md`.
+
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) analyses two
+of the six closed loops and sweeps ε over 10 steps instead of 50."""),
+    ("code", """import os
+import numpy as np
 import matplotlib.pyplot as plt
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
 from poincare import analyze_gait
 nominal = load_gait("nominal")
-demanding = load_gait("demanding")"""),
+demanding = load_gait("demanding")
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
+"""),
     ("md", "## Tracking error and torques over 10 steps (style of the paper's Fig. 2)"),
     ("code", """def show(gait, cases, steps=10, title=""):
     fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True)
@@ -99,8 +105,9 @@ shipped `demanding` gait (1.4 m/s, nominal peak 83 N m)."""),
 }, title="demanding gait, scale 1")"""),
     ("md", "## Poincaré analysis: dominant eigenvalue where a periodic orbit exists"),
     ("code", """rows = []
-for ctl, scale, limit in [("io", 1.0, None), ("io", 1.5, None), ("io", 1.5, 105.0),
-                          ("oracle", 1.5, None), ("oracle", 3.0, None), ("oracle", 3.0, 155.0)]:
+loops = [("io", 1.0, None), ("io", 1.5, None), ("io", 1.5, 105.0),
+         ("oracle", 1.5, None), ("oracle", 3.0, None), ("oracle", 3.0, 155.0)]
+for ctl, scale, limit in (loops[1:2] + loops[-1:] if QUICK else loops):
     spec = ControllerSpec(model=ctl, torque_limit=limit)
     an, info = analyze_gait(nominal, WalkConfig(scale=scale, controller=spec))
     dom = f"{an.dominant:.3f}" if an is not None else info.get("error", "")[:60]
@@ -114,7 +121,7 @@ even at scale 3; the default ε = 0.1 falls at scale 3."""),
 for scale in (1.5, 3.0):
     out = []
     for e in eps:
-        rep = walk(nominal, WalkConfig(scale=scale, steps=50, controller=ControllerSpec(epsilon=e),
+        rep = walk(nominal, WalkConfig(scale=scale, steps=10 if QUICK else 50, controller=ControllerSpec(epsilon=e),
                                        record_every=10))
         out.append(f"ε={e:g}: {rep.steps_completed}")
     print(f"scale {scale}: " + ", ".join(out))"""),

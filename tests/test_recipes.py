@@ -92,7 +92,7 @@ def test_cli_rabbit_without_recipe_is_refused_with_the_flag_to_pass(tmp_path):
 
 def test_cli_recipe_seeds_go_through_the_same_loop(tmp_path):
     out = tmp_path / "seeds"
-    r = run_cli("rl", "train", "--recipe", "sat45", "--steps", "200", "--seeds", "0-1", "--workers", "2",
+    r = run_cli("rl", "train", "--recipe", "sat45", "--steps", "200", "--seeds", "0-1", "--workers", "1",
                 "--out", str(out), "--json", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
