@@ -20,11 +20,11 @@ GAIT = "rl_trajectory1"
 # of scale from 0.5 to 5: minutes, not seconds; docs/rl_results.md holds those)
 LADDERS = {
     "scale1.5": QualityConfig(torque_ladder=(105.0,), scale_ladder=(1.25, 1.5, 1.75),
-                              untrained_gaits=(), untrained_steps=1),
+                              untrained_gaits=(), untrained_steps=1, walking_perturbed=2),
     "scale3": QualityConfig(torque_ladder=(155.0,), scale_ladder=(1.5, 3.0, 4.0),
-                            untrained_gaits=("rl_trajectory2",), untrained_steps=200),
+                            untrained_gaits=("rl_trajectory2",), untrained_steps=200, walking_perturbed=2),
     "sat45": QualityConfig(torque_ladder=(45.0,), scale_ladder=(1.0,),
-                           untrained_gaits=(), untrained_steps=1),
+                           untrained_gaits=(), untrained_steps=1, walking_perturbed=2),
 }
 
 
@@ -173,6 +173,7 @@ def test_cli_json_keys(tmp_path):
 
 @pytest.mark.parametrize("name", ["scale1.5", "scale3", "sat45"])
 def test_walking_from_x_plus_and_perturbed_starts(measured, name):
-    """200 steps from x+ and 4 perturbed starts on the card's setting (sat45: at 45 N m)."""
+    """200 steps from x+ and 2 perturbed starts on the card's setting (sat45: at 45 N m); the
+    training evaluation and `python -m rl quality` use 4 (docs/rl_results.md, section 8)."""
     w = measured[name]["walking"]
-    assert w["success"] and w["walked"] == [200] * 5
+    assert w["success"] and w["walked"] == [200] * 3
