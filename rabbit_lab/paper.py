@@ -178,17 +178,18 @@ class EigenRow:
 
 
 def eigenvalue_rows(policies: dict | None = None, scales: Sequence[float] = (1.5, 3.0),
-                    saturation: bool = True) -> list[EigenRow]:
+                    saturation: bool = True, limits: bool = True) -> list[EigenRow]:
     """Dominant Poincare |lambda| of the RL-enhanced controller (with and without the test-time
     limits), the saturation policy and the oracle, beside the paper's values.
 
-    ``scales`` (of 1.5 and 3) and ``saturation`` (the 45 N m row) choose the rows."""
+    ``scales`` (of 1.5 and 3), ``limits`` (the rows with the test-time limits) and
+    ``saturation`` (the 45 N m row) choose the rows."""
     policies = {} if policies is None else policies
     cases = []
     for scale in scales:
         c = figure2_cases(scale)
         cases += [c[1], c[2], c[3], replace(c[3], label=f"oracle, {TEST_TORQUE_LIMIT[scale]:g} N m",
-                                            torque_limit=TEST_TORQUE_LIMIT[scale])]
+                                            torque_limit=TEST_TORQUE_LIMIT[scale])] if limits else [c[1], c[3]]
     if saturation:
         cases.append(figure3_cases()[1])
     rows = []

@@ -169,7 +169,7 @@ check(reports3)"""),
 Return map on the post-impact surface in nine independent coordinates (`poincare`), fixed point by
 Newton, Jacobian by central differences. The paper reports 0.67 / 0.78 (scale 1.5 without / with
 105 N m) and 0.76 / 0.83 (scale 3 without / with 155 N m)."""),
-    ("code", """rows = paper.eigenvalue_rows(scales=(3.0,), saturation=False) if QUICK else paper.eigenvalue_rows()
+    ("code", """rows = paper.eigenvalue_rows(scales=(3.0,), saturation=False, limits=False) if QUICK else paper.eigenvalue_rows()
 print(f"{'controller':<28} {'scale':>5} {'limit':>7} {'|λ| here':>9} {'paper':>6}")
 for r in rows:
     lam = "no orbit" if r.dominant is None else f"{r.dominant:.3f}"
