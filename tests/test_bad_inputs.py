@@ -105,6 +105,27 @@ def _pickle_payload(path: Path) -> None:
     path.write_bytes(pickle.dumps({"0.weight": Boom()}))
 
 
+def _spec(**kw) -> int:
+    """A ControllerSpec (with a HeldCorrection when ``period`` is given) built from bad values."""
+    from rabbit_hzd.walking import ControllerSpec, HeldCorrection
+
+    try:
+        period = kw.pop("period", None)
+        hold = kw.pop("hold", lambda t, x: np.zeros(20))
+        corr = None if period is None else HeldCorrection(hold, period, kind=kw.pop("kind", "rl"))
+        ControllerSpec(correction=corr, **kw)
+    except ValueError as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
+def _baseline(t: Path, *argv: str) -> int:
+    from rabbit_lab.experiments.baseline import main
+
+    return main(["--docs", str(t), *argv])
+
+
 def _env(**kw) -> int:
     from rl.rabbit_env import RabbitIOEnv
 
@@ -293,6 +314,23 @@ OTHER_ROWS = [
                                                            params=np.array("{not json"))), 2, "params", []),
     ("animate-object-array", lambda t: _animate(t, _npz(t, t=_T, x=_X, phase=np.array([{"a": 1}] * 11, dtype=object))),
      2, "damaged run file", []),
+    # issue 21: the controller specification, the quality ladders, the experiments' paths
+    ("spec-model-pid", lambda t: _spec(model="pid"), 2, "ControllerSpec.model", []),
+    ("spec-limit-negative", lambda t: _spec(torque_limit=-5.0), 2, "ControllerSpec.torque_limit", []),
+    ("spec-epsilon-0", lambda t: _spec(epsilon=0.0), 2, "ControllerSpec.epsilon", []),
+    ("correction-period-0", lambda t: _spec(period=0.0), 2, "HeldCorrection.period", []),
+    ("correction-kind-io", lambda t: _spec(period=0.01, kind="io"), 2, "HeldCorrection.kind", []),
+    ("correction-hold-not-callable", lambda t: _spec(period=0.01, hold=3), 2, "HeldCorrection.hold", []),
+    ("sweep-controller-rl-empty", lambda t: _sim("sweep", "--controllers", "io,rl:", "--steps", "1", "-o",
+                                                 str(t / "s.csv")), 2, "empty name", []),
+    ("quality-torque-ladder-text", lambda t: _rl("quality", "sat45", "--torque-ladder", "45,x"), 2,
+     "--torque-ladder", []),
+    ("quality-scale-ladder-0", lambda t: _rl("quality", "sat45", "--scale-ladder", "0"), 2, "--scale-ladder", []),
+    ("quality-untrained-unknown", lambda t: _rl("quality", "sat45", "--untrained", "no_such_gait"), 2,
+     "--untrained", []),
+    ("baseline-render-without-data", lambda t: _baseline(t, "--render"), 2, "results.json", []),
+    ("baseline-render-not-json", lambda t: (_write(t / "results.json", "{not json"), _baseline(t, "--render"))[-1],
+     2, "not the JSON", ["results.json"]),
 ]
 ROWS += OTHER_ROWS
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -156,7 +157,16 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or docs / "results.md")
     data_path = Path(args.json or docs / "results.json")
     if args.render:
-        data = json.loads(data_path.read_text())
+        if not data_path.is_file():
+            print(f"error: --render needs the data {data_path} (run without --render to measure it, or "
+                  "pass --json FILE)", file=sys.stderr)
+            return 2
+        try:
+            data = json.loads(data_path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            print(f"error: {data_path} is not the JSON this script writes ({exc}); run without --render",
+                  file=sys.stderr)
+            return 2
     else:
         data = measure(args.steps)
         data_path.parent.mkdir(parents=True, exist_ok=True)
@@ -169,6 +179,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())
