@@ -39,8 +39,6 @@ def load_gait_or_exit(name_or_path: str):
         raise SystemExit(f"error: {exc}") from None
 
 
-_load_gait = load_gait_or_exit
-
 
 def check_simulate_args(args: argparse.Namespace) -> str | None:
     """The first error of ``simulate``'s integration flags (``--seed``, ``--rtol``), or None."""
@@ -63,7 +61,7 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
         print(f"error: {problem}", file=sys.stderr)
         return 2
     rtol = 1e-8 if args.rtol is None else args.rtol
-    gait = _load_gait(args.gait or default_gait)
+    gait = load_gait_or_exit(args.gait or default_gait)
     try:
         if spec is None:
             spec = ControllerSpec(model=args.controller, epsilon=0.1 if args.epsilon is None else args.epsilon,

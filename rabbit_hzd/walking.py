@@ -98,12 +98,6 @@ class ControllerSpec:
         """'io', 'oracle', or the correction's kind."""
         return self.correction.kind if self.correction is not None else self.model
 
-    @property
-    def label(self) -> str:
-        """:attr:`name`, with the correction's source (``kind:source``)."""
-        c = self.correction
-        return f"{c.kind}:{c.source}" if c is not None and c.source else self.name
-
     def run_kwargs(self) -> dict:
         """The keywords of :meth:`Simulator.run` this controller needs (torque limit, hold, period)."""
         out: dict = {"torque_limit": self.torque_limit}
