@@ -9,6 +9,7 @@ Layers run one way: :mod:`rabbit_hzd` (the physics core) -> :mod:`bezier_gaits` 
 * :mod:`rabbit_lab.sweep` -- robustness sweeps on a process pool or Ray;
 * :mod:`rabbit_lab.paper` -- the paper's experiments on the shipped policies (figures 2-4, the
   eigenvalue table);
+* :mod:`rabbit_lab.pages` -- results pages as data (JSON) rendered to Markdown;
 * :mod:`rabbit_lab.plots` -- eigenvalue plots, phase portraits, heat maps, animations;
 * :mod:`rabbit_lab.cli` -- ``python -m rabbit_hzd`` and ``python -m poincare``.
 

@@ -22,7 +22,6 @@ figure's numbers can be checked against them.
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -282,38 +281,17 @@ def plot_eigenvalue_rows(rows: Sequence[EigenRow], path=None):
     return fig
 
 
-def _cells(line: str) -> list[str]:
-    """The cells of a markdown table row (``\\|`` is a literal bar inside a cell)."""
-    inner = line.strip()[1:-1] if line.strip().endswith("|") else line.strip()[1:]
-    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", inner)]
-
-
 def read_results(path: str | Path) -> dict[str, list[dict[str, str]]]:
-    """The tables of a results page (``docs/rl_results.md`` in the repository, written by
-    ``scripts/rl_experiments.py``): section heading -> rows (column header -> cell text).
+    """The tables of the RL results page's data (``docs/rl_results.json`` in the repository,
+    written by ``scripts/rl_experiments.py``): section heading -> rows (column header -> the
+    cell as printed). Used to check that a figure's numbers are the documented ones.
 
-    Used to check that a figure's numbers are the documented ones.
+    Raises ``ValueError`` (naming the file) if it is not a results page of
+    :mod:`rabbit_lab.pages`.
     """
-    text = Path(path).read_text()
-    out: dict[str, list[dict[str, str]]] = {}
-    section = ""
-    lines = text.splitlines()
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        if line.startswith("## "):
-            section = line[3:].strip()
-        elif line.startswith("|") and i + 1 < len(lines) and re.match(r"^\|[-| ]+\|$", lines[i + 1]):
-            header = _cells(line)
-            rows = []
-            i += 2
-            while i < len(lines) and lines[i].startswith("|"):
-                rows.append(dict(zip(header, _cells(lines[i]))))
-                i += 1
-            out.setdefault(section, []).extend(rows)
-            continue
-        i += 1
-    return out
+    from rabbit_lab.pages import read_tables
+
+    return read_tables(path)
 
 
 def _section(results: dict, number: str) -> list[dict[str, str]]:

@@ -149,7 +149,7 @@ import matplotlib.pyplot as plt
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 STEPS = 20 if QUICK else paper.STEPS
-results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.json")
 
 def check(reports):
     problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
@@ -211,7 +211,7 @@ from pathlib import Path
 import numpy as np
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
-results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.json")
 fig, reports = paper.figure3(steps=20 if QUICK else paper.STEPS)
 problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems"""),
@@ -243,7 +243,7 @@ from pathlib import Path
 from rabbit_lab import paper
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 STEPS = 20 if QUICK else paper.STEPS
-results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.md")
+results = paper.read_results(Path.cwd().parent / "docs" / "rl_results.json")
 fig, reports = paper.figure4(steps=STEPS)
 problems = [] if QUICK else [p for case, rep in reports for p in paper.compare_with_results(case, rep, results)]
 assert not problems, problems

@@ -126,6 +126,12 @@ def _baseline(t: Path, *argv: str) -> int:
     return main(["--docs", str(t), *argv])
 
 
+def _rl_results(t: Path, *argv: str) -> int:
+    from rabbit_lab.experiments.rl_results import main
+
+    return main(["--docs", str(t), *argv])
+
+
 def _env(**kw) -> int:
     from rl.rabbit_env import RabbitIOEnv
 
@@ -331,6 +337,10 @@ OTHER_ROWS = [
     ("baseline-render-without-data", lambda t: _baseline(t, "--render"), 2, "results.json", []),
     ("baseline-render-not-json", lambda t: (_write(t / "results.json", "{not json"), _baseline(t, "--render"))[-1],
      2, "not the JSON", ["results.json"]),
+    ("rl-results-render-without-data", lambda t: _rl_results(t, "--render"), 2, "rl_results.json", []),
+    ("rl-results-render-wrong-schema", lambda t: (_write(t / "rl_results.json", '{"schema": 0}'),
+                                                  _rl_results(t, "--render"))[-1],
+     2, "schema", ["rl_results.json"]),
 ]
 ROWS += OTHER_ROWS
 

@@ -1,4 +1,6 @@
 """rabbit_lab.paper: the paper's experiments read back the documented tables and the run logs."""
+import json
+
 import numpy as np
 import pytest
 
@@ -8,11 +10,12 @@ from rabbit_lab import paper
 from rl.policy import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "docs" / "rl_results.md"
+RESULTS = ROOT / "docs" / "rl_results.json"
+PAGE = ROOT / "docs" / "rl_results.md"
 RUNS = ROOT / "docs" / "rl_runs"
 
 
-def test_results_tables_are_read_with_escaped_bars():
+def test_results_tables_are_read_from_the_pages_data():
     res = paper.read_results(RESULTS)
     rows = [r for title, rs in res.items() if title.startswith("2.") for r in rs]
     assert len(rows) == 10
@@ -47,12 +50,13 @@ def test_a_run_agrees_with_the_tables_and_a_changed_table_is_caught(tmp_path, do
     case, rep = next((c, r) for c, r in documented_runs if c == paper.figure3_cases()[0])
     assert rep.result.fell  # the original controller at 45 N m: falls after 2 steps
     assert paper.compare_with_results(case, rep, paper.read_results(RESULTS)) == []
-    text = RESULTS.read_text()
-    row = next(ln for ln in text.splitlines() if ln.startswith("| original IO |"))
-    cells = row.split("|")
-    cells[2] = f" {rep.steps_completed + 1} "
-    doc = tmp_path / "rl_results.md"
-    doc.write_text(text.replace(row, "|".join(cells)))
+    page = json.loads(RESULTS.read_text())
+    sec = next(s_ for s_ in page["sections"] if s_["title"].startswith("3."))
+    table = next(b["table"] for b in sec["blocks"] if "table" in b)
+    row = next(r for r in table["rows"] if r["cells"][0] == "original IO")
+    row["cells"][table["columns"].index("steps / 200")] = str(rep.steps_completed + 1)
+    doc = tmp_path / "rl_results.json"
+    doc.write_text(json.dumps(page))
     problems = paper.compare_with_results(case, rep, paper.read_results(doc))
     assert len(problems) == 1 and "steps / 200" in problems[0]
     missing = paper.Case("x", paper.TRAINING_GAIT, 2.0, None, "io", table_label="original IO")
@@ -89,7 +93,7 @@ def test_case_lists_match_the_paper():
 def test_readme_headline_numbers_are_the_documented_ones():
     readme = (ROOT / "README.md").read_text()
     head = readme.split("## Quick start")[0]
-    doc = RESULTS.read_text()
+    doc = PAGE.read_text()
     row = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "none")
     assert f"|λ| {row['dominant |λ|']}" in head

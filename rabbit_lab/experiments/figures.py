@@ -58,7 +58,7 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = None if args.no_check else paper.read_results(docs / "rl_results.md")
+    results = None if args.no_check else paper.read_results(docs / "rl_results.json")
     problems: list[str] = []
     t0 = time.perf_counter()
 

@@ -1,6 +1,7 @@
-"""The paper's RL results (section 4.3, figures 2-4, the eigenvalue table), reproduced; writes docs/rl_results.md.
+"""The paper's RL results (section 4.3, figures 2-4, the eigenvalue table), reproduced; writes docs/rl_results.json
+and renders docs/rl_results.md from it (:mod:`rabbit_lab.pages`).
 
-Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep]
+Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep] [--render]
 
 1. The training gait: a speed sweep of minimum-torque gaits (``bezier_gaits optimize``)
    with the original IO controller at scales 1.5 and 3 and at 45 N m, and the oracle at
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import platform
 import subprocess
 import sys
 import tempfile
@@ -37,6 +39,7 @@ from rabbit_hzd import RabbitModel
 from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
+from rabbit_lab.pages import Page, read_page, render
 from rabbit_lab.paper import Case, table_row
 from rl.policy import load_policy, shipped_policies
 
@@ -57,23 +60,23 @@ def run_row(gait, scale, limit, controller, policy=None, poincare=True, steps=ST
 
 
 def gait_sweep(lines):
-    lines += ["## 1. The training gait", "",
+    lines.section("1. The training gait")
+    lines += ["",
               "The shipped 0.75 m/s nominal gait (peak 19.7 N m) does not reproduce the paper's",
               "setting: there the original controller walks indefinitely at scale 1.5, and the",
               "paper's 45 / 105 / 155 N m limits never bind (docs/results.md). The sweep below",
               "optimizes a minimum-torque gait at each speed (`python -m bezier_gaits optimize",
               f"--speed V`) and walks {SWEEP_STEPS} steps with epsilon = 0.1 (a + f (reason): a steps",
-              "walked, then a fall a fraction f into the next step).", "",
-              "| speed [m/s] | peak torque [N m] | max hip [m] | original 1.5 | original 3 | "
-              "original 1 / 45 N m | oracle 1.5 / 105 N m | oracle 3 / 155 N m |",
-              "|---|---|---|---|---|---|---|---|"]
+              "walked, then a fall a fraction f into the next step).", ""]
+    table = lines.table(["speed [m/s]", "peak torque [N m]", "max hip [m]", "original 1.5", "original 3",
+                         "original 1 / 45 N m", "oracle 1.5 / 105 N m", "oracle 3 / 155 N m"])
     with tempfile.TemporaryDirectory() as tmp:
         for v in SWEEP_SPEEDS:
             path = Path(tmp) / f"g{v}.json"
             subprocess.run([sys.executable, "-m", "bezier_gaits", "optimize", "--speed", str(v),
                             "--quiet", "-o", str(path)], check=True, capture_output=True)
             g = load_gait(path)
-            cells = []
+            cells, runs = [], []
             for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
                                     (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
                 r = walk(g, WalkConfig(scale=scale, controller=ControllerSpec(model=ctl, torque_limit=lim),
@@ -82,8 +85,13 @@ def gait_sweep(lines):
                 frac = (r.t[-1] - last) / g.duration
                 cells.append(f"{r.steps_completed}" if r.steps_completed == SWEEP_STEPS else
                              f"{r.steps_completed} + {frac:.2f} ({r.stop_reason})")
-            lines.append(f"| {v} | {g.peak_torque:.1f} | {g.max_hip_height:.3f} | " + " | ".join(cells) + " |")
-            print(lines[-1], flush=True)
+                runs.append({"scale": scale, "torque_limit": lim, "controller": ctl,
+                             "steps_completed": r.steps_completed, "fraction_of_next_step": frac,
+                             "stop_reason": r.stop_reason})
+            table.row([str(v), f"{g.peak_torque:.1f}", f"{g.max_hip_height:.3f}", *cells],
+                      {"speed": v, "peak_torque": g.peak_torque, "max_hip_height": g.max_hip_height,
+                       "runs": runs})
+            print(v, cells, flush=True)
     lines += ["",
               "Chosen: 1.26 m/s (`rl_trajectory1`, peak 59.9 N m), the slowest speed of the sweep",
               "at which all of the paper's baseline statements hold at once: the original",
@@ -98,21 +106,35 @@ def gait_sweep(lines):
               "trajectory2 and trajectory3 do for the 0.75 m/s gait. epsilon stays 0.1.", ""]
 
 
-MEASURED: dict = {}
-"""Rows measured by the tables, for the comparison with the paper."""
+class ResultsPage(Page):
+    """The page under construction, with what its later sections read of the earlier ones."""
+
+    def __init__(self, title: str):
+        super().__init__(title)
+        self.measured: dict = {}
+        """Rows measured by the tables, for the comparison with the paper (key: setting tuple)."""
+        self.quality: dict = {}
+        """The ``rl quality`` result of each shipped policy (filled by :func:`quality_table`)."""
+
+
+def _row_data(r: dict) -> dict:
+    """The scalar measures of a :func:`rabbit_lab.paper.table_row` (the per-step lists left out)."""
+    return {k: v for k, v in r.items() if v is None or isinstance(v, (bool, int, float, str, np.floating,
+                                                                     np.integer))}
 
 
 def main_table(lines, policies):
     gait = load_gait("rl_trajectory1")
-    lines += ["## 2. Model-plant mismatch (paper figure 2 and the eigenvalue table)", "",
+    lines.section("2. Model-plant mismatch (paper figure 2 and the eigenvalue table)")
+    lines += ["",
               f"Gait `rl_trajectory1`, epsilon 0.1, a 0.9, {STEPS} steps from x+, RK4 1 ms; the",
               "RL-enhanced controller holds alpha, beta for its agent period (10 ms). Torque limits",
               "of the RL rows are applied at test time only (the policies were trained without).",
               "Poincare |lambda|: dominant eigenvalue magnitude of the return map on the",
-              "post-impact surface (only where the run completed every step).", "",
-              "| scale | controller | torque limit [N m] | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps "
-              "| RMS \\|\\|y\\|\\| 200 steps | peak \\|u\\| [N m] | dominant \\|λ\\| | paper \\|λ\\| |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "post-impact surface (only where the run completed every step).", ""]
+    table = lines.table(["scale", "controller", "torque limit [N m]", "steps / 200", "stop",
+                         "RMS ||y|| 10 steps", "RMS ||y|| 200 steps", "peak |u| [N m]", "dominant |λ|",
+                         "paper |λ|"])
     for scale, lim in ((1.5, 105.0), (3.0, 155.0)):
         name = "scale1.5" if scale == 1.5 else "scale3"
         pol = policies.get(name)
@@ -121,46 +143,50 @@ def main_table(lines, policies):
                  ("oracle", "oracle", lim, None)]
         for label, ctl, limit, p in cases:
             if ctl == "rl" and p is None:
-                lines.append(f"| {scale} | {label} | {limit or 'none'} | (no shipped policy) |||||||")
+                table.row([str(scale), label, str(limit or 'none'), "(no shipped policy)"])
                 continue
             r = run_row(gait, scale, limit, ctl, policy=p)
-            MEASURED[(ctl, scale, limit)] = r
+            lines.measured[(ctl, scale, limit)] = r
             paper = PAPER_EIG.get((scale, limit)) if ctl == "rl" else None
-            lines.append(f"| {scale} | {label} | {limit or 'none'} | {r['steps_completed']} | "
-                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
-                         f"{fmt(r['rms_tracking_error_200_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
-                         f"{fmt(r['dominant'], '.3f')} | {fmt(paper, '.2f')} |")
-            print(lines[-1], flush=True)
+            table.row([str(scale), label, str(limit or 'none'), str(r['steps_completed']), r['stop_reason'],
+                       fmt(r['rms_tracking_error_10_steps']), fmt(r['rms_tracking_error_200_steps']),
+                       fmt(r['peak_torque'], '.1f'), fmt(r['dominant'], '.3f'), fmt(paper, '.2f')],
+                      {**_row_data(r), "scale": scale, "torque_limit": limit, "controller": ctl,
+                       "policy": p.name if p else None, "paper_dominant": paper})
+            print(table.rows[-1]["cells"], flush=True)
     lines.append("")
 
 
 def saturation_table(lines, policies):
     gait = load_gait("rl_trajectory1")
-    lines += ["## 3. Torque saturation without mismatch (paper figure 3)", "",
+    lines.section("3. Torque saturation without mismatch (paper figure 3)")
+    lines += ["",
               "Nominal plant, 45 N m limit (0.75 x the gait's peak torque of 59.9 N m); the `sat45`",
-              "policy was trained with the limit.", "",
-              "| controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] | dominant \\|λ\\| |",
-              "|---|---|---|---|---|---|"]
+              "policy was trained with the limit.", ""]
+    table = lines.table(["controller", "steps / 200", "stop", "RMS ||y|| 10 steps", "peak |u| [N m]",
+                         "dominant |λ|"])
     for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (sat45)", "rl", policies.get("sat45"))):
         if ctl == "rl" and p is None:
-            lines.append(f"| {label} | (no shipped policy) |||||")
+            table.row([label, "(no shipped policy)"])
             continue
         r = run_row(gait, 1.0, 45.0, ctl, policy=p)
-        MEASURED[(ctl, 1.0, 45.0)] = r
-        lines.append(f"| {label} | {r['steps_completed']} | {r['stop_reason']} | "
-                     f"{fmt(r['rms_tracking_error_10_steps'])} | {fmt(r['peak_torque'], '.1f')} | "
-                     f"{fmt(r['dominant'], '.3f')} |")
-        print(lines[-1], flush=True)
+        lines.measured[(ctl, 1.0, 45.0)] = r
+        table.row([label, str(r['steps_completed']), r['stop_reason'], fmt(r['rms_tracking_error_10_steps']),
+                   fmt(r['peak_torque'], '.1f'), fmt(r['dominant'], '.3f')],
+                  {**_row_data(r), "scale": 1.0, "torque_limit": 45.0, "controller": ctl,
+                   "policy": p.name if p else None})
+        print(table.rows[-1]["cells"], flush=True)
     lines.append("")
 
 
 def untrained_table(lines, policies):
     pol = policies.get("scale3")
-    lines += ["## 4. Untrained trajectories (paper figure 4)", "",
+    lines.section("4. Untrained trajectories (paper figure 4)")
+    lines += ["",
               "The `scale3` policy (trained on `rl_trajectory1`, its action map kept) on scale 3",
-              "following gaits it was not trained on; the original and the oracle for reference.", "",
-              "| gait | max hip [m] | controller | steps / 200 | stop | RMS \\|\\|y\\|\\| 10 steps | peak \\|u\\| [N m] |",
-              "|---|---|---|---|---|---|---|"]
+              "following gaits it was not trained on; the original and the oracle for reference.", ""]
+    table = lines.table(["gait", "max hip [m]", "controller", "steps / 200", "stop", "RMS ||y|| 10 steps",
+                         "peak |u| [N m]"])
     for name in ("rl_trajectory1", "rl_trajectory2", "rl_trajectory3"):
         g = load_gait(name)
         for label, ctl, p in (("original IO", "io", None), ("RL-enhanced (scale3)", "rl", pol),
@@ -168,11 +194,12 @@ def untrained_table(lines, policies):
             if ctl == "rl" and p is None:
                 continue
             r = run_row(g, 3.0, None, ctl, policy=p, poincare=False)
-            MEASURED[("untrained", ctl, name)] = r
-            lines.append(f"| {name} | {g.max_hip_height:.3f} | {label} | {r['steps_completed']} | "
-                         f"{r['stop_reason']} | {fmt(r['rms_tracking_error_10_steps'])} | "
-                         f"{fmt(r['peak_torque'], '.1f')} |")
-            print(lines[-1], flush=True)
+            lines.measured[("untrained", ctl, name)] = r
+            table.row([name, f"{g.max_hip_height:.3f}", label, str(r['steps_completed']), r['stop_reason'],
+                       fmt(r['rms_tracking_error_10_steps']), fmt(r['peak_torque'], '.1f')],
+                      {**_row_data(r), "gait": name, "max_hip_height": g.max_hip_height, "scale": 3.0,
+                       "controller": ctl, "policy": p.name if p else None})
+            print(table.rows[-1]["cells"], flush=True)
     lines.append("")
 
 
@@ -182,13 +209,13 @@ def correction_table(lines, policies):
 
     gait = load_gait("rl_trajectory1")
     ctl = IOController(gait)
-    lines += ["## 5. Learned against exact correction", "",
+    lines.section("5. Learned against exact correction")
+    lines += ["",
               "Along the gait's nodes: relative error ||alpha - alpha*||_F / ||alpha*||_F and",
               "||beta - beta*|| / ||beta*|| of the learned terms against the exact correction of the",
               "plant's scale (alpha* = (s-1)(LgLf y)^-1, beta* = -(s-1)(LgLf y)^-1 Lf^2 y), medians over",
-              "the nodes (on the orbit v = 0, so beta is the whole torque the learned term adds there).", "",
-              "| policy | median rel. error alpha | median rel. error beta |",
-              "|---|---|---|"]
+              "the nodes (on the orbit v = 0, so beta is the whole torque the learned term adds there).", ""]
+    table = lines.table(["policy", "median rel. error alpha", "median rel. error beta"])
     for name, scale in (("scale1.5", 1.5), ("scale3", 3.0)):
         pol = policies.get(name)
         if pol is None:
@@ -199,18 +226,21 @@ def correction_table(lines, policies):
             als, bes = exact_correction(ctl, x, scale)
             ea.append(np.linalg.norm(al - als) / np.linalg.norm(als))
             eb.append(np.linalg.norm(be - bes) / np.linalg.norm(bes))
-        lines.append(f"| {name} | {np.median(ea):.2f} | {np.median(eb):.2f} |")
+        table.row([name, f"{np.median(ea):.2f}", f"{np.median(eb):.2f}"],
+                  {"policy": name, "scale": scale, "alpha_rel_error": float(np.median(ea)),
+                   "beta_rel_error": float(np.median(eb))})
     lines.append("")
 
 
 def differences(lines):
     """Where the measurements agree with the paper and where they do not (from the tables)."""
     def walked(key):
-        r = MEASURED.get(key)
+        r = lines.measured.get(key)
         return None if r is None else (r["steps_completed"], r["stop_reason"], r.get("dominant"),
                                        r["peak_torque"])
 
-    lines += ["## Against the paper", ""]
+    lines.section("Against the paper")
+    lines += [""]
     for (scale, limit), paper in PAPER_EIG.items():
         w = walked(("rl", scale, limit))
         if w is None:
@@ -251,7 +281,7 @@ def differences(lines):
         lines.append(f"- Untrained trajectories (paper: trajectory 2 tracked indefinitely, 3 not): the "
                      f"scale-3 policy walks {t2[0]} steps on trajectory 2 and {t3[0]} on trajectory 3: "
                      f"{verdict}.")
-    q = QUALITY
+    q = lines.quality
     if q.get("scale3") and q.get("scale1.5"):
         lines.append(f"- The learned correction against the exact one (section 8): the torque it adds is "
                      f"{q['scale1.5']['added_torque_rel_error']:.2f} / {q['scale3']['added_torque_rel_error']:.2f} "
@@ -262,11 +292,12 @@ def differences(lines):
 
 
 def perturbed_table(lines, policies):
-    lines += ["## 7. Perturbed starts", "",
+    lines.section("7. Perturbed starts")
+    lines += ["",
               "Each shipped policy from 10 perturbed post-impact states (Gaussian noise of std",
               "0.01 rad on the joint angles and 0.05 rad/s on the rates, projected onto the",
-              "post-impact surface; `simulate --perturb` uses the same helper), 200 steps each.", "",
-              "| policy | setting | steps walked (10 starts) |", "|---|---|---|"]
+              "post-impact surface; `simulate --perturb` uses the same helper), 200 steps each.", ""]
+    table = lines.table(["policy", "setting", "steps walked (10 starts)"])
     for name, pol in policies.items():
         kw = pol.env_kwargs
         gait = load_gait(kw["gait"])
@@ -278,8 +309,10 @@ def perturbed_table(lines, policies):
                                      np.random.default_rng(seed))
             r = run_row(gait, kw["scale"], lim, "rl", policy=pol, poincare=False, x0=x0)
             walked.append(r["steps_completed"])
-        lines.append(f"| {name} | scale {kw['scale']}, limit {lim or 'none'} | {walked} |")
-        print(lines[-1], flush=True)
+        table.row([name, f"scale {kw['scale']}, limit {lim or 'none'}", str(walked)],
+                  {"policy": name, "scale": kw["scale"], "torque_limit": lim, "seeds": list(range(10)),
+                   "steps_completed": walked})
+        print(table.rows[-1]["cells"], flush=True)
     lines.append("")
 
 
@@ -287,7 +320,8 @@ def training_table(lines, runs: Path, docs: Path):
     """Section 6: every seed of every recipe in ``runs/RECIPE/seedS`` (``rl train --recipe --seeds``)."""
     from rl.recipes import RECIPES
 
-    lines += ["## 6. Training time over seeds", "",
+    lines.section("6. Training time over seeds")
+    lines += ["",
               f"`python -m rl train --recipe NAME --seeds 0-2 --workers 2 --out {runs}/NAME` on this",
               "2-core machine (two seeds at a time, one per core). Every 5000 environment steps the",
               "deterministic policy walks 200 steps from x+ and from 4 perturbed starts (a *walker*",
@@ -296,10 +330,10 @@ def training_table(lines, runs: Path, docs: Path):
               "added-torque error all meet their goals; reported, not used to select). The selected",
               "policy (the walker with the smallest training loss on the 20-step walk) is the one",
               "shipped for seed 0. Wall time includes the evaluations; env steps/s is the training",
-              "rate without them (one DDPG update per environment step).", "",
-              "| recipe | seed | first walker: steps | [min] | first goals: steps | [min] | selected step | "
-              "env steps/s | loss / exact | saturated | peak / oracle | du error |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "rate without them (one DDPG update per environment step).", ""]
+    table = lines.table(["recipe", "seed", "first walker: steps", "[min]", "first goals: steps", "[min]",
+                         "selected step", "env steps/s", "loss / exact", "saturated", "peak / oracle",
+                         "du error"])
     curves = {}
     for name in RECIPES:
         for st_path in sorted((runs / name).glob("seed*/state.json")):
@@ -313,12 +347,13 @@ def training_table(lines, runs: Path, docs: Path):
             rate = st.get("steps", 0) / train_wall if train_wall > 0 else float("nan")
 
             def when(f):
-                return f"{f['step']} | {f['wall_s'] / 60:.1f}" if f else f"none in {st.get('steps')} | —"
+                return [str(f['step']), f"{f['wall_s'] / 60:.1f}"] if f else [f"none in {st.get('steps')}", "—"]
 
-            lines.append(f"| {name} | {st['seed']} | {when(fw)} | {when(fg)} | {best.get('step', '—')} | "
-                         f"{rate:.0f} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
-                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
-                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} |")
+            table.row([name, str(st['seed']), *when(fw), *when(fg), str(best.get('step', '—')), f"{rate:.0f}",
+                       fmt(m.get('loss_ratio_exact'), '.2f'), fmt(m.get('saturated_fraction'), '.2f'),
+                       fmt(m.get('peak_torque_ratio_oracle'), '.2f'), fmt(m.get('added_torque_rel_error'), '.2f')],
+                      {"recipe": name, "seed": st["seed"], "first_walker": fw, "first_core_goals": fg,
+                       "selected_step": best.get("step"), "env_steps_per_s": rate, "measures": m})
             curves[f"{name} seed {st['seed']}"] = evs
     lines.append("")
     if curves:
@@ -345,13 +380,10 @@ def training_table(lines, runs: Path, docs: Path):
                   "20-step walk, goal 0.2 dotted):", "", "![training curves](rl_training.png)", ""]
 
 
-QUALITY: dict = {}
-"""The ``rl quality`` result of each shipped policy (filled by :func:`quality_table`)."""
-
 QUALITY_ROWS = (("loss_ratio_exact", "loss / held exact correction's", "<= 1", ".2f"),
                 ("saturated_fraction", "action components at the bound", "<= 0.1", ".2f"),
-                ("mean_torque_ratio_oracle", "mean \\|u\\| / oracle's", "<= 1.05", ".2f"),
-                ("peak_torque_ratio_oracle", "peak \\|u\\| / oracle's", "<= 1.1", ".2f"),
+                ("mean_torque_ratio_oracle", "mean |u| / oracle's", "<= 1.05", ".2f"),
+                ("peak_torque_ratio_oracle", "peak |u| / oracle's", "<= 1.1", ".2f"),
                 ("min_torque_limit", "smallest limit walking 50 steps [N m]", "<= 1.1 x oracle's", ".0f"),
                 ("oracle_min_torque_limit", "(the oracle's)", "", ".0f"),
                 ("added_torque_rel_error", "added-torque error", "<= 0.2", ".2f"),
@@ -369,26 +401,27 @@ def quality_table(lines, policies, old: Path | None, docs: Path):
     from rl.quality import quality
 
     before = json.loads(old.read_text()) if old is not None and old.exists() else {}
-    lines += ["## 8. What the learned correction does on the plant (`python -m rl quality`)", "",
+    lines.section("8. What the learned correction does on the plant (`python -m rl quality`)")
+    lines += ["",
               "Each shipped policy on its own setting (20-step walks from x+ for the loss, action and",
               "torque rows; test-time torque limits every 10 N m from 10 to 400; plant scales every",
               "0.25 from 0.5 to 5; untrained gaits 200 steps), next to the policies shipped before",
               "issue 19 (`v1`, measured with the same command on the files of git history"
               + (f", `{old.name}`" if before else "") + "). The held exact correction and the oracle",
-              "are walked on the same plant.", "",
-              "| measure | goal | " + " | ".join(f"{n} | {n} v1" for n in policies) + " |",
-              "|---|---|" + "---|---|" * len(policies)]
+              "are walked on the same plant.", ""]
+    table = lines.table(["measure", "goal"] + [c for n in policies for c in (n, f"{n} v1")])
+    QUALITY = lines.quality
     for name, pol in policies.items():
         QUALITY[name] = quality(pol)
     for key, label, goal, spec in QUALITY_ROWS:
         cells = []
         for name in policies:
             cells += [fmt(QUALITY[name].get(key), spec), fmt((before.get(name) or {}).get(key), spec)]
-        lines.append(f"| {label} | {goal} | " + " | ".join(cells) + " |")
+        table.row([label, goal, *cells], {"measure": key})
     cells = []
     for name in policies:
         cells += [_band(QUALITY[name]), _band(before[name]) if name in before else "—"]
-    lines.append("| plant scales walked 50 steps | scale1.5: [1, 3]; scale3: [1.5, 4] | " + " | ".join(cells) + " |")
+    table.row(["plant scales walked 50 steps", "scale1.5: [1, 3]; scale3: [1.5, 4]", *cells], {"measure": "scale_band"})
     for g in ("rl_trajectory2", "rl_trajectory3"):
         cells = []
         for name in policies:
@@ -396,13 +429,13 @@ def quality_table(lines, policies, old: Path | None, docs: Path):
                 u = (q or {}).get("untrained", {}).get(g)
                 cells.append("—" if not u else f"{u['steps']}/200, peak {fmt(u['peak_torque_ratio_oracle'], '.2f')} x")
         goal = "scale3: 200, <= 1.2 x" if g == "rl_trajectory2" else "(reported)"
-        lines.append(f"| untrained {g} | {goal} | " + " | ".join(cells) + " |")
+        table.row([f"untrained {g}", goal, *cells], {"measure": f"untrained/{g}"})
     cells = []
     for name in policies:
         for q in (QUALITY[name], before.get(name)):
             w = (q or {}).get("walking")
             cells.append("—" if not w else f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}")
-    lines.append("| starts walked 200 steps (x+ and 4 perturbed) | all | " + " | ".join(cells) + " |")
+    table.row(["starts walked 200 steps (x+ and 4 perturbed)", "all", *cells], {"measure": "walking"})
     lines.append("")
     missed = [f"{name}: {k} ({g['value']}; goal {g['bound']})" for name, q in QUALITY.items()
               for k, g in q["goals"].items() if g["met"] is False]
@@ -427,34 +460,35 @@ def ablation_table(lines, path: Path):
     if not path.exists():
         return
     rows = json.loads(path.read_text())
-    lines += ["## 9. Ablation: each change from the paper undone", "",
+    lines.section("9. Ablation: each change from the paper undone")
+    lines += ["",
               "`python scripts/rl_ablation.py --seeds 0 1` (the recipe with one change undone, the",
               "same budget, seeds 0 and 1). Per seed: the first walker and the first evaluation meeting",
               "the 20-step goals (environment steps, `—`: none in the budget), and the selected",
               "policy's loss / exact, saturated fraction, peak torque / oracle's, added-torque error,",
               "steps walked at the paper's test-time limit (of 50; 45 N m for sat45) and on trajectory",
               "2 (of 200). Each row selects by its own training loss (so the output-metric rows also",
-              "select by the output metric).", "",
-              "| row | undoes | seed | walker | goals | loss / exact | saturated | peak / oracle | du error | "
-              "at the limit | trajectory 2 |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "select by the output metric).", ""]
+    table = lines.table(["row", "undoes", "seed", "walker", "goals", "loss / exact", "saturated",
+                         "peak / oracle", "du error", "at the limit", "trajectory 2"])
     for r in rows:
         for s_ in r["seeds"]:
             m = s_.get("measures", {})
             fw, fg = s_.get("first_walker"), s_.get("first_core_goals")
-            lines.append(f"| {r['row']} | {r['undoes']} | {s_['seed']} | {fw['step'] if fw else '—'} | "
-                         f"{fg['step'] if fg else '—'} | {fmt(m.get('loss_ratio_exact'), '.2f')} | "
-                         f"{fmt(m.get('saturated_fraction'), '.2f')} | {fmt(m.get('peak_torque_ratio_oracle'), '.2f')} | "
-                         f"{fmt(m.get('added_torque_rel_error'), '.2f')} | {s_.get('walks_50_at_test_limit', '—')} | "
-                         f"{s_.get('trajectory2_steps', '—')} |")
+            table.row([r['row'], r['undoes'], str(s_['seed']), str(fw['step'] if fw else '—'),
+                       str(fg['step'] if fg else '—'), fmt(m.get('loss_ratio_exact'), '.2f'),
+                       fmt(m.get('saturated_fraction'), '.2f'), fmt(m.get('peak_torque_ratio_oracle'), '.2f'),
+                       fmt(m.get('added_torque_rel_error'), '.2f'), str(s_.get('walks_50_at_test_limit', '—')),
+                       str(s_.get('trajectory2_steps', '—'))], {"row": r["row"], "seed": s_["seed"]})
     lines.append("")
 
 
-def recipe_text() -> list[str]:
+def recipe_text(page: Page) -> None:
     """The section on the recipes, written from :mod:`rl.recipes` (the presets themselves)."""
     from rl.recipes import RECIPES, _LEARNER
 
-    out = ["## How the policies are trained (and where that departs from the paper)", "",
+    page.section("How the policies are trained (and where that departs from the paper)")
+    out = ["",
            "Each shipped policy is made by a named recipe, `rl.recipes.RECIPES[NAME]` (library API;",
            "`python -m rl train --recipe NAME --seed S` and `scripts/train_rabbit_policies.py run NAME`",
            "run the same function, `rl.recipes.train_recipe`; the card `rl/policies/NAME.json` holds",
@@ -477,47 +511,63 @@ def recipe_text() -> list[str]:
         out += [f"**{name}** ({rec.setting}; budget {rec.steps} steps; discount {rec.ddpg.get('gamma')}; "
                 f"env: {env}). Changes from the paper:", ""]
         out += [f"- {c}" for c in rec.changes] + [""]
-    return out
+    page += out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
     ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="the Markdown page (default: DOCS/rl_results.md; its data goes "
+                    "next to it as .json)")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the Markdown page from its JSON without running anything")
     ap.add_argument("--no-sweep", action="store_true", help="skip the gait sweep (about a minute)")
     ap.add_argument("--quality-v1", default=None,
                     help="rl quality --json of the policies shipped before issue 19 (one object per name)")
     ap.add_argument("--ablation", default=None)
     args = ap.parse_args(argv)
     docs = Path(args.docs)
-    if args.out is None:
-        args.out = str(docs / "rl_results.md")
+    out = Path(args.out) if args.out is not None else docs / "rl_results.md"
+    data_path = out.with_suffix(".json")
+    if args.render:
+        try:
+            page = read_page(data_path)
+        except (OSError, ValueError) as e:
+            print(f"rl_experiments --render: cannot read {data_path}: {e}", file=sys.stderr)
+            return 2
+        out.write_text(render(page))
+        print(f"wrote {out} from {data_path}")
+        return 0
     if args.quality_v1 is None:
         args.quality_v1 = str(docs / "rl_quality_v1.json")
     if args.ablation is None:
         args.ablation = str(docs / "rl_ablation.json")
     t0 = time.perf_counter()
     policies = {name: load_policy(name) for name in shipped_policies()}
-    lines = ["# RL-enhanced IO controller: the paper's results as measured here", "",
-             "Generated by `python scripts/rl_experiments.py" + (f" --runs {args.runs}" if args.runs else "")
+    page = ResultsPage("RL-enhanced IO controller: the paper's results as measured here")
+    page += ["Generated by `python scripts/rl_experiments.py" + (f" --runs {args.runs}" if args.runs else "")
              + "` from the shipped policies (" + (", ".join(policies) or "none") + ").", ""]
     if not args.no_sweep:
-        gait_sweep(lines)
-    lines += recipe_text()
-    main_table(lines, policies)
-    saturation_table(lines, policies)
-    untrained_table(lines, policies)
-    correction_table(lines, policies)
+        gait_sweep(page)
+    recipe_text(page)
+    main_table(page, policies)
+    saturation_table(page, policies)
+    untrained_table(page, policies)
+    correction_table(page, policies)
     if args.runs:
-        training_table(lines, Path(args.runs), docs)
-    perturbed_table(lines, policies)
-    quality_table(lines, policies, Path(args.quality_v1), docs)
-    ablation_table(lines, Path(args.ablation))
-    differences(lines)
-    lines.append(f"Generated in {time.perf_counter() - t0:.0f} s.")
-    Path(args.out).write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+        training_table(page, Path(args.runs), docs)
+    perturbed_table(page, policies)
+    quality_table(page, policies, Path(args.quality_v1), docs)
+    ablation_table(page, Path(args.ablation))
+    differences(page)
+    wall = time.perf_counter() - t0
+    page.append(f"Generated in {wall:.0f} s.")
+    page.data.update({"policies": list(policies), "runs": args.runs, "wall_s": wall,
+                      "python": platform.python_version(), "machine": platform.machine()})
+    page.to_json(data_path)
+    out.write_text(render(page.as_dict()))
+    print(f"wrote {data_path} and {out}")
     return 0
 
 

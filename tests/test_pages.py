@@ -1,0 +1,70 @@
+"""rabbit_lab.pages: results pages as data, rendered to Markdown; the shipped pages are their data's rendering."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rabbit_lab.pages import Page, read_page, read_tables, render
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _page() -> Page:
+    p = Page("A page")
+    p += ["intro line", ""]
+    p.section("1. First")
+    p += ["", "text before the table", ""]
+    t = p.table(["name", "RMS ||y||", "peak |u| [N m]"])
+    t.row(["io", "1.2e-3", "40.1"], {"rms": np.float64(1.2e-3), "peak": 40.1, "bad": float("nan")})
+    t.row(["rl", "(no shipped policy)"])
+    p.append("after")
+    p.section("Against the paper")
+    p += ["", "- a line"]
+    return p
+
+
+def test_render_escapes_bars_and_pads_short_rows():
+    md = render(_page().as_dict())
+    assert md.splitlines() == [
+        "# A page", "", "intro line", "",
+        "## 1. First", "", "text before the table", "",
+        "| name | RMS \\|\\|y\\|\\| | peak \\|u\\| [N m] |",
+        "|---|---|---|",
+        "| io | 1.2e-3 | 40.1 |",
+        "| rl | (no shipped policy) ||",
+        "after",
+        "## Against the paper", "", "- a line"]
+
+
+def test_saved_page_round_trips_and_its_data_is_plain_json(tmp_path):
+    page = _page()
+    page.data["array"] = np.arange(3)
+    page.to_json(tmp_path / "p.json")
+    raw = json.loads((tmp_path / "p.json").read_text())
+    assert raw["data"] == {"array": [0, 1, 2]}
+    row = raw["sections"][1]["blocks"][1]["table"]["rows"][0]
+    assert row["data"] == {"rms": 1.2e-3, "peak": 40.1, "bad": None}
+    assert render(read_page(tmp_path / "p.json")) == render(page.as_dict())
+    tables = read_tables(tmp_path / "p.json")
+    assert tables == {"1. First": [{"name": "io", "RMS ||y||": "1.2e-3", "peak |u| [N m]": "40.1"},
+                                   {"name": "rl", "RMS ||y||": "(no shipped policy)"}]}
+
+
+def test_a_row_with_too_many_cells_is_refused():
+    t = Page("x").table(["a"])
+    with pytest.raises(ValueError, match="2 cells for 1 columns"):
+        t.row(["1", "2"])
+
+
+@pytest.mark.parametrize("text, fragment", [("{nope", "not JSON"), ('{"schema": 1}', "schema 1"),
+                                            ("[]", "schema 1")])
+def test_a_damaged_page_names_the_file(tmp_path, text, fragment):
+    (tmp_path / "p.json").write_text(text)
+    with pytest.raises(ValueError, match=fragment) as e:
+        read_page(tmp_path / "p.json")
+    assert "p.json" in str(e.value)
+
+
+def test_the_shipped_rl_results_page_is_the_rendering_of_its_data():
+    assert (ROOT / "docs" / "rl_results.md").read_text() == render(read_page(ROOT / "docs" / "rl_results.json"))
