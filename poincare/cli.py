@@ -15,14 +15,16 @@ import time
 __all__ = ["main", "build_parser", "add_arguments", "cmd_analyze", "check_args"]
 
 
-def add_arguments(ap: argparse.ArgumentParser, controllers=("io", "oracle"),
+def add_arguments(ap: argparse.ArgumentParser, controllers=("io", "oracle", "clf-qp", "clf-qp-oracle"),
                   gait_help: str = "shipped gait name or gait JSON file (default: nominal)",
                   epsilon_help: str = "psi_a epsilon [s] (default 0.1)") -> None:
     """The arguments of the analysis (the applications add ``--policy`` and ``rl``)."""
     ap.add_argument("--gait", default=None, help=gait_help)
     ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
     ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
-    ap.add_argument("--controller", choices=list(controllers), default="io")
+    ap.add_argument("--controller", choices=list(controllers), default="io",
+                    help="io / oracle: the IO controller on the nominal / the plant's model; clf-qp / "
+                    "clf-qp-oracle: the torque-bounded CLF-QP on the same")
     ap.add_argument("--epsilon", type=float, default=None, help=epsilon_help)
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
@@ -69,14 +71,14 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
         return 2
     from rabbit_hzd.cli import cli_names
     from rabbit_hzd.gait import GaitFileError, load_gait
-    from rabbit_hzd.walking import ControllerSpec, WalkConfig
+    from rabbit_hzd.walking import WalkConfig, named_controller
 
     from .rabbit import COORDINATES, analyze_gait, integrator_settings
     try:
         gait = load_gait(args.gait or default_gait)
         if spec is None:
-            spec = ControllerSpec(model=args.controller, epsilon=0.1 if args.epsilon is None else args.epsilon,
-                                  a=args.a, torque_limit=args.torque_limit)
+            spec = named_controller(args.controller, epsilon=args.epsilon, a=args.a,
+                                    torque_limit=args.torque_limit)
         integ = integrator_settings(args.accuracy, rtol=args.rtol,
                                     atol=None if args.rtol is None else args.rtol * 1e-2)
         cfg = WalkConfig(scale=args.scale, controller=spec, dt=args.dt, **integ)

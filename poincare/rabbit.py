@@ -184,7 +184,7 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
             1e-11 if config.method == "rk4" else max(1e-11, 100 * config.rtol))
         info["newton_tol"] = newton_tol
         analysis, _ = analyze_walking(loop.simulator, warm.post_impact_states[-1], tol=newton_tol,
-                                      **config.controller.run_kwargs())
+                                      **loop.run_kwargs())
     except PoincareError as exc:
         info["error"] = str(exc)
         return None, info

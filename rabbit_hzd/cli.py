@@ -20,7 +20,7 @@ import numpy as np
 
 from .model import RabbitModel
 from .stance_field import METHODS
-from .walking import CONTROLLERS, ControllerSpec
+from .walking import CONTROLLER_NAMES, ControllerSpec, named_controller
 
 __all__ = ["main", "build_parser", "add_simulate_arguments", "cmd_simulate", "check_simulate_args",
            "cmd_cache", "cli_names", "load_gait_or_exit", "positive_int", "numerical_exit",
@@ -64,8 +64,8 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
     gait = load_gait_or_exit(args.gait or default_gait)
     try:
         if spec is None:
-            spec = ControllerSpec(model=args.controller, epsilon=0.1 if args.epsilon is None else args.epsilon,
-                                  a=args.a, torque_limit=args.torque_limit)
+            spec = named_controller(args.controller, epsilon=args.epsilon, a=args.a,
+                                    torque_limit=args.torque_limit)
         cfg = WalkConfig(scale=args.scale, controller=spec, steps=args.steps, dt=args.dt,
                          method=args.method, rtol=rtol, atol=rtol * 1e-2)
     except ValueError as exc:
@@ -134,6 +134,11 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
           f"{summary['max_decoupling_condition']:.1f}")
     print(f"max tracking error ||y||: {rep.max_tracking_error:.3e} rad; peak torque "
           f"{rep.peak_torque:.2f} N m; simulated {summary['simulated_time']:.2f} s in {wall:.2f} s")
+    qp = r.stats.get("qp")
+    if qp is not None:
+        print(f"CLF-QP ({qp['solver']}, every {spec.clf.period * 1e3:g} ms): {qp['solves']} solves, "
+              f"{qp['failed']} failed (KKT check; the saturated u_IO applied), {qp['relaxed']} relaxed, "
+              f"{qp['bounded']} at the torque bound; solve median {qp['solve_us_median']:.1f} us")
     if args.output:
         print(f"saved {args.output}")
     if args.plot:
@@ -184,8 +189,13 @@ def positive_int(text: str) -> int:
     return v
 
 
-def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLERS,
-                           controller_help: str = "io: nominal model; oracle: the plant's true model",
+CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the plant's true model; "
+                   "clf-qp / clf-qp-oracle: the torque-bounded CLF-QP on the same")
+"""Help of ``--controller`` for the core's controllers."""
+
+
+def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NAMES,
+                           controller_help: str = CONTROLLER_HELP,
                            gait_help: str = "shipped gait name or gait JSON file (default: nominal)",
                            epsilon_help: str = "psi_a epsilon [s] (default 0.1)") -> None:
     """The arguments of ``simulate`` (the applications add ``--policy``)."""

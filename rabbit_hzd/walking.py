@@ -1,8 +1,10 @@
 """Closed-loop walking experiments: a gait, a controller specification, a plant, a report.
 
-What runs on the plant is a :class:`ControllerSpec`: the IO controller on the nominal model
-(``'io'``, the gait's) or on the plant's own (``'oracle'``), its psi_a parameters, the torque
-limit, and optionally a :class:`HeldCorrection`, learned terms alpha(x), beta(x) added as
+What runs on the plant is a :class:`ControllerSpec`: a feedback law (``law``: the IO
+linearizing controller, or the torque-bounded CLF-QP of :mod:`rabbit_hzd.clf_qp` on the same
+outputs and model terms) on the nominal model (``'io'``, the gait's) or on the plant's own
+(``'oracle'``), its psi_a parameters, the torque limit, and, for the IO law, optionally a
+:class:`HeldCorrection`, learned terms alpha(x), beta(x) added as
 u = u_IO + alpha(x) v + beta(x), sampled every ``period`` and held.  The core knows nothing of who
 made a correction (:mod:`rl` makes its policies' into one).
 
@@ -17,14 +19,16 @@ from typing import Callable
 
 import numpy as np
 
+from .clf_qp import ClfQp, ClfQpSampler, ClfQpSettings
 from .controller import DecouplingReport, IOController, check_psi_parameters
+from .feedback import HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
 from .simulator import SimulationResult, Simulator
 from .stance_field import METHODS
 
-__all__ = ["CONTROLLERS", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
+__all__ = ["CONTROLLERS", "LAWS", "CONTROLLER_NAMES", "named_controller", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
            "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
            "GaitInconsistentError", "CONSISTENCY_TOL", "make_report"]
 
@@ -38,6 +42,9 @@ class GaitInconsistentError(ValueError):
 
 CONTROLLERS = ("io", "oracle")
 """Models of the IO controller: 'io' the nominal model (the gait's), 'oracle' the plant's own."""
+
+LAWS = ("io", "clf-qp")
+"""Feedback laws: 'io' input-output linearization with psi_a, 'clf-qp' the torque-bounded CLF-QP."""
 
 
 @dataclass(frozen=True)
@@ -63,9 +70,9 @@ class HeldCorrection:
                              f"{type(self.hold).__name__}")
         if not (np.isfinite(self.period) and self.period > 0):
             raise ValueError(f"HeldCorrection.period must be positive (seconds), got {self.period!r}")
-        if not self.kind or self.kind in CONTROLLERS:
+        if not self.kind or self.kind in CONTROLLERS + LAWS or self.kind.startswith("clf-qp"):
             raise ValueError(f"HeldCorrection.kind must name the corrected controller (not empty, not one "
-                             f"of {CONTROLLERS}), got {self.kind!r}")
+                             f"of {CONTROLLERS + LAWS[1:]}), got {self.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -82,10 +89,21 @@ class ControllerSpec:
     """Symmetric torque saturation at the plant [N m]; None for none."""
     correction: HeldCorrection | None = None
     """Learned terms added to the IO controller (None: the IO controller alone)."""
+    law: str = "io"
+    """The feedback law: 'io' (u_IO with psi_a) or 'clf-qp' (the CLF-QP, its torque bounds the limit)."""
+    clf: ClfQpSettings = field(default_factory=ClfQpSettings)
+    """Weights, rate, control period and solver of the CLF-QP (used with law 'clf-qp')."""
 
     def __post_init__(self) -> None:
         if self.model not in CONTROLLERS:
             raise ValueError(f"ControllerSpec.model must be one of {CONTROLLERS}, got {self.model!r}")
+        if self.law not in LAWS:
+            raise ValueError(f"ControllerSpec.law must be one of {LAWS}, got {self.law!r}")
+        if not isinstance(self.clf, ClfQpSettings):
+            raise ValueError(f"ControllerSpec.clf must be a ClfQpSettings, got {type(self.clf).__name__}")
+        if self.law == "clf-qp" and self.correction is not None:
+            raise ValueError("ControllerSpec.correction is defined for law 'io' only (u = u_IO + alpha v + "
+                             "beta); the CLF-QP takes none")
         check_psi_parameters(self.epsilon, self.a, "ControllerSpec.")
         if self.torque_limit is not None and not (np.isfinite(self.torque_limit) and self.torque_limit > 0):
             raise ValueError(f"ControllerSpec.torque_limit must be positive or None, got {self.torque_limit!r}")
@@ -95,15 +113,44 @@ class ControllerSpec:
 
     @property
     def name(self) -> str:
-        """'io', 'oracle', or the correction's kind."""
+        """'io', 'oracle', 'clf-qp', 'clf-qp-oracle', or the correction's kind."""
+        if self.law == "clf-qp":
+            return "clf-qp" if self.model == "io" else "clf-qp-oracle"
         return self.correction.kind if self.correction is not None else self.model
 
     def run_kwargs(self) -> dict:
-        """The keywords of :meth:`Simulator.run` this controller needs (torque limit, hold, period)."""
+        """The keywords of :meth:`Simulator.run` this controller needs (torque limit, hold, period).
+
+        For law 'clf-qp' the hold is the QP of a built controller: use
+        :meth:`ClosedLoop.run_kwargs`.
+        """
+        if self.law == "clf-qp":
+            raise ValueError("a CLF-QP's sampled torque needs its built model terms: use "
+                             "ClosedLoop.run_kwargs(spec) (build_closed_loop) instead of ControllerSpec.run_kwargs()")
         out: dict = {"torque_limit": self.torque_limit}
         if self.correction is not None:
             out.update(hold=self.correction.hold, control_period=self.correction.period)
         return out
+
+
+CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle")
+"""The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
+
+
+def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
+                     torque_limit: float | None = None, clf: ClfQpSettings | None = None) -> ControllerSpec:
+    """The :class:`ControllerSpec` of a name of :data:`CONTROLLER_NAMES`.
+
+    ``io``: the IO controller on the nominal model; ``oracle``: on the plant's; ``clf-qp`` and
+    ``clf-qp-oracle``: the CLF-QP (settings ``clf``, default :class:`ClfQpSettings`) on the
+    same. ``epsilon`` defaults to 0.1 s.
+    """
+    if name not in CONTROLLER_NAMES:
+        raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
+    law = "clf-qp" if name.startswith("clf-qp") else "io"
+    model = "oracle" if name.endswith("oracle") else "io"
+    return ControllerSpec(model=model, law=law, epsilon=0.1 if epsilon is None else epsilon, a=a,
+                          torque_limit=torque_limit, clf=clf or ClfQpSettings())
 
 
 @dataclass(frozen=True)
@@ -217,6 +264,9 @@ class WalkReport:
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
                                          if "decoupling" in self.extra else None),
         }
+        qp = r.stats.get("qp")
+        if qp is not None:
+            out.update({f"qp_{k}": v for k, v in qp.items()})
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                 for k, v in out.items()}
 
@@ -280,17 +330,40 @@ class ClosedLoop:
     """The compiled hybrid simulator of plant + controller."""
     decoupling: DecouplingReport
     """The controller's decoupling report along the gait (L_gL_f y's condition numbers)."""
+    qp: ClfQp | None = None
+    """The CLF-QP on ``controller``'s model terms (law 'clf-qp'; None for the IO law)."""
+
+    def run_kwargs(self, spec: ControllerSpec | None = None) -> dict:
+        """The keywords of :meth:`Simulator.run` for ``spec`` (default ``config.controller``; a
+        spec of the same law and model, e.g. with another torque limit): the torque limit and,
+        for a held correction or the CLF-QP, the hold and its period. A CLF-QP's hold is a new
+        :class:`~rabbit_hzd.clf_qp.ClfQpSampler` (its ``stats`` count that run's solves)."""
+        spec = self.config.controller if spec is None else spec
+        own = self.config.controller
+        if (spec.law, spec.model) != (own.law, own.model):
+            raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r}")
+        if spec.law != "clf-qp":
+            return spec.run_kwargs()
+        if spec.clf != own.clf:
+            raise ValueError("ClosedLoop.run_kwargs: the CLF-QP settings differ from the loop's; build "
+                             "a loop for them")
+        return {"torque_limit": spec.torque_limit, "hold": self.qp.sampler(spec.torque_limit),
+                "control_period": spec.clf.period}
 
     def run(self, x0=None, steps: int | None = None, **kwargs) -> SimulationResult:
         """Simulate from ``x0`` (default x+) for ``steps`` (default ``config.steps``) steps.
 
-        The controller's torque limit and held correction are applied; other keywords go to
-        :meth:`Simulator.run` (e.g. ``record=False``).
+        The controller's torque limit and held correction (or CLF-QP) are applied; other
+        keywords go to :meth:`Simulator.run` (e.g. ``record=False``) and override them. A
+        CLF-QP run's counts are in ``result.stats["qp"]``.
         """
         x0 = self.gait.x_plus if x0 is None else x0
         steps = self.config.steps if steps is None else steps
-        kw = {"record_every": self.config.record_every, **self.config.controller.run_kwargs(), **kwargs}
-        return self.simulator.run(x0, max_steps=steps, **kw)
+        kw = {"record_every": self.config.record_every, **self.run_kwargs(), **kwargs}
+        res = self.simulator.run(x0, max_steps=steps, **kw)
+        if isinstance(kw.get("hold"), ClfQpSampler):
+            res.stats["qp"] = kw["hold"].stats
+        return res
 
     def report(self, result: SimulationResult, **changes) -> "WalkReport":
         """The :class:`WalkReport` of a run of this loop (``changes`` replace config fields)."""
@@ -308,9 +381,14 @@ def build_closed_loop(gait: Gait, config: WalkConfig) -> ClosedLoop:
     plant = build_plant(gait, config)
     ctl = build_controller(gait, plant, config.controller)
     decoupling = ctl.decoupling_report()
-    sim = Simulator(plant, ctl, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
+    qp = None
+    law = ctl
+    if config.controller.law == "clf-qp":
+        qp = ClfQp(ctl, config.controller.clf)
+        law = HeldTorque()
+    sim = Simulator(plant, law, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
     return ClosedLoop(gait=gait, config=config, plant=plant, controller=ctl, simulator=sim,
-                      decoupling=decoupling)
+                      decoupling=decoupling, qp=qp)
 
 
 def walk(gait: Gait, config: WalkConfig | None = None, x0=None, check: bool = True) -> WalkReport:

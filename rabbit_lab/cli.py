@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_hzd.cli import (HEADLINE_STEPS_SHOWN, add_cache_arguments, add_simulate_arguments, check_simulate_args,
+from rabbit_hzd.cli import (CONTROLLER_HELP, HEADLINE_STEPS_SHOWN, add_cache_arguments, add_simulate_arguments, check_simulate_args,
                             cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, positive_int)
 from rabbit_hzd.model import RabbitModel
+from rabbit_hzd.walking import CONTROLLER_NAMES
 from rabbit_hzd.params import RabbitParams
 
 from .controllers import RL_KIND, resolve
@@ -267,9 +268,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_cmd_demo)
     s = sub.add_parser("simulate", help="walk a gait under the IO controller")
     add_simulate_arguments(
-        s, controllers=("io", "oracle", RL_KIND),
-        controller_help="io: nominal model; oracle: the plant's true model; rl: the RL-enhanced "
-        "controller of --policy",
+        s, controllers=CONTROLLER_NAMES + (RL_KIND,),
+        controller_help=CONTROLLER_HELP + "; rl: the RL-enhanced controller of --policy",
         gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
         epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
     s.add_argument("--policy", default=None,
@@ -289,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="robustness map: walk a grid of scale x torque limit x epsilon")
     sw.add_argument("--gait", default="nominal", help="shipped gait name or gait file (default nominal)")
     sw.add_argument("--controllers", default="io,oracle",
-                    help="comma-separated: io, oracle, rl:POLICY (default io,oracle)")
+                    help="comma-separated: io, oracle, clf-qp, clf-qp-oracle, rl:POLICY (default io,oracle)")
     sw.add_argument("--scales", default="1,1.5,3", help="start:stop:step or a list (default 1,1.5,3)")
     sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
     sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
@@ -329,7 +329,7 @@ def build_poincare_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="python -m poincare",
                                  description="Poincare-map stability of RABBIT's periodic gait.")
-    add_arguments(ap, controllers=("io", "oracle", RL_KIND),
+    add_arguments(ap, controllers=CONTROLLER_NAMES + (RL_KIND,),
                   gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
                   epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
     ap.add_argument("--policy", default=None,

@@ -10,6 +10,8 @@ name          controller
 ============  =====================================================================
 ``io``        the original IO controller on the nominal model (the gait's)
 ``oracle``    the IO controller on the plant's own model
+``clf-qp``    the torque-bounded CLF-QP (:mod:`rabbit_hzd.clf_qp`) on the nominal model
+``clf-qp-oracle``  the CLF-QP on the plant's own model
 ``rl:NAME``   the RL-enhanced controller u_IO + alpha(x) v + beta(x) of the policy NAME
               (a shipped name or a ``.pt`` file, :func:`rl.policy.load_policy`): the
               policy's terms held for its agent period, its epsilon unless one is given
@@ -20,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from rabbit_hzd.walking import ControllerSpec, HeldCorrection
+from rabbit_hzd.walking import CONTROLLER_NAMES, ControllerSpec, HeldCorrection, named_controller
 
 __all__ = ["RL_KIND", "policy_correction", "controller_spec", "ResolvedController", "resolve",
            "check_controller_name"]
@@ -37,12 +39,13 @@ def policy_correction(policy: Any) -> HeldCorrection:
 
 
 def check_controller_name(name: str) -> None:
-    """Refuse a controller name that is not ``io``, ``oracle`` or ``rl:POLICY`` (ValueError).
+    """Refuse a controller name that is not one of the core's (``io``, ``oracle``, ``clf-qp``,
+    ``clf-qp-oracle``) or ``rl:POLICY`` (ValueError).
 
     The policy itself is checked when it loads (:func:`resolve`)."""
-    if name in ("io", "oracle") or name.startswith(RL_KIND + ":"):
+    if name in CONTROLLER_NAMES or name.startswith(RL_KIND + ":"):
         return
-    raise ValueError(f"controller {name!r}: use io, oracle or rl:POLICY (e.g. rl:scale3)")
+    raise ValueError(f"controller {name!r}: use {', '.join(CONTROLLER_NAMES)} or rl:POLICY (e.g. rl:scale3)")
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,7 @@ class ResolvedController:
 
 def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
             torque_limit: float | None = None, policies: dict | None = None) -> ResolvedController:
-    """The :class:`ResolvedController` of ``name`` (``io``, ``oracle`` or ``rl:POLICY``).
+    """The :class:`ResolvedController` of ``name`` (a core name or ``rl:POLICY``).
 
     Parameters
     ----------
@@ -84,9 +87,8 @@ def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
         errors) -- the message names the policy.
     """
     check_controller_name(name)
-    if name in ("io", "oracle"):
-        return ResolvedController(ControllerSpec(model=name, epsilon=0.1 if epsilon is None else epsilon,
-                                                 a=a, torque_limit=torque_limit))
+    if name in CONTROLLER_NAMES:
+        return ResolvedController(named_controller(name, epsilon=epsilon, a=a, torque_limit=torque_limit))
     from rl.policy import load_policy
 
     policy_name = name.split(":", 1)[1]

@@ -57,7 +57,8 @@ def walking_demo(out: Path, steps: int = 20, animation: bool = True,
 
     1. Gait ``rl_trajectory1`` on the plant with masses and inertias x 3: the original IO
        controller (nominal model) falls, the RL-enhanced controller (shipped policy
-       ``scale3``) walks, the oracle (the plant's own model) beside them. Written to
+       ``scale3``) walks, the torque-bounded CLF-QP (nominal model) and the oracle (the
+       plant's own model) beside them. Written to
        ``out`` (figure), ``<stem>_scale3.gif`` (animation) and ``<stem>_summary.md`` (table).
     2. The other shipped policies (scale 1.5, 45 N m) against the original: ``<stem>_rl.png``.
     3. The 0.75 m/s ``nominal`` gait on the nominal and the x1.5 plant: ``<stem>_nominal.png``,
@@ -119,8 +120,8 @@ def _rl_demo(steps: int, out: Path, shown: int, animation: bool) -> tuple[list[s
           "| plant | controller | steps | stop reason | max \\|\\|y\\|\\| [rad] | peak \\|u\\| [N m] |",
           "|---|---|---|---|---|---|"]
     available = shipped_policies()
-    cases = [(3.0, None, "scale3", ("io", "rl", "oracle")), (1.5, None, "scale1.5", ("io", "rl")),
-             (1.0, 45.0, "sat45", ("io", "rl"))]
+    cases = [(3.0, None, "scale3", ("io", "rl", "clf-qp", "oracle")),
+             (1.5, None, "scale1.5", ("io", "rl", "clf-qp")), (1.0, 45.0, "sat45", ("io", "rl", "clf-qp"))]
     headline, others, reports3 = [], [], {}
     for scale, limit, name, controllers in cases:
         if name not in available:
@@ -137,12 +138,14 @@ def _rl_demo(steps: int, out: Path, shown: int, animation: bool) -> tuple[list[s
             wall = time.perf_counter() - t0
             r = rep.result
             label = f"mass/inertia x {scale}" + (f", {limit:g} N m" if limit else "")
-            ctl = {"rl": "rl:" + name, "io": "io", "oracle": "oracle"}[controller]
+            ctl = "rl:" + name if controller == "rl" else controller
             lines.append(_demo_row(label, ctl, rep, wall))
             md.append(f"| {label} | {ctl} | {r.steps_completed} | {r.stop_reason} | "
                       f"{rep.max_tracking_error:.3g} | {rep.peak_torque:.1f} |")
-            nice = {"io": "original IO", "rl": f"RL-enhanced ({name})", "oracle": "oracle"}[controller]
-            style = {"ls": "--", "color": "0.35"} if controller == "oracle" else {}
+            nice = {"io": "original IO", "rl": f"RL-enhanced ({name})", "oracle": "oracle",
+                    "clf-qp": "CLF-QP"}[controller]
+            style = ({"ls": "--", "color": "0.35"} if controller == "oracle" else
+                     {"ls": ":", "color": "C2"} if controller == "clf-qp" else {})
             tr = Trace.from_report(rep, nice if scale == 3.0 else f"{label}: {nice}", **style)
             (headline if scale == 3.0 else others).append(tr)
             if scale == 3.0:

@@ -11,7 +11,8 @@ Each worker process builds the plant, the controller and the compiled closed loo
 (gait, controller, scale, epsilon, a) and reuses them for every torque limit and seed
 (:func:`_context`, a per-process cache).
 
-A task's controller is a name (:mod:`rabbit_lab.controllers`: ``io``, ``oracle``, ``rl:NAME``);
+A task's controller is a name (:mod:`rabbit_lab.controllers`: ``io``, ``oracle``, ``clf-qp``,
+``clf-qp-oracle``, ``rl:NAME``);
 each worker resolves it once into a :class:`~rabbit_hzd.walking.ControllerSpec` (the policy
 NAME is loaded in the worker, :func:`rl.policy.load_policy`).
 """
@@ -158,7 +159,8 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
     Without ``perturb`` every seed would repeat the same run: ``seeds`` must then be 1.
     """
     if not controllers:
-        raise ValueError("--controllers gives no controller: use io, oracle or rl:POLICY, e.g. io,oracle")
+        raise ValueError("--controllers gives no controller: use io, oracle, clf-qp, clf-qp-oracle or "
+                         "rl:POLICY, e.g. io,oracle")
     if len(set(controllers)) != len(controllers):
         raise ValueError(f"--controllers {','.join(controllers)} repeats a controller: give each once")
     for name, values in (("--scales", scales), ("--torque-limits", torque_limits), ("--epsilons", epsilons)):
@@ -230,7 +232,7 @@ def run_task(task: SweepTask) -> dict:
         x0 = perturb_post_impact(loop.plant, loop.gait.x_plus, task.perturb,
                                  np.random.default_rng(task.seed))
     spec = replace(loop.config.controller, torque_limit=task.torque_limit)
-    res = loop.run(x0, steps=task.steps, **spec.run_kwargs())
+    res = loop.run(x0, steps=task.steps, **loop.run_kwargs(spec))
     rep = loop.report(res, steps=task.steps, controller=spec)
     row = asdict(task)
     row.update(steps_walked=int(res.steps_completed), stop_reason=res.stop_reason,

@@ -72,8 +72,11 @@ def test_demo_runs(tmp_path):
     # the headline comes first: at scale 3 the original falls, RL-enhanced and the oracle walk
     rl_part = r.stdout.split("gait 'nominal'")[0].splitlines()
     head = [ln for ln in rl_part if ln.startswith("mass/inertia x 3.0")]
-    assert [ln.split()[3] for ln in head] == ["io", "rl:scale3", "oracle"], head
-    assert int(head[0].split()[-5]) < 3 and head[1].split()[-5] == head[2].split()[-5] == "3"
+    assert [ln.split()[3] for ln in head] == ["io", "rl:scale3", "clf-qp", "oracle"], head
+    assert int(head[0].split()[-5]) < 3 and head[1].split()[-5] == head[3].split()[-5] == "3"
+    # the CLF-QP on the nominal model is in the comparison at every setting (scale 3: it falls too)
+    qp = [ln for ln in rl_part if " clf-qp " in ln]
+    assert len(qp) == 3 and int(qp[0].split()[-5]) < 3, qp
     # each shipped policy walks (3 steps here) where the original controller falls
     for name in ("rl:scale1.5", "rl:scale3", "rl:sat45"):
         line = next(ln for ln in rl_part if name in ln)

@@ -152,3 +152,21 @@ def test_cli_accuracy_flag():
     assert out.returncode == 0, out.stderr
     d = json.loads(out.stdout)
     assert d["method"] == "dop853" and d["stable"] and 0.5 < d["eigenvalue_magnitudes"][0] < 0.52
+
+
+def test_the_clf_qp_closed_loop_has_a_stable_periodic_orbit():
+    """The CLF-QP's sampled torque goes through the same return map: fixed point and eigenvalues."""
+    from poincare.analysis import fixed_point, sorted_eigenvalues, step_size_study
+    from poincare.rabbit import PostImpactSection, ReturnMap
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+
+    loop = build_closed_loop(load_gait("nominal"), WalkConfig(controller=named_controller("clf-qp"), steps=8))
+    warm = loop.run(record=False)
+    assert warm.steps_completed == 8
+    section = PostImpactSection(loop.simulator.plant, warm.post_impact_states[-1])
+    P = ReturnMap(loop.simulator, section, **loop.run_kwargs())
+    fp = fixed_point(P, section.to_coords(warm.post_impact_states[-1]), tol=1e-10)
+    assert fp.residual < 1e-10
+    _, J, _ = step_size_study(P, fp.z, (1e-5, 3e-6))
+    lam = np.abs(sorted_eigenvalues(J))
+    assert 0.3 < lam[0] < 0.9  # python -m poincare --controller clf-qp: 0.627

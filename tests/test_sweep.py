@@ -102,19 +102,20 @@ def test_resume_skips_written_rows_and_drops_a_torn_line(tmp_path):
 
 def test_sweep_cli_writes_rows_plot_and_parquet(tmp_path):
     base = ["rabbit_hzd", "sweep", "--gait", "rl_trajectory1",
-            "--controllers", "io,rl:sat45", "--scales", "1", "--torque-limits", "none,45",
+            "--controllers", "io,rl:sat45,clf-qp", "--scales", "1", "--torque-limits", "none,45",
             "--steps", "3", "--workers", "1", "--quiet"]
     r = run_cli(*base, "-o", str(tmp_path / "s.csv"), "--plot", str(tmp_path / "m.png"), cwd=ROOT)
     assert r.returncode == 0, r.stderr
     rows = read_rows(tmp_path / "s.csv")
-    assert len(rows) == 4 and (tmp_path / "m.png").exists()
+    assert len(rows) == 6 and (tmp_path / "m.png").exists()
     got = {(x["controller"], x["torque_limit"]): int(x["steps_walked"]) for x in rows}
     assert got[("rl:sat45", "45.0")] == 3 and got[("io", "45.0")] < 3  # the paper's Fig. 3 claim
+    assert got[("clf-qp", "none")] == 3 and got[("clf-qp", "45.0")] < 3  # the CLF-QP's own sampler per limit
     import pyarrow.parquet as pq  # the [cluster] extra, part of the dev install
     r = run_cli(*base, "-o", str(tmp_path / "s.parquet"), cwd=ROOT)
     assert r.returncode == 0, r.stderr
     table = pq.read_table(tmp_path / "s.parquet")
-    assert table.num_rows == 4 and table.column_names == list(ROW_FIELDS)
+    assert table.num_rows == 6 and table.column_names == list(ROW_FIELDS)
     for args, msg in ((["--scales", "2:1:1"], "--scales"), (["--controllers", "pid"], "rl:POLICY"),
                       (["--controllers", "rl:nosuch"], "nosuch"), (["-o", "x.txt"], ".csv or .parquet"),
                       (["--seeds", "2"], "--perturb")):
