@@ -7,7 +7,8 @@ Run:  python benchmarks/bench_clf_qp.py [--repeat 3] [--steps 200]
    perturbed (0.02 rad on the joint angles, 0.2 rad/s on the rates; 2 x 300 states), with no
    torque bound, 45 N m and 20 N m. For each CasADi conic plugin: the median and 95th
    percentile of the solver call's wall time, the failed solves (the package's KKT check,
-   not the solver's own status) and the largest torque difference to qpOASES.
+   not the solver's own status), the median KKT residual and the largest torque difference
+   to qpOASES (a second qpOASES instance for qpOASES itself).
 2. Walking. 200 steps of ``rl_trajectory1`` on the nominal plant (RK4 1 ms), the IO
    controller (compiled into the vector field) against the CLF-QP (solved every 1 ms, held),
    medians over ``--repeat``; the QP's share is the solver calls' total time over the
@@ -69,7 +70,8 @@ def solver_table(gait, states) -> list[dict]:
                 if any(s.ok for s in sols) else float("nan")
             rows.append({"solver": name, "limit": lim, "median_us": float(np.median(t)),
                          "p95_us": float(np.percentile(t, 95)), "failed": sum(not s.ok for s in sols),
-                         "n": len(sols), "max_du": diff})
+                         "n": len(sols), "max_du": diff,
+                         "kkt_median": float(np.median([s.kkt_residual for s in sols]))})
     return rows
 
 
@@ -115,11 +117,12 @@ def main(argv=None) -> int:
     states = sample_states(gait)
     rows = solver_table(gait, states)
     print(f"CLF-QP solvers on {len(states)} states of {GAIT} (CasADi {__import__('casadi').__version__} conic plugins)")
-    print("| solver | torque bound [N m] | median [us] | p95 [us] | failed (KKT) | max |u - u_qpOASES| [N m] |")
-    print("|---|---|---|---|---|---|")
+    print("| solver | torque bound [N m] | median [us] | p95 [us] | failed (KKT) | median KKT residual | "
+          "max |u - u_qpOASES| [N m] |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['solver']} | {r['limit'] or 'none'} | {r['median_us']:.1f} | {r['p95_us']:.1f} | "
-              f"{r['failed']} / {r['n']} | {r['max_du']:.1e} |")
+              f"{r['failed']} / {r['n']} | {r['kkt_median']:.1e} | {r['max_du']:.1e} |")
     w = walking(gait, args.steps, args.repeat)
     s = w["stats"]
     print(f"\n{args.steps} steps of {GAIT}, nominal plant, RK4 1 ms (median of {args.repeat})")

@@ -11,6 +11,8 @@ import json
 import sys
 import time
 
+from rabbit_hzd.cli import PLANT_HELP
+
 
 __all__ = ["main", "build_parser", "add_arguments", "cmd_analyze", "check_args"]
 
@@ -21,6 +23,7 @@ def add_arguments(ap: argparse.ArgumentParser, controllers=("io", "oracle", "clf
     """The arguments of the analysis (the applications add ``--policy`` and ``rl``)."""
     ap.add_argument("--gait", default=None, help=gait_help)
     ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
+    ap.add_argument("--plant", default=None, metavar="SPEC", help=PLANT_HELP)
     ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
     ap.add_argument("--controller", choices=list(controllers), default="io",
                     help="io / oracle: the IO controller on the nominal / the plant's model; clf-qp / "
@@ -71,6 +74,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
         return 2
     from rabbit_hzd.cli import cli_names
     from rabbit_hzd.gait import GaitFileError, load_gait
+    from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.walking import WalkConfig, named_controller
 
     from .rabbit import COORDINATES, analyze_gait, integrator_settings
@@ -81,7 +85,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
                                     torque_limit=args.torque_limit)
         integ = integrator_settings(args.accuracy, rtol=args.rtol,
                                     atol=None if args.rtol is None else args.rtol * 1e-2)
-        cfg = WalkConfig(scale=args.scale, controller=spec, dt=args.dt, **integ)
+        cfg = WalkConfig(plant=parse_plant(args.plant, scale=args.scale), controller=spec, dt=args.dt, **integ)
     except (GaitFileError, FileNotFoundError, ValueError) as exc:
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
@@ -96,7 +100,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     t0 = time.perf_counter()
     analysis, info = analyze_gait(gait, cfg)
     wall = time.perf_counter() - t0
-    head = {"gait": gait.name, "scale": args.scale, "torque_limit": spec.torque_limit,
+    head = {"gait": gait.name, "scale": args.scale, "plant": cfg.plant.changes(), "torque_limit": spec.torque_limit,
             "controller": spec.name, "epsilon": spec.epsilon, "a": spec.a,
             "policy": spec.correction.source or None if spec.correction is not None else None,
             "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
@@ -112,7 +116,8 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"gait '{gait.name}', plant scale {args.scale:g}, torque limit {spec.torque_limit}, "
+    plant = f"plant scale {cfg.scale:g}" if cfg.plant.is_uniform else f"plant {cfg.plant.describe()}"
+    print(f"gait '{gait.name}', {plant}, torque limit {spec.torque_limit}, "
           f"controller {spec.name}, epsilon {spec.epsilon:g}")
     print(f"section: post-impact surface, coordinates {', '.join(COORDINATES)}")
     print(f"fixed point residual ||P(z*) - z*||: {analysis.fixed_point_residual:.2e} "

@@ -20,10 +20,11 @@ import numpy as np
 
 from .model import RabbitModel
 from .stance_field import METHODS
+from .plant import parse_plant
 from .walking import CONTROLLER_NAMES, ControllerSpec, named_controller
 
 __all__ = ["main", "build_parser", "add_simulate_arguments", "cmd_simulate", "check_simulate_args",
-           "cmd_cache", "cli_names", "load_gait_or_exit", "positive_int", "numerical_exit",
+           "cmd_cache", "cli_names", "PLANT_HELP", "load_gait_or_exit", "positive_int", "numerical_exit",
            "HEADLINE_STEPS_SHOWN"]
 
 HEADLINE_STEPS_SHOWN = 10
@@ -66,7 +67,8 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
         if spec is None:
             spec = named_controller(args.controller, epsilon=args.epsilon, a=args.a,
                                     torque_limit=args.torque_limit)
-        cfg = WalkConfig(scale=args.scale, controller=spec, steps=args.steps, dt=args.dt,
+        cfg = WalkConfig(plant=parse_plant(args.plant, scale=args.scale), controller=spec, steps=args.steps,
+                         dt=args.dt,
                          method=args.method, rtol=rtol, atol=rtol * 1e-2)
     except ValueError as exc:
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
@@ -107,7 +109,7 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
                             pre_impact_states=r.pre_impact_states,
                             stance_foot_x=r.stance_foot_x, stop_reason=np.str_(r.stop_reason),
                             fell=np.bool_(r.fell),
-                            label=np.str_(f"{gait.name}, scale {cfg.scale:g}, {spec.name}"
+                            label=np.str_(f"{gait.name}, {cfg.plant.describe()}, {spec.name}"
                                           + (f" ({source})" if source else "")),
                             params=np.str_(json.dumps(gait.params.to_dict())))
     if args.plot:
@@ -119,7 +121,8 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
         print(json.dumps(summary, allow_nan=False))
         return numerical_exit(r)
     lim = "none" if spec.torque_limit is None else f"{spec.torque_limit:g} N m"
-    print(f"gait '{gait.name}', plant scale {cfg.scale:g}, torque limit {lim}, controller "
+    plant = f"plant scale {cfg.scale:g}" if cfg.plant.is_uniform else f"plant {cfg.plant.describe()}"
+    print(f"gait '{gait.name}', {plant}, torque limit {lim}, controller "
           f"{spec.name}" + (f" ({source})" if source else "")
           + f", epsilon {spec.epsilon:g}, a {spec.a:g}"
           + (f", start perturbed by {args.perturb:g} (seed {args.seed})" if args.perturb is not None
@@ -160,6 +163,7 @@ def cli_names(message: str) -> str:
     """Name the command-line flags instead of the WalkConfig / ControllerSpec fields in a message."""
     import re
 
+    message = re.sub(r"PlantSpec\.(\w+)", lambda m: f"--plant {m.group(1)}", message)
     return re.sub(r"(?:WalkConfig|ControllerSpec)\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"),
                   message)
 
@@ -189,6 +193,11 @@ def positive_int(text: str) -> int:
     return v
 
 
+PLANT_HELP = ("how the plant differs from the model besides --scale: key=value,... or a JSON file, keys "
+              "torso_scale, femur_scale, tibia_scale, torso_com_shift [m], payload_mass [kg], "
+              "payload_position [m], joint_damping [N m s/rad] (rabbit_hzd.plant)")
+"""Help of ``--plant``."""
+
 CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the plant's true model; "
                    "clf-qp / clf-qp-oracle: the torque-bounded CLF-QP on the same")
 """Help of ``--controller`` for the core's controllers."""
@@ -201,6 +210,7 @@ def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NA
     """The arguments of ``simulate`` (the applications add ``--policy``)."""
     s.add_argument("--gait", default=None, help=gait_help)
     s.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale (default 1)")
+    s.add_argument("--plant", default=None, metavar="SPEC", help=PLANT_HELP)
     s.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
     s.add_argument("--steps", type=int, default=20, help="steps to walk (default 20)")
     s.add_argument("--epsilon", type=float, default=None, help=epsilon_help)

@@ -213,6 +213,8 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     coriolis = ca.jtimes(ca.mtimes(D, dq), q, dq) - ca.gradient(kinetic, q)
     # constrained stance dynamics in control-affine form
     tau0 = -coriolis - G
+    if p.joint_damping > 0:  # viscous joint friction -b dq_a, through B like the motor torques
+        tau0 = tau0 - ca.mtimes(ca.SX(B), p.joint_damping * dq[IQ1:IQ1 + NU])
     Y = ldl_solve(D, ca.horzcat(tau0, ca.SX(B), J1.T))
     Y0, Yb, YJ = Y[:, 0], Y[:, 1:1 + NU], Y[:, 1 + NU:]
     Sinv = _inv2(ca.mtimes(J1, YJ))

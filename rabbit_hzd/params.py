@@ -54,6 +54,8 @@ class RabbitParams:
     """Add the reflected rotor inertia to the diagonal of D on q1..q4 (off by default)."""
     mu: float = 0.6
     """Ground Coulomb friction coefficient for contact-force feasibility checks."""
+    joint_damping: float = 0.0
+    """Viscous friction at the four actuated joints, torque -b dq_i on q1..q4 [N m s/rad] (0: none)."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -69,9 +71,9 @@ class RabbitParams:
             if f.name.startswith("c_"):
                 if v < 0:
                     raise ValueError(f"RabbitParams.{f.name} (COM offset) must be >= 0, got {v!r}")
-            elif f.name == "rotor_inertia":
+            elif f.name in ("rotor_inertia", "joint_damping"):
                 if v < 0:
-                    raise ValueError(f"RabbitParams.rotor_inertia must be >= 0, got {v!r}")
+                    raise ValueError(f"RabbitParams.{f.name} must be >= 0, got {v!r}")
             elif v <= 0:
                 raise ValueError(f"RabbitParams.{f.name} must be positive, got {v!r}")
             object.__setattr__(self, f.name, float(v))
@@ -84,7 +86,7 @@ class RabbitParams:
         ----------
         scale : float
             Positive multiplier (the paper uses 1.5 and 3).  Lengths and COM
-            positions are kept, as is the rotor model.
+            positions are kept, as are the rotor model and the joint damping.
 
         Returns
         -------

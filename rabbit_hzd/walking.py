@@ -14,7 +14,7 @@ state and measures the tracking error ||y|| per step (a :class:`WalkReport`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -25,6 +25,7 @@ from .feedback import HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
+from .plant import PlantSpec
 from .simulator import SimulationResult, Simulator
 from .stance_field import METHODS
 
@@ -173,12 +174,23 @@ class WalkConfig:
     """Absolute tolerance of the adaptive methods (ignored by rk4)."""
     record_every: int = 1
     """Keep every n-th integrator step in the history."""
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    """How the plant differs from the gait's model (:class:`~rabbit_hzd.plant.PlantSpec`); its
+    ``scale`` and ``WalkConfig.scale`` are one number (give it in either)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.controller, ControllerSpec):
             raise ValueError(f"WalkConfig.controller must be a ControllerSpec, got {self.controller!r}")
-        if not (np.isfinite(self.scale) and self.scale > 0):
+        if not isinstance(self.plant, PlantSpec):
+            raise ValueError(f"WalkConfig.plant must be a PlantSpec (rabbit_hzd.plant), got {self.plant!r}")
+        if not (isinstance(self.scale, (int, float)) and np.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"WalkConfig.scale must be positive, got {self.scale!r}")
+        if self.scale != 1.0 and self.plant.scale not in (1.0, self.scale):
+            raise ValueError(f"WalkConfig.scale = {self.scale:g} and WalkConfig.plant.scale = "
+                             f"{self.plant.scale:g}: give the plant's scale once")
+        if self.scale != 1.0:
+            object.__setattr__(self, "plant", replace(self.plant, scale=float(self.scale)))
+        object.__setattr__(self, "scale", float(self.plant.scale))
         if int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -258,7 +270,8 @@ class WalkReport:
             "rms_tracking_error_10_steps": self.tracking_error_over(10),
             "rms_tracking_error_200_steps": self.tracking_error_over(200),
             "simulated_time": float(r.t[-1]) if len(r.t) else 0.0,
-            "scale": c.scale, "torque_limit": c.controller.torque_limit, "controller": c.controller.name,
+            "scale": c.scale, "plant": c.plant.changes(),
+            "torque_limit": c.controller.torque_limit, "controller": c.controller.name,
             "epsilon": c.controller.epsilon, "a": c.controller.a, "steps_requested": c.steps, "dt": c.dt,
             "method": c.method, "rtol": c.rtol if c.method != "rk4" else None,
             "max_decoupling_condition": (self.extra["decoupling"].max_condition_number
@@ -272,9 +285,10 @@ class WalkReport:
 
 
 def build_plant(gait, config: WalkConfig) -> RabbitModel:
-    """The plant: the gait's model with masses and inertias times ``config.scale``."""
+    """The plant: the gait's model changed as ``config.plant`` says (masses and inertias times
+    ``config.scale`` for the paper's mismatch)."""
     base: RabbitParams = gait.params
-    return RabbitModel(base.scaled(config.scale) if config.scale != 1.0 else base)
+    return RabbitModel(config.plant.apply(base))
 
 
 def build_controller(gait: Gait, plant: RabbitModel, spec: ControllerSpec) -> IOController:
@@ -323,7 +337,7 @@ class ClosedLoop:
     config: WalkConfig
     """The experiment."""
     plant: RabbitModel
-    """The simulated robot (masses and inertias x ``config.scale``)."""
+    """The simulated robot (the gait's model changed as ``config.plant`` says)."""
     controller: IOController
     """The IO controller on its model (nominal or the plant's)."""
     simulator: Simulator

@@ -164,8 +164,8 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .plots import plot_sweep
-    from .sweep import (SweepFileError, check_grid_file, make_grid, parse_limits, parse_range, read_rows,
-                        run_sweep, task_key)
+    from .sweep import (SweepFileError, check_grid_file, make_grid, parse_limits, parse_range, plant_axis,
+                        read_rows, run_sweep, task_key)
 
     def fail(msg: str) -> int:
         print(f"error: {msg}", file=sys.stderr)
@@ -175,9 +175,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
                          parse_range(args.scales, "--scales"), parse_limits(args.torque_limits),
                          parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
-                         steps=args.steps, perturb=args.perturb, a=args.a)
+                         steps=args.steps, perturb=args.perturb, a=args.a,
+                         plants=plant_axis(args.plant, args.plant_axis))
     except ValueError as exc:
-        return fail(str(exc))
+        return fail(cli_names(str(exc)))
     try:
         _load_gait(args.gait)
     except SystemExit as exc:
@@ -293,6 +294,12 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scales", default="1,1.5,3", help="start:stop:step or a list (default 1,1.5,3)")
     sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
     sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
+    sw.add_argument("--plant", default=None, metavar="SPEC",
+                    help="plant changes besides the scale for every run: key=value,... or a JSON file "
+                    "(rabbit_hzd.plant: torso_scale, femur_scale, tibia_scale, torso_com_shift, payload_mass, "
+                    "payload_position, joint_damping)")
+    sw.add_argument("--plant-axis", default=None, metavar="FIELD=RANGE",
+                    help="sweep one plant field too, e.g. torso_scale=1:2:0.25 or joint_damping=0,1,2")
     sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
     sw.add_argument("--steps", type=positive_int, default=50, help="steps per run (default 50)")
     sw.add_argument("--seeds", type=positive_int, default=1,

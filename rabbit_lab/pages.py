@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Page", "Table", "render", "read_page", "read_tables", "SCHEMA"]
+__all__ = ["Page", "Table", "render", "read_page", "read_tables", "rerender", "SCHEMA"]
 
 SCHEMA = 1
 """Version of the JSON layout written by :meth:`Page.to_json`."""
@@ -169,3 +169,19 @@ def read_tables(path: str | Path) -> dict[str, list[dict[str, str]]]:
                 t = b["table"]
                 out.setdefault(s["title"], []).extend(dict(zip(t["columns"], r["cells"])) for r in t["rows"])
     return out
+
+
+def rerender(data_path: str | Path, out: str | Path, who: str) -> int:
+    """``--render`` of an experiment: write ``out`` (Markdown) from ``data_path`` (its JSON) without
+    running anything. Returns the exit status: 0, or 2 with one line naming the file (``who``
+    names the command) when the data cannot be read."""
+    import sys
+
+    try:
+        page = read_page(data_path)
+    except (OSError, ValueError) as e:
+        print(f"{who} --render: cannot read {data_path}: {e}", file=sys.stderr)
+        return 2
+    Path(out).write_text(render(page))
+    print(f"wrote {out} from {data_path}")
+    return 0

@@ -34,9 +34,9 @@ from rabbit_hzd.controller import check_psi_parameters
 
 from .controllers import check_controller_name
 
-__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "make_grid", "run_task", "run_sweep",
+__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "plant_axis", "make_grid", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
-           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock"]
+           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file"]
 
 MAX_VALUES = 10_000
 """Most values one range (``start:stop:step``) may expand to."""
@@ -45,12 +45,16 @@ MAX_RUNS = 1_000_000
 """Most runs one sweep may hold (the count is in the refusal)."""
 
 KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "steps", "perturb",
-              "seed")
+              "seed", "plant")
 """The fields that identify a run (a grid point and a seed)."""
 
-ROW_FIELDS = KEY_FIELDS + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
-                           "max_tracking_error", "peak_torque", "wall_seconds")
-"""Columns of a sweep file, in order (relied on outside the package)."""
+ROW_FIELDS = KEY_FIELDS[:-1] + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
+                                "max_tracking_error", "peak_torque", "wall_seconds", "plant")
+"""Columns of a sweep file, in order (relied on outside the package; ``plant``, added last, is the
+plant's changes besides the scale, :meth:`rabbit_hzd.plant.PlantSpec.text`, empty for none)."""
+
+LEGACY_ROW_FIELDS = ROW_FIELDS[:-1]
+"""The columns of a sweep file written before the ``plant`` column."""
 
 
 class SweepFileError(ValueError):
@@ -79,6 +83,8 @@ class SweepTask:
     """Std of the start perturbation on the joint angles [rad] and rates [rad/s] (None: from x+)."""
     seed: int = 0
     """Seed of the perturbation."""
+    plant: str = ""
+    """The plant's changes besides the scale (``key=value,...``, :mod:`rabbit_hzd.plant`; '' none)."""
 
     def key(self) -> str:
         """Canonical identity of the run (the same in memory and read back from a file)."""
@@ -95,7 +101,8 @@ def task_key(fields: dict) -> str:
     """The key of a task or of a row (values as written in a file or as Python values)."""
     return "|".join([str(fields["gait"]), str(fields["controller"]), _num(fields["scale"]),
                      _num(fields["torque_limit"]), _num(fields["epsilon"]), _num(fields["a"]),
-                     str(int(fields["steps"])), _num(fields["perturb"]), str(int(fields["seed"]))])
+                     str(int(fields["steps"])), _num(fields["perturb"]), str(int(fields["seed"]))]
+                    + ([str(fields["plant"])] if fields.get("plant") else []))
 
 
 def parse_range(text: str, name: str = "--scales") -> list[float]:
@@ -131,6 +138,34 @@ def parse_range(text: str, name: str = "--scales") -> list[float]:
     return values
 
 
+def plant_axis(base: str | None, axis: str | None) -> list[str]:
+    """The plants of a sweep: ``base`` (``--plant``, :func:`rabbit_hzd.plant.parse_plant` text or
+    None) alone, or with one field swept, ``axis`` = ``FIELD=RANGE`` (``--plant-axis``, e.g.
+    ``torso_scale=1:2:0.25`` or ``joint_damping=0,1,2``). Returns canonical plant texts."""
+    import dataclasses
+
+    from rabbit_hzd.plant import PlantSpec, parse_plant
+
+    spec = parse_plant(base)
+    if spec.scale != 1.0:
+        raise ValueError("--plant: give the scale with --scales, not in the plant")
+    if not axis:
+        return [spec.text()]
+    field_name, sep, values = axis.partition("=")
+    field_name = field_name.strip()
+    names = [f.name for f in dataclasses.fields(PlantSpec) if f.name != "scale"]
+    if not sep or field_name not in names:
+        raise ValueError(f"--plant-axis {axis!r}: write FIELD=RANGE with FIELD one of {', '.join(names)} "
+                         "(the scale has --scales)")
+    out = []
+    for v in parse_range(values, f"--plant-axis {field_name}"):
+        try:
+            out.append(dataclasses.replace(spec, **{field_name: v}).text())
+        except ValueError as exc:
+            raise ValueError(f"--plant-axis {field_name}={v:g}: {exc}") from None
+    return out
+
+
 def parse_limits(text: str) -> list[float | None]:
     """``'none,45,105'`` -> [None, 45.0, 105.0]."""
     out: list[float | None] = []
@@ -153,11 +188,26 @@ def parse_limits(text: str) -> list[float | None]:
 
 def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
               torque_limits: Sequence[float | None], epsilons: Sequence[float], seeds: int = 1,
-              steps: int = 50, perturb: float | None = None, a: float = 0.9) -> list[SweepTask]:
+              steps: int = 50, perturb: float | None = None, a: float = 0.9,
+              plants: Sequence[str] = ("",)) -> list[SweepTask]:
     """Every combination, ordered so that consecutive tasks share a compiled closed loop.
 
-    Without ``perturb`` every seed would repeat the same run: ``seeds`` must then be 1.
+    ``plants``: the plant changes besides the scale (:func:`rabbit_hzd.plant.parse_plant` text,
+    a sweep axis; '' the model's plant). Without ``perturb`` every seed would repeat the same
+    run: ``seeds`` must then be 1.
     """
+    from rabbit_hzd.plant import parse_plant
+
+    if not plants:
+        raise ValueError("the plant axis gives no plant")
+    canon = []
+    for text in plants:
+        spec = parse_plant(text)
+        if spec.scale != 1.0:
+            raise ValueError(f"plant {text!r}: give the scale with --scales, not in the plant")
+        canon.append(spec.text())
+    if len(set(canon)) != len(canon):
+        raise ValueError("the plant axis repeats a plant: give each once")
     if not controllers:
         raise ValueError("--controllers gives no controller: use io, oracle, clf-qp, clf-qp-oracle or "
                          "rl:POLICY, e.g. io,oracle")
@@ -168,7 +218,7 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
             raise ValueError(f"{name} gives no values")
     if perturb is not None and not (math.isfinite(perturb) and perturb >= 0):
         raise ValueError(f"--perturb must be a non-negative finite number [rad, rad/s], got {perturb!r}")
-    n = len(controllers) * len(scales) * len(torque_limits) * len(epsilons) * seeds
+    n = len(controllers) * len(scales) * len(torque_limits) * len(epsilons) * seeds * len(canon)
     if n > MAX_RUNS:
         raise ValueError(f"the grid has {n} runs, more than {MAX_RUNS}: use coarser ranges or fewer seeds")
     for c in controllers:
@@ -186,21 +236,22 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
     for e in epsilons:
         check_psi_parameters(e, a)
     return [SweepTask(gait, c, float(s), None if lim is None else float(lim), float(e), a, steps,
-                      perturb, seed)
-            for c, s, e, lim, seed in itertools.product(controllers, scales, epsilons,
-                                                        torque_limits, range(seeds))]
+                      perturb, seed, pl)
+            for pl, c, s, e, lim, seed in itertools.product(canon, controllers, scales, epsilons,
+                                                            torque_limits, range(seeds))]
 
 
 @lru_cache(maxsize=64)
-def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float):
+def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float, plant: str = ""):
     """Per-process cache: the :class:`~rabbit_hzd.walking.ClosedLoop` of a grid point."""
+    from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     from .controllers import resolve
 
     gait = _checked_gait(gait_name)
     spec = resolve(controller, epsilon=epsilon, a=a).spec
-    return build_closed_loop(gait, WalkConfig(scale=scale, controller=spec))
+    return build_closed_loop(gait, WalkConfig(controller=spec, plant=parse_plant(plant, scale=scale)))
 
 
 @lru_cache(maxsize=16)
@@ -225,7 +276,8 @@ def run_task(task: SweepTask) -> dict:
     from dataclasses import replace
 
     t0 = time.perf_counter()
-    loop = _context(task.gait, task.controller, float(task.scale), float(task.epsilon), float(task.a))
+    loop = _context(task.gait, task.controller, float(task.scale), float(task.epsilon), float(task.a),
+                    task.plant)
     x0 = loop.gait.x_plus
     if task.perturb is not None:
         from rabbit_hzd.states import perturb_post_impact
@@ -258,7 +310,8 @@ def _format(row: dict) -> dict:
 def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
     """The rows of a sweep CSV file (strings), checked.
 
-    A file whose header is not :data:`ROW_FIELDS`, that is not text, or with a damaged row
+    A file of :data:`LEGACY_ROW_FIELDS` (before the ``plant`` column) is read with ``plant`` empty.
+    A file whose header is neither, that is not text, or with a damaged row
     (wrong number of fields, a non-numeric number) is refused with :class:`SweepFileError`
     *before* anything is changed; only then, with ``repair``, is a partly written last line (an
     interrupted write) dropped from the file.
@@ -272,16 +325,22 @@ def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
     except UnicodeDecodeError:
         raise SweepFileError(f"{path} is not a text file (a sweep's CSV): write to another -o") from None
     header = text.split("\n", 1)[0].rstrip("\r")
-    if tuple(header.split(",")) != ROW_FIELDS:
+    legacy = tuple(header.split(",")) == LEGACY_ROW_FIELDS  # written before the plant column
+    if tuple(header.split(",")) not in (ROW_FIELDS, LEGACY_ROW_FIELDS):
         raise SweepFileError(f"{path}: its first line {header[:120]!r} is not a sweep file's header "
                              f"{','.join(ROW_FIELDS)}; write to another -o")
     complete = text if text.endswith("\n") else text[:text.rfind("\n") + 1]
     rows = list(csv.DictReader(complete.splitlines()))
+    if legacy:  # every run of such a file was on the model's plant (besides the scale)
+        for r in rows:
+            if None not in r and all(v is not None for v in r.values()):
+                r["plant"] = ""
     numeric = ("scale", "epsilon", "a", "steps", "seed", "steps_walked", "wall_seconds")
     for i, r in enumerate(rows, start=2):
         if None in r or any(v is None for v in r.values()):
             raise SweepFileError(f"{path}: line {i} has {len([v for v in r.values() if v is not None])} "
-                                 f"fields, not {len(ROW_FIELDS)}: the file is damaged; repair or delete that line")
+                                 f"fields, not {len(LEGACY_ROW_FIELDS if legacy else ROW_FIELDS)}: the file is damaged; "
+                                 "repair or delete that line")
         for k in numeric:
             try:
                 float(r[k])
@@ -291,6 +350,29 @@ def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
     if repair and complete != text:  # interrupted while writing a row: that row is not kept
         path.write_text(complete)
     return rows
+
+
+def upgrade_legacy_file(path: str | Path) -> bool:
+    """Rewrite a sweep file of :data:`LEGACY_ROW_FIELDS` with the ``plant`` column (empty: the
+    model's plant), atomically, so that a sweep can append to it; True if it did. Every row is
+    kept (a torn last line is dropped, as :func:`read_rows` does)."""
+    import os
+
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return False
+    header = path.read_text(errors="replace").split("\n", 1)[0].rstrip("\r")
+    if tuple(header.split(",")) != LEGACY_ROW_FIELDS:
+        return False
+    rows = read_rows(path, repair=False)
+    tmp = path.with_name(path.name + ".upgrade")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=ROW_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, path)
+    return True
 
 
 def check_grid_file(path: str | Path, tasks: Sequence["SweepTask"], append: bool = False) -> None:
@@ -369,7 +451,7 @@ class _Writer:
 
 
 def _context_key(t: SweepTask) -> tuple:
-    return (t.gait, t.controller, float(t.scale), float(t.epsilon), float(t.a))
+    return (t.gait, t.controller, float(t.scale), float(t.epsilon), float(t.a), t.plant)
 
 
 def chunks(tasks: Sequence[SweepTask], workers: int) -> list[list[SweepTask]]:
@@ -465,6 +547,7 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
         return _run_sweep(tasks, None, workers, ray_address, use_ray, progress, on_row, set())
     with output_lock(path):
         check_grid_file(path, tasks, append)
+        upgrade_legacy_file(path)
         done = {task_key(r) for r in read_rows(path)}
         return _run_sweep(tasks, path, workers, ray_address, use_ray, progress, on_row, done)
 

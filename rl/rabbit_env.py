@@ -32,7 +32,7 @@ from rabbit_hzd.simulator import torque_limit_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
 __all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
-           "box_reference_scale", "exact_correction", "N_ACTIONS", "MIN_BOX_MISMATCH",
+           "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
            "action_scale_vector"]
 
@@ -104,6 +104,31 @@ def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndar
     return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
 
 
+def exact_correction_of_plant(controller: IOController, oracle: IOController, x) -> tuple[np.ndarray, np.ndarray]:
+    """The correction that makes the IO controller exact on any plant of rigid-body parameters.
+
+    The oracle is the IO controller on the plant's parameters (:class:`rabbit_hzd.plant.PlantSpec`
+    changes all of them and the joint damping), so ``u_IO,plant - u_IO,model`` is the exact
+    correction, affine in v:
+
+    .. math::
+
+        \\alpha^* = A_p^{-1} - A_m^{-1}, \\qquad
+        \\beta^* = A_m^{-1} L_f^2 y_m - A_p^{-1} L_f^2 y_p
+
+    with :math:`A = L_gL_f y` of the plant (p) and of the model (m) at ``x``. For a uniform scale
+    s it is :func:`exact_correction` (A_p = A_m / s, L_f^2 y_p = L_f^2 y_m).
+
+    Returns
+    -------
+    gain : ndarray (4, 4) [N m s^2/rad]
+    beta : ndarray (4) [N m]
+    """
+    em, ep = controller.evaluate(x), oracle.evaluate(x)
+    inv_m, inv_p = np.linalg.inv(em["LgLfy"]), np.linalg.inv(ep["LgLfy"])
+    return inv_p - inv_m, inv_m @ em["Lf2y"] - inv_p @ ep["Lf2y"]
+
+
 def correction_from_action(action, action_scale, action_map: str = "alpha_beta",
                            v=None) -> tuple[np.ndarray, np.ndarray]:
     """The gain alpha (4 x 4) [N m s^2/rad] and beta (4) [N m] of an action (no clipping).
@@ -147,13 +172,15 @@ def box_reference_scale(scale: float) -> float:
 
 
 def correction_scales(controller: IOController, reference_scale: float,
-                      margin: float = 1.5, beta_floor: float = 5.0) -> np.ndarray:
+                      margin: float = 1.5, beta_floor: float = 5.0, exact=None) -> np.ndarray:
     """Half-widths of the action box from the exact correction along the gait.
 
     Over the gait's collocation nodes (and midpoints), the largest ``|alpha*_ij|``
     and ``|beta*_i|`` of :func:`exact_correction` at ``reference_scale``, times
     ``margin``; beta's at least ``beta_floor`` [N m].  With the default margin the
-    exact correction of ``reference_scale`` needs at most 2/3 of the box.
+    exact correction of ``reference_scale`` needs at most 2/3 of the box. ``exact`` (a callable
+    x -> (alpha*, beta*)) replaces the uniform scale's correction (a plant of
+    :class:`rabbit_hzd.plant.PlantSpec`).
 
     Returns
     -------
@@ -165,7 +192,7 @@ def correction_scales(controller: IOController, reference_scale: float,
     amax = np.zeros((NU, NU))
     bmax = np.zeros(NU)
     for x in np.concatenate(states):
-        al, be = exact_correction(controller, x, reference_scale)
+        al, be = exact_correction(controller, x, reference_scale) if exact is None else exact(x)
         amax = np.maximum(amax, np.abs(al))
         bmax = np.maximum(bmax, np.abs(be))
     return np.concatenate([margin * amax.ravel(order="F"), np.maximum(margin * bmax, beta_floor)])
@@ -316,6 +343,11 @@ class RabbitIOEnv(gym.Env):
     gait            "nominal"           shipped gait name, path of a gait file, or a Gait
     scale           1.0                 plant mass/inertia scale (controller keeps the
                                         gait's model)
+    plant           None                how else the plant differs from the model: a
+                                        rabbit_hzd.plant.PlantSpec, its dict or its
+                                        key=value text (per-link scales, torso COM shift,
+                                        payload, joint damping); the exact correction of
+                                        the loss diagnostics is the plant's
     torque_limit    None                |u_i| <= limit on the *total* torque [N m]: None,
                                         one number or 4
     epsilon         0.1                 psi_a convergence parameter [s]
@@ -360,7 +392,8 @@ class RabbitIOEnv(gym.Env):
                  contact_weight: float = 0.0, contact_margin: float = 0.8,
                  loss_transform: str = "clip", loss_floor: float = 1e-4,
                  action_penalty: float = 0.0, v_noise: float = 0.0, action_map: str = "alpha_beta",
-                 loss_metric: str = "output", check: bool = True, render_mode: str | None = None) -> None:
+                 loss_metric: str = "output", check: bool = True, render_mode: str | None = None,
+                 plant: Any = None) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
         self.gait = _resolve_gait(gait)
@@ -371,7 +404,14 @@ class RabbitIOEnv(gym.Env):
             if failed:
                 raise ValueError(f"gait {self.gait.name!r} fails its consistency checks: "
                                  + "; ".join(failed) + " (check=False to use it anyway)")
+        from rabbit_hzd.plant import parse_plant
+
         self.scale = _positive("scale", scale)
+        try:
+            self.plant_spec = parse_plant(plant, scale=self.scale)
+        except ValueError as exc:
+            raise ValueError(f"plant: {exc}") from None
+        self.scale = self.plant_spec.scale
         self.torque_limit = None if torque_limit is None else torque_limit_vector(torque_limit)
         check_psi_parameters(epsilon, a)
         self.epsilon, self.a = float(epsilon), float(a)
@@ -424,11 +464,13 @@ class RabbitIOEnv(gym.Env):
 
         base = self.gait.params
         self.model = RabbitModel(base)
-        self.plant = RabbitModel(base.scaled(self.scale)) if self.scale != 1.0 else self.model
+        self.plant = self.model if self.plant_spec.is_nominal else RabbitModel(self.plant_spec.apply(base))
         self.controller = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a,
                                        correction=True, v_offset=self.v_noise > 0,
                                        loss_metric=self.loss_metric)
         self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
+        self._oracle = (None if self.plant_spec.is_uniform else
+                        IOController(self.gait, model_params=self.plant.params, epsilon=self.epsilon, a=self.a))
         self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
         self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
@@ -437,6 +479,9 @@ class RabbitIOEnv(gym.Env):
 
         if action_scale is None:
             self.action_scale = correction_scales(self._original, box_reference_scale(self.scale))
+            if self._oracle is not None:  # the plant's own correction, at least the uniform floor
+                self.action_scale = np.maximum(self.action_scale, correction_scales(
+                    self._original, 1.0, exact=self.exact_correction))
         else:
             arr = action_scale_vector(action_scale)
             if arr is None:
@@ -449,6 +494,7 @@ class RabbitIOEnv(gym.Env):
                            else _positive("loss_scale", loss_scale))
         self._given = {"gait": gait if isinstance(gait, str) else str(gait) if isinstance(gait, os.PathLike)
                        else self.gait.name, "scale": self.scale,
+                       **({} if self.plant_spec.is_uniform else {"plant": self.plant_spec.text(scale=False)}),
                        "torque_limit": None if self.torque_limit is None else
                        [float(v) for v in self.torque_limit],
                        "epsilon": self.epsilon, "a": self.a, "agent_period": self.agent_period,
@@ -485,7 +531,10 @@ class RabbitIOEnv(gym.Env):
         return np.concatenate([al.ravel(order="F"), be]) / self.action_scale
 
     def exact_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """The exact correction for this env's plant at ``x`` (:func:`exact_correction`)."""
+        """The exact correction for this env's plant at ``x`` (:func:`exact_correction`, or
+        :func:`exact_correction_of_plant` for a plant beyond the uniform scale)."""
+        if self._oracle is not None:
+            return exact_correction_of_plant(self._original, self._oracle, x)
         return exact_correction(self._original, x, self.scale)
 
     def resolved_kwargs(self) -> dict:

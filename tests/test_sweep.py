@@ -121,3 +121,17 @@ def test_sweep_cli_writes_rows_plot_and_parquet(tmp_path):
                       (["--seeds", "2"], "--perturb")):
         r = run_cli(*base, *args, cwd=tmp_path)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+
+
+def test_a_sweep_file_from_before_the_plant_column_is_read_and_upgraded_without_loss(tmp_path):
+    from rabbit_lab.sweep import LEGACY_ROW_FIELDS, upgrade_legacy_file
+
+    lines = (ROOT / "docs" / "robustness" / "sweep.csv").read_text().splitlines(keepends=True)
+    assert tuple(lines[0].strip().split(",")) == LEGACY_ROW_FIELDS
+    old = tmp_path / "old.csv"
+    old.write_text("".join(lines[:4]))
+    rows = read_rows(old)
+    assert len(rows) == 3 and all(r["plant"] == "" for r in rows)
+    assert upgrade_legacy_file(old) and not upgrade_legacy_file(old)
+    assert old.read_text().splitlines()[0].split(",") == list(ROW_FIELDS)
+    assert read_rows(old) == rows

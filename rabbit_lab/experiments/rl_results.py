@@ -39,7 +39,7 @@ from rabbit_hzd import RabbitModel
 from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
-from rabbit_lab.pages import Page, read_page, render
+from rabbit_lab.pages import Page, render, rerender
 from rabbit_lab.paper import Case, table_row
 from rl.policy import load_policy, shipped_policies
 
@@ -531,14 +531,7 @@ def main(argv=None) -> int:
     out = Path(args.out) if args.out is not None else docs / "rl_results.md"
     data_path = out.with_suffix(".json")
     if args.render:
-        try:
-            page = read_page(data_path)
-        except (OSError, ValueError) as e:
-            print(f"rl_experiments --render: cannot read {data_path}: {e}", file=sys.stderr)
-            return 2
-        out.write_text(render(page))
-        print(f"wrote {out} from {data_path}")
-        return 0
+        return rerender(data_path, out, "rl_experiments")
     if args.quality_v1 is None:
         args.quality_v1 = str(docs / "rl_quality_v1.json")
     if args.ablation is None:

@@ -1,0 +1,190 @@
+"""The simulated robot as a specification: how the plant differs from the controller's model.
+
+The paper's only mismatch is one uniform scale of every link mass and inertia, for which the
+exact correction is simply ``(s - 1) u_IO``. Real robots differ link by link. A
+:class:`PlantSpec` is written once and accepted by every front end (``WalkConfig(plant=...)``,
+``--plant`` on the command lines, sweeps, ``RabbitIO-v0(plant=...)``, policy cards):
+
+=====================  ==============================================================  ========
+field                  what it changes in :class:`~rabbit_hzd.params.RabbitParams`     default
+=====================  ==============================================================  ========
+``scale``              every link mass and inertia x s (the paper's mismatch)          1
+``torso_scale``        the torso's mass and inertia x s (on top of ``scale``)          1
+``femur_scale``        both femurs' masses and inertias x s                            1
+``tibia_scale``        both tibias' masses and inertias x s                            1
+``torso_com_shift``    torso COM moved along the torso by d [m] (+: towards the head)  0
+``payload_mass``       a point mass m [kg] rigidly on the torso                        0
+``payload_position``   its distance from the hip along the torso [m]                   0.625
+``joint_damping``      unmodelled viscous friction -b dq_i at q1..q4 [N m s/rad]       0
+=====================  ==============================================================  ========
+
+Each is a change of the rigid-body parameters (the payload by the parallel-axis theorem: the
+torso's mass m_t + m, COM (m_t c + m d) / (m_t + m), inertia I_t + m_t (c - c')^2 +
+m (d - c')^2) or of the joint forces (the damping), so the *oracle* controller, built on the
+plant's parameters, knows each exactly, and the exact correction of a learned controller
+(u_IO on the plant's model minus u_IO on the nominal one) is defined for all of them.
+
+Applied in the order of the table: the scales, then the COM shift, then the payload. The text
+form (``--plant``) is ``key=value`` pairs separated by commas (or semicolons), e.g.
+``torso_scale=1.5,joint_damping=2``, or the path of a JSON file holding one object.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from .params import RabbitParams
+
+__all__ = ["PlantSpec", "parse_plant"]
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """How the simulated robot differs from the gait's (the controller's) model."""
+
+    scale: float = 1.0
+    """Uniform scale of every link mass and inertia (the paper's mismatch)."""
+    torso_scale: float = 1.0
+    """Further scale of the torso's mass and inertia."""
+    femur_scale: float = 1.0
+    """Further scale of both femurs' masses and inertias."""
+    tibia_scale: float = 1.0
+    """Further scale of both tibias' masses and inertias."""
+    torso_com_shift: float = 0.0
+    """Shift of the torso's centre of mass along the torso [m] (+: towards the head)."""
+    payload_mass: float = 0.0
+    """A point mass carried rigidly on the torso [kg]."""
+    payload_position: float = 0.625
+    """The payload's distance from the hip along the torso [m] (default: at the head)."""
+    joint_damping: float = 0.0
+    """Unmodelled viscous friction at the four actuated joints [N m s/rad]."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"PlantSpec.{f.name} must be a finite number, got {v!r}")
+            if f.name.endswith("scale") and v <= 0:
+                raise ValueError(f"PlantSpec.{f.name} must be positive (a factor, 1 = the model's), got {v!r}")
+            if f.name in ("payload_mass", "joint_damping") and v < 0:
+                raise ValueError(f"PlantSpec.{f.name} must be >= 0, got {v!r}")
+            object.__setattr__(self, f.name, float(v))
+
+    @property
+    def is_nominal(self) -> bool:
+        """True when the plant is the model itself."""
+        return self == PlantSpec()
+
+    @property
+    def is_uniform(self) -> bool:
+        """True when the only change is the paper's uniform ``scale``."""
+        return dataclasses.replace(self, scale=1.0).is_nominal
+
+    def apply(self, base: RabbitParams) -> RabbitParams:
+        """The plant's parameters: ``base`` (the gait's model) changed as this spec says.
+
+        Raises ``ValueError`` naming the field when the result is not a physical body (e.g. a
+        COM shift that moves the torso's COM behind the hip).
+        """
+        if self.is_nominal:
+            return base
+        if self.is_uniform:
+            return base.scaled(self.scale)
+        p = base.scaled(self.scale) if self.scale != 1.0 else base
+        mt, It = p.m_torso * self.torso_scale, p.I_torso * self.torso_scale
+        c = p.c_torso + self.torso_com_shift
+        if c < 0:
+            raise ValueError(f"PlantSpec.torso_com_shift = {self.torso_com_shift:g} m puts the torso's COM "
+                             f"{-c:g} m behind the hip (the model's COM is {p.c_torso:g} m from it)")
+        if self.payload_mass > 0:
+            m, d = self.payload_mass, self.payload_position
+            if d < 0:
+                raise ValueError(f"PlantSpec.payload_position must be >= 0 (from the hip along the torso), "
+                                 f"got {d!r}")
+            c_new = (mt * c + m * d) / (mt + m)
+            It = It + mt * (c - c_new) ** 2 + m * (d - c_new) ** 2
+            mt, c = mt + m, c_new
+        return dataclasses.replace(
+            p, m_torso=mt, I_torso=It, c_torso=c,
+            m_femur=p.m_femur * self.femur_scale, I_femur=p.I_femur * self.femur_scale,
+            m_tibia=p.m_tibia * self.tibia_scale, I_tibia=p.I_tibia * self.tibia_scale,
+            joint_damping=p.joint_damping + self.joint_damping)
+
+    def changes(self) -> dict[str, float]:
+        """The fields that differ from the nominal plant."""
+        nominal = PlantSpec()
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) != getattr(nominal, f.name)}
+
+    def describe(self) -> str:
+        """Short text, e.g. ``'scale 3'`` or ``'torso_scale 1.5, joint_damping 2'`` (``'nominal'``)."""
+        ch = self.changes()
+        return ", ".join(f"{k} {v:g}" for k, v in ch.items()) if ch else "nominal"
+
+    def text(self, scale: bool = True) -> str:
+        """The canonical ``key=value,...`` form of the changes (``''`` for the nominal plant);
+        :func:`parse_plant` reads it back. ``scale=False`` leaves the uniform scale out."""
+        return ",".join(f"{k}={format(v, '.12g')}" for k, v in self.changes().items()
+                        if scale or k != "scale")
+
+    def to_dict(self) -> dict[str, float]:
+        """Every field (JSON-safe), the inverse of :meth:`from_dict`."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "PlantSpec":
+        """Build from a mapping, naming unknown keys and the valid ones."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a plant specification must be an object of fields, got {type(data).__name__}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ValueError(f"unknown PlantSpec field(s) {unknown}; valid fields: {', '.join(names)}")
+        return cls(**dict(data))
+
+
+def parse_plant(text: str | Path | Mapping | PlantSpec | None, scale: float | None = None) -> PlantSpec:
+    """A :class:`PlantSpec` from what a user writes: ``key=value,...``, a JSON file path, a
+    mapping, a spec or None (nominal); ``scale`` (``--scale``) sets the uniform scale unless
+    the spec gives one too (then it must agree).
+
+    Raises ``ValueError`` naming the pair, the field or the file.
+    """
+    if text is None or isinstance(text, PlantSpec):
+        spec = text or PlantSpec()
+    elif isinstance(text, Mapping):
+        spec = PlantSpec.from_dict(text)
+    else:
+        s = str(text).strip()
+        if s.endswith(".json") or Path(s).is_file():
+            path = Path(s)
+            try:
+                data = json.loads(path.read_text())
+            except OSError as e:
+                raise ValueError(f"plant file {path}: {e.strerror or e}") from None
+            except json.JSONDecodeError as e:
+                raise ValueError(f"plant file {path} is not JSON ({e})") from None
+            try:
+                spec = PlantSpec.from_dict(data)
+            except ValueError as e:
+                raise ValueError(f"plant file {path}: {e}") from None
+        else:
+            fields: dict[str, float] = {}
+            for pair in (p.strip() for p in s.replace(";", ",").split(",") if p.strip()):
+                key, sep, value = pair.partition("=")
+                if not sep:
+                    raise ValueError(f"plant {pair!r}: write key=value (e.g. torso_scale=1.5)")
+                try:
+                    fields[key.strip()] = float(value)
+                except ValueError:
+                    raise ValueError(f"plant {pair!r}: {value.strip()!r} is not a number") from None
+            spec = PlantSpec.from_dict(fields)
+    if scale is not None and scale != 1.0:
+        if spec.scale not in (1.0, float(scale)):
+            raise ValueError(f"the plant's scale is given twice ({spec.scale:g} and --scale {scale:g}): give it once")
+        spec = dataclasses.replace(spec, scale=float(scale))
+    return spec

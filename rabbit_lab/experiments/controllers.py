@@ -1,0 +1,343 @@
+"""IO, CLF-QP, RL-enhanced and oracle controllers side by side; writes docs/controllers.json and .md.
+
+Run:  python scripts/controllers_report.py [--workers 2] [--steps 200] [--render]
+
+1. The CLF-QP's rate c (``ClfQpSettings.rate``): the CLF-QP on the true model (``clf-qp-oracle``),
+   unsaturated, on both shipped gaits at scales 1, 1.5 and 3, for each c of :data:`RATES`;
+   the default is the smallest c at which every run walks and tracks (section 1's text).
+2. The comparison the paper implies, on the uniformly scaled plants of the paper: scale 1 at
+   45 N m, scale 1.5 unsaturated and at 105 N m, scale 3 unsaturated and at 155 N m, on
+   ``rl_trajectory1`` (the RL gait) and ``nominal``: the original IO controller, the CLF-QP
+   (nominal model), the RL-enhanced controller (the shipped policy of the setting, on the RL
+   gait only), and the oracle IO and oracle CLF-QP (the plant's model). Per run: steps walked
+   (of ``--steps``), RMS ||y|| over the run, peak and mean |u_i|, the QP's failed and relaxed
+   solves, and the dominant Poincare |lambda| where every step was walked.
+3. Mismatch beyond the uniform scale (:class:`rabbit_hzd.plant.PlantSpec`), each type at two
+   magnitudes (:data:`MISMATCHES`), unsaturated, on both gaits: IO, CLF-QP and their oracles.
+4. A robustness map of IO and CLF-QP (and their oracles) over plant scale x torque limit, the
+   grid of ``docs/robustness.md`` (``python -m rabbit_hzd sweep``, resumable), with the heat maps
+   side by side (``docs/controllers/map.png``).
+
+Rows of sections 1-3 are kept in ``docs/controllers/rows.jsonl`` as they finish; a rerun skips
+the rows already there (delete the file to measure again).
+
+Every row is a :func:`rabbit_hzd.walking.walk` and :func:`poincare.analyze_gait` of a
+:class:`~rabbit_hzd.walking.ControllerSpec` resolved by name (:mod:`rabbit_lab.controllers`).
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from rabbit_lab.pages import Page, render, rerender
+
+__all__ = ["RATES", "SETTINGS", "CONTROLLERS", "MISMATCHES", "SWEEP", "run_row", "main"]
+
+RATES = (0.366, 0.5, 1.0, 2.0, 4.0)
+"""Rates c of the sweep (0.366 is lambda_min(Q)/lambda_max(P), the LQR's guaranteed rate)."""
+
+SETTINGS = ((1.0, 45.0), (1.5, None), (1.5, 105.0), (3.0, None), (3.0, 155.0))
+"""(plant scale, torque limit [N m]) of the paper's experiments."""
+
+POLICY_OF = {(1.0, 45.0): "sat45", (1.5, None): "scale1.5", (1.5, 105.0): "scale1.5",
+             (3.0, None): "scale3", (3.0, 155.0): "scale3"}
+"""The shipped policy whose setting each is (limits of the 1.5 and 3 rows applied at test time)."""
+
+CONTROLLERS = ("io", "clf-qp", "rl", "oracle", "clf-qp-oracle")
+"""Order of the rows of a setting."""
+
+GAITS = ("rl_trajectory1", "nominal")
+
+MISMATCHES = (("torso mass and inertia x", ("torso_scale",), (1.5, 2.0)),
+              ("leg (femur and tibia) masses and inertias x", ("femur_scale", "tibia_scale"), (1.5, 2.0)),
+              ("torso COM shifted towards the head by [m]", ("torso_com_shift",), (0.05, 0.1)),
+              ("payload on the torso at the head [kg]", ("payload_mass",), (5.0, 10.0)),
+              ("viscous joint friction [N m s/rad]", ("joint_damping",), (1.0, 3.0)))
+"""Section 3: (what, PlantSpec fields set to the value, the two values)."""
+
+SWEEP = ["--gait", "rl_trajectory1", "--controllers", "io,clf-qp,oracle,clf-qp-oracle", "--scales", "1:4:0.25",
+         "--torque-limits", "none,45,105,155", "--epsilons", "0.1", "--steps", "50", "--seeds", "3",
+         "--perturb", "0.01"]
+"""Section 4: the grid of docs/robustness.md (its IO rows measured again, with the CLF-QP's)."""
+
+
+def run_row(task: dict) -> dict:
+    """One run: ``task`` = gait, scale, torque_limit, controller (a name), steps, rate, poincare."""
+    from dataclasses import replace
+
+    from poincare import analyze_gait
+    from rabbit_hzd.clf_qp import ClfQpSettings
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import WalkConfig, walk
+    from rabbit_lab.controllers import resolve
+
+    from rabbit_hzd.plant import parse_plant
+
+    gait = load_gait(task["gait"])
+    spec = resolve(task["controller"], torque_limit=task["torque_limit"]).spec
+    if task.get("rate") is not None:
+        spec = replace(spec, clf=ClfQpSettings(rate=task["rate"]))
+    cfg = WalkConfig(plant=parse_plant(task.get("plant") or None, scale=task["scale"]), controller=spec,
+                     steps=task["steps"])
+    t0 = time.perf_counter()
+    rep = walk(gait, cfg)
+    s = rep.summary()
+    u = np.abs(rep.result.u)
+    row = {**task, "steps_completed": s["steps_completed"], "stop_reason": s["stop_reason"],
+           "rms_tracking_error": rep.tracking_error_over(task["steps"]),
+           "rms_tracking_error_10_steps": s["rms_tracking_error_10_steps"],
+           "peak_torque": s["peak_torque"], "mean_torque": float(u.mean()) if u.size else None,
+           "qp_solves": s.get("qp_solves"), "qp_failed": s.get("qp_failed"), "qp_relaxed": s.get("qp_relaxed"),
+           "qp_solve_us_median": s.get("qp_solve_us_median"), "dominant": None, "poincare_error": None}
+    if task.get("poincare") and s["steps_completed"] == task["steps"]:
+        an, info = analyze_gait(gait, cfg)
+        row["dominant"] = None if an is None else float(an.dominant)
+        row["poincare_error"] = info.get("error")
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _fmt(v, spec=".3g") -> str:
+    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def _key(task: dict) -> str:
+    import json
+
+    return json.dumps(task, sort_keys=True)
+
+
+def _map(tasks: list[dict], workers: int, cache: Path) -> list[dict]:
+    """Run the tasks not yet in ``cache`` (JSON lines, appended as each finishes); all rows."""
+    import json
+
+    done: dict[str, dict] = {}
+    if cache.exists():
+        for line in cache.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn last line: that row runs again
+            done[r["key"]] = r["row"]
+    todo = [t for t in tasks if _key(t) not in done]
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    with open(cache, "a") as fh:
+        def keep(t, row):
+            done[_key(t)] = row
+            fh.write(json.dumps({"key": _key(t), "row": row}) + "\n")
+            fh.flush()
+            print(f"{t['gait']} {t.get('plant') or ''} scale {t['scale']:g} limit {t['torque_limit']} "
+                  f"{t['controller']}: {row['steps_completed']} steps", flush=True)
+
+        if workers <= 1:
+            for t in todo:
+                keep(t, run_row(t))
+        else:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+                for t, row in zip(todo, ex.map(run_row, todo)):
+                    keep(t, row)
+    return [done[_key(t)] for t in tasks]
+
+
+def rate_section(page: Page, rows: list[dict], steps: int) -> None:
+    page.section("1. The rate of the CLF-QP's decrease condition")
+    page += ["", f"`clf-qp-oracle` (the true model), no torque limit, {steps} steps from x+, epsilon 0.1; "
+             "c is the rate of the decrease condition dV/dt <= -(c/epsilon) V + delta. Relaxed: solves "
+             "whose delta exceeds 1 % of the required decrease.", ""]
+    t = page.table(["c", "gait", "scale", f"steps / {steps}", "stop", "RMS ||y|| 10 steps",
+                    f"RMS ||y|| {steps} steps", "peak |u| [N m]", "relaxed / solves"])
+    for r in rows:
+        t.row([f"{r['rate']:g}", r["gait"], f"{r['scale']:g}", str(r["steps_completed"]), r["stop_reason"],
+               _fmt(r["rms_tracking_error_10_steps"]), _fmt(r["rms_tracking_error"]),
+               _fmt(r["peak_torque"], ".1f"), f"{r['qp_relaxed']} / {r['qp_solves']}"], r)
+    ok = sorted({r["rate"] for r in rows} - {r["rate"] for r in rows if not _tracks(r, steps)})
+    page += ["", f"Rates at which every run walks {steps} steps and tracks (RMS ||y|| over the run at most "
+             "twice its first 10 steps' and below 0.05 rad): " + (", ".join(f"{c:g}" for c in ok) or "none")
+             + (f"; the default c = {ok[0]:g} is the smallest." if ok else "."), ""]
+    page.data["rates_that_track"] = ok
+
+
+def _tracks(r: dict, steps: int) -> bool:
+    e, e10 = r["rms_tracking_error"], r["rms_tracking_error_10_steps"]
+    return (r["steps_completed"] == steps and e is not None and e10 is not None
+            and e <= max(2 * e10, 1e-4) and e < 0.05)
+
+
+def comparison_section(page: Page, rows: list[dict], steps: int) -> None:
+    page.section("2. The paper's settings: IO, CLF-QP, RL-enhanced and oracle")
+    page += ["", f"{steps} steps from x+ (RK4 1 ms; the CLF-QP solved every 1 ms and held), epsilon 0.1, "
+             "a 0.9. Mean |u|: over the samples and the four joints. RL-enhanced: the shipped policy of "
+             "the setting (trained on `rl_trajectory1` without a limit for scales 1.5 and 3, the limit "
+             "applied at test time). QP: failed solves (KKT check) / relaxed solves. Dominant |λ|: "
+             "the Poincaré return map's, where every step was walked.", ""]
+    t = page.table(["gait", "scale", "torque limit [N m]", "controller", f"steps / {steps}", "stop",
+                    "RMS ||y||", "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
+    for r in rows:
+        qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}"
+        t.row([r["gait"], f"{r['scale']:g}", str(r["torque_limit"] or "none"), r["controller"],
+               str(r["steps_completed"]), r["stop_reason"], _fmt(r["rms_tracking_error"]),
+               _fmt(r["peak_torque"], ".1f"), _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+    page.append("")
+
+
+def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
+    page.section("3. Mismatch beyond the uniform scale")
+    page += ["", f"Each type of `rabbit_hzd.plant.PlantSpec` at two magnitudes, no torque limit, {steps} steps "
+             "from x+. The IO controller and the CLF-QP keep the nominal model; the oracles use the "
+             "plant's parameters (they know each of these mismatches exactly, the joint friction "
+             "included). The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
+             "(its impact map differs), so even the oracles' outputs jump at impacts.", "",
+             "Not measured: an unmodelled first-order actuator lag (the plant would need the four motor "
+             "torques as states; not implemented yet).", ""]
+    t = page.table(["gait", "mismatch", "value", "controller", f"steps / {steps}", "stop", "RMS ||y||",
+                    "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
+    for r in rows:
+        qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}"
+        t.row([r["gait"], r["mismatch"], f"{r['value']:g}", r["controller"], str(r["steps_completed"]),
+               r["stop_reason"], _fmt(r["rms_tracking_error"]), _fmt(r["peak_torque"], ".1f"),
+               _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+    page.append("")
+
+
+def sweep_section(page: Page, rows: list[dict], docs: Path) -> None:
+    page.section("4. Robustness map: IO and CLF-QP over plant scale and torque limit")
+    scales = sorted({float(r["scale"]) for r in rows})
+    limits = ["none", "45.0", "105.0", "155.0"]
+    steps = int(rows[0]["steps"]) if rows else 0
+    page += ["", "    python -m rabbit_hzd sweep " + " ".join(SWEEP) + " -o docs/controllers/sweep.csv "
+             "--plot docs/controllers/map.png", "",
+             f"Walkers (of {len({r['seed'] for r in rows})} perturbed starts) per cell, {steps} steps; "
+             "the grid of `docs/robustness.md`.", ""]
+    for ctl in ("io", "clf-qp", "oracle", "clf-qp-oracle"):
+        t = page.table([f"{ctl}: scale"] + [f"limit {lim}" for lim in limits])
+        for sc in scales:
+            cells = []
+            for lim in limits:
+                cell = [r for r in rows if r["controller"] == ctl and float(r["scale"]) == sc
+                        and r["torque_limit"] == lim]
+                cells.append(f"{sum(int(r['steps_walked']) == steps for r in cell)}/{len(cell)}")
+            t.row([f"{sc:g}", *cells], {"controller": ctl, "scale": sc})
+        page.append("")
+    page += ["![IO and CLF-QP robustness maps](controllers/map.png)", ""]
+
+
+def claims_section(page: Page, rows: list[dict], mism: list[dict], steps: int) -> None:
+    """Where the paper's claim about CLF-QPs holds here and where it does not, read off sections 2-3."""
+    def get(gait, scale, lim, ctl):
+        return next((r for r in rows if (r["gait"], r["scale"], r["torque_limit"], r["controller"])
+                     == (gait, scale, lim, ctl)), None)
+
+    def walk_text(r):
+        return (f"{r['steps_completed']}/{steps}" + (f" (RMS ||y|| {r['rms_tracking_error']:.2g})"
+                                                     if r["steps_completed"] == steps else f" ({r['stop_reason']})"))
+
+    page.section("Against the paper's argument")
+    page += ["", "The paper: CLF-QP controllers handle torque saturation but assume perfect model "
+             "knowledge; IO linearization ignores input bounds. Read off the tables above:", "",
+             "**Saturation, model known** (CLF-QP on the true model against the clipped IO controller on "
+             "the true model):", ""]
+    for gait in GAITS:
+        for scale, lim in SETTINGS:
+            if lim is None:
+                continue
+            q = get(gait, scale, lim, "clf-qp-oracle" if scale != 1.0 else "clf-qp")
+            i = get(gait, scale, lim, "oracle" if scale != 1.0 else "io")
+            if q is None or i is None:
+                continue
+            binds = max(q["peak_torque"] or 0, i["peak_torque"] or 0) >= lim * (1 - 1e-9)
+            page.append(f"- `{gait}`, scale {scale:g}, {lim:g} N m" + ("" if binds else " (the limit never binds)")
+                        + f": CLF-QP {walk_text(q)}, IO {walk_text(i)}.")
+    page += ["", "**Mismatch, nominal model** (CLF-QP and IO on the nominal model, no limit):", ""]
+    for gait in GAITS:
+        for scale in (1.5, 3.0):
+            q, i = get(gait, scale, None, "clf-qp"), get(gait, scale, None, "io")
+            if q and i:
+                page.append(f"- `{gait}`, scale {scale:g}: CLF-QP {walk_text(q)}, IO {walk_text(i)}.")
+        for r_q in (r for r in mism if r["gait"] == gait and r["controller"] == "clf-qp"):
+            r_i = next((r for r in mism if r["gait"] == gait and r["controller"] == "io"
+                        and r["mismatch"] == r_q["mismatch"] and r["value"] == r_q["value"]), None)
+            if r_i:
+                page.append(f"- `{gait}`, {r_q['mismatch']} {r_q['value']:g}: CLF-QP {walk_text(r_q)}, "
+                            f"IO {walk_text(r_i)}.")
+    page.append("")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--docs", default="docs", help="the results directory (default ./docs)")
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--render", action="store_true", help="re-render controllers.md from its JSON")
+    ap.add_argument("--no-sweep", action="store_true", help="skip section 4 (the robustness sweep)")
+    args = ap.parse_args(argv)
+    docs = Path(args.docs)
+    data_path, out = docs / "controllers.json", docs / "controllers.md"
+    if args.render:
+        return rerender(data_path, out, "controllers_report")
+    t0 = time.perf_counter()
+    rate_tasks = [{"gait": g, "scale": s, "torque_limit": None, "controller": "clf-qp-oracle",
+                   "steps": args.steps, "rate": c, "poincare": False}
+                  for c in RATES for g in GAITS for s in (1.0, 1.5, 3.0)]
+    cmp_tasks = []
+    for g in GAITS:
+        for scale, lim in SETTINGS:
+            for ctl in CONTROLLERS:
+                if ctl == "rl":
+                    if g != "rl_trajectory1":
+                        continue
+                    ctl = "rl:" + POLICY_OF[(scale, lim)]
+                cmp_tasks.append({"gait": g, "scale": scale, "torque_limit": lim, "controller": ctl,
+                                  "steps": args.steps, "rate": None, "poincare": True})
+    mism_tasks = []
+    for g in GAITS:
+        for what, fields, values in MISMATCHES:
+            for v in values:
+                plant = ",".join(f"{f}={v:g}" for f in fields)
+                for ctl in ("io", "clf-qp", "oracle", "clf-qp-oracle"):
+                    mism_tasks.append({"gait": g, "scale": 1.0, "torque_limit": None, "controller": ctl,
+                                       "steps": args.steps, "rate": None, "poincare": True,
+                                       "plant": plant, "mismatch": what, "value": v})
+    rows = _map(rate_tasks + cmp_tasks + mism_tasks, args.workers, docs / "controllers" / "rows.jsonl")
+    n1, n2 = len(rate_tasks), len(rate_tasks) + len(cmp_tasks)
+    sweep_rows = []
+    if not args.no_sweep:
+        import subprocess
+
+        subprocess.run([sys.executable, "-m", "rabbit_hzd", "sweep", *SWEEP, "-o", "docs/controllers/sweep.csv",
+                        "--plot", "docs/controllers/map.png", "--workers", str(args.workers), "--quiet"],
+                       check=True, cwd=docs.resolve().parent)
+        from rabbit_lab.sweep import read_rows
+
+        sweep_rows = read_rows(docs / "controllers" / "sweep.csv")
+    page = Page("Controllers side by side: IO, CLF-QP, RL-enhanced and oracle")
+    page += ["Generated by `python scripts/controllers_report.py` (`rabbit_lab.experiments.controllers`).", "",
+             "The CLF-QP (`rabbit_hzd.clf_qp`) is a RES-CLF-QP on the HZD outputs with torque bounds, "
+             "built on the IO controller's compiled L_f^2 y and L_gL_f y (the same model knowledge; "
+             "`clf-qp-oracle` uses the plant's). Cost ||L_f^2 y + L_gL_f y u||^2 + 1e-6 ||u||^2 + "
+             "1e5 delta^2; solved every 1 ms with CasADi's daqp and held (the solver table is in "
+             "`docs/benchmarks.md`); every solution is KKT-checked and a failed solve is counted.", ""]
+    rate_section(page, rows[:n1], args.steps)
+    comparison_section(page, rows[n1:n2], args.steps)
+    mismatch_section(page, rows[n2:], args.steps)
+    if sweep_rows:
+        sweep_section(page, sweep_rows, docs)
+    claims_section(page, rows[n1:n2], rows[n2:], args.steps)
+    wall = time.perf_counter() - t0
+    page.append(f"Generated in {wall:.0f} s.")
+    page.data.update({"steps": args.steps, "wall_s": wall, "python": platform.python_version(),
+                      "machine": platform.machine()})
+    page.to_json(data_path)
+    out.write_text(render(page.as_dict()))
+    print(f"wrote {data_path} and {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

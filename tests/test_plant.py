@@ -1,0 +1,215 @@
+"""rabbit_hzd.plant: mismatched plants against an independent assembly of D, C, G; friction; the front ends."""
+import json
+
+import numpy as np
+import pytest
+
+from rabbit_hzd import RabbitModel, RabbitParams
+from rabbit_hzd.plant import PlantSpec, parse_plant
+from rabbit_hzd.states import project_velocity
+from rabbit_hzd.walking import WalkConfig, build_plant
+
+from .conftest import run_cli
+
+NOMINAL = RabbitParams()
+
+
+def _bodies(model: RabbitModel, q, base: RabbitParams, spec: PlantSpec):
+    """Point positions and angles of every body of the plant from the joint positions alone:
+    [(mass, inertia, com(2), angle)], the payload as a separate point mass (no parallel-axis
+    theorem here)."""
+    pts = np.asarray(model.points(q))  # hip, head, stance knee, stance foot, swing knee, swing foot
+    hip, head, k1, f1, k2, f2 = (pts[:, i] for i in range(6))
+    s = spec.scale
+
+    def along(a, b, frac):
+        return a + frac * (b - a)
+
+    def angle(a, b):
+        d = b - a
+        return np.arctan2(d[0], d[1])
+
+    p = base
+    c_t = p.c_torso + spec.torso_com_shift
+    out = [(p.m_torso * s * spec.torso_scale, p.I_torso * s * spec.torso_scale,
+            along(hip, head, c_t / p.l_torso), angle(hip, head))]
+    for knee, foot in ((k1, f1), (k2, f2)):
+        out.append((p.m_femur * s * spec.femur_scale, p.I_femur * s * spec.femur_scale,
+                    along(hip, knee, p.c_femur / p.l_femur), angle(hip, knee)))
+        out.append((p.m_tibia * s * spec.tibia_scale, p.I_tibia * s * spec.tibia_scale,
+                    along(knee, foot, p.c_tibia / p.l_tibia), angle(knee, foot)))
+    if spec.payload_mass > 0:
+        out.append((spec.payload_mass, 0.0, along(hip, head, spec.payload_position / p.l_torso),
+                    angle(hip, head)))
+    return out
+
+
+def _jac(f, q, h=1e-6):
+    cols = []
+    for i in range(len(q)):
+        e = np.zeros(len(q))
+        e[i] = h
+        cols.append((np.asarray(f(q + e)) - np.asarray(f(q - e))) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+def _independent_D_G(model, q, base, spec):
+    n = len(q)
+    D, G = np.zeros((n, n)), np.zeros(n)
+    for k in range(len(_bodies(model, q, base, spec))):
+        m, inertia = _bodies(model, q, base, spec)[k][:2]
+        Jc = _jac(lambda qq: _bodies(model, qq, base, spec)[k][2], q)
+        Ja = _jac(lambda qq: np.array([_bodies(model, qq, base, spec)[k][3]]), q)
+        D += m * Jc.T @ Jc + inertia * Ja.T @ Ja
+        G += m * base.g * Jc[1]
+    return D, G
+
+
+SPECS = [PlantSpec(torso_scale=1.5), PlantSpec(femur_scale=0.8, tibia_scale=1.3),
+         PlantSpec(scale=2.0, torso_com_shift=0.05), PlantSpec(payload_mass=5.0, payload_position=0.5),
+         PlantSpec(joint_damping=3.0)]
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.text())
+def test_mismatched_plants_D_C_G_match_an_independent_assembly(spec):
+    plant = RabbitModel(spec.apply(NOMINAL))
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        q = np.r_[0.0, 0.0, np.pi + rng.uniform(-0.3, 0.3, 2), rng.uniform(0, 0.4, 2), rng.uniform(-0.2, 0.2)]
+        dq = rng.uniform(-1, 1, 7)
+        D_ind, G_ind = _independent_D_G(plant, q, NOMINAL, spec)
+        assert np.allclose(plant.D(q), D_ind, rtol=1e-6, atol=1e-6)
+        assert np.allclose(plant.G(q), G_ind, rtol=1e-6, atol=1e-6)
+        # C dq = dD/dt dq - 1/2 d(dq' D dq)/dq, from the independent D
+        dD = _jac(lambda qq: _independent_D_G(plant, qq, NOMINAL, spec)[0].ravel(), q, 1e-5) @ dq
+        grad_T = np.array([dq @ M @ dq for M in np.moveaxis(
+            _jac(lambda qq: _independent_D_G(plant, qq, NOMINAL, spec)[0].ravel(), q, 1e-5)
+            .reshape(7, 7, 7), -1, 0)])
+        Cdq_ind = dD.reshape(7, 7) @ dq - 0.5 * grad_T
+        assert np.allclose(plant.C(q, dq) @ dq, Cdq_ind, rtol=1e-4, atol=1e-4)
+
+
+def test_payload_is_the_parallel_axis_composition_and_damping_leaves_the_bodies_alone():
+    p = PlantSpec(payload_mass=4.0, payload_position=0.6).apply(NOMINAL)
+    m = NOMINAL.m_torso + 4.0
+    c = (NOMINAL.m_torso * NOMINAL.c_torso + 4.0 * 0.6) / m
+    assert (p.m_torso, p.c_torso) == pytest.approx((m, c))
+    assert p.I_torso == pytest.approx(NOMINAL.I_torso + NOMINAL.m_torso * (NOMINAL.c_torso - c) ** 2
+                                      + 4.0 * (0.6 - c) ** 2)
+    d = PlantSpec(joint_damping=2.0).apply(NOMINAL)
+    assert d.joint_damping == 2.0 and dict(d.to_dict(), joint_damping=0.0) == NOMINAL.to_dict()
+    assert PlantSpec(scale=1.5).apply(NOMINAL) == NOMINAL.scaled(1.5)  # the paper's, bit for bit
+    assert PlantSpec().apply(NOMINAL) is NOMINAL
+
+
+def test_joint_damping_dissipates_b_times_the_squared_joint_rates():
+    """Unactuated swing with the stance foot pinned: dE/dt = -b ||dq_1..4||^2 exactly."""
+    from rabbit_hzd import FailureLimits, simulate
+
+    b = 2.0
+    model = RabbitModel(PlantSpec(joint_damping=b).apply(NOMINAL))
+    q = np.array([0.0, 0.0, np.pi - 0.05, np.pi - 0.6, 0.1, 1.4, 0.05])
+    stance, _ = model.foot_positions(q)
+    q[:2] -= stance
+    dq = project_velocity(model, q, np.array([0.2, 0.0, 0.3, -0.5, 0.2, 0.4, -0.1]))
+    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, check_contact_forces=False, guard=False)
+    res = simulate(model, lambda t, x: np.zeros(4), np.r_[q, dq], max_steps=1, t_max=0.4, dt=2.5e-4,
+                   limits=loose, control_period=0.4, method="dop853", rtol=1e-11, atol=1e-13)
+    X = res.x_local
+    E = np.array([sum(model.energy(x)) for x in X])
+    power = -b * np.sum(X[:, 9:13] ** 2, axis=1)
+    dissipated = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(res.t))])
+    assert E[-1] < E[0] - 0.05  # it does dissipate
+    assert np.max(np.abs(E - E[0] - dissipated)) < 1e-3 * abs(dissipated[-1])
+
+
+@pytest.mark.parametrize("kw, fragment", [
+    ({"torso_scale": 0.0}, "PlantSpec.torso_scale must be positive"),
+    ({"payload_mass": -1.0}, "PlantSpec.payload_mass must be >= 0"),
+    ({"joint_damping": float("nan")}, "PlantSpec.joint_damping must be a finite number"),
+])
+def test_bad_plant_fields_are_named(kw, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        PlantSpec(**kw)
+
+
+def test_plant_text_file_and_scale(tmp_path):
+    spec = parse_plant("torso_scale=1.5; joint_damping=2", scale=3.0)
+    assert spec == PlantSpec(scale=3.0, torso_scale=1.5, joint_damping=2.0)
+    assert parse_plant(spec.text()) == spec and spec.text(scale=False) == "torso_scale=1.5,joint_damping=2"
+    f = tmp_path / "plant.json"
+    f.write_text(json.dumps({"payload_mass": 3}))
+    assert parse_plant(str(f)).payload_mass == 3.0
+    for text, fragment in (("torso=2", "unknown PlantSpec field"), ("torso_scale", "key=value"),
+                           ("torso_scale=big", "not a number"), (str(tmp_path / "none.json"), "plant file"),
+                           ("scale=2", "given twice")):
+        with pytest.raises(ValueError, match=fragment):
+            parse_plant(text, scale=3.0)
+    with pytest.raises(ValueError, match="behind the hip"):
+        PlantSpec(torso_com_shift=-1.0).apply(NOMINAL)
+    f.write_text("{oops")
+    with pytest.raises(ValueError, match="not JSON"):
+        parse_plant(str(f))
+
+
+def test_walk_config_takes_the_scale_once_and_builds_the_plant():
+    from rabbit_hzd.gait import load_gait
+
+    g = load_gait("nominal")
+    assert WalkConfig(scale=3.0).plant == PlantSpec(scale=3.0)
+    assert WalkConfig(plant=PlantSpec(scale=2.0)).scale == 2.0
+    with pytest.raises(ValueError, match="give the plant's scale once"):
+        WalkConfig(scale=3.0, plant=PlantSpec(scale=2.0))
+    plant = build_plant(g, WalkConfig(plant=PlantSpec(torso_scale=2.0)))
+    assert plant.params.m_torso == 2 * g.params.m_torso
+
+
+def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
+    """The oracle IO controller (the plant's parameters) linearizes every mismatch exactly: from x+
+    the outputs stay zero through the first step (after it, the plant's own impact map leaves the
+    gait's orbit, which is not the changed plant's); the env's exact correction is the oracle's
+    torque minus the original's."""
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import named_controller, walk
+    from rl.rabbit_env import RabbitIOEnv
+
+    g = load_gait("nominal")
+    for spec in SPECS:
+        rep = walk(g, WalkConfig(plant=spec, controller=named_controller("oracle"), steps=2))
+        assert rep.steps_completed == 2 and rep.per_step_max_error[0] < 1e-5, spec
+        io = walk(g, WalkConfig(plant=spec, controller=named_controller("io"), steps=1))
+        assert io.per_step_max_error[0] > 1e2 * rep.per_step_max_error[0], spec  # the mismatch shows
+    env = RabbitIOEnv(gait="nominal", plant="torso_scale=1.5,joint_damping=1")
+    x = g.nodes_x[4]
+    al, be = env.exact_correction(x)
+    v = env._original.evaluate(x)["v"]
+    from rabbit_hzd import IOController
+
+    oracle = IOController(g, model_params=env.plant.params)
+    assert np.allclose(env._original.u_io(x) + al @ v + be, oracle.u_io(x), rtol=1e-9, atol=1e-9)
+    again = RabbitIOEnv(**env.resolved_kwargs())
+    assert again.plant.params == env.plant.params and again.resolved_kwargs() == env.resolved_kwargs()
+    assert "plant" not in RabbitIOEnv(gait="nominal", scale=1.5).resolved_kwargs()  # the paper's cards
+
+
+def test_plant_on_the_command_lines(tmp_path):
+    r = run_cli("rabbit_hzd", "simulate", "--plant", "torso_scale=1.3", "--steps", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["plant"] == {"torso_scale": 1.3} and s["steps_completed"] == 2
+    r = run_cli("rabbit_hzd", "simulate", "--plant", "torso_scale=-1", "--steps", "2")
+    assert r.returncode == 2 and "--plant torso_scale must be positive" in r.stderr
+    out = tmp_path / "s.csv"
+    r = run_cli("rabbit_hzd", "sweep", "--controllers", "io,oracle", "--scales", "1",
+                "--plant", "joint_damping=1", "--plant-axis", "payload_mass=0,5", "--steps", "2",
+                "--workers", "1", "--quiet", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    from rabbit_lab.sweep import read_rows
+
+    rows = read_rows(out)
+    assert sorted({x["plant"] for x in rows}) == ["joint_damping=1", "payload_mass=5,joint_damping=1"]
+    assert len(rows) == 4
+    io = {x["plant"]: x["rms_tracking_error"] for x in rows if x["controller"] == "io"}
+    assert len(set(io.values())) == 2  # each plant its own run
+    r = run_cli("rabbit_hzd", "sweep", "--plant-axis", "scale=1,2", "-o", str(tmp_path / "t.csv"))
+    assert r.returncode == 2 and "--plant-axis" in r.stderr
