@@ -95,6 +95,17 @@ class Page:
         """Write :meth:`as_dict` to ``path``."""
         Path(path).write_text(json.dumps(self.as_dict(), indent=1, ensure_ascii=False) + "\n")
 
+    def finish(self, data_path: str | Path, out: str | Path, wall: float, **data: Any) -> None:
+        """Close a generated page: the line ``Generated in N s.``, ``data`` plus the wall time and
+        the platform into :attr:`data`, the JSON to ``data_path`` and its Markdown to ``out``."""
+        import platform
+
+        self.append(f"Generated in {wall:.0f} s.")
+        self.data.update(data, wall_s=wall, python=platform.python_version(), machine=platform.machine())
+        self.to_json(data_path)
+        Path(out).write_text(render(self.as_dict()))
+        print(f"wrote {data_path} and {out}")
+
 
 def _jsonable(v: Any) -> Any:
     """Plain JSON values: numpy scalars and arrays to Python, tuples to lists, NaN/inf to None."""

@@ -324,6 +324,63 @@ anim = animate({"RL-enhanced, scale 3": rep}, t_max=1.0, fps=10)
 HTML(anim.to_jshtml())"""),
 ]
 
+CONTROLLERS = [
+    ("md", """# IO, CLF-QP, RL-enhanced and oracle controllers side by side
+
+The paper argues for RL by a comparison it does not run: CLF-based QP controllers handle torque
+saturation "but assume perfect model knowledge", while IO linearization ignores input bounds.
+`rabbit_hzd.clf_qp` is that controller (a RES-CLF-QP on the same outputs and the same compiled
+L_f²y, L_gL_f y as the IO controller, torque-bounded, solved every 1 ms and held), and
+`rabbit_hzd.plant.PlantSpec` gives plants beyond the paper's uniform scale. The full tables are
+`docs/controllers.md` (`python scripts/controllers_report.py`); this notebook walks the
+headline settings and draws the figures.
+
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 5
+steps instead of 200 and only the saturated setting."""),
+    ("code", """import os
+from pathlib import Path
+import matplotlib.pyplot as plt
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.plotting import Trace, plot_tracking
+from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_lab.controllers import controller_spec
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
+STEPS = 5 if QUICK else 200
+gait = load_gait("rl_trajectory1")
+SETTINGS = {"scale 3, 155 N m": (3.0, 155.0, ("io", "rl:scale3", "oracle", "clf-qp-oracle", "clf-qp")),
+            "scale 1, 45 N m": (1.0, 45.0, ("io", "rl:sat45", "clf-qp"))}
+if QUICK:
+    SETTINGS = {"scale 3, 155 N m": (3.0, 155.0, ("oracle", "clf-qp-oracle"))}
+reports = {}
+for title, (scale, limit, names) in SETTINGS.items():
+    for name in names:
+        rep = walk(gait, WalkConfig(scale=scale, steps=STEPS, controller=controller_spec(name, torque_limit=limit)))
+        reports[(title, name)] = rep
+        s = rep.summary()
+        qp = f", QP failed {s['qp_failed']} of {s['qp_solves']}" if "qp_solves" in s else ""
+        print(f"{title:<18} {name:<14} {rep.steps_completed:>3} steps ({rep.result.stop_reason}), "
+              f"RMS ||y|| {rep.tracking_error_over(STEPS):.3g}, peak |u| {rep.peak_torque:.1f} N m{qp}")"""),
+    ("md", """Compare, at scale 3 and 155 N m, the clipped oracle IO controller with the CLF-QP on the same
+(true) model, which respects the bound inside its QP, and both with the CLF-QP on the nominal
+model (`clf-qp`): the first two are the paper's "handles saturation with perfect model
+knowledge", the last its "assumes perfect model knowledge" (`docs/controllers.md` sections 2-4
+and its closing list say where each holds)."""),
+    ("code", """for title in SETTINGS:
+    traces = [Trace.from_report(rep, name) for (t, name), rep in reports.items() if t == title]
+    plot_tracking(traces, steps_shown=min(STEPS, 5), title=f"rl_trajectory1, {title}")"""),
+    ("md", """## Robustness maps: IO and CLF-QP over plant scale x torque limit
+
+The sweep of `docs/controllers.md` section 4 (`python -m rabbit_hzd sweep ... --controllers
+io,clf-qp,oracle,clf-qp-oracle`, 50 steps, 3 perturbed starts per cell), read from its CSV."""),
+    ("code", """from rabbit_lab.plots import plot_sweep
+from rabbit_lab.sweep import read_rows
+sweep = Path.cwd().parent / "docs" / "controllers" / "sweep.csv"
+if sweep.exists():
+    plot_sweep(read_rows(sweep, repair=False), title="steps walked of 50: IO and CLF-QP, nominal and true model")
+else:
+    print(f"{sweep} is not there yet: python scripts/controllers_report.py writes it")"""),
+]
+
 
 def build(cells):
     nb = new_notebook()
@@ -334,16 +391,24 @@ def build(cells):
 
 NOTEBOOKS = {"01_gaits.ipynb": GAITS, "02_io_controller_baseline.ipynb": BASELINE,
              "03_rl_enhanced_mismatch.ipynb": MISMATCH, "04_torque_saturation.ipynb": SATURATION,
-             "05_untrained_trajectories.ipynb": UNTRAINED, "06_training.ipynb": TRAINING}
+             "05_untrained_trajectories.ipynb": UNTRAINED, "06_training.ipynb": TRAINING,
+             "07_controllers.ipynb": CONTROLLERS}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--execute", action="store_true", help="run the notebooks and keep the outputs")
+    ap.add_argument("--only", action="append", default=None, metavar="NAME",
+                    help="only this notebook (e.g. 07_controllers.ipynb; repeatable)")
     args = ap.parse_args()
     out = ROOT / "notebooks"
     out.mkdir(exist_ok=True)
+    unknown = sorted(set(args.only or ()) - set(NOTEBOOKS))
+    if unknown:
+        ap.error(f"--only {', '.join(unknown)}: not one of {', '.join(NOTEBOOKS)}")
     for name, cells in NOTEBOOKS.items():
+        if args.only and name not in args.only:
+            continue
         nb = build(cells)
         if args.execute:
             from nbclient import NotebookClient

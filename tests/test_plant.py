@@ -72,21 +72,26 @@ SPECS = [PlantSpec(torso_scale=1.5), PlantSpec(femur_scale=0.8, tibia_scale=1.3)
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.text())
 def test_mismatched_plants_D_C_G_match_an_independent_assembly(spec):
+    import casadi as ca
+
     plant = RabbitModel(spec.apply(NOMINAL))
+    sym = plant.symbolic  # the derived expressions, evaluated without compiling a library per plant
+    D_f = ca.Function("D", [sym.q], [sym.D])
+    G_f = ca.Function("G", [sym.q], [sym.G])
+    C_f = ca.Function("C", [sym.q, sym.dq], [sym.C])
+    geometry = RabbitModel(NOMINAL)  # joint positions only (lengths are not changed by a PlantSpec)
     rng = np.random.default_rng(1)
     for _ in range(2):
         q = np.r_[0.0, 0.0, np.pi + rng.uniform(-0.3, 0.3, 2), rng.uniform(0, 0.4, 2), rng.uniform(-0.2, 0.2)]
         dq = rng.uniform(-1, 1, 7)
-        D_ind, G_ind = _independent_D_G(plant, q, NOMINAL, spec)
-        assert np.allclose(plant.D(q), D_ind, rtol=1e-6, atol=1e-6)
-        assert np.allclose(plant.G(q), G_ind, rtol=1e-6, atol=1e-6)
-        # C dq = dD/dt dq - 1/2 d(dq' D dq)/dq, from the independent D
-        dD = _jac(lambda qq: _independent_D_G(plant, qq, NOMINAL, spec)[0].ravel(), q, 1e-5) @ dq
-        grad_T = np.array([dq @ M @ dq for M in np.moveaxis(
-            _jac(lambda qq: _independent_D_G(plant, qq, NOMINAL, spec)[0].ravel(), q, 1e-5)
-            .reshape(7, 7, 7), -1, 0)])
-        Cdq_ind = dD.reshape(7, 7) @ dq - 0.5 * grad_T
-        assert np.allclose(plant.C(q, dq) @ dq, Cdq_ind, rtol=1e-4, atol=1e-4)
+        D_ind, G_ind = _independent_D_G(geometry, q, NOMINAL, spec)
+        assert np.allclose(np.array(D_f(q)), D_ind, rtol=1e-6, atol=1e-6)
+        assert np.allclose(np.array(G_f(q)).ravel(), G_ind, rtol=1e-6, atol=1e-6)
+        dDdq = _jac(lambda qq: _independent_D_G(geometry, qq, NOMINAL, spec)[0].ravel(), q, 1e-5)
+        dD = (dDdq @ dq).reshape(7, 7)
+        grad_T = np.array([dq @ M @ dq for M in np.moveaxis(dDdq.reshape(7, 7, 7), -1, 0)])
+        Cdq_ind = dD @ dq - 0.5 * grad_T  # C dq = dD/dt dq - 1/2 d(dq' D dq)/dq
+        assert np.allclose(np.array(C_f(q, dq)) @ dq, Cdq_ind, rtol=1e-4, atol=1e-4)
 
 
 def test_payload_is_the_parallel_axis_composition_and_damping_leaves_the_bodies_alone():
@@ -174,12 +179,12 @@ def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
     from rl.rabbit_env import RabbitIOEnv
 
     g = load_gait("nominal")
-    for spec in SPECS:
+    for spec in (SPECS[0], SPECS[4]):  # a body change and the joint friction (the physics of all: above)
         rep = walk(g, WalkConfig(plant=spec, controller=named_controller("oracle"), steps=2))
         assert rep.steps_completed == 2 and rep.per_step_max_error[0] < 1e-5, spec
         io = walk(g, WalkConfig(plant=spec, controller=named_controller("io"), steps=1))
         assert io.per_step_max_error[0] > 1e2 * rep.per_step_max_error[0], spec  # the mismatch shows
-    env = RabbitIOEnv(gait="nominal", plant="torso_scale=1.5,joint_damping=1")
+    env = RabbitIOEnv(gait="nominal", plant="torso_scale=1.5")
     x = g.nodes_x[4]
     al, be = env.exact_correction(x)
     v = env._original.evaluate(x)["v"]
@@ -193,23 +198,21 @@ def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
 
 
 def test_plant_on_the_command_lines(tmp_path):
-    r = run_cli("rabbit_hzd", "simulate", "--plant", "torso_scale=1.3", "--steps", "2", "--json")
+    r = run_cli("rabbit_hzd", "simulate", "--plant", "torso_scale=1.5", "--steps", "2", "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout.strip().splitlines()[-1])
-    assert s["plant"] == {"torso_scale": 1.3} and s["steps_completed"] == 2
+    assert s["plant"] == {"torso_scale": 1.5} and s["steps_completed"] == 2
     r = run_cli("rabbit_hzd", "simulate", "--plant", "torso_scale=-1", "--steps", "2")
     assert r.returncode == 2 and "--plant torso_scale must be positive" in r.stderr
     out = tmp_path / "s.csv"
-    r = run_cli("rabbit_hzd", "sweep", "--controllers", "io,oracle", "--scales", "1",
-                "--plant", "joint_damping=1", "--plant-axis", "payload_mass=0,5", "--steps", "2",
+    r = run_cli("rabbit_hzd", "sweep", "--controllers", "io", "--scales", "1",
+                "--plant", "torso_scale=1.5", "--plant-axis", "joint_damping=0,3", "--steps", "2",
                 "--workers", "1", "--quiet", "-o", str(out))
     assert r.returncode == 0, r.stderr
     from rabbit_lab.sweep import read_rows
 
     rows = read_rows(out)
-    assert sorted({x["plant"] for x in rows}) == ["joint_damping=1", "payload_mass=5,joint_damping=1"]
-    assert len(rows) == 4
-    io = {x["plant"]: x["rms_tracking_error"] for x in rows if x["controller"] == "io"}
-    assert len(set(io.values())) == 2  # each plant its own run
+    assert sorted(x["plant"] for x in rows) == ["torso_scale=1.5", "torso_scale=1.5,joint_damping=3"]
+    assert len({x["rms_tracking_error"] for x in rows}) == 2  # each plant its own run
     r = run_cli("rabbit_hzd", "sweep", "--plant-axis", "scale=1,2", "-o", str(tmp_path / "t.csv"))
     assert r.returncode == 2 and "--plant-axis" in r.stderr

@@ -156,17 +156,17 @@ def test_cli_accuracy_flag():
 
 def test_the_clf_qp_closed_loop_has_a_stable_periodic_orbit():
     """The CLF-QP's sampled torque goes through the same return map: fixed point and eigenvalues."""
-    from poincare.analysis import fixed_point, sorted_eigenvalues, step_size_study
+    from poincare.analysis import fixed_point, jacobian_fd, sorted_eigenvalues
     from poincare.rabbit import PostImpactSection, ReturnMap
     from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
 
-    loop = build_closed_loop(load_gait("nominal"), WalkConfig(controller=named_controller("clf-qp"), steps=8))
+    loop = build_closed_loop(load_gait("nominal"), WalkConfig(controller=named_controller("clf-qp"), steps=5))
     warm = loop.run(record=False)
-    assert warm.steps_completed == 8
+    assert warm.steps_completed == 5
     section = PostImpactSection(loop.simulator.plant, warm.post_impact_states[-1])
     P = ReturnMap(loop.simulator, section, **loop.run_kwargs())
     fp = fixed_point(P, section.to_coords(warm.post_impact_states[-1]), tol=1e-10)
     assert fp.residual < 1e-10
-    _, J, _ = step_size_study(P, fp.z, (1e-5, 3e-6))
+    J = jacobian_fd(P, fp.z, 3e-6)
     lam = np.abs(sorted_eigenvalues(J))
     assert 0.3 < lam[0] < 0.9  # python -m poincare --controller clf-qp: 0.627

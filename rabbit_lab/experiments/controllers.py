@@ -27,7 +27,6 @@ Every row is a :func:`rabbit_hzd.walking.walk` and :func:`poincare.analyze_gait`
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -36,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_lab.pages import Page, render, rerender
+from rabbit_lab.pages import Page, rerender
 
 __all__ = ["RATES", "SETTINGS", "CONTROLLERS", "MISMATCHES", "SWEEP", "run_row", "main"]
 
@@ -127,6 +126,7 @@ def _map(tasks: list[dict], workers: int, cache: Path) -> list[dict]:
                 continue  # a torn last line: that row runs again
             done[r["key"]] = r["row"]
     todo = [t for t in tasks if _key(t) not in done]
+    _map.reused = len(tasks) - len(todo)
     cache.parent.mkdir(parents=True, exist_ok=True)
     with open(cache, "a") as fh:
         def keep(t, row):
@@ -228,7 +228,8 @@ def sweep_section(page: Page, rows: list[dict], docs: Path) -> None:
     page += ["![IO and CLF-QP robustness maps](controllers/map.png)", ""]
 
 
-def claims_section(page: Page, rows: list[dict], mism: list[dict], steps: int) -> None:
+def claims_section(page: Page, rows: list[dict], mism: list[dict], steps: int,
+                   sweep_rows: list[dict] | None = None) -> None:
     """Where the paper's claim about CLF-QPs holds here and where it does not, read off sections 2-3."""
     def get(gait, scale, lim, ctl):
         return next((r for r in rows if (r["gait"], r["scale"], r["torque_limit"], r["controller"])
@@ -267,6 +268,62 @@ def claims_section(page: Page, rows: list[dict], mism: list[dict], steps: int) -
                 page.append(f"- `{gait}`, {r_q['mismatch']} {r_q['value']:g}: CLF-QP {walk_text(r_q)}, "
                             f"IO {walk_text(r_i)}.")
     page.append("")
+    verdict(page, rows, mism, steps, sweep_rows or [])
+
+
+def verdict(page: Page, rows: list[dict], mism: list[dict], steps: int, sweep_rows: list[dict]) -> None:
+    """The plain answer, counted from the rows."""
+    def walks(r):
+        return r is not None and r["steps_completed"] == steps
+
+    def get(rs, **kw):
+        return next((r for r in rs if all(r.get(k) == v for k, v in kw.items())), None)
+
+    binding = []
+    for gait in GAITS:
+        for scale, lim in SETTINGS:
+            if lim is None:
+                continue
+            q = get(rows, gait=gait, scale=scale, torque_limit=lim, controller="clf-qp-oracle" if scale != 1.0 else "clf-qp")
+            i = get(rows, gait=gait, scale=scale, torque_limit=lim, controller="oracle" if scale != 1.0 else "io")
+            if q and i and max(q["peak_torque"] or 0, i["peak_torque"] or 0) >= lim * (1 - 1e-9):
+                binding.append((gait, scale, lim, q, i))
+    same = sum(walks(q) == walks(i) for *_, q, i in binding)
+    better = [(g, s, lim, q["rms_tracking_error"] / i["rms_tracking_error"]) for g, s, lim, q, i in binding
+              if walks(q) and walks(i) and q["rms_tracking_error"] < i["rms_tracking_error"]]
+    cases = [(r_q, get(mism, gait=r_q["gait"], mismatch=r_q["mismatch"], value=r_q["value"], controller="io"))
+             for r_q in mism if r_q["controller"] == "clf-qp"]
+    cases += [(get(rows, gait=g, scale=s, torque_limit=None, controller="clf-qp"),
+               get(rows, gait=g, scale=s, torque_limit=None, controller="io")) for g in GAITS for s in (1.5, 3.0)]
+    cases = [(q, i) for q, i in cases if q and i]
+    q_walks, i_walks = sum(walks(q) for q, _ in cases), sum(walks(i) for _, i in cases)
+    only_io = sum(walks(i) and not walks(q) for q, i in cases)
+    only_q = sum(walks(q) and not walks(i) for q, i in cases)
+    page += ["**In short.**", "",
+             f"- Saturation with the model known: where the limit binds ({len(binding)} settings), the CLF-QP "
+             f"walks exactly where the clipped IO controller walks ({same} of {len(binding)} agree)"
+             + ("; where both walk it tracks more closely (RMS ||y|| " + ", ".join(
+                 f"{ratio:.2f} x the IO's at `{g}` scale {s:g} / {lim:g} N m" for g, s, lim, ratio in better) + ")"
+                if better else "") + "."]
+    if sweep_rows:
+        def cell(ctl, sc, lim):
+            c = [r for r in sweep_rows if r["controller"] == ctl and r["scale"] == sc and r["torque_limit"] == lim]
+            return sum(int(r["steps_walked"]) == int(r["steps"]) for r in c)
+        keys = {(r["scale"], r["torque_limit"]) for r in sweep_rows}
+        differ = sum(cell("clf-qp-oracle", *k) != cell("oracle", *k) for k in keys)
+        page.append(f"  On the robustness map (section 4) the two true-model controllers differ in {differ} of "
+                    f"{len(keys)} cells: the CLF-QP's bounds buy no walking range over clipping here. So the "
+                    "paper's \"handles torque saturation\" holds as tracking under the bound, not as a larger "
+                    "region of walking.")
+    page += [f"- Model-plant mismatch with the nominal model: of {len(cases)} mismatched plants (uniform scales "
+             f"and the non-uniform ones), the IO controller walks {i_walks}, the CLF-QP {q_walks}; the IO walks "
+             f"where the CLF-QP falls in {only_io}, the reverse in {only_q}. The paper's \"assume perfect model "
+             "knowledge\" holds, and more strongly than it says: built on the same wrong model, the CLF-QP "
+             "is less robust to mismatch here than the IO controller with psi_a (why was not studied; a "
+             "candidate: its cost asks for the least output acceleration that keeps V decreasing at the "
+             "rate, so it corrects a model error no faster than the rate demands).",
+             "- Neither answers the paper's scale-3 setting: only the RL-enhanced controllers and the oracles "
+             "walk there (section 2).", ""]
 
 
 def main(argv=None) -> int:
@@ -328,14 +385,12 @@ def main(argv=None) -> int:
     mismatch_section(page, rows[n2:], args.steps)
     if sweep_rows:
         sweep_section(page, sweep_rows, docs)
-    claims_section(page, rows[n1:n2], rows[n2:], args.steps)
-    wall = time.perf_counter() - t0
-    page.append(f"Generated in {wall:.0f} s.")
-    page.data.update({"steps": args.steps, "wall_s": wall, "python": platform.python_version(),
-                      "machine": platform.machine()})
-    page.to_json(data_path)
-    out.write_text(render(page.as_dict()))
-    print(f"wrote {data_path} and {out}")
+    claims_section(page, rows[n1:n2], rows[n2:], args.steps, sweep_rows)
+    reused = _map.reused
+    page.append(f"Rows of sections 1-3: {len(rows) - reused} measured by this run, {reused} reused from "
+                "`docs/controllers/rows.jsonl` (their own wall times are in the data: "
+                f"{sum(r['wall_s'] for r in rows):.0f} s in all).")
+    page.finish(data_path, out, time.perf_counter() - t0, steps=args.steps)
     return 0
 
 

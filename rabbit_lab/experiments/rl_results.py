@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import subprocess
 import sys
 import tempfile
@@ -39,7 +38,7 @@ from rabbit_hzd import RabbitModel
 from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
-from rabbit_lab.pages import Page, render, rerender
+from rabbit_lab.pages import Page, rerender
 from rabbit_lab.paper import Case, table_row
 from rl.policy import load_policy, shipped_policies
 
@@ -554,13 +553,7 @@ def main(argv=None) -> int:
     quality_table(page, policies, Path(args.quality_v1), docs)
     ablation_table(page, Path(args.ablation))
     differences(page)
-    wall = time.perf_counter() - t0
-    page.append(f"Generated in {wall:.0f} s.")
-    page.data.update({"policies": list(policies), "runs": args.runs, "wall_s": wall,
-                      "python": platform.python_version(), "machine": platform.machine()})
-    page.to_json(data_path)
-    out.write_text(render(page.as_dict()))
-    print(f"wrote {data_path} and {out}")
+    page.finish(data_path, out, time.perf_counter() - t0, policies=list(policies), runs=args.runs)
     return 0
 
 
