@@ -310,6 +310,11 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
     pol = load_policy(policy) if not hasattr(policy, "act") else policy
     say = progress or (lambda _m: None)
     kw = pol.env_kwargs
+    if kw.get("plant"):
+        raise ValueError(f"rl quality measures policies of the paper's uniform-scale settings; the card of "
+                         f"{pol.name!r} gives the plant {kw['plant']!r} (rabbit_hzd.plant), whose ladders "
+                         "(torque limits, plant scales) are not defined yet: walk it with "
+                         "`python -m rabbit_hzd simulate --controller rl --policy NAME --plant ...`")
     gait, scale = kw.get("gait", "nominal"), float(kw.get("scale", 1.0))
     limit = kw.get("torque_limit")
     common = dict(epsilon=float(kw.get("epsilon", 0.1)), a=float(kw.get("a", 0.9)),

@@ -216,3 +216,15 @@ def test_plant_on_the_command_lines(tmp_path):
     assert len({x["rms_tracking_error"] for x in rows}) == 2  # each plant its own run
     r = run_cli("rabbit_hzd", "sweep", "--plant-axis", "scale=1,2", "-o", str(tmp_path / "t.csv"))
     assert r.returncode == 2 and "--plant-axis" in r.stderr
+
+
+def test_rl_quality_refuses_a_card_with_a_plant_it_cannot_measure():
+    import copy
+
+    from rl.policy import load_policy
+    from rl.quality import quality
+
+    pol = copy.copy(load_policy("sat45"))
+    pol.card = {**pol.card, "env_kwargs": {**pol.env_kwargs, "plant": "torso_scale=1.5"}}
+    with pytest.raises(ValueError, match="uniform-scale settings.*torso_scale=1.5"):
+        quality(pol)

@@ -170,6 +170,17 @@ def _tracks(r: dict, steps: int) -> bool:
             and e <= max(2 * e10, 1e-4) and e < 0.05)
 
 
+def _no_orbit(page: Page, rows: list[dict]) -> None:
+    """A note on the rows that walked every step but whose Poincare analysis found no orbit."""
+    bad = [r for r in rows if r.get("poincare_error")]
+    if bad:
+        page += ["", "Walked every step, but the Poincaré analysis found no periodic orbit (so no |λ|):"]
+        for r in bad:
+            where = r.get("plant") or f"scale {r['scale']:g}, limit {r['torque_limit'] or 'none'}"
+            err = r["poincare_error"]
+            page.append(f"- `{r['gait']}`, {where}, {r['controller']}: {err[:110]}{'...' if len(err) > 110 else ''}")
+
+
 def comparison_section(page: Page, rows: list[dict], steps: int) -> None:
     page.section("2. The paper's settings: IO, CLF-QP, RL-enhanced and oracle")
     page += ["", f"{steps} steps from x+ (RK4 1 ms; the CLF-QP solved every 1 ms and held), epsilon 0.1, "
@@ -184,6 +195,7 @@ def comparison_section(page: Page, rows: list[dict], steps: int) -> None:
         t.row([r["gait"], f"{r['scale']:g}", str(r["torque_limit"] or "none"), r["controller"],
                str(r["steps_completed"]), r["stop_reason"], _fmt(r["rms_tracking_error"]),
                _fmt(r["peak_torque"], ".1f"), _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+    _no_orbit(page, rows)
     page.append("")
 
 
@@ -203,6 +215,7 @@ def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
         t.row([r["gait"], r["mismatch"], f"{r['value']:g}", r["controller"], str(r["steps_completed"]),
                r["stop_reason"], _fmt(r["rms_tracking_error"]), _fmt(r["peak_torque"], ".1f"),
                _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+    _no_orbit(page, rows)
     page.append("")
 
 
