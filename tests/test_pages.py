@@ -66,14 +66,14 @@ def test_a_damaged_page_names_the_file(tmp_path, text, fragment):
     assert "p.json" in str(e.value)
 
 
-def test_the_shipped_rl_results_page_is_the_rendering_of_its_data():
-    assert (ROOT / "docs" / "rl_results.md").read_text() == render(read_page(ROOT / "docs" / "rl_results.json"))
+@pytest.mark.parametrize("name", ["rl_results", "rl_env", "controllers"])
+def test_the_shipped_pages_are_the_rendering_of_their_data(name):
+    assert (ROOT / "docs" / f"{name}.md").read_text() == render(read_page(ROOT / "docs" / f"{name}.json"))
 
 
 def test_the_controllers_page_is_its_data_and_documents_the_default_rate():
     from rabbit_hzd.clf_qp import ClfQpSettings
 
     page = read_page(ROOT / "docs" / "controllers.json")
-    assert (ROOT / "docs" / "controllers.md").read_text() == render(page)
     # the CLF-QP's default rate is the smallest of the sweep at which it walks and tracks
     assert page["data"]["rates_that_track"][0] == ClfQpSettings().rate
