@@ -172,6 +172,10 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
     from rabbit_hzd.walking import build_closed_loop
 
     config = config or WalkConfig()
+    if config.plant.actuator_lag > 0:
+        return None, {"error": "the post-impact section holds the robot's 14 states, not the motors' "
+                               "torques of an actuator lag (PlantSpec.actuator_lag): the return map of such "
+                               "a plant is not analysed yet", "method": config.method}
     loop = build_closed_loop(gait, replace(config, steps=max(warmup_steps, 1)))
     warm = loop.run(steps=warmup_steps, record=False)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason,

@@ -195,7 +195,7 @@ def positive_int(text: str) -> int:
 
 PLANT_HELP = ("how the plant differs from the model besides --scale: key=value,... or a JSON file, keys "
               "torso_scale, femur_scale, tibia_scale, torso_com_shift [m], payload_mass [kg], "
-              "payload_position [m], joint_damping [N m s/rad] (rabbit_hzd.plant)")
+              "payload_position [m], joint_damping [N m s/rad], actuator_lag [s] (rabbit_hzd.plant)")
 """Help of ``--plant``."""
 
 CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the plant's true model; "

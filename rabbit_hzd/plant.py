@@ -16,6 +16,7 @@ field                  what it changes in :class:`~rabbit_hzd.params.RabbitParam
 ``payload_mass``       a point mass m [kg] rigidly on the torso                        0
 ``payload_position``   its distance from the hip along the torso [m]                   0.625
 ``joint_damping``      unmodelled viscous friction -b dq_i at q1..q4 [N m s/rad]       0
+``actuator_lag``       unmodelled first-order motor lag, time constant T [s]            0
 =====================  ==============================================================  ========
 
 Each is a change of the rigid-body parameters (the payload by the parallel-axis theorem: the
@@ -23,6 +24,11 @@ torso's mass m_t + m, COM (m_t c + m d) / (m_t + m), inertia I_t + m_t (c - c')^
 m (d - c')^2) or of the joint forces (the damping), so the *oracle* controller, built on the
 plant's parameters, knows each exactly, and the exact correction of a learned controller
 (u_IO on the plant's model minus u_IO on the nominal one) is defined for all of them.
+
+The actuator lag is not a body parameter: the motors apply tau with dtau/dt = (clip(u) - tau)/T
+(:class:`~rabbit_hzd.stance_field.StanceField`), four more states of the plant. No controller
+here models it (the oracle knows the bodies, not the motors), and a correction alpha(x) v +
+beta(x) cannot undo it (it would need the motor torques), so it has no exact correction.
 
 Applied in the order of the table: the scales, then the COM shift, then the payload. The text
 form (``--plant``) is ``key=value`` pairs separated by commas (or semicolons), e.g.
@@ -62,6 +68,8 @@ class PlantSpec:
     """The payload's distance from the hip along the torso [m] (default: at the head)."""
     joint_damping: float = 0.0
     """Unmodelled viscous friction at the four actuated joints [N m s/rad]."""
+    actuator_lag: float = 0.0
+    """Time constant of an unmodelled first-order lag of the motors' torques [s] (0: none)."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -70,7 +78,7 @@ class PlantSpec:
                 raise ValueError(f"PlantSpec.{f.name} must be a finite number, got {v!r}")
             if f.name.endswith("scale") and v <= 0:
                 raise ValueError(f"PlantSpec.{f.name} must be positive (a factor, 1 = the model's), got {v!r}")
-            if f.name in ("payload_mass", "joint_damping") and v < 0:
+            if f.name in ("payload_mass", "joint_damping", "actuator_lag") and v < 0:
                 raise ValueError(f"PlantSpec.{f.name} must be >= 0, got {v!r}")
             object.__setattr__(self, f.name, float(v))
 
@@ -78,6 +86,11 @@ class PlantSpec:
     def is_nominal(self) -> bool:
         """True when the plant is the model itself."""
         return self == PlantSpec()
+
+    @property
+    def has_exact_correction(self) -> bool:
+        """True when u_IO on the plant's parameters is an exact correction (no actuator lag)."""
+        return self.actuator_lag == 0.0
 
     @property
     def is_uniform(self) -> bool:

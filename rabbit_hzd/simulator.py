@@ -25,11 +25,14 @@ from typing import Callable
 
 import numpy as np
 
-from .stance_field import (INFO_INDEX, METHODS, N_OBS_OUT, N_RECORD, StanceField, FailureLimits,
+from .stance_field import (INFO_INDEX, METHODS, N_OBS_OUT, StanceField, FailureLimits,
                           StanceIntegrator, Status)
 from .feedback import FeedbackLaw, HeldTorque
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
+
+_MOTOR_RELABEL = [1, 0, 3, 2]
+"""The motors' torques (on q1..q4) after the legs are relabelled at an impact (q1<->q2, q3<->q4)."""
 
 __all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS",
            "ControllerError", "NUMERICAL_FAILURES", "torque_limit_vector"]
@@ -126,11 +129,16 @@ class Simulator:
         evaluations than RK4 below 1e-7: ``docs/benchmarks.md``).
     rtol, atol : float
         Error tolerances of the adaptive methods (ignored by ``rk4``).
+    actuator_lag : float
+        Time constant [s] of a first-order lag between the saturated commanded torque and the
+        torque the motors apply (0: none; :class:`~rabbit_hzd.stance_field.StanceField`). The
+        motors' torques are then states: they start at the saturated command of the first held
+        input at ``x0``, carry over impacts (relabelled with the legs) and are recorded as ``u``.
     """
 
     def __init__(self, plant: RabbitModel, law: FeedbackLaw, dt: float = 1e-3,
                  limits: FailureLimits | None = None, method: str = "rk4",
-                 rtol: float = 1e-8, atol: float = 1e-10) -> None:
+                 rtol: float = 1e-8, atol: float = 1e-10, actuator_lag: float = 0.0) -> None:
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive step size in seconds, got {dt!r}")
         if method not in METHODS:
@@ -146,7 +154,10 @@ class Simulator:
         self.rtol = float(rtol)
         self.atol = float(atol)
         self.limits = limits or FailureLimits()
-        self.loop = StanceField(plant, law)
+        self.loop = StanceField(plant, law, actuator_lag=actuator_lag)
+        if self.loop.actuator_lag > 0 and self.loop.actuator_lag < self.dt:
+            raise ValueError(f"actuator_lag = {actuator_lag:g} s is shorter than the step dt = {dt:g} s: "
+                             "use a smaller dt (RK4 needs dt well below the lag's time constant)")
         self.integrator: StanceIntegrator = self.loop.integrator()
         self._lim = self.limits.vector(plant.params.mu)
 
@@ -297,7 +308,9 @@ class Stepper:
 
     def __init__(self, sim: Simulator, x0, *, torque_limit=None, step_timeout: float = 2.0,
                  t_max: float | None = None, record: bool = True, record_every: int = 1) -> None:
-        x = check_vector(x0, NX, "x0").copy()
+        nz = sim.loop.nz
+        given_tau = nz > NX and np.shape(x0) == (nz,)
+        x = check_vector(x0, nz if given_tau else NX, "x0").copy()
         if not (np.isfinite(step_timeout) and step_timeout > 0):
             raise ValueError(f"step_timeout must be positive seconds, got {step_timeout!r}")
         if t_max is not None and not (np.isfinite(t_max) and t_max >= 0):
@@ -328,11 +341,18 @@ class Stepper:
         self.impacts: list[Impact] = []
         self._stats = [0, 0, 0]
         self._obs = np.zeros(N_OBS_OUT)
+        self._nz = nz
+        self._tau_pending = nz > NX and not given_tau  # the motors start at the first held command
+
+    @property
+    def actuator_torque(self) -> np.ndarray | None:
+        """The motors' applied torques (4) [N m] of a plant with an actuator lag, else None."""
+        return self._x[NX:].copy() if self._nz > NX else None
 
     @property
     def x(self) -> np.ndarray:
         """Current state, stance-foot frame (14), a copy."""
-        return self._x.copy()
+        return self._x[:NX].copy()
 
     @property
     def done(self) -> bool:
@@ -388,6 +408,9 @@ class Stepper:
             self._phase_thin = max(self.rec_every, 1)
         sim = self.sim
         t0 = self.t
+        if self._tau_pending:  # the lag's state: the saturated command of the first held input
+            self._x = sim.loop.full_state(self._x, self.p, w)
+            self._tau_pending = False
         status, t, x, rows, info = self._integ._integrate(
             t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
             sim.atol, self._obs)
@@ -399,6 +422,7 @@ class Stepper:
         if rows is not None and len(rows):
             self._phase_rows.append(rows)
         self.t, self._x = t, x
+        x = x[:NX]
         obs = self._obs.copy()
         impact = None
         if status == Status.END:
@@ -421,11 +445,12 @@ class Stepper:
                 self._close_phase()
                 self.impacts.append(impact)
                 self.offset += swing[0]
-                self._x = res.x_plus.copy()
+                tau = self._x[NX:]
+                self._x = np.concatenate([res.x_plus, tau[_MOTOR_RELABEL]]) if len(tau) else res.x_plus.copy()
                 self.steps += 1
                 self.phase_start = t
-                return Advance("impact", t, self._x.copy(), impact, obs, t - t0)
-        return Advance(self.stop_reason, t, self._x.copy(), None, obs, t - t0)
+                return Advance("impact", t, self._x[:NX].copy(), impact, obs, t - t0)
+        return Advance(self.stop_reason, t, self._x[:NX].copy(), None, obs, t - t0)
 
     def stop(self, reason: str, detail: str = "") -> None:
         """End the simulation with ``reason`` (e.g. a controller error, or a budget reached).
@@ -471,14 +496,15 @@ class Stepper:
             ph = np.concatenate(phases)
             off = np.concatenate(offsets)
         else:
-            allrows = np.zeros((0, N_RECORD))
+            allrows = np.zeros((0, self.sim.loop.n_record))
             ph = np.zeros(0, int)
             off = np.zeros(0)
+        nz = self._nz
         xs = allrows[:, 1:1 + NX].copy()
         xs[:, 0] += off
         imp = self.impacts
         return SimulationResult(
-            t=allrows[:, 0], x=xs, u=allrows[:, 1 + NX:1 + NX + NU], lam=allrows[:, 1 + NX + NU:],
+            t=allrows[:, 0], x=xs, u=allrows[:, 1 + nz:1 + nz + NU], lam=allrows[:, 1 + nz + NU:],
             phase=ph, stance_foot_x=off,
             impact_times=np.array([i.t for i in imp]),
             pre_impact_states=np.array([i.x_minus for i in imp]).reshape(-1, NX),

@@ -400,7 +400,8 @@ def build_closed_loop(gait: Gait, config: WalkConfig) -> ClosedLoop:
     if config.controller.law == "clf-qp":
         qp = ClfQp(ctl, config.controller.clf)
         law = HeldTorque()
-    sim = Simulator(plant, law, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol)
+    sim = Simulator(plant, law, dt=config.dt, method=config.method, rtol=config.rtol, atol=config.atol,
+                    actuator_lag=config.plant.actuator_lag)
     return ClosedLoop(gait=gait, config=config, plant=plant, controller=ctl, simulator=sim,
                       decoupling=decoupling, qp=qp)
 

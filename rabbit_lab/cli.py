@@ -297,7 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--plant", default=None, metavar="SPEC",
                     help="plant changes besides the scale for every run: key=value,... or a JSON file "
                     "(rabbit_hzd.plant: torso_scale, femur_scale, tibia_scale, torso_com_shift, payload_mass, "
-                    "payload_position, joint_damping)")
+                    "payload_position, joint_damping, actuator_lag)")
     sw.add_argument("--plant-axis", default=None, metavar="FIELD=RANGE",
                     help="sweep one plant field too, e.g. torso_scale=1:2:0.25 or joint_damping=0,1,2")
     sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")

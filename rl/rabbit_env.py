@@ -15,6 +15,8 @@ map, failure checks); one agent period is one call into C.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import os
 from typing import Any
 
@@ -469,9 +471,11 @@ class RabbitIOEnv(gym.Env):
                                        correction=True, v_offset=self.v_noise > 0,
                                        loss_metric=self.loss_metric)
         self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
-        self._oracle = (None if self.plant_spec.is_uniform else
+        rigid = dataclasses.replace(self.plant_spec, actuator_lag=0.0)  # what an exact correction can undo
+        self._oracle = (None if rigid.is_uniform else
                         IOController(self.gait, model_params=self.plant.params, epsilon=self.epsilon, a=self.a))
-        self.simulator = Simulator(self.plant, self.controller, dt=self.dt)
+        self.simulator = Simulator(self.plant, self.controller, dt=self.dt,
+                                   actuator_lag=self.plant_spec.actuator_lag)
         self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
         self._p_field = self.simulator.loop.pack_parameters(limit)
@@ -481,7 +485,7 @@ class RabbitIOEnv(gym.Env):
             self.action_scale = correction_scales(self._original, box_reference_scale(self.scale))
             if self._oracle is not None:  # the plant's own correction, at least the uniform floor
                 self.action_scale = np.maximum(self.action_scale, correction_scales(
-                    self._original, 1.0, exact=self.exact_correction))
+                    self._original, 1.0, exact=self._rigid_correction))
         else:
             arr = action_scale_vector(action_scale)
             if arr is None:
@@ -533,6 +537,14 @@ class RabbitIOEnv(gym.Env):
     def exact_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
         """The exact correction for this env's plant at ``x`` (:func:`exact_correction`, or
         :func:`exact_correction_of_plant` for a plant beyond the uniform scale)."""
+        if not self.plant_spec.has_exact_correction:
+            raise ValueError(f"the plant's actuator lag ({self.plant_spec.actuator_lag:g} s) has no exact "
+                             "correction alpha(x) v + beta(x): it would need the motors' torques, which "
+                             "are not in the observation")
+        return self._rigid_correction(x)
+
+    def _rigid_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The exact correction of the plant's bodies and joint friction (its lag aside)."""
         if self._oracle is not None:
             return exact_correction_of_plant(self._original, self._oracle, x)
         return exact_correction(self._original, x, self.scale)
@@ -552,7 +564,8 @@ class RabbitIOEnv(gym.Env):
     # ------------------------------------------------------------ internals
     def _contact_refusal(self, x) -> str:
         """Why a start state is refused ("" if not): the stance force under the uncorrected torque."""
-        lam = self.simulator.loop.field(x, self._p_field, self._w_zero)[2]
+        loop = self.simulator.loop
+        lam = loop.field(loop.full_state(x, self._p_field, self._w_zero), self._p_field, self._w_zero)[2]
         mu = self.plant.params.mu
         if not lam[1] > 0:
             return f"the stance foot would pull on the ground (normal force {lam[1]:.3g} N)"

@@ -10,15 +10,17 @@ import nbformat
 import pytest
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+FIRST = NOTEBOOKS[:len(NOTEBOOKS) // 2]
+"""Run here; the others in ``test_notebooks_more.py`` (two files: ``make test`` hands out whole
+files to its two workers, and one file of every notebook would be the last to finish)."""
 
 
 def test_there_are_notebooks():
     assert len(NOTEBOOKS) >= 2
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
-def test_notebook_runs(path, tmp_path, monkeypatch):
+def run_notebook(path, monkeypatch) -> None:
+    """Execute one notebook in quick mode; no cell may raise."""
     monkeypatch.setenv("RABBIT_NOTEBOOK_QUICK", "1")  # the kernel inherits the environment
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
@@ -26,3 +28,9 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     client.execute()
     errors = [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
     assert not errors
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", FIRST, ids=lambda p: p.name)
+def test_notebook_runs(path, monkeypatch):
+    run_notebook(path, monkeypatch)

@@ -228,3 +228,51 @@ def test_rl_quality_refuses_a_card_with_a_plant_it_cannot_measure():
     pol.card = {**pol.card, "env_kwargs": {**pol.env_kwargs, "plant": "torso_scale=1.5"}}
     with pytest.raises(ValueError, match="uniform-scale settings.*torso_scale=1.5"):
         quality(pol)
+
+
+def test_actuator_lag_step_response_and_the_motors_over_an_impact():
+    """dtau/dt = (u - tau)/T: from rest, a held step u gives tau = u (1 - exp(-t/T)) (RK4 at
+    dt = T/20: to 1e-6 of u); the lag's torques are states that carry over an impact, relabelled."""
+    from rabbit_hzd import FailureLimits, HeldTorque, Simulator
+
+    T = 0.02
+    model = RabbitModel(NOMINAL)
+    q = np.array([0.0, 0.0, np.pi - 0.05, np.pi - 0.6, 0.1, 1.4, 0.05])
+    q[:2] -= model.foot_positions(q)[0]
+    x0 = np.r_[q, np.zeros(7)]
+    loose = FailureLimits(hip_min=-10, torso_min=-10, torso_max=10, check_contact_forces=False, guard=False)
+    sim = Simulator(model, HeldTorque(), dt=T / 20, limits=loose, actuator_lag=T)
+    step = np.array([10.0, -5.0, 3.0, 1.0])
+    st = sim.start(np.r_[x0, np.zeros(4)], t_max=5 * T)  # the motors at rest: tau(0) = 0
+    st.advance(step, 5 * T)
+    res = st.result()
+    expected = step[None, :] * (1 - np.exp(-res.t[:, None] / T))
+    assert np.max(np.abs(res.u - expected)) < 1e-6 * np.max(np.abs(step))
+    assert np.allclose(st.actuator_torque, step * (1 - np.exp(-5)), rtol=1e-6)
+    with pytest.raises(ValueError, match="shorter than the step"):
+        Simulator(model, HeldTorque(), dt=1e-3, actuator_lag=5e-4)
+
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import walk
+
+    g = load_gait("nominal")
+    rep = walk(g, WalkConfig(plant=PlantSpec(actuator_lag=0.01), steps=2))
+    r = rep.result
+    assert rep.steps_completed == 2 and 1e-3 < rep.max_tracking_error < 0.1  # the lag shows, it walks
+    k = np.flatnonzero(np.diff(r.phase))[0]  # the last row before the first impact
+    assert np.allclose(r.u[k + 1], r.u[k][[1, 0, 3, 2]])  # each motor keeps its torque, legs relabelled
+
+
+def test_actuator_lag_has_no_exact_correction_and_no_poincare_analysis_yet():
+    from poincare import analyze_gait
+    from rabbit_hzd.gait import load_gait
+    from rl.rabbit_env import RabbitIOEnv
+
+    env = RabbitIOEnv(gait="nominal", plant="actuator_lag=0.01")
+    assert env.resolved_kwargs()["plant"] == "actuator_lag=0.01"
+    with pytest.raises(ValueError, match="actuator lag .* has no exact correction"):
+        env.exact_correction(env.gait.x_plus)
+    obs, _ = env.reset(seed=0)
+    assert env.step(np.zeros(20))[0].shape == (14,)
+    an, info = analyze_gait(load_gait("nominal"), WalkConfig(plant=PlantSpec(actuator_lag=0.01)))
+    assert an is None and "actuator lag" in info["error"]

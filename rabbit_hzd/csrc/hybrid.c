@@ -3,8 +3,10 @@
  *
  * Compiled into the same shared library as two CasADi-generated functions:
  *
- *   rh_field(x[14], p[np], w[nw]) -> (xdot[14], u[4], lam[2], mon[3], u_cmd[4], obs[20])
- *   rh_monitor(x[14])             -> (mon[3])
+ *   rh_field(x[NX], p[np], w[nw]) -> (xdot[NX], u[4], lam[2], mon[3], u_cmd[4], obs[20])
+ *   rh_monitor(x[NX])             -> (mon[3])
+ * x is the robot's state (NXP = 14), followed by the four applied motor torques for a plant
+ * with an actuator lag (NX = 18).
  *
  * with mon = [g, dg, ahead]: swing-foot height above the stance foot, its rate,
  * and the swing foot's horizontal position relative to the stance foot, and
@@ -242,7 +244,7 @@ static int check(const double *x, const rh_eval *e, const double *lim) {
     int i;
     if (!all_finite(e->ucmd, 4)) return RH_BAD_TORQUE;
     for (i = 0; i < 4; i++) if (fabs(e->ucmd[i]) > lim[LIM_DIVERGE_TORQUE]) return RH_DIVERGED;
-    for (i = 7; i < NX; i++) if (fabs(x[i]) > lim[LIM_DIVERGE_RATE]) return RH_DIVERGED;
+    for (i = 7; i < NXP; i++) if (fabs(x[i]) > lim[LIM_DIVERGE_RATE]) return RH_DIVERGED;
     if (!all_finite(x, NX) || !all_finite(e->f, NX) || !all_finite(e->lam, 2)) return RH_NONFINITE;
     if (x[1] < lim[LIM_HIP_MIN]) return RH_HIP_LOW;
     if (x[6] < lim[LIM_TORSO_MIN] || x[6] > lim[LIM_TORSO_MAX]) return RH_TORSO;

@@ -58,7 +58,8 @@ MISMATCHES = (("torso mass and inertia x", ("torso_scale",), (1.5, 2.0)),
               ("leg (femur and tibia) masses and inertias x", ("femur_scale", "tibia_scale"), (1.5, 2.0)),
               ("torso COM shifted towards the head by [m]", ("torso_com_shift",), (0.05, 0.1)),
               ("payload on the torso at the head [kg]", ("payload_mass",), (5.0, 10.0)),
-              ("viscous joint friction [N m s/rad]", ("joint_damping",), (1.0, 3.0)))
+              ("viscous joint friction [N m s/rad]", ("joint_damping",), (1.0, 3.0)),
+              ("first-order actuator lag [s]", ("actuator_lag",), (0.005, 0.02)))
 """Section 3: (what, PlantSpec fields set to the value, the two values)."""
 
 SWEEP = ["--gait", "rl_trajectory1", "--controllers", "io,clf-qp,oracle,clf-qp-oracle", "--scales", "1:4:0.25",
@@ -172,7 +173,7 @@ def _tracks(r: dict, steps: int) -> bool:
 
 def _no_orbit(page: Page, rows: list[dict]) -> None:
     """A note on the rows that walked every step but whose Poincare analysis found no orbit."""
-    bad = [r for r in rows if r.get("poincare_error")]
+    bad = [r for r in rows if r.get("poincare_error") and "actuator_lag" not in (r.get("plant") or "")]
     if bad:
         page += ["", "Walked every step, but the Poincaré analysis found no periodic orbit (so no |λ|):"]
         for r in bad:
@@ -204,10 +205,10 @@ def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
     page += ["", f"Each type of `rabbit_hzd.plant.PlantSpec` at two magnitudes, no torque limit, {steps} steps "
              "from x+. The IO controller and the CLF-QP keep the nominal model; the oracles use the "
              "plant's parameters (they know each of these mismatches exactly, the joint friction "
+             "included; the actuator lag is the one mismatch no controller here models, the oracles' "
              "included). The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
-             "(its impact map differs), so even the oracles' outputs jump at impacts.", "",
-             "Not measured: an unmodelled first-order actuator lag (the plant would need the four motor "
-             "torques as states; not implemented yet).", ""]
+             "(its impact map differs), so even the oracles' outputs jump at impacts. With the lag the "
+             "Poincaré analysis is not run (its section would need the motors' torques).", ""]
     t = page.table(["gait", "mismatch", "value", "controller", f"steps / {steps}", "stop", "RMS ||y||",
                     "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     for r in rows:
