@@ -224,6 +224,43 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
             pass
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
+    with _build_lock(out):
+        if out.exists():  # another process built it while this one waited
+            return out
+        _build(name, generator, out, cc, extra_sources, headers)
+    _evict(out.parent, keep=out)
+    return out
+
+
+class _build_lock:
+    """An exclusive lock per library being built (``fcntl.flock`` on ``OUT.lock``): processes that
+    need the same library at once (a sweep's workers, parallel tests) build it once, the others
+    wait and load it. Without ``fcntl`` (not POSIX) it does nothing."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out.with_name(out.name + ".lock")
+        self.fh = None
+
+    def __enter__(self) -> "_build_lock":
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return self
+        self.fh = open(self.path, "a")
+        fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fh is not None:
+            self.fh.close()  # releases the lock
+            try:
+                self.path.unlink()
+            except OSError:
+                pass
+
+
+def _build(name, generator, out: Path, cc: str, extra_sources, headers) -> None:
+    """Generate, compile and publish one library (see :func:`compile_library`)."""
     with tempfile.TemporaryDirectory(prefix="rabbit_hzd_build_") as tmp:
         gen = generator()
         cwd = os.getcwd()
@@ -252,8 +289,6 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         os.close(fd)
         shutil.copyfile(tmp_so, staged)
         os.replace(staged, out)
-    _evict(out.parent, keep=out)
-    return out
 
 
 def load_functions(lib: Path, names: Sequence[str]) -> dict[str, ca.Function]:

@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "(default every 10 N m from 10 to 400, and 45, 105, 155)")
     p_q.add_argument("--scale-ladder", default=None, metavar="SCALES",
                      help="comma-separated plant scales of scale_band (default every 0.25 from 0.5 to 5)")
+    p_q.add_argument("--perturbed-starts", dest="perturbed_starts", type=int, default=None, metavar="N",
+                     help="perturbed starts of the walking key besides x+ (default 4, as in training's "
+                     "evaluation)")
     p_q.add_argument("--untrained", default=None, metavar="GAITS",
                      help="comma-separated gaits of the untrained key, or 'none' (default "
                      "rl_trajectory2,rl_trajectory3)")
@@ -268,6 +271,10 @@ def _quality(args: argparse.Namespace) -> int:
             except (GaitFileError, FileNotFoundError, ValueError) as exc:
                 return _fail(f"--untrained: {exc}")
         changes["untrained_gaits"] = gaits
+    if args.perturbed_starts is not None:
+        if args.perturbed_starts < 0:
+            return _fail(f"--perturbed-starts {args.perturbed_starts}: give a count >= 0")
+        changes["walking_perturbed"] = args.perturbed_starts
     if changes:
         from dataclasses import replace
         cfg = replace(cfg, **changes)

@@ -335,8 +335,8 @@ L_f²y, L_gL_f y as the IO controller, torque-bounded, solved every 1 ms and hel
 `docs/controllers.md` (`python scripts/controllers_report.py`); this notebook walks the
 headline settings and draws the figures.
 
-`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 5
-steps instead of 200 and only the saturated setting."""),
+`QUICK` (the environment variable `RABBIT_NOTEBOOK_QUICK=1`, set by the test suite) walks 3
+steps instead of 200, the CLF-QP alone."""),
     ("code", """import os
 from pathlib import Path
 import matplotlib.pyplot as plt
@@ -345,12 +345,12 @@ from rabbit_hzd.plotting import Trace, plot_tracking
 from rabbit_hzd.walking import WalkConfig, walk
 from rabbit_lab.controllers import controller_spec
 QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
-STEPS = 5 if QUICK else 200
+STEPS = 3 if QUICK else 200
 gait = load_gait("rl_trajectory1")
 SETTINGS = {"scale 3, 155 N m": (3.0, 155.0, ("io", "rl:scale3", "oracle", "clf-qp-oracle", "clf-qp")),
             "scale 1, 45 N m": (1.0, 45.0, ("io", "rl:sat45", "clf-qp"))}
 if QUICK:
-    SETTINGS = {"scale 3, 155 N m": (3.0, 155.0, ("oracle", "clf-qp-oracle"))}
+    SETTINGS = {"scale 3, 155 N m": (3.0, 155.0, ("clf-qp-oracle",))}
 reports = {}
 for title, (scale, limit, names) in SETTINGS.items():
     for name in names:

@@ -55,3 +55,35 @@ def test_sx_fallback_without_compiler(model, tmp_path):
     assert len(out["t_impact_held"]) == 1
     assert abs(out["t_impact_held"][0] - held.impact_times[0]) < 1e-10
     assert np.allclose(out["x_plus_held"], held.post_impact_states, atol=1e-9)
+
+
+def test_processes_that_need_one_library_at_once_build_it_once(tmp_path, monkeypatch):
+    """compile_library holds a lock per library: a second builder waits, then loads the first's."""
+    import threading
+    import time
+
+    import casadi as ca
+
+    from rabbit_hzd import compiled
+
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("lock_probe", [x], [2 * x])
+    builds = []
+    real = compiled._build
+
+    def slow_build(*args):
+        builds.append(threading.get_ident())
+        time.sleep(0.3)  # long enough for the other thread to arrive while this one builds
+        real(*args)
+
+    monkeypatch.setattr(compiled, "_build", slow_build)
+    out = []
+    threads = [threading.Thread(target=lambda: out.append(compiled.compile_library("lockprobe", [f], "k")))
+               for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(builds) == 1 and len(out) == 2 and out[0] == out[1] and out[0].exists()
+    assert not list(tmp_path.glob("*.lock"))

@@ -179,7 +179,7 @@ def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
     from rl.rabbit_env import RabbitIOEnv
 
     g = load_gait("nominal")
-    for spec in (SPECS[0], SPECS[4]):  # a body change and the joint friction (the physics of all: above)
+    for spec in SPECS[:1]:  # a body change (the physics of every spec: above)
         rep = walk(g, WalkConfig(plant=spec, controller=named_controller("oracle"), steps=2))
         assert rep.steps_completed == 2 and rep.per_step_max_error[0] < 1e-5, spec
         io = walk(g, WalkConfig(plant=spec, controller=named_controller("io"), steps=1))

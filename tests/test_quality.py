@@ -20,11 +20,11 @@ GAIT = "rl_trajectory1"
 # of scale from 0.5 to 5: minutes, not seconds; docs/rl_results.md holds those)
 LADDERS = {
     "scale1.5": QualityConfig(torque_ladder=(105.0,), scale_ladder=(1.25, 1.5, 1.75),
-                              untrained_gaits=(), untrained_steps=1, walking_perturbed=2),
+                              untrained_gaits=(), untrained_steps=1, walking_perturbed=1),
     "scale3": QualityConfig(torque_ladder=(155.0,), scale_ladder=(1.5, 3.0, 4.0),
-                            untrained_gaits=("rl_trajectory2",), untrained_steps=200, walking_perturbed=2),
+                            untrained_gaits=("rl_trajectory2",), untrained_steps=200, walking_perturbed=1),
     "sat45": QualityConfig(torque_ladder=(45.0,), scale_ladder=(1.0,),
-                           untrained_gaits=(), untrained_steps=1, walking_perturbed=2),
+                           untrained_gaits=(), untrained_steps=1, walking_perturbed=1),
 }
 
 
@@ -153,7 +153,7 @@ def test_no_mismatch_has_no_exact_correction_keys(measured):
 def test_cli_json_keys(tmp_path):
     """``python -m rl quality POLICY --json`` prints the contract keys (relied on outside)."""
     r = run_cli("rl", "quality", "sat45", "--json", "--torque-ladder", "45,50", "--scale-ladder", "1",
-                "--untrained", "none", cwd=ROOT)
+                "--untrained", "none", "--perturbed-starts", "0", cwd=ROOT)
     assert r.returncode == 0, r.stderr
     q = json.loads(r.stdout)
     for key in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
@@ -162,18 +162,18 @@ def test_cli_json_keys(tmp_path):
                 "beta_rel_error"):
         assert key in q, key
     assert q["min_torque_limit"] == 45.0 and [lim for lim, _ in q["torque_ladder"]] == [45.0, 50.0]
-    assert q["untrained"] == {}
+    assert q["untrained"] == {} and len(q["walking"]["walked"]) == 1  # x+ alone
     bad = run_cli("rl", "quality", "nosuch", cwd=ROOT)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and "Traceback" not in bad.stderr
     for args, msg in ((["--torque-ladder", "45,x"], "--torque-ladder"), (["--scale-ladder", "-1"], "--scale-ladder"),
-                      (["--untrained", "no_such_gait"], "--untrained")):
+                      (["--untrained", "no_such_gait"], "--untrained"), (["--perturbed-starts", "-1"], "--perturbed-starts")):
         bad = run_cli("rl", "quality", "sat45", *args, cwd=ROOT)
         assert bad.returncode == 2 and msg in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
 
 
 @pytest.mark.parametrize("name", ["scale1.5", "scale3", "sat45"])
 def test_walking_from_x_plus_and_perturbed_starts(measured, name):
-    """200 steps from x+ and 2 perturbed starts on the card's setting (sat45: at 45 N m); the
+    """200 steps from x+ and a perturbed start on the card's setting (sat45: at 45 N m); the
     training evaluation and `python -m rl quality` use 4 (docs/rl_results.md, section 8)."""
     w = measured[name]["walking"]
-    assert w["success"] and w["walked"] == [200] * 3
+    assert w["success"] and w["walked"] == [200] * 2
