@@ -126,7 +126,7 @@ def record(tree: Path) -> dict:
                 continue
             parts = line.rsplit(None, 1)  # the last column of a row is its wall time
             is_row = len(parts) == 2 and parts[1].replace(".", "", 1).isdigit() and (
-                " io " in line or " rl:" in line or " oracle " in line)
+                " io " in line or " rl:" in line or " oracle " in line or " clf-qp" in line)
             table.append(parts[0] if is_row else line)
         result["demo_table"] = table
     return result
