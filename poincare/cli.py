@@ -77,7 +77,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.walking import WalkConfig, named_controller
 
-    from .rabbit import COORDINATES, analyze_gait, integrator_settings
+    from .rabbit import COORDINATES, MOTOR_COORDINATES, analyze_gait, integrator_settings
     try:
         gait = load_gait(args.gait or default_gait)
         if spec is None:
@@ -100,10 +100,11 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     t0 = time.perf_counter()
     analysis, info = analyze_gait(gait, cfg)
     wall = time.perf_counter() - t0
+    coords = COORDINATES + (MOTOR_COORDINATES if cfg.plant.actuator_lag > 0 else ())
     head = {"gait": gait.name, "scale": args.scale, "plant": cfg.plant.changes(), "torque_limit": spec.torque_limit,
             "controller": spec.name, "epsilon": spec.epsilon, "a": spec.a,
             "policy": spec.correction.source or None if spec.correction is not None else None,
-            "coordinates": list(COORDINATES), "wall_seconds": wall, **info}
+            "coordinates": list(coords), "wall_seconds": wall, **info}
     if analysis is None:
         out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False,
                "reason": info["error"]}
@@ -119,7 +120,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     plant = f"plant scale {cfg.scale:g}" if cfg.plant.is_uniform else f"plant {cfg.plant.describe()}"
     print(f"gait '{gait.name}', {plant}, torque limit {spec.torque_limit}, "
           f"controller {spec.name}, epsilon {spec.epsilon:g}")
-    print(f"section: post-impact surface, coordinates {', '.join(COORDINATES)}")
+    print(f"section: post-impact surface, coordinates {', '.join(coords)}")
     print(f"fixed point residual ||P(z*) - z*||: {analysis.fixed_point_residual:.2e} "
           f"({analysis.newton_iterations} Newton iterations)")
     print(f"finite-difference step {analysis.step:g} (step-size study: "

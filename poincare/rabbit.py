@@ -31,7 +31,7 @@ from rabbit_hzd.walking import WalkConfig
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
-__all__ = ["COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
+__all__ = ["COORDINATES", "MOTOR_COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
            "integrator_settings"]
 
 COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
@@ -40,24 +40,36 @@ COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
 _Z_IDX = np.array([IQ1, IQ2, IQ3, IQ5, NQ + IQ1, NQ + IQ2, NQ + IQ3, NQ + IQ4, NQ + IQ5])
 
 
+MOTOR_COORDINATES = ("tau1", "tau2", "tau3", "tau4")
+"""The extra coordinates of a plant with an actuator lag: the motors' applied torques [N m]."""
+
+
 class PostImpactSection:
     """Independent coordinates z (9) on RABBIT's post-impact surface.
+
+    For a plant with an actuator lag the motors' torques are states too: ``reference`` then has
+    18 entries and z 13 (:data:`COORDINATES` then :data:`MOTOR_COORDINATES`).
 
     Parameters
     ----------
     model : RabbitModel
         Geometry (and stance Jacobian) used to complete a state from z.
-    reference : ndarray (14)
+    reference : ndarray (14, or 18 with the motors' torques)
         A post-impact state; picks the branch of the closed-form swing-knee solution.
     """
 
     def __init__(self, model: RabbitModel, reference: np.ndarray) -> None:
         self.model = model
-        self.reference = check_vector(reference, NX, "reference")
+        ref = np.asarray(reference, float)
+        self.n_motor = 4 if ref.shape == (NX + 4,) else 0
+        self.reference = check_vector(ref, NX + self.n_motor, "reference")
+        self.coordinates = COORDINATES + (MOTOR_COORDINATES if self.n_motor else ())
+        """Names of the entries of z."""
 
     def to_coords(self, x: np.ndarray) -> np.ndarray:
-        """z of a post-impact state x (14)."""
-        return np.asarray(x, float)[_Z_IDX].copy()
+        """z of a post-impact state x (14, or 18 with the motors' torques)."""
+        x = np.asarray(x, float)
+        return np.concatenate([x[_Z_IDX], x[NX:NX + self.n_motor]])
 
     def to_state(self, z: np.ndarray) -> np.ndarray:
         """Complete z to a post-impact state: swing foot on the ground, stance foot pinned and at rest.
@@ -65,13 +77,14 @@ class PostImpactSection:
         The completion is :func:`rabbit_hzd.states.project_to_stance` (the
         swing-knee branch nearest the reference state's).
         """
-        z = check_vector(z, len(COORDINATES), "z")
-        x = self.reference.copy()
-        x[_Z_IDX] = z
+        z = check_vector(z, len(self.coordinates), "z")
+        x = self.reference[:NX].copy()
+        x[_Z_IDX] = z[:len(COORDINATES)]
         try:
-            return project_to_stance(self.model, x, reference=self.reference)
+            x = project_to_stance(self.model, x, reference=self.reference[:NX])
         except StateProjectionError as exc:
             raise PoincareError(f"{exc} (z = {z})") from None
+        return np.concatenate([x, z[len(COORDINATES):]]) if self.n_motor else x
 
 
 class ReturnMap:
@@ -100,6 +113,8 @@ class ReturnMap:
         if res.steps_completed != 1:
             raise PoincareError(f"the step from z did not end in an admissible impact: "
                                 f"{res.stop_reason} {res.stop_detail}")
+        if self.section.n_motor:  # the run ends at the impact: its final state is x+ with the motors'
+            return self.section.to_coords(res.stats["final_state"])
         return self.section.to_coords(res.post_impact_states[0])
 
 
@@ -172,10 +187,6 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
     from rabbit_hzd.walking import build_closed_loop
 
     config = config or WalkConfig()
-    if config.plant.actuator_lag > 0:
-        return None, {"error": "the post-impact section holds the robot's 14 states, not the motors' "
-                               "torques of an actuator lag (PlantSpec.actuator_lag): the return map of such "
-                               "a plant is not analysed yet", "method": config.method}
     loop = build_closed_loop(gait, replace(config, steps=max(warmup_steps, 1)))
     warm = loop.run(steps=warmup_steps, record=False)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason,
@@ -187,8 +198,9 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
         newton_tol = tol if tol is not None else (
             1e-11 if config.method == "rk4" else max(1e-11, 100 * config.rtol))
         info["newton_tol"] = newton_tol
-        analysis, _ = analyze_walking(loop.simulator, warm.post_impact_states[-1], tol=newton_tol,
-                                      **loop.run_kwargs())
+        # with an actuator lag the section holds the motors' torques too (the run ends at an impact)
+        x_plus = warm.stats["final_state"] if loop.simulator.loop.nz > NX else warm.post_impact_states[-1]
+        analysis, _ = analyze_walking(loop.simulator, x_plus, tol=newton_tol, **loop.run_kwargs())
     except PoincareError as exc:
         info["error"] = str(exc)
         return None, info

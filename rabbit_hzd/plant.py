@@ -28,7 +28,8 @@ plant's parameters, knows each exactly, and the exact correction of a learned co
 The actuator lag is not a body parameter: the motors apply tau with dtau/dt = (clip(u) - tau)/T
 (:class:`~rabbit_hzd.stance_field.StanceField`), four more states of the plant. No controller
 here models it (the oracle knows the bodies, not the motors), and a correction alpha(x) v +
-beta(x) cannot undo it (it would need the motor torques), so it has no exact correction.
+beta(x) cannot undo it (it would need the motor torques), so it has no exact correction; the
+Poincaré section then holds the motors' torques too (:class:`poincare.PostImpactSection`).
 
 Applied in the order of the table: the scales, then the COM shift, then the payload. The text
 form (``--plant``) is ``key=value`` pairs separated by commas (or semicolons), e.g.

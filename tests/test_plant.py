@@ -263,7 +263,7 @@ def test_actuator_lag_step_response_and_the_motors_over_an_impact():
     assert np.allclose(r.u[k + 1], r.u[k][[1, 0, 3, 2]])  # each motor keeps its torque, legs relabelled
 
 
-def test_actuator_lag_has_no_exact_correction_and_no_poincare_analysis_yet():
+def test_actuator_lag_has_no_exact_correction_and_its_return_map_holds_the_motors():
     from poincare import analyze_gait
     from rabbit_hzd.gait import load_gait
     from rl.rabbit_env import RabbitIOEnv
@@ -274,5 +274,7 @@ def test_actuator_lag_has_no_exact_correction_and_no_poincare_analysis_yet():
         env.exact_correction(env.gait.x_plus)
     obs, _ = env.reset(seed=0)
     assert env.step(np.zeros(20))[0].shape == (14,)
-    an, info = analyze_gait(load_gait("nominal"), WalkConfig(plant=PlantSpec(actuator_lag=0.01)))
-    assert an is None and "actuator lag" in info["error"]
+    an, info = analyze_gait(load_gait("nominal"), WalkConfig(plant=PlantSpec(actuator_lag=0.01)),
+                            warmup_steps=5)
+    # 9 coordinates of the robot and the 4 motor torques; python -m poincare --plant actuator_lag=0.01: 0.623
+    assert len(an.eigenvalues) == 13 and 0.3 < an.dominant < 0.9, info

@@ -173,7 +173,7 @@ def _tracks(r: dict, steps: int) -> bool:
 
 def _no_orbit(page: Page, rows: list[dict]) -> None:
     """A note on the rows that walked every step but whose Poincare analysis found no orbit."""
-    bad = [r for r in rows if r.get("poincare_error") and "actuator_lag" not in (r.get("plant") or "")]
+    bad = [r for r in rows if r.get("poincare_error")]
     if bad:
         page += ["", "Walked every step, but the Poincaré analysis found no periodic orbit (so no |λ|):"]
         for r in bad:
@@ -208,7 +208,7 @@ def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
              "included; the actuator lag is the one mismatch no controller here models, the oracles' "
              "included). The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
              "(its impact map differs), so even the oracles' outputs jump at impacts. With the lag the "
-             "Poincaré analysis is not run (its section would need the motors' torques).", ""]
+             "Poincaré section holds the motors' torques too (13 coordinates).", ""]
     t = page.table(["gait", "mismatch", "value", "controller", f"steps / {steps}", "stop", "RMS ||y||",
                     "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     for r in rows:
