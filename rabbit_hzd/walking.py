@@ -208,6 +208,10 @@ class WalkConfig:
                              f"WalkConfig.dt <= epsilon/4 = {eps / 4:g} s")
         if int(self.record_every) != self.record_every or self.record_every < 1:
             raise ValueError(f"WalkConfig.record_every must be a positive integer, got {self.record_every!r}")
+        lag = self.plant.actuator_lag
+        if 0 < lag < self.dt:
+            raise ValueError(f"PlantSpec.actuator_lag = {lag:g} s is shorter than the RK4 step WalkConfig.dt = "
+                             f"{self.dt:g} s: use a smaller WalkConfig.dt (RK4 needs a step well below the lag)")
 
 
 @dataclass(frozen=True)

@@ -132,6 +132,12 @@ def _rl_results(t: Path, *argv: str) -> int:
     return main(["--docs", str(t), *argv])
 
 
+def _controllers(t: Path, *argv: str) -> int:
+    from rabbit_lab.experiments.controllers import main
+
+    return main(["--docs", str(t), *argv])
+
+
 def _env(**kw) -> int:
     from rl.rabbit_env import RabbitIOEnv
 
@@ -341,6 +347,19 @@ OTHER_ROWS = [
     ("rl-results-render-wrong-schema", lambda t: (_write(t / "rl_results.json", '{"schema": 0}'),
                                                   _rl_results(t, "--render"))[-1],
      2, "schema", ["rl_results.json"]),
+    ("controllers-render-without-data", lambda t: _controllers(t, "--render"), 2, "controllers.json", []),
+    ("simulate-plant-unknown-field", lambda t: _sim("simulate", "--plant", "torso=2", "--steps", "1"), 2,
+     "unknown PlantSpec field", []),
+    ("simulate-plant-scale-twice", lambda t: _sim("simulate", "--plant", "scale=2", "--scale", "3", "--steps", "1"),
+     2, "given twice", []),
+    ("simulate-plant-lag-below-dt", lambda t: _sim("simulate", "--plant", "actuator_lag=0.0005", "--steps", "1"),
+     2, "--plant actuator_lag = 0.0005 s is shorter than the RK4 step --dt", []),
+    ("poincare-plant-negative-lag", lambda t: _poincare("--plant", "actuator_lag=-1"), 2, "--plant actuator_lag", []),
+    ("sweep-plant-axis-unknown-field", lambda t: _sim("sweep", "--plant-axis", "mass=1,2", "-o", str(t / "p.csv")),
+     2, "--plant-axis", []),
+    ("env-plant-not-a-number", lambda t: _env(plant="torso_scale=x"), 2, "plant", []),
+    ("simulate-controller-unknown", lambda t: _sim("simulate", "--controller", "clf-qp-nominal", "--steps", "1"), 2,
+     "--controller", []),
 ]
 ROWS += OTHER_ROWS
 
