@@ -182,6 +182,13 @@ def _no_orbit(page: Page, rows: list[dict]) -> None:
             page.append(f"- `{r['gait']}`, {where}, {r['controller']}: {err[:110]}{'...' if len(err) > 110 else ''}")
 
 
+def _result_cells(r: dict) -> list[str]:
+    """The cells of a run shared by sections 2 and 3: controller to dominant |lambda|."""
+    qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}"
+    return [r["controller"], str(r["steps_completed"]), r["stop_reason"], _fmt(r["rms_tracking_error"]),
+            _fmt(r["peak_torque"], ".1f"), _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")]
+
+
 def comparison_section(page: Page, rows: list[dict], steps: int) -> None:
     page.section("2. The paper's settings: IO, CLF-QP, RL-enhanced and oracle")
     page += ["", f"{steps} steps from x+ (RK4 1 ms; the CLF-QP solved every 1 ms and held), epsilon 0.1, "
@@ -192,10 +199,7 @@ def comparison_section(page: Page, rows: list[dict], steps: int) -> None:
     t = page.table(["gait", "scale", "torque limit [N m]", "controller", f"steps / {steps}", "stop",
                     "RMS ||y||", "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     for r in rows:
-        qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}"
-        t.row([r["gait"], f"{r['scale']:g}", str(r["torque_limit"] or "none"), r["controller"],
-               str(r["steps_completed"]), r["stop_reason"], _fmt(r["rms_tracking_error"]),
-               _fmt(r["peak_torque"], ".1f"), _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+        t.row([r["gait"], f"{r['scale']:g}", str(r["torque_limit"] or "none"), *_result_cells(r)], r)
     _no_orbit(page, rows)
     page.append("")
 
@@ -204,18 +208,14 @@ def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
     page.section("3. Mismatch beyond the uniform scale")
     page += ["", f"Each type of `rabbit_hzd.plant.PlantSpec` at two magnitudes, no torque limit, {steps} steps "
              "from x+. The IO controller and the CLF-QP keep the nominal model; the oracles use the "
-             "plant's parameters (they know each of these mismatches exactly, the joint friction "
-             "included; the actuator lag is the one mismatch no controller here models, the oracles' "
-             "included). The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
+             "plant's parameters, so they know each of these mismatches exactly, the joint friction "
+             "included, except the actuator lag, which no controller here models. The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
              "(its impact map differs), so even the oracles' outputs jump at impacts. With the lag the "
              "Poincaré section holds the motors' torques too (13 coordinates).", ""]
     t = page.table(["gait", "mismatch", "value", "controller", f"steps / {steps}", "stop", "RMS ||y||",
                     "peak |u| [N m]", "mean |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     for r in rows:
-        qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}"
-        t.row([r["gait"], r["mismatch"], f"{r['value']:g}", r["controller"], str(r["steps_completed"]),
-               r["stop_reason"], _fmt(r["rms_tracking_error"]), _fmt(r["peak_torque"], ".1f"),
-               _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")], r)
+        t.row([r["gait"], r["mismatch"], f"{r['value']:g}", *_result_cells(r)], r)
     _no_orbit(page, rows)
     page.append("")
 
