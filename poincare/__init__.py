@@ -7,12 +7,12 @@ independent coordinates.
 """
 from .analysis import (FixedPoint, PoincareAnalysis, PoincareError, analyze, fixed_point,
                        jacobian_fd, sorted_eigenvalues, step_size_study)
-from .rabbit import (ACCURACY, COORDINATES, PostImpactSection, ReturnMap, analyze_gait, analyze_walking,
+from .rabbit import (ACCURACY, COORDINATES, MOTOR_COORDINATES, PostImpactSection, ReturnMap, analyze_gait, analyze_walking,
                      integrator_settings)
 
 __all__ = [
     "analyze", "fixed_point", "jacobian_fd", "step_size_study", "sorted_eigenvalues",
     "FixedPoint", "PoincareAnalysis", "PoincareError",
-    "COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
+    "COORDINATES", "MOTOR_COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
     "integrator_settings",
 ]

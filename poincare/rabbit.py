@@ -102,6 +102,10 @@ class ReturnMap:
     """
 
     def __init__(self, simulator: Simulator, section: PostImpactSection, **run_kwargs) -> None:
+        if simulator.loop.nz != NX + section.n_motor:
+            raise PoincareError(f"the section has {NX + section.n_motor} states but the simulator integrates "
+                                f"{simulator.loop.nz}: with an actuator lag give the post-impact state with "
+                                "the motors' torques (18 entries, e.g. a run's stats['final_state'])")
         self.simulator = simulator
         self.section = section
         self.run_kwargs = dict(run_kwargs)

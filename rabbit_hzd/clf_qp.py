@@ -44,9 +44,11 @@ rate. ``r`` (1e-6 [rad^2 s^-4 / (N m)^2]) only breaks ties: it is below 0.1 % of
 eigenvalue of :math:`(L_gL_f y)^T L_gL_f y` along the gaits (about 0.026 on the nominal model,
 0.026/s^2 on a model scaled by s, so for s <= 5). A larger r is not harmless: the QP trades
 tracking for torque, and on the oracle's x3 model r = 1e-4 (9e-4 effective) made it fall within
-8 steps. ``p`` (1e5) makes the relaxation a last resort: unsaturated, delta exceeds 1 % of the
-required decrease in a few dozen of the ~90 000 samples of 200 steps (right after impacts, where
-V jumps); with bounds it is what keeps the QP feasible when the box cannot deliver the decrease.
+8 steps. ``p`` (1e5) makes the relaxation a last resort: wherever the condition binds, the
+quadratic penalty leaves a small delta = lam/(2p) > 0, so the decrease holds to about 1/p;
+unsaturated, delta exceeds 1 % of the required decrease in a few dozen of the ~90 000 samples of
+200 steps (right after impacts, where V jumps); with bounds it is what keeps the QP feasible when
+the box cannot deliver the decrease.
 
 **Sampling.** The QP is solved at a fixed control rate (default 1 kHz) and its torque held
 (zero-order hold), as on hardware; in the simulator the plant sees :class:`HeldTorque`
@@ -148,7 +150,7 @@ class QpSolution:
     u: np.ndarray
     """Torque (4) [N m] (the fallback torque if the solve failed)."""
     delta: float
-    """Relaxation of the decrease condition [1/s, units of dV/dt]."""
+    """Relaxation of the decrease condition (units of dV/dt: rad^2/s^3)."""
     V: float
     """V_eps at the state."""
     required_decrease: float
@@ -281,10 +283,17 @@ def _kkt_residual(H, g, a, uba, lbx, ubx, z, lam_a, lam_x) -> float:
     feas_a = max(0.0, az - uba[0]) / (1.0 + abs(uba[0]))
     with np.errstate(invalid="ignore"):
         feas_x = np.max(np.maximum(0.0, np.maximum(lbx - z, z - ubx)) / (1.0 + np.abs(z)))
-    # multipliers of the right sign: lam_a >= 0 (an upper bound), lam_x by which bound is active
+    # multipliers of the right sign: lam_a >= 0 (an upper bound only); lam_x > 0 only at an upper
+    # bound, < 0 only at a lower one (complementarity: lam times the distance to its bound)
     sign_a = max(0.0, -lam_a[0]) / scale
     comp_a = abs(lam_a[0] * (az - uba[0])) / (scale * (1.0 + abs(uba[0])))
-    return float(max(stat, feas_a, feas_x, sign_a, comp_a))
+    with np.errstate(invalid="ignore"):
+        gap_up = np.where(lam_x > 0, np.where(np.isfinite(ubx), ubx - z, np.inf), 0.0)
+        gap_lo = np.where(lam_x < 0, np.where(np.isfinite(lbx), z - lbx, np.inf), 0.0)
+        comp_x = np.abs(lam_x) * np.maximum(gap_up, gap_lo) / (
+            scale * (1.0 + np.abs(np.where(lam_x > 0, ubx, np.where(lam_x < 0, lbx, 0.0)))))
+    comp_x = np.where(lam_x == 0, 0.0, comp_x)
+    return float(max(stat, feas_a, feas_x, sign_a, comp_a, float(np.max(comp_x))))
 
 
 class ClfQpSampler:

@@ -192,6 +192,8 @@ def parse_plant(text: str | Path | Mapping | PlantSpec | None, scale: float | No
                 key, sep, value = pair.partition("=")
                 if not sep:
                     raise ValueError(f"plant {pair!r}: write key=value (e.g. torso_scale=1.5)")
+                if key.strip() in fields:
+                    raise ValueError(f"plant {s!r} gives {key.strip()} twice: give each field once")
                 try:
                     fields[key.strip()] = float(value)
                 except ValueError:

@@ -167,8 +167,9 @@ class Simulator:
 
         Parameters
         ----------
-        x0 : array_like (14)
-            Initial state; the stance foot is moved to the origin.
+        x0 : array_like (14, or 18 with an actuator lag's motor torques)
+            Initial state; the stance foot is moved to the origin. With a lag and 14 entries the
+            motors start at the saturated first command.
         torque_limit : float or array_like (4), optional
             Symmetric saturation |u_i| <= limit [N m] of the torque reaching the
             plant; None means unlimited.
@@ -196,7 +197,7 @@ class Simulator:
 
         Parameters
         ----------
-        x0 : array_like (14)
+        x0 : array_like (14, or 18 with an actuator lag's motor torques)
             Initial state; the stance foot is moved to the origin.
         max_steps : int
             Stop after this many completed steps.

@@ -428,7 +428,7 @@ class StanceIntegrator:
 
         Parameters
         ----------
-        t, x : float, ndarray (14)
+        t, x : float, ndarray (nz: 14, or 18 with an actuator lag)
             Initial time [s] and state (stance foot at the origin).
         p : ndarray
             Vector-field parameters [u_max (4), law parameters].
@@ -459,7 +459,7 @@ class StanceIntegrator:
         Returns
         -------
         status, t, x, rec, info
-            ``rec`` is (n, 21) rows [t, x, u, lambda] or None; ``info`` is the
+            ``rec`` is (n, 1 + nz + 6) rows [t, x, u, lambda] or None; ``info`` is the
             statistics vector of :data:`INFO_FIELDS` (named by
             :meth:`IntegrationInfo.from_vector`).
         """

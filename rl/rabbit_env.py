@@ -119,7 +119,9 @@ def exact_correction_of_plant(controller: IOController, oracle: IOController, x)
         \\beta^* = A_m^{-1} L_f^2 y_m - A_p^{-1} L_f^2 y_p
 
     with :math:`A = L_gL_f y` of the plant (p) and of the model (m) at ``x``. For a uniform scale
-    s it is :func:`exact_correction` (A_p = A_m / s, L_f^2 y_p = L_f^2 y_m).
+    s it is :func:`exact_correction` (A_p = A_m / s, L_f^2 y_p = L_f^2 y_m; that needs a model
+    without rotor inertia and joint damping, which ``RabbitParams.scaled`` leaves unscaled, as
+    in every shipped gait).
 
     Returns
     -------

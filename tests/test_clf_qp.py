@@ -153,3 +153,23 @@ def test_simulate_cli_reports_the_qp(tmp_path):
     assert s["peak_torque"] <= 105.0
     r = run_cli("rabbit_hzd", "simulate", "--controller", "clf-qp", "--steps", "1")
     assert r.returncode == 0 and "CLF-QP (daqp, every 1 ms)" in r.stdout and "0 failed" in r.stdout
+
+
+def test_the_kkt_check_refuses_a_bound_multiplier_away_from_its_bound():
+    """min 1/2 |z|^2 - c'z on the box [-1, 1]^5 (the constraint slack): z = c is the solution. A
+    wrong point z = c/2 made stationary by a bound multiplier while no bound is active is
+    feasible and stationary, and only the sign / complementarity of lam_x tells it apart."""
+    from rabbit_hzd.clf_qp import _kkt_residual
+
+    H, c = np.eye(5), np.array([0.4, -0.2, 0.1, 0.3, 0.2])
+    a, uba = np.zeros((1, 5)), np.array([1.0])
+    lbx, ubx = -np.ones(5), np.ones(5)
+    ok = _kkt_residual(H, -c, a, uba, lbx, ubx, c, np.zeros(1), np.zeros(5))
+    z = 0.5 * c
+    lam_x = -(H @ z - c)  # makes H z + g + lam_x = 0 exactly
+    wrong = _kkt_residual(H, -c, a, uba, lbx, ubx, z, np.zeros(1), lam_x)
+    assert ok < 1e-15 and wrong > 1e-2
+    # at an active upper bound a positive multiplier is right: c outside the box
+    c2 = np.array([2.0, 0, 0, 0, 0])
+    z2 = np.array([1.0, 0, 0, 0, 0])
+    assert _kkt_residual(H, -c2, a, uba, lbx, ubx, z2, np.zeros(1), c2 - z2) < 1e-15

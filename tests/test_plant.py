@@ -147,7 +147,7 @@ def test_plant_text_file_and_scale(tmp_path):
     assert parse_plant(str(f)).payload_mass == 3.0
     for text, fragment in (("torso=2", "unknown PlantSpec field"), ("torso_scale", "key=value"),
                            ("torso_scale=big", "not a number"), (str(tmp_path / "none.json"), "plant file"),
-                           ("scale=2", "given twice")):
+                           ("scale=2", "given twice"), ("torso_scale=1.2,torso_scale=1.3", "torso_scale twice")):
         with pytest.raises(ValueError, match=fragment):
             parse_plant(text, scale=3.0)
     with pytest.raises(ValueError, match="behind the hip"):
@@ -278,3 +278,9 @@ def test_actuator_lag_has_no_exact_correction_and_its_return_map_holds_the_motor
                             warmup_steps=5)
     # 9 coordinates of the robot and the 4 motor torques; python -m poincare --plant actuator_lag=0.01: 0.623
     assert len(an.eigenvalues) == 13 and 0.3 < an.dominant < 0.9, info
+    from poincare import PoincareError, PostImpactSection, ReturnMap
+    from rabbit_hzd.walking import build_closed_loop
+
+    loop = build_closed_loop(load_gait("nominal"), WalkConfig(plant=PlantSpec(actuator_lag=0.01)))
+    with pytest.raises(PoincareError, match="the section has 14 states but the simulator integrates 18"):
+        ReturnMap(loop.simulator, PostImpactSection(loop.plant, load_gait("nominal").x_plus))
