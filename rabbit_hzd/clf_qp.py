@@ -272,28 +272,31 @@ class ClfQp:
 
 def _kkt_residual(H, g, a, uba, lbx, ubx, z, lam_a, lam_x) -> float:
     """Largest relative violation of the QP's KKT conditions (CasADi's sign convention:
-    ``H z + g + a' lam_a + lam_x = 0``; lam > 0 at an upper bound, < 0 at a lower one)."""
-    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(lam_a)) and np.all(np.isfinite(lam_x))):
-        return float("inf")
-    a = a.reshape(1, NZ)
+    ``H z + g + a' lam_a + lam_x = 0``; lam > 0 at an upper bound, < 0 at a lower one).
+
+    Checked: stationarity, feasibility of the constraint and the bounds, the signs of the
+    multipliers and complementarity (each multiplier times the distance to its bound). Five
+    variables: a plain loop is cheaper than array operations here (it runs every sample).
+    """
+    if not (np.isfinite(z).all() and np.isfinite(lam_a).all() and np.isfinite(lam_x).all()):
+        return float("inf")  # (a NaN would pass every comparison below)
+    a = a.reshape(NZ)
     Hz = H @ z
-    scale = 1.0 + np.max(np.abs(g)) + np.max(np.abs(Hz))
-    stat = np.max(np.abs(Hz + g + a.T @ lam_a + lam_x)) / scale
-    az = float((a @ z)[0])
-    feas_a = max(0.0, az - uba[0]) / (1.0 + abs(uba[0]))
-    with np.errstate(invalid="ignore"):
-        feas_x = np.max(np.maximum(0.0, np.maximum(lbx - z, z - ubx)) / (1.0 + np.abs(z)))
-    # multipliers of the right sign: lam_a >= 0 (an upper bound only); lam_x > 0 only at an upper
-    # bound, < 0 only at a lower one (complementarity: lam times the distance to its bound)
-    sign_a = max(0.0, -lam_a[0]) / scale
-    comp_a = abs(lam_a[0] * (az - uba[0])) / (scale * (1.0 + abs(uba[0])))
-    with np.errstate(invalid="ignore"):
-        gap_up = np.where(lam_x > 0, np.where(np.isfinite(ubx), ubx - z, np.inf), 0.0)
-        gap_lo = np.where(lam_x < 0, np.where(np.isfinite(lbx), z - lbx, np.inf), 0.0)
-        comp_x = np.abs(lam_x) * np.maximum(gap_up, gap_lo) / (
-            scale * (1.0 + np.abs(np.where(lam_x > 0, ubx, np.where(lam_x < 0, lbx, 0.0)))))
-    comp_x = np.where(lam_x == 0, 0.0, comp_x)
-    return float(max(stat, feas_a, feas_x, sign_a, comp_a, float(np.max(comp_x))))
+    scale = 1.0 + float(np.max(np.abs(g))) + float(np.max(np.abs(Hz)))
+    la, ub_a = float(lam_a[0]), float(uba[0])
+    resid = (Hz + g + a * la + lam_x).tolist()
+    az = float(a @ z)
+    worst = max(max(abs(v) for v in resid) / scale,            # stationarity
+                max(0.0, az - ub_a) / (1.0 + abs(ub_a)),         # the constraint
+                max(0.0, -la) / scale,                            # lam_a >= 0 (an upper bound only)
+                abs(la * (az - ub_a)) / (scale * (1.0 + abs(ub_a))))
+    for zi, lo, hi, li in zip(z.tolist(), lbx.tolist(), ubx.tolist(), lam_x.tolist()):
+        worst = max(worst, max(0.0, lo - zi, zi - hi) / (1.0 + abs(zi)))  # the bounds
+        if li > 0:    # an upper bound's multiplier: the bound must be there and active
+            worst = max(worst, li * (hi - zi) / (scale * (1.0 + abs(hi))) if math.isfinite(hi) else math.inf)
+        elif li < 0:  # a lower bound's
+            worst = max(worst, -li * (zi - lo) / (scale * (1.0 + abs(lo))) if math.isfinite(lo) else math.inf)
+    return worst if math.isfinite(worst) else float("inf")
 
 
 class ClfQpSampler:

@@ -173,3 +173,12 @@ def test_the_kkt_check_refuses_a_bound_multiplier_away_from_its_bound():
     c2 = np.array([2.0, 0, 0, 0, 0])
     z2 = np.array([1.0, 0, 0, 0, 0])
     assert _kkt_residual(H, -c2, a, uba, lbx, ubx, z2, np.zeros(1), c2 - z2) < 1e-15
+
+
+def test_a_non_finite_solution_fails_the_kkt_check():
+    from rabbit_hzd.clf_qp import _kkt_residual
+
+    H, g = np.eye(5), np.zeros(5)
+    z = np.array([np.nan, 0, 0, 0, 0])
+    assert _kkt_residual(H, g, np.zeros((1, 5)), np.array([1.0]), -np.ones(5), np.ones(5), z,
+                         np.zeros(1), np.zeros(5)) == float("inf")
