@@ -42,13 +42,13 @@ def part1(model: RabbitModel) -> None:
     fast(x, u)
     ext = model.functions["forward_dynamics"]
     sx = {f.name(): f for f in model.casadi_functions()}["forward_dynamics"]
-    sx_fast = FastFunction(sx)
+    sx_fast = FastFunction(sx, fixed={"body": model.body})
     rows = [
         ("compiled, Function.buffer() eval only", per_call_us(fast._eval, 200000)),
         ("compiled, numpy wrapper (copy in/out)", per_call_us(lambda: fast(x, u), 50000)),
-        ("compiled, ordinary f(x, u) call", per_call_us(lambda: ext(x, u), 5000)),
+        ("compiled, ordinary f(x, u) call", per_call_us(lambda: ext(x, u, model.body), 5000)),
         ("SX virtual machine, buffer", per_call_us(sx_fast._eval, 20000)),
-        ("SX virtual machine, f(x, u) call", per_call_us(lambda: sx(x, u), 2000)),
+        ("SX virtual machine, f(x, u) call", per_call_us(lambda: sx(x, u, model.body), 2000)),
     ]
     print("Constrained forward dynamics (x, u) -> (ddq, lambda), median per call")
     print(f"  {'path':<42} {'us/call':>9}")
@@ -75,7 +75,7 @@ def part2(model: RabbitModel) -> float:
         return field(x, p, w)[0]
 
     def guard(t, x):
-        return monitor(x)[0] if t > 1e-6 else 1.0
+        return monitor(x, p)[0] if t > 1e-6 else 1.0
     guard.terminal = True
     guard.direction = -1
 

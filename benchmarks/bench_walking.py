@@ -59,7 +59,7 @@ def scipy_walk(sim: Simulator, x0, method, steps=STEPS, rtol=1e-8):
         return field(x, p, w)[0]
 
     def guard(t, x):
-        return monitor(x)[0]
+        return monitor(x, p)[0]
     guard.terminal = True
     guard.direction = -1
     x, t, nfev = np.array(x0, float), 0.0, 0

@@ -67,7 +67,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
+from .compiled import FastFunction, cse_function, shared_build
 from .controller import IOController
 from .kinematics import NU, NX
 from .model import check_vector
@@ -186,7 +186,15 @@ class ClfQp:
 
     @cached_property
     def _data(self) -> FastFunction:
-        """x (14), p_law, u_max (4) -> the QP data (H, g, a, uba, lbx, ubx), V, u_IO."""
+        """x (14), p_law, u_max (4) -> the QP data (H, g, a, uba, lbx, ubx), V, u_IO (the
+        controller's model is an entry of p_law: one library for every model of a structure)."""
+        c, s = self.controller, self.settings
+        label = "-".join(("clf-qp-data", c.structure_key(), repr(self.rate), repr(s.regularization),
+                          repr(s.relaxation_weight)))
+        fns, _ = shared_build("rabbit_clf_qp", label, self._data_functions)
+        return FastFunction(fns["clf_qp_data"])
+
+    def _data_functions(self) -> list[ca.Function]:
         c = self.controller
         s = self.settings
         x = ca.SX.sym("x", NX)
@@ -213,10 +221,7 @@ class ClfQp:
         f = cse_function("clf_qp_data", [x, p, umax], [H, g, a, uba, lbx, ubx, V, required, u_io],
                          ["x", "p", "u_max"],
                          ["H", "g", "a", "uba", "lbx", "ubx", "V", "required", "u_io"])
-        key = source_digest("clf-qp-data", c.structure_key(), repr(self.rate), repr(s.regularization),
-                            repr(s.relaxation_weight))
-        fns, _ = build_or_fallback("rabbit_clf_qp", [f], key)
-        return FastFunction(fns["clf_qp_data"])
+        return [f]
 
     @cached_property
     def _solver(self) -> FastFunction:

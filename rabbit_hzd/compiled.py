@@ -23,9 +23,10 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -33,7 +34,7 @@ import numpy as np
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
-    "compilation_enabled", "cache_limit", "CFLAGS", "DEFAULT_CACHE_MAX",
+    "compilation_enabled", "cache_limit", "CFLAGS", "DEFAULT_CACHE_MAX", "shared_build",
 ]
 
 
@@ -308,9 +309,12 @@ class FastFunction:
     ----------
     f : casadi.Function
         Compiled (external) or SX function with dense inputs and outputs.
+    fixed : mapping of input name -> array, optional
+        Inputs bound once to a value (e.g. the ``body`` vector of a plant): they are copied into
+        their buffers here and are not arguments of a call.
     """
 
-    def __init__(self, f: ca.Function) -> None:
+    def __init__(self, f: ca.Function, fixed: Mapping[str, np.ndarray] | None = None) -> None:
         self.function = f
         self._in = self._dense(f, f.n_in(), f.sparsity_in, f.name_in, "input")
         self._out = self._dense(f, f.n_out(), f.sparsity_out, f.name_out, "output")
@@ -319,6 +323,20 @@ class FastFunction:
             self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
         for i, a in enumerate(self._out):
             self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))
+        fixed = dict(fixed or {})
+        names = f.name_in()
+        unknown = sorted(set(fixed) - set(names))
+        if unknown:
+            raise ValueError(f"{f.name()} has no input(s) {unknown}; its inputs: {names}")
+        for name, value in fixed.items():
+            buf = self._in[names.index(name)]
+            arr = np.asarray(value, dtype=float)
+            if arr.size != buf.size:
+                raise ValueError(f"{f.name()}: fixed input '{name}' must have {buf.size} elements, "
+                                 f"got shape {arr.shape}")
+            buf[...] = arr.reshape(buf.shape, order="F")
+        self._free = [i for i, n in enumerate(names) if n not in fixed]
+        self._in_free = [self._in[i] for i in self._free]
         self._shapes_in = [a.shape for a in self._in]
 
     @staticmethod
@@ -339,10 +357,11 @@ class FastFunction:
 
     def __call__(self, *args: np.ndarray) -> tuple[np.ndarray, ...] | np.ndarray:
         """Evaluate; returns one array or a tuple of arrays (one per output)."""
-        if len(args) != len(self._in):
-            raise TypeError(f"{self.name} takes {len(self._in)} arguments "
-                            f"({', '.join(self.function.name_in())}), got {len(args)}")
-        for i, (a, buf) in enumerate(zip(args, self._in)):
+        if len(args) != len(self._in_free):
+            names = [self.function.name_in(i) for i in self._free]
+            raise TypeError(f"{self.name} takes {len(names)} arguments "
+                            f"({', '.join(names)}), got {len(args)}")
+        for i, a, buf in zip(self._free, args, self._in_free):
             arr = np.asarray(a, dtype=float)
             if arr.size != buf.size:
                 raise ValueError(f"{self.name}: argument '{self.function.name_in(i)}' must have "
@@ -372,3 +391,31 @@ def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
         return {f.name(): f for f in functions}, None
     return load_functions(lib, [f.name() for f in functions]), lib
 
+
+
+_SHARED: dict[tuple, tuple[dict[str, ca.Function], Path | None]] = {}
+_SHARED_LOCK = threading.Lock()
+
+
+def shared_build(name: str, label: str, make_functions: Callable[[], Sequence[ca.Function]],
+                 extra_sources: Sequence[Path] = (), headers: Callable[[], Mapping[str, str]] | None = None,
+                 ) -> tuple[dict[str, ca.Function], Path | None]:
+    """:func:`build_or_fallback` once per process for a library *structure*.
+
+    ``label`` names the structure (e.g. a feedback law's ``structure_key()``): within one process
+    the same label must mean the same code.  The first call derives the functions
+    (``make_functions()``), generates and compiles (or loads) the library; later calls, e.g. for
+    another plant, whose parameters are run-time inputs, return the loaded functions at once.
+    The memo is keyed by the label, the compile switch, the compiler and the cache directory,
+    so a test that changes ``$RABBIT_HZD_CACHE`` or ``$RABBIT_HZD_COMPILE`` gets its own build.
+    It holds loaded libraries only (what they compute never depends on it).
+    """
+    key = (name, label, compilation_enabled(), compiler_path(), str(cache_dir()))
+    with _SHARED_LOCK:
+        hit = _SHARED.get(key)
+    if hit is not None:
+        return hit
+    built = build_or_fallback(name, make_functions(), source_digest(name, label), extra_sources,
+                              headers() if headers is not None else None)
+    with _SHARED_LOCK:
+        return _SHARED.setdefault(key, built)

@@ -42,13 +42,14 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
+from .compiled import FastFunction, cse_function, shared_build
+from .dynamics import runtime_model
 from .feedback import FeedbackLaw
 from .gait import Gait, load_gait
 from .kinematics import NQ, NU, NX
 from .model import RabbitModel, check_vector
 from .outputs import output_jacobian, outputs
-from .params import RabbitParams
+from .params import N_BODY, RabbitParams
 
 __all__ = ["IOController", "psi_a", "finite_time_feedback", "check_psi_parameters",
            "DecouplingReport", "SingularDecouplingError", "LOSS_METRICS"]
@@ -158,8 +159,10 @@ class IOController(FeedbackLaw):
         self.loss_metric_name = loss_metric
         if self.v_offset and not self.correction:
             raise ValueError("v_offset=True needs correction=True (the offset is a held input)")
+        if not isinstance(self.model_params, RabbitParams):
+            raise ValueError(f"model_params must be a RabbitParams, got {type(self.model_params).__name__}")
         self.degree = int(np.asarray(gait.alpha).shape[1] - 1)
-        self.n_params = NU * (self.degree + 1) + 4
+        self.n_params = NU * (self.degree + 1) + 4 + N_BODY
         self.n_hold = (NU * NU + NU + (NU if self.v_offset else 0)) if self.correction else 0
 
     @classmethod
@@ -176,34 +179,36 @@ class IOController(FeedbackLaw):
     def structure_key(self) -> str:
         vo = "-voff" if self.v_offset else ""
         lm = "-lossT" if self.loss_metric_name == "torque" else ""
-        return (f"io-v1-M{self.degree}-corr{int(self.correction)}{vo}{lm}-"
-                f"model{self.model_params.digest()}")
+        return f"io-v2-M{self.degree}-corr{int(self.correction)}{vo}{lm}"
 
     def parameter_layout(self) -> dict[str, slice]:
         """Where each parameter sits in :meth:`parameters`: ``alpha`` (vec of the 4 x (M+1)
-        Bezier coefficients, column-major), ``theta_plus``, ``theta_minus`` [rad], ``epsilon`` [s]
-        and ``a`` (the psi_a exponent)."""
+        Bezier coefficients, column-major), ``theta_plus``, ``theta_minus`` [rad], ``epsilon`` [s],
+        ``a`` (the psi_a exponent) and ``model``, the body vector of the controller's model
+        (:meth:`~rabbit_hzd.params.RabbitParams.body_vector`): the model is a run-time input, so
+        the nominal controller and the oracle of any plant share one compiled library."""
         n = NU * (self.degree + 1)
         names = ("theta_plus", "theta_minus", "epsilon", "a")
-        return {"alpha": slice(0, n), **{k: slice(n + i, n + i + 1) for i, k in enumerate(names)}}
+        return {"alpha": slice(0, n), **{k: slice(n + i, n + i + 1) for i, k in enumerate(names)},
+                "model": slice(n + 4, n + 4 + N_BODY)}
 
     def parameters(self) -> np.ndarray:
         """The law's parameter vector p_law, laid out as :meth:`parameter_layout` says."""
         g = self.gait
         return np.concatenate([np.asarray(g.alpha, float).T.ravel(),
-                               [g.theta_plus, g.theta_minus, self.epsilon, self.a]])
+                               [g.theta_plus, g.theta_minus, self.epsilon, self.a],
+                               self.model_params.body_vector()])
 
     def unpack_parameters(self, p) -> dict[str, np.ndarray | float]:
-        """Name the entries of a numeric p_law: ``alpha`` (4 x (M+1)) and the four scalars."""
+        """Name the entries of a numeric p_law: ``alpha`` (4 x (M+1)), the four scalars and
+        ``model`` (the body vector, :data:`~rabbit_hzd.params.N_BODY`)."""
         p = check_vector(p, self.n_params, "p")
-        out: dict[str, np.ndarray | float] = {k: float(p[s][0]) for k, s in self.parameter_layout().items()
-                                               if k != "alpha"}
-        out["alpha"] = p[self.parameter_layout()["alpha"]].reshape(self.degree + 1, NU).T.copy()
+        lay = self.parameter_layout()
+        out: dict[str, np.ndarray | float] = {k: float(p[s][0]) for k, s in lay.items()
+                                               if k not in ("alpha", "model")}
+        out["alpha"] = p[lay["alpha"]].reshape(self.degree + 1, NU).T.copy()
+        out["model"] = p[lay["model"]].copy()
         return out
-
-    @cached_property
-    def _model(self) -> RabbitModel:
-        return RabbitModel(self.model_params)
 
     def _unpack(self, p):
         """Symbolic (alpha, theta+, theta-, epsilon, a) of a p_law (:meth:`parameter_layout`)."""
@@ -211,12 +216,20 @@ class IOController(FeedbackLaw):
         alpha = ca.reshape(p[lay["alpha"]], NU, self.degree + 1)
         return (alpha, *(p[lay[k].start] for k in ("theta_plus", "theta_minus", "epsilon", "a")))
 
+    def model_slice(self) -> slice:
+        """The ``model`` entries of :meth:`parameter_layout` (the controller model's body vector)."""
+        return self.parameter_layout()["model"]
+
+    def model_body(self, p):
+        """The controller model's body vector inside a (symbolic or numeric) p_law."""
+        return p[self.parameter_layout()["model"]]
+
     def terms(self, x, p, v_offset=None):
         """Symbolic (y, dy, Lf2y, LgLfy, v, u_io) for state x and parameters p
         (``v_offset``, if given, is added to psi_a's virtual input)."""
-        s = self._model.symbolic
-        affine = ca.Function("affine", [s.x], [s.ddq_drift, s.ddq_gain])
-        f_m, g_m = affine(x)
+        s = runtime_model()  # the run-time form: the model's body vector is an entry of p
+        affine = ca.Function("affine", [s.x, s.body], [s.ddq_drift, s.ddq_gain])
+        f_m, g_m = affine(x, self.model_body(p))
         q, dq = x[:NQ], x[NQ:]
         alpha, th_p, th_m, eps, a = self._unpack(p)
         y, dy = outputs(q, dq, alpha, th_p, th_m)
@@ -256,16 +269,22 @@ class IOController(FeedbackLaw):
         return u_io + ca.mtimes(A, v) + beta
 
     # -------------------------------------------------------------- numeric
-    @cached_property
-    def _numeric(self) -> FastFunction:
+    def _io_terms_functions(self) -> list[ca.Function]:
         x = ca.SX.sym("x", NX)
         p = ca.SX.sym("p", self.n_params)
         y, dy, Lf2, LgLf, v, u_io = self.terms(x, p)
-        f = cse_function("io_terms", [x, p], [u_io, v, y, dy, Lf2, LgLf],
-                         ["x", "p"], ["u_io", "v", "y", "dy", "Lf2y", "LgLfy"])
-        key = source_digest("io-terms", self.structure_key())
-        fns, _ = build_or_fallback("rabbit_io", [f], key)
+        return [cse_function("io_terms", [x, p], [u_io, v, y, dy, Lf2, LgLf],
+                             ["x", "p"], ["u_io", "v", "y", "dy", "Lf2y", "LgLfy"])]
+
+    @cached_property
+    def _numeric(self) -> FastFunction:
+        """io_terms(x, p) from the library of this structure (shared by every model and gait)."""
+        fns, _ = shared_build("rabbit_io", "io-terms-" + self.structure_key(), self._io_terms_functions)
         return FastFunction(fns["io_terms"])
+
+    @cached_property
+    def _p(self) -> np.ndarray:
+        return self.parameters()
 
     def evaluate(self, x) -> dict[str, np.ndarray]:
         """Numeric u_IO(x), v(x), y, dy, Lf2y, LgLfy at state ``x`` (stance-foot frame).
@@ -276,7 +295,7 @@ class IOController(FeedbackLaw):
             If L_gL_f y is singular at ``x`` (the torque would be infinite).
         """
         x = check_vector(x, NX, "x")
-        u, v, y, dy, Lf2, LgLf = self._numeric(x, self.parameters())
+        u, v, y, dy, Lf2, LgLf = self._numeric(x, self._p)
         if not np.all(np.isfinite(u)) or np.linalg.cond(LgLf) > 1e12:
             raise SingularDecouplingError(
                 f"L_gL_f y is singular at x (condition number {np.linalg.cond(LgLf):.3g})")

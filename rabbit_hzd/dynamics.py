@@ -33,16 +33,18 @@ compiled functions.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import casadi as ca
 
 from .kinematics import IQ1, NQ, NU, link_geometry, relabel
-from .params import RabbitParams
+from .params import BODY_FIELDS, N_BODY, RabbitParams
 
 __all__ = [
     "SymbolicRabbit", "derive", "ldl_solve", "input_matrix", "impact_expressions",
-    "angular_momentum_about",
+    "angular_momentum_about", "runtime_model",
 ]
 
 
@@ -101,8 +103,12 @@ def _inv2(S: ca.SX) -> ca.SX:
 class SymbolicRabbit:
     """Symbolic expressions of the RABBIT model (CasADi SX), derived by :func:`derive`."""
 
-    params: RabbitParams
-    """Parameters the expressions were derived for (baked in as constants)."""
+    params: RabbitParams | None
+    """Parameters baked in as constants, or None for the run-time form (``body`` a symbol)."""
+    body: ca.SX | None
+    """The body vector symbol (:data:`~rabbit_hzd.params.BODY_FIELDS`) of the run-time form, else None."""
+    body_values: tuple
+    """The body vector's entries as they enter the expressions (symbols or numbers)."""
     q: ca.SX
     """Generalized coordinates (7)."""
     dq: ca.SX
@@ -155,38 +161,73 @@ class SymbolicRabbit:
         """State x = [q; dq] (14)."""
         return ca.vertcat(self.q, self.dq)
 
+    @property
+    def inputs(self) -> list[ca.SX]:
+        """The parameter inputs of a function of these expressions: ``[body]`` or ``[]``."""
+        return [] if self.body is None else [self.body]
 
-def derive(params: RabbitParams) -> SymbolicRabbit:
+
+_LINK_TYPE = (0, 1, 2, 1, 2)
+"""Link type of each of :data:`~rabbit_hzd.kinematics.LINKS`: 0 torso, 1 femur, 2 tibia."""
+
+
+def _link_terms(q, dq, b):
+    """Per link: (proximal joint position, its velocity, angle, rate, m, m c, J), body entries ``b``.
+
+    With the link's COM at distance c along ``e = (sin phi, cos phi)`` from its proximal joint
+    ``p_j``: ``p_c = p_j + c e`` and ``v_c = v_j + c w e'`` (``e' = (cos phi, -sin phi)``), so
+    its kinetic energy ``m |v_c|^2 / 2 + I w^2 / 2`` is
+    ``m |v_j|^2 / 2 + (m c) w (v_j . e') + (I + m c^2) w^2 / 2``: linear in (m, m c, J).
+    """
+    P = dict(zip(BODY_FIELDS, b))
+    lengths = SimpleNamespace(l_torso=P["l_torso"], l_femur=P["l_femur"], l_tibia=P["l_tibia"],
+                              c_torso=0.0, c_femur=0.0, c_tibia=0.0)
+    geo = link_geometry(q, lengths)
+    out = []
+    for k, (pj, phi) in enumerate(zip(geo.proximal, geo.angles)):
+        i = _LINK_TYPE[k]
+        pj = ca.vertcat(*pj)
+        out.append((pj, ca.jtimes(pj, q, dq), phi, ca.jtimes(phi, q, dq), b[i], b[3 + i], b[6 + i]))
+    return geo, out
+
+
+def derive(params: RabbitParams | None = None) -> SymbolicRabbit:
     """Derive D, C, G, B, J, dJ*dq, energies and the constrained dynamics.
 
     Parameters
     ----------
-    params : RabbitParams
-        Model parameters; they enter the expressions as numeric constants.
+    params : RabbitParams, optional
+        Model parameters entering the expressions as numeric constants (for a symbolic use of
+        one model, e.g. the gait optimizer's NLP).  None (default): the run-time form, in which
+        the body vector (:meth:`RabbitParams.body_vector`) is the symbol ``body``, the input of
+        every compiled function.
 
     Returns
     -------
     SymbolicRabbit
     """
-    p = params
     q = ca.SX.sym("q", NQ)
     dq = ca.SX.sym("dq", NQ)
     u = ca.SX.sym("u", NU)
-    geo = link_geometry(q, p)
-    masses, inertias = p.link_masses, p.link_inertias
+    if params is None:
+        body = ca.SX.sym("body", N_BODY)
+        b = tuple(body[i] for i in range(N_BODY))
+    else:
+        body = None
+        b = tuple(float(v) for v in params.body_vector())
+    P = dict(zip(BODY_FIELDS, b))
+    numeric = body is None
+    geo, links = _link_terms(q, dq, b)
 
     kinetic = 0
     potential = 0
-    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, masses, inertias):
-        pc = ca.vertcat(cx, cy)
-        vc = ca.jtimes(pc, q, dq)
-        w = ca.jtimes(phi, q, dq)
-        kinetic = kinetic + 0.5 * m * ca.dot(vc, vc) + 0.5 * inertia * w * w
-        potential = potential + m * p.g * cy
-    if p.rotor_inertia_on:
-        reflected = p.gear_ratio ** 2 * p.rotor_inertia
+    for pj, vj, phi, w, m, mc, J in links:
+        e_rate = ca.vertcat(ca.cos(phi), -ca.sin(phi))
+        kinetic = kinetic + 0.5 * m * ca.dot(vj, vj) + mc * w * ca.dot(vj, e_rate) + 0.5 * J * w * w
+        potential = potential + P["g"] * (m * pj[1] + mc * ca.cos(phi))
+    if not (numeric and P["rotor_reflected"] == 0.0):
         for i in range(NU):
-            kinetic = kinetic + 0.5 * reflected * dq[IQ1 + i] ** 2
+            kinetic = kinetic + 0.5 * P["rotor_reflected"] * dq[IQ1 + i] ** 2
 
     D = ca.hessian(kinetic, dq)[0]
     # Christoffel symbols: C_kj = sum_i 1/2 (dD_kj/dq_i + dD_ki/dq_j - dD_ij/dq_k) dq_i
@@ -213,8 +254,8 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
     coriolis = ca.jtimes(ca.mtimes(D, dq), q, dq) - ca.gradient(kinetic, q)
     # constrained stance dynamics in control-affine form
     tau0 = -coriolis - G
-    if p.joint_damping > 0:  # viscous joint friction -b dq_a, through B like the motor torques
-        tau0 = tau0 - ca.mtimes(ca.SX(B), p.joint_damping * dq[IQ1:IQ1 + NU])
+    if not (numeric and P["joint_damping"] == 0.0):  # viscous joint friction -b dq_a, through B
+        tau0 = tau0 - ca.mtimes(ca.SX(B), P["joint_damping"] * dq[IQ1:IQ1 + NU])
     Y = ldl_solve(D, ca.horzcat(tau0, ca.SX(B), J1.T))
     Y0, Yb, YJ = Y[:, 0], Y[:, 1:1 + NU], Y[:, 1 + NU:]
     Sinv = _inv2(ca.mtimes(J1, YJ))
@@ -225,16 +266,24 @@ def derive(params: RabbitParams) -> SymbolicRabbit:
 
     pts = ca.horzcat(*[ca.vertcat(*pt) for pt in (geo.hip, geo.head, geo.stance_knee,
                                                    geo.stance_foot, geo.swing_knee, geo.swing_foot)])
-    mtot = sum(masses)
-    com = ca.vertcat(sum(m * c[0] for m, c in zip(masses, geo.com)) / mtot,
-                     sum(m * c[1] for m, c in zip(masses, geo.com)) / mtot)
+    # whole-body COM: sum_i (m_i p_j + (m c)_i e_i) / sum_i m_i
+    mtot = sum(m for *_, m, _, _ in links)
+    first = sum(m * pj + mc * ca.vertcat(ca.sin(phi), ca.cos(phi)) for pj, _, phi, _, m, mc, _ in links)
+    com = first / mtot
     return SymbolicRabbit(
-        params=p, q=q, dq=dq, u=u, D=D, C=C, coriolis=coriolis, G=G, B=B,
+        params=params, body=body, body_values=b, q=q, dq=dq, u=u, D=D, C=C, coriolis=coriolis, G=G, B=B,
         J_stance=J1, dJdq_stance=dJdq1, J_swing=J2, dJdq_swing=dJdq2,
         stance_foot=stance, swing_foot=swing, swing_velocity=ca.mtimes(J2, dq),
         kinetic=kinetic, potential=potential, ddq_drift=ddq_drift, ddq_gain=ddq_gain, lam0=lam0, lam1=lam1,
         points=pts, com=com,
     )
+
+
+@functools.lru_cache(maxsize=1)
+def runtime_model() -> SymbolicRabbit:
+    """``derive()``, the run-time form, derived once per process (its symbols are shared by the
+    compiled functions built from it; derivation takes about 0.15 s)."""
+    return derive()
 
 
 def impact_expressions(sym: SymbolicRabbit) -> dict[str, ca.SX]:
@@ -262,18 +311,21 @@ def impact_expressions(sym: SymbolicRabbit) -> dict[str, ca.SX]:
 def angular_momentum_about(sym: SymbolicRabbit, point: ca.SX) -> ca.SX:
     """Angular momentum of the whole robot about a world point (clockwise positive) [kg m^2/s].
 
-    Uses the link COM velocities and angular rates.  Public diagnostic (exported as
+    Per link, with ``r = p_j - point`` from the point to the proximal joint and the planar cross
+    product ``a x b = a_x b_y - a_y b_x``:
+    ``H = -m (r x v_j) - (m c) (w (r x e') + e x v_j) + J w`` (``m (r_c x v_c) + I w`` written
+    in the body vector's entries).  Public diagnostic (exported as
     :meth:`RabbitModel.angular_momentum`); the controller and simulator do not use it, the
     impact tests do (conservation about the impact point).
     """
-    p = sym.params
-    geo = link_geometry(sym.q, p)
-    h = 0
-    for (cx, cy), phi, m, inertia in zip(geo.com, geo.angles, p.link_masses, p.link_inertias):
-        pc = ca.vertcat(cx, cy)
-        vc = ca.jtimes(pc, sym.q, sym.dq)
-        r = pc - point
-        # clockwise-positive planar cross product: -(r_x v_y - r_y v_x)
-        h = h - m * (r[0] * vc[1] - r[1] * vc[0]) + inertia * ca.jtimes(phi, sym.q, sym.dq)
-    return h
+    def cross(a, b):
+        return a[0] * b[1] - a[1] * b[0]
 
+    _, links = _link_terms(sym.q, sym.dq, sym.body_values)
+    h = 0
+    for pj, vj, phi, w, m, mc, J in links:
+        r = pj - point
+        e = ca.vertcat(ca.sin(phi), ca.cos(phi))
+        e_rate = ca.vertcat(ca.cos(phi), -ca.sin(phi))
+        h = h - m * cross(r, vj) - mc * (w * cross(r, e_rate) + cross(e, vj)) + J * w
+    return h

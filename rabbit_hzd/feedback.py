@@ -58,6 +58,13 @@ class FeedbackLaw(abc.ABC):
         """
         return None
 
+    def model_slice(self) -> slice | None:
+        """Where the body vector of the law's model sits in ``p`` (None, the default: the law
+        uses no model).  A closed loop whose plant has the same body vector (the oracle, or the
+        nominal model on the nominal plant) compiles the law on the plant's entries, so the
+        plant's and the model's dynamics are computed once."""
+        return None
+
     def loss_metric(self, x: ca.SX, p: ca.SX) -> ca.SX | None:
         """Weight W (4 x 4) of the linearization defect ``W (v - ydd)`` whose squared norm the
         closed loop integrates as the loss; None (the default) is the identity, the paper's

@@ -95,6 +95,8 @@ class LinkGeometry:
     """Centres of mass of the links in :data:`LINKS` order."""
     angles: tuple[Any, ...]
     """Absolute link angles in :data:`LINKS` order."""
+    proximal: tuple[tuple[Any, Any], ...] = ()
+    """The proximal joint of each link in :data:`LINKS` order (hip, hip, stance knee, hip, swing knee)."""
 
 
 def link_geometry(q: Any, p: RabbitParams) -> LinkGeometry:
@@ -128,7 +130,7 @@ def link_geometry(q: Any, p: RabbitParams) -> LinkGeometry:
     )
     return LinkGeometry(hip=hip, head=head, stance_knee=k1, stance_foot=f1,
                         swing_knee=k2, swing_foot=f2, com=com,
-                        angles=(th_t, th_f1, th_t1, th_f2, th_t2))
+                        angles=(th_t, th_f1, th_t1, th_f2, th_t2), proximal=(hip, hip, k1, hip, k2))
 
 
 def relabel_indices() -> list[int]:

@@ -8,7 +8,26 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-__all__ = ["RabbitParams"]
+import numpy as np
+
+__all__ = ["RabbitParams", "BODY_FIELDS", "N_BODY"]
+
+BODY_FIELDS = (
+    "m_torso", "m_femur", "m_tibia",
+    "mc_torso", "mc_femur", "mc_tibia",
+    "J_torso", "J_femur", "J_tibia",
+    "l_torso", "l_femur", "l_tibia",
+    "g", "joint_damping", "rotor_reflected",
+)
+"""The body vector: the run-time parameters of every compiled function (:meth:`RabbitParams.body_vector`).
+
+Per link type (torso, femur, tibia): the mass m [kg], its first moment about the link's proximal
+joint m c [kg m] and its inertia about that joint J = I + m c^2 [kg m^2] (the dynamics are linear
+in these); then the lengths l [m], gravity g [m/s^2], the joint damping b [N m s/rad] and the
+reflected rotor inertia gear_ratio^2 rotor_inertia [kg m^2] (0 when ``rotor_inertia_on`` is off)."""
+
+N_BODY = len(BODY_FIELDS)
+"""Length of the body vector."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +142,23 @@ class RabbitParams:
     def leg_length(self) -> float:
         """Length of a straight leg, hip to foot [m]."""
         return self.l_femur + self.l_tibia
+
+    def body_vector(self) -> np.ndarray:
+        """The run-time parameter vector of the compiled model (:data:`BODY_FIELDS` order).
+
+        A plant is data, not code: every compiled function of the package (dynamics, impact
+        map, closed-loop field, controller terms) takes this vector as an input, so one compiled
+        library serves every set of parameters (pinocchio's ``Model``, python-control's
+        ``params``).  The inertial entries are the barycentric ones, (m, m c, I + m c^2) per link
+        type, in which the Lagrangian is linear.
+        """
+        mc = (self.m_torso * self.c_torso, self.m_femur * self.c_femur, self.m_tibia * self.c_tibia)
+        J = (self.I_torso + self.m_torso * self.c_torso ** 2,
+             self.I_femur + self.m_femur * self.c_femur ** 2,
+             self.I_tibia + self.m_tibia * self.c_tibia ** 2)
+        rotor = self.gear_ratio ** 2 * self.rotor_inertia if self.rotor_inertia_on else 0.0
+        return np.array([self.m_torso, self.m_femur, self.m_tibia, *mc, *J,
+                         self.l_torso, self.l_femur, self.l_tibia, self.g, self.joint_damping, rotor])
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form (JSON-serializable), the inverse of :meth:`from_dict`."""

@@ -34,6 +34,14 @@ Poincaré section then holds the motors' torques too (:class:`poincare.PostImpac
 Applied in the order of the table: the scales, then the COM shift, then the payload. The text
 form (``--plant``) is ``key=value`` pairs separated by commas (or semicolons), e.g.
 ``torso_scale=1.5,joint_damping=2``, or the path of a JSON file holding one object.
+
+A :class:`PlantFamily` is a set of plants, the robot one has when its parameters are known to
+within ranges: per field a range ``low:high`` (uniform), a set ``a|b|c`` (each equally likely)
+or a value, e.g. ``scale=1:4,femur_scale=0.6:1.4,actuator_lag=0|0.005`` (``--plant-family``);
+:meth:`PlantFamily.sample` draws plants from it, reproducibly on every machine.  Plants are
+data: the compiled libraries take the plant's parameters as run-time inputs, so a family of a
+thousand plants compiles nothing after the first build of each structure (with and without a
+lag).
 """
 from __future__ import annotations
 
@@ -46,7 +54,7 @@ from typing import Any, Mapping
 
 from .params import RabbitParams
 
-__all__ = ["PlantSpec", "parse_plant"]
+__all__ = ["PlantSpec", "parse_plant", "PlantFamily", "parse_plant_family"]
 
 
 @dataclass(frozen=True)
@@ -175,17 +183,7 @@ def parse_plant(text: str | Path | Mapping | PlantSpec | None, scale: float | No
     else:
         s = str(text).strip()
         if s.endswith(".json") or Path(s).is_file():
-            path = Path(s)
-            try:
-                data = json.loads(path.read_text())
-            except OSError as e:
-                raise ValueError(f"plant file {path}: {e.strerror or e}") from None
-            except json.JSONDecodeError as e:
-                raise ValueError(f"plant file {path} is not JSON ({e})") from None
-            try:
-                spec = PlantSpec.from_dict(data)
-            except ValueError as e:
-                raise ValueError(f"plant file {path}: {e}") from None
+            spec = _from_json_file(Path(s), "plant file", PlantSpec.from_dict)
         else:
             fields: dict[str, float] = {}
             for pair in (p.strip() for p in s.replace(";", ",").split(",") if p.strip()):
@@ -204,3 +202,222 @@ def parse_plant(text: str | Path | Mapping | PlantSpec | None, scale: float | No
             raise ValueError(f"the plant's scale is given twice ({spec.scale:g} and --scale {scale:g}): give it once")
         spec = dataclasses.replace(spec, scale=float(scale))
     return spec
+
+
+def _uniforms(seed: int):
+    """Uniform doubles in [0, 1) from the raw 64-bit stream of PCG64(seed): the top 53 bits of each
+    word.  The bit generator's stream is fixed by NumPy's stability policy (the transformations of
+    ``Generator`` methods are not), so the draws are the same on every machine and version."""
+    import numpy as np
+
+    bits = np.random.PCG64(seed)
+    while True:
+        yield (int(bits.random_raw()) >> 11) * 2.0 ** -53
+
+
+@dataclass(frozen=True)
+class PlantFamily:
+    """A family of plants: per :class:`PlantSpec` field a range, a set of values, or a value."""
+
+    ranges: tuple[tuple[str, float, float], ...] = ()
+    """``(field, low, high)``: the field drawn uniformly from [low, high]."""
+    sets: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    """``(field, values)``: the field one of the values, each equally likely."""
+    base: PlantSpec = PlantSpec()
+    """The fields the family does not vary (the nominal plant's by default)."""
+
+    def __post_init__(self) -> None:
+        names = [f.name for f in dataclasses.fields(PlantSpec)]
+        if not isinstance(self.base, PlantSpec):
+            raise ValueError(f"PlantFamily.base must be a PlantSpec, got {type(self.base).__name__}")
+        ranges, sets, seen = [], [], set()
+        for entry in self.ranges:
+            try:
+                name, low, high = entry
+            except (TypeError, ValueError):
+                raise ValueError(f"PlantFamily.ranges entries are (field, low, high), got {entry!r}") from None
+            ranges.append((self._field(name, names, seen), *self._bounds(name, low, high)))
+        for entry in self.sets:
+            try:
+                name, values = entry
+                values = tuple(values)
+            except (TypeError, ValueError):
+                raise ValueError(f"PlantFamily.sets entries are (field, values), got {entry!r}") from None
+            name = self._field(name, names, seen)
+            if not values:
+                raise ValueError(f"plant family field {name}: give at least one value")
+            sets.append((name, tuple(self._value(name, v) for v in values)))
+        order = {n: i for i, n in enumerate(names)}
+        object.__setattr__(self, "ranges", tuple(sorted(ranges, key=lambda r: order[r[0]])))
+        object.__setattr__(self, "sets", tuple(sorted(sets, key=lambda r: order[r[0]])))
+
+    @staticmethod
+    def _field(name, names, seen) -> str:
+        if name not in names:
+            raise ValueError(f"unknown plant family field {name!r}; valid fields: {', '.join(names)}")
+        if name in seen:
+            raise ValueError(f"plant family gives {name} twice: give each field once")
+        seen.add(name)
+        return name
+
+    def _value(self, name: str, v) -> float:
+        """v as a valid value of the field (PlantSpec's own check names the field)."""
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"plant family field {name}: {v!r} is not a number")
+        try:
+            dataclasses.replace(self.base, **{name: float(v)})
+        except ValueError as e:
+            raise ValueError(f"plant family field {name} = {v!r}: {e}") from None
+        return float(v)
+
+    def _bounds(self, name: str, low, high) -> tuple[float, float]:
+        lo, hi = self._value(name, low), self._value(name, high)
+        if not lo <= hi:
+            raise ValueError(f"plant family field {name}: the range {lo:g}:{hi:g} is empty (write low:high)")
+        return lo, hi
+
+    @property
+    def varied(self) -> tuple[str, ...]:
+        """The fields the family varies, in :class:`PlantSpec` order."""
+        names = {r[0] for r in self.ranges} | {s[0] for s in self.sets}
+        return tuple(f.name for f in dataclasses.fields(PlantSpec) if f.name in names)
+
+    def sample(self, n: int, seed: int) -> list[PlantSpec]:
+        """``n`` plants drawn with ``seed`` (a non-negative integer), the same on every machine.
+
+        One uniform draw per varied field and plant, in :class:`PlantSpec` field order, from the
+        raw PCG64 stream (:func:`_uniforms`): a range maps it to ``low + u (high - low)``, a set
+        to its ``floor(u k)``-th value.
+        """
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"the number of plants must be a non-negative integer, got {n!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"the plant seed must be a non-negative integer, got {seed!r}")
+        law = {name: ("range", lo, hi) for name, lo, hi in self.ranges}
+        law.update({name: ("set", values) for name, values in self.sets})
+        draws = _uniforms(seed)
+        out = []
+        for _ in range(n):
+            fields = {}
+            for name in self.varied:
+                u = next(draws)
+                kind, *args = law[name]
+                if kind == "range":
+                    lo, hi = args
+                    fields[name] = lo + u * (hi - lo)
+                else:
+                    (values,) = args
+                    fields[name] = values[min(int(u * len(values)), len(values) - 1)]
+            out.append(dataclasses.replace(self.base, **fields))
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form: ``{field: value | [low, high] | {"set": [values]}}`` (fixed fields that differ
+        from the nominal plant, then the varied ones); the inverse of :meth:`from_dict`."""
+        out: dict[str, Any] = dict(self.base.changes())
+        for name, lo, hi in self.ranges:
+            out[name] = [lo, hi]
+        for name, values in self.sets:
+            out[name] = {"set": list(values)}
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "PlantFamily":
+        """Build from the JSON form, naming a bad field and what to write instead."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a plant family must be an object of fields, got {type(data).__name__}")
+        fixed, ranges, sets = {}, [], []
+        for name, v in data.items():
+            if isinstance(v, Mapping):
+                if set(v) != {"set"} or not isinstance(v["set"], (list, tuple)):
+                    raise ValueError(f"plant family field {name}: write {{\"set\": [values]}}, got {v!r}")
+                sets.append((name, tuple(v["set"])))
+            elif isinstance(v, (list, tuple)):
+                if len(v) != 2:
+                    raise ValueError(f"plant family field {name}: a range is [low, high], got {v!r}")
+                ranges.append((name, v[0], v[1]))
+            else:
+                fixed[name] = v
+        varied = {r[0] for r in ranges} | {s[0] for s in sets}
+        base = PlantSpec.from_dict({k: v for k, v in fixed.items() if k not in varied})
+        return cls(ranges=tuple(ranges), sets=tuple(sets), base=base)
+
+    def text(self) -> str:
+        """The canonical text form (``field=low:high``, ``field=a|b``, ``field=value``), read back by
+        :func:`parse_plant_family`."""
+        g = lambda v: format(v, ".12g")  # noqa: E731
+        parts = [f"{k}={g(v)}" for k, v in self.base.changes().items()]
+        parts += [f"{n}={g(lo)}:{g(hi)}" for n, lo, hi in self.ranges]
+        parts += [f"{n}=" + "|".join(g(v) for v in values) for n, values in self.sets]
+        return ",".join(parts)
+
+    def describe(self) -> str:
+        """Short text of the family, e.g. ``'scale 1-4, femur_scale 0.6-1.4'``."""
+        parts = [f"{n} {lo:g}-{hi:g}" for n, lo, hi in self.ranges]
+        parts += [f"{n} in {{{', '.join(format(v, 'g') for v in values)}}}" for n, values in self.sets]
+        parts += [f"{k} {v:g}" for k, v in self.base.changes().items()]
+        return ", ".join(parts) if parts else "the nominal plant"
+
+
+def parse_plant_family(text: str | Path | Mapping | PlantFamily) -> PlantFamily:
+    """A :class:`PlantFamily` from ``field=low:high|a|b|value,...``, a JSON file, a mapping or a family.
+
+    Raises ``ValueError`` naming the pair, the field or the file.
+    """
+    if isinstance(text, PlantFamily):
+        return text
+    if isinstance(text, Mapping):
+        return PlantFamily.from_dict(text)
+    s = str(text).strip()
+    if s.endswith(".json") or Path(s).is_file():
+        return _from_json_file(Path(s), "plant family file", PlantFamily.from_dict)
+    if not s:
+        raise ValueError("the plant family is empty: write field=low:high,... (e.g. scale=1:4)")
+    data: dict[str, Any] = {}
+
+    def number(pair, v):
+        try:
+            return _plain_float(v)
+        except ValueError:
+            raise ValueError(f"plant family {pair!r}: {v.strip()!r} is not a number") from None
+
+    for pair in (p.strip() for p in s.replace(";", ",").split(",") if p.strip()):
+        key, sep, value = pair.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"plant family {pair!r}: write field=low:high, field=a|b or field=value")
+        if key in data:
+            raise ValueError(f"plant family {s!r} gives {key} twice: give each field once")
+        if ":" in value:
+            lo, _, hi = value.partition(":")
+            data[key] = [number(pair, lo), number(pair, hi)]
+        elif "|" in value:
+            data[key] = {"set": [number(pair, v) for v in value.split("|")]}
+        else:
+            data[key] = number(pair, value)
+    return PlantFamily.from_dict(data)
+
+
+def _from_json_file(path: Path, what: str, build):
+    """``build(object)`` of a JSON file, every failure a ValueError naming ``what`` and the path."""
+    try:
+        data = json.loads(path.read_text())
+    except OSError as e:
+        raise ValueError(f"{what} {path}: {e.strerror or e}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{what} {path} is not JSON ({e})") from None
+    try:
+        return build(data)
+    except ValueError as e:
+        raise ValueError(f"{what} {path}: {e}") from None
+
+
+def _plain_float(text: str) -> float:
+    """float() of a plain decimal number (no digit separators '_', no 'inf'/'nan')."""
+    t = text.strip()
+    if "_" in t or not t:
+        raise ValueError(t)
+    v = float(t)
+    if not math.isfinite(v):
+        raise ValueError(t)
+    return v

@@ -8,7 +8,10 @@ For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
     with the plant's constrained dynamics, ``lam`` the stance contact force and
     ``mon = [g, dg, ahead]`` (swing-foot height above the stance foot, its rate,
     swing-foot x relative to the stance foot), ``u_cmd`` the torque before
-    saturation (a non-finite command stops the run).  ``p = [u_max (4), p_law]``.
+    saturation (a non-finite command stops the run).
+    ``p = [u_max (4), body (the plant's body vector), T (the lag's time constant, with a lag
+    only), p_law]`` (:meth:`StanceField.parameter_layout`): the plant is a run-time input, so one
+    library serves every plant of a structure (law structure, with or without a lag).
     ``obs = [y, dy, v, ydd, defect]`` (4 each, :data:`OBS_LAYOUT`) for a law with outputs
     (:meth:`~rabbit_hzd.feedback.FeedbackLaw.output_terms`): the outputs, their
     rates, the virtual input, the *plant's* output acceleration
@@ -16,7 +19,7 @@ For a plant (:class:`~rabbit_hzd.model.RabbitModel`) and a
     differences), and the linearization defect ``W (v - ydd)`` in the law's loss
     metric ``W`` (:meth:`~rabbit_hzd.feedback.FeedbackLaw.loss_metric`; the identity
     by default, so the loss is the paper's ``||v - ydd||^2``); zeros otherwise.
-``rh_monitor(x) -> mon``
+``rh_monitor(x, p) -> mon``
     The guard quantities alone (cheap; used while locating an event).
 
 They are compiled together with ``csrc/hybrid.c`` (RK4, guard location by
@@ -35,10 +38,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compiled import FastFunction, build_or_fallback, cse_function, source_digest
+from .compiled import FastFunction, cse_function, shared_build, source_digest
+from .dynamics import runtime_model
 from .feedback import FeedbackLaw
-from .kinematics import NU, NX
+from .kinematics import NQ, NU, NX
 from .model import RabbitModel, check_vector
+from .params import N_BODY
 
 __all__ = ["Status", "FailureLimits", "StanceField", "StanceIntegrator", "N_RECORD", "METHODS",
            "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "c_layout_header", "N_LIMITS", "ADAPTIVE", "N_INFO", "LIMIT_FIELDS", "INFO_FIELDS",
@@ -269,16 +274,32 @@ class StanceField:
         """Columns of a recorded row: t, the state (nz), u (4), lambda (2)."""
 
     @property
+    def has_lag(self) -> bool:
+        """True for the structure with an actuator lag (the motor torques are states)."""
+        return self.actuator_lag > 0
+
+    def parameter_layout(self) -> dict[str, slice]:
+        """Where each block of the field's parameter vector p sits: ``u_max`` (4) [N m],
+        ``body`` (the plant's body vector, :data:`~rabbit_hzd.params.N_BODY`), ``lag`` (the
+        lag's time constant T [s], with a lag only) and ``law`` (``law.parameters()``)."""
+        lag = 1 if self.has_lag else 0
+        return {"u_max": slice(0, NU), "body": slice(NU, NU + N_BODY),
+                **({"lag": slice(NU + N_BODY, NU + N_BODY + 1)} if lag else {}),
+                "law": slice(NU + N_BODY + lag, NU + N_BODY + lag + self.law.n_params)}
+
+    @property
     def n_p(self) -> int:
-        """Length of the parameter vector p = [u_max (4), p_law]."""
-        return NU + self.law.n_params
+        """Length of the parameter vector p = [u_max (4), body, (T), p_law]."""
+        return NU + N_BODY + (1 if self.has_lag else 0) + self.law.n_params
 
     def pack_parameters(self, u_max) -> np.ndarray:
-        """The field's parameter vector p = [u_max (4) [N m], p_law (``law.parameters()``)]."""
+        """The field's parameter vector p = [u_max (4) [N m], the plant's body vector, the lag's
+        T [s] (with a lag), p_law (``law.parameters()``)] (:meth:`parameter_layout`)."""
         u_max = np.asarray(u_max, dtype=float)
         if u_max.shape != (NU,):
             raise ValueError(f"u_max must have {NU} entries (one torque limit per joint), got {u_max.shape}")
-        return np.concatenate([u_max, self.law.parameters()])
+        lag = [self.actuator_lag] if self.has_lag else []
+        return np.concatenate([u_max, self.plant.body, lag, self.law.parameters()])
 
     def full_state(self, x, p, w) -> np.ndarray:
         """The integrated state at the robot's state ``x`` (14): ``x`` itself, or with an actuator
@@ -296,53 +317,76 @@ class StanceField:
         return np.asarray(p, dtype=float)[:NU].copy()
 
     def casadi_functions(self) -> list[ca.Function]:
-        """The SX functions ``rh_field`` and ``rh_monitor``."""
-        s = self.plant.symbolic
-        x = s.x
+        """The SX functions ``rh_field`` and ``rh_monitor`` (the plant and the law's parameters
+        are entries of ``p``, :meth:`parameter_layout`)."""
+        s = runtime_model()
+        lay = self.parameter_layout()
+        x = ca.SX.sym("x", NX)
         p = ca.SX.sym("p", self.n_p)
         w = ca.SX.sym("w", max(self.law.n_hold, 1))
-        umax = p[:NU]
-        u_cmd = self.law.expression(x, p[NU:], w[:self.law.n_hold] if self.law.n_hold else w)
-        u = ca.fmin(ca.fmax(u_cmd, -umax), umax)
-        z = x
-        if self.actuator_lag > 0:  # the motors apply tau, which follows the saturated command
-            tau = ca.SX.sym("tau", NU)
-            z = ca.vertcat(x, tau)
-            tau_dot = (u - tau) / self.actuator_lag
-            u = tau
-        ddq = s.ddq_drift + ca.mtimes(s.ddq_gain, u)
-        lam = s.lam0 + ca.mtimes(s.lam1, u)
+        umax, body, p_law = p[lay["u_max"]], p[lay["body"]], p[lay["law"]]
+        if self.model_is_plant:  # the law's model entries are the plant's: one computation of both
+            sl = self.law.model_slice()
+            p_law = ca.vertcat(p_law[:sl.start], body, p_law[sl.stop:])
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
-        mon = ca.vertcat(rel[1], vrel[1], rel[0])
-        xdot = ca.vertcat(s.dq, ddq)
-        zdot = xdot if self.actuator_lag == 0 else ca.vertcat(xdot, tau_dot)
-        terms = self.law.output_terms(x, p[NU:], w[:self.law.n_hold] if self.law.n_hold else None)
+        plant = ca.Function("plant", [s.x, s.body],
+                            [s.ddq_drift, s.ddq_gain, s.lam0, s.lam1, ca.vertcat(rel[1], vrel[1], rel[0])])
+        drift, gain, lam0, lam1, mon = plant(x, body)
+        u_cmd = self.law.expression(x, p_law, w[:self.law.n_hold] if self.law.n_hold else w)
+        u = ca.fmin(ca.fmax(u_cmd, -umax), umax)
+        z = x
+        if self.has_lag:  # the motors apply tau, which follows the saturated command
+            tau = ca.SX.sym("tau", NU)
+            z = ca.vertcat(x, tau)
+            tau_dot = (u - tau) / p[lay["lag"].start]
+            u = tau
+        ddq = drift + ca.mtimes(gain, u)
+        lam = lam0 + ca.mtimes(lam1, u)
+        xdot = ca.vertcat(x[NQ:], ddq)
+        zdot = xdot if not self.has_lag else ca.vertcat(xdot, tau_dot)
+        terms = self.law.output_terms(x, p_law, w[:self.law.n_hold] if self.law.n_hold else None)
         if terms is None:
             obs = ca.SX.zeros(N_OBS)
         else:
             y, dy, v = terms
             # the plant's output acceleration under the applied torque: d/dt dy(x) along xdot
             ydd = ca.jtimes(dy, x, xdot)
-            metric = self.law.loss_metric(x, p[NU:])
+            metric = self.law.loss_metric(x, p_law)
             defect = v - ydd if metric is None else ca.mtimes(metric, v - ydd)
             obs = ca.vertcat(y, dy, v, ydd, defect)
         field = cse_function("rh_field", [z, p, w], [zdot, u, lam, mon, u_cmd, obs],
                              ["x", "p", "w"], ["xdot", "u", "lam", "mon", "u_cmd", "obs"])
-        monitor = cse_function("rh_monitor", [z], [mon], ["x"], ["mon"])
+        monitor = cse_function("rh_monitor", [z, p], [mon], ["x", "p"], ["mon"])
         return [field, monitor]
 
     @cached_property
+    def model_is_plant(self) -> bool:
+        """True when the law's model (:meth:`FeedbackLaw.model_slice`) has the plant's body vector:
+        the oracle, or the nominal model on the nominal plant.  Its library reads the law's model
+        from the plant's entries of ``p``, so common subexpression elimination computes the
+        plant's and the model's dynamics once (one structure for every such plant)."""
+        sl = self.law.model_slice()
+        return sl is not None and bool(np.array_equal(self.law.parameters()[sl], self.plant.body))
+
+    @property
+    def structure_key(self) -> str:
+        """Label of the library's structure: the law's structure, whether its model is the plant
+        (:attr:`model_is_plant`) and whether there is a lag (the plant's parameters, the lag's
+        value and the law's parameters are run-time inputs)."""
+        return (f"closed-loop-v2-{self.law.structure_key()}" + ("-model-is-plant" if self.model_is_plant else "")
+                + ("-lag" if self.has_lag else ""))
+
+    @property
     def cache_key(self) -> str:
-        """Cache key: plant parameters, law structure, generating sources."""
-        lag = (f"lag{self.actuator_lag!r}",) if self.actuator_lag > 0 else ()
-        return source_digest("closed-loop", self.plant.params.digest(), self.law.structure_key(), *lag)
+        """Readable label of the compiled library (the same for every plant of the structure)."""
+        return source_digest("rabbit_sim", self.structure_key)
 
     @cached_property
     def _built(self):
         src = Path(__file__).resolve().parent / "csrc" / "hybrid.c"
-        return build_or_fallback("rabbit_sim", self.casadi_functions(), self.cache_key, [src],
-                                 headers={"rh_layout.h": c_layout_header(self.nz)})
+        return shared_build("rabbit_sim", self.structure_key, self.casadi_functions, [src],
+                            headers=lambda: {"rh_layout.h": c_layout_header(self.nz)})
 
     @property
     def compiled(self) -> bool:
@@ -637,7 +681,7 @@ def _integrate_python(loop: StanceField, t, x, p, w, t_end, h, lim, record_every
             tau, gm = _hermite_min(g0, d0, g1, d1, hs)
             if gm <= 0 and tau > 0:
                 xm = rk4(x, e0[0], tau)
-                gmv = monitor(xm)[0]
+                gmv = monitor(xm, p)[0]
                 if gmv <= 0:
                     bracket, hi, xhi, ghi = True, tau, xm, gmv
         if bracket:
@@ -649,7 +693,7 @@ def _integrate_python(loop: StanceField, t, x, p, w, t_end, h, lim, record_every
                 if not lo < tau < hi:
                     tau = 0.5 * (lo + hi)
                 xm = rk4(x, e0[0], tau)
-                gm = monitor(xm)[0]
+                gm = monitor(xm, p)[0]
                 if gm > 0:
                     lo, glo = tau, gm
                     if side == -1:

@@ -7,10 +7,22 @@ from rabbit_hzd import RabbitModel, RabbitParams
 from rabbit_hzd.kinematics import relabel_indices
 
 from .conftest import random_state
+from rabbit_hzd.plant import PlantSpec
 from rabbit_hzd.states import project_velocity
 
+OTHER_BODY = PlantSpec(scale=2.3, torso_scale=1.2, femur_scale=0.8, tibia_scale=1.25, torso_com_shift=0.04,
+                       payload_mass=3.0, payload_position=0.4).apply(RabbitParams())
+"""A plant unlike the nominal one in every body parameter: the physics checks run on both, through
+the one compiled library (the body vector is its run-time input)."""
 
-def test_inertia_matrix_symmetric_positive_definite(model):
+
+@pytest.fixture(params=["nominal", "other body"], scope="module")
+def any_model(request, model):
+    return model if request.param == "nominal" else RabbitModel(OTHER_BODY)
+
+
+def test_inertia_matrix_symmetric_positive_definite(any_model):
+    model = any_model
     rng = np.random.default_rng(0)
     for _ in range(50):
         x = random_state(rng, model)
@@ -21,7 +33,8 @@ def test_inertia_matrix_symmetric_positive_definite(model):
         assert np.allclose(D[:2, :2], model.params.total_mass * np.eye(2), atol=1e-12)
 
 
-def test_Ddot_minus_2C_is_skew_symmetric(model):
+def test_Ddot_minus_2C_is_skew_symmetric(any_model):
+    model = any_model
     rng = np.random.default_rng(1)
     for _ in range(20):
         x = random_state(rng, model)
@@ -33,7 +46,8 @@ def test_Ddot_minus_2C_is_skew_symmetric(model):
         assert np.abs(N).max() > 1e-3  # the skew part is not trivially zero
 
 
-def test_gravity_is_gradient_of_potential(model):
+def test_gravity_is_gradient_of_potential(any_model):
+    model = any_model
     rng = np.random.default_rng(2)
     x = random_state(rng, model)
     q = x[:7]
@@ -57,13 +71,14 @@ def test_compiled_functions_match_sx_virtual_machine(model):
         x = random_state(rng, model)
         u = rng.normal(scale=20, size=4)
         ddq, lam = model.forward_dynamics(x, u)
-        ref = sx["forward_dynamics"](x, u)
+        ref = sx["forward_dynamics"](x, u, model.body)
         assert np.allclose(ddq, np.array(ref[0]).ravel(), rtol=1e-10, atol=1e-9)
         assert np.allclose(lam, np.array(ref[1]).ravel(), rtol=1e-10, atol=1e-9)
-        assert np.allclose(model.C(x[:7], x[7:]), np.array(sx["C"](x[:7], x[7:])), atol=1e-10)
+        assert np.allclose(model.C(x[:7], x[7:]), np.array(sx["C"](x[:7], x[7:], model.body)), atol=1e-10)
 
 
-def test_forward_dynamics_solves_constrained_equations(model):
+def test_forward_dynamics_solves_constrained_equations(any_model):
+    model = any_model
     rng = np.random.default_rng(4)
     B = model.B
     assert B.shape == (7, 4) and np.array_equal(B[2:6], np.eye(4)) and not B[[0, 1, 6]].any()
@@ -108,7 +123,8 @@ def test_kinematics_follow_the_model_card(model):
 
 
 @pytest.mark.parametrize("method", ["rk4", "dop853"])
-def test_energy_conserved_in_unactuated_swing(model, method):
+def test_energy_conserved_in_unactuated_swing(any_model, method):
+    model = any_model
     from rabbit_hzd import FailureLimits, simulate
     q = np.array([0.0, 0.0, np.pi - 0.05, np.pi - 0.6, 0.1, 1.4, 0.05])
     stance, _ = model.foot_positions(q)
@@ -161,7 +177,8 @@ def _pre_impact_state(model, rng):
     raise AssertionError("no pre-impact state found")
 
 
-def test_impact_conserves_angular_momentum_about_impact_point(model):
+def test_impact_conserves_angular_momentum_about_impact_point(any_model):
+    model = any_model
     rng = np.random.default_rng(6)
     for _ in range(5):
         x = _pre_impact_state(model, rng)

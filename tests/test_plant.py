@@ -65,33 +65,39 @@ def _independent_D_G(model, q, base, spec):
     return D, G
 
 
+def _random_specs(n, seed):
+    """Plants with every body field changed at once (drawn here, independently of PlantFamily)."""
+    rng = np.random.default_rng(seed)
+    return [PlantSpec(scale=rng.uniform(1, 4), torso_scale=rng.uniform(0.7, 1.3),
+                      femur_scale=rng.uniform(0.7, 1.3), tibia_scale=rng.uniform(0.7, 1.3),
+                      torso_com_shift=rng.uniform(-0.05, 0.05), payload_mass=rng.uniform(0, 5),
+                      payload_position=rng.uniform(0.1, 0.6), joint_damping=rng.uniform(0, 2))
+            for _ in range(n)]
+
+
 SPECS = [PlantSpec(torso_scale=1.5), PlantSpec(femur_scale=0.8, tibia_scale=1.3),
          PlantSpec(scale=2.0, torso_com_shift=0.05), PlantSpec(payload_mass=5.0, payload_position=0.5),
-         PlantSpec(joint_damping=3.0)]
+         PlantSpec(joint_damping=3.0), *_random_specs(3, seed=11)]
 
 
 @pytest.mark.parametrize("spec", SPECS, ids=lambda s: s.text())
 def test_mismatched_plants_D_C_G_match_an_independent_assembly(spec):
-    import casadi as ca
-
+    # through the run-time path: the one compiled library, the plant's body vector as its input
     plant = RabbitModel(spec.apply(NOMINAL))
-    sym = plant.symbolic  # the derived expressions, evaluated without compiling a library per plant
-    D_f = ca.Function("D", [sym.q], [sym.D])
-    G_f = ca.Function("G", [sym.q], [sym.G])
-    C_f = ca.Function("C", [sym.q, sym.dq], [sym.C])
+    D_f, G_f, C_f = plant.D, plant.G, plant.C
     geometry = RabbitModel(NOMINAL)  # joint positions only (lengths are not changed by a PlantSpec)
     rng = np.random.default_rng(1)
     for _ in range(2):
         q = np.r_[0.0, 0.0, np.pi + rng.uniform(-0.3, 0.3, 2), rng.uniform(0, 0.4, 2), rng.uniform(-0.2, 0.2)]
         dq = rng.uniform(-1, 1, 7)
         D_ind, G_ind = _independent_D_G(geometry, q, NOMINAL, spec)
-        assert np.allclose(np.array(D_f(q)), D_ind, rtol=1e-6, atol=1e-6)
-        assert np.allclose(np.array(G_f(q)).ravel(), G_ind, rtol=1e-6, atol=1e-6)
+        assert np.allclose(D_f(q), D_ind, rtol=1e-6, atol=1e-6)
+        assert np.allclose(G_f(q), G_ind, rtol=1e-6, atol=1e-6)
         dDdq = _jac(lambda qq: _independent_D_G(geometry, qq, NOMINAL, spec)[0].ravel(), q, 1e-5)
         dD = (dDdq @ dq).reshape(7, 7)
         grad_T = np.array([dq @ M @ dq for M in np.moveaxis(dDdq.reshape(7, 7, 7), -1, 0)])
         Cdq_ind = dD @ dq - 0.5 * grad_T  # C dq = dD/dt dq - 1/2 d(dq' D dq)/dq
-        assert np.allclose(np.array(C_f(q, dq)) @ dq, Cdq_ind, rtol=1e-4, atol=1e-4)
+        assert np.allclose(C_f(q, dq) @ dq, Cdq_ind, rtol=1e-4, atol=1e-4)
 
 
 def test_payload_is_the_parallel_axis_composition_and_damping_leaves_the_bodies_alone():
@@ -284,3 +290,99 @@ def test_actuator_lag_has_no_exact_correction_and_its_return_map_holds_the_motor
     loop = build_closed_loop(load_gait("nominal"), WalkConfig(plant=PlantSpec(actuator_lag=0.01)))
     with pytest.raises(PoincareError, match="the section has 14 states but the simulator integrates 18"):
         ReturnMap(loop.simulator, PostImpactSection(loop.plant, load_gait("nominal").x_plus))
+
+
+FAMILY = "scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,torso_com_shift=-0.05:0.05," \
+         "payload_mass=0:5,joint_damping=0:2,actuator_lag=0|0.005"
+
+_FRESH_WALKS = r"""
+import json, sys
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.plant import parse_plant_family
+from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+gait = load_gait("rl_trajectory1")
+plants = parse_plant_family(sys.argv[1]).sample(int(sys.argv[2]), int(sys.argv[3]))
+out = {}
+for k in reversed(range(len(plants))):  # the other order: nothing carries over from plant to plant
+    for name in ("io", "oracle"):
+        r = build_closed_loop(gait, WalkConfig(plant=plants[k], steps=3, controller=named_controller(name))).run(
+            record=False)
+        out[f"{k} {name}"] = [r.steps_completed, r.stop_reason, r.stats["final_time"], r.stats["final_state"].tolist()]
+print(json.dumps(out))
+"""
+
+
+def _cache_count() -> int:
+    r = run_cli("rabbit_hzd", "cache")
+    assert r.returncode == 0, r.stderr
+    return int(r.stdout.split(":")[1].split("libraries")[0])
+
+
+def test_fifty_plants_from_one_library_each_walk_as_in_a_fresh_process():
+    """A new plant is data: after the first build of each structure (io / oracle, with / without a
+    lag), 50 plants of a family and their oracles compile nothing and walk bit for bit as in a
+    fresh process that builds them in the reverse order."""
+    import subprocess
+    import sys
+
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.plant import parse_plant_family
+    from rabbit_hzd.walking import build_closed_loop, named_controller
+
+    gait = load_gait("rl_trajectory1")
+    plants = parse_plant_family(FAMILY).sample(50, 3)
+    assert {p.actuator_lag for p in plants} == {0.0, 0.005}
+    for lag in (0.0, 0.005):  # the first build of each structure
+        for name in ("io", "oracle"):
+            build_closed_loop(gait, WalkConfig(plant=PlantSpec(scale=2.0, actuator_lag=lag), steps=1,
+                                               controller=named_controller(name))).run(record=False)
+    before = _cache_count()
+    here = {}
+    for k, spec in enumerate(plants):
+        for name in ("io", "oracle"):
+            loop = build_closed_loop(gait, WalkConfig(plant=spec, steps=3, controller=named_controller(name)))
+            assert loop.plant.params == spec.apply(gait.params)
+            r = loop.run(record=False)
+            here[f"{k} {name}"] = [r.steps_completed, r.stop_reason, r.stats["final_time"],
+                                   r.stats["final_state"].tolist()]
+    assert _cache_count() == before
+    # the plants differ, and so do their walks (the oracle walks most; IO falls on the heavy ones)
+    assert len({tuple(v[3]) for v in here.values()}) == len(here)
+    assert sum(v[0] == 3 for k, v in here.items() if k.endswith("oracle")) > 25
+    fresh = subprocess.run([sys.executable, "-c", _FRESH_WALKS, FAMILY, "50", "3"], capture_output=True,
+                           text=True, timeout=600)
+    assert fresh.returncode == 0, fresh.stderr
+    assert json.loads(fresh.stdout) == here
+
+
+def test_plant_family_forms_sampling_and_errors(tmp_path):
+    from rabbit_hzd.plant import PlantFamily, parse_plant_family
+
+    fam = parse_plant_family("scale=1:4,actuator_lag=0|0.005|0.01,payload_position=0.5")
+    assert fam.varied == ("scale", "actuator_lag") and fam.base == PlantSpec(payload_position=0.5)
+    assert parse_plant_family(fam.text()) == fam == PlantFamily.from_dict(fam.to_dict())
+    path = tmp_path / "family.json"
+    path.write_text(json.dumps(fam.to_dict()))
+    assert parse_plant_family(str(path)) == fam
+    # the stream: top 53 bits of PCG64(seed)'s raw words, one per varied field in PlantSpec order
+    bits = np.random.PCG64(0)
+    u = [(int(bits.random_raw()) >> 11) * 2.0 ** -53 for _ in range(6)]
+    plants = fam.sample(3, 0)
+    assert [p.scale for p in plants] == [1 + 3 * u[0], 1 + 3 * u[2], 1 + 3 * u[4]]
+    assert [p.actuator_lag for p in plants] == [(0.0, 0.005, 0.01)[int(3 * v)] for v in u[1::2]]
+    # pinned values: the same draws on every machine and NumPy version (the bit generator's stream)
+    assert [round(p.scale, 12) for p in plants] == [2.910885061964, 1.122920571809, 3.439810717601]
+    assert fam.sample(3, 0) == plants and fam.sample(3, 1) != plants and fam.sample(0, 0) == []
+    assert all(p.payload_position == 0.5 for p in plants)
+    for text, fragment in [("scale=4:1", "range 4:1 is empty"), ("nosuch=1:2", "unknown plant family field"),
+                           ("scale=0:2", "PlantSpec.scale must be positive"), ("scale=1:2,scale=3", "twice"),
+                           ("scale=1_5:2", "not a number"), ("payload_mass=-1|2", "payload_mass"),
+                           ("", "empty"), ("scale", "field=low:high")]:
+        with pytest.raises(ValueError, match=fragment):
+            parse_plant_family(text)
+    with pytest.raises(ValueError, match="set"):
+        PlantFamily.from_dict({"scale": {"values": [1, 2]}})
+    with pytest.raises(ValueError, match="seed"):
+        fam.sample(2, -1)
+    with pytest.raises(ValueError, match="number of plants"):
+        fam.sample(2.5, 0)

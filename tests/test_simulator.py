@@ -49,7 +49,7 @@ def test_guard_located_to_1e9_on_integrators_own_solution(model):
     x0 = lean_state(model)
     law = hold_posture(x0)
     sim = Simulator(model, law, dt=1e-3)
-    p = np.r_[np.full(4, np.inf), law.parameters()]
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
     lim = sim.limits.vector(model.params.mu)
     st, t_imp, x_imp, _, info = sim.integrator.integrate(0.0, x0, p, np.zeros(0), 2.0, 1e-3, lim)
     assert st == Status.IMPACT
@@ -90,7 +90,7 @@ def _swing_through(model, knee):
 def _run(model, knee, dt, t_end=0.25, guard=True, record=0):
     x0, law = _swing_through(model, knee)
     sim = Simulator(model, law, dt=dt)
-    p = np.r_[np.full(4, np.inf), law.parameters()]
+    p = sim.loop.pack_parameters(np.full(4, np.inf))
     lim = sim.limits.vector(model.params.mu)
     lim[6] = float(guard)
     return sim.integrator.integrate(0.0, x0, p, np.zeros(0), t_end, dt, lim, record_every=record)
@@ -148,7 +148,7 @@ def test_python_fallback_matches_compiled_integrator(model):
     law = hold_posture(x0)
     loop = StanceField(model, law)
     integ = loop.integrator()
-    p = np.r_[np.full(4, 80.0), law.parameters()]
+    p = loop.pack_parameters(np.full(4, 80.0))
     lim = FailureLimits().vector(model.params.mu)
     c = integ.integrate(0.0, x0, p, np.zeros(0), 2.0, 2e-3, lim, record_every=5)
     py = _integrate_python(loop, 0.0, x0, p, np.zeros(1), 2.0, 2e-3, lim, 5)

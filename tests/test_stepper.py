@@ -24,7 +24,7 @@ def corrected(gait):
 def test_short_held_input_is_refused(corrected, gait):
     """A too-short w no longer reuses the previous call's trailing entries."""
     integ = corrected.integrator
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     w = np.zeros(20)
     w[16:] = 50.0
@@ -48,7 +48,7 @@ def test_sampled_run_matches_an_independent_loop(corrected, gait):
     hold = lambda t, x: np.r_[0.001 * np.arange(16), [2.0, -1.0, 0.5, 1.5]] * np.cos(7 * t)
     res = corrected.run(gait.x_plus, max_steps=2, hold=hold, control_period=6e-3, record=False)
     integ, plant = corrected.integrator, corrected.plant
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(plant.params.mu)
     t, x, phase_start, impacts, posts = 0.0, gait.x_plus.copy(), 0.0, [], []
     while len(impacts) < 2:
@@ -139,7 +139,7 @@ def test_step_timeout_and_time_budget(gait):
 def test_observation_vector_matches_the_controller_and_finite_differences(corrected, gait):
     integ = corrected.integrator
     law = corrected.law
-    p = np.r_[np.full(4, np.inf), law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     A = 0.05 * np.arange(16.0).reshape(4, 4) - 0.3  # not symmetric: w holds it column-major
     w = np.r_[A.ravel(order="F"), [1.0, -2.0, 0.5, 0.0]]
@@ -165,7 +165,7 @@ def test_observation_vector_matches_the_controller_and_finite_differences(correc
 
 def test_loss_integral_c_matches_python_mirror(corrected, gait):
     integ = corrected.integrator
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     w = np.zeros(20)
     oc, op = np.zeros(N_OBS_OUT), np.zeros(N_OBS_OUT)
@@ -209,7 +209,7 @@ def test_project_to_stance_and_perturbed_starts(model, gait):
 def test_contact_margins_over_a_call(corrected, gait):
     """The largest friction-cone use and smallest normal force are those of the step points."""
     integ = corrected.integrator
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     obs = np.zeros(N_OBS_OUT)
     _, _, _, rec, _ = integ.integrate(0.0, gait.x_plus, p, np.zeros(20), 0.2, 1e-3, lim,
@@ -250,7 +250,7 @@ def test_dopri5_and_the_python_fallback_with_a_hold(corrected, gait):
     np.testing.assert_allclose(ad.post_impact_states[0], ref.post_impact_states[0], atol=1e-4)
     # the Python mirror of the C integrator on the same held input, one period
     integ = corrected.integrator
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     w = hold(0.0, gait.x_plus)
     oc, op = np.zeros(N_OBS_OUT), np.zeros(N_OBS_OUT)
@@ -265,7 +265,7 @@ def test_saturation_applies_to_u_io_plus_the_correction(corrected, gait):
     integ = corrected.integrator
     law = corrected.law
     limit = np.array([40.0, 20.0, 3.0, 0.5])
-    p = np.r_[limit, law.parameters()]
+    p = corrected.loop.pack_parameters(limit)
     lim = corrected.limits.vector(corrected.plant.params.mu)
     A = 0.02 * np.arange(16.0).reshape(4, 4)
     w = np.r_[A.ravel(order="F"), [15.0, -25.0, 12.0, -4.0]]
@@ -280,7 +280,7 @@ def test_saturation_applies_to_u_io_plus_the_correction(corrected, gait):
 def test_divergence_branch_of_the_python_mirror(corrected, gait):
     """A diverging RK step is flagged the same way by C and by the Python mirror."""
     integ = corrected.integrator
-    p = np.r_[np.full(4, np.inf), corrected.law.parameters()]
+    p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     w = np.zeros(20)
     c = integ.integrate(0.0, gait.x_plus, p, w, 2.0, 0.5, lim)

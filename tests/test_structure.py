@@ -180,11 +180,17 @@ def test_controller_parameters_are_named():
     np.testing.assert_array_equal(named["alpha"], ctl.gait.alpha)
     assert named["epsilon"] == 0.07 and named["a"] == 0.8
     assert named["theta_plus"] == ctl.gait.theta_plus and named["theta_minus"] == ctl.gait.theta_minus
-    assert lay["a"].start == len(p) - 1
-    sim = Simulator(RabbitModel(RabbitParams()), ctl)
+    np.testing.assert_array_equal(named["model"], RabbitParams().body_vector())
+    assert lay["model"].stop == len(p)  # the slices tile p
+    assert sorted((s.start, s.stop) for s in lay.values())[0][0] == 0
+    plant = RabbitModel(RabbitParams().scaled(2.0))
+    sim = Simulator(plant, ctl)
     pf = sim.loop.pack_parameters(np.full(4, 45.0))
     np.testing.assert_array_equal(sim.loop.torque_limits_of(pf), 45.0)
-    np.testing.assert_array_equal(pf[4:], p)
+    flay = sim.loop.parameter_layout()
+    np.testing.assert_array_equal(pf[flay["body"]], plant.body)
+    np.testing.assert_array_equal(pf[flay["law"]], p)
+    assert "lag" not in flay and flay["law"].stop == len(pf) == sim.loop.n_p
     with pytest.raises(ValueError, match="u_max"):
         sim.loop.pack_parameters([1.0, 2.0])
 

@@ -4,7 +4,7 @@
  * Compiled into the same shared library as two CasADi-generated functions:
  *
  *   rh_field(x[NX], p[np], w[nw]) -> (xdot[NX], u[4], lam[2], mon[3], u_cmd[4], obs[20])
- *   rh_monitor(x[NX])             -> (mon[3])
+ *   rh_monitor(x[NX], p[np])      -> (mon[3])
  * x is the robot's state (NXP = 14), followed by the four applied motor torques for a plant
  * with an actuator lag (NX = 18).
  *
@@ -108,7 +108,7 @@ static int field(rh_ctx *c, const double *x, rh_eval *e) {
 }
 
 static int monitor(rh_ctx *c, const double *x, double *mon) {
-    c->arg[0] = x; c->res[0] = mon;
+    c->arg[0] = x; c->arg[1] = c->p; c->res[0] = mon;
     return rh_monitor(c->arg, c->res, c->iw, c->work, 0);
 }
 
