@@ -163,20 +163,40 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .plots import plot_sweep
-    from .sweep import (SweepFileError, check_grid_file, make_grid, parse_limits, parse_range, plant_axis,
-                        read_rows, run_sweep, task_key)
+    from .plots import plot_family_sweep, plot_sweep
+    from .sweep import (SweepFileError, check_grid_file, disagreements, make_grid, parse_limits, parse_range,
+                        plant_axis, read_rows, run_sweep, task_key, walk_rates)
 
     def fail(msg: str) -> int:
         print(f"error: {msg}", file=sys.stderr)
         return 2
 
+    family = None
     try:
-        grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
-                         parse_range(args.scales, "--scales"), parse_limits(args.torque_limits),
-                         parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
-                         steps=args.steps, perturb=args.perturb, a=args.a,
-                         plants=plant_axis(args.plant, args.plant_axis))
+        if args.plant_family is not None:
+            from rabbit_hzd.plant import parse_plant_family
+
+            given = [flag for flag, v in (("--scales", args.scales), ("--plant", args.plant),
+                                          ("--plant-axis", args.plant_axis)) if v is not None]  # '' too
+            if given:
+                raise ValueError(f"--plant-family draws every plant (its scale too): drop {', '.join(given)}")
+            try:
+                family = parse_plant_family(args.plant_family)
+            except ValueError as exc:
+                raise ValueError(f"--plant-family: {exc}") from None
+            grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
+                             [], parse_limits(args.torque_limits), parse_range(args.epsilons, "--epsilons"),
+                             seeds=args.seeds, steps=args.steps, perturb=args.perturb, a=args.a,
+                             family_plants=family.sample(args.plants, args.plant_seed))
+        else:
+            for flag, v in (("--plants", args.plants != 100), ("--plant-seed", args.plant_seed != 0)):
+                if v:
+                    raise ValueError(f"{flag} draws plants of a --plant-family: give one")
+            grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
+                             parse_range("1,1.5,3" if args.scales is None else args.scales, "--scales"), parse_limits(args.torque_limits),
+                             parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
+                             steps=args.steps, perturb=args.perturb, a=args.a,
+                             plants=plant_axis(args.plant, args.plant_axis))
     except ValueError as exc:
         return fail(cli_names(str(exc)))
     try:
@@ -240,15 +260,25 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         table = pacsv.read_csv(io.BytesIO(buf.getvalue().encode()),
                                convert_options=pacsv.ConvertOptions(null_values=["none"]))
         pq.write_table(table, out)
-    by_ctl: dict[str, list[int]] = {}
-    for r in rows:
-        by_ctl.setdefault(r["controller"], []).append(int(r["steps_walked"]) == int(r["steps"]))
     print(f"{len(new)} runs in {wall:.1f} s ({len(new) / wall if wall > 0 else 0:.2f} runs/s); "
           f"{len(rows)} rows in {out}")
-    for ctl, ok in by_ctl.items():
-        print(f"  {ctl:<16} walked every step in {sum(ok)} of {len(ok)} runs")
+    rates = walk_rates(rows)
+    for ctl, d in rates.items():
+        print(f"  {ctl:<16} walked every step in {d['walked']} of {d['runs']} runs "
+              f"({100 * d['rate']:.0f} %, 95 % interval {100 * d['low']:.0f}-{100 * d['high']:.0f} %)")
+    if family is not None:
+        print(f"plants: {args.plants} drawn from {family.describe()} (seed {args.plant_seed}); where the "
+              "controllers differ (A walks, B falls):")
+        for (a, b), only in disagreements(rows).items():
+            if only:
+                eg = ", ".join(f"scale {float(r['scale']):.3g}" + (f" {r['plant']}" if r["plant"] else "")
+                               for r in only[:2])
+                print(f"  {a} walks, {b} falls: {len(only)} (e.g. {eg})")
     if args.plot:
-        plot_sweep(rows, path=args.plot)
+        if family is not None:
+            plot_family_sweep(rows, family.varied, path=args.plot)
+        else:
+            plot_sweep(rows, path=args.plot)
         print(f"plot {args.plot}")
     return 0
 
@@ -291,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--gait", default="nominal", help="shipped gait name or gait file (default nominal)")
     sw.add_argument("--controllers", default="io,oracle",
                     help="comma-separated: io, oracle, clf-qp, clf-qp-oracle, rl:POLICY (default io,oracle)")
-    sw.add_argument("--scales", default="1,1.5,3", help="start:stop:step or a list (default 1,1.5,3)")
+    sw.add_argument("--scales", default=None, help="start:stop:step or a list (default 1,1.5,3)")
     sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
     sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
     sw.add_argument("--plant", default=None, metavar="SPEC",
@@ -300,6 +330,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "payload_position, joint_damping, actuator_lag)")
     sw.add_argument("--plant-axis", default=None, metavar="FIELD=RANGE",
                     help="sweep one plant field too, e.g. torso_scale=1:2:0.25 or joint_damping=0,1,2")
+    sw.add_argument("--plant-family", default=None, metavar="FAMILY",
+                    help="instead of --scales / --plant / --plant-axis: --plants plants drawn from a family, "
+                    "FIELD=LOW:HIGH (uniform), FIELD=A|B (a set) or FIELD=VALUE per field, or a JSON file, "
+                    "e.g. scale=1:4,femur_scale=0.6:1.4,payload_mass=0:5")
+    sw.add_argument("--plants", type=positive_int, default=100,
+                    help="plants drawn from --plant-family (default 100)")
+    sw.add_argument("--plant-seed", type=int, default=0,
+                    help="seed of the draw from --plant-family (default 0; the same plants on every machine)")
     sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
     sw.add_argument("--steps", type=positive_int, default=50, help="steps per run (default 50)")
     sw.add_argument("--seeds", type=positive_int, default=1,

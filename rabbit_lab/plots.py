@@ -22,7 +22,7 @@ from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
 from rabbit_hzd.plotting import LEG_COLOURS, stick_figure
 
-__all__ = ["plot_eigenvalues", "plot_phase_portraits", "plot_sweep", "AnimatedRun", "animate",
+__all__ = ["plot_eigenvalues", "plot_phase_portraits", "plot_sweep", "plot_family_sweep", "AnimatedRun", "animate",
            "save_animation", "MAX_FRAMES", "PAPER_SETTINGS"]
 
 
@@ -351,6 +351,52 @@ def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
     fig.colorbar(im, ax=axes[0].tolist(), label="steps walked / steps")
     fig.suptitle(title or "where each controller keeps walking (red: the paper's settings; "
                  "letters: stop reason)", fontsize=10)
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+def plot_family_sweep(rows: Sequence[dict], fields: Sequence[str], path=None, bins: int = 5, title: str = ""):
+    """Walk rate over a plant family, one panel per varied field: the plants binned by that field's
+    value (``bins`` equal-width bins; a field with few values, e.g. a set, one bin per value), a
+    line per controller with its 95 % Wilson interval as a band."""
+    import matplotlib.pyplot as plt
+
+    from .sweep import wilson_interval
+
+    if not rows:
+        raise ValueError("plot_family_sweep: no rows")
+    fields = list(fields) or ["scale"]
+    ctls = sorted({r["controller"] for r in rows})
+    fig, axes = plt.subplots(1, len(fields), figsize=(2.6 * len(fields) + 1.0, 2.8), squeeze=False,
+                             layout="constrained", sharey=True)
+    for ax, name in zip(axes[0], fields):
+        vals = np.array([float(r[name]) for r in rows])
+        distinct = np.unique(vals)
+        if len(distinct) <= bins:
+            centres, index = distinct, np.searchsorted(distinct, vals)
+        else:
+            edges = np.linspace(vals.min(), vals.max(), bins + 1)
+            centres = 0.5 * (edges[1:] + edges[:-1])
+            index = np.clip(np.searchsorted(edges, vals, side="right") - 1, 0, bins - 1)
+        for ctl in ctls:
+            rate, lo, hi = [], [], []
+            for k in range(len(centres)):
+                cell = [r for r, i in zip(rows, index) if i == k and r["controller"] == ctl]
+                walked = sum(int(r["steps_walked"]) == int(r["steps"]) for r in cell)
+                a, b = wilson_interval(walked, len(cell))
+                rate.append(walked / len(cell) if cell else np.nan)
+                lo.append(a if cell else np.nan)
+                hi.append(b if cell else np.nan)
+            (line,) = ax.plot(centres, rate, "o-", ms=3, label=ctl)
+            ax.fill_between(centres, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+        ax.set_xlabel(name)
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("walk rate")
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.suptitle(title or f"walk rate over the plant family ({len({r['plant'] + r['scale'] for r in rows})} "
+                 "plants; bands: 95 % intervals)", fontsize=10)
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig

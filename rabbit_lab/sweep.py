@@ -34,9 +34,10 @@ from rabbit_hzd.controller import check_psi_parameters
 
 from .controllers import check_controller_name
 
-__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "plant_axis", "make_grid", "run_task", "run_sweep",
+__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS", "plant_axis", "make_grid", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
-           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file"]
+           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file",
+           "wilson_interval", "walk_rates", "disagreements"]
 
 MAX_VALUES = 10_000
 """Most values one range (``start:stop:step``) may expand to."""
@@ -48,13 +49,23 @@ KEY_FIELDS = ("gait", "controller", "scale", "torque_limit", "epsilon", "a", "st
               "seed", "plant")
 """The fields that identify a run (a grid point and a seed)."""
 
-ROW_FIELDS = KEY_FIELDS[:-1] + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
-                                "max_tracking_error", "peak_torque", "wall_seconds", "plant")
-"""Columns of a sweep file, in order (relied on outside the package; ``plant``, added last, is the
-plant's changes besides the scale, :meth:`rabbit_hzd.plant.PlantSpec.text`, empty for none)."""
+PLANT_COLUMNS = ("torso_scale", "femur_scale", "tibia_scale", "torso_com_shift", "payload_mass",
+                 "payload_position", "joint_damping", "actuator_lag")
+"""The plant's fields besides the scale (:class:`rabbit_hzd.plant.PlantSpec`), one column each."""
 
-LEGACY_ROW_FIELDS = ROW_FIELDS[:-1]
+PLANT_ROW_FIELDS = KEY_FIELDS[:-1] + ("steps_walked", "stop_reason", "fell", "rms_tracking_error",
+                                      "max_tracking_error", "peak_torque", "wall_seconds", "plant")
+"""The columns of a sweep file written before the plant's field columns."""
+
+ROW_FIELDS = PLANT_ROW_FIELDS + PLANT_COLUMNS
+"""Columns of a sweep file, in order (relied on outside the package; ``plant`` is the plant's
+changes besides the scale, :meth:`rabbit_hzd.plant.PlantSpec.text`, empty for none; then the value
+of each of its fields, :data:`PLANT_COLUMNS`, added last)."""
+
+LEGACY_ROW_FIELDS = PLANT_ROW_FIELDS[:-1]
 """The columns of a sweep file written before the ``plant`` column."""
+
+_HEADERS = (ROW_FIELDS, PLANT_ROW_FIELDS, LEGACY_ROW_FIELDS)
 
 
 class SweepFileError(ValueError):
@@ -189,25 +200,38 @@ def parse_limits(text: str) -> list[float | None]:
 def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
               torque_limits: Sequence[float | None], epsilons: Sequence[float], seeds: int = 1,
               steps: int = 50, perturb: float | None = None, a: float = 0.9,
-              plants: Sequence[str] = ("",)) -> list[SweepTask]:
+              plants: Sequence[str] = ("",), family_plants: Sequence | None = None) -> list[SweepTask]:
     """Every combination, ordered so that consecutive tasks share a compiled closed loop.
 
     ``plants``: the plant changes besides the scale (:func:`rabbit_hzd.plant.parse_plant` text,
-    a sweep axis; '' the model's plant). Without ``perturb`` every seed would repeat the same
-    run: ``seeds`` must then be 1.
+    a sweep axis; '' the model's plant). ``family_plants``: instead of ``scales`` x ``plants``,
+    these plants (:class:`~rabbit_hzd.plant.PlantSpec`, e.g. ``PlantFamily.sample(n, seed)``),
+    each with its own scale. Without ``perturb`` every seed would repeat the same run: ``seeds``
+    must then be 1.
     """
-    from rabbit_hzd.plant import parse_plant
+    from rabbit_hzd.plant import PlantSpec, parse_plant
 
-    if not plants:
-        raise ValueError("the plant axis gives no plant")
-    canon = []
-    for text in plants:
-        spec = parse_plant(text)
-        if spec.scale != 1.0:
-            raise ValueError(f"plant {text!r}: give the scale with --scales, not in the plant")
-        canon.append(spec.text())
-    if len(set(canon)) != len(canon):
-        raise ValueError("the plant axis repeats a plant: give each once")
+    if family_plants is not None:
+        if not family_plants:
+            raise ValueError("the plant family gives no plant (--plants must be >= 1)")
+        if not all(isinstance(p, PlantSpec) for p in family_plants):
+            raise ValueError("family_plants must be PlantSpec values (PlantFamily.sample)")
+        points = [(p.scale, p.text(scale=False)) for p in family_plants]
+        if len(set(points)) != len(points):
+            raise ValueError("the plant family repeats a plant: give each once (a range, not a set)")
+        scales = sorted({s for s, _ in points})
+    else:
+        if not plants:
+            raise ValueError("the plant axis gives no plant")
+        canon = []
+        for text in plants:
+            spec = parse_plant(text)
+            if spec.scale != 1.0:
+                raise ValueError(f"plant {text!r}: give the scale with --scales, not in the plant")
+            canon.append(spec.text())
+        if len(set(canon)) != len(canon):
+            raise ValueError("the plant axis repeats a plant: give each once")
+        points = [(float(s), pl) for pl in canon for s in scales]  # (for the count)
     if not controllers:
         raise ValueError("--controllers gives no controller: use io, oracle, clf-qp, clf-qp-oracle or "
                          "rl:POLICY, e.g. io,oracle")
@@ -218,7 +242,7 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
             raise ValueError(f"{name} gives no values")
     if perturb is not None and not (math.isfinite(perturb) and perturb >= 0):
         raise ValueError(f"--perturb must be a non-negative finite number [rad, rad/s], got {perturb!r}")
-    n = len(controllers) * len(scales) * len(torque_limits) * len(epsilons) * seeds * len(canon)
+    n = len(controllers) * len(points) * len(torque_limits) * len(epsilons) * seeds
     if n > MAX_RUNS:
         raise ValueError(f"the grid has {n} runs, more than {MAX_RUNS}: use coarser ranges or fewer seeds")
     for c in controllers:
@@ -235,10 +259,14 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
             raise ValueError(f"scale {s:g} must be positive")
     for e in epsilons:
         check_psi_parameters(e, a)
+    if family_plants is None:  # plant, controller, scale, ...: consecutive tasks share a closed loop
+        combos = ((pl, c, s, e, lim, seed) for pl, c, s, e, lim, seed in itertools.product(
+            canon, controllers, scales, epsilons, torque_limits, range(seeds)))
+    else:
+        combos = ((pl, c, s, e, lim, seed) for (s, pl), c, e, lim, seed in itertools.product(
+            points, controllers, epsilons, torque_limits, range(seeds)))
     return [SweepTask(gait, c, float(s), None if lim is None else float(lim), float(e), a, steps,
-                      perturb, seed, pl)
-            for pl, c, s, e, lim, seed in itertools.product(canon, controllers, scales, epsilons,
-                                                            torque_limits, range(seeds))]
+                      perturb, seed, pl) for pl, c, s, e, lim, seed in combos]
 
 
 @lru_cache(maxsize=64)
@@ -287,6 +315,7 @@ def run_task(task: SweepTask) -> dict:
     res = loop.run(x0, steps=task.steps, **loop.run_kwargs(spec))
     rep = loop.report(res, steps=task.steps, controller=spec)
     row = asdict(task)
+    row.update({k: getattr(loop.config.plant, k) for k in PLANT_COLUMNS})
     row.update(steps_walked=int(res.steps_completed), stop_reason=res.stop_reason,
                fell=bool(res.fell), rms_tracking_error=rep.tracking_error_over(task.steps),
                max_tracking_error=rep.max_tracking_error, peak_torque=rep.peak_torque,
@@ -310,8 +339,9 @@ def _format(row: dict) -> dict:
 def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
     """The rows of a sweep CSV file (strings), checked.
 
-    A file of :data:`LEGACY_ROW_FIELDS` (before the ``plant`` column) is read with ``plant`` empty.
-    A file whose header is neither, that is not text, or with a damaged row
+    A file of :data:`LEGACY_ROW_FIELDS` (before the ``plant`` column) is read with ``plant`` empty,
+    one of :data:`PLANT_ROW_FIELDS` (before the field columns) with the fields of its ``plant``.
+    A file whose header is none of these, that is not text, or with a damaged row
     (wrong number of fields, a non-numeric number) is refused with :class:`SweepFileError`
     *before* anything is changed; only then, with ``repair``, is a partly written last line (an
     interrupted write) dropped from the file.
@@ -325,21 +355,30 @@ def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
     except UnicodeDecodeError:
         raise SweepFileError(f"{path} is not a text file (a sweep's CSV): write to another -o") from None
     header = text.split("\n", 1)[0].rstrip("\r")
-    legacy = tuple(header.split(",")) == LEGACY_ROW_FIELDS  # written before the plant column
-    if tuple(header.split(",")) not in (ROW_FIELDS, LEGACY_ROW_FIELDS):
+    columns = tuple(header.split(","))
+    if columns not in _HEADERS:
         raise SweepFileError(f"{path}: its first line {header[:120]!r} is not a sweep file's header "
                              f"{','.join(ROW_FIELDS)}; write to another -o")
     complete = text if text.endswith("\n") else text[:text.rfind("\n") + 1]
     rows = list(csv.DictReader(complete.splitlines()))
-    if legacy:  # every run of such a file was on the model's plant (besides the scale)
+    if columns != ROW_FIELDS:  # an older file: the missing columns from what it holds
+        from rabbit_hzd.plant import parse_plant
+
         for r in rows:
-            if None not in r and all(v is not None for v in r.values()):
+            if None in r or any(v is None for v in r.values()):
+                continue  # damaged: refused below
+            if columns == LEGACY_ROW_FIELDS:  # every run of such a file was on the model's plant
                 r["plant"] = ""
+            try:
+                spec = parse_plant(r["plant"])
+            except ValueError:
+                continue  # the key check refuses it as another grid's
+            r.update({k: repr(getattr(spec, k)) for k in PLANT_COLUMNS})
     numeric = ("scale", "epsilon", "a", "steps", "seed", "steps_walked", "wall_seconds")
     for i, r in enumerate(rows, start=2):
         if None in r or any(v is None for v in r.values()):
             raise SweepFileError(f"{path}: line {i} has {len([v for v in r.values() if v is not None])} "
-                                 f"fields, not {len(LEGACY_ROW_FIELDS if legacy else ROW_FIELDS)}: the file is damaged; "
+                                 f"fields, not {len(columns)}: the file is damaged; "
                                  "repair or delete that line")
         for k in numeric:
             try:
@@ -353,16 +392,17 @@ def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
 
 
 def upgrade_legacy_file(path: str | Path) -> bool:
-    """Rewrite a sweep file of :data:`LEGACY_ROW_FIELDS` with the ``plant`` column (empty: the
-    model's plant), atomically, so that a sweep can append to it; True if it did. Every row is
-    kept (a torn last line is dropped, as :func:`read_rows` does)."""
+    """Rewrite a sweep file of an older header (:data:`LEGACY_ROW_FIELDS`, :data:`PLANT_ROW_FIELDS`)
+    with every column of :data:`ROW_FIELDS` (the plant and its fields from what the row holds),
+    atomically, so that a sweep can append to it; True if it did. Every row is kept (a torn last
+    line is dropped, as :func:`read_rows` does)."""
     import os
 
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
         return False
     header = path.read_text(errors="replace").split("\n", 1)[0].rstrip("\r")
-    if tuple(header.split(",")) != LEGACY_ROW_FIELDS:
+    if tuple(header.split(",")) not in _HEADERS[1:]:
         return False
     rows = read_rows(path, repair=False)
     tmp = path.with_name(path.name + ".upgrade")
@@ -585,3 +625,51 @@ def _run_sweep(tasks, path, workers, ray_address, use_ray, progress, on_row, don
         if bar is not None:
             bar.close()
     return rows
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval of a rate k / n (95 % by default): (low, high); (0, 1) for n = 0.
+
+    Unlike the normal approximation it stays inside [0, 1] and is not empty at k = 0 or k = n.
+    """
+    if n <= 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _plant_id(r: dict) -> tuple:
+    return (r["gait"], r["scale"], r["plant"], r["torque_limit"], r["epsilon"], r["a"], r["steps"],
+            r["perturb"], r["seed"])
+
+
+def walk_rates(rows: Sequence[dict]) -> dict[str, dict]:
+    """Per controller: runs, how many walked every requested step, the rate and its 95 % Wilson
+    interval (rows as read from a sweep file or returned by :func:`run_task`)."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        d = out.setdefault(r["controller"], {"runs": 0, "walked": 0})
+        d["runs"] += 1
+        d["walked"] += int(int(r["steps_walked"]) == int(r["steps"]))
+    for d in out.values():
+        d["rate"] = d["walked"] / d["runs"]
+        d["low"], d["high"] = wilson_interval(d["walked"], d["runs"])
+    return out
+
+
+def disagreements(rows: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
+    """For each ordered pair of controllers (A, B): the runs of A that walked every step where B,
+    on the same plant and setting, did not (the rows of A)."""
+    by: dict[tuple, dict[str, dict]] = {}
+    for r in rows:
+        by.setdefault(_plant_id(r), {})[r["controller"]] = r
+    names = sorted({r["controller"] for r in rows})
+    walked = lambda r: int(r["steps_walked"]) == int(r["steps"])  # noqa: E731
+    out = {}
+    for a in names:
+        for b in names:
+            if a != b:
+                out[(a, b)] = [g[a] for g in by.values() if a in g and b in g and walked(g[a]) and not walked(g[b])]
+    return out

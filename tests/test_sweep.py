@@ -135,3 +135,65 @@ def test_a_sweep_file_from_before_the_plant_column_is_read_and_upgraded_without_
     assert upgrade_legacy_file(old) and not upgrade_legacy_file(old)
     assert old.read_text().splitlines()[0].split(",") == list(ROW_FIELDS)
     assert read_rows(old) == rows
+
+
+def test_plant_family_sweep_columns_resume_summary_and_plot(tmp_path):
+    from rabbit_hzd.plant import parse_plant_family
+    from rabbit_lab.sweep import PLANT_COLUMNS, disagreements, walk_rates, wilson_interval
+
+    fam = "scale=1:3.5,femur_scale=0.7:1.3,payload_mass=0:4"
+    out, png = tmp_path / "fam.csv", tmp_path / "fam.png"
+    args = ("sweep", "--gait", "rl_trajectory1", "--plant-family", fam, "--plants", "6", "--plant-seed", "4",
+            "--controllers", "io,oracle", "--steps", "3", "--workers", "1", "--quiet", "-o", out, "--plot", png)
+    r = run_cli("rabbit_hzd", *args)
+    assert r.returncode == 0, r.stderr
+    rows = read_rows(out)
+    assert len(rows) == 12 and png.stat().st_size > 0
+    plants = parse_plant_family(fam).sample(6, 4)
+    for spec in plants:  # each drawn plant is walked by both controllers, its fields in their columns
+        mine = [row for row in rows if float(row["scale"]) == spec.scale]
+        assert sorted(row["controller"] for row in mine) == ["io", "oracle"]
+        for row in mine:
+            assert row["plant"] == spec.text(scale=False)  # the run's identity: 12 significant digits
+            assert all(float(row[k]) == pytest.approx(getattr(spec, k), rel=1e-11) for k in PLANT_COLUMNS)
+    rates = walk_rates(rows)
+    for ctl, d in rates.items():
+        assert f"{ctl:<16} walked every step in {d['walked']} of 6 runs" in r.stdout
+        assert d["low"] <= d["rate"] <= d["high"]
+    assert rates["oracle"]["walked"] > rates["io"]["walked"]  # IO falls on the heavy plants
+    only = disagreements(rows)[("oracle", "io")]
+    assert len(only) >= rates["oracle"]["walked"] - rates["io"]["walked"]
+    assert f"oracle walks, io falls: {len(only)}" in r.stdout
+    again = run_cli("rabbit_hzd", *args)  # resumed: nothing runs twice
+    assert again.returncode == 0 and "0 runs in" in again.stdout and len(read_rows(out)) == 12
+    # another seed draws other plants: refused on the same file (another grid), fine with --append
+    other = run_cli("rabbit_hzd", *[a if a != "4" else "5" for a in args])
+    assert other.returncode == 2 and "another grid" in other.stderr
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    assert wilson_interval(0, 10)[1] == pytest.approx(0.2775, abs=1e-4)  # not empty at k = 0
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    for extra, fragment in ((("--scales", "1,2"), "drop --scales"), (("--plant", "torso_scale=2"), "drop --plant")):
+        bad = run_cli("rabbit_hzd", "sweep", "--plant-family", fam, *extra, "-o", tmp_path / "x.csv", "--quiet")
+        assert bad.returncode == 2 and fragment in bad.stderr
+    bad = run_cli("rabbit_hzd", "sweep", "--plants", "5", "-o", tmp_path / "x.csv", "--quiet")
+    assert bad.returncode == 2 and "--plant-family" in bad.stderr
+    bad = run_cli("rabbit_hzd", "sweep", "--plant-family", "scale=3:1", "-o", tmp_path / "x.csv", "--quiet")
+    assert bad.returncode == 2 and "--plant-family" in bad.stderr and "empty" in bad.stderr
+
+
+def test_a_file_of_the_previous_header_is_read_and_upgraded_with_the_plant_columns(tmp_path):
+    from rabbit_lab.sweep import PLANT_COLUMNS, PLANT_ROW_FIELDS, upgrade_legacy_file
+
+    rows = run_sweep(make_grid("rl_trajectory1", ["io"], [1.0], [None], [0.1], steps=1,
+                               plants=["torso_scale=1.2"]))
+    old = tmp_path / "old.csv"
+    with open(old, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=PLANT_ROW_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        from rabbit_lab.sweep import _format
+        w.writerow({k: v for k, v in _format(rows[0]).items() if k in PLANT_ROW_FIELDS})
+    back = read_rows(old)
+    assert back[0]["torso_scale"] == "1.2" and back[0]["payload_mass"] == "0.0"
+    assert upgrade_legacy_file(old) and old.read_text().splitlines()[0].split(",") == list(ROW_FIELDS)
+    assert {k: read_rows(old)[0][k] for k in PLANT_COLUMNS} == {k: back[0][k] for k in PLANT_COLUMNS}
