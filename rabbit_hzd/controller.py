@@ -6,7 +6,7 @@ constrained stance dynamics of the *controller's model* ddq = f_m(x) + g_m(x) u,
 .. math::
 
     \\ddot y = L_f^2 y(x) + L_g L_f y(x)\\, u, \\qquad
-    L_f^2 y = \\frac{\\partial \\dot y}{\\partial x}\\begin{bmatrix}\\dot q\\\\ f_m\\end{bmatrix},
+    L_f^2 y = \\frac{\\partial \\dot y}{\\partial x}\\begin{bmatrix}\\dot q\\ f_m\\end{bmatrix},
     \\qquad L_g L_f y = \\frac{\\partial y}{\\partial q} g_m,
 
 and the linearizing law (paper eq. 3, with the learned term of eq. 6)
@@ -52,7 +52,8 @@ from .outputs import output_jacobian, outputs
 from .params import N_BODY, RabbitParams
 
 __all__ = ["IOController", "psi_a", "finite_time_feedback", "check_psi_parameters",
-           "DecouplingReport", "SingularDecouplingError", "LOSS_METRICS"]
+           "DecouplingReport", "SingularDecouplingError", "LOSS_METRICS", "exact_correction",
+           "exact_correction_of_plant"]
 
 LOSS_METRICS = ("output", "torque")
 """Metrics of the linearization loss (:class:`IOController` ``loss_metric``)."""
@@ -364,3 +365,64 @@ class IOController(FeedbackLaw):
                 f"node {k} (limit {max_condition:g})")
         return DecouplingReport(min_singular_value=float(smin),
                                 max_condition_number=float(conds.max()), condition_numbers=conds)
+
+
+def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The correction that makes the IO controller exact on a uniformly scaled plant.
+
+    With every mass and inertia of the plant ``scale`` times the model's, the
+    plant's constrained dynamics are ``ddq = f_m + g_m u / s`` (the drift is
+    unchanged), so ``u = s u_IO`` linearizes exactly:
+
+    .. math::
+
+        \\alpha^* = (s - 1)(L_gL_f y)^{-1}, \\qquad
+        \\beta^* = -(s - 1)(L_gL_f y)^{-1} L_f^2 y
+
+    with the Lie derivatives of the controller's (nominal) model at ``x``.
+
+    Parameters
+    ----------
+    controller : IOController
+        The original controller (its model is the nominal one).
+    x : array_like (14)
+        State, stance-foot frame.
+    scale : float
+        Plant mass/inertia scale s.
+
+    Returns
+    -------
+    gain : ndarray (4, 4) [N m s^2/rad]
+        The gain alpha*(x).
+    beta : ndarray (4) [N m]
+    """
+    e = controller.evaluate(x)
+    inv = np.linalg.inv(e["LgLfy"])
+    return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
+
+
+def exact_correction_of_plant(controller: IOController, oracle: IOController, x) -> tuple[np.ndarray, np.ndarray]:
+    """The correction that makes the IO controller exact on any plant of rigid-body parameters.
+
+    The oracle is the IO controller on the plant's parameters (:class:`rabbit_hzd.plant.PlantSpec`
+    changes all of them and the joint damping), so ``u_IO,plant - u_IO,model`` is the exact
+    correction, affine in v:
+
+    .. math::
+
+        \\alpha^* = A_p^{-1} - A_m^{-1}, \\qquad
+        \\beta^* = A_m^{-1} L_f^2 y_m - A_p^{-1} L_f^2 y_p
+
+    with :math:`A = L_gL_f y` of the plant (p) and of the model (m) at ``x``. For a uniform scale
+    s it is :func:`exact_correction` (A_p = A_m / s, L_f^2 y_p = L_f^2 y_m; that needs a model
+    without rotor inertia and joint damping, which ``RabbitParams.scaled`` leaves unscaled, as
+    in every shipped gait).
+
+    Returns
+    -------
+    gain : ndarray (4, 4) [N m s^2/rad]
+    beta : ndarray (4) [N m]
+    """
+    em, ep = controller.evaluate(x), oracle.evaluate(x)
+    inv_m, inv_p = np.linalg.inv(em["LgLfy"]), np.linalg.inv(ep["LgLfy"])
+    return inv_p - inv_m, inv_m @ em["Lf2y"] - inv_p @ ep["Lf2y"]

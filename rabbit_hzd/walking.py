@@ -15,18 +15,20 @@ state and measures the tracking error ||y|| per step (a :class:`WalkReport`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
 
 from .clf_qp import ClfQp, ClfQpSampler, ClfQpSettings
-from .controller import DecouplingReport, IOController, check_psi_parameters
+from .controller import (DecouplingReport, IOController, check_psi_parameters, exact_correction,
+                         exact_correction_of_plant)
 from .feedback import HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
 from .plant import PlantSpec
-from .simulator import SimulationResult, Simulator
+from .simulator import SimulationResult, Simulator, Stepper
 from .stance_field import METHODS
 
 __all__ = ["CONTROLLERS", "LAWS", "CONTROLLER_NAMES", "named_controller", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
@@ -56,8 +58,9 @@ class HeldCorrection:
     (every ``period`` and at each impact); the simulator holds it in between (zero-order hold).
     """
 
-    hold: Callable[[float, np.ndarray], np.ndarray]
-    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] [N m per rad/s^2, N m]."""
+    hold: Callable[[float, np.ndarray], np.ndarray] | None
+    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] [N m per rad/s^2, N m]; None: the caller
+    supplies the terms period by period (an environment stepping :meth:`ClosedLoop.start`)."""
     period: float
     """Sampling period of the hold [s]."""
     kind: str = "corrected"
@@ -66,8 +69,8 @@ class HeldCorrection:
     """Where the terms come from (e.g. a policy's name), for reports."""
 
     def __post_init__(self) -> None:
-        if not callable(self.hold):
-            raise ValueError(f"HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta], got "
+        if self.hold is not None and not callable(self.hold):
+            raise ValueError(f"HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta] or None, got "
                              f"{type(self.hold).__name__}")
         if not (np.isfinite(self.period) and self.period > 0):
             raise ValueError(f"HeldCorrection.period must be positive (seconds), got {self.period!r}")
@@ -94,6 +97,12 @@ class ControllerSpec:
     """The feedback law: 'io' (u_IO with psi_a) or 'clf-qp' (the CLF-QP, its torque bounds the limit)."""
     clf: ClfQpSettings = field(default_factory=ClfQpSettings)
     """Weights, rate, control period and solver of the CLF-QP (used with law 'clf-qp')."""
+    v_offset: bool = False
+    """With a correction: four more held inputs added to the virtual input (exploration in v,
+    :class:`~rabbit_hzd.controller.IOController` ``v_offset``)."""
+    loss_metric: str = "output"
+    """Metric of the linearization loss the closed loop integrates: 'output' (the paper's
+    ||v - ydd||^2) or 'torque' (:class:`~rabbit_hzd.controller.IOController` ``loss_metric``)."""
 
     def __post_init__(self) -> None:
         if self.model not in CONTROLLERS:
@@ -111,6 +120,12 @@ class ControllerSpec:
         if self.correction is not None and not isinstance(self.correction, HeldCorrection):
             raise ValueError(f"ControllerSpec.correction must be a HeldCorrection or None, got "
                              f"{type(self.correction).__name__}")
+        if self.v_offset and self.correction is None:
+            raise ValueError("ControllerSpec.v_offset needs a correction (the offset is a held input)")
+        from .controller import LOSS_METRICS
+
+        if self.loss_metric not in LOSS_METRICS:
+            raise ValueError(f"ControllerSpec.loss_metric must be one of {LOSS_METRICS}, got {self.loss_metric!r}")
 
     @property
     def name(self) -> str:
@@ -130,6 +145,9 @@ class ControllerSpec:
                              "ClosedLoop.run_kwargs(spec) (build_closed_loop) instead of ControllerSpec.run_kwargs()")
         out: dict = {"torque_limit": self.torque_limit}
         if self.correction is not None:
+            if self.correction.hold is None:
+                raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
+                                 "is None): step ClosedLoop.start(...) instead of running it")
             out.update(hold=self.correction.hold, control_period=self.correction.period)
         return out
 
@@ -303,9 +321,11 @@ def build_controller(gait: Gait, plant: RabbitModel, spec: ControllerSpec) -> IO
     plant's parameters.  With a correction the controller takes the held terms
     alpha, beta (``IOController(correction=True)``).
     """
-    model_params = plant.params if spec.model == "oracle" else gait.params
-    return IOController(gait, model_params=model_params, epsilon=spec.epsilon, a=spec.a,
-                        correction=spec.correction is not None)
+    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=spec.correction is not None, v_offset=spec.v_offset,
+              loss_metric=spec.loss_metric)
+    if spec.model == "oracle":
+        return IOController.oracle(gait, plant, **kw)
+    return IOController(gait, model_params=gait.params, **kw)
 
 
 def gait_consistency(gait: Gait, tol: float = CONSISTENCY_TOL) -> list[str]:
@@ -382,6 +402,53 @@ class ClosedLoop:
         if isinstance(kw.get("hold"), ClfQpSampler):
             res.stats["qp"] = kw["hold"].stats
         return res
+
+    def start(self, x0=None, **kwargs) -> Stepper:
+        """A :class:`~rabbit_hzd.simulator.Stepper` of this loop at ``x0`` (default x+) with the
+        controller's torque limit; keywords go to :meth:`Simulator.start` and override it (e.g.
+        ``record=False``, ``step_timeout``). For a loop whose correction its caller supplies."""
+        x0 = self.gait.x_plus if x0 is None else x0
+        kw = {"torque_limit": self.config.controller.torque_limit, "record_every": self.config.record_every,
+              **kwargs}
+        return self.simulator.start(x0, **kw)
+
+    @cached_property
+    def nominal(self) -> IOController:
+        """The IO controller on the gait's (nominal) model, without a correction (same psi_a)."""
+        spec = self.config.controller
+        if spec.model == "io" and spec.correction is None and spec.law == "io":
+            return self.controller
+        return IOController(self.gait, model_params=self.gait.params, epsilon=spec.epsilon, a=spec.a)
+
+    @cached_property
+    def oracle(self) -> IOController:
+        """The IO controller on the plant's rigid-body parameters (it knows every mismatch but an
+        actuator lag), without a correction (same psi_a)."""
+        spec = self.config.controller
+        if spec.model == "oracle" and spec.correction is None and spec.law == "io":
+            return self.controller
+        return IOController.oracle(self.gait, self.plant, epsilon=spec.epsilon, a=spec.a)
+
+    @property
+    def has_exact_correction(self) -> bool:
+        """True unless the plant has an actuator lag (which alpha(x) v + beta(x) cannot undo)."""
+        return self.config.plant.has_exact_correction
+
+    def exact_correction(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The correction (alpha* (4 x 4) [N m s^2/rad], beta* (4) [N m]) at ``x`` that makes the
+        nominal IO controller exact on this plant: :func:`~rabbit_hzd.controller.exact_correction`
+        for the paper's uniform scale, :func:`~rabbit_hzd.controller.exact_correction_of_plant`
+        (u_IO on the plant's model minus u_IO on the nominal one) otherwise.
+
+        Raises ``ValueError`` for a plant with an actuator lag (no such correction exists).
+        """
+        plant = self.config.plant
+        if not plant.has_exact_correction:
+            raise ValueError(f"the plant's actuator lag ({plant.actuator_lag:g} s) has no exact correction "
+                             "alpha(x) v + beta(x): it would need the motors' torques, which are not in the state")
+        if plant.is_uniform:
+            return exact_correction(self.nominal, x, plant.scale)
+        return exact_correction_of_plant(self.nominal, self.oracle, x)
 
     def report(self, result: SimulationResult, **changes) -> "WalkReport":
         """The :class:`WalkReport` of a run of this loop (``changes`` replace config fields)."""

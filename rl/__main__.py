@@ -109,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "correction and the oracle (rl.quality)")
     p_q.add_argument("policy", help="a shipped policy name (scale1.5, scale3, sat45) or a policy .pt path")
     p_q.add_argument("--json", action="store_true", help="print one JSON object (keys: rl.quality)")
+    p_q.add_argument("--plant", default=None, metavar="SPEC",
+                     help="measure on this plant instead of the card's (key=value,... or a JSON file, as "
+                     "simulate --plant; its uniform scale with scale=S, else the card's)")
     p_q.add_argument("--quick", action="store_true",
                      help="short ladders (torque limits every 25 N m from 50 to 300, scales every 0.5 "
                      "from 0.5 to 5): for a first look")
@@ -278,7 +281,17 @@ def _quality(args: argparse.Namespace) -> int:
     if changes:
         from dataclasses import replace
         cfg = replace(cfg, **changes)
-    q = quality(pol, cfg, progress=None if args.json else (lambda m: print(m, file=sys.stderr)))
+    plant = None
+    if args.plant is not None:
+        from rabbit_hzd.plant import parse_plant
+
+        try:
+            plant = parse_plant(args.plant)
+            if "scale" not in plant.changes():  # no uniform scale given: the card's
+                plant = parse_plant(plant, scale=float(pol.env_kwargs.get("scale", 1.0)))
+        except ValueError as exc:
+            return _fail(f"--plant: {exc}")
+    q = quality(pol, cfg, progress=None if args.json else (lambda m: print(m, file=sys.stderr)), plant=plant)
     print(json.dumps(q) if args.json else format_quality(q))
     return 0
 

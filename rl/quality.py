@@ -9,6 +9,13 @@ limit, epsilon, agent period), by walking, against two references built on the s
   policy's action is;
 * the **oracle** -- the IO controller built on the plant's own parameters (no learned term).
 
+Any plant of :mod:`rabbit_hzd.plant` is measured (the card's, or ``--plant``): beyond the
+uniform scale the held exact correction is the plant's, u_IO on the plant's model minus u_IO on
+the nominal one (:func:`rabbit_hzd.controller.exact_correction_of_plant`); a plant with an
+actuator lag has none (the loss and du keys are ``None``, ``exact_correction`` says why) and the
+oracle, which knows the bodies but not the motors, is the reference.  Both references and the
+policy walk one :func:`rabbit_hzd.walking.build_closed_loop` each.
+
 The measures (JSON keys relied on outside the package):
 
 ==========================  ==========================================================  ======
@@ -118,8 +125,8 @@ class Rollout:
 
 
 def exact_hold(controller, scale: float) -> Callable[[np.ndarray], np.ndarray]:
-    """The held input [vec(alpha*), beta*] (20) of the exact correction at a state."""
-    from .rabbit_env import exact_correction
+    """The held input [vec(alpha*), beta*] (20) of the exact correction at a state (uniform scale)."""
+    from rabbit_hzd.controller import exact_correction
 
     def hold(x):
         g, b = exact_correction(controller, x, scale)
@@ -127,38 +134,50 @@ def exact_hold(controller, scale: float) -> Callable[[np.ndarray], np.ndarray]:
     return hold
 
 
-def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.ndarray] | None = None,
+EXACT = "exact"
+"""``rollout(hold=EXACT)``: hold the plant's exact correction (:meth:`ClosedLoop.exact_correction`)."""
+
+
+def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.ndarray] | str | None = None,
             action: Callable[[np.ndarray], np.ndarray] | None = None,
             torque_limit=None, epsilon: float = 0.1, a: float = 0.9, agent_period: float = 0.01,
-            x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output") -> Rollout:
-    """Walk ``steps`` steps on a plant scaled by ``scale`` (from ``x0``, default the gait's x+).
+            x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output",
+            plant=None) -> Rollout:
+    """Walk ``steps`` steps on a plant (from ``x0``, default the gait's x+).
 
+    The plant is ``plant`` (a :class:`rabbit_hzd.plant.PlantSpec`, its text or dict; None: the
+    model's) with the uniform ``scale``; the loop is :func:`rabbit_hzd.walking.build_closed_loop`'s.
     ``hold`` maps a state to the held input [vec(alpha), beta] (20) (``action``, if given, to
-    the policy's action in [-1, 1]^20, recorded for the saturation count); without ``hold``
-    the oracle walks: the IO controller on the plant's parameters.  ``measure`` also records, at every
-    period start, the relative errors of du, alpha and beta against the exact correction.
-    ``loss_metric`` is the metric of the recorded loss (:class:`rabbit_hzd.IOController`; the
-    paper's ``"output"`` by default).
+    the policy's action in [-1, 1]^20, recorded for the saturation count); ``hold=EXACT`` holds
+    the plant's exact correction; without ``hold`` the oracle walks: the IO controller on the
+    plant's parameters.  ``measure`` also records, at every period start, the relative errors of
+    du, alpha and beta against the exact correction (a plant with one).  ``loss_metric`` is the
+    metric of the recorded loss (:class:`rabbit_hzd.IOController`; the paper's ``"output"`` by
+    default).
     """
-    from rabbit_hzd import IOController, RabbitModel, Simulator
-    from rabbit_hzd.stance_field import OBS_LAYOUT
     from rabbit_hzd.gait import load_gait
-
-    from .rabbit_env import exact_correction
+    from rabbit_hzd.plant import parse_plant
+    from rabbit_hzd.stance_field import OBS_LAYOUT
+    from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
 
     g = load_gait(gait) if isinstance(gait, str) else gait
-    base = g.params
-    plant = RabbitModel(base.scaled(scale)) if scale != 1.0 else RabbitModel(base)
-    x_start = g.x_plus if x0 is None else x0
+    spec = parse_plant(plant, scale=scale)
     if hold is None:
-        ctl = IOController.oracle(g, plant, epsilon=epsilon, a=a)
-        st = Simulator(plant, ctl).start(x_start, torque_limit=torque_limit, record=record)
+        ctl = ControllerSpec(model="oracle", epsilon=epsilon, a=a)
+    else:
+        ctl = ControllerSpec(epsilon=epsilon, a=a, loss_metric=loss_metric,
+                             correction=HeldCorrection(None, agent_period, kind="rl", source="rl.quality"))
+    loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl))
+    st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
+    if hold is None:
         while st.steps < steps and not st.done:
             st.advance()
         return _finish(st, steps, record)
-    ctl = IOController(g, model_params=base, epsilon=epsilon, a=a, correction=True,
-                       loss_metric=loss_metric)
-    st = Simulator(plant, ctl).start(x_start, torque_limit=torque_limit, record=record)
+    if hold == EXACT:
+        def hold(x):
+            gs, bs = loop.exact_correction(x)
+            return np.concatenate([gs.ravel(order="F"), bs])
+    measure = measure and not spec.is_nominal and loop.has_exact_correction
     losses, acts, du_rel, al_rel, be_rel = [], [], [], [], []
     i_loss = OBS_LAYOUT["loss_integral"]
     while st.steps < steps and not st.done:
@@ -166,13 +185,13 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
         w = np.asarray(hold(x), float)
         if action is not None:
             acts.append(np.clip(np.asarray(action(x), float), -1.0, 1.0))
-        if measure and scale != 1.0:
+        if measure:
             al, be = w[:16].reshape(4, 4, order="F"), w[16:20]
-            gs, bs = exact_correction(ctl, x, scale)
-            v = ctl.evaluate(x)["v"]
+            gs, bs = loop.exact_correction(x)
+            v = loop.nominal.evaluate(x)["v"]
             du, dus = al @ v + be, gs @ v + bs
             du_rel.append(np.linalg.norm(du - dus) / max(np.linalg.norm(dus), 1e-12))
-            al_rel.append(np.linalg.norm(al - gs) / np.linalg.norm(gs))
+            al_rel.append(np.linalg.norm(al - gs) / max(np.linalg.norm(gs), 1e-12))
             be_rel.append(np.linalg.norm(be - bs) / max(np.linalg.norm(bs), 1e-12))
         out = st.advance(w, agent_period, check=False)
         if out.duration > 0 and np.isfinite(out.obs[i_loss]):
@@ -214,9 +233,12 @@ def _min_walking(walk: Callable[[float], int], ladder: Sequence[float], need: in
 
 
 def _setting(env_kwargs: dict) -> dict:
+    from rabbit_hzd.plant import parse_plant
+
     kw = env_kwargs
     lim = kw.get("torque_limit")
     return {"gait": kw.get("gait", "nominal"), "scale": float(kw.get("scale", 1.0)),
+            "plant": parse_plant(kw.get("plant")).text(scale=False),
             "torque_limit": None if lim is None else [float(v) for v in np.broadcast_to(lim, (4,))],
             "epsilon": float(kw.get("epsilon", 0.1)), "a": float(kw.get("a", 0.9)),
             "agent_period": float(kw.get("agent_period", 0.01))}
@@ -227,16 +249,15 @@ def _references(setting: dict, steps: int, cache: dict | None) -> tuple[Rollout 
     cache = {} if cache is None else cache
     key = json.dumps([setting, steps], sort_keys=True)
     if key not in cache:
-        from rabbit_hzd import IOController
-        from rabbit_hzd.gait import load_gait
+        from rabbit_hzd.plant import parse_plant
 
         st = setting
+        plant = parse_plant(st["plant"], scale=st["scale"])
         common = dict(epsilon=st["epsilon"], a=st["a"], agent_period=st["agent_period"],
-                      torque_limit=st["torque_limit"])
+                      torque_limit=st["torque_limit"], plant=st["plant"])
         re = None
-        if st["scale"] != 1.0:
-            ctl = IOController(load_gait(st["gait"]), epsilon=st["epsilon"], a=st["a"])
-            re = rollout(st["gait"], st["scale"], steps=steps, hold=exact_hold(ctl, st["scale"]), **common)
+        if not plant.is_nominal and plant.has_exact_correction:  # a lag has none: the oracle is the reference
+            re = rollout(st["gait"], st["scale"], steps=steps, hold=EXACT, **common)
         cache[key] = (re, rollout(st["gait"], st["scale"], steps=steps, **common))
     return cache[key]
 
@@ -255,7 +276,7 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     cfg = config or QualityConfig()
     st = _setting(env_kwargs)
     common = dict(epsilon=st["epsilon"], a=st["a"], agent_period=st["agent_period"],
-                  torque_limit=st["torque_limit"])
+                  torque_limit=st["torque_limit"], plant=st["plant"])
     rp = rollout(st["gait"], st["scale"], steps=cfg.walk_steps, measure=True, hold=hold, action=action,
                  **common)
     re, ro = _references(st, cfg.walk_steps, references)
@@ -284,8 +305,8 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     return out
 
 
-def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[str], None] | None = None
-            ) -> dict[str, Any]:
+def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[str], None] | None = None,
+            plant=None) -> dict[str, Any]:
     """Measure a policy on its card's setting (see the module docstring for the keys).
 
     Parameters
@@ -296,6 +317,12 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
         Walk lengths and ladders.
     progress : callable (str) -> None, optional
         Called with a short line before each group of walks.
+    plant : PlantSpec, str or dict, optional
+        Measure on this plant (its uniform scale included) instead of the card's: any plant
+        ``simulate --plant`` accepts. Beyond the uniform scale the exact correction is the
+        plant's (u_IO on its model minus u_IO on the nominal one); with an actuator lag there is
+        none (the loss keys are None) and the oracle is the reference. The scale ladder scales
+        the plant's uniform scale, its other fields kept.
 
     Returns
     -------
@@ -309,16 +336,16 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
     cfg = config or QualityConfig()
     pol = load_policy(policy) if not hasattr(policy, "act") else policy
     say = progress or (lambda _m: None)
-    kw = pol.env_kwargs
-    if kw.get("plant"):
-        raise ValueError(f"rl quality measures policies of the paper's uniform-scale settings; the card of "
-                         f"{pol.name!r} gives the plant {kw['plant']!r} (rabbit_hzd.plant), whose ladders "
-                         "(torque limits, plant scales) are not defined yet: walk it with "
-                         "`python -m rabbit_hzd simulate --controller rl --policy NAME --plant ...`")
+    kw = dict(pol.env_kwargs)
+    if plant is not None:  # measure on another plant than the card's (rabbit_hzd.plant text, dict or spec)
+        from rabbit_hzd.plant import parse_plant
+
+        spec = parse_plant(plant)
+        kw["scale"], kw["plant"] = spec.scale, spec.text(scale=False)
     gait, scale = kw.get("gait", "nominal"), float(kw.get("scale", 1.0))
     limit = kw.get("torque_limit")
     common = dict(epsilon=float(kw.get("epsilon", 0.1)), a=float(kw.get("a", 0.9)),
-                  agent_period=pol.agent_period)
+                  agent_period=pol.agent_period, plant=kw.get("plant"))
     act = dict(hold=lambda x: pol.hold(0.0, x), action=pol.act, **common)
 
     say(f"walks of {cfg.walk_steps} steps from x+ (policy, exact correction, oracle)")
@@ -358,6 +385,12 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
     from .walk_eval import walk_score
 
     score = walk_score(pol.act, dict(kw, v_noise=0.0), cfg.walking_perturbed)
+    from rabbit_hzd.plant import parse_plant
+
+    spec = parse_plant(out["setting"]["plant"], scale=scale)
+    out["exact_correction"] = ("undefined: the plant's actuator lag (the oracle is the reference)"
+                               if not spec.has_exact_correction else "none: the plant is the model"
+                               if spec.is_nominal else "uniform scale" if spec.is_uniform else "the plant's")
     out["walking"] = {"walked": score["walked"], "reasons": score["reasons"],
                       "success": bool(score["success"])}
     out["goals"] = _goals(out)
@@ -391,13 +424,13 @@ def _goals(q: dict[str, Any]) -> dict[str, Any]:
     for key, bound in GOALS.items():
         v = q.get(key)
         goals[key] = {"bound": bound, "value": v, "met": None if v is None else bool(v <= bound)}
-    band = SCALE_BAND_GOALS.get(q["setting"]["scale"])
+    band = SCALE_BAND_GOALS.get(q["setting"]["scale"]) if not q["setting"].get("plant") else None
     if band is not None:
         b = q["scale_band"]
         met = bool(b["contiguous"] and b["low"] is not None and b["low"] <= band[0] and b["high"] >= band[1])
         goals["scale_band"] = {"bound": list(band), "value": [b["low"], b["high"]], "met": met}
     u = q.get("untrained", {}).get("rl_trajectory2")
-    if q["setting"]["scale"] == 3.0 and u is not None:  # the paper's claim for the scale-3 policy
+    if q["setting"]["scale"] == 3.0 and not q["setting"].get("plant") and u is not None:  # the paper's claim
         met = bool(u["steps"] >= u["of"] and u["peak_torque_ratio_oracle"] is not None
                    and u["peak_torque_ratio_oracle"] <= 1.2)
         goals["untrained_rl_trajectory2"] = {"bound": "200 steps, peak <= 1.2 x the oracle's",

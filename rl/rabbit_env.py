@@ -25,6 +25,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rabbit_hzd import IOController, RabbitModel, Simulator
+from rabbit_hzd.controller import exact_correction, exact_correction_of_plant  # noqa: F401 (re-exported)
 from rabbit_hzd.stance_field import OBS_LAYOUT
 from rabbit_hzd.gait import Gait, load_gait
 from rabbit_hzd.controller import check_psi_parameters
@@ -70,67 +71,6 @@ smallest), so a plant without mismatch (the saturation experiments) still gets a
 _Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
 _LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
 _FUSE, _FY = OBS_LAYOUT["friction_use_max"], OBS_LAYOUT["normal_force_min"]
-
-
-def exact_correction(controller: IOController, x, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """The correction that makes the IO controller exact on a uniformly scaled plant.
-
-    With every mass and inertia of the plant ``scale`` times the model's, the
-    plant's constrained dynamics are ``ddq = f_m + g_m u / s`` (the drift is
-    unchanged), so ``u = s u_IO`` linearizes exactly:
-
-    .. math::
-
-        \\alpha^* = (s - 1)(L_gL_f y)^{-1}, \\qquad
-        \\beta^* = -(s - 1)(L_gL_f y)^{-1} L_f^2 y
-
-    with the Lie derivatives of the controller's (nominal) model at ``x``.
-
-    Parameters
-    ----------
-    controller : IOController
-        The original controller (its model is the nominal one).
-    x : array_like (14)
-        State, stance-foot frame.
-    scale : float
-        Plant mass/inertia scale s.
-
-    Returns
-    -------
-    gain : ndarray (4, 4) [N m s^2/rad]
-        The gain alpha*(x).
-    beta : ndarray (4) [N m]
-    """
-    e = controller.evaluate(x)
-    inv = np.linalg.inv(e["LgLfy"])
-    return (scale - 1.0) * inv, -(scale - 1.0) * inv @ e["Lf2y"]
-
-
-def exact_correction_of_plant(controller: IOController, oracle: IOController, x) -> tuple[np.ndarray, np.ndarray]:
-    """The correction that makes the IO controller exact on any plant of rigid-body parameters.
-
-    The oracle is the IO controller on the plant's parameters (:class:`rabbit_hzd.plant.PlantSpec`
-    changes all of them and the joint damping), so ``u_IO,plant - u_IO,model`` is the exact
-    correction, affine in v:
-
-    .. math::
-
-        \\alpha^* = A_p^{-1} - A_m^{-1}, \\qquad
-        \\beta^* = A_m^{-1} L_f^2 y_m - A_p^{-1} L_f^2 y_p
-
-    with :math:`A = L_gL_f y` of the plant (p) and of the model (m) at ``x``. For a uniform scale
-    s it is :func:`exact_correction` (A_p = A_m / s, L_f^2 y_p = L_f^2 y_m; that needs a model
-    without rotor inertia and joint damping, which ``RabbitParams.scaled`` leaves unscaled, as
-    in every shipped gait).
-
-    Returns
-    -------
-    gain : ndarray (4, 4) [N m s^2/rad]
-    beta : ndarray (4) [N m]
-    """
-    em, ep = controller.evaluate(x), oracle.evaluate(x)
-    inv_m, inv_p = np.linalg.inv(em["LgLfy"]), np.linalg.inv(ep["LgLfy"])
-    return inv_p - inv_m, inv_m @ em["Lf2y"] - inv_p @ ep["Lf2y"]
 
 
 def correction_from_action(action, action_scale, action_map: str = "alpha_beta",
@@ -466,18 +406,26 @@ class RabbitIOEnv(gym.Env):
             raise ValueError(f"loss_metric must be one of {LOSS_METRICS}, got {loss_metric!r}")
         self.loss_metric = loss_metric
 
-        base = self.gait.params
-        self.model = RabbitModel(base)
-        self.plant = self.model if self.plant_spec.is_nominal else RabbitModel(self.plant_spec.apply(base))
-        self.controller = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a,
-                                       correction=True, v_offset=self.v_noise > 0,
-                                       loss_metric=self.loss_metric)
-        self._original = IOController(self.gait, model_params=base, epsilon=self.epsilon, a=self.a)
+        from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+
+        # the one assembly of plant, controller and simulator: the agent supplies the held terms
+        spec = ControllerSpec(epsilon=self.epsilon, a=self.a, v_offset=self.v_noise > 0,
+                              loss_metric=self.loss_metric,
+                              correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
+        try:
+            config = WalkConfig(controller=spec, plant=self.plant_spec, dt=self.dt, steps=self.max_steps)
+        except ValueError as exc:  # name the environment's arguments, not the config's fields
+            raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
+                             .replace("PlantSpec.actuator_lag", "plant actuator_lag")) from None
+        self.loop = build_closed_loop(self.gait, config)
+        """The :class:`rabbit_hzd.walking.ClosedLoop` of this environment (its plant, controller, simulator)."""
+        self.model = RabbitModel(self.gait.params)
+        self.plant = self.loop.plant
+        self.controller = self.loop.controller
+        self._original = self.loop.nominal
         rigid = dataclasses.replace(self.plant_spec, actuator_lag=0.0)  # what an exact correction can undo
-        self._oracle = (None if rigid.is_uniform else
-                        IOController(self.gait, model_params=self.plant.params, epsilon=self.epsilon, a=self.a))
-        self.simulator = Simulator(self.plant, self.controller, dt=self.dt,
-                                   actuator_lag=self.plant_spec.actuator_lag)
+        self._oracle = None if rigid.is_uniform else self.loop.oracle
+        self.simulator = self.loop.simulator
         self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
         limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
         self._p_field = self.simulator.loop.pack_parameters(limit)

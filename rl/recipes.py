@@ -278,7 +278,8 @@ def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
     hold = _hold_of(act, kw)
     r = rollout(kw["gait"], float(kw.get("scale", 1.0)), steps=steps, hold=hold, action=act,
                 torque_limit=kw.get("torque_limit"), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9),
-                agent_period=kw.get("agent_period", 0.01), loss_metric=kw.get("loss_metric", "output"))
+                agent_period=kw.get("agent_period", 0.01), loss_metric=kw.get("loss_metric", "output"),
+                plant=kw.get("plant"))  # the card's plant: selection walks the plant it trains on
     return {"loss": float(r.loss.mean()) if r.loss.size else None, "walk20": r.steps,
             "peak_torque_20": r.peak_torque,
             "saturated_fraction": float(np.mean(np.abs(r.actions) > 0.99)) if r.actions.size else None}

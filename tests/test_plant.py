@@ -224,16 +224,30 @@ def test_plant_on_the_command_lines(tmp_path):
     assert r.returncode == 2 and "--plant-axis" in r.stderr
 
 
-def test_rl_quality_refuses_a_card_with_a_plant_it_cannot_measure():
+def test_rl_quality_measures_any_plant_against_its_own_exact_correction_or_its_oracle():
     import copy
 
     from rl.policy import load_policy
-    from rl.quality import quality
+    from rl.quality import EXACT, QualityConfig, quality, rollout
 
+    small = QualityConfig(walk_steps=3, ladder_steps=2, torque_ladder=(100.0,), scale_ladder=(1.0,),
+                          untrained_gaits=(), walking_perturbed=0)
     pol = copy.copy(load_policy("sat45"))
     pol.card = {**pol.card, "env_kwargs": {**pol.env_kwargs, "plant": "torso_scale=1.5"}}
-    with pytest.raises(ValueError, match="uniform-scale settings.*torso_scale=1.5"):
-        quality(pol)
+    q = quality(pol, small)
+    assert q["setting"]["plant"] == "torso_scale=1.5" and q["exact_correction"] == "the plant's"
+    assert q["loss_exact"] is not None and q["loss_ratio_exact"] == pytest.approx(q["loss"] / q["loss_exact"])
+    assert "scale_band" not in q["goals"]  # the band's goal is the uniform scale's
+    # the held exact correction of a non-uniform plant is u_IO of the plant's model: the loss left is
+    # the hold's, far below the uncorrected controller's
+    zero = lambda x: np.zeros(20)  # noqa: E731
+    kw = dict(steps=3, plant="scale=2,torso_scale=1.3,tibia_scale=1.2")
+    exact, bare = rollout("rl_trajectory1", 1.0, hold=EXACT, **kw), rollout("rl_trajectory1", 1.0, hold=zero, **kw)
+    assert exact.steps == 3 and exact.loss.mean() < 0.01 * bare.loss.mean()  # measured: 45 against 13 108
+    # with an actuator lag there is no exact correction: the oracle is the only reference
+    lag = quality(load_policy("sat45"), small, plant="actuator_lag=0.005")
+    assert lag["setting"]["plant"] == "actuator_lag=0.005" and lag["exact_correction"].startswith("undefined")
+    assert lag["loss_ratio_exact"] is None and lag["peak_torque_ratio_oracle"] is not None
 
 
 def test_actuator_lag_step_response_and_the_motors_over_an_impact():
