@@ -291,13 +291,23 @@ class PlantFamily:
         """
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise ValueError(f"the number of plants must be a non-negative integer, got {n!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        stream = self.stream(seed)
+        return [next(stream) for _ in range(n)]
+
+    def stream(self, seed: int):
+        """The plants of :meth:`sample` one at a time, without end (``sample(n, seed)`` is its first
+        n): e.g. one plant per episode of an environment."""
+        import numpy as np
+
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"the plant seed must be a non-negative integer, got {seed!r}")
+        return self._stream(int(seed))
+
+    def _stream(self, seed: int):
         law = {name: ("range", lo, hi) for name, lo, hi in self.ranges}
         law.update({name: ("set", values) for name, values in self.sets})
         draws = _uniforms(seed)
-        out = []
-        for _ in range(n):
+        while True:
             fields = {}
             for name in self.varied:
                 u = next(draws)
@@ -308,8 +318,7 @@ class PlantFamily:
                 else:
                     (values,) = args
                     fields[name] = values[min(int(u * len(values)), len(values) - 1)]
-            out.append(dataclasses.replace(self.base, **fields))
-        return out
+            yield dataclasses.replace(self.base, **fields)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form: ``{field: value | [low, high] | {"set": [values]}}`` (fixed fields that differ

@@ -37,7 +37,7 @@ from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stanc
 __all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
-           "action_scale_vector"]
+           "action_scale_vector", "FAMILY_REFERENCE_PLANTS"]
 
 ACTION_MAPS = ("alpha_beta", "alpha_du")
 """How the last four action components are read: ``"alpha_beta"`` beta itself (the paper's),
@@ -63,6 +63,10 @@ MIN_DT = 1e-6
 
 N_ACTIONS = NU * NU + NU
 """Action dimension: vec(alpha) (16, column-major) and beta (4)."""
+
+FAMILY_REFERENCE_PLANTS = 8
+"""With ``plant_family``: the first plants of its stream that size the action box (the largest
+half-widths over them) and the loss scale (the median of their uncorrected losses)."""
 
 MIN_BOX_MISMATCH = 0.5
 """The default action box is sized for a mismatch |s - 1| of at least this (s = 1.5, the paper's
@@ -277,7 +281,9 @@ class RabbitIOEnv(gym.Env):
     saturation) at the end of the period (before an impact map), ``loss`` (the
     period-mean ``||v - ydd||^2`` [rad^2/s^4]), ``friction_use`` and ``normal_force``
     (largest cone use and smallest normal force [N] over the period), ``stop_reason`` ('running',
-    'impact' or the fall), ``steps`` (completed steps), ``t`` [s].
+    'impact' or the fall), ``steps`` (completed steps), ``t`` [s], ``plant`` (the episode's plant,
+    :meth:`rabbit_hzd.plant.PlantSpec.text`, '' for the model). ``reset(options={"plant": spec})``
+    runs the episode on a given plant.
 
     **Arguments** (all keyword; names are a stable interface)
 
@@ -292,6 +298,12 @@ class RabbitIOEnv(gym.Env):
                                         key=value text (per-link scales, torso COM shift,
                                         payload, joint damping); the exact correction of
                                         the loss diagnostics is the plant's
+    plant_family    None                instead of scale and plant: a
+                                        rabbit_hzd.plant.PlantFamily (or its text or
+                                        dict); each reset draws the next plant of its
+                                        stream (info["plant"] names it); the action box
+                                        and loss scale are those of its first 8 plants
+    plant_seed      0                   seed of the family's stream
     torque_limit    None                |u_i| <= limit on the *total* torque [N m]: None,
                                         one number or 4
     epsilon         0.1                 psi_a convergence parameter [s]
@@ -337,7 +349,7 @@ class RabbitIOEnv(gym.Env):
                  loss_transform: str = "clip", loss_floor: float = 1e-4,
                  action_penalty: float = 0.0, v_noise: float = 0.0, action_map: str = "alpha_beta",
                  loss_metric: str = "output", check: bool = True, render_mode: str | None = None,
-                 plant: Any = None) -> None:
+                 plant: Any = None, plant_family: Any = None, plant_seed: int = 0) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
         self.gait = _resolve_gait(gait)
@@ -348,9 +360,22 @@ class RabbitIOEnv(gym.Env):
             if failed:
                 raise ValueError(f"gait {self.gait.name!r} fails its consistency checks: "
                                  + "; ".join(failed) + " (check=False to use it anyway)")
-        from rabbit_hzd.plant import parse_plant
+        from rabbit_hzd.plant import parse_plant, parse_plant_family
 
         self.scale = _positive("scale", scale)
+        self.plant_family = None
+        if plant_family is not None:
+            if plant is not None or self.scale != 1.0:
+                raise ValueError("plant_family draws each episode's plant (its scale too): give plant_family, "
+                                 "or plant / scale, not both")
+            try:
+                self.plant_family = parse_plant_family(plant_family)
+                self._plants = self.plant_family.stream(plant_seed)
+            except ValueError as exc:
+                raise ValueError(f"plant_family: {exc}") from None
+            self.plant_seed = int(plant_seed)
+            self._reference_plants = self.plant_family.sample(FAMILY_REFERENCE_PLANTS, self.plant_seed)
+            plant = self._reference_plants[0]
         try:
             self.plant_spec = parse_plant(plant, scale=self.scale)
         except ValueError as exc:
@@ -406,36 +431,18 @@ class RabbitIOEnv(gym.Env):
             raise ValueError(f"loss_metric must be one of {LOSS_METRICS}, got {loss_metric!r}")
         self.loss_metric = loss_metric
 
-        from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
-
-        # the one assembly of plant, controller and simulator: the agent supplies the held terms
-        spec = ControllerSpec(epsilon=self.epsilon, a=self.a, v_offset=self.v_noise > 0,
-                              loss_metric=self.loss_metric,
-                              correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
-        try:
-            config = WalkConfig(controller=spec, plant=self.plant_spec, dt=self.dt, steps=self.max_steps)
-        except ValueError as exc:  # name the environment's arguments, not the config's fields
-            raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
-                             .replace("PlantSpec.actuator_lag", "plant actuator_lag")) from None
-        self.loop = build_closed_loop(self.gait, config)
-        """The :class:`rabbit_hzd.walking.ClosedLoop` of this environment (its plant, controller, simulator)."""
         self.model = RabbitModel(self.gait.params)
-        self.plant = self.loop.plant
-        self.controller = self.loop.controller
-        self._original = self.loop.nominal
-        rigid = dataclasses.replace(self.plant_spec, actuator_lag=0.0)  # what an exact correction can undo
-        self._oracle = None if rigid.is_uniform else self.loop.oracle
-        self.simulator = self.loop.simulator
-        self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
-        limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
-        self._p_field = self.simulator.loop.pack_parameters(limit)
-        self._w_zero = np.zeros(self.controller.n_hold)
+        self._use_plant(self.plant_spec)
 
         if action_scale is None:
-            self.action_scale = correction_scales(self._original, box_reference_scale(self.scale))
-            if self._oracle is not None:  # the plant's own correction, at least the uniform floor
-                self.action_scale = np.maximum(self.action_scale, correction_scales(
-                    self._original, 1.0, exact=self._rigid_correction))
+            if self.plant_family is None:
+                self.action_scale = self._default_action_scale()
+            else:  # a box for the family: every reference plant's correction fits it
+                boxes = []
+                for spec in self._reference_plants:
+                    self._use_plant(spec)
+                    boxes.append(self._default_action_scale())
+                self.action_scale = np.max(boxes, axis=0)
         else:
             arr = action_scale_vector(action_scale)
             if arr is None:
@@ -444,11 +451,24 @@ class RabbitIOEnv(gym.Env):
             self.action_scale = arr
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (NX,), np.float64)
-        self.loss_scale = (self._uncorrected_loss() if loss_scale is None
-                           else _positive("loss_scale", loss_scale))
+        if loss_scale is not None:
+            self.loss_scale = _positive("loss_scale", loss_scale)
+        elif self.plant_family is None:
+            self.loss_scale = self._uncorrected_loss()
+        else:  # the median over the family's reference plants
+            losses = []
+            for spec in self._reference_plants:
+                self._use_plant(spec)
+                losses.append(self._uncorrected_loss())
+            self.loss_scale = float(np.median(losses))
+        if self.plant_family is not None:
+            self._use_plant(self._reference_plants[0])
+            plants = {"plant_family": self.plant_family.text(), "plant_seed": self.plant_seed}
+        else:
+            plants = {"scale": self.scale,
+                      **({} if self.plant_spec.is_uniform else {"plant": self.plant_spec.text(scale=False)})}
         self._given = {"gait": gait if isinstance(gait, str) else str(gait) if isinstance(gait, os.PathLike)
-                       else self.gait.name, "scale": self.scale,
-                       **({} if self.plant_spec.is_uniform else {"plant": self.plant_spec.text(scale=False)}),
+                       else self.gait.name, **plants,
                        "torque_limit": None if self.torque_limit is None else
                        [float(v) for v in self.torque_limit],
                        "epsilon": self.epsilon, "a": self.a, "agent_period": self.agent_period,
@@ -462,6 +482,43 @@ class RabbitIOEnv(gym.Env):
                        "action_map": self.action_map, "loss_metric": self.loss_metric}
         self._stepper = None
         self._w = np.zeros(self.controller.n_hold)
+
+    # -------------------------------------------------------------- plants
+    def _use_plant(self, spec) -> None:
+        """Build the closed loop of a plant (the one assembly, :func:`rabbit_hzd.walking.build_closed_loop`:
+        about 2 ms, nothing compiled) and point the environment at it."""
+        from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+
+        # the agent supplies the held terms period by period
+        ctl = ControllerSpec(epsilon=self.epsilon, a=self.a, v_offset=self.v_noise > 0,
+                             loss_metric=self.loss_metric,
+                             correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
+        try:
+            config = WalkConfig(controller=ctl, plant=spec, dt=self.dt, steps=self.max_steps)
+        except ValueError as exc:  # name the environment's arguments, not the config's fields
+            raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
+                             .replace("PlantSpec.actuator_lag", "plant actuator_lag")) from None
+        self.plant_spec = spec
+        self.scale = spec.scale
+        self.loop = build_closed_loop(self.gait, config)
+        """The :class:`rabbit_hzd.walking.ClosedLoop` of the current plant (plant, controller, simulator)."""
+        self.plant = self.loop.plant
+        self.controller = self.loop.controller
+        self._original = self.loop.nominal
+        rigid = dataclasses.replace(spec, actuator_lag=0.0)  # what an exact correction can undo
+        self._oracle = None if rigid.is_uniform else self.loop.oracle
+        self.simulator = self.loop.simulator
+        self._f0 = 0.2 * self.plant.params.total_mass * self.plant.params.g  # [N]
+        limit = np.full(NU, np.inf) if self.torque_limit is None else self.torque_limit
+        self._p_field = self.simulator.loop.pack_parameters(limit)
+        self._w_zero = np.zeros(self.controller.n_hold)
+        self._plant_text = spec.text()
+
+    def _default_action_scale(self) -> np.ndarray:
+        box = correction_scales(self._original, box_reference_scale(self.scale))
+        if self._oracle is not None:  # the plant's own correction, at least the uniform floor
+            box = np.maximum(box, correction_scales(self._original, 1.0, exact=self._rigid_correction))
+        return box
 
     # ----------------------------------------------------------- action map
     def action_to_correction(self, action, x=None) -> tuple[np.ndarray, np.ndarray]:
@@ -546,9 +603,18 @@ class RabbitIOEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
-        unknown = set(options) - {"x0"}
+        unknown = set(options) - {"x0", "plant"}
         if unknown:
-            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'x0')")
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'x0', 'plant')")
+        if "plant" in options:  # this episode's plant, given (e.g. an evaluation on a chosen plant)
+            from rabbit_hzd.plant import parse_plant
+
+            try:
+                self._use_plant(parse_plant(options["plant"]))
+            except ValueError as exc:
+                raise ValueError(f"reset options['plant']: {exc}") from None
+        elif self.plant_family is not None:  # the next plant of the family's stream
+            self._use_plant(next(self._plants))
         if "x0" in options:
             x0 = project_to_stance(self.model, check_vector(options["x0"], NX, "options['x0']"),
                                    swing_on_ground=False)
@@ -563,7 +629,7 @@ class RabbitIOEnv(gym.Env):
             x0 = perturb_post_impact(self.model, self.gait.x_plus, self.init_noise, self.np_random,
                                      accept=self._contact_refusal)
         self._stepper = self._start(x0)
-        return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0}
+        return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0, "plant": self._plant_text}
 
     def step(self, action):
         st = self._stepper
@@ -613,7 +679,7 @@ class RabbitIOEnv(gym.Env):
         # out.obs is this call's own copy: its slices need no further copies
         info = {"y": obs[_Y], "dy": obs[_DY], "v": obs[_V], "ydd": obs[_YDD], "u": obs[_U],
                 "loss": float(loss), "friction_use": float(obs[_FUSE]), "normal_force": float(obs[_FY]),
-                "stop_reason": out.status, "steps": st.steps, "t": out.t}
+                "stop_reason": out.status, "steps": st.steps, "t": out.t, "plant": self._plant_text}
         if truncated:
             st.stop("episode_end")
         return x, float(reward), fell, truncated, info

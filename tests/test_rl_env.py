@@ -389,3 +389,34 @@ def test_alpha_du_action_map_is_the_same_controller():
     assert not np.allclose(ba, b)  # the same action read the paper's way is another correction
     with pytest.raises(TypeError, match="needs the state"):
         env.correction_to_action(g, b)
+
+
+def test_a_plant_family_env_draws_a_plant_per_episode():
+    import gymnasium as gym
+
+    from rabbit_hzd.plant import parse_plant, parse_plant_family
+
+    fam = "scale=1:3,femur_scale=0.8:1.2,joint_damping=0:1"
+    env = gym.make("RabbitIO-v0", gait="rl_trajectory1", plant_family=fam, plant_seed=5)
+    inner = env.unwrapped
+    expected = parse_plant_family(fam).sample(3, 5)
+    for k, spec in enumerate(expected):
+        _, info = env.reset(seed=k)
+        assert info["plant"] == spec.text() and inner.plant.params == spec.apply(inner.gait.params)
+        _, _, _, _, info = env.step(np.zeros(20))
+        assert info["plant"] == spec.text()
+        # the loop is the plant's: its exact correction makes u the plant's own IO torque
+        x = inner._stepper.x
+        al, be = inner.exact_correction(x)
+        e = inner._original.evaluate(x)
+        assert np.allclose(e["u_io"] + al @ e["v"] + be, inner.loop.oracle.evaluate(x)["u_io"], rtol=1e-9, atol=1e-8)
+    kw = inner.resolved_kwargs()
+    assert kw["plant_family"] == parse_plant_family(fam).text() and kw["plant_seed"] == 5 and "scale" not in kw
+    again = gym.make("RabbitIO-v0", **kw).unwrapped  # the card's arguments rebuild the same environment
+    assert np.array_equal(again.action_scale, inner.action_scale) and again.loss_scale == inner.loss_scale
+    _, info = env.reset(options={"plant": "scale=2,torso_scale=1.1"})  # a given plant
+    assert info["plant"] == parse_plant("scale=2,torso_scale=1.1").text()
+    with pytest.raises(ValueError, match="plant_family"):
+        gym.make("RabbitIO-v0", plant_family=fam, scale=2.0)
+    with pytest.raises(ValueError, match="plant_family: unknown plant family field"):
+        gym.make("RabbitIO-v0", plant_family="mass=1:2")
