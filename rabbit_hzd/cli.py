@@ -178,6 +178,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
     if args.clear:
         for p in libs:
             p.unlink()
+            p.with_name(p.name + ".sha256").unlink(missing_ok=True)
         print(f"removed {len(libs)} libraries (they are rebuilt on first use)")
     return 0
 

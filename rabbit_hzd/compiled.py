@@ -119,6 +119,10 @@ def _evict(directory: Path, keep: Path) -> list[Path]:
             p.unlink()  # a process that has it loaded keeps its mapping
             removed.append(p)
         except OSError:
+            continue
+        try:
+            _checksum_path(p).unlink()
+        except OSError:
             pass
     return removed
 
@@ -217,8 +221,9 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         h.update(Path(src).read_bytes())
     for fname, text in sorted((headers or {}).items()):
         h.update(fname.encode() + b"\0" + text.encode() + b"\0")
+    cache_limit()  # a bad $RABBIT_HZD_CACHE_MAX is refused before anything is built or published
     out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
-    if out.exists():
+    if _intact(out):
         try:
             os.utime(out)  # most recently used
         except OSError:
@@ -226,11 +231,36 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
-        if out.exists():  # another process built it while this one waited
+        if _intact(out):  # another process built it while this one waited
             return out
+        if out.exists():  # damaged (truncated, overwritten): loading it could crash the process
+            why = "does not match its checksum" if _checksum_path(out).exists() else "has no checksum"
+            warnings.warn(f"rabbit_hzd: the cached library {out.name} {why}; rebuilding it", RuntimeWarning,
+                          stacklevel=2)
+            for stale in (out, _checksum_path(out)):
+                try:
+                    stale.unlink()
+                except OSError:
+                    pass
         _build(name, generator, out, cc, extra_sources, headers)
     _evict(out.parent, keep=out)
     return out
+
+
+def _checksum_path(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _intact(lib: Path) -> bool:
+    """True when ``lib`` exists and its bytes match the SHA-256 written when it was published
+    (``LIB.sha256``): a truncated or overwritten library is never loaded (dlopen of a damaged
+    file can kill the process with SIGBUS)."""
+    try:
+        want = _checksum_path(lib).read_text().strip()
+        got = hashlib.sha256(lib.read_bytes()).hexdigest()
+    except OSError:
+        return False
+    return want == got
 
 
 class _build_lock:
@@ -285,7 +315,12 @@ def _build(name, generator, out: Path, cc: str, extra_sources, headers) -> None:
                                f"{name}: {' '.join(cmd)}")
         if proc.returncode != 0:
             raise CompilerUnavailable(f"compilation failed: {' '.join(cmd)}\n{proc.stderr[-2000:]}")
-        # atomic publish, safe against concurrent builders
+        # atomic publish, safe against concurrent builders: the checksum first, then the library
+        digest = hashlib.sha256(tmp_so.read_bytes()).hexdigest()
+        fd, staged_sum = tempfile.mkstemp(dir=out.parent, suffix=".sha256.tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(digest + "\n")
+        os.replace(staged_sum, _checksum_path(out))
         fd, staged = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
         os.close(fd)
         shutil.copyfile(tmp_so, staged)

@@ -472,3 +472,27 @@ def test_simulate_cli_refuses_coarse_steps_and_flags_numerical_failures():
     assert p.returncode == 3 and "numerical failure" in p.stderr
     assert json.loads(p.stdout)["stop_reason"] in ("numerical_divergence", "non_finite_torque",
                                                    "step_size_underflow")
+
+
+def test_a_damaged_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
+    """A truncated or overwritten library (dlopen of which can kill the process with SIGBUS) fails
+    its checksum and is rebuilt, with a warning; a bad cache limit is refused before any build."""
+    import casadi as ca
+
+    from rabbit_hzd.compiled import compile_library, load_functions
+
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("twice", [x], [2 * x], ["x"], ["y"])
+    lib = compile_library("dmg", [f], "k")
+    assert (tmp_path / (lib.name + ".sha256")).exists()
+    for damage in (lambda b: b[:1000], lambda b: b"\0" * len(b)):
+        lib.write_bytes(damage(lib.read_bytes()))
+        with pytest.warns(RuntimeWarning, match="checksum"):
+            again = compile_library("dmg", [f], "k")
+        assert again == lib and float(load_functions(lib, ["twice"])["twice"](3.0)) == 6.0
+    monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "abc")
+    g = ca.Function("thrice", [x], [3 * x], ["x"], ["y"])
+    with pytest.raises(ValueError, match="RABBIT_HZD_CACHE_MAX"):
+        compile_library("dmg2", [g], "k")
+    assert not list(tmp_path.glob("dmg2_*"))
