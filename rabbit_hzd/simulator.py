@@ -34,7 +34,7 @@ from .model import RabbitModel, check_vector
 _MOTOR_RELABEL = [1, 0, 3, 2]
 """The motors' torques (on q1..q4) after the legs are relabelled at an impact (q1<->q2, q3<->q4)."""
 
-__all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS",
+__all__ = ["simulate", "SimulationResult", "Simulator", "Stepper", "Advance", "Impact", "STOP_REASONS", "advance_many",
            "ControllerError", "NUMERICAL_FAILURES", "torque_limit_vector"]
 
 
@@ -384,6 +384,17 @@ class Stepper:
             sampling restarts from the new stance phase), otherwise the stop
             reason.
         """
+        w, t_end, rec_every, t_phase_end = self._begin(w, duration, check)
+        t0 = self.t
+        sim = self.sim
+        status, t, x, rows, info = self._integ._integrate(
+            t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
+            sim.atol, self._obs)
+        return self._end(t0, t_phase_end, status, t, x, rows, info)
+
+    def _begin(self, w, duration, check: bool):
+        """The first half of :meth:`advance`: the held input, the end time of the call, the
+        recording step and the end of the phase's time budget (and the lag's first torques)."""
         if self.stop_reason is not None:
             raise RuntimeError(f"the simulation has stopped ({self.stop_reason}); start a new one")
         if w is None:
@@ -407,14 +418,16 @@ class Stepper:
             # several calls per phase: record every step in C, thin the merged phase afterwards
             rec_every = 1 if self.rec_every else 0
             self._phase_thin = max(self.rec_every, 1)
-        sim = self.sim
-        t0 = self.t
         if self._tau_pending:  # the lag's state: the saturated command of the first held input
-            self._x = sim.loop.full_state(self._x, self.p, w)
+            self._x = self.sim.loop.full_state(self._x, self.p, w)
             self._tau_pending = False
-        status, t, x, rows, info = self._integ._integrate(
-            t0, self._x, self.p, w, t_end, self._h, sim._lim, rec_every, sim.method, sim.rtol,
-            sim.atol, self._obs)
+        return w, t_end, rec_every, t_phase_end
+
+    def _end(self, t0: float, t_phase_end: float, status, t: float, x: np.ndarray, rows, info) -> Advance:
+        """The second half of :meth:`advance`, on the integrator's result (``self._obs`` holds its
+        observation vector): the time budget, the impact map with its admissibility check, the leg
+        relabelling, the recorded history."""
+        sim = self.sim
         if sim.method != "rk4":
             self._h = float(info[INFO_INDEX["next_step"]])  # carry the adapted step size across calls
         self._stats[0] += int(info[INFO_INDEX["steps"]])
@@ -516,6 +529,50 @@ class Stepper:
                    "integrator_calls": self._stats[2], "compiled": self.sim.loop.compiled,
                    "final_state": self._x.copy(), "final_time": self.t},
         )
+
+
+def advance_many(steppers: list["Stepper"], ws: np.ndarray, duration: float, check: bool = True) -> list[Advance]:
+    """:meth:`Stepper.advance` of every stepper for ``duration`` with its row of ``ws`` (the held
+    inputs, checked by the caller), the stance integrations in one call into C.
+
+    The steppers may run different plants and laws' parameters but must share one compiled
+    library (one structure, e.g. the sub-environments of a vector environment), the method, the
+    step, the failure limits and no recording.  The event logic (time budget, impacts, falls) is
+    :meth:`Stepper.advance`'s own, run per stepper on the result.  ``check=False`` skips the
+    check of those conditions (a caller that built its steppers so).
+    """
+    first = steppers[0]
+    sim0 = first.sim
+    integ = first._integ
+    n = len(steppers)
+    nz = sim0.loop.nz
+    t = np.empty(n)
+    x = np.empty((n, nz))
+    p = np.empty((n, sim0.loop.n_p))
+    t_end = np.empty(n)
+    w = np.ascontiguousarray(ws, dtype=float).reshape(n, -1)
+    phase_end = np.empty(n)
+    if check:
+        if sim0.method != "rk4":
+            raise ValueError("advance_many: fixed-step RK4 only (each adaptive stepper carries its own step)")
+        for st in steppers:
+            if (st.rec_every or st._integ._c is None or st.sim.loop._built[1] != sim0.loop._built[1]
+                    or st.sim.dt != sim0.dt or st.sim.method != "rk4" or not np.array_equal(st.sim._lim, sim0._lim)):
+                raise ValueError("advance_many: the steppers must share one compiled library, RK4 step and "
+                                 "limits, and not record")
+    for i, st in enumerate(steppers):
+        _, t_end[i], _, phase_end[i] = st._begin(w[i][:st.sim.law.n_hold], duration, check=False)
+        t[i] = st.t
+        x[i] = st._x
+        p[i] = st.p
+    status, info, obs = integ.integrate_many(t, x, p, w, t_end, first._h, sim0._lim, sim0.method, sim0.rtol,
+                                             sim0.atol)
+    out = []
+    for i, st in enumerate(steppers):
+        st._obs[:] = obs[i]
+        out.append(st._end(st.t, float(phase_end[i]), Status(int(status[i])), float(t[i]), x[i].copy(), None,
+                           info[i]))
+    return out
 
 
 def _merge_phase(chunks: list[np.ndarray], thin: int) -> np.ndarray:

@@ -430,6 +430,11 @@ class StanceIntegrator:
             fn.argtypes = [vp, vp, vp, vp, ctypes.c_double, ctypes.c_double, vp,
                            vp, ctypes.c_long, ctypes.c_long, vp, vp,
                            ctypes.c_int, ctypes.c_double, ctypes.c_double, vp]
+            many = dll.rh_integrate_many
+            many.restype = None
+            many.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_long, vp, vp, vp, vp, vp, ctypes.c_double, vp,
+                             ctypes.c_int, ctypes.c_double, ctypes.c_double, vp, vp, vp]
+            self._many = many
             self._dll = dll  # keep the library loaded
             self._c = fn
         self._t = np.zeros(1)
@@ -444,6 +449,37 @@ class StanceIntegrator:
         self._addr = {name: getattr(self, name).ctypes.data
                       for name in ("_t", "_x", "_info", "_p", "_w", "_lim", "_obs")}
         self._addr["_nrec"] = ctypes.addressof(self._nrec)
+
+    def integrate_many(self, t: np.ndarray, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: np.ndarray,
+                       h: float, limits: np.ndarray, method: str = "rk4", rtol: float = 1e-8, atol: float = 1e-10,
+                       status: np.ndarray | None = None, info: np.ndarray | None = None,
+                       obs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate n closed loops of this library in one call into C, without recording.
+
+        Each row is one loop: ``t`` (n), ``x`` (n, nz), ``p`` (n, n_p: each loop its own plant
+        and law parameters, :meth:`StanceField.pack_parameters`), ``w`` (n, max(n_hold, 1)),
+        ``t_end`` (n), updated in place (``t``, ``x``) as :meth:`integrate` would each.  All
+        arrays C-contiguous float64 (``status`` int32); ``status``, ``info`` (n, 6) and ``obs``
+        (n, 28) may be given to be filled in place.  Returns ``(status, info, obs)``.  The compiled
+        path only (the vector environment's); the inputs are the caller's, checked for shape and
+        type here, not for values.
+        """
+        if self._c is None:
+            raise ValueError("integrate_many needs the compiled path (no C compiler here)")
+        n = len(t)
+        nz, n_p, nw = self.loop.nz, self.loop.n_p, max(self.loop.law.n_hold, 1)
+        for name, arr, shape in (("t", t, (n,)), ("x", x, (n, nz)), ("p", p, (n, n_p)), ("w", w, (n, nw)),
+                                 ("t_end", t_end, (n,))):
+            if arr.shape != shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
+                raise ValueError(f"integrate_many: {name} must be a C-contiguous float64 array of shape {shape}")
+        status = np.zeros(n, np.int32) if status is None else status
+        info = np.zeros((n, N_INFO)) if info is None else info
+        obs = np.zeros((n, N_OBS_OUT)) if obs is None else obs
+        lim = np.ascontiguousarray(limits, dtype=float)
+        self._many(n, n_p, nw, t.ctypes.data, x.ctypes.data, p.ctypes.data, w.ctypes.data, t_end.ctypes.data,
+                   float(h), lim.ctypes.data, METHODS.index(method), float(rtol), float(atol), status.ctypes.data,
+                   info.ctypes.data, obs.ctypes.data)
+        return status, info, obs
 
     def check_hold(self, w) -> np.ndarray:
         """``w`` as a finite float64 vector of exactly ``law.n_hold`` entries, or ``ValueError``.

@@ -38,7 +38,8 @@ def _register_envs() -> None:
     from gymnasium.envs.registration import register, registry
 
     if "RabbitIO-v0" not in registry:
-        register(id="RabbitIO-v0", entry_point="rl.rabbit_env:RabbitIOEnv")
+        register(id="RabbitIO-v0", entry_point="rl.rabbit_env:RabbitIOEnv",
+                 vector_entry_point="rl.vector_env:RabbitIOVectorEnv")
 
 
 _register_envs()

@@ -632,6 +632,13 @@ class RabbitIOEnv(gym.Env):
         return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0, "plant": self._plant_text}
 
     def step(self, action):
+        w, penalty = self._held_input(action)
+        x_prev = self._stepper._x
+        out = self._stepper.advance(w, self.agent_period, check=False)  # w: finite float64 (n_hold) built here
+        return self._conclude(out, x_prev, penalty)
+
+    def _held_input(self, action) -> tuple[np.ndarray, float]:
+        """The held input w of an action (clipped, scaled, mapped, noise added) and the action penalty."""
         st = self._stepper
         if st is None or st.done:
             raise RuntimeError("call reset() before step() (and after an episode ends)")
@@ -652,8 +659,11 @@ class RabbitIOEnv(gym.Env):
             w[NU * NU:N_ACTIONS] += self.torque_noise * self.np_random.standard_normal(NU)
         if self.v_noise:
             w[N_ACTIONS:] = self.v_noise * self.np_random.standard_normal(NU)
-        x_prev = st._x
-        out = st.advance(w, self.agent_period, check=False)  # w: finite float64 (n_hold) built here
+        return w, penalty
+
+    def _conclude(self, out, x_prev: np.ndarray, penalty: float):
+        """(observation, reward, terminated, truncated, info) of a period's :class:`~rabbit_hzd.simulator.Advance`."""
+        st = self._stepper
         obs = out.obs
         loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
         fell = out.done

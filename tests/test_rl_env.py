@@ -420,3 +420,43 @@ def test_a_plant_family_env_draws_a_plant_per_episode():
         gym.make("RabbitIO-v0", plant_family=fam, scale=2.0)
     with pytest.raises(ValueError, match="plant_family: unknown plant family field"):
         gym.make("RabbitIO-v0", plant_family="mass=1:2")
+
+
+def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
+    """make_vec: one plant per sub-environment (structures with and without a lag mixed), one C call
+    per structure and step, and the same observations, rewards and ends as the separate
+    environments stepped one by one, autoresets included."""
+    import gymnasium as gym
+
+    from rl.vector_env import RabbitIOVectorEnv
+
+    kw = dict(gait="rl_trajectory1", plant_family="scale=1:4,femur_scale=0.7:1.3,actuator_lag=0|0.005",
+              plant_seed=3, episode="walk", max_steps=2)
+    venv = gym.make_vec("RabbitIO-v0", num_envs=4, **kw)
+    assert isinstance(venv.unwrapped, RabbitIOVectorEnv)
+    inner = venv.unwrapped.envs
+    singles = [gym.make("RabbitIO-v0", **dict(kw, action_scale=list(inner[0].action_scale),
+                                              loss_scale=inner[0].loss_scale, plant_seed=3 + i)).unwrapped
+               for i in range(4)]
+    obs, info = venv.reset(seed=0)
+    assert np.array_equal(obs, np.array([e.reset(seed=i)[0] for i, e in enumerate(singles)]))
+    assert len({p for p in info["plant"]}) == 4 and {e.simulator.loop.has_lag for e in inner} == {True, False}
+    rng = np.random.default_rng(0)
+    done = np.zeros(4, bool)
+    ends = 0
+    for _ in range(80):
+        a = rng.uniform(-0.3, 0.3, (4, 20))
+        o, r, te, tr, inf = venv.step(a)
+        for i, e in enumerate(singles):
+            if done[i]:
+                oi, ii = e.reset()
+                ri, tei, tri = 0.0, False, False
+            else:
+                oi, ri, tei, tri, ii = e.step(a[i])
+            assert np.array_equal(oi, o[i]) and ri == r[i] and (tei, tri) == (te[i], tr[i])
+            assert inf["plant"][i] == ii["plant"] and inf["_plant"][i]
+        done = te | tr
+        ends += int(done.sum())
+    assert ends >= 4  # episodes ended (walks of 2 steps, falls) and were reset along the way
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 20)))

@@ -286,3 +286,24 @@ def test_divergence_branch_of_the_python_mirror(corrected, gait):
     c = integ.integrate(0.0, gait.x_plus, p, w, 2.0, 0.5, lim)
     py = _integrate_python(corrected.loop, 0.0, gait.x_plus, p, w, 2.0, 0.5, lim, 0)
     assert c[0] == py[0] == Status.DIVERGED and c[1] == py[1]
+
+
+def test_advance_many_is_advance_of_each_and_refuses_what_it_cannot_batch(corrected, gait):
+    from rabbit_hzd.simulator import advance_many
+
+    hold = np.r_[0.001 * np.arange(16), [2.0, -1.0, 0.5, 1.5]]
+    batch = [corrected.start(gait.x_plus, record=False) for _ in range(3)]
+    alone = [corrected.start(gait.x_plus, record=False) for _ in range(3)]
+    ws = np.array([hold * k for k in (0.0, 0.3, 0.6)])
+    for _ in range(200):  # through the first impact
+        if any(st.done for st in batch) or all(st.steps >= 1 for st in batch):
+            break
+        outs = advance_many(batch, ws, 5e-3)
+        for st, w, out in zip(alone, ws, outs):
+            ref = st.advance(w, 5e-3)
+            assert ref.status == out.status and ref.t == out.t and np.array_equal(ref.x, out.x)
+            assert np.array_equal(ref.obs, out.obs)
+    assert all(st.steps >= 1 for st in batch) and [st.steps for st in batch] == [st.steps for st in alone]
+    assert [st.t for st in batch] == [st.t for st in alone]
+    with pytest.raises(ValueError, match="not record"):
+        advance_many([corrected.start(gait.x_plus)], ws[:1], 5e-3)

@@ -464,3 +464,19 @@ done:
     free(mem);
     return status;
 }
+
+/*
+ * rh_integrate_many: n independent closed loops of this library (one per sub-environment of a
+ * vector environment: each its own plant and law parameters p, held inputs w, time and state),
+ * each integrated by rh_integrate until its t_end, an event or a failure, without recording.
+ * Arrays are row-major per loop: t[n], x[n][NX], p[n][np], w[n][nw], t_end[n], status[n],
+ * info[n][NINFO], obs[n][NOBS_OUT].  One call from Python for all n.
+ */
+void rh_integrate_many(long n, long np, long nw, double *t, double *x, const double *p, const double *w,
+                       const double *t_end, double h, const double *lim, int method, double rtol,
+                       double atol, int *status, double *info, double *obs) {
+    long i;
+    for (i = 0; i < n; i++)
+        status[i] = rh_integrate(t + i, x + i * NX, p + i * np, w + i * nw, t_end[i], h, lim, NULL, 0, 1,
+                                 NULL, info + i * NINFO, method, rtol, atol, obs + i * NOBS_OUT);
+}
