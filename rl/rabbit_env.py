@@ -34,7 +34,7 @@ from rabbit_hzd.model import check_vector
 from rabbit_hzd.simulator import torque_limit_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
-__all__ = ["RabbitIOEnv", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
+__all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
            "action_scale_vector", "FAMILY_REFERENCE_PLANTS"]
@@ -169,6 +169,86 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
     return value
 
 
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The arguments of ``RabbitIO-v0``, each documented here once (all keyword; the names are a
+    stable interface). :class:`RabbitIOEnv` validates the values and refuses a bad one naming it."""
+
+    gait: Any = "nominal"
+    """Shipped gait name, path of a gait file, or a :class:`~rabbit_hzd.gait.Gait`."""
+    scale: float = 1.0
+    """Plant mass/inertia scale (the controller keeps the gait's model)."""
+    plant: Any = None
+    """How else the plant differs from the model: a :class:`rabbit_hzd.plant.PlantSpec`, its dict or
+    its ``key=value`` text (per-link scales, torso COM shift, payload, joint damping, actuator lag);
+    the exact correction of the loss diagnostics is the plant's."""
+    plant_family: Any = None
+    """Instead of ``scale`` and ``plant``: a :class:`rabbit_hzd.plant.PlantFamily` (or its text or
+    dict); each reset draws the next plant of its stream (``info["plant"]`` names it); the action
+    box and the loss scale are those of its first :data:`FAMILY_REFERENCE_PLANTS` plants."""
+    plant_seed: int = 0
+    """Seed of the family's stream."""
+    torque_limit: Any = None
+    """|u_i| <= limit on the *total* torque [N m]: None, one number or 4."""
+    epsilon: float = 0.1
+    """psi_a convergence parameter [s]."""
+    a: float = 0.9
+    """psi_a exponent, in (0, 1)."""
+    agent_period: float = DEFAULT_AGENT_PERIOD
+    """Hold of each action [s]."""
+    episode: str = "step"
+    """``"step"`` (one walking step, the paper's) or ``"walk"`` (up to ``max_steps`` steps)."""
+    max_steps: int = 200
+    """Steps of a ``"walk"`` episode."""
+    init_noise: Any = (0.01, 0.05)
+    """Start-state noise (angles [rad], rates [rad/s]); one number for both."""
+    torque_noise: float = 0.0
+    """Std of the additive torque noise w of the paper's eq. 8 [N m], drawn each period, added before
+    saturation."""
+    dt: float = 1e-3
+    """RK4 step [s]."""
+    step_timeout: float = 2.0
+    """A stance phase longer than this is a fall [s]."""
+    action_scale: Any = None
+    """The 20 half-widths of the action box (None: from the exact correction, see the Action space)."""
+    loss_scale: float | None = None
+    """c of the reward [rad^2/s^4] (None: the uncorrected controller's mean loss over its first step)."""
+    loss_clip: float = 4.0
+    """l_max of the reward."""
+    alive_bonus: float = 1.0
+    """R_e while walking."""
+    fall_penalty: float = 20.0
+    """-R_e on the period that ends in a fall."""
+    contact_weight: float = 0.0
+    """w_c of the reward's contact terms (0: the paper's reward)."""
+    contact_margin: float = 0.8
+    """m: friction-cone use penalized from here, in [0, 1)."""
+    loss_transform: str = "clip"
+    """phi of the reward: ``"clip"``, ``"log"`` or ``"sqrt"`` (:data:`LOSS_TRANSFORMS`)."""
+    loss_floor: float = 1e-4
+    """l_floor of the reward (``"log"`` only)."""
+    action_penalty: float = 0.0
+    """w_a: the penalty on the 16 alpha components of the action."""
+    v_noise: float = 0.0
+    """sigma_v [rad/s^2]: exploration in the virtual input."""
+    action_map: str = "alpha_beta"
+    """``"alpha_beta"`` or ``"alpha_du"`` (:data:`ACTION_MAPS`, see the Action space)."""
+    loss_metric: str = "output"
+    """``"output"``: the paper's ||v - ydd||^2; ``"torque"``: ||(L_gL_f y)^-1 (v - ydd)||^2 with the
+    model's decoupling matrix (the added torque's error)."""
+    check: bool = True
+    """Refuse a gait failing its consistency checks."""
+
+    @classmethod
+    def of(cls, kwargs: dict) -> "EnvConfig":
+        """The config of keyword arguments, an unknown name refused with the valid ones."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(kwargs) - set(names))
+        if unknown:
+            raise ValueError(f"RabbitIO-v0: unknown argument(s) {unknown}; valid: {', '.join(names)}")
+        return cls(**kwargs)
+
+
 class RabbitIOEnv(gym.Env):
     """RABBIT walking under the RL-enhanced IO controller ``u = u_IO + alpha(x) v + beta(x)``.
 
@@ -285,73 +365,34 @@ class RabbitIOEnv(gym.Env):
     :meth:`rabbit_hzd.plant.PlantSpec.text`, '' for the model). ``reset(options={"plant": spec})``
     runs the episode on a given plant.
 
-    **Arguments** (all keyword; names are a stable interface)
-
-    ==============  ==================  ==================================================
-    name            default             meaning
-    ==============  ==================  ==================================================
-    gait            "nominal"           shipped gait name, path of a gait file, or a Gait
-    scale           1.0                 plant mass/inertia scale (controller keeps the
-                                        gait's model)
-    plant           None                how else the plant differs from the model: a
-                                        rabbit_hzd.plant.PlantSpec, its dict or its
-                                        key=value text (per-link scales, torso COM shift,
-                                        payload, joint damping); the exact correction of
-                                        the loss diagnostics is the plant's
-    plant_family    None                instead of scale and plant: a
-                                        rabbit_hzd.plant.PlantFamily (or its text or
-                                        dict); each reset draws the next plant of its
-                                        stream (info["plant"] names it); the action box
-                                        and loss scale are those of its first 8 plants
-    plant_seed      0                   seed of the family's stream
-    torque_limit    None                |u_i| <= limit on the *total* torque [N m]: None,
-                                        one number or 4
-    epsilon         0.1                 psi_a convergence parameter [s]
-    a               0.9                 psi_a exponent, in (0, 1)
-    agent_period    0.01                hold of each action [s]
-    episode         "step"              "step" or "walk"
-    max_steps       200                 steps of a "walk" episode
-    init_noise      (0.01, 0.05)        start-state noise (angles [rad], rates [rad/s]);
-                                        one number for both
-    torque_noise    0.0                 std of the additive torque noise w of the paper's
-                                        eq. 8 [N m], drawn each period, added before
-                                        saturation
-    dt              1e-3                RK4 step [s]
-    step_timeout    2.0                 a stance phase longer than this is a fall [s]
-    action_scale    None                20 half-widths of the action box (see above)
-    loss_scale      None                c above [rad^2/s^4]
-    loss_clip       4.0                 l_max above
-    alive_bonus     1.0                 R_e while walking
-    fall_penalty    20.0                -R_e on a fall
-    contact_weight  0.0                 w_c above (0: the paper's reward)
-    contact_margin  0.8                 m above: friction-cone use penalized from here
-    loss_transform  "clip"              "clip", "log" or "sqrt" (phi above)
-    loss_floor      1e-4                l_floor above ("log" only)
-    action_penalty  0.0                 w_a above
-    v_noise         0.0                 sigma_v above [rad/s^2] (exploration in v)
-    action_map      "alpha_beta"        "alpha_beta" or "alpha_du" (see Action space)
-    loss_metric     "output"            "output": the paper's ||v - ydd||^2; "torque":
-                                        ||(L_gL_f y)^-1 (v - ydd)||^2 with the model's
-                                        decoupling matrix (the added torque's error)
-    check           True                refuse a gait failing its consistency checks
-    ==============  ==================  ==================================================
+    **Arguments** -- all keyword, the fields of :class:`EnvConfig` (each documented there, once;
+    names are a stable interface): ``gymnasium.make("RabbitIO-v0", **fields)``, or
+    ``RabbitIOEnv(config=EnvConfig(...))``.  The plant, controller and simulator of an
+    environment are :func:`rabbit_hzd.walking.build_closed_loop`'s (``env.loop``).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, gait: Any = "nominal", scale: float = 1.0, torque_limit: Any = None,
-                 epsilon: float = 0.1, a: float = 0.9, agent_period: float = DEFAULT_AGENT_PERIOD,
-                 episode: str = "step", max_steps: int = 200, init_noise: Any = (0.01, 0.05),
-                 torque_noise: float = 0.0, dt: float = 1e-3, step_timeout: float = 2.0,
-                 action_scale: Any = None, loss_scale: float | None = None, loss_clip: float = 4.0,
-                 alive_bonus: float = 1.0, fall_penalty: float = 20.0,
-                 contact_weight: float = 0.0, contact_margin: float = 0.8,
-                 loss_transform: str = "clip", loss_floor: float = 1e-4,
-                 action_penalty: float = 0.0, v_noise: float = 0.0, action_map: str = "alpha_beta",
-                 loss_metric: str = "output", check: bool = True, render_mode: str | None = None,
-                 plant: Any = None, plant_family: Any = None, plant_seed: int = 0) -> None:
+    def __init__(self, config: "EnvConfig | None" = None, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
+        if config is None:
+            config = EnvConfig.of(kwargs)
+        elif kwargs:
+            raise ValueError("RabbitIO-v0: give an EnvConfig or keyword arguments, not both")
+        elif not isinstance(config, EnvConfig):
+            raise ValueError(f"config must be an EnvConfig, got {type(config).__name__}")
+        self.config = config
+        """The environment's arguments (:class:`EnvConfig`), validated."""
+        c = config
+        gait, scale, plant, plant_family, plant_seed = c.gait, c.scale, c.plant, c.plant_family, c.plant_seed
+        torque_limit, epsilon, a, agent_period, episode = c.torque_limit, c.epsilon, c.a, c.agent_period, c.episode
+        max_steps, init_noise, torque_noise, dt, step_timeout = (c.max_steps, c.init_noise, c.torque_noise, c.dt,
+                                                                 c.step_timeout)
+        action_scale, loss_scale, loss_clip, alive_bonus = c.action_scale, c.loss_scale, c.loss_clip, c.alive_bonus
+        fall_penalty, contact_weight, contact_margin = c.fall_penalty, c.contact_weight, c.contact_margin
+        loss_transform, loss_floor, action_penalty = c.loss_transform, c.loss_floor, c.action_penalty
+        v_noise, action_map, loss_metric, check = c.v_noise, c.action_map, c.loss_metric, c.check
         self.gait = _resolve_gait(gait)
         if check:
             from rabbit_hzd.walking import gait_consistency
@@ -467,19 +508,13 @@ class RabbitIOEnv(gym.Env):
         else:
             plants = {"scale": self.scale,
                       **({} if self.plant_spec.is_uniform else {"plant": self.plant_spec.text(scale=False)})}
+        resolved = {"torque_limit": None if self.torque_limit is None else [float(v) for v in self.torque_limit],
+                    "init_noise": list(self.init_noise)}
+        derived = {"gait", "scale", "plant", "plant_family", "plant_seed", "action_scale", "loss_scale", "check"}
         self._given = {"gait": gait if isinstance(gait, str) else str(gait) if isinstance(gait, os.PathLike)
                        else self.gait.name, **plants,
-                       "torque_limit": None if self.torque_limit is None else
-                       [float(v) for v in self.torque_limit],
-                       "epsilon": self.epsilon, "a": self.a, "agent_period": self.agent_period,
-                       "episode": self.episode, "max_steps": self.max_steps,
-                       "init_noise": list(self.init_noise), "torque_noise": self.torque_noise,
-                       "dt": self.dt, "step_timeout": self.step_timeout, "loss_clip": self.loss_clip,
-                       "alive_bonus": self.alive_bonus, "fall_penalty": self.fall_penalty,
-                       "contact_weight": self.contact_weight, "contact_margin": self.contact_margin,
-                       "loss_transform": self.loss_transform, "loss_floor": self.loss_floor,
-                       "action_penalty": self.action_penalty, "v_noise": self.v_noise,
-                       "action_map": self.action_map, "loss_metric": self.loss_metric}
+                       **{f.name: resolved.get(f.name, getattr(self, f.name)) for f in dataclasses.fields(EnvConfig)
+                          if f.name not in derived}}
         self._stepper = None
         self._w = np.zeros(self.controller.n_hold)
 

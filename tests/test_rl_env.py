@@ -5,6 +5,7 @@ the original closed loop, the exact correction of a uniform scale linearizes
 the plant), not only that it runs.
 """
 import json
+import re
 import warnings
 
 import gymnasium as gym
@@ -460,3 +461,24 @@ def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
     assert ends >= 4  # episodes ended (walks of 2 steps, falls) and were reset along the way
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((3, 20)))
+
+
+def test_the_arguments_are_one_config_documented_once():
+    import dataclasses
+    import inspect
+
+    import gymnasium as gym
+
+    from rl.rabbit_env import EnvConfig, RabbitIOEnv
+
+    fields = [f.name for f in dataclasses.fields(EnvConfig)]
+    src = inspect.getsource(EnvConfig)
+    for name in fields:  # every field has its docstring line right below it
+        assert re.search(rf"\n    {name}: .*\n    \"\"\"\S", src), name
+    cfg = EnvConfig(scale=1.5, torque_limit=100.0)
+    a, b = RabbitIOEnv(config=cfg), gym.make("RabbitIO-v0", scale=1.5, torque_limit=100.0).unwrapped
+    assert a.config == b.config == cfg and a.resolved_kwargs() == b.resolved_kwargs()
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['scal'\]; valid: gait, scale"):
+        gym.make("RabbitIO-v0", scal=1.5)
+    with pytest.raises(ValueError, match="not both"):
+        RabbitIOEnv(config=cfg, scale=2.0)
