@@ -193,7 +193,7 @@ def parse_plant(text: str | Path | Mapping | PlantSpec | None, scale: float | No
                 if key.strip() in fields:
                     raise ValueError(f"plant {s!r} gives {key.strip()} twice: give each field once")
                 try:
-                    fields[key.strip()] = float(value)
+                    fields[key.strip()] = _plain_float(value)
                 except ValueError:
                     raise ValueError(f"plant {pair!r}: {value.strip()!r} is not a number") from None
             spec = PlantSpec.from_dict(fields)
@@ -409,8 +409,16 @@ def parse_plant_family(text: str | Path | Mapping | PlantFamily) -> PlantFamily:
 
 def _from_json_file(path: Path, what: str, build):
     """``build(object)`` of a JSON file, every failure a ValueError naming ``what`` and the path."""
+    def pairs(items):  # a key given twice is refused, as in the text form (json keeps the last)
+        seen = {}
+        for k, v in items:
+            if k in seen:
+                raise ValueError(f"{what} {path} gives {k} twice: give each field once")
+            seen[k] = v
+        return seen
+
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(), object_pairs_hook=pairs)
     except OSError as e:
         raise ValueError(f"{what} {path}: {e.strerror or e}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:

@@ -172,6 +172,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 2
 
     family = None
+    if len(args.plant_axis or []) > 1:
+        return fail(f"--plant-axis is given {len(args.plant_axis)} times: one sweep axis per sweep (use "
+                    "--plant-family for several fields at once)")
+    args.plant_axis = args.plant_axis[0] if args.plant_axis else None
     try:
         if args.plant_family is not None:
             from rabbit_hzd.plant import parse_plant_family
@@ -328,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="plant changes besides the scale for every run: key=value,... or a JSON file "
                     "(rabbit_hzd.plant: torso_scale, femur_scale, tibia_scale, torso_com_shift, payload_mass, "
                     "payload_position, joint_damping, actuator_lag)")
-    sw.add_argument("--plant-axis", default=None, metavar="FIELD=RANGE",
+    sw.add_argument("--plant-axis", default=None, action="append", metavar="FIELD=RANGE",
                     help="sweep one plant field too, e.g. torso_scale=1:2:0.25 or joint_damping=0,1,2")
     sw.add_argument("--plant-family", default=None, metavar="FAMILY",
                     help="instead of --scales / --plant / --plant-axis: --plants plants drawn from a family, "

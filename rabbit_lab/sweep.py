@@ -168,6 +168,9 @@ def plant_axis(base: str | None, axis: str | None) -> list[str]:
     if not sep or field_name not in names:
         raise ValueError(f"--plant-axis {axis!r}: write FIELD=RANGE with FIELD one of {', '.join(names)} "
                          "(the scale has --scales)")
+    if field_name in spec.changes():
+        raise ValueError(f"--plant-axis {field_name} and --plant {field_name}={getattr(spec, field_name):g}: "
+                         "give the field once (the axis sweeps it)")
     out = []
     for v in parse_range(values, f"--plant-axis {field_name}"):
         try:
