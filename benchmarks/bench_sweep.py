@@ -31,12 +31,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rabbit_hzd import sweep  # noqa: E402
+from rabbit_lab import sweep  # noqa: E402
 
 
-def grid():
+def grid(steps: int = 50):
     return sweep.make_grid("nominal", ["io", "oracle"], [1.0, 1.5, 2.0, 3.0], [None, 20.0, 30.0],
-                           [0.1], seeds=2, steps=50, perturb=0.01)
+                           [0.1], seeds=2, steps=steps, perturb=0.01)
 
 
 def _strip(rows):
@@ -47,8 +47,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=1, help="timings per configuration (median)")
     ap.add_argument("--no-ray", action="store_true", help="skip Ray")
+    ap.add_argument("--steps", type=int, default=50, help="steps per run (default 50; fewer for a smoke test)")
     args = ap.parse_args(argv)
-    tasks = grid()
+    tasks = grid(args.steps)
     assert len(tasks) == 48, len(tasks)
     cores = os.cpu_count() or 1
     # warm the on-disk compile cache (not timed): every plant and controller library exists
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
         print(f"{label:<28} {wall:8.2f} s  {len(tasks) / wall:7.2f} runs/s", flush=True)
         return wall, rows
 
-    print(f"{len(tasks)} runs of 50 steps; {cores} cores")
+    print(f"{len(tasks)} runs of {args.steps} steps; {cores} cores")
     print(f"{'configuration':<28} {'wall':>10}  {'rate':>12}")
     w1, rows1 = timed("1 worker (this process)", workers=1)
     wall_run = statistics.median(r["wall_seconds"] for r in rows1)
