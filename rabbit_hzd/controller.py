@@ -283,9 +283,6 @@ class IOController(FeedbackLaw):
         fns, _ = shared_build("rabbit_io", "io-terms-" + self.structure_key(), self._io_terms_functions)
         return FastFunction(fns["io_terms"])
 
-    @cached_property
-    def _p(self) -> np.ndarray:
-        return self.parameters()
 
     def evaluate(self, x) -> dict[str, np.ndarray]:
         """Numeric u_IO(x), v(x), y, dy, Lf2y, LgLfy at state ``x`` (stance-foot frame).
@@ -296,7 +293,7 @@ class IOController(FeedbackLaw):
             If L_gL_f y is singular at ``x`` (the torque would be infinite).
         """
         x = check_vector(x, NX, "x")
-        u, v, y, dy, Lf2, LgLf = self._numeric(x, self._p)
+        u, v, y, dy, Lf2, LgLf = self._numeric(x, self.parameters())
         if not np.all(np.isfinite(u)) or np.linalg.cond(LgLf) > 1e12:
             raise SingularDecouplingError(
                 f"L_gL_f y is singular at x (condition number {np.linalg.cond(LgLf):.3g})")

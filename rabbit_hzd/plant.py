@@ -247,6 +247,9 @@ class PlantFamily:
             if not values:
                 raise ValueError(f"plant family field {name}: give at least one value")
             sets.append((name, tuple(self._value(name, v) for v in values)))
+        fixed = set(self.base.changes()) & seen
+        if fixed:
+            raise ValueError(f"plant family: {', '.join(sorted(fixed))} is both varied and fixed (in base): give it once")
         order = {n: i for i, n in enumerate(names)}
         object.__setattr__(self, "ranges", tuple(sorted(ranges, key=lambda r: order[r[0]])))
         object.__setattr__(self, "sets", tuple(sorted(sets, key=lambda r: order[r[0]])))
@@ -289,7 +292,9 @@ class PlantFamily:
         raw PCG64 stream (:func:`_uniforms`): a range maps it to ``low + u (high - low)``, a set
         to its ``floor(u k)``-th value.
         """
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        import numpy as np
+
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"the number of plants must be a non-negative integer, got {n!r}")
         stream = self.stream(seed)
         return [next(stream) for _ in range(n)]
@@ -354,7 +359,7 @@ class PlantFamily:
     def text(self) -> str:
         """The canonical text form (``field=low:high``, ``field=a|b``, ``field=value``), read back by
         :func:`parse_plant_family`."""
-        g = lambda v: format(v, ".12g")  # noqa: E731
+        g = repr  # exact: the text rebuilds the same family
         parts = [f"{k}={g(v)}" for k, v in self.base.changes().items()]
         parts += [f"{n}={g(lo)}:{g(hi)}" for n, lo, hi in self.ranges]
         parts += [f"{n}=" + "|".join(g(v) for v in values) for n, values in self.sets]

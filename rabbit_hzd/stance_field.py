@@ -299,7 +299,11 @@ class StanceField:
         if u_max.shape != (NU,):
             raise ValueError(f"u_max must have {NU} entries (one torque limit per joint), got {u_max.shape}")
         lag = [self.actuator_lag] if self.has_lag else []
-        return np.concatenate([u_max, self.plant.body, lag, self.law.parameters()])
+        p_law = self.law.parameters()
+        if self.model_is_plant and not np.array_equal(p_law[self.law.model_slice()], self.plant.body):
+            raise ValueError("the law's model no longer is the plant this closed loop was built for (its library "
+                             "reads the model from the plant's entries): build a new StanceField / Simulator")
+        return np.concatenate([u_max, self.plant.body, lag, p_law])
 
     def full_state(self, x, p, w) -> np.ndarray:
         """The integrated state at the robot's state ``x`` (14): ``x`` itself, or with an actuator
@@ -374,8 +378,9 @@ class StanceField:
         """Label of the library's structure: the law's structure, whether its model is the plant
         (:attr:`model_is_plant`) and whether there is a lag (the plant's parameters, the lag's
         value and the law's parameters are run-time inputs)."""
-        return (f"closed-loop-v2-{self.law.structure_key()}" + ("-model-is-plant" if self.model_is_plant else "")
-                + ("-lag" if self.has_lag else ""))
+        law = type(self.law)  # a subclass that keeps its parent's key must not get the parent's code
+        return (f"closed-loop-v2-{law.__module__}.{law.__qualname__}-{self.law.structure_key()}"
+                + ("-model-is-plant" if self.model_is_plant else "") + ("-lag" if self.has_lag else ""))
 
     @property
     def cache_key(self) -> str:

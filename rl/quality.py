@@ -167,6 +167,9 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     else:
         ctl = ControllerSpec(epsilon=epsilon, a=a, loss_metric=loss_metric,
                              correction=HeldCorrection(None, agent_period, kind="rl", source="rl.quality"))
+    if hold == EXACT and not spec.has_exact_correction:
+        raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
+                         "correction")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl))
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
     if hold is None:
@@ -341,7 +344,13 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
         from rabbit_hzd.plant import parse_plant
 
         spec = parse_plant(plant)
+        kw.pop("plant_family", None)
+        kw.pop("plant_seed", None)
         kw["scale"], kw["plant"] = spec.scale, spec.text(scale=False)
+    elif kw.get("plant_family") is not None:
+        raise ValueError(f"the card of {pol.name!r} trains on a plant family ({kw['plant_family']}): rl quality "
+                         "measures one plant; give it with --plant SPEC (quality over a family's plants is not "
+                         "defined yet)")
     gait, scale = kw.get("gait", "nominal"), float(kw.get("scale", 1.0))
     limit = kw.get("torque_limit")
     common = dict(epsilon=float(kw.get("epsilon", 0.1)), a=float(kw.get("a", 0.9)),

@@ -363,7 +363,7 @@ class RabbitIOEnv(gym.Env):
     (largest cone use and smallest normal force [N] over the period), ``stop_reason`` ('running',
     'impact' or the fall), ``steps`` (completed steps), ``t`` [s], ``plant`` (the episode's plant,
     :meth:`rabbit_hzd.plant.PlantSpec.text`, '' for the model). ``reset(options={"plant": spec})``
-    runs the episode on a given plant.
+    runs that episode on a given plant (the next reset returns to the configured plant or family).
 
     **Arguments** -- all keyword, the fields of :class:`EnvConfig` (each documented there, once;
     names are a stable interface): ``gymnasium.make("RabbitIO-v0", **fields)``, or
@@ -405,6 +405,8 @@ class RabbitIOEnv(gym.Env):
 
         self.scale = _positive("scale", scale)
         self.plant_family = None
+        if plant_family is None and plant_seed != 0:
+            raise ValueError(f"plant_seed = {plant_seed!r} seeds a plant_family's stream: give plant_family too")
         if plant_family is not None:
             if plant is not None or self.scale != 1.0:
                 raise ValueError("plant_family draws each episode's plant (its scale too): give plant_family, "
@@ -474,6 +476,7 @@ class RabbitIOEnv(gym.Env):
 
         self.model = RabbitModel(self.gait.params)
         self._use_plant(self.plant_spec)
+        self._configured_plant = self.plant_spec
 
         if action_scale is None:
             if self.plant_family is None:
@@ -650,6 +653,8 @@ class RabbitIOEnv(gym.Env):
                 raise ValueError(f"reset options['plant']: {exc}") from None
         elif self.plant_family is not None:  # the next plant of the family's stream
             self._use_plant(next(self._plants))
+        elif self.plant_spec != self._configured_plant:  # a given plant lasts one episode
+            self._use_plant(self._configured_plant)
         if "x0" in options:
             x0 = project_to_stance(self.model, check_vector(options["x0"], NX, "options['x0']"),
                                    swing_on_ground=False)

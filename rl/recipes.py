@@ -275,6 +275,9 @@ def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
     from .quality import rollout
 
     kw = env_kwargs
+    if kw.get("plant_family") is not None:
+        raise RecipeError("checkpoint selection by the 20-step loss is defined on one plant; a recipe on a plant "
+                          "family needs its own (not defined yet)")
     hold = _hold_of(act, kw)
     r = rollout(kw["gait"], float(kw.get("scale", 1.0)), steps=steps, hold=hold, action=act,
                 torque_limit=kw.get("torque_limit"), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9),

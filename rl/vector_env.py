@@ -17,13 +17,14 @@ vector form (each key an array over the sub-environments, with its ``_key`` mask
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .rabbit_env import RabbitIOEnv
+from .rabbit_env import EnvConfig, RabbitIOEnv
 
 __all__ = ["RabbitIOVectorEnv"]
 
@@ -37,12 +38,17 @@ class RabbitIOVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         kwargs.pop("max_episode_steps", None)  # gymnasium's, not the environment's (no time limit here)
-        first = RabbitIOEnv(**kwargs)
-        shared = dict(kwargs, action_scale=[float(v) for v in first.action_scale], loss_scale=first.loss_scale)
-        seed0 = int(kwargs.get("plant_seed", 0))
-        family = kwargs.get("plant_family") is not None
-        self.envs = [first] + [RabbitIOEnv(**dict(shared, **({"plant_seed": seed0 + i} if family else {})))
-                               for i in range(1, int(num_envs))]
+        config = kwargs.pop("config", None)
+        if config is None:
+            config = EnvConfig.of(kwargs)
+        elif kwargs:
+            raise ValueError("RabbitIO-v0: give an EnvConfig or keyword arguments, not both")
+        first = RabbitIOEnv(config=config)
+        shared = dataclasses.replace(config, action_scale=[float(v) for v in first.action_scale],
+                                     loss_scale=first.loss_scale)
+        family = config.plant_family is not None
+        self.envs = [first] + [RabbitIOEnv(config=dataclasses.replace(shared, plant_seed=config.plant_seed + i)
+                                           if family else shared) for i in range(1, int(num_envs))]
         self.num_envs = int(num_envs)
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
@@ -82,6 +88,9 @@ class RabbitIOVectorEnv(VectorEnv):
         for i, env in enumerate(self.envs):
             if self._autoreset[i]:
                 self._obs[i], infos[i] = env.reset()
+                continue
+            if not env.simulator.loop.compiled:  # no C compiler: the environment's own step
+                self._obs[i], rewards[i], terms[i], truncs[i], infos[i] = env.step(actions[i])
                 continue
             w, penalty = env._held_input(actions[i])
             self._w[i, :len(w)] = w

@@ -396,6 +396,11 @@ def test_plant_family_forms_sampling_and_errors(tmp_path):
             parse_plant_family(text)
     with pytest.raises(ValueError, match="set"):
         PlantFamily.from_dict({"scale": {"values": [1, 2]}})
+    with pytest.raises(ValueError, match="both varied and fixed"):
+        PlantFamily(ranges=(("scale", 1.0, 2.0),), base=PlantSpec(scale=3.0))
+    odd = parse_plant_family("scale=1.1234567890123457:2.718281828459045")
+    assert parse_plant_family(odd.text()) == odd  # the text is exact
+    assert fam.sample(np.int64(2), 0) == fam.sample(2, 0)
     with pytest.raises(ValueError, match="seed"):
         fam.sample(2, -1)
     with pytest.raises(ValueError, match="number of plants"):

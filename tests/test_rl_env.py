@@ -482,3 +482,30 @@ def test_the_arguments_are_one_config_documented_once():
         gym.make("RabbitIO-v0", scal=1.5)
     with pytest.raises(ValueError, match="not both"):
         RabbitIOEnv(config=cfg, scale=2.0)
+
+
+def test_a_given_plant_lasts_one_episode_and_family_cards_are_refused_by_quality():
+    import copy
+
+    import gymnasium as gym
+
+    from rl.policy import load_policy
+    from rl.quality import quality
+    from rl.rabbit_env import EnvConfig
+    from rl.vector_env import RabbitIOVectorEnv
+
+    env = gym.make("RabbitIO-v0", scale=1.5).unwrapped
+    _, info = env.reset(options={"plant": "scale=3,torso_scale=1.2"})
+    assert info["plant"] == "scale=3,torso_scale=1.2" and env.scale == 3.0
+    _, info = env.reset()
+    assert info["plant"] == "scale=1.5" and env.scale == 1.5 == env.resolved_kwargs()["scale"]
+    with pytest.raises(ValueError, match="plant_seed"):
+        gym.make("RabbitIO-v0", plant_seed=3)
+    pol = copy.copy(load_policy("sat45"))
+    pol.card = {**pol.card, "env_kwargs": {**pol.env_kwargs, "plant_family": "scale=1:2"}}
+    with pytest.raises(ValueError, match="plant family.*--plant"):
+        quality(pol)
+    cfg = EnvConfig(gait="rl_trajectory1", plant_family="scale=1:2", plant_seed=4)
+    venv = RabbitIOVectorEnv(3, config=cfg)  # a config, as the single environment takes
+    assert [e.config.plant_seed for e in venv.envs] == [4, 5, 6]
+    assert all(np.array_equal(e.action_scale, venv.envs[0].action_scale) for e in venv.envs)

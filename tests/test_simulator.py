@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from rabbit_hzd import FailureLimits, JointPD, RabbitModel, Simulator, simulate
+from rabbit_hzd import FailureLimits, IOController, JointPD, RabbitModel, RabbitParams, Simulator, simulate
 from rabbit_hzd.stance_field import INFO_INDEX, StanceField, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
 from rabbit_hzd.states import project_velocity
@@ -496,3 +496,30 @@ def test_a_damaged_cached_library_is_rebuilt_not_loaded(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="RABBIT_HZD_CACHE_MAX"):
         compile_library("dmg2", [g], "k")
     assert not list(tmp_path.glob("dmg2_*"))
+
+
+def test_a_law_subclass_keeping_its_parents_key_gets_its_own_code(model):
+    """The process's library memo is keyed by structure: a subclass that changes the expression
+    but not structure_key() must not be served its parent's library."""
+    from rabbit_hzd.stance_field import StanceField
+
+    class Doubled(JointPD):
+        def expression(self, x, p, w):
+            return 2 * super().expression(x, p, w)
+
+    x0 = lean_state(model)
+    q = x0[2:6] + 0.1
+    base, twice = (StanceField(model, law(q, kp=300.0, kd=30.0)) for law in (JointPD, Doubled))
+    u = [loop.field(x0, loop.pack_parameters(np.full(4, np.inf)), np.zeros(1))[4] for loop in (base, twice)]
+    assert np.allclose(u[1], 2 * u[0]) and np.abs(u[0]).max() > 1
+
+
+def test_a_closed_loop_whose_model_was_the_plant_refuses_a_changed_model(model):
+    from rabbit_hzd.gait import load_gait
+
+    law = IOController(load_gait("nominal"))
+    sim = Simulator(model, law)
+    assert sim.loop.model_is_plant
+    law.model_params = RabbitParams().scaled(2.0)
+    with pytest.raises(ValueError, match="no longer is the plant"):
+        sim.loop.pack_parameters(np.full(4, np.inf))
