@@ -8,4 +8,8 @@ __all__: list[str] = []
 if __name__ == "__main__":
     from rabbit_lab.cli import poincare_main
 
-    sys.exit(poincare_main())
+    try:
+        sys.exit(poincare_main())
+    except KeyboardInterrupt:  # Ctrl-C: one line and the shell's code, not a traceback
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

@@ -14,4 +14,8 @@ __all__: list[str] = []
 if __name__ == "__main__":
     from rabbit_lab.cli import main
 
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C: one line and the shell's code, not a traceback
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

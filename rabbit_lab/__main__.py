@@ -6,4 +6,8 @@ __all__: list[str] = []
 if __name__ == "__main__":
     from .cli import main
 
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C: one line and the shell's code, not a traceback
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

@@ -230,6 +230,10 @@ def _close_ids(env_id: str) -> list[str]:
     return difflib.get_close_matches(env_id, list(registry), n=5, cutoff=0.5)
 
 
+MAX_PERTURBED_STARTS = 1000
+"""Most perturbed starts ``rl quality --perturbed-starts`` takes."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m rl``; returns the process exit code."""
     args = build_parser().parse_args(argv)
@@ -275,8 +279,9 @@ def _quality(args: argparse.Namespace) -> int:
                 return _fail(f"--untrained: {exc}")
         changes["untrained_gaits"] = gaits
     if args.perturbed_starts is not None:
-        if args.perturbed_starts < 0:
-            return _fail(f"--perturbed-starts {args.perturbed_starts}: give a count >= 0")
+        if not 0 <= args.perturbed_starts <= MAX_PERTURBED_STARTS:
+            return _fail(f"--perturbed-starts {args.perturbed_starts}: give a count from 0 to {MAX_PERTURBED_STARTS} "
+                         "(each is a 200-step walk)")
         changes["walking_perturbed"] = args.perturbed_starts
     if changes:
         from dataclasses import replace
@@ -351,6 +356,8 @@ def _train_recipe(args: argparse.Namespace) -> int:
     if args.workers != 1 or args.ray is not None:
         return _fail("--workers and --ray are for --seeds (several runs at once)")
     seed = 0 if args.seed is None else args.seed
+    if seed < 0:
+        return _fail(f"--seed must be a non-negative integer, got {seed}")
     out = Path(args.out or Path("runs") / f"{rec.name}-s{seed}")
     if out.exists() and not out.is_dir():
         return _fail(f"--out {out} exists and is not a directory")
@@ -563,4 +570,8 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C: one line, not a traceback (checkpoints are written as they go)
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

@@ -26,6 +26,10 @@ SUMMARY_NAME = "seeds_summary.json"
 """File name of the summary written next to the seed directories (relied on outside the package)."""
 
 
+MAX_SEEDS = 1000
+"""Most seeds one ``--seeds`` takes (each is a training run)."""
+
+
 def parse_seeds(text: str) -> list[int]:
     """``'0-4'`` -> [0, 1, 2, 3, 4]; ``'0,3,7'`` -> [0, 3, 7]."""
     out: list[int] = []
@@ -36,12 +40,18 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = (int(v) for v in part.split("-"))
                 if hi < lo:
                     raise ValueError
+                if hi - lo + 1 + len(out) > MAX_SEEDS:
+                    raise OverflowError
                 out += list(range(lo, hi + 1))
             elif part:
                 out.append(int(part))
+    except OverflowError:
+        raise ValueError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds; give fewer") from None
     except ValueError:
         raise ValueError(f"--seeds {text!r}: use a range like 0-4 or a list like 0,3,7 "
                          "(non-negative integers)") from None
+    if len(out) > MAX_SEEDS:
+        raise ValueError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds; give fewer")
     if not out or min(out) < 0 or len(set(out)) != len(out):
         raise ValueError(f"--seeds {text!r}: give distinct non-negative seeds, e.g. 0-4")
     return out

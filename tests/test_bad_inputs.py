@@ -370,6 +370,12 @@ OTHER_ROWS = [
     ("sweep-plant-family-bad-range", lambda t: _sim("sweep", "--plant-family", "scale=4:1", "-o", str(t / "p.csv")),
      2, "--plant-family", []),
     ("env-plant-family-and-scale", lambda t: _env(plant_family="scale=1:2", scale=2.0), 2, "plant_family", []),
+    ("quality-perturbed-starts-huge", lambda t: _rl("quality", "sat45", "--quick", "--perturbed-starts", "1000000000"),
+     2, "--perturbed-starts", []),
+    ("train-seeds-huge", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1000000000", "--out", str(t / "r")),
+     2, "more than 1000 seeds", []),
+    ("train-seed-negative", lambda t: _rl("train", "--recipe", "sat45", "--seed", "-1", "--out", str(t / "neg")),
+     2, "--seed", []),
     ("simulate-controller-unknown", lambda t: _sim("simulate", "--controller", "clf-qp-nominal", "--steps", "1"), 2,
      "--controller", []),
 ]

@@ -209,3 +209,17 @@ def test_make_figures_checks_its_numbers_against_the_documented_tables(tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fig3_saturation.png").exists()
     assert "every number checked agrees with docs/rl_results.md" in r.stdout
+
+
+def test_ctrl_c_ends_a_command_in_one_line_not_a_traceback():
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "rabbit_hzd", "simulate", "--steps", "100000", "--no-check"],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # past the imports, walking
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
