@@ -37,7 +37,7 @@ from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stanc
 __all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
-           "action_scale_vector", "FAMILY_REFERENCE_PLANTS"]
+           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards"]
 
 ACTION_MAPS = ("alpha_beta", "alpha_du")
 """How the last four action components are read: ``"alpha_beta"`` beta itself (the paper's),
@@ -75,6 +75,33 @@ smallest), so a plant without mismatch (the saturation experiments) still gets a
 _Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
 _LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
 _FUSE, _FY = OBS_LAYOUT["friction_use_max"], OBS_LAYOUT["normal_force_min"]
+
+
+def period_rewards(env, loss: np.ndarray, fell: np.ndarray, friction_use: np.ndarray, normal_force: np.ndarray,
+                   penalty: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    """The rewards of agent periods, arrays over a vector environment's sub-environments: the
+    vector form of :class:`RabbitIOEnv`'s Reward (its ``_conclude``: the same operations in the same
+    order, tested equal bit for bit), with the reward settings of ``env`` (``loss_scale``,
+    ``loss_clip``, ``loss_transform``, ``loss_floor``, ``alive_bonus``, ``fall_penalty``,
+    ``contact_weight``, ``contact_margin``), the period losses [rad^2/s^4 or N^2 m^2], falls, the
+    contact margins, the action penalties and F_0 [N]."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        ell = np.where(np.isfinite(loss), np.minimum(loss / env.loss_scale, env.loss_clip), env.loss_clip)
+        if env.loss_transform == "log":
+            reward = -np.log10(ell + env.loss_floor)
+        elif env.loss_transform == "sqrt":
+            reward = -np.sqrt(ell)
+        else:
+            reward = -ell
+        reward = reward + (np.where(fell, -env.fall_penalty, env.alive_bonus) - penalty)
+        if env.contact_weight:
+            m = env.contact_margin
+            df = np.maximum(friction_use - m, 0.0) / (1.0 - m)
+            dn = np.maximum(f0 - normal_force, 0.0) / f0
+            pf, pn = np.minimum(df * df, 4.0), np.minimum(dn * dn, 4.0)
+            both = pf + pn
+            reward = np.where(np.isfinite(both), reward - env.contact_weight * both, reward)
+    return reward
 
 
 def correction_from_action(action, action_scale, action_map: str = "alpha_beta",
@@ -707,6 +734,8 @@ class RabbitIOEnv(gym.Env):
         obs = out.obs
         loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
         fell = out.done
+        # the reward (its vector form, for a vector environment's sub-environments, is period_rewards:
+        # the same operations, tested equal bit for bit)
         ell = min(loss / self.loss_scale, self.loss_clip) if np.isfinite(loss) else self.loss_clip
         if self.loss_transform == "log":
             reward = -np.log10(ell + self.loss_floor)
@@ -717,8 +746,9 @@ class RabbitIOEnv(gym.Env):
         reward += (-self.fall_penalty if fell else self.alive_bonus) - penalty
         if self.contact_weight:
             m = self.contact_margin
-            pf = min((max(obs[_FUSE] - m, 0.0) / (1.0 - m)) ** 2, 4.0)
-            pn = min((max(self._f0 - obs[_FY], 0.0) / self._f0) ** 2, 4.0)
+            df = max(obs[_FUSE] - m, 0.0) / (1.0 - m)
+            dn = max(self._f0 - obs[_FY], 0.0) / self._f0
+            pf, pn = min(df * df, 4.0), min(dn * dn, 4.0)
             if np.isfinite(pf + pn):
                 reward -= self.contact_weight * (pf + pn)
         truncated = (not fell and out.status == "impact"

@@ -18,13 +18,22 @@ vector form (each key an array over the sub-environments, with its ``_key`` mask
 from __future__ import annotations
 
 import dataclasses
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .rabbit_env import EnvConfig, RabbitIOEnv
+from rabbit_hzd.kinematics import NX
+from rabbit_hzd.stance_field import N_OBS_OUT, OBS_LAYOUT, Status
+
+from .rabbit_env import EnvConfig, RabbitIOEnv, period_rewards
+
+_Y, _DY, _V, _YDD, _U = (OBS_LAYOUT[k] for k in ("y", "dy", "v", "ydd", "u"))
+_LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
+_FUSE, _FY = OBS_LAYOUT["friction_use_max"], OBS_LAYOUT["normal_force_min"]
+_END = int(Status.END)
 
 __all__ = ["RabbitIOVectorEnv"]
 
@@ -57,6 +66,9 @@ class RabbitIOVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._obs = np.zeros((self.num_envs,) + first.observation_space.shape)
         self._w = np.zeros((self.num_envs, max(first.controller.n_hold, 1)))
+        self._obs_block = np.zeros((self.num_envs, N_OBS_OUT))
+        self._f0 = None  # F_0 of each sub-environment's plant: read per step (a family changes it)
+        self._plan = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Reset every sub-environment (``seed``: an int seeds sub-environment i with seed + i, or a
@@ -70,15 +82,151 @@ class RabbitIOVectorEnv(VectorEnv):
             self._obs[i], info = env.reset(seed=s, options=options)
             infos.append(info)
         self._autoreset[:] = False
+        self._plan = None
         return self._obs.copy(), _vector_info(infos)
 
     def step(self, actions):
-        from rabbit_hzd.simulator import advance_many
-
         actions = np.asarray(actions, dtype=float)
         if actions.shape != (self.num_envs,) + self.single_action_space.shape:
             raise ValueError(f"actions must have shape ({self.num_envs}, {self.single_action_space.shape[0]}), "
                              f"got {actions.shape}")
+        if not np.isfinite(actions).all():
+            raise ValueError(f"actions contain non-finite values in rows "
+                             f"{np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()}")
+        if self._fast:
+            return self._step_fast(actions)
+        return self._step_each(actions)
+
+    @cached_property
+    def _fast(self) -> bool:
+        """The vectorized step applies: every sub-environment compiled, the paper's action map, no
+        noise drawn per period (those take :meth:`_step_each`, the same numbers period by period)."""
+        e = self.envs[0]
+        return (e.action_map == "alpha_beta" and not e.torque_noise and not e.v_noise
+                and all(env.simulator.loop.compiled for env in self.envs))
+
+    def _step_fast(self, actions):
+        """One step with the action map, the integration and the rewards of the sub-environments
+        that keep walking vectorized; a sub-environment whose period ends in an impact or a fall
+        goes through the stepper's and the environment's own event logic."""
+        n = self.num_envs
+        envs = self.envs
+        e0 = envs[0]
+        clipped = np.clip(actions, -1.0, 1.0)
+        W = clipped * e0.action_scale
+        penalty = np.zeros(n)
+        if e0.action_penalty:
+            for i in range(n):  # the single environment's own dot product, bit for bit
+                a = clipped[i, :16]
+                penalty[i] = e0.action_penalty * float(a @ a)
+        rewards = np.zeros(n)
+        terms = np.zeros(n, dtype=bool)
+        truncs = np.zeros(n, dtype=bool)
+        special: dict[int, dict] = {}
+        if self._autoreset.any():
+            for i in np.flatnonzero(self._autoreset):
+                self._obs[i], special[i] = envs[i].reset()
+            self._plan = None  # new steppers (and maybe plants of another structure)
+        if self._plan is None:
+            self._plan = self._make_plan()
+        period = e0.agent_period
+        obs_all = self._obs_block
+        running = np.zeros(n, dtype=bool)
+        duration = np.zeros(n)
+        for idx, sts, p in self._plan:  # one call into C per compiled structure
+            if special:  # the sub-environments reset by this step are not stepped by it
+                keep = [j for j, i in enumerate(idx) if i not in special]
+                if not keep:
+                    continue
+                idx, sts, p = [idx[j] for j in keep], [sts[j] for j in keep], p[keep]
+            k = len(idx)
+            t = np.empty(k)
+            x = np.empty((k, sts[0].sim.loop.nz))
+            t_end = np.empty(k)
+            phase_end = np.empty(k)
+            w = np.zeros((k, self._w.shape[1]))
+            w[:, :W.shape[1]] = W[idx]
+            n_hold = sts[0].sim.law.n_hold
+            for j, st in enumerate(sts):  # (a lag's motors start at this first held input's command)
+                _, t_end[j], _, phase_end[j] = st._begin(w[j, :n_hold], period, check=False)
+                t[j] = st.t
+                x[j] = st._x
+            t0 = t.copy()
+            status, info, obs = sts[0]._integ.integrate_many(t, x, p, w, t_end, sts[0]._h, sts[0].sim._lim)
+            walking = (status == _END) & (t < phase_end - 1e-12)
+            obs_all[idx] = obs
+            duration[idx] = t - t0
+            running[idx] = walking
+            steps, evals = info[:, 0].astype(int).tolist(), info[:, 1].astype(int).tolist()
+            for j, (i, st) in enumerate(zip(idx, sts)):
+                if walking[j]:  # walking on: the fast path (the stepper's "running" outcome)
+                    st.t, st._x = float(t[j]), x[j]
+                    stats = st._stats
+                    stats[0] += steps[j]
+                    stats[1] += evals[j]
+                    stats[2] += 1
+                else:  # an impact, a fall, a budget: the stepper's and the environment's own logic
+                    st._obs[:] = obs[j]
+                    x_prev = st._x
+                    out = st._end(float(t0[j]), float(phase_end[j]), Status(int(status[j])), float(t[j]),
+                                  x[j].copy(), None, info[j])
+                    self._obs[i], rewards[i], terms[i], truncs[i], special[i] = envs[i]._conclude(
+                        out, x_prev, float(penalty[i]))
+        r = np.flatnonzero(running)
+        if len(r):
+            ob = obs_all[r]
+            loss = np.where(duration[r] > 0, ob[:, _LOSS_INT] / np.where(duration[r] > 0, duration[r], 1.0),
+                            ob[:, _LOSS])
+            rewards[r] = period_rewards(e0, loss, np.zeros(len(r), dtype=bool), ob[:, _FUSE], ob[:, _FY],
+                                        penalty[r], self._f0[r] if self._f0 is not None else
+                                        np.array([envs[i]._f0 for i in r]))
+            for i in r:
+                self._obs[i] = envs[i]._stepper._x[:NX]
+        self._autoreset = terms | truncs
+        return self._obs.copy(), rewards, terms, truncs, self._info(running, special, obs_all, duration)
+
+    def _make_plan(self) -> list[tuple[list[int], list, np.ndarray]]:
+        """The sub-environments grouped by compiled structure: (indices, steppers, their field
+        parameters stacked), valid until the next reset (a stepper's parameters are fixed)."""
+        groups: dict[Any, list[int]] = {}
+        for i, env in enumerate(self.envs):
+            groups.setdefault(env.simulator.loop._built[1], []).append(i)
+        plan = []
+        for idx in groups.values():
+            sts = [self.envs[i]._stepper for i in idx]
+            plan.append((idx, sts, np.array([st.p for st in sts])))
+        return plan
+
+    def _info(self, running, special, obs_all, duration) -> dict:
+        """The vector info: the running sub-environments' from their observation rows, the others'
+        from their own info dicts (gymnasium's layout, each key with its ``_key`` mask)."""
+        n = self.num_envs
+        envs = self.envs
+        r = np.flatnonzero(running)
+        ob = obs_all
+        with np.errstate(invalid="ignore", divide="ignore"):
+            loss = np.where(duration > 0, ob[:, _LOSS_INT] / np.where(duration > 0, duration, 1.0), ob[:, _LOSS])
+        out = {"y": ob[:, _Y].copy(), "dy": ob[:, _DY].copy(), "v": ob[:, _V].copy(), "ydd": ob[:, _YDD].copy(),
+               "u": ob[:, _U].copy(), "loss": loss, "friction_use": ob[:, _FUSE].copy(),
+               "normal_force": ob[:, _FY].copy(),
+               "stop_reason": np.array(["running"] * n, dtype=object),
+               "steps": np.array([e._stepper.steps for e in envs]), "t": np.array([e._stepper.t for e in envs]),
+               "plant": np.array([e._plant_text for e in envs], dtype=object)}
+        mask = {k: running.copy() for k in out}
+        for i, info in special.items():
+            for k in out:
+                if k in info:
+                    out[k][i] = info[k]
+                    mask[k][i] = True
+                else:
+                    mask[k][i] = False
+        for k in list(out):
+            out["_" + k] = mask[k]
+        return out
+
+    def _step_each(self, actions):
+        from rabbit_hzd.simulator import advance_many
+
         rewards = np.zeros(self.num_envs)
         terms = np.zeros(self.num_envs, dtype=bool)
         truncs = np.zeros(self.num_envs, dtype=bool)

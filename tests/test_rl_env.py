@@ -432,7 +432,8 @@ def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
     from rl.vector_env import RabbitIOVectorEnv
 
     kw = dict(gait="rl_trajectory1", plant_family="scale=1:4,femur_scale=0.7:1.3,actuator_lag=0|0.005",
-              plant_seed=3, episode="walk", max_steps=2)
+              plant_seed=3, episode="walk", max_steps=2, contact_weight=1.0, loss_transform="log",
+              action_penalty=0.1)  # every term of the reward, in its vector form
     venv = gym.make_vec("RabbitIO-v0", num_envs=4, **kw)
     assert isinstance(venv.unwrapped, RabbitIOVectorEnv)
     inner = venv.unwrapped.envs
@@ -455,10 +456,29 @@ def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
             else:
                 oi, ri, tei, tri, ii = e.step(a[i])
             assert np.array_equal(oi, o[i]) and ri == r[i] and (tei, tri) == (te[i], tr[i])
-            assert inf["plant"][i] == ii["plant"] and inf["_plant"][i]
+            for k in ("plant", "stop_reason", "steps", "t", "loss", "y", "u", "friction_use"):
+                assert inf["_" + k][i] == (k in ii)
+                if k in ii:
+                    assert np.array_equal(inf[k][i], ii[k]), k
         done = te | tr
         ends += int(done.sum())
     assert ends >= 4  # episodes ended (walks of 2 steps, falls) and were reset along the way
+    # with noise drawn per period the sub-environments step one by one: the same numbers again
+    noisy = gym.make_vec("RabbitIO-v0", num_envs=2, **dict(kw, torque_noise=1.0))
+    assert not noisy.unwrapped._fast
+    ref = [gym.make("RabbitIO-v0", **dict(kw, torque_noise=1.0, plant_seed=3 + i,
+                                          action_scale=list(noisy.unwrapped.envs[0].action_scale),
+                                          loss_scale=noisy.unwrapped.envs[0].loss_scale)).unwrapped for i in range(2)]
+    o, _ = noisy.reset(seed=0)
+    assert np.array_equal(o, np.array([e.reset(seed=i)[0] for i, e in enumerate(ref)]))
+    for _ in range(10):
+        a = rng.uniform(-0.3, 0.3, (2, 20))
+        o, r, te, tr, _ = noisy.step(a)
+        if (te | tr).any():
+            break
+        for i, e in enumerate(ref):
+            oi, ri, _, _, _ = e.step(a[i])
+            assert np.array_equal(oi, o[i]) and ri == r[i]
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((3, 20)))
 
