@@ -138,6 +138,19 @@ def _controllers(t: Path, *argv: str) -> int:
     return main(["--docs", str(t), *argv])
 
 
+def _vec(num_envs, **kw) -> int:
+    import gymnasium as gym
+
+    import rl  # noqa: F401
+
+    try:
+        gym.make_vec("RabbitIO-v0", num_envs=num_envs, **kw)
+    except ValueError as exc:
+        print(f"error: {exc}")
+        return 2
+    return 0
+
+
 def _env(**kw) -> int:
     from rl.rabbit_env import RabbitIOEnv
 
@@ -370,6 +383,15 @@ OTHER_ROWS = [
     ("sweep-plant-family-bad-range", lambda t: _sim("sweep", "--plant-family", "scale=4:1", "-o", str(t / "p.csv")),
      2, "--plant-family", []),
     ("env-plant-family-and-scale", lambda t: _env(plant_family="scale=1:2", scale=2.0), 2, "plant_family", []),
+    ("env-plant-seed-without-family", lambda t: _env(plant_seed=3), 2, "plant_seed", []),
+    ("env-unknown-argument", lambda t: _env(scal=2.0), 2, "unknown argument", []),
+    ("vector-env-no-sub-envs", lambda t: _vec(0), 2, "num_envs", []),
+    ("sweep-plants-without-family", lambda t: _sim("sweep", "--plants", "5", "-o", str(t / "p.csv")), 2,
+     "--plant-family", []),
+    ("sweep-plant-seed-without-family", lambda t: _sim("sweep", "--plant-seed", "5", "-o", str(t / "p.csv")), 2,
+     "--plant-family", []),
+    ("quality-plant-unknown-field", lambda t: _rl("quality", "sat45", "--quick", "--plant", "torso=2"), 2,
+     "--plant", []),
     ("quality-perturbed-starts-huge", lambda t: _rl("quality", "sat45", "--quick", "--perturbed-starts", "1000000000"),
      2, "--perturbed-starts", []),
     ("train-seeds-huge", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1000000000", "--out", str(t / "r")),
