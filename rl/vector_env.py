@@ -67,7 +67,6 @@ class RabbitIOVectorEnv(VectorEnv):
         self._obs = np.zeros((self.num_envs,) + first.observation_space.shape)
         self._w = np.zeros((self.num_envs, max(first.controller.n_hold, 1)))
         self._obs_block = np.zeros((self.num_envs, N_OBS_OUT))
-        self._f0 = None  # F_0 of each sub-environment's plant: read per step (a family changes it)
         self._plan = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
@@ -178,8 +177,7 @@ class RabbitIOVectorEnv(VectorEnv):
             loss = np.where(duration[r] > 0, ob[:, _LOSS_INT] / np.where(duration[r] > 0, duration[r], 1.0),
                             ob[:, _LOSS])
             rewards[r] = period_rewards(e0, loss, np.zeros(len(r), dtype=bool), ob[:, _FUSE], ob[:, _FY],
-                                        penalty[r], self._f0[r] if self._f0 is not None else
-                                        np.array([envs[i]._f0 for i in r]))
+                                        penalty[r], np.array([envs[i]._f0 for i in r]))  # F_0: each plant's
             for i in r:
                 self._obs[i] = envs[i]._stepper._x[:NX]
         self._autoreset = terms | truncs
