@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rabbit_hzd import IOController, RabbitModel, Simulator
+from rabbit_hzd import IOController, RabbitModel
 from rabbit_hzd.controller import exact_correction, exact_correction_of_plant  # noqa: F401 (re-exported)
 from rabbit_hzd.stance_field import OBS_LAYOUT
 from rabbit_hzd.gait import Gait, load_gait

@@ -171,17 +171,19 @@ class RabbitIOVectorEnv(VectorEnv):
                                   x[j].copy(), None, info[j])
                     self._obs[i], rewards[i], terms[i], truncs[i], special[i] = envs[i]._conclude(
                         out, x_prev, float(penalty[i]))
+        # the period-mean loss of every row, as the single environment's: the integral over the duration
+        with np.errstate(invalid="ignore", divide="ignore"):
+            loss = np.where(duration > 0, obs_all[:, _LOSS_INT] / np.where(duration > 0, duration, 1.0),
+                            obs_all[:, _LOSS])
         r = np.flatnonzero(running)
         if len(r):
             ob = obs_all[r]
-            loss = np.where(duration[r] > 0, ob[:, _LOSS_INT] / np.where(duration[r] > 0, duration[r], 1.0),
-                            ob[:, _LOSS])
-            rewards[r] = period_rewards(e0, loss, np.zeros(len(r), dtype=bool), ob[:, _FUSE], ob[:, _FY],
+            rewards[r] = period_rewards(e0, loss[r], np.zeros(len(r), dtype=bool), ob[:, _FUSE], ob[:, _FY],
                                         penalty[r], np.array([envs[i]._f0 for i in r]))  # F_0: each plant's
             for i in r:
                 self._obs[i] = envs[i]._stepper._x[:NX]
         self._autoreset = terms | truncs
-        return self._obs.copy(), rewards, terms, truncs, self._info(running, special, obs_all, duration)
+        return self._obs.copy(), rewards, terms, truncs, self._info(running, special, obs_all, loss)
 
     def _make_plan(self) -> list[tuple[list[int], list, np.ndarray]]:
         """The sub-environments grouped by compiled structure: (indices, steppers, their field
@@ -195,15 +197,13 @@ class RabbitIOVectorEnv(VectorEnv):
             plan.append((idx, sts, np.array([st.p for st in sts])))
         return plan
 
-    def _info(self, running, special, obs_all, duration) -> dict:
-        """The vector info: the running sub-environments' from their observation rows, the others'
-        from their own info dicts (gymnasium's layout, each key with its ``_key`` mask)."""
+    def _info(self, running, special, obs_all, loss) -> dict:
+        """The vector info: the running sub-environments' from their observation rows and period
+        losses, the others' from their own info dicts (gymnasium's layout, each key with its
+        ``_key`` mask)."""
         n = self.num_envs
         envs = self.envs
-        r = np.flatnonzero(running)
         ob = obs_all
-        with np.errstate(invalid="ignore", divide="ignore"):
-            loss = np.where(duration > 0, ob[:, _LOSS_INT] / np.where(duration > 0, duration, 1.0), ob[:, _LOSS])
         out = {"y": ob[:, _Y].copy(), "dy": ob[:, _DY].copy(), "v": ob[:, _V].copy(), "ydd": ob[:, _YDD].copy(),
                "u": ob[:, _U].copy(), "loss": loss, "friction_use": ob[:, _FUSE].copy(),
                "normal_force": ob[:, _FY].copy(),
