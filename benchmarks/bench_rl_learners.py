@@ -55,7 +55,7 @@ def _sb3_run(algo: str, setting: str, seed: int, steps: int, eval_every: int, wi
     env = RabbitIOEnv(**kwargs)
     eval_kw = dict(env.resolved_kwargs(), v_noise=0.0)
     cls = {"DDPG": DDPG, "TD3": TD3, "SAC": SAC}[algo]
-    extra = {"gamma": rec.ddpg.get("gamma", 0.99)} if with_recipe else {}
+    extra = {"gamma": rec.ddpg.gamma} if with_recipe else {}
     model = cls("MlpPolicy", env, seed=seed, verbose=0, device="cpu", **extra)
     evals: list[dict] = []
     t0 = time.perf_counter()

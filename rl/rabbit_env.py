@@ -34,6 +34,8 @@ from rabbit_hzd.model import check_vector
 from rabbit_hzd.simulator import torque_limit_vector
 from rabbit_hzd.states import parse_sigma, perturb_post_impact, project_to_stance
 
+from .env_config import DEFAULT_AGENT_PERIOD, EnvConfig  # noqa: F401 (re-exported)
+
 __all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
@@ -51,9 +53,6 @@ slope does not vanish at the optimum as the loss's own does)."""
 
 EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
-
-DEFAULT_AGENT_PERIOD = 10e-3
-"""Default agent period [s] (see ``docs/rl_env.md`` for the sweep behind it)."""
 
 MIN_AGENT_PERIOD = 1e-4
 """Shortest agent period accepted [s] (shorter ones make an episode millions of calls)."""
@@ -194,86 +193,6 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
         kind = "a non-negative" if allow_zero else "a positive"
         raise ValueError(f"{name} must be {kind} finite number, got {value!r}")
     return value
-
-
-@dataclasses.dataclass(frozen=True)
-class EnvConfig:
-    """The arguments of ``RabbitIO-v0``, each documented here once (all keyword; the names are a
-    stable interface). :class:`RabbitIOEnv` validates the values and refuses a bad one naming it."""
-
-    gait: Any = "nominal"
-    """Shipped gait name, path of a gait file, or a :class:`~rabbit_hzd.gait.Gait`."""
-    scale: float = 1.0
-    """Plant mass/inertia scale (the controller keeps the gait's model)."""
-    plant: Any = None
-    """How else the plant differs from the model: a :class:`rabbit_hzd.plant.PlantSpec`, its dict or
-    its ``key=value`` text (per-link scales, torso COM shift, payload, joint damping, actuator lag);
-    the exact correction of the loss diagnostics is the plant's."""
-    plant_family: Any = None
-    """Instead of ``scale`` and ``plant``: a :class:`rabbit_hzd.plant.PlantFamily` (or its text or
-    dict); each reset draws the next plant of its stream (``info["plant"]`` names it); the action
-    box and the loss scale are those of its first :data:`FAMILY_REFERENCE_PLANTS` plants."""
-    plant_seed: int = 0
-    """Seed of the family's stream."""
-    torque_limit: Any = None
-    """|u_i| <= limit on the *total* torque [N m]: None, one number or 4."""
-    epsilon: float = 0.1
-    """psi_a convergence parameter [s]."""
-    a: float = 0.9
-    """psi_a exponent, in (0, 1)."""
-    agent_period: float = DEFAULT_AGENT_PERIOD
-    """Hold of each action [s]."""
-    episode: str = "step"
-    """``"step"`` (one walking step, the paper's) or ``"walk"`` (up to ``max_steps`` steps)."""
-    max_steps: int = 200
-    """Steps of a ``"walk"`` episode."""
-    init_noise: Any = (0.01, 0.05)
-    """Start-state noise (angles [rad], rates [rad/s]); one number for both."""
-    torque_noise: float = 0.0
-    """Std of the additive torque noise w of the paper's eq. 8 [N m], drawn each period, added before
-    saturation."""
-    dt: float = 1e-3
-    """RK4 step [s]."""
-    step_timeout: float = 2.0
-    """A stance phase longer than this is a fall [s]."""
-    action_scale: Any = None
-    """The 20 half-widths of the action box (None: from the exact correction, see the Action space)."""
-    loss_scale: float | None = None
-    """c of the reward [rad^2/s^4] (None: the uncorrected controller's mean loss over its first step)."""
-    loss_clip: float = 4.0
-    """l_max of the reward."""
-    alive_bonus: float = 1.0
-    """R_e while walking."""
-    fall_penalty: float = 20.0
-    """-R_e on the period that ends in a fall."""
-    contact_weight: float = 0.0
-    """w_c of the reward's contact terms (0: the paper's reward)."""
-    contact_margin: float = 0.8
-    """m: friction-cone use penalized from here, in [0, 1)."""
-    loss_transform: str = "clip"
-    """phi of the reward: ``"clip"``, ``"log"`` or ``"sqrt"`` (:data:`LOSS_TRANSFORMS`)."""
-    loss_floor: float = 1e-4
-    """l_floor of the reward (``"log"`` only)."""
-    action_penalty: float = 0.0
-    """w_a: the penalty on the 16 alpha components of the action."""
-    v_noise: float = 0.0
-    """sigma_v [rad/s^2]: exploration in the virtual input."""
-    action_map: str = "alpha_beta"
-    """``"alpha_beta"`` or ``"alpha_du"`` (:data:`ACTION_MAPS`, see the Action space)."""
-    loss_metric: str = "output"
-    """``"output"``: the paper's ||v - ydd||^2; ``"torque"``: ||(L_gL_f y)^-1 (v - ydd)||^2 with the
-    model's decoupling matrix (the added torque's error)."""
-    check: bool = True
-    """Refuse a gait failing its consistency checks."""
-
-    @classmethod
-    def of(cls, kwargs: dict) -> "EnvConfig":
-        """The config of keyword arguments, an unknown name refused with the valid ones."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(kwargs) - set(names))
-        if unknown:
-            raise ValueError(f"RabbitIO-v0: unknown argument(s) {unknown}; valid: {', '.join(names)}")
-        return cls(**kwargs)
 
 
 class RabbitIOEnv(gym.Env):

@@ -44,8 +44,8 @@ def run(setting: str, seed: int, out: Path, steps: int | None = None, env: dict 
 
     rec = get_recipe(setting)
     if env or ddpg:
-        rec = rec.replace(name=rec.name + (tag or "-variant"), env=env or {}, ddpg=ddpg or {})
         try:
+            rec = rec.replace(name=rec.name + (tag or "-variant"), env=env or {}, ddpg=ddpg or {})
             rec.config(seed)  # refuses unknown DDPG fields and bad values, naming them
         except (TypeError, ValueError) as exc:
             raise SystemExit(f"error: --ddpg/--env: {exc}") from None

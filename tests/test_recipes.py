@@ -142,3 +142,46 @@ def test_a_recipe_run_is_reproducible(tmp_path):
     ta = torch.load(tmp_path / "a" / "best.pt", weights_only=True)
     tb = torch.load(tmp_path / "b" / "best.pt", weights_only=True)
     assert ta.keys() == tb.keys() and all(torch.equal(ta[k], tb[k]) for k in ta)
+
+
+def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
+    """The environment and the learner are typed configs; variants derive with replace (a dict merges,
+    unknown names refused); the form the shipped cards hold and to_dict's read back to the same recipe,
+    and a run directory written in the older form is still this recipe's."""
+    import dataclasses
+
+    from rl.ddpg_config import DDPGConfig
+    from rl.env_config import EnvConfig
+    from rl.recipes import LEARNER, METHOD_ENV, check_run_dir
+
+    rec = RECIPES["scale3"]
+    assert isinstance(rec.env, EnvConfig) and isinstance(rec.ddpg, DDPGConfig)
+    assert rec.env.scale == 3.0 and rec.ddpg.gamma == 0.0 and rec.ddpg == LEARNER
+    assert Recipe(name="scale3", env=dataclasses.replace(METHOD_ENV, scale=3.0), steps=40_000) == rec
+    var = rec.replace(env={"action_penalty": 0.0}, ddpg={"gamma": 0.5})
+    assert var.env == dataclasses.replace(rec.env, action_penalty=0.0) and var.ddpg.gamma == 0.5
+    assert var.ddpg.batch_size == rec.ddpg.batch_size and var != rec
+    with pytest.raises(RecipeError, match="nosuch"):
+        rec.replace(env={"nosuch": 1})
+    with pytest.raises(RecipeError, match="nosuch"):
+        rec.replace(ddpg={"nosuch": 1})
+    with pytest.raises(RecipeError, match="EnvConfig"):
+        Recipe(name="x", env={"scale": 2.0})
+    with pytest.raises(RecipeError, match="total_steps"):
+        Recipe(name="x", ddpg=dataclasses.replace(LEARNER, total_steps=5))
+    with pytest.raises(RecipeError, match="JSON value"):
+        Recipe(name="x", env=dataclasses.replace(METHOD_ENV, gait=object()))
+    stored = rec.to_dict()
+    assert set(stored["env"]) == {f.name for f in dataclasses.fields(EnvConfig)}
+    assert json.loads(json.dumps(stored)) == stored
+    with pytest.raises(RecipeError, match="lacks"):
+        Recipe.from_dict({**stored, "env": {"scale": 3.0}})
+    legacy = load_policy("scale3").card["recipe"]
+    assert "setting" in legacy and Recipe.from_dict(legacy) == rec
+    run = tmp_path / "old"
+    run.mkdir()
+    (run / "state.json").write_text(json.dumps({"recipe": dict(legacy, steps=10), "seed": 0}))
+    assert check_run_dir(rec, 0, run)["seed"] == 0
+    (run / "state.json").write_text(json.dumps({"recipe": var.to_dict() | {"name": "scale3"}, "seed": 0}))
+    with pytest.raises(RecipeError, match="earlier version"):
+        check_run_dir(rec, 0, run)

@@ -484,7 +484,7 @@ def ablation_table(lines, path: Path):
 
 def recipe_text(page: Page) -> None:
     """The section on the recipes, written from :mod:`rl.recipes` (the presets themselves)."""
-    from rl.recipes import RECIPES, _LEARNER
+    from rl.recipes import LEARNER, RECIPES
 
     page.section("How the policies are trained (and where that departs from the paper)")
     out = ["",
@@ -493,9 +493,9 @@ def recipe_text(page: Page) -> None:
            "run the same function, `rl.recipes.train_recipe`; the card `rl/policies/NAME.json` holds",
            "the recipe and the command).", "",
            "- **Learner (the paper's):** DDPG, actor and critic 400-300 ReLU, the 14 states in, the 20",
-           f"  entries of alpha, beta out; batch {_LEARNER['batch_size']}, actor learning rate "
-           f"{_LEARNER['actor_lr']:g} (critic {_LEARNER['critic_lr']:g}), tau {_LEARNER['tau']:g}, "
-           f"Gaussian exploration noise of {_LEARNER['noise_sigma']:g} of the action half-range, one",
+           f"  entries of alpha, beta out; batch {LEARNER.batch_size}, actor learning rate "
+           f"{LEARNER.actor_lr:g} (critic {LEARNER.critic_lr:g}), tau {LEARNER.tau:g}, "
+           f"Gaussian exploration noise of {LEARNER.noise_sigma:g} of the action half-range, one",
            "  update per environment step (none of these is stated in the paper).",
            "- **Start of training:** the actor's last layer is zero-initialised (the original IO",
            "  controller) and the 1000 warm-up steps act with that actor plus noise; observations are",
@@ -506,8 +506,8 @@ def recipe_text(page: Page) -> None:
            "  steps from x+ and from 4 perturbed starts; among the evaluations that walk them all, the",
            "  one with the smallest training loss on a 20-step walk from x+ is kept.", ""]
     for name, rec in RECIPES.items():
-        env = ", ".join(f"{k} {v}" for k, v in rec.env.items())
-        out += [f"**{name}** ({rec.setting}; budget {rec.steps} steps; discount {rec.ddpg.get('gamma')}; "
+        env = ", ".join(f"{k} {v}" for k, v in rec.env_changes().items())
+        out += [f"**{name}** ({rec.setting}; budget {rec.steps} steps; discount {rec.ddpg.gamma}; "
                 f"env: {env}). Changes from the paper:", ""]
         out += [f"- {c}" for c in rec.changes] + [""]
     page += out
