@@ -525,8 +525,8 @@ class Stepper:
             post_impact_states=np.array([i.x_plus for i in imp]).reshape(-1, NX),
             impulses=np.array([i.impulse for i in imp]).reshape(-1, 2),
             steps_completed=self.steps, stop_reason=reason, stop_detail=detail,
-            stats={"rk4_steps": self._stats[0], "field_evaluations": self._stats[1],
-                   "integrator_calls": self._stats[2], "compiled": self.sim.loop.compiled,
+            stats={"rk4_steps": int(self._stats[0]), "field_evaluations": int(self._stats[1]),
+                   "integrator_calls": int(self._stats[2]), "compiled": self.sim.loop.compiled,
                    "final_state": self._x.copy(), "final_time": self.t},
         )
 

@@ -34,6 +34,7 @@ import enum
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -485,6 +486,34 @@ class StanceIntegrator:
                    float(h), lim.ctypes.data, METHODS.index(method), float(rtol), float(atol), status.ctypes.data,
                    info.ctypes.data, obs.ctypes.data)
         return status, info, obs
+
+    def bind_many(self, t: np.ndarray, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: np.ndarray,
+                  limits: np.ndarray, status: np.ndarray, info: np.ndarray, obs: np.ndarray,
+                  method: str = "rk4", rtol: float = 1e-8, atol: float = 1e-10) -> Callable[[float], None]:
+        """:meth:`integrate_many` on persistent arrays, checked once: returns ``call(h)``, which
+        integrates the n rows in place with step ``h`` (the arrays' contents may change between calls,
+        never their memory: the call holds them and their addresses)."""
+        if self._c is None:
+            raise ValueError("bind_many needs the compiled path (no C compiler here)")
+        n = len(t)
+        nz, n_p, nw = self.loop.nz, self.loop.n_p, max(self.loop.law.n_hold, 1)
+        arrays = (("t", t, (n,), np.float64), ("x", x, (n, nz), np.float64), ("p", p, (n, n_p), np.float64),
+                  ("w", w, (n, nw), np.float64), ("t_end", t_end, (n,), np.float64),
+                  ("limits", limits, (N_LIMITS,), np.float64), ("status", status, (n,), np.int32),
+                  ("info", info, (n, N_INFO), np.float64), ("obs", obs, (n, N_OBS_OUT), np.float64))
+        for name, arr, shape, dtype in arrays:
+            if arr.shape != shape or arr.dtype != dtype or not arr.flags.c_contiguous:
+                raise ValueError(f"bind_many: {name} must be a C-contiguous {np.dtype(dtype).name} array of "
+                                 f"shape {shape}")
+        many = self._many
+        a = [arr.ctypes.data for _, arr, _, _ in arrays]
+        keep = tuple(arr for _, arr, _, _ in arrays)
+        m, r_tol, a_tol = METHODS.index(method), float(rtol), float(atol)
+
+        def call(h: float) -> None:
+            keep  # noqa: B018 (the arrays live as long as the call)
+            many(n, n_p, nw, a[0], a[1], a[2], a[3], a[4], h, a[5], m, r_tol, a_tol, a[6], a[7], a[8])
+        return call
 
     def check_hold(self, w) -> np.ndarray:
         """``w`` as a finite float64 vector of exactly ``law.n_hold`` entries, or ``ValueError``.

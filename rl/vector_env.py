@@ -26,7 +26,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rabbit_hzd.kinematics import NX
-from rabbit_hzd.stance_field import N_OBS_OUT, OBS_LAYOUT, Status
+from rabbit_hzd.stance_field import N_INFO, N_OBS_OUT, OBS_LAYOUT, Status
 
 from .rabbit_env import EnvConfig, RabbitIOEnv, period_rewards
 
@@ -66,8 +66,14 @@ class RabbitIOVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._obs = np.zeros((self.num_envs,) + first.observation_space.shape)
         self._w = np.zeros((self.num_envs, max(first.controller.n_hold, 1)))
-        self._obs_block = np.zeros((self.num_envs, N_OBS_OUT))
-        self._plan = None
+        self._groups: list[_Group] | None = None
+        self._where: dict[int, tuple[_Group, int]] = {}
+        self._steps_all = np.zeros(self.num_envs, dtype=int)
+        self._t_all = np.zeros(self.num_envs)
+        self._plant_all = np.array([""] * self.num_envs, dtype=object)
+        self._f0_all = np.zeros(self.num_envs)
+        self._running_reasons = np.array(["running"] * self.num_envs, dtype=object)
+        self._no_falls = np.zeros(self.num_envs, dtype=bool)  # the walking rows' "fell" (read only)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Reset every sub-environment (``seed``: an int seeds sub-environment i with seed + i, or a
@@ -80,8 +86,10 @@ class RabbitIOVectorEnv(VectorEnv):
         for i, (env, s) in enumerate(zip(self.envs, seeds)):
             self._obs[i], info = env.reset(seed=s, options=options)
             infos.append(info)
+        self._groups = None
+        for i in range(self.num_envs):
+            self._track(i)
         self._autoreset[:] = False
-        self._plan = None
         return self._obs.copy(), _vector_info(infos)
 
     def step(self, actions):
@@ -105,13 +113,14 @@ class RabbitIOVectorEnv(VectorEnv):
                 and all(env.simulator.loop.compiled for env in self.envs))
 
     def _step_fast(self, actions):
-        """One step with the action map, the integration and the rewards of the sub-environments
-        that keep walking vectorized; a sub-environment whose period ends in an impact or a fall
-        goes through the stepper's and the environment's own event logic."""
+        """One step with the action map, the time budget, the integration and the rewards of the
+        sub-environments that keep walking vectorized over their structure's arrays (:class:`_Group`);
+        a sub-environment whose period ends in an impact or a fall goes through the stepper's and
+        the environment's own event logic."""
         n = self.num_envs
         envs = self.envs
         e0 = envs[0]
-        clipped = np.clip(actions, -1.0, 1.0)
+        clipped = np.maximum(np.minimum(actions, 1.0), -1.0)  # np.clip's values, without its overhead
         W = clipped * e0.action_scale
         penalty = np.zeros(n)
         if e0.action_penalty:
@@ -123,93 +132,137 @@ class RabbitIOVectorEnv(VectorEnv):
         truncs = np.zeros(n, dtype=bool)
         special: dict[int, dict] = {}
         if self._autoreset.any():
-            for i in np.flatnonzero(self._autoreset):
+            for i in np.flatnonzero(self._autoreset).tolist():
                 self._obs[i], special[i] = envs[i].reset()
-            self._plan = None  # new steppers (and maybe plants of another structure)
-        if self._plan is None:
-            self._plan = self._make_plan()
+                self._track(i)
+        if self._groups is None:
+            self._groups = self._make_groups()
         period = e0.agent_period
-        obs_all = self._obs_block
+        obs_all = np.zeros((n, N_OBS_OUT))  # this step's own: the infos' slices are views of it
         running = np.zeros(n, dtype=bool)
         duration = np.zeros(n)
-        for idx, sts, p in self._plan:  # one call into C per compiled structure
-            if special:  # the sub-environments reset by this step are not stepped by it
-                keep = [j for j, i in enumerate(idx) if i not in special]
-                if not keep:
+        for g in self._groups:  # one call into C per compiled structure
+            k = len(g.idx)
+            whole = not special or not any(i in special for i in g.idx_list)
+            if whole:
+                rows = g.rows
+            else:  # the sub-environments reset by this step are not stepped by it
+                rows = np.array([i not in special for i in g.idx_list])
+                if not rows.any():
                     continue
-                idx, sts, p = [idx[j] for j in keep], [sts[j] for j in keep], p[keep]
-            k = len(idx)
-            t = np.empty(k)
-            x = np.empty((k, sts[0].sim.loop.nz))
-            t_end = np.empty(k)
-            phase_end = np.empty(k)
-            w = np.zeros((k, self._w.shape[1]))
-            w[:, :W.shape[1]] = W[idx]
-            n_hold = sts[0].sim.law.n_hold
-            for j, st in enumerate(sts):  # (a lag's motors start at this first held input's command)
-                _, t_end[j], _, phase_end[j] = st._begin(w[j, :n_hold], period, check=False)
-                t[j] = st.t
-                x[j] = st._x
-            t0 = t.copy()
-            status, info, obs = sts[0]._integ.integrate_many(t, x, p, w, t_end, sts[0]._h, sts[0].sim._lim)
-            walking = (status == _END) & (t < phase_end - 1e-12)
-            obs_all[idx] = obs
-            duration[idx] = t - t0
-            running[idx] = walking
-            steps, evals = info[:, 0].astype(int).tolist(), info[:, 1].astype(int).tolist()
-            for j, (i, st) in enumerate(zip(idx, sts)):
-                if walking[j]:  # walking on: the fast path (the stepper's "running" outcome)
-                    st.t, st._x = float(t[j]), x[j]
-                    stats = st._stats
-                    stats[0] += steps[j]
-                    stats[1] += evals[j]
-                    stats[2] += 1
-                else:  # an impact, a fall, a budget: the stepper's and the environment's own logic
-                    st._obs[:] = obs[j]
-                    x_prev = st._x
-                    out = st._end(float(t0[j]), float(phase_end[j]), Status(int(status[j])), float(t[j]),
-                                  x[j].copy(), None, info[j])
-                    self._obs[i], rewards[i], terms[i], truncs[i], special[i] = envs[i]._conclude(
-                        out, x_prev, float(penalty[i]))
+            g.W[:, :W.shape[1]] = W[g.idx] if g.sl is None else W[g.sl]
+            for jj in np.flatnonzero(g.dirty & rows).tolist():  # new phases: the stepper's own _begin
+                st = g.sts[jj]  # (a lag's motors start at this first held input's command)
+                _, _, _, g.PE[jj] = st._begin(g.W[jj, :g.n_hold], period, check=False)
+                g.T[jj] = st.t
+                g.X[jj] = st._x
+                g.S[jj] = st._stats
+                st._x, st._stats = g.X[jj], g.S[jj]  # views: the integration and the counts update them
+                g.dirty[jj] = False
+            if whole:  # the group's own arrays, in place
+                sel, idx = g.all_rows, g.idx
+                at = g.idx if g.sl is None else g.sl
+                T, X, PE = g.T, g.X, g.PE
+                t0 = T.copy()
+                x0 = X.copy()
+                np.minimum(np.add(T, period, out=g.TE), PE, out=g.TE)  # the time budget, as Stepper._begin's
+                g.call(g.h)
+                status, info, obs = g.status, g.info, g.OBS
+            else:
+                sel = np.flatnonzero(rows)
+                idx = at = g.idx[sel]
+                T, X, P, Wr, PE = g.T[sel], g.X[sel], g.P[sel], g.W[sel], g.PE[sel]
+                t0 = T.copy()
+                x0 = X.copy()
+                status, info, obs = g.integ.integrate_many(T, X, P, Wr, np.minimum(T + period, PE), g.h, g.lim)
+                g.T[sel] = T
+                g.X[sel] = X
+            obs_all[at] = obs
+            walking = (status == _END) & (T < PE - 1e-12)
+            duration[at] = T - t0
+            running[at] = walking
+            self._t_all[at] = T
+            # walking on: the stepper's "running" outcome (its state and counts are views of g.X, g.S)
+            sts = g.sts
+            if whole and walking.all():  # the common step: every row walks on (slices, no fancy indexing)
+                self._obs[at] = X[:, :NX]
+                g.S[:, :2] += info[:, :2]
+                g.S[:, 2] += 1
+                for st, tj in zip(sts, T.tolist()):
+                    st.t = tj
+                continue
+            pos = np.flatnonzero(walking)  # rows of this call
+            rows_w = sel[pos]  # their rows of the group
+            self._obs[idx[pos]] = X[pos, :NX]
+            g.S[rows_w, :2] += info[pos, :2]
+            g.S[rows_w, 2] += 1
+            for jj, tj in zip(rows_w.tolist(), T[pos].tolist()):
+                sts[jj].t = tj
+            for j in np.flatnonzero(~walking).tolist():  # an impact, a fall, a budget: the stepper's own logic
+                jj, i = int(sel[j]), int(idx[j])
+                st = g.sts[jj]
+                st._obs[:] = obs[j]
+                out = st._end(float(t0[j]), float(PE[j]), Status(int(status[j])), float(T[j]), X[j].copy(), None,
+                              info[j])
+                self._obs[i], rewards[i], terms[i], truncs[i], special[i] = envs[i]._conclude(
+                    out, x0[j], float(penalty[i]))
+                g.dirty[jj] = True
+                self._steps_all[i] = st.steps
         # the period-mean loss of every row, as the single environment's: the integral over the duration
-        with np.errstate(invalid="ignore", divide="ignore"):
-            loss = np.where(duration > 0, obs_all[:, _LOSS_INT] / np.where(duration > 0, duration, 1.0),
-                            obs_all[:, _LOSS])
-        r = np.flatnonzero(running)
-        if len(r):
+        loss = obs_all[:, _LOSS].copy()
+        np.divide(obs_all[:, _LOSS_INT], duration, out=loss, where=duration > 0)
+        if running.all():
+            rewards[:] = period_rewards(e0, loss, self._no_falls, obs_all[:, _FUSE], obs_all[:, _FY], penalty,
+                                        self._f0_all)  # F_0: each plant's
+        elif running.any():
+            r = np.flatnonzero(running)
             ob = obs_all[r]
-            rewards[r] = period_rewards(e0, loss[r], np.zeros(len(r), dtype=bool), ob[:, _FUSE], ob[:, _FY],
-                                        penalty[r], np.array([envs[i]._f0 for i in r]))  # F_0: each plant's
-            for i in r:
-                self._obs[i] = envs[i]._stepper._x[:NX]
+            rewards[r] = period_rewards(e0, loss[r], self._no_falls[r], ob[:, _FUSE], ob[:, _FY], penalty[r],
+                                        self._f0_all[r])
         self._autoreset = terms | truncs
         return self._obs.copy(), rewards, terms, truncs, self._info(running, special, obs_all, loss)
 
-    def _make_plan(self) -> list[tuple[list[int], list, np.ndarray]]:
-        """The sub-environments grouped by compiled structure: (indices, steppers, their field
-        parameters stacked), valid until the next reset (a stepper's parameters are fixed)."""
-        groups: dict[Any, list[int]] = {}
+    def _track(self, i: int) -> None:
+        """Sub-environment ``i`` has a new episode (a new stepper, maybe a new plant): its per-episode
+        entries, and its row of its structure's arrays (the groups are rebuilt if its structure changed)."""
+        env = self.envs[i]
+        st = env._stepper
+        self._steps_all[i] = st.steps
+        self._t_all[i] = st.t
+        self._plant_all[i] = env._plant_text
+        self._f0_all[i] = env._f0
+        if self._groups is None:
+            return
+        g, jj = self._where[i]
+        if env.simulator.loop._built[1] != g.key:
+            self._groups = None  # rebuilt before the integration
+            return
+        g.sts[jj] = st
+        g.P[jj] = st.p
+        g.dirty[jj] = True
+
+    def _make_groups(self) -> list["_Group"]:
+        """The sub-environments grouped by compiled structure (their arrays; every row to be read
+        from its stepper at the next step)."""
+        keys: dict[Any, list[int]] = {}
         for i, env in enumerate(self.envs):
-            groups.setdefault(env.simulator.loop._built[1], []).append(i)
-        plan = []
-        for idx in groups.values():
-            sts = [self.envs[i]._stepper for i in idx]
-            plan.append((idx, sts, np.array([st.p for st in sts])))
-        return plan
+            keys.setdefault(env.simulator.loop._built[1], []).append(i)
+        groups = [_Group(key, idx, [self.envs[i]._stepper for i in idx], self._w.shape[1])
+                  for key, idx in keys.items()]
+        self._where = {i: (g, jj) for g in groups for jj, i in enumerate(g.idx.tolist())}
+        return groups
 
     def _info(self, running, special, obs_all, loss) -> dict:
         """The vector info: the running sub-environments' from their observation rows and period
         losses, the others' from their own info dicts (gymnasium's layout, each key with its
         ``_key`` mask)."""
         n = self.num_envs
-        envs = self.envs
         ob = obs_all
-        out = {"y": ob[:, _Y].copy(), "dy": ob[:, _DY].copy(), "v": ob[:, _V].copy(), "ydd": ob[:, _YDD].copy(),
-               "u": ob[:, _U].copy(), "loss": loss, "friction_use": ob[:, _FUSE].copy(),
-               "normal_force": ob[:, _FY].copy(),
-               "stop_reason": np.array(["running"] * n, dtype=object),
-               "steps": np.array([e._stepper.steps for e in envs]), "t": np.array([e._stepper.t for e in envs]),
-               "plant": np.array([e._plant_text for e in envs], dtype=object)}
+        # obs_all is this step's own array: its slices need no copies
+        out = {"y": ob[:, _Y], "dy": ob[:, _DY], "v": ob[:, _V], "ydd": ob[:, _YDD], "u": ob[:, _U], "loss": loss,
+               "friction_use": ob[:, _FUSE], "normal_force": ob[:, _FY],
+               "stop_reason": self._running_reasons.copy(),
+               "steps": self._steps_all.copy(), "t": self._t_all.copy(), "plant": self._plant_all.copy()}
         mask = {k: running.copy() for k in out}
         for i, info in special.items():
             for k in out:
@@ -254,6 +307,47 @@ class RabbitIOVectorEnv(VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
             env.close()
+
+
+class _Group:
+    """The sub-environments of one compiled structure between events: their times, states, phase ends
+    (the stepper's time budget), field parameters and held inputs as contiguous arrays, the rows of
+    one ``integrate_many`` call.  A row is *dirty* after a reset or an event (its stepper then holds
+    the state, and :meth:`rabbit_hzd.simulator.Stepper._begin` starts its next period); otherwise the
+    arrays hold it: the walking stepper's state and its counts (``_x``, ``_stats``) are views of its
+    rows of ``X`` and ``S``, its time is set after each period."""
+
+    __slots__ = ("key", "idx", "idx_list", "sl", "rows", "all_rows", "sts", "P", "T", "X", "PE", "TE", "W", "S",
+                 "dirty", "status", "info", "OBS", "integ", "h", "lim", "n_hold", "call")
+
+    def __init__(self, key: Any, idx: list[int], sts: list, n_w: int) -> None:
+        first = sts[0]
+        k = len(idx)
+        self.key = key
+        self.idx = np.asarray(idx, dtype=np.intp)
+        self.idx_list = [int(i) for i in idx]
+        # the group's rows of the vector arrays as a slice when they are contiguous (one structure: all)
+        self.sl = slice(idx[0], idx[0] + k) if self.idx_list == list(range(idx[0], idx[0] + k)) else None
+        self.rows = np.ones(k, dtype=bool)
+        self.all_rows = np.arange(k)
+        self.status = np.zeros(k, dtype=np.int32)
+        self.info = np.zeros((k, N_INFO))
+        self.sts = list(sts)
+        self.P = np.array([st.p for st in sts], dtype=float)
+        self.T = np.zeros(k)
+        self.X = np.zeros((k, first.sim.loop.nz))
+        self.PE = np.zeros(k)
+        self.W = np.zeros((k, n_w))
+        self.S = np.array([[float(v) for v in st._stats] for st in sts]).reshape(k, 3)  # counts, exact to 2^53
+        self.dirty = np.ones(k, dtype=bool)
+        self.TE = np.zeros(k)
+        self.OBS = np.zeros((k, N_OBS_OUT))
+        self.integ = first._integ
+        self.h = float(first._h)
+        self.lim = np.array(first.sim._lim, dtype=float)
+        self.n_hold = first.sim.law.n_hold
+        self.call = self.integ.bind_many(self.T, self.X, self.P, self.W, self.TE, self.lim, self.status, self.info,
+                                         self.OBS)  # one call into C on these arrays, checked once
 
 
 def _vector_info(infos: list[dict]) -> dict:

@@ -462,6 +462,12 @@ def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
                     assert np.array_equal(inf[k][i], ii[k]), k
         done = te | tr
         ends += int(done.sum())
+        for i, e in enumerate(singles):  # the steppers' own state and counts, kept by the vector arrays
+            if not done[i]:
+                a_st, b_st = inner[i]._stepper.result().stats, e._stepper.result().stats
+                for key in ("rk4_steps", "field_evaluations", "integrator_calls", "final_time"):
+                    assert a_st[key] == b_st[key] and type(a_st[key]) is type(b_st[key]), key
+                assert np.array_equal(a_st["final_state"], b_st["final_state"])
     assert ends >= 4  # episodes ended (walks of 2 steps, falls) and were reset along the way
     # with noise drawn per period the sub-environments step one by one: the same numbers again
     noisy = gym.make_vec("RabbitIO-v0", num_envs=2, **dict(kw, torque_noise=1.0))
