@@ -307,3 +307,31 @@ def test_advance_many_is_advance_of_each_and_refuses_what_it_cannot_batch(correc
     assert [st.t for st in batch] == [st.t for st in alone]
     with pytest.raises(ValueError, match="not record"):
         advance_many([corrected.start(gait.x_plus)], ws[:1], 5e-3)
+
+
+def test_bind_many_is_integrate_many_on_persistent_arrays_and_checks_them_once(corrected, gait):
+    from rabbit_hzd.stance_field import N_INFO, N_LIMITS, N_OBS_OUT
+
+    loop = corrected.loop
+    integ = corrected.integrator
+    n, nz, n_p, nw = 3, loop.nz, loop.n_p, max(loop.law.n_hold, 1)
+    p = np.array([corrected.start(gait.x_plus, record=False).p] * n)
+    x = np.array([gait.x_plus[:nz]] * n)
+    w = np.zeros((n, nw))
+    w[:, 16:20] = [[0.0] * 4, [1.0, -1.0, 0.5, 0.0], [2.0, 0.0, 0.0, -2.0]]
+    lim = np.array(corrected._lim, dtype=float)
+    t, t_end = np.zeros(n), np.full(n, 0.01)
+    status, info, obs = np.zeros(n, np.int32), np.zeros((n, N_INFO)), np.zeros((n, N_OBS_OUT))
+    call = integ.bind_many(t, x, p, w, t_end, lim, status, info, obs)
+    t_ref, x_ref = t.copy(), x.copy()
+    for _ in range(3):  # the arrays' contents change between calls, their memory does not
+        s_ref, i_ref, o_ref = integ.integrate_many(t_ref, x_ref, p, w, t_ref + 0.01, 1e-3, lim)
+        np.add(t, 0.01, out=t_end)
+        call(1e-3)
+        assert np.array_equal(t, t_ref) and np.array_equal(x, x_ref) and np.array_equal(status, s_ref)
+        assert np.array_equal(info, i_ref) and np.array_equal(obs, o_ref)
+    assert t[0] > 0.029 and lim.shape == (N_LIMITS,)
+    with pytest.raises(ValueError, match="status must be a C-contiguous int32"):
+        integ.bind_many(t, x, p, w, t_end, lim, status.astype(float), info, obs)
+    with pytest.raises(ValueError, match="x must be"):
+        integ.bind_many(t, x[:, :5], p, w, t_end, lim, status, info, obs)
