@@ -123,6 +123,20 @@ def build_parser() -> argparse.ArgumentParser:
     p_q.add_argument("--perturbed-starts", dest="perturbed_starts", type=int, default=None, metavar="N",
                      help="perturbed starts of the walking key besides x+ (default 4, as in training's "
                      "evaluation)")
+    p_q.add_argument("--plants", type=int, default=None, metavar="N",
+                     help="measure on N plants of a family instead (rl.family_quality: walk rates of the "
+                     "policy, the oracle, IO, the CLF-QP and the adaptive IO controller, loss and torque "
+                     "ratios); the family is the card's or --plant-family's")
+    p_q.add_argument("--plant-seed", dest="plant_seed", type=int, default=None, metavar="S",
+                     help="seed of the family's plants (with --plants; default 0)")
+    p_q.add_argument("--plant-family", dest="plant_family", default=None, metavar="FAMILY",
+                     help="the family of --plants (key=low:high,... or a JSON file, as sweep --plant-family)")
+    p_q.add_argument("--against", default=None, metavar="POLICIES",
+                     help="comma-separated policies measured on the same plants (with --plants)")
+    p_q.add_argument("--workers", type=int, default=1, metavar="W",
+                     help="worker processes of --plants (default 1)")
+    p_q.add_argument("--steps", type=int, default=None, metavar="N",
+                     help="steps a controller must walk from each start (with --plants; default 200)")
     p_q.add_argument("--untrained", default=None, metavar="GAITS",
                      help="comma-separated gaits of the untrained key, or 'none' (default "
                      "rl_trajectory2,rl_trajectory3)")
@@ -244,9 +258,70 @@ def main(argv: Sequence[str] | None = None) -> int:
     return _evaluate(args)
 
 
+def _family_quality(args: argparse.Namespace) -> int:
+    """``rl quality POLICY --plants N --plant-seed S [--plant-family F] [--against P,Q]``."""
+    from .family_quality import MAX_PLANTS, FamilyQualityConfig, family_quality, format_family_quality
+    from .policy import PolicyError, load_policy
+
+    for flag, value in (("--plant", args.plant), ("--torque-ladder", args.torque_ladder),
+                        ("--scale-ladder", args.scale_ladder), ("--untrained", args.untrained)):
+        if value is not None:
+            return _fail(f"--plants measures a family: drop {flag} (it belongs to the one-plant measure)")
+    if args.quick:
+        return _fail("--plants measures a family: drop --quick (use --steps and --perturbed-starts)")
+    if not 1 <= args.plants <= MAX_PLANTS:
+        return _fail(f"--plants {args.plants}: give a count from 1 to {MAX_PLANTS} (each plant is several "
+                     "200-step walks per controller)")
+    seed = 0 if args.plant_seed is None else args.plant_seed
+    if seed < 0:
+        return _fail(f"--plant-seed {seed}: give a non-negative integer")
+    if not 1 <= args.workers <= 64:
+        return _fail(f"--workers {args.workers}: give a count from 1 to 64")
+    kw: dict = {}
+    if args.steps is not None:
+        if not 1 <= args.steps <= 100_000:
+            return _fail(f"--steps {args.steps}: give a count from 1 to 100000")
+        kw["steps"] = args.steps
+    if args.perturbed_starts is not None:
+        if not 0 <= args.perturbed_starts <= MAX_PERTURBED_STARTS:
+            return _fail(f"--perturbed-starts {args.perturbed_starts}: give a count from 0 to "
+                         f"{MAX_PERTURBED_STARTS}")
+        kw["perturbed"] = args.perturbed_starts
+    against = [] if not args.against else [a.strip() for a in args.against.split(",") if a.strip()]
+    family = None
+    if args.plant_family is not None:
+        from rabbit_hzd.plant import parse_plant_family
+
+        try:
+            family = parse_plant_family(args.plant_family)
+        except ValueError as exc:
+            return _fail(f"--plant-family: {exc}")
+    try:
+        for name in [args.policy] + against:
+            load_policy(name)
+        q = family_quality(args.policy, plants=args.plants, plant_seed=seed, family=family, against=against,
+                           config=FamilyQualityConfig(**kw), workers=args.workers,
+                           progress=lambda m: print(m, file=sys.stderr))  # stdout: the table or the JSON
+    except PolicyError as exc:
+        return _fail(str(exc))
+    except ValueError as exc:
+        return _fail(str(exc).splitlines()[0])
+    print(json.dumps(q) if args.json else format_family_quality(q))
+    return 0
+
+
 def _quality(args: argparse.Namespace) -> int:
     from .policy import PolicyError, load_policy
     from .quality import QualityConfig, format_quality, quality
+
+    if args.plants is not None:
+        return _family_quality(args)
+    for flag, value in (("--plant-seed", args.plant_seed), ("--plant-family", args.plant_family),
+                        ("--against", args.against), ("--steps", args.steps)):
+        if value is not None:
+            return _fail(f"{flag} belongs to the family measure: add --plants N (or drop {flag})")
+    if args.workers != 1:
+        return _fail("--workers belongs to the family measure: add --plants N (or drop --workers)")
 
     try:
         pol = load_policy(args.policy)

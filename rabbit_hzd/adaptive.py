@@ -1,0 +1,143 @@
+"""An adaptive IO controller: the plant's mass scale estimated online by least squares, no learning.
+
+The reference a control engineer asks for first when the masses are not known.  On a plant whose
+masses and inertias are s times the model's, the output dynamics are
+``ydd = L_f^2 y + (1/s) L_gL_f y u`` (the drift is scale-free, the input gain is not; the Lie
+derivatives are the nominal model's), so ``u = s u_IO`` linearizes exactly.  The controller
+estimates ``theta = 1/s`` by recursive least squares with forgetting from the loop's own signals
+and applies ``u = s_hat u_IO``, i.e. the held correction of :class:`rabbit_hzd.walking.HeldCorrection`
+
+.. math::
+
+    \\alpha = (\\hat s - 1) (L_gL_f y)^{-1}, \\qquad \\beta = -(\\hat s - 1)(L_gL_f y)^{-1} L_f^2 y.
+
+Every agent period T the regression uses the period just ended, from its two end states only (what
+a robot measures): the mean output acceleration is exact, ``(dy(t_k) - dy(t_{k-1})) / T``; the mean
+drift and input term are trapezoids of the nominal model at the two ends, with the torque the held
+correction gave there (saturated at the torque limit, if one is given),
+
+.. math::
+
+    z = \\frac{\\Delta \\dot y}{T} - \\overline{L_f^2 y}, \\qquad
+    \\varphi = \\overline{L_gL_f y\\, u}, \\qquad z \\approx \\theta \\varphi .
+
+A period that contains an impact (the hold is sampled again at each impact) is not used.  On a
+non-uniform plant (per-link scales, a payload, damping, a lag) the model is wrong and s_hat is the
+least-squares mass scale of the recent periods: a reference, not an exact correction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["AdaptiveSettings", "AdaptiveMassScale"]
+
+
+@dataclass(frozen=True)
+class AdaptiveSettings:
+    """The estimator of :class:`AdaptiveMassScale`."""
+
+    forgetting: float = 0.95
+    """Forgetting factor lambda of the recursive least squares, in (0, 1] (0.95: about 20 periods remembered)."""
+    p0: float = 10.0
+    """Initial variance of theta = 1/s (large: the first periods decide)."""
+    scale_min: float = 0.25
+    """Smallest mass scale the controller applies."""
+    scale_max: float = 10.0
+    """Largest mass scale the controller applies."""
+    min_excitation: float = 1e-6
+    """Periods whose regressor ||phi||^2 is below this [rad^2/s^4] do not update the estimate."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.forgetting <= 1:
+            raise ValueError(f"AdaptiveSettings.forgetting must lie in (0, 1], got {self.forgetting!r}")
+        for name in ("p0", "scale_min", "scale_max"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"AdaptiveSettings.{name} must be a positive number, got {v!r}")
+        if not self.scale_min < 1 < self.scale_max:
+            raise ValueError("AdaptiveSettings: scale_min < 1 < scale_max is needed (the model is the start)")
+        if not (np.isfinite(self.min_excitation) and self.min_excitation >= 0):
+            raise ValueError(f"AdaptiveSettings.min_excitation must be non-negative, got {self.min_excitation!r}")
+
+
+class AdaptiveMassScale:
+    """The held correction ``hold(t, x)`` of the adaptive IO controller (see the module docstring).
+
+    Stateful: one object per walk (a call at a time earlier than the last one starts a new walk
+    from the model, s_hat = 1).
+
+    Parameters
+    ----------
+    controller : IOController
+        The nominal IO controller (its model's Lie derivatives, its psi_a).
+    period : float
+        The agent period T [s] at which the simulator samples the hold.
+    torque_limit : float or None
+        The plant's symmetric torque limit [N m], applied to the torque in the regressor.
+    settings : AdaptiveSettings, optional
+    """
+
+    def __init__(self, controller, period: float, torque_limit: float | None = None,
+                 settings: AdaptiveSettings | None = None) -> None:
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+        self.controller = controller
+        self.period = float(period)
+        self.limit = None if torque_limit is None else float(torque_limit)
+        self.settings = settings or AdaptiveSettings()
+        self.reset()
+
+    def reset(self) -> None:
+        """Start from the model: theta = 1, its variance p0, no previous sample."""
+        self.theta = 1.0
+        self.var = float(self.settings.p0)
+        self.updates = 0
+        self._prev = None  # (t, dy, Lf2y, LgLfy @ u at the period start)
+        self._w = None  # the correction held since the last sample
+        self.history: list[tuple[float, float]] = []  # (t, s_hat) at each sample
+
+    @property
+    def scale(self) -> float:
+        """The mass scale applied, 1 / theta clipped to [scale_min, scale_max]."""
+        s = self.settings
+        return float(np.clip(1.0 / self.theta, s.scale_min, s.scale_max)) if self.theta > 0 else s.scale_max
+
+    def _torque(self, ev: dict, w: np.ndarray) -> np.ndarray:
+        u = ev["u_io"] + w[:16].reshape(4, 4, order="F") @ ev["v"] + w[16:20]
+        return u if self.limit is None else np.clip(u, -self.limit, self.limit)
+
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
+        that ends here."""
+        t = float(t)
+        if self._prev is not None and t < self._prev[0]:
+            self.reset()  # a new walk
+        ev = self.controller.evaluate(x)
+        if self._prev is not None and self._w is not None:
+            t0, dy0, b0, phi0 = self._prev
+            if abs((t - t0) - self.period) <= 1e-9 * max(1.0, self.period):  # a whole period, no impact in it
+                z = (ev["dy"] - dy0) / (t - t0) - 0.5 * (b0 + ev["Lf2y"])
+                phi = 0.5 * (phi0 + ev["LgLfy"] @ self._torque(ev, self._w))
+                self._update(z, phi)
+        s_hat = self.scale
+        a_inv = np.linalg.inv(ev["LgLfy"])
+        alpha = (s_hat - 1.0) * a_inv
+        beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"])
+        w = np.concatenate([alpha.ravel(order="F"), beta])
+        self._w = w
+        self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w))
+        self.history.append((t, s_hat))
+        return w
+
+    def _update(self, z: np.ndarray, phi: np.ndarray) -> None:
+        """One recursive-least-squares step of z = theta phi (vector measurement, scalar theta)."""
+        pp = float(phi @ phi)
+        if not np.isfinite(pp) or pp < self.settings.min_excitation or not np.all(np.isfinite(z)):
+            return
+        lam = self.settings.forgetting
+        gain = self.var / (lam + self.var * pp)
+        self.theta += gain * float(phi @ (z - self.theta * phi))
+        self.var = (self.var - gain * self.var * pp) / lam
+        self.updates += 1

@@ -1,0 +1,354 @@
+"""What a policy does on a family of plants: ``python -m rl quality POLICY --plants N --plant-seed S``.
+
+N plants are drawn from a :class:`rabbit_hzd.plant.PlantFamily` (the card's ``plant_family``, or
+``--plant-family``) with a seed; on each plant the policy, the policies named in ``--against``
+and the references walk from the gait's x+ and from ``perturbed`` perturbed starts:
+
+* ``oracle``: the IO controller on the plant's rigid-body parameters (no learned term);
+* ``io``: the paper's original IO controller (the nominal model);
+* ``clf-qp``: the torque-bounded RES-CLF-QP on the nominal model;
+* ``adaptive-io``: the IO controller with the plant's mass scale estimated online by least
+  squares from the loop's own output accelerations (:mod:`rabbit_hzd.adaptive`, no learning).
+
+A controller *walks* a plant when it walks ``steps`` steps from every start (a fall from x+ skips
+the perturbed starts).  On a 20-step walk from x+ the policies and the adaptive controller are also
+measured against the plant's held exact correction (the loss in the paper's output metric, plants
+without an actuator lag) and the oracle (peak |u|), and the policies' action saturation.
+
+The measures (JSON keys relied on outside the package), for the policy at the top level and for
+each ``--against`` policy and ``adaptive-io`` under ``against`` / ``adaptive_io``:
+
+===================================  ==========================================================
+key                                  meaning
+===================================  ==========================================================
+walk_rate                            fraction of the plants it walks
+walk_rate_where_oracle_walks         the same over the plants the oracle walks
+oracle_walk_rate, io_walk_rate,      the references' walk rates (top level)
+clf_qp_walk_rate
+loss_ratio_exact_median / _p90       per plant, mean per-period ||v - ydd||^2 / the held exact
+                                     correction's (20 steps from x+; plants without a lag)
+peak_torque_ratio_oracle_median /    per plant, peak |u_i| / the oracle's (20 steps from x+;
+_p90                                 plants where both walk them)
+saturated_fraction                   fraction of action components with |a| > 0.99 (20 steps)
+===================================  ==========================================================
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+__all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality",
+           "MAX_PLANTS", "REFERENCES", "step_for", "summarize", "UNCERTAIN_ROBOT"]
+
+UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
+                   "torso_com_shift=-0.05:0.05,payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")
+"""Issue 27's family: a robot whose masses are known to a factor of 4 and each link to 30 %, its
+torso COM to 5 cm, with a payload up to 5 kg, joint damping up to 2 N m s/rad and a motor lag up to
+10 ms."""
+
+MAX_PLANTS = 10_000
+"""Largest ``--plants`` accepted (each plant is several 200-step walks per controller)."""
+
+REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io")
+"""The reference controllers walked on every plant."""
+
+
+@dataclass(frozen=True)
+class FamilyQualityConfig:
+    """What :func:`family_quality` walks."""
+
+    steps: int = 200
+    """Steps a controller must walk from every start to walk a plant."""
+    perturbed: int = 2
+    """Perturbed starts besides x+ (std rl.walk_eval.PERTURB_EVAL)."""
+    measure_steps: int = 20
+    """Steps of the walk from x+ behind the loss, torque and saturation keys."""
+    references: tuple[str, ...] = REFERENCES
+    """The reference controllers walked (a subset of :data:`REFERENCES`)."""
+    saturation_threshold: float = 0.99
+    """|a| above which an action component counts as at the box bound."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "measure_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"FamilyQualityConfig.{name} must be a positive integer, got {v!r}")
+        if isinstance(self.perturbed, bool) or not isinstance(self.perturbed, int) or not 0 <= self.perturbed <= 1000:
+            raise ValueError(f"FamilyQualityConfig.perturbed must be an integer from 0 to 1000, got {self.perturbed!r}")
+        refs = tuple(self.references)
+        unknown = [r for r in refs if r not in REFERENCES]
+        if unknown or "oracle" not in refs:
+            raise ValueError(f"FamilyQualityConfig.references must include 'oracle' and be among {REFERENCES}, "
+                             f"got {refs}")
+        object.__setattr__(self, "references", refs)
+
+
+def step_for(spec, dt: float = 1e-3) -> float:
+    """The RK4 step of a plant's walks [s]: ``dt``, or the actuator lag where that is shorter (RK4 needs a
+    step no longer than the lag)."""
+    lag = spec.actuator_lag
+    return float(lag) if 0 < lag < dt else float(dt)
+
+
+def _policy_setting(pol) -> dict:
+    kw = pol.env_kwargs
+    lim = kw.get("torque_limit")
+    return {"gait": kw.get("gait", "nominal"), "epsilon": float(kw.get("epsilon", 0.1)),
+            "a": float(kw.get("a", 0.9)), "agent_period": float(pol.agent_period),
+            "torque_limit": None if lim is None else float(np.max(lim))}
+
+
+def _starts(loop, n_perturbed: int, seed: int, index: int) -> list[np.ndarray]:
+    """x+ and the perturbed starts of plant ``index`` (seeded by the family seed and the index)."""
+    from rabbit_hzd.states import perturb_post_impact
+
+    from .walk_eval import PERTURB_EVAL
+
+    out = [loop.gait.x_plus]
+    for k in range(n_perturbed):
+        rng = np.random.default_rng([int(seed), int(index), k])
+        out.append(perturb_post_impact(loop.plant, loop.gait.x_plus, PERTURB_EVAL, rng))
+    return out
+
+
+def _walks(run: Callable[[np.ndarray], int], starts: Sequence[np.ndarray], steps: int) -> list[int]:
+    """Steps walked from each start (a fall from x+ ends the list there)."""
+    walked = []
+    for k, x0 in enumerate(starts):
+        n = int(run(x0))
+        walked.append(n)
+        if k == 0 and n < steps:
+            break
+    return walked
+
+
+def plant_measures(spec, policies: dict[str, Any], setting: dict, config: FamilyQualityConfig, seed: int,
+                   index: int) -> dict[str, Any]:
+    """Every controller on one plant: steps walked from each start, and the 20-step measures.
+
+    ``policies`` maps a name to a loaded :class:`rl.policy.Policy`; ``setting`` holds the gait,
+    epsilon, a, the agent period and the torque limit of the walks (the main policy's card).
+    """
+    from rabbit_hzd.adaptive import AdaptiveMassScale
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import HeldCorrection, WalkConfig, build_closed_loop, named_controller
+    from dataclasses import replace
+
+    from .quality import EXACT, rollout
+
+    cfg = config
+    gait = load_gait(setting["gait"])
+    lim, period = setting["torque_limit"], setting["agent_period"]
+    common = dict(epsilon=setting["epsilon"], a=setting["a"], torque_limit=lim)
+    dt = step_for(spec)
+
+    def loop_of(name: str, hold=None):
+        ctl = named_controller(name if name in ("io", "oracle", "clf-qp") else "io", **common)
+        if hold is not None:
+            ctl = replace(ctl, correction=HeldCorrection(hold, period, kind="rl" if name != "adaptive-io"
+                                                         else "adaptive-io", source=name))
+        return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
+
+    ref_loop = loop_of("oracle")
+    starts = _starts(ref_loop, cfg.perturbed, seed, index)
+    row: dict[str, Any] = {"index": int(index), "plant": spec.text(), "controllers": {}}
+
+    def run_steps(loop, make_hold=None):
+        def run(x0):
+            kw = {} if make_hold is None else {"hold": make_hold()}
+            return loop.run(x0, steps=cfg.steps, record=False, **kw).steps_completed
+        return run
+
+    for name in cfg.references:
+        if name == "adaptive-io":
+            nominal = loop_of("io").nominal
+            loop = loop_of("adaptive-io", hold=AdaptiveMassScale(nominal, period, lim))
+            walked = _walks(run_steps(loop, lambda: AdaptiveMassScale(nominal, period, lim)), starts, cfg.steps)
+        else:
+            walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
+        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
+    for name, pol in policies.items():
+        loop = loop_of(name, hold=pol.hold)
+        walked = _walks(run_steps(loop), starts, cfg.steps)
+        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
+
+    # the 20-step measures from x+: the references (exact correction, oracle), then each corrected controller
+    m = cfg.measure_steps
+    meas = dict(epsilon=setting["epsilon"], a=setting["a"], agent_period=period, torque_limit=lim, plant=spec, dt=dt)
+    oracle = rollout(gait, spec.scale, steps=m, **meas)
+    exact = (rollout(gait, spec.scale, steps=m, hold=EXACT, **meas)
+             if spec.has_exact_correction and not spec.is_nominal else None)
+    row["oracle_peak_torque"] = oracle.peak_torque if oracle.steps >= m else None
+    row["exact_loss"] = float(exact.loss.mean()) if exact is not None and exact.loss.size else None
+    nominal = loop_of("io").nominal
+    corrected = {"adaptive-io": (None, None)} if "adaptive-io" in cfg.references else {}
+    corrected.update({name: (pol, pol.act) for name, pol in policies.items()})
+    for name, (pol, act) in corrected.items():
+        if pol is None:
+            ad = AdaptiveMassScale(nominal, period, lim)
+            r = rollout(gait, spec.scale, steps=m, hold=ad, timed=True, **meas)
+        else:
+            r = rollout(gait, spec.scale, steps=m, hold=lambda x, p=pol: p.hold(0.0, x), action=act, **meas)
+        loss = float(r.loss.mean()) if r.loss.size else None
+        c = row["controllers"][name]
+        c["walk_20"] = r.steps
+        c["loss"] = loss
+        c["loss_ratio_exact"] = (loss / row["exact_loss"] if loss is not None and row["exact_loss"]
+                                 and r.steps >= m else None)
+        c["peak_torque_ratio_oracle"] = (r.peak_torque / row["oracle_peak_torque"]
+                                         if row["oracle_peak_torque"] and r.steps >= m else None)
+        if pol is not None:
+            c["saturated_fraction"] = (float(np.mean(np.abs(r.actions) > cfg.saturation_threshold))
+                                       if r.actions.size else None)
+    return row
+
+
+def _worker_init() -> None:
+    from rabbit_hzd.processes import die_with_parent
+
+    die_with_parent()
+
+
+def _plant_task(args) -> dict:
+    spec, names, setting, config, seed, index = args
+    from rabbit_hzd.plant import parse_plant
+
+    from .policy import load_policy
+
+    pols = {n: load_policy(p) for n, p in names.items()}
+    config = dict(config, references=tuple(config["references"]))
+    return plant_measures(parse_plant(spec), pols, setting, FamilyQualityConfig(**config), seed, index)
+
+
+def _quantile(values: list[float], q: float) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return float(np.quantile(v, q)) if v else None
+
+
+def summarize(rows: list[dict], name: str, oracle: str = "oracle") -> dict[str, Any]:
+    """The family keys of one controller over the plant rows."""
+    walks = [r["controllers"][name]["walks"] for r in rows]
+    where = [r["controllers"][name]["walks"] for r in rows if r["controllers"][oracle]["walks"]]
+    out: dict[str, Any] = {"walk_rate": float(np.mean(walks)) if walks else None,
+                           "walk_rate_where_oracle_walks": float(np.mean(where)) if where else None,
+                           "plants_where_oracle_walks": len(where)}
+    c0 = rows[0]["controllers"][name] if rows else {}
+    if "loss_ratio_exact" in c0:
+        lr = [r["controllers"][name]["loss_ratio_exact"] for r in rows]
+        pk = [r["controllers"][name]["peak_torque_ratio_oracle"] for r in rows]
+        out.update(loss_ratio_exact_median=_quantile(lr, 0.5), loss_ratio_exact_p90=_quantile(lr, 0.9),
+                   peak_torque_ratio_oracle_median=_quantile(pk, 0.5), peak_torque_ratio_oracle_p90=_quantile(pk, 0.9),
+                   loss_plants=sum(v is not None for v in lr), peak_plants=sum(v is not None for v in pk))
+    if "saturated_fraction" in c0:
+        sf = [r["controllers"][name]["saturated_fraction"] for r in rows
+              if r["controllers"][name]["saturated_fraction"] is not None]
+        out["saturated_fraction"] = float(np.mean(sf)) if sf else None
+    return out
+
+
+def family_quality(policy, *, plants: int, plant_seed: int, family=None, against: Sequence[str] = (),
+                   config: FamilyQualityConfig | None = None, workers: int = 1,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Measure a policy (and ``against``) with the references on ``plants`` plants of a family.
+
+    Parameters
+    ----------
+    policy : str
+        A shipped policy name or a ``.pt`` path (workers load it by name).
+    plants, plant_seed : int
+        How many plants, drawn by :meth:`rabbit_hzd.plant.PlantFamily.sample` with this seed.
+    family : PlantFamily, str or dict, optional
+        The family (default: the card's ``plant_family``).
+    against : sequence of str
+        Other policies measured on the same plants and starts.
+    config : FamilyQualityConfig, optional
+    workers : int
+        Worker processes (1: this process).
+    """
+    from rabbit_hzd.plant import parse_plant_family
+
+    from .policy import load_policy
+
+    cfg = config or FamilyQualityConfig()
+    if isinstance(plants, bool) or not isinstance(plants, int) or not 1 <= plants <= MAX_PLANTS:
+        raise ValueError(f"plants must be an integer from 1 to {MAX_PLANTS}, got {plants!r}")
+    if isinstance(plant_seed, bool) or not isinstance(plant_seed, int) or plant_seed < 0:
+        raise ValueError(f"plant_seed must be a non-negative integer, got {plant_seed!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 64:
+        raise ValueError(f"workers must be an integer from 1 to 64, got {workers!r}")
+    pol = load_policy(policy)
+    if family is None:
+        family = pol.env_kwargs.get("plant_family")
+        if family is None:
+            raise ValueError(f"the card of {pol.name!r} names no plant family: give one (--plant-family FAMILY)")
+    fam = parse_plant_family(family)
+    names = {pol.name: str(policy)}
+    for other in against:
+        p = load_policy(other)
+        if p.name in names:
+            raise ValueError(f"--against {other!r}: {p.name!r} is measured already")
+        names[p.name] = str(other)
+    setting = _policy_setting(pol)
+    specs = fam.sample(plants, plant_seed)
+    tasks = [(s.to_dict(), names, setting, asdict(cfg), plant_seed, i) for i, s in enumerate(specs)]
+    say = progress or (lambda _m: None)
+    rows: list[dict] = []
+    if workers == 1:
+        for i, t in enumerate(tasks):
+            rows.append(_plant_task(t))
+            say(f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_worker_init) as ex:
+            for i, r in enumerate(ex.map(_plant_task, tasks)):
+                rows.append(r)
+                say(f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
+    out: dict[str, Any] = {"policy": pol.name, "family": fam.text(), "plants": plants, "plant_seed": plant_seed,
+                           "setting": setting, "config": asdict(cfg)}
+    out.update(summarize(rows, pol.name))
+    for ref in cfg.references:
+        if ref != "adaptive-io":
+            out[ref.replace("-", "_") + "_walk_rate"] = summarize(rows, ref)["walk_rate"]
+    if "adaptive-io" in cfg.references:
+        out["adaptive_io"] = summarize(rows, "adaptive-io")
+    out["against"] = {n: summarize(rows, n) for n in names if n != pol.name}
+    out["rows"] = rows
+    return out
+
+
+def format_family_quality(q: dict[str, Any]) -> str:
+    """A plain-text table of :func:`family_quality`'s result (one line per controller)."""
+    def f(v):
+        return "n/a" if v is None else f"{v:.3g}"
+
+    lines = [f"policy {q['policy']} on {q['plants']} plants of {q['family']} (seed {q['plant_seed']}), "
+             f"{q['config']['steps']} steps from x+ and {q['config']['perturbed']} perturbed starts"]
+    head = ("controller", "walk rate", "where oracle walks", "loss/exact med", "p90", "peak/oracle med", "p90",
+            "saturated")
+    table = []
+    for name, s in [(q["policy"], q)] + list(q["against"].items()) + (
+            [("adaptive-io", q["adaptive_io"])] if "adaptive_io" in q else []):
+        table.append((name, f(s["walk_rate"]), f(s["walk_rate_where_oracle_walks"]),
+                      f(s.get("loss_ratio_exact_median")), f(s.get("loss_ratio_exact_p90")),
+                      f(s.get("peak_torque_ratio_oracle_median")), f(s.get("peak_torque_ratio_oracle_p90")),
+                      f(s.get("saturated_fraction"))))
+    for ref in ("oracle", "io", "clf-qp"):
+        key = ref.replace("-", "_") + "_walk_rate"
+        if key in q:
+            table.append((ref, f(q[key]), "", "", "", "", "", ""))
+    widths = [max(len(r[i]) for r in [head] + table) for i in range(len(head))]
+    for r in [head] + table:
+        lines.append("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    return "\n".join(lines)
+
+
+def to_json(q: dict[str, Any]) -> str:
+    """JSON text of :func:`family_quality`'s result."""
+    return json.dumps(q)

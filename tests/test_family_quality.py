@@ -1,0 +1,62 @@
+"""rl.family_quality: a policy, its rivals and the references on plants drawn from a family."""
+import json
+from pathlib import Path
+
+import pytest
+
+from rl.family_quality import FamilyQualityConfig, family_quality, format_family_quality, step_for
+
+from .conftest import run_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ("walk_rate", "oracle_walk_rate", "io_walk_rate", "clf_qp_walk_rate", "loss_ratio_exact_median",
+        "loss_ratio_exact_p90", "peak_torque_ratio_oracle_median", "peak_torque_ratio_oracle_p90",
+        "saturated_fraction")
+
+
+def test_the_family_keys_of_a_policy_and_its_rivals_on_the_same_plants():
+    cfg = FamilyQualityConfig(steps=2, perturbed=1, measure_steps=2)
+    q = family_quality("scale3", plants=2, plant_seed=3, family="scale=2.5:3.5", against=["scale1.5"], config=cfg)
+    for k in KEYS:  # relied on outside the package
+        assert k in q, k
+    assert set(q["against"]) == {"scale1.5"} and "walk_rate" in q["against"]["scale1.5"]
+    assert q["io_walk_rate"] == 0.0 and q["oracle_walk_rate"] == 1.0  # the paper: IO falls at these scales
+    assert q["adaptive_io"]["walk_rate"] == 1.0
+    rows = q["rows"]
+    assert len(rows) == 2 and all(r["controllers"]["oracle"]["walked"] == [2, 2] for r in rows)
+    assert all(r["exact_loss"] is not None for r in rows)  # no lag: the exact correction is defined
+    assert 0 < q["loss_ratio_exact_median"] and q["peak_torque_ratio_oracle_median"] > 0
+    text = format_family_quality(q)
+    assert "adaptive-io" in text and "scale1.5" in text
+    again = family_quality("scale3", plants=2, plant_seed=3, family="scale=2.5:3.5", against=["scale1.5"],
+                           config=cfg, workers=2)
+    assert json.dumps(again["rows"]) == json.dumps(rows)  # the same numbers from worker processes
+
+
+def test_a_lag_shorter_than_the_step_is_walked_at_the_lag():
+    from rabbit_hzd.plant import parse_plant
+
+    assert step_for(parse_plant("actuator_lag=0.0004")) == 0.0004
+    assert step_for(parse_plant("actuator_lag=0.005")) == 1e-3 == step_for(parse_plant("scale=2"))
+
+
+@pytest.mark.parametrize("kw, match", [(dict(plants=0), "plants"), (dict(plant_seed=-1), "plant_seed"),
+                                       (dict(workers=0), "workers"), (dict(against=["scale3"]), "already")])
+def test_bad_arguments_are_refused(kw, match):
+    args = dict(plants=1, plant_seed=0, family="scale=2:3", config=FamilyQualityConfig(steps=1, perturbed=0))
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        family_quality("scale3", **args)
+
+
+def test_a_card_without_a_family_needs_one():
+    with pytest.raises(ValueError, match="--plant-family"):
+        family_quality("scale3", plants=1, plant_seed=0)
+
+
+def test_cli_family_quality_prints_json_with_the_keys(tmp_path):
+    r = run_cli("rl", "quality", "scale3", "--plants", "1", "--plant-seed", "4", "--plant-family", "scale=3",
+                "--steps", "1", "--perturbed-starts", "0", "--json", cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    q = json.loads(r.stdout)
+    assert all(k in q for k in KEYS) and q["plants"] == 1 and "plant 1/1" in r.stderr
