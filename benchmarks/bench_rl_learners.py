@@ -158,7 +158,10 @@ def main(argv=None) -> int:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+        from rabbit_hzd.processes import die_with_parent
+
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"),
+                                 initializer=die_with_parent) as pool:  # workers end with this process
             futures = {pool.submit(_job, j): j for j in todo}
             for f in as_completed(futures):
                 result_path(futures[f]).write_text(json.dumps(f.result(), indent=1))

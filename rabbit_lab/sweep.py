@@ -542,7 +542,10 @@ def _pool_results(tasks, workers):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    from rabbit_hzd.processes import die_with_parent
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent) as pool:  # workers end with this process
         futures = [pool.submit(run_chunk, c) for c in chunks(tasks, workers)]
         try:
             for f in as_completed(futures):

@@ -182,7 +182,10 @@ def _run_jobs(fn, jobs: list[tuple], workers: int, use_ray: bool, ray_address: s
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        from rabbit_hzd.processes import die_with_parent
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=die_with_parent) as pool:  # workers end with this process
             return list(pool.map(fn, *zip(*jobs)))
     return [fn(*j) for j in jobs]
 

@@ -142,7 +142,6 @@ class RabbitIOVectorEnv(VectorEnv):
         running = np.zeros(n, dtype=bool)
         duration = np.zeros(n)
         for g in self._groups:  # one call into C per compiled structure
-            k = len(g.idx)
             whole = not special or not any(i in special for i in g.idx_list)
             if whole:
                 rows = g.rows
@@ -256,7 +255,6 @@ class RabbitIOVectorEnv(VectorEnv):
         """The vector info: the running sub-environments' from their observation rows and period
         losses, the others' from their own info dicts (gymnasium's layout, each key with its
         ``_key`` mask)."""
-        n = self.num_envs
         ob = obs_all
         # obs_all is this step's own array: its slices need no copies
         out = {"y": ob[:, _Y], "dy": ob[:, _DY], "v": ob[:, _V], "ydd": ob[:, _YDD], "u": ob[:, _U], "loss": loss,

@@ -119,7 +119,10 @@ def main(argv=None) -> int:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+        from rabbit_hzd.processes import die_with_parent
+
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"),
+                                 initializer=die_with_parent) as pool:  # workers end with this process
             list(pool.map(_train, *zip(*jobs)))
     else:
         for j in jobs:

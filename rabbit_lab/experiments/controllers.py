@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_hzd.processes import die_with_parent
 from rabbit_lab.pages import Page, rerender
 
 __all__ = ["RATES", "SETTINGS", "CONTROLLERS", "MISMATCHES", "SWEEP", "run_row", "main"]
@@ -141,7 +142,8 @@ def _map(tasks: list[dict], workers: int, cache: Path) -> list[dict]:
             for t in todo:
                 keep(t, run_row(t))
         else:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+                                     initializer=die_with_parent) as ex:  # workers end with this process
                 for t, row in zip(todo, ex.map(run_row, todo)):
                     keep(t, row)
     return [done[_key(t)] for t in tasks]
