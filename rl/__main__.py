@@ -408,15 +408,20 @@ def _train_recipe(args: argparse.Namespace) -> int:
         out = Path(args.out or Path("runs") / f"{rec.name}-seeds")
         if out.exists() and not out.is_dir():
             return _fail(f"--out {out} exists and is not a directory")
-        from .recipes import check_run_dir
+        from .recipes import check_run_dir, check_seeds_dir
 
-        for s_ in seeds:  # refuse another run's directory here, not inside a worker
-            try:
-                check_run_dir(rec, s_, out / f"seed{s_}")
-            except RecipeError as exc:
-                return _fail(str(exc))
-        summary = train_recipe_seeds(rec, seeds, out, steps=steps, workers=args.workers,
-                                     use_ray=args.ray is not None, ray_address=args.ray or None)
+        try:  # refuse another run's directory here, not inside a worker
+            check_seeds_dir(rec, out)
+            for s_ in seeds:
+                check_run_dir(rec, s_, out / f"seed{s_}", force=args.force)
+        except RecipeError as exc:
+            return _fail(str(exc))
+        try:
+            summary = train_recipe_seeds(rec, seeds, out, steps=steps, workers=args.workers,
+                                         use_ray=args.ray is not None, ray_address=args.ray or None,
+                                         force=args.force)
+        except RecipeError as exc:
+            return _fail(str(exc))
         if args.json:
             print(json.dumps(summary))
         else:
@@ -439,7 +444,7 @@ def _train_recipe(args: argparse.Namespace) -> int:
     command = "python -m rl " + " ".join(sys.argv[1:]) if argv_is_cli() else ""
     try:
         state = train_recipe(rec, seed, out, steps=steps, command=command,
-                             log=lambda m: print(m, file=sys.stderr))
+                             log=lambda m: print(m, file=sys.stderr), force=args.force)
     except RecipeError as exc:
         return _fail(str(exc))
     if args.json:

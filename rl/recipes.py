@@ -46,7 +46,8 @@ from .env_config import EnvConfig
 
 __all__ = ["Recipe", "RECIPES", "LEGACY", "get_recipe", "train_recipe", "recipe_names",
            "selection_key", "RecipeError", "TRAINING_GAIT", "check_run_dir", "METHOD_ENV", "LEARNER",
-           "SETTING_FIELDS", "PLANT_FIELDS", "RUN_FIELDS"]
+           "SETTING_FIELDS", "PLANT_FIELDS", "RUN_FIELDS", "RunLock", "check_seeds_dir", "write_json_atomic",
+           "RUN_MARKER", "SEEDS_MARKER", "LOCK_NAME"]
 
 TRAINING_GAIT = "rl_trajectory1"
 """The gait every recipe trains on (the paper's trajectory 1)."""
@@ -404,14 +405,103 @@ def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
             "saturated_fraction": float(np.mean(np.abs(r.actions) > 0.99)) if r.actions.size else None}
 
 
-def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike) -> dict | None:
+RUN_MARKER = "run.json"
+"""The file that names a recipe run's owner (kind, recipe, seed), written before anything else."""
+
+SEEDS_MARKER = "seeds.json"
+"""The file that names a multi-seed parent directory's recipe (``rl train --recipe R --seeds ...``)."""
+
+LOCK_NAME = ".lock"
+"""The lock file of a directory in use (``fcntl.flock``; released when its process ends, however)."""
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        raise RecipeError(f"{path} is not readable JSON: use another directory") from None
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON through a temporary file and a rename (a kill leaves the old file or the new one)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+class RunLock:
+    """An exclusive lock on a run directory for one training at a time (``with RunLock(out):``).
+
+    A second training on the directory is refused with :class:`RecipeError` while the first
+    runs; the kernel releases the lock when its process ends, even on SIGKILL.
+    """
+
+    def __init__(self, out: str | os.PathLike) -> None:
+        self.path = Path(out) / LOCK_NAME
+        self._fh = None
+
+    def __enter__(self) -> "RunLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            owner = fh.read().strip() or "another process"
+            fh.close()
+            raise RecipeError(f"{self.path.parent} is in use by another training ({owner}): wait for it to end, "
+                              "or use another directory") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}")
+        fh.flush()
+        self._fh = fh
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fh is not None:
+            self._fh.close()  # closing releases the lock
+            self._fh = None
+
+
+def check_seeds_dir(recipe: str | Recipe, out: str | os.PathLike) -> None:
+    """Refuse ``out`` as the parent of a recipe's seeds when it is a single run's directory or another
+    recipe's parent (:class:`RecipeError`)."""
+    rec = get_recipe(recipe)
+    out = Path(out)
+    if (out / "state.json").exists() or (out / RUN_MARKER).exists():
+        raise RecipeError(f"{out} holds a single training run, not a parent of seed directories: use another "
+                          "directory for --seeds")
+    for name in (SEEDS_MARKER, "seeds_summary.json"):
+        if (out / name).exists():
+            data = _read_json(out / name)
+            if not isinstance(data, dict) or data.get("recipe") != rec.name:
+                raise RecipeError(f"{out} holds the seeds of recipe {data.get('recipe') if isinstance(data, dict) else None!r}, "
+                                  f"not {rec.name!r}: use another directory")
+
+
+def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike, force: bool = False) -> dict | None:
     """The run state of ``out`` if it is a run of this recipe and seed (None for a new directory).
 
     Raises :class:`RecipeError` for a run of another recipe, seed or recipe version (the budget
-    may differ), or a training run that is not a recipe's.
+    may differ), a multi-seed parent directory, a training run that is not a recipe's, or a
+    non-empty directory that no recipe run owns (``force`` takes that one over).
     """
     rec = get_recipe(recipe)
     out = Path(out)
+    if (out / SEEDS_MARKER).exists() or (out / "seeds_summary.json").exists() or any(out.glob("seed*/state.json")):
+        raise RecipeError(f"{out} is the parent of a multi-seed run (rl train --seeds): give one of its seed "
+                          "directories, or another directory")
+    marker = out / RUN_MARKER
+    if marker.exists():
+        owner = _read_json(marker)
+        if not isinstance(owner, dict) or owner.get("kind") != "recipe-run":
+            raise RecipeError(f"{marker} does not name a recipe run: use another directory")
+        if owner.get("recipe") != rec.name or owner.get("seed") != int(seed):
+            raise RecipeError(f"{out} holds a run of recipe {owner.get('recipe')!r} seed {owner.get('seed')!r}, not "
+                              f"{rec.name!r} seed {seed}: use another directory")
     state_path = out / "state.json"
     if state_path.exists():
         try:
@@ -436,11 +526,15 @@ def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike) -> di
     if (out / "checkpoint.pt").exists() or (out / "summary.json").exists():
         raise RecipeError(f"{out} holds a training run that is not a recipe's (no state.json): use "
                           "another directory")
+    others = [p.name for p in out.iterdir() if p.name not in (LOCK_NAME, RUN_MARKER)] if out.is_dir() else []
+    if others and not marker.exists() and not force:
+        raise RecipeError(f"{out} is not empty and no recipe run owns it ({', '.join(sorted(others)[:3])}"
+                          f"{', ...' if len(others) > 3 else ''}): use another directory, or --force to take it over")
     return None
 
 
 def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, steps: int | None = None,
-                 command: str = "", log: Callable[[str], None] | None = print) -> dict:
+                 command: str = "", log: Callable[[str], None] | None = print, force: bool = False) -> dict:
     """Train one seed of a recipe into ``out`` (resuming its checkpoint); returns the run state.
 
     Writes ``out/checkpoint.pt`` (every evaluation), ``out/evals.jsonl`` (one line per
@@ -452,7 +546,11 @@ def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, ste
     select), ``done``), besides :func:`rl.train.train`'s CSV logs.
 
     A second call on the same directory continues from the checkpoint and re-evaluates
-    nothing; a directory of another recipe or seed is refused (:class:`RecipeError`).
+    nothing; a directory of another recipe or seed is refused (:class:`RecipeError`), and so is
+    one another training holds (:class:`RunLock`) or a non-empty one no recipe run owns (unless
+    ``force``).  ``out/run.json`` names the owner from the start; ``state.json`` is written
+    atomically after each evaluation, and an evaluation line the state does not hold yet (a kill
+    between the two) is dropped on resume and evaluated again.
 
     Parameters
     ----------
@@ -469,20 +567,41 @@ def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, ste
     log : callable or None
         Progress lines (one per evaluation).
     """
+    rec = get_recipe(recipe)
+    out = Path(out)
+    config = rec.config(seed, steps)
+    check_run_dir(rec, seed, out, force=force)  # before the directory is made or locked
+    out.mkdir(parents=True, exist_ok=True)
+    with RunLock(out):
+        return _train_locked(rec, seed, out, config, command, log, force)
+
+
+def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, force: bool) -> dict:
     from .policy import save_policy
     from .rabbit_env import RabbitIOEnv
     from .train import load_checkpoint, save_checkpoint, train
     from .walk_eval import PERTURB_EVAL, WALK_STEPS, walk_score
 
-    rec = get_recipe(recipe)
     say = log or (lambda _m: None)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = rec.config(seed, steps)
     state_path = out / "state.json"
-    state = check_run_dir(rec, seed, out)
+    state = check_run_dir(rec, seed, out, force=force)  # again under the lock
+    if not (out / RUN_MARKER).exists():
+        write_json_atomic(out / RUN_MARKER, {"kind": "recipe-run", "recipe": rec.name, "seed": int(seed)})
+    evals_path = out / "evals.jsonl"
     if state is not None:
         state["recipe"] = rec.to_dict()
+        if evals_path.exists():  # keep the evaluations the state holds (a kill may have left one more)
+            done = int(state.get("last_eval_step", 0))
+            kept = []
+            for line in evals_path.read_text().splitlines():
+                try:
+                    if line.strip() and int(json.loads(line)["step"]) <= done:
+                        kept.append(line)
+                except (ValueError, KeyError, TypeError):
+                    pass  # a torn last line
+            tmp = evals_path.with_name(".evals.jsonl.tmp")
+            tmp.write_text("".join(x + "\n" for x in kept))
+            os.replace(tmp, evals_path)
     else:
         state = {"recipe": rec.to_dict(), "seed": int(seed), "wall_s": 0.0, "best": None,
                  "first_walker": None, "first_core_goals": None, "last_eval_step": 0, "done": False}
@@ -542,12 +661,12 @@ def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, ste
         state["last_eval_step"] = step
         state["stopped_early"] = bool(stop)
         state["wall_s"] = wall_before + time.perf_counter() - t0  # the evaluation included
-        state_path.write_text(json.dumps(state, indent=1))
+        write_json_atomic(state_path, state)
         return stop
 
     result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
     state["wall_s"] = wall_before + time.perf_counter() - t0
     state["steps"] = int(result.steps)
     state["done"] = True
-    state_path.write_text(json.dumps(state, indent=1))
+    write_json_atomic(state_path, state)
     return state

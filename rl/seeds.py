@@ -126,7 +126,8 @@ def _final_return(out: Path) -> tuple[float, float]:
     return float(s.get("mean_return", float("nan"))), float(s.get("std_return", float("nan")))
 
 
-def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | None = None) -> dict:
+def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | None = None,
+                      force: bool = False) -> dict:
     """One seed of a recipe (a worker of :func:`train_recipe_seeds`): :func:`rl.recipes.train_recipe`."""
     import torch
 
@@ -134,25 +135,29 @@ def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | N
 
     torch.set_num_threads(1)
     rec = Recipe.from_dict(recipe_dict)
-    state = train_recipe(rec, seed, out_dir, steps=steps, log=None,
+    state = train_recipe(rec, seed, out_dir, steps=steps, log=None, force=force,
                          command=f"python -m rl train --recipe {rec.name} --seed {seed}")
     return dict(state, out=str(out_dir))
 
 
 def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: int | None = None,
-                       workers: int = 1, use_ray: bool = False, ray_address: str | None = None) -> dict:
+                       workers: int = 1, use_ray: bool = False, ray_address: str | None = None,
+                       force: bool = False) -> dict:
     """Train a recipe once per seed into ``out/seed<S>`` (:func:`rl.recipes.train_recipe`, resumable).
 
     Writes and returns ``out/seeds_summary.json``: per seed the first walking evaluation, the
     selected evaluation (``best``) and the wall time; the walker count and the median time to
     the first walker.
     """
-    from .recipes import get_recipe
+    from .recipes import SEEDS_MARKER, check_seeds_dir, get_recipe, write_json_atomic
 
     rec = get_recipe(recipe)
     out = Path(out)
+    check_seeds_dir(rec, out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(rec.to_dict(), int(s), str(out / f"seed{s}"), steps) for s in seeds]
+    if not (out / SEEDS_MARKER).exists():
+        write_json_atomic(out / SEEDS_MARKER, {"kind": "recipe-seeds", "recipe": rec.name})
+    jobs = [(rec.to_dict(), int(s), str(out / f"seed{s}"), steps, force) for s in seeds]
     states = _run_jobs(train_recipe_seed, jobs, workers, use_ray, ray_address)
     firsts = [s.get("first_walker") for s in states]
     ok = [f for f in firsts if f]

@@ -261,6 +261,7 @@ def _sweep(t: Path, *argv: str) -> int:
 
 
 def _write(path: Path, text: str | bytes) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(text if isinstance(text, bytes) else text.encode())
     return path
 
@@ -394,6 +395,18 @@ OTHER_ROWS = [
      "--plant", []),
     ("quality-perturbed-starts-huge", lambda t: _rl("quality", "sat45", "--quick", "--perturbed-starts", "1000000000"),
      2, "--perturbed-starts", []),
+    # issue 29: run directories are owned
+    ("train-recipe-into-seeds-parent", lambda t: (_write(t / "par" / "seeds.json", '{"kind": "recipe-seeds", '
+                                                  '"recipe": "sat45"}'),
+                                           _rl("train", "--recipe", "sat45", "--seed", "0", "--out", str(t / "par")))[-1],
+     2, "multi-seed", []),
+    ("train-recipe-unowned-dir", lambda t: (_write(t / "own" / "notes.txt", "mine"),
+                                     _rl("train", "--recipe", "sat45", "--seed", "0", "--out", str(t / "own")))[-1],
+     2, "--force", []),
+    ("train-seeds-into-single-run", lambda t: (_write(t / "one" / "run.json", '{"kind": "recipe-run", '
+                                                      '"recipe": "sat45", "seed": 0}'),
+                                        _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--out", str(t / "one")))[-1],
+     2, "single training run", []),
     # issue 27: the family measure of rl quality
     ("quality-plants-zero", lambda t: _rl("quality", "scale3", "--plants", "0"), 2, "--plants", []),
     ("quality-plants-huge", lambda t: _rl("quality", "scale3", "--plants", "100000000"), 2, "--plants", []),

@@ -185,3 +185,46 @@ def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
     (run / "state.json").write_text(json.dumps({"recipe": var.to_dict() | {"name": "scale3"}, "seed": 0}))
     with pytest.raises(RecipeError, match="earlier version"):
         check_run_dir(rec, 0, run)
+
+
+def test_run_directories_are_owned_locked_and_commit_each_evaluation(tmp_path):
+    """Issue 29: an evaluation line the state does not hold is dropped and evaluated again on resume;
+    a directory another training holds, one no recipe run owns, one owned by another recipe or seed
+    (even before its first evaluation), and a multi-seed parent are refused."""
+    from rl.recipes import RUN_MARKER, RunLock, check_seeds_dir
+
+    rec = _tiny()
+    out = tmp_path / "run"
+    train_recipe(rec, 0, out, steps=150, log=None)
+    assert json.loads((out / RUN_MARKER).read_text()) == {"kind": "recipe-run", "recipe": rec.name, "seed": 0}
+    with open(out / "evals.jsonl", "a") as fh:  # a kill after the line of step 300, before its state
+        fh.write(json.dumps({"step": 300, "loss": 0.0}) + "\n")
+    train_recipe(rec, 0, out, steps=300, log=None)
+    lines = [json.loads(x) for x in (out / "evals.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in lines] == [150, 300] and lines[1]["loss"] != 0.0  # evaluated again, once
+    with RunLock(out):
+        with pytest.raises(RecipeError, match="in use by another training"):
+            train_recipe(rec, 0, out, steps=450, log=None)
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "losses.csv").write_text("step\n")
+    with pytest.raises(RecipeError, match="--force"):
+        train_recipe(rec, 0, stray, steps=150, log=None)
+    assert train_recipe(rec, 0, stray, steps=150, log=None, force=True)["done"]
+    early = tmp_path / "early"  # interrupted before its first evaluation: run.json alone names the owner
+    early.mkdir()
+    (early / RUN_MARKER).write_text(json.dumps({"kind": "recipe-run", "recipe": rec.name, "seed": 0}))
+    (early / "losses.csv").write_text("step\n")
+    with pytest.raises(RecipeError, match="seed"):
+        train_recipe(rec, 1, early, steps=150, log=None)
+    with pytest.raises(RecipeError, match="recipe"):
+        train_recipe(_tiny("sat45"), 0, early, steps=150, log=None)
+    parent = tmp_path / "seeds"
+    (parent / "seed0").mkdir(parents=True)
+    (parent / "seeds.json").write_text(json.dumps({"kind": "recipe-seeds", "recipe": rec.name}))
+    with pytest.raises(RecipeError, match="multi-seed"):
+        train_recipe(rec, 0, parent, steps=150, log=None)
+    with pytest.raises(RecipeError, match="single training run"):
+        check_seeds_dir(rec, out)
+    with pytest.raises(RecipeError, match="seeds of recipe"):
+        check_seeds_dir(_tiny("sat45"), parent)
