@@ -29,6 +29,12 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     from .optimizer import GaitOptimizationError, GaitSpec, optimize_gait
     from rabbit_hzd.params import RabbitParams
 
+    from rabbit_hzd.cli import output_problem
+
+    problem = output_problem("-o/--output", args.output, (".json",))
+    if problem:  # before the solve, not after it
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     kw = {f: getattr(args, f) for f in _SPEC_FLAGS if getattr(args, f) is not None}
     try:
@@ -90,6 +96,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
+    from rabbit_hzd.cli import output_problem, plot_suffixes
+
+    problem = output_problem("-o/--output", args.output, plot_suffixes())
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     gait = _load(args.gait)
     if gait is None:
         return 2
@@ -136,6 +148,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    from rabbit_hzd.cli import cache_problem
+
+    problem = cache_problem()
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except BrokenPipeError:  # e.g. `bezier_gaits check gait.json | head`: the reader left

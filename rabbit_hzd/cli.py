@@ -25,19 +25,73 @@ from .walking import CONTROLLER_NAMES, ControllerSpec, named_controller
 
 __all__ = ["main", "build_parser", "add_simulate_arguments", "cmd_simulate", "check_simulate_args",
            "cmd_cache", "cli_names", "PLANT_HELP", "load_gait_or_exit", "positive_int", "numerical_exit",
-           "HEADLINE_STEPS_SHOWN"]
+           "HEADLINE_STEPS_SHOWN", "output_problem", "plot_suffixes", "cache_problem"]
 
 HEADLINE_STEPS_SHOWN = 10
 """Steps shown in the torque panels of the tracking plots (the paper's figures show 10)."""
 
 
+def output_problem(flag: str, path, suffixes: tuple[str, ...] | None = None) -> str | None:
+    """What stops ``path`` (the value of ``flag``) from being written, or None.
+
+    A name without one of ``suffixes`` (lower case, with the dot), a directory, a missing parent
+    directory, or one in which no file can be made (tried: read-only places and ``/proc``) -- checked
+    before any work, so a long run does not end in a traceback.
+    """
+    import os
+    import tempfile
+
+    p = Path(path)
+    if suffixes and p.suffix.lower() not in suffixes:
+        names = (" or ".join(suffixes) if len(suffixes) <= 3 else
+                 ", ".join(x for x in (".png", ".pdf", ".svg") if x in suffixes) + " (or another of "
+                 + " ".join(suffixes) + ")")
+        return f"{flag} {path}: use a {names} file name"
+    if p.is_dir():
+        return f"{flag} {path} is a directory: give a file name in it"
+    parent = p.resolve().parent
+    if not parent.is_dir():
+        return f"{flag} {path}: directory {parent} does not exist"
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".rabbit-hzd-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return f"{flag} {path}: cannot write in {parent} ({exc.strerror or exc}): give another path"
+    if p.exists() and not os.access(p, os.W_OK):
+        return f"{flag} {path}: the file is not writable"
+    return None
+
+
+def plot_suffixes() -> tuple[str, ...]:
+    """The file suffixes matplotlib can write (``--plot``)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted("." + k for k in FigureCanvasBase.get_supported_filetypes()))
+
+
+def cache_problem() -> str | None:
+    """The compile cache's problem (an unusable ``$RABBIT_HZD_CACHE``), checked before any work, or None."""
+    from .compiled import CacheDirError, check_cache_dir, compilation_enabled
+
+    if not compilation_enabled():
+        return None
+    try:
+        check_cache_dir()
+    except CacheDirError as exc:
+        return str(exc)
+    return None
+
+
 def load_gait_or_exit(name_or_path: str):
-    """The gait ``name_or_path``, or ``SystemExit('error: ...')`` naming what is wrong with it."""
+    """The gait ``name_or_path``, or ``error: ...`` naming what is wrong with it on stderr and
+    ``SystemExit(2)`` (a bad argument)."""
     from .gait import GaitFileError, load_gait
     try:
         return load_gait(name_or_path)
-    except (GaitFileError, FileNotFoundError, ValueError) as exc:
-        raise SystemExit(f"error: {exc}") from None
+    except (GaitFileError, OSError, ValueError) as exc:
+        print(f"error: --gait: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 
@@ -74,11 +128,11 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
     source = spec.correction.source if spec.correction is not None else None
-    for flag, path in (("-o/--output", args.output), ("--plot", args.plot)):
+    for flag, path, suffixes in (("-o/--output", args.output, (".npz",)), ("--plot", args.plot, None)):
         if path:
-            parent = Path(path).resolve().parent
-            if not parent.is_dir():
-                print(f"error: {flag} {path}: directory {parent} does not exist", file=sys.stderr)
+            problem = output_problem(flag, path, suffixes or plot_suffixes())
+            if problem:
+                print(f"error: {problem}", file=sys.stderr)
                 return 2
     x0 = None
     if args.perturb is not None:
@@ -100,9 +154,7 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
     summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall,
                "policy": source or None, "perturb": args.perturb,
                "seed": args.seed if args.perturb is not None else None}
-    if args.output:
-        if not str(args.output).endswith(".npz"):
-            args.output = f"{args.output}.npz"  # the path numpy writes
+    if args.output:  # a .npz name (checked above): the path numpy writes
         np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
                             y_norm=rep.y_norm, impact_times=r.impact_times,
                             post_impact_states=r.post_impact_states,
@@ -231,7 +283,7 @@ def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NA
     s.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the adaptive methods (atol = rtol/100; default 1e-8)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as .npz")
+    s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as a .npz file (give its .npz name)")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")
     s.add_argument("--steps-shown", type=positive_int, default=HEADLINE_STEPS_SHOWN,
                    help="steps shown in --plot's torque panels (default 10, the paper's)")
@@ -259,6 +311,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the core's command line; returns the process exit code."""
     args = build_parser().parse_args(argv)
+    problem = cache_problem()
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     return args.func(args)
 
 

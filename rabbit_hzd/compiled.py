@@ -34,7 +34,7 @@ import numpy as np
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
-    "compilation_enabled", "cache_limit", "CFLAGS", "DEFAULT_CACHE_MAX", "shared_build",
+    "compilation_enabled", "cache_limit", "check_cache_dir", "CacheDirError", "CFLAGS", "DEFAULT_CACHE_MAX", "shared_build",
 ]
 
 
@@ -53,6 +53,26 @@ def cache_dir() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "rabbit_hzd"
+
+
+class CacheDirError(ValueError):
+    """The compile cache's directory cannot be made or written."""
+
+
+def check_cache_dir() -> Path:
+    """The compile cache's directory, made if missing, or :class:`CacheDirError` naming the problem
+    and the fix (checked before anything is built; the command lines check it first)."""
+    d = cache_dir()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=d, prefix=".probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        src = "$RABBIT_HZD_CACHE" if os.environ.get("RABBIT_HZD_CACHE") else "the default cache"
+        raise CacheDirError(f"the compile cache {d} ({src}) cannot be used: {exc.strerror or exc}; set "
+                            "RABBIT_HZD_CACHE to a writable directory") from None
+    return d
 
 
 def source_digest(*extra: str) -> str:
@@ -222,14 +242,13 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     for fname, text in sorted((headers or {}).items()):
         h.update(fname.encode() + b"\0" + text.encode() + b"\0")
     cache_limit()  # a bad $RABBIT_HZD_CACHE_MAX is refused before anything is built or published
-    out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    out = check_cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
     if _intact(out):
         try:
             os.utime(out)  # most recently used
         except OSError:
             pass
         return out
-    out.parent.mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
         if _intact(out):  # another process built it while this one waited
             return out

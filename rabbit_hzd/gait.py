@@ -40,6 +40,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "Gait",
     "GaitFileError",
+    "MAX_GAIT_BYTES",
     "available_gaits",
     "load_gait",
 ]
@@ -48,6 +49,8 @@ GAIT_FORMAT = "rabbit-hzd-gait"
 """Value of the ``"format"`` key of a gait file."""
 SCHEMA_VERSION = 1
 """The (only) supported ``"schema_version"`` of gait files."""
+MAX_GAIT_BYTES = 16 * 2**20
+"""Largest gait file read [bytes] (the shipped ones are about 20 kB; a bigger file is not a gait)."""
 
 _N_STATE = NX
 _N_INPUT = NU
@@ -550,6 +553,11 @@ class Gait:
             The file cannot be read (e.g. :class:`FileNotFoundError`).
         """
         p = Path(path)
+        if p.exists() and not p.is_file():
+            raise GaitFileError(f"{p}: not a regular file (a gait is a JSON file)")
+        if p.exists() and p.stat().st_size > MAX_GAIT_BYTES:
+            raise GaitFileError(f"{p}: {p.stat().st_size} bytes, more than a gait file's {MAX_GAIT_BYTES} "
+                                "(a gait is a few kB of JSON)")
         return cls._from_text(p.read_bytes(), str(p))
 
     @classmethod
@@ -623,6 +631,8 @@ def load_gait(name: PathLike) -> Gait:
         raise ValueError(f"gait must be a name from available_gaits() or a path to a .json file, got {_describe(name)}")
     if name.endswith(".json") or Path(name).is_file():
         return Gait.load(name)
+    if os.path.exists(name):  # a device, a directory, a FIFO: not a gait file, nor a name
+        raise GaitFileError(f"{name}: not a regular file (a gait is a JSON file, or a shipped name)")
     names = available_gaits()
     if name not in names:
         listing = ", ".join(names) if names else "none are shipped yet"

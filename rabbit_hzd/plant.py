@@ -54,7 +54,24 @@ from typing import Any, Mapping
 
 from .params import RabbitParams
 
-__all__ = ["PlantSpec", "parse_plant", "PlantFamily", "parse_plant_family"]
+__all__ = ["PlantSpec", "parse_plant", "PlantFamily", "parse_plant_family", "PLANT_BOUNDS", "MIN_LAG"]
+
+
+MIN_LAG = 1e-4
+"""Shortest actuator lag of a plant [s] (0.1 ms; a family's lag drawn below it is 0, no lag)."""
+
+PLANT_BOUNDS = {
+    **{name: (1000.0, "a robot a thousand times heavier or lighter than its model is not a model-plant "
+               "mismatch, and the dynamics' floating-point terms lose their digits beyond it")
+       for name in ("scale", "torso_scale", "femur_scale", "tibia_scale")},
+    "torso_com_shift": (10.0, "metres; the torso is 0.625 m long"),
+    "payload_mass": (1e4, "kg; RABBIT weighs 32 kg"),
+    "payload_position": (10.0, "metres from the hip; the torso is 0.625 m long"),
+    "joint_damping": (1e4, "N m s/rad; a joint this stiff does not move"),
+    "actuator_lag": (10.0, "seconds; a step lasts about 0.5 s"),
+}
+"""The largest magnitude of each :class:`PlantSpec` field (and why); scales are also bounded below
+by their reciprocal's check, 1/1000."""
 
 
 @dataclass(frozen=True)
@@ -87,8 +104,17 @@ class PlantSpec:
                 raise ValueError(f"PlantSpec.{f.name} must be a finite number, got {v!r}")
             if f.name.endswith("scale") and v <= 0:
                 raise ValueError(f"PlantSpec.{f.name} must be positive (a factor, 1 = the model's), got {v!r}")
+            if f.name.endswith("scale") and v < 1e-3:
+                raise ValueError(f"PlantSpec.{f.name} = {v:g} is below 1/1000 (a robot a thousand times lighter "
+                                 "than its model is not a model-plant mismatch)")
             if f.name in ("payload_mass", "joint_damping", "actuator_lag") and v < 0:
                 raise ValueError(f"PlantSpec.{f.name} must be >= 0, got {v!r}")
+            if f.name == "actuator_lag" and 0 < v < MIN_LAG:
+                raise ValueError(f"PlantSpec.actuator_lag = {v:g} s is below {MIN_LAG:g} s, which a 1 kHz loop "
+                                 "cannot tell from none (and RK4 would need steps shorter than it): give 0 for no lag")
+            bound, why = PLANT_BOUNDS.get(f.name, (None, ""))
+            if bound is not None and abs(v) > bound:
+                raise ValueError(f"PlantSpec.{f.name} = {v:g} is beyond {bound:g} ({why})")
             object.__setattr__(self, f.name, float(v))
 
     @property
@@ -100,6 +126,12 @@ class PlantSpec:
     def has_exact_correction(self) -> bool:
         """True when u_IO on the plant's parameters is an exact correction (no actuator lag)."""
         return self.actuator_lag == 0.0
+
+    def rk4_step(self, dt: float = 1e-3) -> float:
+        """The RK4 step of this plant's walks [s]: ``dt``, or the actuator lag where that is shorter
+        (RK4 needs a step no longer than the lag's time constant)."""
+        lag = self.actuator_lag
+        return float(lag) if 0 < lag < dt else float(dt)
 
     @property
     def is_uniform(self) -> bool:
@@ -289,7 +321,8 @@ class PlantFamily:
         """``n`` plants drawn with ``seed`` (a non-negative integer), the same on every machine.
 
         One uniform draw per varied field and plant, in :class:`PlantSpec` field order, from the
-        raw PCG64 stream (:func:`_uniforms`): a range maps it to ``low + u (high - low)``, a set
+        raw PCG64 stream (:func:`_uniforms`): a range maps it to ``low + u (high - low)`` (an
+        actuator lag below :data:`MIN_LAG` to 0), a set
         to its ``floor(u k)``-th value.
         """
         import numpy as np
@@ -320,6 +353,8 @@ class PlantFamily:
                 if kind == "range":
                     lo, hi = args
                     fields[name] = lo + u * (hi - lo)
+                    if name == "actuator_lag" and fields[name] < MIN_LAG:
+                        fields[name] = 0.0  # below what a 1 kHz loop can tell from none (PlantSpec refuses it)
                 else:
                     (values,) = args
                     fields[name] = values[min(int(u * len(values)), len(values) - 1)]

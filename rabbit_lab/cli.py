@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_hzd.cli import (CONTROLLER_HELP, HEADLINE_STEPS_SHOWN, add_cache_arguments, add_simulate_arguments, check_simulate_args,
-                            cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, positive_int)
+from rabbit_hzd.cli import (CONTROLLER_HELP, HEADLINE_STEPS_SHOWN, cache_problem, add_cache_arguments, add_simulate_arguments, check_simulate_args,
+                            cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, output_problem,
+                            plot_suffixes, positive_int)
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.walking import CONTROLLER_NAMES
 from rabbit_hzd.params import RabbitParams
@@ -90,12 +91,9 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if args.mp4 and out.suffix.lower() != ".mp4":
         out = out.with_suffix(".mp4")
-    if out.suffix.lower() not in (".gif", ".mp4"):
-        print(f"error: -o/--output {out}: use a .gif or .mp4 file name", file=sys.stderr)
-        return 2
-    if not out.resolve().parent.is_dir():
-        print(f"error: -o/--output {out}: directory {out.resolve().parent} does not exist",
-              file=sys.stderr)
+    problem = output_problem("-o/--output", out, (".gif", ".mp4"))
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     if out.suffix.lower() == ".mp4":
         import shutil
@@ -204,17 +202,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return fail(cli_names(str(exc)))
     try:
-        _load_gait(args.gait)
+        _load_gait(args.gait)  # names the problem on stderr
     except SystemExit as exc:
-        return fail(f"--gait: {str(exc.code).removeprefix('error: ')}")
+        return int(exc.code) if isinstance(exc.code, int) else 2
     out = Path(args.output)
     parquet = out.suffix.lower() == ".parquet"
-    if out.suffix.lower() not in (".csv", ".parquet"):
-        return fail(f"-o/--output {out}: use a .csv or .parquet file name")
-    if not out.resolve().parent.is_dir():
-        return fail(f"-o/--output {out}: directory {out.resolve().parent} does not exist")
-    if args.plot and not Path(args.plot).resolve().parent.is_dir():
-        return fail(f"--plot {args.plot}: directory {Path(args.plot).resolve().parent} does not exist")
+    problem = output_problem("-o/--output", out, (".csv", ".parquet"))
+    if problem is None and args.plot:
+        problem = output_problem("--plot", args.plot, plot_suffixes())
+    if problem:
+        return fail(problem)
     if parquet:
         try:
             import pyarrow  # noqa: F401
@@ -222,6 +219,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             return fail("Parquet output needs pyarrow (pip install pyarrow, or the [cluster] "
                         "extra); or write a .csv")
     rows_csv = out.with_name(out.name + ".csv") if parquet else out  # the rows, as they complete
+    if parquet and out.exists() and not rows_csv.exists():
+        return fail(f"-o/--output {out} exists, but not its rows file {rows_csv.name}: the sweep would replace "
+                    "its rows; move it away, or write to another -o")
     if args.ray is not None:
         try:
             import ray  # noqa: F401
@@ -263,7 +263,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         w.writerows(rows)
         table = pacsv.read_csv(io.BytesIO(buf.getvalue().encode()),
                                convert_options=pacsv.ConvertOptions(null_values=["none"]))
-        pq.write_table(table, out)
+        staged = out.with_name(f".{out.name}.tmp")
+        pq.write_table(table, staged)
+        os.replace(staged, out)  # a kill leaves the old file or the new one
     print(f"{len(new)} runs in {wall:.1f} s ({len(new) / wall if wall > 0 else 0:.2f} runs/s); "
           f"{len(rows)} rows in {out}")
     rates = walk_rates(rows)
@@ -369,6 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m rabbit_hzd``; returns the process exit code."""
     args = build_parser().parse_args(argv)
+    problem = cache_problem()
+    if problem:
+        return _fail(problem)
     return args.func(args)
 
 
@@ -391,4 +396,8 @@ def poincare_main(argv: list[str] | None = None) -> int:
     periodic orbit was found, 2 on bad arguments."""
     from poincare.cli import check_args, cmd_analyze
 
-    return _with_controller(build_poincare_parser().parse_args(argv), check_args, cmd_analyze)
+    args = build_poincare_parser().parse_args(argv)
+    problem = cache_problem()
+    if problem:
+        return _fail(problem)
+    return _with_controller(args, check_args, cmd_analyze)

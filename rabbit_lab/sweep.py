@@ -282,7 +282,8 @@ def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: f
 
     gait = _checked_gait(gait_name)
     spec = resolve(controller, epsilon=epsilon, a=a).spec
-    return build_closed_loop(gait, WalkConfig(controller=spec, plant=parse_plant(plant, scale=scale)))
+    pl = parse_plant(plant, scale=scale)  # a lag shorter than the 1 ms step is stepped at the lag
+    return build_closed_loop(gait, WalkConfig(controller=spec, plant=pl, dt=pl.rk4_step()))
 
 
 @lru_cache(maxsize=16)
@@ -428,6 +429,13 @@ def check_grid_file(path: str | Path, tasks: Sequence["SweepTask"], append: bool
     """
     rows = read_rows(path, repair=False)
     keys = {t.key() for t in tasks}
+    seen: set = set()
+    for r in rows:
+        k = task_key(r)
+        if k in seen:
+            raise SweepFileError(f"{path} holds the run {k} twice (edited by hand, or two files joined): "
+                                 "remove one of the two rows, or write to another -o")
+        seen.add(k)
     foreign = [r for r in rows if task_key(r) not in keys]
     if foreign and not append:
         raise SweepFileError(f"{path} holds {len(foreign)} rows of another grid (e.g. "

@@ -250,7 +250,12 @@ MAX_PERTURBED_STARTS = 1000
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m rl``; returns the process exit code."""
+    from rabbit_hzd.cli import cache_problem
+
     args = build_parser().parse_args(argv)
+    problem = cache_problem()
+    if problem:
+        return _fail(problem)
     if args.command == "train":
         return _train(args)
     if args.command == "quality":

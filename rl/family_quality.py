@@ -42,7 +42,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 __all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality",
-           "MAX_PLANTS", "REFERENCES", "step_for", "summarize", "UNCERTAIN_ROBOT"]
+           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
                    "torso_com_shift=-0.05:0.05,payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")
@@ -85,13 +85,6 @@ class FamilyQualityConfig:
             raise ValueError(f"FamilyQualityConfig.references must include 'oracle' and be among {REFERENCES}, "
                              f"got {refs}")
         object.__setattr__(self, "references", refs)
-
-
-def step_for(spec, dt: float = 1e-3) -> float:
-    """The RK4 step of a plant's walks [s]: ``dt``, or the actuator lag where that is shorter (RK4 needs a
-    step no longer than the lag)."""
-    lag = spec.actuator_lag
-    return float(lag) if 0 < lag < dt else float(dt)
 
 
 def _policy_setting(pol) -> dict:
@@ -144,7 +137,7 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     gait = load_gait(setting["gait"])
     lim, period = setting["torque_limit"], setting["agent_period"]
     common = dict(epsilon=setting["epsilon"], a=setting["a"], torque_limit=lim)
-    dt = step_for(spec)
+    dt = spec.rk4_step()
 
     def loop_of(name: str, hold=None):
         ctl = named_controller(name if name in ("io", "oracle", "clf-qp") else "io", **common)

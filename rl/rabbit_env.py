@@ -478,7 +478,9 @@ class RabbitIOEnv(gym.Env):
                              loss_metric=self.loss_metric,
                              correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
         try:
-            config = WalkConfig(controller=ctl, plant=spec, dt=self.dt, steps=self.max_steps)
+            # a family's lag plant shorter than dt is stepped at its lag (PlantSpec.rk4_step); a given plant must fit dt
+            dt = spec.rk4_step(self.dt) if self.plant_family is not None else self.dt
+            config = WalkConfig(controller=ctl, plant=spec, dt=dt, steps=self.max_steps)
         except ValueError as exc:  # name the environment's arguments, not the config's fields
             raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
                              .replace("PlantSpec.actuator_lag", "plant actuator_lag")) from None

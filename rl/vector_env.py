@@ -233,7 +233,7 @@ class RabbitIOVectorEnv(VectorEnv):
         if self._groups is None:
             return
         g, jj = self._where[i]
-        if env.simulator.loop._built[1] != g.key:
+        if (env.simulator.loop._built[1], st._h) != g.key:
             self._groups = None  # rebuilt before the integration
             return
         g.sts[jj] = st
@@ -244,8 +244,8 @@ class RabbitIOVectorEnv(VectorEnv):
         """The sub-environments grouped by compiled structure (their arrays; every row to be read
         from its stepper at the next step)."""
         keys: dict[Any, list[int]] = {}
-        for i, env in enumerate(self.envs):
-            keys.setdefault(env.simulator.loop._built[1], []).append(i)
+        for i, env in enumerate(self.envs):  # one call per library and RK4 step
+            keys.setdefault((env.simulator.loop._built[1], env._stepper._h), []).append(i)
         groups = [_Group(key, idx, [self.envs[i]._stepper for i in idx], self._w.shape[1])
                   for key, idx in keys.items()]
         self._where = {i: (g, jj) for g in groups for jj, i in enumerate(g.idx.tolist())}

@@ -260,6 +260,27 @@ def _sweep(t: Path, *argv: str) -> int:
                 *argv)
 
 
+def _gaits(*argv: str) -> int:
+    from bezier_gaits.cli import main
+
+    return main(list(argv))
+
+
+def _with_env(env: dict, call: Callable[[], int]) -> int:
+    import os
+
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        return call()
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _write(path: Path, text: str | bytes) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(text if isinstance(text, bytes) else text.encode())
@@ -395,6 +416,41 @@ OTHER_ROWS = [
      "--plant", []),
     ("quality-perturbed-starts-huge", lambda t: _rl("quality", "sat45", "--quick", "--perturbed-starts", "1000000000"),
      2, "--perturbed-starts", []),
+    # issue 29: paths, plants, gaits and the cache checked before any work
+    ("sweep-out-directory", lambda t: ((t / "d.csv").mkdir(), _sweep(t, "--scales", "1", "-o", str(t / "d.csv")))[-1],
+     2, "is a directory", []),
+    ("sweep-out-proc", lambda t: _sweep(t, "--scales", "1", "-o", "/proc/x.csv"), 2, "cannot write", []),
+    ("sweep-plot-txt", lambda t: _sweep(t, "--scales", "1", "--plot", str(t / "p.txt"), "-o", str(t / "e.csv")), 2,
+     ".png", []),
+    ("sweep-plant-axis-tiny-lag", lambda t: _sweep(t, "--scales", "1", "--plant-axis", "actuator_lag=0,1e-9",
+                                                  "-o", str(t / "e.csv")), 2, "give 0 for no lag", []),
+    ("sweep-duplicate-row", lambda t: (_write(t / "dup.csv", SWEEP_HEADER + SWEEP_ROW + SWEEP_ROW),
+                                       _sweep(t, "--scales", "1", "-o", str(t / "dup.csv")))[-1], 2, "twice",
+     ["dup.csv"]),
+    ("sweep-parquet-without-rows", lambda t: (_write(t / "x.parquet", b"PAR1 six rows of a sweep PAR1"),
+                                              _sweep(t, "--scales", "1", "-o", str(t / "x.parquet")))[-1], 2,
+     "rows file", ["x.parquet"]),
+    ("simulate-out-directory", lambda t: ((t / "run").mkdir(), _sim("simulate", "--steps", "1", "-o", str(t / "run")))[-1],
+     2, ".npz", []),
+    ("simulate-out-txt", lambda t: _sim("simulate", "--steps", "1", "-o", str(t / "r.txt")), 2, ".npz", []),
+    ("simulate-out-proc", lambda t: _sim("simulate", "--steps", "1", "-o", "/proc/r.npz"), 2, "cannot write", []),
+    ("simulate-plot-xyz", lambda t: _sim("simulate", "--steps", "1", "--plot", str(t / "r.xyz")), 2, ".png", []),
+    ("simulate-scale-huge", lambda t: _sim("simulate", "--steps", "1", "--scale", "1e308"), 2, "beyond 1000", []),
+    ("simulate-plant-huge", lambda t: _sim("simulate", "--steps", "1", "--plant", "torso_scale=1e308"), 2,
+     "beyond 1000", []),
+    ("simulate-gait-device", lambda t: _sim("simulate", "--steps", "1", "--gait", "/dev/zero"), 2,
+     "not a regular file", []),
+    ("simulate-gait-directory", lambda t: _sim("simulate", "--steps", "1", "--gait", str(t)), 2,
+     "not a regular file", []),
+    ("simulate-gait-not-json", lambda t: (_write(t / "g.txt", "root:x:0:0"),
+                                          _sim("simulate", "--steps", "1", "--gait", str(t / "g.txt")))[-1], 2,
+     "invalid JSON", ["g.txt"]),
+    ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),
+    ("cache-parent-is-a-file", lambda t: _with_env({"RABBIT_HZD_CACHE": str(_write(t / "f", "x") / "cache")},
+                                                   lambda: _sim("simulate", "--steps", "1")), 2,
+     "RABBIT_HZD_CACHE", []),
+    ("cache-under-proc", lambda t: _with_env({"RABBIT_HZD_CACHE": "/proc/rabbit-cache"},
+                                             lambda: _rl("quality", "scale3", "--quick")), 2, "RABBIT_HZD_CACHE", []),
     # issue 29: run directories are owned
     ("train-recipe-into-seeds-parent", lambda t: (_write(t / "par" / "seeds.json", '{"kind": "recipe-seeds", '
                                                   '"recipe": "sat45"}'),

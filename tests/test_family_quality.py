@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from rl.family_quality import FamilyQualityConfig, family_quality, format_family_quality, step_for
+from rl.family_quality import FamilyQualityConfig, family_quality, format_family_quality
 
 from .conftest import run_cli
 
@@ -34,10 +34,14 @@ def test_the_family_keys_of_a_policy_and_its_rivals_on_the_same_plants():
 
 
 def test_a_lag_shorter_than_the_step_is_walked_at_the_lag():
-    from rabbit_hzd.plant import parse_plant
+    from rabbit_hzd.plant import MIN_LAG, parse_plant, parse_plant_family
 
-    assert step_for(parse_plant("actuator_lag=0.0004")) == 0.0004
-    assert step_for(parse_plant("actuator_lag=0.005")) == 1e-3 == step_for(parse_plant("scale=2"))
+    assert parse_plant("actuator_lag=0.0004").rk4_step() == 0.0004
+    assert parse_plant("actuator_lag=0.005").rk4_step() == 1e-3 == parse_plant("scale=2").rk4_step()
+    with pytest.raises(ValueError, match="give 0 for no lag"):
+        parse_plant("actuator_lag=1e-9")
+    lags = [p.actuator_lag for p in parse_plant_family("actuator_lag=0:0.001").sample(200, 0)]
+    assert min(lags) == 0.0 and all(v == 0.0 or v >= MIN_LAG for v in lags)  # drawn below 0.1 ms: none
 
 
 @pytest.mark.parametrize("kw, match", [(dict(plants=0), "plants"), (dict(plant_seed=-1), "plant_seed"),
