@@ -234,14 +234,22 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
     try:
         tensors = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for non-checkpoint files
-        raise PolicyError(f"{path} is not a policy file ({type(exc).__name__}: "
-                          f"{str(exc).splitlines()[0][:120]})") from None
+        first = (str(exc).splitlines() or ["empty or truncated"])[0][:120]
+        raise PolicyError(f"{path} is not a policy file ({type(exc).__name__}: {first})") from None
     if not isinstance(tensors, dict) or "0.weight" not in tensors:
         raise PolicyError(f"{path} is not a policy file (no actor layers)")
     layers = _layers_of(tensors, path)
     n_obs = layers[0][0].shape[1]
+    if ("obs_mean" in tensors) != ("obs_std" in tensors):  # one without the other acts differently, silently
+        have, lack = ("obs_mean", "obs_std") if "obs_mean" in tensors else ("obs_std", "obs_mean")
+        raise PolicyError(f"{path}: has {have} but no {lack}: the observation normalization is incomplete "
+                          "(a damaged or hand-edited file)")
     mean = _tensor(tensors.get("obs_mean", torch.zeros(n_obs)), path, "obs_mean")
     std = _tensor(tensors.get("obs_std", torch.ones(n_obs)), path, "obs_std")
+    if mean.shape != (n_obs,) or std.shape != (n_obs,):
+        raise PolicyError(f"{path}: obs_mean {mean.shape} and obs_std {std.shape} must each hold {n_obs} numbers")
+    if not np.all(std > 0):
+        raise PolicyError(f"{path}: obs_std must be positive (it divides the observations)")
     check_card(card, layers, card_path)
     return Policy(layers, mean, std, card, name=path.stem)
 
@@ -332,3 +340,15 @@ def check_card(card: dict, layers: list[tuple[np.ndarray, np.ndarray]], card_pat
                           f"got {kw.get('loss_metric')!r}")
     if not isinstance(kw.get("gait", "nominal"), str):
         raise PolicyError(f"{where}: env_kwargs.gait must be a gait name or path, got {kw.get('gait')!r}")
+    from .env_config import EnvConfig
+
+    try:
+        EnvConfig.of(kw)
+    except ValueError as exc:
+        raise PolicyError(f"{where}: env_kwargs: {str(exc).removeprefix('RabbitIO-v0: ')}") from None
+    from rabbit_hzd.gait import GaitFileError, load_gait
+
+    try:
+        load_gait(kw.get("gait", "nominal"))
+    except (GaitFileError, OSError, ValueError) as exc:
+        raise PolicyError(f"{where}: env_kwargs.gait: {exc}") from None

@@ -451,6 +451,15 @@ OTHER_ROWS = [
      "RABBIT_HZD_CACHE", []),
     ("cache-under-proc", lambda t: _with_env({"RABBIT_HZD_CACHE": "/proc/rabbit-cache"},
                                              lambda: _rl("quality", "scale3", "--quick")), 2, "RABBIT_HZD_CACHE", []),
+    # issue 29: policies and cards
+    ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json", (POLICY_DIR / "scale3.json").read_text()),
+                                   _rl("quality", str(t / "e.pt"), "--quick"))[-1], 2, "empty or truncated", []),
+    ("policy-mean-without-std", lambda t: _rl("quality", str(_policy_copy(t, tensors=lambda w: w.pop("obs_std"))),
+                                              "--quick"), 2, "no obs_std", []),
+    ("policy-card-unknown-env-key", lambda t: _rl("quality", str(_policy_copy(
+        t, card=lambda c: c["env_kwargs"].update(bogus_key=1))), "--quick"), 2, "bogus_key", []),
+    ("policy-card-unknown-gait", lambda t: _rl("quality", str(_policy_copy(
+        t, card=lambda c: c["env_kwargs"].update(gait="nosuchgait"))), "--quick"), 2, "p.json", []),
     # issue 29: run directories are owned
     ("train-recipe-into-seeds-parent", lambda t: (_write(t / "par" / "seeds.json", '{"kind": "recipe-seeds", '
                                                   '"recipe": "sat45"}'),
