@@ -227,6 +227,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             import ray  # noqa: F401
         except ImportError:
             return fail("--ray needs Ray: pip install '.[cluster]' (or pip install ray)")
+        from rabbit_hzd.processes import address_problem
+
+        problem = address_problem(args.ray)
+        if problem:
+            return fail(f"--ray {args.ray}: {problem}: start the head there (ray start --head), or give --ray "
+                        "without an address for a local Ray")
     for c in sorted({c for c in args.controllers.split(",") if c.startswith("rl:")}):
         try:
             resolve(c.strip())  # fail here, not in every worker

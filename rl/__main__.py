@@ -421,6 +421,13 @@ def _train_recipe(args: argparse.Namespace) -> int:
                 check_run_dir(rec, s_, out / f"seed{s_}", force=args.force)
         except RecipeError as exc:
             return _fail(str(exc))
+        if args.ray:
+            from rabbit_hzd.processes import address_problem
+
+            problem = address_problem(args.ray)
+            if problem:
+                return _fail(f"--ray {args.ray}: {problem}: start the head there (ray start --head), or give "
+                             "--ray without an address for a local Ray")
         try:
             summary = train_recipe_seeds(rec, seeds, out, steps=steps, workers=args.workers,
                                          use_ray=args.ray is not None, ray_address=args.ray or None,
@@ -572,6 +579,12 @@ def _train_seeds(args: argparse.Namespace) -> int:
             import ray  # noqa: F401
         except ImportError:
             return _fail("--ray needs Ray: pip install '.[cluster]' (or pip install ray)")
+        from rabbit_hzd.processes import address_problem
+
+        problem = address_problem(args.ray)
+        if problem:
+            return _fail(f"--ray {args.ray}: {problem}: start the head there (ray start --head), or give --ray "
+                         "without an address for a local Ray")
     from gymnasium.envs.registration import registry
 
     if config.env_id not in registry and ":" not in config.env_id:

@@ -451,6 +451,13 @@ OTHER_ROWS = [
      "RABBIT_HZD_CACHE", []),
     ("cache-under-proc", lambda t: _with_env({"RABBIT_HZD_CACHE": "/proc/rabbit-cache"},
                                              lambda: _rl("quality", "scale3", "--quick")), 2, "RABBIT_HZD_CACHE", []),
+    # issue 29: a Ray head that does not answer is named at once (Ray itself retries for minutes)
+    ("sweep-ray-unreachable", lambda t: _sweep(t, "--scales", "1", "--ray", "127.0.0.1:1", "-o", str(t / "r.csv")),
+     2, "cannot reach 127.0.0.1:1", []),
+    ("sweep-ray-not-an-address", lambda t: _sweep(t, "--scales", "1", "--ray", "nosuchhost", "-o", str(t / "r.csv")),
+     2, "not host:port", []),
+    ("train-seeds-ray-unreachable", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--ray", "127.0.0.1:1",
+                                                  "--out", str(t / "rr")), 2, "cannot reach", []),
     # issue 29: policies and cards
     ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json", (POLICY_DIR / "scale3.json").read_text()),
                                    _rl("quality", str(t / "e.pt"), "--quick"))[-1], 2, "empty or truncated", []),
