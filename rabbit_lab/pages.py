@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Page", "Table", "render", "read_page", "read_tables", "rerender", "SCHEMA"]
+__all__ = ["Page", "Table", "render", "read_page", "read_tables", "rerender", "SCHEMA", "layout_problem"]
 
 SCHEMA = 1
 """Version of the JSON layout written by :meth:`Page.to_json`."""
@@ -143,7 +143,49 @@ def read_page(path: str | Path) -> dict[str, Any]:
     if not isinstance(page, dict) or page.get("schema") != SCHEMA or not isinstance(page.get("sections"), list):
         raise ValueError(f"{path}: not a results page of schema {SCHEMA} (keys 'schema', 'title', "
                          "'sections'); regenerate it with the experiment that writes it")
+    problem = layout_problem(page)
+    if problem:
+        raise ValueError(f"{path}: {problem}; regenerate the page with the experiment that writes it")
     return page
+
+
+def layout_problem(page: Any) -> str | None:
+    """The first place where ``page`` departs from the layout of the module docstring, or None."""
+    def strings(v) -> bool:
+        return isinstance(v, list) and all(isinstance(x, str) for x in v)
+
+    if not isinstance(page, dict):
+        return f"a page is a JSON object, got {type(page).__name__}"
+    if not isinstance(page.get("title"), str) or not page["title"].strip():
+        return f"'title' must be a non-empty string, got {page.get('title')!r}"
+    if not isinstance(page.get("sections"), list):
+        return "'sections' must be a list"
+    for i, sec in enumerate(page["sections"]):
+        where = f"sections[{i}]"
+        if not isinstance(sec, dict) or not isinstance(sec.get("title"), str) or not isinstance(sec.get("blocks"), list):
+            return f"{where} must be an object with a string 'title' and a list 'blocks'"
+        for j, block in enumerate(sec["blocks"]):
+            w = f"{where}.blocks[{j}]"
+            if not isinstance(block, dict) or len(block) != 1 or next(iter(block)) not in ("text", "table"):
+                return f"{w} must be {{'text': [...]}} or {{'table': {{...}}}}, got {str(block)[:60]}"
+            if "text" in block:
+                if not strings(block["text"]):
+                    return f"{w}.text must be a list of strings"
+                continue
+            t = block["table"]
+            if not isinstance(t, dict) or not strings(t.get("columns")) or not t["columns"]:
+                return f"{w}.table.columns must be a non-empty list of strings"
+            if not isinstance(t.get("rows"), list):
+                return f"{w}.table.rows must be a list"
+            for k, row in enumerate(t["rows"]):
+                if not isinstance(row, dict) or not strings(row.get("cells")):
+                    return f"{w}.table.rows[{k}] must be an object whose 'cells' are strings"
+                if not 1 <= len(row["cells"]) <= len(t["columns"]):
+                    return (f"{w}.table.rows[{k}] has {len(row['cells'])} cells for "
+                            f"{len(t['columns'])} columns")
+                if not isinstance(row.get("data", {}), dict):
+                    return f"{w}.table.rows[{k}].data must be an object"
+    return None
 
 
 def render(page: dict[str, Any]) -> str:
@@ -163,7 +205,7 @@ def render(page: dict[str, Any]) -> str:
             for r in t["rows"]:
                 cells = [_escape(c) for c in r["cells"]]
                 line = "| " + " | ".join(cells) + " |"
-                out.append(line + "|" * (n - len(cells)))
+                out.append(line + "|" * (n - len(cells)))  # a short row: empty trailing cells
     return "\n".join(out) + "\n"
 
 
@@ -193,6 +235,10 @@ def rerender(data_path: str | Path, out: str | Path, who: str) -> int:
     except (OSError, ValueError) as e:
         print(f"{who} --render: cannot read {data_path}: {e}", file=sys.stderr)
         return 2
-    Path(out).write_text(render(page))
+    try:
+        Path(out).write_text(render(page))
+    except OSError as e:
+        print(f"{who} --render: cannot write {out}: {e.strerror or e}", file=sys.stderr)
+        return 2
     print(f"wrote {out} from {data_path}")
     return 0

@@ -132,6 +132,22 @@ def _rl_results(t: Path, *argv: str) -> int:
     return main(["--docs", str(t), *argv])
 
 
+def _baseline(t: Path, *argv: str) -> int:
+    from rabbit_lab.experiments.baseline import main
+
+    return main(["--docs", str(t), *argv])
+
+
+def _edited_page(edit) -> dict:
+    page = json.loads((ROOT / "docs" / "controllers.json").read_text())
+    edit(page)
+    return page
+
+
+def _first_table(page: dict) -> dict:
+    return next(b["table"] for s in page["sections"] for b in s["blocks"] if "table" in b)
+
+
 def _controllers(t: Path, *argv: str) -> int:
     from rabbit_lab.experiments.controllers import main
 
@@ -451,6 +467,24 @@ OTHER_ROWS = [
      "RABBIT_HZD_CACHE", []),
     ("cache-under-proc", lambda t: _with_env({"RABBIT_HZD_CACHE": "/proc/rabbit-cache"},
                                              lambda: _rl("quality", "scale3", "--quick")), 2, "RABBIT_HZD_CACHE", []),
+    # issue 29: a results page's JSON tampered with, rendered
+    *[(f"controllers-render-{name}", (lambda edit: lambda t: (_write(t / "controllers.json", json.dumps(
+        _edited_page(edit))), _controllers(t, "--render"))[-1])(edit), 2, fragment, ["controllers.json"])
+      for name, edit, fragment in (
+          ("unknown-block", lambda p: p["sections"][1]["blocks"].append({"figure": "x"}), "blocks"),
+          ("text-an-int", lambda p: p["sections"][1]["blocks"].insert(0, {"text": 3}), "text"),
+          ("cell-a-dict", lambda p: _first_table(p)["rows"][0].update(cells=[{"a": 1}]), "cells"),
+          ("rows-as-lists", lambda p: _first_table(p).update(rows=[["a", "b"]]), "rows[0]"),
+          ("title-null", lambda p: p.update(title=None), "title"),
+          ("columns-empty", lambda p: _first_table(p).update(columns=[]), "columns"),
+          ("too-many-cells", lambda p: _first_table(p)["rows"][0].update(
+              cells=["x"] * (len(_first_table(p)["columns"]) + 1)), "cells for"))],
+    ("controllers-render-md-a-directory", lambda t: (_write(t / "controllers.json", (ROOT / "docs" / "controllers.json")
+                                                           .read_text()), (t / "controllers.md").mkdir(),
+                                                    _controllers(t, "--render"))[-1], 2, "cannot write", []),
+    ("baseline-render-generic-schema", lambda t: (_write(t / "results.json", '{"schema": 1, "title": "x", "sections": []}'),
+                                                  _baseline(t, "--render"))[-1], 2, "not the JSON this script writes",
+     ["results.json"]),
     # issue 29: a Ray head that does not answer is named at once (Ray itself retries for minutes)
     ("sweep-ray-unreachable", lambda t: _sweep(t, "--scales", "1", "--ray", "127.0.0.1:1", "-o", str(t / "r.csv")),
      2, "cannot reach 127.0.0.1:1", []),

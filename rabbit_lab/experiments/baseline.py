@@ -97,6 +97,10 @@ def measure(steps: int = 200) -> dict:
     return data
 
 
+DATA_KEYS = ("steps", "python", "machine", "gaits", "epsilon_sweep", "epsilons", "wall_s")
+"""The keys of :func:`measure`'s data that :func:`render` reads."""
+
+
 def render(data: dict) -> str:
     """The Markdown page of :func:`measure`'s data."""
     steps = data["steps"]
@@ -167,13 +171,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {data_path} is not the JSON this script writes ({exc}); run without --render",
                   file=sys.stderr)
             return 2
+        missing = [k for k in DATA_KEYS if not isinstance(data, dict) or k not in data]
+        if missing:
+            print(f"error: {data_path} is not the JSON this script writes (no {', '.join(missing)}); run "
+                  "without --render", file=sys.stderr)
+            return 2
     else:
         data = measure(args.steps)
         data_path.parent.mkdir(parents=True, exist_ok=True)
         data_path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
         print(f"wrote {data_path}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(render(data))
+    try:
+        text = render(data)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        print(f"error: {data_path} is not the JSON this script writes ({type(exc).__name__}: {exc}); run "
+              "without --render", file=sys.stderr)
+        return 2
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    except OSError as exc:
+        print(f"error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     print(f"wrote {out}")
     return 0
 
