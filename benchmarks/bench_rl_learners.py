@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -98,7 +99,7 @@ def _ours(setting: str, seed: int, steps: int, eval_every: int, out: str) -> dic
 
     torch.set_num_threads(1)
     rec = get_recipe(setting).replace(steps=steps, eval_every=eval_every)
-    run = Path(out) / f"ours-{setting}-s{seed}"
+    run = Path(out) / f"ours-{setting}-s{seed}-{steps}-e{eval_every}"
     st = train_recipe(rec, seed, run, log=None)
     evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines()]
     eval_wall = sum(e.get("eval_wall_s", 0.0) for e in evals)
@@ -111,6 +112,12 @@ def _ours(setting: str, seed: int, steps: int, eval_every: int, out: str) -> dic
                                          "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
                                          "added_torque_rel_error", "core_goals_met")},
             "final_walk20": cm["walk"]["steps"], "selected_step": st["best"]["step"] if st["best"] else None}
+
+
+def _write_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
 
 
 def _job(args: tuple) -> dict:
@@ -132,6 +139,20 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/bench_rl_learners")
     args = ap.parse_args(argv)
+    from rl.seeds import MAX_SEEDS
+
+    problems = [msg for bad, msg in (
+        (not 1 <= args.steps <= 10_000_000, f"--steps {args.steps}: give a budget from 1 to 10000000 steps"),
+        (not 1 <= args.eval_every <= args.steps, f"--eval-every {args.eval_every}: give 1 to --steps ({args.steps})"),
+        (any(s < 0 for s in args.seeds), f"--seeds {args.seeds}: seeds are non-negative integers"),
+        (len(args.seeds) > MAX_SEEDS, f"--seeds: at most {MAX_SEEDS} seeds"),
+        (len(set(args.seeds)) != len(args.seeds), f"--seeds {args.seeds} repeats a seed"),
+        (not 1 <= args.workers <= 64, f"--workers {args.workers}: give 1 to 64"),
+        (Path(args.out).exists() and not Path(args.out).is_dir(), f"--out {args.out} exists and is not a directory"),
+    ) if bad]
+    if problems:
+        print(f"error: {problems[0]}", file=sys.stderr)
+        return 2
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
@@ -145,13 +166,22 @@ def main(argv=None) -> int:
                      for s in args.seeds]
     out = Path(args.out)
 
-    def result_path(job: tuple) -> Path:  # one file per finished run: an interrupted benchmark resumes
-        if job[0] == "ours":
-            return out / f"result-ours-{job[1]}-s{job[2]}-{job[3]}.json"
-        _, algo, setting, seed, steps, _, with_recipe = job
-        return out / f"result-{algo}{'+recipe' if with_recipe else ''}-{setting}-s{seed}-{steps}.json"
+    def result_path(job: tuple) -> Path:  # one file per finished run (its budget and evaluation period in
+        if job[0] == "ours":              # the name): an interrupted benchmark resumes
+            return out / f"result-ours-{job[1]}-s{job[2]}-{job[3]}-e{job[4]}.json"
+        _, algo, setting, seed, steps, every, with_recipe = job
+        return out / f"result-{algo}{'+recipe' if with_recipe else ''}-{setting}-s{seed}-{steps}-e{every}.json"
 
-    todo = [j for j in jobs if not result_path(j).exists()]
+    def finished(job: tuple) -> bool:
+        try:
+            return isinstance(json.loads(result_path(job).read_text()), dict)
+        except FileNotFoundError:
+            return False
+        except (OSError, ValueError):  # truncated by a kill: run it again
+            print(f"{result_path(job)} is damaged: running it again", file=sys.stderr)
+            return False
+
+    todo = [j for j in jobs if not finished(j)]
     if len(todo) < len(jobs):
         print(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} runs already in {out}", file=sys.stderr)
     if args.workers > 1 and len(todo) > 1:
@@ -164,10 +194,10 @@ def main(argv=None) -> int:
                                  initializer=die_with_parent) as pool:  # workers end with this process
             futures = {pool.submit(_job, j): j for j in todo}
             for f in as_completed(futures):
-                result_path(futures[f]).write_text(json.dumps(f.result(), indent=1))
+                _write_atomic(result_path(futures[f]), f.result())
     else:
         for j in todo:
-            result_path(j).write_text(json.dumps(_job(j), indent=1))
+            _write_atomic(result_path(j), _job(j))
     results = [json.loads(result_path(j).read_text()) for j in jobs]
     (out / f"{args.setting}.json").write_text(json.dumps(results, indent=1))
 

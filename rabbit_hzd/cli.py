@@ -128,6 +128,8 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
     source = spec.correction.source if spec.correction is not None else None
+    if args.output and not Path(args.output).suffix and not Path(args.output).is_dir():
+        args.output = f"{args.output}.npz"  # numpy's convention, said in the "saved" line
     for flag, path, suffixes in (("-o/--output", args.output, (".npz",)), ("--plot", args.plot, None)):
         if path:
             problem = output_problem(flag, path, suffixes or plot_suffixes())
@@ -283,7 +285,8 @@ def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NA
     s.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the adaptive methods (atol = rtol/100; default 1e-8)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as a .npz file (give its .npz name)")
+    s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as a .npz file (a name without a "
+                   "suffix gets .npz)")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")
     s.add_argument("--steps-shown", type=positive_int, default=HEADLINE_STEPS_SHOWN,
                    help="steps shown in --plot's torque panels (default 10, the paper's)")
