@@ -112,9 +112,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--states", type=int, default=None, help="the solver table's first N states (default all 600)")
     args = ap.parse_args(argv)
+    if not (1 <= args.repeat <= 100 and 1 <= args.steps <= 100_000 and (args.states is None or args.states >= 1)):
+        print("error: --repeat 1 to 100, --steps 1 to 100000, --states at least 1", file=sys.stderr)
+        return 2
     gait = load_gait(GAIT)
-    states = sample_states(gait)
+    states = sample_states(gait)[:args.states]
     rows = solver_table(gait, states)
     print(f"CLF-QP solvers on {len(states)} states of {GAIT} (CasADi {__import__('casadi').__version__} conic plugins)")
     print("| solver | torque bound [N m] | median [us] | p95 [us] | failed (KKT) | median KKT residual | "

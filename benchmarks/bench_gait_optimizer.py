@@ -23,22 +23,32 @@ sys.path.insert(0, str(ROOT))
 from bezier_gaits.optimizer import GaitSpec, optimize_gait  # noqa: E402
 
 
-def main(repeat: int = 5) -> None:
+def main(argv=None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5, help="in-process solves (median)")
+    ap.add_argument("--processes", type=int, default=3, help="whole optimize processes timed (median)")
+    ap.add_argument("--nodes", type=int, default=21, help="collocation nodes (21: the shipped gaits')")
+    args = ap.parse_args(argv)
+    if not (1 <= args.repeat <= 100 and 1 <= args.processes <= 100 and 5 <= args.nodes <= 201):
+        raise SystemExit("error: --repeat and --processes from 1 to 100, --nodes from 5 to 201")
+    repeat, nodes = args.repeat, args.nodes
     solves, builds, iters = [], [], []
     for _ in range(repeat):
-        g = optimize_gait(GaitSpec(speed=0.75))
+        g = optimize_gait(GaitSpec(speed=0.75, nodes=nodes))
         solves.append(g.solver["solve_seconds"])
         builds.append(g.solver["build_seconds"])
         iters.append(g.solver["iterations"])
     procs = []
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(3):
+        for _ in range(args.processes):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "bezier_gaits", "optimize", "--speed", "0.75",
-                            "--quiet", "-o", str(Path(tmp) / "g.json")], cwd=ROOT, check=True,
+                            "--nodes", str(nodes), "--quiet", "-o", str(Path(tmp) / "g.json")], cwd=ROOT, check=True,
                            capture_output=True)
             procs.append(time.perf_counter() - t0)
-    print("Nominal gait (0.75 m/s, 21 nodes, degree 5), medians")
+    print(f"Nominal gait (0.75 m/s, {nodes} nodes, degree 5), medians")
     print(f"  {'what':<44} {'seconds':>8}")
     print(f"  {'NLP construction (SX expansion, derivatives)':<44} {statistics.median(builds):>8.3f}")
     print(f"  {'IPOPT solve':<44} {statistics.median(solves):>8.3f}")

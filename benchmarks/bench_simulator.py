@@ -31,11 +31,13 @@ from rabbit_hzd.compiled import FastFunction  # noqa: E402
 from rabbit_hzd.stance_field import INFO_INDEX  # noqa: E402
 
 
-def per_call_us(fn, number: int, repeat: int = 7) -> float:
+def per_call_us(fn, number: int, repeat: int = 7, quick: bool = False) -> float:
+    if quick:  # a smoke test: one short repeat
+        number, repeat = max(number // 1000, 1), 1
     return statistics.median(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
 
 
-def part1(model: RabbitModel) -> None:
+def part1(model: RabbitModel, quick: bool = False) -> None:
     x = standing_state(model)
     u = np.zeros(4)
     fast = model.fast("forward_dynamics")
@@ -44,11 +46,11 @@ def part1(model: RabbitModel) -> None:
     sx = {f.name(): f for f in model.casadi_functions()}["forward_dynamics"]
     sx_fast = FastFunction(sx, fixed={"body": model.body})
     rows = [
-        ("compiled, Function.buffer() eval only", per_call_us(fast._eval, 200000)),
-        ("compiled, numpy wrapper (copy in/out)", per_call_us(lambda: fast(x, u), 50000)),
-        ("compiled, ordinary f(x, u) call", per_call_us(lambda: ext(x, u, model.body), 5000)),
-        ("SX virtual machine, buffer", per_call_us(sx_fast._eval, 20000)),
-        ("SX virtual machine, f(x, u) call", per_call_us(lambda: sx(x, u, model.body), 2000)),
+        ("compiled, Function.buffer() eval only", per_call_us(fast._eval, 200000, quick=quick)),
+        ("compiled, numpy wrapper (copy in/out)", per_call_us(lambda: fast(x, u), 50000, quick=quick)),
+        ("compiled, ordinary f(x, u) call", per_call_us(lambda: ext(x, u, model.body), 5000, quick=quick)),
+        ("SX virtual machine, buffer", per_call_us(sx_fast._eval, 20000, quick=quick)),
+        ("SX virtual machine, f(x, u) call", per_call_us(lambda: sx(x, u, model.body), 2000, quick=quick)),
     ]
     print("Constrained forward dynamics (x, u) -> (ddq, lambda), median per call")
     print(f"  {'path':<42} {'us/call':>9}")
@@ -57,7 +59,7 @@ def part1(model: RabbitModel) -> None:
     print()
 
 
-def part2(model: RabbitModel) -> float:
+def part2(model: RabbitModel, quick: bool = False) -> float:
     x0 = standing_state(model)
     law = JointPD(x0[2:6], kp=300.0, kd=30.0)
     sim = Simulator(model, law, dt=1e-3)
@@ -95,7 +97,7 @@ def part2(model: RabbitModel) -> float:
     rows = []
     scipy_best = None
     for method in ("RK45", "DOP853"):
-        wall, (te, xe, nfev) = timed(lambda: scipy_run(method, 1e-8, 1e-10), 5)
+        wall, (te, xe, nfev) = timed(lambda: scipy_run(method, 1e-8, 1e-10), 1 if quick else 5)
         e = err(te, xe)
         rows.append((f"solve_ivp {method} rtol=1e-8", wall, e, nfev))
         if scipy_best is None or wall < scipy_best[1]:
@@ -104,12 +106,12 @@ def part2(model: RabbitModel) -> float:
     # most that of the faster solve_ivp method
     candidates = []
     for dt in (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4):
-        wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 21)
+        wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 1 if quick else 21)
         e = err(te, xe)
         rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
         candidates.append((f"RK4 dt={dt:g}", wall, e))
     for rtol in (1e-7, 1e-8, 1e-9, 1e-10):
-        wall, (st, te, xe, _, info) = timed(lambda: ours(1e-3, "dopri5", rtol), 21)
+        wall, (st, te, xe, _, info) = timed(lambda: ours(1e-3, "dopri5", rtol), 1 if quick else 21)
         e = err(te, xe)
         rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
         candidates.append((f"DOPRI5 rtol={rtol:g}", wall, e))
@@ -133,10 +135,16 @@ def part2(model: RabbitModel) -> float:
     return speedup
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="one repeat of everything (a smoke test; the "
+                    "numbers mean nothing)")
+    args = ap.parse_args(argv)
     model = RabbitModel(RabbitParams())
-    part1(model)
-    speedup = part2(model)
+    part1(model, args.quick)
+    speedup = part2(model, args.quick)
     print(f"speedup_vs_solve_ivp={speedup:.1f}")
 
 

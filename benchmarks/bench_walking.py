@@ -49,7 +49,8 @@ DOP853_LADDER = (1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e
 SCIPY_LADDER = (1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 3e-11, 1e-11)
 
 
-def scipy_walk(sim: Simulator, x0, method, steps=STEPS, rtol=1e-8):
+def scipy_walk(sim: Simulator, x0, method, steps=None, rtol=1e-8):
+    steps = STEPS if steps is None else steps
     field, monitor = sim.loop.field, sim.loop.monitor
     p = sim.loop.pack_parameters(np.full(4, np.inf))
     w = np.zeros(1)
@@ -75,7 +76,21 @@ def scipy_walk(sim: Simulator, x0, method, steps=STEPS, rtol=1e-8):
     return x, nfev
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    import argparse
+
+    global STEPS, RK4_LADDER, DOP853_LADDER, SCIPY_LADDER
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="3 steps, one repeat, the ladders' first rungs (a smoke "
+                    "test: the numbers mean nothing)")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    if quick:
+        STEPS, RK4_LADDER, DOP853_LADDER, SCIPY_LADDER = 3, RK4_LADDER[:1], DOP853_LADDER[:2], SCIPY_LADDER[:2]
+
+    def reps(n: int) -> int:
+        return 1 if quick else n
+
     gait = load_gait("nominal")
     model = RabbitModel()
     ctl = IOController(gait)
@@ -88,11 +103,11 @@ def main() -> None:
     ref_gap = float(np.abs(check.post_impact_states[-1] - x_ref).max())
 
     rows = []
-    wall_ours, res = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS, record=False), 5)
+    wall_ours, res = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS, record=False), reps(5))
     assert res.steps_completed == STEPS
     err_ours = float(np.abs(res.post_impact_states[-1] - x_ref).max())
     rows.append(("ours RK4 dt=1e-3 (default)", wall_ours, err_ours, res.stats["field_evaluations"]))
-    wall_rec, res_rec = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS), 3)
+    wall_rec, res_rec = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS), reps(3))
     rows.append(("ours dt=1e-3, full history", wall_rec,
                  float(np.abs(res_rec.post_impact_states[-1] - x_ref).max()),
                  res_rec.stats["field_evaluations"]))
@@ -100,7 +115,7 @@ def main() -> None:
     d8_runs = []  # (label, wall, error) of the DOP853 ladder, loosest first
     for dt in RK4_LADDER:
         s_dt = Simulator(model, ctl, dt=dt)
-        wall, r = timed(lambda: s_dt.run(gait.x_plus, max_steps=STEPS, record=False), 3)
+        wall, r = timed(lambda: s_dt.run(gait.x_plus, max_steps=STEPS, record=False), reps(3))
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         ladder.append((dt, wall, e))
         rows.append((f"ours RK4 dt={dt:g}", wall, e, r.stats["field_evaluations"]))
@@ -108,7 +123,7 @@ def main() -> None:
     for rtol in DOP853_LADDER:
         s8 = Simulator(model, ctl, method="dop853", rtol=rtol, atol=rtol * 1e-2)
         s8.run(gait.x_plus, max_steps=1, record=False)
-        wall, r = timed(lambda: s8.run(gait.x_plus, max_steps=STEPS, record=False), 3)
+        wall, r = timed(lambda: s8.run(gait.x_plus, max_steps=STEPS, record=False), reps(3))
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         rows.append((f"ours DOP853 rtol={rtol:g}", wall, e, r.stats["field_evaluations"]))
         d8_runs.append((f"DOP853 rtol={rtol:g}", wall, e))
@@ -116,7 +131,7 @@ def main() -> None:
     ratios = {}
     scipy_done = {}  # (method, rtol) -> (wall, error, nfev)
     for method in ("RK45", "DOP853"):
-        wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method), 1)
+        wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method), reps(1))
         err = float(np.abs(xe - x_ref).max())
         scipy_done[method, 1e-8] = (wall, err, nfev)
         rows.append((f"solve_ivp {method} rtol=1e-8", wall, err, nfev))
@@ -138,7 +153,7 @@ def main() -> None:
             if (method, rtol) in scipy_done:
                 wall, err, nfev = scipy_done[method, rtol]
             else:
-                wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method, rtol=rtol), 1)
+                wall, (xe, nfev) = timed(lambda: scipy_walk(sim, gait.x_plus, method, rtol=rtol), reps(1))
                 err = float(np.abs(xe - x_ref).max())
             runs.append((rtol, wall, err, nfev))
     for method, runs in scipy_runs.items():
@@ -211,10 +226,11 @@ def main() -> None:
     hooked = Simulator(model, IOController(gait, correction=True), dt=1e-3)
     zero = np.zeros(20)
     hooked.run(gait.x_plus, max_steps=1, hold=lambda t, x: zero, control_period=2e-3, record=False)
-    wall_h, res_h = timed(lambda: hooked.run(gait.x_plus, max_steps=20, hold=lambda t, x: zero,
-                                             control_period=2e-3, record=False), 5)
+    short = 2 if quick else 20  # steps of the hook and RL-path walks
+    wall_h, res_h = timed(lambda: hooked.run(gait.x_plus, max_steps=short, hold=lambda t, x: zero,
+                                             control_period=2e-3, record=False), reps(5))
     calls = res_h.stats["integrator_calls"]
-    print(f"\nsampled learned-term hook, 2 ms period, 20 steps: {wall_h:.3f} s, {calls} controller "
+    print(f"\nsampled learned-term hook, 2 ms period, {short} steps: {wall_h:.3f} s, {calls} controller "
           f"periods, {wall_h / calls * 1e6:.1f} us per period (Python callback included)")
 
     # which integrator for the RL environment: the scale-3 policy's learned terms held for its
@@ -230,25 +246,25 @@ def main() -> None:
     def held(method, **kw):
         s = Simulator(heavy, corr, method=method, **kw)
         s.run(g1.x_plus, max_steps=1, hold=pol.hold, control_period=pol.agent_period, record=False)
-        return lambda: s.run(g1.x_plus, max_steps=20, hold=pol.hold,
+        return lambda: s.run(g1.x_plus, max_steps=short, hold=pol.hold,
                              control_period=pol.agent_period, record=False)
 
     held_ref = held("dop853", rtol=1e-12, atol=1e-14)()
     configs = [("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}),
                ("RK4 dt=5e-4", "rk4", {"dt": 5e-4})]
     configs += [(f"DOP853 rtol={r:g}", "dop853", {"rtol": r, "atol": r * 1e-2})
-                for r in (1e-4, 3e-5, 1e-5, 1e-6)]
+                for r in (1e-4, 3e-5, 1e-5, 1e-6)[:1 if quick else None]]
     configs += [(f"DOPRI5 rtol={r:g}", "dopri5", {"rtol": r, "atol": r * 1e-2}) for r in (1e-5, 1e-6)]
     runners = {label: held(m, **kw) for label, m, kw in configs}
     times = {label: [] for label in runners}
     last = {}
-    for _ in range(15):  # interleaved: the machine's drift hits every configuration alike
+    for _ in range(reps(15)):  # interleaved: the machine's drift hits every configuration alike
         for label, fn in runners.items():
             t0 = time.perf_counter()
             last[label] = fn()
             times[label].append(time.perf_counter() - t0)
     print(f"\nthe RL environment's path (policy scale3, plant x 3, learned terms held for "
-          f"{pol.agent_period * 1e3:g} ms, 20 steps, {last[configs[0][0]].stats['integrator_calls']} "
+          f"{pol.agent_period * 1e3:g} ms, {short} steps, {last[configs[0][0]].stats['integrator_calls']} "
           f"periods; error vs DOP853 rtol=1e-12; medians of 15 interleaved runs):")
     print(f"  {'integrator':<26} {'wall s':>7} {'error':>9} {'f evals':>8}")
     for label, _, _ in configs:
@@ -257,7 +273,7 @@ def main() -> None:
         print(f"  {label:<26} {statistics.median(times[label]):>7.4f} {e_h:>9.1e} "
               f"{r_h.stats['field_evaluations']:>8}")
 
-    pt, (an, _) = timed(lambda: analyze_walking(sim, gait.x_plus), 3)
+    pt, (an, _) = timed(lambda: analyze_walking(sim, gait.x_plus), reps(3))
     print(f"\nPoincare analysis (Newton fixed point + step-size study + eigenvalues): "
           f"{pt:.3f} s, {an.evaluations} return-map evaluations, residual "
           f"{an.fixed_point_residual:.1e}, dominant |lambda| {an.dominant:.4f}")
@@ -270,10 +286,10 @@ def main() -> None:
                       ("DOP853 rtol=1e-9", {"accuracy": "high", "rtol": 1e-9}),
                       ("DOP853 rtol=1e-10", {"accuracy": "high", "rtol": 1e-10}),
                       ("DOP853 rtol=1e-11 (high)", {"accuracy": "high"}),
-                      ("DOP853 rtol=1e-12", {"accuracy": "high", "rtol": 1e-12})):
+                      ("DOP853 rtol=1e-12", {"accuracy": "high", "rtol": 1e-12}))[:1 if quick else None]:
         integ = integrator_settings(kw.pop("accuracy", "default"), rtol=kw.pop("rtol", None))
         cfg = WalkConfig(scale=1.5, **integ, **kw)
-        wall, (an_s, info_s) = timed(lambda: analyze_gait(gait, cfg), 1)
+        wall, (an_s, info_s) = timed(lambda: analyze_gait(gait, cfg), reps(1))
         if an_s is None:
             print(f"  {label:<24} {wall:>7.2f} no orbit: {info_s.get('error')}")
             continue

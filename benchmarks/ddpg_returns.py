@@ -46,12 +46,16 @@ SEEDS = (0, 1, 2, 3, 4)
 DOC = ROOT / "docs" / "ddpg.md"
 
 
-def run_ours(task: str, seed: int, out_root: str) -> dict[str, Any]:
-    """Train our DDPG on ``task`` with ``seed``; return the summary dict."""
+def run_ours(task: str, seed: int, out_root: str, steps: int | None = None) -> dict[str, Any]:
+    """Train our DDPG on ``task`` with ``seed`` (``steps``: another budget); return the summary dict."""
     from rl.ddpg import DDPGConfig
     from rl.train import train
 
-    cfg = DDPGConfig(**TASKS[task], seed=seed, torch_threads=1, progress=False)
+    kw = dict(TASKS[task])
+    if steps is not None:  # a smaller budget (a smoke test): learning and evaluation within it
+        kw.update(total_steps=steps, learning_starts=min(kw["learning_starts"], steps // 2),
+                  eval_every=min(kw["eval_every"], steps), eval_episodes=1)
+    cfg = DDPGConfig(**kw, seed=seed, torch_threads=1, progress=False)
     res = train(cfg, out_dir=Path(out_root) / task / f"seed{seed}")
     evals = {s: m for s, m, _ in res.evals}
     return {"impl": "ours", "task": task, "seed": seed, "mean": res.final_eval[0],
@@ -132,9 +136,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--jobs", type=int, default=2, help="parallel runs (one torch thread each)")
     parser.add_argument("--out", default=str(ROOT / "runs" / "returns"))
     parser.add_argument("--no-doc", action="store_true", help="do not touch docs/ddpg.md")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="another training budget (e.g. 200 for a smoke test; the table then means nothing)")
     parser.add_argument("--doc-only", action="store_true",
                         help="do not train: rebuild the table from the JSON of an earlier run")
     args = parser.parse_args(argv)
+    if args.steps is not None and not 2 <= args.steps <= 10_000_000:
+        sys.exit(f"error: --steps {args.steps}: give a budget from 2 to 10000000")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -168,10 +176,10 @@ def main(argv: list[str] | None = None) -> None:
 
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(run_ours, [args.task] * len(args.seeds), args.seeds,
-                             [str(out)] * len(args.seeds)))
+                             [str(out)] * len(args.seeds), [args.steps] * len(args.seeds)))
     (out / f"{args.task}.json").write_text(json.dumps(rows, indent=2))
     table = _table(rows, THRESHOLDS[args.task])
-    print(f"{TASKS[args.task]['env_id']}: {TASKS[args.task]['total_steps']} steps")
+    print(f"{TASKS[args.task]['env_id']}: {args.steps or TASKS[args.task]['total_steps']} steps")
     print(table)
     if not args.no_doc:
         update_doc(args.task, table)

@@ -87,14 +87,15 @@ def _digest(path: Path, keys=ARRAY_KEYS) -> dict:
     return out
 
 
-def record(tree: Path, arrays: Path | None = None) -> dict:
+def record(tree: Path, arrays: Path | None = None, quick: bool = False) -> dict:
+    """The fingerprint of a tree (``quick``: its first walk only, a smoke test of this script)."""
     tree = tree.resolve()
     result: dict = {"tree": str(tree)}
     kept: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         walks = {}
-        for k, (label, argv) in enumerate(WALKS):
+        for k, (label, argv) in enumerate(WALKS[:1] if quick else WALKS):
             npz = tmp / f"walk{k}.npz"
             p = _run(tree, ["-m", "rabbit_hzd", "simulate", "--steps", "10", "--json", "-o", str(npz),
                             *argv], tmp)
@@ -113,6 +114,9 @@ def record(tree: Path, arrays: Path | None = None) -> dict:
             import numpy as np
 
             np.savez_compressed(arrays, **kept)
+        if quick:
+            result.update(env_rollout={}, sweep=[], poincare={}, demo_table=[])
+            return result
         p = _run(tree, ["-c", ENV_ROLLOUT], tmp)
         if p.returncode:
             raise SystemExit(f"env rollout: exit {p.returncode}\n{p.stderr}")
@@ -231,9 +235,10 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--arrays", nargs=2, metavar=("OLD.npz", "NEW.npz"),
                    help="the two records' kept arrays: differing digests are compared as arrays (with --rtol)")
     r.add_argument("--arrays", help="also keep the walks' arrays in this .npz (for compare --arrays)")
+    r.add_argument("--quick", action="store_true", help="the first walk only (a smoke test of this script)")
     args = ap.parse_args(argv)
     if args.cmd == "record":
-        res = record(Path(args.tree), Path(args.arrays) if args.arrays else None)
+        res = record(Path(args.tree), Path(args.arrays) if args.arrays else None, quick=args.quick)
         Path(args.out).write_text(json.dumps(res, indent=1, sort_keys=True) + "\n")
         print(f"wrote {args.out}: {len(res['walks'])} walks, env rollout, {len(res['sweep'])} sweep rows, "
               f"{len(res['poincare'])} Poincare analyses, demo table of {len(res['demo_table'])} lines")

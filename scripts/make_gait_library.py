@@ -41,17 +41,30 @@ LIBRARY = {
 }
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    import argparse
+
     from bezier_gaits.check import check_gait
     from rabbit_hzd.gait import Gait
 
-    DATA.mkdir(parents=True, exist_ok=True)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", action="append", default=None, metavar="NAME", choices=list(LIBRARY),
+                    help="only this gait (repeatable; default: the whole library)")
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="write the gaits and gaits.md here instead of rabbit_hzd/data and docs (a trial run)")
+    args = ap.parse_args(argv)
+    data = DATA if args.out is None else Path(args.out).resolve()
+    docs = ROOT / "docs" if args.out is None else data
+    data.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     rows = []
     for name, (flags, desc) in LIBRARY.items():
-        out = DATA / f"{name}.json"
+        if args.only and name not in args.only:
+            continue
+        out = data / f"{name}.json"
+        target = str(out.relative_to(ROOT)) if out.is_relative_to(ROOT) else str(out)
         cmd = [sys.executable, "-m", "bezier_gaits", "optimize", *flags.split(), "--name", name,
-               "--description", desc, "--quiet", "-o", str(out.relative_to(ROOT))]
+               "--description", desc, "--quiet", "-o", target]
         t0 = time.perf_counter()
         subprocess.run(cmd, cwd=ROOT, check=True)
         wall = time.perf_counter() - t0
@@ -86,9 +99,9 @@ def main() -> None:
             f"{c.interval_velocity:.1e} | {c.max_friction_ratio:.3f} |")
     lines += ["", "Descriptions:", ""]
     lines += [f"- `{name}`: {LIBRARY[name][1]}" for name, *_ in rows]
-    (ROOT / "docs").mkdir(exist_ok=True)
-    (ROOT / "docs" / "gaits.md").write_text("\n".join(lines) + "\n")
-    print(f"library regenerated in {total:.1f} s; wrote docs/gaits.md")
+    docs.mkdir(exist_ok=True)
+    (docs / "gaits.md").write_text("\n".join(lines) + "\n")
+    print(f"library regenerated in {total:.1f} s; wrote {docs / 'gaits.md'}")
 
 
 if __name__ == "__main__":

@@ -395,14 +395,16 @@ NOTEBOOKS = {"01_gaits.ipynb": GAITS, "02_io_controller_baseline.ipynb": BASELIN
              "07_controllers.ipynb": CONTROLLERS}
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--execute", action="store_true", help="run the notebooks and keep the outputs")
     ap.add_argument("--only", action="append", default=None, metavar="NAME",
                     help="only this notebook (e.g. 07_controllers.ipynb; repeatable)")
-    args = ap.parse_args()
-    out = ROOT / "notebooks"
-    out.mkdir(exist_ok=True)
+    ap.add_argument("--out", default=None, metavar="DIR",
+                    help="write the notebooks here instead of notebooks/ (a trial run)")
+    args = ap.parse_args(argv)
+    out = ROOT / "notebooks" if args.out is None else Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(args.only or ()) - set(NOTEBOOKS))
     if unknown:
         ap.error(f"--only {', '.join(unknown)}: not one of {', '.join(NOTEBOOKS)}")
@@ -415,7 +417,7 @@ def main() -> None:
             NotebookClient(nb, timeout=600, kernel_name="python3",
                            resources={"metadata": {"path": str(out)}}).execute()
         nbformat.write(nb, out / name)
-        print(f"wrote notebooks/{name}")
+        print(f"wrote {out / name}")
 
 
 if __name__ == "__main__":

@@ -60,30 +60,32 @@ def table(gait: dict, steps: int) -> list[str]:
     return out
 
 
-def measure(steps: int = 200) -> dict:
+def measure(steps: int = 200, quick: bool = False) -> dict:
     """Run every case: the data of the page (JSON-safe; :func:`render` writes the Markdown).
 
     ``gaits[name]``: the gait's speed, step length and peak torque, and one row per case
     (``WalkReport.summary()`` keys with ``dominant``); ``epsilon_sweep``: per gait and case,
-    steps completed and stop reason at each epsilon of :data:`EPSILONS`.
+    steps completed and stop reason at each epsilon of :data:`EPSILONS`.  ``quick``: the first case
+    of the nominal gait, without the Poincare map (a smoke test).
     """
     t0 = time.perf_counter()
     data: dict = {"steps": steps, "python": platform.python_version(), "machine": platform.machine(),
                   "epsilons": list(EPSILONS), "gaits": {}, "epsilon_sweep": []}
-    for gname in ("nominal", "demanding"):
+    gaits, cases = (("nominal",), CASES[:1]) if quick else (("nominal", "demanding"), CASES)
+    for gname in gaits:
         gait = load_gait(gname)
         rows = []
-        for scale, limit in CASES:
+        for scale, limit in cases:
             for ctl in ("io", "oracle"):
-                r = run_case(gait, scale, limit, ctl, steps)
+                r = run_case(gait, scale, limit, ctl, steps, poincare=not quick)
                 rows.append({"controller": ctl, **r, "scale": scale, "torque_limit": limit})
                 print(f"{gname:9s} {ctl:6s} scale {scale:3g} limit {str(limit):5s}: "
                       f"{r['steps_completed']:3d} steps, {r['stop_reason']}", flush=True)
         data["gaits"][gname] = {"speed": gait.speed, "step_length": gait.step_length,
                                 "peak_torque": gait.peak_torque, "rows": rows}
-    for gname in ("nominal", "demanding"):
+    for gname in gaits:
         gait = load_gait(gname)
-        for scale, limit in CASES:
+        for scale, limit in cases:
             cells = []
             for eps in EPSILONS:
                 r = run_case(gait, scale, limit, "io", steps, epsilon=eps, poincare=False)
@@ -156,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="the page (default DOCS/results.md)")
     ap.add_argument("--json", default=None, help="the data (default DOCS/results.json)")
     ap.add_argument("--render", action="store_true", help="write the page from the data, without running")
+    ap.add_argument("--quick", action="store_true", help="one case, no Poincare map (a smoke test: the page "
+                    "means nothing)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     out = Path(args.out or docs / "results.md")
@@ -177,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                   "without --render", file=sys.stderr)
             return 2
     else:
-        data = measure(args.steps)
+        data = measure(args.steps, quick=args.quick)
         data_path.parent.mkdir(parents=True, exist_ok=True)
         data_path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
         print(f"wrote {data_path}")

@@ -349,7 +349,14 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--render", action="store_true", help="re-render controllers.md from its JSON")
     ap.add_argument("--no-sweep", action="store_true", help="skip section 4 (the robustness sweep)")
+    ap.add_argument("--quick", action="store_true", help="one rate, gait, setting and mismatch, no Poincare map, "
+                    "no sweep (a smoke test: the page means nothing)")
     args = ap.parse_args(argv)
+    rates, gaits, settings, mismatches = RATES, GAITS, SETTINGS, MISMATCHES
+    if args.quick:
+        rates, gaits, settings = RATES[:1], GAITS[:1], SETTINGS[:1]
+        mismatches = tuple((what, fields, values[:1]) for what, fields, values in MISMATCHES[:1])
+        args.no_sweep = True
     docs = Path(args.docs)
     data_path, out = docs / "controllers.json", docs / "controllers.md"
     if args.render:
@@ -357,25 +364,25 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rate_tasks = [{"gait": g, "scale": s, "torque_limit": None, "controller": "clf-qp-oracle",
                    "steps": args.steps, "rate": c, "poincare": False}
-                  for c in RATES for g in GAITS for s in (1.0, 1.5, 3.0)]
+                  for c in rates for g in gaits for s in ((1.0,) if args.quick else (1.0, 1.5, 3.0))]
     cmp_tasks = []
-    for g in GAITS:
-        for scale, lim in SETTINGS:
+    for g in gaits:
+        for scale, lim in settings:
             for ctl in CONTROLLERS:
                 if ctl == "rl":
                     if g != "rl_trajectory1":
                         continue
                     ctl = "rl:" + POLICY_OF[(scale, lim)]
                 cmp_tasks.append({"gait": g, "scale": scale, "torque_limit": lim, "controller": ctl,
-                                  "steps": args.steps, "rate": None, "poincare": True})
+                                  "steps": args.steps, "rate": None, "poincare": not args.quick})
     mism_tasks = []
-    for g in GAITS:
-        for what, fields, values in MISMATCHES:
+    for g in gaits:
+        for what, fields, values in mismatches:
             for v in values:
                 plant = ",".join(f"{f}={v:g}" for f in fields)
                 for ctl in ("io", "clf-qp", "oracle", "clf-qp-oracle"):
                     mism_tasks.append({"gait": g, "scale": 1.0, "torque_limit": None, "controller": ctl,
-                                       "steps": args.steps, "rate": None, "poincare": True,
+                                       "steps": args.steps, "rate": None, "poincare": not args.quick,
                                        "plant": plant, "mismatch": what, "value": v})
     rows = _map(rate_tasks + cmp_tasks + mism_tasks, args.workers, docs / "controllers" / "rows.jsonl")
     n1, n2 = len(rate_tasks), len(rate_tasks) + len(cmp_tasks)

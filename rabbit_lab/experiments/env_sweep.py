@@ -34,7 +34,7 @@ STEPS = 10
 
 
 def walk(env: RabbitIOEnv, exact: bool) -> dict:
-    """Walk up to STEPS steps from x+; return steps, time-mean loss, peak |u|."""
+    """Walk up to ``env.max_steps`` steps from x+; return steps, time-mean loss, peak |u|."""
     obs, _ = env.reset(seed=0, options={"x0": env.gait.x_plus})
     loss_int, time_total, peak, steps, reason = 0.0, 0.0, 0.0, 0, "max_steps"
     zero = np.zeros(20)
@@ -60,13 +60,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write docs/rl_env.json and docs/rl_env.md")
     ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--quick", action="store_true",
+                    help="scale 1.5, the 10 ms period, 2 steps (a smoke test: the page means nothing)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     t0 = time.perf_counter()
     rows = []
-    for scale in SCALES:
-        for period in PERIODS:
-            env = RabbitIOEnv(scale=scale, agent_period=period, episode="walk", max_steps=STEPS,
+    steps = 2 if args.quick else STEPS
+    for scale in SCALES[:1] if args.quick else SCALES:
+        for period in (DEFAULT_AGENT_PERIOD,) if args.quick else PERIODS:
+            env = RabbitIOEnv(scale=scale, agent_period=period, episode="walk", max_steps=steps,
                               init_noise=0.0)
             z = walk(env, exact=False)
             e = walk(env, exact=True)

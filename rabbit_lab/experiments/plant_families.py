@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import sys
 import time
 from pathlib import Path
 
@@ -93,10 +94,16 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     folder = docs / "plant_families"
     folder.mkdir(parents=True, exist_ok=True)
-    main_rows = _sweep(MAIN_FAMILY, args.plants, 0, args.steps, args.workers, folder / "family.csv")
-    type_rows = {what: _sweep(fam, args.plants_per_type, 1, args.steps, args.workers, folder / "types.csv",
-                              append=True)  # one file, the grids of every type
-                 for what, fam in TYPES}
+    from rabbit_lab.sweep import SweepFileError
+
+    try:
+        main_rows = _sweep(MAIN_FAMILY, args.plants, 0, args.steps, args.workers, folder / "family.csv")
+        type_rows = {what: _sweep(fam, args.plants_per_type, 1, args.steps, args.workers, folder / "types.csv",
+                                  append=True)  # one file, the grids of every type
+                     for what, fam in TYPES}
+    except SweepFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     fam = parse_plant_family(MAIN_FAMILY)
     plot_family_sweep(main_rows, fam.varied, path=folder / "family.png",
                       title=f"walk rate over {args.plants} plants of {fam.describe()} ({GAIT}, no torque limit)")

@@ -26,13 +26,23 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", default="2")
     ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
     ap.add_argument("--ray", nargs="?", const="", default=None)
+    ap.add_argument("--quick", action="store_true",
+                    help="a grid of one scale, one limit, one seed and 1 step (a smoke test: the page means nothing)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
-    (docs / "robustness").mkdir(exist_ok=True)
+    (docs / "robustness").mkdir(parents=True, exist_ok=True)
     extra = ["--workers", args.workers] + (["--ray"] + ([args.ray] if args.ray else [])
                                            if args.ray is not None else [])
-    subprocess.run([sys.executable, "-m", "rabbit_hzd", "sweep", *SWEEP, *extra, "--quiet"],
-                   check=True, cwd=docs.resolve().parent)
+    sweep = list(SWEEP)
+    if args.quick:
+        for flag, value in (("--scales", "1.5"), ("--torque-limits", "none"), ("--steps", "1"), ("--seeds", "1")):
+            sweep[sweep.index(flag) + 1] = value
+    out_csv, out_png = docs.resolve() / "robustness" / "sweep.csv", docs.resolve() / "robustness" / "map.png"
+    sweep[sweep.index("-o") + 1], sweep[sweep.index("--plot") + 1] = str(out_csv), str(out_png)
+    done = subprocess.run([sys.executable, "-m", "rabbit_hzd", "sweep", *sweep, *extra, "--quiet"],
+                          cwd=docs.resolve().parent)
+    if done.returncode:  # the sweep said why on stderr
+        return done.returncode
     from rabbit_lab.sweep import read_rows
 
     rows = read_rows(docs / "robustness" / "sweep.csv")

@@ -1,0 +1,19 @@
+"""Every file of ``benchmarks/`` runs at a tiny size (the rows are in :mod:`tests.smoke`)."""
+import pytest
+
+from .smoke import GUARDED, _digest, _names, check_row, run_rows
+
+ROWS = _names("benchmarks/")
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    before = _digest(GUARDED)
+    out = run_rows("benchmarks/", tmp_path_factory.mktemp("smoke"))
+    assert _digest(GUARDED) == before  # trial runs write to their own directories only
+    return out
+
+
+@pytest.mark.parametrize("index", [i for i, _ in ROWS], ids=[n for _, n in ROWS])
+def test_runs_at_a_tiny_size(index, results):
+    check_row(index, *results[index])
