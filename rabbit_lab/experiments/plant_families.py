@@ -173,6 +173,4 @@ def _verdict(rates: dict, per_type: dict, dis: dict) -> list[str]:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())
