@@ -33,7 +33,7 @@ from .stance_field import METHODS
 
 __all__ = ["CONTROLLERS", "LAWS", "CONTROLLER_NAMES", "named_controller", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
            "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
-           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report"]
+           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS"]
 
 CONSISTENCY_TOL = 1e-6
 """Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
@@ -42,6 +42,9 @@ CONSISTENCY_TOL = 1e-6
 class GaitInconsistentError(ValueError):
     """A gait fails the cheap consistency checks run before simulating it."""
 
+
+MAX_WALK_STEPS = 100_000
+"""Most steps of one walk (a step lasts about 0.5 s: 100 000 are about 14 hours)."""
 
 CONTROLLERS = ("io", "oracle")
 """Models of the IO controller: 'io' the nominal model (the gait's), 'oracle' the plant's own."""
@@ -211,6 +214,10 @@ class WalkConfig:
         object.__setattr__(self, "scale", float(self.plant.scale))
         if int(self.steps) != self.steps or self.steps < 1:
             raise ValueError(f"WalkConfig.steps must be a positive integer, got {self.steps!r}")
+        if self.steps > MAX_WALK_STEPS:
+            raise ValueError(f"WalkConfig.steps = {self.steps} is more than {MAX_WALK_STEPS} (about 14 hours of "
+                             "walking; the history of a longer walk does not fit in memory: walk in pieces with "
+                             "ClosedLoop.start)")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
         if self.method not in METHODS:

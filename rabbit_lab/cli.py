@@ -30,6 +30,10 @@ from .controllers import RL_KIND, resolve
 __all__ = ["main", "build_parser", "poincare_main", "build_poincare_parser", "policy_spec"]
 
 
+MAX_FAMILY_PLANTS = 10_000
+"""Most plants of ``sweep --plants`` (a run per plant and controller)."""
+
+
 def _fail(message: str) -> int:
     print(f"error: {message}", file=sys.stderr)
     return 2
@@ -75,6 +79,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from rabbit_hzd.walking import MAX_WALK_STEPS
+
+    if not 1 <= args.steps <= MAX_WALK_STEPS:
+        return _fail(f"--steps {args.steps}: give 1 to {MAX_WALK_STEPS} steps per run")
     from .demo import pd_fall_demo, walking_demo
 
     if args.pd:
@@ -186,6 +194,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 family = parse_plant_family(args.plant_family)
             except ValueError as exc:
                 raise ValueError(f"--plant-family: {exc}") from None
+            if args.plants > MAX_FAMILY_PLANTS:  # before drawing them
+                raise ValueError(f"--plants {args.plants} is more than {MAX_FAMILY_PLANTS} (each plant is a run per "
+                                 "controller): draw fewer, or split the family into sweeps")
             grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
                              [], parse_limits(args.torque_limits), parse_range(args.epsilons, "--epsilons"),
                              seeds=args.seeds, steps=args.steps, perturb=args.perturb, a=args.a,

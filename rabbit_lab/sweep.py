@@ -257,6 +257,10 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
                          "repeats the same run")
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
+    from rabbit_hzd.walking import MAX_WALK_STEPS
+
+    if steps > MAX_WALK_STEPS:
+        raise ValueError(f"--steps {steps} is more than {MAX_WALK_STEPS} (about 14 hours of walking per run)")
     for s in scales:
         if not s > 0:
             raise ValueError(f"scale {s:g} must be positive")

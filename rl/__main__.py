@@ -399,8 +399,10 @@ def _train_recipe(args: argparse.Namespace) -> int:
     if args.resume is not None:
         return _fail("--recipe resumes from its --out directory's checkpoint: drop --resume")
     steps = args.total_steps
-    if steps is not None and steps < 1:
-        return _fail(f"--steps must be a positive integer, got {steps}")
+    from .ddpg_config import MAX_TOTAL_STEPS
+
+    if steps is not None and not 1 <= steps <= MAX_TOTAL_STEPS:
+        return _fail(f"--steps must be a budget from 1 to {MAX_TOTAL_STEPS} environment steps, got {steps}")
     if args.seeds is not None:
         from .seeds import SUMMARY_NAME, parse_seeds, train_recipe_seeds
 

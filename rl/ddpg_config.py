@@ -19,6 +19,11 @@ import numpy as np
 
 __all__ = ["DDPGConfig", "config_field_docs", "NOISE_TYPES"]
 
+MAX_TOTAL_STEPS = 1_000_000_000
+"""Largest training budget [environment steps]."""
+MAX_BUFFER = 50_000_000
+"""Largest replay buffer [transitions]."""
+
 NOISE_TYPES = ("gaussian", "ou", "none")
 """Exploration noise processes: Gaussian, Ornstein-Uhlenbeck, none."""
 
@@ -127,6 +132,12 @@ class DDPGConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.total_steps > MAX_TOTAL_STEPS:
+            raise ValueError(f"total_steps {self.total_steps} is more than {MAX_TOTAL_STEPS} (at a few hundred "
+                             "environment steps a second, months of training)")
+        if self.buffer_size > MAX_BUFFER:
+            raise ValueError(f"buffer_size {self.buffer_size} is more than {MAX_BUFFER} transitions (the buffer is "
+                             "allocated up front)")
         for name in ("learning_starts", "eval_every", "checkpoint_every", "seed", "eval_seed"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:

@@ -492,6 +492,16 @@ OTHER_ROWS = [
      2, "not host:port", []),
     ("train-seeds-ray-unreachable", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--ray", "127.0.0.1:1",
                                                   "--out", str(t / "rr")), 2, "cannot reach", []),
+    # issue 29: every count has a bound that says why
+    ("simulate-steps-huge", lambda t: _sim("simulate", "--steps", "1000000000000"), 2, "14 hours", []),
+    ("demo-steps-huge", lambda t: _sim("demo", "--steps", "1000000000000", "--out", str(t / "d.png")), 2,
+     "--steps", []),
+    ("sweep-steps-huge", lambda t: _sweep(t, "--scales", "1", "--steps", "1000000000000", "-o", str(t / "e.csv")),
+     2, "14 hours", []),
+    ("sweep-plants-huge", lambda t: _sim("sweep", "--plant-family", "scale=1:2", "--plants", "100000000",
+                                         "-o", str(t / "e.csv")), 2, "more than 10000", []),
+    ("train-recipe-steps-huge", lambda t: _rl("train", "--recipe", "sat45", "--steps", "100000000000000",
+                                              "--out", str(t / "big")), 2, "--steps", []),
     # issue 29: policies and cards
     ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json", (POLICY_DIR / "scale3.json").read_text()),
                                    _rl("quality", str(t / "e.pt"), "--quick"))[-1], 2, "empty or truncated", []),
