@@ -553,7 +553,13 @@ def _train(args: argparse.Namespace) -> int:
     if why:
         return _fail(why)
     print(f"run directory: {out}", file=sys.stderr)
-    result = train(config, out_dir=out, resume=args.resume)
+    from .recipes import RecipeError, RunLock
+
+    try:
+        with RunLock(out_path):  # one training at a time in a directory
+            result = train(config, out_dir=out, resume=args.resume)
+    except RecipeError as exc:
+        return _fail(str(exc))
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
     if args.json:
         print(json.dumps({"mean_return": mean, "std_return": std, "steps": result.steps,

@@ -99,9 +99,12 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
                      final_mean_return=_final_return(out)[0], final_std_return=_final_return(out)[1])
         state_path.write_text(json.dumps(state, indent=1))
         return state
+    from .recipes import RunLock
+
     t0 = time.perf_counter()
-    result = train(config, out_dir=out, resume=out / "checkpoint.pt" if (out / "checkpoint.pt").exists()
-                   else None)
+    with RunLock(out):  # one training at a time in a seed's directory
+        result = train(config, out_dir=out, resume=out / "checkpoint.pt" if (out / "checkpoint.pt").exists()
+                       else None)
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
     state.update(done=True, steps=int(result.steps), final_mean_return=float(mean),
                  final_std_return=float(std), out=str(out),
