@@ -615,6 +615,9 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
     wall_before = float(state["wall_s"])
     t0 = time.perf_counter()
     references: dict = {}  # the exact-correction and oracle walks, once per run
+    from .train import _tensorboard_writer
+
+    tb = _tensorboard_writer(out / "tb")  # the evaluations beside train()'s losses (None without tensorboard)
 
     def on_eval(step: int, agent) -> bool:
         # a resumed run re-reaches the checkpoint's step, and train() calls again after an early stop
@@ -634,6 +637,16 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
         ev["eval_wall_s"] = wall_before + time.perf_counter() - t0 - wall
         with open(out / "evals.jsonl", "a") as fh:
             fh.write(json.dumps(ev) + "\n")
+        if tb is not None:  # what the policy does on the plant, as it trains
+            scalars = {"walk/total_steps": score["total"], "walk/success": float(score["success"]),
+                       "walk/steps_from_x_plus": score["walked"][0] if score["walked"] else 0,
+                       "walk20/loss": ev["loss"], "walk20/steps": ev["walk20"],
+                       "walk20/peak_torque": ev["peak_torque_20"], "walk20/saturated_fraction": ev["saturated_fraction"],
+                       **{f"quality/{k}": (float(v) if v is not None else None) for k, v in ev["measures"].items()}}
+            for tag, v in scalars.items():
+                if v is not None and math.isfinite(float(v)):
+                    tb.add_scalar(tag, float(v), step)
+            tb.flush()
         loss = ev["loss"]
         say(f"{rec.name} s{seed} step {step:7d} {wall:7.1f} s: walked {score['walked']} "
             f"loss {loss if loss is None else round(loss, 1)} peak {ev['peak_torque_20']:.0f} N m")
@@ -664,7 +677,11 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
         write_json_atomic(state_path, state)
         return stop
 
-    result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
+    try:
+        result = train(config, out_dir=out, resume=ckpt if ckpt.exists() else None, on_eval=on_eval)
+    finally:
+        if tb is not None:
+            tb.close()
     state["wall_s"] = wall_before + time.perf_counter() - t0
     state["steps"] = int(result.steps)
     state["done"] = True

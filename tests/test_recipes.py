@@ -67,6 +67,14 @@ def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_pat
     assert [json.loads(line)["step"] for line in lines] == [150, 300]
     card = json.loads((out / "best.json").read_text())
     assert card["recipe"] == rec.to_dict() and card["env_kwargs"]["scale"] == 3.0
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = set()  # the walking evaluations and the quality measures, as scalars beside the losses
+    for events in (out / "tb").glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        tags |= set(acc.Tags()["scalars"])
+    assert {"walk/total_steps", "walk20/loss", "quality/peak_torque_ratio_oracle", "train/critic_loss"} <= tags
     load_policy(out / "best.pt")  # a shippable pair
     wall = st["wall_s"]
     again = train_recipe(rec, 0, out, log=None)  # nothing to do: no new evaluation, no wall time
