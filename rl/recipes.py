@@ -24,11 +24,11 @@ All on the ``rl_trajectory1`` gait with epsilon 0.1 and a 10 ms agent period.  E
 the ablation row of each).  ``LEGACY`` holds the recipes of the policies shipped before (for
 the ablation).
 
-Checkpoint selection: an evaluation *walks* when the policy walks 200 steps from x+ and from
-``perturbed`` perturbed starts; among walking evaluations the one with the smallest mean
-per-period training loss (the environment's ``loss_metric``: ||v - ydd||^2, the paper's, or its
-torque-unit form) on a 20-step walk from x+ is kept; before the first walker, the one that
-walked most.
+Checkpoint selection (:func:`selection_key`): an evaluation *walks* when the policy walks 200
+steps from x+ and from ``perturbed`` perturbed starts; among walking evaluations the one that
+meets the 20-step core goals (in the measures the goals are stated in), then the one with the
+smallest loss against the plant's held exact correction in the paper's output metric, then the
+smallest training loss; before the first walker, the one that walked most.
 """
 from __future__ import annotations
 
@@ -354,11 +354,24 @@ def get_recipe(name: str | Recipe) -> Recipe:
 
 
 def selection_key(ev: dict) -> tuple:
-    """Sort key of an evaluation (larger is better): walking, then the smallest loss, then steps."""
+    """Sort key of an evaluation (larger is better), in the measures the goals are stated in.
+
+    First walking (every start 200 steps; before the first walker, the most steps walked), then
+    the 20-step core goals met (:func:`rl.quality.core_measures`: the loss against the plant's held
+    exact correction in the paper's output metric, saturation, mean and peak torque against the
+    oracle, du's error), then the smallest ``loss_ratio_exact`` (that output-metric loss against the
+    exact correction), then the smallest training loss (the environment's metric; the only one
+    where no exact correction exists, e.g. without mismatch). An evaluation without ``measures``
+    (runs before they were recorded) ranks by the training loss alone.
+    """
     loss = ev.get("loss")
     loss = math.inf if loss is None or not math.isfinite(loss) else float(loss)
-    return (bool(ev.get("success")), -loss if ev.get("success") else ev.get("total", 0),
-            -loss)
+    if not ev.get("success"):
+        return (False, False, ev.get("total", 0), -loss)
+    m = ev.get("measures") or {}
+    ratio = m.get("loss_ratio_exact")
+    ratio = 0.0 if ratio is None or not math.isfinite(ratio) else -float(ratio)
+    return (True, bool(m.get("core_goals_met")), ratio, -loss)
 
 
 def _hold_of(act: Callable, env_kwargs: dict) -> Callable:
@@ -663,7 +676,7 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
             save_policy(out / "best", agent, card)
             save_checkpoint(out / "best_agent.pt", agent, step)
             state["best"] = {k: ev[k] for k in ("step", "wall_s", "success", "total", "walked", "loss",
-                                                "peak_torque_20")}
+                                                "peak_torque_20", "measures")}
         if score["success"] and state["first_walker"] is None:
             state["first_walker"] = {"step": step, "wall_s": wall}
         if score["success"] and cm["core_goals_met"] and state.get("first_core_goals") is None:

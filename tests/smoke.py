@@ -49,6 +49,8 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
                                         str(ROOT / "docs" / "behaviour" / "after_issue30.json")], ""),
         ("scripts/controllers_report.py", ["--docs", str(t / "fresh"), "--steps", "1", "--workers", "1", "--quick"],
          "wrote"),
+        ("scripts/family_quality_report.py", ["--docs", str(t / "fresh"), "--plants", "1", "--steps", "1",
+                                              "--perturbed", "0", "--workers", "1"], "wrote"),
         ("scripts/make_gait_library.py", ["--only", "nominal", "--out", str(t / "gaits")], "gaits.md"),
         ("scripts/make_notebooks.py", ["--only", "01_gaits.ipynb", "--out", str(t / "nb")], "01_gaits.ipynb"),
         ("scripts/plant_families_report.py", ["--docs", str(t / "fresh"), "--plants", "1", "--plants-per-type", "1",

@@ -58,6 +58,30 @@ def test_selection_prefers_walkers_then_the_smallest_loss():
     assert selection_key({"success": False, "total": 901, "loss": None}) > selection_key(faller)
 
 
+def test_selection_ranks_by_the_measures_the_goals_are_stated_in():
+    """Issue 27: scale3 seed 7's selected checkpoint had the smaller training (torque-metric) loss but missed
+    the loss goal in the paper's metric that another met; goals met, then the output-metric ratio, decide."""
+    def ev(loss, met, ratio):
+        return {"success": True, "total": 1000, "loss": loss,
+                "measures": {"core_goals_met": met, "loss_ratio_exact": ratio}}
+
+    low_training_loss_missing_a_goal = ev(2.9, False, 1.13)
+    meets_the_goals = ev(5.0, True, 0.60)
+    meets_them_better = ev(7.0, True, 0.45)
+    assert selection_key(meets_them_better) > selection_key(meets_the_goals) > selection_key(low_training_loss_missing_a_goal)
+    no_exact = [ev(48.3, True, None), ev(63.6, True, None)]  # without mismatch: the training loss decides
+    assert selection_key(no_exact[0]) > selection_key(no_exact[1])
+
+
+def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
+    """The new ranking applied to the shipped seeds' own evaluations picks the checkpoint that was shipped."""
+    for name in RECIPES:
+        run = ROOT / "docs" / "rl_runs" / name / "seed0"
+        evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines() if x.strip()]
+        best = max(evals, key=selection_key)
+        assert best["step"] == load_policy(name).card["steps"], name
+
+
 def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_path):
     rec = _tiny()
     out = tmp_path / "run"
