@@ -9,6 +9,8 @@ Examples
     python -m rl train --recipe scale3 --seed 0 --out runs/s3          # a shipped policy's recipe
     python -m rl train --recipe scale3 --seeds 0-2 --workers 2 --out runs/s3-seeds
     python -m rl quality scale3 [--json]        # what a policy does on the plant (rl.quality)
+    python -m rl quality scale3 --plants 100 --plant-seed 2027 --plant-family F --against scale1.5
+                                                # ... on a family's plants (rl.family_quality)
 
 The environment keyword arguments are stored in the checkpoint; ``evaluate``
 rebuilds the same environment (``--env-kwargs`` overrides some of them).
