@@ -77,7 +77,7 @@ def cache_problem() -> str | None:
     if not compilation_enabled():
         return None
     try:
-        check_cache_dir()
+        check_cache_dir(writable=False)  # a read-only cache of built libraries is fine
     except CacheDirError as exc:
         return str(exc)
     return None
@@ -130,6 +130,10 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
     source = spec.correction.source if spec.correction is not None else None
     if args.output and not Path(args.output).suffix and not Path(args.output).is_dir():
         args.output = f"{args.output}.npz"  # numpy's convention, said in the "saved" line
+    if args.output and Path(args.output).suffix.lower() == ".npz" and not str(args.output).endswith(".npz"):
+        print(f"error: -o/--output {args.output}: write the suffix as .npz (numpy adds .npz to any other)",
+              file=sys.stderr)
+        return 2
     for flag, path, suffixes in (("-o/--output", args.output, (".npz",)), ("--plot", args.plot, None)):
         if path:
             problem = output_problem(flag, path, suffixes or plot_suffixes())
@@ -314,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the core's command line; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    problem = cache_problem()
+    problem = None if args.func is cmd_cache else cache_problem()  # `cache` shows any directory
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2

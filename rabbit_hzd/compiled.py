@@ -55,21 +55,23 @@ def cache_dir() -> Path:
     return Path(base) / "rabbit_hzd"
 
 
-class CacheDirError(ValueError):
-    """The compile cache's directory cannot be made or written."""
+class CacheDirError(CompilerUnavailable, ValueError):
+    """The compile cache's directory cannot be made, or (for a build) not written."""
 
 
-def check_cache_dir() -> Path:
+def check_cache_dir(writable: bool = True) -> Path:
     """The compile cache's directory, made if missing, or :class:`CacheDirError` naming the problem
-    and the fix (checked before anything is built; the command lines check it first)."""
+    and the fix. ``writable=False`` accepts an existing read-only directory (a cache built before,
+    e.g. in a container image: its libraries load; only a build needs to write)."""
     d = cache_dir()
+    src = "$RABBIT_HZD_CACHE" if os.environ.get("RABBIT_HZD_CACHE") else "the default cache"
     try:
-        d.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=d, prefix=".probe-")
-        os.close(fd)
-        os.unlink(probe)
+        if not (d.is_dir() and not writable):
+            d.mkdir(parents=True, exist_ok=True)
+            fd, probe = tempfile.mkstemp(dir=d, prefix=".probe-")
+            os.close(fd)
+            os.unlink(probe)
     except OSError as exc:
-        src = "$RABBIT_HZD_CACHE" if os.environ.get("RABBIT_HZD_CACHE") else "the default cache"
         raise CacheDirError(f"the compile cache {d} ({src}) cannot be used: {exc.strerror or exc}; set "
                             "RABBIT_HZD_CACHE to a writable directory") from None
     return d
@@ -242,13 +244,14 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     for fname, text in sorted((headers or {}).items()):
         h.update(fname.encode() + b"\0" + text.encode() + b"\0")
     cache_limit()  # a bad $RABBIT_HZD_CACHE_MAX is refused before anything is built or published
-    out = check_cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
     if _intact(out):
         try:
             os.utime(out)  # most recently used
         except OSError:
             pass
         return out
+    check_cache_dir()  # a build writes: the directory must take files (else CacheDirError, a fallback)
     with _build_lock(out):
         if _intact(out):  # another process built it while this one waited
             return out

@@ -388,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m rabbit_hzd``; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    problem = cache_problem()
+    problem = None if args.func is cmd_cache else cache_problem()  # `cache` shows any directory
     if problem:
         return _fail(problem)
     return args.func(args)

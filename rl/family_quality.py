@@ -176,7 +176,8 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     exact = (rollout(gait, spec.scale, steps=m, hold=EXACT, **meas)
              if spec.has_exact_correction and not spec.is_nominal else None)
     row["oracle_peak_torque"] = oracle.peak_torque if oracle.steps >= m else None
-    row["exact_loss"] = float(exact.loss.mean()) if exact is not None and exact.loss.size else None
+    row["exact_loss"] = (float(exact.loss.mean()) if exact is not None and exact.loss.size and exact.steps >= m
+                         else None)  # the reference must itself walk the measured steps
     nominal = loop_of("io").nominal
     corrected = {"adaptive-io": (None, None)} if "adaptive-io" in cfg.references else {}
     corrected.update({name: (pol, pol.act) for name, pol in policies.items()})

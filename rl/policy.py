@@ -346,9 +346,15 @@ def check_card(card: dict, layers: list[tuple[np.ndarray, np.ndarray]], card_pat
         EnvConfig.of(kw)
     except ValueError as exc:
         raise PolicyError(f"{where}: env_kwargs: {str(exc).removeprefix('RabbitIO-v0: ')}") from None
-    from rabbit_hzd.gait import GaitFileError, load_gait
+    from rabbit_hzd.gait import GaitFileError, available_gaits, load_gait
 
-    try:
-        load_gait(kw.get("gait", "nominal"))
-    except (GaitFileError, OSError, ValueError) as exc:
-        raise PolicyError(f"{where}: env_kwargs.gait: {exc}") from None
+    gait = kw.get("gait", "nominal")
+    looks_like_a_path = gait.endswith(".json") or os.sep in gait or "/" in gait
+    if not looks_like_a_path and gait not in available_gaits():  # a name that is no shipped gait
+        raise PolicyError(f"{where}: env_kwargs.gait {gait!r} is not a shipped gait ({', '.join(available_gaits())}) "
+                          "nor a gait file's path")
+    if looks_like_a_path and Path(gait).exists():  # a file here must be a gait; one of another machine is not
+        try:                                     # needed to act (give --gait where a command walks)
+            load_gait(gait)
+        except (GaitFileError, OSError, ValueError) as exc:
+            raise PolicyError(f"{where}: env_kwargs.gait: {exc}") from None

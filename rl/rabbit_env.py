@@ -478,8 +478,7 @@ class RabbitIOEnv(gym.Env):
                              loss_metric=self.loss_metric,
                              correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
         try:
-            # a family's lag plant shorter than dt is stepped at its lag (PlantSpec.rk4_step); a given plant must fit dt
-            dt = spec.rk4_step(self.dt) if self.plant_family is not None else self.dt
+            dt = spec.rk4_step(self.dt)  # a lag shorter than dt is stepped at its lag (as sweeps and families do)
             config = WalkConfig(controller=ctl, plant=spec, dt=dt, steps=self.max_steps)
         except ValueError as exc:  # name the environment's arguments, not the config's fields
             raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
@@ -676,7 +675,7 @@ class RabbitIOEnv(gym.Env):
                      and (self.episode == "step" or st.steps >= self.max_steps))
         x = out.x
         if fell and not np.isfinite(x).all():
-            x = x_prev.copy()
+            x = x_prev[:NX].copy()  # the stance state (a lag plant's x_prev holds the motors' too)
         # out.obs is this call's own copy: its slices need no further copies
         info = {"y": obs[_Y], "dy": obs[_DY], "v": obs[_V], "ydd": obs[_YDD], "u": obs[_U],
                 "loss": float(loss), "friction_use": float(obs[_FUSE]), "normal_force": float(obs[_FY]),

@@ -370,7 +370,7 @@ def selection_key(ev: dict) -> tuple:
         return (False, False, ev.get("total", 0), -loss)
     m = ev.get("measures") or {}
     ratio = m.get("loss_ratio_exact")
-    ratio = 0.0 if ratio is None or not math.isfinite(ratio) else -float(ratio)
+    ratio = -math.inf if ratio is None or not math.isfinite(ratio) else -float(ratio)  # none: ranks last
     return (True, bool(m.get("core_goals_met")), ratio, -loss)
 
 
@@ -608,14 +608,20 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
             kept = []
             for line in evals_path.read_text().splitlines():
                 try:
-                    if line.strip() and int(json.loads(line)["step"]) <= done:
+                    ev = json.loads(line) if line.strip() else None
+                    if ev is not None and int(ev["step"]) <= done:
                         kept.append(line)
+                        best = state.get("best")
+                        if best and "measures" not in best and ev["step"] == best.get("step") and "measures" in ev:
+                            best["measures"] = ev["measures"]  # a state written before best kept them
                 except (ValueError, KeyError, TypeError):
                     pass  # a torn last line
             tmp = evals_path.with_name(".evals.jsonl.tmp")
             tmp.write_text("".join(x + "\n" for x in kept))
             os.replace(tmp, evals_path)
     else:
+        if evals_path.exists():  # no state: no evaluation was committed (a kill during the first one)
+            evals_path.unlink()
         state = {"recipe": rec.to_dict(), "seed": int(seed), "wall_s": 0.0, "best": None,
                  "first_walker": None, "first_core_goals": None, "last_eval_step": 0, "done": False}
     ckpt = out / "checkpoint.pt"

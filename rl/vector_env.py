@@ -11,6 +11,10 @@ an actuator lag among plants without, go in a second call), and turns each resul
 single environment's observation, reward and info (:meth:`RabbitIOEnv._conclude`): the same
 numbers as N separate environments, stepped one by one.
 
+Between events the walking sub-environments' states live in the vector env's arrays: step a
+sub-environment only through the vector env (its own ``envs[i].step()`` in between would not be
+seen by the next vector step).
+
 Autoreset: gymnasium's ``NEXT_STEP`` mode (a sub-environment whose episode ended is reset by the
 next ``step``, which returns its first observation with reward 0).  ``infos`` are gymnasium's
 vector form (each key an array over the sub-environments, with its ``_key`` mask).
@@ -233,6 +237,9 @@ class RabbitIOVectorEnv(VectorEnv):
         if self._groups is None:
             return
         g, jj = self._where[i]
+        old = g.sts[jj]
+        if old is not st and isinstance(old._stats, np.ndarray):  # the ended episode's counts, its own again
+            old._stats = [int(v) for v in old._stats]
         if (env.simulator.loop._built[1], st._h) != g.key:
             self._groups = None  # rebuilt before the integration
             return

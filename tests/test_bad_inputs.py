@@ -449,6 +449,8 @@ OTHER_ROWS = [
     ("simulate-out-directory", lambda t: ((t / "run").mkdir(), _sim("simulate", "--steps", "1", "-o", str(t / "run")))[-1],
      2, ".npz", []),
     ("simulate-out-txt", lambda t: _sim("simulate", "--steps", "1", "-o", str(t / "r.txt")), 2, ".npz", []),
+    ("simulate-out-upper-case-npz", lambda t: _sim("simulate", "--steps", "1", "-o", str(t / "r.NPZ")), 2,
+     "write the suffix as .npz", []),
     ("simulate-out-proc", lambda t: _sim("simulate", "--steps", "1", "-o", "/proc/r.npz"), 2, "cannot write", []),
     ("simulate-plot-xyz", lambda t: _sim("simulate", "--steps", "1", "--plot", str(t / "r.xyz")), 2, ".png", []),
     ("simulate-scale-huge", lambda t: _sim("simulate", "--steps", "1", "--scale", "1e308"), 2, "beyond 1000", []),

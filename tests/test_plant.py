@@ -405,3 +405,28 @@ def test_plant_family_forms_sampling_and_errors(tmp_path):
         fam.sample(2, -1)
     with pytest.raises(ValueError, match="number of plants"):
         fam.sample(2.5, 0)
+
+
+def test_a_read_only_cache_of_built_libraries_still_loads(monkeypatch):
+    """A cache directory that takes no new files (a container image, a shared install) serves the libraries
+    it holds; only a build needs to write, and the command lines accept it."""
+    import tempfile
+
+    from rabbit_hzd import compiled
+    from rabbit_hzd.cli import cache_problem
+
+    def read_only(*a, **k):
+        raise OSError(30, "Read-only file system")
+
+    RabbitModel(RabbitParams())  # the model library is built (or was)
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    assert cache_problem() is None
+    with pytest.raises(compiled.CacheDirError, match="Read-only"):
+        compiled.check_cache_dir()
+    compiled._SHARED.clear()  # load again from the cache, without the per-process memo
+    try:
+        m = RabbitModel(RabbitParams().scaled(1.7))
+        assert m.library is not None and m.library.exists()  # the compiled library, not the SX fallback
+        assert np.isfinite(m.D(np.zeros(7))).all()
+    finally:
+        compiled._SHARED.clear()

@@ -141,3 +141,22 @@ def test_shipped_policy_walks_its_setting(name):
     assert orig.steps_completed < 20
     if lim is not None:
         assert np.abs(rep.result.u).max() <= float(np.max(lim)) + 1e-9
+
+
+def test_a_card_whose_gait_file_is_on_another_machine_still_loads(tmp_path):
+    """The actor does not need the gait to act: a card naming a gait file that is not here loads (the
+    commands that walk take --gait), while an unknown gait *name* is refused naming the card."""
+    import json
+    import shutil
+
+    from rl.policy import POLICY_DIR, PolicyError, load_policy
+
+    shutil.copy(POLICY_DIR / "scale3.pt", tmp_path / "p.pt")
+    card = json.loads((POLICY_DIR / "scale3.json").read_text())
+    card["env_kwargs"]["gait"] = "/elsewhere/gaits/my_gait.json"
+    (tmp_path / "p.json").write_text(json.dumps(card))
+    assert load_policy(tmp_path / "p.pt").card["env_kwargs"]["gait"] == "/elsewhere/gaits/my_gait.json"
+    card["env_kwargs"]["gait"] = "nosuchgait"
+    (tmp_path / "p.json").write_text(json.dumps(card))
+    with pytest.raises(PolicyError, match="p.json.*nosuchgait"):
+        load_policy(tmp_path / "p.pt")

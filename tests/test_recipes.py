@@ -71,6 +71,7 @@ def test_selection_ranks_by_the_measures_the_goals_are_stated_in():
     assert selection_key(meets_them_better) > selection_key(meets_the_goals) > selection_key(low_training_loss_missing_a_goal)
     no_exact = [ev(48.3, True, None), ev(63.6, True, None)]  # without mismatch: the training loss decides
     assert selection_key(no_exact[0]) > selection_key(no_exact[1])
+    assert selection_key(ev(9.0, True, 0.9)) > selection_key(ev(1.0, True, None))  # a missing ratio ranks last
 
 
 def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
@@ -243,6 +244,13 @@ def test_run_directories_are_owned_locked_and_commit_each_evaluation(tmp_path):
     with pytest.raises(RecipeError, match="--force"):
         train_recipe(rec, 0, stray, steps=150, log=None)
     assert train_recipe(rec, 0, stray, steps=150, log=None, force=True)["done"]
+    first = tmp_path / "first"  # killed during its first evaluation: a line, no state, no checkpoint
+    first.mkdir()
+    (first / RUN_MARKER).write_text(json.dumps({"kind": "recipe-run", "recipe": rec.name, "seed": 0}))
+    (first / "evals.jsonl").write_text(json.dumps({"step": 150, "loss": 0.0}) + "\n")
+    train_recipe(rec, 0, first, steps=150, log=None)
+    lines = [json.loads(x) for x in (first / "evals.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in lines] == [150] and lines[0]["loss"] != 0.0
     early = tmp_path / "early"  # interrupted before its first evaluation: run.json alone names the owner
     early.mkdir()
     (early / RUN_MARKER).write_text(json.dumps({"kind": "recipe-run", "recipe": rec.name, "seed": 0}))
