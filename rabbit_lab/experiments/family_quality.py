@@ -51,7 +51,9 @@ def table(page: Page, q: dict[str, Any]) -> None:
                 if s.get("loss_ratio_exact_median") is not None else "n/a (a lag: no exact correction)")
         t.row([name, _pct(s["walk_rate"]), _pct(s["walk_rate_where_oracle_walks"]), loss,
                f"{_f(s.get('peak_torque_ratio_oracle_median'))}, {_f(s.get('peak_torque_ratio_oracle_p90'))}",
-               _f(s.get("saturated_fraction"), ".3f")], {"name": name, **{k: v for k, v in s.items()}})
+               _f(s.get("saturated_fraction"), ".3f")],
+              {"name": name, **{k: v for k, v in s.items() if k not in ("rows", "against", "adaptive_io", "config",
+                                                                        "setting")}})
     for ref in ("oracle", "io", "clf_qp"):
         t.row([ref.replace("_", "-") + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
                _pct(q.get(f"{ref}_walk_rate"))], {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate")})
@@ -147,10 +149,19 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
     sp = [n[pol + " where the oracle walks"] for n in (n_lag, n_rig)]
     who = ("The adaptive IO controller wins" if all(a > b for a, b in zip(ad, sp)) else
            f"The `{pol}` specialist wins" if all(a < b for a, b in zip(ad, sp)) else "Neither wins on both families")
-    page += [f"- {who}: with the lag the adaptive controller walks {ad[0]} of the {n_lag['oracle_walks']} plants the "
-             f"oracle walks (`{pol}`: {sp[0]}), without it {ad[1]} of {n_rig['oracle_walks']} (`{pol}`: {sp[1]}). "
-             "The adaptive controller estimates one number, the mass scale; the specialist adds its own plant's "
+    overall = [(q["adaptive_io"]["walk_rate"], q["walk_rate"]) for q in (lag, rig)]
+    page += [f"- {who} on the plants the oracle walks (the goal's measure): with the lag the adaptive controller "
+             f"walks {ad[0]} of the {n_lag['oracle_walks']} plants the oracle walks (`{pol}`: {sp[0]}), without it "
+             f"{ad[1]} of {n_rig['oracle_walks']} (`{pol}`: {sp[1]}). Over all plants: {_pct(overall[0][0])} against "
+             f"{_pct(overall[0][1])} with the lag, {_pct(overall[1][0])} against {_pct(overall[1][1])} without. The "
+             "adaptive controller estimates one number, the mass scale; the specialist adds its own plant's "
              "correction wherever it is.",
+             f"- Neither is an exact correction: without the lag the loss against each plant's held exact correction "
+             f"is {_f(rig['adaptive_io'].get('loss_ratio_exact_median'))}x (median; p90 "
+             f"{_f(rig['adaptive_io'].get('loss_ratio_exact_p90'))}x) for the adaptive controller and "
+             f"{_f(rig.get('loss_ratio_exact_median'))}x ({_f(rig.get('loss_ratio_exact_p90'))}x) for `{pol}` (issue 27's "
+             "goal for a family policy: a median of at most 2x). A mass scale cannot hold per-link, payload and "
+             "friction mismatch, and the estimate starts from the model's at each walk.",
              "- The paper's original IO controller and the CLF-QP on the nominal model walk almost none of these "
              "plants: the uncertainty issue 27 asks a controller to hold.",
              "- No learned controller for the family exists yet: this page is the bar a family policy has to clear "
