@@ -50,7 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def check_args(args: argparse.Namespace) -> str | None:
-    """The first error of the integrator flags (``--rtol``), or None."""
+    """The first error of the controller and integrator flags (``--rtol``), or None."""
+    if getattr(args, "controller", None) == "adaptive-io":
+        return ("--controller adaptive-io carries its mass-scale estimate from step to step: its return map is not "
+                "a function of the robot's state alone; analyze io, oracle, clf-qp, clf-qp-oracle or rl")
     if args.rtol is not None and args.accuracy != "high":
         return "--rtol is the tolerance of --accuracy high (the default RK4 uses --dt)"
     if args.rtol is not None and not (1e-14 <= args.rtol <= 1e-3):

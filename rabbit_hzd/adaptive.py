@@ -38,6 +38,8 @@ __all__ = ["AdaptiveSettings", "AdaptiveMassScale"]
 class AdaptiveSettings:
     """The estimator of :class:`AdaptiveMassScale`."""
 
+    period: float = 0.01
+    """Sampling period of the estimate and of the held correction [s] (the agent period of RabbitIO-v0)."""
     forgetting: float = 0.95
     """Forgetting factor lambda of the recursive least squares, in (0, 1] (0.95: about 20 periods remembered)."""
     p0: float = 10.0
@@ -50,6 +52,8 @@ class AdaptiveSettings:
     """Periods whose regressor ||phi||^2 is below this [rad^2/s^4] do not update the estimate."""
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.period, (int, float)) and np.isfinite(self.period) and 1e-4 <= self.period <= 1.0):
+            raise ValueError(f"AdaptiveSettings.period must lie in [1e-4, 1] s, got {self.period!r}")
         if not 0 < self.forgetting <= 1:
             raise ValueError(f"AdaptiveSettings.forgetting must lie in (0, 1], got {self.forgetting!r}")
         for name in ("p0", "scale_min", "scale_max"):

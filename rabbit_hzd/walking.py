@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from .adaptive import AdaptiveSettings
 from .clf_qp import ClfQp, ClfQpSampler, ClfQpSettings
 from .controller import (DecouplingReport, IOController, check_psi_parameters, exact_correction,
                          exact_correction_of_plant)
@@ -106,6 +107,9 @@ class ControllerSpec:
     loss_metric: str = "output"
     """Metric of the linearization loss the closed loop integrates: 'output' (the paper's
     ||v - ydd||^2) or 'torque' (:class:`~rabbit_hzd.controller.IOController` ``loss_metric``)."""
+    adaptive: AdaptiveSettings | None = None
+    """The adaptive IO controller instead (:mod:`rabbit_hzd.adaptive`: the mass scale estimated online,
+    u = s_hat u_IO held every ``adaptive.period``); law 'io', model 'io', no other correction."""
 
     def __post_init__(self) -> None:
         if self.model not in CONTROLLERS:
@@ -125,6 +129,13 @@ class ControllerSpec:
                              f"{type(self.correction).__name__}")
         if self.v_offset and self.correction is None:
             raise ValueError("ControllerSpec.v_offset needs a correction (the offset is a held input)")
+        if self.adaptive is not None:
+            if not isinstance(self.adaptive, AdaptiveSettings):
+                raise ValueError(f"ControllerSpec.adaptive must be an AdaptiveSettings or None, got "
+                                 f"{type(self.adaptive).__name__}")
+            if self.law != "io" or self.model != "io" or self.correction is not None or self.v_offset:
+                raise ValueError("ControllerSpec.adaptive is the IO controller on the nominal model with an estimated "
+                                 "mass scale: law 'io', model 'io', no other correction")
         from .controller import LOSS_METRICS
 
         if self.loss_metric not in LOSS_METRICS:
@@ -135,6 +146,8 @@ class ControllerSpec:
         """'io', 'oracle', 'clf-qp', 'clf-qp-oracle', or the correction's kind."""
         if self.law == "clf-qp":
             return "clf-qp" if self.model == "io" else "clf-qp-oracle"
+        if self.adaptive is not None:
+            return "adaptive-io"
         return self.correction.kind if self.correction is not None else self.model
 
     def run_kwargs(self) -> dict:
@@ -143,8 +156,8 @@ class ControllerSpec:
         For law 'clf-qp' the hold is the QP of a built controller: use
         :meth:`ClosedLoop.run_kwargs`.
         """
-        if self.law == "clf-qp":
-            raise ValueError("a CLF-QP's sampled torque needs its built model terms: use "
+        if self.law == "clf-qp" or self.adaptive is not None:
+            raise ValueError("a CLF-QP's or the adaptive controller's sampled terms need its built model terms: use "
                              "ClosedLoop.run_kwargs(spec) (build_closed_loop) instead of ControllerSpec.run_kwargs()")
         out: dict = {"torque_limit": self.torque_limit}
         if self.correction is not None:
@@ -155,7 +168,7 @@ class ControllerSpec:
         return out
 
 
-CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle")
+CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io")
 """The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
 
 
@@ -165,10 +178,14 @@ def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
 
     ``io``: the IO controller on the nominal model; ``oracle``: on the plant's; ``clf-qp`` and
     ``clf-qp-oracle``: the CLF-QP (settings ``clf``, default :class:`ClfQpSettings`) on the
-    same. ``epsilon`` defaults to 0.1 s.
+    same; ``adaptive-io``: the IO controller on the nominal model with the mass scale estimated
+    online (:mod:`rabbit_hzd.adaptive`). ``epsilon`` defaults to 0.1 s.
     """
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
+    if name == "adaptive-io":
+        return ControllerSpec(epsilon=0.1 if epsilon is None else epsilon, a=a, torque_limit=torque_limit,
+                              adaptive=AdaptiveSettings())
     law = "clf-qp" if name.startswith("clf-qp") else "io"
     model = "oracle" if name.endswith("oracle") else "io"
     return ControllerSpec(model=model, law=law, epsilon=0.1 if epsilon is None else epsilon, a=a,
@@ -328,8 +345,8 @@ def build_controller(gait: Gait, plant: RabbitModel, spec: ControllerSpec) -> IO
     plant's parameters.  With a correction the controller takes the held terms
     alpha, beta (``IOController(correction=True)``).
     """
-    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=spec.correction is not None, v_offset=spec.v_offset,
-              loss_metric=spec.loss_metric)
+    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=spec.correction is not None or spec.adaptive is not None,
+              v_offset=spec.v_offset, loss_metric=spec.loss_metric)
     if spec.model == "oracle":
         return IOController.oracle(gait, plant, **kw)
     return IOController(gait, model_params=gait.params, **kw)
@@ -385,8 +402,13 @@ class ClosedLoop:
         :class:`~rabbit_hzd.clf_qp.ClfQpSampler` (its ``stats`` count that run's solves)."""
         spec = self.config.controller if spec is None else spec
         own = self.config.controller
-        if (spec.law, spec.model) != (own.law, own.model):
+        if (spec.law, spec.model, spec.adaptive is None) != (own.law, own.model, own.adaptive is None):
             raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r}")
+        if spec.adaptive is not None:  # a fresh estimator per run, on the nominal model's terms
+            from .adaptive import AdaptiveMassScale
+
+            hold = AdaptiveMassScale(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive)
+            return {"torque_limit": spec.torque_limit, "hold": hold, "control_period": spec.adaptive.period}
         if spec.law != "clf-qp":
             return spec.run_kwargs()
         if spec.clf != own.clf:

@@ -57,3 +57,26 @@ def test_a_bad_period_is_refused(gait):
         AdaptiveMassScale(loop.nominal, 0.0)
     with pytest.raises(ValueError, match="period"):
         AdaptiveMassScale(loop.nominal, float("nan"))
+
+
+def test_adaptive_io_is_a_named_controller_of_walks_and_sweeps(gait):
+    """``adaptive-io`` wherever the core's controllers are named: a fresh estimator per run (two runs of one loop
+    are the same walk), the torque limit in its regressor, and no Poincare map (its estimate is a state of its own)."""
+    from rabbit_hzd.walking import CONTROLLER_NAMES, WalkConfig, build_closed_loop, named_controller, walk
+
+    assert "adaptive-io" in CONTROLLER_NAMES
+    spec = named_controller("adaptive-io")
+    assert spec.name == "adaptive-io" and spec.adaptive is not None
+    rep = walk(gait, WalkConfig(plant=parse_plant("scale=3"), controller=spec, steps=5))
+    assert rep.result.steps_completed == 5
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant("scale=3"), controller=spec, steps=3))
+    a, b = loop.run(record=False), loop.run(record=False)
+    assert np.array_equal(a.stats["final_state"], b.stats["final_state"])
+    with pytest.raises(ValueError, match="ClosedLoop.run_kwargs"):
+        spec.run_kwargs()
+    with pytest.raises(ValueError, match="law 'io', model 'io'"):
+        ControllerSpec(model="oracle", adaptive=AdaptiveSettings())
+    from poincare import analyze_gait
+
+    with pytest.raises(ValueError, match="estimate from step to step"):
+        analyze_gait(gait, WalkConfig(controller=spec))

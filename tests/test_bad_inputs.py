@@ -504,6 +504,8 @@ OTHER_ROWS = [
                                          "-o", str(t / "e.csv")), 2, "more than 10000", []),
     ("train-recipe-steps-huge", lambda t: _rl("train", "--recipe", "sat45", "--steps", "100000000000000",
                                               "--out", str(t / "big")), 2, "--steps", []),
+    ("poincare-adaptive-io", lambda t: _poincare("--controller", "adaptive-io", "--scale", "3"), 2,
+     "return map is not", []),
     # issue 29: policies and cards
     ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json", (POLICY_DIR / "scale3.json").read_text()),
                                    _rl("quality", str(t / "e.pt"), "--quick"))[-1], 2, "empty or truncated", []),
