@@ -142,7 +142,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
             action: Callable[[np.ndarray], np.ndarray] | None = None,
             torque_limit=None, epsilon: float = 0.1, a: float = 0.9, agent_period: float = 0.01,
             x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output",
-            plant=None, timed: bool = False, dt: float = 1e-3) -> Rollout:
+            plant=None, timed: bool = False, dt: float | None = None) -> Rollout:
     """Walk ``steps`` steps on a plant (from ``x0``, default the gait's x+).
 
     The plant is ``plant`` (a :class:`rabbit_hzd.plant.PlantSpec`, its text or dict; None: the
@@ -154,7 +154,8 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     du, alpha and beta against the exact correction (a plant with one).  ``loss_metric`` is the
     metric of the recorded loss (:class:`rabbit_hzd.IOController`; the paper's ``"output"`` by
     default).  ``timed``: ``hold`` takes the time too, ``hold(t, x)`` (a stateful hold such as
-    :class:`rabbit_hzd.adaptive.AdaptiveMassScale`).  ``dt`` is the RK4 step [s].
+    :class:`rabbit_hzd.adaptive.AdaptiveMassScale`).  ``dt`` is the RK4 step [s] (default 1 ms, or a
+    shorter actuator lag: :meth:`rabbit_hzd.plant.PlantSpec.rk4_step`).
     """
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
@@ -171,7 +172,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     if hold == EXACT and not spec.has_exact_correction:
         raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
                          "correction")
-    loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=dt))
+    loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
     if hold is None:
         while st.steps < steps and not st.done:

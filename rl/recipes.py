@@ -47,7 +47,8 @@ from .env_config import EnvConfig
 __all__ = ["Recipe", "RECIPES", "LEGACY", "get_recipe", "train_recipe", "recipe_names",
            "selection_key", "RecipeError", "TRAINING_GAIT", "check_run_dir", "METHOD_ENV", "LEARNER",
            "SETTING_FIELDS", "PLANT_FIELDS", "RUN_FIELDS", "RunLock", "check_seeds_dir", "write_json_atomic",
-           "RUN_MARKER", "SEEDS_MARKER", "LOCK_NAME"]
+           "RUN_MARKER", "SEEDS_MARKER", "LOCK_NAME", "VALIDATION_SEED", "VALIDATION_PLANTS",
+           "validation_settings", "family_measures", "EXPERIMENTS"]
 
 TRAINING_GAIT = "rl_trajectory1"
 """The gait every recipe trains on (the paper's trajectory 1)."""
@@ -338,16 +339,37 @@ LEGACY: dict[str, Recipe] = {
 fall penalty 20; scale3 and sat45 with the contact terms): the ablation's baseline."""
 
 
+VALIDATION_SEED = 10_000
+"""The plant seed of a family recipe's checkpoint selection: its validation plants (no page tests on it;
+``docs/family_quality.md`` uses 2027)."""
+
+VALIDATION_PLANTS = 4
+"""Validation plants of a family recipe's selection (the first of :data:`VALIDATION_SEED`'s stream)."""
+
+
+_FAMILY_FIELDS = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,torso_com_shift=-0.05:0.05,"
+                  "payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")  # rl.family_quality.UNCERTAIN_ROBOT
+EXPERIMENTS: dict[str, Recipe] = {
+    "family-dr": Recipe(name="family-dr", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS),
+                        steps=40_000, changes=_CHANGES + (
+                            "domain randomization: a plant of the uncertain robot's family per episode (issue 27), "
+                            "the 14 states alone in the observation (no plant information); selected on the "
+                            f"first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
+}
+"""Recipes under study (issue 27), not shipped: ``family-dr`` trains the method on the uncertain robot's family
+with no plant information in the observation (the baseline of a family policy)."""
+
+
 def recipe_names() -> list[str]:
-    """Every recipe name (shipped first, then the legacy ones)."""
-    return list(RECIPES) + list(LEGACY)
+    """Every recipe name (shipped first, then the legacy ones, then the experiments)."""
+    return list(RECIPES) + list(LEGACY) + list(EXPERIMENTS)
 
 
 def get_recipe(name: str | Recipe) -> Recipe:
     """The recipe called ``name`` (a :class:`Recipe` is returned as is)."""
     if isinstance(name, Recipe):
         return name
-    rec = RECIPES.get(name) or LEGACY.get(name)
+    rec = RECIPES.get(name) or LEGACY.get(name) or EXPERIMENTS.get(name)
     if rec is None:
         raise RecipeError(f"unknown recipe {name!r}; known: {', '.join(recipe_names())}")
     return rec
@@ -397,6 +419,36 @@ def _hold_of(act: Callable, env_kwargs: dict) -> Callable:
     return hold
 
 
+def validation_settings(env_kwargs: dict) -> list[dict]:
+    """One setting per validation plant of a family environment's arguments (``plant_family`` replaced by
+    the plant's ``scale`` and ``plant``)."""
+    from rabbit_hzd.plant import parse_plant_family
+
+    fam = parse_plant_family(env_kwargs["plant_family"])
+    base = {k: v for k, v in env_kwargs.items() if k not in ("plant_family", "plant_seed")}
+    return [dict(base, scale=spec.scale, plant=spec.text(scale=False) or None)
+            for spec in fam.sample(VALIDATION_PLANTS, VALIDATION_SEED)]
+
+
+def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references: dict) -> dict:
+    """:func:`rl.quality.core_measures` over the validation plants: medians of the ratios (plants where they
+    are defined), the mean saturation, and the goals met on every plant."""
+    import numpy as np
+
+    from .quality import core_measures
+
+    per = [core_measures(hold, act, kw_p, references=references) for kw_p in validation_settings(env_kwargs)]
+    out: dict = {}
+    for k in ("loss_ratio_exact", "mean_torque_ratio_oracle", "peak_torque_ratio_oracle", "added_torque_rel_error"):
+        vals = [p[k] for p in per if p[k] is not None]
+        out[k] = float(np.median(vals)) if vals else None
+    sats = [p["saturated_fraction"] for p in per if p["saturated_fraction"] is not None]
+    out["saturated_fraction"] = float(np.mean(sats)) if sats else None
+    out["core_goals_met"] = all(p["core_goals_met"] for p in per)
+    out["core_goals_met_plants"] = sum(p["core_goals_met"] for p in per)
+    return out
+
+
 def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
     """The training loss (mean per period, the env's own loss metric), completed steps, peak |u|
     [N m] and the fraction of saturated action components of a walk of ``steps`` steps from x+."""
@@ -405,9 +457,13 @@ def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
     from .quality import rollout
 
     kw = env_kwargs
-    if kw.get("plant_family") is not None:
-        raise RecipeError("checkpoint selection by the 20-step loss is defined on one plant; a recipe on a plant "
-                          "family needs its own (not defined yet)")
+    if kw.get("plant_family") is not None:  # the median over the validation plants
+        per = [_walk_loss(act, kw_p, steps) for kw_p in validation_settings(kw)]
+        losses = [p["loss"] for p in per if p["loss"] is not None]
+        sats = [p["saturated_fraction"] for p in per if p["saturated_fraction"] is not None]
+        return {"loss": float(np.median(losses)) if losses else None, "walk20": min(p["walk20"] for p in per),
+                "peak_torque_20": max(p["peak_torque_20"] for p in per),
+                "saturated_fraction": float(np.mean(sats)) if sats else None}
     hold = _hold_of(act, kw)
     r = rollout(kw["gait"], float(kw.get("scale", 1.0)), steps=steps, hold=hold, action=act,
                 torque_limit=kw.get("torque_limit"), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9),
@@ -643,13 +699,17 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
         if step <= int(state.get("last_eval_step", 0)):
             return False
         wall = wall_before + time.perf_counter() - t0
-        score = walk_score(agent.act, eval_kw, rec.perturbed)
+        # on a family, the walks start on the validation plants (the stream of VALIDATION_SEED, one per start)
+        walk_kw = eval_kw if eval_kw.get("plant_family") is None else dict(eval_kw, plant_seed=VALIDATION_SEED)
+        score = walk_score(agent.act, walk_kw, rec.perturbed)
         ev = {"step": step, "wall_s": wall, **score, **_walk_loss(agent.act, eval_kw)}
-        # what the policy does on the plant (issue 19's keys of a 20-step walk): reported, never
-        # used for the selection (it needs the plant's exact correction)
+        # what the policy does on the plant (issue 19's keys of a 20-step walk), in the goals' measures
         from .quality import core_measures
 
-        cm = core_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references=references)
+        if eval_kw.get("plant_family") is None:
+            cm = core_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references=references)
+        else:
+            cm = family_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references)
         ev["measures"] = {k: cm[k] for k in ("loss_ratio_exact", "saturated_fraction",
                                              "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
                                              "added_torque_rel_error", "core_goals_met")}

@@ -268,3 +268,24 @@ def test_run_directories_are_owned_locked_and_commit_each_evaluation(tmp_path):
         check_seeds_dir(rec, out)
     with pytest.raises(RecipeError, match="seeds of recipe"):
         check_seeds_dir(_tiny("sat45"), parent)
+
+
+def test_a_family_recipe_selects_on_its_validation_plants(tmp_path):
+    """A recipe on a plant family (the experiment ``family-dr``) trains a plant per episode and evaluates on the
+    first plants of the validation seed, never the training stream's: its walks and 20-step measures are those
+    plants', reduced to medians."""
+    from rl.recipes import EXPERIMENTS, VALIDATION_PLANTS, VALIDATION_SEED, validation_settings
+
+    rec = EXPERIMENTS["family-dr"].replace(steps=100, eval_every=100, perturbed=0,
+                                           ddpg={"learning_starts": 50, "batch_size": 16})
+    settings = validation_settings(rec.env_kwargs())
+    assert len(settings) == VALIDATION_PLANTS and all("plant_family" not in s for s in settings)
+    from rabbit_hzd.plant import parse_plant_family
+
+    fam = parse_plant_family(rec.env.plant_family)
+    assert [parse_plant_family(rec.env.plant_family).sample(VALIDATION_PLANTS, VALIDATION_SEED)[0].scale] == \
+        [settings[0]["scale"]] and fam.sample(1, 0)[0].scale != settings[0]["scale"]
+    st = train_recipe(rec, 0, tmp_path / "fam", log=None)
+    ev = json.loads((tmp_path / "fam" / "evals.jsonl").read_text().splitlines()[0])
+    assert st["done"] and ev["step"] == 100 and set(ev["measures"]) >= {"loss_ratio_exact", "core_goals_met"}
+    assert "loss" in ev and ev["walk20"] >= 0 and len(ev["walked"]) == 1  # x+ of the first validation plant
