@@ -268,10 +268,8 @@ class Recipe:
         if legacy:  # changes over the environment's defaults and over DDPGConfig's (eval_episodes 1, no bar)
             env = {**setting, **env}
             ddpg = {"eval_episodes": 1, "progress": False, **ddpg}
-        else:
-            missing = sorted({f.name for f in dataclasses.fields(EnvConfig)} - set(env))
-            if missing:
-                raise RecipeError(f"Recipe.env lacks {missing} (to_dict stores every field)")
+        # a field missing from the stored form (added to EnvConfig after it was written) has its default, as the
+        # environment of that time behaved; unknown fields are refused by EnvConfig.of
         try:
             env_config = EnvConfig.of({k: _frozen(v) for k, v in env.items()})
         except (TypeError, ValueError) as exc:

@@ -207,8 +207,10 @@ def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
     stored = rec.to_dict()
     assert set(stored["env"]) == {f.name for f in dataclasses.fields(EnvConfig)}
     assert json.loads(json.dumps(stored)) == stored
-    with pytest.raises(RecipeError, match="lacks"):
-        Recipe.from_dict({**stored, "env": {"scale": 3.0}})
+    later = {**stored, "env": {k: v for k, v in stored["env"].items() if k != "loss_floor"}}  # a field added later
+    assert Recipe.from_dict(later) == rec  # ... takes its default, as the environment then behaved
+    with pytest.raises(RecipeError, match="nosuch"):
+        Recipe.from_dict({**stored, "env": {**stored["env"], "nosuch": 1}})
     legacy = load_policy("scale3").card["recipe"]
     assert "setting" in legacy and Recipe.from_dict(legacy) == rec
     run = tmp_path / "old"
