@@ -117,7 +117,7 @@ def section(page: Page, title: str, q: dict[str, Any], image: str | None = None)
     n = counted(q)
     pol = q["policy"]
     page += ["", f"Counted from the rows: the oracle walks {n['oracle_walks']} of {n['plants']} plants; where it walks, "
-             f"the adaptive IO controller walks {n['adaptive-io where the oracle walks']}, the `{pol}` specialist "
+             f"the adaptive IO controller walks {n['adaptive-io where the oracle walks']}, `{pol}` "
              f"{n[pol + ' where the oracle walks']}, " + ", ".join(
                  f"`{a}` {n[a + ' where the oracle walks']}" for a in q["against"]) +
              f", the original IO controller {n['io where the oracle walks']} and the CLF-QP "
@@ -152,7 +152,11 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
         page += [f"`{family_policy['policy']}` is recipe `family-dr` (`rl.recipes.EXPERIMENTS`): the shipped method "
                  "trained on a plant of the family per episode with the 14 states alone (no plant information), "
                  "selected on the first 4 plants of seed 10 000 (`rl.recipes.VALIDATION_SEED`); measured here on the "
-                 "plants of section 1, with the specialist `" + pol_of(family_policy) + "` against it.", ""]
+                 "plants of section 1, with `" + pol_of(family_policy) + "` against it. Made by `python -m rl train "
+                 "--recipe family-dr --seeds 0-1 --workers 2 --out runs/family-dr` (about 4 min per seed on 2 cores; "
+                 "seed 0's selected step " + str(family_policy.get("card_steps", "?")) + "; its `best.pt` and `best.json` "
+                 "copied as `family-dr-s0.pt` / `.json`) and `python -m rl quality family-dr-s0.pt --plants 100 "
+                 "--plant-seed 2027 --against scale3 --workers 2 --json`.", ""]
     page.section("Verdict")
     pol = lag["policy"]
     ad = [n["adaptive-io where the oracle walks"] for n in (n_lag, n_rig)]
