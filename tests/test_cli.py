@@ -217,9 +217,15 @@ def test_ctrl_c_ends_a_command_in_one_line_not_a_traceback():
     import sys
     import time
 
+    # a shell's background job (e.g. `make test &`) inherits SIGINT ignored, and Python then installs no handler:
+    # the child gets the terminal's default disposition, as a command typed at a prompt has
     p = subprocess.Popen([sys.executable, "-m", "rabbit_hzd", "simulate", "--steps", "100000", "--no-check"],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # past the imports, walking
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=60)
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        time.sleep(4.0)  # past the imports, walking
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        p.kill()  # never leave a 100 000-step walk running
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
