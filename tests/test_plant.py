@@ -332,17 +332,26 @@ def _cache_count() -> int:
     return int(r.stdout.split(":")[1].split("libraries")[0])
 
 
-def test_fifty_plants_from_one_library_each_walk_as_in_a_fresh_process():
+def test_fifty_plants_from_one_library_each_walk_as_in_a_fresh_process(tmp_path, monkeypatch):
     """A new plant is data: after the first build of each structure (io / oracle, with / without a
     lag), 50 plants of a family and their oracles compile nothing and walk bit for bit as in a
-    fresh process that builds them in the reverse order."""
+    fresh process that builds them in the reverse order.  The test's own copy of the compile cache:
+    the suite's other worker may build other libraries into the shared one meanwhile."""
+    import shutil
     import subprocess
     import sys
 
+    from rabbit_hzd import compiled
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant_family
     from rabbit_hzd.walking import build_closed_loop, named_controller
 
+    own = tmp_path / "cache"
+    own.mkdir()
+    shared = compiled.cache_dir()
+    for f in (list(shared.glob("*.so")) + list(shared.glob("*.so.sha256"))) if shared.is_dir() else []:
+        shutil.copy2(f, own / f.name)
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(own))
     gait = load_gait("rl_trajectory1")
     plants = parse_plant_family(FAMILY).sample(50, 3)
     assert {p.actuator_lag for p in plants} == {0.0, 0.005}
