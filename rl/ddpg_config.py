@@ -135,6 +135,12 @@ class DDPGConfig:
         if self.total_steps > MAX_TOTAL_STEPS:
             raise ValueError(f"total_steps {self.total_steps} is more than {MAX_TOTAL_STEPS} (at a few hundred "
                              "environment steps a second, months of training)")
+        for name, bound, why in (("eval_episodes", 10_000, "each a whole episode, at every evaluation"),
+                                 ("batch_size", 1_000_000, "one minibatch's tensors in memory"),
+                                 ("gradient_steps", 10_000, "per environment step"),
+                                 ("train_freq", 1_000_000, "environment steps between updates")):
+            if getattr(self, name) > bound:
+                raise ValueError(f"{name} {getattr(self, name)} is more than {bound} ({why})")
         if self.buffer_size > MAX_BUFFER:
             raise ValueError(f"buffer_size {self.buffer_size} is more than {MAX_BUFFER} transitions (the buffer is "
                              "allocated up front)")
