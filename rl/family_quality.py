@@ -140,29 +140,27 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     dt = spec.rk4_step()
 
     def loop_of(name: str, hold=None):
-        ctl = named_controller(name if name in ("io", "oracle", "clf-qp") else "io", **common)
-        if hold is not None:
-            ctl = replace(ctl, correction=HeldCorrection(hold, period, kind="rl" if name != "adaptive-io"
-                                                         else "adaptive-io", source=name))
+        """A reference by its core name (``adaptive-io`` sampled at the agent period), or a policy's held terms."""
+        if hold is None:
+            ctl = named_controller(name, **common)
+            if ctl.adaptive is not None:
+                ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
+        else:
+            ctl = replace(named_controller("io", **common), correction=HeldCorrection(hold, period, kind="rl",
+                                                                                      source=name))
         return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
 
     ref_loop = loop_of("oracle")
     starts = _starts(ref_loop, cfg.perturbed, seed, index)
     row: dict[str, Any] = {"index": int(index), "plant": spec.text(), "controllers": {}}
 
-    def run_steps(loop, make_hold=None):
+    def run_steps(loop):  # each run its own estimator, for adaptive-io (ClosedLoop.run_kwargs)
         def run(x0):
-            kw = {} if make_hold is None else {"hold": make_hold()}
-            return loop.run(x0, steps=cfg.steps, record=False, **kw).steps_completed
+            return loop.run(x0, steps=cfg.steps, record=False).steps_completed
         return run
 
     for name in cfg.references:
-        if name == "adaptive-io":
-            nominal = loop_of("io").nominal
-            loop = loop_of("adaptive-io", hold=AdaptiveMassScale(nominal, period, lim))
-            walked = _walks(run_steps(loop, lambda: AdaptiveMassScale(nominal, period, lim)), starts, cfg.steps)
-        else:
-            walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
+        walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
         row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
     for name, pol in policies.items():
         loop = loop_of(name, hold=pol.hold)
