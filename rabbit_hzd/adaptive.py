@@ -24,6 +24,20 @@ correction gave there (saturated at the torque limit, if one is given),
 A period that contains an impact (the hold is sampled again at each impact) is not used.  On a
 non-uniform plant (per-link scales, a payload, damping, a lag) the model is wrong and s_hat is the
 least-squares mass scale of the recent periods: a reference, not an exact correction.
+
+**An inner correction** (``inner``, or :meth:`AdaptiveMassScale.compose`'s ``w``): a held correction
+[vec(alpha_r), beta_r] of the *normalized* plant, scaled with the estimate,
+``u = s_hat (u_IO + alpha_r v + beta_r)``, i.e. the held terms
+
+.. math::
+
+    \\alpha = (\\hat s - 1) (L_gL_f y)^{-1} + \\hat s\\,\\alpha_r, \\qquad
+    \\beta = -(\\hat s - 1)(L_gL_f y)^{-1} L_f^2 y + \\hat s\\,\\beta_r .
+
+A plant whose masses and inertias are s times another's moves under u as the other does under u / s,
+so with s_hat = s the inner correction acts on the plant divided by its mass scale: a correction
+learned for the residual mismatch (per-link, payload, damping, lag) holds at every mass scale.  The
+regressor uses the torque of the whole correction.
 """
 from __future__ import annotations
 
@@ -78,18 +92,24 @@ class AdaptiveMassScale:
         The nominal IO controller (its model's Lie derivatives, its psi_a).
     period : float
         The agent period T [s] at which the simulator samples the hold.
-    torque_limit : float or None
+    torque_limit : float, array (4) or None
         The plant's symmetric torque limit [N m], applied to the torque in the regressor.
     settings : AdaptiveSettings, optional
+    inner : callable, optional
+        ``x -> [vec(alpha_r), beta_r]`` (20): a correction of the normalized plant, scaled by s_hat
+        (see the module docstring); None: none (the adaptive IO controller).
     """
 
     def __init__(self, controller, period: float, torque_limit: float | None = None,
-                 settings: AdaptiveSettings | None = None) -> None:
+                 settings: AdaptiveSettings | None = None, inner=None) -> None:
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+        if inner is not None and not callable(inner):
+            raise ValueError(f"inner must be callable x -> [vec(alpha_r), beta_r] or None, got {type(inner).__name__}")
+        self.inner = inner
         self.controller = controller
         self.period = float(period)
-        self.limit = None if torque_limit is None else float(torque_limit)
+        self.limit = None if torque_limit is None else np.asarray(torque_limit, float)
         self.settings = settings or AdaptiveSettings()
         self.reset()
 
@@ -114,7 +134,13 @@ class AdaptiveMassScale:
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
-        that ends here."""
+        that ends here (with the inner correction's terms at ``x``, if one was given)."""
+        return self.compose(t, x, None if self.inner is None else self.inner(x))
+
+    def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
+        """The held input [vec(alpha), beta] (20) at a sampling instant with the inner correction
+        ``w_inner`` = [vec(alpha_r), beta_r] (20, or None: none), after the update on the period that
+        ends here: ``u = s_hat (u_IO + alpha_r v + beta_r)``."""
         t = float(t)
         if self._prev is not None and t < self._prev[0]:
             self.reset()  # a new walk
@@ -130,6 +156,11 @@ class AdaptiveMassScale:
         alpha = (s_hat - 1.0) * a_inv
         beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"])
         w = np.concatenate([alpha.ravel(order="F"), beta])
+        if w_inner is not None:
+            wi = np.asarray(w_inner, float)
+            if wi.shape != (20,) or not np.isfinite(wi).all():
+                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
+            w = w + s_hat * wi
         self._w = w
         self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w))
         self.history.append((t, s_hat))

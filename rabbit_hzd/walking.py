@@ -109,7 +109,9 @@ class ControllerSpec:
     ||v - ydd||^2) or 'torque' (:class:`~rabbit_hzd.controller.IOController` ``loss_metric``)."""
     adaptive: AdaptiveSettings | None = None
     """The adaptive IO controller instead (:mod:`rabbit_hzd.adaptive`: the mass scale estimated online,
-    u = s_hat u_IO held every ``adaptive.period``); law 'io', model 'io', no other correction."""
+    u = s_hat u_IO held every ``adaptive.period``); law 'io', model 'io'. With a ``correction`` (its hold
+    and period the estimator's) the correction is the inner one, scaled with the estimate: u = s_hat
+    (u_IO + alpha v + beta) (:class:`~rabbit_hzd.adaptive.AdaptiveMassScale` ``inner``)."""
 
     def __post_init__(self) -> None:
         if self.model not in CONTROLLERS:
@@ -134,9 +136,13 @@ class ControllerSpec:
             if not isinstance(self.adaptive, AdaptiveSettings):
                 raise ValueError(f"ControllerSpec.adaptive must be an AdaptiveSettings or None, got "
                                  f"{type(self.adaptive).__name__}")
-            if self.law != "io" or self.model != "io" or self.correction is not None or self.v_offset:
+            if self.law != "io" or self.model != "io" or self.v_offset:
                 raise ValueError("ControllerSpec.adaptive is the IO controller on the nominal model with an estimated "
-                                 "mass scale: law 'io', model 'io', no other correction")
+                                 "mass scale: law 'io', model 'io', no v_offset")
+            if self.correction is not None and abs(self.correction.period - self.adaptive.period) > 1e-12:
+                raise ValueError(f"ControllerSpec.adaptive with a correction: the correction is held at the estimator's "
+                                 f"samples, so its period ({self.correction.period:g} s) must be adaptive.period "
+                                 f"({self.adaptive.period:g} s)")
         from .controller import LOSS_METRICS
 
         if self.loss_metric not in LOSS_METRICS:
@@ -150,7 +156,7 @@ class ControllerSpec:
             return (("clf-qp" if self.model == "io" else "clf-qp-oracle") + ("-contact" if self.clf.contact else "")
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         if self.adaptive is not None:
-            return "adaptive-io"
+            return "adaptive-io" + (f"+{self.correction.kind}" if self.correction is not None else "")
         return self.correction.kind if self.correction is not None else self.model
 
     def run_kwargs(self) -> dict:
@@ -419,7 +425,14 @@ class ClosedLoop:
         if spec.adaptive is not None:  # a fresh estimator per run, on the nominal model's terms
             from .adaptive import AdaptiveMassScale
 
-            hold = AdaptiveMassScale(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive)
+            inner = None
+            if spec.correction is not None:
+                if spec.correction.hold is None:
+                    raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
+                                     "is None): step ClosedLoop.start(...) with AdaptiveMassScale.compose instead")
+                inner_hold = spec.correction.hold
+                inner = lambda x, h=inner_hold: h(0.0, x)  # noqa: E731 (a state feedback, sampled by the estimator)
+            hold = AdaptiveMassScale(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive, inner=inner)
             return {"torque_limit": spec.torque_limit, "hold": hold, "control_period": spec.adaptive.period}
         if spec.law != "clf-qp":
             return spec.run_kwargs()

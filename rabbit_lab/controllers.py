@@ -126,8 +126,13 @@ def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
         from dataclasses import replace
 
         return ResolvedController(replace(qp, correction=policy_correction(policy)), policy)
+    adaptive = None
+    if policy.base == "adaptive":  # the correction inside the adaptive IO controller's estimated mass scale
+        from rabbit_hzd.adaptive import AdaptiveSettings
+
+        adaptive = AdaptiveSettings(period=float(policy.agent_period))
     spec = ControllerSpec(model="io", epsilon=policy.epsilon if epsilon is None else epsilon, a=a,
-                          torque_limit=torque_limit, correction=policy_correction(policy))
+                          torque_limit=torque_limit, correction=policy_correction(policy), adaptive=adaptive)
     return ResolvedController(spec, policy)
 
 

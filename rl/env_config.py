@@ -85,6 +85,11 @@ class EnvConfig:
     """The controller the correction enhances: ``"io"`` (the paper's, u = u_IO + alpha v + beta), or
     ``"clf-qp"`` / ``"clf-qp-contact"`` (the CLF-QP solved every 1 ms in the compiled loop, reading the
     correction as its model: the RL-enhanced CLF-QP, issue 28; the loss is the model's error)."""
+    base: str = "io"
+    """The controller the action corrects: ``"io"`` (the paper's IO controller on the nominal model) or
+    ``"adaptive"`` (the adaptive IO controller, :mod:`rabbit_hzd.adaptive`: the plant's mass scale s_hat
+    estimated online every agent period, and the action's correction scaled with it, u = s_hat (u_IO +
+    alpha v + beta); the action box is the one of a 50 % mismatch; issue 27)."""
     check: bool = True
     """Refuse a gait failing its consistency checks."""
 

@@ -139,15 +139,18 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     common = dict(epsilon=setting["epsilon"], a=setting["a"], torque_limit=lim)
     dt = spec.rk4_step()
 
-    def loop_of(name: str, hold=None):
-        """A reference by its core name (``adaptive-io`` sampled at the agent period), or a policy's held terms."""
+    def loop_of(name: str, hold=None, base: str = "io"):
+        """A reference by its core name (``adaptive-io`` sampled at the agent period), or a policy's held terms
+        (``base="adaptive"``: inside the adaptive IO controller's mass scale)."""
         if hold is None:
             ctl = named_controller(name, **common)
             if ctl.adaptive is not None:
                 ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
         else:
-            ctl = replace(named_controller("io", **common), correction=HeldCorrection(hold, period, kind="rl",
-                                                                                      source=name))
+            ctl = named_controller("adaptive-io" if base == "adaptive" else "io", **common)
+            if ctl.adaptive is not None:
+                ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
+            ctl = replace(ctl, correction=HeldCorrection(hold, period, kind="rl", source=name))
         return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
 
     ref_loop = loop_of("oracle")
@@ -163,7 +166,7 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
         walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
         row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
     for name, pol in policies.items():
-        loop = loop_of(name, hold=pol.hold)
+        loop = loop_of(name, hold=pol.hold, base=pol.base)
         walked = _walks(run_steps(loop), starts, cfg.steps)
         row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
 
@@ -184,7 +187,8 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
             ad = AdaptiveMassScale(nominal, period, lim)
             r = rollout(gait, spec.scale, steps=m, hold=ad, timed=True, **meas)
         else:
-            r = rollout(gait, spec.scale, steps=m, hold=lambda x, p=pol: p.hold(0.0, x), action=act, **meas)
+            r = rollout(gait, spec.scale, steps=m, hold=lambda x, p=pol: p.hold(0.0, x), action=act, base=pol.base,
+                        **meas)
         loss = float(r.loss.mean()) if r.loss.size else None
         c = row["controllers"][name]
         c["walk_20"] = r.steps

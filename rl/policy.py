@@ -134,6 +134,12 @@ class Policy:
         return self.act(obs)
 
     @property
+    def base(self) -> str:
+        """The controller the policy corrects (``RabbitIO-v0``'s ``base``): ``"io"``, or ``"adaptive"`` (its
+        correction scaled by the adaptive IO controller's online mass scale, sampled at its agent period)."""
+        return str(self.card.get("env_kwargs", {}).get("base", "io"))
+
+    @property
     def action_map(self) -> str:
         """How the action's last four components are read (``RabbitIO-v0``'s ``action_map``)."""
         return str(self.card.get("env_kwargs", {}).get("action_map", "alpha_beta"))

@@ -142,7 +142,8 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
             action: Callable[[np.ndarray], np.ndarray] | None = None,
             torque_limit=None, epsilon: float = 0.1, a: float = 0.9, agent_period: float = 0.01,
             x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output",
-            plant=None, timed: bool = False, dt: float | None = None, law: str = "io") -> Rollout:
+            plant=None, timed: bool = False, dt: float | None = None, law: str = "io",
+            base: str = "io") -> Rollout:
     """Walk ``steps`` steps on a plant (from ``x0``, default the gait's x+).
 
     The plant is ``plant`` (a :class:`rabbit_hzd.plant.PlantSpec`, its text or dict; None: the
@@ -157,7 +158,10 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     :class:`rabbit_hzd.adaptive.AdaptiveMassScale`).  ``dt`` is the RK4 step [s] (default 1 ms, or a
     shorter actuator lag: :meth:`rabbit_hzd.plant.PlantSpec.rk4_step`).  ``law``: the controller the
     held input enhances, ``"io"`` or the CLF-QP reading it as its model (``"clf-qp"``,
-    ``"clf-qp-contact"``; without ``hold`` the CLF-QP on the plant's model walks).
+    ``"clf-qp-contact"``; without ``hold`` the CLF-QP on the plant's model walks).  ``base="adaptive"``:
+    ``hold`` is the inner correction of a fresh adaptive IO controller sampled every ``agent_period``
+    (:class:`rabbit_hzd.adaptive.AdaptiveMassScale`, ``u = s_hat (u_IO + alpha v + beta)``; a policy
+    trained with ``RabbitIO-v0(base="adaptive")``).
     """
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
@@ -181,7 +185,18 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     if hold == EXACT and not spec.has_exact_correction:
         raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
                          "correction")
+    if base not in ("io", "adaptive"):
+        raise ValueError(f"rollout: base must be 'io' or 'adaptive', got {base!r}")
+    if base == "adaptive" and (hold is None or isinstance(hold, str) or law != "io"):
+        raise ValueError("rollout(base='adaptive') needs a held correction (the inner one) and law 'io'")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
+    if base == "adaptive":
+        from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+
+        inner, was_timed = hold, timed
+        hold = AdaptiveMassScale(loop.nominal, agent_period, torque_limit, AdaptiveSettings(period=agent_period),
+                                 inner=(lambda x: inner(0.0, x)) if was_timed else inner)
+        timed = True
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
     if hold is None:
         while st.steps < steps and not st.done:
@@ -255,7 +270,8 @@ def _setting(env_kwargs: dict) -> dict:
             "plant": parse_plant(kw.get("plant")).text(scale=False),
             "torque_limit": None if lim is None else [float(v) for v in np.broadcast_to(lim, (4,))],
             "epsilon": float(kw.get("epsilon", 0.1)), "a": float(kw.get("a", 0.9)),
-            "agent_period": float(kw.get("agent_period", 0.01)), "law": kw.get("law", "io")}
+            "agent_period": float(kw.get("agent_period", 0.01)), "law": kw.get("law", "io"),
+            "base": kw.get("base", "io")}
 
 
 def _references(setting: dict, steps: int, cache: dict | None) -> tuple[Rollout | None, Rollout]:
@@ -292,7 +308,7 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     common = dict(epsilon=st["epsilon"], a=st["a"], agent_period=st["agent_period"],
                   torque_limit=st["torque_limit"], plant=st["plant"], law=st["law"])
     rp = rollout(st["gait"], st["scale"], steps=cfg.walk_steps, measure=True, hold=hold, action=action,
-                 **common)
+                 base=st["base"], **common)
     re, ro = _references(st, cfg.walk_steps, references)
     out: dict[str, Any] = {"setting": st, "walk": {"steps": rp.steps, "stop_reason": rp.stop_reason,
                                                    "of": cfg.walk_steps}}
@@ -366,7 +382,7 @@ def quality(policy, config: QualityConfig | None = None, *, progress: Callable[[
     limit = kw.get("torque_limit")
     common = dict(epsilon=float(kw.get("epsilon", 0.1)), a=float(kw.get("a", 0.9)),
                   agent_period=pol.agent_period, plant=kw.get("plant"), law=kw.get("law", "io"))
-    act = dict(hold=lambda x: pol.hold(0.0, x), action=pol.act, **common)
+    act = dict(hold=lambda x: pol.hold(0.0, x), action=pol.act, base=pol.base, **common)
 
     say(f"walks of {cfg.walk_steps} steps from x+ (policy, exact correction, oracle)")
     out: dict[str, Any] = {"policy": pol.name}

@@ -39,7 +39,7 @@ from .env_config import DEFAULT_AGENT_PERIOD, EnvConfig  # noqa: F401 (re-export
 __all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
-           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS"]
+           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS", "BASES"]
 
 ACTION_MAPS = ("alpha_beta", "alpha_du")
 """How the last four action components are read: ``"alpha_beta"`` beta itself (the paper's),
@@ -55,6 +55,8 @@ EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
 
 LAWS = ("io", "clf-qp", "clf-qp-contact")
+BASES = ("io", "adaptive")
+"""The controllers an action can correct (``EnvConfig.base``)."""
 """The controllers a correction enhances (``law``): the IO controller (the paper's), or the CLF-QP reading
 the correction as its model (without, or with its contact rows)."""
 
@@ -350,6 +352,12 @@ class RabbitIOEnv(gym.Env):
             raise ValueError(f"law {self.law!r} (the correction read as the CLF-QP's model) takes the paper's "
                              "action map, no v_noise (the QP's virtual input is not psi_a's) and no torque_noise "
                              "(it would perturb the QP's model, not the torque)")
+        if c.base not in BASES:
+            raise ValueError(f"base must be one of {BASES}, got {c.base!r}")
+        self.base = c.base
+        if self.base != "io" and (self.law != "io" or v_noise or c.torque_noise or action_map != "alpha_beta"):
+            raise ValueError(f"base {self.base!r} (the correction scaled by the adaptive controller's mass scale) takes "
+                             "law 'io', the paper's action map, no v_noise and no torque_noise")
         self.gait = _resolve_gait(gait)
         if check:
             from rabbit_hzd.walking import gait_consistency
@@ -511,8 +519,16 @@ class RabbitIOEnv(gym.Env):
         self._p_field = self.simulator.loop.pack_parameters(limit)
         self._w_zero = np.zeros(self.simulator.law.n_hold)
         self._plant_text = spec.text()
+        self._adaptive = None
+        if self.base == "adaptive":  # the estimator, on the nominal model's terms (reset with each episode)
+            from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+
+            self._adaptive = AdaptiveMassScale(self._original, self.agent_period, self.torque_limit,
+                                               AdaptiveSettings(period=self.agent_period))
 
     def _default_action_scale(self) -> np.ndarray:
+        if self.base == "adaptive":  # a correction of the plant divided by its mass scale: a 50 % mismatch's box
+            return correction_scales(self._original, box_reference_scale(1.0))
         box = correction_scales(self._original, box_reference_scale(self.scale))
         if self._oracle is not None:  # the plant's own correction, at least the uniform floor
             box = np.maximum(box, correction_scales(self._original, 1.0, exact=self._rigid_correction))
@@ -636,6 +652,8 @@ class RabbitIOEnv(gym.Env):
             x0 = perturb_post_impact(self.model, self.gait.x_plus, self.init_noise, self.np_random,
                                      accept=self._contact_refusal)
         self._stepper = self._start(x0)
+        if self._adaptive is not None:
+            self._adaptive.reset()
         return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0, "plant": self._plant_text}
 
     def step(self, action):
@@ -662,6 +680,8 @@ class RabbitIOEnv(gym.Env):
         wa *= self.action_scale
         if self.action_map == "alpha_du":  # beta = du - alpha v(x) at the period start
             wa[NU * NU:] -= wa[:NU * NU].reshape(NU, NU, order="F") @ self._original.evaluate(st._x)["v"]
+        if self._adaptive is not None:  # u = s_hat (u_IO + alpha v + beta), after the estimate's update
+            wa[:] = self._adaptive.compose(st.t, st.x, wa.copy())
         if self.torque_noise:
             w[NU * NU:N_ACTIONS] += self.torque_noise * self.np_random.standard_normal(NU)
         if self.v_noise:

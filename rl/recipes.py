@@ -48,7 +48,7 @@ __all__ = ["Recipe", "RECIPES", "LEGACY", "get_recipe", "train_recipe", "recipe_
            "selection_key", "RecipeError", "TRAINING_GAIT", "check_run_dir", "METHOD_ENV", "LEARNER",
            "SETTING_FIELDS", "PLANT_FIELDS", "RUN_FIELDS", "RunLock", "check_seeds_dir", "write_json_atomic",
            "RUN_MARKER", "SEEDS_MARKER", "LOCK_NAME", "VALIDATION_SEED", "VALIDATION_PLANTS",
-           "validation_settings", "family_measures", "EXPERIMENTS"]
+           "validation_settings", "family_measures", "EXPERIMENTS", "FAMILY_GOALS", "WARM_STARTS"]
 
 TRAINING_GAIT = "rl_trajectory1"
 """The gait every recipe trains on (the paper's trajectory 1)."""
@@ -358,6 +358,17 @@ EXPERIMENTS: dict[str, Recipe] = {
                             "domain randomization: a plant of the uncertain robot's family per episode (issue 27), "
                             "the 14 states alone in the observation (no plant information); selected on the "
                             f"first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
+    "family-adaptive": Recipe(name="family-adaptive", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
+                                                                              base="adaptive"),
+                              steps=40_000, changes=_CHANGES + (
+                                  "the uncertain robot's family (issue 27), a plant per episode, with the correction "
+                                  "inside the adaptive IO controller (base adaptive): u = s_hat (u_IO + alpha v + "
+                                  "beta), s_hat the plant's mass scale estimated online by least squares every agent "
+                                  "period; a plant whose masses are s times another's moves under u as the other "
+                                  "under u / s, so the policy learns the residual mismatch of the plant divided by "
+                                  "its mass scale (per-link, payload, damping, lag), the 14 states alone in the "
+                                  "observation; the action box that of a 50 % mismatch; selected on the first "
+                                  f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
@@ -370,6 +381,13 @@ EXPERIMENTS: dict[str, Recipe] = {
     "sat40": dataclasses.replace(RECIPES["sat45"], name="sat40", env=dataclasses.replace(_SAT_ENV, torque_limit=40.0),
                                  changes=_SAT_CHANGES + ("the limit 40 N m (issue 27: past sat45's 45 N m; sat45 "
                                                          "walks 200 steps at 42 N m, not at 40)",)),
+    "scale8": Recipe(name="scale8", env=dataclasses.replace(METHOD_ENV, scale=8.0), steps=10_000, eval_every=2_500,
+                     changes=_CHANGES + (
+                         "a curriculum over the scale (issue 27, past the paper's limitation): started from the "
+                         "selected agent of scale3 (the same seed), then trained at scale 8, where the original IO "
+                         "controller falls 34 % into its first step; the action box is sized by the plant's scale "
+                         "((s - 1) times the model's correction), so the normalized exact correction is the same "
+                         "at every uniform scale and scale3's actor is one for scale 8 from the first step",)),
     "scale3-qp10": Recipe(name="scale3-qp10", env=dataclasses.replace(METHOD_ENV, scale=3.0, law="clf-qp"),
                           steps=40_000, changes=_CHANGES + (_QP_IN_THE_LOOP,)),
     "scale3-qp": Recipe(name="scale3-qp", env=dataclasses.replace(METHOD_ENV, scale=3.0, law="clf-qp",
@@ -406,7 +424,7 @@ sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a pa
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
-WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp"}
+WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3"}
 """Recipes that start from another recipe's selected agent (``best_agent.pt``) of the same seed: ``python
 scripts/train_rabbit_policies.py run NAME`` trains that one first, in its sibling directory."""
 
@@ -481,21 +499,50 @@ def validation_settings(env_kwargs: dict) -> list[dict]:
             for spec in fam.sample(VALIDATION_PLANTS, VALIDATION_SEED)]
 
 
+FAMILY_GOALS = {"loss_ratio_exact": 2.0, "peak_torque_ratio_oracle": 1.2, "saturated_fraction": 0.1}
+"""Issue 27's goals of a family policy, on the validation plants: the loss against each plant's held exact
+correction (median, the plants without their lag), the peak torque against the oracle's (the largest over
+the plants, for the goal's p90 of 100) and the saturated fraction (mean)."""
+
+
 def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references: dict) -> dict:
-    """:func:`rl.quality.core_measures` over the validation plants: medians of the ratios (plants where they
-    are defined), the mean saturation, and the goals met on every plant."""
+    """:func:`rl.quality.core_measures` over the validation plants, in the measures of issue 27's family goals
+    (:data:`FAMILY_GOALS`): the median loss ratio against the held exact correction (a plant with a motor lag
+    has none: measured on the same plant without its lag, as the goal is stated on the plants without one),
+    the median and largest peak torque against the oracle's, the mean saturation; ``core_goals_met`` when
+    every plant walks its 20 steps and the three goals hold."""
     import numpy as np
+
+    from rabbit_hzd.plant import parse_plant
 
     from .quality import core_measures
 
-    per = [core_measures(hold, act, kw_p, references=references) for kw_p in validation_settings(env_kwargs)]
+    settings = validation_settings(env_kwargs)
+    per = [core_measures(hold, act, kw_p, references=references) for kw_p in settings]
+    rigid = []
+    for kw_p, p in zip(settings, per):
+        spec = parse_plant(kw_p.get("plant"), scale=kw_p["scale"])
+        if spec.actuator_lag > 0:
+            text = dataclasses.replace(spec, actuator_lag=0.0).text(scale=False) or None
+            p = core_measures(hold, act, dict(kw_p, plant=text), references=references)
+        rigid.append(p["loss_ratio_exact"])
     out: dict = {}
-    for k in ("loss_ratio_exact", "mean_torque_ratio_oracle", "peak_torque_ratio_oracle", "added_torque_rel_error"):
+    ratios = [r for r in rigid if r is not None]
+    out["loss_ratio_exact"] = float(np.median(ratios)) if ratios else None
+    for k in ("mean_torque_ratio_oracle", "peak_torque_ratio_oracle", "added_torque_rel_error"):
         vals = [p[k] for p in per if p[k] is not None]
         out[k] = float(np.median(vals)) if vals else None
+    peaks = [p["peak_torque_ratio_oracle"] for p in per if p["peak_torque_ratio_oracle"] is not None]
+    out["peak_torque_ratio_oracle_max"] = float(max(peaks)) if peaks else None
     sats = [p["saturated_fraction"] for p in per if p["saturated_fraction"] is not None]
     out["saturated_fraction"] = float(np.mean(sats)) if sats else None
-    out["core_goals_met"] = all(p["core_goals_met"] for p in per)
+    walked = all(p["walk"]["steps"] >= p["walk"]["of"] for p in per)
+    g = FAMILY_GOALS
+    out["core_goals_met"] = bool(walked and len(ratios) == len(per) and len(peaks) == len(per)
+                                 and out["loss_ratio_exact"] <= g["loss_ratio_exact"]
+                                 and out["peak_torque_ratio_oracle_max"] <= g["peak_torque_ratio_oracle"]
+                                 and out["saturated_fraction"] is not None
+                                 and out["saturated_fraction"] <= g["saturated_fraction"])
     out["core_goals_met_plants"] = sum(p["core_goals_met"] for p in per)
     return out
 
@@ -519,7 +566,8 @@ def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
     r = rollout(kw["gait"], float(kw.get("scale", 1.0)), steps=steps, hold=hold, action=act,
                 torque_limit=kw.get("torque_limit"), epsilon=kw.get("epsilon", 0.1), a=kw.get("a", 0.9),
                 agent_period=kw.get("agent_period", 0.01), loss_metric=kw.get("loss_metric", "output"),
-                plant=kw.get("plant"), law=kw.get("law", "io"))  # the card's plant and controller
+                plant=kw.get("plant"), law=kw.get("law", "io"),
+                base=kw.get("base", "io"))  # the card's plant and controller
     return {"loss": float(r.loss.mean()) if r.loss.size else None, "walk20": r.steps,
             "peak_torque_20": r.peak_torque,
             "saturated_fraction": float(np.mean(np.abs(r.actions) > 0.99)) if r.actions.size else None}
@@ -767,7 +815,8 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
             cm = family_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references)
         ev["measures"] = {k: cm[k] for k in ("loss_ratio_exact", "saturated_fraction",
                                              "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
-                                             "added_torque_rel_error", "core_goals_met")}
+                                             "added_torque_rel_error", "core_goals_met",
+                                             "peak_torque_ratio_oracle_max") if k in cm}
         ev["eval_wall_s"] = wall_before + time.perf_counter() - t0 - wall
         with open(out / "evals.jsonl", "a") as fh:
             fh.write(json.dumps(ev) + "\n")

@@ -80,3 +80,47 @@ def test_adaptive_io_is_a_named_controller_of_walks_and_sweeps(gait):
 
     with pytest.raises(ValueError, match="estimate from step to step"):
         analyze_gait(gait, WalkConfig(controller=spec))
+
+
+def test_an_inner_correction_is_scaled_with_the_estimate(gait):
+    """u = s_hat (u_IO + alpha_r v + beta_r) at each sample: the held terms of the composition, against the
+    torque computed from the model's terms at the sample state."""
+    loop = _loop(gait, "scale=2.5")
+    rng = np.random.default_rng(3)
+    w_r = 0.1 * rng.standard_normal(20)
+    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=lambda x: w_r)
+    res = loop.run(steps=2, record=False, hold=ad)
+    assert res.steps_completed == 2 and abs(ad.scale - 2.5) < 0.05  # the estimate is not disturbed by the inner one
+    x = gait.x_plus
+    s_hat = ad.scale
+    w = ad.compose(ad._prev[0] + 0.01, x, w_r)  # one more sample, at x
+    s_hat = ad.history[-1][1]
+    ev = loop.nominal.evaluate(x)
+    u = ev["u_io"] + w[:16].reshape(4, 4, order="F") @ ev["v"] + w[16:]
+    u_r = ev["u_io"] + w_r[:16].reshape(4, 4, order="F") @ ev["v"] + w_r[16:]
+    assert np.allclose(u, s_hat * u_r, rtol=1e-10, atol=1e-9)
+    with pytest.raises(ValueError, match="inner correction must be 20 finite"):
+        ad.compose(ad._prev[0] + 0.01, x, np.full(20, np.nan))
+    with pytest.raises(ValueError, match="inner must be callable"):
+        AdaptiveMassScale(loop.nominal, 0.01, inner=3.0)
+
+
+def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
+    """ControllerSpec(adaptive=..., correction=...) runs the correction as the estimator's inner one; its
+    period must be the estimator's."""
+    w_r = np.zeros(20)
+    w_r[16:] = [2.0, -1.0, 0.5, 0.0]
+    corr = HeldCorrection(lambda t, x: w_r, 0.01, kind="rl")
+    spec = ControllerSpec(adaptive=AdaptiveSettings(), correction=corr)
+    assert spec.name == "adaptive-io+rl"
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant("scale=2"), controller=spec))
+    kw = loop.run_kwargs()
+    assert kw["hold"].inner is not None
+    res = loop.run(steps=3, record=False, **kw)
+    ref_loop = _loop(gait, "scale=2")
+    ref = ref_loop.run(steps=3, record=False, hold=AdaptiveMassScale(ref_loop.nominal, 0.01,
+                                                                     inner=lambda x: w_r))
+    assert res.steps_completed == ref.steps_completed == 3
+    assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
+    with pytest.raises(ValueError, match="must be adaptive.period"):
+        ControllerSpec(adaptive=AdaptiveSettings(), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))

@@ -11,7 +11,7 @@ from rabbit_lab.controllers import resolve
 
 def test_experiment_policies_name_their_recipe_and_are_not_the_shipped_ones():
     names = experiment_policies()
-    assert {"sat40", "scale3-qp"} <= set(names) and not set(names) & set(shipped_policies())
+    assert {"sat40", "scale3-qp", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
     for name in names:
         pol = load_policy(name)
         card = pol.card
@@ -51,3 +51,22 @@ def test_scale3_qp_is_a_model_the_clf_qp_walks_scale_3_with_where_the_nominal_mo
         r = walk(gait, WalkConfig(scale=3.0, controller=resolve(name).spec, steps=steps))
         assert r.steps_completed < steps, name
     assert np.isfinite(rep.peak_torque)
+
+
+def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():
+    """Issue 27's goal 2: the curriculum recipe's policy (scale3's agent, then 2 500 steps at scale 8) walks
+    the paper's trajectory at scale 8, within the 20-step quality goals; the original IO controller falls in
+    its first step."""
+    from rl.quality import core_measures
+    from rl.recipes import _hold_of
+
+    pol = load_policy("scale8")
+    kw = pol.env_kwargs
+    assert kw["scale"] == 8.0 and pol.base == "io"
+    gait = load_gait("rl_trajectory1")
+    rep = walk(gait, WalkConfig(scale=8.0, controller=resolve("rl:scale8").spec, steps=50))
+    assert rep.steps_completed == 50, rep.result.stop_reason
+    cm = core_measures(_hold_of(pol.act, kw), pol.act, kw)
+    assert cm["core_goals_met"], {k: cm[k] for k in ("loss_ratio_exact", "peak_torque_ratio_oracle")}
+    io = walk(gait, WalkConfig(scale=8.0, controller=resolve("io").spec, steps=1))
+    assert io.steps_completed == 0

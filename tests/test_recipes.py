@@ -300,7 +300,7 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
 
     import rl.recipes as recipes
 
-    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp"}
+    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3"}
     with pytest.raises(RecipeError, match="train_rabbit_policies.py run scale3-qp"):
         train_recipe("scale3-qp", 0, tmp_path / "alone", log=None)
     real = recipes.get_recipe
@@ -317,3 +317,22 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
     assert st["recipe"]["ddpg"]["init_from"] == str(parent / "best_agent.pt")
     assert st["recipe"]["env"]["law"] == "clf-qp" and st["recipe"]["env"]["agent_period"] == 0.001
     assert json.loads((parent / "state.json").read_text())["recipe"]["env"]["agent_period"] == 0.01
+
+
+def test_the_scale_curriculum_rests_on_a_box_that_makes_the_exact_correction_scale_free():
+    """scale8 starts from scale3's agent (issue 27): the default action box is sized by the plant's scale,
+    (s - 1) times the model's terms, so the exact correction's *normalized* action is the same at every
+    uniform scale (alpha* = (s - 1) A^-1, beta* = -(s - 1) A^-1 b), and an actor trained at one scale is, in
+    its actions, one for every other."""
+    import numpy as np
+
+    from rl.rabbit_env import RabbitIOEnv
+
+    assert get_recipe("scale8").env.scale == 8.0 and get_recipe("scale8").steps <= 10_000
+    envs = {s: RabbitIOEnv(gait="rl_trajectory1", scale=s) for s in (3.0, 8.0, 20.0)}
+    gait = envs[3.0].gait
+    for x in gait.nodes_x[::5]:
+        acts = [env.correction_to_action(*env.exact_correction(x)) for env in envs.values()]
+        for a in acts[1:]:
+            assert np.allclose(a, acts[0], rtol=1e-9, atol=1e-9)
+        assert np.abs(acts[0]).max() <= 1.0 / 1.5 + 1e-9  # the box's margin: at most 2/3 of it

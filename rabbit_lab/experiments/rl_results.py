@@ -21,7 +21,9 @@ Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_resul
 9. The ablation (``docs/rl_ablation.json``, ``python scripts/rl_ablation.py``).
 10. Past the paper's limitation (issue 27): the smallest torque limit at scale 1 at which a policy
    walks 200 steps (the experiment policy ``sat40`` beside ``sat45``, the IO controller and the oracle),
-   and the largest scale (not yet measured).
+   and the largest uniform scale: the curriculum recipe ``scale8`` over seeds (``RUNS/curriculum/scale8``,
+   its ``scale3`` parents beside it), the method from scratch at scale 8 (``RUNS/curriculum/scale3-at8``)
+   and ``scale3``'s actor with the box of larger scales.
 11. One correction for a family of plants (issue 27): the family measure of ``docs/family_quality.json``
    (``python scripts/family_quality_report.py``), its tables and figures.
 
@@ -358,11 +360,108 @@ def limits_section(lines, policies) -> None:
         print(table.rows[-1]["cells"], flush=True)
     best = min((v for k, v in smallest.items() if k.startswith("rl:") and v is not None), default=None)
     lines += ["", f"Smallest limit a policy walks {STEPS} steps at: {fmt(best, 'g')} N m "
-              f"({'met' if best is not None and best <= 40 else 'missed'}: the goal is 40 N m or less).", "",
-              "**The largest scale** at which a recipe (a curriculum over the scale allowed) gets 200-step walkers "
-              "meeting the 20-step quality goals in 3 of 3 seeds (the goal: 8 or more): not measured yet; the "
-              "shipped `scale3` is the largest so far.", ""]
+              f"({'met' if best is not None and best <= 40 else 'missed'}: the goal is 40 N m or less).", ""]
     lines.data["smallest_torque_limit"] = best
+
+
+REBOX_SCALES = (3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 30.0, 100.0)
+"""Section 10: the uniform scales at which scale3's actor is tried with the box of each scale."""
+
+
+def reboxed(policy, scale: float):
+    """``policy`` (a uniform-scale specialist) with the default action box of another uniform ``scale``:
+    the same actions, read as (s - 1) / (s_train - 1) times its corrections."""
+    from rl.policy import Policy
+    from rl.rabbit_env import RabbitIOEnv
+
+    kw = {k: v for k, v in policy.env_kwargs.items() if k not in ("action_scale", "loss_scale")}
+    env = RabbitIOEnv(**dict(kw, scale=float(scale)))
+    card = dict(policy.card, env_kwargs=env.resolved_kwargs())
+    return Policy(policy.layers, policy.obs_mean, policy.obs_std, card, name=f"{policy.name}@{scale:g}")
+
+
+def scale_section(lines, policies, runs: Path) -> None:
+    """Section 10, continued: the largest uniform scale (issue 27's goal 2), the curriculum recipe ``scale8``
+    over seeds (its run directories under ``runs/scale8``) and scale3's actor re-boxed at larger scales."""
+    from rl.quality import core_measures
+    from rl.recipes import _hold_of, get_recipe
+    from rl.walk_eval import walk_score
+
+    rec = get_recipe("scale8")
+    lines += [f"**The largest scale** at which a recipe (a curriculum over the scale allowed) gets {STEPS}-step "
+              "walkers meeting the 20-step quality goals in 3 of 3 seeds (the goal: 8 or more). The method's box "
+              "is sized by the plant's scale: 1.5 times the exact correction's largest entries, and the exact "
+              "correction of a uniform scale s is (s - 1) times the model's terms (alpha* = (s - 1) A^-1, beta* = "
+              "-(s - 1) A^-1 b). In the normalized action the exact correction is therefore the same at every "
+              "uniform scale (tested), and a plant whose masses are s times the model's moves under u as the "
+              "model under u / s. The curriculum recipe `scale8` (`rl.recipes.EXPERIMENTS`) starts from `scale3`'s "
+              f"selected agent of the same seed and trains {rec.steps} steps at scale 8, where the original IO "
+              "controller falls 34 % into its first step: `python scripts/train_rabbit_policies.py run scale8 "
+              "--seed S` (which trains `scale3` first).", ""]
+    t = lines.table(["seed", "scale3 stage [min]", "scale8 stage [min]", "first goals at 8: steps",
+                     "selected step", "starts walked", "loss / exact", "saturated", "mean / oracle", "peak / oracle",
+                     "du error", "goals"])
+    met = 0
+    cur = runs / "curriculum"  # OUT of `train_rabbit_policies.py run scale8 --out OUT` (scale3's runs beside)
+    seeds = sorted((cur / "scale8").glob("seed*/state.json"))
+    for st_path in seeds:
+        st = json.loads(st_path.read_text())
+        parent = st_path.parent.parent.parent / "scale3" / st_path.parent.name / "state.json"
+        pst = json.loads(parent.read_text()) if parent.exists() else {}
+        best = st.get("best") or {}
+        m = best.get("measures") or {}
+        fg = st.get("first_core_goals")
+        ok = bool(best.get("success") and m.get("core_goals_met"))
+        met += ok
+        t.row([str(st["seed"]), fmt(pst.get("wall_s", float("nan")) / 60, ".1f"), fmt(st["wall_s"] / 60, ".1f"),
+               str(fg["step"]) if fg else "none", str(best.get("step", "—")),
+               f"{sum(n >= STEPS for n in best.get('walked', []))}/{len(best.get('walked', []))}",
+               *[fmt(m.get(k), ".2f") for k in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
+                                                "peak_torque_ratio_oracle", "added_torque_rel_error")],
+               "met" if ok else "missed"],
+              {"recipe": "scale8", "seed": st["seed"], "selected_step": best.get("step"), "walked": best.get("walked"),
+               "measures": m, "first_core_goals": fg, "wall_s": st["wall_s"], "parent_wall_s": pst.get("wall_s"),
+               "goals_met": ok})
+    scratch = sorted((cur / "scale3-at8").glob("seed*/state.json"))
+    lines += ["", f"Seeds meeting the goals at scale 8: {met} of {len(seeds)} "
+              f"({'met' if seeds and met == len(seeds) and len(seeds) >= 3 else 'missed'}: 3 of 3 is the goal)."]
+    for st_path in scratch:  # the ablation: the method from scratch at scale 8 (no curriculum)
+        st = json.loads(st_path.read_text())
+        best, fw = st.get("best") or {}, st.get("first_walker")
+        m = best.get("measures") or {}
+        lines += [f" Without the curriculum (`scale3`'s recipe at scale 8 from scratch, `--env '{{\"scale\": 8}}' "
+                  f"--tag=-at8`, seed {st['seed']}, {st.get('steps')} steps): first walker "
+                  f"{fw['step'] if fw else 'none'}; the selected checkpoint walks {best.get('walked')}, loss / exact "
+                  f"{fmt(m.get('loss_ratio_exact'), '.2f')}, goals {'met' if m.get('core_goals_met') else 'missed'}."]
+        lines.data.setdefault("scale8_scratch", []).append({"seed": st["seed"], "first_walker": fw, "best": best})
+    lines += ["", f"`scale3` itself, its box that of each scale (no training at that scale): {STEPS} steps from x+ "
+              "and 2 perturbed starts, and the 20-step measures from x+ (the original IO controller beside it).", ""]
+    pol = policies.get("scale3")
+    largest = None
+    if pol is not None:
+        t2 = lines.table(["scale", "io: steps from x+", "starts walked", "loss / exact", "peak / oracle",
+                          "du error", "goals"])
+        for sc in REBOX_SCALES:
+            p = reboxed(pol, sc)
+            kw = p.env_kwargs
+            score = walk_score(p.act, kw, 2)
+            cm = core_measures(_hold_of(p.act, kw), p.act, kw)
+            io = walk(load_gait(kw["gait"]), WalkConfig(scale=sc, controller=ControllerSpec(model="io"),
+                                                        steps=STEPS)).result.steps_completed
+            ok = bool(score["success"] and cm["core_goals_met"])
+            largest = sc if ok else largest
+            t2.row([f"{sc:g}", str(io), f"{sum(n >= STEPS for n in score['walked'])}/{len(score['walked'])}",
+                    fmt(cm["loss_ratio_exact"], ".2f"), fmt(cm["peak_torque_ratio_oracle"], ".2f"),
+                    fmt(cm["added_torque_rel_error"], ".2f"), "met" if ok else "missed"],
+                   {"scale": sc, "io_steps": io, "walked": score["walked"],
+                    **{k: cm[k] for k in ("loss_ratio_exact", "peak_torque_ratio_oracle", "added_torque_rel_error",
+                                          "core_goals_met")}})
+            print(t2.rows[-1]["cells"], flush=True)
+        lines += ["", f"Largest scale tried at which the re-boxed `scale3` walks and meets the goals: {fmt(largest, 'g')}"
+                  " (the scales beyond 8 were not trained; the plant's scale is known to the box, as it is to every "
+                  "specialist recipe, and a family of unknown scales is section 11's).", ""]
+    lines.data["largest_scale"] = {"curriculum_seeds_met": met, "curriculum_seeds": len(seeds), "scale": 8.0,
+                                   "reboxed_largest": largest}
 
 
 def family_section(lines, docs: Path) -> None:
@@ -650,6 +749,7 @@ def main(argv=None) -> int:
     quality_table(page, policies, Path(args.quality_v1), docs)
     ablation_table(page, Path(args.ablation))
     limits_section(page, policies)
+    scale_section(page, policies, Path(args.runs) if args.runs else docs / "rl_runs")
     family_section(page, docs)
     differences(page)
     page.finish(data_path, out, time.perf_counter() - t0, policies=list(policies), runs=args.runs)

@@ -1,0 +1,90 @@
+"""RabbitIO-v0(base="adaptive"): the action's correction inside the adaptive IO controller's estimated mass
+scale, u = s_hat (u_IO + alpha v + beta), in the environment, in a policy's controller and in its rollouts."""
+import numpy as np
+import pytest
+
+from rabbit_hzd.adaptive import AdaptiveMassScale
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.plant import parse_plant
+from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+from rl.policy import Policy
+from rl.quality import rollout
+from rl.rabbit_env import RabbitIOEnv
+
+GAIT = "rl_trajectory1"
+PLANT = "scale=2.5,femur_scale=1.2,payload_mass=2"
+
+
+def _stepped_reference(gait, plant, periods, inner=None):
+    """The adaptive IO controller stepped period by period on the loop, as the environment steps it."""
+    ctl = ControllerSpec(correction=HeldCorrection(None, 0.01, kind="rl"))
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
+    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=inner)
+    st = loop.start(gait.x_plus, record=False)
+    xs = []
+    for _ in range(periods):
+        st.advance(ad(st.t, st.x), 0.01, check=False)
+        xs.append(st.x)
+    return np.array(xs), ad
+
+
+def test_the_zero_action_is_the_adaptive_io_controller():
+    gait = load_gait(GAIT)
+    env = RabbitIOEnv(gait=GAIT, plant=PLANT, base="adaptive", episode="walk", max_steps=5)
+    env.reset(seed=0, options={"x0": gait.x_plus})
+    obs = [env.step(np.zeros(20))[0] for _ in range(60)]
+    ref, ad = _stepped_reference(gait, PLANT, 60)
+    assert np.allclose(np.array(obs), ref, atol=1e-10)
+    assert env._adaptive.scale == pytest.approx(ad.scale, abs=1e-12) and ad.scale > 2.0
+
+
+def test_an_action_is_the_inner_correction_scaled_with_the_estimate():
+    gait = load_gait(GAIT)
+    env = RabbitIOEnv(gait=GAIT, plant=PLANT, base="adaptive", episode="walk", max_steps=5)
+    a = np.zeros(20)
+    a[16:] = [0.2, -0.1, 0.05, 0.1]
+    w_r = a * env.action_scale
+    env.reset(seed=0, options={"x0": gait.x_plus})
+    obs = [env.step(a)[0] for _ in range(30)]
+    ref, _ = _stepped_reference(gait, PLANT, 30, inner=lambda x: w_r)
+    assert np.allclose(np.array(obs), ref, atol=1e-10)
+    # the box is a 50 % mismatch's, whatever the plant's scale
+    box = RabbitIOEnv(gait=GAIT, scale=4.0, base="adaptive").action_scale
+    assert np.allclose(box, env.action_scale)
+
+
+@pytest.mark.parametrize("kw, what", [({"law": "clf-qp"}, "law 'io'"), ({"v_noise": 1.0}, "no v_noise"),
+                                      ({"action_map": "alpha_du"}, "action map"), ({"base": "mpc"}, "base must")])
+def test_bad_combinations_are_refused(kw, what):
+    with pytest.raises(ValueError, match=what):
+        RabbitIOEnv(gait=GAIT, base=kw.pop("base", "adaptive"), **kw)
+
+
+def _zero_policy(base):
+    env = RabbitIOEnv(gait=GAIT, base=base)
+    layers = [(np.zeros((8, 14)), np.zeros(8)), (np.zeros((20, 8)), np.zeros(20))]
+    card = {"env_kwargs": env.resolved_kwargs()}
+    return Policy(layers, np.zeros(14), np.ones(14), card, name="zero-adaptive")
+
+
+def test_a_policy_on_the_adaptive_base_runs_inside_it_everywhere():
+    """rl:POLICY of a base-adaptive card resolves to the adaptive IO controller with the policy inside; its
+    rollouts (the quality measures) go through the same composition."""
+    from rabbit_lab.controllers import resolve
+
+    gait = load_gait(GAIT)
+    pol = _zero_policy("adaptive")
+    assert pol.base == "adaptive" and _zero_policy("io").base == "io"
+    spec = resolve("rl:zero-adaptive", policies={"zero-adaptive": pol}).spec
+    assert spec.name == "adaptive-io+rl" and spec.adaptive.period == pol.agent_period
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(PLANT), controller=spec))
+    res = loop.run(steps=3, record=False, **loop.run_kwargs())
+    ref = build_closed_loop(gait, WalkConfig(plant=parse_plant(PLANT), controller=ControllerSpec(
+        adaptive=spec.adaptive))).run(steps=3, record=False)
+    assert res.steps_completed == ref.steps_completed == 3
+    assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
+    r_ad = rollout(GAIT, 1.0, plant=PLANT, steps=3, hold=lambda x: pol.hold(0.0, x), base="adaptive")
+    r_io = rollout(GAIT, 1.0, plant=PLANT, steps=3, hold=lambda x: pol.hold(0.0, x))
+    assert r_ad.steps == 3 and r_io.steps == 0  # the mass scale estimated walks; the nominal model falls
+    with pytest.raises(ValueError, match="base='adaptive'"):
+        rollout(GAIT, 1.0, steps=1, base="adaptive")
