@@ -25,6 +25,13 @@ A period that contains an impact (the hold is sampled again at each impact) is n
 non-uniform plant (per-link scales, a payload, damping, a lag) the model is wrong and s_hat is the
 least-squares mass scale of the recent periods: a reference, not an exact correction.
 
+**The joint damping** (``AdaptiveSettings(damping=True)``): the plant's viscous joint friction -b dq_a at
+the four actuated joints enters as ``ydd = L_f^2 y + (1/s) L_gL_f y (u - b dq_a)``, linear in
+(1/s, b/s), so the same least squares estimates both from the regressors (trapezoids, as above)
+``[L_gL_f y u, -L_gL_f y dq_a]`` and the controller compensates the friction,
+``u = s_hat u_IO + b_hat dq_a`` (held: ``beta`` gains ``b_hat dq_a`` at the sample).  Without it the
+friction of a plant is read as a larger mass scale.
+
 **An inner correction** (``inner``, or :meth:`AdaptiveMassScale.compose`'s ``w``): a held correction
 [vec(alpha_r), beta_r] of the *normalized* plant, scaled with the estimate,
 ``u = s_hat (u_IO + alpha_r v + beta_r)``, i.e. the held terms
@@ -32,7 +39,8 @@ least-squares mass scale of the recent periods: a reference, not an exact correc
 .. math::
 
     \\alpha = (\\hat s - 1) (L_gL_f y)^{-1} + \\hat s\\,\\alpha_r, \\qquad
-    \\beta = -(\\hat s - 1)(L_gL_f y)^{-1} L_f^2 y + \\hat s\\,\\beta_r .
+    \\beta = -(\\hat s - 1)(L_gL_f y)^{-1} L_f^2 y + \\hat s\\,\\beta_r \\;(+\\, \\hat b\\, \\dot q_a
+    \\text{ with the damping}).
 
 A plant whose masses and inertias are s times another's moves under u as the other does under u / s,
 so with s_hat = s the inner correction acts on the plant divided by its mass scale: a correction
@@ -64,6 +72,11 @@ class AdaptiveSettings:
     """Largest mass scale the controller applies."""
     min_excitation: float = 1e-6
     """Periods whose regressor ||phi||^2 is below this [rad^2/s^4] do not update the estimate."""
+    damping: bool = False
+    """Also estimate the joint damping b (viscous friction -b dq_i at q1..q4) and compensate it,
+    u = s_hat u_IO + b_hat dq_a (the module docstring's two-parameter regression)."""
+    damping_max: float = 20.0
+    """Largest joint damping the controller compensates [N m s/rad]."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.period, (int, float)) and np.isfinite(self.period) and 1e-4 <= self.period <= 1.0):
@@ -78,6 +91,10 @@ class AdaptiveSettings:
             raise ValueError("AdaptiveSettings: scale_min < 1 < scale_max is needed (the model is the start)")
         if not (np.isfinite(self.min_excitation) and self.min_excitation >= 0):
             raise ValueError(f"AdaptiveSettings.min_excitation must be non-negative, got {self.min_excitation!r}")
+        if not isinstance(self.damping, bool):
+            raise ValueError(f"AdaptiveSettings.damping must be True or False, got {self.damping!r}")
+        if not (np.isfinite(self.damping_max) and self.damping_max > 0):
+            raise ValueError(f"AdaptiveSettings.damping_max must be a positive number, got {self.damping_max!r}")
 
 
 class AdaptiveMassScale:
@@ -96,8 +113,8 @@ class AdaptiveMassScale:
         The plant's symmetric torque limit [N m], applied to the torque in the regressor.
     settings : AdaptiveSettings, optional
     inner : callable, optional
-        ``x -> [vec(alpha_r), beta_r]`` (20): a correction of the normalized plant, scaled by s_hat
-        (see the module docstring); None: none (the adaptive IO controller).
+        ``(t, x) -> [vec(alpha_r), beta_r]`` (20), sampled with the estimate: a correction of the
+        normalized plant, scaled by s_hat (see the module docstring); None: none (the adaptive IO controller).
     """
 
     def __init__(self, controller, period: float, torque_limit: float | None = None,
@@ -105,7 +122,8 @@ class AdaptiveMassScale:
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive number of seconds, got {period!r}")
         if inner is not None and not callable(inner):
-            raise ValueError(f"inner must be callable x -> [vec(alpha_r), beta_r] or None, got {type(inner).__name__}")
+            raise ValueError(f"inner must be callable (t, x) -> [vec(alpha_r), beta_r] or None, got "
+                             f"{type(inner).__name__}")
         self.inner = inner
         self.controller = controller
         self.period = float(period)
@@ -114,9 +132,11 @@ class AdaptiveMassScale:
         self.reset()
 
     def reset(self) -> None:
-        """Start from the model: theta = 1, its variance p0, no previous sample."""
+        """Start from the model: theta = 1 (and b = 0), variance p0, no previous sample."""
         self.theta = 1.0
         self.var = float(self.settings.p0)
+        self.psi = 0.0  # b / s (with settings.damping)
+        self._info = np.eye(2) / float(self.settings.p0)  # the inverse covariance of (theta, psi)
         self.updates = 0
         self._prev = None  # (t, dy, Lf2y, LgLfy @ u at the period start)
         self._w = None  # the correction held since the last sample
@@ -128,6 +148,14 @@ class AdaptiveMassScale:
         s = self.settings
         return float(np.clip(1.0 / self.theta, s.scale_min, s.scale_max)) if self.theta > 0 else s.scale_max
 
+    @property
+    def damping(self) -> float:
+        """The joint damping compensated [N m s/rad]: psi / theta clipped to [0, damping_max] (0 without
+        ``settings.damping``)."""
+        if not self.settings.damping or not self.theta > 0:
+            return 0.0
+        return float(np.clip(self.psi / self.theta, 0.0, self.settings.damping_max))
+
     def _torque(self, ev: dict, w: np.ndarray) -> np.ndarray:
         u = ev["u_io"] + w[:16].reshape(4, 4, order="F") @ ev["v"] + w[16:20]
         return u if self.limit is None else np.clip(u, -self.limit, self.limit)
@@ -135,26 +163,31 @@ class AdaptiveMassScale:
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
         that ends here (with the inner correction's terms at ``x``, if one was given)."""
-        return self.compose(t, x, None if self.inner is None else self.inner(x))
+        return self.compose(t, x, None if self.inner is None else self.inner(t, x))
 
     def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant with the inner correction
         ``w_inner`` = [vec(alpha_r), beta_r] (20, or None: none), after the update on the period that
-        ends here: ``u = s_hat (u_IO + alpha_r v + beta_r)``."""
+        ends here: ``u = s_hat (u_IO + alpha_r v + beta_r)`` (``+ b_hat dq_a`` with ``settings.damping``)."""
         t = float(t)
         if self._prev is not None and t < self._prev[0]:
             self.reset()  # a new walk
         ev = self.controller.evaluate(x)
+        x = np.asarray(x, float)
+        dq_a = x[7 + 2:7 + 6]  # the actuated joints' rates (q1..q4)
         if self._prev is not None and self._w is not None:
-            t0, dy0, b0, phi0 = self._prev
+            t0, dy0, b0, phi0, fric0 = self._prev
             if abs((t - t0) - self.period) <= 1e-9 * max(1.0, self.period):  # a whole period, no impact in it
                 z = (ev["dy"] - dy0) / (t - t0) - 0.5 * (b0 + ev["Lf2y"])
                 phi = 0.5 * (phi0 + ev["LgLfy"] @ self._torque(ev, self._w))
-                self._update(z, phi)
+                if self.settings.damping:
+                    self._update2(z, np.column_stack([phi, -0.5 * (fric0 + ev["LgLfy"] @ dq_a)]))
+                else:
+                    self._update(z, phi)
         s_hat = self.scale
         a_inv = np.linalg.inv(ev["LgLfy"])
         alpha = (s_hat - 1.0) * a_inv
-        beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"])
+        beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"]) + self.damping * dq_a
         w = np.concatenate([alpha.ravel(order="F"), beta])
         if w_inner is not None:
             wi = np.asarray(w_inner, float)
@@ -162,7 +195,7 @@ class AdaptiveMassScale:
                 raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
             w = w + s_hat * wi
         self._w = w
-        self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w))
+        self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w), ev["LgLfy"] @ dq_a)
         self.history.append((t, s_hat))
         return w
 
@@ -175,4 +208,18 @@ class AdaptiveMassScale:
         gain = self.var / (lam + self.var * pp)
         self.theta += gain * float(phi @ (z - self.theta * phi))
         self.var = (self.var - gain * self.var * pp) / lam
+        self.updates += 1
+
+    def _update2(self, z: np.ndarray, phi: np.ndarray) -> None:
+        """One recursive-least-squares step of z = phi (theta, psi) (phi 4 x 2), in information form:
+        I <- lambda I + phi^T phi, (theta, psi) += I^-1 phi^T (z - phi (theta, psi))."""
+        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(z))) or float(np.sum(phi[:, 0] ** 2)) < \
+                self.settings.min_excitation:
+            return
+        info = self.settings.forgetting * self._info + phi.T @ phi
+        est = np.array([self.theta, self.psi])
+        est = est + np.linalg.solve(info, phi.T @ (z - phi @ est))
+        self._info = info
+        self.theta, self.psi = float(est[0]), float(est[1])
+        self.var = float(np.linalg.inv(info)[0, 0])
         self.updates += 1

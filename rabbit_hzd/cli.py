@@ -263,7 +263,8 @@ CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the p
                    "clf-qp / clf-qp-oracle: the torque-bounded CLF-QP on the same (solved in the compiled "
                    "loop every 1 ms); clf-qp-contact / clf-qp-oracle-contact: with the model's unilateral "
                    "contact and friction cone (0.9 mu, normal force >= 20 N) in the QP; adaptive-io: the IO "
-                   "controller with the mass scale estimated online")
+                   "controller with the mass scale estimated online; adaptive-io-damping: the joint damping "
+                   "estimated and compensated too")
 """Help of ``--controller`` for the core's controllers."""
 
 

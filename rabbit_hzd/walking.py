@@ -156,7 +156,8 @@ class ControllerSpec:
             return (("clf-qp" if self.model == "io" else "clf-qp-oracle") + ("-contact" if self.clf.contact else "")
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         if self.adaptive is not None:
-            return "adaptive-io" + (f"+{self.correction.kind}" if self.correction is not None else "")
+            return ("adaptive-io" + ("-damping" if self.adaptive.damping else "")
+                    + (f"+{self.correction.kind}" if self.correction is not None else ""))
         return self.correction.kind if self.correction is not None else self.model
 
     def run_kwargs(self) -> dict:
@@ -177,7 +178,8 @@ class ControllerSpec:
         return out
 
 
-CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact", "clf-qp-oracle-contact")
+CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact", "clf-qp-oracle-contact",
+                    "adaptive-io-damping")
 """The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
 
 
@@ -189,13 +191,14 @@ def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
     ``clf-qp-oracle``: the CLF-QP (settings ``clf``, default :class:`ClfQpSettings`) on the
     same; ``clf-qp-contact`` and ``clf-qp-oracle-contact``: the same with the QP's contact rows
     (``clf.contact`` set); ``adaptive-io``: the IO controller on the nominal model with the mass
-    scale estimated online (:mod:`rabbit_hzd.adaptive`). ``epsilon`` defaults to 0.1 s.
+    scale estimated online (:mod:`rabbit_hzd.adaptive`); ``adaptive-io-damping``: the same with the joint
+    damping estimated online and compensated too. ``epsilon`` defaults to 0.1 s.
     """
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
-    if name == "adaptive-io":
+    if name.startswith("adaptive-io"):
         return ControllerSpec(epsilon=0.1 if epsilon is None else epsilon, a=a, torque_limit=torque_limit,
-                              adaptive=AdaptiveSettings())
+                              adaptive=AdaptiveSettings(damping=name == "adaptive-io-damping"))
     law = "clf-qp" if name.startswith("clf-qp") else "io"
     model = "oracle" if "oracle" in name else "io"
     clf = clf or ClfQpSettings()
@@ -426,12 +429,11 @@ class ClosedLoop:
             from .adaptive import AdaptiveMassScale
 
             inner = None
-            if spec.correction is not None:
+            if spec.correction is not None:  # sampled with the estimate, at its instants
                 if spec.correction.hold is None:
                     raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
                                      "is None): step ClosedLoop.start(...) with AdaptiveMassScale.compose instead")
-                inner_hold = spec.correction.hold
-                inner = lambda x, h=inner_hold: h(0.0, x)  # noqa: E731 (a state feedback, sampled by the estimator)
+                inner = spec.correction.hold
             hold = AdaptiveMassScale(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive, inner=inner)
             return {"torque_limit": spec.torque_limit, "hold": hold, "control_period": spec.adaptive.period}
         if spec.law != "clf-qp":

@@ -15,6 +15,7 @@ name                       controller
 ``clf-qp-contact``         the CLF-QP with the model's stance-force rows (contact, friction cone)
 ``clf-qp-oracle-contact``  the same on the plant's own model
 ``adaptive-io``            the IO controller with the mass scale estimated online
+``adaptive-io-damping``    the same with the joint damping estimated online and compensated
 ``rl:NAME``                the RL-enhanced controller u_IO + alpha(x) v + beta(x) of the policy NAME
                            (a shipped name or a ``.pt`` file, :func:`rl.policy.load_policy`): the
                            policy's terms held for its agent period, its epsilon unless one is given
@@ -118,6 +119,10 @@ def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
 
         warnings.warn(f"policy {policy_name!r} was trained as the CLF-QP's model (law {trained!r}) and runs here on "
                       f"the IO controller ({name!r}); use clf-qp+rl:{policy_name}", RuntimeWarning, stacklevel=2)
+    if base is not None and policy.base != "io":
+        raise ValueError(f"policy {policy_name!r} corrects the adaptive IO controller (base {policy.base!r}: its "
+                         f"correction is one of the plant divided by its estimated mass scale), not a model the "
+                         f"CLF-QP can read; use rl:{policy_name}")
     if base is not None:
         # the policy's correction as the CLF-QP's model, held for the policy's agent period as in its training (a
         # policy trained at 10 ms is worse evaluated every 1 ms: it learned the hold; docs/controllers.md section 6);
@@ -126,11 +131,10 @@ def resolve(name: str, *, epsilon: float | None = None, a: float = 0.9,
         from dataclasses import replace
 
         return ResolvedController(replace(qp, correction=policy_correction(policy)), policy)
-    adaptive = None
-    if policy.base == "adaptive":  # the correction inside the adaptive IO controller's estimated mass scale
-        from rabbit_hzd.adaptive import AdaptiveSettings
+    from rl.rabbit_env import base_settings
 
-        adaptive = AdaptiveSettings(period=float(policy.agent_period))
+    # a base other than io: the correction inside the adaptive IO controller's estimated mass scale
+    adaptive = base_settings(policy.base, policy.agent_period)
     spec = ControllerSpec(model="io", epsilon=policy.epsilon if epsilon is None else epsilon, a=a,
                           torque_limit=torque_limit, correction=policy_correction(policy), adaptive=adaptive)
     return ResolvedController(spec, policy)

@@ -89,7 +89,8 @@ class EnvConfig:
     """The controller the action corrects: ``"io"`` (the paper's IO controller on the nominal model) or
     ``"adaptive"`` (the adaptive IO controller, :mod:`rabbit_hzd.adaptive`: the plant's mass scale s_hat
     estimated online every agent period, and the action's correction scaled with it, u = s_hat (u_IO +
-    alpha v + beta); the action box is the one of a 50 % mismatch; issue 27)."""
+    alpha v + beta); the action box is the one of a 50 % mismatch; issue 27), or ``"adaptive-damping"`` (the
+    same with the joint damping estimated and compensated too, the controller ``adaptive-io-damping``)."""
     check: bool = True
     """Refuse a gait failing its consistency checks."""
 

@@ -8,7 +8,8 @@ and the references walk from the gait's x+ and from ``perturbed`` perturbed star
 * ``io``: the paper's original IO controller (the nominal model);
 * ``clf-qp``: the torque-bounded RES-CLF-QP on the nominal model;
 * ``adaptive-io``: the IO controller with the plant's mass scale estimated online by least
-  squares from the loop's own output accelerations (:mod:`rabbit_hzd.adaptive`, no learning).
+  squares from the loop's own output accelerations (:mod:`rabbit_hzd.adaptive`, no learning);
+* ``adaptive-io-damping``: the same with the joint damping estimated and compensated too.
 
 A controller *walks* a plant when it walks ``steps`` steps from every start (a fall from x+ skips
 the perturbed starts).  On a 20-step walk from x+ the policies and the adaptive controller are also
@@ -16,7 +17,8 @@ measured against the plant's held exact correction (the loss in the paper's outp
 without an actuator lag) and the oracle (peak |u|), and the policies' action saturation.
 
 The measures (JSON keys relied on outside the package), for the policy at the top level and for
-each ``--against`` policy and ``adaptive-io`` under ``against`` / ``adaptive_io``:
+each ``--against`` policy, ``adaptive-io`` and ``adaptive-io-damping`` under ``against`` /
+``adaptive_io`` / ``adaptive_io_damping``:
 
 ===================================  ==========================================================
 key                                  meaning
@@ -42,7 +44,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 __all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality",
-           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT"]
+           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
                    "torso_com_shift=-0.05:0.05,payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")
@@ -53,8 +55,11 @@ torso COM to 5 cm, with a payload up to 5 kg, joint damping up to 2 N m s/rad an
 MAX_PLANTS = 10_000
 """Largest ``--plants`` accepted (each plant is several 200-step walks per controller)."""
 
-REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io")
+REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io", "adaptive-io-damping")
 """The reference controllers walked on every plant."""
+
+ADAPTIVE = ("adaptive-io", "adaptive-io-damping")
+"""The references measured like a policy (the 20-step loss and torque keys), each under its own key."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +152,8 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
             if ctl.adaptive is not None:
                 ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
         else:
-            ctl = named_controller("adaptive-io" if base == "adaptive" else "io", **common)
+            ctl = named_controller({"adaptive": "adaptive-io", "adaptive-damping": "adaptive-io-damping"}.get(base, "io"),
+                                   **common)
             if ctl.adaptive is not None:
                 ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
             ctl = replace(ctl, correction=HeldCorrection(hold, period, kind="rl", source=name))
@@ -180,11 +186,12 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     row["exact_loss"] = (float(exact.loss.mean()) if exact is not None and exact.loss.size and exact.steps >= m
                          else None)  # the reference must itself walk the measured steps
     nominal = loop_of("io").nominal
-    corrected = {"adaptive-io": (None, None)} if "adaptive-io" in cfg.references else {}
+    corrected = {name: (None, None) for name in ADAPTIVE if name in cfg.references}
     corrected.update({name: (pol, pol.act) for name, pol in policies.items()})
     for name, (pol, act) in corrected.items():
         if pol is None:
-            ad = AdaptiveMassScale(nominal, period, lim)
+            settings = replace(named_controller(name).adaptive, period=period)
+            ad = AdaptiveMassScale(nominal, period, lim, settings)
             r = rollout(gait, spec.scale, steps=m, hold=ad, timed=True, **meas)
         else:
             r = rollout(gait, spec.scale, steps=m, hold=lambda x, p=pol: p.hold(0.0, x), action=act, base=pol.base,
@@ -310,10 +317,10 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
                            "setting": setting, "config": asdict(cfg)}
     out.update(summarize(rows, pol.name))
     for ref in cfg.references:
-        if ref != "adaptive-io":
+        if ref in ADAPTIVE:
+            out[ref.replace("-", "_")] = summarize(rows, ref)
+        else:
             out[ref.replace("-", "_") + "_walk_rate"] = summarize(rows, ref)["walk_rate"]
-    if "adaptive-io" in cfg.references:
-        out["adaptive_io"] = summarize(rows, "adaptive-io")
     out["against"] = {n: summarize(rows, n) for n in names if n != pol.name}
     out["rows"] = rows
     return out
@@ -329,8 +336,8 @@ def format_family_quality(q: dict[str, Any]) -> str:
     head = ("controller", "walk rate", "where oracle walks", "loss/exact med", "p90", "peak/oracle med", "p90",
             "saturated")
     table = []
-    for name, s in [(q["policy"], q)] + list(q["against"].items()) + (
-            [("adaptive-io", q["adaptive_io"])] if "adaptive_io" in q else []):
+    for name, s in [(q["policy"], q)] + list(q["against"].items()) + [
+            (ref, q[ref.replace("-", "_")]) for ref in ADAPTIVE if ref.replace("-", "_") in q]:
         table.append((name, f(s["walk_rate"]), f(s["walk_rate_where_oracle_walks"]),
                       f(s.get("loss_ratio_exact_median")), f(s.get("loss_ratio_exact_p90")),
                       f(s.get("peak_torque_ratio_oracle_median")), f(s.get("peak_torque_ratio_oracle_p90")),

@@ -135,8 +135,9 @@ class Policy:
 
     @property
     def base(self) -> str:
-        """The controller the policy corrects (``RabbitIO-v0``'s ``base``): ``"io"``, or ``"adaptive"`` (its
-        correction scaled by the adaptive IO controller's online mass scale, sampled at its agent period)."""
+        """The controller the policy corrects (``RabbitIO-v0``'s ``base``): ``"io"``, ``"adaptive"`` (its
+        correction scaled by the adaptive IO controller's online mass scale, sampled at its agent period) or
+        ``"adaptive-damping"`` (the same with the joint damping estimated and compensated)."""
         return str(self.card.get("env_kwargs", {}).get("base", "io"))
 
     @property

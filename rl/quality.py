@@ -161,7 +161,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     ``"clf-qp-contact"``; without ``hold`` the CLF-QP on the plant's model walks).  ``base="adaptive"``:
     ``hold`` is the inner correction of a fresh adaptive IO controller sampled every ``agent_period``
     (:class:`rabbit_hzd.adaptive.AdaptiveMassScale`, ``u = s_hat (u_IO + alpha v + beta)``; a policy
-    trained with ``RabbitIO-v0(base="adaptive")``).
+    trained with ``RabbitIO-v0(base="adaptive")``; ``"adaptive-damping"``: the joint damping estimated too).
     """
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
@@ -185,17 +185,21 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     if hold == EXACT and not spec.has_exact_correction:
         raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
                          "correction")
-    if base not in ("io", "adaptive"):
-        raise ValueError(f"rollout: base must be 'io' or 'adaptive', got {base!r}")
-    if base == "adaptive" and (hold is None or isinstance(hold, str) or law != "io"):
-        raise ValueError("rollout(base='adaptive') needs a held correction (the inner one) and law 'io'")
+    from .rabbit_env import base_settings
+
+    try:
+        settings = base_settings(base, agent_period)
+    except ValueError as exc:
+        raise ValueError(f"rollout: {exc}") from None
+    if settings is not None and (hold is None or isinstance(hold, str) or law != "io"):
+        raise ValueError(f"rollout(base={base!r}) needs a held correction (the inner one) and law 'io'")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
-    if base == "adaptive":
-        from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+    if settings is not None:
+        from rabbit_hzd.adaptive import AdaptiveMassScale
 
         inner, was_timed = hold, timed
-        hold = AdaptiveMassScale(loop.nominal, agent_period, torque_limit, AdaptiveSettings(period=agent_period),
-                                 inner=(lambda x: inner(0.0, x)) if was_timed else inner)
+        hold = AdaptiveMassScale(loop.nominal, agent_period, torque_limit, settings,
+                                 inner=inner if was_timed else (lambda t, x: inner(x)))
         timed = True
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
     if hold is None:

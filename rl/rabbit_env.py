@@ -39,7 +39,8 @@ from .env_config import DEFAULT_AGENT_PERIOD, EnvConfig  # noqa: F401 (re-export
 __all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
-           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS", "BASES"]
+           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS", "BASES",
+           "base_settings"]
 
 ACTION_MAPS = ("alpha_beta", "alpha_du")
 """How the last four action components are read: ``"alpha_beta"`` beta itself (the paper's),
@@ -55,10 +56,25 @@ EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
 
 LAWS = ("io", "clf-qp", "clf-qp-contact")
-BASES = ("io", "adaptive")
-"""The controllers an action can correct (``EnvConfig.base``)."""
 """The controllers a correction enhances (``law``): the IO controller (the paper's), or the CLF-QP reading
 the correction as its model (without, or with its contact rows)."""
+
+BASES = ("io", "adaptive", "adaptive-damping")
+"""The controllers an action can correct (``EnvConfig.base``)."""
+
+
+def base_settings(base: str, period: float):
+    """The estimator (:class:`rabbit_hzd.adaptive.AdaptiveSettings`, sampled every ``period`` [s]) of a
+    base of :data:`BASES`, None for ``"io"``: ``"adaptive"`` estimates the mass scale,
+    ``"adaptive-damping"`` the joint damping too (the named controllers ``adaptive-io`` and
+    ``adaptive-io-damping``)."""
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+    if base == "io":
+        return None
+    from rabbit_hzd.adaptive import AdaptiveSettings
+
+    return AdaptiveSettings(period=float(period), damping=base == "adaptive-damping")
 
 MIN_AGENT_PERIOD = 1e-4
 """Shortest agent period accepted [s] (shorter ones make an episode millions of calls)."""
@@ -520,14 +536,14 @@ class RabbitIOEnv(gym.Env):
         self._w_zero = np.zeros(self.simulator.law.n_hold)
         self._plant_text = spec.text()
         self._adaptive = None
-        if self.base == "adaptive":  # the estimator, on the nominal model's terms (reset with each episode)
-            from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+        if self.base != "io":  # the estimator, on the nominal model's terms (reset with each episode)
+            from rabbit_hzd.adaptive import AdaptiveMassScale
 
             self._adaptive = AdaptiveMassScale(self._original, self.agent_period, self.torque_limit,
-                                               AdaptiveSettings(period=self.agent_period))
+                                               base_settings(self.base, self.agent_period))
 
     def _default_action_scale(self) -> np.ndarray:
-        if self.base == "adaptive":  # a correction of the plant divided by its mass scale: a 50 % mismatch's box
+        if self.base != "io":  # a correction of the plant divided by its mass scale: a 50 % mismatch's box
             return correction_scales(self._original, box_reference_scale(1.0))
         box = correction_scales(self._original, box_reference_scale(self.scale))
         if self._oracle is not None:  # the plant's own correction, at least the uniform floor

@@ -369,6 +369,17 @@ EXPERIMENTS: dict[str, Recipe] = {
                                   "its mass scale (per-link, payload, damping, lag), the 14 states alone in the "
                                   "observation; the action box that of a 50 % mismatch; selected on the first "
                                   f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
+    "family-adaptive-damping": Recipe(
+        name="family-adaptive-damping", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
+                                                                base="adaptive-damping"),
+        steps=40_000, changes=_CHANGES + (
+            "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
+            "IO controller that also estimates the joint damping (base adaptive-damping): u = s_hat (u_IO + alpha v "
+            "+ beta) + b_hat dq_a, s_hat and b_hat estimated online by least squares every agent period (the "
+            "family's damping, 0-2 N m s/rad, is the largest part of the mass scale's error against the exact "
+            "correction); the policy learns the residual of the plant divided by its mass scale, the 14 states "
+            "alone in the observation; the action box that of a 50 % mismatch; selected on the first "
+            f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
@@ -415,7 +426,15 @@ EXPERIMENTS: dict[str, Recipe] = {
                                "sigma 0.03 and actor learning rate 3e-5 (scale3-qp's)",)),
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
-with no plant information in the observation (the baseline of a family policy); ``scale3-model`` (issue 28)
+with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
+``rl/policies/experiments``); ``family-adaptive`` and ``family-adaptive-damping`` (issue 27) train it inside the
+adaptive IO controller without and with the damping estimate (``base``). Measured on the validation plants, in the
+goals' measures (loss against the held exact correction, median, the plants without their lag; largest peak against
+the oracle's), the learned residual did not beat its own base: ``family-adaptive`` seed 0 4.01 and 1.48 against
+the zero correction's 5.19 and 1.65, ``family-adaptive-damping`` seeds 0 and 1 3.96 / 4.06 and 1.87 / 1.68 against
+2.39 and 1.81 (seed 0 shipped, for the family page); its variants with the box of a 20 % mismatch, with and without
+the paper's output metric, stopped at 25 000 steps, 2.52-4.64 / 1.71-3.56 and 1.87-2.37. ``scale8`` (issue 27) is
+the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
 same under the 155 N m limit (seed 0 walked 7 steps from x+ after its 20 000 steps, and at most 48 when continued

@@ -111,10 +111,12 @@ class RabbitIOVectorEnv(VectorEnv):
     @cached_property
     def _fast(self) -> bool:
         """The vectorized step applies: every sub-environment compiled, the paper's action map, no
-        noise drawn per period (those take :meth:`_step_each`, the same numbers period by period)."""
+        noise drawn per period, the IO controller as the base (an adaptive base's estimator composes each
+        action in :meth:`RabbitIOEnv._held_input`; those take :meth:`_step_each`, the same numbers period
+        by period)."""
         e = self.envs[0]
         return (e.action_map == "alpha_beta" and not e.torque_noise and not e.v_noise and e.law == "io"
-                and all(env.simulator.loop.compiled for env in self.envs))
+                and e.base == "io" and all(env.simulator.loop.compiled for env in self.envs))
 
     def _step_fast(self, actions):
         """One step with the action map, the time budget, the integration and the rewards of the

@@ -84,13 +84,21 @@ def ship(setting: str, run_dir: Path, dest: Path | None = None) -> Path:
         raise SystemExit(f"error: {src} is not a shippable policy: {exc}") from None
     want = get_recipe(setting).setting
     kw = pol.env_kwargs
+    if "plant_family" in want:  # a family recipe: its plants are the family's, the card's text of it
+        from rabbit_hzd.plant import parse_plant_family
+
+        if kw.get("plant_family") is None or (parse_plant_family(kw["plant_family"]).text()
+                                              != parse_plant_family(want["plant_family"]).text()):
+            raise SystemExit(f"error: {src} was trained on plant family {kw.get('plant_family')!r}, not {setting}'s "
+                             f"{want['plant_family']!r}: ship it under its own setting")
+        kw = dict(kw, scale=want.get("scale"))
     for key in ("gait", "scale"):
         if kw.get(key) != want.get(key):
             raise SystemExit(f"error: {src} was trained with {key} {kw.get(key)!r}, not {setting}'s "
                              f"{want.get(key)!r}: ship it under its own setting")
     env = get_recipe(setting).env
-    for key, want_value in (("law", env.law), ("agent_period", env.agent_period)):
-        if kw.get(key, "io" if key == "law" else 0.01) != want_value:
+    for key, want_value in (("law", env.law), ("agent_period", env.agent_period), ("base", env.base)):
+        if kw.get(key, {"law": "io", "base": "io"}.get(key, 0.01)) != want_value:
             raise SystemExit(f"error: {src} was trained with {key} {kw.get(key)!r}, not {setting}'s {want_value!r}: "
                              "ship it under its own setting")
     lim = kw.get("torque_limit")

@@ -88,7 +88,7 @@ def test_an_inner_correction_is_scaled_with_the_estimate(gait):
     loop = _loop(gait, "scale=2.5")
     rng = np.random.default_rng(3)
     w_r = 0.1 * rng.standard_normal(20)
-    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=lambda x: w_r)
+    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=lambda t, x: w_r)
     res = loop.run(steps=2, record=False, hold=ad)
     assert res.steps_completed == 2 and abs(ad.scale - 2.5) < 0.05  # the estimate is not disturbed by the inner one
     x = gait.x_plus
@@ -119,8 +119,35 @@ def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
     res = loop.run(steps=3, record=False, **kw)
     ref_loop = _loop(gait, "scale=2")
     ref = ref_loop.run(steps=3, record=False, hold=AdaptiveMassScale(ref_loop.nominal, 0.01,
-                                                                     inner=lambda x: w_r))
+                                                                     inner=lambda t, x: w_r))
     assert res.steps_completed == ref.steps_completed == 3
     assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
     with pytest.raises(ValueError, match="must be adaptive.period"):
         ControllerSpec(adaptive=AdaptiveSettings(), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))
+
+
+@pytest.mark.parametrize("damping", [0.5, 2.0])
+def test_the_joint_damping_is_estimated_and_compensated(gait, damping):
+    """ydd = Lf2y + (1/s) LgLfy (u - b dq_a) is linear in (1/s, b/s): the two-parameter least squares finds
+    the plant's mass scale and damping, and compensating the friction brings the loss (against the held
+    exact correction) to that of the same mass scale without friction, where the mass scale alone reads the
+    friction as mass."""
+    from rabbit_hzd.walking import named_controller
+    from rl.quality import EXACT, rollout
+
+    def ratio(text, d):
+        loop = _loop(gait, text)
+        ad = AdaptiveMassScale(loop.nominal, 0.01, settings=AdaptiveSettings(damping=d))
+        r = rollout(gait, 2.0, plant=text, steps=20, hold=ad, timed=True)
+        assert r.steps == 20
+        return r.loss.mean() / rollout(gait, 2.0, plant=text, steps=20, hold=EXACT).loss.mean(), ad
+
+    text = f"scale=2,joint_damping={damping}"
+    frictionless, _ = ratio("scale=2", True)
+    with_b, ad = ratio(text, True)
+    assert abs(ad.damping - damping) < 0.05 * damping and abs(ad.scale - 2.0) < 0.02
+    without_b, ad0 = ratio(text, False)
+    assert ad0.damping == 0.0 and ad0.scale > 2.04  # the friction read as mass
+    assert with_b < 1.25 * frictionless and without_b > 2.0 * frictionless
+    spec = named_controller("adaptive-io-damping")
+    assert spec.adaptive.damping and spec.name == "adaptive-io-damping"

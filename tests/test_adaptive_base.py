@@ -3,7 +3,7 @@ scale, u = s_hat (u_IO + alpha v + beta), in the environment, in a policy's cont
 import numpy as np
 import pytest
 
-from rabbit_hzd.adaptive import AdaptiveMassScale
+from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant
 from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
@@ -15,11 +15,11 @@ GAIT = "rl_trajectory1"
 PLANT = "scale=2.5,femur_scale=1.2,payload_mass=2"
 
 
-def _stepped_reference(gait, plant, periods, inner=None):
+def _stepped_reference(gait, plant, periods, inner=None, damping=False):
     """The adaptive IO controller stepped period by period on the loop, as the environment steps it."""
     ctl = ControllerSpec(correction=HeldCorrection(None, 0.01, kind="rl"))
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
-    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=inner)
+    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=inner, settings=AdaptiveSettings(damping=damping))
     st = loop.start(gait.x_plus, record=False)
     xs = []
     for _ in range(periods):
@@ -28,14 +28,18 @@ def _stepped_reference(gait, plant, periods, inner=None):
     return np.array(xs), ad
 
 
-def test_the_zero_action_is_the_adaptive_io_controller():
+@pytest.mark.parametrize("base", ["adaptive", "adaptive-damping"])
+def test_the_zero_action_is_the_adaptive_io_controller(base):
     gait = load_gait(GAIT)
-    env = RabbitIOEnv(gait=GAIT, plant=PLANT, base="adaptive", episode="walk", max_steps=5)
+    plant = PLANT + ",joint_damping=1"
+    env = RabbitIOEnv(gait=GAIT, plant=plant, base=base, episode="walk", max_steps=5)
     env.reset(seed=0, options={"x0": gait.x_plus})
     obs = [env.step(np.zeros(20))[0] for _ in range(60)]
-    ref, ad = _stepped_reference(gait, PLANT, 60)
+    ref, ad = _stepped_reference(gait, plant, 60, damping=base == "adaptive-damping")
     assert np.allclose(np.array(obs), ref, atol=1e-10)
     assert env._adaptive.scale == pytest.approx(ad.scale, abs=1e-12) and ad.scale > 2.0
+    assert env._adaptive.damping == pytest.approx(ad.damping, abs=1e-12)
+    assert (ad.damping > 0.5) == (base == "adaptive-damping")
 
 
 def test_an_action_is_the_inner_correction_scaled_with_the_estimate():
@@ -46,7 +50,7 @@ def test_an_action_is_the_inner_correction_scaled_with_the_estimate():
     w_r = a * env.action_scale
     env.reset(seed=0, options={"x0": gait.x_plus})
     obs = [env.step(a)[0] for _ in range(30)]
-    ref, _ = _stepped_reference(gait, PLANT, 30, inner=lambda x: w_r)
+    ref, _ = _stepped_reference(gait, PLANT, 30, inner=lambda t, x: w_r)
     assert np.allclose(np.array(obs), ref, atol=1e-10)
     # the box is a 50 % mismatch's, whatever the plant's scale
     box = RabbitIOEnv(gait=GAIT, scale=4.0, base="adaptive").action_scale
@@ -60,11 +64,56 @@ def test_bad_combinations_are_refused(kw, what):
         RabbitIOEnv(gait=GAIT, base=kw.pop("base", "adaptive"), **kw)
 
 
-def _zero_policy(base):
+def _zero_policy(base, bias=None):
+    """A policy of constant action tanh(bias) (zero by default) on a base's card."""
     env = RabbitIOEnv(gait=GAIT, base=base)
-    layers = [(np.zeros((8, 14)), np.zeros(8)), (np.zeros((20, 8)), np.zeros(20))]
+    layers = [(np.zeros((8, 14)), np.zeros(8)), (np.zeros((20, 8)), np.zeros(20) if bias is None else bias)]
     card = {"env_kwargs": env.resolved_kwargs()}
     return Policy(layers, np.zeros(14), np.ones(14), card, name="zero-adaptive")
+
+
+def test_a_policy_inside_the_estimator_is_scaled_with_it_in_every_front_end():
+    """A constant, non-zero action: rl:POLICY (resolve, run_kwargs), rollout(base=...) and the stepped
+    estimator with the same inner correction walk the same plant identically."""
+    from rabbit_lab.controllers import resolve
+
+    gait = load_gait(GAIT)
+    bias = np.zeros(20)
+    bias[16:] = [0.3, -0.2, 0.1, 0.2]
+    pol = _zero_policy("adaptive-damping", bias)
+    w_r = np.tanh(bias) * pol.action_scale
+    assert np.allclose(pol.hold(0.0, gait.x_plus), w_r)
+    plant = PLANT + ",joint_damping=1"
+    spec = resolve("rl:zero-adaptive", policies={"zero-adaptive": pol}).spec
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=spec))
+    res = loop.run(steps=2, record=True, **loop.run_kwargs())
+    ctl = ControllerSpec(correction=HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="rl"))  # run(hold=) sets it
+    ref_loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
+    ref = ref_loop.run(steps=2, record=True, hold=AdaptiveMassScale(
+        ref_loop.nominal, 0.01, inner=lambda t, x: w_r, settings=AdaptiveSettings(damping=True)))
+    plain = ref_loop.run(steps=2, record=True, hold=AdaptiveMassScale(
+        ref_loop.nominal, 0.01, settings=AdaptiveSettings(damping=True)))
+    assert res.steps_completed == ref.steps_completed == 2
+    assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
+    assert not np.allclose(res.post_impact_states, plain.post_impact_states, atol=1e-6)  # the inner term acts
+    r = rollout(GAIT, 1.0, plant=plant, steps=2, hold=lambda x: pol.hold(0.0, x), base="adaptive-damping")
+    assert r.steps == 2 and r.peak_torque == pytest.approx(np.abs(ref.u).max(), rel=1e-9)
+
+
+def test_the_vector_environment_steps_an_adaptive_base_as_the_single_one():
+    import gymnasium as gym
+
+    gait = load_gait(GAIT)
+    kw = dict(gait=GAIT, plant=PLANT, base="adaptive", episode="walk", max_steps=5)
+    venv = gym.make_vec("RabbitIO-v0", num_envs=2, **kw)
+    single = RabbitIOEnv(**kw)
+    venv.reset(seed=0, options={"x0": gait.x_plus})
+    single.reset(seed=0, options={"x0": gait.x_plus})
+    for _ in range(30):
+        obs, *_ = venv.step(np.zeros((2, 20)))
+        o1, *_ = single.step(np.zeros(20))
+    assert np.allclose(obs[0], o1, atol=1e-10) and np.allclose(obs[1], o1, atol=1e-10)
+    venv.close()
 
 
 def test_a_policy_on_the_adaptive_base_runs_inside_it_everywhere():
@@ -88,3 +137,11 @@ def test_a_policy_on_the_adaptive_base_runs_inside_it_everywhere():
     assert r_ad.steps == 3 and r_io.steps == 0  # the mass scale estimated walks; the nominal model falls
     with pytest.raises(ValueError, match="base='adaptive'"):
         rollout(GAIT, 1.0, steps=1, base="adaptive")
+
+
+def test_a_policy_of_an_adaptive_base_is_not_read_as_a_clf_qp_model():
+    from rabbit_lab.controllers import resolve
+
+    pol = _zero_policy("adaptive")
+    with pytest.raises(ValueError, match="not a model the CLF-QP can read; use rl:zero-adaptive"):
+        resolve("clf-qp+rl:zero-adaptive", policies={"zero-adaptive": pol})

@@ -22,6 +22,13 @@ def test_experiment_policies_name_their_recipe_and_are_not_the_shipped_ones():
         assert card["name"] == name and rec == EXPERIMENTS[name]
         assert card["command"].startswith(("python -m rl train --recipe", "python scripts/train_rabbit_policies.py"))
         for key, value in EXPERIMENTS[name].env_kwargs().items():
+            if key == "scale" and card["env_kwargs"].get("plant_family") is not None:
+                continue  # a family's plants carry their scales
+            if key == "plant_family":  # the card holds the family's canonical text
+                from rabbit_hzd.plant import parse_plant_family
+
+                assert parse_plant_family(card["env_kwargs"][key]).text() == parse_plant_family(value).text()
+                continue
             want = [value] * 4 if key == "torque_limit" and value is not None else value
             assert card["env_kwargs"][key] == (list(want) if isinstance(want, tuple) else want), key
 
@@ -54,7 +61,8 @@ def test_scale3_qp_is_a_model_the_clf_qp_walks_scale_3_with_where_the_nominal_mo
 
 
 def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():
-    """Issue 27's goal 2: the curriculum recipe's policy (scale3's agent, then 2 500 steps at scale 8) walks
+    """Issue 27's goal 2: the curriculum recipe's policy (scale3's agent, then at scale 8; selected at the first
+    evaluation, 2 500 steps) walks
     the paper's trajectory at scale 8, within the 20-step quality goals; the original IO controller falls in
     its first step."""
     from rl.quality import core_measures
@@ -70,3 +78,42 @@ def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():
     assert cm["core_goals_met"], {k: cm[k] for k in ("loss_ratio_exact", "peak_torque_ratio_oracle")}
     io = walk(gait, WalkConfig(scale=8.0, controller=resolve("io").spec, steps=1))
     assert io.steps_completed == 0
+
+
+def test_family_dr_is_one_correction_for_the_family_without_plant_information():
+    """The domain-randomized baseline of issue 27 (the 14 states alone): on its first validation plant it walks
+    where the original IO controller falls at once."""
+    from rl.recipes import validation_settings
+
+    pol = load_policy("family-dr")
+    assert pol.base == "io" and pol.env_kwargs["plant_family"]
+    from rabbit_hzd.plant import parse_plant
+
+    kw = validation_settings(pol.env_kwargs)[0]
+    plant = parse_plant(kw.get("plant"), scale=kw["scale"])
+    gait = load_gait("rl_trajectory1")
+    rep = walk(gait, WalkConfig(plant=plant, controller=resolve("rl:family-dr").spec, steps=20))
+    assert rep.steps_completed == 20, rep.result.stop_reason
+    io = walk(gait, WalkConfig(plant=plant, controller=resolve("io").spec, steps=20))
+    assert io.steps_completed < 20
+
+
+def test_family_adaptive_damping_runs_its_correction_inside_the_damping_estimator():
+    """The family policy of issue 27 (docs/family_quality.md): its card's base is adaptive-damping, and
+    rl:family-adaptive-damping is the adaptive IO controller with the damping, the policy inside; on a plant of
+    the family it estimates the plant's damping while it walks."""
+    from rabbit_hzd.plant import parse_plant
+
+    pol = load_policy("family-adaptive-damping")
+    assert pol.base == "adaptive-damping" and pol.env_kwargs["plant_family"]
+    spec = resolve("rl:family-adaptive-damping").spec
+    assert spec.name == "adaptive-io-damping+rl" and spec.adaptive.damping
+    gait = load_gait("rl_trajectory1")
+    plant = parse_plant("scale=2.5,femur_scale=1.1,payload_mass=2,joint_damping=1.5")
+    from rabbit_hzd.walking import build_closed_loop
+
+    loop = build_closed_loop(gait, WalkConfig(plant=plant, controller=spec))
+    kw = loop.run_kwargs()
+    res = loop.run(steps=10, record=False, **kw)
+    assert res.steps_completed == 10, res.stop_reason
+    assert abs(kw["hold"].damping - 1.5) < 0.3

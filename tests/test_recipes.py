@@ -336,3 +336,36 @@ def test_the_scale_curriculum_rests_on_a_box_that_makes_the_exact_correction_sca
         for a in acts[1:]:
             assert np.allclose(a, acts[0], rtol=1e-9, atol=1e-9)
         assert np.abs(acts[0]).max() <= 1.0 / 1.5 + 1e-9  # the box's margin: at most 2/3 of it
+
+
+def test_a_family_recipe_ranks_by_the_family_goals_measures():
+    """Issue 27: a family checkpoint is ranked in the goals' measures; the loss against the held exact
+    correction is taken on the validation plants without their motor lag (the goal is stated on those),
+    the peak ratio's largest value stands for the goal's p90; the zero correction of the damping base is
+    measured, not assumed."""
+    import numpy as np
+
+    from rabbit_hzd.plant import parse_plant
+    from rl.rabbit_env import RabbitIOEnv
+    from rl.recipes import EXPERIMENTS, FAMILY_GOALS, _hold_of, family_measures, validation_settings
+
+    rec = EXPERIMENTS["family-adaptive-damping"]
+    kw = RabbitIOEnv(**rec.env_kwargs()).resolved_kwargs()
+    assert all(parse_plant(s["plant"], scale=s["scale"]).actuator_lag > 0 for s in validation_settings(kw))
+
+    def zero(x):
+        return np.zeros(20)
+
+    import dataclasses
+
+    from rl.quality import core_measures
+
+    m = family_measures(_hold_of(zero, kw), zero, kw, {})
+    assert m["loss_ratio_exact"] is not None and m["loss_ratio_exact"] > 1.0  # defined, though every plant lags
+    rigid = []  # the same plants without their lag, measured here
+    for s in validation_settings(kw):
+        spec = dataclasses.replace(parse_plant(s["plant"], scale=s["scale"]), actuator_lag=0.0)
+        rigid.append(core_measures(_hold_of(zero, kw), zero, dict(s, plant=spec.text(scale=False)))["loss_ratio_exact"])
+    assert m["loss_ratio_exact"] == pytest.approx(float(np.median(rigid)), rel=1e-12)
+    # the zero correction of this base peaks above the goal on some validation plant: not met, whatever its loss
+    assert m["peak_torque_ratio_oracle_max"] > FAMILY_GOALS["peak_torque_ratio_oracle"] and not m["core_goals_met"]

@@ -78,7 +78,7 @@ def measure_run(run: Path) -> dict:
     out["walk20"] = cm["walk"]["steps"]
     s = float(kw["scale"])
     common = dict(epsilon=pol.epsilon, agent_period=pol.agent_period, hold=hold, action=pol.act,
-                  record=False)
+                  record=False, base=pol.base, law=kw.get("law", "io"))
     out["walks_50_at_test_limit"] = rollout(kw["gait"], s, steps=50, torque_limit=TEST_LIMIT[s],
                                             **common).steps
     out["trajectory2_steps"] = rollout("rl_trajectory2", s, steps=200, torque_limit=kw.get("torque_limit"),

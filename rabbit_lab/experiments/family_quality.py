@@ -1,13 +1,16 @@
-"""The shipped policies and the references on plants of the uncertain robot's family: docs/family_quality.md.
+"""One controller for the uncertain robot's family: the family policy, the specialists and the references on
+plants of the family, against issue 27's goals: docs/family_quality.md.
 
 Run:  python scripts/family_quality_report.py [--workers 2] [--plants 100] [--plant-seed 2027] [--render]
 
 Two measurements of :func:`rl.family_quality.family_quality` (the ``rl quality POLICY --plants N``
-command), the shipped ``scale3`` policy with ``scale1.5`` and ``sat45`` against it, on the same
-plants: the family of issue 27 (:data:`rl.family_quality.UNCERTAIN_ROBOT`, every plant with a motor
-lag, so no exact correction exists), and the same family without the lag (the loss against each
-plant's held exact correction is then defined). ``--from-json LAG.json RIGID.json`` builds the page
-from the ``--json`` output of two earlier ``rl quality`` runs instead of measuring.
+command), the family policy ``family-adaptive-damping`` with ``scale3`` and ``family-dr`` against it,
+on the same plants: the family of issue 27 (:data:`rl.family_quality.UNCERTAIN_ROBOT`, every plant with
+a motor lag, so no exact correction exists), and the same family without the lag (the loss against each
+plant's held exact correction is then defined); then each controller against the family goals, and on
+the paper's settings (:func:`paper_tests`). ``--from-json LAG.json RIGID.json`` builds sections 1-3 from
+the ``--json`` output of two earlier ``rl quality`` runs instead of measuring them (section 4 is measured
+unless ``--no-paper-tests``).
 """
 from __future__ import annotations
 
@@ -21,8 +24,10 @@ from typing import Any
 
 from rabbit_lab.pages import Page, rerender
 
-POLICY = "scale3"
-AGAINST = ("scale1.5", "sat45")
+POLICY = "family-adaptive-damping"
+"""The family policy of the page (an experiment policy, ``rl/policies/experiments``)."""
+AGAINST = ("scale3", "family-dr")
+"""Measured on the same plants: the specialist of the paper's largest mismatch, the domain-randomized baseline."""
 SEED = 2027
 """The plant seed of the page (no recipe trains or selects on it)."""
 
@@ -30,6 +35,16 @@ SEED = 2027
 def rigid(family: str) -> str:
     """The family without its actuator-lag field."""
     return ",".join(p for p in family.split(",") if not p.startswith("actuator_lag="))
+
+
+ADAPTIVE_LABELS = (("adaptive_io", "adaptive IO (no learning)"),
+                   ("adaptive_io_damping", "adaptive IO with the damping (no learning)"))
+"""The adaptive references' keys in ``rl quality --plants`` output and their rows' names."""
+
+
+def adaptive_names(q: dict[str, Any]) -> list[str]:
+    """The adaptive references measured in ``q`` (controller names of its rows)."""
+    return [key.replace("_", "-") for key, _ in ADAPTIVE_LABELS if key in q]
 
 
 def _f(v, spec=".2f") -> str:
@@ -45,8 +60,9 @@ def table(page: Page, q: dict[str, Any]) -> None:
     t = page.table(["controller", "walk rate", "where the oracle walks", "loss / exact (median, p90)",
                     "peak / oracle (median, p90)", "saturated"])
     named = [(q["policy"], q)] + list(q["against"].items())
-    if "adaptive_io" in q:
-        named.append(("adaptive IO (no learning)", q["adaptive_io"]))
+    for key, label in ADAPTIVE_LABELS:
+        if key in q:
+            named.append((label, q[key]))
     for name, s in named:
         loss = (f"{_f(s.get('loss_ratio_exact_median'))}, {_f(s.get('loss_ratio_exact_p90'))}"
                 if s.get("loss_ratio_exact_median") is not None else "n/a (a lag: no exact correction)")
@@ -54,7 +70,7 @@ def table(page: Page, q: dict[str, Any]) -> None:
                f"{_f(s.get('peak_torque_ratio_oracle_median'))}, {_f(s.get('peak_torque_ratio_oracle_p90'))}",
                _f(s.get("saturated_fraction"), ".3f")],
               {"name": name, **{k: v for k, v in s.items() if k not in ("rows", "against", "adaptive_io", "config",
-                                                                        "setting")}})
+                                                                        "setting", "adaptive_io_damping")}})
     for ref in ("oracle", "io", "clf_qp"):
         t.row([ref.replace("_", "-") + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
                _pct(q.get(f"{ref}_walk_rate"))], {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate")})
@@ -65,11 +81,12 @@ def counted(q: dict[str, Any]) -> dict[str, int]:
     rows = q["rows"]
     oracle = [r for r in rows if r["controllers"]["oracle"]["walks"]]
     out = {"plants": len(rows), "oracle_walks": len(oracle)}
-    for name in [q["policy"], *q["against"], "adaptive-io", "io", "clf-qp"]:
+    measured = set(rows[0]["controllers"]) if rows else set()
+    for name in [q["policy"], *q["against"], *adaptive_names(q), "io", "clf-qp"]:
+        if name not in measured:  # a reference left out of --references
+            continue
         out[name] = sum(r["controllers"][name]["walks"] for r in rows)
         out[name + " where the oracle walks"] = sum(r["controllers"][name]["walks"] for r in oracle)
-    out["adaptive-io walks, oracle falls"] = sum(r["controllers"]["adaptive-io"]["walks"]
-                                                 and not r["controllers"]["oracle"]["walks"] for r in rows)
     return out
 
 
@@ -98,7 +115,7 @@ def figure(q: dict[str, Any], path: Path) -> None:
     from rabbit_hzd.plant import parse_plant_family
     from rabbit_lab.plots import plot_family_sweep
 
-    keep = {q["policy"], *q["against"], "adaptive-io", "oracle", "io"}
+    keep = {q["policy"], *q["against"], *adaptive_names(q), "oracle", "io"}
     rows = [r for r in sweep_rows(q) if r["controller"] in keep]
     fig = plot_family_sweep(rows, parse_plant_family(q["family"]).varied, path=path, bins=4,
                             title=f"walk rate of {q['plants']} plants ({q['config']['steps']} steps from x+ and "
@@ -115,91 +132,160 @@ def section(page: Page, title: str, q: dict[str, Any], image: str | None = None)
              f"metric against the plant's held exact correction, peak |u| against the oracle's.", ""]
     table(page, q)
     n = counted(q)
-    pol = q["policy"]
+    where = [f"`{name}` {n[name + ' where the oracle walks']}" for name in [q["policy"], *q["against"]]]
+    where += [f"{label} {n[key.replace('_', '-') + ' where the oracle walks']}" for key, label in ADAPTIVE_LABELS
+              if key in q]
     page += ["", f"Counted from the rows: the oracle walks {n['oracle_walks']} of {n['plants']} plants; where it walks, "
-             f"the adaptive IO controller walks {n['adaptive-io where the oracle walks']}, `{pol}` "
-             f"{n[pol + ' where the oracle walks']}, " + ", ".join(
-                 f"`{a}` {n[a + ' where the oracle walks']}" for a in q["against"]) +
-             f", the original IO controller {n['io where the oracle walks']} and the CLF-QP "
-             f"{n['clf-qp where the oracle walks']}. The adaptive controller also walks "
-             f"{n['adaptive-io walks, oracle falls']} plants on which the oracle falls.", ""]
+             + ", ".join(where) + f", the original IO controller {n.get('io where the oracle walks', 'n/a')} and "
+             f"the CLF-QP {n.get('clf-qp where the oracle walks', 'n/a')}.", ""]
     if image:
         page += [f"![walk rate against each plant field]({image})", ""]
     return n
 
 
+GOAL_ROWS = (("walk_rate_where_oracle_walks", ">= 95 % of the plants the oracle walks (with the lag)", "lag", 0.95, 1),
+             ("loss_ratio_exact_median", "loss / exact, median <= 2 (without the lag)", "rigid", 2.0, -1),
+             ("peak_torque_ratio_oracle_p90", "peak / oracle, p90 <= 1.2 (with the lag)", "lag", 1.2, -1),
+             ("saturated_fraction", "saturated <= 0.1 (with the lag)", "lag", 0.1, -1))
+"""Issue 27's goals of a family controller: (key, text, family, bound, +1 for at least / -1 for at most)."""
+
+
+def goals(page: Page, lag: dict[str, Any], rig: dict[str, Any]) -> dict[str, dict]:
+    """Section 3: each controller against issue 27's family goals (walk rate and peak torque on the family with
+    the lag, the loss on the family without it, where the held exact correction is defined)."""
+    page.section("3. The family goals, controller by controller")
+    page += ["", f"Issue 27's goals for one controller of the family, on the {lag['plants']} plants of seed "
+             f"{lag['plant_seed']} (no training used them). Walk rate, peak torque and saturation on the family with "
+             "the lag (section 1), the loss on the same family without it (section 2: with a motor lag no exact "
+             "correction exists). `n/a`: not defined for that controller (the adaptive controllers have no "
+             "action to saturate).", ""]
+    names = [(lag["policy"], lag, rig, False)] + [(n, lag["against"][n], rig["against"].get(n, {}), False)
+                                                  for n in lag["against"]]
+    names += [(label, lag[key], rig.get(key, {}), True) for key, label in ADAPTIVE_LABELS if key in lag]
+    t = page.table(["controller", *[text for _, text, _, _, _ in GOAL_ROWS], "goals met"])
+    out = {}
+    for name, ql, qr, no_action in names:
+        cells, met, verdict = [], 0, {}
+        for key, _, fam, bound, sign in GOAL_ROWS:
+            v = (ql if fam == "lag" else qr).get(key)
+            ok = v is not None and (v >= bound if sign > 0 else v <= bound)
+            if key == "saturated_fraction" and v is None and no_action:
+                ok = True  # an adaptive reference has no action to saturate
+            met += ok
+            verdict[key] = {"value": v, "met": ok}
+            cells.append(("n/a" if v is None else (_pct(v) if key.startswith("walk") else _f(v, ".3g" if key.startswith(
+                "sat") else ".2f"))) + (" (met)" if ok and v is not None else "" if v is None else " (missed)"))
+        t.row([name, *cells, f"{met} of {len(GOAL_ROWS)}"], {"name": name, "goals": verdict, "met": met})
+        out[name] = {"goals": verdict, "met": met}
+    page.append("")
+    return out
+
+
+PAPER_TESTS = (("uniform scales 1-4, 50 steps", None), ("scale 1.5 at 105 N m, 200 steps", (1.5, 105.0)),
+               ("scale 3 at 155 N m, 200 steps", (3.0, 155.0)), ("rl_trajectory2 at scale 3, 200 steps", "traj2"))
+"""Issue 27's tests of a family policy on the paper's settings."""
+
+
+def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dict]:
+    """Section 4: the paper's settings (uniform scales 1 to 4 for 50 steps, 105 N m at 1.5 and 155 N m at 3 for
+    200, the untrained rl_trajectory2 at scale 3 for 200 with peak |u| <= 1.2 x the oracle's), each controller
+    from x+ (``steps`` < 200 shortens every walk, for a smoke run)."""
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import WalkConfig, walk
+    from rabbit_lab.controllers import resolve
+
+    page.section("4. The paper's settings")
+    n50, n200 = min(50, steps), min(200, steps)
+    page += ["", f"From x+ on the paper's plants: uniform scales 1, 1.5, 2, ..., 4 ({n50} steps each), scale 1.5 "
+             f"under 105 N m and scale 3 under 155 N m ({n200} steps), the untrained `rl_trajectory2` at scale 3 "
+             f"({n200} steps, peak |u| against the oracle's on the same walk; goal 1.2). Steps walked.", ""]
+    t = page.table(["controller", *[title for title, _ in PAPER_TESTS], "all met"])
+    g1, g2 = load_gait("rl_trajectory1"), load_gait("rl_trajectory2")
+    oracle2 = walk(g2, WalkConfig(scale=3.0, controller=resolve("oracle").spec, steps=n200))
+    out = {}
+    for name in names:
+        cells, ok_all, rec = [], True, {}
+        try:
+            resolve(name)
+        except ValueError as exc:  # e.g. a policy of a saved JSON that is not shipped
+            t.row([name, *["not loadable"] * len(PAPER_TESTS), "—"], {"name": name, "error": str(exc)})
+            continue
+        scales = [1.0 + 0.5 * k for k in range(7)]
+        walked = [walk(g1, WalkConfig(scale=sc, controller=resolve(name).spec, steps=n50)).steps_completed
+                  for sc in scales]
+        ok = min(walked) >= n50
+        cells.append(f"{min(walked)} of {n50} (fewest)" + ("" if ok else f", falls at {scales[walked.index(min(walked))]:g}"))
+        rec["scales"] = dict(zip([str(sc) for sc in scales], walked))
+        ok_all &= ok
+        for title, setting in PAPER_TESTS[1:3]:
+            sc, lim = setting
+            n = walk(g1, WalkConfig(scale=sc, controller=resolve(name, torque_limit=lim).spec, steps=n200)).steps_completed
+            cells.append(f"{n}")
+            rec[title] = n
+            ok_all &= n >= n200
+        r2 = walk(g2, WalkConfig(scale=3.0, controller=resolve(name).spec, steps=n200))
+        ratio = r2.peak_torque / oracle2.peak_torque if r2.steps_completed >= n200 else None
+        cells.append(f"{r2.steps_completed}, peak {_f(ratio)} x")
+        rec["trajectory2"] = {"steps": r2.steps_completed, "peak_ratio_oracle": ratio}
+        ok_all &= ratio is not None and ratio <= 1.2
+        t.row([name, *cells, "yes" if ok_all else "no"], {"name": name, **rec, "all_met": ok_all})
+        out[name] = dict(rec, all_met=ok_all)
+        print(t.rows[-1]["cells"], file=sys.stderr, flush=True)
+    page.append("")
+    return out
+
+
+INTRO = ("The shipped policies are specialists: each learned the exact correction of one plant. A real robot's masses "
+         "are known to tens of percent, its friction and motors less. Here, on the same plants: a policy for the "
+         "whole family, the specialist `scale3`, the domain-randomized baseline `family-dr`, and the references: the "
+         "oracle (the IO controller on the plant's rigid-body parameters: it knows every mismatch but the motor "
+         "lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and two adaptive IO "
+         "controllers (`rabbit_hzd.adaptive`, no learning, no plant knowledge): `adaptive-io`, u = s_hat u_IO with "
+         "1/s_hat estimated every 10 ms by recursive least squares (forgetting 0.95) from the period's own output "
+         "accelerations (exact from the end-state rates) and the nominal model's terms (trapezoids); "
+         "`adaptive-io-damping`, the same regression with the joint damping as a second parameter (ydd = L_f^2 y + "
+         "(1/s) L_gL_f y (u - b dq_a) is linear in 1/s and b/s), compensated, u = s_hat u_IO + b_hat dq_a.")
+
+
 def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, str | None] = (None, None),
-          family_policy: dict[str, Any] | None = None) -> Page:
-    page = Page("The uncertain robot: shipped policies and references on plant families")
+          paper: dict[str, dict] | None = None, paper_steps: int = 200, paper_tests_run: bool = True) -> Page:
+    page = Page("The uncertain robot: one controller for a family of plants")
     page += ["Generated by `python scripts/family_quality_report.py` (`rabbit_lab.experiments.family_quality`); "
-             "each section is one `python -m rl quality " + POLICY + " --plants N --plant-seed S --against "
-             + ",".join(AGAINST) + " --plant-family F` (`rl.family_quality`).", "",
-             "The shipped policies are specialists: each learned the exact correction of one plant. A real "
-             "robot's masses are known to tens of percent, its friction and motors less. The references: the "
-             "oracle (the IO controller on the plant's rigid-body parameters: it knows every mismatch but the "
-             "motor lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and an "
-             "adaptive IO controller (`rabbit_hzd.adaptive`): u = s_hat u_IO, with 1/s_hat estimated every "
-             "10 ms by recursive least squares (forgetting 0.95) from the period's own output accelerations "
-             "(exact from the end-state rates) and the nominal model's terms (trapezoids), the plant's mass "
-             "scale if the plant were a uniformly scaled model. No learning, no plant knowledge.", ""]
+             f"sections 1 and 2 are each one `python -m rl quality {lag['policy']} --plants N --plant-seed S --against "
+             + ",".join(lag["against"]) + " --plant-family F` (`rl.family_quality`).", "", INTRO, "",
+             f"`{lag['policy']}` is recipe `{lag['policy']}` (`rl.recipes.EXPERIMENTS`, shipped in "
+             "`rl/policies/experiments`): the method trained on a plant of the family per episode, its correction "
+             "inside `adaptive-io-damping` (u = s_hat (u_IO + alpha v + beta) + b_hat dq_a; a plant whose masses are s "
+             "times another's moves under u as the other under u / s, so the policy learns the residual of the plant "
+             "divided by its mass scale), the 14 states alone in its observation, selected on the first 4 plants of "
+             "seed 10 000 (`rl.recipes.VALIDATION_SEED`) in the goals' measures. `family-dr` is the same method with "
+             "no base and no plant information (domain randomization).", ""]
     n_lag = section(page, "1. The family of issue 27 (a motor lag on every plant)", lag, images[0])
     n_rig = section(page, "2. The same family without the lag (its own plants: the seed draws one number per "
                           "varied field)", rig, images[1])
-    n_fp = None
-    if family_policy is not None:
-        n_fp = section(page, f"3. A first policy for the family: `{family_policy['policy']}` (domain randomization)",
-                       family_policy)
-        page += [f"`{family_policy['policy']}` is recipe `family-dr` (`rl.recipes.EXPERIMENTS`): the shipped method "
-                 "trained on a plant of the family per episode with the 14 states alone (no plant information), "
-                 "selected on the first 4 plants of seed 10 000 (`rl.recipes.VALIDATION_SEED`); measured here on the "
-                 "plants of section 1, with `" + pol_of(family_policy) + "` against it. Made by `python -m rl train "
-                 "--recipe family-dr --seeds 0-1 --workers 2 --out runs/family-dr` (about 4 min per seed on 2 cores; "
-                 "seed 0's selected step " + str(family_policy.get("card_steps", "?")) + "; its `best.pt` and `best.json` "
-                 "copied as `family-dr-s0.pt` / `.json`) and `python -m rl quality family-dr-s0.pt --plants 100 "
-                 "--plant-seed 2027 --against scale3 --workers 2 --json`.", ""]
+    verdicts = goals(page, lag, rig)
+    if paper is None and paper_tests_run:
+        names = [f"rl:{lag['policy']}", *[f"rl:{a}" for a in lag["against"]], *adaptive_names(lag)]
+        paper = paper_tests(page, names, paper_steps)
+    elif paper is None:
+        paper = {}
+        page.section("4. The paper's settings")
+        page += ["", "(not measured: `--no-paper-tests`.)", ""]
     page.section("Verdict")
+    best = max(verdicts.items(), key=lambda kv: kv[1]["met"])
+    winners = [n for n, v in verdicts.items() if v["met"] == best[1]["met"]]
     pol = lag["policy"]
-    ad = [n["adaptive-io where the oracle walks"] for n in (n_lag, n_rig)]
-    sp = [n[pol + " where the oracle walks"] for n in (n_lag, n_rig)]
-    who = ("The adaptive IO controller wins" if all(a > b for a, b in zip(ad, sp)) else
-           f"The `{pol}` specialist wins" if all(a < b for a, b in zip(ad, sp)) else "Neither wins on both families")
-    overall = [(q["adaptive_io"]["walk_rate"], q["walk_rate"]) for q in (lag, rig)]
-    page += [f"- {who} on the plants the oracle walks (the goal's measure): with the lag the adaptive controller "
-             f"walks {ad[0]} of the {n_lag['oracle_walks']} plants the oracle walks (`{pol}`: {sp[0]}), without it "
-             f"{ad[1]} of {n_rig['oracle_walks']} (`{pol}`: {sp[1]}). Over all plants: {_pct(overall[0][0])} against "
-             f"{_pct(overall[0][1])} with the lag, {_pct(overall[1][0])} against {_pct(overall[1][1])} without. The "
-             "adaptive controller estimates one number, the mass scale; the specialist adds its own plant's "
-             "correction wherever it is.",
-             f"- Neither is an exact correction: without the lag the loss against each plant's held exact correction "
-             f"is {_f(rig['adaptive_io'].get('loss_ratio_exact_median'))}x (median; p90 "
-             f"{_f(rig['adaptive_io'].get('loss_ratio_exact_p90'))}x) for the adaptive controller and "
-             f"{_f(rig.get('loss_ratio_exact_median'))}x ({_f(rig.get('loss_ratio_exact_p90'))}x) for `{pol}` (issue 27's "
-             "goal for a family policy: a median of at most 2x). A mass scale cannot hold per-link, payload and "
-             "friction mismatch, and the estimate starts from the model's at each walk.",
-             "- The paper's original IO controller and the CLF-QP on the nominal model walk almost none of these "
-             "plants: the uncertainty issue 27 asks a controller to hold.",
-             ]
-    if n_fp is not None:
-        fp = family_policy["policy"]
-        met = n_fp[fp + " where the oracle walks"] >= math.ceil(0.95 * n_fp["oracle_walks"])
-        page += [f"- The domain-randomized policy `{fp}` walks {n_fp[fp + ' where the oracle walks']} of the "
-                 f"{n_fp['oracle_walks']} plants the oracle walks (the goal: 95 %, i.e. "
-                 f"{math.ceil(0.95 * n_fp['oracle_walks'])}: {'met' if met else 'missed'}); the adaptive IO controller "
-                 f"{n_fp['adaptive-io where the oracle walks']}. Without plant information in its observation a "
-                 "policy can learn one correction for the whole family, not each plant's.",
-                 "- The next family policy has to know its plant: the adaptive controller's estimate (or the loop's "
-                 "recent accelerations) in its observation, a residual on top of the adaptive controller.", ""]
-    else:
-        page += ["- No learned controller for the family exists yet: this page is the bar a family policy has to "
-                 "clear (the goals of issue 27: 95 % of the plants the oracle walks, peak torque p90 <= 1.2x the "
-                 "oracle's).", ""]
-    page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig},
-                     **({"family_policy": family_policy, "counts_family_policy": n_fp} if n_fp else {}))
+    page += [f"- Most family goals met: {', '.join(winners)} ({best[1]['met']} of {len(GOAL_ROWS)}). "
+             f"The learned family policy `{pol}` meets {verdicts[pol]['met']}; the specialist `scale3` "
+             f"{verdicts.get('scale3', {}).get('met', 'n/a')}; the domain-randomized `family-dr` "
+             f"{verdicts.get('family-dr', {}).get('met', 'n/a')}.",
+             f"- The paper's settings met in full by: "
+             + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
+             "- What each result is: the adaptive controllers estimate the plant online from the loop's own output "
+             "accelerations (one or two numbers); the learned controllers add a correction of the states alone, "
+             "which cannot tell the plants of the family apart beyond what the base estimates.", ""]
+    page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
-
-
-def pol_of(q: dict[str, Any]) -> str:
-    return ", ".join(q["against"]) or "none"
 
 
 def main(argv=None) -> int:
@@ -213,8 +299,10 @@ def main(argv=None) -> int:
     ap.add_argument("--perturbed", type=int, default=2, help="perturbed starts besides x+")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--from-json", dest="from_json", nargs="+", metavar="JSON", default=None,
-                    help="build the page from saved `rl quality --plants ... --json` outputs: the family with the lag, "
-                    "without it, and optionally a family policy's on the first's plants")
+                    help="build sections 1-3 from saved `rl quality --plants ... --json` outputs: the family with the "
+                    "lag, then without it (section 4, the paper's settings, is still measured)")
+    ap.add_argument("--no-paper-tests", dest="paper_tests", action="store_false",
+                    help="leave out section 4 (the paper's settings, about a minute per controller)")
     ap.add_argument("--render", action="store_true", help="re-render family_quality.md from its JSON")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
@@ -223,16 +311,15 @@ def main(argv=None) -> int:
         return rerender(data_path, out, "family_quality_report")
     t0 = time.perf_counter()
     if args.from_json:
-        if len(args.from_json) not in (2, 3):
-            print("error: --from-json takes 2 or 3 files (with the lag, without it, a family policy's)", file=sys.stderr)
+        if len(args.from_json) != 2:
+            print("error: --from-json takes 2 files (the family with the lag, without it)", file=sys.stderr)
             return 2
         try:
             saved = [json.loads(Path(p).read_text()) for p in args.from_json]
         except (OSError, ValueError) as exc:
             print(f"error: --from-json: {exc}", file=sys.stderr)
             return 2
-        lag, rig = saved[0], saved[1]
-        family_policy = saved[2] if len(saved) == 3 else None
+        lag, rig = saved
         for name, q in zip(args.from_json, saved):
             if not isinstance(q, dict) or not {"rows", "against", "family", "config"} <= set(q):
                 print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
@@ -252,8 +339,8 @@ def main(argv=None) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     figure(lag, folder / "lag.png")
     figure(rig, folder / "rigid.png")
-    page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"),
-                 family_policy=family_policy if args.from_json else None)
+    page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper_steps=args.steps,
+                 paper_tests_run=args.paper_tests)
     if args.from_json:
         page.append("The sections' data are the `--json` outputs of the `rl quality ... --plants 100` commands (about "
                     "14 min each on 2 workers), assembled with `--from-json`.")

@@ -21,8 +21,8 @@ Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_resul
 9. The ablation (``docs/rl_ablation.json``, ``python scripts/rl_ablation.py``).
 10. Past the paper's limitation (issue 27): the smallest torque limit at scale 1 at which a policy
    walks 200 steps (the experiment policy ``sat40`` beside ``sat45``, the IO controller and the oracle),
-   and the largest uniform scale: the curriculum recipe ``scale8`` over seeds (``RUNS/curriculum/scale8``,
-   its ``scale3`` parents beside it), the method from scratch at scale 8 (``RUNS/curriculum/scale3-at8``)
+   and the largest uniform scale: the curriculum recipe ``scale8`` over seeds (``docs/rl_runs/curriculum/scale8``,
+   its ``scale3`` parents beside it), the method from scratch at scale 8 (``docs/rl_runs/curriculum/scale3-at8``)
    and ``scale3``'s actor with the box of larger scales.
 11. One correction for a family of plants (issue 27): the family measure of ``docs/family_quality.json``
    (``python scripts/family_quality_report.py``), its tables and figures.
@@ -380,9 +380,11 @@ def reboxed(policy, scale: float):
     return Policy(policy.layers, policy.obs_mean, policy.obs_std, card, name=f"{policy.name}@{scale:g}")
 
 
-def scale_section(lines, policies, runs: Path) -> None:
+def scale_section(lines, policies, cur: Path) -> None:
     """Section 10, continued: the largest uniform scale (issue 27's goal 2), the curriculum recipe ``scale8``
-    over seeds (its run directories under ``runs/scale8``) and scale3's actor re-boxed at larger scales."""
+    over seeds (its run directories under ``cur/scale8``, the ``scale3`` parents under ``cur/scale3``, the
+    method from scratch at scale 8 under ``cur/scale3-at8``; the repository's are ``docs/rl_runs/curriculum``)
+    and scale3's actor re-boxed at larger scales."""
     from rl.quality import core_measures
     from rl.recipes import _hold_of, get_recipe
     from rl.walk_eval import walk_score
@@ -402,7 +404,6 @@ def scale_section(lines, policies, runs: Path) -> None:
                      "selected step", "starts walked", "loss / exact", "saturated", "mean / oracle", "peak / oracle",
                      "du error", "goals"])
     met = 0
-    cur = runs / "curriculum"  # OUT of `train_rabbit_policies.py run scale8 --out OUT` (scale3's runs beside)
     seeds = sorted((cur / "scale8").glob("seed*/state.json"))
     for st_path in seeds:
         st = json.loads(st_path.read_text())
@@ -413,7 +414,8 @@ def scale_section(lines, policies, runs: Path) -> None:
         fg = st.get("first_core_goals")
         ok = bool(best.get("success") and m.get("core_goals_met"))
         met += ok
-        t.row([str(st["seed"]), fmt(pst.get("wall_s", float("nan")) / 60, ".1f"), fmt(st["wall_s"] / 60, ".1f"),
+        pw = pst.get("wall_s")
+        t.row([str(st["seed"]), fmt(pw / 60 if pw is not None else None, ".1f"), fmt(st["wall_s"] / 60, ".1f"),
                str(fg["step"]) if fg else "none", str(best.get("step", "—")),
                f"{sum(n >= STEPS for n in best.get('walked', []))}/{len(best.get('walked', []))}",
                *[fmt(m.get(k), ".2f") for k in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
@@ -423,8 +425,12 @@ def scale_section(lines, policies, runs: Path) -> None:
                "measures": m, "first_core_goals": fg, "wall_s": st["wall_s"], "parent_wall_s": pst.get("wall_s"),
                "goals_met": ok})
     scratch = sorted((cur / "scale3-at8").glob("seed*/state.json"))
-    lines += ["", f"Seeds meeting the goals at scale 8: {met} of {len(seeds)} "
-              f"({'met' if seeds and met == len(seeds) and len(seeds) >= 3 else 'missed'}: 3 of 3 is the goal)."]
+    scale = rec.env.scale
+    if seeds:
+        lines += ["", f"Seeds meeting the goals at scale {scale:g}: {met} of {len(seeds)} "
+                  f"({'met' if met == len(seeds) and len(seeds) >= 3 else 'missed'}: 3 of 3 is the goal)."]
+    else:
+        lines += ["", f"Not measured: no run directories under `{cur / 'scale8'}`."]
     for st_path in scratch:  # the ablation: the method from scratch at scale 8 (no curriculum)
         st = json.loads(st_path.read_text())
         best, fw = st.get("best") or {}, st.get("first_walker")
@@ -460,8 +466,8 @@ def scale_section(lines, policies, runs: Path) -> None:
         lines += ["", f"Largest scale tried at which the re-boxed `scale3` walks and meets the goals: {fmt(largest, 'g')}"
                   " (the scales beyond 8 were not trained; the plant's scale is known to the box, as it is to every "
                   "specialist recipe, and a family of unknown scales is section 11's).", ""]
-    lines.data["largest_scale"] = {"curriculum_seeds_met": met, "curriculum_seeds": len(seeds), "scale": 8.0,
-                                   "reboxed_largest": largest}
+    lines.data["largest_scale"] = {"reboxed_largest": largest, **({"curriculum_seeds_met": met, "curriculum_seeds":
+                                                                   len(seeds), "scale": scale} if seeds else {})}
 
 
 def family_section(lines, docs: Path) -> None:
@@ -486,10 +492,11 @@ def family_section(lines, docs: Path) -> None:
         n_or = d["plants_where_oracle_walks"]
         t = lines.table([f"{title}: controller", "walk rate", f"where the oracle walks ({n_or})",
                          "peak / oracle (p90)"])
+        from rabbit_lab.experiments.family_quality import ADAPTIVE_LABELS
+
         entries = [(d["policy"], d)] + list((d.get("against") or {}).items())
-        if d.get("adaptive_io"):
-            entries.append(("adaptive IO (no learning)", d["adaptive_io"]))
-        if key == "lag" and data.get("family_policy"):
+        entries += [(label, d[k]) for k, label in ADAPTIVE_LABELS if d.get(k)]
+        if key == "lag" and data.get("family_policy"):  # a page of before issue 27's family policy
             fp = data["family_policy"]
             entries.append((f"{fp['policy']} (domain randomization)", fp))
         for name, e in entries:
@@ -509,6 +516,18 @@ def family_section(lines, docs: Path) -> None:
               + ".", "",
               "![walk rate against each plant field, with the lag](family_quality/lag.png)", "",
               "![the same without the lag](family_quality/rigid.png)", ""]
+    goals = data.get("goals") or {}
+    if goals:
+        from rabbit_lab.experiments.family_quality import GOAL_ROWS
+
+        lines += ["Each controller against the family goals of issue 27 (`docs/family_quality.md` section 3: walk "
+                  "rate where the oracle walks, peak p90 and saturation with the lag; the loss without it):", ""]
+        t = lines.table(["controller", *[text for _, text, _, _, _ in GOAL_ROWS], "met"])
+        for name, v in goals.items():
+            t.row([name, *[("n/a" if v["goals"][k]["value"] is None else f"{v['goals'][k]['value']:.3g}")
+                           + (" (met)" if v["goals"][k]["met"] else " (missed)") for k, *_ in GOAL_ROWS],
+                   f"{v['met']} of {len(GOAL_ROWS)}"], {"controller": name, **v})
+        lines.append("")
 
 
 def training_table(lines, runs: Path, docs: Path):
@@ -749,7 +768,7 @@ def main(argv=None) -> int:
     quality_table(page, policies, Path(args.quality_v1), docs)
     ablation_table(page, Path(args.ablation))
     limits_section(page, policies)
-    scale_section(page, policies, Path(args.runs) if args.runs else docs / "rl_runs")
+    scale_section(page, policies, docs / "rl_runs" / "curriculum")
     family_section(page, docs)
     differences(page)
     page.finish(data_path, out, time.perf_counter() - t0, policies=list(policies), runs=args.runs)
