@@ -275,10 +275,23 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
     best = max(verdicts.items(), key=lambda kv: kv[1]["met"])
     winners = [n for n, v in verdicts.items() if v["met"] == best[1]["met"]]
     pol = lag["policy"]
+
+    def closest(key):
+        vals = [(v["goals"][key]["value"], n) for n, v in verdicts.items() if v["goals"][key]["value"] is not None]
+        return f"{min(vals)[1]} ({min(vals)[0]:.2f})" if vals else "n/a"
+
+    def everywhere(name):
+        key = next((k for k, label in ADAPTIVE_LABELS if label == name), None)
+        qs = [(q if name == q["policy"] else q.get(key) if key else q["against"].get(name)) for q in (lag, rig)]
+        return all(s is not None and s.get("walk_rate_where_oracle_walks") == 1.0 for s in qs)
+
     page += [f"- Most family goals met: {', '.join(winners)} ({best[1]['met']} of {len(GOAL_ROWS)}). "
              f"The learned family policy `{pol}` meets {verdicts[pol]['met']}; the specialist `scale3` "
              f"{verdicts.get('scale3', {}).get('met', 'n/a')}; the domain-randomized `family-dr` "
              f"{verdicts.get('family-dr', {}).get('met', 'n/a')}.",
+             f"- Closest on the goals all of them miss: the loss median {closest('loss_ratio_exact_median')}, the peak "
+             f"p90 {closest('peak_torque_ratio_oracle_p90')}. Walking every plant the oracle walks, with and without "
+             "the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
              f"- The paper's settings met in full by: "
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own output "
@@ -342,8 +355,9 @@ def main(argv=None) -> int:
     page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper_steps=args.steps,
                  paper_tests_run=args.paper_tests)
     if args.from_json:
-        page.append("The sections' data are the `--json` outputs of the `rl quality ... --plants 100` commands (about "
-                    "14 min each on 2 workers), assembled with `--from-json`.")
+        page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, assembled "
+                    "with `--from-json` (about 70 min each, the two side by side on the 2 cores with one worker each: "
+                    "10 controllers a plant, 5 of them sampled from Python every 10 ms).")
     page.finish(data_path, out, time.perf_counter() - t0)
     return 0
 

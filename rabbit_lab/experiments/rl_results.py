@@ -437,7 +437,9 @@ def scale_section(lines, policies, cur: Path) -> None:
         m = best.get("measures") or {}
         lines += [f" Without the curriculum (`scale3`'s recipe at scale 8 from scratch, `--env '{{\"scale\": 8}}' "
                   f"--tag=-at8`, seed {st['seed']}, {st.get('steps')} steps): first walker "
-                  f"{fw['step'] if fw else 'none'}; the selected checkpoint walks {best.get('walked')}, loss / exact "
+                  f"{fw['step'] if fw else 'none'}, first evaluation meeting the goals "
+                  f"{(st.get('first_core_goals') or {}).get('step', 'none')}; the selected checkpoint walks "
+                  f"{best.get('walked')}, loss / exact "
                   f"{fmt(m.get('loss_ratio_exact'), '.2f')}, goals {'met' if m.get('core_goals_met') else 'missed'}."]
         lines.data.setdefault("scale8_scratch", []).append({"seed": st["seed"], "first_walker": fw, "best": best})
     lines += ["", f"`scale3` itself, its box that of each scale (no training at that scale): {STEPS} steps from x+ "
