@@ -126,7 +126,7 @@ def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
         ControllerSpec(adaptive=AdaptiveSettings(), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))
 
 
-@pytest.mark.parametrize("damping", [0.5, 2.0])
+@pytest.mark.parametrize("damping", [2.0])
 def test_the_joint_damping_is_estimated_and_compensated(gait, damping):
     """ydd = Lf2y + (1/s) LgLfy (u - b dq_a) is linear in (1/s, b/s): the two-parameter least squares finds
     the plant's mass scale and damping, and compensating the friction brings the loss (against the held

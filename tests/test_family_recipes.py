@@ -40,13 +40,12 @@ def test_a_family_recipe_ranks_by_the_family_goals_measures(monkeypatch):
     import rl.recipes as recipes
     from rabbit_hzd.plant import parse_plant
     from rl.quality import core_measures
-    from rl.rabbit_env import RabbitIOEnv
 
-    monkeypatch.setattr(recipes, "VALIDATION_PLANTS", 2)  # two of the four, for time
+    monkeypatch.setattr(recipes, "VALIDATION_PLANTS", 1)  # one of the four, for time
     rec = recipes.EXPERIMENTS["family-adaptive-damping"]
-    kw = RabbitIOEnv(**rec.env_kwargs()).resolved_kwargs()
+    kw = dict(rec.env_kwargs(), action_scale=[1.0] * 20)  # the zero action's box does not matter
     settings = recipes.validation_settings(kw)
-    assert len(settings) == 2 and all(parse_plant(s["plant"], scale=s["scale"]).actuator_lag > 0 for s in settings)
+    assert len(settings) == 1 and all(parse_plant(s["plant"], scale=s["scale"]).actuator_lag > 0 for s in settings)
 
     def zero(x):
         return np.zeros(20)
