@@ -152,11 +152,10 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
             if ctl.adaptive is not None:
                 ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
         else:
-            ctl = named_controller({"adaptive": "adaptive-io", "adaptive-damping": "adaptive-io-damping"}.get(base, "io"),
-                                   **common)
-            if ctl.adaptive is not None:
-                ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
-            ctl = replace(ctl, correction=HeldCorrection(hold, period, kind="rl", source=name))
+            from .rabbit_env import base_settings
+
+            ctl = replace(named_controller("io", **common), adaptive=base_settings(base, period),
+                          correction=HeldCorrection(hold, period, kind="rl", source=name))
         return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
 
     ref_loop = loop_of("oracle")

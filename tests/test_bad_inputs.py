@@ -39,6 +39,12 @@ def _sim(*argv: str) -> int:
         return int(exc.code) if isinstance(exc.code, int) else 2
 
 
+def _train_env(t: Path, env_kwargs: str) -> int:
+    """``rl train`` of RabbitIO-v0 with these environment arguments (JSON), 10 steps into ``t/r``."""
+    return _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs", env_kwargs, "--steps", "10",
+               "--out", str(t / "r"))
+
+
 def _poincare(*argv: str) -> int:
     from rabbit_lab.cli import poincare_main as main
 
@@ -240,18 +246,13 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
      "--controller clf-qp+rl needs --policy", []),
     ("simulate-policy-with-clf-qp", lambda t: _sim("simulate", "--controller", "clf-qp", "--policy", "scale3",
                                                    "--steps", "1"), 2, "--policy is only used with", []),
-    ("train-bad-law", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
-                                   '{"law": "mpc"}', "--steps", "10", "--out", str(t / "r")), 2, "law", []),
-    ("train-qp-law-with-v-noise", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
-                                               '{"law": "clf-qp", "v_noise": 1.0}', "--steps", "10", "--out",
-                                               str(t / "r")), 2, "no v_noise", []),
+    ("train-bad-law", lambda t: _train_env(t, '{"law": "mpc"}'), 2, "law", []),
+    ("train-qp-law-with-v-noise", lambda t: _train_env(t, '{"law": "clf-qp", "v_noise": 1.0}'), 2, "no v_noise", []),
     ("train-warm-started-recipe-alone", lambda t: _rl("train", "--recipe", "scale3-qp", "--out", str(t / "r")), 2,
      "train_rabbit_policies.py run scale3-qp", []),
-    ("train-bad-base", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
-                                    '{"base": "mpc"}', "--steps", "10", "--out", str(t / "r")), 2, "base", []),
-    ("train-adaptive-base-with-qp", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
-                                                 '{"base": "adaptive", "law": "clf-qp"}', "--steps", "10", "--out",
-                                                 str(t / "r")), 2, "law 'io'", []),
+    ("train-bad-base", lambda t: _train_env(t, '{"base": "mpc"}'), 2, "base", []),
+    ("train-adaptive-base-with-qp", lambda t: _train_env(t, '{"base": "adaptive", "law": "clf-qp"}'), 2, "law 'io'",
+     []),
     ("train-scale8-alone", lambda t: _rl("train", "--recipe", "scale8", "--out", str(t / "r")), 2,
      "train_rabbit_policies.py run scale8", []),
     ("simulate-clf-qp-rl-adaptive-policy", lambda t: _sim("simulate", "--controller", "clf-qp+rl", "--policy",
