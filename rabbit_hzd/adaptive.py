@@ -46,14 +46,71 @@ A plant whose masses and inertias are s times another's moves under u as the oth
 so with s_hat = s the inner correction acts on the plant divided by its mass scale: a correction
 learned for the residual mismatch (per-link, payload, damping, lag) holds at every mass scale.  The
 regressor uses the torque of the whole correction.
+
+**The inertial parameters** (``AdaptiveSettings(parameters="inertial", damping=True)``, the controller
+``adaptive-io-inertial``): the nine barycentric parameters pi = (m, m c, J) of the torso, femur and tibia
+(:data:`~rabbit_hzd.params.BODY_FIELDS`; every plant of a family of per-link scales, COM offsets and
+payloads is a point of this space) and the joint damping b, estimated from the pinned stance dynamics,
+which are linear in them.  With the stance foot fixed, the angles q_a = q1..q5 are coordinates; the
+momentum M = dT/d(dq_a) and the force F = -dT/dq_a + dV/dq_a satisfy
+``dM/dt + F = B_a (u - b dq_act)`` (B_a the angle rows of B), so over a period, with the regressors
+``M = Y_M pi + M_rest`` and ``F = Y_F pi + F_rest`` of the compiled function ``inertial_regressor`` (the
+rest: the reflected rotor inertia, known; moved to the right-hand side),
+
+.. math::
+
+    \\big(Y_M(t_k) - Y_M(t_{k-1}) + \\tfrac{T}{2}(Y_F(t_{k-1}) + Y_F(t_k))\\big)\\,\\pi
+    + B_a(q_{act}(t_k) - q_{act}(t_{k-1}))\\, b
+    + B_a (u(t_k^-) - u(t_{k-1}^-))\\, \\tau
+    = \\tfrac{T}{2} B_a (u(t_{k-1}) + u(t_k)) :
+
+five equations a period (the torso row is unactuated), exact in the momentum change and the damping,
+trapezoids in the rest.  The last term is an unmodelled first-order motor lag tau: the applied torque is
+``u - tau du_applied/dt``, whose integral over the period is the commanded one less tau times the change
+of the command just before each sample (``u(t^-)``, held terms of the period before).  The unknowns are a
+uniform scale s, the nine ratios' deviations d from it (ratio pi_i / pi_model_i = s + d_i), b and tau:
+the forgetting-weighted least squares with a fixed ridge ``ridge`` pulling d, b and tau to 0 (it does not
+forget, so nothing winds up) and a negligible one (1e-6 ridge) pulling s to 1, so a single period fixes the
+mass scale and the links follow
+as the data excite them.  Then each ratio is clipped to [scale_min, scale_max], b to [0, damping_max], tau
+to [0, 50 ms], and each link kept physical (J > (m c)^2 / m).  The lag is estimated so that it does not
+bias pi, not compensated (the oracle does not compensate it either).  The period after an impact is not used
+(the motors then hold the pre-impact command relabelled, which the post-impact state does not give).
+
+The controller is the IO controller of the estimated model, held:
+
+.. math::
+
+    \\alpha = \\hat A^{-1} - A^{-1}, \\qquad \\beta = A^{-1} L_f^2 y - \\hat A^{-1} \\widehat{L_f^2 y},
+
+(A = L_gL_f y of the model, hat: of the estimate, whose drift holds the damping), so
+``u = hat A^-1 (v - hat L_f^2 y)`` at each sample: the held exact correction of the estimated plant.
+An inner correction is scaled by the estimated total mass over the model's.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["AdaptiveSettings", "AdaptiveMassScale"]
+from .params import BODY_FIELDS
+
+if TYPE_CHECKING:
+    from .compiled import FastFunction
+
+__all__ = ["AdaptiveSettings", "AdaptiveMassScale", "AdaptiveInertial", "PARAMETERS", "adaptive_hold",
+           "inertial_regressor", "N_FEATURES"]
+
+N_FEATURES = 4
+"""Length of :meth:`AdaptiveMassScale.features`, what an observing inner correction sees of the estimate."""
+
+PARAMETERS = ("scale", "inertial")
+"""What :class:`AdaptiveSettings` estimates: the mass scale (with the damping, optionally) or the nine
+inertial parameters and the damping."""
+
+N_INERTIAL = 9
+"""The inertial entries (m, m c, J of torso, femur, tibia) at the head of the body vector."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +134,15 @@ class AdaptiveSettings:
     u = s_hat u_IO + b_hat dq_a (the module docstring's two-parameter regression)."""
     damping_max: float = 20.0
     """Largest joint damping the controller compensates [N m s/rad]."""
+    parameters: str = "scale"
+    """What is estimated (:data:`PARAMETERS`): ``"scale"`` the mass scale (:class:`AdaptiveMassScale`) or
+    ``"inertial"`` the nine inertial parameters and the damping (:class:`AdaptiveInertial`, needs ``damping``)."""
+    observe: bool = False
+    """The inner correction sees the estimate: it is called with [x, features] (14 + :data:`N_FEATURES`,
+    :meth:`AdaptiveMassScale.features`, as of the sample before) instead of x."""
+    ridge: float = 1e-3
+    """With ``"inertial"``: the weight of the fixed prior that the ratios' deviations from the uniform scale,
+    the damping [N m s/rad] and the lag [s] are 0, against the periods' equations [N m s] (squared)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.period, (int, float)) and np.isfinite(self.period) and 1e-4 <= self.period <= 1.0):
@@ -95,6 +161,15 @@ class AdaptiveSettings:
             raise ValueError(f"AdaptiveSettings.damping must be True or False, got {self.damping!r}")
         if not (np.isfinite(self.damping_max) and self.damping_max > 0):
             raise ValueError(f"AdaptiveSettings.damping_max must be a positive number, got {self.damping_max!r}")
+        if self.parameters not in PARAMETERS:
+            raise ValueError(f"AdaptiveSettings.parameters must be one of {PARAMETERS}, got {self.parameters!r}")
+        if self.parameters == "inertial" and not self.damping:
+            raise ValueError("AdaptiveSettings(parameters='inertial') estimates the damping with the inertial "
+                             "parameters: set damping=True")
+        if not isinstance(self.observe, bool):
+            raise ValueError(f"AdaptiveSettings.observe must be True or False, got {self.observe!r}")
+        if not (isinstance(self.ridge, (int, float)) and np.isfinite(self.ridge) and self.ridge > 0):
+            raise ValueError(f"AdaptiveSettings.ridge must be a positive number, got {self.ridge!r}")
 
 
 class AdaptiveMassScale:
@@ -163,7 +238,23 @@ class AdaptiveMassScale:
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
         that ends here (with the inner correction's terms at ``x``, if one was given)."""
-        return self.compose(t, x, None if self.inner is None else self.inner(t, x))
+        if self.inner is None:
+            return self.compose(t, x, None)
+        if self._prev is not None and float(t) < self._prev[0]:
+            self.reset()  # a new walk: the inner correction sees the model's estimate
+        obs = np.concatenate([np.asarray(x, float), self.features()]) if self.settings.observe else x
+        return self.compose(t, x, self.inner(t, obs))
+
+    def features(self) -> np.ndarray:
+        """The estimate as an observation (:data:`N_FEATURES`): log s_hat, b_hat / (2 N m s/rad), lag / 10 ms
+        (the family's ranges map to about [0, 1.4], [0, 1], [0, 1]) and its age, min(updates, 10) / 10 (0 at the
+        start of a walk: no data yet, the estimate is the model)."""
+        return np.array([np.log(self.scale), self.damping / 2.0, self.lag / 0.01, min(self.updates, 10) / 10.0])
+
+    @property
+    def lag(self) -> float:
+        """The estimated motor lag [s] (0: this estimator has none)."""
+        return 0.0
 
     def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant with the inner correction
@@ -223,3 +314,202 @@ class AdaptiveMassScale:
         self.theta, self.psi = float(est[0]), float(est[1])
         self.var = float(np.linalg.inv(info)[0, 0])
         self.updates += 1
+
+
+def _inertial_regressor_functions():
+    """``inertial_regressor(x, body) -> (Y_M, Y_F, M_rest, F_rest)``: the pinned stance dynamics' momentum and
+    force regressors (5 x 9) in the inertial entries of the body vector, and their parts that do not
+    depend on them (the reflected rotor inertia)."""
+    import casadi as ca
+
+    from .compiled import cse_function
+    from .dynamics import runtime_model
+    from .kinematics import NQ, NX
+
+    s = runtime_model()
+    x = ca.SX.sym("x", NX)
+    th, dth = x[2:NQ], x[NQ + 2:]
+    energy = ca.Function("energy", [s.q, s.dq, s.body], [s.kinetic, s.potential, s.stance_foot])
+    q0 = ca.vertcat(0, 0, th)
+    _, _, r = energy(q0, ca.SX.zeros(NQ), s.body)  # the stance foot from the hip, as a function of the angles
+    q_pin = ca.vertcat(-r, th)  # the stance foot at the origin
+    dq_pin = ca.jtimes(q_pin, th, dth)
+    T, V, _ = energy(q_pin, dq_pin, s.body)
+    M = ca.gradient(T, dth)
+    F = -ca.gradient(T, th) + ca.gradient(V, th)
+    inert = s.body[:N_INERTIAL]
+    YM, YF = ca.jacobian(M, inert), ca.jacobian(F, inert)
+    zero = ca.vertcat(ca.SX.zeros(N_INERTIAL), s.body[N_INERTIAL:])
+    M0, F0 = ca.substitute([M, F], [s.body], [zero])
+    return [cse_function("inertial_regressor", [x, s.body], [YM, YF, M0, F0],
+                         ["x", "body"], ["Y_M", "Y_F", "M_rest", "F_rest"])]
+
+
+def inertial_regressor() -> "FastFunction":
+    """The compiled ``inertial_regressor(x, body)`` (:class:`~rabbit_hzd.compiled.FastFunction`; the library is
+    built once per process and cache directory, :func:`~rabbit_hzd.compiled.shared_build`): at a stance state x, the pinned momentum ``M = Y_M pi + M_rest`` and force
+    ``F = Y_F pi + F_rest`` (5 each, over q1..q5) with pi the body vector's nine inertial entries
+    (the regressors are exact: the Lagrangian is linear in them; lengths and g from ``body``)."""
+    from .compiled import FastFunction, shared_build
+
+    fns, _ = shared_build("rabbit_adaptive", "inertial-regressor-v1", _inertial_regressor_functions)
+    return FastFunction(fns["inertial_regressor"])
+
+
+class AdaptiveInertial(AdaptiveMassScale):
+    """The held correction ``hold(t, x)`` of the adaptive IO controller that estimates the nine inertial
+    parameters and the joint damping (the module docstring's last paragraph); the interface of
+    :class:`AdaptiveMassScale` (``scale`` is the estimated total mass over the model's).
+
+    ``estimate`` holds the nine ratios pi_i / pi_model_i (:data:`~rabbit_hzd.params.BODY_FIELDS` order), the
+    damping b [N m s/rad] and the lag tau [s]; ``history_body`` the same at each sample.
+
+    Parameters
+    ----------
+    controller, period, torque_limit, inner
+        As :class:`AdaptiveMassScale`.
+    settings : AdaptiveSettings
+        With ``parameters="inertial"`` and ``damping=True``.
+    """
+
+    def __init__(self, controller, period: float, torque_limit: float | None = None,
+                 settings: AdaptiveSettings | None = None, inner=None) -> None:
+        settings = settings or AdaptiveSettings(parameters="inertial", damping=True)
+        if not isinstance(settings, AdaptiveSettings) or settings.parameters != "inertial":
+            got = settings.parameters if isinstance(settings, AdaptiveSettings) else type(settings).__name__
+            raise ValueError(f"AdaptiveInertial needs AdaptiveSettings(parameters='inertial', damping=True), got "
+                             f"{got!r}")
+        self._body0 = np.asarray(controller.model_params.body_vector(), float)
+        self._pi0 = self._body0[:N_INERTIAL].copy()
+        self._p_law = np.asarray(controller.parameters(), float)
+        self._model = controller.model_slice()
+        from .dynamics import input_matrix
+
+        self._Ba = np.asarray(input_matrix())[2:, :]  # the angle rows of B (5 x 4)
+        self._regressor = inertial_regressor()
+        super().__init__(controller, period, torque_limit, settings, inner)
+
+    def reset(self) -> None:
+        """Start from the model: every ratio 1, no damping, no data."""
+        super().reset()
+        n = N_INERTIAL + 3  # the uniform scale s, the ratios' deviations from it, b, the lag
+        self.estimate = np.r_[np.ones(N_INERTIAL), 0.0, 0.0]  # ratios to the model's pi, b [N m s/rad], lag [s]
+        self._prior = np.r_[1.0, np.zeros(N_INERTIAL), 0.0, 0.0]
+        self._info = np.zeros((n, n))
+        self._rhs = np.zeros(n)
+        self._reg_prev = None
+        self.history_body: list[np.ndarray] = []
+
+    @property
+    def body(self) -> np.ndarray:
+        """The estimated model's body vector (the model's lengths, g and rotor; the estimated pi and b)."""
+        b = self._body0.copy()
+        b[:N_INERTIAL] = self._pi0 * self.estimate[:N_INERTIAL]
+        b[BODY_FIELDS.index("joint_damping")] = self.estimate[N_INERTIAL]
+        return b
+
+    @property
+    def scale(self) -> float:
+        """The estimated total mass over the model's (torso + 2 femurs + 2 tibias)."""
+        m = self._pi0[:3] * self.estimate[:3]
+        return float((m[0] + 2 * m[1] + 2 * m[2]) / (self._pi0[0] + 2 * self._pi0[1] + 2 * self._pi0[2]))
+
+    @property
+    def damping(self) -> float:
+        """The joint damping compensated [N m s/rad]."""
+        return float(self.estimate[N_INERTIAL])
+
+    @property
+    def lag(self) -> float:
+        """The estimated first-order motor lag [s] (in the regression only)."""
+        return float(self.estimate[N_INERTIAL + 1])
+
+    def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
+        """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period that
+        ends here: the IO controller of the estimated model, plus ``scale * w_inner`` if given."""
+        t = float(t)
+        if self._prev is not None and t < self._prev[0]:
+            self.reset()  # a new walk
+        x = np.asarray(x, float)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("AdaptiveInertial: the state must be finite")
+        ev = self.controller.evaluate(x)
+        dq_act = x[9:13]
+        YM, YF, M0, F0 = self._regressor(x, self._body0)
+        whole = False  # this sample ends a whole period (no impact in it)
+        if self._prev is not None and self._w is not None and self._reg_prev is not None:
+            t0 = self._prev[0]
+            T = t - t0
+            whole = abs(T - self.period) <= 1e-9 * max(1.0, self.period)
+            YM0, YF0, M00, F00, Bu0, qa0, Bm0, minus_ok = self._reg_prev
+            if whole and minus_ok:  # and the command before its start is known (not an impact sample)
+                u1 = self._torque(ev, self._w)
+                ratios = ((YM - YM0) + 0.5 * T * (YF0 + YF)) * self._pi0
+                phi = np.column_stack([ratios.sum(axis=1), ratios, self._Ba @ (x[2:6] - qa0), self._Ba @ u1 - Bm0])
+                z = 0.5 * T * (Bu0 + self._Ba @ u1) - (M0 - M00) - 0.5 * T * (F00 + F0)
+                self._update_inertial(z, phi)
+        w = self._held(x, ev)
+        if w_inner is not None:
+            wi = np.asarray(w_inner, float)
+            if wi.shape != (20,) or not np.isfinite(wi).all():
+                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
+            w = w + self.scale * wi
+        # the command just before the sample: the old hold here after a whole period, the first command at the
+        # start of a walk; after an impact the motors hold the pre-impact command relabelled, which this state
+        # does not give, so the period that follows is not used
+        first = self._w is None
+        u_minus = self._torque(ev, w if first else self._w)
+        self._w = w
+        self._prev = (t,)
+        self._reg_prev = (YM, YF, M0, F0, self._Ba @ self._torque(ev, w), x[2:6].copy(), self._Ba @ u_minus,
+                          first or whole)
+        self.history.append((t, self.scale))
+        self.history_body.append(self.estimate.copy())
+        return w
+
+    def _held(self, x: np.ndarray, ev: dict) -> np.ndarray:
+        """[vec(alpha), beta] that turn the model's u_IO into the estimated model's at x (zero if the
+        estimated model's decoupling matrix is singular there: the model's controller)."""
+        p = self._p_law.copy()
+        p[self._model] = self.body
+        _, _, _, _, lf2, A = self.controller._numeric(x, p)
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(lf2))) or np.linalg.cond(A) > 1e10:
+            return np.zeros(20)
+        a_hat, a_m = np.linalg.inv(A), np.linalg.inv(ev["LgLfy"])
+        alpha = a_hat - a_m
+        beta = a_m @ ev["Lf2y"] - a_hat @ lf2
+        return np.concatenate([alpha.ravel(order="F"), beta])
+
+    def _update_inertial(self, z: np.ndarray, phi: np.ndarray) -> None:
+        """The forgetting-weighted least squares with the fixed ridge at the model, then the bounds."""
+        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(z))) or float(np.sum(phi ** 2)) < \
+                self.settings.min_excitation:
+            return
+        st = self.settings
+        lam = st.forgetting
+        self._info = lam * self._info + phi.T @ phi
+        self._rhs = lam * self._rhs + phi.T @ z
+        ridge = st.ridge * np.eye(N_INERTIAL + 3)
+        ridge[0, 0] = 1e-6 * st.ridge  # the uniform scale: the data decide
+        sol = np.linalg.solve(self._info + ridge, self._rhs + ridge @ self._prior)
+        est = np.r_[sol[0] + sol[1:1 + N_INERTIAL], sol[1 + N_INERTIAL:]]
+        est[:N_INERTIAL] = np.clip(est[:N_INERTIAL], st.scale_min, st.scale_max)
+        est[N_INERTIAL] = float(np.clip(est[N_INERTIAL], 0.0, st.damping_max))
+        est[N_INERTIAL + 1] = float(np.clip(est[N_INERTIAL + 1], 0.0, 0.05))
+        pi = self._pi0 * est[:N_INERTIAL]
+        m, mc, J = pi[:3], pi[3:6], pi[6:9]
+        J = np.maximum(J, mc ** 2 / m + 0.05 * (self._pi0[6:9] - self._pi0[3:6] ** 2 / self._pi0[:3]))
+        est[6:9] = J / self._pi0[6:9]
+        self.estimate = est
+        self.updates += 1
+
+
+def adaptive_hold(controller, period: float, torque_limit: float | None = None,
+                  settings: AdaptiveSettings | None = None, inner=None) -> AdaptiveMassScale:
+    """The adaptive controller's hold for ``settings.parameters``: :class:`AdaptiveMassScale` ("scale") or
+    :class:`AdaptiveInertial` ("inertial")."""
+    settings = settings or AdaptiveSettings()
+    if not isinstance(settings, AdaptiveSettings):
+        raise ValueError(f"adaptive_hold: settings must be an AdaptiveSettings, got {type(settings).__name__}")
+    cls = AdaptiveInertial if settings.parameters == "inertial" else AdaptiveMassScale
+    return cls(controller, period, torque_limit, settings, inner=inner)

@@ -264,7 +264,8 @@ CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the p
                    "loop every 1 ms); clf-qp-contact / clf-qp-oracle-contact: with the model's unilateral "
                    "contact and friction cone (0.9 mu, normal force >= 20 N) in the QP; adaptive-io: the IO "
                    "controller with the mass scale estimated online; adaptive-io-damping: the joint damping "
-                   "estimated and compensated too")
+                   "estimated and compensated too; adaptive-io-inertial: the IO controller of the model whose "
+                   "inertial parameters, damping and motor lag are estimated online")
 """Help of ``--controller`` for the core's controllers."""
 
 

@@ -156,7 +156,8 @@ class ControllerSpec:
             return (("clf-qp" if self.model == "io" else "clf-qp-oracle") + ("-contact" if self.clf.contact else "")
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         if self.adaptive is not None:
-            return ("adaptive-io" + ("-damping" if self.adaptive.damping else "")
+            kind = "-inertial" if self.adaptive.parameters == "inertial" else ("-damping" if self.adaptive.damping else "")
+            return ("adaptive-io" + kind
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         return self.correction.kind if self.correction is not None else self.model
 
@@ -179,7 +180,7 @@ class ControllerSpec:
 
 
 CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact", "clf-qp-oracle-contact",
-                    "adaptive-io-damping")
+                    "adaptive-io-damping", "adaptive-io-inertial")
 """The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
 
 
@@ -192,13 +193,15 @@ def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
     same; ``clf-qp-contact`` and ``clf-qp-oracle-contact``: the same with the QP's contact rows
     (``clf.contact`` set); ``adaptive-io``: the IO controller on the nominal model with the mass
     scale estimated online (:mod:`rabbit_hzd.adaptive`); ``adaptive-io-damping``: the same with the joint
-    damping estimated online and compensated too. ``epsilon`` defaults to 0.1 s.
+    damping estimated online and compensated too; ``adaptive-io-inertial``: the nine inertial parameters and the
+    damping estimated online, the IO controller of the estimated model. ``epsilon`` defaults to 0.1 s.
     """
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
     if name.startswith("adaptive-io"):
         return ControllerSpec(epsilon=0.1 if epsilon is None else epsilon, a=a, torque_limit=torque_limit,
-                              adaptive=AdaptiveSettings(damping=name == "adaptive-io-damping"))
+                              adaptive=AdaptiveSettings(damping=name != "adaptive-io",
+                                                        parameters="inertial" if name.endswith("-inertial") else "scale"))
     law = "clf-qp" if name.startswith("clf-qp") else "io"
     model = "oracle" if "oracle" in name else "io"
     clf = clf or ClfQpSettings()
@@ -426,7 +429,7 @@ class ClosedLoop:
             raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r} (a CLF-QP with "
                              "and without a learned model are different loops)")
         if spec.adaptive is not None:  # a fresh estimator per run, on the nominal model's terms
-            from .adaptive import AdaptiveMassScale
+            from .adaptive import adaptive_hold
 
             inner = None
             if spec.correction is not None:  # sampled with the estimate, at its instants
@@ -434,7 +437,7 @@ class ClosedLoop:
                     raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
                                      "is None): step ClosedLoop.start(...) with AdaptiveMassScale.compose instead")
                 inner = spec.correction.hold
-            hold = AdaptiveMassScale(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive, inner=inner)
+            hold = adaptive_hold(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive, inner=inner)
             return {"torque_limit": spec.torque_limit, "hold": hold, "control_period": spec.adaptive.period}
         if spec.law != "clf-qp":
             return spec.run_kwargs()

@@ -16,6 +16,8 @@ name                       controller
 ``clf-qp-oracle-contact``  the same on the plant's own model
 ``adaptive-io``            the IO controller with the mass scale estimated online
 ``adaptive-io-damping``    the same with the joint damping estimated online and compensated
+``adaptive-io-inertial``   the IO controller of the model whose nine inertial parameters, joint damping
+                           and motor lag are estimated online (:class:`rabbit_hzd.adaptive.AdaptiveInertial`)
 ``rl:NAME``                the RL-enhanced controller u_IO + alpha(x) v + beta(x) of the policy NAME
                            (a shipped name or a ``.pt`` file, :func:`rl.policy.load_policy`): the
                            policy's terms held for its agent period, its epsilon unless one is given

@@ -90,7 +90,10 @@ class EnvConfig:
     ``"adaptive"`` (the adaptive IO controller, :mod:`rabbit_hzd.adaptive`: the plant's mass scale s_hat
     estimated online every agent period, and the action's correction scaled with it, u = s_hat (u_IO +
     alpha v + beta); the action box is the one of a 50 % mismatch; issue 27), or ``"adaptive-damping"`` (the
-    same with the joint damping estimated and compensated too, the controller ``adaptive-io-damping``)."""
+    same with the joint damping estimated and compensated too, the controller ``adaptive-io-damping``), or
+    ``"adaptive-inertial"`` (the nine inertial parameters, the damping and the lag estimated, the IO controller
+    of the estimated model, ``adaptive-io-inertial``; the correction scaled by the estimated total mass), or
+    ``"adaptive-inertial-obs"`` (the same with the estimate as four more observations)."""
     check: bool = True
     """Refuse a gait failing its consistency checks."""
 

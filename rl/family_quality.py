@@ -9,7 +9,9 @@ and the references walk from the gait's x+ and from ``perturbed`` perturbed star
 * ``clf-qp``: the torque-bounded RES-CLF-QP on the nominal model;
 * ``adaptive-io``: the IO controller with the plant's mass scale estimated online by least
   squares from the loop's own output accelerations (:mod:`rabbit_hzd.adaptive`, no learning);
-* ``adaptive-io-damping``: the same with the joint damping estimated and compensated too.
+* ``adaptive-io-damping``: the same with the joint damping estimated and compensated too;
+* ``adaptive-io-inertial``: the IO controller of the model whose nine inertial parameters, joint damping
+  and motor lag are estimated online (:class:`rabbit_hzd.adaptive.AdaptiveInertial`).
 
 A controller *walks* a plant when it walks ``steps`` steps from every start (a fall from x+ skips
 the perturbed starts).  On a 20-step walk from x+ the policies and the adaptive controller are also
@@ -17,8 +19,8 @@ measured against the plant's held exact correction (the loss in the paper's outp
 without an actuator lag) and the oracle (peak |u|), and the policies' action saturation.
 
 The measures (JSON keys relied on outside the package), for the policy at the top level and for
-each ``--against`` policy, ``adaptive-io`` and ``adaptive-io-damping`` under ``against`` /
-``adaptive_io`` / ``adaptive_io_damping``:
+each ``--against`` policy, ``adaptive-io``, ``adaptive-io-damping`` and ``adaptive-io-inertial`` under
+``against`` / ``adaptive_io`` / ``adaptive_io_damping`` / ``adaptive_io_inertial``:
 
 ===================================  ==========================================================
 key                                  meaning
@@ -43,7 +45,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality",
+__all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality", "add_reference",
            "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
@@ -55,10 +57,10 @@ torso COM to 5 cm, with a payload up to 5 kg, joint damping up to 2 N m s/rad an
 MAX_PLANTS = 10_000
 """Largest ``--plants`` accepted (each plant is several 200-step walks per controller)."""
 
-REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io", "adaptive-io-damping")
+REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io", "adaptive-io-damping", "adaptive-io-inertial")
 """The reference controllers walked on every plant."""
 
-ADAPTIVE = ("adaptive-io", "adaptive-io-damping")
+ADAPTIVE = ("adaptive-io", "adaptive-io-damping", "adaptive-io-inertial")
 """The references measured like a policy (the 20-step loss and torque keys), each under its own key."""
 
 
@@ -131,7 +133,7 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     ``policies`` maps a name to a loaded :class:`rl.policy.Policy`; ``setting`` holds the gait,
     epsilon, a, the agent period and the torque limit of the walks (the main policy's card).
     """
-    from rabbit_hzd.adaptive import AdaptiveMassScale
+    from rabbit_hzd.adaptive import adaptive_hold
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import HeldCorrection, WalkConfig, build_closed_loop, named_controller
     from dataclasses import replace
@@ -190,7 +192,7 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     for name, (pol, act) in corrected.items():
         if pol is None:
             settings = replace(named_controller(name).adaptive, period=period)
-            ad = AdaptiveMassScale(nominal, period, lim, settings)
+            ad = adaptive_hold(nominal, period, lim, settings)
             r = rollout(gait, spec.scale, steps=m, hold=ad, timed=True, **meas)
         else:
             r = rollout(gait, spec.scale, steps=m, hold=lambda x, p=pol: p.hold(0.0, x), action=act, base=pol.base,
@@ -224,6 +226,28 @@ def _plant_task(args) -> dict:
     pols = {n: load_policy(p) for n, p in names.items()}
     config = dict(config, references=tuple(config["references"]))
     return plant_measures(parse_plant(spec), pols, setting, FamilyQualityConfig(**config), seed, index)
+
+
+def _measure_plants(tasks: list, workers: int, progress: Callable[[str], None] | None,
+                    label: Callable[[int], str]) -> list[dict]:
+    """The rows of :func:`_plant_task` for each task, in order, here (one worker) or in spawned worker processes;
+    ``progress(label(i))`` after each."""
+    say = progress or (lambda _m: None)
+    rows: list[dict] = []
+    if workers == 1:
+        for i, t in enumerate(tasks):
+            rows.append(_plant_task(t))
+            say(label(i))
+        return rows
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=_worker_init) as ex:
+        for i, r in enumerate(ex.map(_plant_task, tasks)):
+            rows.append(r)
+            say(label(i))
+    return rows
 
 
 def _quantile(values: list[float], q: float) -> float | None:
@@ -297,21 +321,7 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
     setting = _policy_setting(pol)
     specs = fam.sample(plants, plant_seed)
     tasks = [(s.to_dict(), names, setting, asdict(cfg), plant_seed, i) for i, s in enumerate(specs)]
-    say = progress or (lambda _m: None)
-    rows: list[dict] = []
-    if workers == 1:
-        for i, t in enumerate(tasks):
-            rows.append(_plant_task(t))
-            say(f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init) as ex:
-            for i, r in enumerate(ex.map(_plant_task, tasks)):
-                rows.append(r)
-                say(f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
+    rows = _measure_plants(tasks, workers, progress, lambda i: f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
     out: dict[str, Any] = {"policy": pol.name, "family": fam.text(), "plants": plants, "plant_seed": plant_seed,
                            "setting": setting, "config": asdict(cfg)}
     out.update(summarize(rows, pol.name))
@@ -322,6 +332,48 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
             out[ref.replace("-", "_") + "_walk_rate"] = summarize(rows, ref)["walk_rate"]
     out["against"] = {n: summarize(rows, n) for n in names if n != pol.name}
     out["rows"] = rows
+    return out
+
+
+def add_reference(q: dict[str, Any], name: str, workers: int = 1,
+                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Measure one more reference of :data:`REFERENCES` on the plants and starts of a saved
+    :func:`family_quality` result ``q`` and return the result with its rows and keys added (``q`` itself is
+    not changed): what :func:`family_quality` with the reference in ``config.references`` gives, without
+    walking the other controllers again.  The oracle is walked again and must walk as it did.
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is no reference, is measured already, or the oracle's walks differ from the saved ones
+        (another version of the code or of the plants).
+    """
+    from rabbit_hzd.plant import parse_plant_family
+
+    if name not in REFERENCES or name == "oracle":
+        raise ValueError(f"add_reference: {name!r} is not one of the references {REFERENCES[1:]}")
+    rows = q.get("rows") or []
+    if not rows or name in rows[0]["controllers"]:
+        raise ValueError(f"add_reference: {name!r} is measured already (or the result has no rows)")
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 64:
+        raise ValueError(f"workers must be an integer from 1 to 64, got {workers!r}")
+    specs = parse_plant_family(q["family"]).sample(int(q["plants"]), int(q["plant_seed"]))
+    cfg = dict(q["config"], references=("oracle", name))
+    tasks = [(s.to_dict(), {}, q["setting"], cfg, int(q["plant_seed"]), i) for i, s in enumerate(specs)]
+    new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
+    out = json.loads(json.dumps(q))
+    for row, r in zip(out["rows"], new):
+        if row["plant"] != r["plant"] or row["controllers"]["oracle"] != r["controllers"]["oracle"]:
+            raise ValueError(f"add_reference: plant {row['index']} ({row['plant']}): the oracle walks "
+                             f"{r['controllers']['oracle']['walked']}, the saved result says "
+                             f"{row['controllers']['oracle']['walked']}: not the same plants, starts or code")
+        row["controllers"][name] = r["controllers"][name]
+    out["config"]["references"] = list(out["config"]["references"]) + [name]
+    key = name.replace("-", "_")
+    if name in ADAPTIVE:
+        out[key] = summarize(out["rows"], name)
+    else:
+        out[key + "_walk_rate"] = summarize(out["rows"], name)["walk_rate"]
     return out
 
 

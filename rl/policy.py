@@ -66,7 +66,7 @@ class Policy:
     ----------
     layers : list of (W, b)
         Weights (out x in) and biases of the MLP's Linear layers, ReLU between them.
-    obs_mean, obs_std : ndarray (14)
+    obs_mean, obs_std : ndarray (14, or 14 + the base's estimate's features)
         Observation normalization applied before the MLP.
     card : dict
         The JSON card (``env_kwargs`` must hold ``action_scale``).
@@ -123,8 +123,14 @@ class Policy:
         return float(self.env_kwargs.get("agent_period", DEFAULT_AGENT_PERIOD))
 
     def act(self, obs) -> np.ndarray:
-        """Action in [-1, 1]^20 for a state (14) or a batch (N x 14)."""
-        h = (np.asarray(obs, np.float64) - self.obs_mean) / self.obs_std
+        """Action in [-1, 1]^20 for an observation (14 states, then the base's estimate with an observing base,
+        :func:`rl.rabbit_env.observed_features`) or a batch (N x that)."""
+        obs = np.asarray(obs, np.float64)
+        n = self.layers[0][0].shape[1]
+        if obs.shape[-1:] != (n,):
+            raise ValueError(f"policy {self.name!r} observes {n} numbers (base {self.base!r}), got an observation of "
+                             f"shape {obs.shape}")
+        h = (obs - self.obs_mean) / self.obs_std
         for W, b in self.layers[:-1]:
             h = np.maximum(h @ W.T + b, 0.0)
         W, b = self.layers[-1]
@@ -137,7 +143,9 @@ class Policy:
     def base(self) -> str:
         """The controller the policy corrects (``RabbitIO-v0``'s ``base``): ``"io"``, ``"adaptive"`` (its
         correction scaled by the adaptive IO controller's online mass scale, sampled at its agent period) or
-        ``"adaptive-damping"`` (the same with the joint damping estimated and compensated)."""
+        ``"adaptive-damping"`` (the same with the joint damping estimated and compensated), ``"adaptive-inertial"``
+        (inside the IO controller of the online-estimated inertial parameters, damping and lag) or
+        ``"adaptive-inertial-obs"`` (the same, the estimate in the observation)."""
         return str(self.card.get("env_kwargs", {}).get("base", "io"))
 
     @property
@@ -306,10 +314,12 @@ def _layers_of(tensors: dict, path: Path) -> list[tuple[np.ndarray, np.ndarray]]
 
     from .rabbit_env import N_ACTIONS
 
-    if layers[0][0].shape[1] != NX or layers[-1][0].shape[0] != N_ACTIONS:
+    from rabbit_hzd.adaptive import N_FEATURES
+
+    if layers[0][0].shape[1] not in (NX, NX + N_FEATURES) or layers[-1][0].shape[0] != N_ACTIONS:
         raise PolicyError(f"{path}: the actor maps {layers[0][0].shape[1]} inputs to "
                           f"{layers[-1][0].shape[0]} outputs; a RabbitIO-v0 policy maps {NX} states "
-                          f"to {N_ACTIONS} actions")
+                          f"(and {N_FEATURES} of its base's estimate, with an observing base) to {N_ACTIONS} actions")
     return layers
 
 
@@ -367,6 +377,14 @@ def check_card(card: dict, layers: list[tuple[np.ndarray, np.ndarray]], card_pat
         EnvConfig.of(kw)
     except ValueError as exc:
         raise PolicyError(f"{where}: env_kwargs: {str(exc).removeprefix('RabbitIO-v0: ')}") from None
+    from rabbit_hzd.kinematics import NX
+
+    from .rabbit_env import observed_features
+
+    n_obs = NX + observed_features(kw.get("base", "io"))
+    if layers[0][0].shape[1] != n_obs:
+        raise PolicyError(f"{where}: env_kwargs.base {kw.get('base', 'io')!r} observes {n_obs} numbers but the actor "
+                          f"takes {layers[0][0].shape[1]}")
     from rabbit_hzd.gait import GaitFileError, available_gaits, load_gait
 
     gait = kw.get("gait", "nominal")

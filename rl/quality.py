@@ -161,7 +161,9 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     ``"clf-qp-contact"``; without ``hold`` the CLF-QP on the plant's model walks).  ``base="adaptive"``:
     ``hold`` is the inner correction of a fresh adaptive IO controller sampled every ``agent_period``
     (:class:`rabbit_hzd.adaptive.AdaptiveMassScale`, ``u = s_hat (u_IO + alpha v + beta)``; a policy
-    trained with ``RabbitIO-v0(base="adaptive")``; ``"adaptive-damping"``: the joint damping estimated too).
+    trained with ``RabbitIO-v0(base="adaptive")``; ``"adaptive-damping"``: the joint damping estimated too;
+    ``"adaptive-inertial"``: :class:`rabbit_hzd.adaptive.AdaptiveInertial`; ``"adaptive-inertial-obs"``: the same,
+    ``hold`` and ``action`` then see [x, the estimate's features]).
     """
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
@@ -195,10 +197,10 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
         raise ValueError(f"rollout(base={base!r}) needs a held correction (the inner one) and law 'io'")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
     if settings is not None:
-        from rabbit_hzd.adaptive import AdaptiveMassScale
+        from rabbit_hzd.adaptive import adaptive_hold
 
         inner, was_timed = hold, timed
-        hold = AdaptiveMassScale(loop.nominal, agent_period, torque_limit, settings,
+        hold = adaptive_hold(loop.nominal, agent_period, torque_limit, settings,
                                  inner=inner if was_timed else (lambda t, x: inner(x)))
         timed = True
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
@@ -215,9 +217,10 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     i_loss = OBS_LAYOUT["loss_integral"]
     while st.steps < steps and not st.done:
         x = st.x
+        if action is not None:  # what the policy sees: x, and an observing base's estimate before this sample
+            seen = (np.concatenate([x, hold.features()]) if settings is not None and settings.observe else x)
+            acts.append(np.clip(np.asarray(action(seen), float), -1.0, 1.0))
         w = np.asarray(hold(st.t, x) if timed else hold(x), float)
-        if action is not None:
-            acts.append(np.clip(np.asarray(action(x), float), -1.0, 1.0))
         if measure:
             al, be = w[:16].reshape(4, 4, order="F"), w[16:20]
             gs, bs = loop.exact_correction(x)

@@ -39,7 +39,7 @@ from .env_config import DEFAULT_AGENT_PERIOD, EnvConfig  # noqa: F401 (re-export
 __all__ = ["RabbitIOEnv", "EnvConfig", "EPISODES", "DEFAULT_AGENT_PERIOD", "correction_scales",
            "box_reference_scale", "exact_correction", "exact_correction_of_plant", "N_ACTIONS", "MIN_BOX_MISMATCH",
            "LOSS_TRANSFORMS", "ACTION_MAPS", "correction_from_action", "MIN_AGENT_PERIOD", "MIN_DT",
-           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS", "BASES",
+           "action_scale_vector", "FAMILY_REFERENCE_PLANTS", "period_rewards", "LAWS", "BASES", "observed_features",
            "base_settings"]
 
 ACTION_MAPS = ("alpha_beta", "alpha_du")
@@ -59,22 +59,37 @@ LAWS = ("io", "clf-qp", "clf-qp-contact")
 """The controllers a correction enhances (``law``): the IO controller (the paper's), or the CLF-QP reading
 the correction as its model (without, or with its contact rows)."""
 
-BASES = ("io", "adaptive", "adaptive-damping")
+BASES = ("io", "adaptive", "adaptive-damping", "adaptive-inertial", "adaptive-inertial-obs")
 """The controllers an action can correct (``EnvConfig.base``)."""
 
 
 def base_settings(base: str, period: float):
     """The estimator (:class:`rabbit_hzd.adaptive.AdaptiveSettings`, sampled every ``period`` [s]) of a
     base of :data:`BASES`, None for ``"io"``: ``"adaptive"`` estimates the mass scale,
-    ``"adaptive-damping"`` the joint damping too (the named controllers ``adaptive-io`` and
-    ``adaptive-io-damping``)."""
+    ``"adaptive-damping"`` the joint damping too, ``"adaptive-inertial"`` the nine inertial parameters and the
+    damping (the named controllers ``adaptive-io``, ``adaptive-io-damping`` and ``adaptive-io-inertial``);
+    ``"adaptive-inertial-obs"`` the last one with its estimate in the policy's observation
+    (``AdaptiveSettings.observe``)."""
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     if base == "io":
         return None
     from rabbit_hzd.adaptive import AdaptiveSettings
 
-    return AdaptiveSettings(period=float(period), damping=base == "adaptive-damping")
+    return AdaptiveSettings(period=float(period), damping=base != "adaptive",
+                            parameters="inertial" if base.startswith("adaptive-inertial") else "scale",
+                            observe=base.endswith("-obs"))
+
+
+def observed_features(base: str) -> int:
+    """How many entries of the base's estimate follow the 14 states in the observation (0 or
+    :data:`rabbit_hzd.adaptive.N_FEATURES`)."""
+    if base not in BASES:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}")
+    from rabbit_hzd.adaptive import N_FEATURES
+
+    return N_FEATURES if base.endswith("-obs") else 0
+
 
 MIN_AGENT_PERIOD = 1e-4
 """Shortest agent period accepted [s] (shorter ones make an episode millions of calls)."""
@@ -264,6 +279,10 @@ class RabbitIOEnv(gym.Env):
     6      q5: absolute torso angle (clockwise from up)         rad
     7-13   the rates of 0-6                                     m/s, rad/s
     =====  ===================================================  ======
+
+    With an observing base (``base="adaptive-inertial-obs"``) four more entries follow, the base's estimate as
+    of the sample before (:meth:`rabbit_hzd.adaptive.AdaptiveMassScale.features`): 14 log s_hat, 15 b_hat / 2
+    N m s/rad, 16 lag / 10 ms, 17 the estimate's age (min(updates, 10) / 10).
 
     After an impact the legs are relabelled and the observation is the
     post-impact state of the new stance leg.  After a numerical failure
@@ -475,7 +494,7 @@ class RabbitIOEnv(gym.Env):
                                  f"(vec(alpha) column-major, then beta), got {action_scale!r}")
             self.action_scale = arr
         self.action_space = spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (NX,), np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (NX + observed_features(self.base),), np.float64)
         if loss_scale is not None:
             self.loss_scale = _positive("loss_scale", loss_scale)
         elif self.plant_family is None:
@@ -537,9 +556,9 @@ class RabbitIOEnv(gym.Env):
         self._plant_text = spec.text()
         self._adaptive = None
         if self.base != "io":  # the estimator, on the nominal model's terms (reset with each episode)
-            from rabbit_hzd.adaptive import AdaptiveMassScale
+            from rabbit_hzd.adaptive import adaptive_hold
 
-            self._adaptive = AdaptiveMassScale(self._original, self.agent_period, self.torque_limit,
+            self._adaptive = adaptive_hold(self._original, self.agent_period, self.torque_limit,
                                                base_settings(self.base, self.agent_period))
 
     def _default_action_scale(self) -> np.ndarray:
@@ -670,7 +689,14 @@ class RabbitIOEnv(gym.Env):
         self._stepper = self._start(x0)
         if self._adaptive is not None:
             self._adaptive.reset()
-        return self._stepper.x, {"stop_reason": "running", "steps": 0, "t": 0.0, "plant": self._plant_text}
+        return self._observe(self._stepper.x), {"stop_reason": "running", "steps": 0, "t": 0.0,
+                                                "plant": self._plant_text}
+
+    def _observe(self, x: np.ndarray) -> np.ndarray:
+        """The observation of state x: x, and the base's estimate with an observing base."""
+        if self._adaptive is None or not self._adaptive.settings.observe:
+            return x
+        return np.concatenate([x, self._adaptive.features()])
 
     def step(self, action):
         w, penalty = self._held_input(action)
@@ -738,4 +764,4 @@ class RabbitIOEnv(gym.Env):
                 "stop_reason": out.status, "steps": st.steps, "t": out.t, "plant": self._plant_text}
         if truncated:
             st.stop("episode_end")
-        return x, float(reward), fell, truncated, info
+        return self._observe(x), float(reward), fell, truncated, info

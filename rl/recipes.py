@@ -380,6 +380,25 @@ EXPERIMENTS: dict[str, Recipe] = {
             "correction); the policy learns the residual of the plant divided by its mass scale, the 14 states "
             "alone in the observation; the action box that of a 50 % mismatch; selected on the first "
             f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
+    "family-adaptive-inertial": Recipe(
+        name="family-adaptive-inertial", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
+                                                                 base="adaptive-inertial"),
+        steps=40_000, changes=_CHANGES + (
+            "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
+            "IO controller of the estimated inertial parameters (base adaptive-inertial: the nine m, m c, J, the "
+            "damping and the motor lag estimated online by least squares from the pinned stance dynamics every agent "
+            "period, u = IO of the estimated model + s_hat (alpha v + beta)); on a plant without a lag the base is "
+            "near its held exact correction, so the residual's job is what the rigid model leaves: the lag and the "
+            "impacts; the 14 states alone in the observation; the action box that of a 50 % mismatch; selected on "
+            f"the first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
+    "family-adaptive-inertial-obs": Recipe(
+        name="family-adaptive-inertial-obs", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
+                                                                     base="adaptive-inertial-obs"),
+        steps=40_000, changes=_CHANGES + (
+            "family-adaptive-inertial with the base's estimate in the observation (base adaptive-inertial-obs: the "
+            "14 states, then log s_hat, b_hat / 2 N m s/rad, the lag / 10 ms and the estimate's age, min(updates, "
+            "10) / 10, as of the sample before): the policy knows which plant it is on as far as the least squares "
+            "does, and when the estimate is still the model's (the first periods of a walk)",)),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
@@ -433,7 +452,14 @@ goals' measures (loss against the held exact correction, median, the plants with
 the oracle's), the learned residual did not beat its own base: ``family-adaptive`` seed 0 4.01 and 1.48 against
 the zero correction's 5.19 and 1.65, ``family-adaptive-damping`` seeds 0 and 1 3.96 / 4.06 and 1.87 / 1.68 against
 2.39 and 1.81 (seed 0 shipped, for the family page); its variants with the box of a 20 % mismatch, with and without
-the paper's output metric, stopped at 25 000 steps, 2.52-4.64 / 1.71-3.56 and 1.87-2.37. ``scale8`` (issue 27) is
+the paper's output metric, stopped at 25 000 steps, 2.52-4.64 / 1.71-3.56 and 1.87-2.37.
+``family-adaptive-inertial`` and ``family-adaptive-inertial-obs`` train inside the estimator of the inertial
+parameters, the damping and the lag (the second with the estimate in the observation); its zero correction walks
+4 of the 5 validation starts (the second falls on the friction cone at an impact) with 1.46 and 1.35. Seed 0 of
+each, 40 000 steps (8.7 and 8.8 min): the state-only one selects its step 20 000, which walks all 5 starts, with
+3.37 and 1.30 (its other checkpoints 1.84-12.4 and 1.19-1.37, each falling on one start); the observing one selects
+step 5 000 (all 5 starts, 11.5 and 1.42; its best loss 1.66 with 1.33 at 25 000 falls on one). Neither shipped:
+the residual buys the knife-edge impact at the price of the loss. ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the

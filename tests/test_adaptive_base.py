@@ -15,11 +15,15 @@ GAIT = "rl_trajectory1"
 PLANT = "scale=2.5,femur_scale=1.2,payload_mass=2"
 
 
-def _stepped_reference(gait, plant, periods, inner=None, damping=False):
+def _stepped_reference(gait, plant, periods, inner=None, damping=False, base=None):
     """The adaptive IO controller stepped period by period on the loop, as the environment steps it."""
+    from rabbit_hzd.adaptive import adaptive_hold
+    from rl.rabbit_env import base_settings
+
     ctl = ControllerSpec(correction=HeldCorrection(None, 0.01, kind="rl"))
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
-    ad = AdaptiveMassScale(loop.nominal, 0.01, inner=inner, settings=AdaptiveSettings(damping=damping))
+    settings = AdaptiveSettings(damping=damping) if base is None else base_settings(base, 0.01)
+    ad = adaptive_hold(loop.nominal, 0.01, inner=inner, settings=settings)
     st = loop.start(gait.x_plus, record=False)
     xs = []
     for _ in range(periods):
@@ -28,18 +32,79 @@ def _stepped_reference(gait, plant, periods, inner=None, damping=False):
     return np.array(xs), ad
 
 
-@pytest.mark.parametrize("base", ["adaptive", "adaptive-damping"])
+@pytest.mark.parametrize("base", ["adaptive", "adaptive-damping", "adaptive-inertial"])
 def test_the_zero_action_is_the_adaptive_io_controller(base):
     gait = load_gait(GAIT)
     plant = PLANT + ",joint_damping=1"
     env = RabbitIOEnv(gait=GAIT, plant=plant, base=base, episode="walk", max_steps=5)
     env.reset(seed=0, options={"x0": gait.x_plus})
     obs = [env.step(np.zeros(20))[0] for _ in range(60)]
-    ref, ad = _stepped_reference(gait, plant, 60, damping=base == "adaptive-damping")
+    ref, ad = _stepped_reference(gait, plant, 60, base=base)
     assert np.allclose(np.array(obs), ref, atol=1e-10)
     assert env._adaptive.scale == pytest.approx(ad.scale, abs=1e-12) and ad.scale > 2.0
     assert env._adaptive.damping == pytest.approx(ad.damping, abs=1e-12)
-    assert (ad.damping > 0.5) == (base == "adaptive-damping")
+    assert (ad.damping > 0.5) == (base != "adaptive")
+
+
+def _feature_policy(base="adaptive-inertial-obs"):
+    """A policy whose action is a function of the base's estimate alone (the observation's last 4 entries)."""
+    from rabbit_hzd.adaptive import N_FEATURES
+
+    env = RabbitIOEnv(gait=GAIT, base=base)
+    n = 14 + N_FEATURES
+    W1 = np.zeros((8, n))
+    W1[:N_FEATURES, 14:] = np.eye(N_FEATURES)
+    W2 = np.zeros((20, 8))
+    W2[16:, :N_FEATURES] = [[0.3, 0.2, 0.1, 0.1], [-0.2, 0.1, 0.0, 0.0], [0.1, 0.0, 0.2, -0.1], [0.2, -0.1, 0.1, 0.0]]
+    card = {"env_kwargs": env.resolved_kwargs()}
+    return Policy([(W1, np.zeros(8)), (W2, np.zeros(20))], np.zeros(n), np.ones(n), card, name="sees-estimate")
+
+
+def test_an_observing_base_shows_the_policy_its_estimate_in_every_front_end():
+    """base adaptive-inertial-obs: the environment's observation is [x, features] with the features of the
+    sample before; the environment stepped with the policy, the stepped estimator with the policy as its inner
+    correction, rl:POLICY and rollout(base=...) walk the plant identically; the estimate changes the action."""
+    from rabbit_lab.controllers import resolve
+
+    gait = load_gait(GAIT)
+    plant = PLANT + ",joint_damping=1,actuator_lag=0.004"
+    pol = _feature_policy()
+    env = RabbitIOEnv(gait=GAIT, plant=plant, base="adaptive-inertial-obs", episode="walk", max_steps=5)
+    assert env.observation_space.shape == (18,)
+    obs, _ = env.reset(seed=0, options={"x0": gait.x_plus})
+    assert np.array_equal(obs[14:], np.zeros(4))  # the model: log 1, no damping, no lag, no data
+    xs, acts = [], []
+    for _ in range(40):
+        acts.append(pol.act(obs))
+        obs = env.step(acts[-1])[0]
+        xs.append(obs)
+    xs = np.array(xs)
+    assert np.allclose(xs[-1, 14:], env._adaptive.features()) and xs[-1, 14] > 0.5 and xs[-1, 15] > 0.2
+    assert xs[-1, 17] == 1.0
+    assert np.ptp(np.array(acts)[:, 16:], axis=0).max() > 0.05  # the action follows the estimate
+    ref, _ = _stepped_reference(gait, plant, 40, inner=pol.hold, base="adaptive-inertial-obs")
+    assert np.allclose(xs[:, :14], ref, atol=1e-10)
+    spec = resolve("rl:sees-estimate", policies={"sees-estimate": pol}).spec
+    assert spec.name == "adaptive-io-inertial+rl" and spec.adaptive.observe
+    loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=spec))
+    res = loop.run(steps=2, record=True, **loop.run_kwargs())
+    r = rollout(GAIT, 1.0, plant=plant, steps=2, hold=lambda x: pol.hold(0.0, x), action=pol.act,
+                base="adaptive-inertial-obs", record=True)
+    assert res.steps_completed == r.steps == 2 and r.peak_torque == pytest.approx(np.abs(res.u).max(), rel=1e-9)
+    assert r.actions.shape[1] == 20 and np.ptp(r.actions[:, 16:], axis=0).max() > 0.05
+    # a reused estimator: a new walk (an earlier time) shows the inner correction the model's estimate
+    from rabbit_hzd.adaptive import adaptive_hold
+    from rl.rabbit_env import base_settings
+
+    seen = []
+    ad = adaptive_hold(loop.nominal, 0.01, inner=lambda t, o: (seen.append(o[14:].copy()), np.zeros(20))[1],
+                       settings=base_settings("adaptive-inertial-obs", 0.01))
+    loop.run(steps=1, record=False, hold=ad)
+    assert seen[-1][3] == 1.0 and seen[-1][0] > 0.5
+    ad(0.0, gait.x_plus)
+    assert np.array_equal(seen[-1], np.zeros(4))
+    with pytest.raises(ValueError, match="observes 18 numbers"):
+        pol.act(np.zeros(14))
 
 
 def test_an_action_is_the_inner_correction_scaled_with_the_estimate():

@@ -218,6 +218,9 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     ("card-negated-scale", lambda t: _load(_policy_copy(t, card=lambda c: c["env_kwargs"].__setitem__(
         "action_scale", [-v for v in c["env_kwargs"]["action_scale"]]))), 2, "action_scale", []),
     ("card-env-id", lambda t: _load(_policy_copy(t, card=_set(["env_id"], "Pendulum-v1"))), 2, "env_id", []),
+    ("card-base-observes-more", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "base"],
+                                                                          "adaptive-inertial-obs"))), 2,
+     "observes 18 numbers but the actor takes 14", []),
     # 13. cards and weights that used to end in a traceback
     ("card-scale-abc", lambda t: _load(_policy_copy(t, card=_set(["env_kwargs", "action_scale"], "abc"))), 2,
      "action_scale", []),

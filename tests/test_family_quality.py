@@ -22,6 +22,7 @@ def test_the_family_keys_of_a_policy_and_its_rivals_on_the_same_plants():
     assert set(q["against"]) == {"scale1.5"} and "walk_rate" in q["against"]["scale1.5"]
     assert q["io_walk_rate"] == 0.0 and q["oracle_walk_rate"] == 1.0  # the paper: IO falls at these scales
     assert q["adaptive_io"]["walk_rate"] == 1.0
+    assert q["adaptive_io_inertial"]["walk_rate"] == 1.0
     rows = q["rows"]
     assert len(rows) == 2 and all(r["controllers"]["oracle"]["walked"] == [2, 2] for r in rows)
     assert all(r["exact_loss"] is not None for r in rows)  # no lag: the exact correction is defined
@@ -64,3 +65,29 @@ def test_cli_family_quality_prints_json_with_the_keys(tmp_path):
     assert r.returncode == 0, r.stderr
     q = json.loads(r.stdout)
     assert all(k in q for k in KEYS) and q["plants"] == 1 and "plant 1/1" in r.stderr
+
+
+def test_a_reference_added_to_a_saved_result_is_the_one_measured_with_it():
+    """add_reference walks one more reference on the saved plants and starts: the same rows and keys as a
+    measurement with it; a tampered oracle row (another code or plants) is refused, and so is a second add."""
+    from rl.family_quality import REFERENCES, add_reference
+
+    fam = "scale=2:3,joint_damping=0:1"
+    full = FamilyQualityConfig(steps=2, perturbed=1, measure_steps=2, references=("oracle", "adaptive-io-inertial"))
+    part = FamilyQualityConfig(steps=2, perturbed=1, measure_steps=2, references=("oracle",))
+    want = family_quality("scale3", plants=1, plant_seed=5, family=fam, config=full)
+    saved = family_quality("scale3", plants=1, plant_seed=5, family=fam, config=part)
+    got = add_reference(saved, "adaptive-io-inertial")
+    assert "adaptive_io_inertial" not in saved  # the saved result is left alone
+    assert got["rows"] == want["rows"]  # the same numbers (the controllers in another order)
+    assert got["adaptive_io_inertial"] == want["adaptive_io_inertial"]
+    assert got["config"]["references"] == ["oracle", "adaptive-io-inertial"]
+    with pytest.raises(ValueError, match="measured already"):
+        add_reference(got, "adaptive-io-inertial")
+    with pytest.raises(ValueError, match="not one of the references"):
+        add_reference(saved, "mpc")
+    bad = json.loads(json.dumps(saved))
+    bad["rows"][0]["controllers"]["oracle"]["walked"] = [1]
+    with pytest.raises(ValueError, match="the oracle walks"):
+        add_reference(bad, "adaptive-io-inertial")
+    assert "adaptive-io-inertial" in REFERENCES

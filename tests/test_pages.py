@@ -77,3 +77,16 @@ def test_the_controllers_page_is_its_data_and_documents_the_default_rate():
     page = read_page(ROOT / "docs" / "controllers.json")
     # the CLF-QP's default rate is the smallest of the sweep at which it walks and tracks
     assert page["data"]["rates_that_track"][0] == ClfQpSettings().rate
+
+
+def test_the_family_page_rebuilt_from_its_data_is_the_shipped_one():
+    """build(..., paper=stored) renders section 4 from the stored results and walks nothing: the shipped page's
+    sections are what its own data give (the page's text is a function of its measurements)."""
+    from rabbit_lab.experiments import family_quality as fq
+
+    page = read_page(ROOT / "docs" / "family_quality.json")
+    d = page["data"]
+    rebuilt = fq.build(d["lag"], d["rigid"], ("family_quality/lag.png", "family_quality/rigid.png"),
+                       paper=d["paper_tests"])
+    shipped = render(page).split("Sections 1 and 2 are")[0]
+    assert render(rebuilt.as_dict()).split("Sections 1 and 2 are")[0] == shipped

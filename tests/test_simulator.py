@@ -97,8 +97,9 @@ def _run(model, knee, dt, t_end=0.25, guard=True, record=0):
 
 
 def _lowest_point(model, knee):
-    """Minimum swing-foot height (fine step, guard off), its time and first crossing time."""
-    _, _, _, rec, _ = _run(model, knee, 1e-5, guard=False, record=1)
+    """Minimum swing-foot height (fine step of 10 us, guard off, read every 0.1 ms), its time and first
+    crossing time."""
+    _, _, _, rec, _ = _run(model, knee, 1e-5, guard=False, record=10)
     g = np.array([model.foot_positions(r[1:8])[1][1] for r in rec])
     i = int(np.argmin(g))
     below = np.flatnonzero(g <= 0)

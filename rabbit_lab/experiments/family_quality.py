@@ -38,7 +38,8 @@ def rigid(family: str) -> str:
 
 
 ADAPTIVE_LABELS = (("adaptive_io", "adaptive IO (no learning)"),
-                   ("adaptive_io_damping", "adaptive IO with the damping (no learning)"))
+                   ("adaptive_io_damping", "adaptive IO with the damping (no learning)"),
+                   ("adaptive_io_inertial", "adaptive IO with the inertial parameters (no learning)"))
 """The adaptive references' keys in ``rl quality --plants`` output and their rows' names."""
 
 
@@ -69,8 +70,8 @@ def table(page: Page, q: dict[str, Any]) -> None:
         t.row([name, _pct(s["walk_rate"]), _pct(s["walk_rate_where_oracle_walks"]), loss,
                f"{_f(s.get('peak_torque_ratio_oracle_median'))}, {_f(s.get('peak_torque_ratio_oracle_p90'))}",
                _f(s.get("saturated_fraction"), ".3f")],
-              {"name": name, **{k: v for k, v in s.items() if k not in ("rows", "against", "adaptive_io", "config",
-                                                                        "setting", "adaptive_io_damping")}})
+              {"name": name, **{k: v for k, v in s.items() if k not in ("rows", "against", "config", "setting",
+                                                                        *(key for key, _ in ADAPTIVE_LABELS))}})
     for ref in ("oracle", "io", "clf_qp"):
         t.row([ref.replace("_", "-") + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
                _pct(q.get(f"{ref}_walk_rate"))], {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate")})
@@ -186,6 +187,16 @@ PAPER_TESTS = (("uniform scales 1-4, 50 steps", None), ("scale 1.5 at 105 N m, 2
 """Issue 27's tests of a family policy on the paper's settings."""
 
 
+def _paper_head(page: Page, steps: int):
+    """Section 4's title, text and table: (steps of the scale walks, of the others, the table)."""
+    page.section("4. The paper's settings")
+    n50, n200 = min(50, steps), min(200, steps)
+    page += ["", f"From x+ on the paper's plants: uniform scales 1, 1.5, 2, ..., 4 ({n50} steps each), scale 1.5 "
+             f"under 105 N m and scale 3 under 155 N m ({n200} steps), the untrained `rl_trajectory2` at scale 3 "
+             f"({n200} steps, peak |u| against the oracle's on the same walk; goal 1.2). Steps walked.", ""]
+    return n50, n200, page.table(["controller", *[title for title, _ in PAPER_TESTS], "all met"])
+
+
 def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dict]:
     """Section 4: the paper's settings (uniform scales 1 to 4 for 50 steps, 105 N m at 1.5 and 155 N m at 3 for
     200, the untrained rl_trajectory2 at scale 3 for 200 with peak |u| <= 1.2 x the oracle's), each controller
@@ -194,12 +205,7 @@ def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dic
     from rabbit_hzd.walking import WalkConfig, walk
     from rabbit_lab.controllers import resolve
 
-    page.section("4. The paper's settings")
-    n50, n200 = min(50, steps), min(200, steps)
-    page += ["", f"From x+ on the paper's plants: uniform scales 1, 1.5, 2, ..., 4 ({n50} steps each), scale 1.5 "
-             f"under 105 N m and scale 3 under 155 N m ({n200} steps), the untrained `rl_trajectory2` at scale 3 "
-             f"({n200} steps, peak |u| against the oracle's on the same walk; goal 1.2). Steps walked.", ""]
-    t = page.table(["controller", *[title for title, _ in PAPER_TESTS], "all met"])
+    n50, n200, t = _paper_head(page, steps)
     g1, g2 = load_gait("rl_trajectory1"), load_gait("rl_trajectory2")
     oracle2 = walk(g2, WalkConfig(scale=3.0, controller=resolve("oracle").spec, steps=n200))
     out = {}
@@ -235,16 +241,36 @@ def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dic
     return out
 
 
+def paper_section(page: Page, paper: dict[str, dict], steps: int = 200) -> None:
+    """Section 4 rendered from the stored results of :func:`paper_tests` (a rebuilt page, nothing walked)."""
+    n50, n200, t = _paper_head(page, steps)
+    for name, rec in paper.items():
+        walked = list(rec["scales"].values())
+        fewest = min(walked)
+        cells = [f"{fewest} of {n50} (fewest)" + ("" if fewest >= n50 else
+                                                   f", falls at {float(list(rec['scales'])[walked.index(fewest)]):g}")]
+        cells += [f"{rec[title]}" for title, _ in PAPER_TESTS[1:3]]
+        r2 = rec["trajectory2"]
+        cells.append(f"{r2['steps']}, peak {_f(r2['peak_ratio_oracle'])} x")
+        t.row([name, *cells, "yes" if rec["all_met"] else "no"], {"name": name, **rec})
+    page.append("")
+
+
 INTRO = ("The shipped policies are specialists: each learned the exact correction of one plant. A real robot's masses "
          "are known to tens of percent, its friction and motors less. Here, on the same plants: a policy for the "
          "whole family, the specialist `scale3`, the domain-randomized baseline `family-dr`, and the references: the "
          "oracle (the IO controller on the plant's rigid-body parameters: it knows every mismatch but the motor "
-         "lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and two adaptive IO "
+         "lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and three adaptive IO "
          "controllers (`rabbit_hzd.adaptive`, no learning, no plant knowledge): `adaptive-io`, u = s_hat u_IO with "
          "1/s_hat estimated every 10 ms by recursive least squares (forgetting 0.95) from the period's own output "
          "accelerations (exact from the end-state rates) and the nominal model's terms (trapezoids); "
          "`adaptive-io-damping`, the same regression with the joint damping as a second parameter (ydd = L_f^2 y + "
-         "(1/s) L_gL_f y (u - b dq_a) is linear in 1/s and b/s), compensated, u = s_hat u_IO + b_hat dq_a.")
+         "(1/s) L_gL_f y (u - b dq_a) is linear in 1/s and b/s), compensated, u = s_hat u_IO + b_hat dq_a; "
+         "`adaptive-io-inertial`, the nine inertial parameters (m, m c, J of torso, femur and tibia), the damping and "
+         "the motor lag estimated every 10 ms by least squares (forgetting 0.95, a ridge of 1e-3 pulling the links' "
+         "deviations from a uniform scale, the damping and the lag to 0) from the pinned stance dynamics, which are "
+         "linear in them (momentum change over the period exact, the rest trapezoids), and the IO controller of the "
+         "estimated model (`rabbit_hzd.adaptive.AdaptiveInertial`).")
 
 
 def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, str | None] = (None, None),
@@ -271,6 +297,8 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
         paper = {}
         page.section("4. The paper's settings")
         page += ["", "(not measured: `--no-paper-tests`.)", ""]
+    else:
+        paper_section(page, paper, paper_steps)
     page.section("Verdict")
     best = max(verdicts.items(), key=lambda kv: kv[1]["met"])
     winners = [n for n, v in verdicts.items() if v["met"] == best[1]["met"]]
@@ -279,6 +307,11 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
     def closest(key):
         vals = [(v["goals"][key]["value"], n) for n, v in verdicts.items() if v["goals"][key]["value"] is not None]
         return f"{min(vals)[1]} ({min(vals)[0]:.2f})" if vals else "n/a"
+
+    def on(key, what):
+        met = [f"{n} ({v['goals'][key]['value']:.2f})" for n, v in verdicts.items() if v["goals"][key]["met"]
+               and v["goals"][key]["value"] is not None]
+        return f"{what} met by " + ", ".join(met) if met else f"{what} missed by all, closest {closest(key)}"
 
     def everywhere(name):
         key = next((k for k, label in ADAPTIVE_LABELS if label == name), None)
@@ -289,14 +322,16 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              f"The learned family policy `{pol}` meets {verdicts[pol]['met']}; the specialist `scale3` "
              f"{verdicts.get('scale3', {}).get('met', 'n/a')}; the domain-randomized `family-dr` "
              f"{verdicts.get('family-dr', {}).get('met', 'n/a')}.",
-             f"- Closest on the goals all of them miss: the loss median {closest('loss_ratio_exact_median')}, the peak "
-             f"p90 {closest('peak_torque_ratio_oracle_p90')}. Walking every plant the oracle walks, with and without "
-             "the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
+             f"- {on('loss_ratio_exact_median', 'The loss median (<= 2)')}; "
+             f"{on('peak_torque_ratio_oracle_p90', 'the peak p90 (<= 1.2)')}. Walking every plant the oracle walks, "
+             "with and without the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
              f"- The paper's settings met in full by: "
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
-             "- What each result is: the adaptive controllers estimate the plant online from the loop's own output "
-             "accelerations (one or two numbers); the learned controllers add a correction of the states alone, "
-             "which cannot tell the plants of the family apart beyond what the base estimates.", ""]
+             "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
+             "(one, two or eleven numbers); the learned controllers add a correction of the states alone, "
+             "which cannot tell the plants of the family apart beyond what the base estimates. Learned residuals "
+             "inside the estimator of the inertial parameters, with and without its estimate in the observation, "
+             "are in `rl.recipes.EXPERIMENTS` (on the validation plants neither beat the zero correction's loss).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
 
@@ -314,6 +349,9 @@ def main(argv=None) -> int:
     ap.add_argument("--from-json", dest="from_json", nargs="+", metavar="JSON", default=None,
                     help="build sections 1-3 from saved `rl quality --plants ... --json` outputs: the family with the "
                     "lag, then without it (section 4, the paper's settings, is still measured)")
+    ap.add_argument("--add-reference", dest="add_reference", action="append", default=[], metavar="NAME",
+                    help="with --from-json: measure this reference (rl.family_quality.REFERENCES) on the saved "
+                    "results' plants and starts and add its rows (rl.family_quality.add_reference); repeatable")
     ap.add_argument("--no-paper-tests", dest="paper_tests", action="store_false",
                     help="leave out section 4 (the paper's settings, about a minute per controller)")
     ap.add_argument("--render", action="store_true", help="re-render family_quality.md from its JSON")
@@ -338,6 +376,19 @@ def main(argv=None) -> int:
                 print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
                       file=sys.stderr)
                 return 2
+        from rl.family_quality import add_reference
+
+        try:
+            for ref in args.add_reference:
+                lag, rig = (add_reference(q, ref, workers=args.workers, progress=lambda m: print(m, file=sys.stderr))
+                            for q in (lag, rig))
+        except (ValueError, KeyError, TypeError) as exc:
+            print(f"error: --add-reference: {exc!r}" if not isinstance(exc, ValueError) else
+                  f"error: --add-reference: {exc}", file=sys.stderr)
+            return 2
+    elif args.add_reference:
+        print("error: --add-reference needs --from-json (a fresh measurement walks every reference)", file=sys.stderr)
+        return 2
     else:
         cfg = FamilyQualityConfig(steps=args.steps, perturbed=args.perturbed)
         try:
@@ -357,7 +408,10 @@ def main(argv=None) -> int:
     if args.from_json:
         page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, assembled "
                     "with `--from-json` (about 70 min each, the two side by side on the 2 cores with one worker each: "
-                    "10 controllers a plant, 5 of them sampled from Python every 10 ms).")
+                    "10 controllers a plant, 5 of them sampled from Python every 10 ms)"
+                    + (", with " + ", ".join(f"`{r}`" for r in args.add_reference) + " measured on the same plants and "
+                       "starts by `--add-reference` (the oracle walked again, and checked to walk as saved)"
+                       if args.add_reference else "") + ".")
     page.finish(data_path, out, time.perf_counter() - t0)
     return 0
 
