@@ -10,7 +10,9 @@ a motor lag, so no exact correction exists), and the same family without the lag
 plant's held exact correction is then defined); then each controller against the family goals, and on
 the paper's settings (:func:`paper_tests`). ``--from-json LAG.json RIGID.json`` builds sections 1-3 from
 the ``--json`` output of two earlier ``rl quality`` runs instead of measuring them (section 4 is measured
-unless ``--no-paper-tests``).
+unless ``--no-paper-tests``); ``--add-reference NAME`` then walks one more reference on their plants and starts
+(:func:`rl.family_quality.add_reference`: the page of this repository gained ``adaptive-io-inertial`` so,
+``--from-json LAG.json RIGID.json --add-reference adaptive-io-inertial --workers 2``, 25 min).
 """
 from __future__ import annotations
 
