@@ -109,3 +109,26 @@ def test_the_inertial_controller_is_named_and_its_settings_checked(gait):
     nominal = build_closed_loop(gait, WalkConfig()).nominal
     with pytest.raises(ValueError, match="parameters='inertial'"):
         AdaptiveInertial(nominal, 0.01, settings=AdaptiveSettings())
+
+
+def test_the_estimate_is_clipped_and_kept_physical(gait):
+    """Data that ask for a torso lighter than its own first moment allows, a femur 50 x the model's, negative
+    damping and a 1 s lag: each ratio within [scale_min, scale_max], the damping in [0, damping_max], the lag in
+    [0, 50 ms], and every link's inertia about its COM, J - (m c)^2 / m, positive."""
+    nominal = build_closed_loop(gait, WalkConfig()).nominal
+    ad = AdaptiveInertial(nominal, 0.01, settings=named_controller("adaptive-io-inertial").adaptive)
+    target = np.zeros(12)
+    target[0] = 1.0  # the uniform scale
+    target[1 + 6] = -0.95  # J_torso at 5 % of the model's: below (m c)^2 / m
+    target[1 + 1] = 49.0  # m_femur 50 x
+    target[10], target[11] = -1.0, 1.0  # damping, lag
+    phi = 100.0 * np.eye(12)
+    ad._update_inertial(phi @ target, phi)
+    st = ad.settings
+    assert np.all(ad.estimate[:9] >= st.scale_min) and np.all(ad.estimate[:9] <= st.scale_max)
+    assert ad.estimate[1] == st.scale_max and ad.damping == 0.0 and ad.lag == 0.05
+    b = ad.body
+    m, mc, J = b[:3], b[3:6], b[6:9]
+    assert np.all(J - mc ** 2 / m > 0)
+    assert ad.estimate[6] > st.scale_min  # the clipped torso inertia (0.25 x) was still below (m c)^2 / m: raised
+    assert ad.updates == 1
