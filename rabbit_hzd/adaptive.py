@@ -86,6 +86,10 @@ The controller is the IO controller of the estimated model, held:
 (A = L_gL_f y of the model, hat: of the estimate, whose drift holds the damping), so
 ``u = hat A^-1 (v - hat L_f^2 y)`` at each sample: the held exact correction of the estimated plant.
 An inner correction is scaled by the estimated total mass over the model's.
+
+A walk starts from the model scaled by ``initial_scale`` (1: the model itself; 2, the controller
+``adaptive-io-inertial-s2``: the geometric middle of a robot whose masses are known to a factor of 4, so
+that the first period, run before any data, is off by at most a factor of 2 either way).
 """
 from __future__ import annotations
 
@@ -137,6 +141,9 @@ class AdaptiveSettings:
     parameters: str = "scale"
     """What is estimated (:data:`PARAMETERS`): ``"scale"`` the mass scale (:class:`AdaptiveMassScale`) or
     ``"inertial"`` the nine inertial parameters and the damping (:class:`AdaptiveInertial`, needs ``damping``)."""
+    initial_scale: float = 1.0
+    """With ``"inertial"``: the uniform scale a walk starts from, and the one the ridge's negligible pull on s
+    goes to (1: the model itself; the geometric middle of a robot known to a factor of 4 is 2)."""
     observe: bool = False
     """The inner correction sees the estimate: it is called with [x, features] (14 + :data:`N_FEATURES`,
     :meth:`AdaptiveMassScale.features`, as of the sample before) instead of x."""
@@ -166,6 +173,10 @@ class AdaptiveSettings:
         if self.parameters == "inertial" and not self.damping:
             raise ValueError("AdaptiveSettings(parameters='inertial') estimates the damping with the inertial "
                              "parameters: set damping=True")
+        if not (isinstance(self.initial_scale, (int, float)) and np.isfinite(self.initial_scale)
+                and self.scale_min <= self.initial_scale <= self.scale_max):
+            raise ValueError(f"AdaptiveSettings.initial_scale must lie in [scale_min, scale_max], got "
+                             f"{self.initial_scale!r}")
         if not isinstance(self.observe, bool):
             raise ValueError(f"AdaptiveSettings.observe must be True or False, got {self.observe!r}")
         if not (isinstance(self.ridge, (int, float)) and np.isfinite(self.ridge) and self.ridge > 0):
@@ -393,8 +404,9 @@ class AdaptiveInertial(AdaptiveMassScale):
         """Start from the model: every ratio 1, no damping, no data."""
         super().reset()
         n = N_INERTIAL + 3  # the uniform scale s, the ratios' deviations from it, b, the lag
-        self.estimate = np.r_[np.ones(N_INERTIAL), 0.0, 0.0]  # ratios to the model's pi, b [N m s/rad], lag [s]
-        self._prior = np.r_[1.0, np.zeros(N_INERTIAL), 0.0, 0.0]
+        s0 = float(self.settings.initial_scale)
+        self.estimate = np.r_[np.full(N_INERTIAL, s0), 0.0, 0.0]  # ratios to the model's pi, b [N m s/rad], lag [s]
+        self._prior = np.r_[s0, np.zeros(N_INERTIAL), 0.0, 0.0]
         self._info = np.zeros((n, n))
         self._rhs = np.zeros(n)
         self._reg_prev = None

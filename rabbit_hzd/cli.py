@@ -265,7 +265,8 @@ CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the p
                    "contact and friction cone (0.9 mu, normal force >= 20 N) in the QP; adaptive-io: the IO "
                    "controller with the mass scale estimated online; adaptive-io-damping: the joint damping "
                    "estimated and compensated too; adaptive-io-inertial: the IO controller of the model whose "
-                   "inertial parameters, damping and motor lag are estimated online")
+                   "inertial parameters, damping and motor lag are estimated online; adaptive-io-inertial-s2: the same "
+                   "started from a uniform scale of 2")
 """Help of ``--controller`` for the core's controllers."""
 
 

@@ -156,7 +156,8 @@ class ControllerSpec:
             return (("clf-qp" if self.model == "io" else "clf-qp-oracle") + ("-contact" if self.clf.contact else "")
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         if self.adaptive is not None:
-            kind = "-inertial" if self.adaptive.parameters == "inertial" else ("-damping" if self.adaptive.damping else "")
+            kind = ("-inertial" + (f"-s{self.adaptive.initial_scale:g}" if self.adaptive.initial_scale != 1.0 else "")
+                    if self.adaptive.parameters == "inertial" else ("-damping" if self.adaptive.damping else ""))
             return ("adaptive-io" + kind
                     + (f"+{self.correction.kind}" if self.correction is not None else ""))
         return self.correction.kind if self.correction is not None else self.model
@@ -180,7 +181,7 @@ class ControllerSpec:
 
 
 CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact", "clf-qp-oracle-contact",
-                    "adaptive-io-damping", "adaptive-io-inertial")
+                    "adaptive-io-damping", "adaptive-io-inertial", "adaptive-io-inertial-s2")
 """The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
 
 
@@ -194,14 +195,17 @@ def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
     (``clf.contact`` set); ``adaptive-io``: the IO controller on the nominal model with the mass
     scale estimated online (:mod:`rabbit_hzd.adaptive`); ``adaptive-io-damping``: the same with the joint
     damping estimated online and compensated too; ``adaptive-io-inertial``: the nine inertial parameters and the
-    damping estimated online, the IO controller of the estimated model. ``epsilon`` defaults to 0.1 s.
+    damping estimated online, the IO controller of the estimated model; ``adaptive-io-inertial-s2``: the same
+    started from a uniform scale of 2 (``AdaptiveSettings.initial_scale``: the geometric middle of a robot whose
+    masses are known to a factor of 4, as issue 27's). ``epsilon`` defaults to 0.1 s.
     """
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
     if name.startswith("adaptive-io"):
         return ControllerSpec(epsilon=0.1 if epsilon is None else epsilon, a=a, torque_limit=torque_limit,
                               adaptive=AdaptiveSettings(damping=name != "adaptive-io",
-                                                        parameters="inertial" if name.endswith("-inertial") else "scale"))
+                                                        parameters="inertial" if "-inertial" in name else "scale",
+                                                        initial_scale=2.0 if name.endswith("-s2") else 1.0))
     law = "clf-qp" if name.startswith("clf-qp") else "io"
     model = "oracle" if "oracle" in name else "io"
     clf = clf or ClfQpSettings()

@@ -18,6 +18,7 @@ name                       controller
 ``adaptive-io-damping``    the same with the joint damping estimated online and compensated
 ``adaptive-io-inertial``   the IO controller of the model whose nine inertial parameters, joint damping
                            and motor lag are estimated online (:class:`rabbit_hzd.adaptive.AdaptiveInertial`)
+``adaptive-io-inertial-s2`` the same started from a uniform scale of 2
 ``rl:NAME``                the RL-enhanced controller u_IO + alpha(x) v + beta(x) of the policy NAME
                            (a shipped name or a ``.pt`` file, :func:`rl.policy.load_policy`): the
                            policy's terms held for its agent period, its epsilon unless one is given

@@ -11,7 +11,8 @@ and the references walk from the gait's x+ and from ``perturbed`` perturbed star
   squares from the loop's own output accelerations (:mod:`rabbit_hzd.adaptive`, no learning);
 * ``adaptive-io-damping``: the same with the joint damping estimated and compensated too;
 * ``adaptive-io-inertial``: the IO controller of the model whose nine inertial parameters, joint damping
-  and motor lag are estimated online (:class:`rabbit_hzd.adaptive.AdaptiveInertial`).
+  and motor lag are estimated online (:class:`rabbit_hzd.adaptive.AdaptiveInertial`);
+* ``adaptive-io-inertial-s2``: the same started from a uniform scale of 2 (the middle of scales 1 to 4).
 
 A controller *walks* a plant when it walks ``steps`` steps from every start (a fall from x+ skips
 the perturbed starts).  On a 20-step walk from x+ the policies and the adaptive controller are also
@@ -19,8 +20,8 @@ measured against the plant's held exact correction (the loss in the paper's outp
 without an actuator lag) and the oracle (peak |u|), and the policies' action saturation.
 
 The measures (JSON keys relied on outside the package), for the policy at the top level and for
-each ``--against`` policy, ``adaptive-io``, ``adaptive-io-damping`` and ``adaptive-io-inertial`` under
-``against`` / ``adaptive_io`` / ``adaptive_io_damping`` / ``adaptive_io_inertial``:
+each ``--against`` policy and the adaptive references under ``against`` / ``adaptive_io`` /
+``adaptive_io_damping`` / ``adaptive_io_inertial`` / ``adaptive_io_inertial_s2``:
 
 ===================================  ==========================================================
 key                                  meaning
@@ -57,10 +58,11 @@ torso COM to 5 cm, with a payload up to 5 kg, joint damping up to 2 N m s/rad an
 MAX_PLANTS = 10_000
 """Largest ``--plants`` accepted (each plant is several 200-step walks per controller)."""
 
-REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io", "adaptive-io-damping", "adaptive-io-inertial")
+REFERENCES = ("oracle", "io", "clf-qp", "adaptive-io", "adaptive-io-damping", "adaptive-io-inertial",
+              "adaptive-io-inertial-s2")
 """The reference controllers walked on every plant."""
 
-ADAPTIVE = ("adaptive-io", "adaptive-io-damping", "adaptive-io-inertial")
+ADAPTIVE = ("adaptive-io", "adaptive-io-damping", "adaptive-io-inertial", "adaptive-io-inertial-s2")
 """The references measured like a policy (the 20-step loss and torque keys), each under its own key."""
 
 

@@ -106,6 +106,12 @@ def test_the_inertial_controller_is_named_and_its_settings_checked(gait):
         AdaptiveSettings(parameters="masses", damping=True)
     with pytest.raises(ValueError, match="ridge"):
         AdaptiveSettings(parameters="inertial", damping=True, ridge=0.0)
+    with pytest.raises(ValueError, match="initial_scale"):
+        AdaptiveSettings(parameters="inertial", damping=True, initial_scale=50.0)
+    s2 = named_controller("adaptive-io-inertial-s2")
+    assert s2.name == "adaptive-io-inertial-s2" and s2.adaptive.initial_scale == 2.0
+    ad = adaptive_hold(build_closed_loop(gait, WalkConfig()).nominal, 0.01, None, s2.adaptive)
+    assert np.array_equal(ad.estimate[:9], np.full(9, 2.0)) and ad.scale == pytest.approx(2.0)
     nominal = build_closed_loop(gait, WalkConfig()).nominal
     with pytest.raises(ValueError, match="parameters='inertial'"):
         AdaptiveInertial(nominal, 0.01, settings=AdaptiveSettings())

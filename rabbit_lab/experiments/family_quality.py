@@ -41,7 +41,8 @@ def rigid(family: str) -> str:
 
 ADAPTIVE_LABELS = (("adaptive_io", "adaptive IO (no learning)"),
                    ("adaptive_io_damping", "adaptive IO with the damping (no learning)"),
-                   ("adaptive_io_inertial", "adaptive IO with the inertial parameters (no learning)"))
+                   ("adaptive_io_inertial", "adaptive IO with the inertial parameters (no learning)"),
+                   ("adaptive_io_inertial_s2", "adaptive IO with the inertial parameters, from scale 2 (no learning)"))
 """The adaptive references' keys in ``rl quality --plants`` output and their rows' names."""
 
 
@@ -262,7 +263,7 @@ INTRO = ("The shipped policies are specialists: each learned the exact correctio
          "are known to tens of percent, its friction and motors less. Here, on the same plants: a policy for the "
          "whole family, the specialist `scale3`, the domain-randomized baseline `family-dr`, and the references: the "
          "oracle (the IO controller on the plant's rigid-body parameters: it knows every mismatch but the motor "
-         "lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and three adaptive IO "
+         "lag), the paper's original IO controller and the CLF-QP (both on the nominal model), and four adaptive IO "
          "controllers (`rabbit_hzd.adaptive`, no learning, no plant knowledge): `adaptive-io`, u = s_hat u_IO with "
          "1/s_hat estimated every 10 ms by recursive least squares (forgetting 0.95) from the period's own output "
          "accelerations (exact from the end-state rates) and the nominal model's terms (trapezoids); "
@@ -272,7 +273,10 @@ INTRO = ("The shipped policies are specialists: each learned the exact correctio
          "the motor lag estimated every 10 ms by least squares (forgetting 0.95, a ridge of 1e-3 pulling the links' "
          "deviations from a uniform scale, the damping and the lag to 0) from the pinned stance dynamics, which are "
          "linear in them (momentum change over the period exact, the rest trapezoids), and the IO controller of the "
-         "estimated model (`rabbit_hzd.adaptive.AdaptiveInertial`).")
+         "estimated model (`rabbit_hzd.adaptive.AdaptiveInertial`); `adaptive-io-inertial-s2`, the same started "
+         "from a uniform scale of 2 instead of the model (the geometric middle of the family's scales 1 to 4, so "
+         "that the first 10 ms, run before any data, are off by at most a factor of 2; chosen among 1, 1.5 and 2 on "
+         "24 plants of the validation seed 10 000: peak p90 1.25, 1.18, 1.16, loss median 1.45, 1.18, 1.07).")
 
 
 def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, str | None] = (None, None),
