@@ -106,6 +106,8 @@ def test_the_inertial_controller_is_named_and_its_settings_checked(gait):
         AdaptiveSettings(parameters="masses", damping=True)
     with pytest.raises(ValueError, match="ridge"):
         AdaptiveSettings(parameters="inertial", damping=True, ridge=0.0)
+    with pytest.raises(ValueError, match="observe must be True or False"):
+        AdaptiveSettings(observe=1)
     with pytest.raises(ValueError, match="initial_scale"):
         AdaptiveSettings(parameters="inertial", damping=True, initial_scale=50.0)
     s2 = named_controller("adaptive-io-inertial-s2")

@@ -385,7 +385,27 @@ def _animate(t: Path, run: Path, *extra: str) -> int:
 
 _T = np.linspace(0, 1, 11)
 _X = np.tile(np.r_[0.0, 0.8, 3.3, 3.0, 0.2, 0.2, 0.0, np.zeros(7)], (11, 1))
+def _family_page(t: Path, *args: str) -> int:
+    """scripts/family_quality_report.py's main on saved results (the shipped page's own data) in ``t``."""
+    from rabbit_lab.experiments.family_quality import main
+
+    data = json.loads((ROOT / "docs" / "family_quality.json").read_text())["data"]
+    for key in ("lag", "rigid"):
+        if not (t / f"{key}.json").exists():
+            _write(t / f"{key}.json", json.dumps(data[key]))
+    return main(["--docs", str(t / "docs"), *args])
+
+
 OTHER_ROWS = [
+    # --add-reference: without saved results, an unknown reference, one measured already (nothing walked)
+    ("family-page-add-reference-alone", lambda t: _family_page(t, "--add-reference", "adaptive-io-inertial"), 2,
+     "--add-reference needs --from-json", []),
+    ("family-page-add-unknown-reference", lambda t: _family_page(
+        t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-reference", "mpc"), 2,
+     "not one of the references", ["lag.json", "rigid.json"]),
+    ("family-page-add-measured-reference", lambda t: _family_page(
+        t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-reference", "adaptive-io-inertial"), 2,
+     "measured already", ["lag.json", "rigid.json"]),
     # 10 and 11: simulate flags
     ("simulate-seed-negative", lambda t: _sim("simulate", "--perturb", "0.01", "--seed", "-1", "--steps", "1"),
      2, "--seed", []),
