@@ -173,10 +173,13 @@ class AdaptiveSettings:
         if self.parameters == "inertial" and not self.damping:
             raise ValueError("AdaptiveSettings(parameters='inertial') estimates the damping with the inertial "
                              "parameters: set damping=True")
-        if not (isinstance(self.initial_scale, (int, float)) and np.isfinite(self.initial_scale)
-                and self.scale_min <= self.initial_scale <= self.scale_max):
+        if (isinstance(self.initial_scale, bool) or not isinstance(self.initial_scale, (int, float))
+                or not (np.isfinite(self.initial_scale) and self.scale_min <= self.initial_scale <= self.scale_max)):
             raise ValueError(f"AdaptiveSettings.initial_scale must lie in [scale_min, scale_max], got "
                              f"{self.initial_scale!r}")
+        if self.initial_scale != 1.0 and self.parameters != "inertial":
+            raise ValueError("AdaptiveSettings.initial_scale other than 1 is the inertial estimator's "
+                             "(parameters='inertial'); the mass-scale estimator starts from the model")
         if not isinstance(self.observe, bool):
             raise ValueError(f"AdaptiveSettings.observe must be True or False, got {self.observe!r}")
         if not (isinstance(self.ridge, (int, float)) and np.isfinite(self.ridge) and self.ridge > 0):
@@ -252,14 +255,14 @@ class AdaptiveMassScale:
         if self.inner is None:
             return self.compose(t, x, None)
         if self._prev is not None and float(t) < self._prev[0]:
-            self.reset()  # a new walk: the inner correction sees the model's estimate
+            self.reset()  # a new walk: the inner correction sees the starting estimate
         obs = np.concatenate([np.asarray(x, float), self.features()]) if self.settings.observe else x
         return self.compose(t, x, self.inner(t, obs))
 
     def features(self) -> np.ndarray:
         """The estimate as an observation (:data:`N_FEATURES`): log s_hat, b_hat / (2 N m s/rad), lag / 10 ms
         (the family's ranges map to about [0, 1.4], [0, 1], [0, 1]) and its age, min(updates, 10) / 10 (0 at the
-        start of a walk: no data yet, the estimate is the model)."""
+        start of a walk: no data yet, the estimate is the starting one)."""
         return np.array([np.log(self.scale), self.damping / 2.0, self.lag / 0.01, min(self.updates, 10) / 10.0])
 
     @property
@@ -401,7 +404,7 @@ class AdaptiveInertial(AdaptiveMassScale):
         super().__init__(controller, period, torque_limit, settings, inner)
 
     def reset(self) -> None:
-        """Start from the model: every ratio 1, no damping, no data."""
+        """Start from the model scaled by ``initial_scale`` (every ratio that scale), no damping, no lag, no data."""
         super().reset()
         n = N_INERTIAL + 3  # the uniform scale s, the ratios' deviations from it, b, the lag
         s0 = float(self.settings.initial_scale)

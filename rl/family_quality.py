@@ -355,8 +355,14 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
     if name not in REFERENCES or name == "oracle":
         raise ValueError(f"add_reference: {name!r} is not one of the references {REFERENCES[1:]}")
     rows = q.get("rows") or []
-    if not rows or name in rows[0]["controllers"]:
-        raise ValueError(f"add_reference: {name!r} is measured already (or the result has no rows)")
+    if not rows:
+        raise ValueError("add_reference: the saved result has no rows (not an `rl quality --plants` result)")
+    if name in rows[0]["controllers"]:
+        raise ValueError(f"add_reference: {name!r} is measured already")
+    missing = [k for k in ("family", "plants", "plant_seed", "setting", "config") if k not in q]
+    if missing or len(rows) != q.get("plants"):
+        raise ValueError(f"add_reference: the saved result lacks {missing} or has {len(rows)} rows for "
+                         f"{q.get('plants')} plants")
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 64:
         raise ValueError(f"workers must be an integer from 1 to 64, got {workers!r}")
     specs = parse_plant_family(q["family"]).sample(int(q["plants"]), int(q["plant_seed"]))
@@ -365,10 +371,15 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
     new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
     out = json.loads(json.dumps(q))
     for row, r in zip(out["rows"], new):
-        if row["plant"] != r["plant"] or row["controllers"]["oracle"] != r["controllers"]["oracle"]:
-            raise ValueError(f"add_reference: plant {row['index']} ({row['plant']}): the oracle walks "
-                             f"{r['controllers']['oracle']['walked']}, the saved result says "
-                             f"{row['controllers']['oracle']['walked']}: not the same plants, starts or code")
+        for what, saved, now in (("plant", row["plant"], r["plant"]),
+                                 ("oracle's walks", row["controllers"]["oracle"], r["controllers"]["oracle"]),
+                                 ("held exact correction's loss", row.get("exact_loss"), r.get("exact_loss")),
+                                 ("oracle's peak torque", row.get("oracle_peak_torque"), r.get("oracle_peak_torque"))):
+            same = (saved == now if not isinstance(saved, float) or not isinstance(now, float)
+                    else abs(saved - now) <= 1e-9 * max(1.0, abs(saved)))
+            if not same:
+                raise ValueError(f"add_reference: plant {row['index']} ({row['plant']}): the {what} is {now!r} now, "
+                                 f"the saved result says {saved!r}: not the same plants, starts or code")
         row["controllers"][name] = r["controllers"][name]
     out["config"]["references"] = list(out["config"]["references"]) + [name]
     key = name.replace("-", "_")

@@ -88,6 +88,10 @@ def test_a_reference_added_to_a_saved_result_is_the_one_measured_with_it():
         add_reference(saved, "mpc")
     bad = json.loads(json.dumps(saved))
     bad["rows"][0]["controllers"]["oracle"]["walked"] = [1]
-    with pytest.raises(ValueError, match="the oracle walks"):
+    with pytest.raises(ValueError, match="the oracle's walks"):
+        add_reference(bad, "adaptive-io-inertial")
+    bad = json.loads(json.dumps(saved))
+    bad["rows"][0]["exact_loss"] *= 1.01  # the reference the new row's ratio divides by
+    with pytest.raises(ValueError, match="held exact correction's loss"):
         add_reference(bad, "adaptive-io-inertial")
     assert "adaptive-io-inertial" in REFERENCES

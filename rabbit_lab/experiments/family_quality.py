@@ -165,7 +165,10 @@ def goals(page: Page, lag: dict[str, Any], rig: dict[str, Any]) -> dict[str, dic
              "action to saturate).", ""]
     names = [(lag["policy"], lag, rig, False)] + [(n, lag["against"][n], rig["against"].get(n, {}), False)
                                                   for n in lag["against"]]
-    names += [(label, lag[key], rig.get(key, {}), True) for key, label in ADAPTIVE_LABELS if key in lag]
+    odd = [key for key, _ in ADAPTIVE_LABELS if (key in lag) != (key in rig)]
+    if odd:
+        raise ValueError(f"the two measurements do not hold the same references: {odd} in one only")
+    names += [(label, lag[key], rig[key], True) for key, label in ADAPTIVE_LABELS if key in lag]
     t = page.table(["controller", *[text for _, text, _, _, _ in GOAL_ROWS], "goals met"])
     out = {}
     for name, ql, qr, no_action in names:
@@ -378,7 +381,8 @@ def main(argv=None) -> int:
             return 2
         lag, rig = saved
         for name, q in zip(args.from_json, saved):
-            if not isinstance(q, dict) or not {"rows", "against", "family", "config"} <= set(q):
+            if not isinstance(q, dict) or not {"rows", "against", "family", "config", "plants", "plant_seed",
+                                               "setting"} <= set(q):
                 print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
                       file=sys.stderr)
                 return 2
