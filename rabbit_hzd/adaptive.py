@@ -293,16 +293,21 @@ class AdaptiveMassScale:
         a_inv = np.linalg.inv(ev["LgLfy"])
         alpha = (s_hat - 1.0) * a_inv
         beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"]) + self.damping * dq_a
-        w = np.concatenate([alpha.ravel(order="F"), beta])
-        if w_inner is not None:
-            wi = np.asarray(w_inner, float)
-            if wi.shape != (20,) or not np.isfinite(wi).all():
-                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
-            w = w + s_hat * wi
+        w = self._with_inner(np.concatenate([alpha.ravel(order="F"), beta]), w_inner, s_hat)
         self._w = w
         self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w), ev["LgLfy"] @ dq_a)
         self.history.append((t, s_hat))
         return w
+
+    @staticmethod
+    def _with_inner(w: np.ndarray, w_inner: np.ndarray | None, scale: float) -> np.ndarray:
+        """The held terms w plus ``scale`` times the inner correction (checked: 20 finite numbers), if one is given."""
+        if w_inner is None:
+            return w
+        wi = np.asarray(w_inner, float)
+        if wi.shape != (20,) or not np.isfinite(wi).all():
+            raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
+        return w + scale * wi
 
     def _update(self, z: np.ndarray, phi: np.ndarray) -> None:
         """One recursive-least-squares step of z = theta phi (vector measurement, scalar theta)."""
@@ -463,12 +468,7 @@ class AdaptiveInertial(AdaptiveMassScale):
                 phi = np.column_stack([ratios.sum(axis=1), ratios, self._Ba @ (x[2:6] - qa0), self._Ba @ u1 - Bm0])
                 z = 0.5 * T * (Bu0 + self._Ba @ u1) - (M0 - M00) - 0.5 * T * (F00 + F0)
                 self._update_inertial(z, phi)
-        w = self._held(x, ev)
-        if w_inner is not None:
-            wi = np.asarray(w_inner, float)
-            if wi.shape != (20,) or not np.isfinite(wi).all():
-                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
-            w = w + self.scale * wi
+        w = self._with_inner(self._held(x, ev), w_inner, self.scale)
         # the command just before the sample: the old hold here after a whole period, the first command at the
         # start of a walk; after an impact the motors hold the pre-impact command relabelled, which this state
         # does not give, so the period that follows is not used

@@ -352,53 +352,53 @@ _QP_IN_THE_LOOP = ("the CLF-QP in the loop (law clf-qp): the QP, solved every 1 
 
 _FAMILY_FIELDS = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,torso_com_shift=-0.05:0.05,"
                   "payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")  # rl.family_quality.UNCERTAIN_ROBOT
+def _family_recipe(name: str, base: str, change: str) -> Recipe:
+    """A family recipe of issue 27: the method on a plant of the uncertain robot's family per episode, its
+    correction inside ``base``, 40 000 steps, the method's changes and this one."""
+    return Recipe(name=name, env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS, base=base),
+                  steps=40_000, changes=_CHANGES + (change,))
+
+
 EXPERIMENTS: dict[str, Recipe] = {
     "family-dr": Recipe(name="family-dr", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS),
                         steps=40_000, changes=_CHANGES + (
                             "domain randomization: a plant of the uncertain robot's family per episode (issue 27), "
                             "the 14 states alone in the observation (no plant information); selected on the "
                             f"first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
-    "family-adaptive": Recipe(name="family-adaptive", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
-                                                                              base="adaptive"),
-                              steps=40_000, changes=_CHANGES + (
-                                  "the uncertain robot's family (issue 27), a plant per episode, with the correction "
-                                  "inside the adaptive IO controller (base adaptive): u = s_hat (u_IO + alpha v + "
-                                  "beta), s_hat the plant's mass scale estimated online by least squares every agent "
-                                  "period; a plant whose masses are s times another's moves under u as the other "
-                                  "under u / s, so the policy learns the residual mismatch of the plant divided by "
-                                  "its mass scale (per-link, payload, damping, lag), the 14 states alone in the "
-                                  "observation; the action box that of a 50 % mismatch; selected on the first "
-                                  f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
-    "family-adaptive-damping": Recipe(
-        name="family-adaptive-damping", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
-                                                                base="adaptive-damping"),
-        steps=40_000, changes=_CHANGES + (
-            "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
-            "IO controller that also estimates the joint damping (base adaptive-damping): u = s_hat (u_IO + alpha v "
-            "+ beta) + b_hat dq_a, s_hat and b_hat estimated online by least squares every agent period (the "
-            "family's damping, 0-2 N m s/rad, is the largest part of the mass scale's error against the exact "
-            "correction); the policy learns the residual of the plant divided by its mass scale, the 14 states "
-            "alone in the observation; the action box that of a 50 % mismatch; selected on the first "
-            f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
-    "family-adaptive-inertial": Recipe(
-        name="family-adaptive-inertial", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
-                                                                 base="adaptive-inertial"),
-        steps=40_000, changes=_CHANGES + (
-            "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
-            "IO controller of the estimated inertial parameters (base adaptive-inertial: the nine m, m c, J, the "
-            "damping and the motor lag estimated online by least squares from the pinned stance dynamics every agent "
-            "period, u = IO of the estimated model + s_hat (alpha v + beta)); on a plant without a lag the base is "
-            "near its held exact correction, so the residual's job is what the rigid model leaves: the lag and the "
-            "impacts; the 14 states alone in the observation; the action box that of a 50 % mismatch; selected on "
-            f"the first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}",)),
-    "family-adaptive-inertial-obs": Recipe(
-        name="family-adaptive-inertial-obs", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS,
-                                                                     base="adaptive-inertial-obs"),
-        steps=40_000, changes=_CHANGES + (
-            "family-adaptive-inertial with the base's estimate in the observation (base adaptive-inertial-obs: the "
-            "14 states, then log s_hat, b_hat / 2 N m s/rad, the lag / 10 ms and the estimate's age, min(updates, "
-            "10) / 10, as of the sample before): the policy knows which plant it is on as far as the least squares "
-            "does, and when the estimate is still the model's (the first periods of a walk)",)),
+    "family-adaptive": _family_recipe(
+        "family-adaptive", "adaptive",
+        "the uncertain robot's family (issue 27), a plant per episode, with the correction "
+        "inside the adaptive IO controller (base adaptive): u = s_hat (u_IO + alpha v + "
+        "beta), s_hat the plant's mass scale estimated online by least squares every agent "
+        "period; a plant whose masses are s times another's moves under u as the other "
+        "under u / s, so the policy learns the residual mismatch of the plant divided by "
+        "its mass scale (per-link, payload, damping, lag), the 14 states alone in the "
+        "observation; the action box that of a 50 % mismatch; selected on the first "
+        f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}"),
+    "family-adaptive-damping": _family_recipe(
+        "family-adaptive-damping", "adaptive-damping",
+        "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
+        "IO controller that also estimates the joint damping (base adaptive-damping): u = s_hat (u_IO + alpha v "
+        "+ beta) + b_hat dq_a, s_hat and b_hat estimated online by least squares every agent period (the "
+        "family's damping, 0-2 N m s/rad, is the largest part of the mass scale's error against the exact "
+        "correction); the policy learns the residual of the plant divided by its mass scale, the 14 states "
+        "alone in the observation; the action box that of a 50 % mismatch; selected on the first "
+        f"{VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}"),
+    "family-adaptive-inertial": _family_recipe(
+        "family-adaptive-inertial", "adaptive-inertial",
+        "the uncertain robot's family (issue 27), a plant per episode, with the correction inside the adaptive "
+        "IO controller of the estimated inertial parameters (base adaptive-inertial: the nine m, m c, J, the "
+        "damping and the motor lag estimated online by least squares from the pinned stance dynamics every agent "
+        "period, u = IO of the estimated model + s_hat (alpha v + beta)); on a plant without a lag the base is "
+        "near its held exact correction, so the residual's job is what the rigid model leaves: the lag and the "
+        "impacts; the 14 states alone in the observation; the action box that of a 50 % mismatch; selected on "
+        f"the first {VALIDATION_PLANTS} plants of seed {VALIDATION_SEED}"),
+    "family-adaptive-inertial-obs": _family_recipe(
+        "family-adaptive-inertial-obs", "adaptive-inertial-obs",
+        "family-adaptive-inertial with the base's estimate in the observation (base adaptive-inertial-obs: the "
+        "14 states, then log s_hat, b_hat / 2 N m s/rad, the lag / 10 ms and the estimate's age, min(updates, "
+        "10) / 10, as of the sample before): the policy knows which plant it is on as far as the least squares "
+        "does, and when the estimate is still the model's (the first periods of a walk)"),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
