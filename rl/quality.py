@@ -36,6 +36,11 @@ added_torque_rel_error      median ||du - du*|| / ||du*|| along the policy's own
                             same state and v
 walking                     steps walked (of 200) from x+ and from 4 perturbed starts   all 200
                             on the card's setting (its training torque limit included)
+rms_y_ratio_oracle          RMS ||y|| (in time) of the 20-step walk from x+ / that of   <= 1.5
+                            the oracle's (``rms_y``, ``rms_y_oracle``); None unless     (law
+                            the walk completed; the goal of a correction read as the    clf-qp)
+                            CLF-QP's model (``law`` ``clf-qp``: the oracle is the
+                            CLF-QP on the plant's model), information for the IO law
 ==========================  ==========================================================  ======
 
 ``alpha_rel_error`` and ``beta_rel_error`` (median Frobenius / Euclidean relative errors) are
@@ -51,7 +56,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 __all__ = ["QualityConfig", "Rollout", "rollout", "quality", "GOALS", "format_quality",
-           "exact_hold", "UNTRAINED_GAITS", "core_measures", "SCALE_BAND_GOALS"]
+           "exact_hold", "UNTRAINED_GAITS", "core_measures", "SCALE_BAND_GOALS", "QP_GOALS"]
 
 UNTRAINED_GAITS = ("rl_trajectory2", "rl_trajectory3")
 """The paper's untrained trajectories 2 and 3 (its Fig. 4), for policies trained on trajectory 1."""
@@ -61,6 +66,11 @@ GOALS = {"loss_ratio_exact": 1.0, "saturated_fraction": 0.1, "mean_torque_ratio_
          "added_torque_rel_error": 0.2}
 """Upper bounds of issue 19's goals on the keys of :func:`quality` (``min_torque_limit`` as a
 ratio to the oracle's)."""
+
+
+QP_GOALS = {"rms_y_ratio_oracle": 1.5}
+"""Upper bound of issue 28's goal for a correction read as the CLF-QP's model (``law`` ``clf-qp``): RMS ||y||
+against the CLF-QP on the plant's model (``clf-qp-oracle``), the same walk."""
 
 
 @dataclass(frozen=True)
@@ -122,6 +132,8 @@ class Rollout:
     """||alpha - alpha*||_F / ||alpha*||_F at each period start."""
     beta_rel: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """||beta - beta*|| / ||beta*|| at each period start."""
+    rms_y: float | None = None
+    """RMS of ||y|| in time over the walk [rad] (None when not recorded)."""
 
 
 def exact_hold(controller, scale: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -207,7 +219,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     if hold is None:
         while st.steps < steps and not st.done:
             st.advance()
-        return _finish(st, steps, record)
+        return _finish(st, steps, record, loop.nominal)
     if hold == EXACT:
         def hold(x):
             gs, bs = loop.exact_correction(x)
@@ -232,22 +244,26 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
         out = st.advance(w, agent_period, check=False)
         if out.duration > 0 and np.isfinite(out.obs[i_loss]):
             losses.append(out.obs[i_loss] / out.duration)
-    r = _finish(st, steps, record)
+    r = _finish(st, steps, record, loop.nominal)
     r.loss = np.asarray(losses)
     r.actions = np.asarray(acts).reshape(-1, 20)
     r.du_rel, r.alpha_rel, r.beta_rel = (np.asarray(v) for v in (du_rel, al_rel, be_rel))
     return r
 
 
-def _finish(st, steps: int, record: bool) -> Rollout:
+def _finish(st, steps: int, record: bool, outputs) -> Rollout:
     walking = st.steps >= steps and not st.done
     if st.steps >= steps and not st.done:
         st.stop("max_steps")
     res = st.result()
     u = np.abs(res.u) if record and len(res.u) else np.zeros((1, 4))
+    rms_y = None
+    if record and len(res.t) >= 2 and res.t[-1] > res.t[0]:  # RMS in time (trapezoid), as WalkReport's
+        y2 = outputs.tracking_error(res.x_local) ** 2
+        rms_y = float(np.sqrt(np.sum(0.5 * (y2[1:] + y2[:-1]) * np.diff(res.t)) / (res.t[-1] - res.t[0])))
     return Rollout(steps=int(st.steps if walking else res.steps_completed),
                    stop_reason="walking" if walking else res.stop_reason,
-                   mean_abs_torque=float(u.mean()), peak_torque=float(u.max()))
+                   mean_abs_torque=float(u.mean()), peak_torque=float(u.max()), rms_y=rms_y)
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
@@ -308,7 +324,10 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     [-1, 1]^20; ``env_kwargs`` give the setting (a card's or an environment's
     ``resolved_kwargs()``).  The references (held exact correction, oracle) are walked once
     per setting when the caller passes the same dict ``references`` each time (training does).
-    Used by :func:`quality` and by the training's evaluations.
+    Used by :func:`quality` and by the training's evaluations. ``core_goals_met``: the walk
+    completed and, for the IO law, issue 19's goals (:data:`GOALS`) on its keys; for a correction
+    read as the CLF-QP's model (``law`` ``clf-qp``), ``rms_y_ratio_oracle`` <= 1.5
+    (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP on the plant's model.
     """
     cfg = config or QualityConfig()
     st = _setting(env_kwargs)
@@ -335,10 +354,16 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     out["mean_torque_oracle"], out["peak_torque_oracle"] = ro.mean_abs_torque, ro.peak_torque
     out["mean_torque_ratio_oracle"] = _ratio(rp.mean_abs_torque, ro.mean_abs_torque)
     out["peak_torque_ratio_oracle"] = _ratio(rp.peak_torque, ro.peak_torque)
-    out["core_goals_met"] = bool(rp.steps >= cfg.walk_steps and all(
-        out[k] is None or out[k] <= GOALS[k]
-        for k in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
-                  "peak_torque_ratio_oracle", "added_torque_rel_error")))
+    out["rms_y"], out["rms_y_oracle"] = rp.rms_y, ro.rms_y
+    out["rms_y_ratio_oracle"] = _ratio(rp.rms_y, ro.rms_y) if rp.steps >= cfg.walk_steps else None  # a fall: none
+    if st["law"] == "io":
+        out["core_goals_met"] = bool(rp.steps >= cfg.walk_steps and all(
+            out[k] is None or out[k] <= GOALS[k]
+            for k in ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle",
+                      "peak_torque_ratio_oracle", "added_torque_rel_error")))
+    else:  # a model for the CLF-QP: issue 28's goal, tracking against the CLF-QP on the plant's model
+        out["core_goals_met"] = bool(rp.steps >= cfg.walk_steps and out["rms_y_ratio_oracle"] is not None
+                                     and out["rms_y_ratio_oracle"] <= QP_GOALS["rms_y_ratio_oracle"])
     return out
 
 
@@ -478,6 +503,10 @@ def _goals(q: dict[str, Any]) -> dict[str, Any]:
                    and u["peak_torque_ratio_oracle"] <= 1.2)
         goals["untrained_rl_trajectory2"] = {"bound": "200 steps, peak <= 1.2 x the oracle's",
                                              "value": [u["steps"], u["peak_torque_ratio_oracle"]], "met": met}
+    if q["setting"].get("law", "io") != "io":  # a model for the CLF-QP: issue 28's goal
+        v = q.get("rms_y_ratio_oracle")
+        goals["rms_y_ratio_oracle"] = {"bound": QP_GOALS["rms_y_ratio_oracle"], "value": v,
+                                       "met": None if v is None else bool(v <= QP_GOALS["rms_y_ratio_oracle"])}
     w = q.get("walking")
     if w is not None:
         goals["walking"] = {"bound": "every start 200 steps", "value": w["walked"], "met": bool(w["success"])}
@@ -504,7 +533,10 @@ def format_quality(q: dict[str, Any]) -> str:
             ("scale_band", f"[{f(q['scale_band']['low'], '{:g}')}, {f(q['scale_band']['high'], '{:g}')}]",
              "contiguous" if q["scale_band"]["contiguous"] else "not contiguous"),
             ("added_torque_rel_error", f(q["added_torque_rel_error"]),
-             f"alpha {f(q['alpha_rel_error'])}, beta {f(q['beta_rel_error'])} (information)")]
+             f"alpha {f(q['alpha_rel_error'])}, beta {f(q['beta_rel_error'])} (information)"),
+            ("rms_y_ratio_oracle", f(q.get("rms_y_ratio_oracle")),
+             f"RMS ||y|| {f(q.get('rms_y'))} vs {f(q.get('rms_y_oracle'))} rad"
+             + ("" if s.get("law", "io") != "io" else " (information)"))]
     w = q["walking"]
     rows.append(("walking", f"{sum(n >= 200 for n in w['walked'])}/{len(w['walked'])}",
                  "starts walked 200 steps: " + ", ".join(str(n) for n in w["walked"])))

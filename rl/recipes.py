@@ -359,6 +359,34 @@ def _family_recipe(name: str, base: str, change: str) -> Recipe:
                   steps=40_000, changes=_CHANGES + (change,))
 
 
+_QP_LIMIT_CURRICULUM = (("scale3-qp165", "scale3-qp", 165.0, 0.0), ("scale3-qp155L", "scale3-qp165", 155.0, 0.0),
+                        ("scale3-qp165c", "scale3-qp", 165.0, 1.0), ("scale3-qp155c", "scale3-qp165c", 155.0, 1.0))
+"""Issue 28's torque-limit curriculum for the RL-enhanced CLF-QP: (recipe, the recipe whose selected agent it
+starts from, limit [N m], contact_weight)."""
+
+
+def _qp_limit_recipe(name: str, parent: str, limit: float, contact_weight: float) -> Recipe:
+    """A stage of :data:`_QP_LIMIT_CURRICULUM`: ``scale3-qp``'s recipe under a torque limit, 20 000 steps."""
+    changes = [_QP_IN_THE_LOOP,
+               f"a curriculum over the torque limit (issue 28): {limit:g} N m in the loop, started from the selected "
+               f"agent of {parent} (the same "
+               "seed); scale3-qp walks 50 steps at 170 N m and falls in its 10th step at 165, its 4th at 155, so "
+               "each stage starts from an agent that walks most of the training episodes' 10 steps",
+               "the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, exploration sigma 0.03 "
+               "and actor learning rate 3e-5 (scale3-qp's)",
+               "evaluated every 2 500 steps (with the QP in the loop the agent swings between walkers and fallers "
+               "from one evaluation at 5 000 to the next), selected by RMS ||y|| against the clf-qp-oracle's"]
+    if contact_weight:
+        changes.append(f"the contact terms of the reward (contact_weight {contact_weight:g}, margin 0.8): the "
+                       "learned model's CLF-QP falls on the friction cone at 155-165 N m, where the oracle's "
+                       "does not")
+    return Recipe(name=name, env=dataclasses.replace(METHOD_ENV, scale=3.0, law="clf-qp", agent_period=0.001,
+                                                     loss_floor=1e-7, torque_limit=limit,
+                                                     contact_weight=contact_weight),
+                  ddpg=dataclasses.replace(LEARNER, noise_sigma=0.03, actor_lr=3e-5), steps=20_000, eval_every=2_500,
+                  changes=_CHANGES + tuple(changes))
+
+
 EXPERIMENTS: dict[str, Recipe] = {
     "family-dr": Recipe(name="family-dr", env=dataclasses.replace(METHOD_ENV, plant_family=_FAMILY_FIELDS),
                         steps=40_000, changes=_CHANGES + (
@@ -443,6 +471,7 @@ EXPERIMENTS: dict[str, Recipe] = {
                                "saturated QP asks the model for torques it never saw",
                                "the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, exploration "
                                "sigma 0.03 and actor learning rate 3e-5 (scale3-qp's)",)),
+    **{name: _qp_limit_recipe(name, parent, limit, weight) for name, parent, limit, weight in _QP_LIMIT_CURRICULUM},
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
 with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
@@ -464,12 +493,26 @@ the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shi
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
 same under the 155 N m limit (seed 0 walked 7 steps from x+ after its 20 000 steps, and at most 48 when continued
-to 60 000: not shipped); ``sat40`` is
+to 60 000: not shipped); ``scale3-qp165`` then ``scale3-qp155L``, and ``scale3-qp165c`` then
+``scale3-qp155c`` (the reward's contact terms on), are the torque-limit curriculum from ``scale3-qp``'s agent
+(``scale3-qp155c`` seed 0 shipped). Measured on its own 200-step walks at scale 3 (RMS ||y|| against the
+clf-qp-oracle's, no limit / 155 N m) and the ladder of docs/controllers.md §6 (the smallest limit walking 50
+steps, without / with the contact rows), ``scale3-qp155c`` seeds 0, 1, 2: 2.06 / 3.96, 150 / 140 N m; 1.56 /
+2.36, 150 / 150; 1.74 / 6.40, 155 / 130: every seed walks 200 steps at 155 N m (scale3-qp falls in its 4th)
+and the ladder within the clf-qp-oracle's 155 + 5, none tracks within 1.5x. ``scale3-qp155L`` seed 0 (no
+contact terms): 1.06 and a fall in the 2nd step at 155 N m (2.03 with the contact rows), 160 / 155 N m;
+``scale3-qp155c`` seed 0 with actor learning rate 1e-5 for 40 000 steps (selects 22 500): 0.88 and, at 155 N m, a
+fall on the friction cone at the first step from x+ (1.59 with the contact rows), 160 / 150 N m; the same with
+exploration sigma 0.01 falls in its 13th step without a limit. The learning-rate variant's selected agent
+walked all 5 starts at 155 N m in its evaluation and its loaded policy falls from x+: the training evaluates
+the agent's float32 actor and ``rl.policy.Policy`` computes in float64, and this start sits on the cone's
+edge (the float32 actor walks its 20 steps); ``sat40`` is
 sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a page: ``scale3-model`` left alpha
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
-WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3"}
+WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
+                               **{name: parent for name, parent, _, _ in _QP_LIMIT_CURRICULUM}}
 """Recipes that start from another recipe's selected agent (``best_agent.pt``) of the same seed: ``python
 scripts/train_rabbit_policies.py run NAME`` trains that one first, in its sibling directory."""
 
@@ -497,7 +540,10 @@ def selection_key(ev: dict) -> tuple:
     exact correction in the paper's output metric, saturation, mean and peak torque against the
     oracle, du's error), then the smallest ``loss_ratio_exact`` (that output-metric loss against the
     exact correction), then the smallest training loss (the environment's metric; the only one
-    where no exact correction exists, e.g. without mismatch). An evaluation without ``measures``
+    where no exact correction exists, e.g. without mismatch). A correction read as the CLF-QP's model
+    (``law="clf-qp"``; issue 28) ranks by ``rms_y_ratio_oracle`` in place of the loss ratio: RMS ||y||
+    of the 20-step walk against the CLF-QP on the plant's model, the measure of its goal, and its core
+    goal is that ratio <= 1.5 (:data:`rl.quality.QP_GOALS`). An evaluation without ``measures``
     (runs before they were recorded) ranks by the training loss alone.
     """
     loss = ev.get("loss")
@@ -505,7 +551,8 @@ def selection_key(ev: dict) -> tuple:
     if not ev.get("success"):
         return (False, False, ev.get("total", 0), -loss)
     m = ev.get("measures") or {}
-    ratio = m.get("loss_ratio_exact")
+    # a model for the CLF-QP (law clf-qp) is judged by its tracking against the CLF-QP on the plant's model
+    ratio = m["rms_y_ratio_oracle"] if "rms_y_ratio_oracle" in m else m.get("loss_ratio_exact")
     ratio = -math.inf if ratio is None or not math.isfinite(ratio) else -float(ratio)  # none: ranks last
     return (True, bool(m.get("core_goals_met")), ratio, -loss)
 
@@ -695,6 +742,14 @@ def check_seeds_dir(recipe: str | Recipe, out: str | os.PathLike) -> None:
                                   f"not {rec.name!r}: use another directory")
 
 
+def _same_start(rec: Recipe) -> Recipe:
+    """``rec`` with its warm start's path resolved: a run started from ``runs/a/best_agent.pt`` is the same
+    run however the path was spelled (relative to the working directory, or absolute)."""
+    init = rec.ddpg.init_from
+    return rec if not init else dataclasses.replace(
+        rec, ddpg=dataclasses.replace(rec.ddpg, init_from=str(Path(init).resolve())))
+
+
 def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike, force: bool = False) -> dict | None:
     """The run state of ``out`` if it is a run of this recipe and seed (None for a new directory).
 
@@ -732,7 +787,7 @@ def check_run_dir(recipe: str | Recipe, seed: int, out: str | os.PathLike, force
             stored = Recipe.from_dict(state["recipe"])
         except RecipeError:
             stored = None
-        if stored is None or dataclasses.replace(stored, steps=rec.steps) != rec:
+        if stored is None or _same_start(dataclasses.replace(stored, steps=rec.steps)) != _same_start(rec):
             raise RecipeError(f"{out} holds a run of an earlier version of recipe {rec.name!r}: use "
                               "another directory")
         return state
@@ -786,6 +841,7 @@ def train_recipe(recipe: str | Recipe, seed: int, out: str | os.PathLike, *, ste
         raise RecipeError(f"recipe {rec.name!r} starts from {WARM_STARTS[rec.name]!r}'s selected agent: train it with "
                           f"'python scripts/train_rabbit_policies.py run {rec.name}' (which trains "
                           f"{WARM_STARTS[rec.name]} first), or give the agent (--init-from)")
+    rec = _same_start(rec)  # the warm start stored as an absolute path, whatever the working directory
     config = rec.config(seed, steps)
     check_run_dir(rec, seed, out, force=force)  # before the directory is made or locked
     out.mkdir(parents=True, exist_ok=True)
@@ -862,6 +918,8 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
                                              "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
                                              "added_torque_rel_error", "core_goals_met",
                                              "peak_torque_ratio_oracle_max") if k in cm}
+        if eval_kw.get("law", "io") != "io" and "rms_y_ratio_oracle" in cm:  # issue 28: the QP's model
+            ev["measures"]["rms_y_ratio_oracle"] = cm["rms_y_ratio_oracle"]
         ev["eval_wall_s"] = wall_before + time.perf_counter() - t0 - wall
         with open(out / "evals.jsonl", "a") as fh:
             fh.write(json.dumps(ev) + "\n")

@@ -1,6 +1,7 @@
 """The policies of recipes under study (rl/policies/experiments): loaded safely, each naming the recipe and
 the command that made it, each tested for what it is for."""
 import numpy as np
+import pytest
 
 from rl.policy import experiment_policies, load_policy, shipped_policies
 from rl.recipes import EXPERIMENTS, WARM_STARTS, Recipe
@@ -11,7 +12,7 @@ from rabbit_lab.controllers import resolve
 
 def test_experiment_policies_name_their_recipe_and_are_not_the_shipped_ones():
     names = experiment_policies()
-    assert {"sat40", "scale3-qp", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
+    assert {"sat40", "scale3-qp", "scale3-qp155c", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
     for name in names:
         pol = load_policy(name)
         card = pol.card
@@ -58,6 +59,50 @@ def test_scale3_qp_is_a_model_the_clf_qp_walks_scale_3_with_where_the_nominal_mo
         r = walk(gait, WalkConfig(scale=3.0, controller=resolve(name).spec, steps=steps))
         assert r.steps_completed < steps, name
     assert np.isfinite(rep.peak_torque)
+
+
+def test_scale3_qp155c_holds_the_torque_limits_where_the_qp_on_the_plants_model_falls():
+    """Issue 28's torque-limit curriculum (scale3-qp, then 165 and 155 N m in the loop with the contact terms):
+    at scale 3 and 155 N m its CLF-QP walks where scale3-qp's falls in its 4th step; at 140 N m, with the
+    contact rows, it walks where the CLF-QP with contact rows on the plant's model falls in its 12th."""
+    gait = load_gait("rl_trajectory1")
+    steps = 15
+
+    def run(name, limit):
+        return walk(gait, WalkConfig(scale=3.0, controller=resolve(name, torque_limit=limit).spec, steps=steps))
+
+    rep = run("clf-qp+rl:scale3-qp155c", 155.0)
+    assert rep.steps_completed == steps and rep.peak_torque <= 155.0 + 1e-9, rep.result.stop_reason
+    assert rep.result.stats["qp"]["failed"] == 0
+    assert run("clf-qp+rl:scale3-qp", 155.0).steps_completed < steps
+    assert run("clf-qp-contact+rl:scale3-qp155c", 140.0).steps_completed == steps
+    for name in ("clf-qp-oracle-contact", "clf-qp-contact+rl:scale3-qp"):
+        assert run(name, 140.0).steps_completed < steps, name
+
+
+def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_model():
+    """Issue 28's goal measure in the training's evaluations: a correction read as the CLF-QP's model (law
+    clf-qp) has the RMS ||y|| of its walk against the clf-qp-oracle's on the same walk, the same number as
+    the walks of docs/controllers.md, and its core goal is that ratio <= 1.5."""
+    from rl.quality import QP_GOALS, QualityConfig, core_measures
+    from rl.recipes import _hold_of
+
+    pol = load_policy("scale3-qp")
+    kw = pol.env_kwargs
+    steps = 3
+    cm = core_measures(_hold_of(pol.act, kw), pol.act, kw, QualityConfig(walk_steps=steps))
+    gait = load_gait("rl_trajectory1")
+    runs = [walk(gait, WalkConfig(scale=3.0, controller=resolve(n).spec, steps=steps))
+            for n in ("clf-qp+rl:scale3-qp", "clf-qp-oracle")]
+    assert cm["rms_y"] == pytest.approx(runs[0].tracking_error_over(steps), rel=0.02)
+    assert cm["rms_y_oracle"] == pytest.approx(runs[1].tracking_error_over(steps), rel=1e-6)
+    assert cm["core_goals_met"] == (cm["rms_y_ratio_oracle"] <= QP_GOALS["rms_y_ratio_oracle"])
+    # the shipped scale3 (an IO correction) read as the QP's model falls in its 4th step: no ratio, no goal
+    io_pol = load_policy("scale3")
+    kw_io = dict(io_pol.env_kwargs, law="clf-qp")
+    fell = core_measures(_hold_of(io_pol.act, kw_io), io_pol.act, kw_io, QualityConfig(walk_steps=5))
+    assert fell["walk"]["steps"] < 5 and fell["rms_y"] is not None
+    assert fell["rms_y_ratio_oracle"] is None and not fell["core_goals_met"]
 
 
 def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():

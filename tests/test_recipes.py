@@ -72,6 +72,12 @@ def test_selection_ranks_by_the_measures_the_goals_are_stated_in():
     no_exact = [ev(48.3, True, None), ev(63.6, True, None)]  # without mismatch: the training loss decides
     assert selection_key(no_exact[0]) > selection_key(no_exact[1])
     assert selection_key(ev(9.0, True, 0.9)) > selection_key(ev(1.0, True, None))  # a missing ratio ranks last
+    # a model for the CLF-QP (issue 28) ranks by its tracking against the clf-qp-oracle's, not the IO loss ratio
+    tracks = {"success": True, "total": 1000, "loss": 9.0,
+              "measures": {"core_goals_met": True, "loss_ratio_exact": 88.0, "rms_y_ratio_oracle": 1.1}}
+    lower_loss = {"success": True, "total": 1000, "loss": 1.0,
+                  "measures": {"core_goals_met": True, "loss_ratio_exact": 2.0, "rms_y_ratio_oracle": 1.4}}
+    assert selection_key(tracks) > selection_key(lower_loss)
 
 
 def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
@@ -220,6 +226,13 @@ def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
     (run / "state.json").write_text(json.dumps({"recipe": var.to_dict() | {"name": "scale3"}, "seed": 0}))
     with pytest.raises(RecipeError, match="earlier version"):
         check_run_dir(rec, 0, run)
+    # a warm start is the same run however its path is spelled (a chain resolves it; a user may not)
+    started = rec.replace(ddpg={"init_from": "runs/parent/best_agent.pt"})
+    (run / "state.json").write_text(json.dumps({"recipe": started.to_dict(), "seed": 0}))
+    absolute = rec.replace(ddpg={"init_from": str(Path("runs/parent/best_agent.pt").resolve())})
+    assert check_run_dir(absolute, 0, run)["seed"] == 0
+    with pytest.raises(RecipeError, match="earlier version"):
+        check_run_dir(rec.replace(ddpg={"init_from": "runs/other/best_agent.pt"}), 0, run)
 
 
 def test_run_directories_are_owned_locked_and_commit_each_evaluation(tmp_path):
@@ -300,7 +313,10 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
 
     import rl.recipes as recipes
 
-    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3"}
+    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
+                                   "scale3-qp165": "scale3-qp", "scale3-qp155L": "scale3-qp165",
+                                   "scale3-qp165c": "scale3-qp", "scale3-qp155c": "scale3-qp165c"}
+    assert all(parent in recipes.EXPERIMENTS for parent in recipes.WARM_STARTS.values() if parent != "scale3")
     with pytest.raises(RecipeError, match="train_rabbit_policies.py run scale3-qp"):
         train_recipe("scale3-qp", 0, tmp_path / "alone", log=None)
     real = recipes.get_recipe

@@ -83,7 +83,7 @@ CONTACT_MARGINS = tuple((f, n) for f in (1.0, 0.9, 0.8, 0.7) for n in (0.0, 20.0
 QP_RL_SETTINGS = ((3.0, None, "scale3"), (3.0, 155.0, "scale3"), (1.5, 105.0, "scale1.5"))
 """Section 6: (plant scale, torque limit [N m], the shipped policy of the setting)."""
 
-MODEL_POLICIES = {3.0: ("scale3-qp",)}
+MODEL_POLICIES = {3.0: ("scale3-qp", "scale3-qp155c")}
 """Section 6: per plant scale, the policies trained with the CLF-QP in the loop (``rl.recipes.EXPERIMENTS``;
 ``rl/policies/experiments``), those that are shipped."""
 
@@ -505,6 +505,13 @@ def qp_rl_controllers(scale: float, policy: str) -> list[str]:
     return out
 
 
+def ladder_controllers() -> list[str]:
+    """Section 6's torque-limit ladder: the controllers of the scale-3 settings (the exact model's held rows
+    aside) and the CLF-QP with contact rows on the plant's model, the twin of the ``-contact`` rows."""
+    ctls = [c for c in qp_rl_controllers(3.0, "scale3") if "exact" not in c]
+    return ctls[:1] + ["clf-qp-oracle-contact"] + ctls[1:]
+
+
 def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) -> None:
     """Section 6 and its counted verdict."""
     page.section("6. The RL-enhanced CLF-QP")
@@ -512,7 +519,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
              "dynamics (u = u_IO + alpha v + beta is the IO controller on A_hat^-1 = A^-1 + alpha, "
              "A_hat^-1 b_hat = A^-1 b - beta, with A = L_gL_f y and b = L_f^2 y of the nominal model): the QP "
              "solved every 1 ms in the compiled loop with A_hat, b_hat, the policy's terms held for its agent period "
-             "(10 ms for the IO policies, 1 ms for `scale3-qp`). "
+             "(10 ms for the IO policies, 1 ms for `scale3-qp` and `scale3-qp155c`). "
              "`clf-qp+exact@10ms` / `@1ms` read the uniform scale's exact correction so, held for 10 ms (the RL "
              "policies' agent period) or 1 ms: at each refresh it is the plant's model exactly, and the difference "
              f"between the two rows is the hold's alone. `rl_trajectory1`, {steps} steps from x+; the ratio is RMS ||y|| over the "
@@ -520,7 +527,9 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
              "along its orbit v is about 0, so their loss saw alpha only through alpha v and left it free (`scale3`'s "
              "alpha is 94 % off the exact one, median along the scale-3 orbit), and read as a model they are wrong "
              "in A_hat. `scale3-qp` is trained with the CLF-QP in the loop (`rl.recipes.EXPERIMENTS`, the method's "
-             "recipe with `law=\"clf-qp\"`): its loss is the model's error under the QP's own torque.", ""]
+             "recipe with `law=\"clf-qp\"`): its loss is the model's error under the QP's own torque. "
+             "`scale3-qp155c` continues it under a torque-limit curriculum (165 N m, then 155 N m in the loop, with "
+             "the reward's contact terms; selected by its 20-step RMS ||y|| against the clf-qp-oracle's).", ""]
     t = page.table(["scale", "torque limit [N m]", "controller", f"steps / {steps}", "stop", "RMS ||y||",
                     "ratio to clf-qp-oracle", "peak |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     met = []
@@ -559,12 +568,17 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
         page.append(f"- scale {scale:g}, limit {lim or 'none'}, {ctl}: {steps} steps with RMS ||y|| <= 1.5 x the "
                     f"clf-qp-oracle's: {'met' if ok else 'missed'}.")
     oracle, rl_io = smallest.get("clf-qp-oracle"), smallest.get("rl:scale3")
+    twin = smallest.get("clf-qp-oracle-contact")
     for ctl, v in smallest.items():
         if ctl.startswith(("clf-qp+rl:", "clf-qp-contact+rl:")):
-            ok = v is not None and oracle is not None and v <= oracle + 5 and (rl_io is None or v < rl_io)
+            ok_oracle = v is not None and oracle is not None and v <= oracle + 5
+            below = v is not None and (rl_io is None or v < rl_io)
+            ok = ok_oracle and below
             page.append(f"- scale 3 ladder, {ctl}: smallest limit {_fmt(v, 'g')} N m against the clf-qp-oracle's "
-                        f"{_fmt(oracle, 'g')} (+ 5 allowed) and the RL-enhanced IO controller's {_fmt(rl_io, 'g')}: "
-                        f"{'met' if ok else 'missed'}.")
+                        f"{_fmt(oracle, 'g')} (+ 5 allowed: {'met' if ok_oracle else 'missed'}) and the RL-enhanced "
+                        f"IO controller's {_fmt(rl_io, 'g')} (below it: {'met' if below else 'missed'})"
+                        + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if ctl.startswith("clf-qp-contact")
+                           else "") + f": {'met' if ok else 'missed'}.")
     for name in sorted(set(MODEL_POLICIES[3.0]) - set(_model_policies(3.0))):
         page.append(f"- `{name}` is not shipped: its rows are not on this page.")
     page.append("")
@@ -627,7 +641,7 @@ def main(argv=None) -> int:
     ladder_tasks = [] if args.quick else [
         {"gait": "rl_trajectory1", "scale": 3.0, "torque_limit": lim, "controller": ctl, "steps": 50, "rate": None,
          "poincare": False, "section": "6-ladder"}
-        for ctl in qp_rl_controllers(3.0, "scale3") if "exact" not in ctl for lim in ladder]
+        for ctl in ladder_controllers() for lim in ladder]
     rows = _map(rate_tasks + cmp_tasks + mism_tasks + contact_tasks + qp_rl_tasks + ladder_tasks, args.workers,
                 docs / "controllers" / "rows.jsonl")
     n1, n2 = len(rate_tasks), len(rate_tasks) + len(cmp_tasks)
