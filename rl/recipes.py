@@ -472,6 +472,15 @@ EXPERIMENTS: dict[str, Recipe] = {
                                "the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, exploration "
                                "sigma 0.03 and actor learning rate 3e-5 (scale3-qp's)",)),
     **{name: _qp_limit_recipe(name, parent, limit, weight) for name, parent, limit, weight in _QP_LIMIT_CURRICULUM},
+    "scale3-qp155cq": _qp_limit_recipe("scale3-qp155cq", "scale3-qp165c", 155.0, 1.0).replace(
+        name="scale3-qp155cq", env={"law": "clf-qp-contact"}, ddpg={"actor_lr": 1e-5}, steps=40_000,
+        changes=_qp_limit_recipe("scale3-qp155cq", "scale3-qp165c", 155.0, 1.0).changes + (
+            "the contact rows in the loop (law clf-qp-contact: the QP keeps the model's stance force in its "
+            "friction cone and above a normal-force margin, rows relaxed and counted where infeasible): the "
+            "agent trains under the QP it is read by with the rows, and the cone's edge no longer ends its episodes",
+            "actor learning rate 1e-5 and 40 000 steps (from 3e-5 and 20 000: scale3-qp155c's evaluations swing "
+            "between walkers and fallers; with the slower actor, the same stage without the contact rows selects "
+            "0.88 x the clf-qp-oracle's RMS ||y|| without a limit)")),
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
 with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
@@ -506,13 +515,18 @@ fall on the friction cone at the first step from x+ (1.59 with the contact rows)
 exploration sigma 0.01 falls in its 13th step without a limit. The learning-rate variant's selected agent
 walked all 5 starts at 155 N m in its evaluation and its loaded policy falls from x+: the training evaluates
 the agent's float32 actor and ``rl.policy.Policy`` computes in float64, and this start sits on the cone's
-edge (the float32 actor walks its 20 steps); ``sat40`` is
+edge (the float32 actor walks its 20 steps). ``scale3-qp155cq`` is that slower stage with the contact rows in the
+loop (``law="clf-qp-contact"``; seed 0 shipped), read by ``clf-qp-contact+rl``: seed 0 (selects 35 000) 1.11 /
+1.12, 160 / 140 N m, the goal's tracking met at both settings; seed 1 (32 500) 2.40 / 3.14, 160 / 155; seed 2
+(37 500) 1.13 / 1.54, 155 / 150: one seed of three meets the tracking goal at both settings, one misses it
+at 155 N m by 0.04; the same stage at the learning rate 3e-5, 20 000 steps, selects 5 000 at a 20-step ratio of 4.99. ``sat40`` is
 sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a page: ``scale3-model`` left alpha
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
 WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
-                               **{name: parent for name, parent, _, _ in _QP_LIMIT_CURRICULUM}}
+                               **{name: parent for name, parent, _, _ in _QP_LIMIT_CURRICULUM},
+                               "scale3-qp155cq": "scale3-qp165c"}
 """Recipes that start from another recipe's selected agent (``best_agent.pt``) of the same seed: ``python
 scripts/train_rabbit_policies.py run NAME`` trains that one first, in its sibling directory."""
 

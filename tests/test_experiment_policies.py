@@ -12,7 +12,7 @@ from rabbit_lab.controllers import resolve
 
 def test_experiment_policies_name_their_recipe_and_are_not_the_shipped_ones():
     names = experiment_policies()
-    assert {"sat40", "scale3-qp", "scale3-qp155c", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
+    assert {"sat40", "scale3-qp", "scale3-qp155c", "scale3-qp155cq", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
     for name in names:
         pol = load_policy(name)
         card = pol.card
@@ -78,6 +78,23 @@ def test_scale3_qp155c_holds_the_torque_limits_where_the_qp_on_the_plants_model_
     assert run("clf-qp-contact+rl:scale3-qp155c", 140.0).steps_completed == steps
     for name in ("clf-qp-oracle-contact", "clf-qp-contact+rl:scale3-qp"):
         assert run(name, 140.0).steps_completed < steps, name
+
+
+def test_scale3_qp155cq_tracks_as_the_qp_on_the_plants_model_with_and_without_the_limit():
+    """Issue 28's goal for the RL-enhanced CLF-QP at scale 3 (no limit, 155 N m): the 155 N m stage trained with
+    the QP's contact rows in the loop, read by that QP, tracks within 1.5x the clf-qp-oracle's RMS ||y|| (1.07
+    and 1.11 over these 10 steps, 1.11 and 1.12 over 200 on docs/controllers.md), where scale3-qp155c (the same
+    stage without the rows in the loop) is 2.0 and 3.3x."""
+    gait = load_gait("rl_trajectory1")
+    steps = 10
+    for limit in (None, 155.0):
+        def rms(name):
+            rep = walk(gait, WalkConfig(scale=3.0, controller=resolve(name, torque_limit=limit).spec, steps=steps))
+            assert rep.steps_completed == steps, (name, limit, rep.result.stop_reason)
+            return rep.tracking_error_over(steps)
+        oracle = rms("clf-qp-oracle")
+        assert rms("clf-qp-contact+rl:scale3-qp155cq") <= 1.5 * oracle, limit
+        assert rms("clf-qp-contact+rl:scale3-qp155c") > 1.5 * oracle, limit
 
 
 def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_model():

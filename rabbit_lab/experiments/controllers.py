@@ -83,7 +83,7 @@ CONTACT_MARGINS = tuple((f, n) for f in (1.0, 0.9, 0.8, 0.7) for n in (0.0, 20.0
 QP_RL_SETTINGS = ((3.0, None, "scale3"), (3.0, 155.0, "scale3"), (1.5, 105.0, "scale1.5"))
 """Section 6: (plant scale, torque limit [N m], the shipped policy of the setting)."""
 
-MODEL_POLICIES = {3.0: ("scale3-qp", "scale3-qp155c")}
+MODEL_POLICIES = {3.0: ("scale3-qp", "scale3-qp155c", "scale3-qp155cq")}
 """Section 6: per plant scale, the policies trained with the CLF-QP in the loop (``rl.recipes.EXPERIMENTS``;
 ``rl/policies/experiments``), those that are shipped."""
 
@@ -519,7 +519,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
              "dynamics (u = u_IO + alpha v + beta is the IO controller on A_hat^-1 = A^-1 + alpha, "
              "A_hat^-1 b_hat = A^-1 b - beta, with A = L_gL_f y and b = L_f^2 y of the nominal model): the QP "
              "solved every 1 ms in the compiled loop with A_hat, b_hat, the policy's terms held for its agent period "
-             "(10 ms for the IO policies, 1 ms for `scale3-qp` and `scale3-qp155c`). "
+             "(10 ms for the IO policies, 1 ms for `scale3-qp`, `scale3-qp155c` and `scale3-qp155cq`). "
              "`clf-qp+exact@10ms` / `@1ms` read the uniform scale's exact correction so, held for 10 ms (the RL "
              "policies' agent period) or 1 ms: at each refresh it is the plant's model exactly, and the difference "
              f"between the two rows is the hold's alone. `rl_trajectory1`, {steps} steps from x+; the ratio is RMS ||y|| over the "
@@ -529,7 +529,10 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
              "in A_hat. `scale3-qp` is trained with the CLF-QP in the loop (`rl.recipes.EXPERIMENTS`, the method's "
              "recipe with `law=\"clf-qp\"`): its loss is the model's error under the QP's own torque. "
              "`scale3-qp155c` continues it under a torque-limit curriculum (165 N m, then 155 N m in the loop, with "
-             "the reward's contact terms; selected by its 20-step RMS ||y|| against the clf-qp-oracle's).", ""]
+             "the reward's contact terms; selected by its 20-step RMS ||y|| against the clf-qp-oracle's); "
+             "`scale3-qp155cq` is its 155 N m stage with the QP's contact rows in the loop (`law=\"clf-qp-contact\"`: "
+             "read by `clf-qp-contact+rl` it runs under the QP it was trained with) and a slower actor (learning "
+             "rate 1e-5, 40 000 steps).", ""]
     t = page.table(["scale", "torque limit [N m]", "controller", f"steps / {steps}", "stop", "RMS ||y||",
                     "ratio to clf-qp-oracle", "peak |u| [N m]", "QP failed / relaxed", "dominant |λ|"])
     met = []
