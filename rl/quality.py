@@ -39,8 +39,9 @@ walking                     steps walked (of 200) from x+ and from 4 perturbed s
 rms_y_ratio_oracle          RMS ||y|| (in time) of the 20-step walk from x+ / that of   <= 1.5
                             the oracle's (``rms_y``, ``rms_y_oracle``); None unless     (law
                             the walk completed; the goal of a correction read as the    clf-qp)
-                            CLF-QP's model (``law`` ``clf-qp``: the oracle is the
-                            CLF-QP on the plant's model), information for the IO law
+                            CLF-QP's model (``law`` ``clf-qp[-contact]``: the oracle
+                            is the CLF-QP of that law on the plant's model),
+                            information for the IO law
 ==========================  ==========================================================  ======
 
 ``alpha_rel_error`` and ``beta_rel_error`` (median Frobenius / Euclidean relative errors) are
@@ -69,8 +70,9 @@ ratio to the oracle's)."""
 
 
 QP_GOALS = {"rms_y_ratio_oracle": 1.5}
-"""Upper bound of issue 28's goal for a correction read as the CLF-QP's model (``law`` ``clf-qp``): RMS ||y||
-against the CLF-QP on the plant's model (``clf-qp-oracle``), the same walk."""
+"""Upper bound of issue 28's goal for a correction read as the CLF-QP's model (``law`` ``clf-qp`` or
+``clf-qp-contact``): RMS ||y|| against the CLF-QP of the same law on the plant's model (``clf-qp-oracle``,
+``clf-qp-oracle-contact``), the same walk."""
 
 
 @dataclass(frozen=True)
@@ -326,8 +328,8 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     per setting when the caller passes the same dict ``references`` each time (training does).
     Used by :func:`quality` and by the training's evaluations. ``core_goals_met``: the walk
     completed and, for the IO law, issue 19's goals (:data:`GOALS`) on its keys; for a correction
-    read as the CLF-QP's model (``law`` ``clf-qp``), ``rms_y_ratio_oracle`` <= 1.5
-    (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP on the plant's model.
+    read as the CLF-QP's model (``law`` ``clf-qp`` or ``clf-qp-contact``), ``rms_y_ratio_oracle`` <= 1.5
+    (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP of the same law on the plant's model.
     """
     cfg = config or QualityConfig()
     st = _setting(env_kwargs)

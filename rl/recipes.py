@@ -28,7 +28,9 @@ Checkpoint selection (:func:`selection_key`): an evaluation *walks* when the pol
 steps from x+ and from ``perturbed`` perturbed starts; among walking evaluations the one that
 meets the 20-step core goals (in the measures the goals are stated in), then the one with the
 smallest loss against the plant's held exact correction in the paper's output metric, then the
-smallest training loss; before the first walker, the one that walked most.
+smallest training loss; before the first walker, the one that walked most. A correction read as the
+CLF-QP's model (``law`` ``clf-qp[-contact]``, issue 28) ranks by the RMS ||y|| of its 20-step walk
+against the CLF-QP of the same law on the plant's model in place of that loss.
 """
 from __future__ import annotations
 
@@ -365,26 +367,32 @@ _QP_LIMIT_CURRICULUM = (("scale3-qp165", "scale3-qp", 165.0, 0.0), ("scale3-qp15
 starts from, limit [N m], contact_weight)."""
 
 
-def _qp_limit_recipe(name: str, parent: str, limit: float, contact_weight: float) -> Recipe:
-    """A stage of :data:`_QP_LIMIT_CURRICULUM`: ``scale3-qp``'s recipe under a torque limit, 20 000 steps."""
-    changes = [_QP_IN_THE_LOOP,
+def _qp_limit_recipe(name: str, parent: str, limit: float, contact_weight: float, *, law: str = "clf-qp",
+                     actor_lr: float = 3e-5, steps: int = 20_000, why: tuple[str, ...] = ()) -> Recipe:
+    """A stage of :data:`_QP_LIMIT_CURRICULUM`: ``scale3-qp``'s recipe under a torque limit (``law`` the QP in the
+    loop, ``actor_lr`` and ``steps`` the learner's; ``why`` the reasons of what differs from the stages)."""
+    reference = "clf-qp-oracle's" if law == "clf-qp" else "clf-qp-oracle-contact's (the rows on the plant's model)"
+    in_loop = _QP_IN_THE_LOOP if law == "clf-qp" else _QP_IN_THE_LOOP.replace(
+        "(law clf-qp)", "with its contact rows (law clf-qp-contact)")
+    learner = ("exploration sigma 0.03 and actor learning rate 3e-5 (scale3-qp's)" if actor_lr == 3e-5 else
+               f"exploration sigma 0.03 (scale3-qp's) and actor learning rate {actor_lr:g}")
+    changes = [in_loop,
                f"a curriculum over the torque limit (issue 28): {limit:g} N m in the loop, started from the selected "
                f"agent of {parent} (the same "
                "seed); scale3-qp walks 50 steps at 170 N m and falls in its 10th step at 165, its 4th at 155, so "
                "each stage starts from an agent that walks most of the training episodes' 10 steps",
-               "the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, exploration sigma 0.03 "
-               "and actor learning rate 3e-5 (scale3-qp's)",
+               f"the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, {learner}",
                "evaluated every 2 500 steps (with the QP in the loop the agent swings between walkers and fallers "
-               "from one evaluation at 5 000 to the next), selected by RMS ||y|| against the clf-qp-oracle's"]
+               f"from one evaluation at 5 000 to the next), selected by RMS ||y|| against the {reference}"]
     if contact_weight:
         changes.append(f"the contact terms of the reward (contact_weight {contact_weight:g}, margin 0.8): the "
                        "learned model's CLF-QP falls on the friction cone at 155-165 N m, where the oracle's "
                        "does not")
-    return Recipe(name=name, env=dataclasses.replace(METHOD_ENV, scale=3.0, law="clf-qp", agent_period=0.001,
+    return Recipe(name=name, env=dataclasses.replace(METHOD_ENV, scale=3.0, law=law, agent_period=0.001,
                                                      loss_floor=1e-7, torque_limit=limit,
                                                      contact_weight=contact_weight),
-                  ddpg=dataclasses.replace(LEARNER, noise_sigma=0.03, actor_lr=3e-5), steps=20_000, eval_every=2_500,
-                  changes=_CHANGES + tuple(changes))
+                  ddpg=dataclasses.replace(LEARNER, noise_sigma=0.03, actor_lr=actor_lr), steps=steps,
+                  eval_every=2_500, changes=_CHANGES + tuple(changes) + why)
 
 
 EXPERIMENTS: dict[str, Recipe] = {
@@ -472,15 +480,14 @@ EXPERIMENTS: dict[str, Recipe] = {
                                "the log's floor at 1e-7 of the uncorrected loss, an agent period of 1 ms, exploration "
                                "sigma 0.03 and actor learning rate 3e-5 (scale3-qp's)",)),
     **{name: _qp_limit_recipe(name, parent, limit, weight) for name, parent, limit, weight in _QP_LIMIT_CURRICULUM},
-    "scale3-qp155cq": _qp_limit_recipe("scale3-qp155cq", "scale3-qp165c", 155.0, 1.0).replace(
-        name="scale3-qp155cq", env={"law": "clf-qp-contact"}, ddpg={"actor_lr": 1e-5}, steps=40_000,
-        changes=_qp_limit_recipe("scale3-qp155cq", "scale3-qp165c", 155.0, 1.0).changes + (
-            "the contact rows in the loop (law clf-qp-contact: the QP keeps the model's stance force in its "
-            "friction cone and above a normal-force margin, rows relaxed and counted where infeasible): the "
-            "agent trains under the QP it is read by with the rows, and the cone's edge no longer ends its episodes",
+    "scale3-qp155cq": _qp_limit_recipe(
+        "scale3-qp155cq", "scale3-qp165c", 155.0, 1.0, law="clf-qp-contact", actor_lr=1e-5, steps=40_000, why=(
+            "the contact rows in the loop (the QP keeps the model's stance force in its friction cone and above "
+            "a normal-force margin, rows relaxed and counted where infeasible): the agent trains under the QP "
+            "it is read by with the rows, and the cone's edge no longer ends its episodes",
             "actor learning rate 1e-5 and 40 000 steps (from 3e-5 and 20 000: scale3-qp155c's evaluations swing "
-            "between walkers and fallers; with the slower actor, the same stage without the contact rows selects "
-            "0.88 x the clf-qp-oracle's RMS ||y|| without a limit)")),
+            "between walkers and fallers; on seed 0, the same stage without the contact rows at 1e-5 selects "
+            "0.88 x the clf-qp-oracle's RMS ||y|| without a limit, and falls at 155 N m without the rows)")),
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
 with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
@@ -507,12 +514,12 @@ to 60 000: not shipped); ``scale3-qp165`` then ``scale3-qp155L``, and ``scale3-q
 (``scale3-qp155c`` seed 0 shipped). Measured on its own 200-step walks at scale 3 (RMS ||y|| against the
 clf-qp-oracle's, no limit / 155 N m) and the ladder of docs/controllers.md §6 (the smallest limit walking 50
 steps, without / with the contact rows), ``scale3-qp155c`` seeds 0, 1, 2: 2.06 / 3.96, 150 / 140 N m; 1.56 /
-2.36, 150 / 150; 1.74 / 6.40, 155 / 130: every seed walks 200 steps at 155 N m (scale3-qp falls in its 4th)
+2.36, 150 / 150; 1.74 / 6.40, 155 / 130: every seed walks 200 steps at 155 N m (scale3-qp falls after 4)
 and the ladder within the clf-qp-oracle's 155 + 5, none tracks within 1.5x. ``scale3-qp155L`` seed 0 (no
-contact terms): 1.06 and a fall in the 2nd step at 155 N m (2.03 with the contact rows), 160 / 155 N m;
+contact terms): 1.06 and a fall after 2 steps at 155 N m (2.03 with the contact rows), 160 / 155 N m;
 ``scale3-qp155c`` seed 0 with actor learning rate 1e-5 for 40 000 steps (selects 22 500): 0.88 and, at 155 N m, a
 fall on the friction cone at the first step from x+ (1.59 with the contact rows), 160 / 150 N m; the same with
-exploration sigma 0.01 falls in its 13th step without a limit. The learning-rate variant's selected agent
+exploration sigma 0.01 falls after 13 steps without a limit. The learning-rate variant's selected agent
 walked all 5 starts at 155 N m in its evaluation and its loaded policy falls from x+: the training evaluates
 the agent's float32 actor and ``rl.policy.Policy`` computes in float64, and this start sits on the cone's
 edge (the float32 actor walks its 20 steps). ``scale3-qp155cq`` is that slower stage with the contact rows in the
@@ -555,9 +562,9 @@ def selection_key(ev: dict) -> tuple:
     oracle, du's error), then the smallest ``loss_ratio_exact`` (that output-metric loss against the
     exact correction), then the smallest training loss (the environment's metric; the only one
     where no exact correction exists, e.g. without mismatch). A correction read as the CLF-QP's model
-    (``law="clf-qp"``; issue 28) ranks by ``rms_y_ratio_oracle`` in place of the loss ratio: RMS ||y||
-    of the 20-step walk against the CLF-QP on the plant's model, the measure of its goal, and its core
-    goal is that ratio <= 1.5 (:data:`rl.quality.QP_GOALS`). An evaluation without ``measures``
+    (``law="clf-qp"`` or ``"clf-qp-contact"``; issue 28) ranks by ``rms_y_ratio_oracle`` in place of the
+    loss ratio: RMS ||y|| of the 20-step walk against the CLF-QP of the same law on the plant's model, the
+    measure of its goal, and its core goal is that ratio <= 1.5 (:data:`rl.quality.QP_GOALS`). An evaluation without ``measures``
     (runs before they were recorded) ranks by the training loss alone.
     """
     loss = ev.get("loss")

@@ -63,8 +63,8 @@ def test_scale3_qp_is_a_model_the_clf_qp_walks_scale_3_with_where_the_nominal_mo
 
 def test_scale3_qp155c_holds_the_torque_limits_where_the_qp_on_the_plants_model_falls():
     """Issue 28's torque-limit curriculum (scale3-qp, then 165 and 155 N m in the loop with the contact terms):
-    at scale 3 and 155 N m its CLF-QP walks where scale3-qp's falls in its 4th step; at 140 N m, with the
-    contact rows, it walks where the CLF-QP with contact rows on the plant's model falls in its 12th."""
+    at scale 3 and 155 N m its CLF-QP walks where scale3-qp's falls after 4 steps; at 140 N m, with the
+    contact rows, it walks where the CLF-QP with contact rows on the plant's model falls after 12."""
     gait = load_gait("rl_trajectory1")
     steps = 15
 
@@ -95,6 +95,10 @@ def test_scale3_qp155cq_tracks_as_the_qp_on_the_plants_model_with_and_without_th
         oracle = rms("clf-qp-oracle")
         assert rms("clf-qp-contact+rl:scale3-qp155cq") <= 1.5 * oracle, limit
         assert rms("clf-qp-contact+rl:scale3-qp155c") > 1.5 * oracle, limit
+    # it needs the rows it was trained with: without them its CLF-QP falls at 155 N m (after 6 steps)
+    rep = walk(gait, WalkConfig(scale=3.0, controller=resolve("clf-qp+rl:scale3-qp155cq", torque_limit=155.0).spec,
+                                steps=steps))
+    assert rep.steps_completed < steps and rep.result.stop_reason == "friction_cone"
 
 
 def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_model():
@@ -114,7 +118,7 @@ def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_mod
     assert cm["rms_y"] == pytest.approx(runs[0].tracking_error_over(steps), rel=0.02)
     assert cm["rms_y_oracle"] == pytest.approx(runs[1].tracking_error_over(steps), rel=1e-6)
     assert cm["core_goals_met"] == (cm["rms_y_ratio_oracle"] <= QP_GOALS["rms_y_ratio_oracle"])
-    # the shipped scale3 (an IO correction) read as the QP's model falls in its 4th step: no ratio, no goal
+    # the shipped scale3 (an IO correction) read as the QP's model falls after 4 steps: no ratio, no goal
     io_pol = load_policy("scale3")
     kw_io = dict(io_pol.env_kwargs, law="clf-qp")
     fell = core_measures(_hold_of(io_pol.act, kw_io), io_pol.act, kw_io, QualityConfig(walk_steps=5))

@@ -96,6 +96,8 @@ def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_pat
     assert st["done"] and st["steps"] == 300 and st["last_eval_step"] == 300
     lines = (out / "evals.jsonl").read_text().splitlines()
     assert [json.loads(line)["step"] for line in lines] == [150, 300]
+    # an IO-law run ranks by its loss ratio: the QP's tracking measure is not recorded for it
+    assert all("rms_y_ratio_oracle" not in json.loads(line)["measures"] for line in lines)
     card = json.loads((out / "best.json").read_text())
     assert card["recipe"] == rec.to_dict() and card["env_kwargs"]["scale"] == 3.0
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -499,17 +499,17 @@ def _model_policies(scale: float) -> list[str]:
 
 def qp_rl_controllers(scale: float, policy: str) -> list[str]:
     """Section 6's controllers of a setting."""
-    out = ["clf-qp-oracle", "clf-qp+exact@10ms", "clf-qp+exact@1ms", f"rl:{policy}", f"clf-qp+rl:{policy}"]
+    out = ["clf-qp-oracle", "clf-qp-oracle-contact", "clf-qp+exact@10ms", "clf-qp+exact@1ms", f"rl:{policy}",
+           f"clf-qp+rl:{policy}"]
     for model in _model_policies(scale):
         out += [f"clf-qp+rl:{model}", f"clf-qp-contact+rl:{model}"]
     return out
 
 
 def ladder_controllers() -> list[str]:
-    """Section 6's torque-limit ladder: the controllers of the scale-3 settings (the exact model's held rows
-    aside) and the CLF-QP with contact rows on the plant's model, the twin of the ``-contact`` rows."""
-    ctls = [c for c in qp_rl_controllers(3.0, "scale3") if "exact" not in c]
-    return ctls[:1] + ["clf-qp-oracle-contact"] + ctls[1:]
+    """Section 6's torque-limit ladder: the controllers of the scale-3 settings, the exact model's held rows
+    aside (the CLF-QP with contact rows on the plant's model, the twin of the ``-contact`` rows, included)."""
+    return [c for c in qp_rl_controllers(3.0, "scale3") if "exact" not in c]
 
 
 def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) -> None:
@@ -566,6 +566,21 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
              "dynamics (20 numbers per state), and every part of the QP built on the model uses the corrected one "
              "(the CLF row and the cost's output acceleration); the contact rows keep the nominal model's force, "
              "there is no CBF, and `scale3-qp` is trained with the QP in the loop at the QP's own 1 ms rate.", ""]
+    cq = next((r for r in rows if r["controller"] == "clf-qp-contact+rl:scale3-qp155cq"
+               and r["torque_limit"] == 155.0 and r["qp_solves"]), None)
+    ref = next((r for r in rows if r["controller"] == "clf-qp-oracle" and r["scale"] == 3.0
+                and r["torque_limit"] == 155.0 and r["qp_solves"]), None)
+    if cq is not None and ref is not None:
+        page += ["", "Read `scale3-qp155cq`'s rows with care. It is seed 0 of three, the seed its recipe's changes "
+                 "were tried on; seeds 1 and 2 track at 2.40 / 3.14 and 1.13 / 1.54 x without a limit / at 155 N m "
+                 "(`rl.recipes.EXPERIMENTS`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
+                 "with the contact rows, the start and setting of its 155 N m row; the no-limit row and the ladder "
+                 "are settings its training did not see. At 155 N m it relaxes the decrease condition at "
+                 f"{cq['qp_relaxed']} of {cq['qp_solves']} samples ({100 * cq['qp_relaxed'] / cq['qp_solves']:.1f} %; "
+                 f"the clf-qp-oracle at {ref['qp_relaxed']} of {ref['qp_solves']}), and no periodic orbit was found "
+                 "there, as for the oracle: 200 steps walked is not an orbit's stability. The ratios of the "
+                 "`-contact` rows are against the clf-qp-oracle without the rows; its twin with the rows is the "
+                 "`clf-qp-oracle-contact` row."]
     page += ["", "**Counted** (issue 28's goals for the RL-enhanced CLF-QP):", ""]
     for scale, lim, ctl, ok in met:
         page.append(f"- scale {scale:g}, limit {lim or 'none'}, {ctl}: {steps} steps with RMS ||y|| <= 1.5 x the "
