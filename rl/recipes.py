@@ -572,7 +572,7 @@ def selection_key(ev: dict) -> tuple:
     if not ev.get("success"):
         return (False, False, ev.get("total", 0), -loss)
     m = ev.get("measures") or {}
-    # a model for the CLF-QP (law clf-qp) is judged by its tracking against the CLF-QP on the plant's model
+    # a model for the CLF-QP (law clf-qp[-contact]) is judged by its tracking against that QP on the plant's model
     ratio = m["rms_y_ratio_oracle"] if "rms_y_ratio_oracle" in m else m.get("loss_ratio_exact")
     ratio = -math.inf if ratio is None or not math.isfinite(ratio) else -float(ratio)  # none: ranks last
     return (True, bool(m.get("core_goals_met")), ratio, -loss)

@@ -572,8 +572,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
                 and r["torque_limit"] == 155.0 and r["qp_solves"]), None)
     if cq is not None and ref is not None:
         page += ["", "Read `scale3-qp155cq`'s rows with care. It is seed 0 of three, the seed its recipe's changes "
-                 "were tried on; seeds 1 and 2 track at 2.40 / 3.14 and 1.13 / 1.54 x without a limit / at 155 N m "
-                 "(`rl.recipes.EXPERIMENTS`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
+                 "were tried on; seeds 1 and 2 are not measured on this page (their runs are reported in the "
+                 "docstring of `rl.recipes.EXPERIMENTS`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
                  "with the contact rows, the start and setting of its 155 N m row; the no-limit row and the ladder "
                  "are settings its training did not see. At 155 N m it relaxes the decrease condition at "
                  f"{cq['qp_relaxed']} of {cq['qp_solves']} samples ({100 * cq['qp_relaxed'] / cq['qp_solves']:.1f} %; "
