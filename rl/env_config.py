@@ -93,7 +93,9 @@ class EnvConfig:
     same with the joint damping estimated and compensated too, the controller ``adaptive-io-damping``), or
     ``"adaptive-inertial"`` (the nine inertial parameters, the damping and the lag estimated, the IO controller
     of the estimated model, ``adaptive-io-inertial``; the correction scaled by the estimated total mass), or
-    ``"adaptive-inertial-obs"`` (the same with the estimate as four more observations)."""
+    ``"adaptive-inertial-obs"`` (the same with the estimate as four more observations), or
+    ``"adaptive-inertial-s2"`` (``"adaptive-inertial"`` started from a uniform scale of 2,
+    ``adaptive-io-inertial-s2``)."""
     check: bool = True
     """Refuse a gait failing its consistency checks."""
 

@@ -145,7 +145,8 @@ class Policy:
         correction scaled by the adaptive IO controller's online mass scale, sampled at its agent period) or
         ``"adaptive-damping"`` (the same with the joint damping estimated and compensated), ``"adaptive-inertial"``
         (inside the IO controller of the online-estimated inertial parameters, damping and lag) or
-        ``"adaptive-inertial-obs"`` (the same, the estimate in the observation)."""
+        ``"adaptive-inertial-obs"`` (the same, the estimate in the observation) or ``"adaptive-inertial-s2"``
+        (the inertial one started from a uniform scale of 2)."""
         return str(self.card.get("env_kwargs", {}).get("base", "io"))
 
     @property

@@ -59,7 +59,8 @@ LAWS = ("io", "clf-qp", "clf-qp-contact")
 """The controllers a correction enhances (``law``): the IO controller (the paper's), or the CLF-QP reading
 the correction as its model (without, or with its contact rows)."""
 
-BASES = ("io", "adaptive", "adaptive-damping", "adaptive-inertial", "adaptive-inertial-obs")
+BASES = ("io", "adaptive", "adaptive-damping", "adaptive-inertial", "adaptive-inertial-obs", "adaptive-inertial-s2",
+         "adaptive-inertial-s2-obs")
 """The controllers an action can correct (``EnvConfig.base``)."""
 
 
@@ -69,7 +70,8 @@ def base_settings(base: str, period: float):
     ``"adaptive-damping"`` the joint damping too, ``"adaptive-inertial"`` the nine inertial parameters and the
     damping (the named controllers ``adaptive-io``, ``adaptive-io-damping`` and ``adaptive-io-inertial``);
     ``"adaptive-inertial-obs"`` the last one with its estimate in the policy's observation
-    (``AdaptiveSettings.observe``)."""
+    (``AdaptiveSettings.observe``), ``"adaptive-inertial-s2"`` the inertial one started from a uniform scale of
+    2 (``adaptive-io-inertial-s2``), ``"adaptive-inertial-s2-obs"`` that one with its estimate observed."""
     if base not in BASES:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     if base == "io":
@@ -78,7 +80,7 @@ def base_settings(base: str, period: float):
 
     return AdaptiveSettings(period=float(period), damping=base != "adaptive",
                             parameters="inertial" if base.startswith("adaptive-inertial") else "scale",
-                            observe=base.endswith("-obs"))
+                            observe=base.endswith("-obs"), initial_scale=2.0 if "-s2" in base else 1.0)
 
 
 def observed_features(base: str) -> int:

@@ -361,6 +361,18 @@ def _family_recipe(name: str, base: str, change: str) -> Recipe:
                   steps=40_000, changes=_CHANGES + (change,))
 
 
+def _family_tuning_recipe(name: str, base: str, change: str) -> Recipe:
+    """:func:`_family_recipe` at fine-tuning rates, for a base that already meets the family goals."""
+    rec = _family_recipe(name, base, change)
+    return dataclasses.replace(
+        rec, ddpg=dataclasses.replace(LEARNER, noise_sigma=0.03, actor_lr=1e-5), steps=20_000, eval_every=2_500,
+        changes=rec.changes + (
+            "fine-tuning rates (exploration sigma 0.03, actor learning rate 1e-5, scale3-qp155cq's) and 20 000 "
+            "steps evaluated every 2 500, so that the residual grows from zero slowly and each evaluation sees "
+            "whether it still helps: family-adaptive-inertial's checkpoints, at the method's rates, lost 1.84-12.4 "
+            "x the held exact correction's against their zero correction's 1.46",))
+
+
 _QP_LIMIT_CURRICULUM = (("scale3-qp165", "scale3-qp", 165.0, 0.0), ("scale3-qp155L", "scale3-qp165", 155.0, 0.0),
                         ("scale3-qp165c", "scale3-qp", 165.0, 1.0), ("scale3-qp155c", "scale3-qp165c", 155.0, 1.0))
 """Issue 28's torque-limit curriculum for the RL-enhanced CLF-QP: (recipe, the recipe whose selected agent it
@@ -435,6 +447,17 @@ EXPERIMENTS: dict[str, Recipe] = {
         "14 states, then log s_hat, b_hat / 2 N m s/rad, the lag / 10 ms and the estimate's age, min(updates, "
         "10) / 10, as of the sample before): the policy knows which plant it is on as far as the least squares "
         "does, and when the estimate is still the model's (the first periods of a walk)"),
+    "family-adaptive-inertial-s2": _family_tuning_recipe(
+        "family-adaptive-inertial-s2", "adaptive-inertial-s2",
+        "the correction inside the adaptive IO controller of the estimated inertial parameters started from a "
+        "uniform scale of 2 (base adaptive-inertial-s2, the controller adaptive-io-inertial-s2, which meets the "
+        "four family goals with no correction); the 14 states alone in the observation"),
+    "family-adaptive-inertial-s2-obs": _family_tuning_recipe(
+        "family-adaptive-inertial-s2-obs", "adaptive-inertial-s2-obs",
+        "family-adaptive-inertial-s2 with the base's estimate in the observation (as "
+        "family-adaptive-inertial-obs): on a plant without a lag the base is near its held exact correction "
+        "and the loss has nothing to gain; with a lag, a residual of the states alone cannot tell a lagging "
+        "plant from a rigid one, the estimate's lag can"),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
@@ -488,6 +511,12 @@ EXPERIMENTS: dict[str, Recipe] = {
             "actor learning rate 1e-5 and 40 000 steps (from 3e-5 and 20 000: scale3-qp155c's evaluations swing "
             "between walkers and fallers; on seed 0, the same stage without the contact rows at 1e-5 selects "
             "0.88 x the clf-qp-oracle's RMS ||y|| without a limit, and falls at 155 N m without the rows)")),
+    "scale3-qp135cq": _qp_limit_recipe(
+        "scale3-qp135cq", "scale3-qp155cq", 135.0, 1.0, law="clf-qp-contact", actor_lr=1e-5, why=(
+            "the next stage below scale3-qp155cq, whose ladder stops at 140 N m, the RL-enhanced IO "
+            "controller's (issue 28 asks for less): seeds 0, 1, 2 of scale3-qp155cq complete 50, 6 and 4 steps "
+            "at 135 N m and 5, 4 and 3 at 130 with the contact rows, so 135 is the stage whose training "
+            "episodes they mostly walk",)),
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
 with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
@@ -504,7 +533,14 @@ parameters, the damping and the lag (the second with the estimate in the observa
 each, 40 000 steps (8.7 and 8.8 min): the state-only one selects its step 20 000, which walks all 5 starts, with
 3.37 and 1.30 (its other checkpoints 1.84-12.4 and 1.19-1.37, each falling on one start); the observing one selects
 step 5 000 (all 5 starts, 11.5 and 1.42; its best loss 1.66 with 1.33 at 25 000 falls on one). Neither shipped:
-the residual buys the knife-edge impact at the price of the loss. ``scale8`` (issue 27) is
+the residual buys the knife-edge impact at the price of the loss. ``family-adaptive-inertial-s2`` and
+``family-adaptive-inertial-s2-obs`` train inside the same estimator started from a uniform scale of 2
+(``adaptive-io-inertial-s2``, which meets the four family goals on the test plants with no correction), at
+fine-tuning rates for 20 000 steps (seed 0, 4.7 and 4.9 min); their zero correction walks 4 of the 5 validation
+starts (the second falls at once on an inadmissible impact) with 1.01 and 1.17. The state-only residual never
+walks that start (its checkpoints 1.39-4.53 and 1.13-1.28); the observing one walks all five once (step 15 000:
+1.90 and 1.28, over the goal's 1.2), its other checkpoints 1.98-49.3 and 1.21-1.40. Neither shipped: with a base
+this near its exact correction the residual again trades the loss and the peak for one start. ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
@@ -526,14 +562,20 @@ edge (the float32 actor walks its 20 steps). ``scale3-qp155cq`` is that slower s
 loop (``law="clf-qp-contact"``; seed 0 shipped), read by ``clf-qp-contact+rl``: seed 0 (selects 35 000) 1.11 /
 1.12, 160 / 140 N m, the goal's tracking met at both settings; seed 1 (32 500) 2.40 / 3.14, 160 / 155; seed 2
 (37 500) 1.13 / 1.54, 155 / 150: one seed of three meets the tracking goal at both settings, one misses it
-at 155 N m by 0.04; the same stage at the learning rate 3e-5, 20 000 steps, selects 5 000 at a 20-step ratio of 4.99. ``sat40`` is
+at 155 N m by 0.04; the same stage at the learning rate 3e-5, 20 000 steps, selects 5 000 at a 20-step ratio of 4.99.
+Refined to 1 N m with the contact rows (docs/controllers.md §6), the ladders of seeds 0, 1, 2 are 133, 155 (150
+walks 29 steps) and 148 N m, the RL-enhanced IO controller's 134: below it with seed 0 only.
+``scale3-qp135cq`` is the next stage, 135 N m, from ``scale3-qp155cq`` (the same seed; seed 1's and 2's parents
+re-run under the current recipe text, bit-identical agents): seeds 0, 1, 2 select 7 500, 5 000 and 17 500 (3.4, 4.5
+and 5.0 min) and track at 2.16 / 4.11, a fall after 30 steps / 9.17, and 3.19 / 6.26, ladders (with the rows) 140,
+130 and 140 N m: the stage buys seed 1 the 130 N m rung at the price of the tracking, not shipped. ``sat40`` is
 sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a page: ``scale3-model`` left alpha
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
 WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
                                **{name: parent for name, parent, _, _ in _QP_LIMIT_CURRICULUM},
-                               "scale3-qp155cq": "scale3-qp165c"}
+                               "scale3-qp155cq": "scale3-qp165c", "scale3-qp135cq": "scale3-qp155cq"}
 """Recipes that start from another recipe's selected agent (``best_agent.pt``) of the same seed: ``python
 scripts/train_rabbit_policies.py run NAME`` trains that one first, in its sibling directory."""
 

@@ -210,3 +210,21 @@ def test_a_policy_of_an_adaptive_base_is_not_read_as_a_clf_qp_model():
     pol = _zero_policy("adaptive")
     with pytest.raises(ValueError, match="not a model the CLF-QP can read; use rl:zero-adaptive"):
         resolve("clf-qp+rl:zero-adaptive", policies={"zero-adaptive": pol})
+
+
+def test_the_s2_base_is_the_named_controller_adaptive_io_inertial_s2():
+    """base adaptive-inertial-s2 estimates as the controller adaptive-io-inertial-s2 (the same settings at the
+    agent period), and its zero action starts from the model scaled by 2, not from the model."""
+    from rabbit_hzd.walking import named_controller
+    from rl.rabbit_env import base_settings
+
+    named = named_controller("adaptive-io-inertial-s2").adaptive
+    assert base_settings("adaptive-inertial-s2", named.period) == named
+    assert base_settings("adaptive-inertial", named.period).initial_scale == 1.0
+    gait = load_gait(GAIT)
+    steps = {}
+    for base in ("adaptive-inertial", "adaptive-inertial-s2"):
+        env = RabbitIOEnv(gait=GAIT, plant=PLANT, base=base, episode="walk", max_steps=5)
+        env.reset(seed=0, options={"x0": gait.x_plus})
+        steps[base] = env.step(np.zeros(20))[0]
+    assert not np.allclose(steps["adaptive-inertial"], steps["adaptive-inertial-s2"], atol=1e-6)

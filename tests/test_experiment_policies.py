@@ -101,6 +101,22 @@ def test_scale3_qp155cq_tracks_as_the_qp_on_the_plants_model_with_and_without_th
     assert rep.steps_completed < steps and rep.result.stop_reason == "friction_cone"
 
 
+def test_scale3_qp155cq_walks_the_ladder_below_the_rl_enhanced_io_controller():
+    """Issue 28's ladder goal on docs/controllers.md §6 refined to 1 N m: at scale 3 and 133 N m the CLF-QP with
+    the contact rows on scale3-qp155cq's model walks the ladder's 50 steps, where the RL-enhanced IO controller
+    (rl:scale3, smallest 134 N m) falls in its 48th step and the same QP on the plant's model after 5."""
+    gait = load_gait("rl_trajectory1")
+
+    def run(name):
+        return walk(gait, WalkConfig(scale=3.0, controller=resolve(name, torque_limit=133.0).spec, steps=50))
+
+    rep = run("clf-qp-contact+rl:scale3-qp155cq")
+    assert rep.steps_completed == 50 and rep.peak_torque <= 133.0 + 1e-9, rep.result.stop_reason
+    for name, fell_after in (("rl:scale3", 47), ("clf-qp-oracle-contact", 5)):
+        rep = run(name)
+        assert rep.steps_completed == fell_after and rep.result.stop_reason != "max_steps", name
+
+
 def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_model():
     """Issue 28's goal measure in the training's evaluations: a correction read as the CLF-QP's model (law
     clf-qp) has the RMS ||y|| of its walk against the clf-qp-oracle's on the same walk, the same number as

@@ -512,8 +512,37 @@ def ladder_controllers() -> list[str]:
     return [c for c in qp_rl_controllers(3.0, "scale3") if "exact" not in c]
 
 
-def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) -> None:
-    """Section 6 and its counted verdict."""
+def ladder_smallest(ladder: list[dict]) -> dict[str, float | None]:
+    """Each controller's smallest limit [N m] of ``ladder``'s rows that walks 50 steps (None: none walks)."""
+    out = {}
+    for ctl in dict.fromkeys(r["controller"] for r in ladder):
+        ok = [r["torque_limit"] for r in ladder if r["controller"] == ctl and r["steps_completed"] >= 50]
+        out[ctl] = min(ok) if ok else None
+    return out
+
+
+def fine_limits(smallest: float) -> list[float]:
+    """The whole newtons [N m] strictly between ``smallest``, a limit of :data:`LADDER`, and the ladder's
+    next limit below it: where section 6 refines a controller's smallest walking limit."""
+    below = [v for v in LADDER if v < smallest]
+    if not below:
+        return []
+    return [float(v) for v in range(int(below[-1]) + 1, int(np.ceil(smallest)))]
+
+
+def refined_smallest(smallest: dict[str, float | None], fine: list[dict]) -> dict[str, float | None]:
+    """Each controller's smallest walking limit refined by ``fine``'s rows (:func:`fine_limits` of its
+    ladder value): the smallest whole newton below the ladder's value that walks 50 steps, or that value."""
+    out = {}
+    for ctl, v in smallest.items():
+        ok = [r["torque_limit"] for r in fine if r["controller"] == ctl and r["steps_completed"] >= 50]
+        out[ctl] = None if v is None else min([v, *ok])
+    return out
+
+
+def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
+                  fine: list[dict] | None = None) -> None:
+    """Section 6 and its counted verdict (``fine``: the ladder's rows refined by :func:`fine_limits`)."""
     page.section("6. The RL-enhanced CLF-QP")
     page += ["", "`clf-qp+rl:POLICY`: the CLF-QP whose model is a policy's correction, read as a model of the output "
              "dynamics (u = u_IO + alpha v + beta is the IO controller on A_hat^-1 = A^-1 + alpha, "
@@ -552,13 +581,26 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
     _no_orbit(page, rows)
     page += ["", f"Torque-limit ladder at scale 3 (`rl_trajectory1`, {LADDER[0]:g} to {LADDER[-1]:g} N m every 10 "
              "and 45, 105, 155; 50 steps from x+): the smallest limit that walks.", ""]
-    t = page.table(["controller", "smallest limit walking 50 steps [N m]", "limits that walk (of the ladder)"])
-    smallest = {}
-    for ctl in dict.fromkeys(r["controller"] for r in ladder):
-        rs = sorted((r for r in ladder if r["controller"] == ctl), key=lambda r: r["torque_limit"])
-        ok = [r["torque_limit"] for r in rs if r["steps_completed"] >= 50]
-        smallest[ctl] = ok[0] if ok else None
-        t.row([ctl, _fmt(smallest[ctl], "g"), f"{len(ok)} / {len(rs)}"], {"controller": ctl})
+    fine = fine or []
+    head = ["controller", "smallest limit walking 50 steps [N m]", "limits that walk (of the ladder)"]
+    if fine:
+        head += ["refined to 1 N m [N m]", "steps walked 1 N m below the refined limit"]
+    t = page.table(head)
+    grid = ladder_smallest(ladder)
+    smallest = refined_smallest(grid, fine) if fine else grid
+    for ctl in grid:
+        rs = [r for r in ladder if r["controller"] == ctl]
+        cells = [ctl, _fmt(grid[ctl], "g"), f"{sum(r['steps_completed'] >= 50 for r in rs)} / {len(rs)}"]
+        if fine:
+            below = next((r for r in fine if r["controller"] == ctl and smallest[ctl] is not None
+                          and r["torque_limit"] == smallest[ctl] - 1), None)
+            cells += [_fmt(smallest[ctl], "g"), "" if below is None else
+                      f"{below['steps_completed']} ({below['stop_reason']})"]
+        t.row(cells, {"controller": ctl})
+    if fine:
+        page += ["", "Refined: between a controller's smallest limit on the ladder and the ladder's next limit below "
+                 "it, every whole newton (50 steps from x+ each). The verdict below counts the refined limits; "
+                 "the ladder alone ties where two controllers share a rung."]
     page += ["", "Against the anchor, Choi, Castañeda et al. (RSS 2020: RL with CLF and CBF constraints under model "
              "uncertainty, on RABBIT on stepping stones): they learn, with DDPG, the uncertainty of the CLF's and "
              "the CBF's time derivatives (and of other control-affine constraints) as terms added to the nominal "
@@ -581,7 +623,13 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
                  "there, as for the oracle: 200 steps walked is not an orbit's stability. The ratios of the "
                  "`-contact` rows are against the clf-qp-oracle without the rows; its twin with the rows is the "
                  "`clf-qp-oracle-contact` row."]
-    page += ["", "**Counted** (issue 28's goals for the RL-enhanced CLF-QP):", ""]
+        mine, io_rl = smallest.get("clf-qp-contact+rl:scale3-qp155cq"), smallest.get("rl:scale3")
+        if fine and mine is not None and io_rl is not None and mine < io_rl:
+            page += [f"On the ladder refined to 1 N m it walks {io_rl - mine:g} N m below the RL-enhanced IO "
+                     "controller: neighbours, as the rows 1 N m below each show, not a margin; the same "
+                     "docstring reports seeds 1 and 2's ladders."]
+    page += ["", "**Counted** (issue 28's goals for the RL-enhanced CLF-QP"
+             + ("; the ladder's limits refined to 1 N m" if fine else "") + "):", ""]
     for scale, lim, ctl, ok in met:
         page.append(f"- scale {scale:g}, limit {lim or 'none'}, {ctl}: {steps} steps with RMS ||y|| <= 1.5 x the "
                     f"clf-qp-oracle's: {'met' if ok else 'missed'}.")
@@ -594,14 +642,16 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int) 
             ok = ok_oracle and below
             page.append(f"- scale 3 ladder, {ctl}: smallest limit {_fmt(v, 'g')} N m against the clf-qp-oracle's "
                         f"{_fmt(oracle, 'g')} (+ 5 allowed: {'met' if ok_oracle else 'missed'}) and the RL-enhanced "
-                        f"IO controller's {_fmt(rl_io, 'g')} (below it: {'met' if below else 'missed'})"
+                        f"IO controller's {_fmt(rl_io, 'g')} (below it: {'met' if below else 'missed'}"
+                        + (f", by {rl_io - v:g} N m" if below and rl_io is not None else "") + ")"
                         + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if ctl.startswith("clf-qp-contact")
                            else "") + f": {'met' if ok else 'missed'}.")
     for name in sorted(set(MODEL_POLICIES[3.0]) - set(_model_policies(3.0))):
         page.append(f"- `{name}` is not shipped: its rows are not on this page.")
     page.append("")
     page.data["qp_rl"] = {"settings": [{"scale": s, "torque_limit": lim, "controller": c, "met": ok}
-                                       for s, lim, c, ok in met], "smallest_limit": smallest}
+                                       for s, lim, c, ok in met], "smallest_limit": smallest,
+                          "smallest_limit_ladder": grid}
 
 
 def main(argv=None) -> int:
@@ -662,6 +712,12 @@ def main(argv=None) -> int:
         for ctl in ladder_controllers() for lim in ladder]
     rows = _map(rate_tasks + cmp_tasks + mism_tasks + contact_tasks + qp_rl_tasks + ladder_tasks, args.workers,
                 docs / "controllers" / "rows.jsonl")
+    reused = _map.reused
+    grid = ladder_smallest(rows[len(rows) - len(ladder_tasks):]) if ladder_tasks else {}
+    fine_tasks = [dict(ladder_tasks[0], controller=ctl, torque_limit=lim, section="6-fine")
+                  for ctl, v in grid.items() if v is not None for lim in fine_limits(v)]
+    fine_rows = _map(fine_tasks, args.workers, docs / "controllers" / "rows.jsonl") if fine_tasks else []
+    reused += _map.reused if fine_tasks else 0
     n1, n2 = len(rate_tasks), len(rate_tasks) + len(cmp_tasks)
     n3 = n2 + len(mism_tasks)
     n4 = n3 + len(contact_tasks)
@@ -691,13 +747,12 @@ def main(argv=None) -> int:
     if sweep_rows:
         sweep_section(page, sweep_rows, docs)
     contact_section(page, rows[n3:n4], args.steps)
-    qp_rl_section(page, rows[n4:n5], rows[n5:], args.steps)
+    qp_rl_section(page, rows[n4:n5], rows[n5:], args.steps, fine_rows)
     claims_section(page, rows[n1:n2], rows[n2:n3], args.steps, sweep_rows)
     contact_verdict(page, rows[n1:n3], args.steps)
-    reused = _map.reused
-    page.append(f"Rows of sections 1-3: {len(rows) - reused} measured by this run, {reused} reused from "
+    page.append(f"Rows of the sections above: {len(rows) + len(fine_rows) - reused} measured by this run, {reused} reused from "
                 "`docs/controllers/rows.jsonl` (their own wall times are in the data: "
-                f"{sum(r['wall_s'] for r in rows):.0f} s in all).")
+                f"{sum(r['wall_s'] for r in rows + fine_rows):.0f} s in all).")
     page.finish(data_path, out, time.perf_counter() - t0, steps=args.steps)
     return 0
 

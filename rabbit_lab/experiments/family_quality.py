@@ -339,8 +339,9 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
              "(one, two or eleven numbers); the learned controllers add a correction of the states alone, "
              "which cannot tell the plants of the family apart beyond what the base estimates. Learned residuals "
-             "inside the estimator of the inertial parameters, with and without its estimate in the observation, "
-             "are in `rl.recipes.EXPERIMENTS` (on the validation plants neither beat the zero correction's loss).", ""]
+             "inside the estimator of the inertial parameters, started from the model and from scale 2, each with "
+             "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS` (on the validation "
+             "plants none beat its zero correction's loss).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
 
