@@ -95,7 +95,7 @@ class EnvConfig:
     of the estimated model, ``adaptive-io-inertial``; the correction scaled by the estimated total mass), or
     ``"adaptive-inertial-obs"`` (the same with the estimate as four more observations), or
     ``"adaptive-inertial-s2"`` (``"adaptive-inertial"`` started from a uniform scale of 2,
-    ``adaptive-io-inertial-s2``)."""
+    ``adaptive-io-inertial-s2``), or ``"adaptive-inertial-s2-obs"`` (that one with its estimate observed)."""
     check: bool = True
     """Refuse a gait failing its consistency checks."""
 

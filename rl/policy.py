@@ -146,7 +146,8 @@ class Policy:
         ``"adaptive-damping"`` (the same with the joint damping estimated and compensated), ``"adaptive-inertial"``
         (inside the IO controller of the online-estimated inertial parameters, damping and lag) or
         ``"adaptive-inertial-obs"`` (the same, the estimate in the observation) or ``"adaptive-inertial-s2"``
-        (the inertial one started from a uniform scale of 2)."""
+        (the inertial one started from a uniform scale of 2; ``"adaptive-inertial-s2-obs"`` with its estimate
+        observed)."""
         return str(self.card.get("env_kwargs", {}).get("base", "io"))
 
     @property

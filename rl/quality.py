@@ -357,7 +357,9 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     out["mean_torque_ratio_oracle"] = _ratio(rp.mean_abs_torque, ro.mean_abs_torque)
     out["peak_torque_ratio_oracle"] = _ratio(rp.peak_torque, ro.peak_torque)
     out["rms_y"], out["rms_y_oracle"] = rp.rms_y, ro.rms_y
-    out["rms_y_ratio_oracle"] = _ratio(rp.rms_y, ro.rms_y) if rp.steps >= cfg.walk_steps else None  # a fall: none
+    # a fall of either walk: no ratio (the reference's RMS of a fall is not the tracking the goal compares with)
+    out["rms_y_ratio_oracle"] = (_ratio(rp.rms_y, ro.rms_y) if min(rp.steps, ro.steps) >= cfg.walk_steps
+                                 else None)
     if st["law"] == "io":
         out["core_goals_met"] = bool(rp.steps >= cfg.walk_steps and all(
             out[k] is None or out[k] <= GOALS[k]

@@ -513,10 +513,11 @@ EXPERIMENTS: dict[str, Recipe] = {
             "0.88 x the clf-qp-oracle's RMS ||y|| without a limit, and falls at 155 N m without the rows)")),
     "scale3-qp135cq": _qp_limit_recipe(
         "scale3-qp135cq", "scale3-qp155cq", 135.0, 1.0, law="clf-qp-contact", actor_lr=1e-5, why=(
-            "the next stage below scale3-qp155cq, whose ladder stops at 140 N m, the RL-enhanced IO "
+            "the next stage below scale3-qp155cq, whose ladder's 140 N m rung is the RL-enhanced IO "
             "controller's (issue 28 asks for less): seeds 0, 1, 2 of scale3-qp155cq complete 50, 6 and 4 steps "
-            "at 135 N m and 5, 4 and 3 at 130 with the contact rows, so 135 is the stage whose training "
-            "episodes they mostly walk",)),
+            "at 135 N m and 5, 4 and 3 at 130 with the contact rows, the nearer of the two",
+            "at 135 N m the clf-qp-oracle-contact falls in its 7th step from x+, so the tracking ratio has no "
+            "reference (None) and the walkers rank by the training loss")),
 }
 """Recipes under study, not shipped: ``family-dr`` (issue 27) trains the method on the uncertain robot's family
 with no plant information in the observation (the baseline of a family policy; seed 0 shipped in
@@ -563,12 +564,14 @@ loop (``law="clf-qp-contact"``; seed 0 shipped), read by ``clf-qp-contact+rl``: 
 1.12, 160 / 140 N m, the goal's tracking met at both settings; seed 1 (32 500) 2.40 / 3.14, 160 / 155; seed 2
 (37 500) 1.13 / 1.54, 155 / 150: one seed of three meets the tracking goal at both settings, one misses it
 at 155 N m by 0.04; the same stage at the learning rate 3e-5, 20 000 steps, selects 5 000 at a 20-step ratio of 4.99.
-Refined to 1 N m with the contact rows (docs/controllers.md §6), the ladders of seeds 0, 1, 2 are 133, 155 (150
-walks 29 steps) and 148 N m, the RL-enhanced IO controller's 134: below it with seed 0 only.
+Refined to 1 N m with the contact rows (docs/controllers.md §6 for seed 0; seeds 1 and 2 measured the same way
+off the page), the ladders of seeds 0, 1, 2 are 133, 151 (150 walks 29 steps) and 148 N m, the RL-enhanced IO
+controller's 134: below it with seed 0 only, by 1 N m.
 ``scale3-qp135cq`` is the next stage, 135 N m, from ``scale3-qp155cq`` (the same seed; seed 1's and 2's parents
-re-run under the current recipe text, bit-identical agents): seeds 0, 1, 2 select 7 500, 5 000 and 17 500 (3.4, 4.5
-and 5.0 min) and track at 2.16 / 4.11, a fall after 30 steps / 9.17, and 3.19 / 6.26, ladders (with the rows) 140,
-130 and 140 N m: the stage buys seed 1 the 130 N m rung at the price of the tracking, not shipped. ``sat40`` is
+re-run under the current recipe text, bit-identical agents); at 135 N m the clf-qp-oracle-contact falls, so
+its walkers rank by the training loss. Seeds 0, 1, 2 select 7 500, 10 000 and 12 500 (4.0, 4.5 and 4.7 min) and
+track at 2.16 / 4.11, 6.09 / 10.61 and 6.47 / 12.63, ladder rungs (with the rows, not refined) 140, 120 and
+140 N m: the stage buys seed 1 the 120 N m rung at the price of the tracking; not shipped. ``sat40`` is
 sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a page: ``scale3-model`` left alpha
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 

@@ -216,11 +216,15 @@ def test_the_s2_base_is_the_named_controller_adaptive_io_inertial_s2():
     """base adaptive-inertial-s2 estimates as the controller adaptive-io-inertial-s2 (the same settings at the
     agent period), and its zero action starts from the model scaled by 2, not from the model."""
     from rabbit_hzd.walking import named_controller
-    from rl.rabbit_env import base_settings
+    from rl.rabbit_env import base_settings, observed_features
 
     named = named_controller("adaptive-io-inertial-s2").adaptive
     assert base_settings("adaptive-inertial-s2", named.period) == named
     assert base_settings("adaptive-inertial", named.period).initial_scale == 1.0
+    obs = base_settings("adaptive-inertial-s2-obs", named.period)
+    assert obs.observe and obs.initial_scale == 2.0 and obs.parameters == "inertial"
+    assert observed_features("adaptive-inertial-s2-obs") == observed_features("adaptive-inertial-obs") > 0
+    assert observed_features("adaptive-inertial-s2") == 0
     gait = load_gait(GAIT)
     steps = {}
     for base in ("adaptive-inertial", "adaptive-inertial-s2"):

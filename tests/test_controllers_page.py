@@ -20,7 +20,11 @@ def test_the_refinement_is_every_newton_between_a_rung_and_the_next_below():
     assert all(lim not in LADDER for lim in fine_limits(110.0))
 
 
-def test_the_refined_limit_is_the_smallest_newton_that_walks_never_above_the_rung():
-    grid = {"a": 140.0, "b": 140.0, "c": None}
-    fine = _rows("a", {133.0: 50, 132.0: 47, 134.0: 50}) + _rows("b", {139.0: 12})
-    assert refined_smallest(grid, fine) == {"a": 133.0, "b": 140.0, "c": None}
+def test_the_refined_limit_is_a_threshold_never_above_the_rung():
+    """The smallest newton from which every newton up to the rung walks: a limit that walks below one that
+    falls does not count (docs/controllers.md: scale3-qp155c without the rows walks 142, falls at 143)."""
+    grid = {"a": 140.0, "b": 140.0, "c": None, "d": 150.0}
+    fine = (_rows("a", {139.0: 50, 138.0: 50, 137.0: 50, 136.0: 50, 135.0: 50, 134.0: 50, 133.0: 50, 132.0: 47})
+            + _rows("b", {139.0: 12, 138.0: 50})
+            + _rows("d", {149.0: 50, 148.0: 50, 147.0: 50, 146.0: 50, 145.0: 50, 144.0: 50, 143.0: 3, 142.0: 50}))
+    assert refined_smallest(grid, fine) == {"a": 133.0, "b": 140.0, "c": None, "d": 144.0}

@@ -140,6 +140,13 @@ def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_mod
     fell = core_measures(_hold_of(io_pol.act, kw_io), io_pol.act, kw_io, QualityConfig(walk_steps=5))
     assert fell["walk"]["steps"] < 5 and fell["rms_y"] is not None
     assert fell["rms_y_ratio_oracle"] is None and not fell["core_goals_met"]
+    # nor against a reference that fell: at 135 N m the clf-qp-oracle-contact falls in its 7th step, where
+    # scale3-qp155cq's QP walks (scale3-qp135cq's training setting)
+    cq = load_policy("scale3-qp155cq")
+    kw_cq = dict(cq.env_kwargs, torque_limit=135.0)
+    ref_fell = core_measures(_hold_of(cq.act, kw_cq), cq.act, kw_cq, QualityConfig(walk_steps=7))
+    assert ref_fell["walk"]["steps"] == 7 and ref_fell["rms_y_oracle"] is not None
+    assert ref_fell["rms_y_ratio_oracle"] is None and not ref_fell["core_goals_met"]
 
 
 def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():

@@ -318,7 +318,7 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
     assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
                                    "scale3-qp165": "scale3-qp", "scale3-qp155L": "scale3-qp165",
                                    "scale3-qp165c": "scale3-qp", "scale3-qp155c": "scale3-qp165c",
-                                   "scale3-qp155cq": "scale3-qp165c"}
+                                   "scale3-qp155cq": "scale3-qp165c", "scale3-qp135cq": "scale3-qp155cq"}
     assert all(parent in recipes.EXPERIMENTS for parent in recipes.WARM_STARTS.values() if parent != "scale3")
     with pytest.raises(RecipeError, match="train_rabbit_policies.py run scale3-qp"):
         train_recipe("scale3-qp", 0, tmp_path / "alone", log=None)

@@ -22,10 +22,13 @@ Run:  python scripts/controllers_report.py [--workers 2] [--steps 200] [--render
    3 carry the ``-contact`` variants with those defaults, and the verdict counts which rows change.
 6. The RL-enhanced CLF-QP (``clf-qp+rl:POLICY``: a policy's correction read as the QP's model) at
    the paper's scale-3 and scale-1.5 settings against the CLF-QP on the true model and the
-   RL-enhanced IO controller, with the torque-limit ladder at scale 3 and the goals counted.
+   RL-enhanced IO controller, with the torque-limit ladder at scale 3 (:data:`LADDER`), each
+   controller's smallest walking limit refined to 1 N m below its rung (:func:`fine_limits`), and the
+   goals counted.
 
-Rows of sections 1-3 are kept in ``docs/controllers/rows.jsonl`` as they finish; a rerun skips
-the rows already there (delete the file to measure again).
+Rows of every section but the sweep (``docs/controllers/sweep.csv``) are kept in
+``docs/controllers/rows.jsonl`` as they finish; a rerun skips the rows already there (delete the file to
+measure again).
 
 Every row is a :func:`rabbit_hzd.walking.walk` and :func:`poincare.analyze_gait` of a
 :class:`~rabbit_hzd.walking.ControllerSpec` resolved by name (:mod:`rabbit_lab.controllers`).
@@ -532,11 +535,15 @@ def fine_limits(smallest: float) -> list[float]:
 
 def refined_smallest(smallest: dict[str, float | None], fine: list[dict]) -> dict[str, float | None]:
     """Each controller's smallest walking limit refined by ``fine``'s rows (:func:`fine_limits` of its
-    ladder value): the smallest whole newton below the ladder's value that walks 50 steps, or that value."""
+    ladder value): the smallest whole newton L below the ladder's value from which every limit up to that
+    value walks 50 steps (a threshold: a limit that walks below one that falls does not count), or that value."""
     out = {}
     for ctl, v in smallest.items():
-        ok = [r["torque_limit"] for r in fine if r["controller"] == ctl and r["steps_completed"] >= 50]
-        out[ctl] = None if v is None else min([v, *ok])
+        walks = {r["torque_limit"]: r["steps_completed"] >= 50 for r in fine if r["controller"] == ctl}
+        lim = v
+        while lim is not None and walks.get(lim - 1, False):
+            lim -= 1
+        out[ctl] = lim
     return out
 
 
@@ -584,7 +591,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
     fine = fine or []
     head = ["controller", "smallest limit walking 50 steps [N m]", "limits that walk (of the ladder)"]
     if fine:
-        head += ["refined to 1 N m [N m]", "steps walked 1 N m below the refined limit"]
+        head += ["refined to 1 N m [N m]", "steps walked 1 N m below the refined limit",
+                 "whole newtons that walk (of those refined)"]
     t = page.table(head)
     grid = ladder_smallest(ladder)
     smallest = refined_smallest(grid, fine) if fine else grid
@@ -592,15 +600,19 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
         rs = [r for r in ladder if r["controller"] == ctl]
         cells = [ctl, _fmt(grid[ctl], "g"), f"{sum(r['steps_completed'] >= 50 for r in rs)} / {len(rs)}"]
         if fine:
-            below = next((r for r in fine if r["controller"] == ctl and smallest[ctl] is not None
+            below = next((r for r in ladder + fine if r["controller"] == ctl and smallest[ctl] is not None
                           and r["torque_limit"] == smallest[ctl] - 1), None)
+            mine = [r for r in fine if r["controller"] == ctl]
             cells += [_fmt(smallest[ctl], "g"), "" if below is None else
-                      f"{below['steps_completed']} ({below['stop_reason']})"]
+                      f"{below['steps_completed']} ({below['stop_reason']})",
+                      f"{sum(r['steps_completed'] >= 50 for r in mine)} / {len(mine)}" if mine else ""]
         t.row(cells, {"controller": ctl})
     if fine:
         page += ["", "Refined: between a controller's smallest limit on the ladder and the ladder's next limit below "
-                 "it, every whole newton (50 steps from x+ each). The verdict below counts the refined limits; "
-                 "the ladder alone ties where two controllers share a rung."]
+                 "it, every whole newton (50 steps from x+ each, one start); the refined limit is the smallest from "
+                 "which every newton up to the rung walks. The verdict below counts the refined limits (the "
+                 "refinement was added when the ladder tied at 140 N m: the ladder alone ties where two "
+                 "controllers share a rung)."]
     page += ["", "Against the anchor, Choi, Castañeda et al. (RSS 2020: RL with CLF and CBF constraints under model "
              "uncertainty, on RABBIT on stepping stones): they learn, with DDPG, the uncertainty of the CLF's and "
              "the CBF's time derivatives (and of other control-affine constraints) as terms added to the nominal "
@@ -623,11 +635,16 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
                  "there, as for the oracle: 200 steps walked is not an orbit's stability. The ratios of the "
                  "`-contact` rows are against the clf-qp-oracle without the rows; its twin with the rows is the "
                  "`clf-qp-oracle-contact` row."]
-        mine, io_rl = smallest.get("clf-qp-contact+rl:scale3-qp155cq"), smallest.get("rl:scale3")
+        name = "clf-qp-contact+rl:scale3-qp155cq"
+        mine, io_rl = smallest.get(name), smallest.get("rl:scale3")
         if fine and mine is not None and io_rl is not None and mine < io_rl:
-            page += [f"On the ladder refined to 1 N m it walks {io_rl - mine:g} N m below the RL-enhanced IO "
-                     "controller: neighbours, as the rows 1 N m below each show, not a margin; the same "
-                     "docstring reports seeds 1 and 2's ladders."]
+            def under(ctl, lim):
+                r = next((r for r in ladder + fine if r["controller"] == ctl and r["torque_limit"] == lim), None)
+                return "not run" if r is None else f"{r['steps_completed']} steps ({r['stop_reason']})"
+            page += ["", f"On the ladder refined to 1 N m it walks 50 steps from {mine:g} N m, {io_rl - mine:g} N m "
+                     f"below the RL-enhanced IO controller's {io_rl:g}; 1 N m below each, it walks "
+                     f"{under(name, mine - 1)} and `rl:scale3` {under('rl:scale3', io_rl - 1)}. One start and "
+                     "seed 0: the same docstring reports seeds 1 and 2's ladders."]
     page += ["", "**Counted** (issue 28's goals for the RL-enhanced CLF-QP"
              + ("; the ladder's limits refined to 1 N m" if fine else "") + "):", ""]
     for scale, lim, ctl, ok in met:
@@ -750,7 +767,7 @@ def main(argv=None) -> int:
     qp_rl_section(page, rows[n4:n5], rows[n5:], args.steps, fine_rows)
     claims_section(page, rows[n1:n2], rows[n2:n3], args.steps, sweep_rows)
     contact_verdict(page, rows[n1:n3], args.steps)
-    page.append(f"Rows of the sections above: {len(rows) + len(fine_rows) - reused} measured by this run, {reused} reused from "
+    page.append(f"Rows of the sections above but the sweep: {len(rows) + len(fine_rows) - reused} measured by this run, {reused} reused from "
                 "`docs/controllers/rows.jsonl` (their own wall times are in the data: "
                 f"{sum(r['wall_s'] for r in rows + fine_rows):.0f} s in all).")
     page.finish(data_path, out, time.perf_counter() - t0, steps=args.steps)
