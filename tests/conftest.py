@@ -72,3 +72,19 @@ def run_cli(module: str, *argv: str, cwd=None):
 def cli():
     """:func:`run_cli` as a fixture."""
     return run_cli
+
+
+# The suite runs on two workers, a file per worker at a time (`make test`: pytest-xdist --dist loadfile),
+# each taking the next file in collection order. Collected alphabetically, the two slowest files (the smoke
+# runs of scripts/ and benchmarks/, about 30 s and 20 s) start last and one worker idles while the other
+# finishes them. The files below (each about 10 s or more on the CI machine, measured with --durations=0)
+# go first, slowest first: the longest-first order of a two-machine schedule. A file not named keeps its
+# place after them; the order within a file is unchanged.
+SLOW_FILES_FIRST = ("test_smoke_scripts.py", "test_cli.py", "test_paper.py", "test_quality.py",
+                    "test_smoke_benchmarks.py", "test_recipes.py", "test_experiment_policies.py", "test_ray.py",
+                    "test_notebooks.py", "test_rl_env.py", "test_seeds.py", "test_family_quality.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(SLOW_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's order kept
