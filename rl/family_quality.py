@@ -47,6 +47,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 __all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality", "add_reference",
+           "add_against",
            "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
@@ -337,6 +338,40 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
     return out
 
 
+def _saved_plants(q: dict[str, Any], who: str, workers: int):
+    """The plant specs of a saved :func:`family_quality` result, after checking it is one."""
+    from rabbit_hzd.plant import parse_plant_family
+
+    rows = q.get("rows") or []
+    if not rows:
+        raise ValueError(f"{who}: the saved result has no rows (not an `rl quality --plants` result)")
+    missing = [k for k in ("family", "plants", "plant_seed", "setting", "config") if k not in q]
+    if missing or len(rows) != q.get("plants"):
+        raise ValueError(f"{who}: the saved result lacks {missing} or has {len(rows)} rows for "
+                         f"{q.get('plants')} plants")
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 64:
+        raise ValueError(f"workers must be an integer from 1 to 64, got {workers!r}")
+    return parse_plant_family(q["family"]).sample(int(q["plants"]), int(q["plant_seed"]))
+
+
+def _merged(q: dict[str, Any], new: list[dict], name: str, who: str) -> dict[str, Any]:
+    """A copy of ``q`` with controller ``name``'s entries of the rows ``new`` (measured with the oracle on the
+    same plants and starts) added; the oracle's walks and the references' measures must be the saved ones."""
+    out = json.loads(json.dumps(q))
+    for row, r in zip(out["rows"], new):
+        for what, saved, now in (("plant", row["plant"], r["plant"]),
+                                 ("oracle's walks", row["controllers"]["oracle"], r["controllers"]["oracle"]),
+                                 ("held exact correction's loss", row.get("exact_loss"), r.get("exact_loss")),
+                                 ("oracle's peak torque", row.get("oracle_peak_torque"), r.get("oracle_peak_torque"))):
+            same = (saved == now if not isinstance(saved, float) or not isinstance(now, float)
+                    else abs(saved - now) <= 1e-9 * max(1.0, abs(saved)))
+            if not same:
+                raise ValueError(f"{who}: plant {row['index']} ({row['plant']}): the {what} is {now!r} now, "
+                                 f"the saved result says {saved!r}: not the same plants, starts or code")
+        row["controllers"][name] = r["controllers"][name]
+    return out
+
+
 def add_reference(q: dict[str, Any], name: str, workers: int = 1,
                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Measure one more reference of :data:`REFERENCES` on the plants and starts of a saved
@@ -350,43 +385,52 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
         If ``name`` is no reference, is measured already, or the oracle's walks differ from the saved ones
         (another version of the code or of the plants).
     """
-    from rabbit_hzd.plant import parse_plant_family
-
     if name not in REFERENCES or name == "oracle":
         raise ValueError(f"add_reference: {name!r} is not one of the references {REFERENCES[1:]}")
-    rows = q.get("rows") or []
-    if not rows:
-        raise ValueError("add_reference: the saved result has no rows (not an `rl quality --plants` result)")
-    if name in rows[0]["controllers"]:
+    specs = _saved_plants(q, "add_reference", workers)
+    if name in q["rows"][0]["controllers"]:
         raise ValueError(f"add_reference: {name!r} is measured already")
-    missing = [k for k in ("family", "plants", "plant_seed", "setting", "config") if k not in q]
-    if missing or len(rows) != q.get("plants"):
-        raise ValueError(f"add_reference: the saved result lacks {missing} or has {len(rows)} rows for "
-                         f"{q.get('plants')} plants")
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 64:
-        raise ValueError(f"workers must be an integer from 1 to 64, got {workers!r}")
-    specs = parse_plant_family(q["family"]).sample(int(q["plants"]), int(q["plant_seed"]))
     cfg = dict(q["config"], references=("oracle", name))
     tasks = [(s.to_dict(), {}, q["setting"], cfg, int(q["plant_seed"]), i) for i, s in enumerate(specs)]
     new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
-    out = json.loads(json.dumps(q))
-    for row, r in zip(out["rows"], new):
-        for what, saved, now in (("plant", row["plant"], r["plant"]),
-                                 ("oracle's walks", row["controllers"]["oracle"], r["controllers"]["oracle"]),
-                                 ("held exact correction's loss", row.get("exact_loss"), r.get("exact_loss")),
-                                 ("oracle's peak torque", row.get("oracle_peak_torque"), r.get("oracle_peak_torque"))):
-            same = (saved == now if not isinstance(saved, float) or not isinstance(now, float)
-                    else abs(saved - now) <= 1e-9 * max(1.0, abs(saved)))
-            if not same:
-                raise ValueError(f"add_reference: plant {row['index']} ({row['plant']}): the {what} is {now!r} now, "
-                                 f"the saved result says {saved!r}: not the same plants, starts or code")
-        row["controllers"][name] = r["controllers"][name]
+    out = _merged(q, new, name, "add_reference")
     out["config"]["references"] = list(out["config"]["references"]) + [name]
     key = name.replace("-", "_")
     if name in ADAPTIVE:
         out[key] = summarize(out["rows"], name)
     else:
         out[key + "_walk_rate"] = summarize(out["rows"], name)["walk_rate"]
+    return out
+
+
+def add_against(q: dict[str, Any], policy: str, workers: int = 1,
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Measure one more policy (a shipped name or a ``.pt`` path) on the plants and starts of a saved
+    :func:`family_quality` result ``q``, as its ``against`` policies are, and return the result with its rows
+    and ``against`` entry added (``q`` itself is not changed): what ``--against`` with it gives, without
+    walking the other controllers again.  The oracle is walked again and must walk as it did.
+
+    Raises
+    ------
+    ValueError
+        If the policy is measured already, its card's setting (gait, epsilon, a, agent period, torque limit)
+        is not the saved result's, or the oracle's walks differ from the saved ones.
+    """
+    from .policy import load_policy
+
+    specs = _saved_plants(q, "add_against", workers)
+    pol = load_policy(policy)
+    if pol.name in q["rows"][0]["controllers"]:
+        raise ValueError(f"add_against: {pol.name!r} is measured already")
+    if _policy_setting(pol) != q["setting"]:
+        raise ValueError(f"add_against: {pol.name!r} walks in the setting {_policy_setting(pol)}, the saved result "
+                         f"in {q['setting']}: measure it with `rl quality` instead")
+    cfg = dict(q["config"], references=("oracle",))
+    tasks = [(s.to_dict(), {pol.name: str(policy)}, q["setting"], cfg, int(q["plant_seed"]), i)
+             for i, s in enumerate(specs)]
+    new = _measure_plants(tasks, workers, progress, lambda i: f"{pol.name}: plant {i + 1}/{len(tasks)}")
+    out = _merged(q, new, pol.name, "add_against")
+    out["against"][pol.name] = summarize(out["rows"], pol.name)
     return out
 
 

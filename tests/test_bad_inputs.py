@@ -399,7 +399,12 @@ def _family_page(t: Path, *args: str) -> int:
 OTHER_ROWS = [
     # --add-reference: without saved results, an unknown reference, one measured already (nothing walked)
     ("family-page-add-reference-alone", lambda t: _family_page(t, "--add-reference", "adaptive-io-inertial"), 2,
-     "--add-reference needs --from-json", []),
+     "--add-reference and --add-against need --from-json", []),
+    ("family-page-add-against-alone", lambda t: _family_page(t, "--add-against", "scale1.5"), 2,
+     "--add-reference and --add-against need --from-json", []),
+    ("family-page-add-measured-against", lambda t: _family_page(
+        t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-against", "scale3"), 2,
+     "measured already", ["lag.json", "rigid.json"]),
     ("family-page-add-unknown-reference", lambda t: _family_page(
         t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-reference", "mpc"), 2,
      "not one of the references", ["lag.json", "rigid.json"]),

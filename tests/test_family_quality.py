@@ -95,3 +95,25 @@ def test_a_reference_added_to_a_saved_result_is_the_one_measured_with_it():
     with pytest.raises(ValueError, match="held exact correction's loss"):
         add_reference(bad, "adaptive-io-inertial")
     assert "adaptive-io-inertial" in REFERENCES
+
+
+def test_a_policy_added_to_a_saved_result_is_the_one_measured_against_it():
+    """add_against walks one more policy on the saved plants and starts: the same rows and ``against`` keys as
+    ``--against`` with it; a second add, a policy of another setting and a tampered oracle row are refused."""
+    from rl.family_quality import add_against
+
+    fam = "scale=2:3,joint_damping=0:1"
+    cfg = FamilyQualityConfig(steps=2, perturbed=1, measure_steps=2, references=("oracle",))
+    want = family_quality("scale3", plants=1, plant_seed=5, family=fam, against=["scale1.5"], config=cfg)
+    saved = family_quality("scale3", plants=1, plant_seed=5, family=fam, config=cfg)
+    got = add_against(saved, "scale1.5")
+    assert saved["against"] == {}  # the saved result is left alone
+    assert got["rows"] == want["rows"] and got["against"] == want["against"]
+    with pytest.raises(ValueError, match="measured already"):
+        add_against(got, "scale1.5")
+    with pytest.raises(ValueError, match="setting"):
+        add_against(saved, "sat45")  # a 45 N m card against unsaturated walks
+    bad = json.loads(json.dumps(saved))
+    bad["rows"][0]["controllers"]["oracle"]["walked"] = [1]
+    with pytest.raises(ValueError, match="the oracle's walks"):
+        add_against(bad, "scale1.5")

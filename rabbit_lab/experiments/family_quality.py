@@ -362,6 +362,9 @@ def main(argv=None) -> int:
     ap.add_argument("--add-reference", dest="add_reference", action="append", default=[], metavar="NAME",
                     help="with --from-json: measure this reference (rl.family_quality.REFERENCES) on the saved "
                     "results' plants and starts and add its rows (rl.family_quality.add_reference); repeatable")
+    ap.add_argument("--add-against", dest="add_against", action="append", default=[], metavar="POLICY",
+                    help="with --from-json: measure this policy (a shipped name or a .pt path) on the saved results' "
+                    "plants and starts as an --against policy (rl.family_quality.add_against); repeatable")
     ap.add_argument("--no-paper-tests", dest="paper_tests", action="store_false",
                     help="leave out section 4 (the paper's settings, about a minute per controller)")
     ap.add_argument("--render", action="store_true", help="re-render family_quality.md from its JSON")
@@ -387,18 +390,21 @@ def main(argv=None) -> int:
                 print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
                       file=sys.stderr)
                 return 2
-        from rl.family_quality import add_reference
+        from rl.family_quality import add_against, add_reference
 
-        try:
-            for ref in args.add_reference:
-                lag, rig = (add_reference(q, ref, workers=args.workers, progress=lambda m: print(m, file=sys.stderr))
-                            for q in (lag, rig))
-        except (ValueError, KeyError, TypeError) as exc:
-            print(f"error: --add-reference: {exc!r}" if not isinstance(exc, ValueError) else
-                  f"error: --add-reference: {exc}", file=sys.stderr)
-            return 2
-    elif args.add_reference:
-        print("error: --add-reference needs --from-json (a fresh measurement walks every reference)", file=sys.stderr)
+        for flag, names, add in (("--add-reference", args.add_reference, add_reference),
+                                 ("--add-against", args.add_against, add_against)):
+            try:
+                for name in names:
+                    lag, rig = (add(q, name, workers=args.workers, progress=lambda m: print(m, file=sys.stderr))
+                                for q in (lag, rig))
+            except (ValueError, KeyError, TypeError) as exc:
+                print(f"error: {flag}: {exc!r}" if not isinstance(exc, ValueError) else f"error: {flag}: {exc}",
+                      file=sys.stderr)
+                return 2
+    elif args.add_reference or args.add_against:
+        print("error: --add-reference and --add-against need --from-json (a fresh measurement walks every "
+              "controller)", file=sys.stderr)
         return 2
     else:
         cfg = FamilyQualityConfig(steps=args.steps, perturbed=args.perturbed)
@@ -422,7 +428,9 @@ def main(argv=None) -> int:
                     "10 controllers a plant, 5 of them sampled from Python every 10 ms)"
                     + (", with " + ", ".join(f"`{r}`" for r in args.add_reference) + " measured on the same plants and "
                        "starts by `--add-reference` (the oracle walked again, and checked to walk as saved)"
-                       if args.add_reference else "") + ".")
+                       if args.add_reference else "")
+                    + (", with " + ", ".join(f"`{p}`" for p in args.add_against) + " added as an `--against` "
+                       "policy the same way (`--add-against`)" if args.add_against else "") + ".")
     page.finish(data_path, out, time.perf_counter() - t0)
     return 0
 
