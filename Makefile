@@ -18,12 +18,15 @@ demo: $(STAMP)
 	$(PY) -m rabbit_hzd demo
 
 # the test files run on two worker processes (pytest-xdist), one file per worker at a time, so
-# a module's fixtures are built once; plain `pytest` runs the same tests in one process
+# a module's fixtures are built once, in the order tests/conftest.py gives them (slowest first;
+# xdist's own order, by tests per file, is turned off); plain `pytest` runs the same tests in one process
+XDIST := -n 2 --dist loadfile --no-loadscope-reorder
+
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile
+	$(PY) -m pytest -q $(XDIST)
 
 test-quick: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(PY) -m pytest -q $(XDIST) -m "not slow"
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_simulator.py

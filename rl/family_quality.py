@@ -105,6 +105,18 @@ def _policy_setting(pol) -> dict:
             "torque_limit": None if lim is None else float(np.max(lim))}
 
 
+def _check_walkable(pol, setting: dict, who: str) -> None:
+    """Refuse a policy the family walks would misread: another setting (gait, epsilon, a, agent period,
+    torque limit) than ``setting``, or a correction of the CLF-QP (the walks run the IO law)."""
+    if _policy_setting(pol) != setting:
+        raise ValueError(f"{who}: {pol.name!r} walks in the setting {_policy_setting(pol)}, the measurement in "
+                         f"{setting}: measure it with `rl quality {pol.name} --plants N` instead")
+    law = pol.env_kwargs.get("law", "io")
+    if law != "io":
+        raise ValueError(f"{who}: {pol.name!r} is a model for the CLF-QP (law {law!r}); the family walks run the IO "
+                         "law")
+
+
 def _starts(loop, n_perturbed: int, seed: int, index: int) -> list[np.ndarray]:
     """x+ and the perturbed starts of plant ``index`` (seeded by the family seed and the index)."""
     from rabbit_hzd.states import perturb_post_impact
@@ -316,12 +328,14 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
             raise ValueError(f"the card of {pol.name!r} names no plant family: give one (--plant-family FAMILY)")
     fam = parse_plant_family(family)
     names = {pol.name: str(policy)}
+    setting = _policy_setting(pol)
+    _check_walkable(pol, setting, "the policy")
     for other in against:
         p = load_policy(other)
         if p.name in names:
             raise ValueError(f"--against {other!r}: {p.name!r} is measured already")
+        _check_walkable(p, setting, f"--against {other!r}")
         names[p.name] = str(other)
-    setting = _policy_setting(pol)
     specs = fam.sample(plants, plant_seed)
     tasks = [(s.to_dict(), names, setting, asdict(cfg), plant_seed, i) for i, s in enumerate(specs)]
     rows = _measure_plants(tasks, workers, progress, lambda i: f"plant {i + 1}/{len(tasks)}: {specs[i].text()}")
@@ -395,6 +409,7 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
     new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
     out = _merged(q, new, name, "add_reference")
     out["config"]["references"] = list(out["config"]["references"]) + [name]
+    out["added_references"] = list(out.get("added_references", [])) + [name]  # not of the original command
     key = name.replace("-", "_")
     if name in ADAPTIVE:
         out[key] = summarize(out["rows"], name)
@@ -422,15 +437,14 @@ def add_against(q: dict[str, Any], policy: str, workers: int = 1,
     pol = load_policy(policy)
     if pol.name in q["rows"][0]["controllers"]:
         raise ValueError(f"add_against: {pol.name!r} is measured already")
-    if _policy_setting(pol) != q["setting"]:
-        raise ValueError(f"add_against: {pol.name!r} walks in the setting {_policy_setting(pol)}, the saved result "
-                         f"in {q['setting']}: measure it with `rl quality` instead")
+    _check_walkable(pol, q["setting"], "add_against")
     cfg = dict(q["config"], references=("oracle",))
     tasks = [(s.to_dict(), {pol.name: str(policy)}, q["setting"], cfg, int(q["plant_seed"]), i)
              for i, s in enumerate(specs)]
     new = _measure_plants(tasks, workers, progress, lambda i: f"{pol.name}: plant {i + 1}/{len(tasks)}")
     out = _merged(q, new, pol.name, "add_against")
     out["against"][pol.name] = summarize(out["rows"], pol.name)
+    out["added_against"] = list(out.get("added_against", [])) + [pol.name]  # not of the original command
     return out
 
 

@@ -38,7 +38,7 @@ walking                     steps walked (of 200) from x+ and from 4 perturbed s
                             on the card's setting (its training torque limit included)
 rms_y_ratio_oracle          RMS ||y|| (in time) of the 20-step walk from x+ / that of   <= 1.5
                             the oracle's (``rms_y``, ``rms_y_oracle``); None unless     (law
-                            the walk completed; the goal of a correction read as the    clf-qp)
+                            both walks completed; the goal of a correction read as the  clf-qp)
                             CLF-QP's model (``law`` ``clf-qp[-contact]``: the oracle
                             is the CLF-QP of that law on the plant's model),
                             information for the IO law
@@ -329,7 +329,9 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     Used by :func:`quality` and by the training's evaluations. ``core_goals_met``: the walk
     completed and, for the IO law, issue 19's goals (:data:`GOALS`) on its keys; for a correction
     read as the CLF-QP's model (``law`` ``clf-qp`` or ``clf-qp-contact``), ``rms_y_ratio_oracle`` <= 1.5
-    (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP of the same law on the plant's model.
+    (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP of the same law on the plant's model (None, and the
+    goal not met, when either walk fell: the RMS of a reference's fall is not the tracking it is compared with;
+    the torque ratios are still taken against the oracle's walk as far as it went).
     """
     cfg = config or QualityConfig()
     st = _setting(env_kwargs)

@@ -74,12 +74,13 @@ def cli():
     return run_cli
 
 
-# The suite runs on two workers, a file per worker at a time (`make test`: pytest-xdist --dist loadfile),
-# each taking the next file in collection order. Collected alphabetically, the two slowest files (the smoke
-# runs of scripts/ and benchmarks/, about 30 s and 20 s) start last and one worker idles while the other
-# finishes them. The files below (each about 10 s or more on the CI machine, measured with --durations=0)
-# go first, slowest first: the longest-first order of a two-machine schedule. A file not named keeps its
-# place after them; the order within a file is unchanged.
+# `make test` runs the files on two workers, a file per worker at a time (pytest-xdist --dist loadfile
+# --no-loadscope-reorder), each worker taking the next file in collection order when it is free. xdist's
+# default order (files by their number of tests) puts the two slowest files, the smoke runs of scripts/ and
+# benchmarks/ (about 30 s and 20 s, a dozen tests each), in the middle and one worker idles at the end while
+# the other finishes its last long file. The files below (each about 10 s or more on the CI machine,
+# measured with --durations=0) go first, slowest first: the longest-first order of a two-machine schedule. A
+# file not named keeps its place after them; the order within a file is unchanged.
 SLOW_FILES_FIRST = ("test_smoke_scripts.py", "test_cli.py", "test_paper.py", "test_quality.py",
                     "test_smoke_benchmarks.py", "test_recipes.py", "test_experiment_policies.py", "test_ray.py",
                     "test_notebooks.py", "test_rl_env.py", "test_seeds.py", "test_family_quality.py")

@@ -397,7 +397,8 @@ def _family_page(t: Path, *args: str) -> int:
 
 
 OTHER_ROWS = [
-    # --add-reference: without saved results, an unknown reference, one measured already (nothing walked)
+    # --add-reference, --add-against: without saved results, an unknown reference, one measured already
+    # (nothing walked)
     ("family-page-add-reference-alone", lambda t: _family_page(t, "--add-reference", "adaptive-io-inertial"), 2,
      "--add-reference and --add-against need --from-json", []),
     ("family-page-add-against-alone", lambda t: _family_page(t, "--add-against", "scale1.5"), 2,

@@ -206,3 +206,33 @@ def test_family_adaptive_damping_runs_its_correction_inside_the_damping_estimato
     res = loop.run(steps=10, record=False, **kw)
     assert res.steps_completed == 10, res.stop_reason
     assert abs(kw["hold"].damping - 1.5) < 0.3
+
+
+def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_falls_from():
+    """The residual inside adaptive-io-inertial-s2 with the estimate observed (issue 27, docs/family_quality.md):
+    its observation is the 14 states and the base's 4 features; on the second validation start (the second plant
+    of the validation stream, seed 10 001) its zero correction, the base alone, falls in the first step, where it
+    walks."""
+    import numpy as np
+
+    from rl.rabbit_env import RabbitIOEnv
+    from rl.recipes import VALIDATION_SEED
+    from rl.walk_eval import PERTURB_EVAL
+
+    pol = load_policy("family-adaptive-inertial-s2-obs")
+    assert pol.base == "adaptive-inertial-s2-obs"
+    kw = dict(pol.env_kwargs, plant_seed=VALIDATION_SEED, episode="walk", max_steps=3, torque_noise=0.0,
+              init_noise=list(PERTURB_EVAL))  # the start of rl.walk_eval.walk_score's second walk
+    walked = {}
+    for name, act in (("base", lambda obs: np.zeros(20)), ("policy", pol.act)):
+        env = RabbitIOEnv(**kw)
+        env.reset(seed=10_000, options={"x0": env.gait.x_plus})  # the first walk's plant: the stream's next is the second
+        obs, _ = env.reset(seed=10_001)
+        assert obs.shape == (18,)
+        info = {"steps": 0}
+        while True:
+            obs, _, term, trunc, info = env.step(act(obs))
+            if term or trunc:
+                break
+        walked[name] = info["steps"]
+    assert walked == {"base": 0, "policy": 3}, walked

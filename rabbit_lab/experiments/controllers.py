@@ -23,8 +23,8 @@ Run:  python scripts/controllers_report.py [--workers 2] [--steps 200] [--render
 6. The RL-enhanced CLF-QP (``clf-qp+rl:POLICY``: a policy's correction read as the QP's model) at
    the paper's scale-3 and scale-1.5 settings against the CLF-QP on the true model and the
    RL-enhanced IO controller, with the torque-limit ladder at scale 3 (:data:`LADDER`), each
-   controller's smallest walking limit refined to 1 N m below its rung (:func:`fine_limits`), and the
-   goals counted.
+   controller's smallest walking limit refined in 1 N m steps down to the next rung below
+   (:func:`fine_limits`), and the goals counted.
 
 Rows of every section but the sweep (``docs/controllers/sweep.csv``) are kept in
 ``docs/controllers/rows.jsonl`` as they finish; a rerun skips the rows already there (delete the file to
