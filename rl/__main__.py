@@ -134,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_q.add_argument("--plant-family", dest="plant_family", default=None, metavar="FAMILY",
                      help="the family of --plants (key=low:high,... or a JSON file, as sweep --plant-family)")
     p_q.add_argument("--against", default=None, metavar="POLICIES",
-                     help="comma-separated policies measured on the same plants (with --plants)")
+                     help="comma-separated policies measured on the same plants (with --plants; each of the "
+                     "policy's setting and the IO law)")
     p_q.add_argument("--workers", type=int, default=1, metavar="W",
                      help="worker processes of --plants (default 1)")
     p_q.add_argument("--steps", type=int, default=None, metavar="N",

@@ -35,7 +35,12 @@ loss_ratio_exact_median / _p90       per plant, mean per-period ||v - ydd||^2 / 
 peak_torque_ratio_oracle_median /    per plant, peak |u_i| / the oracle's (20 steps from x+;
 _p90                                 plants where both walk them)
 saturated_fraction                   fraction of action components with |a| > 0.99 (20 steps)
+added_references, added_against      the references and policies added to a saved result by
+                                     :func:`add_reference` / :func:`add_against` (absent if none)
 ===================================  ==========================================================
+
+Every ``--against`` policy walks in the policy's setting (gait, epsilon, a, agent period, torque limit) and
+the IO law: another one is refused, not walked in a setting it was not trained for.
 """
 from __future__ import annotations
 

@@ -211,8 +211,8 @@ def test_family_adaptive_damping_runs_its_correction_inside_the_damping_estimato
 def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_falls_from():
     """The residual inside adaptive-io-inertial-s2 with the estimate observed (issue 27, docs/family_quality.md):
     its observation is the 14 states and the base's 4 features; on the second validation start (the second plant
-    of the validation stream, seed 10 001) its zero correction, the base alone, falls in the first step, where it
-    walks."""
+    of seed 10 000's stream, the start perturbed with reset seed 10 001) its zero correction, the base alone,
+    falls in the first step, where it walks."""
     import numpy as np
 
     from rl.rabbit_env import RabbitIOEnv

@@ -47,12 +47,13 @@ def test_a_lag_shorter_than_the_step_is_walked_at_the_lag():
 
 @pytest.mark.parametrize("kw, match", [(dict(plants=0), "plants"), (dict(plant_seed=-1), "plant_seed"),
                                        (dict(workers=0), "workers"), (dict(against=["scale3"]), "already"),
-                                       (dict(against=["sat45"]), "setting")])
+                                       (dict(against=["sat45"]), "setting"),
+                                       (dict(policy="scale3-qp"), "CLF-QP")])
 def test_bad_arguments_are_refused(kw, match):
     args = dict(plants=1, plant_seed=0, family="scale=2:3", config=FamilyQualityConfig(steps=1, perturbed=0))
     args.update(kw)
     with pytest.raises(ValueError, match=match):
-        family_quality("scale3", **args)
+        family_quality(args.pop("policy", "scale3"), **args)
 
 
 def test_a_card_without_a_family_needs_one():

@@ -30,7 +30,7 @@ from rabbit_lab.pages import Page, rerender
 
 POLICY = "family-adaptive-damping"
 """The family policy of the page (an experiment policy, ``rl/policies/experiments``)."""
-AGAINST = ("scale3", "family-dr")
+AGAINST = ("scale3", "family-dr", "family-adaptive-inertial-s2-obs")
 """Measured on the same plants: the specialist of the paper's largest mismatch, the domain-randomized baseline."""
 SEED = 2027
 """The plant seed of the page (no recipe trains or selects on it)."""
@@ -347,8 +347,9 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              f"- The paper's settings met in full by: "
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
-             "(one, two or eleven numbers); the learned controllers add a correction of the states alone, "
-             "which cannot tell the plants of the family apart beyond what the base estimates. Learned residuals "
+             "(one, two or eleven numbers); the learned controllers add a correction of the states alone (or, "
+             "`family-adaptive-inertial-s2-obs`, of the states and the base's estimate), which cannot tell the "
+             "plants of the family apart beyond what the base estimates. Learned residuals "
              "inside the estimator of the inertial parameters, started from the model and from scale 2, each with "
              "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS` (on the validation "
              "plants none beat its zero correction's loss).", ""]
@@ -433,14 +434,15 @@ def main(argv=None) -> int:
     page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper_steps=args.steps,
                  paper_tests_run=args.paper_tests)
     if args.from_json:
+        n_first = (len(lag["rows"][0]["controllers"]) - len(lag.get("added_references", []))
+                   - len(lag.get("added_against", [])))  # walked by the rl quality command itself
         page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, assembled "
-                    "with `--from-json` (about 70 min each, the two side by side on the 2 cores with one worker each: "
-                    "10 controllers a plant, 5 of them sampled from Python every 10 ms)"
-                    + (", with " + ", ".join(f"`{r}`" for r in lag.get("added_references", [])) + " measured on the "
-                       "same plants and starts by `--add-reference` (the oracle walked again, and checked to walk as "
-                       "saved)" if lag.get("added_references") else "")
-                    + (", and " + ", ".join(f"`{p}`" for p in lag.get("added_against", [])) + " added as an "
-                       "`--against` policy the same way (`--add-against`)" if lag.get("added_against") else "") + ".")
+                    f"with `--from-json` ({n_first} controllers a plant, the two side by side on the 2 cores)"
+                    + "".join(f", with {', '.join(f'`{n}`' for n in names)} {how} on the same plants and starts by "
+                              f"`{flag}` (the oracle walked again, and checked to walk as saved)"
+                              for names, how, flag in ((lag.get("added_references", []), "measured", "--add-reference"),
+                                                       (lag.get("added_against", []), "added as `--against` "
+                                                        "policies", "--add-against")) if names) + ".")
     page.finish(data_path, out, time.perf_counter() - t0)
     return 0
 

@@ -511,10 +511,12 @@ def family_section(lines, docs: Path) -> None:
                   {"family": key, "controller": ref})
         lines.append("")
     met = [f"{name} ({key})" for key, name, _, _, ok in verdicts if ok]
-    top = {key: max((v for v in verdicts if v[0] == key), key=lambda v: v[2]) for key in {v[0] for v in verdicts}}
+    best = {key: max(v[2] for v in verdicts if v[0] == key) for key in {v[0] for v in verdicts}}
+    top = {key: [v for v in verdicts if v[0] == key and v[2] == rate] for key, rate in best.items()}  # ties all
     lines += ["Goals (issue 27) on the plants where the oracle walks: >= 95 % walking, peak p90 <= 1.2 x the "
               "oracle's. Met by: " + (", ".join(met) or "none") + ". The most walkers where the oracle walks: "
-              + "; ".join(f"{k}: {v[1]} ({100 * v[2]:.0f} %, peak p90 {fmt(v[3], '.2f')})" for k, v in sorted(top.items()))
+              + "; ".join(f"{k}: " + ", ".join(f"{v[1]} ({100 * v[2]:.0f} %, peak p90 {fmt(v[3], '.2f')})" for v in vs)
+                          for k, vs in sorted(top.items()))
               + ".", "",
               "![walk rate against each plant field, with the lag](family_quality/lag.png)", "",
               "![the same without the lag](family_quality/rigid.png)", ""]
