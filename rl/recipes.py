@@ -537,15 +537,16 @@ step 5 000 (all 5 starts, 11.5 and 1.42; its best loss 1.66 with 1.33 at 25 000 
 the residual buys the knife-edge impact at the price of the loss. ``family-adaptive-inertial-s2`` and
 ``family-adaptive-inertial-s2-obs`` train inside the same estimator started from a uniform scale of 2
 (``adaptive-io-inertial-s2``, which meets the four family goals on the test plants with no correction), at
-fine-tuning rates for 20 000 steps (seed 0, 4.7 and 4.9 min); their zero correction walks 4 of the 5 validation
+fine-tuning rates for 20 000 steps (seed 0, 5.1 and 5.3 min); their zero correction walks 4 of the 5 validation
 starts (the second falls at once on an inadmissible impact) with 1.01 and 1.17. The state-only residual never
 walks that start (its checkpoints 1.39-4.53 and 1.13-1.28); the observing one walks all five once (step 15 000:
-1.90 and 1.28, over the goal's 1.2), its other checkpoints 1.98-49.3 and 1.21-1.40: with a base this near its
+1.89 and 1.28, over the goal's 1.2), its other checkpoints 1.98-49.3 and 1.21-1.40: with a base this near its
 exact correction the residual again trades the loss and the peak for one start. The observing one's seed 0 is
 shipped for the family page (docs/family_quality.md, the 100 test plants of seed 2027): it walks 83 % of the
 plants with the lag (its base 76 %, the oracle 76 %) and every one the oracle walks, with peak p90 1.41 x the
 oracle's; without the lag, loss median 2.32 x the held exact correction's (its base 1.11): 2 of the 4 family
-goals, its base 4. ``scale8`` (issue 27) is
+goals, its base 4. Its seeds 1 and 2 (5.0 and 4.5 min) select step 20 000 (loss 2.55, largest peak 1.27) and
+7 500 (12.9, 1.28), each walking all 5 validation starts; no seed meets the validation goals. ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
