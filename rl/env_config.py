@@ -74,6 +74,10 @@ class EnvConfig:
     """l_floor of the reward (``"log"`` only)."""
     action_penalty: float = 0.0
     """w_a: the penalty on the 16 alpha components of the action."""
+    beta_penalty: float = 0.0
+    """w_b: the penalty on the action's last 4 components, beta (du with ``action_map="alpha_du"``; 0: the paper's)."""
+    du_penalty: float = 0.0
+    """w_u: the penalty on the torque the correction adds at the period start, ||(alpha v(x) + beta) / box_beta||^2."""
     v_noise: float = 0.0
     """sigma_v [rad/s^2]: exploration in the virtual input."""
     action_map: str = "alpha_beta"

@@ -331,7 +331,8 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
     read as the CLF-QP's model (``law`` ``clf-qp`` or ``clf-qp-contact``), ``rms_y_ratio_oracle`` <= 1.5
     (:data:`QP_GOALS`), RMS ||y|| against the CLF-QP of the same law on the plant's model (None, and the
     goal not met, when either walk fell: the RMS of a reference's fall is not the tracking it is compared with;
-    the torque ratios are still taken against the oracle's walk as far as it went).
+    the torque ratios are still taken against the oracle's walk as far as it went). ``oracle_walk_steps``:
+    the steps the oracle's walk completed (of ``walk_steps``; a family's goals count only the plants it walks).
     """
     cfg = config or QualityConfig()
     st = _setting(env_kwargs)
@@ -356,6 +357,7 @@ def core_measures(hold: Callable[[np.ndarray], np.ndarray], action: Callable[[np
                                  if rp.actions.size else None)
     out["mean_torque"], out["peak_torque"] = rp.mean_abs_torque, rp.peak_torque
     out["mean_torque_oracle"], out["peak_torque_oracle"] = ro.mean_abs_torque, ro.peak_torque
+    out["oracle_walk_steps"] = int(ro.steps)  # of walk_steps: a fallen oracle is no reference of the goals
     out["mean_torque_ratio_oracle"] = _ratio(rp.mean_abs_torque, ro.mean_abs_torque)
     out["peak_torque_ratio_oracle"] = _ratio(rp.peak_torque, ro.peak_torque)
     out["rms_y"], out["rms_y_oracle"] = rp.rms_y, ro.rms_y

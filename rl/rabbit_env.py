@@ -295,13 +295,18 @@ class RabbitIOEnv(gym.Env):
 
     .. math::
 
-        r = -\\phi(\\ell) + R_e - w_c (p_f + p_n) - w_a \\|a_{0:16}\\|^2,
+        r = -\\phi(\\ell) + R_e - w_c (p_f + p_n) - w_a \\|a_{0:16}\\|^2 - w_b \\|a_{16:20}\\|^2 - w_u \\|du / b_\\beta\\|^2,
 
     with :math:`\\phi(\\ell) = \\min(\\ell, \\ell_{max})` (``loss_transform="clip"``, the
     default), :math:`\\log_{10}(\\min(\\ell, \\ell_{max}) + \\ell_{floor})` (``"log"``) or
     :math:`\\sqrt{\\min(\\ell, \\ell_{max})}` (``"sqrt"``), and
     :math:`w_a` = ``action_penalty`` on the 16 alpha components of the action (a prior toward
-    the smallest alpha on the part of the action the loss does not see).
+    the smallest alpha on the part of the action the loss does not see) and :math:`w_b` =
+    ``beta_penalty`` on its last 4 components, beta (du under ``action_map="alpha_du"``): a prior
+    toward the base controller, since along the orbit v is about 0 and beta is the torque the
+    correction adds (issue 27's residuals inside an adaptive base); and :math:`w_u` = ``du_penalty`` on the
+    torque the correction adds at the period start, :math:`\\|(\\alpha v(x) + \\beta) / b_\\beta\\|^2` with
+    :math:`b_\\beta` beta's box (where v is not near 0, as on a lagging plant, alpha v adds torque too).
 
     the paper's loss ``||v - W_theta||^2`` with ``ydd`` the *plant's* output
     acceleration under the applied torque, computed exactly from the plant's
@@ -381,6 +386,7 @@ class RabbitIOEnv(gym.Env):
         action_scale, loss_scale, loss_clip, alive_bonus = c.action_scale, c.loss_scale, c.loss_clip, c.alive_bonus
         fall_penalty, contact_weight, contact_margin = c.fall_penalty, c.contact_weight, c.contact_margin
         loss_transform, loss_floor, action_penalty = c.loss_transform, c.loss_floor, c.action_penalty
+        beta_penalty, du_penalty = c.beta_penalty, c.du_penalty
         v_noise, action_map, loss_metric, check = c.v_noise, c.action_map, c.loss_metric, c.check
         if c.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {c.law!r}")
@@ -466,6 +472,8 @@ class RabbitIOEnv(gym.Env):
         self.loss_transform = loss_transform
         self.loss_floor = _positive("loss_floor", loss_floor)
         self.action_penalty = _positive("action_penalty", action_penalty, allow_zero=True)
+        self.beta_penalty = _positive("beta_penalty", beta_penalty, allow_zero=True)
+        self.du_penalty = _positive("du_penalty", du_penalty, allow_zero=True)
         self.v_noise = _positive("v_noise", v_noise, allow_zero=True)
         if action_map not in ACTION_MAPS:
             raise ValueError(f"action_map must be one of {ACTION_MAPS}, got {action_map!r}")
@@ -721,9 +729,16 @@ class RabbitIOEnv(gym.Env):
         np.minimum(a, 1.0, out=wa)
         np.maximum(wa, -1.0, out=wa)
         penalty = self.action_penalty * float(wa[:NU * NU] @ wa[:NU * NU]) if self.action_penalty else 0.0
+        if self.beta_penalty:
+            penalty += self.beta_penalty * float(wa[NU * NU:] @ wa[NU * NU:])
         wa *= self.action_scale
+        if self.du_penalty:  # the added torque at the period start, in beta's box
+            du = (wa[NU * NU:] if self.action_map == "alpha_du" else
+                  wa[:NU * NU].reshape(NU, NU, order="F") @ self._original.evaluate(st._x[:NX])["v"] + wa[NU * NU:])
+            r = du / self.action_scale[NU * NU:]
+            penalty += self.du_penalty * float(r @ r)
         if self.action_map == "alpha_du":  # beta = du - alpha v(x) at the period start
-            wa[NU * NU:] -= wa[:NU * NU].reshape(NU, NU, order="F") @ self._original.evaluate(st._x)["v"]
+            wa[NU * NU:] -= wa[:NU * NU].reshape(NU, NU, order="F") @ self._original.evaluate(st._x[:NX])["v"]
         if self._adaptive is not None:  # u = s_hat (u_IO + alpha v + beta), after the estimate's update
             wa[:] = self._adaptive.compose(st.t, st.x, wa.copy())
         if self.torque_noise:

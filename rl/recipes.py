@@ -25,10 +25,13 @@ the ablation row of each).  ``LEGACY`` holds the recipes of the policies shipped
 the ablation).
 
 Checkpoint selection (:func:`selection_key`): an evaluation *walks* when the policy walks 200
-steps from x+ and from ``perturbed`` perturbed starts; among walking evaluations the one that
-meets the 20-step core goals (in the measures the goals are stated in), then the one with the
-smallest loss against the plant's held exact correction in the paper's output metric, then the
-smallest training loss; before the first walker, the one that walked most. A correction read as the
+steps from x+ and from ``perturbed`` perturbed starts (on a plant family, each start on its own
+validation plant, those the oracle walks: :func:`family_walk_score`); among walking evaluations
+the one that meets the 20-step core goals (in the measures the goals are stated in; on a family
+:func:`family_measures`, on the validation plants the oracle walks), then the one that meets
+more of them (:func:`goals_met_count`), then the one with the smallest loss against the plant's
+held exact correction in the paper's output metric, then the smallest training loss; before the
+first walker, the one that walked most. A correction read as the
 CLF-QP's model (``law`` ``clf-qp[-contact]``, issue 28) ranks by the RMS ||y|| of its 20-step walk
 against the CLF-QP of the same law on the plant's model in place of that loss.
 """
@@ -50,7 +53,7 @@ __all__ = ["Recipe", "RECIPES", "LEGACY", "get_recipe", "train_recipe", "recipe_
            "selection_key", "RecipeError", "TRAINING_GAIT", "check_run_dir", "METHOD_ENV", "LEARNER",
            "SETTING_FIELDS", "PLANT_FIELDS", "RUN_FIELDS", "RunLock", "check_seeds_dir", "write_json_atomic",
            "RUN_MARKER", "SEEDS_MARKER", "LOCK_NAME", "VALIDATION_SEED", "VALIDATION_PLANTS",
-           "validation_settings", "family_measures", "EXPERIMENTS", "FAMILY_GOALS", "WARM_STARTS"]
+           "validation_settings", "family_measures", "family_walk_score", "goals_met_count", "EXPERIMENTS", "FAMILY_GOALS", "WARM_STARTS"]
 
 TRAINING_GAIT = "rl_trajectory1"
 """The gait every recipe trains on (the paper's trajectory 1)."""
@@ -458,6 +461,14 @@ EXPERIMENTS: dict[str, Recipe] = {
         "family-adaptive-inertial-obs): on a plant without a lag the base is near its held exact correction "
         "and the loss has nothing to gain; with a lag, a residual of the states alone cannot tell a lagging "
         "plant from a rigid one, the estimate's lag can"),
+    "family": _family_tuning_recipe(
+        "family", "adaptive-inertial-s2-obs",
+        "family-adaptive-inertial-s2-obs (the correction inside adaptive-io-inertial-s2, its estimate observed) "
+        "with a penalty on beta, the torque the correction adds along the orbit (beta_penalty 10 on the "
+        "normalized action's ||a_beta||^2; the method's 0.1 on alpha kept): a prior toward the base, which "
+        "meets the four family goals with no correction, so that the residual grows only where it buys "
+        "loss (the sweep of the weight behind 10, seed 0 at 0, 1 and 10, is in the recipes' docstring)",
+        ).replace(env={"beta_penalty": 10.0}),
     "scale3-model": Recipe(name="scale3-model", env=dataclasses.replace(METHOD_ENV, scale=3.0, v_noise=2.0,
                                                                           action_penalty=0.0),
                            steps=40_000, changes=tuple(c for c in _CHANGES if not c.startswith("a penalty")) + (
@@ -546,7 +557,34 @@ shipped for the family page (docs/family_quality.md, the 100 test plants of seed
 plants with the lag (its base 76 %, the oracle 76 %) and every one the oracle walks, with peak p90 1.41 x the
 oracle's; without the lag, loss median 2.32 x the held exact correction's (its base 1.11): 2 of the 4 family
 goals, its base 4. Its seeds 1 and 2 (5.0 and 4.5 min) select step 20 000 (loss 2.55, largest peak 1.27) and
-7 500 (12.9, 1.28), each walking all 5 validation starts; no seed meets the validation goals. ``scale8`` (issue 27) is
+7 500 (12.9, 1.28), each walking all 5 validation starts; no seed meets the validation goals. Those figures are
+of the former selection, which asked the policy to walk every validation start and plant; the second of each is one
+the oracle falls on at once (scale 3.28 with a 6.4 ms lag), and the goals are stated on the plants where the oracle
+walks. The selection now judges walking and the measures there (:func:`family_walk_score`, :func:`family_measures`:
+3 plants, 4 starts), where the zero correction of ``adaptive-inertial-s2-obs`` scores 1.00 and 1.03. ``family`` is
+issue 27's recipe: ``family-adaptive-inertial-s2-obs`` with ``beta_penalty`` 10, a prior toward that base. The sweep
+of the weight, seed 0, under the new selection: at 0 (``family-adaptive-inertial-s2-obs`` trained again: the same
+walks, and the same selected step 15 000, 2.04 and 1.28; its checkpoints 2.04-52.3 and 1.21-1.40) and at 1
+(1.27-326 and 1.10-3.13) no evaluation meets the validation goals; at 10 every one from step 7 500 does, with
+0.62-1.04 and 1.09-1.15. Seeds 0,
+1, 2 of ``family`` (5.5, 5.5 and 6.0 min, two at a time on the 2 cores) meet them first at 7 500 and select 15 000, 12 500
+and 12 500: 0.62 / 1.14, 0.64 / 1.11, 0.54 / 1.06. The residual tracks closer than its base (1.00), and than the
+held exact correction, at a higher peak (its base 1.03). On the 100 test plants (docs/family_quality.md) seed 0
+meets three of the four family goals: it walks 96 % of the plants the oracle walks with the lag (its base 97 %),
+its loss median without the lag is 0.85 x the held exact correction's (its base 1.11, the best of every
+controller measured), its saturation 0; its peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base
+1.12), and it meets the paper's settings. Its peak ratio follows the plant's lag (correlation 0.73 over the
+plants both walk): on the 24 of a lag over 6.5 ms where the oracle walks, it adds a median 0.23 (-0.02 to
+0.42) to its base's, which stays near 1, and the validation plants
+counted hold one lag over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a
+lag over 6.5 ms (20-step walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.03. Variants of
+seed 0, each selected as ``family``: ``family-bp30`` and ``family-bp100`` (beta_penalty 30, 100) select 10 000 and
+20 000 steps, 0.59 / 1.14 and 0.60 / 1.11 on the validation plants, and 1.28 and 1.25 on the ten lagging ones;
+``family-sqrt`` and ``family-clip`` (the reward's loss transform) 17 500 and 7 500, 0.63 / 1.12 and 0.77 / 1.09,
+and 1.24 and 1.21; ``family-du10`` and ``family-du30`` (a penalty on the added torque alpha v + beta) fall from x+
+on the first validation plant at every evaluation to 7 500 and 10 000 steps and were stopped there. A residual
+trained on the tracking loss compensates the lag and pays for it in peak torque, whatever the weight of these
+priors; the oracle, the reference of the peak goal, does not compensate the lag. ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
@@ -581,6 +619,41 @@ sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a pa
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
+_FAMILY_PEAK = ("family's seed 0 meets three of the four family goals on the test plants and misses the peak (p90 "
+                "1.28 x the oracle's, its base 1.12), the residual adding a median 0.23 to the peak ratio on the "
+                "plants of a lag over 6.5 ms, where its base stays near 1")
+
+
+def _family_with(name: str, env: dict, why: str) -> Recipe:
+    """Recipe ``family`` with ``env`` merged into its environment, named ``name``; ``why`` its changes' line."""
+    fam = EXPERIMENTS["family"]
+    return fam.replace(name=name, env=env, changes=fam.changes[:-1] + (why,) + fam.changes[-1:])
+
+
+def _family_variants() -> dict[str, Recipe]:
+    """The variants of recipe ``family`` tried against its missed peak goal (issue 27): ``family-bp30`` and
+    ``family-bp100`` (a stronger penalty on beta), ``family-du10`` and ``family-du30`` (a penalty on the added
+    torque), ``family-sqrt`` and ``family-clip`` (the reward's loss transform)."""
+    out = {f"family-bp{w}": _family_with(f"family-bp{w}", {"beta_penalty": float(w)}, (
+        f"beta_penalty {w} in place of family's 10: {_FAMILY_PEAK}; a stronger prior toward the base"))
+        for w in (30, 100)}
+    out.update({f"family-du{w}": _family_with(f"family-du{w}", {"du_penalty": float(w)}, (
+        f"du_penalty {w}, a penalty on the torque the correction adds at the period start, alpha v(x) + beta in "
+        "beta's box, beside family's on beta: family-bp30 and family-bp100 (seed 0) still add 0.23-0.26 to the "
+        "median peak ratio on ten plants of the validation stream with a lag over 6.5 ms (1.25-1.28 against the "
+        "base's 1.03), so the peak is not beta's alone: on a lagging plant v is not near 0 and alpha v adds "
+        "torque")) for w in (10, 30)})
+    out.update({f"family-{t}": _family_with(f"family-{t}", {"loss_transform": t}, (
+        f"the reward's loss transform {t} in place of the method's log: family's residual tracks below the held "
+        "exact correction's loss (0.85 x on the test plants without the lag) at the price of the peak on the "
+        "lagging ones; the log rewards every halving of the loss alike, however small the loss already is, the "
+        "square root and the clipped linear loss (the paper's) less and less as it shrinks")) for t in ("sqrt", "clip")})
+    return out
+
+
+EXPERIMENTS.update(_family_variants())
+
+
 WARM_STARTS: dict[str, str] = {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
                                **{name: parent for name, parent, _, _ in _QP_LIMIT_CURRICULUM},
                                "scale3-qp155cq": "scale3-qp165c", "scale3-qp135cq": "scale3-qp155cq"}
@@ -606,10 +679,11 @@ def get_recipe(name: str | Recipe) -> Recipe:
 def selection_key(ev: dict) -> tuple:
     """Sort key of an evaluation (larger is better), in the measures the goals are stated in.
 
-    First walking (every start 200 steps; before the first walker, the most steps walked), then
-    the 20-step core goals met (:func:`rl.quality.core_measures`: the loss against the plant's held
-    exact correction in the paper's output metric, saturation, mean and peak torque against the
-    oracle, du's error), then the smallest ``loss_ratio_exact`` (that output-metric loss against the
+    First walking (every start 200 steps, on a family every start the oracle walks; before the first
+    walker, the most steps walked), then the 20-step core goals met (:func:`rl.quality.core_measures`: the
+    loss against the plant's held exact correction in the paper's output metric, saturation, mean and
+    peak torque against the oracle, du's error; on a family :data:`FAMILY_GOALS`), then the number of
+    them met (:func:`goals_met_count`), then the smallest ``loss_ratio_exact`` (that output-metric loss against the
     exact correction), then the smallest training loss (the environment's metric; the only one
     where no exact correction exists, e.g. without mismatch). A correction read as the CLF-QP's model
     (``law="clf-qp"`` or ``"clf-qp-contact"``; issue 28) ranks by ``rms_y_ratio_oracle`` in place of the
@@ -625,7 +699,30 @@ def selection_key(ev: dict) -> tuple:
     # a model for the CLF-QP (law clf-qp[-contact]) is judged by its tracking against that QP on the plant's model
     ratio = m["rms_y_ratio_oracle"] if "rms_y_ratio_oracle" in m else m.get("loss_ratio_exact")
     ratio = -math.inf if ratio is None or not math.isfinite(ratio) else -float(ratio)  # none: ranks last
-    return (True, bool(m.get("core_goals_met")), ratio, -loss)
+    return (True, bool(m.get("core_goals_met")), goals_met_count(m), ratio, -loss)
+
+
+def goals_met_count(measures: dict) -> int:
+    """How many of its goals an evaluation's ``measures`` meet: a family's (:data:`FAMILY_GOALS`, recognised by
+    ``oracle_plants``: the loss median, the largest peak, the saturation), a model for the CLF-QP's (its
+    tracking ratio, :data:`rl.quality.QP_GOALS`), or issue 19's core goals (:data:`rl.quality.GOALS`: a measure
+    without a value, such as the loss ratio without an exact correction, counts as met, as in
+    :func:`rl.quality.core_measures`). :func:`selection_key` ranks walkers that miss some goals by this count
+    before the loss, so that the selected checkpoint misses no more goals than another walker."""
+    from .quality import GOALS, QP_GOALS
+
+    m = measures or {}
+    if "oracle_plants" in m:
+        pairs = (("loss_ratio_exact", FAMILY_GOALS["loss_ratio_exact"]),
+                 ("peak_torque_ratio_oracle_max", FAMILY_GOALS["peak_torque_ratio_oracle"]),
+                 ("saturated_fraction", FAMILY_GOALS["saturated_fraction"]))
+        return sum(m.get(k) is not None and m[k] <= bound for k, bound in pairs)
+    if "rms_y_ratio_oracle" in m:
+        v = m["rms_y_ratio_oracle"]
+        return int(v is not None and v <= QP_GOALS["rms_y_ratio_oracle"])
+    keys = ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
+            "added_torque_rel_error")
+    return sum(k in m and (m[k] is None or m[k] <= GOALS[k]) for k in keys)
 
 
 def _hold_of(act: Callable, env_kwargs: dict) -> Callable:
@@ -673,15 +770,20 @@ def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references:
     (:data:`FAMILY_GOALS`): the median loss ratio against the held exact correction (a plant with a motor lag
     has none: measured on the same plant without its lag, as the goal is stated on the plants without one),
     the median and largest peak torque against the oracle's, the mean saturation; ``core_goals_met`` when
-    every plant walks its 20 steps and the three goals hold."""
+    every plant walks its 20 steps and the three goals hold. As the goals, every measure is taken on the
+    validation plants where the oracle walks its 20 steps from x+ (``oracle_plants`` of them; a plant it falls on
+    has no reference torque); ``per_plant`` lists every plant, ``counted`` those."""
     import numpy as np
 
     from rabbit_hzd.plant import parse_plant
 
     from .quality import core_measures
 
-    settings = validation_settings(env_kwargs)
-    per = [core_measures(hold, act, kw_p, references=references) for kw_p in settings]
+    every_settings = validation_settings(env_kwargs)
+    every = [core_measures(hold, act, kw_p, references=references) for kw_p in every_settings]
+    # the goals are stated on the plants where the oracle walks: a plant it falls on is no reference
+    kept = [(kw_p, p) for kw_p, p in zip(every_settings, every) if p["oracle_walk_steps"] >= p["walk"]["of"]]
+    settings, per = [k for k, _ in kept], [p for _, p in kept]
     rigid = []
     for kw_p, p in zip(settings, per):
         spec = parse_plant(kw_p.get("plant"), scale=kw_p["scale"])
@@ -700,26 +802,54 @@ def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references:
     sats = [p["saturated_fraction"] for p in per if p["saturated_fraction"] is not None]
     out["saturated_fraction"] = float(np.mean(sats)) if sats else None
     walked = all(p["walk"]["steps"] >= p["walk"]["of"] for p in per)
+    out["oracle_plants"] = len(per)
+    out["walk_rate_oracle_plants"] = (sum(p["walk"]["steps"] >= p["walk"]["of"] for p in per) / len(per)
+                                      if per else None)
     g = FAMILY_GOALS
-    out["core_goals_met"] = bool(walked and len(ratios) == len(per) and len(peaks) == len(per)
+    out["core_goals_met"] = bool(per and walked and len(ratios) == len(per) and len(peaks) == len(per)
                                  and out["loss_ratio_exact"] <= g["loss_ratio_exact"]
                                  and out["peak_torque_ratio_oracle_max"] <= g["peak_torque_ratio_oracle"]
                                  and out["saturated_fraction"] is not None
                                  and out["saturated_fraction"] <= g["saturated_fraction"])
     out["core_goals_met_plants"] = sum(p["core_goals_met"] for p in per)
+    rigid_of = {id(p): r for p, r in zip(per, rigid)}
+    out["per_plant"] = [{"plant": kw_p.get("plant"), "scale": kw_p["scale"], "walk_20": p["walk"]["steps"],
+                         "oracle_walk_20": p["oracle_walk_steps"], "counted": id(p) in rigid_of,
+                         "loss_ratio_exact": rigid_of.get(id(p)),
+                         "peak_torque_ratio_oracle": p["peak_torque_ratio_oracle"],
+                         "saturated_fraction": p["saturated_fraction"]}
+                        for kw_p, p in zip(every_settings, every)]
     return out
 
 
-def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20) -> dict:
+def family_walk_score(score: dict, oracle_walked: list[int], max_steps: int | None = None) -> dict:
+    """:func:`rl.walk_eval.walk_score`'s result on a plant family, judged as issue 27's goal is stated: on
+    the plants where the oracle walks. ``success`` when every start the oracle walks ``max_steps`` is walked
+    as far (a start the policy was not walked from, after a fall from x+, counts as a fall); the former
+    criterion, every start walked, is kept as ``success_all_starts``, and ``oracle_walked`` beside it;
+    ``total`` (the ranking of non-walkers) counts the steps of those starts, ``total_all_starts`` every one
+    (``max_steps`` defaults to :data:`rl.walk_eval.WALK_STEPS`)."""
+    if max_steps is None:
+        from .walk_eval import WALK_STEPS as max_steps
+    walked = list(score["walked"]) + [0] * (len(oracle_walked) - len(score["walked"]))
+    needed = [w for w, o in zip(walked, oracle_walked) if o >= max_steps]
+    return dict(score, success=bool(needed) and min(needed) >= max_steps, total=int(sum(needed)),
+                total_all_starts=int(score["total"]) if "total" in score else int(sum(score["walked"])),
+                success_all_starts=bool(score["success"]), oracle_walked=list(map(int, oracle_walked)))
+
+
+def _walk_loss(act: Callable, env_kwargs: dict, steps: int = 20, plants: list[str | None] | None = None) -> dict:
     """The training loss (mean per period, the env's own loss metric), completed steps, peak |u|
-    [N m] and the fraction of saturated action components of a walk of ``steps`` steps from x+."""
+    [N m] and the fraction of saturated action components of a walk of ``steps`` steps from x+; on a family,
+    over the validation plants (those whose ``plant`` text is in ``plants`` if given: the ones the oracle walks)."""
     import numpy as np
 
     from .quality import rollout
 
     kw = env_kwargs
     if kw.get("plant_family") is not None:  # the median over the validation plants
-        per = [_walk_loss(act, kw_p, steps) for kw_p in validation_settings(kw)]
+        settings = [kw_p for kw_p in validation_settings(kw) if plants is None or kw_p.get("plant") in plants]
+        per = [_walk_loss(act, kw_p, steps) for kw_p in settings or validation_settings(kw)]
         losses = [p["loss"] for p in per if p["loss"] is not None]
         sats = [p["saturated_fraction"] for p in per if p["saturated_fraction"] is not None]
         return {"loss": float(np.median(losses)) if losses else None, "walk20": min(p["walk20"] for p in per),
@@ -924,7 +1054,7 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
     from .policy import save_policy
     from .rabbit_env import RabbitIOEnv
     from .train import load_checkpoint, save_checkpoint, train
-    from .walk_eval import PERTURB_EVAL, WALK_STEPS, walk_score
+    from .walk_eval import PERTURB_EVAL, WALK_STEPS, oracle_walks, walk_score
 
     say = log or (lambda _m: None)
     state_path = out / "state.json"
@@ -960,6 +1090,11 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
     if state.get("done") and (at >= config.total_steps or state.get("stopped_early")):
         say(f"{out}: done ({at} steps)")
         return state
+    if state is not None and rec.env.plant_family is not None and state.get("best") \
+            and "oracle_plants" not in (state["best"].get("measures") or {}):
+        raise RecipeError(f"{out}: a family run begun before its selection was judged on the plants where the "
+                          "oracle walks (its best was ranked on every validation plant and start): train it again "
+                          "in a new directory rather than resume it")
     resolved = RabbitIOEnv(**config.env_kwargs).resolved_kwargs()
     eval_kw = dict(resolved, v_noise=0.0)  # evaluation without exploration
     wall_before = float(state["wall_s"])
@@ -975,20 +1110,30 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
             return False
         wall = wall_before + time.perf_counter() - t0
         # on a family, the walks start on the validation plants (the stream of VALIDATION_SEED, one per start)
-        walk_kw = eval_kw if eval_kw.get("plant_family") is None else dict(eval_kw, plant_seed=VALIDATION_SEED)
-        score = walk_score(agent.act, walk_kw, rec.perturbed)
-        ev = {"step": step, "wall_s": wall, **score, **_walk_loss(agent.act, eval_kw)}
+        family = eval_kw.get("plant_family") is not None
+        walk_kw = eval_kw if not family else dict(eval_kw, plant_seed=VALIDATION_SEED)
+        if not family:
+            score = walk_score(agent.act, walk_kw, rec.perturbed)
+        else:  # the goals' walking: the starts the oracle walks (every one walked if the oracle falls from x+)
+            if "oracle_walked" not in references:
+                references["oracle_walked"] = oracle_walks(walk_kw, rec.perturbed)
+            ow = references["oracle_walked"]
+            score = family_walk_score(walk_score(agent.act, walk_kw, rec.perturbed, stop_early=ow[0] >= 20), ow)
         # what the policy does on the plant (issue 19's keys of a 20-step walk), in the goals' measures
         from .quality import core_measures
 
-        if eval_kw.get("plant_family") is None:
+        if not family:
             cm = core_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references=references)
+            walk20 = _walk_loss(agent.act, eval_kw)
         else:
             cm = family_measures(_hold_of(agent.act, eval_kw), agent.act, eval_kw, references)
+            walk20 = _walk_loss(agent.act, eval_kw, plants=[p["plant"] for p in cm["per_plant"] if p["counted"]])
+        ev = {"step": step, "wall_s": wall, **score, **walk20}
         ev["measures"] = {k: cm[k] for k in ("loss_ratio_exact", "saturated_fraction",
                                              "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
                                              "added_torque_rel_error", "core_goals_met",
-                                             "peak_torque_ratio_oracle_max") if k in cm}
+                                             "peak_torque_ratio_oracle_max", "oracle_plants",
+                                             "walk_rate_oracle_plants", "per_plant") if k in cm}
         if eval_kw.get("law", "io") != "io" and "rms_y_ratio_oracle" in cm:  # issue 28: the QP's model
             ev["measures"]["rms_y_ratio_oracle"] = cm["rms_y_ratio_oracle"]
         ev["eval_wall_s"] = wall_before + time.perf_counter() - t0 - wall
@@ -999,7 +1144,11 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
                        "walk/steps_from_x_plus": score["walked"][0] if score["walked"] else 0,
                        "walk20/loss": ev["loss"], "walk20/steps": ev["walk20"],
                        "walk20/peak_torque": ev["peak_torque_20"], "walk20/saturated_fraction": ev["saturated_fraction"],
-                       **{f"quality/{k}": (float(v) if v is not None else None) for k, v in ev["measures"].items()}}
+                       **{f"quality/{k}": (float(v) if v is not None else None) for k, v in ev["measures"].items()
+                          if not isinstance(v, (list, dict))}}
+            if "oracle_walked" in score:  # a family: the validation starts walked where the oracle walks them
+                ow = [w for w, o in zip(score["walked"], score["oracle_walked"]) if o >= WALK_STEPS]
+                scalars["walk/oracle_starts_walked"] = sum(w >= WALK_STEPS for w in ow) / max(len(ow), 1)
             for tag, v in scalars.items():
                 if v is not None and math.isfinite(float(v)):
                     tb.add_scalar(tag, float(v), step)
@@ -1016,11 +1165,13 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
                              if v != _learner_dict(DDPGConfig())[k]},
                     "evaluation": {"walked": score["walked"], "reasons": score["reasons"],
                                    "perturbation": list(PERTURB_EVAL), "max_steps": WALK_STEPS,
-                                   "loss": loss}}
+                                   "loss": loss, **{k: score[k] for k in ("oracle_walked", "success_all_starts")
+                                                    if k in score}}}
             save_policy(out / "best", agent, card)
             save_checkpoint(out / "best_agent.pt", agent, step)
             state["best"] = {k: ev[k] for k in ("step", "wall_s", "success", "total", "walked", "loss",
-                                                "peak_torque_20", "measures")}
+                                                "peak_torque_20", "measures", "oracle_walked",
+                                                "success_all_starts") if k in ev}
         if score["success"] and state["first_walker"] is None:
             state["first_walker"] = {"step": step, "wall_s": wall}
         if score["success"] and cm["core_goals_met"] and state.get("first_core_goals") is None:

@@ -5,7 +5,8 @@ directory per seed (``DIR/seed<S>``, the layout of a single ``rl train``) and, n
 ``DIR/seeds_summary.json``: per seed the final evaluation return, the steps, the wall time and,
 on ``RabbitIO-v0``, the walking evaluation of every checkpoint
 (:func:`rl.walk_eval.walk_score`) with the first one that walked 200 steps from x+ and from the
-perturbed starts; over the seeds the success count and the median time to that first walker.
+perturbed starts (on a plant family, those whose plant the oracle walks: :func:`rl.recipes.family_walk_score`);
+over the seeds the success count and the median time to that first walker.
 
 A seed whose run directory already holds a finished run is not trained again; one with a
 checkpoint resumes from it (runs interrupted with the session continue).

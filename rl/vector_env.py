@@ -111,11 +111,12 @@ class RabbitIOVectorEnv(VectorEnv):
     @cached_property
     def _fast(self) -> bool:
         """The vectorized step applies: every sub-environment compiled, the paper's action map, no
-        noise drawn per period, the IO controller as the base (an adaptive base's estimator composes each
+        noise drawn per period, no du_penalty (it needs v(x)), the IO controller as the base (an adaptive base's estimator composes each
         action in :meth:`RabbitIOEnv._held_input`; those take :meth:`_step_each`, the same numbers period
         by period)."""
         e = self.envs[0]
         return (e.action_map == "alpha_beta" and not e.torque_noise and not e.v_noise and e.law == "io"
+                and not e.du_penalty
                 and e.base == "io" and all(env.simulator.loop.compiled for env in self.envs))
 
     def _step_fast(self, actions):
@@ -133,6 +134,10 @@ class RabbitIOVectorEnv(VectorEnv):
             for i in range(n):  # the single environment's own dot product, bit for bit
                 a = clipped[i, :16]
                 penalty[i] = e0.action_penalty * float(a @ a)
+        if e0.beta_penalty:
+            for i in range(n):
+                b = clipped[i, 16:20]
+                penalty[i] += e0.beta_penalty * float(b @ b)
         rewards = np.zeros(n)
         terms = np.zeros(n, dtype=bool)
         truncs = np.zeros(n, dtype=bool)

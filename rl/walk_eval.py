@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["walk_score", "WALK_STEPS", "PERTURB_EVAL"]
+__all__ = ["walk_score", "oracle_walks", "WALK_STEPS", "PERTURB_EVAL"]
 
 WALK_STEPS = 200
 """Steps a successful policy walks from every start."""
@@ -18,7 +18,7 @@ PERTURB_EVAL = (0.01, 0.05)
 
 
 def walk_score(agent_act: Callable[[np.ndarray], np.ndarray], env_kwargs: dict, n_perturbed: int,
-               max_steps: int = WALK_STEPS) -> dict:
+               max_steps: int = WALK_STEPS, stop_early: bool = True) -> dict:
     """Steps walked (of ``max_steps``) from x+ and from ``n_perturbed`` perturbed starts.
 
     Parameters
@@ -29,7 +29,8 @@ def walk_score(agent_act: Callable[[np.ndarray], np.ndarray], env_kwargs: dict, 
         Keyword arguments of ``RabbitIOEnv`` (the training ones; the episode becomes a walk).
     n_perturbed : int
         Perturbed starts (seeds 10001...) after the walk from x+; skipped when the walk from
-        x+ does not reach 20 steps.
+        x+ does not reach 20 steps, unless ``stop_early`` is False (a family whose oracle falls
+        from x+: the other starts are still judged).
 
     Returns
     -------
@@ -62,8 +63,35 @@ def walk_score(agent_act: Callable[[np.ndarray], np.ndarray], env_kwargs: dict, 
                 break
         walked.append(int(steps))
         reasons.append(info["stop_reason"] if term else "walking")
-        if k == 0 and steps < 20:
+        if stop_early and k == 0 and steps < 20:
             break  # not a walker from x+: do not spend time on the perturbed starts
     return {"walked": walked, "reasons": reasons, "total": int(sum(walked)),
             "success": len(walked) == n_perturbed + 1 and min(walked) >= max_steps,
             "rms_y": float(np.sqrt(np.mean(y2))), "peak_torque": peak}
+
+
+def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS) -> list[int]:
+    """Steps the oracle walks (of ``max_steps``) from the starts of :func:`walk_score`.
+
+    The oracle is the IO controller on the plant's own rigid-body model (``named_controller("oracle")``),
+    the reference of issue 27's family goals ("on the plants where the oracle walks"). Each start is the
+    one :func:`walk_score` walks with the same ``env_kwargs``: the same reset seeds, so on a plant family
+    the same plant of the environment's stream and the same perturbed state. Every start is walked (the
+    list has ``n_perturbed + 1`` entries), so that a policy's starts can be matched to the oracle's.
+    """
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+
+    from .rabbit_env import NX, RabbitIOEnv
+
+    kw = dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
+              init_noise=list(PERTURB_EVAL))
+    env = RabbitIOEnv(**kw)
+    ctl = named_controller("oracle", epsilon=env.epsilon, a=env.a, torque_limit=env_kwargs.get("torque_limit"))
+    out = []
+    for k in range(n_perturbed + 1):
+        options = {"x0": env.gait.x_plus} if k == 0 else None
+        obs, _ = env.reset(seed=10_000 + k, options=options)
+        spec = env.plant_spec
+        loop = build_closed_loop(env.gait, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step()))
+        out.append(int(loop.run(np.asarray(obs[:NX], float), steps=max_steps, record=False).steps_completed))
+    return out

@@ -236,3 +236,34 @@ def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_fal
                 break
         walked[name] = info["steps"]
     assert walked == {"base": 0, "policy": 3}, walked
+
+
+def test_the_family_policy_tracks_closer_than_its_base_within_the_peak_goal():
+    """Issue 27's family recipe (docs/family_quality.md): the residual inside adaptive-io-inertial-s2 with a
+    penalty on beta. On the fourth validation plant without its lag (the goal's loss is stated there) its
+    20-step loss is well under the held exact correction's, where its base alone is at it, and its peak torque
+    stays within the goal's 1.2 x the oracle's."""
+    import dataclasses
+
+    import numpy as np
+
+    from rabbit_hzd.plant import parse_plant
+    from rl.quality import core_measures
+    from rl.recipes import _hold_of, validation_settings
+
+    pol = load_policy("family")
+    assert pol.base == "adaptive-inertial-s2-obs" and pol.card["recipe"]["env"]["beta_penalty"] == 10.0
+    kw = validation_settings(pol.env_kwargs)[3]
+    spec = parse_plant(kw["plant"], scale=kw["scale"])
+    kw = dict(kw, plant=dataclasses.replace(spec, actuator_lag=0.0).text(scale=False))
+    refs: dict = {}
+    got = core_measures(_hold_of(pol.act, kw), pol.act, kw, references=refs)
+
+    def zero(x):
+        return np.zeros(20)
+
+    base = core_measures(_hold_of(zero, kw), zero, kw, references=refs)
+    assert got["walk"]["steps"] == 20 and base["walk"]["steps"] == 20
+    assert got["loss_ratio_exact"] < 0.8 and base["loss_ratio_exact"] > 0.9, (got["loss_ratio_exact"],
+                                                                              base["loss_ratio_exact"])
+    assert got["peak_torque_ratio_oracle"] <= 1.2

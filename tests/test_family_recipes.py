@@ -64,3 +64,71 @@ def test_a_family_recipe_ranks_by_the_family_goals_measures(monkeypatch):
     g = recipes.FAMILY_GOALS
     assert m["core_goals_met"] == (m["loss_ratio_exact"] <= g["loss_ratio_exact"]
                                    and m["peak_torque_ratio_oracle_max"] <= g["peak_torque_ratio_oracle"])
+
+
+def test_a_family_walk_is_judged_on_the_starts_the_oracle_walks():
+    """Issue 27's walking goal is stated on the plants where the oracle walks: a start whose plant the oracle
+    falls on is not asked of the policy, every other is, and a start never walked (after a fall from x+) is
+    a fall."""
+    from rl.recipes import family_walk_score
+
+    oracle = [200, 0, 200, 200, 200]
+    fell_where_oracle_falls = {"walked": [200, 0, 200, 200, 200], "success": False}
+    out = family_walk_score(fell_where_oracle_falls, oracle)
+    assert out["success"] and not out["success_all_starts"] and out["oracle_walked"] == oracle
+    assert not family_walk_score({"walked": [200, 200, 200, 199, 200], "success": False}, oracle)["success"]
+    assert not family_walk_score({"walked": [12], "success": False}, oracle)["success"]  # the rest not walked
+    assert family_walk_score({"walked": [200] * 5, "success": True}, oracle)["success_all_starts"]
+    assert not family_walk_score({"walked": [0, 0], "success": False}, [0, 0])["success"]  # nothing to judge
+
+
+def test_the_validation_stream_holds_a_plant_the_oracle_falls_on(monkeypatch):
+    """The reason for the two tests around this one: the second validation start of the family recipes is a
+    plant (scale 3.28, lag 6.4 ms) on which the oracle falls in its first step from the perturbed start, so
+    a selection that asked every start of the policy asked what the goals do not; oracle_walks walks the
+    starts of walk_score, plant by plant."""
+    from rl import walk_eval
+    from rl.rabbit_env import RabbitIOEnv
+    from rl.recipes import VALIDATION_SEED
+    from rl.walk_eval import oracle_walks
+
+    kw = dict(RabbitIOEnv(**get_recipe("family-adaptive-inertial-s2-obs").env_kwargs()).resolved_kwargs(),
+              v_noise=0.0, plant_seed=VALIDATION_SEED)
+    seen: list = []
+    real = RabbitIOEnv.reset
+
+    def reset(self, *a, **k):
+        out = real(self, *a, **k)
+        seen.append((self.plant_spec.text(), tuple(out[0][:14])))
+        return out
+
+    monkeypatch.setattr(RabbitIOEnv, "reset", reset)
+    assert oracle_walks(kw, 2, 20) == [20, 0, 20]
+    oracle_seen, seen[:] = list(seen), []
+    walk_eval.walk_score(lambda obs: np.zeros(20), kw, 2, max_steps=2, stop_early=False)
+    assert seen == oracle_seen and len({p for p, _ in seen}) == 3  # the same plant and state per start
+
+
+def test_the_family_measures_are_taken_where_the_oracle_walks(monkeypatch):
+    """A validation plant the oracle falls on is listed but not counted: its peak against a fallen oracle's
+    and its policy's fall do not decide the goals (here its 9x peak would, and its fall would fail them)."""
+    import rl.quality as quality
+    import rl.recipes as recipes
+
+    rec = recipes.EXPERIMENTS["family-adaptive-inertial-s2-obs"]
+    kw = dict(rec.env_kwargs(), action_scale=[1.0] * 20)
+    settings = recipes.validation_settings(kw)
+    fallen = settings[1]["plant"]
+
+    def fake(hold, act, kw_p, references=None):
+        bad = kw_p["plant"] == fallen
+        return {"walk": {"steps": 0 if bad else 20, "of": 20}, "oracle_walk_steps": 0 if bad else 20,
+                "loss_ratio_exact": 50.0 if bad else 1.5, "peak_torque_ratio_oracle": 9.0 if bad else 1.1,
+                "mean_torque_ratio_oracle": 1.0, "added_torque_rel_error": None, "saturated_fraction": 0.0,
+                "core_goals_met": not bad}
+
+    monkeypatch.setattr(quality, "core_measures", fake)
+    m = recipes.family_measures(None, None, kw, {})
+    assert m["oracle_plants"] == len(settings) - 1 and m["walk_rate_oracle_plants"] == 1.0
+    assert m["peak_torque_ratio_oracle_max"] == 1.1 and m["loss_ratio_exact"] == 1.5 and m["core_goals_met"]
+    assert [p["counted"] for p in m["per_plant"]] == [p["plant"] != fallen for p in settings]

@@ -90,3 +90,30 @@ def test_the_family_page_rebuilt_from_its_data_is_the_shipped_one():
                        paper=d["paper_tests"])
     shipped = render(page).split("Sections 1 and 2 are")[0]
     assert render(rebuilt.as_dict()).split("Sections 1 and 2 are")[0] == shipped
+
+
+def test_the_family_recipe_table_reads_its_runs_and_tolerates_a_partial_measurement(tmp_path):
+    """docs/rl_results.md section 11's seeds of recipe ``family``: a seed counts as meeting issue 27's goals only
+    with all four family goals and the paper's settings met on the test plants; a seed not measured yet, or
+    measured on one family only, is a row with what it has, never an error."""
+    import json
+    import shutil
+
+    from rabbit_lab.experiments.rl_results import family_recipe_section
+    from rabbit_lab.pages import Page
+
+    src = ROOT / "docs" / "rl_runs" / "family" / "family"
+    runs = tmp_path / "family"
+    for s in ("seed0", "seed1", "seed2"):
+        shutil.copytree(src / s, runs / "family" / s, ignore=shutil.ignore_patterns("test.json"))
+    good = {"walk_rate_where_oracle_walks": 0.99, "loss_ratio_exact_median": 0.8, "peak_torque_ratio_oracle_p90": 1.1,
+            "saturated_fraction": 0.0}
+    (runs / "family" / "seed0" / "test.json").write_text(json.dumps({"lag": good, "rigid": good,
+                                                                      "paper": {"all_met": True}}))
+    (runs / "family" / "seed1" / "test.json").write_text(json.dumps({"lag": good, "paper": None}))
+    page = Page("t")
+    family_recipe_section(page, runs)
+    rows = [r for sec in page.sections for b in sec["blocks"] if "table" in b for r in b["table"].rows
+            if "seed" in r["data"]]
+    assert [r["data"]["all_met"] for r in rows] == [True, False, False]
+    assert page.data["family_recipe"] == {"seeds": 3, "seeds_met": 1}

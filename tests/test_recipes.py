@@ -89,6 +89,45 @@ def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
         assert best["step"] == load_policy(name).card["steps"], name
 
 
+def test_the_family_runs_select_on_the_plants_the_oracle_walks():
+    """Recipe ``family``'s runs (docs/rl_runs/family/family): the ranking picks, from each seed's own evaluations,
+    the checkpoint the run selected (seed 0's is the shipped policy), a walker of every validation start the
+    oracle walks that meets the validation goals; the start the oracle falls on is not asked of it."""
+    from rl.recipes import FAMILY_GOALS, family_walk_score, goals_met_count
+
+    runs = sorted((ROOT / "docs" / "rl_runs" / "family" / "family").glob("seed*"))
+    assert len(runs) == 3
+    for run in runs:
+        evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines() if x.strip()]
+        best = max(evals, key=selection_key)
+        assert best["step"] == json.loads((run / "state.json").read_text())["best"]["step"]
+        assert best["success"] and not best["success_all_starts"] and best["oracle_walked"][1] == 0
+        assert family_walk_score({"walked": best["walked"], "success": False}, best["oracle_walked"])["success"]
+        m = best["measures"]
+        assert m["core_goals_met"] and goals_met_count(m) == 3 and m["oracle_plants"] == 3
+        assert m["loss_ratio_exact"] <= FAMILY_GOALS["loss_ratio_exact"]
+    assert max((json.loads(x) for x in (runs[0] / "evals.jsonl").read_text().splitlines()),
+               key=selection_key)["step"] == load_policy("family").card["steps"]
+
+
+def test_a_walker_meeting_more_goals_ranks_first():
+    """Issue 27: no selected checkpoint misses a goal another walker met. Among walkers that miss some goals,
+    the count of goals met ranks before the loss (here the lower loss misses the peak and the saturation)."""
+    from rl.recipes import goals_met_count
+
+    fam = {"oracle_plants": 3, "core_goals_met": False}
+    a = {"step": 1, "success": True, "loss": 1.0,
+         "measures": dict(fam, loss_ratio_exact=1.5, peak_torque_ratio_oracle_max=1.3, saturated_fraction=0.2)}
+    b = {"step": 2, "success": True, "loss": 2.0,
+         "measures": dict(fam, loss_ratio_exact=1.6, peak_torque_ratio_oracle_max=1.3, saturated_fraction=0.05)}
+    assert goals_met_count(a["measures"]) == 1 and goals_met_count(b["measures"]) == 2
+    assert max([a, b], key=selection_key)["step"] == 2
+    io = {"loss_ratio_exact": 0.9, "saturated_fraction": 0.0, "mean_torque_ratio_oracle": 1.0,
+          "peak_torque_ratio_oracle": 1.2, "added_torque_rel_error": None, "core_goals_met": False}
+    assert goals_met_count(io) == 4  # the peak missed; du's error without a value counts as met
+    assert goals_met_count({"rms_y_ratio_oracle": 1.4, "loss_ratio_exact": 9.0}) == 1
+
+
 def test_train_recipe_resumes_without_duplicates_and_refuses_another_run(tmp_path):
     rec = _tiny()
     out = tmp_path / "run"
@@ -306,6 +345,16 @@ def test_a_family_recipe_selects_on_its_validation_plants(tmp_path):
     ev = json.loads((tmp_path / "fam" / "evals.jsonl").read_text().splitlines()[0])
     assert st["done"] and ev["step"] == 100 and set(ev["measures"]) >= {"loss_ratio_exact", "core_goals_met"}
     assert "loss" in ev and ev["walk20"] >= 0 and len(ev["walked"]) == 1  # x+ of the first validation plant
+    # walking judged where the oracle walks (issue 27's goal): the oracle's walk of the same start recorded
+    assert ev["oracle_walked"] == [200] and ev["success"] == (ev["walked"] == [200])
+    assert "success_all_starts" in ev and ev["measures"]["oracle_plants"] == len(ev["measures"]["per_plant"]) - 1
+    # a family run whose best was ranked under the former selection is not resumed under the new one
+    state = json.loads((tmp_path / "fam" / "state.json").read_text())
+    assert state["best"]["oracle_walked"] == [200]
+    del state["best"]["measures"]["oracle_plants"]
+    (tmp_path / "fam" / "state.json").write_text(json.dumps(state))
+    with pytest.raises(RecipeError, match="train it again in a new directory"):
+        train_recipe(rec, 0, tmp_path / "fam", steps=200, log=None)
 
 
 def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent(tmp_path, monkeypatch):

@@ -332,21 +332,24 @@ def test_an_inconsistent_gait_is_refused(tmp_path):
 
 # ------------------------------------------------------------ issue 19: reward and action options
 def test_loss_transforms_and_the_alpha_penalty():
-    """The reward is -phi(l/c) - w_a ||a_alpha||^2 with phi of loss_transform (alive/fall off)."""
+    """The reward is -phi(l/c) - w_a ||a_alpha||^2 - w_b ||a_beta||^2 with phi of loss_transform (alive/fall off)."""
     base = dict(gait="rl_trajectory1", scale=3.0, alive_bonus=0.0, fall_penalty=0.0, init_noise=0.0)
     rng = np.random.default_rng(1)
     a = np.clip(rng.normal(scale=0.3, size=N_ACTIONS), -1, 1)
     for transform, phi in (("clip", lambda l: l), ("log", lambda l: np.log10(l + 1e-4)),
                            ("sqrt", np.sqrt)):
-        env = RabbitIOEnv(loss_transform=transform, action_penalty=0.2, **base)
+        env = RabbitIOEnv(loss_transform=transform, action_penalty=0.2, beta_penalty=0.7, **base)
         env.reset(seed=0, options={"x0": env.gait.x_plus})
         _, r, _, _, info = env.step(a)
         ell = min(info["loss"] / env.loss_scale, env.loss_clip)
-        assert r == pytest.approx(-phi(ell) - 0.2 * float(a[:16] @ a[:16]), rel=1e-12)
+        assert r == pytest.approx(-phi(ell) - 0.2 * float(a[:16] @ a[:16]) - 0.7 * float(a[16:] @ a[16:]),
+                                  rel=1e-12)
     with pytest.raises(ValueError, match="loss_transform"):
         RabbitIOEnv(loss_transform="exp")
     with pytest.raises(ValueError, match="action_penalty"):
         RabbitIOEnv(action_penalty=-1.0)
+    with pytest.raises(ValueError, match="beta_penalty"):
+        RabbitIOEnv(beta_penalty=-1.0)
 
 
 def test_exploration_in_v_identifies_alpha():
@@ -433,7 +436,7 @@ def test_the_vector_env_steps_its_sub_envs_in_one_call_as_separate_envs_would():
 
     kw = dict(gait="rl_trajectory1", plant_family="scale=1:4,femur_scale=0.7:1.3,actuator_lag=0|0.005",
               plant_seed=3, episode="walk", max_steps=2, contact_weight=1.0, loss_transform="log",
-              action_penalty=0.1)  # every term of the reward, in its vector form
+              action_penalty=0.1, beta_penalty=0.3)  # every term of the reward, in its vector form
     venv = gym.make_vec("RabbitIO-v0", num_envs=4, **kw)
     assert isinstance(venv.unwrapped, RabbitIOVectorEnv)
     inner = venv.unwrapped.envs
@@ -579,3 +582,32 @@ def test_with_the_clf_qp_in_the_loop_the_zero_action_is_the_nominal_clf_qp_and_t
         RabbitIOEnv(**dict(kw, v_noise=1.0))
     with pytest.raises(ValueError, match="law must be one of"):
         RabbitIOEnv(**dict(kw, law="mpc"))
+
+
+def test_the_added_torque_penalty_is_alpha_v_plus_beta_in_betas_box():
+    """du_penalty w_u ||(alpha v(x) + beta) / box_beta||^2 at the period start, beside the other terms: the
+    same step with and without it differs by exactly that (v of the state the period starts from), and
+    the vector environment, which cannot vectorize v(x), steps its sub-environments one by one."""
+    import gymnasium as gym
+
+    base = dict(gait="rl_trajectory1", scale=3.0, alive_bonus=0.0, fall_penalty=0.0, init_noise=0.0,
+                action_penalty=0.1, beta_penalty=2.0)
+    rng = np.random.default_rng(4)
+    a = np.clip(rng.normal(scale=0.3, size=N_ACTIONS), -1, 1)
+    rewards = []
+    for w in (0.0, 3.0):
+        env = RabbitIOEnv(du_penalty=w, **base)
+        obs, _ = env.reset(seed=0, options={"x0": env.gait.x_plus})
+        v = env._original.evaluate(obs[:14])["v"]
+        rewards.append(env.step(a)[1])
+    box = env.action_scale
+    du = (a[:16] * box[:16]).reshape(4, 4, order="F") @ v + a[16:] * box[16:]
+    assert rewards[0] - rewards[1] == pytest.approx(3.0 * float(np.sum((du / box[16:]) ** 2)), rel=1e-9)
+    with pytest.raises(ValueError, match="du_penalty"):
+        RabbitIOEnv(du_penalty=-1.0)
+    venv = gym.make_vec("RabbitIO-v0", num_envs=2, du_penalty=1.0, **base)
+    assert not venv.unwrapped._fast
+    for kw in ({"du_penalty": 1.0}, {"action_map": "alpha_du"}):  # v of the stance state on a plant with motor states
+        env = RabbitIOEnv(**dict(base, plant="actuator_lag=0.005", **kw))
+        env.reset(seed=0, options={"x0": env.gait.x_plus})
+        assert np.isfinite(env.step(a)[1])

@@ -30,8 +30,9 @@ from rabbit_lab.pages import Page, rerender
 
 POLICY = "family-adaptive-damping"
 """The family policy of the page (an experiment policy, ``rl/policies/experiments``)."""
-AGAINST = ("scale3", "family-dr", "family-adaptive-inertial-s2-obs")
-"""Measured on the same plants: the specialist of the paper's largest mismatch, the domain-randomized baseline."""
+AGAINST = ("scale3", "family-dr", "family-adaptive-inertial-s2-obs", "family")
+"""Measured on the same plants: the specialist of the paper's largest mismatch, the domain-randomized baseline, and
+two residuals inside ``adaptive-io-inertial-s2`` (recipe ``family``: the one with the penalty on beta)."""
 SEED = 2027
 """The plant seed of the page (no recipe trains or selects on it)."""
 
@@ -304,7 +305,12 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
                 "`adaptive-io-inertial-s2` with the base's estimate (log s_hat, the damping, the lag, the estimate's "
                 "age) in its observation, trained at fine-tuning rates for 20 000 steps and selected on the same "
                 "validation plants (its checkpoint at 15 000 steps, the one that walks all 5 validation starts)."
-                if "family-adaptive-inertial-s2-obs" in lag["against"] else ""), ""]
+                if "family-adaptive-inertial-s2-obs" in lag["against"] else "")
+             + (" `family` (recipe `family`, seed 0) is the same residual with a penalty on beta (10 on the "
+                "normalized ||a_beta||^2: beta is the torque a correction adds along the orbit), a prior toward its "
+                "base, selected on the validation plants where the oracle walks (the goals' own plants: the second "
+                "validation plant is one the oracle falls on)."
+                if "family" in lag["against"] else ""), ""]
     n_lag = section(page, "1. The family of issue 27 (a motor lag on every plant)", lag, images[0])
     n_rig = section(page, "2. The same family without the lag (its own plants: the seed draws one number per "
                           "varied field)", rig, images[1])
@@ -340,7 +346,9 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
     page += [f"- Most family goals met: {', '.join(winners)} ({best[1]['met']} of {len(GOAL_ROWS)}). "
              f"The learned family policy `{pol}` meets {verdicts[pol]['met']}; the specialist `scale3` "
              f"{verdicts.get('scale3', {}).get('met', 'n/a')}; the domain-randomized `family-dr` "
-             f"{verdicts.get('family-dr', {}).get('met', 'n/a')}.",
+             f"{verdicts.get('family-dr', {}).get('met', 'n/a')}"
+             + (f"; the recipe `family`, issue 27's, {verdicts['family']['met']}" if "family" in verdicts else "")
+             + ".",
              f"- {on('loss_ratio_exact_median', 'The loss median (<= 2)')}; "
              f"{on('peak_torque_ratio_oracle_p90', 'the peak p90 (<= 1.2)')}. Walking every plant the oracle walks, "
              "with and without the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
@@ -348,11 +356,13 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
              "(one, two or eleven numbers); the learned controllers add a correction of the states alone (or, "
-             "`family-adaptive-inertial-s2-obs`, of the states and the base's estimate), which cannot tell the "
-             "plants of the family apart beyond what the base estimates. Learned residuals "
+             "`family-adaptive-inertial-s2-obs` and `family`, of the states and the base's estimate), which cannot "
+             "tell the plants of the family apart beyond what the base estimates. Learned residuals "
              "inside the estimator of the inertial parameters, started from the model and from scale 2, each with "
-             "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS` (on the validation "
-             "plants none beat its zero correction's loss).", ""]
+             "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS`; on the validation "
+             "plants none beat its zero correction's loss but `family` (and its variants), a residual with a prior "
+             "toward its base, selected where the oracle walks; on the lagging plants it compensates the lag and "
+             "pays in peak torque (the recipes' docstring).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
 

@@ -520,6 +520,7 @@ def family_section(lines, docs: Path) -> None:
               + ".", "",
               "![walk rate against each plant field, with the lag](family_quality/lag.png)", "",
               "![the same without the lag](family_quality/rigid.png)", ""]
+    family_recipe_section(lines, docs / "rl_runs" / "family")
     goals = data.get("goals") or {}
     if goals:
         from rabbit_lab.experiments.family_quality import GOAL_ROWS
@@ -532,6 +533,91 @@ def family_section(lines, docs: Path) -> None:
                            + (" (met)" if v["goals"][k]["met"] else " (missed)") for k, *_ in GOAL_ROWS],
                    f"{v['met']} of {len(GOAL_ROWS)}"], {"controller": name, **v})
         lines.append("")
+
+
+FAMILY_SWEEP = (("family-adaptive-inertial-s2-obs", 0.0), ("family-adaptive-inertial-s2-obs-bp1", 1.0), ("family", 10.0))
+"""Section 11's sweep of recipe ``family``'s penalty on beta, seed 0: (run directory under
+``docs/rl_runs/family``, beta_penalty); ``family`` itself is the last."""
+
+
+def _family_evals(d: Path) -> tuple[dict, list[dict]]:
+    st = json.loads((d / "state.json").read_text())
+    evs = [json.loads(x) for x in (d / "evals.jsonl").read_text().splitlines() if x.strip()]
+    return st, evs
+
+
+def family_recipe_section(lines, runs: Path) -> None:
+    """Section 11's recipe ``family`` over seeds (``runs/family/seedS``: the run's state and evaluations, and
+    ``test.json``, its measurement on the page's 100 test plants as an ``--add-against`` policy and the paper's
+    settings) and the sweep of its penalty on beta (:data:`FAMILY_SWEEP`)."""
+    from rabbit_lab.experiments.family_quality import GOAL_ROWS
+    from rl.recipes import FAMILY_GOALS
+
+    seeds = sorted(runs.glob("family/seed*/state.json"), key=lambda q: int(q.parent.name.removeprefix("seed")))
+    seeds = [q for q in seeds if (json.loads(q.read_text()).get("best") or None) is not None]
+    if not seeds:
+        return
+    from rl.recipes import VALIDATION_PLANTS, VALIDATION_SEED, get_recipe
+
+    rec = get_recipe("family")
+    ev0 = json.loads((seeds[0].parent / "evals.jsonl").read_text().splitlines()[0])
+    ow = ev0.get("oracle_walked") or []
+    where = (f" ({ev0['measures'].get('oracle_plants')} plants, {sum(o >= 200 for o in ow)} starts: the goals are "
+             "stated there)") if ow else ""
+    lines += ["**The recipe `family`** (`rl.recipes.EXPERIMENTS`, seed 0 shipped in `rl/policies/experiments`): "
+              f"the residual inside `{rec.env.base}` (the controller `adaptive-io-inertial-s2`, its estimate "
+              f"observed), a penalty of {rec.env.beta_penalty:g} on the normalized beta, fine-tuning rates, "
+              f"{rec.steps} steps evaluated every {rec.eval_every} on the {rec.perturbed + 1} validation starts and "
+              f"{VALIDATION_PLANTS} validation plants of seed {VALIDATION_SEED}, selected on those where the oracle "
+              f"walks{where}. `python scripts/train_rabbit_policies.py run family --seed S`; "
+              "the test columns are the 100 plants of seed 2027 of the tables above, each seed measured as one "
+              "more policy on their plants and starts (`rl.family_quality.add_against`), and the paper's settings "
+              "of `docs/family_quality.md` section 4. Validation: loss against the held exact correction (median, "
+              f"<= {FAMILY_GOALS['loss_ratio_exact']:g}) and the largest peak against the oracle's (<= "
+              f"{FAMILY_GOALS['peak_torque_ratio_oracle']:g}).", ""]
+    t = lines.table(["seed", "training [min]", "first validation goals: step", "selected step",
+                     "validation loss / exact", "validation peak max", *[text for _, text, _, _, _ in GOAL_ROWS],
+                     "paper's settings", "family goals"])
+    met_seeds = 0
+    for path in seeds:
+        d = path.parent
+        st = json.loads(path.read_text())
+        best = st["best"]
+        m = best.get("measures") or {}
+        test = json.loads((d / "test.json").read_text()) if (d / "test.json").exists() else None
+        cells, met = [], 0
+        for key, _, fam, bound, sign in GOAL_ROWS:
+            v = None if test is None else (test.get(fam) or {}).get(key)
+            ok = v is not None and (v >= bound if sign > 0 else v <= bound)
+            met += ok
+            cells.append("—" if v is None else (f"{100 * v:.0f} %" if key.startswith("walk") else fmt(v, ".3g"))
+                         + (" (met)" if ok else " (missed)"))
+        paper = None if test is None else (test.get("paper") or {}).get("all_met")
+        all_met = test is not None and met == len(GOAL_ROWS) and bool(paper)
+        met_seeds += all_met
+        first = st.get("first_core_goals") or {}
+        t.row([d.name.removeprefix("seed"), f"{st['wall_s'] / 60:.1f}", fmt(first.get("step"), "d"), best["step"],
+               fmt(m.get("loss_ratio_exact"), ".2f"), fmt(m.get("peak_torque_ratio_oracle_max"), ".3f"), *cells,
+               "—" if paper is None else ("met" if paper else "missed"),
+               "—" if test is None else ("met" if all_met else f"{met} of {len(GOAL_ROWS)}")],
+              {"seed": d.name, "selected_step": best["step"], "validation": m, "test": test, "all_met": all_met})
+    lines += ["", f"Seeds of `family` meeting the four family goals and the paper's settings on the test plants: "
+              f"{met_seeds} of {len(seeds)}.", ""]
+    lines.data["family_recipe"] = {"seeds": len(seeds), "seeds_met": met_seeds}
+    t = lines.table(["beta_penalty (seed 0)", "evaluations meeting the validation goals", "selected step",
+                     "validation loss / exact", "validation peak max"])
+    for name, weight in FAMILY_SWEEP:
+        d = runs / name / "seed0"
+        if not (d / "state.json").exists() or not (d / "evals.jsonl").exists():
+            continue
+        st, evs = _family_evals(d)
+        if not st.get("best"):
+            continue
+        m = st["best"].get("measures") or {}
+        n = sum(bool((e.get("measures") or {}).get("core_goals_met")) and e["success"] for e in evs)
+        t.row([f"{weight:g}", f"{n} of {len(evs)}", st["best"]["step"], fmt(m.get("loss_ratio_exact"), ".2f"),
+               fmt(m.get("peak_torque_ratio_oracle_max"), ".3f")], {"beta_penalty": weight, "run": name})
+    lines.append("")
 
 
 def training_table(lines, runs: Path, docs: Path):
