@@ -571,11 +571,12 @@ walks, and the same selected step 15 000, 2.04 and 1.28; its checkpoints 2.04-52
 and 12 500: 0.62 / 1.14, 0.64 / 1.11, 0.54 / 1.06. The residual tracks closer than its base (1.00), and than the
 held exact correction, at a higher peak (its base 1.03). On the 100 test plants (docs/family_quality.md) seed 0
 meets three of the four family goals: it walks 96 % of the plants the oracle walks with the lag (its base 97 %),
-its loss median without the lag is 0.85 x the held exact correction's (its base 1.11, the best of every
-controller measured), its saturation 0; its peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base
-1.12), and it meets the paper's settings. Its peak ratio follows the plant's lag (correlation 0.73 over the
-plants both walk): on the 24 of a lag over 6.5 ms where the oracle walks, it adds a median 0.23 (-0.02 to
-0.42) to its base's, which stays near 1, and the validation plants
+its loss median without the lag is 0.85 x the held exact correction's (the lowest of every controller measured;
+its base 1.11), its saturation 0; its peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base 1.12),
+and it meets the paper's settings. Without the lag it walks 86 % of the plants the oracle walks (its base 99 %;
+not a goal, which is stated with the lag). Its peak ratio follows the plant's lag (correlation 0.73 over the
+plants the oracle walks and it walks 20 steps, 76): on the 24 of those with a lag over 6.5 ms where its base walks
+too, it adds a median 0.23 (-0.02 to 0.42) to its base's, which stays near 1, and the validation plants
 counted hold one lag over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a
 lag over 6.5 ms (20-step walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.03. Variants of
 seed 0, each selected as ``family``: ``family-bp30`` and ``family-bp100`` (beta_penalty 30, 100) select 10 000 and
@@ -583,8 +584,9 @@ seed 0, each selected as ``family``: ``family-bp30`` and ``family-bp100`` (beta_
 ``family-sqrt`` and ``family-clip`` (the reward's loss transform) 17 500 and 7 500, 0.63 / 1.12 and 0.77 / 1.09,
 and 1.24 and 1.21; ``family-du10`` and ``family-du30`` (a penalty on the added torque alpha v + beta) fall from x+
 on the first validation plant at every evaluation to 7 500 and 10 000 steps and were stopped there. A residual
-trained on the tracking loss compensates the lag and pays for it in peak torque, whatever the weight of these
-priors; the oracle, the reference of the peak goal, does not compensate the lag. ``scale8`` (issue 27) is
+trained on the tracking loss compensates the lag and pays for it in peak torque, under each of these priors
+(seed 0; the ten-plant figures are ``docs/rl_runs/family/lag_check.json``); the oracle, the reference of the
+peak goal, does not compensate the lag. ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
@@ -712,7 +714,7 @@ def goals_met_count(measures: dict) -> int:
     from .quality import GOALS, QP_GOALS
 
     m = measures or {}
-    if "oracle_plants" in m:
+    if "oracle_plants" in m or "peak_torque_ratio_oracle_max" in m:  # a family's (before oracle_plants was kept too)
         pairs = (("loss_ratio_exact", FAMILY_GOALS["loss_ratio_exact"]),
                  ("peak_torque_ratio_oracle_max", FAMILY_GOALS["peak_torque_ratio_oracle"]),
                  ("saturated_fraction", FAMILY_GOALS["saturated_fraction"]))

@@ -117,3 +117,17 @@ def test_the_family_recipe_table_reads_its_runs_and_tolerates_a_partial_measurem
             if "seed" in r["data"]]
     assert [r["data"]["all_met"] for r in rows] == [True, False, False]
     assert page.data["family_recipe"] == {"seeds": 3, "seeds_met": 1}
+
+
+def test_a_seed_test_of_a_policy_the_family_page_measured_takes_the_pages_rows():
+    """``--seed-test`` of a policy on the page (recipe family's seed 0, shipped) walks nothing: its summaries and
+    paper's settings are the page's own, so section 11's seed 0 is the page's row."""
+    import json
+
+    from rabbit_lab.experiments.family_quality import seed_test
+
+    data = json.loads((ROOT / "docs" / "family_quality.json").read_text())["data"]
+    out = seed_test(str(ROOT / "rl" / "policies" / "experiments" / "family.pt"), data)
+    assert out["from_page"] == "family" and out["plants"] == 100
+    assert out["lag"] == data["lag"]["against"]["family"] and out["rigid"] == data["rigid"]["against"]["family"]
+    assert out["paper"] == data["paper_tests"]["rl:family"]

@@ -81,9 +81,13 @@ def test_selection_ranks_by_the_measures_the_goals_are_stated_in():
 
 
 def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
-    """The new ranking applied to the shipped seeds' own evaluations picks the checkpoint that was shipped."""
-    for name in RECIPES:
-        run = ROOT / "docs" / "rl_runs" / name / "seed0"
+    """The new ranking applied to the shipped seeds' own evaluations picks the checkpoint that was shipped (the
+    three recipes, and the experiment policies whose runs docs/rl_runs keeps)."""
+    runs = {name: ROOT / "docs" / "rl_runs" / name / "seed0" for name in RECIPES}
+    runs.update({"scale8": ROOT / "docs" / "rl_runs" / "curriculum" / "scale8" / "seed0"})
+    runs.update({name: ROOT / "docs" / "rl_runs" / "family" / name / "seed0"
+                 for name in ("family-adaptive-damping", "family-adaptive-inertial-s2-obs", "family")})
+    for name, run in runs.items():
         evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines() if x.strip()]
         best = max(evals, key=selection_key)
         assert best["step"] == load_policy(name).card["steps"], name

@@ -15,6 +15,14 @@ unless ``--no-paper-tests``); ``--add-reference NAME`` then walks one more refer
 ``--from-json LAG.json RIGID.json --add-reference adaptive-io-inertial --workers 2``, 25 min);
 ``--add-against POLICY`` walks one more policy there as an ``--against`` one
 (:func:`rl.family_quality.add_against`).
+
+Two modes measure a policy without writing the page (:func:`seed_test`, :func:`lag_check`):
+``--seed-test POLICY OUT.json`` walks one seed of a recipe (a ``.pt`` of its run, e.g.
+``runs/family/family/seed1/best.pt``) as an ``--against`` policy on the page's own plants and starts (the two
+saved results in ``family_quality.json``; ``--plants N`` the first N of them) and on the paper's settings, and
+writes its summaries (``docs/rl_runs/family/family/seedS/test.json``, read by ``docs/rl_results.md`` §11);
+``--lag-check OUT.json POLICY [POLICY ...]`` walks 20 steps from x+ on the validation stream's plants of a lag
+over 6.5 ms past the selection's four (no test plant), where recipe ``family``'s peak goal is missed.
 """
 from __future__ import annotations
 
@@ -360,11 +368,91 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              "tell the plants of the family apart beyond what the base estimates. Learned residuals "
              "inside the estimator of the inertial parameters, started from the model and from scale 2, each with "
              "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS`; on the validation "
-             "plants none beat its zero correction's loss but `family` (and its variants), a residual with a prior "
-             "toward its base, selected where the oracle walks; on the lagging plants it compensates the lag and "
-             "pays in peak torque (the recipes' docstring).", ""]
+             "plants none beat its zero correction's loss but `family` (and its variants `family-bp30`, `-bp100`, "
+             "`-sqrt`, `-clip`), a residual with a prior toward its base, selected where the oracle walks; on the "
+             "lagging plants it compensates the lag and pays in peak torque (the recipes' docstring).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
+
+
+def seed_test(policy: str, data: dict[str, Any], workers: int = 1, plants: int | None = None,
+              steps: int = 200, progress=None) -> dict[str, Any]:
+    """One policy (a shipped name or a ``.pt``) on the page's saved plants and starts (``data``, the page's
+    ``data``: ``lag`` and ``rigid``, the first ``plants`` of each if given) as an ``--against`` policy
+    (:func:`rl.family_quality.add_against`), and on the paper's settings (:func:`paper_tests`, ``steps`` as
+    there): ``{"policy", "plants", "plant_seed", "lag", "rigid", "paper"}`` with the two families' summaries
+    (:func:`rl.family_quality.summarize`'s keys) and the paper's record (``all_met``). A policy the page
+    measured already (its name among the ``--against`` ones) takes the page's own rows (``from_page``)."""
+    from rl.family_quality import add_against
+    from rl.policy import load_policy
+
+    out: dict[str, Any] = {"policy": str(policy)}
+    name = load_policy(policy).name
+    if name in data["lag"]["against"] and f"rl:{name}" in (data.get("paper_tests") or {}):  # on the page already
+        out.update({key: data[key]["against"][name] for key in ("lag", "rigid")}, plants=data["lag"]["plants"],
+                   plant_seed=data["lag"]["plant_seed"], paper=data["paper_tests"][f"rl:{name}"], from_page=name)
+        return out
+    for key in ("lag", "rigid"):
+        q = data[key]
+        if plants is not None:
+            q = dict(q, plants=int(plants), rows=q["rows"][:int(plants)])
+        got = add_against(q, str(policy), workers=workers, progress=progress)
+        out[key] = got["against"][got["added_against"][-1]]
+        out["plants"], out["plant_seed"] = got["plants"], got["plant_seed"]
+    name = f"rl:{policy}"
+    out["paper"] = paper_tests(Page("seed test"), [name], steps).get(name)
+    return out
+
+
+LAG_CHECK = {"plants": 10, "min_lag": 0.0065, "skip": 4, "draw": 60}
+""":func:`lag_check`'s plants: the first ``plants`` of a lag over ``min_lag`` [s] among ``draw`` plants of the
+validation stream (:data:`rl.recipes.VALIDATION_SEED`) past its first ``skip`` (the selection's)."""
+
+
+def lag_check(policies: list[str], family: str | None = None, steps: int = 20) -> dict[str, Any]:
+    """Each policy and its zero correction (``"zero"``, on the first policy's card: its base alone) on the
+    validation stream's lagging plants (:data:`LAG_CHECK`), ``steps`` steps from x+
+    (:func:`rl.quality.core_measures`): per policy the plants the oracle walks, those it walks, and the median
+    and largest peak torque against the oracle's over the plants it walks. ``family`` defaults to the first
+    policy's card's."""
+    import numpy as np
+
+    from rabbit_hzd.plant import parse_plant_family
+    from rl.policy import load_policy
+    from rl.quality import QualityConfig, core_measures
+    from rl.recipes import VALIDATION_SEED, _hold_of
+
+    c = LAG_CHECK
+    cards = {name: load_policy(name) for name in policies}
+    first = cards[policies[0]].env_kwargs
+    family = family or first["plant_family"]
+    specs = [sp for sp in parse_plant_family(family).sample(c["draw"], VALIDATION_SEED)[c["skip"]:]
+             if sp.actuator_lag > c["min_lag"]][:c["plants"]]
+    setting = {k: v for k, v in first.items() if k not in ("plant_family", "plant_seed")}
+    refs: dict = {}
+    out: dict[str, Any] = {"plants": [sp.text() for sp in specs], "steps": steps, "config": dict(c), "policies": {}}
+    cfg = QualityConfig(walk_steps=steps)
+    for name in [*policies, "zero"]:
+        rows = []
+        for sp in specs:
+            if name == "zero":
+                def act(x):
+                    return np.zeros(20)
+                kw = dict(setting, scale=sp.scale, plant=sp.text(scale=False) or None)
+            else:
+                act = cards[name].act
+                kw = dict({k: v for k, v in cards[name].env_kwargs.items() if k not in ("plant_family", "plant_seed")},
+                          scale=sp.scale, plant=sp.text(scale=False) or None)
+            m = core_measures(_hold_of(act, kw), act, kw, config=cfg, references=refs)
+            if m["oracle_walk_steps"] >= steps:
+                rows.append((m["walk"]["steps"] >= steps, m["peak_torque_ratio_oracle"]))
+        peaks = [pk for ok, pk in rows if ok and pk is not None]
+        card = {} if name == "zero" else cards[name].card
+        label = name if name == "zero" else str(card.get("name") or (card.get("recipe") or {}).get("name") or name)
+        out["policies"][label] = {"oracle_walks": len(rows), "walks": sum(ok for ok, _ in rows),
+                                 "peak_median": float(np.median(peaks)) if peaks else None,
+                                 "peak_max": float(max(peaks)) if peaks else None}
+    return out
 
 
 def main(argv=None) -> int:
@@ -389,11 +477,39 @@ def main(argv=None) -> int:
     ap.add_argument("--no-paper-tests", dest="paper_tests", action="store_false",
                     help="leave out section 4 (the paper's settings, about a minute per controller)")
     ap.add_argument("--render", action="store_true", help="re-render family_quality.md from its JSON")
+    ap.add_argument("--seed-test", dest="seed_test", nargs=2, metavar=("POLICY", "OUT"), default=None,
+                    help="measure POLICY (a .pt of a run) on the page's saved plants (the first --plants if fewer) "
+                         "and the paper's settings, write OUT (JSON); the page is not written")
+    ap.add_argument("--lag-check", dest="lag_check", nargs="+", metavar="OUT_OR_POLICY", default=None,
+                    help="OUT.json POLICY [POLICY ...]: each policy on the validation stream's lagging plants, "
+                         "--steps steps from x+ (at most 20); the page is not written")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     data_path, out = docs / "family_quality.json", docs / "family_quality.md"
     if args.render:
         return rerender(data_path, out, "family_quality_report")
+    if args.seed_test or args.lag_check:
+        from rl.policy import PolicyError
+
+        try:
+            if args.seed_test:
+                pol, dest = args.seed_test
+                data = json.loads(data_path.read_text())["data"]
+                res = seed_test(pol, data, workers=args.workers, plants=min(args.plants, data["lag"]["plants"]),
+                                steps=args.steps, progress=lambda m: print(m, file=sys.stderr))
+            else:
+                if len(args.lag_check) < 2:
+                    print("error: --lag-check takes OUT.json and at least one POLICY", file=sys.stderr)
+                    return 2
+                dest, pols = args.lag_check[0], args.lag_check[1:]
+                res = lag_check(pols, steps=min(args.steps, 20))
+        except (OSError, ValueError, KeyError, PolicyError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        Path(dest).parent.mkdir(parents=True, exist_ok=True)
+        Path(dest).write_text(json.dumps(res, indent=1) + "\n")
+        print(f"wrote {dest}")
+        return 0
     t0 = time.perf_counter()
     if args.from_json:
         if len(args.from_json) != 2:

@@ -25,7 +25,9 @@ Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_resul
    its ``scale3`` parents beside it), the method from scratch at scale 8 (``docs/rl_runs/curriculum/scale3-at8``)
    and ``scale3``'s actor with the box of larger scales.
 11. One correction for a family of plants (issue 27): the family measure of ``docs/family_quality.json``
-   (``python scripts/family_quality_report.py``), its tables and figures.
+   (``python scripts/family_quality_report.py``), its tables and figures; the seeds of recipe ``family``
+   (``docs/rl_runs/family/family/seedS``: each run's state and evaluations and ``test.json``, its
+   ``--seed-test``), the sweep of its penalty on beta and its ``--lag-check`` (``docs/rl_runs/family``).
 
 Nothing here trains; the numbers are those of the shipped policies and the run directories.
 """
@@ -618,6 +620,20 @@ def family_recipe_section(lines, runs: Path) -> None:
         t.row([f"{weight:g}", f"{n} of {len(evs)}", st["best"]["step"], fmt(m.get("loss_ratio_exact"), ".2f"),
                fmt(m.get("peak_torque_ratio_oracle_max"), ".3f")], {"beta_penalty": weight, "run": name})
     lines.append("")
+    path = runs / "lag_check.json"
+    if path.exists():  # python scripts/family_quality_report.py --lag-check OUT POLICY ...
+        lc = json.loads(path.read_text())
+        c = lc["config"]
+        lines += ["", f"Where the peak goal is missed: {len(lc['plants'])} plants of the validation stream (seed "
+                  f"{VALIDATION_SEED}, past the selection's {c['skip']}) of a lag over {1e3 * c['min_lag']:g} ms, "
+                  f"{lc['steps']} steps from x+ (no test plant; `python scripts/family_quality_report.py --lag-check "
+                  "OUT POLICY ...`); `zero` is the zero correction on the first policy's card, its base alone. "
+                  "Peak torque against the oracle's over the plants each walks.", ""]
+        t = lines.table(["policy (seed 0)", "walks (of the oracle's)", "peak / oracle, median", "largest"])
+        for name, r in lc["policies"].items():
+            t.row([name, f"{r['walks']} of {r['oracle_walks']}", fmt(r["peak_median"], ".2f"), fmt(r["peak_max"], ".2f")],
+                  {"policy": name, **r})
+        lines.append("")
 
 
 def training_table(lines, runs: Path, docs: Path):
