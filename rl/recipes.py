@@ -574,7 +574,11 @@ meets three of the four family goals: it walks 96 % of the plants the oracle wal
 its loss median without the lag is 0.85 x the held exact correction's (the lowest of every controller measured;
 its base 1.11), its saturation 0; its peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base 1.12),
 and it meets the paper's settings. Without the lag it walks 86 % of the plants the oracle walks (its base 99 %;
-not a goal, which is stated with the lag). Its peak ratio follows the plant's lag (correlation 0.73 over the
+not a goal, which is stated with the lag). Seeds 1 and 2 on the same plants (``docs/rl_runs/family``, each
+``test.json``): 99 % and 97 % walking, loss 0.75 and 0.77, peak p90 1.23 and 1.15, saturation 0, the paper's
+settings met; seed 2 meets all four family goals, the first learned family policy to, seeds 0 and 1 miss the
+peak: 1 of 3 seeds. The seeds' test peaks follow their validation peaks (1.14, 1.11, 1.06 against 1.28, 1.23,
+1.15). Its peak ratio follows the plant's lag (correlation 0.73 over the
 plants the oracle walks and it walks 20 steps, 76): on the 24 of those with a lag over 6.5 ms where its base walks
 too, it adds a median 0.23 (-0.02 to 0.42) to its base's, which stays near 1, and the validation plants
 counted hold one lag over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a
