@@ -582,7 +582,7 @@ peak: 1 of 3 seeds. The seeds' test peaks follow their validation peaks (1.14, 1
 plants the oracle walks and it walks 20 steps, 76): on the 24 of those with a lag over 6.5 ms where its base walks
 too, it adds a median 0.23 (-0.02 to 0.42) to its base's, which stays near 1, and the validation plants
 counted hold one lag over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a
-lag over 6.5 ms (20-step walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.03. Variants of
+lag over 6.5 ms (20-step walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.02. Variants of
 seed 0, each selected as ``family``: ``family-bp30`` and ``family-bp100`` (beta_penalty 30, 100) select 10 000 and
 20 000 steps, 0.59 / 1.14 and 0.60 / 1.11 on the validation plants, and 1.28 and 1.25 on the ten lagging ones;
 ``family-sqrt`` and ``family-clip`` (the reward's loss transform) 17 500 and 7 500, 0.63 / 1.12 and 0.77 / 1.09,
@@ -647,7 +647,7 @@ def _family_variants() -> dict[str, Recipe]:
         f"du_penalty {w}, a penalty on the torque the correction adds at the period start, alpha v(x) + beta in "
         "beta's box, beside family's on beta: family-bp30 and family-bp100 (seed 0) still add 0.23-0.26 to the "
         "median peak ratio on ten plants of the validation stream with a lag over 6.5 ms (1.25-1.28 against the "
-        "base's 1.03), so the peak is not beta's alone: on a lagging plant v is not near 0 and alpha v adds "
+        "base's 1.02), so the peak is not beta's alone: on a lagging plant v is not near 0 and alpha v adds "
         "torque")) for w in (10, 30)})
     out.update({f"family-{t}": _family_with(f"family-{t}", {"loss_transform": t}, (
         f"the reward's loss transform {t} in place of the method's log: family's residual tracks below the held "
