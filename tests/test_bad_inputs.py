@@ -396,7 +396,24 @@ def _family_page(t: Path, *args: str) -> int:
     return main(["--docs", str(t / "docs"), *args])
 
 
+def _family_mode(t: Path, *args: str) -> int:
+    """scripts/family_quality_report.py's --seed-test / --lag-check on a copy of the shipped page's data in
+    ``t/docs``; 99 if the mode wrote its output ``t/out.json`` although it failed."""
+    from rabbit_lab.experiments.family_quality import main
+
+    _write(t / "docs" / "family_quality.json", (ROOT / "docs" / "family_quality.json").read_text())
+    rc = main(["--docs", str(t / "docs"), *[a.replace("OUT", str(t / "out.json")) for a in args]])
+    return 99 if rc and (t / "out.json").exists() else rc
+
+
 OTHER_ROWS = [
+    # --seed-test, --lag-check: an unknown policy, a policy of another setting, no policy (nothing walked or written)
+    ("family-page-seed-test-unknown-policy", lambda t: _family_mode(t, "--seed-test", "nosuch.pt", "OUT"), 2,
+     "no policy", ["docs/family_quality.json"]),
+    ("family-page-seed-test-other-setting", lambda t: _family_mode(t, "--seed-test", "sat45", "OUT"), 2,
+     "sat45", ["docs/family_quality.json"]),
+    ("family-page-lag-check-no-policy", lambda t: _family_mode(t, "--lag-check", "OUT"), 2,
+     "--lag-check takes OUT.json and at least one POLICY", ["docs/family_quality.json"]),
     # --add-reference, --add-against: without saved results, an unknown reference, one measured already
     # (nothing walked)
     ("family-page-add-reference-alone", lambda t: _family_page(t, "--add-reference", "adaptive-io-inertial"), 2,
