@@ -17,6 +17,22 @@ PERTURB_EVAL = (0.01, 0.05)
 """Std of the perturbed starts: joint angles [rad], joint rates [rad/s]."""
 
 
+def _walk_env(env_kwargs: dict, max_steps: int):
+    """The environment of the walking evaluation: ``env_kwargs`` as walks of ``max_steps`` steps, no torque
+    noise, the evaluation's perturbation (:data:`PERTURB_EVAL`)."""
+    from .rabbit_env import RabbitIOEnv
+
+    return RabbitIOEnv(**dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
+                              init_noise=list(PERTURB_EVAL)))
+
+
+def _reset_start(env, k: int) -> np.ndarray:
+    """Start ``k`` of the evaluation (reset seed 10 000 + k; x+ for ``k == 0``, perturbed after): its observation.
+    On a plant family each reset draws the stream's next plant, so the k-th start is on its k-th plant."""
+    obs, _ = env.reset(seed=10_000 + k, options={"x0": env.gait.x_plus} if k == 0 else None)
+    return obs
+
+
 def walk_score(agent_act: Callable[[np.ndarray], np.ndarray], env_kwargs: dict, n_perturbed: int,
                max_steps: int = WALK_STEPS, stop_early: bool = True) -> dict:
     """Steps walked (of ``max_steps``) from x+ and from ``n_perturbed`` perturbed starts.
@@ -39,16 +55,11 @@ def walk_score(agent_act: Callable[[np.ndarray], np.ndarray], env_kwargs: dict, 
         ``success`` (every start walked ``max_steps``), ``rms_y`` [rad] and ``peak_torque``
         [N m] of the walk from x+ (at the ends of the agent periods).
     """
-    from .rabbit_env import RabbitIOEnv
-
-    kw = dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
-              init_noise=list(PERTURB_EVAL))
-    env = RabbitIOEnv(**kw)
+    env = _walk_env(env_kwargs, max_steps)
     walked, reasons = [], []
     y2, peak = [], 0.0
     for k in range(n_perturbed + 1):
-        options = {"x0": env.gait.x_plus} if k == 0 else None
-        obs, _ = env.reset(seed=10_000 + k, options=options)
+        obs = _reset_start(env, k)
         steps = 0
         for target in (20, max_steps):  # stop early on a policy that cannot walk 20 steps
             while True:
@@ -81,16 +92,13 @@ def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS
     """
     from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
 
-    from .rabbit_env import NX, RabbitIOEnv
+    from .rabbit_env import NX
 
-    kw = dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
-              init_noise=list(PERTURB_EVAL))
-    env = RabbitIOEnv(**kw)
+    env = _walk_env(env_kwargs, max_steps)
     ctl = named_controller("oracle", epsilon=env.epsilon, a=env.a, torque_limit=env_kwargs.get("torque_limit"))
     out = []
     for k in range(n_perturbed + 1):
-        options = {"x0": env.gait.x_plus} if k == 0 else None
-        obs, _ = env.reset(seed=10_000 + k, options=options)
+        obs = _reset_start(env, k)
         spec = env.plant_spec
         loop = build_closed_loop(env.gait, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step()))
         out.append(int(loop.run(np.asarray(obs[:NX], float), steps=max_steps, record=False).steps_completed))
