@@ -56,6 +56,8 @@ class EnvConfig:
     """A stance phase longer than this is a fall [s]."""
     action_scale: Any = None
     """The 20 half-widths of the action box (None: from the exact correction, see the Action space)."""
+    box_fraction: float = 1.0
+    """The default action box's half-widths times this, in (0, 1] (a smaller residual; unused with ``action_scale``)."""
     loss_scale: float | None = None
     """c of the reward [rad^2/s^4] (None: the uncorrected controller's mean loss over its first step)."""
     loss_clip: float = 4.0

@@ -264,7 +264,9 @@ class RabbitIOEnv(gym.Env):
     :func:`box_reference_scale`), so the exact correction needs at most 2/3 of
     the box and the box's corners are still near it: a learner that pushes
     actions to the bounds (as DDPG's critic extrapolation does early on) stays
-    within 1.5 times the right correction.  Pass the 20 numbers of a trained
+    within 1.5 times the right correction; ``box_fraction`` in (0, 1] shrinks that
+    default box (a smaller residual, for a base that holds most of the correction
+    already).  Pass the 20 numbers of a trained
     policy's card to keep its map on another gait.  Use
     :meth:`action_to_correction` / :meth:`correction_to_action`.
 
@@ -387,6 +389,10 @@ class RabbitIOEnv(gym.Env):
         fall_penalty, contact_weight, contact_margin = c.fall_penalty, c.contact_weight, c.contact_margin
         loss_transform, loss_floor, action_penalty = c.loss_transform, c.loss_floor, c.action_penalty
         beta_penalty, du_penalty = c.beta_penalty, c.du_penalty
+        self.box_fraction = box_fraction = _positive("box_fraction", c.box_fraction)
+        if box_fraction > 1.0:
+            raise ValueError(f"box_fraction must be in (0, 1] (the default box is sized for the exact correction; "
+                             f"give action_scale for a larger one), got {c.box_fraction!r}")
         v_noise, action_map, loss_metric, check = c.v_noise, c.action_map, c.loss_metric, c.check
         if c.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {c.law!r}")
@@ -497,6 +503,7 @@ class RabbitIOEnv(gym.Env):
                     self._use_plant(spec)
                     boxes.append(self._default_action_scale())
                 self.action_scale = np.max(boxes, axis=0)
+            self.action_scale = self.action_scale * box_fraction
         else:
             arr = action_scale_vector(action_scale)
             if arr is None:

@@ -461,8 +461,8 @@ EXPERIMENTS: dict[str, Recipe] = {
         "family-adaptive-inertial-obs): on a plant without a lag the base is near its held exact correction "
         "and the loss has nothing to gain; with a lag, a residual of the states alone cannot tell a lagging "
         "plant from a rigid one, the estimate's lag can"),
-    "family": _family_tuning_recipe(
-        "family", "adaptive-inertial-s2-obs",
+    "family-box100": _family_tuning_recipe(
+        "family-box100", "adaptive-inertial-s2-obs",
         "family-adaptive-inertial-s2-obs (the correction inside adaptive-io-inertial-s2, its estimate observed) "
         "with a penalty on beta, the torque the correction adds along the orbit (beta_penalty 10 on the "
         "normalized action's ||a_beta||^2; the method's 0.1 on alpha kept): a prior toward the base, which "
@@ -560,37 +560,50 @@ goals, its base 4. Its seeds 1 and 2 (5.0 and 4.5 min) select step 20 000 (loss 
 7 500 (12.9, 1.28), each walking all 5 validation starts; no seed meets the validation goals. Those figures are
 of the former selection, which asked the policy to walk every validation start and plant; the second of each is one
 the oracle falls on at once (scale 3.28 with a 6.4 ms lag), and the goals are stated on the plants where the oracle
-walks. The selection now judges walking and the measures there (:func:`family_walk_score`, :func:`family_measures`:
-3 plants, 4 starts), where the zero correction of ``adaptive-inertial-s2-obs`` scores 1.00 and 1.03. ``family`` is
-issue 27's recipe: ``family-adaptive-inertial-s2-obs`` with ``beta_penalty`` 10, a prior toward that base. The sweep
-of the weight, seed 0, under the new selection: at 0 (``family-adaptive-inertial-s2-obs`` trained again: the same
-walks, and the same selected step 15 000, 2.04 and 1.28; its checkpoints 2.04-52.3 and 1.21-1.40) and at 1
-(1.27-326 and 1.10-3.13) no evaluation meets the validation goals; at 10 every one from step 7 500 does, with
-0.62-1.04 and 1.09-1.15. Seeds 0,
-1, 2 of ``family`` (5.5, 5.5 and 6.0 min, two at a time on the 2 cores) meet them first at 7 500 and select 15 000, 12 500
-and 12 500: 0.62 / 1.14, 0.64 / 1.11, 0.54 / 1.06. The residual tracks closer than its base (1.00), and than the
-held exact correction, at a higher peak (its base 1.03). On the 100 test plants (docs/family_quality.md) seed 0
-meets three of the four family goals: it walks 96 % of the plants the oracle walks with the lag (its base 97 %),
-its loss median without the lag is 0.85 x the held exact correction's (the lowest of every controller measured;
-its base 1.11), its saturation 0; its peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base 1.12),
-and it meets the paper's settings. Without the lag it walks 86 % of the plants the oracle walks (its base 99 %;
-not a goal, which is stated with the lag). Seeds 1 and 2 on the same plants (``docs/rl_runs/family``, each
-``test.json``): 99 % and 97 % walking, loss 0.75 and 0.77, peak p90 1.23 and 1.15, saturation 0, the paper's
-settings met; seed 2 meets all four family goals, the first learned family policy to, seeds 0 and 1 miss the
-peak: 1 of 3 seeds. The seeds' test peaks follow their validation peaks (1.14, 1.11, 1.06 against 1.28, 1.23,
-1.15). Its peak ratio follows the plant's lag (correlation 0.73 over the
-plants the oracle walks and it walks 20 steps, 76): on the 24 of those with a lag over 6.5 ms where its base walks
-too, it adds a median 0.23 (-0.02 to 0.42) to its base's, which stays near 1, and the validation plants
-counted hold one lag over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a
-lag over 6.5 ms (20-step walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.02. Variants of
-seed 0, each selected as ``family``: ``family-bp30`` and ``family-bp100`` (beta_penalty 30, 100) select 10 000 and
-20 000 steps, 0.59 / 1.14 and 0.60 / 1.11 on the validation plants, and 1.28 and 1.25 on the ten lagging ones;
-``family-sqrt`` and ``family-clip`` (the reward's loss transform) 17 500 and 7 500, 0.63 / 1.12 and 0.77 / 1.09,
-and 1.24 and 1.21; ``family-du10`` and ``family-du30`` (a penalty on the added torque alpha v + beta) fall from x+
-on the first validation plant at every evaluation to 7 500 and 10 000 steps and were stopped there. A residual
-trained on the tracking loss compensates the lag and pays for it in peak torque, under each of these priors
-(seed 0; the ten-plant figures are ``docs/rl_runs/family/lag_check.json``); the oracle, the reference of the
-peak goal, does not compensate the lag. ``scale8`` (issue 27) is
+walks. The selection now judges walking and the measures there (:func:`family_walk_score`, :func:`family_measures`: 3
+plants, 4 starts), where the zero correction of ``adaptive-inertial-s2-obs`` scores 1.00 and 1.03. ``family-box100``
+(issue 27's recipe ``family`` before its action box was shrunk) is ``family-adaptive-inertial-s2-obs`` with
+``beta_penalty`` 10, a prior toward that base. The sweep of the weight, seed 0, under the new selection: at 0
+(``family-adaptive-inertial-s2-obs`` trained again: the same walks, and the same selected step 15 000, 2.04 and 1.28;
+its checkpoints 2.04-52.3 and 1.21-1.40) and at 1 (1.27-326 and 1.10-3.13) no evaluation meets the validation goals;
+at 10 every one from step 7 500 does, with 0.62-1.04 and 1.09-1.15. Seeds 0, 1, 2 of ``family-box100`` (5.5, 5.5 and
+6.0 min, two at a time on the 2 cores) meet them first at 7 500 and select 15 000, 12 500 and 12 500: 0.62 / 1.14,
+0.64 / 1.11, 0.54 / 1.06. The residual tracks closer than its base (1.00), and than the held exact correction, at a
+higher peak (its base 1.03). On the 100 test plants (docs/family_quality.md) seed 0 meets three of the four family
+goals: it walks 96 % of the plants the oracle walks with the lag (its base 97 %), its loss median without the lag is
+0.85 x the held exact correction's (the lowest of every controller measured; its base 1.11), its saturation 0; its
+peak p90 with the lag is 1.28 x the oracle's (goal 1.2, its base 1.12), and it meets the paper's settings. Without
+the lag it walks 86 % of the plants the oracle walks (its base 99 %; not a goal, which is stated with the lag). Seeds
+1 and 2 on the same plants (``docs/rl_runs/family``, each ``test.json``): 99 % and 97 % walking, loss 0.75 and 0.77,
+peak p90 1.23 and 1.15, saturation 0, the paper's settings met; seed 2 meets all four family goals, the first learned
+family policy to, seeds 0 and 1 miss the peak: 1 of 3 seeds. The seeds' test peaks follow their validation peaks
+(1.14, 1.11, 1.06 against 1.28, 1.23, 1.15). Its peak ratio follows the plant's lag (correlation 0.73 over the plants
+the oracle walks and it walks 20 steps, 76): on the 24 of those with a lag over 6.5 ms where its base walks too, it
+adds a median 0.23 (-0.02 to 0.42) to its base's, which stays near 1, and the validation plants counted hold one lag
+over 1 ms (4.3 ms). On ten plants of the validation stream past the selection's four with a lag over 6.5 ms (20-step
+walks from x+, no test plant) its median peak ratio is 1.28, its base's 1.02. Variants of seed 0, each selected as
+``family-box100``: ``family-bp30`` and ``family-bp100`` (beta_penalty 30, 100) select 10 000 and 20 000 steps, 0.59 /
+1.14 and 0.60 / 1.11 on the validation plants, and 1.28 and 1.25 on the ten lagging ones; ``family-sqrt`` and
+``family-clip`` (the reward's loss transform) 17 500 and 7 500, 0.63 / 1.12 and 0.77 / 1.09, and 1.24 and 1.21;
+``family-du10`` and ``family-du30`` (a penalty on the added torque alpha v + beta) fall from x+ on the first
+validation plant at every evaluation to 7 500 and 10 000 steps and were stopped there. A residual trained on the
+tracking loss compensates the lag and pays for it in peak torque, under each of these priors (seed 0; the ten-plant
+figures are ``docs/rl_runs/family/lag_check.json``); the oracle, the reference of the peak goal, does not compensate
+the lag. ``family`` is issue 27's recipe: ``family-box100`` in a quarter of its action box (``box_fraction`` 0.25,
+the box of a 12.5 % mismatch; the base's estimate already holds the masses, so the residual needs little room, and
+the box bounds the torque it can add). Chosen on the validation stream (no test plant) from seed-0 runs: half the box
+(``family-box50``) selects 12 500 steps, 0.59 / 1.07, a quarter 12 500, 0.62 / 1.04, and on the ten lagging plants
+their median peak ratio is 1.14 and 1.10 (``family-box100`` 1.28). A run repeats on one machine, not on another (the
+training's floating point; a given policy's walks repeat): seeds 0, 1, 2 of ``family`` trained again on another (5.7,
+5.6 and 5.5 min, two at a time on the 2 cores) meet the validation goals from step 2 500 and select 20 000, 17 500
+and 20 000: 0.74 / 1.06, 0.65 / 1.05, 0.66 / 1.05; seed 0 (shipped) has 1.14 on the ten lagging plants, its base
+1.02. On the 100 test plants (docs/family_quality.md for seed 0, ``--seed-test`` for seeds 1 and 2, each
+``test.json`` in ``docs/rl_runs/family/family``) seeds 0, 1, 2 walk 97 %, 99 % and 99 % of the plants the oracle
+walks with the lag (the base 97 %), with the loss median without the lag 0.90, 0.82 and 0.89 x the held exact
+correction's (the base 1.11), peak p90 1.14, 1.13 and 1.13 x the oracle's (goal 1.2; the base 1.12), saturation 0,
+and the paper's settings met: 3 of 3 seeds meet the four family goals, trained in 11.1 min on the 2 cores (5.7 + 5.5:
+two at a time). Without the lag they walk 97 %, 99 % and 99 % of the plants the oracle walks (``family-box100`` 86 %,
+the base 99 %). ``scale8`` (issue 27) is
 the scale curriculum: 3 of 3 seeds meet the 20-step goals at scale 8 (seed 0 shipped); ``scale3-model`` (issue 28)
 trains a correction that is a model (alpha identified), for the CLF-QP; ``scale3-qp10``, ``scale3-qp`` (issue 28)
 train with the CLF-QP in the loop (``scale3-qp`` is shipped in ``rl/policies/experiments``), ``scale3-qp155`` the
@@ -625,35 +638,52 @@ sat45's recipe at 40 N m (issue 27; seed 1 shipped). Measured, not tuned to a pa
 77-117 % off the exact one after 20 000 steps (exploration in v at 2 rad/s^2; at 6 rad/s^2 it fell more)."""
 
 
-_FAMILY_PEAK = ("family's seed 0 meets three of the four family goals on the test plants and misses the peak (p90 "
-                "1.28 x the oracle's, its base 1.12), the residual adding a median 0.23 to the peak ratio on the "
-                "plants of a lag over 6.5 ms, where its base stays near 1")
+_FAMILY_PEAK = ("family-box100's seed 0 meets three of the four family goals on the test plants and misses the peak "
+                "(p90 1.28 x the oracle's, its base 1.12), the residual adding a median 0.23 to the peak ratio on "
+                "the plants of a lag over 6.5 ms, where its base stays near 1")
 
 
 def _family_with(name: str, env: dict, why: str) -> Recipe:
-    """Recipe ``family`` with ``env`` merged into its environment, named ``name``; ``why`` its changes' line."""
-    fam = EXPERIMENTS["family"]
+    """Recipe ``family-box100`` (``family`` with the full action box) with ``env`` merged into its environment,
+    named ``name``; ``why`` its changes' line."""
+    fam = EXPERIMENTS["family-box100"]
     return fam.replace(name=name, env=env, changes=fam.changes[:-1] + (why,) + fam.changes[-1:])
 
 
+_FAMILY_BOX = 0.25
+"""Recipe ``family``'s ``box_fraction``: the action box a quarter of ``family-box100``'s."""
+
+
 def _family_variants() -> dict[str, Recipe]:
-    """The variants of recipe ``family`` tried against its missed peak goal (issue 27): ``family-bp30`` and
-    ``family-bp100`` (a stronger penalty on beta), ``family-du10`` and ``family-du30`` (a penalty on the added
-    torque), ``family-sqrt`` and ``family-clip`` (the reward's loss transform)."""
+    """Issue 27's recipe ``family`` (``family-box100`` in a quarter of its action box) and the variants of
+    ``family-box100`` tried against its missed peak goal: ``family-bp30`` and ``family-bp100`` (a stronger penalty on
+    beta), ``family-du10`` and ``family-du30`` (a penalty on the added torque), ``family-sqrt`` and ``family-clip``
+    (the reward's loss transform), ``family-box50`` (half its action box)."""
     out = {f"family-bp{w}": _family_with(f"family-bp{w}", {"beta_penalty": float(w)}, (
-        f"beta_penalty {w} in place of family's 10: {_FAMILY_PEAK}; a stronger prior toward the base"))
+        f"beta_penalty {w} in place of family-box100's 10: {_FAMILY_PEAK}; a stronger prior toward the base"))
         for w in (30, 100)}
     out.update({f"family-du{w}": _family_with(f"family-du{w}", {"du_penalty": float(w)}, (
         f"du_penalty {w}, a penalty on the torque the correction adds at the period start, alpha v(x) + beta in "
-        "beta's box, beside family's on beta: family-bp30 and family-bp100 (seed 0) still add 0.23-0.26 to the "
-        "median peak ratio on ten plants of the validation stream with a lag over 6.5 ms (1.25-1.28 against the "
-        "base's 1.02), so the peak is not beta's alone: on a lagging plant v is not near 0 and alpha v adds "
+        "beta's box, beside family-box100's on beta: family-bp30 and family-bp100 (seed 0) still add 0.23-0.26 to "
+        "the median peak ratio on ten plants of the validation stream with a lag over 6.5 ms (1.25-1.28 against "
+        "the base's 1.02), so the peak is not beta's alone: on a lagging plant v is not near 0 and alpha v adds "
         "torque")) for w in (10, 30)})
     out.update({f"family-{t}": _family_with(f"family-{t}", {"loss_transform": t}, (
-        f"the reward's loss transform {t} in place of the method's log: family's residual tracks below the held "
-        "exact correction's loss (0.85 x on the test plants without the lag) at the price of the peak on the "
+        f"the reward's loss transform {t} in place of the method's log: family-box100's residual tracks below the "
+        "held exact correction's loss (0.85 x on the test plants without the lag) at the price of the peak on the "
         "lagging ones; the log rewards every halving of the loss alike, however small the loss already is, the "
         "square root and the clipped linear loss (the paper's) less and less as it shrinks")) for t in ("sqrt", "clip")})
+    box = ("the action box {f:g} x family-box100's (box_fraction {f:g}; the box of a {pct:g} % mismatch): "
+           f"{_FAMILY_PEAK}, under each prior on the action tried (beta_penalty 10-100, the loss transforms); the "
+           "base's estimate already holds the masses, so the residual needs little room, and a smaller box bounds "
+           "the torque it can add on a lagging plant")
+    out["family-box50"] = _family_with("family-box50", {"box_fraction": 0.5}, box.format(f=0.5, pct=25))
+    out["family"] = _family_with("family", {"box_fraction": _FAMILY_BOX}, box.format(f=_FAMILY_BOX, pct=12.5) + (
+        "; chosen on the validation stream, no test plant: on the ten plants of a lag over 6.5 ms a seed-0 run's "
+        "median peak ratio was 1.10 at a quarter of the box and 1.14 at half of it (family-box100 1.28, the base "
+        "1.02), with the validation loss 0.62 and 0.59 x the held exact correction's (family-box100 0.62); a run "
+        "repeats on one machine, not on another (the training's floating point; the walks of a given policy repeat), "
+        "and seed 0 trained again on another (shipped) has 1.14 there and 0.74"))
     return out
 
 

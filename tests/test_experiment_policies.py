@@ -240,9 +240,9 @@ def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_fal
 
 def test_the_family_policy_tracks_closer_than_its_base_within_the_peak_goal():
     """Issue 27's family recipe (docs/family_quality.md): the residual inside adaptive-io-inertial-s2 with a
-    penalty on beta. On the fourth validation plant without its lag (the goal's loss is stated there) its
-    20-step loss is well under the held exact correction's, where its base alone is at it, and its peak torque
-    stays within the goal's 1.2 x the oracle's."""
+    penalty on beta, in a quarter of the default action box. On the fourth validation plant without its lag (the
+    goal's loss is stated there) its 20-step loss is well under the held exact correction's, where its base alone
+    is at it, and its peak torque stays within the goal's 1.2 x the oracle's."""
     import dataclasses
 
     import numpy as np
@@ -253,6 +253,10 @@ def test_the_family_policy_tracks_closer_than_its_base_within_the_peak_goal():
 
     pol = load_policy("family")
     assert pol.base == "adaptive-inertial-s2-obs" and pol.card["recipe"]["env"]["beta_penalty"] == 10.0
+    assert pol.card["recipe"]["env"]["box_fraction"] == 0.25
+    full = load_policy("family-box100")  # the same recipe in the full box, on the same reference plants
+    np.testing.assert_allclose(pol.card["env_kwargs"]["action_scale"],
+                               0.25 * np.asarray(full.card["env_kwargs"]["action_scale"]), rtol=1e-12)
     kw = validation_settings(pol.env_kwargs)[3]
     spec = parse_plant(kw["plant"], scale=kw["scale"])
     kw = dict(kw, plant=dataclasses.replace(spec, actuator_lag=0.0).text(scale=False))
@@ -267,3 +271,31 @@ def test_the_family_policy_tracks_closer_than_its_base_within_the_peak_goal():
     assert got["loss_ratio_exact"] < 0.8 and base["loss_ratio_exact"] > 0.9, (got["loss_ratio_exact"],
                                                                               base["loss_ratio_exact"])
     assert got["peak_torque_ratio_oracle"] <= 1.2
+
+
+def test_the_family_policy_adds_less_peak_torque_on_a_lagging_plant_than_in_the_full_box():
+    """Issue 27: recipe ``family`` is ``family-box100`` in a quarter of its action box, chosen because the full box's
+    residual pays for the motor lag in peak torque. On a lagging plant of the validation stream (the lag check's
+    third, a 7.2 ms lag; no test plant) both walk 20 steps from x+; the quarter box's peak stays within the goal's
+    1.2 x the oracle's, the full box's does not."""
+    import json
+    from pathlib import Path
+
+    from rabbit_hzd.plant import parse_plant
+    from rl.quality import QualityConfig, core_measures
+    from rl.recipes import _hold_of
+
+    lag_check = Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "lag_check.json"
+    text = json.loads(lag_check.read_text())["plants"][2]
+    spec = parse_plant(text)
+    assert spec.actuator_lag > 0.0065
+    refs: dict = {}
+    peaks = {}
+    for name in ("family", "family-box100"):
+        pol = load_policy(name)
+        kw = dict({k: v for k, v in pol.env_kwargs.items() if k not in ("plant_family", "plant_seed")},
+                  scale=spec.scale, plant=spec.text(scale=False))
+        m = core_measures(_hold_of(pol.act, kw), pol.act, kw, config=QualityConfig(walk_steps=20), references=refs)
+        assert m["walk"]["steps"] == 20 and m["oracle_walk_steps"] >= 20, name
+        peaks[name] = m["peak_torque_ratio_oracle"]
+    assert peaks["family"] <= 1.2 < peaks["family-box100"], peaks

@@ -86,7 +86,7 @@ def test_the_shipped_runs_select_the_same_checkpoint_under_the_goal_measures():
     runs = {name: ROOT / "docs" / "rl_runs" / name / "seed0" for name in RECIPES}
     runs.update({"scale8": ROOT / "docs" / "rl_runs" / "curriculum" / "scale8" / "seed0"})
     runs.update({name: ROOT / "docs" / "rl_runs" / "family" / name / "seed0"
-                 for name in ("family-adaptive-damping", "family-adaptive-inertial-s2-obs", "family")})
+                 for name in ("family-adaptive-damping", "family-adaptive-inertial-s2-obs", "family-box100", "family")})
     for name, run in runs.items():
         evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines() if x.strip()]
         best = max(evals, key=selection_key)

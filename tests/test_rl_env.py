@@ -227,11 +227,21 @@ def test_non_finite_end_state_gives_the_last_finite_observation(monkeypatch):
     ({"init_noise": -0.1}, "init_noise"), ({"init_noise": [1, 2, 3]}, "init_noise"),
     ({"torque_noise": float("nan")}, "torque_noise"), ({"gait": "no_such_gait"}, "gait"),
     ({"gait": 3}, "gait"), ({"action_scale": [1.0] * 19}, "action_scale"),
-    ({"loss_scale": -1}, "loss_scale"),
+    ({"loss_scale": -1}, "loss_scale"), ({"box_fraction": 0.0}, "box_fraction"),
+    ({"box_fraction": 1.5}, "box_fraction"), ({"box_fraction": float("nan")}, "box_fraction"),
 ])
 def test_bad_kwargs_name_the_argument(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name}\b"):
         RabbitIOEnv(**kwargs)
+
+
+def test_box_fraction_shrinks_the_default_box_and_is_stored(env3):
+    """box_fraction f multiplies every half-width of the default box; the stored action_scale is the shrunk box,
+    so an env rebuilt from the resolved kwargs has the same box (and does not shrink it twice)."""
+    small = RabbitIOEnv(scale=3.0, box_fraction=0.25)
+    np.testing.assert_allclose(small.action_scale, 0.25 * env3.action_scale, rtol=1e-12)
+    again = RabbitIOEnv(**small.resolved_kwargs())
+    np.testing.assert_array_equal(again.action_scale, small.action_scale)
 
 
 def test_bad_actions_and_reset_options_are_refused(env3):

@@ -22,7 +22,7 @@ Two modes measure a policy without writing the page (:func:`seed_test`, :func:`l
 saved results in ``family_quality.json``; ``--plants N`` the first N of them) and on the paper's settings, and
 writes its summaries (``docs/rl_runs/family/family/seedS/test.json``, read by ``docs/rl_results.md`` §11);
 ``--lag-check OUT.json POLICY [POLICY ...]`` walks 20 steps from x+ on the validation stream's plants of a lag
-over 6.5 ms past the selection's four (no test plant), where recipe ``family``'s peak goal is missed.
+over 6.5 ms past the selection's four (no test plant), where recipe ``family-box100``'s peak goal is missed.
 """
 from __future__ import annotations
 
@@ -38,9 +38,10 @@ from rabbit_lab.pages import Page, rerender
 
 POLICY = "family-adaptive-damping"
 """The family policy of the page (an experiment policy, ``rl/policies/experiments``)."""
-AGAINST = ("scale3", "family-dr", "family-adaptive-inertial-s2-obs", "family")
+AGAINST = ("scale3", "family-dr", "family-adaptive-inertial-s2-obs", "family-box100", "family")
 """Measured on the same plants: the specialist of the paper's largest mismatch, the domain-randomized baseline, and
-two residuals inside ``adaptive-io-inertial-s2`` (recipe ``family``: the one with the penalty on beta)."""
+three residuals inside ``adaptive-io-inertial-s2`` (``family-box100``: with the penalty on beta; recipe ``family``:
+the same in a quarter of its action box)."""
 SEED = 2027
 """The plant seed of the page (no recipe trains or selects on it)."""
 
@@ -314,10 +315,14 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
                 "age) in its observation, trained at fine-tuning rates for 20 000 steps and selected on the same "
                 "validation plants (its checkpoint at 15 000 steps, the one that walks all 5 validation starts)."
                 if "family-adaptive-inertial-s2-obs" in lag["against"] else "")
-             + (" `family` (recipe `family`, seed 0) is the same residual with a penalty on beta (10 on the "
-                "normalized ||a_beta||^2: beta is the torque a correction adds along the orbit), a prior toward its "
-                "base, selected on the validation plants where the oracle walks (the goals' own plants: the second "
+              + (" `family-box100` (recipe of the same name, seed 0) is the same residual with a penalty on beta (10 "
+                "on the normalized ||a_beta||^2: beta is the torque a correction adds along the orbit), a prior toward "
+                "its base, selected on the validation plants where the oracle walks (the goals' own plants: the second "
                 "validation plant is one the oracle falls on)."
+                if "family-box100" in lag["against"] else "")
+             + (" `family` (recipe `family`, issue 27's, seed 0) is `family-box100` in a quarter of its action box "
+                "(`box_fraction` 0.25), chosen on the validation stream's lagging plants, where it adds less to its "
+                "base's peak torque."
                 if "family" in lag["against"] else ""), ""]
     n_lag = section(page, "1. The family of issue 27 (a motor lag on every plant)", lag, images[0])
     n_rig = section(page, "2. The same family without the lag (its own plants: the seed draws one number per "
@@ -341,6 +346,23 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
         vals = [(v["goals"][key]["value"], n) for n, v in verdicts.items() if v["goals"][key]["value"] is not None]
         return f"{min(vals)[1]} ({min(vals)[0]:.2f})" if vals else "n/a"
 
+    def side(name):  # a winner's goal figures, and its walk rate without the lag (not a goal)
+        g = verdicts[name]["goals"]
+        key = next((k for k, label in ADAPTIVE_LABELS if label == name), None)
+        r = rig if name == rig["policy"] else rig.get(key) if key else rig["against"].get(name)
+        w = (r or {}).get("walk_rate_where_oracle_walks")
+
+        def val(k, f):
+            return "n/a" if g[k]["value"] is None else format(g[k]["value"], f)
+
+        def pct(v):
+            return "n/a" if v is None else f"{100 * v:.0f} %"
+
+        return (f"{name} walks {pct(g['walk_rate_where_oracle_walks']['value'])} of the oracle's plants "
+                f"(without the lag {pct(w)}), loss median "
+                f"{val('loss_ratio_exact_median', '.2f')}, peak p90 {val('peak_torque_ratio_oracle_p90', '.2f')}, "
+                f"saturated {val('saturated_fraction', '.2g')}")
+
     def on(key, what):
         met = [f"{n} ({v['goals'][key]['value']:.2f})" for n, v in verdicts.items() if v["goals"][key]["met"]
                and v["goals"][key]["value"] is not None]
@@ -356,7 +378,7 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              f"{verdicts.get('scale3', {}).get('met', 'n/a')}; the domain-randomized `family-dr` "
              f"{verdicts.get('family-dr', {}).get('met', 'n/a')}"
              + (f"; the recipe `family`, issue 27's, {verdicts['family']['met']}" if "family" in verdicts else "")
-             + ".",
+             + "." + ("" if len(winners) < 2 else " Side by side: " + "; ".join(side(n) for n in winners) + "."),
              f"- {on('loss_ratio_exact_median', 'The loss median (<= 2)')}; "
              f"{on('peak_torque_ratio_oracle_p90', 'the peak p90 (<= 1.2)')}. Walking every plant the oracle walks, "
              "with and without the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
@@ -364,13 +386,14 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
              "(one, two or eleven numbers); the learned controllers add a correction of the states alone (or, "
-             "`family-adaptive-inertial-s2-obs` and `family`, of the states and the base's estimate), which cannot "
-             "tell the plants of the family apart beyond what the base estimates. Learned residuals "
-             "inside the estimator of the inertial parameters, started from the model and from scale 2, each with "
-             "and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS`; on the validation "
-             "plants none beat its zero correction's loss but `family` (and its variants `family-bp30`, `-bp100`, "
-             "`-sqrt`, `-clip`), a residual with a prior toward its base, selected where the oracle walks; on the "
-             "lagging plants it compensates the lag and pays in peak torque (the recipes' docstring).", ""]
+             "`family-adaptive-inertial-s2-obs`, `family-box100` and `family`, of the states and the base's "
+             "estimate), which cannot tell the plants of the family apart beyond what the base estimates. Learned "
+             "residuals inside the estimator of the inertial parameters, started from the model and from scale 2, "
+             "each with and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS`; on the "
+             "validation plants none beat its zero correction's loss but `family-box100` (and its variants "
+             "`family-bp30`, `-bp100`, `-sqrt`, `-clip`, `-box50`, and `family`), a residual with a prior toward its "
+             "base, selected where the oracle walks; on the lagging plants it compensates the lag and pays in peak "
+             "torque, the less the smaller its action box (the recipes' docstring).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
 

@@ -537,9 +537,17 @@ def family_section(lines, docs: Path) -> None:
         lines.append("")
 
 
-FAMILY_SWEEP = (("family-adaptive-inertial-s2-obs", 0.0), ("family-adaptive-inertial-s2-obs-bp1", 1.0), ("family", 10.0))
-"""Section 11's sweep of recipe ``family``'s penalty on beta, seed 0: (run directory under
-``docs/rl_runs/family``, beta_penalty); ``family`` itself is the last."""
+FAMILY_SWEEP = (("family-adaptive-inertial-s2-obs", 0.0), ("family-adaptive-inertial-s2-obs-bp1", 1.0),
+                ("family-box100", 10.0))
+"""Section 11's sweep of the penalty on beta, seed 0: (run directory under ``docs/rl_runs/family``, beta_penalty);
+``family-box100`` (recipe ``family`` in its full action box) is the last."""
+
+FAMILY_BOXES = (("family-box100", 1.0), ("family-box50", 0.5), ("family", 0.25))
+"""Section 11's sweep of the action box at beta_penalty 10, seed 0: (run directory under ``docs/rl_runs/family``,
+box_fraction); recipe ``family`` is the last."""
+
+FAMILY_SEED_TABLES = ("family", "family-box100")
+"""Section 11's seed tables: recipe ``family``, then the recipe it came from (its full action box)."""
 
 
 def _family_evals(d: Path) -> tuple[dict, list[dict]]:
@@ -548,35 +556,16 @@ def _family_evals(d: Path) -> tuple[dict, list[dict]]:
     return st, evs
 
 
-def family_recipe_section(lines, runs: Path) -> None:
-    """Section 11's recipe ``family`` over seeds (``runs/family/seedS``: the run's state and evaluations, and
-    ``test.json``, its measurement on the page's 100 test plants as an ``--add-against`` policy and the paper's
-    settings) and the sweep of its penalty on beta (:data:`FAMILY_SWEEP`)."""
+def _family_seed_table(lines, runs: Path, name: str) -> int | None:
+    """One row per seed of recipe ``name`` (``runs/NAME/seedS``) with its validation and test measures; the
+    number of seeds meeting every family goal and the paper's settings (None: no finished seed)."""
     from rabbit_lab.experiments.family_quality import GOAL_ROWS
-    from rl.recipes import FAMILY_GOALS
 
-    seeds = sorted(runs.glob("family/seed*/state.json"), key=lambda q: int(q.parent.name.removeprefix("seed")))
+    seeds = sorted(runs.glob(f"{name}/seed*/state.json"), key=lambda q: int(q.parent.name.removeprefix("seed")))
     seeds = [q for q in seeds if (json.loads(q.read_text()).get("best") or None) is not None]
     if not seeds:
-        return
-    from rl.recipes import VALIDATION_PLANTS, VALIDATION_SEED, get_recipe
-
-    rec = get_recipe("family")
-    ev0 = json.loads((seeds[0].parent / "evals.jsonl").read_text().splitlines()[0])
-    ow = ev0.get("oracle_walked") or []
-    where = (f" ({ev0['measures'].get('oracle_plants')} plants, {sum(o >= 200 for o in ow)} starts: the goals are "
-             "stated there)") if ow else ""
-    lines += ["**The recipe `family`** (`rl.recipes.EXPERIMENTS`, seed 0 shipped in `rl/policies/experiments`): "
-              f"the residual inside `{rec.env.base}` (the controller `adaptive-io-inertial-s2`, its estimate "
-              f"observed), a penalty of {rec.env.beta_penalty:g} on the normalized beta, fine-tuning rates, "
-              f"{rec.steps} steps evaluated every {rec.eval_every} on the {rec.perturbed + 1} validation starts and "
-              f"{VALIDATION_PLANTS} validation plants of seed {VALIDATION_SEED}, selected on those where the oracle "
-              f"walks{where}. `python scripts/train_rabbit_policies.py run family --seed S`; "
-              "the test columns are the 100 plants of seed 2027 of the tables above, each seed measured as one "
-              "more policy on their plants and starts (`rl.family_quality.add_against`), and the paper's settings "
-              "of `docs/family_quality.md` section 4. Validation: loss against the held exact correction (median, "
-              f"<= {FAMILY_GOALS['loss_ratio_exact']:g}) and the largest peak against the oracle's (<= "
-              f"{FAMILY_GOALS['peak_torque_ratio_oracle']:g}).", ""]
+        return None
+    lines += [f"Recipe `{name}`, seed by seed:", ""]
     t = lines.table(["seed", "training [min]", "first validation goals: step", "selected step",
                      "validation loss / exact", "validation peak max", *[text for _, text, _, _, _ in GOAL_ROWS],
                      "paper's settings", "family goals"])
@@ -602,29 +591,60 @@ def family_recipe_section(lines, runs: Path) -> None:
                fmt(m.get("loss_ratio_exact"), ".2f"), fmt(m.get("peak_torque_ratio_oracle_max"), ".3f"), *cells,
                "—" if paper is None else ("met" if paper else "missed"),
                "—" if test is None else ("met" if all_met else f"{met} of {len(GOAL_ROWS)}")],
-              {"seed": d.name, "selected_step": best["step"], "validation": m, "test": test, "all_met": all_met})
-    lines += ["", f"Seeds of `family` meeting the four family goals and the paper's settings on the test plants: "
+              {"recipe": name, "seed": d.name, "selected_step": best["step"], "validation": m, "test": test,
+               "all_met": all_met})
+    lines += ["", f"Seeds of `{name}` meeting the four family goals and the paper's settings on the test plants: "
               f"{met_seeds} of {len(seeds)}.", ""]
-    lines.data["family_recipe"] = {"seeds": len(seeds), "seeds_met": met_seeds}
-    t = lines.table(["beta_penalty (seed 0)", "evaluations meeting the validation goals", "selected step",
-                     "validation loss / exact", "validation peak max"])
-    for name, weight in FAMILY_SWEEP:
-        d = runs / name / "seed0"
-        if not (d / "state.json").exists() or not (d / "evals.jsonl").exists():
-            continue
-        st, evs = _family_evals(d)
-        if not st.get("best"):
-            continue
-        m = st["best"].get("measures") or {}
-        n = sum(bool((e.get("measures") or {}).get("core_goals_met")) and e["success"] for e in evs)
-        t.row([f"{weight:g}", f"{n} of {len(evs)}", st["best"]["step"], fmt(m.get("loss_ratio_exact"), ".2f"),
-               fmt(m.get("peak_torque_ratio_oracle_max"), ".3f")], {"beta_penalty": weight, "run": name})
-    lines.append("")
+    lines.data.setdefault("family_recipes", {})[name] = {"seeds": len(seeds), "seeds_met": met_seeds}
+    return met_seeds
+
+
+def family_recipe_section(lines, runs: Path) -> None:
+    """Section 11's recipe ``family`` over seeds (``runs/family/seedS``: the run's state and evaluations, and
+    ``test.json``, its measurement on the page's 100 test plants as an ``--add-against`` policy and the paper's
+    settings), the same for the recipe it came from (:data:`FAMILY_SEED_TABLES`), the sweeps of its penalty on
+    beta (:data:`FAMILY_SWEEP`) and of its action box (:data:`FAMILY_BOXES`), and the lag check."""
+    from rl.recipes import FAMILY_GOALS
+
+    seeds = sorted(runs.glob("family/seed*/state.json"), key=lambda q: int(q.parent.name.removeprefix("seed")))
+    seeds = [q for q in seeds if (json.loads(q.read_text()).get("best") or None) is not None]
+    if not seeds:
+        return
+    from rl.recipes import VALIDATION_PLANTS, VALIDATION_SEED, get_recipe
+
+    rec = get_recipe("family")
+    ev0 = json.loads((seeds[0].parent / "evals.jsonl").read_text().splitlines()[0])
+    ow = ev0.get("oracle_walked") or []
+    where = (f" ({ev0['measures'].get('oracle_plants')} plants, {sum(o >= 200 for o in ow)} starts: the goals are "
+             "stated there)") if ow else ""
+    lines += ["**The recipe `family`** (`rl.recipes.EXPERIMENTS`, seed 0 shipped in `rl/policies/experiments`): "
+              f"the residual inside `{rec.env.base}` (the controller `adaptive-io-inertial-s2`, its estimate "
+              f"observed), a penalty of {rec.env.beta_penalty:g} on the normalized beta, the action box "
+              f"{rec.env.box_fraction:g} x the default (`box_fraction`; `family-box100` is the same recipe in the "
+              f"full box), fine-tuning rates, "
+              f"{rec.steps} steps evaluated every {rec.eval_every} on the {rec.perturbed + 1} validation starts and "
+              f"{VALIDATION_PLANTS} validation plants of seed {VALIDATION_SEED}, selected on those where the oracle "
+              f"walks{where}. `python scripts/train_rabbit_policies.py run family --seed S`; "
+              "the test columns are the 100 plants of seed 2027 of the tables above, each seed measured as one "
+              "more policy on their plants and starts (`rl.family_quality.add_against`), and the paper's settings "
+              "of `docs/family_quality.md` section 4. Validation: loss against the held exact correction (median, "
+              f"<= {FAMILY_GOALS['loss_ratio_exact']:g}) and the largest peak against the oracle's (<= "
+              f"{FAMILY_GOALS['peak_torque_ratio_oracle']:g}).", ""]
+    for name in FAMILY_SEED_TABLES:
+        met = _family_seed_table(lines, runs, name)
+        if name == "family":
+            lines.data["family_recipe"] = {"seeds": len(seeds), "seeds_met": met}
+    for head, sweep, field in (("beta_penalty (seed 0)", FAMILY_SWEEP, "beta_penalty"),
+                               ("box_fraction (seed 0, beta_penalty 10)", FAMILY_BOXES, "box_fraction")):
+        _family_sweep_table(lines, runs, head, sweep, field)
+    lines += ["The box's 0.25 row is the shipped seed 0 of `family`; the box was chosen on an earlier seed-0 run of "
+              "it on another machine (a run repeats on one machine, not across them), which selected 12 500 steps at "
+              "0.62 / 1.04 and had 1.10 on the lagging plants below (`rl.recipes.EXPERIMENTS`).", ""]
     path = runs / "lag_check.json"
     if path.exists():  # python scripts/family_quality_report.py --lag-check OUT POLICY ...
         lc = json.loads(path.read_text())
         c = lc["config"]
-        lines += ["", f"Where the peak goal is missed: {len(lc['plants'])} plants of the validation stream (seed "
+        lines += ["", f"The peak on the lagging plants, where `family-box100` misses the peak goal: {len(lc['plants'])} plants of the validation stream (seed "
                   f"{VALIDATION_SEED}, past the selection's {c['skip']}) of a lag over {1e3 * c['min_lag']:g} ms, "
                   f"{lc['steps']} steps from x+ (no test plant; `python scripts/family_quality_report.py --lag-check "
                   "OUT POLICY ...`); `zero` is the zero correction on the first policy's card, its base alone. "
@@ -634,6 +654,24 @@ def family_recipe_section(lines, runs: Path) -> None:
             t.row([name, f"{r['walks']} of {r['oracle_walks']}", fmt(r["peak_median"], ".2f"), fmt(r["peak_max"], ".2f")],
                   {"policy": name, **r})
         lines.append("")
+
+
+def _family_sweep_table(lines, runs: Path, head: str, sweep, field: str) -> None:
+    """One row per run of ``sweep`` ((run directory, value) pairs, seed 0) with its validation measures."""
+    t = lines.table([head, "evaluations meeting the validation goals", "selected step", "validation loss / exact",
+                     "validation peak max"])
+    for name, value in sweep:
+        d = runs / name / "seed0"
+        if not (d / "state.json").exists() or not (d / "evals.jsonl").exists():
+            continue
+        st, evs = _family_evals(d)
+        if not st.get("best"):
+            continue
+        m = st["best"].get("measures") or {}
+        n = sum(bool((e.get("measures") or {}).get("core_goals_met")) and e["success"] for e in evs)
+        t.row([f"{value:g}", f"{n} of {len(evs)}", st["best"]["step"], fmt(m.get("loss_ratio_exact"), ".2f"),
+               fmt(m.get("peak_torque_ratio_oracle_max"), ".3f")], {field: value, "run": name})
+    lines.append("")
 
 
 def training_table(lines, runs: Path, docs: Path):
