@@ -597,7 +597,8 @@ their median peak ratio is 1.14 and 1.10 (``family-box100`` 1.28). A run repeats
 training's floating point; a given policy's walks repeat): seeds 0, 1, 2 of ``family`` trained again on another (5.7,
 5.6 and 5.5 min, two at a time on the 2 cores) meet the validation goals from step 2 500 and select 20 000, 17 500
 and 20 000: 0.74 / 1.06, 0.65 / 1.05, 0.66 / 1.05; seed 0 (shipped) has 1.14 on the ten lagging plants, its base
-1.02. On the 100 test plants (docs/family_quality.md for seed 0, ``--seed-test`` for seeds 1 and 2, each
+1.02, and ``family-box50``'s seed 0 trained again there (6.6 min) selects 12 500, 0.50 / 1.09, and has 1.19 (the
+runs of ``docs/rl_runs/family``). On the 100 test plants (docs/family_quality.md for seed 0, ``--seed-test`` for seeds 1 and 2, each
 ``test.json`` in ``docs/rl_runs/family/family``) seeds 0, 1, 2 walk 97 %, 99 % and 99 % of the plants the oracle
 walks with the lag (the base 97 %), with the loss median without the lag 0.90, 0.82 and 0.89 x the held exact
 correction's (the base 1.11), peak p90 1.14, 1.13 and 1.13 x the oracle's (goal 1.2; the base 1.12), saturation 0,
@@ -673,12 +674,13 @@ def _family_variants() -> dict[str, Recipe]:
         "held exact correction's loss (0.85 x on the test plants without the lag) at the price of the peak on the "
         "lagging ones; the log rewards every halving of the loss alike, however small the loss already is, the "
         "square root and the clipped linear loss (the paper's) less and less as it shrinks")) for t in ("sqrt", "clip")})
-    box = ("the action box {f:g} x family-box100's (box_fraction {f:g}; the box of a {pct:g} % mismatch): "
-           f"{_FAMILY_PEAK}, under each prior on the action tried (beta_penalty 10-100, the loss transforms); the "
-           "base's estimate already holds the masses, so the residual needs little room, and a smaller box bounds "
-           "the torque it can add on a lagging plant")
-    out["family-box50"] = _family_with("family-box50", {"box_fraction": 0.5}, box.format(f=0.5, pct=25))
-    out["family"] = _family_with("family", {"box_fraction": _FAMILY_BOX}, box.format(f=_FAMILY_BOX, pct=12.5) + (
+    def box(f: float, pct: float) -> str:
+        return (f"the action box {f:g} x family-box100's (box_fraction {f:g}; the box of a {pct:g} % mismatch): "
+                f"{_FAMILY_PEAK}, under each prior on the action tried (beta_penalty 10-100, the loss transforms); "
+                "the base's estimate already holds the masses, so the residual needs little room, and a smaller box "
+                "bounds the torque it can add on a lagging plant")
+    out["family-box50"] = _family_with("family-box50", {"box_fraction": 0.5}, box(0.5, 25))
+    out["family"] = _family_with("family", {"box_fraction": _FAMILY_BOX}, box(_FAMILY_BOX, 12.5) + (
         "; chosen on the validation stream, no test plant: on the ten plants of a lag over 6.5 ms a seed-0 run's "
         "median peak ratio was 1.10 at a quarter of the box and 1.14 at half of it (family-box100 1.28, the base "
         "1.02), with the validation loss 0.62 and 0.59 x the held exact correction's (family-box100 0.62); a run "

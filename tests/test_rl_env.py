@@ -413,6 +413,9 @@ def test_a_plant_family_env_draws_a_plant_per_episode():
     fam = "scale=1:3,femur_scale=0.8:1.2,joint_damping=0:1"
     env = gym.make("RabbitIO-v0", gait="rl_trajectory1", plant_family=fam, plant_seed=5)
     inner = env.unwrapped
+    # the family's box (the largest over its reference plants) is shrunk once by box_fraction
+    half = gym.make("RabbitIO-v0", gait="rl_trajectory1", plant_family=fam, plant_seed=5, box_fraction=0.5).unwrapped
+    np.testing.assert_allclose(half.action_scale, 0.5 * inner.action_scale, rtol=1e-12)
     expected = parse_plant_family(fam).sample(3, 5)
     for k, spec in enumerate(expected):
         _, info = env.reset(seed=k)

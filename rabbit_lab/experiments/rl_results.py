@@ -637,9 +637,11 @@ def family_recipe_section(lines, runs: Path) -> None:
     for head, sweep, field in (("beta_penalty (seed 0)", FAMILY_SWEEP, "beta_penalty"),
                                ("box_fraction (seed 0, beta_penalty 10)", FAMILY_BOXES, "box_fraction")):
         _family_sweep_table(lines, runs, head, sweep, field)
-    lines += ["The box's 0.25 row is the shipped seed 0 of `family`; the box was chosen on an earlier seed-0 run of "
-              "it on another machine (a run repeats on one machine, not across them), which selected 12 500 steps at "
-              "0.62 / 1.04 and had 1.10 on the lagging plants below (`rl.recipes.EXPERIMENTS`).", ""]
+    if all((runs / name / "seed0" / "state.json").exists() for name, _ in FAMILY_BOXES):
+        lines += ["The box's 0.5 and 0.25 rows are seed-0 runs trained again on one machine (0.25: the shipped "
+                  "`family`); the box was chosen on earlier seed-0 runs on another (a run repeats on one machine, "
+                  "not across them): half the box selected 12 500 steps at 0.59 / 1.07 and had 1.14 on the lagging "
+                  "plants below, a quarter 12 500 at 0.62 / 1.04 and 1.10 (`rl.recipes.EXPERIMENTS`).", ""]
     path = runs / "lag_check.json"
     if path.exists():  # python scripts/family_quality_report.py --lag-check OUT POLICY ...
         lc = json.loads(path.read_text())
