@@ -271,6 +271,7 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     ("env-loss-transform", lambda t: _env(loss_transform="exp"), 2, "loss_transform", []),
     ("env-v-noise-negative", lambda t: _env(v_noise=-1.0), 2, "v_noise", []),
     ("env-action-penalty-nan", lambda t: _env(action_penalty=float("nan")), 2, "action_penalty", []),
+    ("env-box-fraction-above-1", lambda t: _env(box_fraction=2.0), 2, "box_fraction", []),
     # 16 and 17: training and evaluation flags
     ("train-rabbit-no-recipe", lambda t: _rl("train", "--env", "RabbitIO-v0", "--steps", "10",
                                             "--out", str(t / "r")), 2, "--recipe", []),
@@ -293,6 +294,8 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     ("script-steps-0", lambda t: _ship("run", "scale3", "--steps", "0", "--out", str(t)), 2, "--steps", []),
     ("script-env-bad-value", lambda t: _ship("run", "scale3", "--env", '{"loss_transform": "exp"}', "--steps", "10",
                                              "--out", str(t)), 2, "loss_transform", []),
+    ("script-env-box-fraction-0", lambda t: _ship("run", "family", "--env", '{"box_fraction": 0}', "--steps", "10",
+                                                  "--out", str(t)), 2, "box_fraction", []),
 ]
 
 
