@@ -315,7 +315,7 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
                 "age) in its observation, trained at fine-tuning rates for 20 000 steps and selected on the same "
                 "validation plants (its checkpoint at 15 000 steps, the one that walks all 5 validation starts)."
                 if "family-adaptive-inertial-s2-obs" in lag["against"] else "")
-              + (" `family-box100` (recipe of the same name, seed 0) is the same residual with a penalty on beta (10 "
+             + (" `family-box100` (recipe of the same name, seed 0) is the same residual with a penalty on beta (10 "
                 "on the normalized ||a_beta||^2: beta is the torque a correction adds along the orbit), a prior toward "
                 "its base, selected on the validation plants where the oracle walks (the goals' own plants: the second "
                 "validation plant is one the oracle falls on)."

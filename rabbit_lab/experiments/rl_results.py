@@ -639,14 +639,15 @@ def family_recipe_section(lines, runs: Path) -> None:
         _family_sweep_table(lines, runs, head, sweep, field)
     if all((runs / name / "seed0" / "state.json").exists() for name, _ in FAMILY_BOXES):
         lines += ["The box's 0.5 and 0.25 rows are seed-0 runs trained again on one machine (0.25: the shipped "
-                  "`family`); the box was chosen on earlier seed-0 runs on another (a run repeats on one machine, "
-                  "not across them): half the box selected 12 500 steps at 0.59 / 1.07 and had 1.14 on the lagging "
-                  "plants below, a quarter 12 500 at 0.62 / 1.04 and 1.10 (`rl.recipes.EXPERIMENTS`).", ""]
+                  "`family`); the box was chosen on earlier seed-0 runs on another, whose runs are not kept (a run "
+                  "repeats on one machine, not across them; their figures are in `rl.recipes.EXPERIMENTS`' "
+                  "docstring).", ""]
     path = runs / "lag_check.json"
     if path.exists():  # python scripts/family_quality_report.py --lag-check OUT POLICY ...
         lc = json.loads(path.read_text())
         c = lc["config"]
-        lines += ["", f"The peak on the lagging plants, where `family-box100` misses the peak goal: {len(lc['plants'])} plants of the validation stream (seed "
+        lines += ["", "The peak on the lagging plants, where `family-box100` misses the peak goal: "
+                  f"{len(lc['plants'])} plants of the validation stream (seed "
                   f"{VALIDATION_SEED}, past the selection's {c['skip']}) of a lag over {1e3 * c['min_lag']:g} ms, "
                   f"{lc['steps']} steps from x+ (no test plant; `python scripts/family_quality_report.py --lag-check "
                   "OUT POLICY ...`); `zero` is the zero correction on the first policy's card, its base alone. "
