@@ -44,7 +44,8 @@ import json, sys, time
 from rabbit_hzd.compiled import cache_dir
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import PlantSpec
-from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 plants = [PlantSpec(**d) for d in json.loads(sys.stdin.read())]
 gait = load_gait("rl_trajectory1")
 first = {}

@@ -25,9 +25,10 @@ def add_arguments(ap: argparse.ArgumentParser, controllers=("io", "oracle", "clf
     ap.add_argument("--scale", type=float, default=1.0, help="plant mass/inertia scale")
     ap.add_argument("--plant", default=None, metavar="SPEC", help=PLANT_HELP)
     ap.add_argument("--torque-limit", type=float, default=None, help="torque saturation [N m]")
-    ap.add_argument("--controller", choices=list(controllers), default="io",
+    ap.add_argument("--controller", default="io", metavar="NAME",
                     help="io / oracle: the IO controller on the nominal / the plant's model; clf-qp / "
-                    "clf-qp-oracle: the torque-bounded CLF-QP on the same")
+                    "clf-qp-oracle: the torque-bounded CLF-QP on the same; any name of `python -m rabbit_hzd "
+                    "controllers` without an online estimate; or a user's law module:attribute")
     ap.add_argument("--epsilon", type=float, default=None, help=epsilon_help)
     ap.add_argument("--a", type=float, default=0.9, help="psi_a exponent")
     ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
@@ -78,14 +79,14 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     from rabbit_hzd.cli import cli_names
     from rabbit_hzd.gait import GaitFileError, load_gait
     from rabbit_hzd.plant import parse_plant
-    from rabbit_hzd.walking import WalkConfig, named_controller
+    from rabbit_hzd.cli import controller_of_args
+    from rabbit_hzd.walking import WalkConfig
 
     from .rabbit import COORDINATES, MOTOR_COORDINATES, analyze_gait, integrator_settings
     try:
         gait = load_gait(args.gait or default_gait)
         if spec is None:
-            spec = named_controller(args.controller, epsilon=args.epsilon, a=args.a,
-                                    torque_limit=args.torque_limit)
+            spec = controller_of_args(args)
         integ = integrator_settings(args.accuracy, rtol=args.rtol,
                                     atol=None if args.rtol is None else args.rtol * 1e-2)
         cfg = WalkConfig(plant=parse_plant(args.plant, scale=args.scale), controller=spec, dt=args.dt, **integ)
@@ -106,7 +107,7 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     coords = COORDINATES + (MOTOR_COORDINATES if cfg.plant.actuator_lag > 0 else ())
     head = {"gait": gait.name, "scale": args.scale, "plant": cfg.plant.changes(), "torque_limit": spec.torque_limit,
             "controller": spec.name, "epsilon": spec.epsilon, "a": spec.a,
-            "policy": spec.correction.source or None if spec.correction is not None else None,
+            "policy": spec.held_correction.source or None if spec.held_correction is not None else None,
             "coordinates": list(coords), "wall_seconds": wall, **info}
     if analysis is None:
         out = {**head, "fixed_point_residual": None, "eigenvalue_magnitudes": [], "stable": False,

@@ -190,7 +190,10 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
 
     from rabbit_hzd.walking import build_closed_loop
 
+    from rabbit_hzd.controllers import resolve
+
     config = config or WalkConfig()
+    config = replace(config, controller=resolve(config.controller)[0])
     if config.controller.adaptive is not None:
         raise ValueError("the adaptive IO controller carries its estimate from step to step: its return map is not "
                          "a function of the robot's state alone (analyze the IO controller, the oracle, a CLF-QP or "

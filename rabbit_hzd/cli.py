@@ -21,7 +21,7 @@ import numpy as np
 from .model import RabbitModel
 from .stance_field import METHODS
 from .plant import parse_plant
-from .walking import CONTROLLER_NAMES, ControllerSpec, named_controller
+from .controllers import NAMES, Controller, named_controller
 
 __all__ = ["main", "build_parser", "add_simulate_arguments", "cmd_simulate", "check_simulate_args",
            "cmd_cache", "cli_names", "PLANT_HELP", "load_gait_or_exit", "positive_int", "numerical_exit",
@@ -105,10 +105,36 @@ def check_simulate_args(args: argparse.Namespace) -> str | None:
     return None
 
 
-def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
+def controller_of_args(args: argparse.Namespace) -> Controller:
+    """The controller of ``--controller`` (a name of :data:`~rabbit_hzd.controllers.REGISTRY`, a composed
+    name, or a user's ``module:attribute``, imported here) with ``--epsilon``, ``--a`` and
+    ``--torque-limit``; a policy's name is made concrete (:func:`rabbit_hzd.controllers.resolve`).
+
+    Raises ``ValueError`` with one line naming the flag and the fix."""
+    from .controllers import ControllerDefinitionError, resolve
+
+    try:
+        c = named_controller(args.controller, epsilon=args.epsilon, a=args.a, torque_limit=args.torque_limit)
+        if c.is_user:
+            c.law.load()  # type: ignore[union-attr]
+        return resolve(c)[0]
+    except ControllerDefinitionError as exc:
+        raise ValueError(controller_message(args.controller, str(exc))) from None
+
+
+def controller_message(name: str, text: str) -> str:
+    """A controller's error as the command lines give it: ``--controller NAME: what is wrong``."""
+    import re
+
+    text = re.sub(r"^controller (?:'[^']*'|\S+): ", "", text)
+    text = cli_names(text)
+    return text if text.startswith("--") else f"--controller {name}: {text}"
+
+
+def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
                  default_gait: str = "nominal") -> int:
     """``simulate``: walk a gait under ``spec`` (default: ``--controller``, ``--epsilon``, ``--a``,
-    ``--torque-limit``) and report; the applications pass the spec of a named controller."""
+    ``--torque-limit``) and report; the applications pass the concrete controller of a policy."""
     from .walking import GaitInconsistentError, WalkConfig, walk
 
     problem = check_simulate_args(args)
@@ -119,15 +145,14 @@ def cmd_simulate(args: argparse.Namespace, spec: ControllerSpec | None = None,
     gait = load_gait_or_exit(args.gait or default_gait)
     try:
         if spec is None:
-            spec = named_controller(args.controller, epsilon=args.epsilon, a=args.a,
-                                    torque_limit=args.torque_limit)
+            spec = controller_of_args(args)
         cfg = WalkConfig(plant=parse_plant(args.plant, scale=args.scale), controller=spec, steps=args.steps,
                          dt=args.dt,
                          method=args.method, rtol=rtol, atol=rtol * 1e-2)
     except ValueError as exc:
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
-    source = spec.correction.source if spec.correction is not None else None
+    source = spec.held_correction.source if spec.held_correction is not None else None
     if args.output and not Path(args.output).suffix and not Path(args.output).is_dir():
         args.output = f"{args.output}.npz"  # numpy's convention, said in the "saved" line
     if args.output and Path(args.output).suffix.lower() == ".npz" and not str(args.output).endswith(".npz"):
@@ -224,6 +249,9 @@ def cli_names(message: str) -> str:
     import re
 
     message = re.sub(r"PlantSpec\.(\w+)", lambda m: f"--plant {m.group(1)}", message)
+    message = message.replace("the controller's epsilon", "--epsilon")
+    message = re.sub(r"(?:IOLaw|QpLaw)\.(epsilon|a)\b", lambda m: "--" + m.group(1), message)
+    message = message.replace("TorqueLimit.value", "--torque-limit")
     return re.sub(r"(?:WalkConfig|ControllerSpec)\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"),
                   message)
 
@@ -270,7 +298,7 @@ CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the p
 """Help of ``--controller`` for the core's controllers."""
 
 
-def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NAMES,
+def add_simulate_arguments(s: argparse.ArgumentParser, controllers=NAMES,
                            controller_help: str = CONTROLLER_HELP,
                            gait_help: str = "shipped gait name or gait JSON file (default: nominal)",
                            epsilon_help: str = "psi_a epsilon [s] (default 0.1)") -> None:
@@ -282,7 +310,9 @@ def add_simulate_arguments(s: argparse.ArgumentParser, controllers=CONTROLLER_NA
     s.add_argument("--steps", type=int, default=20, help="steps to walk (default 20)")
     s.add_argument("--epsilon", type=float, default=None, help=epsilon_help)
     s.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
-    s.add_argument("--controller", choices=list(controllers), default="io", help=controller_help)
+    s.add_argument("--controller", default="io", metavar="NAME",
+                   help=controller_help + "; or any name of `python -m rabbit_hzd controllers` (e.g. io@limit=45), "
+                   "or a user's law module:attribute (a factory(gait, params))")
     s.add_argument("--perturb", type=float, default=None, metavar="SIGMA",
                    help="start from x+ with Gaussian noise of SIGMA on the joint angles [rad] and "
                    "rates [rad/s], projected onto the post-impact surface")

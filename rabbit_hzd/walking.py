@@ -1,16 +1,13 @@
-"""Closed-loop walking experiments: a gait, a controller specification, a plant, a report.
+"""Closed-loop walking experiments: a gait, a controller, a plant, a report.
 
-What runs on the plant is a :class:`ControllerSpec`: a feedback law (``law``: the IO
-linearizing controller, or the torque-bounded CLF-QP of :mod:`rabbit_hzd.clf_qp` on the same
-outputs and model terms) on the nominal model (``'io'``, the gait's) or on the plant's own
-(``'oracle'``), its psi_a parameters, the torque limit, and, for the IO law, optionally a
-:class:`HeldCorrection`, learned terms alpha(x), beta(x) added as
-u = u_IO + alpha(x) v + beta(x), sampled every ``period`` and held.  The core knows nothing of who
-made a correction (:mod:`rl` makes its policies' into one).
-
-:func:`build_closed_loop` assembles the plant, the controller and the simulator of a
-:class:`WalkConfig` (a :class:`ClosedLoop`, reusable for many runs); :func:`walk` runs it from a
+What runs on the plant is a :class:`~rabbit_hzd.controllers.Controller` (a feedback law on a
+model, an optional correction, the torque limit; :mod:`rabbit_hzd.controllers` defines them and
+their names).  :func:`build_closed_loop` assembles the plant, the controller and the simulator of
+a :class:`WalkConfig` (a :class:`ClosedLoop`, reusable for many runs); :func:`walk` runs it from a
 state and measures the tracking error ||y|| per step (a :class:`WalkReport`).
+
+``ControllerSpec``, ``named_controller``, ``HeldCorrection`` and ``CONTROLLER_NAMES`` of this
+module moved to :mod:`rabbit_hzd.controllers`; the old names warn for one release.
 """
 from __future__ import annotations
 
@@ -22,8 +19,10 @@ import numpy as np
 
 from .adaptive import AdaptiveSettings
 from .clf_qp import ClfQp, ClfQpLaw, ClfQpSampler, ClfQpSettings
-from .controller import (DecouplingReport, IOController, check_psi_parameters, exact_correction,
-                         exact_correction_of_plant)
+from .controller import DecouplingReport, IOController, exact_correction, exact_correction_of_plant
+from .controllers import Controller, EstimatedModel, IOLaw, NominalModel, PlantModel, QpLaw, TorqueLimit, UserLaw
+from .controllers import HeldCorrection as _HeldCorrection
+from .controllers import as_controller
 from .feedback import HeldTorque
 from .gait import Gait
 from .model import RabbitModel
@@ -32,7 +31,7 @@ from .plant import PlantSpec
 from .simulator import SimulationResult, Simulator, Stepper
 from .stance_field import METHODS
 
-__all__ = ["CONTROLLERS", "LAWS", "CONTROLLER_NAMES", "named_controller", "HeldCorrection", "ControllerSpec", "WalkConfig", "WalkReport", "ClosedLoop",
+__all__ = ["Controller", "WalkConfig", "WalkReport", "ClosedLoop",
            "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
            "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS"]
 
@@ -47,174 +46,75 @@ class GaitInconsistentError(ValueError):
 MAX_WALK_STEPS = 100_000
 """Most steps of one walk (a step lasts about 0.5 s: 100 000 are about 14 hours)."""
 
-CONTROLLERS = ("io", "oracle")
-"""Models of the IO controller: 'io' the nominal model (the gait's), 'oracle' the plant's own."""
+def ControllerSpec(model: str = "io", epsilon: float = 0.1, a: float = 0.9, torque_limit: float | None = None,
+                   correction: _HeldCorrection | None = None, law: str = "io", clf: ClfQpSettings | None = None,
+                   v_offset: bool = False, loss_metric: str = "output",
+                   adaptive: AdaptiveSettings | None = None) -> Controller:
+    """Deprecated (one release): the flat record of the former ``ControllerSpec``, made a :class:`Controller`.
 
-LAWS = ("io", "clf-qp")
-"""Feedback laws: 'io' input-output linearization with psi_a, 'clf-qp' the torque-bounded CLF-QP."""
-
-
-@dataclass(frozen=True)
-class HeldCorrection:
-    """Learned terms of u = u_IO + alpha(x) v + beta(x), sampled every ``period`` and held.
-
-    ``hold(t, x)`` returns ``[vec(alpha) (16, column-major), beta (4)]`` at the sampling instants
-    (every ``period`` and at each impact); the simulator holds it in between (zero-order hold).
+    ``model`` 'io' / 'oracle', ``law`` 'io' / 'clf-qp' (``clf`` its settings), ``adaptive`` an estimated
+    model, ``v_offset`` the correction's; use :class:`~rabbit_hzd.controllers.Controller` and its parts.
     """
+    import warnings
 
-    hold: Callable[[float, np.ndarray], np.ndarray] | None
-    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] [N m per rad/s^2, N m]; None: the caller
-    supplies the terms period by period (an environment stepping :meth:`ClosedLoop.start`)."""
-    period: float
-    """Sampling period of the hold [s]."""
-    kind: str = "corrected"
-    """The controller's name in reports (e.g. the name the applications give the RL-enhanced one)."""
-    source: str = ""
-    """Where the terms come from (e.g. a policy's name), for reports."""
-
-    def __post_init__(self) -> None:
-        if self.hold is not None and not callable(self.hold):
-            raise ValueError(f"HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta] or None, got "
-                             f"{type(self.hold).__name__}")
-        if not (np.isfinite(self.period) and self.period > 0):
-            raise ValueError(f"HeldCorrection.period must be positive (seconds), got {self.period!r}")
-        if not self.kind or self.kind in CONTROLLERS + LAWS or self.kind.startswith("clf-qp"):
-            raise ValueError(f"HeldCorrection.kind must name the corrected controller (not empty, not one "
-                             f"of {CONTROLLERS + LAWS[1:]}), got {self.kind!r}")
+    warnings.warn("rabbit_hzd.walking.ControllerSpec is deprecated: compose a rabbit_hzd.controllers.Controller "
+                  "(or parse a name) instead", DeprecationWarning, stacklevel=2)
+    return spec_to_controller(model=model, epsilon=epsilon, a=a, torque_limit=torque_limit, correction=correction,
+                              law=law, clf=clf, v_offset=v_offset, loss_metric=loss_metric, adaptive=adaptive)
 
 
-@dataclass(frozen=True)
-class ControllerSpec:
-    """What runs on the plant: the IO controller, its model, psi_a, the torque limit, a correction."""
-
-    model: str = "io"
-    """'io' (the nominal model the gait was optimized for) or 'oracle' (the plant's own model)."""
-    epsilon: float = 0.1
-    """psi_a convergence parameter [s]."""
-    a: float = 0.9
-    """psi_a exponent."""
-    torque_limit: float | None = None
-    """Symmetric torque saturation at the plant [N m]; None for none."""
-    correction: HeldCorrection | None = None
-    """Learned terms added to the IO controller (None: the IO controller alone)."""
-    law: str = "io"
-    """The feedback law: 'io' (u_IO with psi_a) or 'clf-qp' (the CLF-QP, its torque bounds the limit)."""
-    clf: ClfQpSettings = field(default_factory=ClfQpSettings)
-    """Weights, rate, control period and solver of the CLF-QP (used with law 'clf-qp')."""
-    v_offset: bool = False
-    """With a correction: four more held inputs added to the virtual input (exploration in v,
-    :class:`~rabbit_hzd.controller.IOController` ``v_offset``)."""
-    loss_metric: str = "output"
-    """Metric of the linearization loss the closed loop integrates: 'output' (the paper's
-    ||v - ydd||^2) or 'torque' (:class:`~rabbit_hzd.controller.IOController` ``loss_metric``)."""
-    adaptive: AdaptiveSettings | None = None
-    """The adaptive IO controller instead (:mod:`rabbit_hzd.adaptive`: the mass scale estimated online,
-    u = s_hat u_IO held every ``adaptive.period``); law 'io', model 'io'. With a ``correction`` (its hold
-    and period the estimator's) the correction is the inner one, scaled with the estimate: u = s_hat
-    (u_IO + alpha v + beta) (:class:`~rabbit_hzd.adaptive.AdaptiveMassScale` ``inner``)."""
-
-    def __post_init__(self) -> None:
-        if self.model not in CONTROLLERS:
-            raise ValueError(f"ControllerSpec.model must be one of {CONTROLLERS}, got {self.model!r}")
-        if self.law not in LAWS:
-            raise ValueError(f"ControllerSpec.law must be one of {LAWS}, got {self.law!r}")
-        if not isinstance(self.clf, ClfQpSettings):
-            raise ValueError(f"ControllerSpec.clf must be a ClfQpSettings, got {type(self.clf).__name__}")
-        if self.law == "clf-qp" and self.correction is not None and (self.model != "io" or self.v_offset
-                                                                      or not self.clf.compiled):
-            raise ValueError("ControllerSpec.correction with law 'clf-qp' (the RL-enhanced CLF-QP: the correction "
-                             "read as the QP's model) needs model 'io', no v_offset and the compiled solver")
-        check_psi_parameters(self.epsilon, self.a, "ControllerSpec.")
-        if self.torque_limit is not None and not (np.isfinite(self.torque_limit) and self.torque_limit > 0):
-            raise ValueError(f"ControllerSpec.torque_limit must be positive or None, got {self.torque_limit!r}")
-        if self.correction is not None and not isinstance(self.correction, HeldCorrection):
-            raise ValueError(f"ControllerSpec.correction must be a HeldCorrection or None, got "
-                             f"{type(self.correction).__name__}")
-        if self.v_offset and self.correction is None:
-            raise ValueError("ControllerSpec.v_offset needs a correction (the offset is a held input)")
-        if self.adaptive is not None:
-            if not isinstance(self.adaptive, AdaptiveSettings):
-                raise ValueError(f"ControllerSpec.adaptive must be an AdaptiveSettings or None, got "
-                                 f"{type(self.adaptive).__name__}")
-            if self.law != "io" or self.model != "io" or self.v_offset:
-                raise ValueError("ControllerSpec.adaptive is the IO controller on the nominal model with an estimated "
-                                 "mass scale: law 'io', model 'io', no v_offset")
-            if self.correction is not None and abs(self.correction.period - self.adaptive.period) > 1e-12:
-                raise ValueError(f"ControllerSpec.adaptive with a correction: the correction is held at the estimator's "
-                                 f"samples, so its period ({self.correction.period:g} s) must be adaptive.period "
-                                 f"({self.adaptive.period:g} s)")
-        from .controller import LOSS_METRICS
-
-        if self.loss_metric not in LOSS_METRICS:
-            raise ValueError(f"ControllerSpec.loss_metric must be one of {LOSS_METRICS}, got {self.loss_metric!r}")
-
-    @property
-    def name(self) -> str:
-        """'io', 'oracle', 'clf-qp', 'clf-qp-oracle' (with '-contact' for the QP's contact rows),
-        'adaptive-io', or the correction's kind."""
-        if self.law == "clf-qp":
-            return (("clf-qp" if self.model == "io" else "clf-qp-oracle") + ("-contact" if self.clf.contact else "")
-                    + (f"+{self.correction.kind}" if self.correction is not None else ""))
-        if self.adaptive is not None:
-            kind = ("-inertial" + (f"-s{self.adaptive.initial_scale:g}" if self.adaptive.initial_scale != 1.0 else "")
-                    if self.adaptive.parameters == "inertial" else ("-damping" if self.adaptive.damping else ""))
-            return ("adaptive-io" + kind
-                    + (f"+{self.correction.kind}" if self.correction is not None else ""))
-        return self.correction.kind if self.correction is not None else self.model
-
-    def run_kwargs(self) -> dict:
-        """The keywords of :meth:`Simulator.run` this controller needs (torque limit, hold, period).
-
-        For law 'clf-qp' the hold is the QP of a built controller: use
-        :meth:`ClosedLoop.run_kwargs`.
-        """
-        if self.law == "clf-qp" or self.adaptive is not None:
-            raise ValueError("a CLF-QP's or the adaptive controller's sampled terms need its built model terms: use "
-                             "ClosedLoop.run_kwargs(spec) (build_closed_loop) instead of ControllerSpec.run_kwargs()")
-        out: dict = {"torque_limit": self.torque_limit}
-        if self.correction is not None:
-            if self.correction.hold is None:
-                raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
-                                 "is None): step ClosedLoop.start(...) instead of running it")
-            out.update(hold=self.correction.hold, control_period=self.correction.period)
-        return out
+def spec_to_controller(*, model: str = "io", epsilon: float = 0.1, a: float = 0.9,
+                       torque_limit: float | None = None, correction: _HeldCorrection | None = None,
+                       law: str = "io", clf: ClfQpSettings | None = None, v_offset: bool = False,
+                       loss_metric: str = "output", adaptive: AdaptiveSettings | None = None) -> Controller:
+    """The :class:`Controller` of the former ``ControllerSpec`` fields (errors name ``ControllerSpec.FIELD``)."""
+    models = {"io": NominalModel(), "oracle": PlantModel()}
+    if model not in models:
+        raise ValueError(f"ControllerSpec.model must be one of {tuple(models)}, got {model!r}")
+    if law not in ("io", "clf-qp"):
+        raise ValueError(f"ControllerSpec.law must be one of ('io', 'clf-qp'), got {law!r}")
+    if clf is not None and not isinstance(clf, ClfQpSettings):
+        raise ValueError(f"ControllerSpec.clf must be a ClfQpSettings, got {type(clf).__name__}")
+    if v_offset and correction is None:
+        raise ValueError("ControllerSpec.v_offset needs a correction (the offset is a held input)")
+    try:
+        part = (QpLaw(clf or ClfQpSettings(), epsilon=epsilon, a=a, loss_metric=loss_metric) if law == "clf-qp"
+                else IOLaw(epsilon=epsilon, a=a, loss_metric=loss_metric))
+        if correction is not None and v_offset:
+            correction = replace(correction, v_offset=True)
+        mod = models[model] if adaptive is None else EstimatedModel(adaptive)
+        if adaptive is not None and model != "io":
+            raise ValueError("ControllerSpec.adaptive is the IO controller on the nominal model with an estimated "
+                             "mass scale: law 'io', model 'io', no v_offset")
+        return Controller(law=part, model=mod, correction=correction, limit=TorqueLimit(torque_limit))
+    except ValueError as exc:
+        text = str(exc)
+        for old, new in (("IOLaw.", "ControllerSpec."), ("QpLaw.", "ControllerSpec."),
+                         ("TorqueLimit.value", "ControllerSpec.torque_limit"),
+                         ("EstimatedModel.settings", "ControllerSpec.adaptive")):
+            text = text.replace(old, new)
+        raise ValueError(text) from None
 
 
-CONTROLLER_NAMES = ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact", "clf-qp-oracle-contact",
-                    "adaptive-io-damping", "adaptive-io-inertial", "adaptive-io-inertial-s2")
-"""The core's controllers by name (:func:`named_controller`; the applications add ``rl:POLICY``)."""
+_MOVED = {"CONTROLLER_NAMES": "rabbit_hzd.controllers.NAMES", "named_controller": "rabbit_hzd.controllers.named_controller",
+          "HeldCorrection": "rabbit_hzd.controllers.HeldCorrection", "CONTROLLERS": "rabbit_hzd.controllers' model parts",
+          "LAWS": "rabbit_hzd.controllers' law parts"}
 
 
-def named_controller(name: str, *, epsilon: float | None = None, a: float = 0.9,
-                     torque_limit: float | None = None, clf: ClfQpSettings | None = None) -> ControllerSpec:
-    """The :class:`ControllerSpec` of a name of :data:`CONTROLLER_NAMES`.
+def __getattr__(name: str):
+    """The names that moved to :mod:`rabbit_hzd.controllers`, with a DeprecationWarning (one release)."""
+    if name not in _MOVED:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import warnings
 
-    ``io``: the IO controller on the nominal model; ``oracle``: on the plant's; ``clf-qp`` and
-    ``clf-qp-oracle``: the CLF-QP (settings ``clf``, default :class:`ClfQpSettings`) on the
-    same; ``clf-qp-contact`` and ``clf-qp-oracle-contact``: the same with the QP's contact rows
-    (``clf.contact`` set); ``adaptive-io``: the IO controller on the nominal model with the mass
-    scale estimated online (:mod:`rabbit_hzd.adaptive`); ``adaptive-io-damping``: the same with the joint
-    damping estimated online and compensated too; ``adaptive-io-inertial``: the nine inertial parameters and the
-    damping estimated online, the IO controller of the estimated model; ``adaptive-io-inertial-s2``: the same
-    started from a uniform scale of 2 (``AdaptiveSettings.initial_scale``: the geometric middle of a robot whose
-    masses are known to a factor of 4, as issue 27's). ``epsilon`` defaults to 0.1 s.
-    """
-    if name not in CONTROLLER_NAMES:
-        raise ValueError(f"controller {name!r}: use one of {', '.join(CONTROLLER_NAMES)}")
-    if name.startswith("adaptive-io"):
-        return ControllerSpec(epsilon=0.1 if epsilon is None else epsilon, a=a, torque_limit=torque_limit,
-                              adaptive=AdaptiveSettings(damping=name != "adaptive-io",
-                                                        parameters="inertial" if "-inertial" in name else "scale",
-                                                        initial_scale=2.0 if name.endswith("-s2") else 1.0))
-    law = "clf-qp" if name.startswith("clf-qp") else "io"
-    model = "oracle" if "oracle" in name else "io"
-    clf = clf or ClfQpSettings()
-    if name.endswith("-contact"):
-        from dataclasses import replace
+    warnings.warn(f"rabbit_hzd.walking.{name} is deprecated: use {_MOVED[name]}", DeprecationWarning, stacklevel=2)
+    from . import controllers
 
-        clf = replace(clf, contact=True)
-    return ControllerSpec(model=model, law=law, epsilon=0.1 if epsilon is None else epsilon, a=a,
-                          torque_limit=torque_limit, clf=clf)
+    return {"CONTROLLER_NAMES": ("io", "oracle", "clf-qp", "clf-qp-oracle", "adaptive-io", "clf-qp-contact",
+                                 "clf-qp-oracle-contact", "adaptive-io-damping", "adaptive-io-inertial",
+                                 "adaptive-io-inertial-s2"),
+            "CONTROLLERS": ("io", "oracle"), "LAWS": ("io", "clf-qp"),
+            "named_controller": controllers.named_controller, "HeldCorrection": controllers.HeldCorrection}[name]
 
 
 @dataclass(frozen=True)
@@ -223,8 +123,9 @@ class WalkConfig:
 
     scale: float = 1.0
     """Plant mass/inertia scale relative to the gait's model (the controller keeps the gait's model)."""
-    controller: ControllerSpec = field(default_factory=ControllerSpec)
-    """What runs on the plant (:class:`ControllerSpec`)."""
+    controller: Controller = field(default_factory=Controller)
+    """What runs on the plant (:class:`~rabbit_hzd.controllers.Controller`; a name or a user's factory
+    ``factory(gait, params)`` is made one)."""
     steps: int = 20
     """Number of steps to walk at most."""
     dt: float = 1e-3
@@ -242,8 +143,10 @@ class WalkConfig:
     ``scale`` and ``WalkConfig.scale`` are one number (give it in either)."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.controller, ControllerSpec):
-            raise ValueError(f"WalkConfig.controller must be a ControllerSpec, got {self.controller!r}")
+        try:
+            object.__setattr__(self, "controller", as_controller(self.controller))
+        except ValueError as exc:
+            raise ValueError(f"WalkConfig.controller: {exc}") from None
         if not isinstance(self.plant, PlantSpec):
             raise ValueError(f"WalkConfig.plant must be a PlantSpec (rabbit_hzd.plant), got {self.plant!r}")
         if not (isinstance(self.scale, (int, float)) and np.isfinite(self.scale) and self.scale > 0):
@@ -270,7 +173,7 @@ class WalkConfig:
                 raise ValueError(f"WalkConfig.{name} must lie in (0, 1), got {v!r}")
         eps = self.controller.epsilon
         if self.method == "rk4" and self.dt > eps / 4:
-            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for ControllerSpec.epsilon = "
+            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for the controller's epsilon = "
                              f"{eps:g} s (psi_a acts on the time scale epsilon): use "
                              f"WalkConfig.dt <= epsilon/4 = {eps / 4:g} s")
         if int(self.record_every) != self.record_every or self.record_every < 1:
@@ -362,17 +265,20 @@ def build_plant(gait, config: WalkConfig) -> RabbitModel:
     return RabbitModel(config.plant.apply(base))
 
 
-def build_controller(gait: Gait, plant: RabbitModel, spec: ControllerSpec) -> IOController:
-    """The IO controller of ``spec`` for ``gait`` and ``plant``.
+def build_controller(gait: Gait, plant: RabbitModel, spec: Controller) -> IOController:
+    """The IO controller of ``spec``'s law and model for ``gait`` and ``plant``.
 
-    The original controller uses the model the gait was optimized for
-    (``gait.params``, nominal RABBIT for the shipped gaits); the oracle uses the
-    plant's parameters.  With a correction the controller takes the held terms
-    alpha, beta (``IOController(correction=True)``).
+    The nominal model is the one the gait was optimized for (``gait.params``, nominal RABBIT for the
+    shipped gaits); :class:`~rabbit_hzd.controllers.PlantModel` is the plant's parameters.  With a held
+    correction, or an estimated model, the controller takes the held terms alpha, beta
+    (``IOController(correction=True)``).  A CLF-QP's model and a user's law's outputs are this
+    controller too (without the held terms).
     """
-    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=spec.correction is not None or spec.adaptive is not None,
-              v_offset=spec.v_offset, loss_metric=spec.loss_metric)
-    if spec.model == "oracle":
+    io_law = isinstance(spec.law, IOLaw)
+    held = io_law and (spec.correction is not None or isinstance(spec.model, EstimatedModel))
+    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=held, v_offset=spec.v_offset and io_law,
+              loss_metric=spec.loss_metric)
+    if isinstance(spec.model, PlantModel):
         return IOController.oracle(gait, plant, **kw)
     return IOController(gait, model_params=gait.params, **kw)
 
@@ -401,6 +307,38 @@ def gait_consistency(gait: Gait, tol: float = CONSISTENCY_TOL) -> list[str]:
     return lines
 
 
+def _same_loop(own: Controller, spec: Controller) -> str:
+    """Why ``spec`` cannot run on a loop built for ``own`` ('' when it can: only the limit, or the held
+    terms' source, differ)."""
+    if (type(spec.law), type(spec.model)) != (type(own.law), type(own.model)):
+        return "another law or model"
+    if spec.is_qp and (spec.correction is None) != (own.correction is None):
+        return "a CLF-QP with and one without a learned model"
+    if isinstance(spec.law, IOLaw) and spec.correction is not None and own.correction is None \
+            and not isinstance(own.model, EstimatedModel):
+        return "held terms on a loop built without them"
+    if spec.is_qp and spec.clf != own.clf:
+        return "other CLF-QP settings"
+    if spec.is_user and spec.law != own.law:
+        return "another user's law"
+    if (spec.epsilon, spec.a, spec.v_offset) != (own.epsilon, own.a, own.v_offset):
+        return "another psi_a or v_offset"
+    return ""
+
+
+def _user_hold(fn: Callable, name: str) -> Callable[[float, np.ndarray], np.ndarray]:
+    """A user's plain-callable law as a hold: its torque checked (4 finite numbers) at every sample."""
+    from .kinematics import NU
+
+    def hold(t: float, x: np.ndarray) -> np.ndarray:
+        u = np.asarray(fn(t, x), dtype=float)
+        if u.shape != (NU,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"controller {name}: u = c(t, x) must return {NU} finite torques [N m], got "
+                             f"{np.array2string(u, precision=4)} at t = {t:.6f} s")
+        return u
+    return hold
+
+
 @dataclass(frozen=True)
 class ClosedLoop:
     """The plant, controller and simulator of a :class:`WalkConfig`, built once for many runs."""
@@ -408,59 +346,63 @@ class ClosedLoop:
     gait: Gait
     """The orbit the controller tracks."""
     config: WalkConfig
-    """The experiment."""
+    """The experiment (its controller made concrete: a policy loaded, :func:`rabbit_hzd.controllers.resolve`)."""
     plant: RabbitModel
     """The simulated robot (the gait's model changed as ``config.plant`` says)."""
     controller: IOController
-    """The IO controller on its model (nominal or the plant's)."""
+    """The IO controller on its model (nominal or the plant's); for a user's law, the nominal one that
+    measures the tracking error of the gait's outputs."""
     simulator: Simulator
     """The compiled hybrid simulator of plant + controller."""
     decoupling: DecouplingReport
     """The controller's decoupling report along the gait (L_gL_f y's condition numbers)."""
     qp: ClfQp | None = None
     """The CLF-QP on ``controller``'s model terms (law 'clf-qp'; None for the IO law)."""
+    user: tuple | None = None
+    """A user's plain-callable law and its control period (None otherwise)."""
 
-    def run_kwargs(self, spec: ControllerSpec | None = None) -> dict:
+    def run_kwargs(self, spec: Controller | None = None) -> dict:
         """The keywords of :meth:`Simulator.run` for ``spec`` (default ``config.controller``; a
-        spec of the same law and model, e.g. with another torque limit): the torque limit and,
-        for a held correction or the CLF-QP, the hold and its period. A CLF-QP's hold is a new
-        :class:`~rabbit_hzd.clf_qp.ClfQpSampler` (its ``stats`` count that run's solves)."""
-        spec = self.config.controller if spec is None else spec
+        controller of the same law and model, e.g. with another torque limit): the torque limit and,
+        for a held correction, an estimated model, the CLF-QP or a user's callable, the hold and its
+        period. A CLF-QP's hold is a new :class:`~rabbit_hzd.clf_qp.ClfQpSampler` (its ``stats`` count
+        that run's solves); an estimated model's a fresh estimator."""
         own = self.config.controller
-        if (spec.law, spec.model, spec.adaptive is None) != (own.law, own.model, own.adaptive is None):
-            raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r}")
-        if spec.law == "clf-qp" and (spec.correction is None) != (own.correction is None):
-            raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r} (a CLF-QP with "
-                             "and without a learned model are different loops)")
-        if spec.adaptive is not None:  # a fresh estimator per run, on the nominal model's terms
+        spec = own if spec is None else as_controller(spec)
+        why = _same_loop(own, spec)
+        if why:
+            raise ValueError(f"ClosedLoop.run_kwargs: this loop runs {own.name!r}, not {spec.name!r} ({why}: "
+                             "build a loop for it)")
+        limit = spec.torque_limit
+        corr = spec.correction
+        if corr is not None and not isinstance(corr, _HeldCorrection):
+            raise ValueError(f"ClosedLoop.run_kwargs: {spec} names a policy: resolve it first "
+                             "(rabbit_hzd.controllers.resolve)")
+        if corr is not None and corr.hold is None:
+            raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
+                             "is None): step ClosedLoop.start(...) instead of running it")
+        if isinstance(spec.model, EstimatedModel):  # a fresh estimator per run, on the nominal model's terms
             from .adaptive import adaptive_hold
 
-            inner = None
-            if spec.correction is not None:  # sampled with the estimate, at its instants
-                if spec.correction.hold is None:
-                    raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
-                                     "is None): step ClosedLoop.start(...) with AdaptiveMassScale.compose instead")
-                inner = spec.correction.hold
-            hold = adaptive_hold(self.nominal, spec.adaptive.period, spec.torque_limit, spec.adaptive, inner=inner)
-            return {"torque_limit": spec.torque_limit, "hold": hold, "control_period": spec.adaptive.period}
-        if spec.law != "clf-qp":
-            return spec.run_kwargs()
-        if spec.clf != own.clf:
-            raise ValueError("ClosedLoop.run_kwargs: the CLF-QP settings differ from the loop's; build "
-                             "a loop for them")
-        if isinstance(self.simulator.law, ClfQpLaw):  # sampled inside the compiled integrator
-            if spec.correction is not None:  # the learned model, held from Python
-                if spec.correction.hold is None:
-                    raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
-                                     "is None): step ClosedLoop.start(...) instead of running it")
-                return {"torque_limit": spec.torque_limit, "hold": spec.correction.hold,
-                        "control_period": spec.correction.period}
-            return {"torque_limit": spec.torque_limit}
-        from .stance_field import LIMIT_INDEX
+            settings = spec.model.settings
+            hold = adaptive_hold(self.nominal, settings.period, limit, settings,
+                                 inner=None if corr is None else corr.hold)
+            return {"torque_limit": limit, "hold": hold, "control_period": settings.period}
+        if spec.is_user:
+            if self.user is None:  # a FeedbackLaw: evaluated inside the compiled loop
+                return {"torque_limit": limit}
+            fn, period = self.user
+            return {"torque_limit": limit, "hold": _user_hold(fn, spec.name), "control_period": period}
+        if spec.is_qp and not isinstance(self.simulator.law, ClfQpLaw):  # the QP sampled from Python
+            from .stance_field import LIMIT_INDEX
 
-        mu = float(self.simulator._lim[LIMIT_INDEX["mu"]])  # the compiled sampler's: FailureLimits.mu or the plant's
-        return {"torque_limit": spec.torque_limit, "hold": self.qp.sampler(spec.torque_limit, mu),
-                "control_period": spec.clf.period}
+            mu = float(self.simulator._lim[LIMIT_INDEX["mu"]])  # the compiled sampler's: FailureLimits.mu or the plant's
+            assert self.qp is not None and spec.clf is not None
+            return {"torque_limit": limit, "hold": self.qp.sampler(limit, mu), "control_period": spec.clf.period}
+        out: dict = {"torque_limit": limit}
+        if corr is not None:  # the IO law's held terms, or the compiled QP's learned model
+            out.update(hold=corr.hold, control_period=corr.period)
+        return out
 
     def run(self, x0=None, steps: int | None = None, **kwargs) -> SimulationResult:
         """Simulate from ``x0`` (default x+) for ``steps`` (default ``config.steps``) steps.
@@ -490,7 +432,8 @@ class ClosedLoop:
     def nominal(self) -> IOController:
         """The IO controller on the gait's (nominal) model, without a correction (same psi_a)."""
         spec = self.config.controller
-        if spec.model == "io" and spec.correction is None and spec.law == "io":
+        if self.controller.model_params is self.gait.params and not self.controller.correction \
+                and not self.controller.v_offset:
             return self.controller
         return IOController(self.gait, model_params=self.gait.params, epsilon=spec.epsilon, a=spec.a)
 
@@ -499,7 +442,7 @@ class ClosedLoop:
         """The IO controller on the plant's rigid-body parameters (it knows every mismatch but an
         actuator lag), without a correction (same psi_a)."""
         spec = self.config.controller
-        if spec.model == "oracle" and spec.correction is None and spec.law == "io":
+        if spec.uses_plant_model and isinstance(spec.law, IOLaw) and spec.correction is None:
             return self.controller
         return IOController.oracle(self.gait, self.plant, epsilon=spec.epsilon, a=spec.a)
 
@@ -532,25 +475,35 @@ class ClosedLoop:
         return make_report(cfg, result, self.controller, plant=self.plant, decoupling=self.decoupling)
 
 
-def build_closed_loop(gait: Gait, config: WalkConfig) -> ClosedLoop:
+def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None = None) -> ClosedLoop:
     """Assemble the :class:`ClosedLoop` of an experiment (plant, controller, simulator).
+
+    The controller is made concrete first (:func:`rabbit_hzd.controllers.resolve`: a policy loaded,
+    ``policies`` caching the loaded ones); a user's law is built by its factory on the gait and the
+    nominal parameters.
 
     Raises ``SingularDecouplingError`` when L_gL_f y is ill-conditioned along the gait.
     """
-    plant = build_plant(gait, config)
-    spec = config.controller
-    if spec.law == "clf-qp" and spec.correction is not None:  # the QP's model is the uncorrected controller's
-        from dataclasses import replace
+    from .controllers import resolve
 
-        ctl = build_controller(gait, plant, replace(spec, correction=None))
-    else:
-        ctl = build_controller(gait, plant, spec)
+    spec, _ = resolve(config.controller, policies=policies)
+    if spec is not config.controller:
+        config = replace(config, controller=spec)
+    plant = build_plant(gait, config)
+    ctl = build_controller(gait, plant, spec)
     decoupling = ctl.decoupling_report()
     qp = None
-    law = ctl
-    if config.controller.law == "clf-qp":
-        qp = ClfQp(ctl, config.controller.clf)
+    user = None
+    law: object = ctl
+    if isinstance(spec.law, QpLaw):
+        qp = ClfQp(ctl, spec.law.settings)
         law = ClfQpLaw(qp, correction=spec.correction is not None) if qp.settings.compiled else HeldTorque()
+    elif isinstance(spec.law, UserLaw):
+        made = spec.law.build(gait, gait.params)
+        if isinstance(made, tuple):
+            user, law = made, HeldTorque()
+        else:
+            law = made
     kw = {"dt": config.dt, "method": config.method, "rtol": config.rtol, "atol": config.atol,
           "actuator_lag": config.plant.actuator_lag}
     sim = Simulator(plant, law, **kw)
@@ -559,7 +512,7 @@ def build_closed_loop(gait: Gait, config: WalkConfig) -> ClosedLoop:
             raise ValueError("the RL-enhanced CLF-QP runs in the compiled loop only, and there is no C compiler here")
         sim = Simulator(plant, HeldTorque(), **kw)
     return ClosedLoop(gait=gait, config=config, plant=plant, controller=ctl, simulator=sim,
-                      decoupling=decoupling, qp=qp)
+                      decoupling=decoupling, qp=qp, user=user)
 
 
 def walk(gait: Gait, config: WalkConfig | None = None, x0=None, check: bool = True) -> WalkReport:

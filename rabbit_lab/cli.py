@@ -22,7 +22,7 @@ from rabbit_hzd.cli import (CONTROLLER_HELP, HEADLINE_STEPS_SHOWN, cache_problem
                             cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, output_problem,
                             plot_suffixes, positive_int)
 from rabbit_hzd.model import RabbitModel
-from rabbit_hzd.walking import CONTROLLER_NAMES
+from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
 from rabbit_hzd.params import RabbitParams
 
 from .controllers import RL_KIND, resolve
@@ -45,27 +45,37 @@ POLICY_CONTROLLERS = (RL_KIND, "clf-qp+" + RL_KIND, "clf-qp-contact+" + RL_KIND)
 
 
 def policy_spec(args: argparse.Namespace):
-    """The controller of ``--controller``/``--policy`` (plus ``--epsilon``, ``--a``, ``--torque-limit``).
+    """The controller of ``--controller`` (any name of ``python -m rabbit_hzd controllers``, ``rl:POLICY``,
+    a user's ``module:attribute``; or ``rl`` / ``clf-qp+rl`` / ``clf-qp-contact+rl`` with ``--policy``),
+    plus ``--epsilon``, ``--a``, ``--torque-limit``.
 
-    Returns ``(spec or None, default gait, error message or None)``: ``None`` for io / oracle
-    (the core builds their spec), the policy's spec and training gait for ``rl``.
+    Returns ``(controller or None, default gait, error message or None)``: the concrete controller and,
+    for a policy's, its training gait.
     """
-    if args.controller not in POLICY_CONTROLLERS:
-        if args.policy is not None:
-            return None, "nominal", f"--policy is only used with --controller {' / '.join(POLICY_CONTROLLERS)}"
-        return None, "nominal", None
-    if args.policy is None:
-        return None, "nominal", (f"--controller {args.controller} needs --policy NAME (a shipped policy or a .pt "
-                                 "file)")
+    name = args.controller
+    if name in POLICY_CONTROLLERS:
+        if args.policy is None:
+            return None, "nominal", (f"--controller {name} needs --policy NAME (a shipped policy or a .pt "
+                                     "file), or write --controller {name}:NAME")
+        name = f"{name}:{args.policy}"
+    elif args.policy is not None:
+        return None, "nominal", f"--policy is only used with --controller {' / '.join(POLICY_CONTROLLERS)}"
+    from rabbit_hzd.cli import controller_message
+    from rabbit_hzd.controllers import ControllerDefinitionError
+
     try:
-        resolved = resolve(f"{args.controller}:{args.policy}", epsilon=args.epsilon, a=args.a,
-                           torque_limit=args.torque_limit)
-    except ValueError as exc:
+        resolved = resolve(name, epsilon=args.epsilon, a=args.a, torque_limit=args.torque_limit)
+    except ControllerDefinitionError as exc:
+        if args.policy is not None and "policy" in str(exc):
+            return None, "nominal", f"--policy: {cli_names(str(exc))}"
+        return None, "nominal", controller_message(args.controller, str(exc))
+    except ValueError as exc:  # a policy that does not load (its file's errors)
         message = cli_names(str(exc))
-        if "ControllerSpec" in str(exc) or message.startswith("--"):
+        if message.startswith("--"):
             return None, "nominal", message
-        return None, "nominal", f"--policy: {message}"
-    return resolved.spec, resolved.gait, None
+        return None, "nominal", (f"--policy: {message}" if args.policy is not None
+                                 else f"--controller {args.controller}: {message}")
+    return resolved.spec, resolved.gait or "nominal", None
 
 
 def _with_controller(args: argparse.Namespace, check, command) -> int:
@@ -250,9 +260,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         if problem:
             return fail(f"--ray {args.ray}: {problem}: start the head there (ray start --head), or give --ray "
                         "without an address for a local Ray")
-    for c in sorted({c for c in args.controllers.split(",") if c.startswith("rl:")}):
+    for c in sorted({c.strip() for c in args.controllers.split(",") if c.strip()}):
         try:
-            resolve(c.strip())  # fail here, not in every worker
+            resolve(c)  # fail here (a policy that does not load, a law that does not import), not in every worker
         except ValueError as exc:
             return fail(f"--controllers {c}: {exc}")
     keys = {t.key() for t in grid}
@@ -350,7 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="robustness map: walk a grid of scale x torque limit x epsilon")
     sw.add_argument("--gait", default="nominal", help="shipped gait name or gait file (default nominal)")
     sw.add_argument("--controllers", default="io,oracle",
-                    help="comma-separated: io, oracle, clf-qp, clf-qp-oracle, rl:POLICY (default io,oracle)")
+                    help="comma-separated names of `python -m rabbit_hzd controllers` (io, oracle, clf-qp, "
+                    "adaptive-io, rl:POLICY, clf-qp+rl:POLICY, ...) or a user's law module:attribute "
+                    "(default io,oracle)")
     sw.add_argument("--scales", default=None, help="start:stop:step or a list (default 1,1.5,3)")
     sw.add_argument("--torque-limits", default="none", help="e.g. none,45,105,155 (default none)")
     sw.add_argument("--epsilons", default="0.1", help="psi_a epsilons [s] (default 0.1)")
@@ -389,13 +401,54 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cache", help="show (or clear) the compiled-function cache")
     add_cache_arguments(c)
     c.set_defaults(func=cmd_cache)
+    ls = sub.add_parser("controllers", help="list the controllers by name (the registry), their patterns and the "
+                        "shipped policies")
+    ls.add_argument("--json", action="store_true",
+                    help="print one JSON list of objects with the keys name, description, kind")
+    ls.set_defaults(func=_cmd_controllers)
     return ap
+
+
+def controller_rows() -> list[dict]:
+    """The rows of ``controllers``: every registered name, the name patterns, and ``rl:POLICY`` of each
+    shipped policy (``name``, ``description``, ``kind``: 'registered', 'pattern' or 'policy')."""
+    from rabbit_hzd.controllers import REGISTRY, TEMPLATES
+
+    rows = [{"name": n, "description": d, "kind": "registered"} for n, d in REGISTRY.items()]
+    rows += [{"name": n, "description": d, "kind": "pattern"} for n, d in TEMPLATES.items()]
+    from rl.policy import experiment_policies, load_policy, shipped_policies
+
+    for p in shipped_policies() + [q for q in experiment_policies() if q not in shipped_policies()]:
+        try:
+            pol = load_policy(p)
+        except ValueError:
+            continue
+        kw = pol.env_kwargs
+        plant = kw.get("plant_family") or kw.get("plant") or f"scale {kw.get('scale', 1)}"
+        rows.append({"name": f"rl:{p}", "kind": "policy",
+                     "description": f"{'the shipped' if p in shipped_policies() else 'an experiment'} policy {p}: trained on gait {pol.gait}, base {pol.base}, "
+                                    f"law {kw.get('law', 'io')}, plant {plant}"})
+    return rows
+
+
+def _cmd_controllers(args: argparse.Namespace) -> int:
+    rows = controller_rows()
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    width = max(len(r["name"]) for r in rows)
+    for kind, title in (("registered", "controllers"), ("pattern", "patterns"), ("policy", "shipped policies")):
+        print(f"{title}:")
+        for r in rows:
+            if r["kind"] == kind:
+                print(f"  {r['name']:<{width}}  {r['description']}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m rabbit_hzd``; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    problem = None if args.func is cmd_cache else cache_problem()  # `cache` shows any directory
+    problem = None if args.func in (cmd_cache, _cmd_controllers) else cache_problem()  # `cache` shows any directory
     if problem:
         return _fail(problem)
     return args.func(args)

@@ -65,7 +65,7 @@ def walking_demo(out: Path, steps: int = 20, animation: bool = True,
        ``<stem>_stick.png``.
     """
     from rabbit_hzd.plotting import Trace, plot_stick_strip, plot_tracking
-    from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
+    from rabbit_hzd.walking import WalkConfig, walk
 
     out.parent.mkdir(parents=True, exist_ok=True)
     shown = max(1, min(steps_shown, steps))
@@ -78,7 +78,7 @@ def walking_demo(out: Path, steps: int = 20, animation: bool = True,
     reports = []
     for scale, controller in ((1.0, "io"), (1.5, "io"), (1.5, "oracle")):
         t0 = time.perf_counter()
-        rep = walk(gait, WalkConfig(scale=scale, steps=steps, controller=ControllerSpec(model=controller)))
+        rep = walk(gait, WalkConfig(scale=scale, steps=steps, controller=controller))
         wall = time.perf_counter() - t0
         reports.append(rep)
         label = "nominal model" if scale == 1.0 else f"mass/inertia x {scale}"

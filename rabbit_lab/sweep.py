@@ -13,7 +13,7 @@ Each worker process builds the plant, the controller and the compiled closed loo
 
 A task's controller is a name (:mod:`rabbit_lab.controllers`: ``io``, ``oracle``, ``clf-qp``,
 ``clf-qp-oracle``, ``rl:NAME``);
-each worker resolves it once into a :class:`~rabbit_hzd.walking.ControllerSpec` (the policy
+each worker resolves it once into a :class:`~rabbit_hzd.controllers.Controller` (the policy
 NAME is loaded in the worker, :func:`rl.policy.load_policy`).
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ from rabbit_hzd.controller import check_psi_parameters
 
 from .controllers import check_controller_name
 
-__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS", "plant_axis", "make_grid", "run_task", "run_sweep",
+__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS", "plant_axis", "make_grid", "controller_name", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
            "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file",
            "wilson_interval", "walk_rates", "disagreements"]
@@ -200,7 +200,21 @@ def parse_limits(text: str) -> list[float | None]:
     return out
 
 
-def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
+def controller_name(controller) -> str:
+    """The name a sweep's rows and worker processes use for a controller: a name (checked by the grammar),
+    a :class:`~rabbit_hzd.controllers.Controller` or a user's factory (which must be importable,
+    ``module:attribute``, so that a worker process can import it)."""
+    from rabbit_hzd.controllers import as_controller
+
+    c = as_controller(controller)
+    if not c.nameable:
+        raise ValueError(f"controller {c.name!r} has no name a worker process can read: define the factory at "
+                         "the top level of an importable module (module:attribute), and hold corrections by policy")
+    check_controller_name(str(c))
+    return controller if isinstance(controller, str) else str(c)
+
+
+def make_grid(gait: str, controllers: Sequence, scales: Sequence[float],
               torque_limits: Sequence[float | None], epsilons: Sequence[float], seeds: int = 1,
               steps: int = 50, perturb: float | None = None, a: float = 0.9,
               plants: Sequence[str] = ("",), family_plants: Sequence | None = None) -> list[SweepTask]:
@@ -236,8 +250,8 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
             raise ValueError("the plant axis repeats a plant: give each once")
         points = [(float(s), pl) for pl in canon for s in scales]  # (for the count)
     if not controllers:
-        raise ValueError("--controllers gives no controller: use io, oracle, clf-qp, clf-qp-oracle or "
-                         "rl:POLICY, e.g. io,oracle")
+        raise ValueError("--controllers gives no controller: use names of `python -m rabbit_hzd controllers`, "
+                         "rl:POLICY or a user's law module:attribute, e.g. io,oracle")
     if len(set(controllers)) != len(controllers):
         raise ValueError(f"--controllers {','.join(controllers)} repeats a controller: give each once")
     for name, values in (("--scales", scales), ("--torque-limits", torque_limits), ("--epsilons", epsilons)):
@@ -248,8 +262,7 @@ def make_grid(gait: str, controllers: Sequence[str], scales: Sequence[float],
     n = len(controllers) * len(points) * len(torque_limits) * len(epsilons) * seeds
     if n > MAX_RUNS:
         raise ValueError(f"the grid has {n} runs, more than {MAX_RUNS}: use coarser ranges or fewer seeds")
-    for c in controllers:
-        check_controller_name(c)
+    controllers = [controller_name(c) for c in controllers]
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if perturb is None and seeds != 1:
@@ -319,7 +332,9 @@ def run_task(task: SweepTask) -> dict:
         from rabbit_hzd.states import perturb_post_impact
         x0 = perturb_post_impact(loop.plant, loop.gait.x_plus, task.perturb,
                                  np.random.default_rng(task.seed))
-    spec = replace(loop.config.controller, torque_limit=task.torque_limit)
+    from rabbit_hzd.controllers import TorqueLimit
+
+    spec = replace(loop.config.controller, limit=TorqueLimit(task.torque_limit))
     res = loop.run(x0, steps=task.steps, **loop.run_kwargs(spec))
     rep = loop.report(res, steps=task.steps, controller=spec)
     row = asdict(task)

@@ -155,7 +155,9 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     """
     from rabbit_hzd.adaptive import adaptive_hold
     from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.walking import HeldCorrection, WalkConfig, build_closed_loop, named_controller
+    from rabbit_hzd.controllers import (Controller, EstimatedModel, HeldCorrection, IOLaw, NominalModel, TorqueLimit,
+                                        estimator_of_base, named_controller)
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
     from dataclasses import replace
 
     from .quality import EXACT, rollout
@@ -172,12 +174,12 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
         if hold is None:
             ctl = named_controller(name, **common)
             if ctl.adaptive is not None:
-                ctl = replace(ctl, adaptive=replace(ctl.adaptive, period=period))
+                ctl = replace(ctl, model=EstimatedModel(replace(ctl.adaptive, period=period)))
         else:
-            from .rabbit_env import base_settings
-
-            ctl = replace(named_controller("io", **common), adaptive=base_settings(base, period),
-                          correction=HeldCorrection(hold, period, kind="rl", source=name))
+            est = estimator_of_base(base, period)
+            ctl = Controller(law=IOLaw(epsilon=setting["epsilon"], a=setting["a"]),
+                             model=NominalModel() if est is None else EstimatedModel(est),
+                             correction=HeldCorrection(hold, period, kind="rl", source=name), limit=TorqueLimit(lim))
         return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
 
     ref_loop = loop_of("oracle")

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 
-__all__ = ["Policy", "load_policy", "save_policy", "shipped_policies", "experiment_policies", "EXPERIMENT_DIR", "PolicyError", "POLICY_DIR",
+__all__ = ["Policy", "load_policy", "resolve_policy", "save_policy", "shipped_policies", "experiment_policies", "EXPERIMENT_DIR", "PolicyError", "POLICY_DIR",
            "check_card"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -190,6 +190,24 @@ class Policy:
         kw = self.env_kwargs
         kw.update(overrides)
         return RabbitIOEnv(**kw)
+
+
+def resolve_policy(name: str, cache: dict | None = None):
+    """The core's view of a policy (:data:`rabbit_hzd.controllers.POLICY_RESOLVER`): its held terms
+    (kind ``"rl"``, held for its agent period), its base, law, epsilon and gait, as a
+    :class:`rabbit_hzd.controllers.ResolvedPolicy`. ``cache`` maps names to loaded policies (filled as
+    they load). A policy that does not load raises :class:`PolicyError` naming it."""
+    from rabbit_hzd.controllers import HeldCorrection, ResolvedPolicy
+
+    if cache is not None and name in cache:
+        policy = cache[name]
+    else:
+        policy = load_policy(name)
+        if cache is not None:
+            cache[name] = policy
+    held = HeldCorrection(hold=policy.hold, period=float(policy.agent_period), kind="rl", source=str(policy.name))
+    return ResolvedPolicy(correction=held, base=policy.base, law=str(policy.env_kwargs.get("law", "io")),
+                          epsilon=policy.epsilon, gait=policy.gait, policy=policy)
 
 
 def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,

@@ -182,7 +182,8 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.stance_field import OBS_LAYOUT
-    from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+    from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, PlantModel, QpLaw
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     g = load_gait(gait) if isinstance(gait, str) else gait
     spec = parse_plant(plant, scale=scale)
@@ -192,19 +193,21 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
 
         if law not in ("clf-qp", "clf-qp-contact"):
             raise ValueError(f"rollout: law must be 'io', 'clf-qp' or 'clf-qp-contact', got {law!r}")
-        qp = {"law": "clf-qp", "clf": ClfQpSettings(contact=law == "clf-qp-contact")}
+        qp = {"settings": ClfQpSettings(contact=law == "clf-qp-contact")}
     if hold is None:
-        ctl = ControllerSpec(model="oracle", epsilon=epsilon, a=a, **qp)
+        ctl = Controller(law=QpLaw(epsilon=epsilon, a=a, **qp) if qp else IOLaw(epsilon=epsilon, a=a),
+                         model=PlantModel())
     else:
-        ctl = ControllerSpec(epsilon=epsilon, a=a, loss_metric=loss_metric, **qp,
-                             correction=HeldCorrection(None, agent_period, kind="rl", source="rl.quality"))
+        ctl = Controller(law=(QpLaw(epsilon=epsilon, a=a, loss_metric=loss_metric, **qp) if qp else
+                              IOLaw(epsilon=epsilon, a=a, loss_metric=loss_metric)),
+                         correction=HeldCorrection(None, agent_period, kind="rl", source="rl.quality"))
     if hold == EXACT and not spec.has_exact_correction:
         raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
                          "correction")
-    from .rabbit_env import base_settings
+    from rabbit_hzd.controllers import estimator_of_base
 
     try:
-        settings = base_settings(base, agent_period)
+        settings = estimator_of_base(base, agent_period)
     except ValueError as exc:
         raise ValueError(f"rollout: {exc}") from None
     if settings is not None and (hold is None or isinstance(hold, str) or law != "io"):

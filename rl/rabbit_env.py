@@ -29,6 +29,7 @@ from rabbit_hzd.controller import exact_correction, exact_correction_of_plant  #
 from rabbit_hzd.stance_field import OBS_LAYOUT
 from rabbit_hzd.gait import Gait, load_gait
 from rabbit_hzd.controller import check_psi_parameters
+from rabbit_hzd.controllers import BASE_NAMES, CORRECTABLE_LAWS, estimator_of_base
 from rabbit_hzd.kinematics import NU, NX
 from rabbit_hzd.model import check_vector
 from rabbit_hzd.simulator import torque_limit_vector
@@ -55,32 +56,21 @@ slope does not vanish at the optimum as the loss's own does)."""
 EPISODES = ("step", "walk")
 """Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
 
-LAWS = ("io", "clf-qp", "clf-qp-contact")
-"""The controllers a correction enhances (``law``): the IO controller (the paper's), or the CLF-QP reading
-the correction as its model (without, or with its contact rows)."""
+LAWS = CORRECTABLE_LAWS
+"""The controllers a correction enhances (``law``; :data:`rabbit_hzd.controllers.CORRECTABLE_LAWS`): the IO
+controller (the paper's), or the CLF-QP reading the correction as its model (without, or with its contact rows)."""
 
-BASES = ("io", "adaptive", "adaptive-damping", "adaptive-inertial", "adaptive-inertial-obs", "adaptive-inertial-s2",
-         "adaptive-inertial-s2-obs")
-"""The controllers an action can correct (``EnvConfig.base``)."""
+BASES = tuple(BASE_NAMES)
+"""The controllers an action can correct (``EnvConfig.base``; :data:`rabbit_hzd.controllers.BASE_NAMES`)."""
 
 
 def base_settings(base: str, period: float):
-    """The estimator (:class:`rabbit_hzd.adaptive.AdaptiveSettings`, sampled every ``period`` [s]) of a
-    base of :data:`BASES`, None for ``"io"``: ``"adaptive"`` estimates the mass scale,
-    ``"adaptive-damping"`` the joint damping too, ``"adaptive-inertial"`` the nine inertial parameters and the
-    damping (the named controllers ``adaptive-io``, ``adaptive-io-damping`` and ``adaptive-io-inertial``);
-    ``"adaptive-inertial-obs"`` the last one with its estimate in the policy's observation
-    (``AdaptiveSettings.observe``), ``"adaptive-inertial-s2"`` the inertial one started from a uniform scale of
-    2 (``adaptive-io-inertial-s2``), ``"adaptive-inertial-s2-obs"`` that one with its estimate observed."""
-    if base not in BASES:
-        raise ValueError(f"base must be one of {BASES}, got {base!r}")
-    if base == "io":
-        return None
-    from rabbit_hzd.adaptive import AdaptiveSettings
-
-    return AdaptiveSettings(period=float(period), damping=base != "adaptive",
-                            parameters="inertial" if base.startswith("adaptive-inertial") else "scale",
-                            observe=base.endswith("-obs"), initial_scale=2.0 if "-s2" in base else 1.0)
+    """The estimator of a base of :data:`BASES` sampled every ``period`` [s], None for ``"io"``
+    (:func:`rabbit_hzd.controllers.estimator_of_base`, where the bases are defined)."""
+    try:
+        return estimator_of_base(base, period)
+    except ValueError:
+        raise ValueError(f"base must be one of {BASES}, got {base!r}") from None
 
 
 def observed_features(base: str) -> int:
@@ -90,7 +80,8 @@ def observed_features(base: str) -> int:
         raise ValueError(f"base must be one of {BASES}, got {base!r}")
     from rabbit_hzd.adaptive import N_FEATURES
 
-    return N_FEATURES if base.endswith("-obs") else 0
+    est = estimator_of_base(base, 0.01)
+    return N_FEATURES if est is not None and est.observe else 0
 
 
 MIN_AGENT_PERIOD = 1e-4
@@ -542,19 +533,18 @@ class RabbitIOEnv(gym.Env):
     def _use_plant(self, spec) -> None:
         """Build the closed loop of a plant (the one assembly, :func:`rabbit_hzd.walking.build_closed_loop`:
         about 2 ms, nothing compiled) and point the environment at it."""
-        from rabbit_hzd.clf_qp import ClfQpSettings
-        from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+        from rabbit_hzd.controllers import HeldCorrection, parse
+        from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
         # the agent supplies the held terms period by period
-        qp = {} if self.law == "io" else {"law": "clf-qp", "clf": ClfQpSettings(contact=self.law == "clf-qp-contact")}
-        ctl = ControllerSpec(epsilon=self.epsilon, a=self.a, v_offset=self.v_noise > 0,
-                             loss_metric=self.loss_metric, **qp,
-                             correction=HeldCorrection(None, self.agent_period, kind="rl", source="RabbitIO-v0"))
         try:
+            law = dataclasses.replace(parse(self.law).law, epsilon=self.epsilon, a=self.a, loss_metric=self.loss_metric)
+            ctl = dataclasses.replace(parse(self.law), law=law, correction=HeldCorrection(
+                None, self.agent_period, kind="rl", source="RabbitIO-v0", v_offset=self.v_noise > 0))
             dt = spec.rk4_step(self.dt)  # a lag shorter than dt is stepped at its lag (as sweeps and families do)
             config = WalkConfig(controller=ctl, plant=spec, dt=dt, steps=self.max_steps)
         except ValueError as exc:  # name the environment's arguments, not the config's fields
-            raise ValueError(str(exc).replace("WalkConfig.", "").replace("ControllerSpec.", "")
+            raise ValueError(str(exc).replace("WalkConfig.", "").replace("IOLaw.", "").replace("QpLaw.", "")
                              .replace("PlantSpec.actuator_lag", "plant actuator_lag")) from None
         self.plant_spec = spec
         self.scale = spec.scale

@@ -90,7 +90,8 @@ def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS
     the same plant of the environment's stream and the same perturbed state. Every start is walked (the
     list has ``n_perturbed + 1`` entries), so that a policy's starts can be matched to the oracle's.
     """
-    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     from .rabbit_env import NX
 

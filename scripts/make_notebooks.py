@@ -66,7 +66,8 @@ of the six closed loops and sweeps ε over 10 steps instead of 50."""),
 import numpy as np
 import matplotlib.pyplot as plt
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, walk
 from poincare import analyze_gait
 nominal = load_gait("nominal")
 demanding = load_gait("demanding")
@@ -90,10 +91,10 @@ QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
 
 show(nominal, {
     "original IO, scale 1.5": WalkConfig(scale=1.5, steps=10),
-    "oracle, scale 1.5": WalkConfig(scale=1.5, steps=10, controller=ControllerSpec("oracle")),
+    "oracle, scale 1.5": WalkConfig(scale=1.5, steps=10, controller="oracle"),
     "original IO, scale 3": WalkConfig(scale=3.0, steps=10),
     "oracle, scale 3, 155 N m": WalkConfig(scale=3.0, steps=10,
-                                           controller=ControllerSpec("oracle", torque_limit=155.0)),
+                                           controller="oracle@limit=155"),
 }, title="nominal gait")"""),
     ("md", """## Severe saturation, 45 N m, on the demanding gait (style of the paper's Fig. 3)
 
@@ -101,14 +102,14 @@ The minimum-torque nominal gait never asks for 45 N m, so the saturation experim
 shipped `demanding` gait (1.4 m/s, nominal peak 83 N m)."""),
     ("code", """show(demanding, {
     "original IO, no limit": WalkConfig(steps=10),
-    "original IO, 45 N m": WalkConfig(steps=10, controller=ControllerSpec(torque_limit=45.0)),
+    "original IO, 45 N m": WalkConfig(steps=10, controller="io@limit=45"),
 }, title="demanding gait, scale 1")"""),
     ("md", "## Poincaré analysis: dominant eigenvalue where a periodic orbit exists"),
     ("code", """rows = []
 loops = [("io", 1.0, None), ("io", 1.5, None), ("io", 1.5, 105.0),
          ("oracle", 1.5, None), ("oracle", 3.0, None), ("oracle", 3.0, 155.0)]
 for ctl, scale, limit in (loops[1:2] + loops[-1:] if QUICK else loops):
-    spec = ControllerSpec(model=ctl, torque_limit=limit)
+    spec = named_controller(ctl, torque_limit=limit)
     an, info = analyze_gait(nominal, WalkConfig(scale=scale, controller=spec))
     dom = f"{an.dominant:.3f}" if an is not None else info.get("error", "")[:60]
     rows.append((ctl, scale, limit, dom))
@@ -121,7 +122,7 @@ even at scale 3; the default ε = 0.1 falls at scale 3."""),
 for scale in (1.5, 3.0):
     out = []
     for e in eps:
-        rep = walk(nominal, WalkConfig(scale=scale, steps=10 if QUICK else 50, controller=ControllerSpec(epsilon=e),
+        rep = walk(nominal, WalkConfig(scale=scale, steps=10 if QUICK else 50, controller=named_controller("io", epsilon=e),
                                        record_every=10))
         out.append(f"ε={e:g}: {rep.steps_completed}")
     print(f"scale {scale}: " + ", ".join(out))"""),

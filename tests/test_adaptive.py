@@ -5,7 +5,8 @@ import pytest
 from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+from rabbit_hzd.controllers import Controller, ControllerDefinitionError, EstimatedModel, HeldCorrection, PlantModel
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 
 @pytest.fixture(scope="module")
@@ -15,7 +16,7 @@ def gait():
 
 def _loop(gait, text):
     """A loop whose held correction the run supplies (``run(hold=AdaptiveMassScale(...))``)."""
-    ctl = ControllerSpec(correction=HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="adaptive-io"))
+    ctl = Controller(correction=HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="adaptive-io"))
     return build_closed_loop(gait, WalkConfig(plant=parse_plant(text), controller=ctl))
 
 
@@ -62,9 +63,10 @@ def test_a_bad_period_is_refused(gait):
 def test_adaptive_io_is_a_named_controller_of_walks_and_sweeps(gait):
     """``adaptive-io`` wherever the core's controllers are named: a fresh estimator per run (two runs of one loop
     are the same walk), the torque limit in its regressor, and no Poincare map (its estimate is a state of its own)."""
-    from rabbit_hzd.walking import CONTROLLER_NAMES, WalkConfig, build_closed_loop, named_controller, walk
+    from rabbit_hzd.controllers import NAMES, named_controller
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop, walk
 
-    assert "adaptive-io" in CONTROLLER_NAMES
+    assert "adaptive-io" in NAMES
     spec = named_controller("adaptive-io")
     assert spec.name == "adaptive-io" and spec.adaptive is not None
     rep = walk(gait, WalkConfig(plant=parse_plant("scale=3"), controller=spec, steps=5))
@@ -72,10 +74,11 @@ def test_adaptive_io_is_a_named_controller_of_walks_and_sweeps(gait):
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant("scale=3"), controller=spec, steps=3))
     a, b = loop.run(record=False), loop.run(record=False)
     assert np.array_equal(a.stats["final_state"], b.stats["final_state"])
-    with pytest.raises(ValueError, match="ClosedLoop.run_kwargs"):
-        spec.run_kwargs()
-    with pytest.raises(ValueError, match="law 'io', model 'io'"):
-        ControllerSpec(model="oracle", adaptive=AdaptiveSettings())
+    with pytest.raises(ValueError, match="ClosedLoop.run_kwargs: this loop runs 'adaptive-io', not 'io'"):
+        loop.run_kwargs(named_controller("io"))
+    with pytest.raises(ControllerDefinitionError, match="estimated model runs the IO law"):
+        Controller(law=named_controller("clf-qp").law, model=EstimatedModel(AdaptiveSettings()))
+    assert PlantModel() != EstimatedModel()
     from poincare import analyze_gait
 
     with pytest.raises(ValueError, match="estimate from step to step"):
@@ -106,12 +109,12 @@ def test_an_inner_correction_is_scaled_with_the_estimate(gait):
 
 
 def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
-    """ControllerSpec(adaptive=..., correction=...) runs the correction as the estimator's inner one; its
+    """Controller(model=EstimatedModel(...), correction=...) runs the correction as the estimator's inner one; its
     period must be the estimator's."""
     w_r = np.zeros(20)
     w_r[16:] = [2.0, -1.0, 0.5, 0.0]
     corr = HeldCorrection(lambda t, x: w_r, 0.01, kind="rl")
-    spec = ControllerSpec(adaptive=AdaptiveSettings(), correction=corr)
+    spec = Controller(model=EstimatedModel(AdaptiveSettings()), correction=corr)
     assert spec.name == "adaptive-io+rl"
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant("scale=2"), controller=spec))
     kw = loop.run_kwargs()
@@ -122,8 +125,8 @@ def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
                                                                      inner=lambda t, x: w_r))
     assert res.steps_completed == ref.steps_completed == 3
     assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
-    with pytest.raises(ValueError, match="must be adaptive.period"):
-        ControllerSpec(adaptive=AdaptiveSettings(), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))
+    with pytest.raises(ValueError, match="its period is the estimator's"):
+        Controller(model=EstimatedModel(AdaptiveSettings()), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))
 
 
 @pytest.mark.parametrize("damping", [2.0])
@@ -132,7 +135,7 @@ def test_the_joint_damping_is_estimated_and_compensated(gait, damping):
     the plant's mass scale and damping, and compensating the friction brings the loss (against the held
     exact correction) to that of the same mass scale without friction, where the mass scale alone reads the
     friction as mass."""
-    from rabbit_hzd.walking import named_controller
+    from rabbit_hzd.controllers import named_controller
     from rl.quality import EXACT, rollout
 
     def ratio(text, d):

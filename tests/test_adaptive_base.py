@@ -6,7 +6,8 @@ import pytest
 from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop
+from rabbit_hzd.controllers import Controller, EstimatedModel, HeldCorrection
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 from rl.policy import Policy
 from rl.quality import rollout
 from rl.rabbit_env import RabbitIOEnv
@@ -20,7 +21,7 @@ def _stepped_reference(gait, plant, periods, inner=None, damping=False, base=Non
     from rabbit_hzd.adaptive import adaptive_hold
     from rl.rabbit_env import base_settings
 
-    ctl = ControllerSpec(correction=HeldCorrection(None, 0.01, kind="rl"))
+    ctl = Controller(correction=HeldCorrection(None, 0.01, kind="rl"))
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
     settings = AdaptiveSettings(damping=damping) if base is None else base_settings(base, 0.01)
     ad = adaptive_hold(loop.nominal, 0.01, inner=inner, settings=settings)
@@ -85,7 +86,7 @@ def test_an_observing_base_shows_the_policy_its_estimate_in_every_front_end():
     ref, _ = _stepped_reference(gait, plant, 40, inner=pol.hold, base="adaptive-inertial-obs")
     assert np.allclose(xs[:, :14], ref, atol=1e-10)
     spec = resolve("rl:sees-estimate", policies={"sees-estimate": pol}).spec
-    assert spec.name == "adaptive-io-inertial+rl" and spec.adaptive.observe
+    assert spec.name == "adaptive-io-inertial-obs+rl" and spec.adaptive.observe
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=spec))
     res = loop.run(steps=2, record=True, **loop.run_kwargs())
     r = rollout(GAIT, 1.0, plant=plant, steps=2, hold=lambda x: pol.hold(0.0, x), action=pol.act,
@@ -152,7 +153,7 @@ def test_a_policy_inside_the_estimator_is_scaled_with_it_in_every_front_end():
     spec = resolve("rl:zero-adaptive", policies={"zero-adaptive": pol}).spec
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=spec))
     res = loop.run(steps=2, record=True, **loop.run_kwargs())
-    ctl = ControllerSpec(correction=HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="rl"))  # run(hold=) sets it
+    ctl = Controller(correction=HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="rl"))  # run(hold=) sets it
     ref_loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(plant), controller=ctl))
     ref = ref_loop.run(steps=2, record=True, hold=AdaptiveMassScale(
         ref_loop.nominal, 0.01, inner=lambda t, x: w_r, settings=AdaptiveSettings(damping=True)))
@@ -193,8 +194,8 @@ def test_a_policy_on_the_adaptive_base_runs_inside_it_everywhere():
     assert spec.name == "adaptive-io+rl" and spec.adaptive.period == pol.agent_period
     loop = build_closed_loop(gait, WalkConfig(plant=parse_plant(PLANT), controller=spec))
     res = loop.run(steps=3, record=False, **loop.run_kwargs())
-    ref = build_closed_loop(gait, WalkConfig(plant=parse_plant(PLANT), controller=ControllerSpec(
-        adaptive=spec.adaptive))).run(steps=3, record=False)
+    ref = build_closed_loop(gait, WalkConfig(plant=parse_plant(PLANT), controller=Controller(
+        model=EstimatedModel(spec.adaptive)))).run(steps=3, record=False)
     assert res.steps_completed == ref.steps_completed == 3
     assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
     r_ad = rollout(GAIT, 1.0, plant=PLANT, steps=3, hold=lambda x: pol.hold(0.0, x), base="adaptive")
@@ -215,7 +216,7 @@ def test_a_policy_of_an_adaptive_base_is_not_read_as_a_clf_qp_model():
 def test_the_s2_base_is_the_named_controller_adaptive_io_inertial_s2():
     """base adaptive-inertial-s2 estimates as the controller adaptive-io-inertial-s2 (the same settings at the
     agent period), and its zero action starts from the model scaled by 2, not from the model."""
-    from rabbit_hzd.walking import named_controller
+    from rabbit_hzd.controllers import named_controller
     from rl.rabbit_env import base_settings, observed_features
 
     named = named_controller("adaptive-io-inertial-s2").adaptive

@@ -9,7 +9,8 @@ from rabbit_hzd.gait import load_gait
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.walking import CONTROLLER_NAMES, WalkConfig, build_closed_loop, named_controller
+from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES, named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 PLANT = "scale=2.5,femur_scale=1.2,tibia_scale=0.8,torso_com_shift=0.04,payload_mass=3,joint_damping=1.5"
 """A plant of issue 27's family that no mass scale describes (per-link scales, COM, payload, damping)."""

@@ -112,14 +112,16 @@ def _pickle_payload(path: Path) -> None:
 
 
 def _spec(**kw) -> int:
-    """A ControllerSpec (with a HeldCorrection when ``period`` is given) built from bad values."""
-    from rabbit_hzd.walking import ControllerSpec, HeldCorrection
+    """A Controller (with a HeldCorrection when ``period`` is given) built from bad values of its parts."""
+    from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, TorqueLimit, parse
 
     try:
         period = kw.pop("period", None)
         hold = kw.pop("hold", lambda t, x: np.zeros(20))
         corr = None if period is None else HeldCorrection(hold, period, kind=kw.pop("kind", "rl"))
-        ControllerSpec(correction=corr, **kw)
+        model = parse(kw.pop("model", "io")).model
+        Controller(law=IOLaw(epsilon=kw.pop("epsilon", None)), model=model, correction=corr,
+                   limit=TorqueLimit(kw.pop("torque_limit", None)))
     except ValueError as exc:
         print(f"error: {exc}")
         return 2
@@ -449,9 +451,9 @@ OTHER_ROWS = [
     ("animate-object-array", lambda t: _animate(t, _npz(t, t=_T, x=_X, phase=np.array([{"a": 1}] * 11, dtype=object))),
      2, "damaged run file", []),
     # issue 21: the controller specification, the quality ladders, the experiments' paths
-    ("spec-model-pid", lambda t: _spec(model="pid"), 2, "ControllerSpec.model", []),
-    ("spec-limit-negative", lambda t: _spec(torque_limit=-5.0), 2, "ControllerSpec.torque_limit", []),
-    ("spec-epsilon-0", lambda t: _spec(epsilon=0.0), 2, "ControllerSpec.epsilon", []),
+    ("spec-model-pid", lambda t: _spec(model="pid"), 2, "unknown base 'pid'", []),
+    ("spec-limit-negative", lambda t: _spec(torque_limit=-5.0), 2, "TorqueLimit.value", []),
+    ("spec-epsilon-0", lambda t: _spec(epsilon=0.0), 2, "IOLaw.epsilon", []),
     ("correction-period-0", lambda t: _spec(period=0.0), 2, "HeldCorrection.period", []),
     ("correction-kind-io", lambda t: _spec(period=0.01, kind="io"), 2, "HeldCorrection.kind", []),
     ("correction-hold-not-callable", lambda t: _spec(period=0.01, hold=3), 2, "HeldCorrection.hold", []),

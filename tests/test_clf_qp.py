@@ -5,8 +5,9 @@ import pytest
 from rabbit_hzd import IOController
 from rabbit_hzd.clf_qp import ClfQp, ClfQpError, ClfQpSettings, clf_matrices
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import (CONTROLLER_NAMES, ControllerSpec, HeldCorrection, WalkConfig, build_closed_loop,
-                                named_controller, walk)
+from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
+from rabbit_hzd.controllers import Controller, ControllerDefinitionError, HeldCorrection, PlantModel, QpLaw, named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop, walk
 
 
 @pytest.fixture(scope="module")
@@ -99,18 +100,17 @@ def test_bad_settings_name_the_field(field, value):
 
 def test_named_controllers_and_bad_specs():
     assert [named_controller(n).name for n in CONTROLLER_NAMES] == list(CONTROLLER_NAMES)
-    assert named_controller("clf-qp-oracle").model == "oracle"
+    assert named_controller("clf-qp-oracle").model == PlantModel()
     with pytest.raises(ValueError, match="use one of"):
         named_controller("lqr")
-    with pytest.raises(ValueError, match="ControllerSpec.law"):
-        ControllerSpec(law="mpc")
+    with pytest.raises(ControllerDefinitionError, match="Controller.law must be one of"):
+        Controller(law="mpc")
     corr = HeldCorrection(lambda t, x: np.zeros(20), 0.01)
-    assert ControllerSpec(law="clf-qp", correction=corr).name == "clf-qp+corrected"  # the RL-enhanced CLF-QP
-    for bad in ({"model": "oracle"}, {"clf": ClfQpSettings(solver="daqp")}, {"v_offset": True}):
-        with pytest.raises(ValueError, match="needs model 'io', no v_offset and the compiled solver"):
-            ControllerSpec(law="clf-qp", correction=corr, **bad)
-    with pytest.raises(ValueError, match="ClosedLoop.run_kwargs"):
-        ControllerSpec(law="clf-qp").run_kwargs()
+    assert Controller(law=QpLaw(), correction=corr).name == "clf-qp+corrected"  # the RL-enhanced CLF-QP
+    for bad in ({"model": PlantModel()}, {"law": QpLaw(ClfQpSettings(solver="daqp"))},
+                {"correction": HeldCorrection(lambda t, x: np.zeros(24), 0.01, v_offset=True)}):
+        with pytest.raises(ValueError, match="not the plant's own|needs the nominal model, no v_offset and the compiled"):
+            Controller(**{"law": QpLaw(), "correction": corr, **bad})
 
 
 def test_walking_under_the_clf_qp_counts_its_solves_at_the_control_rate(gait):

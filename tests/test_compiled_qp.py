@@ -9,7 +9,8 @@ from rabbit_hzd import IOController
 from rabbit_hzd.clf_qp import ClfQp, ClfQpError, ClfQpLaw, ClfQpSettings, _kkt_residual
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import PlantSpec
-from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 QUIET_QPOASES = ClfQpSettings(solver="qpoases")
 
@@ -219,7 +220,7 @@ def test_the_exact_correction_read_as_the_qps_model_is_the_oracles_qp(gait):
     from dataclasses import replace
 
     from rabbit_hzd.controller import exact_correction
-    from rabbit_hzd.walking import HeldCorrection
+    from rabbit_hzd.controllers import HeldCorrection
 
     nominal = IOController(gait)
 
@@ -246,13 +247,15 @@ def test_policy_names_resolve_to_the_rl_enhanced_clf_qp():
     from rabbit_lab.controllers import check_controller_name, resolve
 
     spec = resolve("clf-qp+rl:scale3", torque_limit=155.0).spec
-    assert spec.law == "clf-qp" and spec.correction is not None and spec.name == "clf-qp+rl"
+    assert spec.is_qp and spec.correction is not None and spec.name == "clf-qp+rl"
     assert spec.torque_limit == 155.0 and not spec.clf.contact
     assert spec.correction.period == 0.01 and spec.clf.period == 1e-3  # the policy's agent period; the QP's
     assert resolve("clf-qp-contact+rl:scale3").spec.name == "clf-qp-contact+rl"
-    for bad in ("clf-qp-oracle+rl:scale3", "clf-qp+rl:", "io+rl:scale3", "clf-qp+scale3"):
-        with pytest.raises(ValueError, match=r"e\.g\. clf-qp\+rl:scale3"):
+    for bad, match in (("clf-qp-oracle+rl:scale3", "not the plant's own"), ("clf-qp+rl:", "empty name"),
+                       ("clf-qp+scale3", r"e\.g\. clf-qp\+rl:scale3")):
+        with pytest.raises(ValueError, match=match):
             check_controller_name(bad)
+    check_controller_name("io+rl:scale3")  # the policy on the nominal model, written out (rl:scale3 is on its base)
 
 
 def test_the_rl_enhanced_clf_qp_on_the_command_line():
@@ -315,7 +318,7 @@ def test_a_policy_path_with_a_plus_and_shipping_checks_the_law(tmp_path):
     for ext in (".pt", ".json"):
         shutil.copy(POLICY_DIR / f"scale3{ext}", tmp_path / f"my+pol{ext}")
     spec = resolve(f"rl:{tmp_path / 'my+pol.pt'}").spec
-    assert spec.law == "io" and spec.correction is not None
+    assert not spec.is_qp and spec.correction is not None
     run = tmp_path / "run"
     run.mkdir()
     for ext in (".pt", ".json"):

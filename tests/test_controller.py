@@ -5,7 +5,8 @@ import pytest
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd import RabbitModel, RabbitParams, Simulator
 from rabbit_hzd.controller import IOController, SingularDecouplingError
-from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
+from rabbit_hzd.controllers import ControllerDefinitionError, named_controller
+from rabbit_hzd.walking import WalkConfig, walk
 from rabbit_hzd.states import project_velocity
 
 
@@ -77,13 +78,13 @@ def test_nominal_walking_converges_to_the_gait(gait):
 
 def test_oracle_tracks_on_a_heavier_plant_and_the_original_does_not(gait):
     orig = walk(gait, WalkConfig(scale=1.5, steps=5, record_every=5))
-    oracle = walk(gait, WalkConfig(scale=1.5, steps=5, controller=ControllerSpec("oracle"), record_every=5))
+    oracle = walk(gait, WalkConfig(scale=1.5, steps=5, controller="oracle", record_every=5))
     assert oracle.steps_completed == 5 and oracle.max_tracking_error < 1e-4
     assert orig.max_tracking_error > 100 * oracle.max_tracking_error
 
 
 def test_saturation_limits_torque(gait):
-    rep = walk(gait, WalkConfig(steps=3, controller=ControllerSpec(torque_limit=12.0)))
+    rep = walk(gait, WalkConfig(steps=3, controller=named_controller("io", torque_limit=12.0)))
     assert rep.peak_torque <= 12.0 + 1e-12
     free = walk(gait, WalkConfig(steps=3))
     assert free.peak_torque > 12.0
@@ -136,10 +137,11 @@ def test_controller_rejects_bad_parameters_and_states(gait):
         IOController(gait, a=1.5)
     with pytest.raises(ValueError, match="x contains non-finite"):
         IOController(gait).evaluate(np.full(14, np.nan))
-    with pytest.raises(ValueError, match="ControllerSpec.model"):
-        ControllerSpec(model="pid")
-    with pytest.raises(ValueError, match="WalkConfig.controller must be a ControllerSpec"):
-        WalkConfig(controller="oracle")
+    with pytest.raises(ControllerDefinitionError, match="unknown base 'pid'"):
+        named_controller("pid")
+    with pytest.raises(ValueError, match="WalkConfig.controller: controller must be a Controller, a name"):
+        WalkConfig(controller=3)
+    assert WalkConfig(controller="oracle").controller == named_controller("oracle")
 
 
 def test_input_checks_name_what_is_wrong():

@@ -92,7 +92,8 @@ def test_processes_that_need_one_library_at_once_build_it_once(tmp_path, monkeyp
 CLF_SCRIPT = r"""
 import json, warnings
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     loop = build_closed_loop(load_gait("rl_trajectory1"), WalkConfig(controller=named_controller("clf-qp"), steps=1))
@@ -114,7 +115,8 @@ def test_the_clf_qp_without_a_compiler_is_sampled_from_python_and_says_so(tmp_pa
     assert out["law"] == "HeldTorque" and out["qp"]["solver"] == "daqp" and out["qp"]["failed"] == 0
     assert any("goldfarb-idnani" in w and "C compiler" in w for w in out["warnings"])
     from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     ref = build_closed_loop(load_gait("rl_trajectory1"), WalkConfig(controller=named_controller("clf-qp"), steps=1)).run()
     assert ref.stats["qp"]["solver"] == "goldfarb-idnani" and ref.stats["qp"]["solves"] == out["qp"]["solves"]

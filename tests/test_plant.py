@@ -181,7 +181,8 @@ def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
     gait's orbit, which is not the changed plant's); the env's exact correction is the oracle's
     torque minus the original's."""
     from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.walking import named_controller, walk
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import walk
     from rl.rabbit_env import RabbitIOEnv
 
     g = load_gait("nominal")
@@ -313,7 +314,8 @@ _FRESH_WALKS = r"""
 import json, sys
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant_family
-from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
 gait = load_gait("rl_trajectory1")
 plants = parse_plant_family(sys.argv[1]).sample(int(sys.argv[2]), int(sys.argv[3]))
 out = {}
@@ -344,7 +346,8 @@ def test_fifty_plants_from_one_library_each_walk_as_in_a_fresh_process(tmp_path,
     from rabbit_hzd import compiled
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant_family
-    from rabbit_hzd.walking import build_closed_loop, named_controller
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import build_closed_loop
 
     own = tmp_path / "cache"
     own.mkdir()

@@ -9,7 +9,7 @@ from matplotlib import pyplot as plt  # noqa: E402
 
 from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.plotting import Trace, plot_tracking  # noqa: E402
-from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk  # noqa: E402
+from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
 from rabbit_lab.plots import (AnimatedRun, animate, plot_eigenvalues, plot_phase_portraits,  # noqa: E402
                               save_animation)
 
@@ -18,7 +18,7 @@ from rabbit_lab.plots import (AnimatedRun, animate, plot_eigenvalues, plot_phase
 def runs():
     g = load_gait("nominal")
     nominal = walk(g, WalkConfig(steps=12))
-    oracle = walk(g, WalkConfig(steps=12, scale=1.5, controller=ControllerSpec("oracle")))
+    oracle = walk(g, WalkConfig(steps=12, scale=1.5, controller="oracle"))
     falls = walk(load_gait("rl_trajectory1"), WalkConfig(steps=5, scale=3.0))
     return nominal, oracle, falls
 

@@ -158,7 +158,8 @@ def test_the_clf_qp_closed_loop_has_a_stable_periodic_orbit():
     """The CLF-QP's sampled torque goes through the same return map: fixed point and eigenvalues."""
     from poincare.analysis import fixed_point, jacobian_fd, sorted_eigenvalues
     from poincare.rabbit import PostImpactSection, ReturnMap
-    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     loop = build_closed_loop(load_gait("nominal"), WalkConfig(controller=named_controller("clf-qp"), steps=5))
     warm = loop.run(record=False)

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from rabbit_hzd.gait import load_gait
-from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, walk
+from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, TorqueLimit, named_controller
+from rabbit_hzd.walking import WalkConfig, walk
 from rl.ddpg import DDPGAgent, DDPGConfig
 from rl.policy import PolicyError, load_policy, save_policy
 from rl.rabbit_env import RabbitIOEnv
@@ -60,7 +61,7 @@ def test_round_trip_matches_the_agent(tmp_path, env):
 def test_zero_policy_walks_exactly_like_the_original_controller(zero_policy):
     gait = load_gait("nominal")
     pol = load_policy(zero_policy)
-    spec = ControllerSpec(correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
+    spec = Controller(correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
     rl_run = walk(gait, WalkConfig(scale=1.5, steps=4, controller=spec))
     io_run = walk(gait, WalkConfig(scale=1.5, steps=4))
     assert rl_run.steps_completed == io_run.steps_completed == 4
@@ -131,13 +132,13 @@ def test_shipped_policy_walks_its_setting(name):
     gait = load_gait(kw["gait"])
     lim = kw.get("torque_limit")
     limit = None if lim is None else float(np.max(lim))
-    spec = ControllerSpec(epsilon=pol.epsilon, torque_limit=limit,
-                          correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl", source=name))
+    spec = Controller(law=IOLaw(epsilon=pol.epsilon), limit=TorqueLimit(limit),
+                      correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl", source=name))
     cfg = WalkConfig(scale=kw["scale"], steps=20, controller=spec)
     rep = walk(gait, cfg)
     assert rep.steps_completed == 20, rep.result.stop_reason
     # and the original controller does not, in the same setting (what the policy is for)
-    orig = walk(gait, WalkConfig(scale=cfg.scale, controller=ControllerSpec(torque_limit=limit), steps=20))
+    orig = walk(gait, WalkConfig(scale=cfg.scale, controller=named_controller("io", torque_limit=limit), steps=20))
     assert orig.steps_completed < 20
     if lim is not None:
         assert np.abs(rep.result.u).max() <= float(np.max(lim)) + 1e-9

@@ -558,7 +558,8 @@ def test_with_the_clf_qp_in_the_loop_the_zero_action_is_the_nominal_clf_qp_and_t
     nominal model, period by period; the exact correction of a uniform scale is the plant's model, so the
     loss (the model's error on the plant) falls by orders of magnitude and the robot walks."""
     from rabbit_hzd.clf_qp import ClfQpLaw
-    from rabbit_hzd.walking import WalkConfig, build_closed_loop, named_controller
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
     from rl.vector_env import RabbitIOVectorEnv
 
     gait = load_gait("rl_trajectory1")

@@ -77,6 +77,9 @@ def test_rabbit_hzd_sources_never_name_the_packages_above():
             continue
         for pkg in ("bezier_gaits", "rl", "poincare", "rabbit_lab", "ray"):
             assert not re.search(rf"^\s*(from|import) {pkg}\b", text, re.M), f"{path} imports {pkg}"
+        if path.name == "controllers.py":  # the one parser: the grammar's rl:POLICY, resolved by an entry point string
+            assert "import rl" not in text and "from rl" not in text
+            continue
         assert not re.search(r"[\"']rl[\"':]", text), f"{path} names the controller 'rl'"
     assert not (ROOT / "rabbit_hzd" / "policies.py").exists()
     assert not (ROOT / "rabbit_hzd" / "sweep.py").exists()
@@ -221,7 +224,7 @@ def test_controller_parameters_are_named():
 
 
 def test_psi_parameters_checked_in_one_place():
-    from rabbit_hzd.walking import ControllerSpec
+    from rabbit_hzd.controllers import IOLaw, QpLaw
 
     check_psi_parameters(0.1, 0.9)
     for eps, a, match in ((0.0, 0.9, "epsilon must be positive"), (0.1, 1.0, r"a must lie in \(0, 1\)"),
@@ -230,8 +233,9 @@ def test_psi_parameters_checked_in_one_place():
             check_psi_parameters(eps, a)
         with pytest.raises(ValueError, match=match):
             IOController("nominal", epsilon=eps, a=a)
-        with pytest.raises(ValueError, match="ControllerSpec." + match.split()[0]):
-            ControllerSpec(epsilon=eps, a=a)
+        for law in (IOLaw, QpLaw):
+            with pytest.raises(ValueError, match=f"{law.__name__}." + match.split()[0]):
+                law(epsilon=eps, a=a)
 
 
 # ------------------------------------------------------- one home per concept

@@ -8,7 +8,8 @@ import pytest
 from rabbit_hzd.gait import load_gait
 from rabbit_lab.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
                               parse_range, read_rows, run_sweep, run_task, task_key)
-from rabbit_hzd.walking import ControllerSpec, HeldCorrection, WalkConfig, walk
+from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, TorqueLimit
+from rabbit_hzd.walking import WalkConfig, walk
 
 from .conftest import run_cli
 
@@ -55,8 +56,8 @@ def test_a_row_has_the_metrics_of_walk():
     pol = load_policy("scale1.5")
     x0 = perturb_post_impact(RabbitModel(g.params.scaled(1.5)), g.x_plus, 0.01,
                              np.random.default_rng(2))
-    spec = ControllerSpec(epsilon=pol.epsilon, torque_limit=105.0,
-                          correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
+    spec = Controller(law=IOLaw(epsilon=pol.epsilon), limit=TorqueLimit(105.0),
+                      correction=HeldCorrection(pol.hold, pol.agent_period, kind="rl"))
     rep = walk(g, WalkConfig(scale=1.5, steps=4, controller=spec), x0=x0)
     assert row["steps_walked"] == rep.steps_completed == 4
     assert row["stop_reason"] == rep.result.stop_reason and row["fell"] is False

@@ -118,11 +118,11 @@ def run_row(task: dict) -> dict:
     else:
         spec = resolve(task["controller"], torque_limit=task["torque_limit"]).spec
     if task.get("rate") is not None:
-        spec = replace(spec, clf=ClfQpSettings(rate=task["rate"]))
+        spec = replace(spec, law=replace(spec.law, settings=ClfQpSettings(rate=task["rate"])))
     if task.get("contact") is not None:  # section 5: the margins of the contact rows ([] : without them)
         margins = task["contact"]
-        spec = replace(spec, clf=replace(spec.clf, contact=bool(margins), **(
-            {"friction_fraction": margins[0], "normal_force_min": margins[1]} if margins else {})))
+        spec = replace(spec, law=replace(spec.law, settings=replace(spec.clf, contact=bool(margins), **(
+            {"friction_fraction": margins[0], "normal_force_min": margins[1]} if margins else {}))))
     cfg = WalkConfig(plant=parse_plant(task.get("plant") or None, scale=task["scale"]), controller=spec,
                      steps=task["steps"])
     t0 = time.perf_counter()
@@ -152,7 +152,7 @@ def _exact_model_spec(gait, scale: float, period: float, torque_limit):
 
     from rabbit_hzd import IOController
     from rabbit_hzd.controller import exact_correction
-    from rabbit_hzd.walking import HeldCorrection, named_controller
+    from rabbit_hzd.controllers import HeldCorrection, named_controller
 
     nominal = IOController(gait)
 

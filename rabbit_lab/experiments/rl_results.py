@@ -47,7 +47,8 @@ import numpy as np
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd import RabbitModel
 from rabbit_hzd.states import perturb_post_impact
-from rabbit_hzd.walking import ControllerSpec, WalkConfig, walk
+from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.walking import WalkConfig, walk
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
 from rabbit_lab.pages import Page, rerender
 from rabbit_lab.paper import Case, table_row
@@ -89,7 +90,7 @@ def gait_sweep(lines):
             cells, runs = [], []
             for scale, lim, ctl in ((1.5, None, "io"), (3.0, None, "io"), (1.0, 45.0, "io"),
                                     (1.5, 105.0, "oracle"), (3.0, 155.0, "oracle")):
-                r = walk(g, WalkConfig(scale=scale, controller=ControllerSpec(model=ctl, torque_limit=lim),
+                r = walk(g, WalkConfig(scale=scale, controller=named_controller(ctl, torque_limit=lim),
                                        steps=SWEEP_STEPS)).result
                 last = r.impact_times[-1] if len(r.impact_times) else 0.0
                 frac = (r.t[-1] - last) / g.duration
@@ -349,7 +350,7 @@ def limits_section(lines, policies) -> None:
     for label in ["io", "oracle"] + [f"rl:{n}" for n in names]:
         cells = []
         for lim in LIMIT_LADDER:
-            spec = (ControllerSpec(model=label, torque_limit=lim) if label in ("io", "oracle")
+            spec = (named_controller(label, torque_limit=lim) if label in ("io", "oracle")
                     else resolve(label, torque_limit=lim, policies={label[3:]: policies.get(label[3:]) or
                                                                      load_policy(label[3:])}).spec)
             r = walk(gait, WalkConfig(controller=spec, steps=STEPS)).result
@@ -456,7 +457,7 @@ def scale_section(lines, policies, cur: Path) -> None:
             kw = p.env_kwargs
             score = walk_score(p.act, kw, 2)
             cm = core_measures(_hold_of(p.act, kw), p.act, kw)
-            io = walk(load_gait(kw["gait"]), WalkConfig(scale=sc, controller=ControllerSpec(model="io"),
+            io = walk(load_gait(kw["gait"]), WalkConfig(scale=sc, controller="io",
                                                         steps=STEPS)).result.steps_completed
             ok = bool(score["success"] and cm["core_goals_met"])
             largest = sc if ok else largest
