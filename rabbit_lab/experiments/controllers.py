@@ -47,6 +47,33 @@ import numpy as np
 from rabbit_hzd.processes import die_with_parent
 from rabbit_lab.pages import Page, rerender
 
+EXACT_MODEL = {"clf-qp+exact@10ms": 0.01, "clf-qp+exact@1ms": 0.001}
+"""Section 6's references, by their row names: the CLF-QP whose model is the uniform scale's exact correction,
+held for the period [s] (rows, not names of the grammar: :func:`_parts` reads them)."""
+
+
+def _parts(label: str):
+    """The :class:`~rabbit_hzd.controllers.Controller` of a row's controller (a section 6 exact-model row: the
+    CLF-QP it corrects), read by the one parser."""
+    from rabbit_hzd.controllers import parse
+
+    return parse("clf-qp" if label in EXACT_MODEL else label)
+
+
+def _is_contact(label: str, plain: bool = False) -> bool:
+    """True for a row of a CLF-QP with the contact rows (``plain``: and no correction, the ``-contact`` rows)."""
+    c = _parts(label)
+    return bool(c.clf is not None and c.clf.contact) and not (plain and (c.correction is not None
+                                                                        or label in EXACT_MODEL))
+
+
+def _is_rl_qp(label: str) -> bool:
+    """True for the RL-enhanced CLF-QP (a policy read as the QP's model)."""
+    from rabbit_hzd.controllers import PolicyCorrection
+
+    c = _parts(label)
+    return c.is_qp and isinstance(c.correction, PolicyCorrection)
+
 __all__ = ["RATES", "SETTINGS", "CONTROLLERS", "MISMATCHES", "SWEEP", "run_row", "main"]
 
 RATES = (0.366, 0.5, 1.0, 2.0, 4.0)
@@ -112,9 +139,8 @@ def run_row(task: dict) -> dict:
     from rabbit_hzd.plant import parse_plant
 
     gait = load_gait(task["gait"])
-    if task["controller"].startswith("clf-qp+exact@"):  # section 6: the exact model, held for a period [ms]
-        spec = _exact_model_spec(gait, task["scale"], float(task["controller"].split("@")[1][:-2]) * 1e-3,
-                                 task["torque_limit"])
+    if task["controller"] in EXACT_MODEL:  # section 6: the exact model, held for a period
+        spec = _exact_model_spec(gait, task["scale"], EXACT_MODEL[task["controller"]], task["torque_limit"])
     else:
         spec = resolve(task["controller"], torque_limit=task["torque_limit"]).spec
     if task.get("rate") is not None:
@@ -245,7 +271,7 @@ def _no_orbit(page: Page, rows: list[dict]) -> None:
 def _result_cells(r: dict) -> list[str]:
     """The cells of a run shared by sections 2 and 3: controller to dominant |lambda|."""
     qp = "" if r["qp_solves"] is None else f"{r['qp_failed']} / {r['qp_relaxed']}" + (
-        f" / {r['qp_contact_dropped']}" if r["controller"].endswith("-contact") else "")
+        f" / {r['qp_contact_dropped']}" if _is_contact(r["controller"], plain=True) else "")
     return [r["controller"], str(r["steps_completed"]), r["stop_reason"], _fmt(r["rms_tracking_error"]),
             _fmt(r["peak_torque"], ".1f"), _fmt(r["mean_torque"], ".1f"), qp, _fmt(r["dominant"], ".3f")]
 
@@ -456,10 +482,13 @@ def contact_section(page: Page, rows: list[dict], steps: int) -> None:
 
 def contact_verdict(page: Page, rows: list[dict], steps: int) -> None:
     """Which rows the contact rows change, and whether any slips without the QP having said so."""
-    contact = [r for r in rows if r["controller"].endswith("-contact")]
+    contact = [r for r in rows if _is_contact(r["controller"], plain=True)]
 
     def twin(r):
-        ctl = r["controller"][:-len("-contact")]
+        from dataclasses import replace
+
+        c = _parts(r["controller"])
+        ctl = str(replace(c, law=replace(c.law, settings=replace(c.clf, contact=False))))  # the same QP without them
         return next((q for q in rows if q["controller"] == ctl and all(
             q.get(k) == r.get(k) for k in ("gait", "scale", "torque_limit", "plant"))), None)
     slips = [r for r in contact if r["stop_reason"] == "friction_cone"]
@@ -582,7 +611,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
             t.row([f"{scale:g}", str(lim or "none"), r["controller"], str(r["steps_completed"]), r["stop_reason"],
                    _fmt(r["rms_tracking_error"]), _fmt(ratio, ".2f"), _fmt(r["peak_torque"], ".1f"), qp,
                    _fmt(r["dominant"], ".3f")], r)
-            if r["controller"].startswith("clf-qp+rl:") or r["controller"].startswith("clf-qp-contact+rl:"):
+            if _is_rl_qp(r["controller"]):
                 met.append((scale, lim, r["controller"], r["steps_completed"] == steps and ratio is not None
                             and ratio <= 1.5))
     _no_orbit(page, rows)
@@ -653,7 +682,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
     oracle, rl_io = smallest.get("clf-qp-oracle"), smallest.get("rl:scale3")
     twin = smallest.get("clf-qp-oracle-contact")
     for ctl, v in smallest.items():
-        if ctl.startswith(("clf-qp+rl:", "clf-qp-contact+rl:")):
+        if _is_rl_qp(ctl):
             ok_oracle = v is not None and oracle is not None and v <= oracle + 5
             below = v is not None and (rl_io is None or v < rl_io)
             ok = ok_oracle and below
@@ -661,8 +690,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
                         f"{_fmt(oracle, 'g')} (+ 5 allowed: {'met' if ok_oracle else 'missed'}) and the RL-enhanced "
                         f"IO controller's {_fmt(rl_io, 'g')} (below it: {'met' if below else 'missed'}"
                         + (f", by {rl_io - v:g} N m" if below and rl_io is not None else "") + ")"
-                        + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if ctl.startswith("clf-qp-contact")
-                           else "") + f": {'met' if ok else 'missed'}.")
+                        + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if _is_contact(ctl) else "") + f": {'met' if ok else 'missed'}.")
     for name in sorted(set(MODEL_POLICIES[3.0]) - set(_model_policies(3.0))):
         page.append(f"- `{name}` is not shipped: its rows are not on this page.")
     page.append("")

@@ -361,7 +361,10 @@ def limits_section(lines, policies) -> None:
                   {"controller": label, "limits": list(LIMIT_LADDER), "steps_completed": cells,
                    "smallest": smallest[label]})
         print(table.rows[-1]["cells"], flush=True)
-    best = min((v for k, v in smallest.items() if k.startswith("rl:") and v is not None), default=None)
+    from rabbit_hzd.controllers import PolicyCorrection, parse
+
+    best = min((v for k, v in smallest.items() if isinstance(parse(k).correction, PolicyCorrection) and v is not None),
+               default=None)
     lines += ["", f"Smallest limit a policy walks {STEPS} steps at: {fmt(best, 'g')} N m "
               f"({'met' if best is not None and best <= 40 else 'missed'}: the goal is 40 N m or less).", ""]
     lines.data["smallest_torque_limit"] = best
