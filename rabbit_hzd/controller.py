@@ -51,7 +51,7 @@ from .model import RabbitModel, check_vector
 from .outputs import output_jacobian, outputs
 from .params import N_BODY, RabbitParams
 
-__all__ = ["IOController", "psi_a", "finite_time_feedback", "check_psi_parameters",
+__all__ = ["IOController", "CorrectedLaw", "psi_a", "finite_time_feedback", "check_psi_parameters",
            "DecouplingReport", "SingularDecouplingError", "LOSS_METRICS", "exact_correction",
            "exact_correction_of_plant"]
 
@@ -423,3 +423,54 @@ def exact_correction_of_plant(controller: IOController, oracle: IOController, x)
     em, ep = controller.evaluate(x), oracle.evaluate(x)
     inv_m, inv_p = np.linalg.inv(em["LgLfy"]), np.linalg.inv(ep["LgLfy"])
     return inv_p - inv_m, inv_m @ em["Lf2y"] - inv_p @ ep["Lf2y"]
+
+
+class CorrectedLaw(FeedbackLaw):
+    """A learned correction on top of any law: ``u = u_base(x, p_base, w_base) + alpha v + beta``.
+
+    ``v`` is psi_a's virtual input of ``io`` (an :class:`IOController` without its own correction: the
+    gait's outputs on the nominal model), so that the correction reads as the paper's
+    alpha(x) v + beta(x) whatever the base law is.  The held vector is ``[vec(alpha) (16), beta (4),
+    w_base (base.n_hold)]`` and the parameters ``[p_base, p_io]``; the outputs the closed loop measures
+    (its loss ||v - ydd||^2) are ``io``'s.  A user's plain-callable base is a
+    :class:`~rabbit_hzd.feedback.HeldTorque` whose torque is held in ``w_base``.
+    """
+
+    def __init__(self, base: FeedbackLaw, io: IOController) -> None:
+        if not isinstance(base, FeedbackLaw) or isinstance(base, CorrectedLaw):
+            raise ValueError(f"CorrectedLaw.base must be a FeedbackLaw (not itself corrected), got {type(base).__name__}")
+        if not isinstance(io, IOController) or io.correction:
+            raise ValueError("CorrectedLaw.io must be an IOController without its own correction")
+        self.base, self.io = base, io
+        self.n_params = base.n_params + io.n_params
+        self.n_hold = NU * NU + NU + base.n_hold
+
+    def structure_key(self) -> str:
+        return f"corrected-v1[{self.base.structure_key()}]+{self.io.structure_key()}"
+
+    def parameters(self) -> np.ndarray:
+        return np.concatenate([np.asarray(self.base.parameters(), float), self.io.parameters()])
+
+    def default_hold(self) -> np.ndarray:
+        return np.concatenate([np.zeros(NU * NU + NU), np.asarray(self.base.default_hold(), float)])
+
+    def _split(self, p, w):
+        nb = self.base.n_params
+        return p[:nb], p[nb:], (w[NU * NU + NU:] if self.base.n_hold else ca.SX.zeros(1))
+
+    def expression(self, x, p, w):
+        p_base, p_io, w_base = self._split(p, w)
+        _, _, _, _, v, _ = self.io.terms(x, p_io)
+        A = ca.reshape(w[:NU * NU], NU, NU)
+        return self.base.expression(x, p_base, w_base) + ca.mtimes(A, v) + w[NU * NU:NU * NU + NU]
+
+    def output_terms(self, x, p, w=None):
+        return self.io.output_terms(x, p[self.base.n_params:])
+
+    def model_slice(self) -> slice:
+        sl = self.io.model_slice()
+        nb = self.base.n_params
+        return slice(sl.start + nb, sl.stop + nb)
+
+    def loss_metric(self, x, p):
+        return self.io.loss_metric(x, p[self.base.n_params:])

@@ -67,7 +67,7 @@ from .clf_qp import ClfQpSettings
 __all__ = ["IOLaw", "QpLaw", "UserLaw", "NominalModel", "PlantModel", "EstimatedModel", "PolicyBase",
            "PolicyCorrection", "HeldCorrection", "TorqueLimit", "Controller", "ControllerDefinitionError",
            "COMPOSITION_RULES", "REGISTRY", "NAMES", "TEMPLATES", "parse", "named_controller", "as_controller",
-           "load_entry_point", "POLICY_RESOLVER", "CORRECTABLE_LAWS", "ResolvedPolicy", "resolve", "estimator_of_base", "BASE_NAMES",
+           "load_entry_point", "POLICY_RESOLVER", "CORRECTABLE_LAWS", "ResolvedPolicy", "resolve", "estimator_of_base", "base_controller", "BASE_NAMES",
            "DEFAULT_EPSILON", "describe"]
 
 DEFAULT_EPSILON = 0.1
@@ -377,9 +377,11 @@ def _qp_correction_rule(c: "Controller") -> bool:
 COMPOSITION_RULES: tuple[tuple[str, Callable[["Controller"], bool]], ...] = (
     ("an estimated model runs the IO law (the CLF-QP reads the nominal or the plant's model)",
      lambda c: not (isinstance(c.model, EstimatedModel) and not isinstance(c.law, IOLaw))),
-    ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams) and takes no "
-     "correction", lambda c: not (isinstance(c.law, UserLaw) and (not isinstance(c.model, NominalModel)
-                                                                  or c.correction is not None))),
+    ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams); a correction on it "
+     "(u = u_user + alpha v + beta) takes no v_offset",
+     lambda c: not (isinstance(c.law, UserLaw) and (not isinstance(c.model, NominalModel)
+                                                    or (isinstance(c.correction, HeldCorrection)
+                                                        and c.correction.v_offset)))),
     ("a correction corrects the nominal or an estimated model, not the plant's own (the oracle needs none)",
      lambda c: not (isinstance(c.model, PlantModel) and c.correction is not None)),
     ("the CLF-QP with a held correction (the correction read as the QP's model) needs the nominal model, no "
@@ -780,12 +782,33 @@ BASE_NAMES = {"io": "io", "adaptive": "adaptive-io", "adaptive-damping": "adapti
 """The bases a policy card names (``EnvConfig.base``) and the controllers they are."""
 
 
+def base_controller(base: str) -> Controller:
+    """The controller a learned correction is added to, by a policy card's ``base``: a name of
+    :data:`BASE_NAMES` (the cards' own), a registered name of the IO law on the nominal or an estimated model
+    (``adaptive-io-inertial-s2``), or a user's law ``module:attribute`` (u = u_user + alpha v + beta).
+
+    Raises :class:`ControllerDefinitionError` naming the bases there are."""
+    if not isinstance(base, str):
+        raise ControllerDefinitionError(f"base must be a name, got {type(base).__name__}")
+    try:
+        c = parse(BASE_NAMES.get(base, base))
+    except ControllerDefinitionError:
+        raise ControllerDefinitionError(f"base must be one of {', '.join(BASE_NAMES)}, a registered IO controller "
+                                        f"(python -m rabbit_hzd controllers) or a user's law module:attribute, got "
+                                        f"{base!r}") from None
+    options = (not c.is_user) and str(c) != BASE_NAMES.get(base, base)
+    if (c.correction is not None or c.is_qp or isinstance(c.model, (PlantModel, PolicyBase))
+            or c.limit.value is not None or options):
+        raise ControllerDefinitionError(f"base must be the IO law on the nominal or an estimated model (without "
+                                        f"options or a correction), or a user's law module:attribute; got {base!r} "
+                                        f"(bases: {', '.join(BASE_NAMES)})")
+    return c
+
+
 def estimator_of_base(base: str, period: float) -> AdaptiveSettings | None:
-    """The estimator of a policy card's base (:data:`BASE_NAMES`), sampled every ``period`` [s]; None for
-    the nominal model (``"io"``)."""
-    if base not in BASE_NAMES:
-        raise ControllerDefinitionError(f"base must be one of {tuple(BASE_NAMES)}, got {base!r}")
-    model = parse(BASE_NAMES[base]).model
+    """The estimator of a base (:func:`base_controller`), sampled every ``period`` [s]; None for the nominal
+    model (``"io"``, or a user's law)."""
+    model = base_controller(base).model
     if not isinstance(model, EstimatedModel):
         return None
     return replace(model.settings, period=float(period))
@@ -829,7 +852,10 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
     found: ResolvedPolicy = fn(corr.policy, policies)
     law, model = c.law, c.model
     if isinstance(model, PolicyBase):
-        model = parse(BASE_NAMES[found.base]).model
+        base = base_controller(found.base)
+        model = base.model
+        if base.is_user:
+            law = base.law
         if isinstance(model, EstimatedModel):
             model = EstimatedModel(replace(model.settings, period=found.correction.period))
         if found.law != "io":

@@ -390,9 +390,17 @@ class ClosedLoop:
             return {"torque_limit": limit, "hold": hold, "control_period": settings.period}
         if spec.is_user:
             if self.user is None:  # a FeedbackLaw: evaluated inside the compiled loop
-                return {"torque_limit": limit}
+                return {"torque_limit": limit, **({} if corr is None else
+                                                  {"hold": corr.hold, "control_period": corr.period})}
             fn, period = self.user
-            return {"torque_limit": limit, "hold": _user_hold(fn, spec.name), "control_period": period}
+            user = _user_hold(fn, spec.name)
+            if corr is None:
+                return {"torque_limit": limit, "hold": user, "control_period": period}
+            held = corr.hold  # both sampled at the correction's period: [alpha, beta, u_user]
+
+            def both(t, x):
+                return np.concatenate([np.asarray(held(t, x), float), user(t, x)])
+            return {"torque_limit": limit, "hold": both, "control_period": corr.period}
         if spec.is_qp and not isinstance(self.simulator.law, ClfQpLaw):  # the QP sampled from Python
             from .stance_field import LIMIT_INDEX
 
@@ -504,6 +512,10 @@ def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None =
             user, law = made, HeldTorque()
         else:
             law = made
+        if spec.correction is not None:  # u = u_user + alpha v + beta, v the nominal IO controller's
+            from .controller import CorrectedLaw
+
+            law = CorrectedLaw(law, ctl)
     kw = {"dt": config.dt, "method": config.method, "rtol": config.rtol, "atol": config.atol,
           "actuator_lag": config.plant.actuator_lag}
     sim = Simulator(plant, law, **kw)

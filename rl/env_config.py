@@ -8,7 +8,19 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-__all__ = ["EnvConfig", "DEFAULT_AGENT_PERIOD"]
+import numpy as np
+
+__all__ = ["EnvConfig", "DEFAULT_AGENT_PERIOD", "MIN_AGENT_PERIOD", "MIN_DT", "EPISODES", "checked_settings",
+           "positive"]
+
+EPISODES = ("step", "walk")
+"""Episode kinds: one walking step (the paper's), or a walk of ``max_steps`` steps."""
+
+MIN_AGENT_PERIOD = 1e-4
+"""Shortest agent period accepted [s] (shorter ones make an episode millions of calls)."""
+
+MIN_DT = 1e-6
+"""Shortest RK4 step accepted [s]."""
 
 DEFAULT_AGENT_PERIOD = 10e-3
 """Default agent period [s] (see ``docs/rl_env.md`` for the sweep behind it)."""
@@ -92,7 +104,9 @@ class EnvConfig:
     ``"clf-qp"`` / ``"clf-qp-contact"`` (the CLF-QP solved every 1 ms in the compiled loop, reading the
     correction as its model: the RL-enhanced CLF-QP, issue 28; the loss is the model's error)."""
     base: str = "io"
-    """The controller the action corrects: ``"io"`` (the paper's IO controller on the nominal model) or
+    """The controller the action corrects (:func:`rabbit_hzd.controllers.base_controller`: a card's base name,
+    a name of the registry without a correction, or a user's law ``module:attribute``, whose torque the
+    correction is added to, u = u_user + alpha v + beta): ``"io"`` (the paper's IO controller on the nominal model) or
     ``"adaptive"`` (the adaptive IO controller, :mod:`rabbit_hzd.adaptive`: the plant's mass scale s_hat
     estimated online every agent period, and the action's correction scaled with it, u = s_hat (u_IO +
     alpha v + beta); the action box is the one of a 50 % mismatch; issue 27), or ``"adaptive-damping"`` (the
@@ -113,3 +127,79 @@ class EnvConfig:
         if unknown:
             raise ValueError(f"RabbitIO-v0: unknown argument(s) {unknown}; valid: {', '.join(names)}")
         return cls(**kwargs)
+
+
+def positive(name: str, value: Any, allow_zero: bool = False) -> float:
+    """``value`` as a positive (or non-negative) finite float, or ``ValueError`` naming the argument."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        value = float(value)
+        ok = np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        kind = "a non-negative" if allow_zero else "a positive"
+        raise ValueError(f"{name} must be {kind} finite number, got {value!r}")
+    return value
+
+
+def checked_settings(c: EnvConfig) -> dict[str, Any]:
+    """The scalar settings of a config, validated (a bad one refused naming the argument): the episode, the
+    time steps, the noises, the reward's weights, the action map and the loss metric. The gait, the plant,
+    the law and the base are checked where they are built (:mod:`rl.env_plants`, :mod:`rl.env_controller`)."""
+    from rabbit_hzd.controller import LOSS_METRICS, check_psi_parameters
+    from rabbit_hzd.states import parse_sigma
+
+    from .env_actions import ACTION_MAPS
+    from .env_reward import LOSS_TRANSFORMS
+
+    out: dict[str, Any] = {}
+    out["box_fraction"] = positive("box_fraction", c.box_fraction)
+    if out["box_fraction"] > 1.0:
+        raise ValueError(f"box_fraction must be in (0, 1] (the default box is sized for the exact correction; "
+                         f"give action_scale for a larger one), got {c.box_fraction!r}")
+    check_psi_parameters(c.epsilon, c.a)
+    out["epsilon"], out["a"] = float(c.epsilon), float(c.a)
+    out["agent_period"] = positive("agent_period", c.agent_period)
+    if c.episode not in EPISODES:
+        raise ValueError(f"episode must be one of {EPISODES}, got {c.episode!r}")
+    out["episode"] = c.episode
+    if isinstance(c.max_steps, bool) or not isinstance(c.max_steps, (int, np.integer)) or c.max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer, got {c.max_steps!r}")
+    out["max_steps"] = int(c.max_steps)
+    try:
+        out["init_noise"] = parse_sigma(c.init_noise)
+    except ValueError:
+        raise ValueError(f"init_noise must be a non-negative number or a pair (angles [rad], "
+                         f"rates [rad/s]), got {c.init_noise!r}") from None
+    out["torque_noise"] = positive("torque_noise", c.torque_noise, allow_zero=True)
+    out["dt"] = positive("dt", c.dt)
+    if out["agent_period"] < MIN_AGENT_PERIOD:
+        raise ValueError(f"agent_period must be at least {MIN_AGENT_PERIOD:g} s (one step of RABBIT "
+                         f"would take over {0.4 / MIN_AGENT_PERIOD:.0f} agent periods), got {c.agent_period!r}")
+    if out["dt"] < MIN_DT:
+        raise ValueError(f"dt must be at least {MIN_DT:g} s (the RK4 step), got {c.dt!r}")
+    if out["dt"] > out["agent_period"]:
+        raise ValueError(f"dt ({out['dt']:g} s, the RK4 step) must not exceed agent_period "
+                         f"({out['agent_period']:g} s, the hold of each action): pass dt <= agent_period")
+    out["step_timeout"] = positive("step_timeout", c.step_timeout)
+    out["loss_clip"] = positive("loss_clip", c.loss_clip)
+    out["alive_bonus"] = float(c.alive_bonus)
+    if not np.isfinite(out["alive_bonus"]):
+        raise ValueError(f"alive_bonus must be finite, got {c.alive_bonus!r}")
+    out["fall_penalty"] = positive("fall_penalty", c.fall_penalty, allow_zero=True)
+    out["contact_weight"] = positive("contact_weight", c.contact_weight, allow_zero=True)
+    out["contact_margin"] = positive("contact_margin", c.contact_margin, allow_zero=True)
+    if not out["contact_margin"] < 1:
+        raise ValueError(f"contact_margin must lie in [0, 1), got {c.contact_margin!r}")
+    if c.loss_transform not in LOSS_TRANSFORMS:
+        raise ValueError(f"loss_transform must be one of {LOSS_TRANSFORMS}, got {c.loss_transform!r}")
+    out["loss_transform"] = c.loss_transform
+    out["loss_floor"] = positive("loss_floor", c.loss_floor)
+    for name in ("action_penalty", "beta_penalty", "du_penalty", "v_noise"):
+        out[name] = positive(name, getattr(c, name), allow_zero=True)
+    if c.action_map not in ACTION_MAPS:
+        raise ValueError(f"action_map must be one of {ACTION_MAPS}, got {c.action_map!r}")
+    out["action_map"] = c.action_map
+    if c.loss_metric not in LOSS_METRICS:
+        raise ValueError(f"loss_metric must be one of {LOSS_METRICS}, got {c.loss_metric!r}")
+    out["loss_metric"] = c.loss_metric
+    return out

@@ -190,9 +190,9 @@ def test_a_user_callable_is_held_every_control_period(gait):
     r = loop.run(record_every=1)
     assert r.steps_completed == 0 and r.fell  # a joint PD does not walk
     t, u = r.t, r.u
-    held = np.floor(t[:-1] / 0.005 + 1e-9)  # its period attribute, 5 ms: u changes only at multiples
-    change = np.any(np.diff(u, axis=0) != 0, axis=1)
-    assert np.all(np.diff(held)[change] >= 1)
+    changes = int(np.sum(np.any(np.diff(u, axis=0) != 0, axis=1)))
+    windows = int(t[-1] / 0.005) + 1  # its period attribute, 5 ms: one torque per window, not one per 1 ms step
+    assert len(t) > 3 * windows and windows - 2 <= changes <= windows
 
 
 def test_a_user_law_that_returns_garbage_fails_loud(gait):
@@ -249,3 +249,44 @@ def test_the_controllers_command_lists_the_registry():
     assert set(NAMES) <= names and {"rl:POLICY", "clf-qp+rl:POLICY", "module:attribute", "rl:scale3"} <= names
     text = _cli("-m", "rabbit_hzd", "controllers").stdout
     assert all(n in text for n in NAMES)
+
+
+# ----------------------------------------------------------------------- the environment's base, from the registry
+def _episode(env, steps=30):
+    obs, _ = env.reset(seed=0)
+    out = [obs]
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(np.zeros(20))
+        out.append(np.concatenate([obs, [r, info["loss"]], info["u"]]))
+        if term or trunc:
+            break
+    return out
+
+
+def test_the_environment_takes_its_base_from_the_registry_and_a_users_law():
+    from rl.rabbit_env import RabbitIOEnv
+
+    kw = dict(gait="rl_trajectory1", scale=1.5, loss_scale=1.0, action_scale=np.ones(20))
+    io = _episode(RabbitIOEnv(**kw))
+    user = _episode(RabbitIOEnv(base="tests.user_controllers:io_copy", **kw))  # the IO law, as a user's FeedbackLaw
+    assert len(io) == len(user) > 10
+    np.testing.assert_allclose(np.concatenate(user[1:]), np.concatenate(io[1:]), rtol=0, atol=1e-8)
+    card = _episode(RabbitIOEnv(base="adaptive-inertial-s2", **kw))
+    named = _episode(RabbitIOEnv(base="adaptive-io-inertial-s2", **kw))  # the registry's name of the same base
+    np.testing.assert_array_equal(np.concatenate(card[1:]), np.concatenate(named[1:]))
+    pd = RabbitIOEnv(base="tests.user_controllers:pd_callable", **kw)
+    obs, _ = pd.reset(seed=0)
+    _, _, _, _, info = pd.step(np.zeros(20))
+    np.testing.assert_allclose(info["u"], pd.loop.user[0](0.0, obs), atol=1e-9)  # the PD's torque, held
+    # a correction on top of the user's base: beta adds to the user's torque
+    a = np.zeros(20)
+    a[16:] = 0.5
+    pd.reset(seed=0)
+    _, _, _, _, info2 = pd.step(a)
+    assert np.allclose(info2["u"] - info["u"], 0.5 * pd.action_scale[16:], atol=1e-9)
+    for bad, match in (("clf-qp", "base must be the IO law"), ("io@limit=4", "base must be the IO law"),
+                       ("nosuch", "base must be one of")):
+        with pytest.raises(ValueError, match=match):
+            RabbitIOEnv(base=bad, **kw)
+    with pytest.raises(ValueError, match="takes law 'io'"):
+        RabbitIOEnv(base="tests.user_controllers:io_copy", law="clf-qp", **kw)

@@ -24,7 +24,7 @@ class _HeldPD:
         self.q_ref = np.asarray(gait.x_plus[2:6], float)
 
     def __call__(self, t, x):
-        return 200.0 * (self.q_ref - x[2:6]) - 20.0 * x[9:13]
+        return 150.0 * (self.q_ref - x[2:6]) - 2.0 * x[9:13]
 
 
 def pd_callable(gait, params):
