@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="seed of the family's plants (with --plants; default 0)")
     p_q.add_argument("--plant-family", dest="plant_family", default=None, metavar="FAMILY",
                      help="the family of --plants (key=low:high,... or a JSON file, as sweep --plant-family)")
+    p_q.add_argument("--against-controllers", default=None, metavar="NAMES",
+                     help="comma-separated controllers walked and measured on the same plants (with --plants): names "
+                     "of `python -m rabbit_hzd controllers` or a user's law module:attribute")
     p_q.add_argument("--against", default=None, metavar="POLICIES",
                      help="comma-separated policies measured on the same plants (with --plants; each of the "
                      "policy's setting and the IO law)")
@@ -296,6 +299,20 @@ def _family_quality(args: argparse.Namespace) -> int:
                          f"{MAX_PERTURBED_STARTS}")
         kw["perturbed"] = args.perturbed_starts
     against = [] if not args.against else [a.strip() for a in args.against.split(",") if a.strip()]
+    if args.against_controllers is not None:
+        from rabbit_hzd.controllers import ControllerDefinitionError, parse
+
+        names = [a.strip() for a in args.against_controllers.split(",") if a.strip()]
+        if not names:
+            return _fail("--against-controllers gives no controller: e.g. adaptive-io-damping,mypkg.laws:make")
+        try:
+            for n in names:
+                c = parse(n)
+                if c.is_user:
+                    c.law.load()  # a bad module:attribute fails here, not in a worker
+        except ControllerDefinitionError as exc:
+            return _fail(f"--against-controllers: {exc}")
+        kw["controllers"] = tuple(names)
     family = None
     if args.plant_family is not None:
         from rabbit_hzd.plant import parse_plant_family
@@ -325,7 +342,8 @@ def _quality(args: argparse.Namespace) -> int:
     if args.plants is not None:
         return _family_quality(args)
     for flag, value in (("--plant-seed", args.plant_seed), ("--plant-family", args.plant_family),
-                        ("--against", args.against), ("--steps", args.steps)):
+                        ("--against", args.against), ("--steps", args.steps),
+                        ("--against-controllers", args.against_controllers)):
         if value is not None:
             return _fail(f"{flag} belongs to the family measure: add --plants N (or drop {flag})")
     if args.workers != 1:

@@ -86,6 +86,9 @@ class FamilyQualityConfig:
     """The reference controllers walked (a subset of :data:`REFERENCES`)."""
     saturation_threshold: float = 0.99
     """|a| above which an action component counts as at the box bound."""
+    controllers: tuple[str, ...] = ()
+    """Other controllers walked on every plant, by name (``--against-controllers``: any name of the registry or
+    a user's law ``module:attribute``), measured with :func:`controller_measures`."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "measure_steps"):
@@ -100,6 +103,19 @@ class FamilyQualityConfig:
             raise ValueError(f"FamilyQualityConfig.references must include 'oracle' and be among {REFERENCES}, "
                              f"got {refs}")
         object.__setattr__(self, "references", refs)
+        from rabbit_hzd.controllers import parse
+
+        names = tuple(self.controllers)
+        for n in names:
+            if not isinstance(n, str):
+                raise ValueError(f"FamilyQualityConfig.controllers holds names, got {type(n).__name__} (a "
+                                 "Controller's name: str(c); a user's factory: its module:attribute)")
+            parse(n)  # a bad name refused here, not in a worker
+        again = sorted({n for n in names if names.count(n) > 1 or n in refs})
+        if again:
+            raise ValueError(f"FamilyQualityConfig.controllers: {', '.join(again)} is given twice or is a reference "
+                             f"already measured ({', '.join(refs)})")
+        object.__setattr__(self, "controllers", names)
 
 
 def _policy_setting(pol) -> dict:
@@ -194,6 +210,9 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     for name in cfg.references:
         walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
         row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
+    for name in cfg.controllers:  # others by name (a user's law too): walked like the references
+        walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
+        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
     for name, pol in policies.items():
         loop = loop_of(name, hold=pol.hold, base=pol.base)
         walked = _walks(run_steps(loop), starts, cfg.steps)
@@ -230,7 +249,37 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
         if pol is not None:
             c["saturated_fraction"] = (float(np.mean(np.abs(r.actions) > cfg.saturation_threshold))
                                        if r.actions.size else None)
+    for name in cfg.controllers:
+        c = row["controllers"][name]
+        c.update(controller_measures(loop_of(name), m, nominal, ref_loop.oracle))
+        c["loss_ratio_exact"] = (c["loss"] / row["exact_loss"] if c["loss"] is not None and row["exact_loss"]
+                                 else None)
+        c["peak_torque_ratio_oracle"] = (c["peak_torque"] / row["oracle_peak_torque"]
+                                         if c["peak_torque"] is not None and row["oracle_peak_torque"] else None)
     return row
+
+
+def controller_measures(loop, steps: int, nominal, oracle) -> dict[str, Any]:
+    """A controller's 20-step measures from x+ without its own outputs: steps walked (``walk_20``), the peak
+    |u_i| that reached the plant [N m], and the linearization loss the nominal IO controller's virtual input
+    asks, ``mean ||v_nominal(x) - ydd||^2`` [rad^2/s^4], with ``ydd = L_f^2 y + L_gL_f y u`` on the plant's own
+    rigid-body model (``oracle``) at every recorded sample (the time mean by the trapezoid rule). ``loss``
+    and ``peak_torque`` are None unless it walks every step."""
+    res = loop.run(steps=steps, record=True)
+    out: dict[str, Any] = {"walk_20": int(res.steps_completed), "loss": None, "peak_torque": None}
+    if res.steps_completed < steps or len(res.t) < 2:
+        return out
+    x = res.x_local
+    e = np.empty(len(res.t))
+    for k in range(len(res.t)):
+        ev_p = oracle.evaluate(x[k][:14])
+        ydd = ev_p["Lf2y"] + ev_p["LgLfy"] @ res.u[k]
+        d = nominal.evaluate(x[k][:14])["v"] - ydd
+        e[k] = float(d @ d)
+    t = res.t
+    out["loss"] = float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(t)) / (t[-1] - t[0]))
+    out["peak_torque"] = float(np.abs(res.u).max())
+    return out
 
 
 def _worker_init() -> None:
@@ -355,6 +404,8 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
         else:
             out[ref.replace("-", "_") + "_walk_rate"] = summarize(rows, ref)["walk_rate"]
     out["against"] = {n: summarize(rows, n) for n in names if n != pol.name}
+    if cfg.controllers:
+        out["against_controllers"] = {n: summarize(rows, n) for n in cfg.controllers}
     out["rows"] = rows
     return out
 
@@ -466,7 +517,8 @@ def format_family_quality(q: dict[str, Any]) -> str:
             "saturated")
     table = []
     for name, s in [(q["policy"], q)] + list(q["against"].items()) + [
-            (ref, q[ref.replace("-", "_")]) for ref in ADAPTIVE if ref.replace("-", "_") in q]:
+            (ref, q[ref.replace("-", "_")]) for ref in ADAPTIVE if ref.replace("-", "_") in q] + list(
+            q.get("against_controllers", {}).items()):
         table.append((name, f(s["walk_rate"]), f(s["walk_rate_where_oracle_walks"]),
                       f(s.get("loss_ratio_exact_median")), f(s.get("loss_ratio_exact_p90")),
                       f(s.get("peak_torque_ratio_oracle_median")), f(s.get("peak_torque_ratio_oracle_p90")),

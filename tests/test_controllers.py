@@ -290,3 +290,26 @@ def test_the_environment_takes_its_base_from_the_registry_and_a_users_law():
             RabbitIOEnv(base=bad, **kw)
     with pytest.raises(ValueError, match="takes law 'io'"):
         RabbitIOEnv(base="tests.user_controllers:io_copy", law="clf-qp", **kw)
+
+
+def test_the_family_measure_walks_a_users_controller_beside_the_references():
+    """``rl quality P --plants N --against-controllers NAMES``: the same walks and 20-step measures as the
+    references, from the same starts; io as a user's FeedbackLaw scores as the built-in io does."""
+    from rl.family_quality import FamilyQualityConfig, family_quality
+
+    cfg = FamilyQualityConfig(steps=3, perturbed=0, measure_steps=3, references=("oracle", "io"),
+                              controllers=("tests.user_controllers:io_copy", "oracle@limit=150"))
+    q = family_quality("family", plants=2, plant_seed=5, family="scale=1:1.6", config=cfg)
+    for row in q["rows"]:
+        c = row["controllers"]
+        assert c["tests.user_controllers:io_copy"]["walked"] == c["io"]["walked"]
+        mine = c["oracle@limit=150"]
+        if c["oracle"]["walks"] and row["oracle_peak_torque"] <= 150:
+            assert mine["peak_torque_ratio_oracle"] == pytest.approx(1.0, rel=1e-9)
+        if mine["loss_ratio_exact"] is not None:
+            assert mine["loss_ratio_exact"] < 1e-12  # the oracle linearizes exactly: ydd = v at every sample
+    assert set(q["against_controllers"]) == {"tests.user_controllers:io_copy", "oracle@limit=150"}
+    with pytest.raises(ValueError, match="is given twice or is a reference"):
+        FamilyQualityConfig(controllers=("io",))
+    with pytest.raises(ValueError, match="unknown base"):
+        FamilyQualityConfig(controllers=("pid",))
