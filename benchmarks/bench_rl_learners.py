@@ -47,7 +47,8 @@ def _sb3_run(algo: str, setting: str, seed: int, steps: int, eval_every: int, wi
 
     from rl.quality import core_measures
     from rl.rabbit_env import RabbitIOEnv
-    from rl.recipes import _hold_of, get_recipe
+    from rl.recipes import get_recipe
+    from rl.selection import _hold_of
     from rl.walk_eval import walk_score
 
     torch.set_num_threads(1)
@@ -95,7 +96,8 @@ def _ours(setting: str, seed: int, steps: int, eval_every: int, out: str) -> dic
 
     from rl.policy import load_policy
     from rl.quality import core_measures
-    from rl.recipes import get_recipe, train_recipe
+    from rl.recipes import get_recipe
+    from rl.recipe_runs import train_recipe
 
     torch.set_num_threads(1)
     rec = get_recipe(setting).replace(steps=steps, eval_every=eval_every)

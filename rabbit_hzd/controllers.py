@@ -52,12 +52,11 @@ returns a :class:`ResolvedPolicy`.
 """
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import math
 import re
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Callable, ClassVar, Union
+from typing import Any, Callable, Union
 
 import numpy as np
 
@@ -919,4 +918,3 @@ def describe(name: str) -> str:
     raise ControllerDefinitionError(f"controller {name!r} is not registered; python -m rabbit_hzd controllers lists them")
 
 
-_ = dataclasses  # (dataclasses.replace is used through `replace`)

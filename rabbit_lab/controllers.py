@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from rabbit_hzd.controllers import (Controller, HeldCorrection, ControllerDefinitionError, as_controller,
-                                    named_controller, parse)
+from rabbit_hzd.controllers import (Controller, HeldCorrection, as_controller,
+                                    parse)
 from rabbit_hzd.controllers import resolve as _resolve
 
 __all__ = ["RL_KIND", "policy_correction", "controller_spec", "ResolvedController", "resolve",
@@ -90,4 +90,3 @@ def controller_spec(name: str, **kwargs) -> Controller:
     return resolve(name, **kwargs).spec
 
 
-_ = (ControllerDefinitionError, named_controller)

@@ -404,7 +404,8 @@ def _quality(args: argparse.Namespace) -> int:
 
 def _train_recipe(args: argparse.Namespace) -> int:
     """``rl train --recipe NAME [--seed S | --seeds ...] [--steps N] --out DIR``."""
-    from .recipes import RecipeError, get_recipe, train_recipe
+    from .recipes import RecipeError, get_recipe
+    from .recipe_runs import train_recipe
 
     try:
         rec = get_recipe(args.recipe)
@@ -436,7 +437,7 @@ def _train_recipe(args: argparse.Namespace) -> int:
         out = Path(args.out or Path("runs") / f"{rec.name}-seeds")
         if out.exists() and not out.is_dir():
             return _fail(f"--out {out} exists and is not a directory")
-        from .recipes import check_run_dir, check_seeds_dir
+        from .recipe_runs import check_run_dir, check_seeds_dir
 
         try:  # refuse another run's directory here, not inside a worker
             check_seeds_dir(rec, out)
@@ -574,7 +575,8 @@ def _train(args: argparse.Namespace) -> int:
     if why:
         return _fail(why)
     print(f"run directory: {out}", file=sys.stderr)
-    from .recipes import RecipeError, RunLock
+    from .recipes import RecipeError
+    from .recipe_runs import RunLock
 
     try:
         with RunLock(out_path):  # one training at a time in a directory

@@ -89,7 +89,8 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
         return state
     if walk_eval is not None:
         # the walking evaluation and checkpoint selection live once, in rl.recipes.train_recipe
-        from .recipes import Recipe, train_recipe
+        from .recipes import Recipe
+        from .recipe_runs import train_recipe
 
         rec = Recipe.from_config(config, perturbed=int(walk_eval))
         rstate = train_recipe(rec, config.seed, out, log=None)
@@ -100,7 +101,7 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
                      final_mean_return=_final_return(out)[0], final_std_return=_final_return(out)[1])
         state_path.write_text(json.dumps(state, indent=1))
         return state
-    from .recipes import RunLock
+    from .recipe_runs import RunLock
 
     t0 = time.perf_counter()
     with RunLock(out):  # one training at a time in a seed's directory
@@ -135,7 +136,8 @@ def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | N
     """One seed of a recipe (a worker of :func:`train_recipe_seeds`): :func:`rl.recipes.train_recipe`."""
     import torch
 
-    from .recipes import Recipe, train_recipe
+    from .recipes import Recipe
+    from .recipe_runs import train_recipe
 
     torch.set_num_threads(1)
     rec = Recipe.from_dict(recipe_dict)
@@ -153,7 +155,8 @@ def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: 
     selected evaluation (``best``) and the wall time; the walker count and the median time to
     the first walker.
     """
-    from .recipes import SEEDS_MARKER, check_seeds_dir, get_recipe, write_json_atomic
+    from .recipes import get_recipe
+    from .recipe_runs import SEEDS_MARKER, check_seeds_dir, write_json_atomic
 
     rec = get_recipe(recipe)
     out = Path(out)

@@ -273,7 +273,8 @@ import numpy as np
 from rabbit_lab import paper
 from rl.policy import load_policy
 from rl.quality import core_measures
-from rl.recipes import RECIPES, train_recipe
+from rl.recipes import RECIPES
+from rl.recipe_runs import train_recipe
 RUN_TRAINING = os.environ.get("RABBIT_NOTEBOOK_TRAIN") == "1"
 ROOT = Path.cwd().parent
 for line in RECIPES["scale1.5"].changes:

@@ -122,7 +122,7 @@ def test_a_qp_model_is_measured_by_its_tracking_against_the_qp_on_the_plants_mod
     clf-qp) has the RMS ||y|| of its walk against the clf-qp-oracle's on the same walk, the same number as
     the walks of docs/controllers.md, and its core goal is that ratio <= 1.5."""
     from rl.quality import QP_GOALS, QualityConfig, core_measures
-    from rl.recipes import _hold_of
+    from rl.selection import _hold_of
 
     pol = load_policy("scale3-qp")
     kw = pol.env_kwargs
@@ -155,7 +155,7 @@ def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():
     the paper's trajectory at scale 8, within the 20-step quality goals; the original IO controller falls in
     its first step."""
     from rl.quality import core_measures
-    from rl.recipes import _hold_of
+    from rl.selection import _hold_of
 
     pol = load_policy("scale8")
     kw = pol.env_kwargs
@@ -172,7 +172,7 @@ def test_scale8_walks_scale_8_meeting_the_20_step_goals_where_io_falls():
 def test_family_dr_is_one_correction_for_the_family_without_plant_information():
     """The domain-randomized baseline of issue 27 (the 14 states alone): on its first validation plant it walks
     where the original IO controller falls at once."""
-    from rl.recipes import validation_settings
+    from rl.selection import validation_settings
 
     pol = load_policy("family-dr")
     assert pol.base == "io" and pol.env_kwargs["plant_family"]
@@ -216,7 +216,7 @@ def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_fal
     import numpy as np
 
     from rl.rabbit_env import RabbitIOEnv
-    from rl.recipes import VALIDATION_SEED
+    from rl.selection import VALIDATION_SEED
     from rl.walk_eval import PERTURB_EVAL
 
     pol = load_policy("family-adaptive-inertial-s2-obs")
@@ -249,7 +249,7 @@ def test_the_family_policy_tracks_closer_than_its_base_within_the_peak_goal():
 
     from rabbit_hzd.plant import parse_plant
     from rl.quality import core_measures
-    from rl.recipes import _hold_of, validation_settings
+    from rl.selection import _hold_of, validation_settings
 
     pol = load_policy("family")
     assert pol.base == "adaptive-inertial-s2-obs" and pol.card["recipe"]["env"]["beta_penalty"] == 10.0
@@ -283,7 +283,7 @@ def test_the_family_policy_adds_less_peak_torque_on_a_lagging_plant_than_in_the_
 
     from rabbit_hzd.plant import parse_plant
     from rl.quality import QualityConfig, core_measures
-    from rl.recipes import _hold_of
+    from rl.selection import _hold_of
 
     lag_check = Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "lag_check.json"
     text = json.loads(lag_check.read_text())["plants"][2]

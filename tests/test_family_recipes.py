@@ -37,12 +37,13 @@ def test_a_family_recipe_ranks_by_the_family_goals_measures(monkeypatch):
     """A family checkpoint is ranked in the goals' measures: the loss against the held exact correction is
     taken on the validation plants without their motor lag (the goal is stated on those), measured here
     independently; the largest peak ratio stands for the goal's p90."""
-    import rl.recipes as recipes
+    import rl.selection as recipes
+    from rl.recipes import EXPERIMENTS
     from rabbit_hzd.plant import parse_plant
     from rl.quality import core_measures
 
     monkeypatch.setattr(recipes, "VALIDATION_PLANTS", 1)  # one of the four, for time
-    rec = recipes.EXPERIMENTS["family-adaptive-damping"]
+    rec = EXPERIMENTS["family-adaptive-damping"]
     kw = dict(rec.env_kwargs(), action_scale=[1.0] * 20)  # the zero action's box does not matter
     settings = recipes.validation_settings(kw)
     assert len(settings) == 1 and all(parse_plant(s["plant"], scale=s["scale"]).actuator_lag > 0 for s in settings)
@@ -70,7 +71,7 @@ def test_a_family_walk_is_judged_on_the_starts_the_oracle_walks():
     """Issue 27's walking goal is stated on the plants where the oracle walks: a start whose plant the oracle
     falls on is not asked of the policy, every other is, and a start never walked (after a fall from x+) is
     a fall."""
-    from rl.recipes import family_walk_score
+    from rl.selection import family_walk_score
 
     oracle = [200, 0, 200, 200, 200]
     fell_where_oracle_falls = {"walked": [200, 0, 200, 200, 200], "success": False}
@@ -89,7 +90,7 @@ def test_the_validation_stream_holds_a_plant_the_oracle_falls_on(monkeypatch):
     starts of walk_score, plant by plant."""
     from rl import walk_eval
     from rl.rabbit_env import RabbitIOEnv
-    from rl.recipes import VALIDATION_SEED
+    from rl.selection import VALIDATION_SEED
     from rl.walk_eval import oracle_walks
 
     kw = dict(RabbitIOEnv(**get_recipe("family-adaptive-inertial-s2-obs").env_kwargs()).resolved_kwargs(),
@@ -113,9 +114,10 @@ def test_the_family_measures_are_taken_where_the_oracle_walks(monkeypatch):
     """A validation plant the oracle falls on is listed but not counted: its peak against a fallen oracle's
     and its policy's fall do not decide the goals (here its 9x peak would, and its fall would fail them)."""
     import rl.quality as quality
-    import rl.recipes as recipes
+    import rl.selection as recipes
+    from rl.recipes import EXPERIMENTS
 
-    rec = recipes.EXPERIMENTS["family-adaptive-inertial-s2-obs"]
+    rec = EXPERIMENTS["family-adaptive-inertial-s2-obs"]
     kw = dict(rec.env_kwargs(), action_scale=[1.0] * 20)
     settings = recipes.validation_settings(kw)
     fallen = settings[1]["plant"]

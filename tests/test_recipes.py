@@ -5,7 +5,9 @@ from pathlib import Path
 import pytest
 
 from rl.policy import load_policy, shipped_policies
-from rl.recipes import LEGACY, RECIPES, Recipe, RecipeError, get_recipe, selection_key, train_recipe
+from rl.recipes import LEGACY, RECIPES, Recipe, RecipeError, get_recipe
+from rl.selection import selection_key
+from rl.recipe_runs import train_recipe
 
 from .conftest import run_cli
 
@@ -97,7 +99,7 @@ def test_the_family_runs_select_on_the_plants_the_oracle_walks():
     """Recipe ``family``'s runs (docs/rl_runs/family/family): the ranking picks, from each seed's own evaluations,
     the checkpoint the run selected (seed 0's is the shipped policy), a walker of every validation start the
     oracle walks that meets the validation goals; the start the oracle falls on is not asked of it."""
-    from rl.recipes import FAMILY_GOALS, family_walk_score, goals_met_count
+    from rl.selection import FAMILY_GOALS, family_walk_score, goals_met_count
 
     runs = sorted((ROOT / "docs" / "rl_runs" / "family" / "family").glob("seed*"))
     assert len(runs) == 3
@@ -117,7 +119,7 @@ def test_the_family_runs_select_on_the_plants_the_oracle_walks():
 def test_a_walker_meeting_more_goals_ranks_first():
     """Issue 27: no selected checkpoint misses a goal another walker met. Among walkers that miss some goals,
     the count of goals met ranks before the loss (here the lower loss misses the peak and the saturation)."""
-    from rl.recipes import goals_met_count
+    from rl.selection import goals_met_count
 
     fam = {"oracle_plants": 3, "core_goals_met": False}
     a = {"step": 1, "success": True, "loss": 1.0,
@@ -236,7 +238,8 @@ def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
 
     from rl.ddpg_config import DDPGConfig
     from rl.env_config import EnvConfig
-    from rl.recipes import LEARNER, METHOD_ENV, check_run_dir
+    from rl.recipes import LEARNER, METHOD_ENV
+    from rl.recipe_runs import check_run_dir
 
     rec = RECIPES["scale3"]
     assert isinstance(rec.env, EnvConfig) and isinstance(rec.ddpg, DDPGConfig)
@@ -284,7 +287,7 @@ def test_run_directories_are_owned_locked_and_commit_each_evaluation(tmp_path):
     """Issue 29: an evaluation line the state does not hold is dropped and evaluated again on resume;
     a directory another training holds, one no recipe run owns, one owned by another recipe or seed
     (even before its first evaluation), and a multi-seed parent are refused."""
-    from rl.recipes import RUN_MARKER, RunLock, check_seeds_dir
+    from rl.recipe_runs import RUN_MARKER, RunLock, check_seeds_dir
 
     rec = _tiny()
     out = tmp_path / "run"
@@ -334,7 +337,8 @@ def test_a_family_recipe_selects_on_its_validation_plants(tmp_path):
     """A recipe on a plant family (the experiment ``family-dr``) trains a plant per episode and evaluates on the
     first plants of the validation seed, never the training stream's: its walks and 20-step measures are those
     plants', reduced to medians."""
-    from rl.recipes import EXPERIMENTS, VALIDATION_PLANTS, VALIDATION_SEED, validation_settings
+    from rl.recipes import EXPERIMENTS
+    from rl.selection import VALIDATION_PLANTS, VALIDATION_SEED, validation_settings
 
     rec = EXPERIMENTS["family-dr"].replace(steps=100, eval_every=100, perturbed=0,
                                            ddpg={"learning_starts": 50, "batch_size": 16})
@@ -368,16 +372,18 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
 
     import rl.recipes as recipes
 
-    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale3-qp155": "scale3-qp", "scale8": "scale3",
-                                   "scale3-qp165": "scale3-qp", "scale3-qp155L": "scale3-qp165",
-                                   "scale3-qp165c": "scale3-qp", "scale3-qp155c": "scale3-qp165c",
-                                   "scale3-qp155cq": "scale3-qp165c", "scale3-qp135cq": "scale3-qp155cq"}
+    assert recipes.WARM_STARTS == {"scale3-qp": "scale3-qp10", "scale8": "scale3", "scale3-qp165c": "scale3-qp",
+                                   "scale3-qp155c": "scale3-qp165c", "scale3-qp155cq": "scale3-qp165c"}
     assert all(parent in recipes.EXPERIMENTS for parent in recipes.WARM_STARTS.values() if parent != "scale3")
     with pytest.raises(RecipeError, match="train_rabbit_policies.py run scale3-qp"):
         train_recipe("scale3-qp", 0, tmp_path / "alone", log=None)
+    import rl.recipe_runs as runs
+
     real = recipes.get_recipe
-    monkeypatch.setattr(recipes, "get_recipe", lambda name: real(name) if isinstance(name, Recipe) else
-                        real(name).replace(steps=200, eval_every=100, ddpg={"learning_starts": 50, "batch_size": 16}))
+    small = (lambda name: real(name) if isinstance(name, Recipe) else
+             real(name).replace(steps=200, eval_every=100, ddpg={"learning_starts": 50, "batch_size": 16}))
+    monkeypatch.setattr(recipes, "get_recipe", small)
+    monkeypatch.setattr(runs, "get_recipe", small)
     spec = importlib.util.spec_from_file_location("train_rabbit_policies", ROOT / "scripts" / "train_rabbit_policies.py")
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)

@@ -89,7 +89,8 @@ def measure_run(run: Path) -> dict:
 def _train(rec_dict: dict, seed: int, out: str) -> str:
     import torch
 
-    from rl.recipes import Recipe, train_recipe
+    from rl.recipes import Recipe
+    from rl.recipe_runs import train_recipe
 
     torch.set_num_threads(1)
     train_recipe(Recipe.from_dict(rec_dict), seed, out, log=None)

@@ -655,8 +655,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
                 and r["torque_limit"] == 155.0 and r["qp_solves"]), None)
     if cq is not None and ref is not None:
         page += ["", "Read `scale3-qp155cq`'s rows with care. It is seed 0 of three, the seed its recipe's changes "
-                 "were tried on; seeds 1 and 2 are not measured on this page (their runs are reported in the "
-                 "docstring of `rl.recipes.EXPERIMENTS`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
+                 "were tried on; seeds 1 and 2 are not measured on this page (their runs are reported in "
+                 "`docs/rl_runs/recipe_notes.json`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
                  "with the contact rows, the start and setting of its 155 N m row; the no-limit row and the ladder "
                  "are settings its training did not see. At 155 N m it relaxes the decrease condition at "
                  f"{cq['qp_relaxed']} of {cq['qp_solves']} samples ({100 * cq['qp_relaxed'] / cq['qp_solves']:.1f} %; "
@@ -673,7 +673,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
             page += ["", f"On the ladder refined to 1 N m it walks 50 steps from {mine:g} N m, {io_rl - mine:g} N m "
                      f"below the RL-enhanced IO controller's {io_rl:g}; 1 N m below each, it walks "
                      f"{under(name, mine - 1)} and `rl:scale3` {under('rl:scale3', io_rl - 1)}. One start and "
-                     "seed 0: the same docstring reports seeds 1 and 2's ladders."]
+                     "seed 0: the same notes report seeds 1 and 2's ladders."]
     page += ["", "**Counted** (issue 28's goals for the RL-enhanced CLF-QP"
              + ("; the ladder's limits refined to 1 N m" if fine else "") + "):", ""]
     for scale, lim, ctl, ok in met:

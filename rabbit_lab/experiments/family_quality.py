@@ -389,11 +389,11 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              "`family-adaptive-inertial-s2-obs`, `family-box100` and `family`, of the states and the base's "
              "estimate), which cannot tell the plants of the family apart beyond what the base estimates. Learned "
              "residuals inside the estimator of the inertial parameters, started from the model and from scale 2, "
-             "each with and without its estimate in the observation, are in `rl.recipes.EXPERIMENTS`; on the "
+             "each with and without its estimate in the observation, are in `rl/experiments.json`; on the "
              "validation plants none beat its zero correction's loss but `family-box100` (and its variants "
              "`family-bp30`, `-bp100`, `-sqrt`, `-clip`, `-box50`, and `family`), a residual with a prior toward its "
              "base, selected where the oracle walks; on the lagging plants it compensates the lag and pays in peak "
-             "torque, the less the smaller its action box (the recipes' docstring).", ""]
+             "torque, the less the smaller its action box (`docs/rl_runs/recipe_notes.json`).", ""]
     page.data.update(lag=lag, rigid=rig, counts={"lag": n_lag, "rigid": n_rig}, goals=verdicts, paper_tests=paper)
     return page
 
@@ -443,7 +443,7 @@ def lag_check(policies: list[str], family: str | None = None, steps: int = 20) -
     from rabbit_hzd.plant import parse_plant_family
     from rl.policy import load_policy
     from rl.quality import QualityConfig, core_measures
-    from rl.recipes import VALIDATION_SEED, _hold_of
+    from rl.selection import VALIDATION_SEED, _hold_of
 
     c = LAG_CHECK
     cards = {name: load_policy(name) for name in policies}

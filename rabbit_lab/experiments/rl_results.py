@@ -392,7 +392,8 @@ def scale_section(lines, policies, cur: Path) -> None:
     method from scratch at scale 8 under ``cur/scale3-at8``; the repository's are ``docs/rl_runs/curriculum``)
     and scale3's actor re-boxed at larger scales."""
     from rl.quality import core_measures
-    from rl.recipes import _hold_of, get_recipe
+    from rl.recipes import get_recipe
+    from rl.selection import _hold_of
     from rl.walk_eval import walk_score
 
     rec = get_recipe("scale8")
@@ -608,13 +609,14 @@ def family_recipe_section(lines, runs: Path) -> None:
     ``test.json``, its measurement on the page's 100 test plants as an ``--add-against`` policy and the paper's
     settings), the same for the recipe it came from (:data:`FAMILY_SEED_TABLES`), the sweeps of its penalty on
     beta (:data:`FAMILY_SWEEP`) and of its action box (:data:`FAMILY_BOXES`), and the lag check."""
-    from rl.recipes import FAMILY_GOALS
+    from rl.selection import FAMILY_GOALS
 
     seeds = sorted(runs.glob("family/seed*/state.json"), key=lambda q: int(q.parent.name.removeprefix("seed")))
     seeds = [q for q in seeds if (json.loads(q.read_text()).get("best") or None) is not None]
     if not seeds:
         return
-    from rl.recipes import VALIDATION_PLANTS, VALIDATION_SEED, get_recipe
+    from rl.recipes import get_recipe
+    from rl.selection import VALIDATION_PLANTS, VALIDATION_SEED
 
     rec = get_recipe("family")
     ev0 = json.loads((seeds[0].parent / "evals.jsonl").read_text().splitlines()[0])
@@ -644,8 +646,8 @@ def family_recipe_section(lines, runs: Path) -> None:
     if all((runs / name / "seed0" / "state.json").exists() for name, _ in FAMILY_BOXES):
         lines += ["The box's 0.5 and 0.25 rows are seed-0 runs trained again on one machine (0.25: the shipped "
                   "`family`); the box was chosen on earlier seed-0 runs on another, whose runs are not kept (a run "
-                  "repeats on one machine, not across them; their figures are in `rl.recipes.EXPERIMENTS`' "
-                  "docstring).", ""]
+                  "repeats on one machine, not across them; their figures are in "
+                  "`docs/rl_runs/recipe_notes.json`).", ""]
     path = runs / "lag_check.json"
     if path.exists():  # python scripts/family_quality_report.py --lag-check OUT POLICY ...
         lc = json.loads(path.read_text())
