@@ -32,11 +32,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import timed  # noqa: E402
 
 from rabbit_hzd.clf_qp import QP_SOLVERS, ClfQp, ClfQpSettings  # noqa: E402
-from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, build_closed_loop  # noqa: E402
 
 GAIT = "rl_trajectory1"

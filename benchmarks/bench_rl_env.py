@@ -161,7 +161,7 @@ def bench_vector(num_envs: int, period: float, n: int, repeats: int) -> dict:
 
     out = {"resets": sum(e._stepper.steps for e in envs)}
     times = {"vec": [], "bare": [], "many": []}
-    for name, fn in (("vec", vec_loop), ("bare", bare_loop), ("many", many_loop)):
+    for fn in (vec_loop, bare_loop, many_loop):
         fn()  # warm-up
     for _ in range(repeats):  # interleaved: the machine's drift hits each alike
         for name, fn in (("vec", vec_loop), ("bare", bare_loop), ("many", many_loop)):

@@ -96,8 +96,8 @@ def _ours(setting: str, seed: int, steps: int, eval_every: int, out: str) -> dic
 
     from rl.policy import load_policy
     from rl.quality import core_measures
-    from rl.recipes import get_recipe
     from rl.recipe_runs import train_recipe
+    from rl.recipes import get_recipe
 
     torch.set_num_threads(1)
     rec = get_recipe(setting).replace(steps=steps, eval_every=eval_every)
@@ -223,7 +223,7 @@ def main(argv=None) -> int:
     med = {k: statistics.median(v) for k, v in by.items()}
     ours = med.pop("ours")
     best_name = min(med, key=med.get)
-    print(f"medians over seeds (no walker = budget + 1): " + ", ".join(f"{k} {v:g}" for k, v in
+    print("medians over seeds (no walker = budget + 1): " + ", ".join(f"{k} {v:g}" for k, v in
                                                                      sorted(med.items())) + f", ours {ours:g}")
     print(f"ours_steps_to_walker={ours:g} sb3_best_steps_to_walker={med[best_name]:g} "
           f"ratio={med[best_name] / ours:.2f}")

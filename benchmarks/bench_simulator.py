@@ -5,7 +5,8 @@ Run:  python benchmarks/bench_simulator.py
 Part 1 times one evaluation of the constrained forward dynamics (x, u) -> (ddq, lambda)
 through the buffer path, the numpy wrapper, an ordinary CasADi call and the SX virtual
 machine.  Part 2 integrates one stance phase (joint PD from standing until the swing foot
-strikes, about 0.74 s) with our integrators (fixed-step RK4, adaptive DOPRI5) and with solve_ivp (RK45, DOP853; rtol 1e-8,
+strikes, about 0.74 s) with our integrators (fixed-step RK4, adaptive DOPRI5) and with solve_ivp (RK45, DOP853; rtol
+1e-8,
 the same compiled vector field through the buffer path, a terminal guard event) and compares
 wall time per simulated second at equal final-state accuracy against a tight reference.
 The last line is ``speedup_vs_solve_ivp=<number>`` (read by scripts outside the project).
@@ -26,9 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import timed  # noqa: E402
 
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
-from rabbit_hzd.states import standing_state  # noqa: E402
 from rabbit_hzd.compiled import FastFunction  # noqa: E402
 from rabbit_hzd.stance_field import INFO_INDEX  # noqa: E402
+from rabbit_hzd.states import standing_state  # noqa: E402
 
 
 def per_call_us(fn, number: int, repeat: int = 7, quick: bool = False) -> float:

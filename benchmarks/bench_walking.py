@@ -33,10 +33,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _timing import timed  # noqa: E402
 
-from rabbit_hzd.gait import load_gait  # noqa: E402
 from poincare import analyze_gait, analyze_walking, integrator_settings  # noqa: E402
 from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
 from rabbit_hzd.controller import IOController  # noqa: E402
+from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.walking import WalkConfig  # noqa: E402
 
 STEPS = 200

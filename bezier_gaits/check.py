@@ -20,14 +20,13 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from rabbit_hzd.stance_field import FailureLimits
 from rabbit_hzd.feedback import HeldTorque
+from rabbit_hzd.gait import Gait
 from rabbit_hzd.kinematics import NQ
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
 from rabbit_hzd.simulator import Simulator
-
-from rabbit_hzd.gait import Gait
+from rabbit_hzd.stance_field import FailureLimits
 
 __all__ = ["GaitCheck", "check_gait", "TOLERANCES"]
 
@@ -105,7 +104,8 @@ class GaitCheck:
             ("interval_velocity", f"interval integration: velocities  {self.interval_velocity:10.2e} rad/s "
              f"(<= {t['interval_velocity']:g})"),
             ("min_normal_force", f"min stance normal force           {self.min_normal_force:10.2f} N   (> 0)"),
-            ("max_friction_ratio", f"max stance |Fx|/Fy                {self.max_friction_ratio:10.3f}   (<= mu = {self.mu})"),
+            ("max_friction_ratio", f"max stance |Fx|/Fy                {self.max_friction_ratio:10.3f}   (<= mu = "
+                                   f"{self.mu})"),
             ("", f"impact impulse |Fx|/Fy            {self.impulse_friction_ratio:10.3f}"),
             ("", f"trailing-foot lift-off velocity   {self.liftoff_velocity:10.3f} m/s"),
             ("min_clearance", f"swing clearance min / mid-step    {self.min_clearance:10.4f} / "

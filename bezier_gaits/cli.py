@@ -26,10 +26,10 @@ _SPEC_FLAGS = {
 
 
 def _cmd_optimize(args: argparse.Namespace) -> int:
-    from .optimizer import GaitOptimizationError, GaitSpec, optimize_gait
+    from rabbit_hzd.cli import output_problem
     from rabbit_hzd.params import RabbitParams
 
-    from rabbit_hzd.cli import output_problem
+    from .optimizer import GaitOptimizationError, GaitSpec, optimize_gait
 
     problem = output_problem("-o/--output", args.output, (".json",))
     if problem:  # before the solve, not after it

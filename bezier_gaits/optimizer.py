@@ -45,20 +45,35 @@ import math
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from rabbit_hzd.kinematics import (IQ1, IQ2, IQ3, IQ4, IQ5, IX, IY, NQ, NU, NX, hip_from_stance_foot, relabel,
-                                   relabel_indices, stance_leg_angle, stance_leg_rate)
+from rabbit_hzd.bezier import bernstein_basis
+from rabbit_hzd.gait import Gait
+from rabbit_hzd.kinematics import (
+    IQ1,
+    IQ2,
+    IQ3,
+    IQ4,
+    IQ5,
+    IX,
+    IY,
+    NQ,
+    NU,
+    NX,
+    hip_from_stance_foot,
+    relabel,
+    relabel_indices,
+    stance_leg_angle,
+    stance_leg_rate,
+)
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
 from rabbit_hzd.params import RabbitParams
-
-from rabbit_hzd.bezier import bernstein_basis
-from rabbit_hzd.gait import Gait
 
 __all__ = ["GaitSpec", "GaitOptimizationError", "optimize_gait", "initial_guess"]
 
@@ -342,7 +357,9 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
             initial.nodes_lambda[j // 2] if j % 2 == 0 else
             0.5 * (initial.nodes_lambda[j // 2] + initial.nodes_lambda[j // 2 + 1]))
         u_guess = np.zeros(NU) if initial is None else (
-            initial.nodes_u[j // 2] if j % 2 == 0 else initial.mid_u[j // 2])
+            initial.nodes_u[j // 2] if j % 2 == 0 else
+            initial.mid_u[j // 2] if initial.mid_u is not None else
+            0.5 * (initial.nodes_u[j // 2] + initial.nodes_u[j // 2 + 1]))
         X.append(lay.var(f"x{j}", NX, X0[j], np.r_[qlo, -vmax * np.ones(NQ)],
                          np.r_[qhi, vmax * np.ones(NQ)]))
         U.append(lay.var(f"u{j}", NU, u_guess, -spec.torque_limit, spec.torque_limit))
@@ -420,7 +437,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     g = ca.vertcat(*lay.g)
     lbg = np.concatenate(lay.lbg)
     ubg = np.concatenate(lay.ubg)
-    opts = {
+    opts: dict[str, Any] = {
         "expand": True,
         "print_time": False,
         "ipopt.print_level": 0,

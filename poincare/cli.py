@@ -13,7 +13,6 @@ import time
 
 from rabbit_hzd.cli import PLANT_HELP
 
-
 __all__ = ["main", "build_parser", "add_arguments", "cmd_analyze", "check_args"]
 
 
@@ -76,10 +75,9 @@ def cmd_analyze(args: argparse.Namespace, spec=None, default_gait: str = "nomina
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    from rabbit_hzd.cli import cli_names
+    from rabbit_hzd.cli import cli_names, controller_of_args
     from rabbit_hzd.gait import GaitFileError, load_gait
     from rabbit_hzd.plant import parse_plant
-    from rabbit_hzd.cli import controller_of_args
     from rabbit_hzd.walking import WalkConfig
 
     from .rabbit import COORDINATES, MOTOR_COORDINATES, analyze_gait, integrator_settings

@@ -18,7 +18,8 @@ the next impact and reads the coordinates of the post-impact state.
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,8 @@ from rabbit_hzd.walking import WalkConfig
 
 from .analysis import PoincareAnalysis, PoincareError, analyze
 
-__all__ = ["COORDINATES", "MOTOR_COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait", "ACCURACY",
+__all__ = ["COORDINATES", "MOTOR_COORDINATES", "PostImpactSection", "ReturnMap", "analyze_walking", "analyze_gait",
+           "ACCURACY",
            "integrator_settings"]
 
 COORDINATES = ("q1", "q2", "q3", "q5", "dq1", "dq2", "dq3", "dq4", "dq5")
@@ -133,7 +135,7 @@ def analyze_walking(simulator: Simulator, x_guess: np.ndarray, *, tol: float = 1
     return analyze(P, section.to_coords(x_guess), tol=tol), P
 
 
-ACCURACY = {
+ACCURACY: dict[str, dict[str, Any]] = {
     "default": {"method": "rk4"},
     "high": {"method": "dop853", "rtol": 1e-11, "atol": 1e-13},
 }
@@ -188,9 +190,8 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
     """
     from dataclasses import replace
 
-    from rabbit_hzd.walking import build_closed_loop
-
     from rabbit_hzd.controllers import resolve
+    from rabbit_hzd.walking import build_closed_loop
 
     config = config or WalkConfig()
     config = replace(config, controller=resolve(config.controller)[0])

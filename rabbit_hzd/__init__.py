@@ -12,13 +12,13 @@ Public entry points::
 Nothing is derived or compiled at import time: models build their compiled
 functions on first use (and cache them on disk).
 """
-from .stance_field import FailureLimits, StanceField, Status
 from .controller import IOController, SingularDecouplingError
+from .controllers import Controller, HeldCorrection, named_controller, parse
 from .feedback import FeedbackLaw, HeldTorque, JointPD
 from .model import ImpactResult, RabbitModel
 from .params import RabbitParams
 from .simulator import ControllerError, SimulationResult, Simulator, simulate
-from .controllers import Controller, HeldCorrection, named_controller, parse
+from .stance_field import FailureLimits, StanceField, Status
 from .walking import ClosedLoop, WalkConfig, WalkReport, build_closed_loop, walk
 
 __all__ = [

@@ -94,7 +94,7 @@ that the first period, run before any data, is off by at most a factor of 2 eith
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -227,8 +227,8 @@ class AdaptiveMassScale:
         self.psi = 0.0  # b / s (with settings.damping)
         self._info = np.eye(2) / float(self.settings.p0)  # the inverse covariance of (theta, psi)
         self.updates = 0
-        self._prev = None  # (t, dy, Lf2y, LgLfy @ u at the period start)
-        self._w = None  # the correction held since the last sample
+        self._prev: tuple[Any, ...] | None = None  # (t, dy, Lf2y, LgLfy @ u at the period start)
+        self._w: np.ndarray | None = None  # the correction held since the last sample
         self.history: list[tuple[float, float]] = []  # (t, s_hat) at each sample
 
     @property
@@ -364,9 +364,10 @@ def _inertial_regressor_functions():
                          ["x", "body"], ["Y_M", "Y_F", "M_rest", "F_rest"])]
 
 
-def inertial_regressor() -> "FastFunction":
+def inertial_regressor() -> FastFunction:
     """The compiled ``inertial_regressor(x, body)`` (:class:`~rabbit_hzd.compiled.FastFunction`; the library is
-    built once per process and cache directory, :func:`~rabbit_hzd.compiled.shared_build`): at a stance state x, the pinned momentum ``M = Y_M pi + M_rest`` and force
+    built once per process and cache directory, :func:`~rabbit_hzd.compiled.shared_build`): at a stance state x, the
+    pinned momentum ``M = Y_M pi + M_rest`` and force
     ``F = Y_F pi + F_rest`` (5 each, over q1..q5) with pi the body vector's nine inertial entries
     (the regressors are exact: the Lagrangian is linear in them; lengths and g from ``body``)."""
     from .compiled import FastFunction, shared_build
@@ -417,7 +418,7 @@ class AdaptiveInertial(AdaptiveMassScale):
         self._prior = np.r_[s0, np.zeros(N_INERTIAL), 0.0, 0.0]
         self._info = np.zeros((n, n))
         self._rhs = np.zeros(n)
-        self._reg_prev = None
+        self._reg_prev: tuple[Any, ...] | None = None
         self.history_body: list[np.ndarray] = []
 
     @property
@@ -454,7 +455,6 @@ class AdaptiveInertial(AdaptiveMassScale):
         if not np.all(np.isfinite(x)):
             raise ValueError("AdaptiveInertial: the state must be finite")
         ev = self.controller.evaluate(x)
-        dq_act = x[9:13]
         YM, YF, M0, F0 = self._regressor(x, self._body0)
         whole = False  # this sample ends a whole period (no impact in it)
         if self._prev is not None and self._w is not None and self._reg_prev is not None:
@@ -473,7 +473,7 @@ class AdaptiveInertial(AdaptiveMassScale):
         # start of a walk; after an impact the motors hold the pre-impact command relabelled, which this state
         # does not give, so the period that follows is not used
         first = self._w is None
-        u_minus = self._torque(ev, w if first else self._w)
+        u_minus = self._torque(ev, w if self._w is None else self._w)
         self._w = w
         self._prev = (t,)
         self._reg_prev = (YM, YF, M0, F0, self._Ba @ self._torque(ev, w), x[2:6].copy(), self._Ba @ u_minus,

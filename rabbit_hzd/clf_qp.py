@@ -73,14 +73,13 @@ complementarity, finite); a solve that fails the check is a *failed solve*: it i
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-
-import ctypes
-import warnings
 
 import casadi as ca
 import numpy as np
@@ -284,6 +283,7 @@ class ClfQp:
             if contact is None:
                 raise ValueError("ClfQp.qp_terms: the contact rows need contact = [mu', f_min]")
             m = runtime_model()
+            assert m.body is not None  # the run-time model's body is a symbol
             force = ca.Function("force", [m.x, m.body], [m.lam0, m.lam1])
             lam0, lam1 = force(x, c.model_body(p))
             mu, fmin = contact[0], contact[1]
@@ -427,7 +427,7 @@ class ClfQp:
         return QpSolution(u=u, delta=delta, V=float(V[0]), required_decrease=float(req[0]), ok=ok,
                           kkt_residual=float(res), solve_time=dt, contact_dropped=dropped)
 
-    def sampler(self, torque_limit=None, mu: float | None = None) -> "ClfQpSampler":
+    def sampler(self, torque_limit=None, mu: float | None = None) -> ClfQpSampler:
         """A hold callable ``(t, x) -> u`` for :meth:`Simulator.run` (with :class:`HeldTorque`),
         counting its solves (``mu``: the plant's friction coefficient, for the contact rows)."""
         return ClfQpSampler(self, torque_limit, mu)

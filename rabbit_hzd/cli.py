@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import RabbitModel
-from .stance_field import METHODS
-from .plant import parse_plant
 from .controllers import NAMES, Controller, named_controller
+from .model import RabbitModel
+from .plant import parse_plant
+from .stance_field import METHODS
 
 __all__ = ["main", "build_parser", "add_simulate_arguments", "cmd_simulate", "check_simulate_args",
            "cmd_cache", "cli_names", "PLANT_HELP", "load_gait_or_exit", "positive_int", "numerical_exit",
@@ -221,11 +221,12 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
     print(f"max tracking error ||y||: {rep.max_tracking_error:.3e} rad; peak torque "
           f"{rep.peak_torque:.2f} N m; simulated {summary['simulated_time']:.2f} s in {wall:.2f} s")
     qp = r.stats.get("qp")
-    if qp is not None:
+    if qp is not None and spec.clf is not None:
         print(f"CLF-QP ({qp['solver']}, every {spec.clf.period * 1e3:g} ms): {qp['solves']} solves, "
               f"{qp['failed']} failed (KKT check; the saturated u_IO applied), {qp['relaxed']} relaxed, "
               f"{qp['bounded']} at the torque bound"
-              + (f", {qp['contact_dropped']} without the contact rows (infeasible with them)" if spec.clf.contact else "")
+              + (f", {qp['contact_dropped']} without the contact rows (infeasible with them)"
+                 if spec.clf.contact else "")
               + f"; solve median {qp['solve_us_median']:.2f} us")
     if args.output:
         print(f"saved {args.output}")

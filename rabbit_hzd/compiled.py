@@ -25,8 +25,9 @@ import subprocess
 import tempfile
 import threading
 import warnings
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import IO, Any
 
 import casadi as ca
 import numpy as np
@@ -34,7 +35,8 @@ import numpy as np
 __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
-    "compilation_enabled", "cache_limit", "check_cache_dir", "CacheDirError", "CFLAGS", "DEFAULT_CACHE_MAX", "shared_build",
+    "compilation_enabled", "cache_limit", "check_cache_dir", "CacheDirError", "CFLAGS", "DEFAULT_CACHE_MAX",
+    "shared_build",
 ]
 
 
@@ -85,7 +87,7 @@ def source_digest(*extra: str) -> str:
     never serve a stale library.
     """
     h = hashlib.sha256()
-    h.update(ca.__version__.encode())
+    h.update(ca.__version__.encode())  # type: ignore[attr-defined]  # not in the stubs
     for e in extra:
         h.update(str(e).encode())
     return h.hexdigest()[:20]
@@ -226,7 +228,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     cc = compiler_path()
     if cc is None:
         raise CompilerUnavailable("no C compiler found (set $CC or install gcc)")
-    opts = {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
+    opts: dict[str, Any] = {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
 
     def generator() -> ca.CodeGenerator:
         gen = ca.CodeGenerator(f"{name}.c", opts)
@@ -236,7 +238,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
 
     # the key is the code itself: generated C, hand-written C, compiler, flags
     h = hashlib.sha256()
-    for part in (name, key, generator().dump(), cc, " ".join(CFLAGS), ca.__version__):
+    for part in (name, key, generator().dump(), cc, " ".join(CFLAGS), ca.__version__):  # type: ignore[attr-defined]
         h.update(str(part).encode())
         h.update(b"\0")
     for src in extra_sources:
@@ -292,9 +294,9 @@ class _build_lock:
 
     def __init__(self, out: Path) -> None:
         self.path = out.with_name(out.name + ".lock")
-        self.fh = None
+        self.fh: IO[str] | None = None
 
-    def __enter__(self) -> "_build_lock":
+    def __enter__(self) -> _build_lock:
         try:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX
@@ -377,9 +379,9 @@ class FastFunction:
         self._out = self._dense(f, f.n_out(), f.sparsity_out, f.name_out, "output")
         self._buf, self._eval = f.buffer()
         for i, a in enumerate(self._in):
-            self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
+            self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))  # type: ignore[call-arg,arg-type]
         for i, a in enumerate(self._out):
-            self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))
+            self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))  # type: ignore[call-arg,arg-type]
         fixed = dict(fixed or {})
         names = f.name_in()
         unknown = sorted(set(fixed) - set(names))
@@ -412,7 +414,7 @@ class FastFunction:
         """Name of the wrapped function."""
         return self.function.name()
 
-    def __call__(self, *args: np.ndarray) -> tuple[np.ndarray, ...] | np.ndarray:
+    def __call__(self, *args: np.ndarray) -> Any:
         """Evaluate; returns one array or a tuple of arrays (one per output)."""
         if len(args) != len(self._in_free):
             names = [self.function.name_in(i) for i in self._free]

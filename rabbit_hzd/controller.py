@@ -167,7 +167,7 @@ class IOController(FeedbackLaw):
         self.n_hold = (NU * NU + NU + (NU if self.v_offset else 0)) if self.correction else 0
 
     @classmethod
-    def oracle(cls, gait, plant: RabbitModel | RabbitParams, **kw) -> "IOController":
+    def oracle(cls, gait, plant: RabbitModel | RabbitParams, **kw) -> IOController:
         """The IO controller built on the plant's true parameters."""
         params = plant.params if isinstance(plant, RabbitModel) else plant
         return cls(gait, model_params=params, **kw)
@@ -348,13 +348,13 @@ class IOController(FeedbackLaw):
         """
         X = self.gait.nodes_x if states is None else np.atleast_2d(states)
         p = self.parameters()
-        conds, smin = [], np.inf
+        values, smin = [], np.inf
         for x in X:
             LgLf = self._numeric(x, p)[5]
             sv = np.linalg.svd(LgLf, compute_uv=False)
-            conds.append(sv[0] / sv[-1] if sv[-1] > 0 else np.inf)
+            values.append(sv[0] / sv[-1] if sv[-1] > 0 else np.inf)
             smin = min(smin, sv[-1])
-        conds = np.array(conds)
+        conds = np.array(values)
         if not np.all(conds < max_condition):
             k = int(np.argmax(conds))
             raise SingularDecouplingError(
@@ -438,7 +438,8 @@ class CorrectedLaw(FeedbackLaw):
 
     def __init__(self, base: FeedbackLaw, io: IOController) -> None:
         if not isinstance(base, FeedbackLaw) or isinstance(base, CorrectedLaw):
-            raise ValueError(f"CorrectedLaw.base must be a FeedbackLaw (not itself corrected), got {type(base).__name__}")
+            raise ValueError("CorrectedLaw.base must be a FeedbackLaw (not itself corrected), got "
+                             f"{type(base).__name__}")
         if not isinstance(io, IOController) or io.correction:
             raise ValueError("CorrectedLaw.io must be an IOController without its own correction")
         self.base, self.io = base, io

@@ -55,8 +55,9 @@ from __future__ import annotations
 import importlib
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Callable, Union
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +67,8 @@ from .clf_qp import ClfQpSettings
 __all__ = ["IOLaw", "QpLaw", "UserLaw", "NominalModel", "PlantModel", "EstimatedModel", "PolicyBase",
            "PolicyCorrection", "HeldCorrection", "TorqueLimit", "Controller", "ControllerDefinitionError",
            "COMPOSITION_RULES", "REGISTRY", "NAMES", "TEMPLATES", "parse", "named_controller", "as_controller",
-           "load_entry_point", "POLICY_RESOLVER", "CORRECTABLE_LAWS", "ResolvedPolicy", "resolve", "estimator_of_base", "base_controller", "BASE_NAMES",
+           "load_entry_point", "POLICY_RESOLVER", "CORRECTABLE_LAWS", "ResolvedPolicy", "resolve", "estimator_of_base",
+           "base_controller", "BASE_NAMES",
            "DEFAULT_EPSILON", "describe"]
 
 DEFAULT_EPSILON = 0.1
@@ -148,7 +150,8 @@ class QpLaw:
 
     def __post_init__(self) -> None:
         if not isinstance(self.settings, ClfQpSettings):
-            raise ControllerDefinitionError(f"QpLaw.settings must be a ClfQpSettings, got {type(self.settings).__name__}")
+            raise ControllerDefinitionError("QpLaw.settings must be a ClfQpSettings, got "
+                                            f"{type(self.settings).__name__}")
         _check_psi("QpLaw", self)
 
 
@@ -162,7 +165,8 @@ def load_entry_point(path: str, what: str = "controller") -> Any:
     attribute.
     """
     if not isinstance(path, str) or not _IMPORT_PATH.match(path):
-        raise ControllerDefinitionError(f"{what} {path!r}: give an import path module:attribute (e.g. mypkg.laws:make_pd)")
+        raise ControllerDefinitionError(f"{what} {path!r}: give an import path module:attribute (e.g. "
+                                        "mypkg.laws:make_pd)")
     module, attr = path.split(":", 1)
     try:
         obj: Any = importlib.import_module(module)
@@ -208,13 +212,15 @@ class UserLaw:
     def __post_init__(self) -> None:
         if isinstance(self.factory, str):
             if not _IMPORT_PATH.match(self.factory):
-                raise ControllerDefinitionError(f"UserLaw.factory {self.factory!r}: give an import path module:attribute "
+                raise ControllerDefinitionError(f"UserLaw.factory {self.factory!r}: give an import path "
+                                                "module:attribute "
                                       "(e.g. mypkg.laws:make_pd) or the factory itself")
             _set(self, "entry", self.factory)
         elif callable(self.factory):
             _set(self, "entry", _entry_of(self.factory))
         else:
-            raise ControllerDefinitionError(f"UserLaw.factory must be a callable factory(gait, params) or its import path "
+            raise ControllerDefinitionError("UserLaw.factory must be a callable factory(gait, params) or its "
+                                            "import path "
                                   f"'module:attribute', got {type(self.factory).__name__}")
         _set(self, "period", _number("UserLaw", "period", self.period, optional=True))
 
@@ -232,7 +238,8 @@ class UserLaw:
         if isinstance(self.factory, str):
             obj = load_entry_point(self.factory)
             if not callable(obj):
-                raise ControllerDefinitionError(f"controller {self.factory}: {type(obj).__name__} is not callable; give a "
+                raise ControllerDefinitionError(f"controller {self.factory}: {type(obj).__name__} is not callable; "
+                                                "give a "
                                       "factory(gait, params)")
             return obj
         return self.factory
@@ -260,7 +267,7 @@ class UserLaw:
         return made, period
 
 
-Law = Union[IOLaw, QpLaw, UserLaw]
+Law = IOLaw | QpLaw | UserLaw
 
 
 # --------------------------------------------------------------------------------------------- models
@@ -294,7 +301,7 @@ class PolicyBase:
     or an estimated one): ``rl:POLICY`` runs a policy on its own base."""
 
 
-Model = Union[NominalModel, PlantModel, EstimatedModel, PolicyBase]
+Model = NominalModel | PlantModel | EstimatedModel | PolicyBase
 
 
 # ---------------------------------------------------------------------------------------- corrections
@@ -314,7 +321,8 @@ class PolicyCorrection:
             raise ControllerDefinitionError(f"policy {self.policy!r}: a name or path without surrounding spaces")
         bad = [c for c in "@," if c in self.policy]
         if bad:
-            raise ControllerDefinitionError(f"PolicyCorrection.policy {self.policy!r}: a name or path without {' or '.join(bad)} "
+            raise ControllerDefinitionError(f"PolicyCorrection.policy {self.policy!r}: a name or path without "
+                                            f"{' or '.join(bad)} "
                                   "(they separate a controller's options); rename the file")
 
 
@@ -341,7 +349,8 @@ class HeldCorrection:
 
     def __post_init__(self) -> None:
         if self.hold is not None and not callable(self.hold):
-            raise ControllerDefinitionError(f"HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta] or None, got "
+            raise ControllerDefinitionError("HeldCorrection.hold must be callable (t, x) -> [vec(alpha), beta] or "
+                                            "None, got "
                                   f"{type(self.hold).__name__}")
         if not (isinstance(self.period, (int, float)) and np.isfinite(self.period) and self.period > 0):
             raise ControllerDefinitionError(f"HeldCorrection.period must be positive (seconds), got {self.period!r}")
@@ -353,7 +362,7 @@ class HeldCorrection:
             raise ControllerDefinitionError(f"HeldCorrection.v_offset must be True or False, got {self.v_offset!r}")
 
 
-Correction = Union[PolicyCorrection, HeldCorrection]
+Correction = PolicyCorrection | HeldCorrection
 
 
 @dataclass(frozen=True)
@@ -368,12 +377,12 @@ class TorqueLimit:
 
 
 # -------------------------------------------------------------------------------------- composition
-def _qp_correction_rule(c: "Controller") -> bool:
+def _qp_correction_rule(c: Controller) -> bool:
     return not (isinstance(c.law, QpLaw) and isinstance(c.correction, HeldCorrection)
                 and (not isinstance(c.model, NominalModel) or c.correction.v_offset or not c.law.settings.compiled))
 
 
-COMPOSITION_RULES: tuple[tuple[str, Callable[["Controller"], bool]], ...] = (
+COMPOSITION_RULES: tuple[tuple[str, Callable[[Controller], bool]], ...] = (
     ("an estimated model runs the IO law (the CLF-QP reads the nominal or the plant's model)",
      lambda c: not (isinstance(c.model, EstimatedModel) and not isinstance(c.law, IOLaw))),
     ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams); a correction on it "
@@ -426,7 +435,8 @@ class Controller:
             if value is None and name == "correction":
                 continue
             if not isinstance(value, types):
-                raise ControllerDefinitionError(f"Controller.{name} must be one of {', '.join(t.__name__ for t in types)}"
+                raise ControllerDefinitionError(f"Controller.{name} must be one of "
+                                                f"{', '.join(t.__name__ for t in types)}"
                                       f"{' or None' if name == 'correction' else ''}, got {type(value).__name__}")
         # epsilon None is 0.1 s unless a policy's own decides it (made concrete by resolve())
         if (not isinstance(self.law, UserLaw) and self.law.epsilon is None
@@ -498,7 +508,7 @@ class Controller:
         return bool(self.held_correction is not None and self.held_correction.v_offset)
 
     def with_options(self, *, epsilon: float | None = None, a: float | None = None,
-                     torque_limit: float | None = None, clf: ClfQpSettings | None = None) -> "Controller":
+                     torque_limit: float | None = None, clf: ClfQpSettings | None = None) -> Controller:
         """This controller with the given options replaced (None keeps the current one)."""
         c = self
         if torque_limit is not None:
@@ -650,7 +660,8 @@ def _base(text: str, owner: str) -> tuple[Law, Model]:
             try:
                 scale = float(m["s"])
             except ValueError:
-                raise ControllerDefinitionError(f"{owner}: -s{m['s']} is not a number (e.g. adaptive-io-inertial-s2)") from None
+                raise ControllerDefinitionError(f"{owner}: -s{m['s']} is not a number (e.g. adaptive-io-inertial-s2)") \
+                    from None
         try:
             settings = AdaptiveSettings(damping=bool(kind), parameters="inertial" if kind.startswith("-inertial")
                                         else "scale", initial_scale=scale, observe=bool(m["obs"]))
@@ -671,12 +682,15 @@ def parse(text: str) -> Controller:
     if isinstance(text, Controller):
         return text
     if not isinstance(text, str) or not text.strip():
-        raise ControllerDefinitionError(f"controller {text!r}: give a name (python -m rabbit_hzd controllers lists them)")
+        raise ControllerDefinitionError(f"controller {text!r}: give a name (python -m rabbit_hzd controllers lists "
+                                        "them)")
     owner = f"controller {text!r}"
     body, _, opts = text.strip().partition("@")
     if _ and not opts:
         raise ControllerDefinitionError(f"{owner}: nothing after '@' (options are key=value,..., e.g. io@limit=45)")
     correction: Correction | None = None
+    law: Law
+    model: Model
     if body.startswith("rl:"):
         law, model = IOLaw(), PolicyBase()
         correction = PolicyCorrection(body[3:])
@@ -721,7 +735,7 @@ def parse(text: str) -> Controller:
             assert isinstance(law, QpLaw)
             law = replace(law, settings=replace(law.settings, **qp_kw))
         if law_kw:
-            law = replace(law, **law_kw)  # type: ignore[arg-type]
+            law = replace(law, **law_kw)
         if est_kw:
             assert isinstance(model, EstimatedModel)
             model = EstimatedModel(replace(model.settings, **est_kw))
@@ -864,7 +878,8 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
                           f"here on the IO controller ({c}); use {found.law}+rl:{corr.policy}", RuntimeWarning,
                           stacklevel=2)
     elif isinstance(law, QpLaw) and found.base != "io":
-        raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the adaptive IO controller (base {found.base!r}: its "
+        raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the adaptive IO controller (base "
+                                        f"{found.base!r}: its "
                               f"correction is one of the plant divided by its estimated mass scale), not a model the "
                               f"CLF-QP can read; use rl:{corr.policy}")
     elif isinstance(model, EstimatedModel):
@@ -915,6 +930,7 @@ def describe(name: str) -> str:
         return REGISTRY[name]
     if name in TEMPLATES:
         return TEMPLATES[name]
-    raise ControllerDefinitionError(f"controller {name!r} is not registered; python -m rabbit_hzd controllers lists them")
+    raise ControllerDefinitionError(f"controller {name!r} is not registered; python -m rabbit_hzd controllers lists "
+                                    "them")
 
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import Any
 
 import casadi as ca
 
@@ -63,8 +64,8 @@ def ldl_solve(A: ca.SX, rhs: ca.SX) -> ca.SX:
     line (about n^3/6 multiplications) instead of a generic symbolic QR.
     """
     n = A.shape[0]
-    L = [[None] * n for _ in range(n)]
-    d = [None] * n
+    L: list[list[Any]] = [[None] * n for _ in range(n)]
+    d: list[Any] = [None] * n
     for j in range(n):
         dj = A[j, j]
         for k in range(j):
@@ -77,14 +78,14 @@ def ldl_solve(A: ca.SX, rhs: ca.SX) -> ca.SX:
             L[i][j] = s / dj
     cols = []
     for c in range(rhs.shape[1]):
-        z = [None] * n
+        z: list[Any] = [None] * n
         for i in range(n):
             s = rhs[i, c]
             for k in range(i):
                 s = s - L[i][k] * z[k]
             z[i] = s
         w = [z[i] / d[i] for i in range(n)]
-        xs = [None] * n
+        xs: list[Any] = [None] * n
         for i in reversed(range(n)):
             s = w[i]
             for k in range(i + 1, n):
@@ -211,7 +212,7 @@ def derive(params: RabbitParams | None = None) -> SymbolicRabbit:
     u = ca.SX.sym("u", NU)
     if params is None:
         body = ca.SX.sym("body", N_BODY)
-        b = tuple(body[i] for i in range(N_BODY))
+        b: tuple[Any, ...] = tuple(body[i] for i in range(N_BODY))
     else:
         body = None
         b = tuple(float(v) for v in params.body_vector())
@@ -219,8 +220,8 @@ def derive(params: RabbitParams | None = None) -> SymbolicRabbit:
     numeric = body is None
     geo, links = _link_terms(q, dq, b)
 
-    kinetic = 0
-    potential = 0
+    kinetic: Any = 0
+    potential: Any = 0
     for pj, vj, phi, w, m, mc, J in links:
         e_rate = ca.vertcat(ca.cos(phi), -ca.sin(phi))
         kinetic = kinetic + 0.5 * m * ca.dot(vj, vj) + mc * w * ca.dot(vj, e_rate) + 0.5 * J * w * w
@@ -235,7 +236,7 @@ def derive(params: RabbitParams | None = None) -> SymbolicRabbit:
     C = ca.SX.zeros(NQ, NQ)
     for k in range(NQ):
         for j in range(NQ):
-            c = 0
+            c: Any = 0
             for i in range(NQ):
                 c = c + 0.5 * (dD[j][k, i] + dD[i][k, j] - dD[j][i, k]) * dq[i]
             C[k, j] = c
@@ -268,7 +269,7 @@ def derive(params: RabbitParams | None = None) -> SymbolicRabbit:
                                                    geo.stance_foot, geo.swing_knee, geo.swing_foot)])
     # whole-body COM: sum_i (m_i p_j + (m c)_i e_i) / sum_i m_i
     mtot = sum(m for *_, m, _, _ in links)
-    first = sum(m * pj + mc * ca.vertcat(ca.sin(phi), ca.cos(phi)) for pj, _, phi, _, m, mc, _ in links)
+    first: Any = sum(m * pj + mc * ca.vertcat(ca.sin(phi), ca.cos(phi)) for pj, _, phi, _, m, mc, _ in links)
     com = first / mtot
     return SymbolicRabbit(
         params=params, body=body, body_values=b, q=q, dq=dq, u=u, D=D, C=C, coriolis=coriolis, G=G, B=B,
@@ -322,7 +323,7 @@ def angular_momentum_about(sym: SymbolicRabbit, point: ca.SX) -> ca.SX:
         return a[0] * b[1] - a[1] * b[0]
 
     _, links = _link_terms(sym.q, sym.dq, sym.body_values)
-    h = 0
+    h: Any = 0
     for pj, vj, phi, w, m, mc, J in links:
         r = pj - point
         e = ca.vertcat(ca.sin(phi), ca.cos(phi))

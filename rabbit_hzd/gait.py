@@ -24,11 +24,12 @@ import json
 import math
 import numbers
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Union
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def _string(name: str, value: Any) -> str:
     return value
 
 
-def _array(name: str, value: Any, shape: tuple[Optional[int], ...], shape_text: str) -> np.ndarray:
+def _array(name: str, value: Any, shape: tuple[int | None, ...], shape_text: str) -> np.ndarray:
     """A finite real float64 array of the given shape (``None`` = any length), returned read-only."""
     if isinstance(value, (str, bytes, Mapping)) or value is None:
         raise _FieldError(f"field {name!r} must be an array of shape {shape_text}, got {_describe(value)}")
@@ -129,7 +130,8 @@ def _array(name: str, value: Any, shape: tuple[Optional[int], ...], shape_text: 
     if not np.all(np.isfinite(arr)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise _FieldError(
-            f"field {name!r} must contain only finite values, got {float(arr[bad])!r} at index {bad if len(bad) != 1 else bad[0]}"
+            f"field {name!r} must contain only finite values, got {float(arr[bad])!r} at index "
+            f"{bad if len(bad) != 1 else bad[0]}"
         )
     arr.flags.writeable = False
     return arr
@@ -267,7 +269,8 @@ def _validate(values: Mapping[str, Any]) -> dict[str, Any]:
         out.update(mid_t=None, mid_x=None, mid_u=None)
 
     # consistency between fields
-    if out["duration"] > 0 and abs(out["speed"] - out["step_length"] / out["duration"]) > 1e-9 * max(1.0, abs(out["speed"])):
+    if (out["duration"] > 0
+            and abs(out["speed"] - out["step_length"] / out["duration"]) > 1e-9 * max(1.0, abs(out["speed"]))):
         raise _FieldError(
             f"field 'speed' must equal step_length / duration = {out['step_length'] / out['duration']!r}, "
             f"got {out['speed']!r}"
@@ -335,11 +338,11 @@ class Gait:
     """Joint torques at the nodes, shape (N, 4) [N m]."""
     nodes_lambda: np.ndarray
     """Stance-foot contact forces [F_x, F_y] at the nodes, shape (N, 2) [N]."""
-    mid_t: Optional[np.ndarray] = None
+    mid_t: np.ndarray | None = None
     """Hermite-Simpson midpoint times, shape (N-1,) [s], or None."""
-    mid_x: Optional[np.ndarray] = None
+    mid_x: np.ndarray | None = None
     """States at the Hermite-Simpson midpoints, shape (N-1, 14), or None."""
-    mid_u: Optional[np.ndarray] = None
+    mid_u: np.ndarray | None = None
     """Torques at the Hermite-Simpson midpoints, shape (N-1, 4) [N m], or None."""
     cost: float
     """Optimal value of the optimizer's cost function."""
@@ -348,7 +351,8 @@ class Gait:
     command: str = ""
     """Command line that produced the gait."""
     spec: Mapping[str, Any] = field(default_factory=dict)
-    """The optimization request (speed, step_length, max_hip_height, torque_limit, degree, nodes, ...; values may be None)."""
+    """The optimization request (speed, step_length, max_hip_height, torque_limit, degree, nodes, ...; values may
+    be None)."""
 
     def __post_init__(self) -> None:
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -456,7 +460,7 @@ class Gait:
         return d
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: Optional[str] = None) -> "Gait":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | None = None) -> Gait:
         """Build and validate a gait from its dict form (e.g. parsed JSON).
 
         Parameters
@@ -533,7 +537,7 @@ class Gait:
         return p
 
     @classmethod
-    def load(cls, path: PathLike) -> "Gait":
+    def load(cls, path: PathLike) -> Gait:
         """Read and validate a gait JSON file written by :meth:`save`.
 
         Parameters
@@ -561,7 +565,7 @@ class Gait:
         return cls._from_text(p.read_bytes(), str(p))
 
     @classmethod
-    def _from_text(cls, raw: bytes, source: str) -> "Gait":
+    def _from_text(cls, raw: bytes, source: str) -> Gait:
         """Parse JSON bytes from ``source`` into a validated gait."""
         try:
             data = json.loads(raw.decode("utf-8"))

@@ -8,8 +8,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import FastFunction, cse_function, shared_build, source_digest
-from .dynamics import (SymbolicRabbit, angular_momentum_about, derive, impact_expressions, input_matrix,
-                       runtime_model)
+from .dynamics import SymbolicRabbit, angular_momentum_about, derive, impact_expressions, input_matrix, runtime_model
 from .kinematics import NQ, NU, NX
 from .params import RabbitParams
 

@@ -27,7 +27,6 @@ from typing import Any
 import casadi as ca
 
 from .bezier import bezier, bezier_derivative
-
 from .kinematics import IQ1, NQ, NU, stance_leg_angle
 
 __all__ = ["phase", "phase_rate", "outputs", "output_jacobian", "theta_jacobian"]

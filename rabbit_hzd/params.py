@@ -5,8 +5,9 @@ import dataclasses
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,7 @@ class RabbitParams:
             object.__setattr__(self, f.name, float(v))
 
     # ------------------------------------------------------------------
-    def scaled(self, scale: float) -> "RabbitParams":
+    def scaled(self, scale: float) -> RabbitParams:
         """Return the model-plant-mismatch plant: every link mass and inertia times ``scale``.
 
         Parameters
@@ -165,7 +166,7 @@ class RabbitParams:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "RabbitParams":
+    def from_dict(cls, data: Mapping[str, Any]) -> RabbitParams:
         """Build from a mapping, rejecting unknown keys with a message naming them."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)

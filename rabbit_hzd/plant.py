@@ -48,9 +48,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from .params import RabbitParams
 
@@ -190,7 +191,7 @@ class PlantSpec:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "PlantSpec":
+    def from_dict(cls, data: Mapping[str, Any]) -> PlantSpec:
         """Build from a mapping, naming unknown keys and the valid ones."""
         if not isinstance(data, Mapping):
             raise ValueError(f"a plant specification must be an object of fields, got {type(data).__name__}")
@@ -262,26 +263,29 @@ class PlantFamily:
         names = [f.name for f in dataclasses.fields(PlantSpec)]
         if not isinstance(self.base, PlantSpec):
             raise ValueError(f"PlantFamily.base must be a PlantSpec, got {type(self.base).__name__}")
-        ranges, sets, seen = [], [], set()
+        ranges: list[tuple[str, float, float]] = []
+        sets: list[tuple[str, tuple[float, ...]]] = []
+        seen: set[str] = set()
         for entry in self.ranges:
             try:
                 name, low, high = entry
             except (TypeError, ValueError):
                 raise ValueError(f"PlantFamily.ranges entries are (field, low, high), got {entry!r}") from None
             ranges.append((self._field(name, names, seen), *self._bounds(name, low, high)))
-        for entry in self.sets:
+        for pair in self.sets:
             try:
-                name, values = entry
+                name, values = pair
                 values = tuple(values)
             except (TypeError, ValueError):
-                raise ValueError(f"PlantFamily.sets entries are (field, values), got {entry!r}") from None
+                raise ValueError(f"PlantFamily.sets entries are (field, values), got {pair!r}") from None
             name = self._field(name, names, seen)
             if not values:
                 raise ValueError(f"plant family field {name}: give at least one value")
             sets.append((name, tuple(self._value(name, v) for v in values)))
         fixed = set(self.base.changes()) & seen
         if fixed:
-            raise ValueError(f"plant family: {', '.join(sorted(fixed))} is both varied and fixed (in base): give it once")
+            raise ValueError(f"plant family: {', '.join(sorted(fixed))} is both varied and fixed (in base): give it "
+                             "once")
         order = {n: i for i, n in enumerate(names)}
         object.__setattr__(self, "ranges", tuple(sorted(ranges, key=lambda r: order[r[0]])))
         object.__setattr__(self, "sets", tuple(sorted(sets, key=lambda r: order[r[0]])))
@@ -342,11 +346,11 @@ class PlantFamily:
         return self._stream(int(seed))
 
     def _stream(self, seed: int):
-        law = {name: ("range", lo, hi) for name, lo, hi in self.ranges}
+        law: dict[str, tuple[Any, ...]] = {name: ("range", lo, hi) for name, lo, hi in self.ranges}
         law.update({name: ("set", values) for name, values in self.sets})
         draws = _uniforms(seed)
         while True:
-            fields = {}
+            fields: dict[str, Any] = {}
             for name in self.varied:
                 u = next(draws)
                 kind, *args = law[name]
@@ -371,7 +375,7 @@ class PlantFamily:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "PlantFamily":
+    def from_dict(cls, data: Mapping[str, Any]) -> PlantFamily:
         """Build from the JSON form, naming a bad field and what to write instead."""
         if not isinstance(data, Mapping):
             raise ValueError(f"a plant family must be an object of fields, got {type(data).__name__}")

@@ -14,8 +14,9 @@ the model card's conventions: stance leg solid, swing leg dashed, torso thick.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,7 @@ class Trace:
     """Matplotlib line keywords (color, ls, lw, ...)."""
 
     @classmethod
-    def from_report(cls, report: Any, label: str, **style: Any) -> "Trace":
+    def from_report(cls, report: Any, label: str, **style: Any) -> Trace:
         """The trace of a :class:`rabbit_hzd.walking.WalkReport` (label gets the outcome appended)."""
         r = report.result
         outcome = f"{r.steps_completed} steps" + (f", fell: {r.stop_reason}" if r.fell else "")

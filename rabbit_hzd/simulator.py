@@ -22,16 +22,24 @@ the result's ``x`` has the hip's x in world coordinates (the plant as it moved).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from .stance_field import (INFO_INDEX, METHODS, N_OBS_OUT, StanceField, FailureLimits,
-                          QpSamplerState, StanceIntegrator, Status)
-from .feedback import FeedbackLaw, HeldTorque
+from .feedback import FeedbackLaw, HeldTorque, SampledQpLaw
 from .kinematics import NU, NX
 from .model import RabbitModel, check_vector
+from .stance_field import (
+    INFO_INDEX,
+    METHODS,
+    N_OBS_OUT,
+    FailureLimits,
+    QpSamplerState,
+    StanceField,
+    StanceIntegrator,
+    Status,
+)
 
 _MOTOR_RELABEL = [1, 0, 3, 2]
 """The motors' torques (on q1..q4) after the legs are relabelled at an impact (q1<->q2, q3<->q4)."""
@@ -164,7 +172,7 @@ class Simulator:
         self._lim = self.limits.vector(plant.params.mu)
 
     def start(self, x0, *, torque_limit=None, step_timeout: float = 2.0, t_max: float | None = None,
-              record: bool = True, record_every: int = 1) -> "Stepper":
+              record: bool = True, record_every: int = 1) -> Stepper:
         """A resumable :class:`Stepper` at ``x0`` (stance foot on the ground).
 
         Parameters
@@ -346,7 +354,7 @@ class Stepper:
         self._obs = np.zeros(N_OBS_OUT)
         self._nz = nz
         self._tau_pending = nz > NX and not given_tau  # the motors start at the first held command
-        self.sampler = QpSamplerState(sim.law) if sim.loop.sampled else None
+        self.sampler = QpSamplerState(sim.law) if isinstance(sim.law, SampledQpLaw) else None
         """The sample clock, held torque and counts of a sampled QP law (None for other laws)."""
 
     @property
@@ -453,6 +461,7 @@ class Stepper:
         obs = self._obs.copy()
         if status == Status.QP_FAILED:  # a strict sampled law: a failed solve is an error, not a fall
             self._finish("qp_failed", f"the QP failed at t = {t:.6f} s during step {self.steps + 1}")
+            assert isinstance(sim.law, SampledQpLaw)  # only a sampled QP law reports QP_FAILED
             raise sim.law.failed_solve_error(t, x.copy())
         impact = None
         if status == Status.END:
@@ -482,7 +491,13 @@ class Stepper:
                 if self.sampler is not None:
                     self.sampler.new_phase()
                 return Advance("impact", t, self._x[:NX].copy(), impact, obs, t - t0)
+        assert self.stop_reason is not None  # every branch above that does not return stopped the walk
         return Advance(self.stop_reason, t, self._x[:NX].copy(), None, obs, t - t0)
+
+    def _solver_name(self) -> str:
+        law = self.sim.law
+        assert isinstance(law, SampledQpLaw)
+        return law.solver_name
 
     def stop(self, reason: str, detail: str = "") -> None:
         """End the simulation with ``reason`` (e.g. a controller error, or a budget reached).
@@ -546,11 +561,11 @@ class Stepper:
             stats={"rk4_steps": int(self._stats[0]), "field_evaluations": int(self._stats[1]),
                    "integrator_calls": int(self._stats[2]), "compiled": self.sim.loop.compiled,
                    "final_state": self._x.copy(), "final_time": self.t,
-                   **({"qp": self.sampler.summary(self.sim.law.solver_name)} if self.sampler is not None else {})},
+                   **({"qp": self.sampler.summary(self._solver_name())} if self.sampler is not None else {})},
         )
 
 
-def advance_many(steppers: list["Stepper"], ws: np.ndarray, duration: float, check: bool = True) -> list[Advance]:
+def advance_many(steppers: list[Stepper], ws: np.ndarray, duration: float, check: bool = True) -> list[Advance]:
     """:meth:`Stepper.advance` of every stepper for ``duration`` with its row of ``ws`` (the held
     inputs, checked by the caller), the stance integrations in one call into C.
 

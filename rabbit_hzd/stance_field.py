@@ -39,10 +39,11 @@ from __future__ import annotations
 
 import ctypes
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -55,7 +56,8 @@ from .model import RabbitModel, check_vector
 from .params import N_BODY
 
 __all__ = ["Status", "FailureLimits", "StanceField", "StanceIntegrator", "N_RECORD", "METHODS",
-           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "c_layout_header", "N_LIMITS", "ADAPTIVE", "N_INFO", "LIMIT_FIELDS", "INFO_FIELDS",
+           "N_OBS", "N_OBS_OUT", "OBS_LAYOUT", "c_layout_header", "N_LIMITS", "ADAPTIVE", "N_INFO", "LIMIT_FIELDS",
+           "INFO_FIELDS",
            "LIMIT_INDEX", "INFO_INDEX",
            "IntegrationInfo", "QpSamplerState", "QP_STAT_FIELDS", "N_QP_STATS", "sampled_layout_header"]
 
@@ -69,7 +71,7 @@ ADAPTIVE = ("dopri5", "dop853")
 N_RECORD = 1 + NX + NU + 2
 """Columns of a recorded row: t, x (14), u (4), lambda (2)."""
 
-OBS_LAYOUT = {"y": slice(0, 4), "dy": slice(4, 8), "v": slice(8, 12), "ydd": slice(12, 16),
+OBS_LAYOUT: dict[str, Any] = {"y": slice(0, 4), "dy": slice(4, 8), "v": slice(8, 12), "ydd": slice(12, 16),
               "defect": slice(16, 20), "u": slice(20, 24), "loss": 24, "loss_integral": 25,
               "friction_use_max": 26, "normal_force_min": 27}
 """Entries of the integrator's observation vector (``NOBS_OUT`` in ``csrc/hybrid.c``):
@@ -279,13 +281,14 @@ class IntegrationInfo:
     """Rejected adaptive steps."""
 
     @classmethod
-    def from_vector(cls, info: np.ndarray) -> "IntegrationInfo":
+    def from_vector(cls, info: np.ndarray) -> IntegrationInfo:
         """Name the entries of a raw ``info`` vector."""
         v = np.asarray(info, dtype=float)
         if v.shape != (N_INFO,):
             raise ValueError(f"info must have {N_INFO} entries ({', '.join(INFO_FIELDS)}), got {v.shape}")
         counts = ("steps", "evaluations", "rejected")
-        return cls(**{name: int(v[i]) if name in counts else float(v[i]) for name, i in _INFO.items()})
+        values: dict[str, Any] = {name: int(v[i]) if name in counts else float(v[i]) for name, i in _INFO.items()}
+        return cls(**values)
 
 
 class StanceField:
@@ -319,7 +322,7 @@ class StanceField:
         """Columns of a recorded row: t, the state (nz), u (4), lambda (2)."""
         self.sampled = isinstance(law, SampledQpLaw)
         """True for a law whose QP the compiled integrator samples (:class:`QpSamplerState`)."""
-        self.n_sampled = law.n_sampled if self.sampled else 0
+        self.n_sampled = law.n_sampled if isinstance(law, SampledQpLaw) else 0
         """Held inputs the compiled sampler writes (the first entries of the field's ``w``)."""
         self.nw = max(self.n_sampled + law.n_hold, 1)
         """Length of the field's held vector ``w``: the sampled torque, then the law's ``n_hold``."""
@@ -382,9 +385,11 @@ class StanceField:
         umax, body, p_law = p[lay["u_max"]], p[lay["body"]], p[lay["law"]]
         if self.model_is_plant:  # the law's model entries are the plant's: one computation of both
             sl = self.law.model_slice()
+            assert sl is not None  # model_is_plant holds only for a law with a model
             p_law = ca.vertcat(p_law[:sl.start], body, p_law[sl.stop:])
         rel = s.swing_foot - s.stance_foot
         vrel = s.swing_velocity - ca.mtimes(s.J_stance, s.dq)
+        assert s.body is not None  # the run-time model's body is a symbol
         plant = ca.Function("plant", [s.x, s.body],
                             [s.ddq_drift, s.ddq_gain, s.lam0, s.lam1, ca.vertcat(rel[1], vrel[1], rel[0])])
         drift, gain, lam0, lam1, mon = plant(x, body)
@@ -416,6 +421,7 @@ class StanceField:
         monitor = cse_function("rh_monitor", [z, p], [mon], ["x", "p"], ["mon"])
         if not self.sampled:
             return [field, monitor]
+        assert isinstance(self.law, SampledQpLaw)
         contact = ca.SX.sym("contact", 2)
         terms = self.law.qp_terms(x, p_law, umax, w, contact)
         names = ["H", "g", "A", "uba", "lbx", "ubx", "V", "required", "u_fallback"]
@@ -471,7 +477,7 @@ class StanceField:
         """Buffer-bound guard quantities x -> [g, dg, ahead]."""
         return FastFunction(self._built[0]["rh_monitor"])
 
-    def integrator(self) -> "StanceIntegrator":
+    def integrator(self) -> StanceIntegrator:
         """A :class:`StanceIntegrator` on this closed loop."""
         return StanceIntegrator(self)
 
@@ -610,7 +616,7 @@ class StanceIntegrator:
     def integrate(self, t: float, x: np.ndarray, p: np.ndarray, w: np.ndarray, t_end: float,
                   h: float, limits: np.ndarray, record_every: int = 0, method: str = "rk4",
                   rtol: float = 1e-8, atol: float = 1e-10, obs_out: np.ndarray | None = None,
-                  sampler: "QpSamplerState | None" = None,
+                  sampler: QpSamplerState | None = None,
                   ) -> tuple[Status, float, np.ndarray, np.ndarray | None, np.ndarray]:
         """Integrate from ``(t, x)`` until ``t_end``, a guard crossing or a failure.
 

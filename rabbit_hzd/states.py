@@ -14,7 +14,7 @@ Geometry follows ``shared/rabbit-model-card.md`` through :mod:`rabbit_hzd.kinema
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -11,19 +11,30 @@ module moved to :mod:`rabbit_hzd.controllers`; the old names warn for one releas
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Callable
+from typing import Any
 
 import numpy as np
 
 from .adaptive import AdaptiveSettings
 from .clf_qp import ClfQp, ClfQpLaw, ClfQpSampler, ClfQpSettings
 from .controller import DecouplingReport, IOController, exact_correction, exact_correction_of_plant
-from .controllers import Controller, EstimatedModel, IOLaw, NominalModel, PlantModel, QpLaw, TorqueLimit, UserLaw
+from .controllers import (
+    Controller,
+    EstimatedModel,
+    IOLaw,
+    Model,
+    NominalModel,
+    PlantModel,
+    QpLaw,
+    TorqueLimit,
+    UserLaw,
+    as_controller,
+)
 from .controllers import HeldCorrection as _HeldCorrection
-from .controllers import as_controller
-from .feedback import HeldTorque
+from .feedback import FeedbackLaw, HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .params import RabbitParams
@@ -68,7 +79,7 @@ def spec_to_controller(*, model: str = "io", epsilon: float = 0.1, a: float = 0.
                        law: str = "io", clf: ClfQpSettings | None = None, v_offset: bool = False,
                        loss_metric: str = "output", adaptive: AdaptiveSettings | None = None) -> Controller:
     """The :class:`Controller` of the former ``ControllerSpec`` fields (errors name ``ControllerSpec.FIELD``)."""
-    models = {"io": NominalModel(), "oracle": PlantModel()}
+    models: dict[str, Model] = {"io": NominalModel(), "oracle": PlantModel()}
     if model not in models:
         raise ValueError(f"ControllerSpec.model must be one of {tuple(models)}, got {model!r}")
     if law not in ("io", "clf-qp"):
@@ -96,8 +107,10 @@ def spec_to_controller(*, model: str = "io", epsilon: float = 0.1, a: float = 0.
         raise ValueError(text) from None
 
 
-_MOVED = {"CONTROLLER_NAMES": "rabbit_hzd.controllers.NAMES", "named_controller": "rabbit_hzd.controllers.named_controller",
-          "HeldCorrection": "rabbit_hzd.controllers.HeldCorrection", "CONTROLLERS": "rabbit_hzd.controllers' model parts",
+_MOVED = {"CONTROLLER_NAMES": "rabbit_hzd.controllers.NAMES",
+          "named_controller": "rabbit_hzd.controllers.named_controller",
+          "HeldCorrection": "rabbit_hzd.controllers.HeldCorrection", "CONTROLLERS": "rabbit_hzd.controllers' model "
+                                                                                    "parts",
           "LAWS": "rabbit_hzd.controllers' law parts"}
 
 
@@ -276,8 +289,8 @@ def build_controller(gait: Gait, plant: RabbitModel, spec: Controller) -> IOCont
     """
     io_law = isinstance(spec.law, IOLaw)
     held = io_law and (spec.correction is not None or isinstance(spec.model, EstimatedModel))
-    kw = dict(epsilon=spec.epsilon, a=spec.a, correction=held, v_offset=spec.v_offset and io_law,
-              loss_metric=spec.loss_metric)
+    kw: dict[str, Any] = dict(epsilon=spec.epsilon, a=spec.a, correction=held, v_offset=spec.v_offset and io_law,
+                              loss_metric=spec.loss_metric)
     if isinstance(spec.model, PlantModel):
         return IOController.oracle(gait, plant, **kw)
     return IOController(gait, model_params=gait.params, **kw)
@@ -404,7 +417,8 @@ class ClosedLoop:
         if spec.is_qp and not isinstance(self.simulator.law, ClfQpLaw):  # the QP sampled from Python
             from .stance_field import LIMIT_INDEX
 
-            mu = float(self.simulator._lim[LIMIT_INDEX["mu"]])  # the compiled sampler's: FailureLimits.mu or the plant's
+            # the compiled sampler's: FailureLimits.mu or the plant's
+            mu = float(self.simulator._lim[LIMIT_INDEX["mu"]])
             assert self.qp is not None and spec.clf is not None
             return {"torque_limit": limit, "hold": self.qp.sampler(limit, mu), "control_period": spec.clf.period}
         out: dict = {"torque_limit": limit}
@@ -475,7 +489,7 @@ class ClosedLoop:
             return exact_correction(self.nominal, x, plant.scale)
         return exact_correction_of_plant(self.nominal, self.oracle, x)
 
-    def report(self, result: SimulationResult, **changes) -> "WalkReport":
+    def report(self, result: SimulationResult, **changes) -> WalkReport:
         """The :class:`WalkReport` of a run of this loop (``changes`` replace config fields)."""
         from dataclasses import replace
 
@@ -502,7 +516,7 @@ def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None =
     decoupling = ctl.decoupling_report()
     qp = None
     user = None
-    law: object = ctl
+    law: FeedbackLaw = ctl
     if isinstance(spec.law, QpLaw):
         qp = ClfQp(ctl, spec.law.settings)
         law = ClfQpLaw(qp, correction=spec.correction is not None) if qp.settings.compiled else HeldTorque()
@@ -516,8 +530,8 @@ def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None =
             from .controller import CorrectedLaw
 
             law = CorrectedLaw(law, ctl)
-    kw = {"dt": config.dt, "method": config.method, "rtol": config.rtol, "atol": config.atol,
-          "actuator_lag": config.plant.actuator_lag}
+    kw: dict[str, Any] = {"dt": config.dt, "method": config.method, "rtol": config.rtol, "atol": config.atol,
+                          "actuator_lag": config.plant.actuator_lag}
     sim = Simulator(plant, law, **kw)
     if isinstance(law, ClfQpLaw) and not sim.loop.compiled:  # no compiler: sample the QP from Python
         if law.correction:

@@ -18,11 +18,23 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_hzd.cli import (CONTROLLER_HELP, HEADLINE_STEPS_SHOWN, cache_problem, add_cache_arguments, add_simulate_arguments, check_simulate_args,
-                            cli_names, cmd_cache, cmd_simulate, load_gait_or_exit as _load_gait, output_problem,
-                            plot_suffixes, positive_int)
-from rabbit_hzd.model import RabbitModel
+from rabbit_hzd.cli import (
+    CONTROLLER_HELP,
+    HEADLINE_STEPS_SHOWN,
+    add_cache_arguments,
+    add_simulate_arguments,
+    cache_problem,
+    check_simulate_args,
+    cli_names,
+    cmd_cache,
+    cmd_simulate,
+    output_problem,
+    plot_suffixes,
+    positive_int,
+)
+from rabbit_hzd.cli import load_gait_or_exit as _load_gait
 from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
+from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
 
 from .controllers import RL_KIND, resolve
@@ -186,8 +198,19 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from .plots import plot_family_sweep, plot_sweep
-    from .sweep import (SweepFileError, check_grid_file, disagreements, make_grid, parse_limits, parse_range,
-                        plant_axis, read_rows, run_sweep, task_key, walk_rates)
+    from .sweep import (
+        SweepFileError,
+        check_grid_file,
+        disagreements,
+        make_grid,
+        parse_limits,
+        parse_range,
+        plant_axis,
+        read_rows,
+        run_sweep,
+        task_key,
+        walk_rates,
+    )
 
     def fail(msg: str) -> int:
         print(f"error: {msg}", file=sys.stderr)
@@ -222,7 +245,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                 if v:
                     raise ValueError(f"{flag} draws plants of a --plant-family: give one")
             grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
-                             parse_range("1,1.5,3" if args.scales is None else args.scales, "--scales"), parse_limits(args.torque_limits),
+                             parse_range("1,1.5,3" if args.scales is None else args.scales,
+                                         "--scales"), parse_limits(args.torque_limits),
                              parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
                              steps=args.steps, perturb=args.perturb, a=args.a,
                              plants=plant_axis(args.plant, args.plant_axis))
@@ -344,7 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
         gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
         epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
     s.add_argument("--policy", default=None,
-                   help="trained policy for --controller rl, clf-qp+rl or clf-qp-contact+rl: a shipped name or a .pt file")
+                   help="trained policy for --controller rl, clf-qp+rl or clf-qp-contact+rl: a shipped name or a "
+                        ".pt file")
     s.set_defaults(func=_cmd_simulate)
     an = sub.add_parser("animate", help="stick-figure animation (GIF/MP4) of runs saved by simulate -o")
     an.add_argument("runs", nargs="+", help="run files (.npz) written by `simulate -o`; one panel each")
@@ -426,7 +451,8 @@ def controller_rows() -> list[dict]:
         kw = pol.env_kwargs
         plant = kw.get("plant_family") or kw.get("plant") or f"scale {kw.get('scale', 1)}"
         rows.append({"name": f"rl:{p}", "kind": "policy",
-                     "description": f"{'the shipped' if p in shipped_policies() else 'an experiment'} policy {p}: trained on gait {pol.gait}, base {pol.base}, "
+                     "description": f"{'the shipped' if p in shipped_policies() else 'an experiment'} policy {p}: "
+                                    f"trained on gait {pol.gait}, base {pol.base}, "
                                     f"law {kw.get('law', 'io')}, plant {plant}"})
     return rows
 
@@ -464,7 +490,8 @@ def build_poincare_parser() -> argparse.ArgumentParser:
                   gait_help="shipped gait name or gait JSON file (default: nominal, or the policy's)",
                   epsilon_help="psi_a epsilon [s] (default 0.1, or the policy's)")
     ap.add_argument("--policy", default=None,
-                    help="trained policy for --controller rl, clf-qp+rl or clf-qp-contact+rl: a shipped name or a .pt file")
+                    help="trained policy for --controller rl, clf-qp+rl or clf-qp-contact+rl: a shipped name or a "
+                         ".pt file")
     return ap
 
 

@@ -11,8 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from rabbit_hzd.controllers import (Controller, HeldCorrection, as_controller,
-                                    parse)
+from rabbit_hzd.controllers import Controller, HeldCorrection, as_controller, parse
 from rabbit_hzd.controllers import resolve as _resolve
 
 __all__ = ["RL_KIND", "policy_correction", "controller_spec", "ResolvedController", "resolve",

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rabbit_hzd.cli import HEADLINE_STEPS_SHOWN, load_gait_or_exit as _load_gait
+from rabbit_hzd.cli import HEADLINE_STEPS_SHOWN
+from rabbit_hzd.cli import load_gait_or_exit as _load_gait
 from rabbit_hzd.feedback import JointPD
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams

@@ -68,7 +68,7 @@ class Page:
         else:
             blocks.append({"text": lines})
 
-    def __iadd__(self, lines: list[str]) -> "Page":
+    def __iadd__(self, lines: list[str]) -> Page:
         self.text(lines)
         return self
 
@@ -162,7 +162,8 @@ def layout_problem(page: Any) -> str | None:
         return "'sections' must be a list"
     for i, sec in enumerate(page["sections"]):
         where = f"sections[{i}]"
-        if not isinstance(sec, dict) or not isinstance(sec.get("title"), str) or not isinstance(sec.get("blocks"), list):
+        if not isinstance(sec, dict) or not isinstance(sec.get("title"), str) or not isinstance(sec.get("blocks"),
+                                                                                                list):
             return f"{where} must be an object with a string 'title' and a list 'blocks'"
         for j, block in enumerate(sec["blocks"]):
             w = f"{where}.blocks[{j}]"

@@ -22,9 +22,10 @@ figure's numbers can be checked against them.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -438,10 +439,9 @@ def correction_along_orbit(policy, gait_name: str = TRAINING_GAIT, scale: float 
     ``gain``, ``gain_exact`` (the gain alpha(x), N x 4 x 4) [N m s^2/rad] and ``beta``,
     ``beta_exact`` (N x 4) [N m].
     """
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.kinematics import stance_leg_angle
-
     from rl.rabbit_env import exact_correction
 
     gait = load_gait(gait_name)

@@ -12,8 +12,9 @@ One run's figures (tracking error and torques, stick figures, a gait) are the co
 from __future__ import annotations
 
 import shutil
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -114,7 +115,7 @@ class AnimatedRun:
     """Whether it ended in a fall."""
 
     @classmethod
-    def of(cls, run: Any, label: str = "") -> "AnimatedRun":
+    def of(cls, run: Any, label: str = "") -> AnimatedRun:
         """From a SimulationResult, a WalkReport, an AnimatedRun or a mapping (e.g. ``np.load(npz)``)."""
         if isinstance(run, AnimatedRun):
             return run

@@ -23,10 +23,11 @@ import itertools
 import math
 import os
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,8 @@ from rabbit_hzd.controller import check_psi_parameters
 
 from .controllers import check_controller_name
 
-__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS", "plant_axis", "make_grid", "controller_name", "run_task", "run_sweep",
+__all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS",
+           "plant_axis", "make_grid", "controller_name", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
            "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file",
            "wilson_interval", "walk_rates", "disagreements"]
@@ -438,7 +440,7 @@ def upgrade_legacy_file(path: str | Path) -> bool:
     return True
 
 
-def check_grid_file(path: str | Path, tasks: Sequence["SweepTask"], append: bool = False) -> None:
+def check_grid_file(path: str | Path, tasks: Sequence[SweepTask], append: bool = False) -> None:
     """Refuse to resume ``path`` with a grid its rows do not belong to (:class:`SweepFileError`).
 
     Every row of a sweep file identifies its run (:data:`KEY_FIELDS`), so the rows are their
@@ -470,7 +472,7 @@ class output_lock:
         self.path = Path(path).with_name(Path(path).name + ".lock")
         self.fh = None
 
-    def __enter__(self) -> "output_lock":
+    def __enter__(self) -> output_lock:
         import fcntl
 
         self.fh = open(self.path, "a")

@@ -29,8 +29,9 @@ import math
 import sys
 import time
 import typing
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ["build_parser", "config_from_args", "main"]
 
@@ -45,7 +46,7 @@ def _add_config_flags(parser: argparse.ArgumentParser) -> None:
     hints = typing.get_type_hints(DDPGConfig)
     for f in dataclasses.fields(DDPGConfig):
         flag = _SHORT_NAMES.get(f.name, "--" + f.name.replace("_", "-"))
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
         help_text = f"{docs.get(f.name, '')}{_EXTRA_HELP.get(f.name, '')} (default: {default!r})"
         hint = hints[f.name]
         if hint is bool:
@@ -66,7 +67,7 @@ def _json_object(text: str) -> dict:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at character {exc.pos}): {text!r}")
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc.msg} at character {exc.pos}): {text!r}") from None
     if not isinstance(value, dict):
         raise argparse.ArgumentTypeError(f"must be a JSON object like '{{\"scale\": 3.0}}', got {text!r}")
     return value
@@ -300,7 +301,7 @@ def _family_quality(args: argparse.Namespace) -> int:
         kw["perturbed"] = args.perturbed_starts
     against = [] if not args.against else [a.strip() for a in args.against.split(",") if a.strip()]
     if args.against_controllers is not None:
-        from rabbit_hzd.controllers import ControllerDefinitionError, parse
+        from rabbit_hzd.controllers import ControllerDefinitionError, UserLaw, parse
 
         names = [a.strip() for a in args.against_controllers.split(",") if a.strip()]
         if not names:
@@ -308,7 +309,7 @@ def _family_quality(args: argparse.Namespace) -> int:
         try:
             for n in names:
                 c = parse(n)
-                if c.is_user:
+                if isinstance(c.law, UserLaw):
                     c.law.load()  # a bad module:attribute fails here, not in a worker
         except ControllerDefinitionError as exc:
             return _fail(f"--against-controllers: {exc}")
@@ -404,8 +405,8 @@ def _quality(args: argparse.Namespace) -> int:
 
 def _train_recipe(args: argparse.Namespace) -> int:
     """``rl train --recipe NAME [--seed S | --seeds ...] [--steps N] --out DIR``."""
-    from .recipes import RecipeError, get_recipe
     from .recipe_runs import train_recipe
+    from .recipes import RecipeError, get_recipe
 
     try:
         rec = get_recipe(args.recipe)
@@ -523,10 +524,12 @@ def _train(args: argparse.Namespace) -> int:
         return _train_seeds(args)
     if args.workers != 1 or args.ray is not None:
         return _fail("--workers and --ray are for --seeds (several runs at once)")
+    ckpt: dict[str, Any] = {}
     if args.resume is not None:
-        ckpt, why = _load_checkpoint_or_fail(args.resume)
-        if ckpt is None:
+        loaded, why = _load_checkpoint_or_fail(args.resume)
+        if loaded is None:
             return _fail(f"--resume: {why}")
+        ckpt = loaded
     try:
         config = _resume_config(args) if args.resume is not None else config_from_args(args)
     except ValueError as exc:
@@ -575,8 +578,8 @@ def _train(args: argparse.Namespace) -> int:
     if why:
         return _fail(why)
     print(f"run directory: {out}", file=sys.stderr)
-    from .recipes import RecipeError
     from .recipe_runs import RunLock
+    from .recipes import RecipeError
 
     try:
         with RunLock(out_path):  # one training at a time in a directory

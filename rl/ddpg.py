@@ -22,7 +22,8 @@ without changing that math.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -78,6 +79,11 @@ class Actor(nn.Module):
         Hidden layer widths.
     """
 
+    action_scale: torch.Tensor
+    action_bias: torch.Tensor
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+
     def __init__(self, obs_dim: int, action_low: Any, action_high: Any,
                  hidden: Sequence[int] = (400, 300)) -> None:
         super().__init__()
@@ -115,6 +121,9 @@ class Critic(nn.Module):
     hidden : sequence of int
         Hidden layer widths.
     """
+
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
 
     def __init__(self, obs_dim: int, action_dim: int, hidden: Sequence[int] = (400, 300)) -> None:
         super().__init__()

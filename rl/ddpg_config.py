@@ -180,7 +180,7 @@ class DDPGConfig:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "DDPGConfig":
+    def from_dict(cls, data: dict[str, Any]) -> DDPGConfig:
         """Build a configuration from :meth:`to_dict` output.
 
         Parameters

@@ -86,7 +86,7 @@ def correction_scales(controller: IOController, reference_scale: float,
         [vec(alpha) column-major (16) [N m s^2/rad], beta (4) [N m]].
     """
     gait = controller.gait
-    states = [gait.nodes_x] + ([gait.mid_x] if getattr(gait, "mid_x", None) is not None else [])
+    states: list[np.ndarray] = [gait.nodes_x] + ([gait.mid_x] if gait.mid_x is not None else [])
     amax = np.zeros((NU, NU))
     bmax = np.zeros(NU)
     for x in np.concatenate(states):

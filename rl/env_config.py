@@ -120,7 +120,7 @@ class EnvConfig:
     """Refuse a gait failing its consistency checks."""
 
     @classmethod
-    def of(cls, kwargs: dict) -> "EnvConfig":
+    def of(cls, kwargs: dict) -> EnvConfig:
         """The config of keyword arguments, an unknown name refused with the valid ones."""
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(kwargs) - set(names))

@@ -14,8 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from rabbit_hzd.controllers import (CORRECTABLE_LAWS, Controller, ControllerDefinitionError, EstimatedModel,
-                                    HeldCorrection, base_controller, parse)
+from rabbit_hzd.controllers import (
+    CORRECTABLE_LAWS,
+    Controller,
+    ControllerDefinitionError,
+    EstimatedModel,
+    HeldCorrection,
+    base_controller,
+    parse,
+)
 
 from .env_actions import box_reference_scale, correction_scales
 

@@ -46,8 +46,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -169,12 +170,21 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     ``policies`` maps a name to a loaded :class:`rl.policy.Policy`; ``setting`` holds the gait,
     epsilon, a, the agent period and the torque limit of the walks (the main policy's card).
     """
-    from rabbit_hzd.adaptive import adaptive_hold
-    from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.controllers import (Controller, EstimatedModel, HeldCorrection, IOLaw, NominalModel, TorqueLimit,
-                                        estimator_of_base, named_controller)
-    from rabbit_hzd.walking import WalkConfig, build_closed_loop
     from dataclasses import replace
+
+    from rabbit_hzd.adaptive import adaptive_hold
+    from rabbit_hzd.controllers import (
+        Controller,
+        EstimatedModel,
+        HeldCorrection,
+        IOLaw,
+        NominalModel,
+        TorqueLimit,
+        estimator_of_base,
+        named_controller,
+    )
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     from .quality import EXACT, rollout
 
@@ -232,7 +242,9 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     corrected.update({name: (pol, pol.act) for name, pol in policies.items()})
     for name, (pol, act) in corrected.items():
         if pol is None:
-            settings = replace(named_controller(name).adaptive, period=period)
+            estimator = named_controller(name).adaptive
+            assert estimator is not None  # ADAPTIVE holds the estimated-model references
+            settings = replace(estimator, period=period)
             ad = adaptive_hold(nominal, period, lim, settings)
             r = rollout(gait, spec.scale, steps=m, hold=ad, timed=True, **meas)
         else:
@@ -463,7 +475,8 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
     if name in q["rows"][0]["controllers"]:
         raise ValueError(f"add_reference: {name!r} is measured already")
     cfg = dict(q["config"], references=("oracle", name))
-    tasks = [(s.to_dict(), {}, q["setting"], cfg, int(q["plant_seed"]), i) for i, s in enumerate(specs)]
+    tasks: list[tuple[Any, ...]] = [(s.to_dict(), {}, q["setting"], cfg, int(q["plant_seed"]), i)
+                                    for i, s in enumerate(specs)]
     new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
     out = _merged(q, new, name, "add_reference")
     out["config"]["references"] = list(out["config"]["references"]) + [name]

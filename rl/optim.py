@@ -7,7 +7,7 @@ two kernels as ``torch.optim.Adam(fused=True).step()`` (bit-identical results, t
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 
@@ -58,7 +58,7 @@ class FusedAdamStep:
         if self.ok:
             try:  # probe the private kernel's signature once, on throw-away one-element tensors
                 probe = [[torch.zeros(1)] for _ in range(4)]
-                torch._fused_adam_(*probe, [], [torch.tensor(1.0)], amsgrad=False, lr=1e-3,
+                torch._fused_adam_(*probe, [], [torch.tensor(1.0)], amsgrad=False, lr=1e-3,  # type: ignore[call-overload]
                                    beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
                                    maximize=False, grad_scale=None, found_inf=None)
             except (TypeError, RuntimeError, NotImplementedError):

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-
-__all__ = ["Policy", "load_policy", "resolve_policy", "save_policy", "shipped_policies", "experiment_policies", "EXPERIMENT_DIR", "PolicyError", "POLICY_DIR",
+__all__ = ["Policy", "load_policy", "resolve_policy", "save_policy", "shipped_policies", "experiment_policies",
+           "EXPERIMENT_DIR", "PolicyError", "POLICY_DIR",
            "check_card"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -318,7 +318,8 @@ def _tensor(value: Any, path: Path, key: str) -> np.ndarray:
 
 def _layers_of(tensors: dict, path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     """The consecutive ``i.weight`` / ``i.bias`` pairs of a policy file, checked."""
-    layers, i = [], 0
+    layers: list[tuple[np.ndarray, np.ndarray]] = []
+    i = 0
     while f"{i}.weight" in tensors:
         if f"{i}.bias" not in tensors:
             raise PolicyError(f"{path}: layer {i} has a weight but no {i}.bias: not a complete policy file")
@@ -330,11 +331,10 @@ def _layers_of(tensors: dict, path: Path) -> list[tuple[np.ndarray, np.ndarray]]
                               f"{layers[-1][0].shape[0]}")
         layers.append((W, b))
         i += 1
+    from rabbit_hzd.adaptive import N_FEATURES
     from rabbit_hzd.kinematics import NX
 
     from .rabbit_env import N_ACTIONS
-
-    from rabbit_hzd.adaptive import N_FEATURES
 
     if layers[0][0].shape[1] not in (NX, NX + N_FEATURES) or layers[-1][0].shape[0] != N_ACTIONS:
         raise PolicyError(f"{path}: the actor maps {layers[0][0].shape[1]} inputs to "

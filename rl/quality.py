@@ -51,8 +51,9 @@ Without mismatch (s = 1) the exact correction is zero: the loss and du keys are 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -152,7 +153,7 @@ EXACT = "exact"
 """``rollout(hold=EXACT)``: hold the plant's exact correction (:meth:`ClosedLoop.exact_correction`)."""
 
 
-def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.ndarray] | str | None = None,
+def rollout(gait, scale: float, *, steps: int, hold: Callable[..., np.ndarray] | str | None = None,
             action: Callable[[np.ndarray], np.ndarray] | None = None,
             torque_limit=None, epsilon: float = 0.1, a: float = 0.9, agent_period: float = 0.01,
             x0=None, measure: bool = False, record: bool = True, loss_metric: str = "output",
@@ -179,10 +180,10 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     ``"adaptive-inertial"``: :class:`rabbit_hzd.adaptive.AdaptiveInertial`; ``"adaptive-inertial-obs"``: the same,
     ``hold`` and ``action`` then see [x, the estimate's features]).
     """
+    from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, PlantModel, QpLaw
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.stance_field import OBS_LAYOUT
-    from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, PlantModel, QpLaw
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     g = load_gait(gait) if isinstance(gait, str) else gait
@@ -213,31 +214,34 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[[np.ndarray], np.n
     if settings is not None and (hold is None or isinstance(hold, str) or law != "io"):
         raise ValueError(f"rollout(base={base!r}) needs a held correction (the inner one) and law 'io'")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
+    fn: Any = hold  # the held terms: x -> w, or (t, x) -> w when timed
     if settings is not None:
         from rabbit_hzd.adaptive import adaptive_hold
 
-        inner, was_timed = hold, timed
-        hold = adaptive_hold(loop.nominal, agent_period, torque_limit, settings,
-                                 inner=inner if was_timed else (lambda t, x: inner(x)))
+        inner: Any = hold
+        fn = adaptive_hold(loop.nominal, agent_period, torque_limit, settings,
+                           inner=inner if timed else (lambda t, x: inner(x)))
         timed = True
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
-    if hold is None:
+    if fn is None:
         while st.steps < steps and not st.done:
             st.advance()
         return _finish(st, steps, record, loop.nominal)
-    if hold == EXACT:
-        def hold(x):
+    if fn == EXACT:
+        def exact(x):
             gs, bs = loop.exact_correction(x)
             return np.concatenate([gs.ravel(order="F"), bs])
+
+        fn = exact
     measure = measure and not spec.is_nominal and loop.has_exact_correction
     losses, acts, du_rel, al_rel, be_rel = [], [], [], [], []
     i_loss = OBS_LAYOUT["loss_integral"]
     while st.steps < steps and not st.done:
         x = st.x
         if action is not None:  # what the policy sees: x, and an observing base's estimate before this sample
-            seen = (np.concatenate([x, hold.features()]) if settings is not None and settings.observe else x)
+            seen = (np.concatenate([x, fn.features()]) if settings is not None and settings.observe else x)
             acts.append(np.clip(np.asarray(action(seen), float), -1.0, 1.0))
-        w = np.asarray(hold(st.t, x) if timed else hold(x), float)
+        w = np.asarray(fn(st.t, x) if timed else fn(x), float)
         if measure:
             al, be = w[:16].reshape(4, 4, order="F"), w[16:20]
             gs, bs = loop.exact_correction(x)
@@ -533,7 +537,8 @@ def format_quality(q: dict[str, Any]) -> str:
     lines = [f"policy {q['policy']}: gait {s['gait']}, scale {s['scale']:g}, torque limit {s['torque_limit']}, "
              f"epsilon {s['epsilon']:g}, agent period {s['agent_period']:g} s",
              f"walk from x+: {q['walk']['steps']} of {q['walk']['of']} steps ({q['walk']['stop_reason']})"]
-    rows = [("loss_ratio_exact", f(q["loss_ratio_exact"]), f"loss {f(q['loss'])} vs exact {f(q['loss_exact'])} rad^2/s^4"),
+    rows = [("loss_ratio_exact", f(q["loss_ratio_exact"]), f"loss {f(q['loss'])} vs exact {f(q['loss_exact'])} "
+                                                           "rad^2/s^4"),
             ("saturated_fraction", f(q["saturated_fraction"]), ""),
             ("mean_torque_ratio_oracle", f(q["mean_torque_ratio_oracle"]),
              f"{f(q['mean_torque'])} vs {f(q['mean_torque_oracle'])} N m"),

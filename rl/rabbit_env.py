@@ -81,7 +81,8 @@ post-impact state of the new stance leg.  After a numerical failure
 
 .. math::
 
-    r = -\\phi(\\ell) + R_e - w_c (p_f + p_n) - w_a \\|a_{0:16}\\|^2 - w_b \\|a_{16:20}\\|^2 - w_u \\|du / b_\\beta\\|^2,
+    r = -\\phi(\\ell) + R_e - w_c (p_f + p_n) - w_a \\|a_{0:16}\\|^2 - w_b \\|a_{16:20}\\|^2 - w_u \\|du /
+    b_\\beta\\|^2,
 
 with :math:`\\phi(\\ell) = \\min(\\ell, \\ell_{max})` (``loss_transform="clip"``, the
 default), :math:`\\log_{10}(\\min(\\ell, \\ell_{max}) + \\ell_{floor})` (``"log"``) or
@@ -171,11 +172,18 @@ from rabbit_hzd.controller import exact_correction, exact_correction_of_plant
 from rabbit_hzd.controllers import BASE_NAMES, CORRECTABLE_LAWS, ControllerDefinitionError, estimator_of_base
 from rabbit_hzd.kinematics import NU, NX
 from rabbit_hzd.model import check_vector
-from rabbit_hzd.simulator import torque_limit_vector
+from rabbit_hzd.simulator import Stepper, torque_limit_vector
 
 from . import env_controller, env_plants
-from .env_actions import (ACTION_MAPS, MIN_BOX_MISMATCH, N_ACTIONS, action_scale_vector, box_reference_scale,
-                          correction_from_action, correction_scales)
+from .env_actions import (
+    ACTION_MAPS,
+    MIN_BOX_MISMATCH,
+    N_ACTIONS,
+    action_scale_vector,
+    box_reference_scale,
+    correction_from_action,
+    correction_scales,
+)
 from .env_config import DEFAULT_AGENT_PERIOD, EPISODES, MIN_AGENT_PERIOD, MIN_DT, EnvConfig, checked_settings
 from .env_observation import SLICES, observation, observed_features
 from .env_plants import FAMILY_REFERENCE_PLANTS
@@ -217,9 +225,34 @@ class RabbitIOEnv(gym.Env):
     ``RabbitIOEnv(config=EnvConfig(...))``; the arguments are the fields of :class:`EnvConfig`.
     """
 
-    metadata = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, config: "EnvConfig | None" = None, render_mode: str | None = None, **kwargs: Any) -> None:
+    # the validated settings of the config (rl.env_config.checked_settings), set by __init__
+    box_fraction: float
+    epsilon: float
+    a: float
+    agent_period: float
+    episode: str
+    max_steps: int
+    init_noise: tuple[float, float]
+    torque_noise: float
+    dt: float
+    step_timeout: float
+    loss_clip: float
+    alive_bonus: float
+    fall_penalty: float
+    contact_weight: float
+    contact_margin: float
+    loss_transform: str
+    loss_floor: float
+    action_penalty: float
+    beta_penalty: float
+    du_penalty: float
+    v_noise: float
+    action_map: str
+    loss_metric: str
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: RabbitIO-v0 does not render, got {render_mode!r}")
         if config is None:
@@ -263,7 +296,7 @@ class RabbitIOEnv(gym.Env):
         if self.plant_family is not None:
             self._use_plant(self._reference_plants[0])
         self._given = self._given_kwargs(c.gait)
-        self._stepper = None
+        self._stepper: Stepper | None = None
         self._w = np.zeros(self.simulator.law.n_hold)
 
     def _action_box(self, action_scale) -> np.ndarray:
@@ -426,10 +459,10 @@ class RabbitIOEnv(gym.Env):
         if plant is not None:
             self._use_plant(plant)
         x0 = env_plants.start_state(self, options)
-        self._stepper = self._start(x0)
+        self._stepper = stepper = self._start(x0)
         if self._adaptive is not None:
             self._adaptive.reset()
-        return self._observe(self._stepper.x), {"stop_reason": "running", "steps": 0, "t": 0.0,
+        return self._observe(stepper.x), {"stop_reason": "running", "steps": 0, "t": 0.0,
                                                 "plant": self._plant_text}
 
     def _observe(self, x: np.ndarray) -> np.ndarray:
@@ -438,14 +471,15 @@ class RabbitIOEnv(gym.Env):
 
     def step(self, action):
         w, penalty = self._held_input(action)
-        x_prev = self._stepper._x
-        out = self._stepper.advance(w, self.agent_period, check=False)  # w: finite float64 (n_hold) built here
+        st = self._running()
+        x_prev = st._x
+        out = st.advance(w, self.agent_period, check=False)  # w: finite float64 (n_hold) built here
         return self._conclude(out, x_prev, penalty)
 
     def _held_input(self, action) -> tuple[np.ndarray, float]:
         """The held input w of an action (clipped, scaled, mapped, noise added) and the action penalty."""
-        st = self._stepper
-        if st is None or st.done:
+        st = self._running()
+        if st.done:
             raise RuntimeError("call reset() before step() (and after an episode ends)")
         a = np.asarray(action, dtype=float)
         if a.shape != (N_ACTIONS,):
@@ -478,9 +512,15 @@ class RabbitIOEnv(gym.Env):
             w[N_ACTIONS:] = self.v_noise * self.np_random.standard_normal(NU)
         return w, penalty
 
+    def _running(self) -> Stepper:
+        """The episode's stepper (an error before the first reset)."""
+        if self._stepper is None:
+            raise RuntimeError("call reset() before step() (and after an episode ends)")
+        return self._stepper
+
     def _conclude(self, out, x_prev: np.ndarray, penalty: float):
         """(observation, reward, terminated, truncated, info) of a period's :class:`~rabbit_hzd.simulator.Advance`."""
-        st = self._stepper
+        st = self._running()
         obs = out.obs
         loss = obs[_LOSS_INT] / out.duration if out.duration > 0 else obs[_LOSS]
         fell = out.done

@@ -14,13 +14,13 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import IO, Any
 
 from .ddpg_config import DDPGConfig
 from .recipes import WARM_STARTS, Recipe, RecipeError, _learner_dict, get_recipe
-from .selection import (VALIDATION_SEED, _hold_of, _walk_loss, family_measures, family_walk_score,
-                        selection_key)
+from .selection import VALIDATION_SEED, _hold_of, _walk_loss, family_measures, family_walk_score, selection_key
 
 __all__ = ["train_recipe", "check_run_dir", "check_seeds_dir", "RunLock", "write_json_atomic", "RUN_MARKER",
            "SEEDS_MARKER", "LOCK_NAME"]
@@ -58,9 +58,9 @@ class RunLock:
 
     def __init__(self, out: str | os.PathLike) -> None:
         self.path = Path(out) / LOCK_NAME
-        self._fh = None
+        self._fh: IO[str] | None = None
 
-    def __enter__(self) -> "RunLock":
+    def __enter__(self) -> RunLock:
         import fcntl
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -98,7 +98,8 @@ def check_seeds_dir(recipe: str | Recipe, out: str | os.PathLike) -> None:
         if (out / name).exists():
             data = _read_json(out / name)
             if not isinstance(data, dict) or data.get("recipe") != rec.name:
-                raise RecipeError(f"{out} holds the seeds of recipe {data.get('recipe') if isinstance(data, dict) else None!r}, "
+                raise RecipeError(f"{out} holds the seeds of recipe "
+                                  f"{data.get('recipe') if isinstance(data, dict) else None!r}, "
                                   f"not {rec.name!r}: use another directory")
 
 
@@ -302,7 +303,8 @@ def _train_locked(rec: Recipe, seed: int, out: Path, config, command: str, log, 
             scalars = {"walk/total_steps": score["total"], "walk/success": float(score["success"]),
                        "walk/steps_from_x_plus": score["walked"][0] if score["walked"] else 0,
                        "walk20/loss": ev["loss"], "walk20/steps": ev["walk20"],
-                       "walk20/peak_torque": ev["peak_torque_20"], "walk20/saturated_fraction": ev["saturated_fraction"],
+                       "walk20/peak_torque": ev["peak_torque_20"],
+                       "walk20/saturated_fraction": ev["saturated_fraction"],
                        **{f"quality/{k}": (float(v) if v is not None else None) for k, v in ev["measures"].items()
                           if not isinstance(v, (list, dict))}}
             if "oracle_walked" in score:  # a family: the validation starts walked where the oracle walks them

@@ -1,15 +1,14 @@
 """Training recipes for ``RabbitIO-v0``: named, frozen presets and the one function that trains them.
 
-A :class:`Recipe` is everything that made a shipped policy, as one frozen dataclass whose
-defaults are the method (CleanRL's ``Args`` is the model): the environment
-(:class:`rl.env_config.EnvConfig`: the setting -- gait, plant, training torque limit -- and the
-reward and action map), the learner (:class:`rl.ddpg_config.DDPGConfig`), the step budget and
-the walking evaluation that selects the checkpoint; variants derive with :meth:`Recipe.replace`.  :func:`train_recipe` trains
-one seed of a recipe into a run directory (resumable), evaluating the deterministic policy every
-``eval_every`` steps by walking (:func:`rl.walk_eval.walk_score`) and by the paper's loss on a
-20-step walk (:func:`rl.quality.rollout`), and keeps the best policy so far as ``best.pt`` /
-``best.json`` (a shippable policy pair).  It is what ``python -m rl train --recipe NAME``,
-``python -m rl train --recipe NAME --seeds 0-2`` and ``scripts/train_rabbit_policies.py`` run.
+A :class:`Recipe` is everything that made a shipped policy, as one frozen dataclass whose defaults are the method
+(CleanRL's ``Args`` is the model): the environment (:class:`rl.env_config.EnvConfig`: the setting -- gait, plant,
+training torque limit -- and the reward and action map), the learner (:class:`rl.ddpg_config.DDPGConfig`), the step
+budget and the walking evaluation that selects the checkpoint; variants derive with :meth:`Recipe.replace`.
+:func:`train_recipe` trains one seed of a recipe into a run directory (resumable), evaluating the deterministic policy
+every ``eval_every`` steps by walking (:func:`rl.walk_eval.walk_score`) and by the paper's loss on a 20-step walk
+(:func:`rl.quality.rollout`), and keeps the best policy so far as ``best.pt`` / ``best.json`` (a shippable policy
+pair). It is what ``python -m rl train --recipe NAME``, ``python -m rl train --recipe NAME --seeds 0-2`` and
+``scripts/train_rabbit_policies.py`` run.
 
 =========  ========================================================================
 recipe     setting
@@ -217,7 +216,7 @@ class Recipe:
                                    total_steps=int(steps or self.steps), eval_every=self.eval_every,
                                    checkpoint_every=self.eval_every, log_every=min(1000, self.eval_every))
 
-    def replace(self, **changes: Any) -> "Recipe":
+    def replace(self, **changes: Any) -> Recipe:
         """A copy with some fields replaced; an ``env=`` or ``ddpg=`` dict is merged into the current one
         (unknown names refused), a config replaces it."""
         env = changes.pop("setting", None)  # the setting's keys are environment fields
@@ -244,7 +243,7 @@ class Recipe:
                 "stop_after_walker": self.stop_after_walker, "changes": list(self.changes)}
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Recipe":
+    def from_dict(cls, data: dict) -> Recipe:
         """The recipe of :meth:`to_dict` output, or of the form stored before the recipe was typed
         (``setting``, ``env`` and ``ddpg`` dicts of changes, as the shipped cards hold it); unknown keys
         raise :class:`RecipeError`."""
@@ -282,7 +281,7 @@ class Recipe:
             raise RecipeError(f"Recipe: {exc}") from None
 
     @classmethod
-    def from_config(cls, config: DDPGConfig, perturbed: int = 4, name: str = "custom") -> "Recipe":
+    def from_config(cls, config: DDPGConfig, perturbed: int = 4, name: str = "custom") -> Recipe:
         """A recipe that trains exactly ``config`` (a :class:`rl.ddpg_config.DDPGConfig` of RabbitIO-v0)."""
         try:
             env = EnvConfig.of(dict(config.env_kwargs))
@@ -347,11 +346,11 @@ def experiment_recipe(name: str, entry: dict) -> Recipe:
 
 def _read_experiments() -> tuple[dict[str, Recipe], dict[str, Recipe], dict[str, str]]:
     rows = json.loads(EXPERIMENTS_FILE.read_text())
-    experiments, legacy, warm = {}, {}, {}
+    experiments: dict[str, Recipe] = {}
+    legacy: dict[str, Recipe] = {}
     for name, entry in rows.items():
         (legacy if entry.get("legacy") else experiments)[name] = experiment_recipe(name, entry)
-        if "warm_start" in entry:
-            warm[name] = entry["warm_start"]
+    warm = {name: str(entry["warm_start"]) for name, entry in rows.items() if "warm_start" in entry}
     for name, parent in warm.items():
         if parent not in rows and parent not in RECIPES:
             raise RecipeError(f"{EXPERIMENTS_FILE.name}: recipe {name!r} starts from {parent!r}, which is no recipe")

@@ -17,8 +17,9 @@ import dataclasses
 import json
 import statistics
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 __all__ = ["parse_seeds", "train_seed", "train_seeds", "summarize", "SUMMARY_NAME",
            "train_recipe_seed", "train_recipe_seeds"]
@@ -78,19 +79,20 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
 
     torch.set_num_threads(1)  # one core per seed: runs in parallel do not compete for threads
     fields = {f.name for f in dataclasses.fields(DDPGConfig)}
-    config = DDPGConfig(**{k: (tuple(v) if isinstance(v, list) else v)
-                           for k, v in config_dict.items() if k in fields})
+    kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                              for k, v in config_dict.items() if k in fields}
+    config = DDPGConfig(**kwargs)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / "seed_state.json"
-    state = json.loads(state_path.read_text()) if state_path.exists() else {
+    state: dict[str, Any] = json.loads(state_path.read_text()) if state_path.exists() else {
         "seed": config.seed, "wall_before": 0.0, "evaluations": [], "first_success": None}
     if state.get("done"):
         return state
     if walk_eval is not None:
         # the walking evaluation and checkpoint selection live once, in rl.recipes.train_recipe
-        from .recipes import Recipe
         from .recipe_runs import train_recipe
+        from .recipes import Recipe
 
         rec = Recipe.from_config(config, perturbed=int(walk_eval))
         rstate = train_recipe(rec, config.seed, out, log=None)
@@ -136,8 +138,8 @@ def train_recipe_seed(recipe_dict: dict, seed: int, out_dir: str, steps: int | N
     """One seed of a recipe (a worker of :func:`train_recipe_seeds`): :func:`rl.recipes.train_recipe`."""
     import torch
 
-    from .recipes import Recipe
     from .recipe_runs import train_recipe
+    from .recipes import Recipe
 
     torch.set_num_threads(1)
     rec = Recipe.from_dict(recipe_dict)
@@ -155,8 +157,8 @@ def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: 
     selected evaluation (``best``) and the wall time; the walker count and the median time to
     the first walker.
     """
-    from .recipes import get_recipe
     from .recipe_runs import SEEDS_MARKER, check_seeds_dir, write_json_atomic
+    from .recipes import get_recipe
 
     rec = get_recipe(recipe)
     out = Path(out)

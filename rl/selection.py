@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 __all__ = ["selection_key", "goals_met_count", "validation_settings", "family_measures", "family_walk_score",
            "FAMILY_GOALS", "VALIDATION_SEED", "VALIDATION_PLANTS", "hold_of"]
@@ -34,7 +34,8 @@ def selection_key(ev: dict) -> tuple:
     where no exact correction exists, e.g. without mismatch). A correction read as the CLF-QP's model
     (``law="clf-qp"`` or ``"clf-qp-contact"``; issue 28) ranks by ``rms_y_ratio_oracle`` in place of the
     loss ratio: RMS ||y|| of the 20-step walk against the CLF-QP of the same law on the plant's model, the
-    measure of its goal, and its core goal is that ratio <= 1.5 (:data:`rl.quality.QP_GOALS`). An evaluation without ``measures``
+    measure of its goal, and its core goal is that ratio <= 1.5 (:data:`rl.quality.QP_GOALS`). An evaluation without
+    ``measures``
     (runs before they were recorded) ranks by the training loss alone.
     """
     loss = ev.get("loss")
@@ -176,7 +177,9 @@ def family_walk_score(score: dict, oracle_walked: list[int], max_steps: int | No
     ``total`` (the ranking of non-walkers) counts the steps of those starts, ``total_all_starts`` every one
     (``max_steps`` defaults to :data:`rl.walk_eval.WALK_STEPS`)."""
     if max_steps is None:
-        from .walk_eval import WALK_STEPS as max_steps
+        from .walk_eval import WALK_STEPS
+
+        max_steps = WALK_STEPS
     walked = list(score["walked"]) + [0] * (len(oracle_walked) - len(score["walked"]))
     needed = [w for w, o in zip(walked, oracle_walked) if o >= max_steps]
     return dict(score, success=bool(needed) and min(needed) >= max_steps, total=int(sum(needed)),

@@ -28,9 +28,10 @@ import csv
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -160,7 +161,7 @@ def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_id: str, epi
 
 
 def _rng_state(gen: np.random.Generator) -> dict[str, Any]:
-    return gen.bit_generator.state
+    return dict(gen.bit_generator.state)
 
 
 def _rng_from_state(state: dict[str, Any]) -> np.random.Generator:

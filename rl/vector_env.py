@@ -68,7 +68,7 @@ class RabbitIOVectorEnv(VectorEnv):
         self.observation_space = batch_space(first.observation_space, self.num_envs)
         self.action_space = batch_space(first.action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._obs = np.zeros((self.num_envs,) + first.observation_space.shape)
+        self._obs = np.zeros((self.num_envs,) + tuple(first.observation_space.shape or ()))
         self._w = np.zeros((self.num_envs, max(first.simulator.law.n_hold, 1)))
         self._groups: list[_Group] | None = None
         self._where: dict[int, tuple[_Group, int]] = {}
@@ -111,7 +111,8 @@ class RabbitIOVectorEnv(VectorEnv):
     @cached_property
     def _fast(self) -> bool:
         """The vectorized step applies: every sub-environment compiled, the paper's action map, no
-        noise drawn per period, no du_penalty (it needs v(x)), the IO controller as the base (an adaptive base's estimator composes each
+        noise drawn per period, no du_penalty (it needs v(x)), the IO controller as the base (an adaptive base's
+        estimator composes each
         action in :meth:`RabbitIOEnv._held_input`; those take :meth:`_step_each`, the same numbers period
         by period)."""
         e = self.envs[0]
@@ -119,7 +120,7 @@ class RabbitIOVectorEnv(VectorEnv):
                 and not e.du_penalty
                 and e.base == "io" and all(env.simulator.loop.compiled for env in self.envs))
 
-    def _step_fast(self, actions):
+    def _step_fast(self, actions: np.ndarray) -> tuple:
         """One step with the action map, the time budget, the integration and the rewards of the
         sub-environments that keep walking vectorized over their structure's arrays (:class:`_Group`);
         a sub-environment whose period ends in an impact or a fall goes through the stepper's and
@@ -236,7 +237,7 @@ class RabbitIOVectorEnv(VectorEnv):
         """Sub-environment ``i`` has a new episode (a new stepper, maybe a new plant): its per-episode
         entries, and its row of its structure's arrays (the groups are rebuilt if its structure changed)."""
         env = self.envs[i]
-        st = env._stepper
+        st = env._running()
         self._steps_all[i] = st.steps
         self._t_all[i] = st.t
         self._plant_all[i] = env._plant_text
@@ -254,13 +255,13 @@ class RabbitIOVectorEnv(VectorEnv):
         g.P[jj] = st.p
         g.dirty[jj] = True
 
-    def _make_groups(self) -> list["_Group"]:
+    def _make_groups(self) -> list[_Group]:
         """The sub-environments grouped by compiled structure (their arrays; every row to be read
         from its stepper at the next step)."""
         keys: dict[Any, list[int]] = {}
         for i, env in enumerate(self.envs):  # one call per library and RK4 step
-            keys.setdefault((env.simulator.loop._built[1], env._stepper._h), []).append(i)
-        groups = [_Group(key, idx, [self.envs[i]._stepper for i in idx], self._w.shape[1])
+            keys.setdefault((env.simulator.loop._built[1], env._running()._h), []).append(i)
+        groups = [_Group(key, idx, [self.envs[i]._running() for i in idx], self._w.shape[1])
                   for key, idx in keys.items()]
         self._where = {i: (g, jj) for g in groups for jj, i in enumerate(g.idx.tolist())}
         return groups
@@ -287,7 +288,7 @@ class RabbitIOVectorEnv(VectorEnv):
             out["_" + k] = mask[k]
         return out
 
-    def _step_each(self, actions):
+    def _step_each(self, actions: np.ndarray) -> tuple:
         from rabbit_hzd.simulator import advance_many
 
         rewards = np.zeros(self.num_envs)
@@ -306,10 +307,10 @@ class RabbitIOVectorEnv(VectorEnv):
                 continue
             w, penalty = env._held_input(actions[i])
             self._w[i, :len(w)] = w
-            pending[i] = (env._stepper._x, penalty)
+            pending[i] = (env._running()._x, penalty)
             groups.setdefault(env.simulator.loop._built[1], []).append(i)
         for idx in groups.values():  # one call into C per compiled structure
-            outs = advance_many([self.envs[i]._stepper for i in idx], self._w[idx], self.envs[idx[0]].agent_period,
+            outs = advance_many([self.envs[i]._running() for i in idx], self._w[idx], self.envs[idx[0]].agent_period,
                                 check=False)  # the steppers of one library, RK4, not recording (built so)
             for i, out in zip(idx, outs):
                 x_prev, penalty = pending[i]

@@ -5,7 +5,8 @@ checkpoints are judged by walking (``scripts/train_rabbit_policies.py``, ``rl tr
 """
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +23,9 @@ def _walk_env(env_kwargs: dict, max_steps: int):
     noise, the evaluation's perturbation (:data:`PERTURB_EVAL`)."""
     from .rabbit_env import RabbitIOEnv
 
-    return RabbitIOEnv(**dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
-                              init_noise=list(PERTURB_EVAL)))
+    kwargs: dict[str, Any] = dict(env_kwargs, episode="walk", max_steps=max_steps, torque_noise=0.0,
+                                  init_noise=list(PERTURB_EVAL))
+    return RabbitIOEnv(**kwargs)
 
 
 def _reset_start(env, k: int) -> np.ndarray:

@@ -8,7 +8,8 @@ Run on two trees (e.g. before and after a restructuring) and compare::
 
 A change that reorders floating-point operations (e.g. parameters that were folded into the
 compiled code as constants becoming run-time inputs) changes the last bits: record with
-``--arrays FILE.npz`` (the walks' arrays themselves) and compare with ``--rtol 1e-9`` (``--atol`` for numbers at round-off level); numbers
+``--arrays FILE.npz`` (the walks' arrays themselves) and compare with ``--rtol 1e-9`` (``--atol`` for numbers at
+round-off level); numbers
 then agree to that relative tolerance (integers and strings exactly, and the steps, stop reasons
 and Poincare eigenvalues as printed), and differing array digests are compared as arrays.
 

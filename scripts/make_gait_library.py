@@ -91,7 +91,7 @@ def main(argv=None) -> None:
         "| max \\|Fx\\|/Fy |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, flags, g, c, wall in rows:
+    for name, flags, g, c, _wall in rows:
         lines.append(
             f"| {name} | `{flags}` | {g.speed:.3f} | {g.step_length:.3f} | {g.duration:.3f} | "
             f"{g.max_hip_height:.3f} | {g.peak_torque:.1f} | {g.solver['iterations']} | "

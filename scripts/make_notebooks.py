@@ -122,8 +122,8 @@ even at scale 3; the default ε = 0.1 falls at scale 3."""),
 for scale in (1.5, 3.0):
     out = []
     for e in eps:
-        rep = walk(nominal, WalkConfig(scale=scale, steps=10 if QUICK else 50, controller=named_controller("io", epsilon=e),
-                                       record_every=10))
+        rep = walk(nominal, WalkConfig(scale=scale, steps=10 if QUICK else 50,
+                                       controller=named_controller("io", epsilon=e), record_every=10))
         out.append(f"ε={e:g}: {rep.steps_completed}")
     print(f"scale {scale}: " + ", ".join(out))"""),
 ]
@@ -170,7 +170,8 @@ check(reports3)"""),
 Return map on the post-impact surface in nine independent coordinates (`poincare`), fixed point by
 Newton, Jacobian by central differences. The paper reports 0.67 / 0.78 (scale 1.5 without / with
 105 N m) and 0.76 / 0.83 (scale 3 without / with 155 N m)."""),
-    ("code", """rows = paper.eigenvalue_rows(scales=(3.0,), saturation=False, limits=False) if QUICK else paper.eigenvalue_rows()
+    ("code", """rows = (paper.eigenvalue_rows(scales=(3.0,), saturation=False, limits=False) if QUICK
+        else paper.eigenvalue_rows())
 print(f"{'controller':<28} {'scale':>5} {'limit':>7} {'|λ| here':>9} {'paper':>6}")
 for r in rows:
     lam = "no orbit" if r.dominant is None else f"{r.dominant:.3f}"
@@ -300,7 +301,8 @@ for name in ("scale1.5", "scale3", "sat45"):
     run = paper.run_dir_of(load_policy(name), ROOT / "docs" / "rl_runs")
     logs[f"{name} ({run.parent.name}/{run.name})"] = log = paper.read_run_log(run)
     first = np.flatnonzero(log["walked"] >= 200)
-    when = f"first 200-step walk at {int(log['step'][first[0]])} steps, {log['wall_min'][first[0]]:.1f} min" if len(first) else "no 200-step walk"
+    when = (f"first 200-step walk at {int(log['step'][first[0]])} steps, {log['wall_min'][first[0]]:.1f} min"
+            if len(first) else "no 200-step walk")
     print(f"{name}: {len(log['step'])} evaluations, {when}")
 paper.plot_training_curves(logs);"""),
     ("md", """## Learned α, β against the exact correction along the orbit
@@ -311,7 +313,8 @@ and β only through the torque they add, α v + β, so α and β alone are not i
 orbit v ≈ 0); the added torque is (`python -m rl quality NAME`, key `added_torque_rel_error`)."""),
     ("code", """for name in ("scale1.5", "scale3"):
     corr = paper.correction_along_orbit(load_policy(name))
-    ea = np.linalg.norm(corr["gain"] - corr["gain_exact"], axis=(1, 2)) / np.linalg.norm(corr["gain_exact"], axis=(1, 2))
+    ea = (np.linalg.norm(corr["gain"] - corr["gain_exact"], axis=(1, 2))
+          / np.linalg.norm(corr["gain_exact"], axis=(1, 2)))
     eb = np.linalg.norm(corr["beta"] - corr["beta_exact"], axis=1) / np.linalg.norm(corr["beta_exact"], axis=1)
     print(f"{name}: median relative error α {np.median(ea):.2f}, β {np.median(eb):.2f}")
     paper.plot_learned_correction(corr, title=f"policy {name}")"""),

@@ -31,7 +31,7 @@ def _json_object(flag: str, text: str) -> dict:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SystemExit(f"error: {flag}: not valid JSON ({exc.msg} at character {exc.pos}): {text!r}")
+        raise SystemExit(f"error: {flag}: not valid JSON ({exc.msg} at character {exc.pos}): {text!r}") from None
     if not isinstance(value, dict):
         raise SystemExit(f"error: {flag} must be a JSON object, got {text!r}")
     return value
@@ -41,8 +41,8 @@ def run(setting: str, seed: int, out: Path, steps: int | None = None, env: dict 
         ddpg: dict | None = None, tag: str = "") -> dict:
     """Train (or resume) one recipe and seed into ``out``; returns the run state. A recipe of
     :data:`rl.recipes.WARM_STARTS` first trains the recipe it starts from (``out/../../PARENT/seedS``)."""
-    from rl.recipes import WARM_STARTS, RecipeError, get_recipe
     from rl.recipe_runs import train_recipe
+    from rl.recipes import WARM_STARTS, RecipeError, get_recipe
 
     rec = get_recipe(setting)
     if rec.name in WARM_STARTS and not (ddpg or {}).get("init_from"):

@@ -2,9 +2,11 @@
 went unnoticed because nothing ran it).
 
 The rows are run by ``test_smoke_benchmarks.py`` and ``test_smoke_scripts.py`` (two files, so that
-the suite's two workers share them).  Each row runs one file of ``benchmarks/`` or ``scripts/`` as a user would (``python FILE ARGS``: the
+the suite's two workers share them).  Each row runs one file of ``benchmarks/`` or ``scripts/`` as a user would
+(``python FILE ARGS``: the
 rows of a folder in one fresh interpreter, each by ``runpy`` with its own ``sys.argv`` and working
-directory), with arguments that make it small, and checks its exit code and what it must print (a benchmark's last line is relied on
+directory), with arguments that make it small, and checks its exit code and what it must print (a benchmark's last
+line is relied on
 outside the package).  Outputs go to a temporary directory; the repository's files are checked
 unchanged.  ``make_figures.py``, ``import_graph.py`` and ``train_rabbit_policies.py`` run in
 ``test_cli``, ``test_structure`` and ``test_recipes``.
@@ -17,8 +19,6 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+from rabbit_hzd.controllers import Controller, ControllerDefinitionError, EstimatedModel, HeldCorrection, PlantModel
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.controllers import Controller, ControllerDefinitionError, EstimatedModel, HeldCorrection, PlantModel
 from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 
@@ -126,7 +126,8 @@ def test_a_correction_inside_the_adaptive_controller_is_a_controller_spec(gait):
     assert res.steps_completed == ref.steps_completed == 3
     assert np.allclose(res.post_impact_states, ref.post_impact_states, atol=1e-12)
     with pytest.raises(ValueError, match="its period is the estimator's"):
-        Controller(model=EstimatedModel(AdaptiveSettings()), correction=HeldCorrection(lambda t, x: w_r, 0.02, kind="rl"))
+        Controller(model=EstimatedModel(AdaptiveSettings()), correction=HeldCorrection(lambda t, x: w_r, 0.02,
+                                                                                       kind="rl"))
 
 
 @pytest.mark.parametrize("damping", [2.0])

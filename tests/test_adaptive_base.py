@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from rabbit_hzd.adaptive import AdaptiveMassScale, AdaptiveSettings
+from rabbit_hzd.controllers import Controller, EstimatedModel, HeldCorrection
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.controllers import Controller, EstimatedModel, HeldCorrection
 from rabbit_hzd.walking import WalkConfig, build_closed_loop
 from rl.policy import Policy
 from rl.quality import rollout

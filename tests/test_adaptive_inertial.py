@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 from rabbit_hzd.adaptive import AdaptiveInertial, AdaptiveSettings, adaptive_hold, inertial_regressor
+from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
+from rabbit_hzd.controllers import named_controller
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
 from rabbit_hzd.plant import parse_plant
-from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES, named_controller
 from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 PLANT = "scale=2.5,femur_scale=1.2,tibia_scale=0.8,torso_com_shift=0.04,payload_mass=3,joint_damping=1.5"

@@ -11,8 +11,8 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -368,7 +368,8 @@ SWEEP_ROWS = [
     ("sweep-damaged-middle", lambda t: (_write(t / "d.csv", SWEEP_HEADER + "rl_trajectory1,io,1.0\n" + SWEEP_ROW),
                                         _sweep(t, "--scales", "1", "-o", str(t / "d.csv")))[-1], 2,
      "line 2", ["d.csv"]),
-    ("sweep-non-numeric", lambda t: (_write(t / "n.csv", SWEEP_HEADER + SWEEP_ROW.replace(",1,max_steps", ",x,max_steps")),
+    ("sweep-non-numeric", lambda t: (_write(t / "n.csv", SWEEP_HEADER + SWEEP_ROW.replace(",1,max_steps",
+                                                                                          ",x,max_steps")),
                                      _sweep(t, "--scales", "1", "-o", str(t / "n.csv")))[-1], 2,
      "steps_walked", ["n.csv"]),
     ("sweep-binary", lambda t: (_write(t / "b.csv", bytes(range(256))),
@@ -485,7 +486,8 @@ OTHER_ROWS = [
     ("sweep-plant-axis-twice", lambda t: _sim("sweep", "--plant-axis", "torso_scale=1,2", "--plant-axis",
                                               "femur_scale=1,2", "-o", str(t / "p.csv")), 2, "given 2 times", []),
     ("sweep-plant-axis-and-plant", lambda t: _sim("sweep", "--plant-axis", "torso_scale=1,2", "--plant",
-                                                  "torso_scale=3", "-o", str(t / "p.csv")), 2, "give the field once", []),
+                                                  "torso_scale=3", "-o", str(t / "p.csv")), 2, "give the field once",
+     []),
     ("simulate-plant-digit-separator", lambda t: _sim("simulate", "--plant", "torso_scale=1_5", "--steps", "1"), 2,
      "not a number", []),
     ("simulate-plant-json-key-twice", lambda t: (_write(t / "p.json", '{"torso_scale": 2, "torso_scale": 3}'),
@@ -519,7 +521,8 @@ OTHER_ROWS = [
     ("sweep-parquet-without-rows", lambda t: (_write(t / "x.parquet", b"PAR1 six rows of a sweep PAR1"),
                                               _sweep(t, "--scales", "1", "-o", str(t / "x.parquet")))[-1], 2,
      "rows file", ["x.parquet"]),
-    ("simulate-out-directory", lambda t: ((t / "run").mkdir(), _sim("simulate", "--steps", "1", "-o", str(t / "run")))[-1],
+    ("simulate-out-directory", lambda t: ((t / "run").mkdir(), _sim("simulate", "--steps", "1", "-o",
+                                                                    str(t / "run")))[-1],
      2, ".npz", []),
     ("simulate-out-txt", lambda t: _sim("simulate", "--steps", "1", "-o", str(t / "r.txt")), 2, ".npz", []),
     ("simulate-out-upper-case-npz", lambda t: _sim("simulate", "--steps", "1", "-o", str(t / "r.NPZ")), 2,
@@ -557,7 +560,8 @@ OTHER_ROWS = [
     ("controllers-render-md-a-directory", lambda t: (_write(t / "controllers.json", (ROOT / "docs" / "controllers.json")
                                                            .read_text()), (t / "controllers.md").mkdir(),
                                                     _controllers(t, "--render"))[-1], 2, "cannot write", []),
-    ("baseline-render-generic-schema", lambda t: (_write(t / "results.json", '{"schema": 1, "title": "x", "sections": []}'),
+    ("baseline-render-generic-schema", lambda t: (_write(t / "results.json",
+                                                         '{"schema": 1, "title": "x", "sections": []}'),
                                                   _baseline(t, "--render"))[-1], 2, "not the JSON this script writes",
      ["results.json"]),
     # issue 29: a Ray head that does not answer is named at once (Ray itself retries for minutes)
@@ -565,7 +569,8 @@ OTHER_ROWS = [
      2, "cannot reach 127.0.0.1:1", []),
     ("sweep-ray-not-an-address", lambda t: _sweep(t, "--scales", "1", "--ray", "nosuchhost", "-o", str(t / "r.csv")),
      2, "not host:port", []),
-    ("train-seeds-ray-unreachable", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--ray", "127.0.0.1:1",
+    ("train-seeds-ray-unreachable", lambda t: _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--ray",
+                                                  "127.0.0.1:1",
                                                   "--out", str(t / "rr")), 2, "cannot reach", []),
     # issue 29: every count has a bound that says why
     ("simulate-steps-huge", lambda t: _sim("simulate", "--steps", "1000000000000"), 2, "14 hours", []),
@@ -583,7 +588,8 @@ OTHER_ROWS = [
     ("poincare-adaptive-io", lambda t: _poincare("--controller", "adaptive-io", "--scale", "3"), 2,
      "return map is not", []),
     # issue 29: policies and cards
-    ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json", (POLICY_DIR / "scale3.json").read_text()),
+    ("policy-empty-pt", lambda t: (_write(t / "e.pt", b""), _write(t / "e.json",
+                                                                   (POLICY_DIR / "scale3.json").read_text()),
                                    _rl("quality", str(t / "e.pt"), "--quick"))[-1], 2, "empty or truncated", []),
     ("policy-mean-without-std", lambda t: _rl("quality", str(_policy_copy(t, tensors=lambda w: w.pop("obs_std"))),
                                               "--quick"), 2, "no obs_std", []),
@@ -594,14 +600,16 @@ OTHER_ROWS = [
     # issue 29: run directories are owned
     ("train-recipe-into-seeds-parent", lambda t: (_write(t / "par" / "seeds.json", '{"kind": "recipe-seeds", '
                                                   '"recipe": "sat45"}'),
-                                           _rl("train", "--recipe", "sat45", "--seed", "0", "--out", str(t / "par")))[-1],
+                                           _rl("train", "--recipe", "sat45", "--seed", "0", "--out",
+                                               str(t / "par")))[-1],
      2, "multi-seed", []),
     ("train-recipe-unowned-dir", lambda t: (_write(t / "own" / "notes.txt", "mine"),
                                      _rl("train", "--recipe", "sat45", "--seed", "0", "--out", str(t / "own")))[-1],
      2, "--force", []),
     ("train-seeds-into-single-run", lambda t: (_write(t / "one" / "run.json", '{"kind": "recipe-run", '
                                                       '"recipe": "sat45", "seed": 0}'),
-                                        _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--out", str(t / "one")))[-1],
+                                        _rl("train", "--recipe", "sat45", "--seeds", "0-1", "--out",
+                                            str(t / "one")))[-1],
      2, "single training run", []),
     # issue 27: the family measure of rl quality
     ("quality-plants-zero", lambda t: _rl("quality", "scale3", "--plants", "0"), 2, "--plants", []),

@@ -4,9 +4,16 @@ import pytest
 
 from rabbit_hzd import IOController
 from rabbit_hzd.clf_qp import ClfQp, ClfQpError, ClfQpSettings, clf_matrices
-from rabbit_hzd.gait import load_gait
 from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
-from rabbit_hzd.controllers import Controller, ControllerDefinitionError, HeldCorrection, PlantModel, QpLaw, named_controller
+from rabbit_hzd.controllers import (
+    Controller,
+    ControllerDefinitionError,
+    HeldCorrection,
+    PlantModel,
+    QpLaw,
+    named_controller,
+)
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, build_closed_loop, walk
 
 
@@ -109,7 +116,8 @@ def test_named_controllers_and_bad_specs():
     assert Controller(law=QpLaw(), correction=corr).name == "clf-qp+corrected"  # the RL-enhanced CLF-QP
     for bad in ({"model": PlantModel()}, {"law": QpLaw(ClfQpSettings(solver="daqp"))},
                 {"correction": HeldCorrection(lambda t, x: np.zeros(24), 0.01, v_offset=True)}):
-        with pytest.raises(ValueError, match="not the plant's own|needs the nominal model, no v_offset and the compiled"):
+        with pytest.raises(ValueError,
+                           match="not the plant's own|needs the nominal model, no v_offset and the compiled"):
             Controller(**{"law": QpLaw(), "correction": corr, **bad})
 
 

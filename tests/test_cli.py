@@ -141,8 +141,7 @@ def test_simulate_output_paths_and_poincare_without_orbit(tmp_path):
 
 
 def _shifted_gait(tmp_path):
-    from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.gait import Gait
+    from rabbit_hzd.gait import Gait, load_gait
 
     d = load_gait("nominal").to_dict()
     alpha = np.array(d["alpha"])

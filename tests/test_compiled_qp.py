@@ -7,9 +7,9 @@ import pytest
 
 from rabbit_hzd import IOController
 from rabbit_hzd.clf_qp import ClfQp, ClfQpError, ClfQpLaw, ClfQpSettings, _kkt_residual
+from rabbit_hzd.controllers import named_controller
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.plant import PlantSpec
-from rabbit_hzd.controllers import named_controller
 from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
 QUIET_QPOASES = ClfQpSettings(solver="qpoases")
@@ -171,8 +171,9 @@ def test_failed_solves_are_counted_and_fall_back_or_raise_in_the_compiled_loop(g
 
 
 def test_the_contact_rows_hold_the_models_cone_or_are_dropped_and_counted(gait, states):
-    from rabbit_hzd.dynamics import runtime_model
     import casadi as ca
+
+    from rabbit_hzd.dynamics import runtime_model
 
     ctl = IOController(gait)
     m = runtime_model()
@@ -184,7 +185,8 @@ def test_the_contact_rows_hold_the_models_cone_or_are_dropped_and_counted(gait, 
     for x in states:
         sol = qp.solve(x, 45.0, mu)
         assert sol.ok
-        l0, l1 = (np.array(v).ravel() if i == 0 else np.array(v) for i, v in enumerate(force(x, ctl.model_params.body_vector())))
+        l0, l1 = (np.array(v).ravel() if i == 0 else np.array(v) for i,
+                  v in enumerate(force(x, ctl.model_params.body_vector())))
         lam = l0 + l1 @ sol.u
         if not sol.contact_dropped:
             held += 1
@@ -324,7 +326,8 @@ def test_a_policy_path_with_a_plus_and_shipping_checks_the_law(tmp_path):
     for ext in (".pt", ".json"):
         shutil.copy(POLICY_DIR / f"scale3{ext}", run / f"best{ext}")
     root = Path(__file__).resolve().parents[1]
-    spec_ = importlib.util.spec_from_file_location("train_rabbit_policies", root / "scripts" / "train_rabbit_policies.py")
+    spec_ = importlib.util.spec_from_file_location("train_rabbit_policies",
+                                                   root / "scripts" / "train_rabbit_policies.py")
     script = importlib.util.module_from_spec(spec_)
     spec_.loader.exec_module(script)
     with pytest.raises(SystemExit, match="trained with law 'io', not scale3-qp's 'clf-qp'|trained with law None"):

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from rabbit_hzd.gait import load_gait
 from rabbit_hzd import RabbitModel, RabbitParams, Simulator
 from rabbit_hzd.controller import IOController, SingularDecouplingError
 from rabbit_hzd.controllers import ControllerDefinitionError, named_controller
-from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.states import project_velocity
+from rabbit_hzd.walking import WalkConfig, walk
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,10 @@ def _scalar_reference(y0, dy0, eps, a, T, dt=1e-5):
     s = np.array([y0, dy0], float)
     ts, ys = [0.0], [s[0]]
     for k in range(int(round(T / dt))):
-        k1 = f(s); k2 = f(s + dt / 2 * k1); k3 = f(s + dt / 2 * k2); k4 = f(s + dt * k3)
+        k1 = f(s)
+        k2 = f(s + dt / 2 * k1)
+        k3 = f(s + dt / 2 * k2)
+        k4 = f(s + dt * k3)
         s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         ts.append((k + 1) * dt)
         ys.append(s[0])
@@ -145,8 +148,8 @@ def test_controller_rejects_bad_parameters_and_states(gait):
 
 
 def test_input_checks_name_what_is_wrong():
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import RabbitModel
+    from rabbit_hzd.gait import load_gait
 
     gait = load_gait("nominal")
     ctl = IOController("nominal")  # a shipped name is loaded

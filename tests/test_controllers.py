@@ -16,10 +16,27 @@ from hypothesis import strategies as st
 
 from rabbit_hzd.adaptive import AdaptiveSettings
 from rabbit_hzd.clf_qp import QP_SOLVERS, ClfQpSettings
-from rabbit_hzd.controllers import (NAMES, REGISTRY, Controller, ControllerDefinitionError, EstimatedModel,
-                                    HeldCorrection, IOLaw, NominalModel, PlantModel, PolicyBase, PolicyCorrection,
-                                    QpLaw, TorqueLimit, UserLaw, as_controller, estimator_of_base, named_controller,
-                                    parse, resolve)
+from rabbit_hzd.controllers import (
+    NAMES,
+    REGISTRY,
+    Controller,
+    ControllerDefinitionError,
+    EstimatedModel,
+    HeldCorrection,
+    IOLaw,
+    NominalModel,
+    PlantModel,
+    PolicyBase,
+    PolicyCorrection,
+    QpLaw,
+    TorqueLimit,
+    UserLaw,
+    as_controller,
+    estimator_of_base,
+    named_controller,
+    parse,
+    resolve,
+)
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, build_closed_loop, walk
 
@@ -67,7 +84,8 @@ def test_options_and_bad_names_name_the_fix():
     assert parse(str(c)) == c
     assert parse("adaptive-io@est.period=0.02").adaptive.period == 0.02
     for bad, match in (("lqr", "unknown base 'lqr'"), ("", "give a name"), ("io@", "nothing after"),
-                       ("io@limit", "key=value"), ("io@limit=-5", "TorqueLimit.value"), ("io@period=1", "unknown option"),
+                       ("io@limit", "key=value"), ("io@limit=-5", "TorqueLimit.value"), ("io@period=1",
+                                                                                         "unknown option"),
                        ("io@limit=1,limit=2", "twice"), ("oracle+rl:x", "not the plant's own"),
                        ("io+pid", "correction is written"), ("adaptive-io-s2", "unknown base"),
                        ("adaptive-io-inertial-sx", "unknown base"), ("io@epsilon=0", "epsilon"),
@@ -237,7 +255,8 @@ def test_the_command_lines_take_a_users_law(tmp_path):
     r = _cli("-m", "poincare", "--controller", "tests.user_controllers:io_copy", "--scale", "1.5", "--json")
     assert r.returncode == 0, r.stderr
     ref = json.loads(_cli("-m", "poincare", "--controller", "io", "--scale", "1.5", "--json").stdout)
-    assert json.loads(r.stdout)["dominant_eigenvalue_magnitude"] == pytest.approx(ref["dominant_eigenvalue_magnitude"], abs=1e-6)
+    key = "dominant_eigenvalue_magnitude"
+    assert json.loads(r.stdout)[key] == pytest.approx(ref[key], abs=1e-6)
 
 
 def test_the_controllers_command_lists_the_registry():

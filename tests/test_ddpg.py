@@ -13,9 +13,8 @@ import numpy as np
 import pytest
 import torch
 
+from rl.ddpg import Actor, Batch, DDPGAgent, DDPGConfig, GaussianNoise, OrnsteinUhlenbeckNoise, ReplayBuffer, td_target
 from rl.testing import PlainDDPG
-from rl.ddpg import (Actor, Batch, DDPGAgent, DDPGConfig, GaussianNoise, OrnsteinUhlenbeckNoise,
-                     ReplayBuffer, td_target)
 from rl.train import agent_from_checkpoint, load_checkpoint, train
 
 from .conftest import run_cli
@@ -233,7 +232,7 @@ def test_resume_equals_straight(tmp_path, noise_type):
     resumed = train(cfg, out_dir=tmp_path / "resumed", resume=tmp_path / "resumed" / "checkpoint.pt")
     assert resumed.steps == 400
     _assert_same_weights(straight.agent, resumed.agent)
-    straight_losses = [l for l in straight.losses if l[0] > 200]
+    straight_losses = [row for row in straight.losses if row[0] > 200]
     assert straight_losses and resumed.losses == straight_losses
     assert resumed.episode_returns == straight.episode_returns[1:]
     assert ((tmp_path / "straight" / "episodes.csv").read_text()

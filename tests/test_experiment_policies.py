@@ -3,16 +3,17 @@ the command that made it, each tested for what it is for."""
 import numpy as np
 import pytest
 
-from rl.policy import experiment_policies, load_policy, shipped_policies
-from rl.recipes import EXPERIMENTS, WARM_STARTS, Recipe
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, walk
 from rabbit_lab.controllers import resolve
+from rl.policy import experiment_policies, load_policy, shipped_policies
+from rl.recipes import EXPERIMENTS, WARM_STARTS, Recipe
 
 
 def test_experiment_policies_name_their_recipe_and_are_not_the_shipped_ones():
     names = experiment_policies()
-    assert {"sat40", "scale3-qp", "scale3-qp155c", "scale3-qp155cq", "scale8"} <= set(names) and not set(names) & set(shipped_policies())
+    assert {"sat40", "scale3-qp", "scale3-qp155c", "scale3-qp155cq",
+            "scale8"} <= set(names) and not set(names) & set(shipped_policies())
     for name in names:
         pol = load_policy(name)
         card = pol.card
@@ -226,7 +227,8 @@ def test_family_adaptive_inertial_s2_obs_walks_the_validation_start_its_base_fal
     walked = {}
     for name, act in (("base", lambda obs: np.zeros(20)), ("policy", pol.act)):
         env = RabbitIOEnv(**kw)
-        env.reset(seed=10_000, options={"x0": env.gait.x_plus})  # the first walk's plant: the stream's next is the second
+        env.reset(seed=10_000,
+                  options={"x0": env.gait.x_plus})  # the first walk's plant: the stream's next is the second
         obs, _ = env.reset(seed=10_001)
         assert obs.shape == (18,)
         info = {"steps": 0}

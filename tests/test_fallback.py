@@ -114,10 +114,11 @@ def test_the_clf_qp_without_a_compiler_is_sampled_from_python_and_says_so(tmp_pa
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["law"] == "HeldTorque" and out["qp"]["solver"] == "daqp" and out["qp"]["failed"] == 0
     assert any("goldfarb-idnani" in w and "C compiler" in w for w in out["warnings"])
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
-    ref = build_closed_loop(load_gait("rl_trajectory1"), WalkConfig(controller=named_controller("clf-qp"), steps=1)).run()
+    ref = build_closed_loop(load_gait("rl_trajectory1"), WalkConfig(controller=named_controller("clf-qp"),
+                                                                    steps=1)).run()
     assert ref.stats["qp"]["solver"] == "goldfarb-idnani" and ref.stats["qp"]["solves"] == out["qp"]["solves"]
     assert abs(out["t_impact"][0] - ref.impact_times[0]) < 1e-8

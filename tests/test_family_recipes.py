@@ -38,9 +38,9 @@ def test_a_family_recipe_ranks_by_the_family_goals_measures(monkeypatch):
     taken on the validation plants without their motor lag (the goal is stated on those), measured here
     independently; the largest peak ratio stands for the goal's p90."""
     import rl.selection as recipes
-    from rl.recipes import EXPERIMENTS
     from rabbit_hzd.plant import parse_plant
     from rl.quality import core_measures
+    from rl.recipes import EXPERIMENTS
 
     monkeypatch.setattr(recipes, "VALIDATION_PLANTS", 1)  # one of the four, for time
     rec = EXPERIMENTS["family-adaptive-damping"]
@@ -58,7 +58,8 @@ def test_a_family_recipe_ranks_by_the_family_goals_measures(monkeypatch):
     rigid, peaks = [], []
     for s in settings:
         spec = dataclasses.replace(parse_plant(s["plant"], scale=s["scale"]), actuator_lag=0.0)
-        rigid.append(core_measures(hold, zero, dict(s, plant=spec.text(scale=False)), references=refs)["loss_ratio_exact"])
+        rigid.append(core_measures(hold, zero, dict(s, plant=spec.text(scale=False)),
+                                   references=refs)["loss_ratio_exact"])
         peaks.append(core_measures(hold, zero, s, references=refs)["peak_torque_ratio_oracle"])
     assert m["loss_ratio_exact"] == pytest.approx(float(np.median(rigid)), rel=1e-12)
     assert m["peak_torque_ratio_oracle_max"] == pytest.approx(max(peaks), rel=1e-12)

@@ -5,10 +5,10 @@ import pytest
 
 from rabbit_hzd import RabbitModel, RabbitParams
 from rabbit_hzd.kinematics import relabel_indices
-
-from .conftest import random_state
 from rabbit_hzd.plant import PlantSpec
 from rabbit_hzd.states import project_velocity
+
+from .conftest import random_state
 
 OTHER_BODY = PlantSpec(scale=2.3, torso_scale=1.2, femur_scale=0.8, tibia_scale=1.25, torso_com_shift=0.04,
                        payload_mass=3.0, payload_position=0.4).apply(RabbitParams())

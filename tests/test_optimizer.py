@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rabbit_hzd.gait import available_gaits, load_gait
 from bezier_gaits.check import TOLERANCES, check_gait
 from bezier_gaits.optimizer import GaitOptimizationError, GaitSpec, optimize_gait
+from rabbit_hzd.gait import available_gaits, load_gait
 
 from .conftest import run_cli
 

@@ -1,10 +1,9 @@
 """rabbit_lab.paper: the paper's experiments read back the documented tables and the run logs."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
-
-from pathlib import Path
 
 from rabbit_lab import paper
 from rl.policy import load_policy
@@ -74,8 +73,8 @@ def test_exact_correction_along_the_orbit_has_the_documented_form():
     corr = paper.correction_along_orbit(load_policy("scale1.5"))
     assert corr["scale"] == 1.5 and corr["gain"].shape == corr["gain_exact"].shape
     # alpha* = (s - 1) (LgLf y)^-1: half the inverse decoupling matrix at s = 1.5
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
+    from rabbit_hzd.gait import load_gait
     ctl = IOController(load_gait(paper.TRAINING_GAIT))
     x = load_gait(paper.TRAINING_GAIT).nodes_x[3]
     LgLf = ctl.evaluate(x)["LgLfy"]
@@ -94,15 +93,18 @@ def test_readme_headline_numbers_are_the_documented_ones():
     readme = (ROOT / "README.md").read_text()
     head = readme.split("## Quick start")[0]
     doc = PAGE.read_text()
-    row = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
+
+    def _section_2():
+        return next(t for t in paper.read_results(RESULTS) if t.startswith("2."))
+    row = next(r for r in paper.read_results(RESULTS)[_section_2()]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "none")
     assert f"|λ| {row['dominant |λ|']}" in head
     assert f"{float(row['peak |u| [N m]']):.0f} N m" in head
-    oracle = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
+    oracle = next(r for r in paper.read_results(RESULTS)[_section_2()]
                   if r["scale"] == "3.0" and r["controller"] == "oracle" and r["torque limit [N m]"] == "none")
     peak = float(oracle["peak |u| [N m]"])  # printed to 0.1 N m in the table, to 1 N m in the README
     assert any(f"{v:.0f} N m for the oracle" in head for v in (np.floor(peak), np.ceil(peak)))
-    lim = next(r for r in paper.read_results(RESULTS)[next(t for t in paper.read_results(RESULTS) if t.startswith("2."))]
+    lim = next(r for r in paper.read_results(RESULTS)[_section_2()]
                if r["scale"] == "3.0" and r["controller"] == "RL-enhanced" and r["torque limit [N m]"] == "155.0")
     if lim["steps / 200"] == "200":
         assert "limited to 155 N m at test time it keeps walking" in head

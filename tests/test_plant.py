@@ -180,8 +180,8 @@ def test_oracle_knows_the_plant_and_the_env_corrects_towards_it():
     the outputs stay zero through the first step (after it, the plant's own impact map leaves the
     gait's orbit, which is not the changed plant's); the env's exact correction is the oracle's
     torque minus the original's."""
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import walk
     from rl.rabbit_env import RabbitIOEnv
 
@@ -344,9 +344,9 @@ def test_fifty_plants_from_one_library_each_walk_as_in_a_fresh_process(tmp_path,
     import sys
 
     from rabbit_hzd import compiled
+    from rabbit_hzd.controllers import named_controller
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.plant import parse_plant_family
-    from rabbit_hzd.controllers import named_controller
     from rabbit_hzd.walking import build_closed_loop
 
     own = tmp_path / "cache"

@@ -10,8 +10,7 @@ from matplotlib import pyplot as plt  # noqa: E402
 from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.plotting import Trace, plot_tracking  # noqa: E402
 from rabbit_hzd.walking import WalkConfig, walk  # noqa: E402
-from rabbit_lab.plots import (AnimatedRun, animate, plot_eigenvalues, plot_phase_portraits,  # noqa: E402
-                              save_animation)
+from rabbit_lab.plots import AnimatedRun, animate, plot_eigenvalues, plot_phase_portraits, save_animation  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rabbit_hzd.gait import load_gait
-from poincare import (COORDINATES, PoincareError, PostImpactSection, ReturnMap, analyze,
-                      analyze_walking, fixed_point)
+from poincare import COORDINATES, PoincareError, PostImpactSection, ReturnMap, analyze, analyze_walking, fixed_point
 from rabbit_hzd import Simulator
 from rabbit_hzd.controller import IOController
+from rabbit_hzd.gait import load_gait
 
 from .conftest import run_cli
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from rabbit_hzd.gait import load_gait
 from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, TorqueLimit, named_controller
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, walk
 from rl.ddpg import DDPGAgent, DDPGConfig
 from rl.policy import PolicyError, load_policy, save_policy

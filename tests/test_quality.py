@@ -9,7 +9,7 @@ from rabbit_hzd import IOController, RabbitModel, Simulator
 from rabbit_hzd.gait import load_gait
 from rl.policy import load_policy
 from rl.quality import GOALS, QualityConfig, exact_hold, quality, rollout
-from rl.rabbit_env import RabbitIOEnv, exact_correction
+from rl.rabbit_env import RabbitIOEnv
 
 from .conftest import run_cli
 
@@ -166,7 +166,8 @@ def test_cli_json_keys(tmp_path):
     bad = run_cli("rl", "quality", "nosuch", cwd=ROOT)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and "Traceback" not in bad.stderr
     for args, msg in ((["--torque-ladder", "45,x"], "--torque-ladder"), (["--scale-ladder", "-1"], "--scale-ladder"),
-                      (["--untrained", "no_such_gait"], "--untrained"), (["--perturbed-starts", "-1"], "--perturbed-starts")):
+                      (["--untrained", "no_such_gait"], "--untrained"), (["--perturbed-starts", "-1"],
+                                                                         "--perturbed-starts")):
         bad = run_cli("rl", "quality", "sat45", *args, cwd=ROOT)
         assert bad.returncode == 2 and msg in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
 

@@ -1,13 +1,14 @@
 """rl.recipes: the training recipes as library API, one training loop for every front end."""
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 
 from rl.policy import load_policy, shipped_policies
+from rl.recipe_runs import train_recipe
 from rl.recipes import LEGACY, RECIPES, Recipe, RecipeError, get_recipe
 from rl.selection import selection_key
-from rl.recipe_runs import train_recipe
 
 from .conftest import run_cli
 
@@ -26,7 +27,7 @@ def test_recipes_are_frozen_and_complete():
         assert cfg.env_id == "RabbitIO-v0" and cfg.seed == 2 and cfg.total_steps == rec.steps
         assert cfg.warmup_random is False  # random warm-up makes RABBIT fall at once
         assert Recipe.from_dict(rec.to_dict()) == rec
-        with pytest.raises(Exception):
+        with pytest.raises(dataclasses.FrozenInstanceError):
             rec.steps = 1  # frozen
     for rec in RECIPES.values():
         assert rec.changes and all(isinstance(c, str) and c for c in rec.changes)
@@ -70,7 +71,8 @@ def test_selection_ranks_by_the_measures_the_goals_are_stated_in():
     low_training_loss_missing_a_goal = ev(2.9, False, 1.13)
     meets_the_goals = ev(5.0, True, 0.60)
     meets_them_better = ev(7.0, True, 0.45)
-    assert selection_key(meets_them_better) > selection_key(meets_the_goals) > selection_key(low_training_loss_missing_a_goal)
+    assert (selection_key(meets_them_better) > selection_key(meets_the_goals)
+            > selection_key(low_training_loss_missing_a_goal))
     no_exact = [ev(48.3, True, None), ev(63.6, True, None)]  # without mismatch: the training loss decides
     assert selection_key(no_exact[0]) > selection_key(no_exact[1])
     assert selection_key(ev(9.0, True, 0.9)) > selection_key(ev(1.0, True, None))  # a missing ratio ranks last
@@ -238,8 +240,8 @@ def test_a_recipe_is_one_typed_dataclass_whose_stored_forms_agree(tmp_path):
 
     from rl.ddpg_config import DDPGConfig
     from rl.env_config import EnvConfig
-    from rl.recipes import LEARNER, METHOD_ENV
     from rl.recipe_runs import check_run_dir
+    from rl.recipes import LEARNER, METHOD_ENV
 
     rec = RECIPES["scale3"]
     assert isinstance(rec.env, EnvConfig) and isinstance(rec.ddpg, DDPGConfig)
@@ -384,7 +386,8 @@ def test_a_warm_started_recipe_trains_its_parent_first_and_starts_from_its_agent
              real(name).replace(steps=200, eval_every=100, ddpg={"learning_starts": 50, "batch_size": 16}))
     monkeypatch.setattr(recipes, "get_recipe", small)
     monkeypatch.setattr(runs, "get_recipe", small)
-    spec = importlib.util.spec_from_file_location("train_rabbit_policies", ROOT / "scripts" / "train_rabbit_policies.py")
+    spec = importlib.util.spec_from_file_location("train_rabbit_policies",
+                                                  ROOT / "scripts" / "train_rabbit_policies.py")
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
     out = tmp_path / "runs" / "scale3-qp" / "seed0"

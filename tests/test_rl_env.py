@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import rl  # noqa: F401  (registers RabbitIO-v0)
-from rabbit_hzd.gait import load_gait
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.stance_field import N_OBS_OUT
 from rl.rabbit_env import N_ACTIONS, RabbitIOEnv
 
@@ -346,7 +346,7 @@ def test_loss_transforms_and_the_alpha_penalty():
     base = dict(gait="rl_trajectory1", scale=3.0, alive_bonus=0.0, fall_penalty=0.0, init_noise=0.0)
     rng = np.random.default_rng(1)
     a = np.clip(rng.normal(scale=0.3, size=N_ACTIONS), -1, 1)
-    for transform, phi in (("clip", lambda l: l), ("log", lambda l: np.log10(l + 1e-4)),
+    for transform, phi in (("clip", lambda v: v), ("log", lambda v: np.log10(v + 1e-4)),
                            ("sqrt", np.sqrt)):
         env = RabbitIOEnv(loss_transform=transform, action_penalty=0.2, beta_penalty=0.7, **base)
         env.reset(seed=0, options={"x0": env.gait.x_plus})

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from rabbit_hzd import FailureLimits, IOController, JointPD, RabbitModel, RabbitParams, Simulator, simulate
-from rabbit_hzd.stance_field import INFO_INDEX, StanceField, Status, _integrate_python
 from rabbit_hzd.feedback import HeldTorque
+from rabbit_hzd.stance_field import INFO_INDEX, StanceField, Status, _integrate_python
 from rabbit_hzd.states import project_velocity
 
 from .conftest import run_cli
@@ -250,8 +250,8 @@ def test_dopri5_recording_continues_when_the_buffer_fills(model):
 
 
 def test_dopri5_walks_the_nominal_gait(model):
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.controller import IOController
+    from rabbit_hzd.gait import load_gait
     gait = load_gait("nominal")
     res = Simulator(model, IOController(gait), method="dopri5").run(gait.x_plus, max_steps=10,
                                                                      record=False)
@@ -441,8 +441,8 @@ def test_compile_cache_is_keyed_by_the_generated_code(tmp_path, monkeypatch):
 
 
 def test_numerical_divergence_is_not_a_fall():
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd import IOController
+    from rabbit_hzd.gait import load_gait
 
     gait = load_gait("nominal")
     r = Simulator(RabbitModel(), IOController(gait), dt=0.5).run(gait.x_plus, max_steps=1)

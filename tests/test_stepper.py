@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from rabbit_hzd.gait import load_gait
 from poincare.rabbit import PostImpactSection
 from rabbit_hzd import IOController, RabbitModel, RabbitParams, Simulator
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.stance_field import N_OBS_OUT, OBS_LAYOUT, Status, _integrate_python
 from rabbit_hzd.states import StateProjectionError, perturb_post_impact, project_to_stance
 
@@ -138,7 +138,6 @@ def test_step_timeout_and_time_budget(gait):
 
 def test_observation_vector_matches_the_controller_and_finite_differences(corrected, gait):
     integ = corrected.integrator
-    law = corrected.law
     p = corrected.loop.pack_parameters(np.full(4, np.inf))
     lim = corrected.limits.vector(corrected.plant.params.mu)
     A = 0.05 * np.arange(16.0).reshape(4, 4) - 0.3  # not symmetric: w holds it column-major
@@ -263,7 +262,6 @@ def test_dopri5_and_the_python_fallback_with_a_hold(corrected, gait):
 def test_saturation_applies_to_u_io_plus_the_correction(corrected, gait):
     """The limit clips the total command u_IO + alpha v + beta, not its parts."""
     integ = corrected.integrator
-    law = corrected.law
     limit = np.array([40.0, 20.0, 3.0, 0.5])
     p = corrected.loop.pack_parameters(limit)
     lim = corrected.limits.vector(corrected.plant.params.mu)
@@ -314,7 +312,7 @@ def test_bind_many_is_integrate_many_on_persistent_arrays_and_checks_them_once(c
 
     loop = corrected.loop
     integ = corrected.integrator
-    n, nz, n_p, nw = 3, loop.nz, loop.n_p, max(loop.law.n_hold, 1)
+    n, nz, nw = 3, loop.nz, max(loop.law.n_hold, 1)
     p = np.array([corrected.start(gait.x_plus, record=False).p] * n)
     x = np.array([gait.x_plus[:nz]] * n)
     w = np.zeros((n, nw))

@@ -2,20 +2,30 @@
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
+import tomllib
 
 from rabbit_hzd import FailureLimits, IOController, RabbitModel, RabbitParams, Simulator
-from rabbit_hzd.stance_field import (INFO_FIELDS, LIMIT_FIELDS, N_INFO, N_LIMITS, N_OBS, N_OBS_OUT,
-                                    N_RECORD, OBS_LAYOUT, IntegrationInfo, Status)
 from rabbit_hzd.controller import check_psi_parameters
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.kinematics import hip_from_stance_foot, relabel, relabel_indices, stance_leg_angle
 from rabbit_hzd.simulator import STOP_REASONS
+from rabbit_hzd.stance_field import (
+    INFO_FIELDS,
+    LIMIT_FIELDS,
+    N_INFO,
+    N_LIMITS,
+    N_OBS,
+    N_OBS_OUT,
+    N_RECORD,
+    OBS_LAYOUT,
+    IntegrationInfo,
+    Status,
+)
 from rabbit_hzd.states import project_velocity
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -147,12 +157,11 @@ def test_c_layouts_are_generated_from_the_python_layout():
 def test_the_sampled_drivers_layouts_and_status_codes_are_generated_too():
     """csrc/sampled.c defines no layout or status code itself: rh_sampled.h, generated from
     QP_OPTION_FIELDS, QP_STAT_FIELDS and Status, holds them, and every name it uses is defined."""
+    from rabbit_hzd import IOController
     from rabbit_hzd.clf_qp import ClfQp, ClfQpLaw, ClfQpSettings
     from rabbit_hzd.feedback import QP_OPTION_FIELDS
     from rabbit_hzd.gait import load_gait
     from rabbit_hzd.stance_field import QP_STAT_FIELDS, Status, sampled_layout_header
-
-    from rabbit_hzd import IOController
 
     text = (ROOT / "rabbit_hzd" / "csrc" / "sampled.c").read_text()
     assert '#include "rh_sampled.h"' in text and '#include "rh_layout.h"' in text

@@ -5,11 +5,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rabbit_hzd.gait import load_gait
-from rabbit_lab.sweep import (ROW_FIELDS, SweepFileError, SweepTask, make_grid, parse_limits,
-                              parse_range, read_rows, run_sweep, run_task, task_key)
 from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, TorqueLimit
+from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_lab.sweep import (
+    ROW_FIELDS,
+    SweepFileError,
+    SweepTask,
+    make_grid,
+    parse_limits,
+    parse_range,
+    read_rows,
+    run_sweep,
+    run_task,
+    task_key,
+)
 
 from .conftest import run_cli
 
@@ -49,8 +59,8 @@ def test_grid_and_parsers():
 def test_a_row_has_the_metrics_of_walk():
     task = SweepTask("rl_trajectory1", "rl:scale1.5", 1.5, 105.0, 0.1, steps=4, perturb=0.01, seed=2)
     row = run_task(task)
-    from rabbit_hzd.states import perturb_post_impact
     from rabbit_hzd import RabbitModel
+    from rabbit_hzd.states import perturb_post_impact
     from rl.policy import load_policy
     g = load_gait("rl_trajectory1")
     pol = load_policy("scale1.5")

@@ -17,7 +17,6 @@ import json
 import sys
 from pathlib import Path
 
-
 # (row name, base recipe, env changes, DDPG changes, what the row undoes)
 VARIANTS = (
     ("scale3 with the paper's output metric", "scale3", {"loss_metric": "output"}, {},
@@ -89,8 +88,8 @@ def measure_run(run: Path) -> dict:
 def _train(rec_dict: dict, seed: int, out: str) -> str:
     import torch
 
-    from rl.recipes import Recipe
     from rl.recipe_runs import train_recipe
+    from rl.recipes import Recipe
 
     torch.set_num_threads(1)
     train_recipe(Recipe.from_dict(rec_dict), seed, out, log=None)
@@ -100,7 +99,8 @@ def _train(rec_dict: dict, seed: int, out: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/ablation")
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--steps", type=int, default=None, help="budget of every row (default: the recipe's)")

@@ -21,7 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from rabbit_hzd.gait import load_gait
 from rabbit_lab.paper import Case, table_row
 
@@ -154,7 +153,8 @@ def render(data: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--out", default=None, help="the page (default DOCS/results.md)")
     ap.add_argument("--json", default=None, help="the data (default DOCS/results.json)")
     ap.add_argument("--render", action="store_true", help="write the page from the data, without running")

@@ -99,9 +99,11 @@ MISMATCHES = (("torso mass and inertia x", ("torso_scale",), (1.5, 2.0)),
               ("first-order actuator lag [s]", ("actuator_lag",), (0.005, 0.02)))
 """Section 3: (what, PlantSpec fields set to the value, the two values)."""
 
-CONTACT_CASES = (("rl_trajectory1", None, 1.0, 45.0, "clf-qp"), ("rl_trajectory1", "payload_mass=5", 1.0, None, "clf-qp-oracle"),
+CONTACT_CASES = (("rl_trajectory1", None, 1.0, 45.0, "clf-qp"), ("rl_trajectory1", "payload_mass=5", 1.0, None,
+                                                                 "clf-qp-oracle"),
                  ("rl_trajectory1", "payload_mass=10", 1.0, None, "clf-qp-oracle"),
-                 ("rl_trajectory1", "torso_scale=2", 1.0, None, "clf-qp-oracle"), ("nominal", None, 1.0, None, "clf-qp-oracle"),
+                 ("rl_trajectory1", "torso_scale=2", 1.0, None, "clf-qp-oracle"), ("nominal", None, 1.0, None,
+                                                                                   "clf-qp-oracle"),
                  ("nominal", "payload_mass=5", 1.0, None, "clf-qp-oracle"),
                  ("nominal", "torso_scale=2", 1.0, None, "clf-qp-oracle"), ("nominal", None, 1.5, None, "clf-qp"))
 """Section 5: (gait, plant, scale, torque limit, controller) of runs where a CLF-QP without the
@@ -133,10 +135,9 @@ def run_row(task: dict) -> dict:
     from poincare import analyze_gait
     from rabbit_hzd.clf_qp import ClfQpSettings
     from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.walking import WalkConfig, walk
     from rabbit_lab.controllers import resolve
-
-    from rabbit_hzd.plant import parse_plant
 
     gait = load_gait(task["gait"])
     if task["controller"] in EXACT_MODEL:  # section 6: the exact model, held for a period
@@ -297,7 +298,8 @@ def mismatch_section(page: Page, rows: list[dict], steps: int) -> None:
     page += ["", f"Each type of `rabbit_hzd.plant.PlantSpec` at two magnitudes, no torque limit, {steps} steps "
              "from x+. The IO controller and the CLF-QP keep the nominal model; the oracles use the "
              "plant's parameters, so they know each of these mismatches exactly, the joint friction "
-             "included, except the actuator lag, which no controller here models. The gait's orbit is not a periodic orbit of a non-uniformly changed plant "
+             "included, except the actuator lag, which no controller here models. The gait's orbit is not a "
+             "periodic orbit of a non-uniformly changed plant "
              "(its impact map differs), so even the oracles' outputs jump at impacts. With the lag the "
              "Poincaré section holds the motors' torques too (13 coordinates).", ""]
     t = page.table(["gait", "mismatch", "value", "controller", f"steps / {steps}", "stop", "RMS ||y||",
@@ -386,7 +388,8 @@ def verdict(page: Page, rows: list[dict], mism: list[dict], steps: int, sweep_ro
         for scale, lim in SETTINGS:
             if lim is None:
                 continue
-            q = get(rows, gait=gait, scale=scale, torque_limit=lim, controller="clf-qp-oracle" if scale != 1.0 else "clf-qp")
+            q = get(rows, gait=gait, scale=scale, torque_limit=lim,
+                    controller="clf-qp-oracle" if scale != 1.0 else "clf-qp")
             i = get(rows, gait=gait, scale=scale, torque_limit=lim, controller="oracle" if scale != 1.0 else "io")
             if q and i and max(q["peak_torque"] or 0, i["peak_torque"] or 0) >= lim * (1 - 1e-9):
                 binding.append((gait, scale, lim, q, i))
@@ -504,7 +507,8 @@ def contact_verdict(page: Page, rows: list[dict], steps: int) -> None:
              f"steps, {len(worse)} fewer:"]
     for r in unreported:
         where = r.get("plant") or f"scale {r['scale']:g}, limit {r['torque_limit'] or 'none'}"
-        page.append(f"  - slipped unreported: `{r['gait']}`, {where}, {r['controller']} at step {r['steps_completed'] + 1}"
+        page.append(f"  - slipped unreported: `{r['gait']}`, {where}, {r['controller']} at step "
+                    f"{r['steps_completed'] + 1}"
                     + (": the QP's cone is on the nominal model's force, and this plant's differs"
                        if "oracle" not in r["controller"] else ": on the true model, so within the held millisecond"))
     page.append("  Changed:")
@@ -587,7 +591,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
              "(10 ms for the IO policies, 1 ms for `scale3-qp`, `scale3-qp155c` and `scale3-qp155cq`). "
              "`clf-qp+exact@10ms` / `@1ms` read the uniform scale's exact correction so, held for 10 ms (the RL "
              "policies' agent period) or 1 ms: at each refresh it is the plant's model exactly, and the difference "
-             f"between the two rows is the hold's alone. `rl_trajectory1`, {steps} steps from x+; the ratio is RMS ||y|| over the "
+             f"between the two rows is the hold's alone. `rl_trajectory1`, {steps} steps from x+; the ratio is RMS "
+             "||y|| over the "
              "clf-qp-oracle's. The shipped `scale3`, `scale1.5` were trained as corrections of the IO controller: "
              "along its orbit v is about 0, so their loss saw alpha only through alpha v and left it free (`scale3`'s "
              "alpha is 94 % off the exact one, median along the scale-3 orbit), and read as a model they are wrong "
@@ -656,7 +661,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
     if cq is not None and ref is not None:
         page += ["", "Read `scale3-qp155cq`'s rows with care. It is seed 0 of three, the seed its recipe's changes "
                  "were tried on; seeds 1 and 2 are not measured on this page (their runs are reported in "
-                 "`docs/rl_runs/recipe_notes.json`). Its checkpoint was selected by the 20-step walk from x+ at 155 N m "
+                 "`docs/rl_runs/recipe_notes.json`). Its checkpoint was selected by the 20-step walk from x+ at 155 "
+                 "N m "
                  "with the contact rows, the start and setting of its 155 N m row; the no-limit row and the ladder "
                  "are settings its training did not see. At 155 N m it relaxes the decrease condition at "
                  f"{cq['qp_relaxed']} of {cq['qp_solves']} samples ({100 * cq['qp_relaxed'] / cq['qp_solves']:.1f} %; "
@@ -690,7 +696,8 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
                         f"{_fmt(oracle, 'g')} (+ 5 allowed: {'met' if ok_oracle else 'missed'}) and the RL-enhanced "
                         f"IO controller's {_fmt(rl_io, 'g')} (below it: {'met' if below else 'missed'}"
                         + (f", by {rl_io - v:g} N m" if below and rl_io is not None else "") + ")"
-                        + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if _is_contact(ctl) else "") + f": {'met' if ok else 'missed'}.")
+                        + (f"; the clf-qp-oracle-contact's is {_fmt(twin, 'g')}" if _is_contact(ctl) else "")
+                        + f": {'met' if ok else 'missed'}.")
     for name in sorted(set(MODEL_POLICIES[3.0]) - set(_model_policies(3.0))):
         page.append(f"- `{name}` is not shipped: its rows are not on this page.")
     page.append("")
@@ -795,7 +802,8 @@ def main(argv=None) -> int:
     qp_rl_section(page, rows[n4:n5], rows[n5:], args.steps, fine_rows)
     claims_section(page, rows[n1:n2], rows[n2:n3], args.steps, sweep_rows)
     contact_verdict(page, rows[n1:n3], args.steps)
-    page.append(f"Rows of the sections above but the sweep: {len(rows) + len(fine_rows) - reused} measured by this run, {reused} reused from "
+    page.append(f"Rows of the sections above but the sweep: {len(rows) + len(fine_rows) - reused} measured by this "
+                f"run, {reused} reused from "
                 "`docs/controllers/rows.jsonl` (their own wall times are in the data: "
                 f"{sum(r['wall_s'] for r in rows + fine_rows):.0f} s in all).")
     page.finish(data_path, out, time.perf_counter() - t0, steps=args.steps)

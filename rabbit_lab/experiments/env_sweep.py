@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 from rabbit_lab.pages import Page
 from rl.rabbit_env import DEFAULT_AGENT_PERIOD, RabbitIOEnv
 
@@ -59,7 +58,8 @@ def walk(env: RabbitIOEnv, exact: bool) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write docs/rl_env.json and docs/rl_env.md")
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--quick", action="store_true",
                     help="scale 1.5, the 10 ms period, 2 steps (a smoke test: the page means nothing)")
     args = ap.parse_args(argv)
@@ -76,7 +76,8 @@ def main(argv=None) -> int:
             rows.append((scale, period, z, e))
             print(f"scale {scale} period {period * 1e3:4.0f} ms: zero {z['steps']:2d} steps "
                   f"loss {z['loss']:9.1f} ({z['reason']}); exact {e['steps']:2d} steps loss "
-                  f"{e['loss']:9.3f} ratio {e['loss'] / z['loss']:.2e} peak {e['peak']:.1f} max|a| {e['amax']:.2f} ({e['reason']})",
+                  f"{e['loss']:9.3f} ratio {e['loss'] / z['loss']:.2e} peak {e['peak']:.1f} max|a| {e['amax']:.2f} "
+                  f"({e['reason']})",
                   flush=True)
     page = Page("RabbitIO-v0: agent period and the held exact correction")
     page += [

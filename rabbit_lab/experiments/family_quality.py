@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -151,7 +150,8 @@ def section(page: Page, title: str, q: dict[str, Any], image: str | None = None)
     where = [f"`{name}` {n[name + ' where the oracle walks']}" for name in [q["policy"], *q["against"]]]
     where += [f"{label} {n[key.replace('_', '-') + ' where the oracle walks']}" for key, label in ADAPTIVE_LABELS
               if key in q]
-    page += ["", f"Counted from the rows: the oracle walks {n['oracle_walks']} of {n['plants']} plants; where it walks, "
+    page += ["", f"Counted from the rows: the oracle walks {n['oracle_walks']} of {n['plants']} plants; where it "
+                 "walks, "
              + ", ".join(where) + f", the original IO controller {n.get('io where the oracle walks', 'n/a')} and "
              f"the CLF-QP {n.get('clf-qp where the oracle walks', 'n/a')}.", ""]
     if image:
@@ -238,12 +238,14 @@ def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dic
         walked = [walk(g1, WalkConfig(scale=sc, controller=resolve(name).spec, steps=n50)).steps_completed
                   for sc in scales]
         ok = min(walked) >= n50
-        cells.append(f"{min(walked)} of {n50} (fewest)" + ("" if ok else f", falls at {scales[walked.index(min(walked))]:g}"))
+        cells.append(f"{min(walked)} of {n50} (fewest)" + ("" if ok else ", falls at "
+                                                                         f"{scales[walked.index(min(walked))]:g}"))
         rec["scales"] = dict(zip([str(sc) for sc in scales], walked))
         ok_all &= ok
         for title, setting in PAPER_TESTS[1:3]:
             sc, lim = setting
-            n = walk(g1, WalkConfig(scale=sc, controller=resolve(name, torque_limit=lim).spec, steps=n200)).steps_completed
+            n = walk(g1, WalkConfig(scale=sc, controller=resolve(name, torque_limit=lim).spec,
+                                    steps=n200)).steps_completed
             cells.append(f"{n}")
             rec[title] = n
             ok_all &= n >= n200
@@ -382,7 +384,7 @@ def build(lag: dict[str, Any], rig: dict[str, Any], images: tuple[str | None, st
              f"- {on('loss_ratio_exact_median', 'The loss median (<= 2)')}; "
              f"{on('peak_torque_ratio_oracle_p90', 'the peak p90 (<= 1.2)')}. Walking every plant the oracle walks, "
              "with and without the lag: " + (", ".join(n for n in verdicts if everywhere(n)) or "none") + ".",
-             f"- The paper's settings met in full by: "
+             "- The paper's settings met in full by: "
              + (", ".join(n for n, v in paper.items() if v["all_met"]) or "none") + ".",
              "- What each result is: the adaptive controllers estimate the plant online from the loop's own signals "
              "(one, two or eleven numbers); the learned controllers add a correction of the states alone (or, "
@@ -585,7 +587,8 @@ def main(argv=None) -> int:
     if args.from_json:
         n_first = (len(lag["rows"][0]["controllers"]) - len(lag.get("added_references", []))
                    - len(lag.get("added_against", [])))  # walked by the rl quality command itself
-        page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, assembled "
+        page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, "
+                    "assembled "
                     f"with `--from-json` ({n_first} controllers a plant, the two side by side on the 2 cores)"
                     + "".join(f", with {', '.join(f'`{n}`' for n in names)} {how} on the same plants and starts by "
                               f"`{flag}` (the oracle walked again, and checked to walk as saved)"

@@ -27,14 +27,14 @@ import sys
 import time
 from pathlib import Path
 
-
 FIGURES = ("fig2", "eigenvalues", "fig3", "fig4", "training", "correction", "gif")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=None, help="output directory")
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--only", default=",".join(FIGURES),
                     help=f"comma-separated subset of {','.join(FIGURES)}")
     ap.add_argument("--no-check", action="store_true",
@@ -52,8 +52,8 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rabbit_lab.plots import animate
     from rabbit_lab import paper
+    from rabbit_lab.plots import animate
     from rl.policy import load_policy
 
     out = Path(args.out)

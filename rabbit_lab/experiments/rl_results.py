@@ -43,14 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
-
-from rabbit_hzd.gait import load_gait
 from rabbit_hzd import RabbitModel
-from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import WalkConfig, walk
-from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
 from rabbit_lab.pages import Page, rerender
+from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
 from rabbit_lab.paper import Case, table_row
 from rl.policy import load_policy, shipped_policies
 
@@ -215,8 +214,8 @@ def untrained_table(lines, policies):
 
 
 def correction_table(lines, policies):
-    from rl.rabbit_env import exact_correction
     from rabbit_hzd import IOController
+    from rl.rabbit_env import exact_correction
 
     gait = load_gait("rl_trajectory1")
     ctl = IOController(gait)
@@ -333,14 +332,15 @@ LIMIT_LADDER = (45.0, 42.0, 40.0, 38.0, 36.0, 35.0)
 
 def limits_section(lines, policies) -> None:
     """Section 8: past the paper's limitation (issue 27's goal 2)."""
-    from rl.policy import experiment_policies, load_policy
     from rabbit_lab.controllers import resolve
+    from rl.policy import experiment_policies, load_policy
 
     gait = load_gait("rl_trajectory1")
     lines.section("10. Past the paper's limitation")
     lines += ["", "The paper's conclusion: training needs \"the original IO controller to work for a significant part "
               "of a walking step\". Two ways past it (issue 27):", "",
-              f"**The smallest torque limit** at scale 1 on `rl_trajectory1` at which a policy walks {STEPS} steps from "
+              f"**The smallest torque limit** at scale 1 on `rl_trajectory1` at which a policy walks {STEPS} steps "
+              "from "
               "x+ (the goal: 40 N m or less). `sat40` is an experiment policy (`rl/policies/experiments`): `sat45`'s "
               "recipe at 40 N m (`python -m rl train --recipe sat40 --seed 1`; seed 0's selected checkpoint walks "
               "the same 200 steps from x+ but only 2 of its 4 perturbed starts).", ""]
@@ -472,7 +472,8 @@ def scale_section(lines, policies, cur: Path) -> None:
                     **{k: cm[k] for k in ("loss_ratio_exact", "peak_torque_ratio_oracle", "added_torque_rel_error",
                                           "core_goals_met")}})
             print(t2.rows[-1]["cells"], flush=True)
-        lines += ["", f"Largest scale tried at which the re-boxed `scale3` walks and meets the goals: {fmt(largest, 'g')}"
+        lines += ["", "Largest scale tried at which the re-boxed `scale3` walks and meets the goals: "
+                      f"{fmt(largest, 'g')}"
                   " (the scales beyond 8 were not trained; the plant's scale is known to the box, as it is to every "
                   "specialist recipe, and a family of unknown scales is section 11's).", ""]
     lines.data["largest_scale"] = {"reboxed_largest": largest, **({"curriculum_seeds_met": met, "curriculum_seeds":
@@ -660,7 +661,8 @@ def family_recipe_section(lines, runs: Path) -> None:
                   "Peak torque against the oracle's over the plants each walks.", ""]
         t = lines.table(["policy (seed 0)", "walks (of the oracle's)", "peak / oracle, median", "largest"])
         for name, r in lc["policies"].items():
-            t.row([name, f"{r['walks']} of {r['oracle_walks']}", fmt(r["peak_median"], ".2f"), fmt(r["peak_max"], ".2f")],
+            t.row([name, f"{r['walks']} of {r['oracle_walks']}", fmt(r["peak_median"], ".2f"), fmt(r["peak_max"],
+                                                                                                   ".2f")],
                   {"policy": name, **r})
         lines.append("")
 
@@ -713,7 +715,7 @@ def training_table(lines, runs: Path, docs: Path):
             train_wall = st["wall_s"] - sum(e.get("eval_wall_s", 0.0) for e in evs)
             rate = st.get("steps", 0) / train_wall if train_wall > 0 else float("nan")
 
-            def when(f):
+            def when(f, st=st):
                 return [str(f['step']), f"{f['wall_s'] / 60:.1f}"] if f else [f"none in {st.get('steps')}", "—"]
 
             table.row([name, str(st['seed']), *when(fw), *when(fg), str(best.get('step', '—')), f"{rate:.0f}",
@@ -884,7 +886,8 @@ def recipe_text(page: Page) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--out", default=None, help="the Markdown page (default: DOCS/rl_results.md; its data goes "
                     "next to it as .json)")
     ap.add_argument("--render", action="store_true",

@@ -12,7 +12,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 CONTROLLERS = ("io", "oracle", "rl:scale1.5", "rl:scale3", "rl:sat45")
 SWEEP = ["--gait", "rl_trajectory1", "--controllers", ",".join(CONTROLLERS), "--scales", "1:4:0.25",
          "--torque-limits", "none,45,105,155", "--epsilons", "0.1", "--steps", "50", "--seeds", "3",
@@ -24,7 +23,8 @@ NAMES = {"io": "original IO", "oracle": "oracle", "rl:scale1.5": "RL-enhanced, p
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", default="2")
-    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper passes the repository's)")
+    ap.add_argument("--docs", default="docs", help="the results directory (default: ./docs; the scripts/ wrapper "
+                                                   "passes the repository's)")
     ap.add_argument("--ray", nargs="?", const="", default=None)
     ap.add_argument("--quick", action="store_true",
                     help="a grid of one scale, one limit, one seed and 1 step (a smoke test: the page means nothing)")
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
               "plant needs s u_IO).",
               "- The rows of `rl:NAME` are keyed by the policy's name: after a policy is re-shipped, "
               "delete the sweep file (this report was written from a fresh one).",
-              f"- 50 steps is shorter than the 200 of docs/rl_results.md: a cell that walks here can "
+              "- 50 steps is shorter than the 200 of docs/rl_results.md: a cell that walks here can "
               "still fall later.", ""]
     (docs / "robustness.md").write_text("\n".join(lines))
     print("wrote docs/robustness.md")
