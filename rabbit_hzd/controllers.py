@@ -239,8 +239,7 @@ class UserLaw:
             obj = load_entry_point(self.factory)
             if not callable(obj):
                 raise ControllerDefinitionError(f"controller {self.factory}: {type(obj).__name__} is not callable; "
-                                                "give a "
-                                      "factory(gait, params)")
+                                                "give a factory(gait, params)")
             return obj
         return self.factory
 
@@ -879,9 +878,8 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
                           stacklevel=2)
     elif isinstance(law, QpLaw) and found.base != "io":
         raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the adaptive IO controller (base "
-                                        f"{found.base!r}: its "
-                              f"correction is one of the plant divided by its estimated mass scale), not a model the "
-                              f"CLF-QP can read; use rl:{corr.policy}")
+                                        f"{found.base!r}: its correction is one of the plant divided by its "
+                                        f"estimated mass scale), not a model the CLF-QP can read; use rl:{corr.policy}")
     elif isinstance(model, EstimatedModel):
         model = EstimatedModel(replace(model.settings, period=found.correction.period))
     if isinstance(law, IOLaw) and law.epsilon is None:

@@ -441,18 +441,17 @@ def controller_rows() -> list[dict]:
 
     rows = [{"name": n, "description": d, "kind": "registered"} for n, d in REGISTRY.items()]
     rows += [{"name": n, "description": d, "kind": "pattern"} for n, d in TEMPLATES.items()]
-    from rl.policy import experiment_policies, load_policy, shipped_policies
+    from rl.policy import experiment_policies, read_card, shipped_policies
 
     for p in shipped_policies() + [q for q in experiment_policies() if q not in shipped_policies()]:
         try:
-            pol = load_policy(p)
+            kw = read_card(p)["env_kwargs"]  # the card only: listing does not load weights (or torch)
         except ValueError:
             continue
-        kw = pol.env_kwargs
         plant = kw.get("plant_family") or kw.get("plant") or f"scale {kw.get('scale', 1)}"
         rows.append({"name": f"rl:{p}", "kind": "policy",
                      "description": f"{'the shipped' if p in shipped_policies() else 'an experiment'} policy {p}: "
-                                    f"trained on gait {pol.gait}, base {pol.base}, "
+                                    f"trained on gait {kw.get('gait', 'nominal')}, base {kw.get('base', 'io')}, "
                                     f"law {kw.get('law', 'io')}, plant {plant}"})
     return rows
 

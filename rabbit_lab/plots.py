@@ -215,22 +215,21 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
     axes = axes[:, 0]
     artists = []
     for ax, it in zip(axes, items):
+        # the camera follows the hip: the axes are fixed (x relative to the hip) and the ground moves, so a frame
+        # redraws four artists, not the axes (see _write_gif)
         ax.set_aspect("equal")
-        hip0 = model.points(it.x[0, :7])[0, 0]
-        ax.set_xlim(hip0 - 0.5 * width, hip0 + 0.5 * width)
+        ax.set_xlim(-0.5 * width, 0.5 * width)
         ax.set_ylim(-0.08, 1.5)
         ax.set_yticks([0, 0.5, 1.0, 1.5])
         ax.set_ylabel("y [m]")
         ax.set_title(it.label, fontsize=9)
-        ground_x = np.arange(np.floor(it.x[:, 0].min()) - 2, np.ceil(it.x[:, 0].max()) + 3, 0.25)
-        ax.plot([ground_x[0], ground_x[-1]], [0, 0], color="k", lw=1)
-        for gx in ground_x:
-            ax.plot([gx, gx - 0.06], [0, -0.05], color="0.5", lw=0.6)
+        ax.plot([-width, width], [0, 0], color="k", lw=1)
+        hatch, = ax.plot([], [], color="0.5", lw=0.6)  # the ground's ticks (one NaN-broken line), moved per frame
         lines = stick_figure(ax, model, it.x[0], color=LEG_COLOURS[0], swing_color=LEG_COLOURS[1])
         text = ax.text(0.01, 0.95, "", transform=ax.transAxes, va="top", fontsize=8,
                        family="monospace")
-        artists.append((ax, it, lines, text))
-    axes[-1].set_xlabel("x [m]")
+        artists.append((ax, it, lines, text, hatch))
+    axes[-1].set_xlabel("x - x_hip [m] (the window follows the hip)")
     fig.legend(handles=[Line2D([], [], color="0.3", lw=2, label="stance leg"),
                         Line2D([], [], color="0.3", lw=2, ls="--", label="swing leg"),
                         Line2D([], [], color=LEG_COLOURS[0], lw=2, label="leg A"),
@@ -239,14 +238,18 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.05, 1, 0.95 if title else 1))
+    tick = 0.25  # ground tick spacing [m]
+    n_ticks = int(np.ceil(width / tick)) + 3
 
     def draw(i):
         out = []
-        for ax, it, lines, text in artists:
+        for _ax, it, lines, text, hatch in artists:
             tf = frame_t[i]
             k = int(np.clip(np.searchsorted(it.t, tf, side="right") - 1, 0, len(it.t) - 1))
             x = it.x[k]
             pts = model.points(x[:7])
+            x_hip = float(pts[0, 0])
+            pts = pts - np.array([[x_hip], [0.0]])
             hip, head, k1, f1, k2, f2 = pts.T
             step = int(it.phase[k])
             stance_c, swing_c = (LEG_COLOURS[step % 2], LEG_COLOURS[(step + 1) % 2])
@@ -255,19 +258,55 @@ def animate(runs: Any, model: RabbitModel | None = None, *, speed: float = 1.0, 
             lines[1].set_color(stance_c)
             lines[2].set_data([hip[0], k2[0], f2[0]], [hip[1], k2[1], f2[1]])
             lines[2].set_color(swing_c)
-            ax.set_xlim(hip[0] - 0.5 * width, hip[0] + 0.5 * width)
-            status = f"t = {tf:5.2f} s  step {step + 1}"
+            gx = (np.floor((x_hip - 0.5 * width) / tick) + np.arange(n_ticks)) * tick - x_hip
+            seg = np.full((n_ticks, 3, 2), np.nan)
+            seg[:, 0, 0], seg[:, 0, 1] = gx, 0.0
+            seg[:, 1, 0], seg[:, 1, 1] = gx - 0.06, -0.05
+            hatch.set_data(seg[:, :, 0].ravel(), seg[:, :, 1].ravel())
+            status = f"t = {tf:5.2f} s  step {step + 1}  x_hip = {x_hip:5.2f} m"
             if tf >= it.t[-1] and it.stop_reason:
                 status += f"\n{'fell' if it.fell else 'stopped'}: {it.stop_reason}"
             text.set_text(status)
-            out += lines + [text]
+            out += lines + [text, hatch]
         return out
 
     anim = FuncAnimation(fig, draw, frames=n_frames, interval=1000.0 / fps, blit=False)
     anim.n_frames = n_frames  # for callers and tests
+    anim.frame_artists = [a for _, _, lines, text, hatch in artists for a in (*lines, text, hatch)]
+    anim.draw_frame = draw
     if path is not None:
         save_animation(anim, path, fps=fps, dpi=dpi)
     return anim
+
+
+def _write_gif(anim, path, fps: int, dpi: int) -> None:
+    """Write an :func:`animate` animation as a GIF by blitting: the figure (axes, ticks, legend) is drawn once
+    without the moving artists, and each frame restores it and draws only those (the axes never change)."""
+    from PIL import Image
+
+    fig, moving = anim._fig, anim.frame_artists
+    old_dpi = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        for a in moving:
+            a.set_animated(True)
+        canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        frames = []
+        for i in range(anim.n_frames):
+            canvas.restore_region(background)
+            anim.draw_frame(i)
+            for a in moving:
+                fig.draw_artist(a)
+            rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+            frames.append(rgb.quantize(colors=255, method=Image.Quantize.FASTOCTREE))  # GIF's palette, fast
+    finally:
+        for a in moving:
+            a.set_animated(False)
+        fig.set_dpi(old_dpi)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    anim._draw_was_started = True  # rendered (matplotlib warns when an animation is dropped unrendered)
 
 
 def save_animation(anim, path, fps: int = 25, dpi: int = 80) -> None:
@@ -277,6 +316,9 @@ def save_animation(anim, path, fps: int = 25, dpi: int = 80) -> None:
     from matplotlib.animation import FFMpegWriter, PillowWriter
 
     path = Path(path)
+    if path.suffix.lower() == ".gif" and hasattr(anim, "frame_artists"):  # one of animate's: blitted
+        _write_gif(anim, path, fps=fps, dpi=dpi)
+        return
     if path.suffix.lower() == ".gif":
         writer = PillowWriter(fps=fps)
     elif path.suffix.lower() == ".mp4":

@@ -28,7 +28,7 @@ import numpy as np
 
 __all__ = ["Policy", "load_policy", "resolve_policy", "save_policy", "shipped_policies", "experiment_policies",
            "EXPERIMENT_DIR", "PolicyError", "POLICY_DIR",
-           "check_card"]
+           "check_card", "read_card"]
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 """Directory of the shipped policies."""
@@ -244,6 +244,36 @@ def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,
     return path
 
 
+def read_card(name: str) -> dict:
+    """The JSON card of a shipped or experiment policy, read without its weights (no torch import).
+
+    For listing and describing; :func:`load_policy` checks the card against the weights.
+
+    Raises
+    ------
+    PolicyError
+        An unknown name, a missing or invalid card.
+    """
+    if name in shipped_policies():
+        path = POLICY_DIR / f"{name}.json"
+    elif name in experiment_policies():
+        path = EXPERIMENT_DIR / f"{name}.json"
+    else:
+        raise PolicyError(f"no policy {name!r}: not a shipped name ({', '.join(shipped_policies()) or 'none'})")
+    return _card_of(path)
+
+
+def _card_of(card_path: Path) -> dict:
+    """A card file's JSON object, checked for its keys."""
+    try:
+        card = json.loads(card_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise PolicyError(f"card {card_path} is not valid JSON: {exc}") from None
+    if not isinstance(card, dict) or any(k not in card for k in _CARD_KEYS):
+        raise PolicyError(f"card {card_path} must be a JSON object with {', '.join(_CARD_KEYS)}")
+    return card
+
+
 def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
     """Load a shipped policy by name, or a policy file (``.pt`` with its ``.json`` card).
 
@@ -274,12 +304,7 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
     card_path = path.with_suffix(".json")
     if not card_path.exists():
         raise PolicyError(f"policy {path} has no card {card_path}")
-    try:
-        card = json.loads(card_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise PolicyError(f"card {card_path} is not valid JSON: {exc}") from None
-    if not isinstance(card, dict) or any(k not in card for k in _CARD_KEYS):
-        raise PolicyError(f"card {card_path} must be a JSON object with {', '.join(_CARD_KEYS)}")
+    card = _card_of(card_path)
     try:
         tensors = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for non-checkpoint files

@@ -264,7 +264,7 @@ TRAINING = [
 
 Each shipped policy is made by a named recipe, `rl.recipes.RECIPES[NAME]` (the setting, the
 reward, the DDPG settings, the budget, the walking evaluation and the checkpoint selection), and
-`rl.recipes.train_recipe` trains it (`python -m rl train --recipe NAME --seed S` from a shell).
+`rl.recipe_runs.train_recipe` trains it (`python -m rl train --recipe NAME --seed S` from a shell).
 The cell below trains the scale-1.5 recipe for 10 000 environment steps (about a minute on one
 core) when `RUN_TRAINING` is true; the test suite leaves it off and executes the rest. Set it (or
 the environment variable `RABBIT_NOTEBOOK_TRAIN=1`) to run it."""),
@@ -384,6 +384,92 @@ if sweep.exists():
     plot_sweep(read_rows(sweep, repair=False), title="steps walked of 50: IO and CLF-QP, nominal and true model")
 else:
     print(f"{sweep} is not there yet: python scripts/controllers_report.py writes it")"""),
+    ("md", """## Bring your own controller
+
+Any controller the package can run, yours included, is a factory `factory(gait, params)` at an import path
+`module:attribute`. It gets the Gait and the nominal `RabbitParams`, and returns one of two things:
+- a `FeedbackLaw`, a CasADi law that is compiled into the C loop like the built-in controllers;
+- a plain callable `u = c(t, x)` (14 states to 4 torques), which runs every control period and is held
+  in between.
+
+The same name then works everywhere: `walk`, `simulate --controller`, `sweep --controllers`, the Poincaré
+analysis and the family measure. Sweeps in worker processes import the controller by its path, so it
+lives in a module. In your project that is a file of your package. Here the notebook writes one into a
+scratch folder on `sys.path`.
+
+The example controller is the IO controller with a linear output feedback in place of the finite-time
+ψ_a: v = -k_p y - k_d ẏ, with a double pole at -1/ε (k_p = 1/ε², k_d = 2/ε, ε = 0.1 as for ψ_a)."""),
+    ("code", '''import sys, tempfile
+import numpy as np
+MY_LAWS = """
+import casadi as ca
+from rabbit_hzd import IOController
+from rabbit_hzd.feedback import FeedbackLaw
+
+class LinearIO(FeedbackLaw):
+    # IO linearization with v = -kp y - kd dy (a double pole at -1/epsilon) in place of psi_a
+    def __init__(self, gait, params, epsilon=0.1):
+        self.io = IOController(gait, model_params=params)  # the outputs and their Lie derivatives
+        self.kp, self.kd = 1.0 / epsilon**2, 2.0 / epsilon
+        self.n_params = self.io.n_params
+    def structure_key(self):
+        return f"linear-io-{self.kp:g}-{self.kd:g}/{self.io.structure_key()}"
+    def parameters(self):
+        return self.io.parameters()
+    def model_slice(self):
+        return self.io.model_slice()
+    def output_terms(self, x, p, w=None):
+        y, dy, *_ = self.io.terms(x, p)
+        return y, dy, -self.kp * y - self.kd * dy
+    def expression(self, x, p, w):
+        y, dy, Lf2y, LgLfy, _, _ = self.io.terms(x, p)
+        return ca.solve(LgLfy, -Lf2y - self.kp * y - self.kd * dy)
+
+def linear_io(gait, params):
+    return LinearIO(gait, params)
+"""
+home = Path(tempfile.mkdtemp(prefix="my_laws-"))
+(home / "my_laws.py").write_text(MY_LAWS)
+sys.path.insert(0, str(home))
+for name in ("io", "my_laws:linear_io"):
+    rep = walk(gait, WalkConfig(scale=1.2, steps=STEPS, controller=name))
+    print(f"{name:<18} scale 1.2: {rep.steps_completed} steps ({rep.result.stop_reason}), "
+          f"RMS ||y|| {rep.tracking_error_over(STEPS):.3g} rad, peak |u| {rep.peak_torque:.1f} N m")'''),
+    ("md", """### Measured against `io` by a sweep
+
+Both controllers walk the same grid of plants: mass and inertia scaled by 0.8 to 1.4 (the paper's IO
+controller falls at 1.5), 30 steps from five perturbed starts each (σ = 0.02 rad and rad/s). The sweep runs on
+two worker processes, which import `my_laws:linear_io` by its path. Read off where each controller stops
+walking: both have the same ε, so the difference is the feedback's form, not its speed."""),
+    ("code", """from rabbit_lab.sweep import make_grid, run_sweep, walk_rates
+SCALES = [1.0, 1.2] if QUICK else [0.8, 1.0, 1.1, 1.2, 1.3, 1.4]
+SEEDS, SWEEP_STEPS = (1, 2) if QUICK else (5, 30)
+NAMES = ["io", "my_laws:linear_io"]
+tasks = make_grid("rl_trajectory1", NAMES, SCALES, [None], [0.1], seeds=SEEDS, steps=SWEEP_STEPS, perturb=0.02)
+rows = run_sweep(tasks, workers=1 if QUICK else 2)
+for name, rate in walk_rates(rows).items():
+    print(f"{name:<18} walked {rate['walked']} of {rate['runs']} runs "
+          f"(95 % interval {rate['low']:.2f}-{rate['high']:.2f})")
+for s in SCALES:
+    walked = {c: sum(int(r["steps_walked"]) == SWEEP_STEPS for r in rows
+                     if float(r["scale"]) == s and r["controller"] == c) for c in NAMES}
+    print(f"scale {s:g}: " + ", ".join(f"{c} walked {k} of {SEEDS} starts" for c, k in walked.items()))"""),
+    ("md", """### Measured against `io` by the Poincaré map
+
+On the nominal plant, both controllers track the same periodic orbit. What differs is how fast they return
+to it after a perturbation: the spectrum of the Poincaré map's Jacobian at its fixed point, on the
+post-impact section. Both controllers enforce the same virtual constraints, so the eigenvalue of the hybrid
+zero dynamics (the dominant one) should be the same for both. The others belong to the transverse dynamics:
+ψ_a converges in finite time, and a linear law only exponentially."""),
+    ("code", """from poincare.rabbit import analyze_gait
+for name in ("io", "my_laws:linear_io"):
+    an, info = analyze_gait(gait, WalkConfig(controller=name), warmup_steps=2 if QUICK else 30)
+    if an is None:
+        print(f"{name}: no periodic orbit found ({info})")
+        continue
+    mags = np.sort(an.eigenvalue_magnitudes)[::-1]
+    print(f"{name:<18} |lambda| {', '.join(f'{m:.3g}' for m in mags[:4])} ... "
+          f"(dominant {an.dominant:.4f}, {'stable' if an.stable else 'unstable'})")"""),
 ]
 
 

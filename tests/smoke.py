@@ -81,13 +81,14 @@ def _names(folder: str) -> list[tuple[int, str]]:
 
 
 DRIVER = r"""
-import contextlib, io, json, os, runpy, sys, traceback
+import contextlib, io, json, os, runpy, sys, time, traceback
 rows = json.loads(sys.argv[1])
 results = []
 for script, args, cwd in rows:
     out, err = io.StringIO(), io.StringIO()
     old = (list(sys.argv), list(sys.path), os.getcwd(), dict(os.environ))
     code = 0
+    t0 = time.perf_counter()
     sys.argv = [script, *args]
     os.chdir(cwd)
     try:
@@ -108,7 +109,8 @@ for script, args, cwd in rows:
         os.chdir(old[2])
         os.environ.clear()
         os.environ.update(old[3])
-    results.append({"code": code, "out": out.getvalue(), "err": err.getvalue()})
+    results.append({"code": code, "out": out.getvalue(), "err": err.getvalue(),
+                    "seconds": time.perf_counter() - t0})
 print("SMOKE-RESULTS " + json.dumps(results))
 """
 

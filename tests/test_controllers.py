@@ -3,8 +3,6 @@ the registry, and a user's own law through walk, ClosedLoop, sweeps and the comm
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -39,6 +37,8 @@ from rabbit_hzd.controllers import (
 )
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.walking import WalkConfig, build_closed_loop, walk
+
+from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -229,8 +229,11 @@ def test_resolve_loads_a_policy_on_its_base():
     assert as_controller(c) is c and named_controller("io", torque_limit=45).torque_limit == 45
 
 
-def _cli(*args, cwd=ROOT):
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+def _cli(flag, module, *args):
+    """``python -m MODULE ARGS`` in this process (:func:`tests.conftest.run_cli`); the sweep's workers are
+    processes of their own, which import the user's module by its path."""
+    assert flag == "-m"
+    return run_cli(module, *args, cwd=ROOT)
 
 
 def test_the_command_lines_take_a_users_law(tmp_path):

@@ -85,8 +85,12 @@ def test_animation_is_real_time_follows_the_hip_and_writes_a_gif(runs, tmp_path)
     k = np.searchsorted(r.t, 1.0, side="right") - 1
     hip_x = r.x[k, 0]
     lo, hi = fig.axes[0].get_xlim()
-    assert (lo + hi) / 2 == pytest.approx(hip_x)
+    assert (lo + hi) / 2 == pytest.approx(0.0)  # the window is centred on the hip: the torso starts at x = 0
+    assert fig.axes[0].lines[2].get_xdata()[0] == pytest.approx(0.0)
+    ground = fig.axes[0].lines[1].get_xdata()  # the ground's ticks move back by the hip's x
+    assert np.nanmin(np.abs((ground[::3] + hip_x) / 0.25 - np.round((ground[::3] + hip_x) / 0.25))) < 1e-9
     texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any(f"x_hip = {hip_x:5.2f} m" in s for s in texts)
     assert any("fell: " + falls.result.stop_reason in s for s in texts)
     assert any(f"step {r.phase[k] + 1}" in s for s in texts)
     plt.close(fig)

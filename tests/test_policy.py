@@ -161,3 +161,11 @@ def test_a_card_whose_gait_file_is_on_another_machine_still_loads(tmp_path):
     (tmp_path / "p.json").write_text(json.dumps(card))
     with pytest.raises(PolicyError, match="p.json.*nosuchgait"):
         load_policy(tmp_path / "p.pt")
+
+
+def test_read_card_gives_the_card_of_load_policy_without_the_weights():
+    from rl.policy import read_card
+
+    assert read_card("scale3") == load_policy("scale3").card
+    with pytest.raises(PolicyError, match="no policy 'nosuch'"):
+        read_card("nosuch")

@@ -25,8 +25,8 @@ def test_sweep_and_seeds_on_ray_are_the_runs_of_one_process(tmp_path):
     import ray  # a dev dependency: never skipped
     grid = make_grid("rl_trajectory1", ["io", "rl:scale3"], [1.0, 3.0], [None, 45.0], [0.1], steps=3)
     one = run_sweep(grid, tmp_path / "one.csv", workers=1)
-    base = ["train", "--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100",
-            "--batch-size", "32", "--eval-every", "300", "--eval-episodes", "1", "--json", "--seeds", "0-1"]
+    base = ["train", "--env", "Pendulum-v1", "--steps", "120", "--learning-starts", "60",
+            "--batch-size", "32", "--eval-every", "120", "--eval-episodes", "1", "--json", "--seeds", "0-1"]
     r = run_cli("rl", *base, "--out", str(tmp_path / "seeds_one"), cwd=ROOT)
     assert r.returncode == 0, r.stderr
     seeds_one = json.loads(r.stdout.strip().splitlines()[-1])

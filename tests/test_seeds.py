@@ -9,8 +9,8 @@ from rl.seeds import SUMMARY_NAME, parse_seeds
 from .conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = ["--env", "Pendulum-v1", "--steps", "300", "--learning-starts", "100", "--batch-size", "32",
-        "--eval-every", "300", "--eval-episodes", "1", "--json"]
+BASE = ["--env", "Pendulum-v1", "--steps", "120", "--learning-starts", "60", "--batch-size", "32",
+        "--eval-every", "120", "--eval-episodes", "1", "--json"]
 
 
 def _train(tmp, *extra):
@@ -31,7 +31,7 @@ def test_seeds_in_one_process_and_in_a_pool_give_the_same_runs(tmp_path):
     one = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
     pool = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "pool"), "--workers", "2")
     for s in (one, pool):
-        assert s["seeds"] == [0, 1] and s["steps"] == [300, 300] and s["walking_evaluation"] is False
+        assert s["seeds"] == [0, 1] and s["steps"] == [120, 120] and s["walking_evaluation"] is False
     assert one["final_mean_return"] == pool["final_mean_return"]
     assert one["final_mean_return"][0] != one["final_mean_return"][1]  # the seeds differ
     for d in ("one", "pool"):

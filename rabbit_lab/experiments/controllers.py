@@ -67,6 +67,13 @@ def _is_contact(label: str, plain: bool = False) -> bool:
                                                                         or label in EXACT_MODEL))
 
 
+def _is_oracle(label: str) -> bool:
+    """True for a row whose controller uses the plant's own model."""
+    from rabbit_hzd.controllers import PlantModel
+
+    return isinstance(_parts(label).model, PlantModel)
+
+
 def _is_rl_qp(label: str) -> bool:
     """True for the RL-enhanced CLF-QP (a policy read as the QP's model)."""
     from rabbit_hzd.controllers import PolicyCorrection
@@ -445,7 +452,7 @@ def contact_section(page: Page, rows: list[dict], steps: int) -> None:
     labels = [f"{m[0]:g} / {m[1]:g}" if m else "off" for m in measured]
     t = page.table(["gait", "plant", "scale", "limit", "controller", *labels])
     walked = {lab: 0 for lab, m in zip(labels, measured) if m}  # oracle cases walking every step, per margin
-    n_oracle = sum(c[4].endswith("oracle") for c in cases)
+    n_oracle = sum(_is_oracle(c[4]) for c in cases)
     for c in cases:
         cells = []
         for lab, margins in zip(labels, [list(m) for m in measured]):
@@ -453,7 +460,7 @@ def contact_section(page: Page, rows: list[dict], steps: int) -> None:
                                          r["controller"]) == c and r["contact"] == margins)
             cells.append(f"{r['steps_completed']} {r['stop_reason']}"
                          + (f" ({r['qp_contact_dropped']})" if margins else ""))
-            if margins and c[4].endswith("oracle") and r["steps_completed"] == steps:
+            if margins and _is_oracle(c[4]) and r["steps_completed"] == steps:
                 walked[lab] += 1
         t.row([c[0], c[1] or "-", f"{c[2]:g}", str(c[3] or "none"), c[4], *cells], {"case": list(c)})
     most = max(walked.values(), default=0)

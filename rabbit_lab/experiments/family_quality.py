@@ -227,16 +227,16 @@ def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dic
     g1, g2 = load_gait("rl_trajectory1"), load_gait("rl_trajectory2")
     oracle2 = walk(g2, WalkConfig(scale=3.0, controller=resolve("oracle").spec, steps=n200))
     out = {}
+    loaded: dict = {}  # each policy loaded once
     for name in names:
         cells, ok_all, rec = [], True, {}
         try:
-            resolve(name)
+            spec = resolve(name, policies=loaded).spec
         except ValueError as exc:  # e.g. a policy of a saved JSON that is not shipped
             t.row([name, *["not loadable"] * len(PAPER_TESTS), "—"], {"name": name, "error": str(exc)})
             continue
         scales = [1.0 + 0.5 * k for k in range(7)]
-        walked = [walk(g1, WalkConfig(scale=sc, controller=resolve(name).spec, steps=n50)).steps_completed
-                  for sc in scales]
+        walked = [walk(g1, WalkConfig(scale=sc, controller=spec, steps=n50)).steps_completed for sc in scales]
         ok = min(walked) >= n50
         cells.append(f"{min(walked)} of {n50} (fewest)" + ("" if ok else ", falls at "
                                                                          f"{scales[walked.index(min(walked))]:g}"))
@@ -244,12 +244,12 @@ def paper_tests(page: Page, names: list[str], steps: int = 200) -> dict[str, dic
         ok_all &= ok
         for title, setting in PAPER_TESTS[1:3]:
             sc, lim = setting
-            n = walk(g1, WalkConfig(scale=sc, controller=resolve(name, torque_limit=lim).spec,
+            n = walk(g1, WalkConfig(scale=sc, controller=resolve(name, torque_limit=lim, policies=loaded).spec,
                                     steps=n200)).steps_completed
             cells.append(f"{n}")
             rec[title] = n
             ok_all &= n >= n200
-        r2 = walk(g2, WalkConfig(scale=3.0, controller=resolve(name).spec, steps=n200))
+        r2 = walk(g2, WalkConfig(scale=3.0, controller=spec, steps=n200))
         ratio = r2.peak_torque / oracle2.peak_torque if r2.steps_completed >= n200 else None
         cells.append(f"{r2.steps_completed}, peak {_f(ratio)} x")
         rec["trajectory2"] = {"steps": r2.steps_completed, "peak_ratio_oracle": ratio}
