@@ -15,6 +15,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -146,9 +147,10 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
     try:
         if spec is None:
             spec = controller_of_args(args)
+        engine = getattr(args, "engine", "rigid")
         cfg = WalkConfig(plant=parse_plant(args.plant, scale=args.scale), controller=spec, steps=args.steps,
-                         dt=args.dt,
-                         method=args.method, rtol=rtol, atol=rtol * 1e-2)
+                         dt=args.dt, method=args.method, rtol=rtol, atol=rtol * 1e-2, engine=engine,
+                         **engine_settings(getattr(args, "contact", None), getattr(args, "sensing", None), engine))
     except ValueError as exc:
         print(f"error: {cli_names(str(exc))}", file=sys.stderr)
         return 2
@@ -180,9 +182,12 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
     except GaitInconsistentError as exc:
         print(f"error: {str(exc).replace('check=False / --no-check', '--no-check')}", file=sys.stderr)
         return 2
+    except ImportError as exc:  # the MuJoCo engine without its extra
+        print(f"error: --engine {cfg.engine}: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - t0
     r = rep.result
-    summary = {"gait": gait.name, **rep.summary(), "wall_seconds": wall,
+    summary = {"gait": gait.name, **rep.summary(), "engine": cfg.engine, "wall_seconds": wall,
                "policy": source or None, "perturb": args.perturb,
                "seed": args.seed if args.perturb is not None else None}
     if args.output:  # a .npz name (checked above): the path numpy writes
@@ -327,12 +332,57 @@ def add_simulate_arguments(s: argparse.ArgumentParser, controllers=NAMES,
                    "8(5,3) (high accuracy; with --rtol)")
     s.add_argument("--rtol", type=float, default=None,
                    help="relative tolerance of the adaptive methods (atol = rtol/100; default 1e-8)")
+    s.add_argument("--engine", choices=["rigid", "mujoco"], default="rigid",
+                   help="the plant's engine: the package's rigid hybrid model (default) or MuJoCo's compliant "
+                   "contact (the mujoco extra)")
+    s.add_argument("--contact", metavar="KEY=VALUE,...",
+                   help="with --engine mujoco: MujocoContact fields (time_constant, damping_ratio, mu, foot_radius, "
+                   "timestep, integrator)")
+    s.add_argument("--sensing", metavar="KEY=VALUE,...",
+                   help="with --engine mujoco: MujocoSensing fields (control_period, delay, encoder_noise, "
+                   "imu_noise, seed, touchdown_hold, ...)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("-o", "--output", help="save t, x, u, impact_times, ... as a .npz file (a name without a "
                    "suffix gets .npz)")
     s.add_argument("--plot", help="PNG of ||y|| and the torques")
     s.add_argument("--steps-shown", type=positive_int, default=HEADLINE_STEPS_SHOWN,
                    help="steps shown in --plot's torque panels (default 10, the paper's)")
+
+
+def _key_values(flag: str, text: str, cls) -> Any:
+    """``KEY=VALUE,...`` into ``cls`` (numbers where they parse, else text), naming a bad field."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        key, eq, value = part.partition("=")
+        key = key.strip()
+        if not eq or key not in fields:
+            raise ValueError(f"{flag} {part!r}: give KEY=VALUE with KEY one of {', '.join(sorted(fields))}")
+        v: Any = value.strip()
+        try:
+            v = int(v) if key in ("delay", "seed") else float(v)
+        except ValueError:
+            if key != "integrator":
+                raise ValueError(f"{flag} {key}={value}: give a number") from None
+        values[key] = v
+    return cls(**values)
+
+
+def engine_settings(contact: str | None, sensing: str | None, engine: str) -> dict:
+    """``WalkConfig``'s ``contact`` and ``sensing`` from ``--contact`` and ``--sensing``."""
+    from .mujoco_plant import MujocoContact
+    from .mujoco_sim import MujocoSensing
+
+    if engine != "mujoco" and (contact or sensing):
+        raise ValueError("--contact and --sensing are the MuJoCo engine's: add --engine mujoco")
+    out = {}
+    if contact:
+        out["contact"] = _key_values("--contact", contact, MujocoContact)
+    if sensing:
+        out["sensing"] = _key_values("--sensing", sensing, MujocoSensing)
+    return out
 
 
 def add_cache_arguments(c: argparse.ArgumentParser) -> None:

@@ -55,7 +55,7 @@ STOP_REASONS = (
     "max_steps", "max_time", "step_timeout", "non_finite_state", "hip_too_low", "torso_limit",
     "stance_foot_pulling", "friction_cone", "swing_foot_scuff", "inadmissible_impact",
     "evaluation_error", "out_of_memory", "non_finite_torque", "numerical_divergence",
-    "step_size_underflow", "episode_end", "qp_failed",
+    "step_size_underflow", "episode_end", "qp_failed", "foot_slip", "foot_lift",
 )
 """Every value :attr:`SimulationResult.stop_reason` can take."""
 

@@ -37,6 +37,8 @@ from .controllers import HeldCorrection as _HeldCorrection
 from .feedback import FeedbackLaw, HeldTorque
 from .gait import Gait
 from .model import RabbitModel
+from .mujoco_plant import MujocoContact, MujocoPlant
+from .mujoco_sim import MujocoSensing, run_mujoco
 from .params import RabbitParams
 from .plant import PlantSpec
 from .simulator import SimulationResult, Simulator, Stepper
@@ -44,7 +46,7 @@ from .stance_field import METHODS
 
 __all__ = ["Controller", "WalkConfig", "WalkReport", "ClosedLoop",
            "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
-           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS"]
+           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS", "ENGINES"]
 
 CONSISTENCY_TOL = 1e-6
 """Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
@@ -53,6 +55,9 @@ CONSISTENCY_TOL = 1e-6
 class GaitInconsistentError(ValueError):
     """A gait fails the cheap consistency checks run before simulating it."""
 
+
+ENGINES = ("rigid", "mujoco")
+"""The engines a walk can run on (:attr:`WalkConfig.engine`)."""
 
 MAX_WALK_STEPS = 100_000
 """Most steps of one walk (a step lasts about 0.5 s: 100 000 are about 14 hours)."""
@@ -154,6 +159,15 @@ class WalkConfig:
     plant: PlantSpec = field(default_factory=PlantSpec)
     """How the plant differs from the gait's model (:class:`~rabbit_hzd.plant.PlantSpec`); its
     ``scale`` and ``WalkConfig.scale`` are one number (give it in either)."""
+    engine: str = "rigid"
+    """The engine that simulates the plant: 'rigid' (the package's hybrid model) or 'mujoco' (MuJoCo's
+    compliant contact, :mod:`rabbit_hzd.mujoco_sim`; the ``mujoco`` extra)."""
+    contact: MujocoContact | None = None
+    """MuJoCo's contact, foot and physics step (None: :class:`~rabbit_hzd.mujoco_plant.MujocoContact`'s
+    defaults); the MuJoCo engine only."""
+    sensing: MujocoSensing | None = None
+    """How the controller samples the MuJoCo plant (None: every 1 ms, no delay, no noise); the MuJoCo
+    engine only."""
 
     def __post_init__(self) -> None:
         try:
@@ -189,6 +203,15 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.dt = {self.dt:g} s is too coarse for the controller's epsilon = "
                              f"{eps:g} s (psi_a acts on the time scale epsilon): use "
                              f"WalkConfig.dt <= epsilon/4 = {eps / 4:g} s")
+        if self.engine not in ENGINES:
+            raise ValueError(f"WalkConfig.engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.engine != "mujoco" and (self.contact is not None or self.sensing is not None):
+            raise ValueError("WalkConfig.contact and WalkConfig.sensing are the MuJoCo engine's: give "
+                             "engine='mujoco' with them")
+        if self.contact is not None and not isinstance(self.contact, MujocoContact):
+            raise ValueError(f"WalkConfig.contact must be a MujocoContact, got {self.contact!r}")
+        if self.sensing is not None and not isinstance(self.sensing, MujocoSensing):
+            raise ValueError(f"WalkConfig.sensing must be a MujocoSensing, got {self.sensing!r}")
         if int(self.record_every) != self.record_every or self.record_every < 1:
             raise ValueError(f"WalkConfig.record_every must be a positive integer, got {self.record_every!r}")
         lag = self.plant.actuator_lag
@@ -435,11 +458,41 @@ class ClosedLoop:
         """
         x0 = self.gait.x_plus if x0 is None else x0
         steps = self.config.steps if steps is None else steps
+        if self.config.engine == "mujoco":
+            return self._run_mujoco(x0, steps, **kwargs)
         kw = {"record_every": self.config.record_every, **self.run_kwargs(), **kwargs}
         res = self.simulator.run(x0, max_steps=steps, **kw)
         if isinstance(kw.get("hold"), ClfQpSampler):
             res.stats["qp"] = kw["hold"].stats
         return res
+
+    @cached_property
+    def mujoco_plant(self) -> MujocoPlant:
+        """The plant as a MuJoCo model (its parameters, its actuator lag, ``config.contact``)."""
+        return MujocoPlant(self.plant.params, self.config.plant.actuator_lag, self.config.contact)
+
+    def _run_mujoco(self, x0, steps: int, **kwargs) -> SimulationResult:
+        """:meth:`run` on the MuJoCo engine: the same law and held inputs, sampled every
+        ``config.sensing.control_period`` (:func:`rabbit_hzd.mujoco_sim.run_mujoco`)."""
+        spec = self.config.controller
+        law = self.simulator.law
+        kw = self.run_kwargs()
+        if isinstance(law, ClfQpLaw):  # the compiled sampler lives in the rigid loop: sample the QP from Python
+            if law.correction:
+                raise ValueError(f"{spec.name}: the RL-enhanced CLF-QP (a policy as the QP's model) runs in the "
+                                 "rigid engine's compiled loop only, not yet on MuJoCo")
+            assert self.qp is not None and spec.clf is not None
+            mu = self.plant.params.mu if self.config.contact is None or self.config.contact.mu is None \
+                else self.config.contact.mu
+            kw = {"torque_limit": kw["torque_limit"], "hold": self.qp.sampler(kw["torque_limit"], mu),
+                  "control_period": spec.clf.period}
+            law = HeldTorque()
+        unknown = set(kwargs) - {"record_every"}
+        if unknown:
+            raise ValueError(f"ClosedLoop.run on MuJoCo takes record_every only, not {', '.join(sorted(unknown))}")
+        return run_mujoco(self.mujoco_plant, law, x0, max_steps=steps, torque_limit=kw.get("torque_limit"),
+                          hold=kw.get("hold"), hold_period=kw.get("control_period"), sensing=self.config.sensing,
+                          record_every=kwargs.get("record_every", self.config.record_every))
 
     def start(self, x0=None, **kwargs) -> Stepper:
         """A :class:`~rabbit_hzd.simulator.Stepper` of this loop at ``x0`` (default x+) with the
