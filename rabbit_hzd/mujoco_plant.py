@@ -57,9 +57,12 @@ def import_mujoco():
 class MujocoContact:
     """The MuJoCo engine's contact, foot and physics-step settings."""
 
-    time_constant: float = 0.002
+    time_constant: float = 0.001
     """Contact time constant [s] (MuJoCo's solref[0]): the stiffness, as the time a penetration takes to
-    recover; shorter is stiffer and needs a shorter ``timestep``."""
+    recover; shorter is stiffer and needs a shorter ``timestep``. The default and ``damping_ratio``'s: of
+    1, 2 and 4 ms with ratios 1, 3, 5 and 10 (IO on the nominal gait, 10 steps), 1 ms with 5 gave a mean step
+    of 0.5075 s against the rigid engine's 0.5065 s and a peak torque of 20.3 N m against 20.1 (2 ms: 0.5149 s;
+    4 ms: 0.52-0.53 s and 53-56 N m; ratio 1 at 1 ms: 149 N m, the foot bouncing)."""
     damping_ratio: float = 5.0
     """Contact damping ratio (solref[1]): 1 is critical; an overdamped contact (4-10) keeps the foot from
     bouncing at touchdown."""
