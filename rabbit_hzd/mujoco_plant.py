@@ -104,6 +104,10 @@ class MujocoContact:
             raise ValueError(f"MujocoContact.integrator must be one of Euler, implicitfast, implicit, RK4, got "
                              f"{self.integrator!r}")
 
+    def friction(self, params: RabbitParams) -> float:
+        """The friction coefficient of foot and floor: ``mu``, or the plant's."""
+        return float(params.mu if self.mu is None else self.mu)
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MujocoContact:
         """Build from a mapping, naming unknown keys."""
@@ -136,7 +140,7 @@ def mjcf(params: RabbitParams, actuator_lag: float = 0.0, contact: MujocoContact
     """
     c = contact or MujocoContact()
     p = params
-    mu = p.mu if c.mu is None else c.mu
+    mu = c.friction(p)
     r = c.foot_radius
     arm = p.gear_ratio ** 2 * p.rotor_inertia if p.rotor_inertia_on else 0.0
     joint = f'damping="{_f(p.joint_damping)}" armature="{_f(arm)}" limited="false"'
@@ -286,13 +290,14 @@ class MujocoPlant:
         vel = jac @ d.qvel
         return np.array([pos[0], pos[2]]), np.array([vel[0], vel[2]])
 
-    def get_state(self, d, stance: int) -> np.ndarray:
+    def get_state(self, d, stance: int, foot: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The package's state (14, stance-foot frame: (x, y) the hip minus the stance foot point, their
-        rates the hip's minus the foot's) of ``d`` with ``stance`` (0: A, 1: B) the stance leg."""
+        rates the hip's minus the foot's) of ``d`` with ``stance`` (0: A, 1: B) the stance leg (``foot``:
+        the stance foot's :meth:`foot`, when the caller has it)."""
         perm = permutation(stance)
         q = np.asarray(d.qpos)[perm].copy()
         dq = np.asarray(d.qvel)[perm].copy()
-        pos, vel = self.foot(d, stance)
+        pos, vel = self.foot(d, stance) if foot is None else foot
         q[0] -= pos[0]
         q[1] -= pos[1]
         dq[0] -= vel[0]

@@ -30,7 +30,7 @@ from .mujoco_plant import MujocoPlant, actuator_order, import_mujoco
 from .simulator import SimulationResult
 from .stance_field import FailureLimits
 
-__all__ = ["MujocoSensing", "run_mujoco", "law_function"]
+__all__ = ["MujocoSensing", "run_mujoco", "law_function", "check_mujoco_sampling"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,17 @@ class MujocoSensing:
                              f"{self.touchdown_height!r}")
 
 
+def check_mujoco_sampling(sensing: MujocoSensing, contact) -> int:
+    """The physics steps per control sample; a ValueError naming both fields unless the control period is a
+    whole multiple of the physics step."""
+    ts = contact.timestep
+    n_sub = int(round(sensing.control_period / ts))
+    if n_sub < 1 or abs(n_sub * ts - sensing.control_period) > 1e-9 * sensing.control_period + 1e-15:
+        raise ValueError(f"MujocoSensing.control_period {sensing.control_period:g} s must be a whole multiple of "
+                         f"the physics step MujocoContact.timestep {ts:g} s")
+    return n_sub
+
+
 def law_function(law) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """``u(x, w)``: a FeedbackLaw's commanded torque (before saturation) as a numeric function of the state
     and the held inputs (its parameters fixed), compiled once by CasADi's SX virtual machine."""
@@ -112,30 +123,27 @@ def _foot_force(plant: MujocoPlant, d, leg: int) -> np.ndarray:
 def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit: float | None = None,
                hold: Callable | None = None, hold_period: float | None = None,
                sensing: MujocoSensing | None = None, limits: FailureLimits | None = None,
-               record_every: int = 1) -> SimulationResult:
+               record_every: int = 1, law_fn: Callable | None = None) -> SimulationResult:
     """Walk ``plant`` under ``law`` (with ``hold`` sampled every ``hold_period``) from the package's state
     ``x0`` (stance-foot frame, leg A the stance leg, the stance foot at the origin).
 
     Returns a :class:`~rabbit_hzd.simulator.SimulationResult` like the rigid simulator's: ``x`` with the
     hip's x in world coordinates and y above the stance foot, ``u`` the torques commanded to the motors
     (after saturation; with a lag the motors' own follow them), ``lam`` the floor's force on the stance foot,
-    ``impulses`` the change of the new stance foot's floor force over the touchdown hold times that hold
-    (an impulse estimate), and the stop reason.
+    ``impulses`` the floor's force on the new stance foot integrated over the touchdown hold (the impact's
+    impulse, sampled at the control period), and the stop reason. ``law_fn``: ``law``'s
+    :func:`law_function`, when the caller keeps it across runs.
     """
     mujoco = import_mujoco()
     s = sensing or MujocoSensing()
     lim = limits or FailureLimits()
-    ts = plant.contact.timestep
-    n_sub = int(round(s.control_period / ts))
-    if n_sub < 1 or abs(n_sub * ts - s.control_period) > 1e-9 * s.control_period + 1e-15:
-        raise ValueError(f"MujocoSensing.control_period {s.control_period:g} s must be a whole multiple of the "
-                         f"physics step MujocoContact.timestep {ts:g} s")
+    n_sub = check_mujoco_sampling(s, plant.contact)
     if hold is not None and not (hold_period and hold_period > 0):
         raise ValueError("hold_period (the sampling period of hold, in seconds) is required with hold=")
     if hold is None and law.n_hold:
         raise ValueError(f"{type(law).__name__} takes {law.n_hold} held inputs: pass hold=(t, x) -> w")
     period = float(hold_period) if hold_period else 0.0
-    u_of = law_function(law)
+    u_of = law_function(law) if law_fn is None else law_fn
     m = plant.model
     d = plant.data()
     x0 = np.asarray(x0, float)
@@ -143,7 +151,6 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
         raise ValueError("x0 must be 14 finite numbers (the package's state)")
     plant.set_state(d, x0, 0)
     rng = np.random.default_rng(s.seed)
-    noise = np.zeros(14)
     noise_sd = np.r_[0, 0, [s.encoder_noise] * 4, s.imu_noise, 0, 0, [10 * s.encoder_noise] * 4, 10 * s.imu_noise]
     limit = np.inf if torque_limit is None else float(torque_limit)
 
@@ -151,18 +158,18 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
     t = 0.0
     steps = 0
     step_start = 0.0
-    foot0 = plant.foot(d, stance)[0]
+    feet = (plant.foot(d, 0), plant.foot(d, 1))  # each foot's (position, velocity), once per sample
+    foot0 = feet[stance][0]
     w = law.default_hold()
     next_hold = 0.0
     hold_until = -1.0
     buf: deque = deque(maxlen=s.delay + 1)
     u_cmd = np.zeros(4)
+    order = actuator_order(stance)
     rec_t, rec_x, rec_u, rec_lam, rec_phase, rec_foot = [], [], [], [], [], []
     impact_t, pre, post, impulses = [], [], [], []
     reason, detail = "max_steps", ""
     n_calls = 0
-    first = True
-    t_end_cap = s.step_timeout * (max_steps + 1)
 
     def record(x_loc, stance_x):
         xw = x_loc.copy()
@@ -174,14 +181,16 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
         rec_phase.append(steps)
         rec_foot.append(stance_x)
 
-    while steps < max_steps:
-        x = plant.get_state(d, stance)
-        foot_pos = plant.foot(d, stance)[0]
+    while True:
+        x = plant.get_state(d, stance, feet[stance])
+        foot_pos = feet[stance][0]
         if not np.all(np.isfinite(x)):
             reason, detail = "non_finite_state", f"t = {t:.4f} s"
             break
-        if n_calls % record_every == 0:
+        if n_calls % record_every == 0 or steps >= max_steps:
             record(x, foot_pos[0])
+        if steps >= max_steps:
+            break
         # the stops
         if x[1] < lim.hip_min:
             reason, detail = "hip_too_low", f"hip {x[1]:.3f} m above the stance foot at t = {t:.3f} s"
@@ -196,13 +205,12 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
         if foot_pos[1] > s.lift_height:
             reason, detail = "foot_lift", f"the stance foot rose to {foot_pos[1]:.4f} m at t = {t:.3f} s"
             break
-        if t - step_start > s.step_timeout or t > t_end_cap:
+        if t - step_start > s.step_timeout:
             reason, detail = "step_timeout", f"step {steps + 1} lasted over {s.step_timeout:g} s"
             break
         # the controller's sample
-        if s.encoder_noise or s.imu_noise:
-            noise = rng.normal(size=14) * noise_sd
-        buf.append(x + noise)
+        seen_now = x + rng.normal(size=14) * noise_sd if s.encoder_noise or s.imu_noise else x
+        buf.append(seen_now)
         seen = buf[0]
         if t >= hold_until:
             if hold is not None and t >= next_hold - 1e-12:
@@ -216,37 +224,32 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
                 reason, detail = "non_finite_torque", f"t = {t:.4f} s"
                 break
         ctrl = np.zeros(4)
-        ctrl[actuator_order(stance)] = u_cmd
+        ctrl[order] = u_cmd
         d.ctrl[:] = ctrl
-        if first and plant.actuator_lag > 0:
+        if n_calls == 0 and plant.actuator_lag > 0:
             d.act[:] = ctrl  # the motors start at the first command (as the rigid simulator's)
-        first = False
         mujoco.mj_step(m, d, n_sub)
         t += s.control_period
         n_calls += 1
+        feet = (plant.foot(d, 0), plant.foot(d, 1))
         # touchdown: the swing foot's point at the floor, descending, ahead, the step old enough
         swing = 1 - stance
-        sw_pos, sw_vel = plant.foot(d, swing)
-        st_pos = plant.foot(d, stance)[0]
+        (sw_pos, sw_vel), st_pos = feet[swing], feet[stance][0]
         if (sw_pos[1] <= s.touchdown_height and sw_vel[1] < 0 and sw_pos[0] > st_pos[0]
                 and t - step_start >= s.min_step_time):
-            x_minus = plant.get_state(d, stance)
+            pre.append(plant.get_state(d, stance, feet[stance]))
             stance = swing
+            order = actuator_order(stance)
             steps += 1
             step_start = t
             foot0 = sw_pos
             hold_until = t + s.touchdown_hold
             next_hold = t  # the held inputs are sampled afresh after the touchdown hold
-            x_plus = plant.get_state(d, stance)
+            post.append(plant.get_state(d, stance, feet[stance]))
             impact_t.append(t)
-            pre.append(x_minus)
-            post.append(x_plus)
             impulses.append(np.zeros(2))  # the floor's force on the new stance foot over the touchdown hold
         elif impulses and t <= hold_until + 1e-12:
             impulses[-1] = impulses[-1] + _foot_force(plant, d, stance) * s.control_period
-    x = plant.get_state(d, stance)
-    if reason == "max_steps" and np.all(np.isfinite(x)):
-        record(x, plant.foot(d, stance)[0][0])
     stats = {"engine": "mujoco", "control_samples": n_calls, "physics_steps": n_calls * n_sub}
 
     def arr(v, shape):

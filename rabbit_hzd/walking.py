@@ -38,7 +38,7 @@ from .feedback import FeedbackLaw, HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .mujoco_plant import MujocoContact, MujocoPlant
-from .mujoco_sim import MujocoSensing, run_mujoco
+from .mujoco_sim import MujocoSensing, check_mujoco_sampling, law_function, run_mujoco
 from .params import RabbitParams
 from .plant import PlantSpec
 from .simulator import SimulationResult, Simulator, Stepper
@@ -212,6 +212,11 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.contact must be a MujocoContact, got {self.contact!r}")
         if self.sensing is not None and not isinstance(self.sensing, MujocoSensing):
             raise ValueError(f"WalkConfig.sensing must be a MujocoSensing, got {self.sensing!r}")
+        if self.engine == "mujoco":
+            check_mujoco_sampling(self.sensing or MujocoSensing(), self.contact or MujocoContact())
+            if self.controller.is_qp and self.controller.correction is not None:
+                raise ValueError(f"WalkConfig.controller {self.controller.name}: the RL-enhanced CLF-QP (a policy "
+                                 "as the QP's model) runs in the rigid engine's compiled loop only, not yet on MuJoCo")
         if int(self.record_every) != self.record_every or self.record_every < 1:
             raise ValueError(f"WalkConfig.record_every must be a positive integer, got {self.record_every!r}")
         lag = self.plant.actuator_lag
@@ -471,28 +476,32 @@ class ClosedLoop:
         """The plant as a MuJoCo model (its parameters, its actuator lag, ``config.contact``)."""
         return MujocoPlant(self.plant.params, self.config.plant.actuator_lag, self.config.contact)
 
+    @cached_property
+    def _mujoco_law(self) -> tuple[FeedbackLaw, Callable]:
+        """The law run on MuJoCo (the loop's, or a held torque for the compiled CLF-QP, sampled from Python
+        there) and its numeric function, built once per loop."""
+        law = self.simulator.law
+        if isinstance(law, ClfQpLaw):  # (not the RL-enhanced one: WalkConfig refuses it on MuJoCo)
+            law = HeldTorque()
+        return law, law_function(law)
+
     def _run_mujoco(self, x0, steps: int, **kwargs) -> SimulationResult:
         """:meth:`run` on the MuJoCo engine: the same law and held inputs, sampled every
         ``config.sensing.control_period`` (:func:`rabbit_hzd.mujoco_sim.run_mujoco`)."""
-        spec = self.config.controller
-        law = self.simulator.law
-        kw = self.run_kwargs()
-        if isinstance(law, ClfQpLaw):  # the compiled sampler lives in the rigid loop: sample the QP from Python
-            if law.correction:
-                raise ValueError(f"{spec.name}: the RL-enhanced CLF-QP (a policy as the QP's model) runs in the "
-                                 "rigid engine's compiled loop only, not yet on MuJoCo")
-            assert self.qp is not None and spec.clf is not None
-            mu = self.plant.params.mu if self.config.contact is None or self.config.contact.mu is None \
-                else self.config.contact.mu
-            kw = {"torque_limit": kw["torque_limit"], "hold": self.qp.sampler(kw["torque_limit"], mu),
-                  "control_period": spec.clf.period}
-            law = HeldTorque()
         unknown = set(kwargs) - {"record_every"}
         if unknown:
             raise ValueError(f"ClosedLoop.run on MuJoCo takes record_every only, not {', '.join(sorted(unknown))}")
+        spec = self.config.controller
+        law, law_fn = self._mujoco_law
+        kw = self.run_kwargs()
+        if isinstance(self.simulator.law, ClfQpLaw):  # the compiled sampler is the rigid loop's: sample from Python
+            assert self.qp is not None and spec.clf is not None
+            mu = self.mujoco_plant.contact.friction(self.plant.params)
+            kw = {"torque_limit": kw["torque_limit"], "hold": self.qp.sampler(kw["torque_limit"], mu),
+                  "control_period": spec.clf.period}
         return run_mujoco(self.mujoco_plant, law, x0, max_steps=steps, torque_limit=kw.get("torque_limit"),
                           hold=kw.get("hold"), hold_period=kw.get("control_period"), sensing=self.config.sensing,
-                          record_every=kwargs.get("record_every", self.config.record_every))
+                          record_every=kwargs.get("record_every", self.config.record_every), law_fn=law_fn)
 
     def start(self, x0=None, **kwargs) -> Stepper:
         """A :class:`~rabbit_hzd.simulator.Stepper` of this loop at ``x0`` (default x+) with the
