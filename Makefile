@@ -17,10 +17,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) -m rabbit_hzd demo
 
-# the test files run on two worker processes (pytest-xdist), one file per worker at a time, so
-# a module's fixtures are built once, in the order tests/conftest.py gives them (slowest first;
-# xdist's own order, by tests per file, is turned off); plain `pytest` runs the same tests in one process
-XDIST := -n 2 --dist loadfile --no-loadscope-reorder
+# the tests run on two worker processes (pytest-xdist --dist loadgroup): the slow files and the files with
+# shared fixtures one group each (a module's fixtures built once), the other tests one by one, in the order
+# tests/conftest.py gives them (slowest first; xdist's own reordering off); plain `pytest` runs the same
+# tests in one process
+XDIST := -n 2 --dist loadgroup --no-loadscope-reorder
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(XDIST)

@@ -190,7 +190,8 @@ def compiler_path() -> str | None:
 
 
 def compile_library(name: str, functions: Sequence[ca.Function], key: str,
-                    extra_sources: Sequence[Path] = (), headers: Mapping[str, str] | None = None) -> Path:
+                    extra_sources: Sequence[Path] = (), headers: Mapping[str, str] | None = None,
+                    compile_args: Sequence[str] = (), link_args: Sequence[str] = ()) -> Path:
     """Generate, compile and cache a shared library holding ``functions``.
 
     Parameters
@@ -209,6 +210,9 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     headers : mapping of file name -> text, optional
         Generated headers written next to the generated code (on the include path of
         ``extra_sources``; part of the cache key), e.g. array layouts generated from Python.
+    compile_args, link_args : sequence of str
+        Extra compiler arguments (before the sources, e.g. ``-I DIR``) and linker arguments (after them,
+        e.g. a library to link); both part of the cache key.
 
     Returns
     -------
@@ -238,7 +242,8 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
 
     # the key is the code itself: generated C, hand-written C, compiler, flags
     h = hashlib.sha256()
-    for part in (name, key, generator().dump(), cc, " ".join(CFLAGS), ca.__version__):  # type: ignore[attr-defined]
+    for part in (name, key, generator().dump(), cc, " ".join(CFLAGS), " ".join(compile_args), " ".join(link_args),
+                 ca.__version__):  # type: ignore[attr-defined]
         h.update(str(part).encode())
         h.update(b"\0")
     for src in extra_sources:
@@ -266,7 +271,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
                     stale.unlink()
                 except OSError:
                     pass
-        _build(name, generator, out, cc, extra_sources, headers)
+        _build(name, generator, out, cc, extra_sources, headers, compile_args, link_args)
     _evict(out.parent, keep=out)
     return out
 
@@ -314,7 +319,7 @@ class _build_lock:
                 pass
 
 
-def _build(name, generator, out: Path, cc: str, extra_sources, headers) -> None:
+def _build(name, generator, out: Path, cc: str, extra_sources, headers, compile_args=(), link_args=()) -> None:
     """Generate, compile and publish one library (see :func:`compile_library`)."""
     with tempfile.TemporaryDirectory(prefix="rabbit_hzd_build_") as tmp:
         gen = generator()
@@ -328,7 +333,7 @@ def _build(name, generator, out: Path, cc: str, extra_sources, headers) -> None:
             (Path(tmp) / fname).write_text(text)
         srcs = [str(Path(tmp) / f"{name}.c")] + [str(s) for s in extra_sources]
         tmp_so = Path(tmp) / f"{name}.so"
-        cmd = [cc, *CFLAGS, "-I", tmp, *srcs, "-o", str(tmp_so), "-lm"]
+        cmd = [cc, *CFLAGS, *compile_args, "-I", tmp, *srcs, "-o", str(tmp_so), *link_args, "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode < 0:  # the compiler was killed: an interrupt is the user's, not a fallback
             import signal
@@ -433,6 +438,7 @@ class FastFunction:
 
 def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
                       extra_sources: Sequence[Path] = (), headers: Mapping[str, str] | None = None,
+                      compile_args: Sequence[str] = (), link_args: Sequence[str] = (),
                       ) -> tuple[dict[str, ca.Function], Path | None]:
     """Compile ``functions`` (cached); on failure return the SX functions with a warning.
 
@@ -442,7 +448,7 @@ def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
         Functions by name, and the library path (None when falling back).
     """
     try:
-        lib = compile_library(name, functions, key, extra_sources, headers)
+        lib = compile_library(name, functions, key, extra_sources, headers, compile_args, link_args)
     except CompilerUnavailable as exc:
         first = str(exc).splitlines()[0]
         warnings.warn(f"rabbit_hzd: {first}; using the (slower) CasADi SX virtual machine",
@@ -458,6 +464,7 @@ _SHARED_LOCK = threading.Lock()
 
 def shared_build(name: str, label: str, make_functions: Callable[[], Sequence[ca.Function]],
                  extra_sources: Sequence[Path] = (), headers: Callable[[], Mapping[str, str]] | None = None,
+                 compile_args: Sequence[str] = (), link_args: Sequence[str] = (),
                  ) -> tuple[dict[str, ca.Function], Path | None]:
     """:func:`build_or_fallback` once per process for a library *structure*.
 
@@ -475,6 +482,6 @@ def shared_build(name: str, label: str, make_functions: Callable[[], Sequence[ca
     if hit is not None:
         return hit
     built = build_or_fallback(name, make_functions(), source_digest(name, label), extra_sources,
-                              headers() if headers is not None else None)
+                              headers() if headers is not None else None, compile_args, link_args)
     with _SHARED_LOCK:
         return _SHARED.setdefault(key, built)

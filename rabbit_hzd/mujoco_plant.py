@@ -59,19 +59,21 @@ class MujocoContact:
 
     time_constant: float = 0.001
     """Contact time constant [s] (MuJoCo's solref[0]): the stiffness, as the time a penetration takes to
-    recover; shorter is stiffer and needs a shorter ``timestep``. The default and ``damping_ratio``'s: of
-    1, 2 and 4 ms with ratios 1, 3, 5 and 10 (IO on the nominal gait, 10 steps), 1 ms with 5 gave a mean step
-    of 0.5075 s against the rigid engine's 0.5065 s and a peak torque of 20.3 N m against 20.1 (2 ms: 0.5149 s;
-    4 ms: 0.52-0.53 s and 53-56 N m; ratio 1 at 1 ms: 149 N m, the foot bouncing)."""
+    recover; shorter is stiffer and needs a shorter ``timestep``. Chosen by the sweep of
+    ``scripts/mujoco_contact_report.py`` (IO on rl_trajectory1, 20 steps): 1 ms walks within 1.4 % of the rigid
+    engine's step time and 4 % of its peak torque; 2 and 4 ms sink 1.5 and 2.8 mm and peak at 1.7 and 2.9 times
+    the rigid torque."""
     damping_ratio: float = 5.0
-    """Contact damping ratio (solref[1]): 1 is critical; an overdamped contact (4-10) keeps the foot from
-    bouncing at touchdown."""
+    """Contact damping ratio (solref[1]): 1 is critical; an overdamped contact keeps the foot from bouncing at
+    touchdown (the sweep: ratio 1 lets the foot travel 9 mm a step, 3 to 10 about 4 mm)."""
     mu: float | None = None
     """Coulomb friction coefficient of foot and floor (None: the plant's ``RabbitParams.mu``)."""
     foot_radius: float = 0.005
-    """Radius of the spherical foot [m] (the rigid model's foot is a point)."""
+    """Radius of the spherical foot [m] (the rigid model's foot is a point; the sweep: 1 mm walks 0.1 % closer
+    to the rigid step than 5 mm, a 20 mm foot rolls 13 mm a step)."""
     timestep: float = 2.5e-4
-    """MuJoCo's physics step [s]."""
+    """MuJoCo's physics step [s] (the sweep: 0.5 ms with the 1 ms contact lifts the foot after 16 steps; 0.125 ms
+    changes the step time by 0.3 % at twice the cost)."""
     impedance: tuple[float, float, float] = (0.95, 0.99, 0.001)
     """MuJoCo's solimp (d0, d_width, width [m]): the constraint's impedance from d0 at no penetration to
     d_width at ``width``."""

@@ -38,7 +38,7 @@ from .feedback import FeedbackLaw, HeldTorque
 from .gait import Gait
 from .model import RabbitModel
 from .mujoco_plant import MujocoContact, MujocoPlant
-from .mujoco_sim import MujocoSensing, check_mujoco_sampling, law_function, run_mujoco
+from .mujoco_sim import MujocoLoop, MujocoSensing, check_mujoco_sampling, run_mujoco
 from .params import RabbitParams
 from .plant import PlantSpec
 from .simulator import SimulationResult, Simulator, Stepper
@@ -477,13 +477,13 @@ class ClosedLoop:
         return MujocoPlant(self.plant.params, self.config.plant.actuator_lag, self.config.contact)
 
     @cached_property
-    def _mujoco_law(self) -> tuple[FeedbackLaw, Callable]:
+    def _mujoco_law(self) -> MujocoLoop:
         """The law run on MuJoCo (the loop's, or a held torque for the compiled CLF-QP, sampled from Python
-        there) and its numeric function, built once per loop."""
+        there) made ready for the MuJoCo loop, once per loop."""
         law = self.simulator.law
         if isinstance(law, ClfQpLaw):  # (not the RL-enhanced one: WalkConfig refuses it on MuJoCo)
             law = HeldTorque()
-        return law, law_function(law)
+        return MujocoLoop(law)
 
     def _run_mujoco(self, x0, steps: int, **kwargs) -> SimulationResult:
         """:meth:`run` on the MuJoCo engine: the same law and held inputs, sampled every
@@ -492,16 +492,16 @@ class ClosedLoop:
         if unknown:
             raise ValueError(f"ClosedLoop.run on MuJoCo takes record_every only, not {', '.join(sorted(unknown))}")
         spec = self.config.controller
-        law, law_fn = self._mujoco_law
+        loop = self._mujoco_law
         kw = self.run_kwargs()
         if isinstance(self.simulator.law, ClfQpLaw):  # the compiled sampler is the rigid loop's: sample from Python
             assert self.qp is not None and spec.clf is not None
             mu = self.mujoco_plant.contact.friction(self.plant.params)
             kw = {"torque_limit": kw["torque_limit"], "hold": self.qp.sampler(kw["torque_limit"], mu),
                   "control_period": spec.clf.period}
-        return run_mujoco(self.mujoco_plant, law, x0, max_steps=steps, torque_limit=kw.get("torque_limit"),
+        return run_mujoco(self.mujoco_plant, loop.law, x0, max_steps=steps, torque_limit=kw.get("torque_limit"),
                           hold=kw.get("hold"), hold_period=kw.get("control_period"), sensing=self.config.sensing,
-                          record_every=kwargs.get("record_every", self.config.record_every), law_fn=law_fn)
+                          record_every=kwargs.get("record_every", self.config.record_every), loop=loop)
 
     def start(self, x0=None, **kwargs) -> Stepper:
         """A :class:`~rabbit_hzd.simulator.Stepper` of this loop at ``x0`` (default x+) with the

@@ -40,7 +40,7 @@ _EXTRA_HELP = {"total_steps": " (the total, also with --resume)"}
 
 
 def _add_config_flags(parser: argparse.ArgumentParser) -> None:
-    from .ddpg import DDPGConfig, config_field_docs
+    from .ddpg_config import DDPGConfig, config_field_docs
 
     docs = config_field_docs()
     hints = typing.get_type_hints(DDPGConfig)
@@ -152,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> Any:
     """Build a :class:`rl.ddpg.DDPGConfig` from parsed ``train`` arguments."""
-    from .ddpg import DDPGConfig
+    from .ddpg_config import DDPGConfig
 
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(DDPGConfig)
               if getattr(args, f.name, None) is not None}
@@ -165,7 +165,7 @@ _RUN_FIELDS = ("total_steps", "progress", "eval_every", "eval_episodes", "log_ev
 
 def _resume_config(args: argparse.Namespace) -> Any:
     """Checkpoint config with only the explicitly given run-setting flags applied."""
-    from .ddpg import DDPGConfig
+    from .ddpg_config import DDPGConfig
     from .train import load_checkpoint
 
     saved = DDPGConfig.from_dict(load_checkpoint(args.resume)["config"])
@@ -500,7 +500,7 @@ def argv_is_cli() -> bool:
 
 
 def _config_cls():
-    from .ddpg import DDPGConfig
+    from .ddpg_config import DDPGConfig
 
     return DDPGConfig
 

@@ -92,3 +92,20 @@ SLOW_FILES_FIRST = ("test_smoke_scripts.py", "test_experiment_policies.py", "tes
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(SLOW_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's order kept
+    # `make test` schedules by group (xdist --dist loadgroup): a file with a module- or session-scoped fixture
+    # of its own is one group (its fixture built once, on one worker); every other test is its own unit, so
+    # the short tests fill both workers to the end
+    for item in items:
+        if item.path.name in _SHARED_FIXTURE_FILES or item.path.name in SLOW_FILES_FIRST:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+
+
+def _files_with_shared_fixtures() -> frozenset[str]:
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    return frozenset(p.name for p in here.glob("test_*.py")
+                     if 'scope="module"' in p.read_text() or 'scope="session"' in p.read_text())
+
+
+_SHARED_FIXTURE_FILES = _files_with_shared_fixtures()

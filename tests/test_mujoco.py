@@ -153,3 +153,55 @@ def test_simulate_cli_on_mujoco_reports_its_engine_and_refuses_bad_settings(cli)
         r = cli("rabbit_hzd", "simulate", "--steps", "1", *argv)
         assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr, (argv, r.stderr)
         assert len([ln for ln in r.stderr.splitlines() if "error:" in ln]) == 1
+
+
+def _both_drivers(plant, law, x0, **kw):
+    from rabbit_hzd.mujoco_sim import MujocoLoop, run_mujoco
+
+    loop = MujocoLoop(law)
+    return [run_mujoco(plant, law, x0, loop=loop, driver=d, **kw) for d in ("python", "c")]
+
+
+@pytest.mark.parametrize("case", ["io", "io-delay-noise", "policy-hold", "falls"])
+def test_the_c_loop_is_the_python_loop_sample_for_sample(case):
+    """csrc/mujoco_loop.c runs the Python driver's loop: the same samples, touchdowns, torques, forces,
+    impulses and stop (the law compiled by CasADi in one, its SX virtual machine in the other)."""
+    from rabbit_hzd.walking import build_closed_loop
+
+    g = load_gait("rl_trajectory1")
+    controller, scale, steps, sensing = "io", 1.0, 2, None
+    if case == "io-delay-noise":
+        sensing = MujocoSensing(delay=2, encoder_noise=1e-3, imu_noise=1e-3, seed=5)
+    elif case == "policy-hold":
+        controller, scale, steps = "rl:scale3", 3.0, 1
+    elif case == "falls":
+        scale, steps = 3.0, 5
+    from rabbit_hzd.controllers import resolve
+    loop = build_closed_loop(g, WalkConfig(scale=scale, controller=resolve(controller)[0], engine="mujoco"))
+    kw = loop.run_kwargs()
+    py, c = _both_drivers(loop.mujoco_plant, loop.simulator.law, g.x_plus, max_steps=steps, sensing=sensing,
+                          torque_limit=kw.get("torque_limit"), hold=kw.get("hold"),
+                          hold_period=kw.get("control_period"))
+    assert (py.stats["driver"], c.stats["driver"]) == ("python", "c")
+    assert c.stop_reason == py.stop_reason and c.stop_detail == py.stop_detail
+    assert c.steps_completed == py.steps_completed and c.stats["control_samples"] == py.stats["control_samples"]
+    assert c.x.shape == py.x.shape
+    np.testing.assert_allclose(c.impact_times, py.impact_times, atol=1e-12)
+    np.testing.assert_allclose(c.x, py.x, atol=1e-7)
+    np.testing.assert_allclose(c.u, py.u, atol=1e-6)
+    np.testing.assert_allclose(c.lam, py.lam, atol=1e-4 * 32 * 9.81)
+    np.testing.assert_allclose(c.impulses, py.impulses, atol=1e-6)
+    np.testing.assert_allclose(c.pre_impact_states, py.pre_impact_states, atol=1e-7)
+    if case == "falls":
+        assert c.steps_completed < steps and c.stop_reason != "max_steps"
+    else:
+        assert c.stop_reason == "max_steps" and c.steps_completed == steps
+
+
+def test_walk_on_mujoco_runs_the_c_loop_and_a_long_record_is_kept_whole():
+    g = load_gait("nominal")
+    r = walk(g, WalkConfig(steps=3, engine="mujoco")).result
+    assert r.stats["driver"] == "c"
+    # every sample recorded (record_every 1), in order, none lost across the record buffer's refills
+    assert len(r.t) == r.stats["control_samples"] + 1 and np.all(np.diff(r.t) > 0)
+    np.testing.assert_allclose(np.diff(r.t), 1e-3, atol=1e-9)

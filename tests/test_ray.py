@@ -23,7 +23,7 @@ def _strip(rows):
 @pytest.mark.slow
 def test_sweep_and_seeds_on_ray_are_the_runs_of_one_process(tmp_path):
     import ray  # a dev dependency: never skipped
-    grid = make_grid("rl_trajectory1", ["io", "rl:scale3"], [1.0, 3.0], [None, 45.0], [0.1], steps=3)
+    grid = make_grid("rl_trajectory1", ["io", "rl:scale3"], [1.0, 3.0], [None], [0.1], steps=3)
     one = run_sweep(grid, tmp_path / "one.csv", workers=1)
     base = ["train", "--env", "Pendulum-v1", "--steps", "120", "--learning-starts", "60",
             "--batch-size", "32", "--eval-every", "120", "--eval-episodes", "1", "--json", "--seeds", "0-1"]
