@@ -42,7 +42,11 @@ def _cmd_optimize(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    params = RabbitParams().scaled(args.scale) if args.scale != 1.0 else RabbitParams()
+    try:
+        params = RabbitParams().scaled(args.scale) if args.scale != 1.0 else RabbitParams()
+    except ValueError as exc:
+        print(f"error: --scale: {exc}", file=sys.stderr)
+        return 2
     command = "python -m bezier_gaits " + " ".join(shlex.quote(a) for a in args.argv)
     progress = None if args.quiet else (lambda line: print(line, flush=True))
     if not args.quiet:

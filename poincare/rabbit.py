@@ -188,11 +188,22 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
         ``None`` when no periodic orbit was found; the info dict names the integrator used
         (``method``, ``rtol``), the warm-up's outcome and Newton's tolerance.
     """
+    import math
     from dataclasses import replace
 
     from rabbit_hzd.controllers import resolve
+    from rabbit_hzd.gait import Gait as _Gait
     from rabbit_hzd.walking import build_closed_loop
 
+    if not isinstance(gait, _Gait):
+        raise TypeError(f"analyze_gait: gait must be a Gait (rabbit_hzd.gait.load_gait(name)), got "
+                        f"{type(gait).__name__}")
+    if tol is not None and (isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol)
+                            or not 0 < tol < 1):
+        raise ValueError(f"analyze_gait: tol must be a finite number in (0, 1) (Newton's tolerance on "
+                         f"||P(z) - z||), got {tol!r}")
+    if isinstance(warmup_steps, bool) or not isinstance(warmup_steps, int) or warmup_steps < 0:
+        raise ValueError(f"analyze_gait: warmup_steps must be a whole number >= 0, got {warmup_steps!r}")
     config = config or WalkConfig()
     config = replace(config, controller=resolve(config.controller)[0])
     if config.controller.adaptive is not None:

@@ -300,7 +300,7 @@ class ClfQp:
     @cached_property
     def _built(self):
         c, s = self.controller, self.settings
-        label = "-".join(("clf-qp-data-v2", c.structure_key(), repr(self.rate), repr(s.regularization),
+        label = "-".join(("clf-qp-data-v3", c.structure_key(), repr(self.rate), repr(s.regularization),
                           repr(s.relaxation_weight), f"rows{s.n_rows}"))
         src = Path(__file__).resolve().parent / "csrc" / "qp.c"
         return shared_build("rabbit_clf_qp", label, self._data_functions, [src])
@@ -312,15 +312,25 @@ class ClfQp:
         every model of a structure)."""
         return FastFunction(self._built[0]["clf_qp_data"])
 
+    @cached_property
+    def _data_corrected(self) -> FastFunction:
+        """:attr:`_data` with a learned correction ``[vec(alpha) (16, column-major), beta (4)]`` as the model."""
+        return FastFunction(self._built[0]["clf_qp_data_corrected"])
+
     def _data_functions(self) -> list[ca.Function]:
         x = ca.SX.sym("x", NX)
         p = ca.SX.sym("p", self.controller.n_params)
         umax = ca.SX.sym("u_max", NU)
         contact = ca.SX.sym("contact", 2)
+        corr = ca.SX.sym("correction", NU * NU + NU)
+        outs = ["H", "g", "A", "uba", "lbx", "ubx", "V", "required", "u_io"]
         f = cse_function("clf_qp_data", [x, p, umax, contact], list(self.qp_terms(x, p, umax, contact)),
-                         ["x", "p", "u_max", "contact"],
-                         ["H", "g", "A", "uba", "lbx", "ubx", "V", "required", "u_io"])
-        return [f]
+                         ["x", "p", "u_max", "contact"], outs)
+        alpha_beta = (ca.reshape(corr[:NU * NU], NU, NU), corr[NU * NU:])
+        fc = cse_function("clf_qp_data_corrected", [x, p, umax, contact, corr],
+                          list(self.qp_terms(x, p, umax, contact, alpha_beta)),
+                          ["x", "p", "u_max", "contact", "correction"], outs)
+        return [f, fc]
 
     @cached_property
     def _compiled_solver(self):
@@ -387,12 +397,13 @@ class ClfQp:
         dt = time.perf_counter() - t0
         return np.array(z, float), np.array(lam_a, float), np.array(lam_x, float), 0, dt
 
-    def solve(self, x, torque_limit=None, mu: float | None = None) -> QpSolution:
+    def solve(self, x, torque_limit=None, mu: float | None = None, correction=None) -> QpSolution:
         """Solve the QP at state ``x`` (stance-foot frame) with ``|u_i| <= torque_limit``.
 
         ``torque_limit``: None (no bounds), a number or 4 numbers [N m]; ``mu``: the friction
         coefficient of the contact rows (required with ``contact``; the QP uses
-        ``friction_fraction * mu``).
+        ``friction_fraction * mu``); ``correction``: a learned correction of the IO controller,
+        ``[vec(alpha) (16, column-major), beta (4)]``, read as the QP's model (as :class:`ClfQpLaw`'s).
         """
         x = check_vector(x, NX, "x")
         s = self.settings
@@ -401,7 +412,11 @@ class ClfQp:
         if s.contact and not (mu is not None and math.isfinite(mu) and mu > 0):
             raise ValueError(f"ClfQp.solve: the contact rows need the friction coefficient mu > 0, got {mu!r}")
         contact = np.array([(mu or 0.0) * s.friction_fraction, s.normal_force_min])
-        H, g, A, uba, lbx, ubx, V, req, u_io = (np.array(v, float) for v in self._data(x, self._p, umax, contact))
+        if correction is None:
+            data = self._data(x, self._p, umax, contact)
+        else:
+            data = self._data_corrected(x, self._p, umax, contact, check_vector(correction, NU * NU + NU, "correction"))
+        H, g, A, uba, lbx, ubx, V, req, u_io = (np.array(v, float) for v in data)
         A = A.reshape(s.n_rows, NZ)
         z, lam_a, lam_x, st, dt = self._solve_data(H, g, A, uba, lbx, ubx)
         res = _kkt_residual(H, g, A, uba, lbx, ubx, z, lam_a, lam_x) if st == _QP_OK else math.inf
@@ -427,10 +442,13 @@ class ClfQp:
         return QpSolution(u=u, delta=delta, V=float(V[0]), required_decrease=float(req[0]), ok=ok,
                           kkt_residual=float(res), solve_time=dt, contact_dropped=dropped)
 
-    def sampler(self, torque_limit=None, mu: float | None = None) -> ClfQpSampler:
+    def sampler(self, torque_limit=None, mu: float | None = None, correction=None,
+                correction_period: float | None = None) -> ClfQpSampler:
         """A hold callable ``(t, x) -> u`` for :meth:`Simulator.run` (with :class:`HeldTorque`),
-        counting its solves (``mu``: the plant's friction coefficient, for the contact rows)."""
-        return ClfQpSampler(self, torque_limit, mu)
+        counting its solves (``mu``: the plant's friction coefficient, for the contact rows).
+        ``correction``: a held correction ``(t, x) -> [vec(alpha), beta]`` (a policy's), sampled every
+        ``correction_period`` [s] and read as the QP's model between its samples."""
+        return ClfQpSampler(self, torque_limit, mu, correction, correction_period)
 
 
 def _kkt_residual(H, g, a, uba, lbx, ubx, z, lam_a, lam_x) -> float:
@@ -486,18 +504,33 @@ class ClfQpSampler:
     (solver call wall time [us]).
     """
 
-    def __init__(self, qp: ClfQp, torque_limit=None, mu: float | None = None) -> None:
+    def __init__(self, qp: ClfQp, torque_limit=None, mu: float | None = None, correction=None,
+                 correction_period: float | None = None) -> None:
+        if correction is not None and not (correction_period and correction_period > 0):
+            raise ValueError("ClfQpSampler: a correction needs its sampling period correction_period [s]")
         self.qp = qp
         self.torque_limit = torque_limit
         self.mu = mu
+        self.correction = correction
+        self.correction_period = correction_period
+        self._w: np.ndarray | None = None
+        self._next = -math.inf
         self._times: list[float] = []
         self.solves = self.failed = self.relaxed = self.bounded = self.contact_dropped = 0
         self.last_dropped = self.last_failed = 0
         self._lim = (None if torque_limit is None else
                      np.broadcast_to(np.asarray(torque_limit, float), (NU,)))
 
+    def touchdown(self) -> None:
+        """A new step: the held correction is sampled afresh at the next call (as the rigid engine does at a
+        phase's start)."""
+        self._w = None
+
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        sol = self.qp.solve(x, self.torque_limit, self.mu)
+        if self.correction is not None and (self._w is None or t >= self._next - 1e-12):
+            self._w = np.asarray(self.correction(t, x), float).ravel()
+            self._next = t + float(self.correction_period)  # type: ignore[arg-type]
+        sol = self.qp.solve(x, self.torque_limit, self.mu, self._w)
         self.solves += 1
         self._times.append(sol.solve_time)
         self.contact_dropped += sol.contact_dropped

@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -71,10 +72,31 @@ def plot_suffixes() -> tuple[str, ...]:
     return tuple(sorted("." + k for k in FigureCanvasBase.get_supported_filetypes()))
 
 
-def cache_problem() -> str | None:
-    """The compile cache's problem (an unusable ``$RABBIT_HZD_CACHE``), checked before any work, or None."""
-    from .compiled import CacheDirError, check_cache_dir, compilation_enabled
+def quiet_pipe(run: Callable[[], int]) -> int:
+    """``run()``, with a closed pipe on stdout (``... --json | head``) ending the command quietly: exit 0, no
+    BrokenPipeError (stdout is pointed at /dev/null so that Python's last flush does not fail either)."""
+    import os
 
+    try:
+        return run()
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 0
+
+
+def cache_problem() -> str | None:
+    """The compile cache's problem (an unusable ``$RABBIT_HZD_CACHE``, a bad ``$RABBIT_HZD_CACHE_MAX``), checked
+    before any work, or None."""
+    from .compiled import CacheDirError, cache_limit, check_cache_dir, compilation_enabled
+
+    try:
+        cache_limit()
+    except ValueError as exc:
+        return str(exc)
     if not compilation_enabled():
         return None
     try:
@@ -190,16 +212,19 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
     summary = {"gait": gait.name, **rep.summary(), "engine": cfg.engine, "wall_seconds": wall,
                "policy": source or None, "perturb": args.perturb,
                "seed": args.seed if args.perturb is not None else None}
-    if args.output:  # a .npz name (checked above): the path numpy writes
-        np.savez_compressed(args.output, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
-                            y_norm=rep.y_norm, impact_times=r.impact_times,
-                            post_impact_states=r.post_impact_states,
-                            pre_impact_states=r.pre_impact_states,
-                            stance_foot_x=r.stance_foot_x, stop_reason=np.str_(r.stop_reason),
-                            fell=np.bool_(r.fell),
-                            label=np.str_(f"{gait.name}, {cfg.plant.describe()}, {spec.name}"
-                                          + (f" ({source})" if source else "")),
-                            params=np.str_(json.dumps(gait.params.to_dict())))
+    if args.output:  # a .npz name (checked above), written atomically (two runs on one file: one whole file)
+        from .files import atomic_path
+
+        with atomic_path(args.output) as staged, open(staged, "wb") as fh:
+            np.savez_compressed(fh, t=r.t, x=r.x, u=r.u, lam=r.lam, phase=r.phase,
+                                y_norm=rep.y_norm, impact_times=r.impact_times,
+                                post_impact_states=r.post_impact_states,
+                                pre_impact_states=r.pre_impact_states,
+                                stance_foot_x=r.stance_foot_x, stop_reason=np.str_(r.stop_reason),
+                                fell=np.bool_(r.fell),
+                                label=np.str_(f"{gait.name}, {cfg.plant.describe()}, {spec.name}"
+                                              + (f" ({source})" if source else "")),
+                                params=np.str_(json.dumps(gait.params.to_dict())))
     if args.plot:
         from .plotting import Trace, plot_tracking
         plot_tracking([Trace.from_report(rep, f"{spec.name}, scale {args.scale:g}")],
@@ -264,16 +289,23 @@ def cli_names(message: str) -> str:
 
 def cmd_cache(args: argparse.Namespace) -> int:
     """``cache``: show (or with ``--clear`` delete) the compiled-function cache."""
-    from .compiled import cache_dir
+    from .compiled import cache_dir, package_libraries
     d = cache_dir()
-    libs = sorted(d.glob("*.so")) if d.exists() else []
+    libs = package_libraries(d) if d.is_dir() else []
     size = sum(p.stat().st_size for p in libs)
     print(f"compiled-function cache {d}: {len(libs)} libraries, {size / 1e6:.1f} MB")
     if args.clear:
-        for p in libs:
-            p.unlink()
-            p.with_name(p.name + ".sha256").unlink(missing_ok=True)
-        print(f"removed {len(libs)} libraries (they are rebuilt on first use)")
+        removed = 0
+        for p in libs:  # the package's own libraries only: a user's files in the folder are left alone
+            try:
+                p.unlink()
+                p.with_name(p.name + ".sha256").unlink(missing_ok=True)
+                removed += 1
+            except OSError as exc:
+                print(f"error: cannot remove {p.name} from the cache {d}: {exc.strerror or exc}; make the folder "
+                      "writable or set RABBIT_HZD_CACHE to another one", file=sys.stderr)
+                return 2
+        print(f"removed {removed} libraries (they are rebuilt on first use)")
     return 0
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -36,7 +37,7 @@ __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
     "compilation_enabled", "cache_limit", "check_cache_dir", "CacheDirError", "CFLAGS", "DEFAULT_CACHE_MAX",
-    "shared_build",
+    "shared_build", "package_libraries",
 ]
 
 
@@ -105,17 +106,33 @@ def cache_limit() -> int:
     raw = os.environ.get("RABBIT_HZD_CACHE_MAX")
     if raw is None:
         return DEFAULT_CACHE_MAX
+    why = (f"RABBIT_HZD_CACHE_MAX must be a positive integer (the libraries the cache keeps), got {raw!r}: unset it "
+           f"(default {DEFAULT_CACHE_MAX}) or give a count, e.g. RABBIT_HZD_CACHE_MAX=64")
     try:
         value = int(raw)
     except ValueError:
-        raise ValueError(f"RABBIT_HZD_CACHE_MAX must be a positive integer, got {raw!r}") from None
+        raise ValueError(why) from None
     if value < 1:
-        raise ValueError(f"RABBIT_HZD_CACHE_MAX must be a positive integer, got {raw!r}")
+        raise ValueError(why)
     return value
 
 
 EVICT_MIN_AGE = 600.0
 """A library used within this many seconds is never evicted (another process may be loading it)."""
+
+
+_OWN_NAME = re.compile(r"^[A-Za-z0-9_]+_[0-9a-f]{24}\.so$")
+
+
+def package_libraries(directory: Path) -> list[Path]:
+    """The package's own libraries in ``directory``: ``NAME_<24 hex digits>.so`` files with their checksum file
+    (``.sha256``) beside them, as :func:`compile_library` publishes them. Nothing else in a cache directory (a
+    user's own ``*.so``, a directory) is the package's to delete."""
+    out = []
+    for p in directory.glob("*.so"):
+        if _OWN_NAME.match(p.name) and p.is_file() and not p.is_symlink() and _checksum_path(p).is_file():
+            out.append(p)
+    return sorted(out)
 
 
 def _evict(directory: Path, keep: Path) -> list[Path]:
@@ -127,7 +144,7 @@ def _evict(directory: Path, keep: Path) -> list[Path]:
     import time
 
     stamped = []
-    for p in directory.glob("*.so"):
+    for p in package_libraries(directory):
         try:
             stamped.append((p.stat().st_mtime, p))
         except OSError:  # removed meanwhile by another process

@@ -533,7 +533,9 @@ class Gait:
         """
         p = Path(path)
         text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
-        p.write_text(text + "\n", encoding="utf-8")
+        from .files import write_text
+
+        write_text(p, text + "\n")
         return p
 
     @classmethod

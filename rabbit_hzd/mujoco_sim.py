@@ -69,7 +69,8 @@ class MujocoSensing:
     control_period: float = 1e-3
     """Sampling period of the controller [s] (a multiple of the physics step)."""
     delay: int = 0
-    """Samples between a measurement and the torque computed from it (0: none)."""
+    """Samples between a measurement and the torque computed from it (0: none). At most the touchdown hold's
+    samples: a measurement older than the hold would be in the previous step's leg labels."""
     encoder_noise: float = 0.0
     """Standard deviation of the joint encoders' noise [rad] (q1..q4), and of their rates' [rad/s] times
     10 (a rate differentiated over 10 samples)."""
@@ -100,6 +101,10 @@ class MujocoSensing:
             raise ValueError(f"MujocoSensing.control_period must be in [1e-5, 0.1] s, got {self.control_period!r}")
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or not 0 <= self.delay <= 1000:
             raise ValueError(f"MujocoSensing.delay must be a whole number of samples in [0, 1000], got {self.delay!r}")
+        if self.delay * self.control_period > self.touchdown_hold + 1e-12:
+            raise ValueError(f"MujocoSensing.delay of {self.delay} samples ({self.delay * self.control_period:g} s) "
+                             f"must not exceed touchdown_hold ({self.touchdown_hold:g} s): raise touchdown_hold with "
+                             "it (a measurement older than the hold is in the previous step's leg labels)")
         if not (isinstance(self.touchdown_height, (int, float)) and abs(self.touchdown_height) <= 0.05):
             raise ValueError(f"MujocoSensing.touchdown_height must be within 0.05 m of the floor, got "
                              f"{self.touchdown_height!r}")
@@ -223,6 +228,9 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
     ``stats["stance_foot_min_z"]`` is the stance foot point's lowest height [m] (below 0: the sphere sinks into
     the floor).
 
+    ``hold`` may have a ``touchdown()`` method: it is called before the first sample of each new step (a hold
+    with inner samples of its own, e.g. a CLF-QP sampler with a policy's correction, restarts them).
+
     ``loop``: ``law``'s :class:`MujocoLoop`, when the caller keeps it across runs (``law_fn``, a
     :func:`law_function`, is the older form: it runs the Python driver). ``driver``: one of :data:`DRIVERS`.
     """
@@ -281,6 +289,7 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
     reason, detail = "max_steps", ""
     n_calls = 0
     min_z = np.inf
+    hold_steps = 0
 
     def record(x_loc, stance_x):
         xw = x_loc.copy()
@@ -326,6 +335,9 @@ def run_mujoco(plant: MujocoPlant, law, x0, *, max_steps: int = 10, torque_limit
         seen = buf[0]
         if t >= hold_until:
             if hold is not None and t >= next_hold - 1e-12:
+                if steps != hold_steps and hasattr(hold, "touchdown"):
+                    hold.touchdown()  # a hold that keeps its own inner samples starts them afresh
+                hold_steps = steps
                 w = np.asarray(hold(t, seen), float).ravel()
                 if w.shape != (law.n_hold,) or not np.all(np.isfinite(w)):
                     raise ValueError(f"hold returned {w.shape} values (or non-finite ones) at t = {t:.6f} s; "
@@ -421,6 +433,7 @@ def _run_c(fn, plant: MujocoPlant, law, d, s: MujocoSensing, lim: FailureLimits,
     rec = np.zeros((min(max(1024, 8 * max_steps), 65536), _REC_WIDTH))
     chunks: list[np.ndarray] = []
     ev = np.zeros((max_steps + 1 if max_steps < 4096 else 4096, _EV_WIDTH))
+    hold_steps = 0
     while True:
         code = fn(m._address, d._address, st.ctypes.data, cfg.ctypes.data, params.ctypes.data, w.ctypes.data,
                   dbuf.ctypes.data, noise.ctypes.data, n_noise, rec.ctypes.data, len(rec), ev.ctypes.data, len(ev))
@@ -429,6 +442,9 @@ def _run_c(fn, plant: MujocoPlant, law, d, s: MujocoSensing, lim: FailureLimits,
         if code == _HOLD:
             t = float(st[_ST["T"]])
             seen = st[_ST["SEEN"]:_ST["SEEN"] + 14].copy()
+            if int(st[_ST["STEPS"]]) != hold_steps and hasattr(hold, "touchdown"):
+                hold.touchdown()  # a hold that keeps its own inner samples starts them afresh
+            hold_steps = int(st[_ST["STEPS"]])
             wv = np.asarray(hold(t, seen), float).ravel()
             if wv.shape != (law.n_hold,) or not np.all(np.isfinite(wv)):
                 raise ValueError(f"hold returned {wv.shape} values (or non-finite ones) at t = {t:.6f} s; "

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .files import save_figure
 from .gait import Gait
 from .kinematics import stance_leg_angle, stance_leg_rate
 from .model import RabbitModel
@@ -155,7 +156,7 @@ def plot_stick_strip(model: RabbitModel, xs: Sequence[np.ndarray], path=None, ti
     if own:
         fig.tight_layout()
         if path is not None:
-            fig.savefig(path, dpi=120)
+            save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -213,7 +214,7 @@ def plot_gait(gait: Gait, path: Any = None) -> Any:
                            f"{gait.duration:.3f} s")
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig
 
 
@@ -321,5 +322,5 @@ def plot_tracking(runs: Mapping[str, Any] | Sequence[Trace], *, steps_shown: int
     if title:
         fig.suptitle(title, fontsize=11)
     if path is not None:
-        fig.savefig(path, dpi=dpi)
+        save_figure(fig, path, dpi=dpi)
     return fig

@@ -337,7 +337,10 @@ class Stepper:
         self.t = 0.0
         self.step_timeout = float(step_timeout)
         self.t_max = None if t_max is None else float(t_max)
-        self.rec_every = max(int(record_every), 1) if record else 0
+        if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
+            raise ValueError(f"record_every must be a whole number >= 1 (record every n-th integration step), got "
+                             f"{record_every!r}")
+        self.rec_every = int(record_every) if record else 0
         self.offset = 0.0
         self.steps = 0
         self.phase_start = 0.0

@@ -46,7 +46,7 @@ from .stance_field import METHODS
 
 __all__ = ["Controller", "WalkConfig", "WalkReport", "ClosedLoop",
            "walk", "build_plant", "build_controller", "build_closed_loop", "gait_consistency",
-           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS", "ENGINES"]
+           "GaitInconsistentError", "CONSISTENCY_TOL", "make_report", "MAX_WALK_STEPS", "MIN_DT", "ENGINES"]
 
 CONSISTENCY_TOL = 1e-6
 """Tolerance of :func:`gait_consistency` (the optimizer's residuals are about 1e-13)."""
@@ -61,6 +61,9 @@ ENGINES = ("rigid", "mujoco")
 
 MAX_WALK_STEPS = 100_000
 """Most steps of one walk (a step lasts about 0.5 s: 100 000 are about 14 hours)."""
+
+MIN_DT = 1e-6
+"""Shortest RK4 step [s] (a thousandth of the default; a shorter one is unbounded work, not accuracy)."""
 
 def ControllerSpec(model: str = "io", epsilon: float = 0.1, a: float = 0.9, torque_limit: float | None = None,
                    correction: _HeldCorrection | None = None, law: str = "io", clf: ClfQpSettings | None = None,
@@ -192,6 +195,10 @@ class WalkConfig:
                              "ClosedLoop.start)")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"WalkConfig.dt must be positive (seconds), got {self.dt!r}")
+        if self.dt < MIN_DT:
+            raise ValueError(f"WalkConfig.dt = {self.dt:g} s is below {MIN_DT:g} s (a 0.5 s step would take "
+                             f"{0.5 / self.dt:.2g} RK4 steps): give a step of {MIN_DT:g} s or more, or the adaptive "
+                             "method dopri5 / dop853 for accuracy")
         if self.method not in METHODS:
             raise ValueError(f"WalkConfig.method must be one of {METHODS}, got {self.method!r}")
         for name in ("rtol", "atol"):
@@ -214,9 +221,6 @@ class WalkConfig:
             raise ValueError(f"WalkConfig.sensing must be a MujocoSensing, got {self.sensing!r}")
         if self.engine == "mujoco":
             check_mujoco_sampling(self.sensing or MujocoSensing(), self.contact or MujocoContact())
-            if self.controller.is_qp and self.controller.correction is not None:
-                raise ValueError(f"WalkConfig.controller {self.controller.name}: the RL-enhanced CLF-QP (a policy "
-                                 "as the QP's model) runs in the rigid engine's compiled loop only, not yet on MuJoCo")
         if int(self.record_every) != self.record_every or self.record_every < 1:
             raise ValueError(f"WalkConfig.record_every must be a positive integer, got {self.record_every!r}")
         lag = self.plant.actuator_lag
@@ -487,17 +491,25 @@ class ClosedLoop:
 
     def _run_mujoco(self, x0, steps: int, **kwargs) -> SimulationResult:
         """:meth:`run` on the MuJoCo engine: the same law and held inputs, sampled every
-        ``config.sensing.control_period`` (:func:`rabbit_hzd.mujoco_sim.run_mujoco`)."""
-        unknown = set(kwargs) - {"record_every"}
+        ``config.sensing.control_period`` (:func:`rabbit_hzd.mujoco_sim.run_mujoco`). Keywords: those of
+        :meth:`run_kwargs` (``torque_limit``, ``hold``, ``control_period``: they override the controller's) and
+        ``record_every``."""
+        unknown = set(kwargs) - {"record_every", "torque_limit", "hold", "control_period", "record"}
         if unknown:
-            raise ValueError(f"ClosedLoop.run on MuJoCo takes record_every only, not {', '.join(sorted(unknown))}")
+            raise ValueError(f"ClosedLoop.run on MuJoCo takes record, record_every, torque_limit, hold and "
+                             f"control_period, not {', '.join(sorted(unknown))}")
+        if kwargs.pop("record", True) is False:  # the first and last samples only
+            kwargs["record_every"] = 10 ** 9
         spec = self.config.controller
         loop = self._mujoco_law
-        kw = self.run_kwargs()
+        kw = {**self.run_kwargs(), **{k: v for k, v in kwargs.items() if k != "record_every"}}
         if isinstance(self.simulator.law, ClfQpLaw):  # the compiled sampler is the rigid loop's: sample from Python
             assert self.qp is not None and spec.clf is not None
             mu = self.mujoco_plant.contact.friction(self.plant.params)
-            kw = {"torque_limit": kw["torque_limit"], "hold": self.qp.sampler(kw["torque_limit"], mu),
+            corr = kw.get("hold") if self.simulator.law.correction else None  # a policy as the QP's model
+            kw = {"torque_limit": kw.get("torque_limit"),
+                  "hold": self.qp.sampler(kw.get("torque_limit"), mu, correction=corr,
+                                          correction_period=kw.get("control_period") if corr else None),
                   "control_period": spec.clf.period}
         return run_mujoco(self.mujoco_plant, loop.law, x0, max_steps=steps, torque_limit=kw.get("torque_limit"),
                           hold=kw.get("hold"), hold_period=kw.get("control_period"), sensing=self.config.sensing,

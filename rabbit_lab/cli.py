@@ -31,6 +31,7 @@ from rabbit_hzd.cli import (
     output_problem,
     plot_suffixes,
     positive_int,
+    quiet_pipe,
 )
 from rabbit_hzd.cli import load_gait_or_exit as _load_gait
 from rabbit_hzd.controllers import NAMES as CONTROLLER_NAMES
@@ -111,6 +112,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     if not 1 <= args.steps <= MAX_WALK_STEPS:
         return _fail(f"--steps {args.steps}: give 1 to {MAX_WALK_STEPS} steps per run")
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        return _fail(f"--out {args.out}: use a .png file name (the demo's figures and summary go beside it)")
+    try:  # the demo makes its folder; checked before the walks, not after them
+        out.resolve().parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return _fail(f"--out {args.out}: cannot make the folder {out.resolve().parent} ({exc.strerror or exc}): "
+                     "give another path")
+    problem = output_problem("--out", out, (".png",))
+    if problem:
+        return _fail(problem)
     from .demo import pd_fall_demo, walking_demo
 
     if args.pd:
@@ -119,6 +131,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(walking_demo(Path(args.out), steps=args.steps, animation=not args.no_animation,
                            steps_shown=args.steps_shown))
     return 0
+
+
+MAX_DPI = 600
+"""Highest ``animate --dpi``."""
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
@@ -130,6 +146,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     problem = output_problem("-o/--output", out, (".gif", ".mp4"))
     if problem:
         print(f"error: {problem}", file=sys.stderr)
+        return 2
+    if args.dpi > MAX_DPI:
+        print(f"error: --dpi {args.dpi} is more than {MAX_DPI} (frames of that resolution do not fit in memory): "
+              f"give {MAX_DPI} or less", file=sys.stderr)
         return 2
     if out.suffix.lower() == ".mp4":
         import shutil
@@ -239,7 +259,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             grid = make_grid(args.gait, [c.strip() for c in args.controllers.split(",") if c.strip()],
                              [], parse_limits(args.torque_limits), parse_range(args.epsilons, "--epsilons"),
                              seeds=args.seeds, steps=args.steps, perturb=args.perturb, a=args.a,
-                             family_plants=family.sample(args.plants, args.plant_seed))
+                             family_plants=family.sample(args.plants, args.plant_seed), engine=args.engine)
         else:
             for flag, v in (("--plants", args.plants != 100), ("--plant-seed", args.plant_seed != 0)):
                 if v:
@@ -249,13 +269,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
                                          "--scales"), parse_limits(args.torque_limits),
                              parse_range(args.epsilons, "--epsilons"), seeds=args.seeds,
                              steps=args.steps, perturb=args.perturb, a=args.a,
-                             plants=plant_axis(args.plant, args.plant_axis))
+                             plants=plant_axis(args.plant, args.plant_axis), engine=args.engine)
     except ValueError as exc:
         return fail(cli_names(str(exc)))
     try:
-        _load_gait(args.gait)  # names the problem on stderr
+        gait = _load_gait(args.gait)  # names the problem on stderr
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else 2
+    from rabbit_hzd.walking import gait_consistency
+
+    failed = gait_consistency(gait)
+    if failed:  # before any row is written (a worker would fail on every run)
+        return fail(f"--gait {args.gait}: the gait fails its consistency checks: {'; '.join(failed)}")
     out = Path(args.output)
     parquet = out.suffix.lower() == ".parquet"
     problem = output_problem("-o/--output", out, (".csv", ".parquet"))
@@ -320,9 +345,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         w.writerows(rows)
         table = pacsv.read_csv(io.BytesIO(buf.getvalue().encode()),
                                convert_options=pacsv.ConvertOptions(null_values=["none"]))
-        staged = out.with_name(f".{out.name}.tmp")
-        pq.write_table(table, staged)
-        os.replace(staged, out)  # a kill leaves the old file or the new one
+        from rabbit_hzd.files import atomic_path
+
+        with atomic_path(out) as staged:  # a kill leaves the old file or the new one
+            pq.write_table(table, staged)
     print(f"{len(new)} runs in {wall:.1f} s ({len(new) / wall if wall > 0 else 0:.2f} runs/s); "
           f"{len(rows)} rows in {out}")
     rates = walk_rates(rows)
@@ -379,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="playback speed relative to real time (default 1)")
     an.add_argument("--fps", type=positive_int, default=25, help="frames per second (default 25)")
     an.add_argument("--t-max", type=float, default=None, help="stop at this simulated time [s]")
-    an.add_argument("--dpi", type=positive_int, default=80, help="resolution (default 80)")
+    an.add_argument("--dpi", type=positive_int, default=80, help="resolution (default 80, at most 600)")
     an.add_argument("--labels", default=None, help="comma-separated panel titles")
     an.set_defaults(func=_cmd_animate)
     sw = sub.add_parser("sweep", help="robustness map: walk a grid of scale x torque limit x epsilon")
@@ -405,6 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="plants drawn from --plant-family (default 100)")
     sw.add_argument("--plant-seed", type=int, default=0,
                     help="seed of the draw from --plant-family (default 0; the same plants on every machine)")
+    sw.add_argument("--engine", default="rigid",
+                    help="rigid (the package's hybrid model, default) or mujoco (MuJoCo's compliant contact with "
+                    "its default contact and sensing, the mujoco extra); the rows carry it")
     sw.add_argument("--a", type=float, default=0.9, help="psi_a exponent (default 0.9)")
     sw.add_argument("--steps", type=positive_int, default=50, help="steps per run (default 50)")
     sw.add_argument("--seeds", type=positive_int, default=1,
@@ -476,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     problem = None if args.func in (cmd_cache, _cmd_controllers) else cache_problem()  # `cache` shows any directory
     if problem:
         return _fail(problem)
-    return args.func(args)
+    return quiet_pipe(lambda: args.func(args))
 
 
 def build_poincare_parser() -> argparse.ArgumentParser:
@@ -503,4 +532,4 @@ def poincare_main(argv: list[str] | None = None) -> int:
     problem = cache_problem()
     if problem:
         return _fail(problem)
-    return _with_controller(args, check_args, cmd_analyze)
+    return quiet_pipe(lambda: _with_controller(args, check_args, cmd_analyze))

@@ -15,6 +15,7 @@ import numpy as np
 from rabbit_hzd.cli import HEADLINE_STEPS_SHOWN
 from rabbit_hzd.cli import load_gait_or_exit as _load_gait
 from rabbit_hzd.feedback import JointPD
+from rabbit_hzd.files import write_text
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
 from rabbit_hzd.simulator import simulate
@@ -98,7 +99,7 @@ def walking_demo(out: Path, steps: int = 20, animation: bool = True,
     if animation:
         written.insert(1, out.with_name(out.stem + "_scale3.gif"))
     summary = out.with_name(out.stem + "_summary.md")
-    summary.write_text("\n".join(md + ["", "```", *lines, "```", ""]))
+    write_text(summary, "\n".join(md + ["", "```", *lines, "```", ""]))
     written.append(summary)
     lines.append("wrote " + ", ".join(str(p) for p in written if p.exists()))
     return "\n".join(lines)

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rabbit_hzd.files import write_text
+
 __all__ = ["Page", "Table", "render", "read_page", "read_tables", "rerender", "SCHEMA", "layout_problem"]
 
 SCHEMA = 1
@@ -93,7 +95,7 @@ class Page:
 
     def to_json(self, path: str | Path) -> None:
         """Write :meth:`as_dict` to ``path``."""
-        Path(path).write_text(json.dumps(self.as_dict(), indent=1, ensure_ascii=False) + "\n")
+        write_text(path, json.dumps(self.as_dict(), indent=1, ensure_ascii=False) + "\n")
 
     def finish(self, data_path: str | Path, out: str | Path, wall: float, **data: Any) -> None:
         """Close a generated page: the line ``Generated in N s.``, ``data`` plus the wall time and
@@ -103,7 +105,7 @@ class Page:
         self.append(f"Generated in {wall:.0f} s.")
         self.data.update(data, wall_s=wall, python=platform.python_version(), machine=platform.machine())
         self.to_json(data_path)
-        Path(out).write_text(render(self.as_dict()))
+        write_text(out, render(self.as_dict()))
         print(f"wrote {data_path} and {out}")
 
 
@@ -237,7 +239,7 @@ def rerender(data_path: str | Path, out: str | Path, who: str) -> int:
         print(f"{who} --render: cannot read {data_path}: {e}", file=sys.stderr)
         return 2
     try:
-        Path(out).write_text(render(page))
+        write_text(out, render(page))
     except OSError as e:
         print(f"{who} --render: cannot write {out}: {e.strerror or e}", file=sys.stderr)
         return 2

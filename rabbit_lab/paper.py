@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from rabbit_hzd.files import save_figure
+
 __all__ = ["PAPER_DOMINANT_EIGENVALUE", "TRAINING_GAIT", "UNTRAINED_GAITS", "TEST_TORQUE_LIMIT",
            "MISMATCH_POLICY", "SATURATION_POLICY", "SATURATION_LIMIT", "STEPS", "Case", "run_case", "case_spec",
            "table_row",
@@ -260,7 +262,7 @@ def figure4(steps: int = STEPS, steps_shown: int = 10, reports=None, path=None):
                   title="scale-3 policy at scale 3 on the untrained trajectories")
     fig.suptitle("paper Fig. 4: untrained trajectories", fontsize=12)
     if path is not None:
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
     return fig, reports
 
 
@@ -278,7 +280,7 @@ def plot_eigenvalue_rows(rows: Sequence[EigenRow], path=None):
         fig.axes[0].text(0.02, 0.98, "no periodic orbit (fell): " + "; ".join(none),
                          transform=fig.axes[0].transAxes, va="top", fontsize=7, color="C3")
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig
 
 
@@ -426,7 +428,7 @@ def plot_training_curves(logs: dict[str, dict[str, np.ndarray]], path=None):
         a.grid(alpha=0.3)
     fig.suptitle("training curves of the shipped policies", fontsize=11)
     if path is not None:
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
     return fig
 
 
@@ -484,5 +486,5 @@ def plot_learned_correction(corr: dict, title: str = "", path=None):
     fig.suptitle(title or f"learned against exact correction along the orbit (scale {corr['scale']:g})",
                  fontsize=11)
     if path is not None:
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
     return fig

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from rabbit_hzd.files import save_figure
 from rabbit_hzd.kinematics import stance_leg_angle, stance_leg_rate
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.params import RabbitParams
@@ -61,7 +62,7 @@ def plot_eigenvalues(eigenvalues: Mapping[str, np.ndarray], ax=None, title: str 
     if title:
         ax.set_title(title, fontsize=10)
     if own and path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig
 
 
@@ -395,7 +396,7 @@ def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
     fig.suptitle(title or "where each controller keeps walking (red: the paper's settings; "
                  "letters: stop reason)", fontsize=10)
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig
 
 
@@ -441,5 +442,5 @@ def plot_family_sweep(rows: Sequence[dict], fields: Sequence[str], path=None, bi
     fig.suptitle(title or f"walk rate over the plant family ({len({r['plant'] + r['scale'] for r in rows})} "
                  "plants; bands: 95 % intervals)", fontsize=10)
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig

@@ -38,7 +38,7 @@ from .controllers import check_controller_name
 __all__ = ["SweepTask", "ROW_FIELDS", "KEY_FIELDS", "LEGACY_ROW_FIELDS", "PLANT_ROW_FIELDS", "PLANT_COLUMNS",
            "plant_axis", "make_grid", "controller_name", "run_task", "run_sweep",
            "read_rows", "task_key", "chunks", "run_chunk", "parse_range", "parse_limits", "SweepFileError",
-           "MAX_RUNS", "MAX_VALUES", "check_grid_file", "output_lock", "upgrade_legacy_file",
+           "MAX_RUNS", "MAX_VALUES", "FIELD_ROW_FIELDS", "check_grid_file", "output_lock", "upgrade_legacy_file",
            "wilson_interval", "walk_rates", "disagreements"]
 
 MAX_VALUES = 10_000
@@ -59,15 +59,18 @@ PLANT_ROW_FIELDS = KEY_FIELDS[:-1] + ("steps_walked", "stop_reason", "fell", "rm
                                       "max_tracking_error", "peak_torque", "wall_seconds", "plant")
 """The columns of a sweep file written before the plant's field columns."""
 
-ROW_FIELDS = PLANT_ROW_FIELDS + PLANT_COLUMNS
+FIELD_ROW_FIELDS = PLANT_ROW_FIELDS + PLANT_COLUMNS
+"""The columns of a sweep file written before the ``engine`` column."""
+
+ROW_FIELDS = FIELD_ROW_FIELDS + ("engine",)
 """Columns of a sweep file, in order (relied on outside the package; ``plant`` is the plant's
 changes besides the scale, :meth:`rabbit_hzd.plant.PlantSpec.text`, empty for none; then the value
-of each of its fields, :data:`PLANT_COLUMNS`, added last)."""
+of each of its fields, :data:`PLANT_COLUMNS`; then the ``engine``, 'rigid' or 'mujoco', added last)."""
 
 LEGACY_ROW_FIELDS = PLANT_ROW_FIELDS[:-1]
 """The columns of a sweep file written before the ``plant`` column."""
 
-_HEADERS = (ROW_FIELDS, PLANT_ROW_FIELDS, LEGACY_ROW_FIELDS)
+_HEADERS = (ROW_FIELDS, FIELD_ROW_FIELDS, PLANT_ROW_FIELDS, LEGACY_ROW_FIELDS)
 
 
 class SweepFileError(ValueError):
@@ -98,6 +101,8 @@ class SweepTask:
     """Seed of the perturbation."""
     plant: str = ""
     """The plant's changes besides the scale (``key=value,...``, :mod:`rabbit_hzd.plant`; '' none)."""
+    engine: str = "rigid"
+    """The engine: 'rigid' (the package's hybrid model) or 'mujoco' (MuJoCo's defaults, rabbit_hzd.mujoco_sim)."""
 
     def key(self) -> str:
         """Canonical identity of the run (the same in memory and read back from a file)."""
@@ -115,7 +120,8 @@ def task_key(fields: dict) -> str:
     return "|".join([str(fields["gait"]), str(fields["controller"]), _num(fields["scale"]),
                      _num(fields["torque_limit"]), _num(fields["epsilon"]), _num(fields["a"]),
                      str(int(fields["steps"])), _num(fields["perturb"]), str(int(fields["seed"]))]
-                    + ([str(fields["plant"])] if fields.get("plant") else []))
+                    + ([str(fields["plant"])] if fields.get("plant") else [])
+                    + ([f"engine={fields['engine']}"] if fields.get("engine", "rigid") != "rigid" else []))
 
 
 def parse_range(text: str, name: str = "--scales") -> list[float]:
@@ -219,15 +225,20 @@ def controller_name(controller) -> str:
 def make_grid(gait: str, controllers: Sequence, scales: Sequence[float],
               torque_limits: Sequence[float | None], epsilons: Sequence[float], seeds: int = 1,
               steps: int = 50, perturb: float | None = None, a: float = 0.9,
-              plants: Sequence[str] = ("",), family_plants: Sequence | None = None) -> list[SweepTask]:
+              plants: Sequence[str] = ("",), family_plants: Sequence | None = None,
+              engine: str = "rigid") -> list[SweepTask]:
     """Every combination, ordered so that consecutive tasks share a compiled closed loop.
 
     ``plants``: the plant changes besides the scale (:func:`rabbit_hzd.plant.parse_plant` text,
     a sweep axis; '' the model's plant). ``family_plants``: instead of ``scales`` x ``plants``,
     these plants (:class:`~rabbit_hzd.plant.PlantSpec`, e.g. ``PlantFamily.sample(n, seed)``),
     each with its own scale. Without ``perturb`` every seed would repeat the same run: ``seeds``
-    must then be 1.
+    must then be 1. ``engine``: one of :data:`rabbit_hzd.walking.ENGINES`.
     """
+    from rabbit_hzd.walking import ENGINES
+
+    if engine not in ENGINES:
+        raise ValueError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     from rabbit_hzd.plant import PlantSpec, parse_plant
 
     if family_plants is not None:
@@ -288,11 +299,12 @@ def make_grid(gait: str, controllers: Sequence, scales: Sequence[float],
         combos = ((pl, c, s, e, lim, seed) for (s, pl), c, e, lim, seed in itertools.product(
             points, controllers, epsilons, torque_limits, range(seeds)))
     return [SweepTask(gait, c, float(s), None if lim is None else float(lim), float(e), a, steps,
-                      perturb, seed, pl) for pl, c, s, e, lim, seed in combos]
+                      perturb, seed, pl, engine) for pl, c, s, e, lim, seed in combos]
 
 
 @lru_cache(maxsize=64)
-def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float, plant: str = ""):
+def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: float, plant: str = "",
+             engine: str = "rigid"):
     """Per-process cache: the :class:`~rabbit_hzd.walking.ClosedLoop` of a grid point."""
     from rabbit_hzd.plant import parse_plant
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
@@ -302,7 +314,7 @@ def _context(gait_name: str, controller: str, scale: float, epsilon: float, a: f
     gait = _checked_gait(gait_name)
     spec = resolve(controller, epsilon=epsilon, a=a).spec
     pl = parse_plant(plant, scale=scale)  # a lag shorter than the 1 ms step is stepped at the lag
-    return build_closed_loop(gait, WalkConfig(controller=spec, plant=pl, dt=pl.rk4_step()))
+    return build_closed_loop(gait, WalkConfig(controller=spec, plant=pl, dt=pl.rk4_step(), engine=engine))
 
 
 @lru_cache(maxsize=16)
@@ -328,7 +340,7 @@ def run_task(task: SweepTask) -> dict:
 
     t0 = time.perf_counter()
     loop = _context(task.gait, task.controller, float(task.scale), float(task.epsilon), float(task.a),
-                    task.plant)
+                    task.plant, task.engine)
     x0 = loop.gait.x_plus
     if task.perturb is not None:
         from rabbit_hzd.states import perturb_post_impact
@@ -392,6 +404,9 @@ def read_rows(path: str | Path, repair: bool = True) -> list[dict]:
         for r in rows:
             if None in r or any(v is None for v in r.values()):
                 continue  # damaged: refused below
+            r["engine"] = "rigid"  # (every run before the engine column was)
+            if columns == FIELD_ROW_FIELDS:
+                continue
             if columns == LEGACY_ROW_FIELDS:  # every run of such a file was on the model's plant
                 r["plant"] = ""
             try:

@@ -36,6 +36,8 @@ from typing import Any
 __all__ = ["build_parser", "config_from_args", "main"]
 
 _SHORT_NAMES = {"env_id": "--env", "total_steps": "--steps"}
+MAX_EVAL_EPISODES = 100_000
+"""Most episodes of ``rl evaluate`` (a billion would run for years)."""
 _EXTRA_HELP = {"total_steps": " (the total, also with --resume)"}
 
 
@@ -142,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "policy's setting and the IO law)")
     p_q.add_argument("--workers", type=int, default=1, metavar="W",
                      help="worker processes of --plants (default 1)")
+    p_q.add_argument("--engine", default=None, metavar="ENGINE",
+                     help="the engine of --plants' walks: rigid (default) or mujoco (MuJoCo's default contact and "
+                     "sensing; the walks only, not the rigid engine's loss and torque keys)")
     p_q.add_argument("--steps", type=int, default=None, metavar="N",
                      help="steps a controller must walk from each start (with --plants; default 200)")
     p_q.add_argument("--untrained", default=None, metavar="GAITS",
@@ -257,17 +262,14 @@ MAX_PERTURBED_STARTS = 1000
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m rl``; returns the process exit code."""
-    from rabbit_hzd.cli import cache_problem
+    from rabbit_hzd.cli import cache_problem, quiet_pipe
 
     args = build_parser().parse_args(argv)
     problem = cache_problem()
     if problem:
         return _fail(problem)
-    if args.command == "train":
-        return _train(args)
-    if args.command == "quality":
-        return _quality(args)
-    return _evaluate(args)
+    run = {"train": _train, "quality": _quality}.get(args.command, _evaluate)
+    return quiet_pipe(lambda: run(args))
 
 
 def _family_quality(args: argparse.Namespace) -> int:
@@ -281,6 +283,18 @@ def _family_quality(args: argparse.Namespace) -> int:
             return _fail(f"--plants measures a family: drop {flag} (it belongs to the one-plant measure)")
     if args.quick:
         return _fail("--plants measures a family: drop --quick (use --steps and --perturbed-starts)")
+    if args.engine is not None:
+        from rabbit_hzd.walking import ENGINES
+
+        if args.engine not in ENGINES:
+            return _fail(f"--engine {args.engine!r}: give one of {', '.join(ENGINES)}")
+        if args.engine == "mujoco":
+            try:
+                from rabbit_hzd.mujoco_plant import import_mujoco
+
+                import_mujoco()
+            except ImportError as exc:
+                return _fail(f"--engine mujoco: {exc}")
     if not 1 <= args.plants <= MAX_PLANTS:
         return _fail(f"--plants {args.plants}: give a count from 1 to {MAX_PLANTS} (each plant is several "
                      "200-step walks per controller)")
@@ -289,7 +303,7 @@ def _family_quality(args: argparse.Namespace) -> int:
         return _fail(f"--plant-seed {seed}: give a non-negative integer")
     if not 1 <= args.workers <= 64:
         return _fail(f"--workers {args.workers}: give a count from 1 to 64")
-    kw: dict = {}
+    kw: dict = {} if args.engine is None else {"engine": args.engine}
     if args.steps is not None:
         if not 1 <= args.steps <= 100_000:
             return _fail(f"--steps {args.steps}: give a count from 1 to 100000")
@@ -344,7 +358,7 @@ def _quality(args: argparse.Namespace) -> int:
         return _family_quality(args)
     for flag, value in (("--plant-seed", args.plant_seed), ("--plant-family", args.plant_family),
                         ("--against", args.against), ("--steps", args.steps),
-                        ("--against-controllers", args.against_controllers)):
+                        ("--against-controllers", args.against_controllers), ("--engine", args.engine)):
         if value is not None:
             return _fail(f"{flag} belongs to the family measure: add --plants N (or drop {flag})")
     if args.workers != 1:
@@ -661,8 +675,8 @@ def _train_seeds(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from .train import agent_from_checkpoint, evaluate_policy
 
-    if args.episodes <= 0:
-        return _fail("--episodes must be positive")
+    if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
+        return _fail(f"--episodes {args.episodes}: give a count from 1 to {MAX_EVAL_EPISODES} (each a whole episode)")
     if args.seed is not None and args.seed < 0:
         return _fail(f"--seed must be a non-negative integer, got {args.seed}")
     ckpt, why = _load_checkpoint_or_fail(args.checkpoint)

@@ -22,6 +22,9 @@ __all__ = ["DDPGConfig", "config_field_docs", "NOISE_TYPES"]
 MAX_TOTAL_STEPS = 1_000_000_000
 """Largest training budget [environment steps]."""
 MAX_BUFFER = 50_000_000
+
+MAX_TORCH_THREADS = 256
+"""Most torch intra-op threads (``torch.set_num_threads``: 10 000 hung and 100 000 crashed torch)."""
 """Largest replay buffer [transitions]."""
 
 NOISE_TYPES = ("gaussian", "ou", "none")
@@ -138,7 +141,9 @@ class DDPGConfig:
         for name, bound, why in (("eval_episodes", 10_000, "each a whole episode, at every evaluation"),
                                  ("batch_size", 1_000_000, "one minibatch's tensors in memory"),
                                  ("gradient_steps", 10_000, "per environment step"),
-                                 ("train_freq", 1_000_000, "environment steps between updates")):
+                                 ("train_freq", 1_000_000, "environment steps between updates"),
+                                 ("torch_threads", MAX_TORCH_THREADS, "torch's intra-op threads; more hang or crash "
+                                  "torch")):
             if getattr(self, name) > bound:
                 raise ValueError(f"{name} {getattr(self, name)} is more than {bound} ({why})")
         if self.buffer_size > MAX_BUFFER:

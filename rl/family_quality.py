@@ -90,8 +90,15 @@ class FamilyQualityConfig:
     controllers: tuple[str, ...] = ()
     """Other controllers walked on every plant, by name (``--against-controllers``: any name of the registry or
     a user's law ``module:attribute``), measured with :func:`controller_measures`."""
+    engine: str = "rigid"
+    """The engine of the walks: 'rigid' or 'mujoco' (MuJoCo's default contact and sensing). On MuJoCo only the
+    walks are measured (the 20-step loss and torque keys are the rigid engine's rollouts: None)."""
 
     def __post_init__(self) -> None:
+        from rabbit_hzd.walking import ENGINES
+
+        if self.engine not in ENGINES:
+            raise ValueError(f"FamilyQualityConfig.engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         for name in ("steps", "measure_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -152,12 +159,18 @@ def _starts(loop, n_perturbed: int, seed: int, index: int) -> list[np.ndarray]:
     return out
 
 
-def _walks(run: Callable[[np.ndarray], int], starts: Sequence[np.ndarray], steps: int) -> list[int]:
-    """Steps walked from each start (a fall from x+ ends the list there)."""
+def _walks(run: Callable[[np.ndarray], Any], starts: Sequence[np.ndarray], steps: int,
+           stops: list[str] | None = None) -> list[int]:
+    """Steps walked from each start (a fall from x+ ends the list there). ``run`` returns the steps or a
+    result with ``steps_completed`` and ``stop_reason``; ``stops`` (given) collects the reason of each start
+    that falls."""
     walked = []
     for k, x0 in enumerate(starts):
-        n = int(run(x0))
+        r = run(x0)
+        n = int(getattr(r, "steps_completed", r))
         walked.append(n)
+        if n < steps and stops is not None:
+            stops.append(str(getattr(r, "stop_reason", "fell")))
         if k == 0 and n < steps:
             break
     return walked
@@ -206,28 +219,32 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
             ctl = Controller(law=IOLaw(epsilon=setting["epsilon"], a=setting["a"]),
                              model=NominalModel() if est is None else EstimatedModel(est),
                              correction=HeldCorrection(hold, period, kind="rl", source=name), limit=TorqueLimit(lim))
-        return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt))
+        return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt, engine=cfg.engine))
 
     ref_loop = loop_of("oracle")
     starts = _starts(ref_loop, cfg.perturbed, seed, index)
-    row: dict[str, Any] = {"index": int(index), "plant": spec.text(), "controllers": {}}
+    row: dict[str, Any] = {"index": int(index), "plant": spec.text(), "controllers": {}, "engine": cfg.engine}
 
     def run_steps(loop):  # each run its own estimator, for adaptive-io (ClosedLoop.run_kwargs)
         def run(x0):
-            return loop.run(x0, steps=cfg.steps, record=False).steps_completed
+            return loop.run(x0, steps=cfg.steps, record=False)
         return run
 
-    for name in cfg.references:
-        walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
-        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
-    for name in cfg.controllers:  # others by name (a user's law too): walked like the references
-        walked = _walks(run_steps(loop_of(name)), starts, cfg.steps)
-        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
-    for name, pol in policies.items():
-        loop = loop_of(name, hold=pol.hold, base=pol.base)
-        walked = _walks(run_steps(loop), starts, cfg.steps)
-        row["controllers"][name] = {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps}
+    def walks(loop) -> dict[str, Any]:
+        stops: list[str] = []
+        walked = _walks(run_steps(loop), starts, cfg.steps, stops)
+        return {"walked": walked, "walks": len(walked) == len(starts) and min(walked) >= cfg.steps, "stops": stops}
 
+    for name in cfg.references:
+        row["controllers"][name] = walks(loop_of(name))
+    for name in cfg.controllers:  # others by name (a user's law too): walked like the references
+        row["controllers"][name] = walks(loop_of(name))
+    for name, pol in policies.items():
+        row["controllers"][name] = walks(loop_of(name, hold=pol.hold, base=pol.base))
+
+    if cfg.engine != "rigid":  # the measures below are the rigid engine's rollouts
+        row["oracle_peak_torque"] = row["exact_loss"] = None
+        return row
     # the 20-step measures from x+: the references (exact correction, oracle), then each corrected controller
     m = cfg.measure_steps
     meas = dict(epsilon=setting["epsilon"], a=setting["a"], agent_period=period, torque_limit=lim, plant=spec, dt=dt)
@@ -443,8 +460,9 @@ def _merged(q: dict[str, Any], new: list[dict], name: str, who: str) -> dict[str
     same plants and starts) added; the oracle's walks and the references' measures must be the saved ones."""
     out = json.loads(json.dumps(q))
     for row, r in zip(out["rows"], new):
+        oracle_now = {k: v for k, v in r["controllers"]["oracle"].items() if k in row["controllers"]["oracle"]}
         for what, saved, now in (("plant", row["plant"], r["plant"]),
-                                 ("oracle's walks", row["controllers"]["oracle"], r["controllers"]["oracle"]),
+                                 ("oracle's walks", row["controllers"]["oracle"], oracle_now),
                                  ("held exact correction's loss", row.get("exact_loss"), r.get("exact_loss")),
                                  ("oracle's peak torque", row.get("oracle_peak_torque"), r.get("oracle_peak_torque"))):
             same = (saved == now if not isinstance(saved, float) or not isinstance(now, float)

@@ -40,6 +40,19 @@ class PolicyError(ValueError):
     """A policy file or card is missing, unreadable or inconsistent."""
 
 
+def safe_torch_load(path) -> Any:
+    """``torch.load(path, map_location="cpu", weights_only=True)`` without torch's note on pickle protocols: a
+    file of another protocol is read by the same restricted unpickler (it refuses anything but tensors and plain
+    containers), so the note says nothing a caller can act on."""
+    import warnings
+
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+        return torch.load(path, map_location="cpu", weights_only=True)
+
+
 def shipped_policies() -> list[str]:
     """Names of the policies shipped with the package (those of the shipped recipes)."""
     if not POLICY_DIR.is_dir():
@@ -173,6 +186,9 @@ class Policy:
         """The learned terms at state ``x``: the gain alpha(x) (4 x 4) [N m s^2/rad], beta (4) [N m]."""
         from .rabbit_env import correction_from_action
 
+        if not np.all(np.isfinite(np.asarray(x, float))):
+            raise ValueError(f"policy {self.name!r}: the state holds non-finite values (NaN or inf): give 14 finite "
+                             "numbers")
         return correction_from_action(np.clip(self.act(x), -1.0, 1.0), self.action_scale,
                                       self.action_map, self._virtual_input(x))
 
@@ -239,8 +255,11 @@ def save_policy(path: str | os.PathLike[str], agent: Any, card: dict,
     tensors["obs_mean"] = torch.as_tensor(mean, dtype=torch.float64)
     tensors["obs_std"] = torch.as_tensor(std, dtype=torch.float64)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(tensors, path)
-    path.with_suffix(".json").write_text(json.dumps(card, indent=2) + "\n")
+    from rabbit_hzd.files import atomic_path, write_text
+
+    with atomic_path(path) as staged:
+        torch.save(tensors, staged)
+    write_text(path.with_suffix(".json"), json.dumps(card, indent=2) + "\n")
     return path
 
 
@@ -306,7 +325,7 @@ def load_policy(name_or_path: str | os.PathLike[str]) -> Policy:
         raise PolicyError(f"policy {path} has no card {card_path}")
     card = _card_of(card_path)
     try:
-        tensors = torch.load(path, map_location="cpu", weights_only=True)
+        tensors = safe_torch_load(path)
     except Exception as exc:  # torch raises several types for non-checkpoint files
         first = (str(exc).splitlines() or ["empty or truncated"])[0][:120]
         raise PolicyError(f"{path} is not a policy file ({type(exc).__name__}: {first})") from None

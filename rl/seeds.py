@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from rabbit_hzd.files import write_text
+
 __all__ = ["parse_seeds", "train_seed", "train_seeds", "summarize", "SUMMARY_NAME",
            "train_recipe_seed", "train_recipe_seeds"]
 
@@ -101,7 +103,7 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
                      wall_s=float(rstate["wall_s"]), evaluations=evals,
                      first_success=rstate.get("first_walker"), best=rstate.get("best"),
                      final_mean_return=_final_return(out)[0], final_std_return=_final_return(out)[1])
-        state_path.write_text(json.dumps(state, indent=1))
+        write_text(state_path, json.dumps(state, indent=1))
         return state
     from .recipe_runs import RunLock
 
@@ -113,7 +115,7 @@ def train_seed(config_dict: dict, out_dir: str, walk_eval: int | None = None) ->
     state.update(done=True, steps=int(result.steps), final_mean_return=float(mean),
                  final_std_return=float(std), out=str(out),
                  wall_s=state["wall_before"] + time.perf_counter() - t0)
-    state_path.write_text(json.dumps(state, indent=1))
+    write_text(state_path, json.dumps(state, indent=1))
     return state
 
 
@@ -177,7 +179,7 @@ def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: 
                "median_steps_to_first_walker": statistics.median(f["step"] for f in ok) if ok else None,
                "median_wall_s_to_first_walker": statistics.median(f["wall_s"] for f in ok) if ok else None,
                "runs": [s.get("out") for s in states]}
-    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=1))
+    write_text(out / SUMMARY_NAME, json.dumps(summary, indent=1))
     return summary
 
 
@@ -251,5 +253,5 @@ def train_seeds(config, seeds: Sequence[int], out: str | Path, *, workers: int =
              walk_eval) for s in seeds]
     states = _run_jobs(train_seed, jobs, workers, use_ray, ray_address)
     summary = summarize(states)
-    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=1))
+    write_text(out / SUMMARY_NAME, json.dumps(summary, indent=1))
     return summary

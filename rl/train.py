@@ -36,6 +36,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from rabbit_hzd.files import write_text
+
 from .ddpg import DDPGAgent, DDPGConfig, ReplayBuffer, make_noise
 
 __all__ = [
@@ -206,7 +208,9 @@ def save_checkpoint(path: str | os.PathLike[str], agent: DDPGAgent, step: int,
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Load a checkpoint with ``torch.load(..., weights_only=True)`` (never full pickle)."""
-    return torch.load(path, map_location="cpu", weights_only=True)
+    from .policy import safe_torch_load
+
+    return safe_torch_load(path)
 
 
 def agent_from_checkpoint(ckpt: dict[str, Any]) -> DDPGAgent:
@@ -264,8 +268,10 @@ def evaluate_checkpoint(path: str | os.PathLike[str], episodes: int = 10, seed: 
 
 
 class _CsvLog:
-    def __init__(self, path: Path, header: list[str], append: bool) -> None:
+    def __init__(self, path: Path, header: list[str], append: bool, upto_step: int | None = None) -> None:
         exists = append and path.exists()
+        if exists and upto_step is not None:  # a resume: the rows written after the checkpoint are not kept
+            _truncate_log(path, upto_step)
         self._fh = open(path, "a" if exists else "w", newline="")
         self._w = csv.writer(self._fh)
         if not exists:
@@ -277,6 +283,28 @@ class _CsvLog:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def _truncate_log(path: Path, upto_step: int) -> None:
+    """Keep the header and the rows of ``path`` whose ``step`` (first column) is at most ``upto_step``: a run
+    interrupted after its last checkpoint wrote rows that the resumed run writes again."""
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return
+    kept = [rows[0]]
+    for r in rows[1:]:
+        try:
+            if r and float(r[0]) <= upto_step:
+                kept.append(r)
+        except ValueError:  # a torn last line
+            continue
+    if len(kept) == len(rows):
+        return
+    from rabbit_hzd.files import atomic_path
+
+    with atomic_path(path) as staged, open(staged, "w", newline="") as fh:
+        csv.writer(fh).writerows(kept)
 
 
 def _tensorboard_writer(log_dir: Path) -> Any:
@@ -384,9 +412,10 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         append = ckpt is not None
-        logs["episodes"] = _CsvLog(out / "episodes.csv", ["step", "episode", "return", "length"], append)
-        logs["losses"] = _CsvLog(out / "losses.csv", ["step", "critic_loss", "actor_loss"], append)
-        logs["evals"] = _CsvLog(out / "evals.csv", ["step", "mean_return", "std_return"], append)
+        upto = step if ckpt is not None else None  # the checkpoint's step: later rows are written again
+        logs["episodes"] = _CsvLog(out / "episodes.csv", ["step", "episode", "return", "length"], append, upto)
+        logs["losses"] = _CsvLog(out / "losses.csv", ["step", "critic_loss", "actor_loss"], append, upto)
+        logs["evals"] = _CsvLog(out / "evals.csv", ["step", "mean_return", "std_return"], append, upto)
         tb = _tensorboard_writer(out / "tb")
 
     result = TrainResult(agent=agent)
@@ -502,7 +531,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
                    "mean_return": result.final_eval[0], "std_return": result.final_eval[1],
                    "eval_episodes": cfg.eval_episodes, "wall_time_s": result.wall_time,
                    "config": cfg.to_dict()}
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_text(out / "summary.json", json.dumps(summary, indent=2))
     for log in logs.values():
         log.close()
     if tb is not None:

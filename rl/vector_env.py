@@ -39,7 +39,10 @@ _LOSS, _LOSS_INT = OBS_LAYOUT["loss"], OBS_LAYOUT["loss_integral"]
 _FUSE, _FY = OBS_LAYOUT["friction_use_max"], OBS_LAYOUT["normal_force_min"]
 _END = int(Status.END)
 
-__all__ = ["RabbitIOVectorEnv"]
+__all__ = ["RabbitIOVectorEnv", "MAX_NUM_ENVS"]
+
+MAX_NUM_ENVS = 4096
+"""Most sub-environments of one vector environment (each holds its own simulator)."""
 
 
 class RabbitIOVectorEnv(VectorEnv):
@@ -50,6 +53,10 @@ class RabbitIOVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if num_envs > MAX_NUM_ENVS:
+            raise ValueError(f"num_envs {num_envs} is more than {MAX_NUM_ENVS} (each sub-environment holds its own "
+                             "simulator): use fewer, or several vector environments in processes")
+        self._was_reset = False
         kwargs.pop("max_episode_steps", None)  # gymnasium's, not the environment's (no time limit here)
         config = kwargs.pop("config", None)
         if config is None:
@@ -94,9 +101,14 @@ class RabbitIOVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._track(i)
         self._autoreset[:] = False
+        self._was_reset = True
         return self._obs.copy(), _vector_info(infos)
 
     def step(self, actions):
+        if not self._was_reset:
+            from gymnasium.error import ResetNeeded
+
+            raise ResetNeeded("RabbitIO-v0 (vector): call reset() before step()")
         actions = np.asarray(actions, dtype=float)
         if actions.shape != (self.num_envs,) + self.single_action_space.shape:
             raise ValueError(f"actions must have shape ({self.num_envs}, {self.single_action_space.shape[0]}), "

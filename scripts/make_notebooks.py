@@ -480,10 +480,103 @@ def build(cells):
     return nb
 
 
+TRANSFER = [
+    ("md", """# Does it transfer? The rigid engine and MuJoCo side by side
+
+Every controller of the package is designed, trained and judged on the package's own rigid model: a point
+foot, an instantaneous impact map, the controller evaluated continuously or held at exact samples. The step
+legged-locomotion practice takes before hardware is an independent engine: here MuJoCo, with a compliant
+contact, a spherical foot, and the controller reading the state every millisecond
+(`rabbit_hzd.mujoco_plant`, `rabbit_hzd.mujoco_sim`). The same `walk` and `WalkConfig` run both; only
+`engine="mujoco"` changes.
+
+This notebook shows the two engines on the same walk (joint trajectories, the floor's force, the impact's
+first milliseconds), then the table of every controller in both (`docs/sim_to_sim.md`, written by
+`python scripts/sim_to_sim_report.py`). `QUICK` (`RABBIT_NOTEBOOK_QUICK=1`, the test suite) walks 2 steps
+instead of 10."""),
+    ("code", """import json, os
+from pathlib import Path
+import numpy as np
+import matplotlib.pyplot as plt
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.mujoco_sim import MujocoSensing
+from rabbit_hzd.walking import WalkConfig, walk
+QUICK = os.environ.get("RABBIT_NOTEBOOK_QUICK") == "1"
+STEPS = 2 if QUICK else 10
+gait = load_gait("rl_trajectory1")
+rigid = walk(gait, WalkConfig(steps=STEPS))
+soft = walk(gait, WalkConfig(steps=STEPS, engine="mujoco"))
+for name, rep in (("rigid", rigid), ("mujoco", soft)):
+    r = rep.result
+    steps = np.diff(np.r_[0.0, r.impact_times])
+    print(f"{name:<7} {rep.steps_completed} steps ({r.stop_reason}), mean step {steps.mean():.4f} s, "
+          f"RMS ||y|| {rep.tracking_error_over(STEPS):.4f} rad, peak |u| {rep.peak_torque:.1f} N m")"""),
+    ("md", """## Joint trajectories
+
+The same gait tracked in both engines: the joint angles against time. MuJoCo's steps last slightly longer
+(the foot's sphere rolls a few millimetres and the contact gives 0.75 mm), so the curves drift apart
+step by step while keeping their shape."""),
+    ("code", """fig, axes = plt.subplots(2, 2, figsize=(10, 5), sharex=True)
+labels = ["q1 stance hip", "q2 swing hip", "q3 stance knee", "q4 swing knee"]
+for i, ax in enumerate(axes.flat):
+    for name, rep, style in (("rigid", rigid, "-"), ("mujoco", soft, "--")):
+        ax.plot(rep.result.t, rep.result.x[:, 2 + i], style, label=name)
+    ax.set_title(labels[i]); ax.set_ylabel("rad")
+axes[1, 0].set_xlabel("t [s]"); axes[1, 1].set_xlabel("t [s]"); axes[0, 0].legend()
+fig.tight_layout()"""),
+    ("md", """## The floor's force on the stance foot
+
+The rigid engine's stance force is the constraint force of the pinned foot; MuJoCo's is its soft contact's.
+Through the stance they agree; at touchdown the rigid engine has an impulse (not drawn) where MuJoCo has a
+few milliseconds of large force."""),
+    ("code", """fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+for name, rep, style in (("rigid", rigid, "-"), ("mujoco", soft, "--")):
+    r = rep.result
+    axes[0].plot(r.t, r.lam[:, 1], style, label=name)
+    axes[1].plot(r.t, r.lam[:, 0] / np.maximum(r.lam[:, 1], 1.0), style, label=name)
+axes[0].set_ylabel("normal force [N]"); axes[1].set_ylabel("tangential / normal")
+axes[1].axhline(gait.params.mu, color="k", lw=0.5); axes[1].axhline(-gait.params.mu, color="k", lw=0.5)
+axes[0].set_ylim(0, 1500); axes[1].set_ylim(-1, 1)
+for ax in axes: ax.set_xlabel("t [s]")
+axes[0].legend(); fig.tight_layout()"""),
+    ("md", """## The impact's first milliseconds
+
+At touchdown the IO controller sees the contact's transient: the state's rates jump over a few physics
+steps instead of instantly. Commanding from those samples gives torque spikes; the MuJoCo loop therefore
+holds the torque commanded before the touchdown for `MujocoSensing.touchdown_hold` (1 ms). With the hold
+off (`touchdown_hold=0`) the spike is there."""),
+    ("code", """spiky = walk(gait, WalkConfig(steps=STEPS, engine="mujoco", sensing=MujocoSensing(touchdown_hold=0.0)))
+td = soft.result.impact_times[0]
+fig, ax = plt.subplots(figsize=(8, 3.5))
+for name, rep, style in (("rigid", rigid, "-"), ("mujoco, 1 ms hold", soft, "--"), ("mujoco, no hold", spiky, ":")):
+    r = rep.result
+    near = (r.t > td - 0.01) & (r.t < td + 0.02)
+    ax.plot(r.t[near] - td, np.abs(r.u[near]).max(axis=1), style, label=name)
+ax.set_xlabel("t - first touchdown [s]"); ax.set_ylabel("max |u_i| [N m]"); ax.legend()
+print(f"peak |u| with the hold {soft.peak_torque:.1f} N m, without {spiky.peak_torque:.1f} N m "
+      f"(rigid {rigid.peak_torque:.1f})")"""),
+    ("md", """## Every controller in both engines
+
+The table of `docs/sim_to_sim.md` (its data, `docs/sim_to_sim.json`): per controller and setting the runs
+walked in each engine. The family is 40 plants of issue 27's family; the single plants walk 50 steps."""),
+    ("code", """data = json.loads((Path("..") / "docs" / "sim_to_sim.json").read_text())["data"]
+res = {(r["controller"], r["setting"], r["engine"]): r for r in data["results"]}
+names = list(dict.fromkeys(r["controller"] for r in data["results"]))
+settings = list(dict.fromkeys(r["setting"] for r in data["results"]))
+print(f"{'controller':<34}" + "".join(f"{s:>22}" for s in settings))
+for n in names:
+    cells = []
+    for s in settings:
+        a, b = res.get((n, s, "rigid")), res.get((n, s, "mujoco"))
+        cells.append("—" if a is None else f"{a['walked']}/{a['runs']} -> {b['walked']}/{b['runs']}")
+    print(f"{n:<34}" + "".join(f"{c:>22}" for c in cells))
+print("(rigid -> MuJoCo, runs walked)")"""),
+]
+
 NOTEBOOKS = {"01_gaits.ipynb": GAITS, "02_io_controller_baseline.ipynb": BASELINE,
              "03_rl_enhanced_mismatch.ipynb": MISMATCH, "04_torque_saturation.ipynb": SATURATION,
              "05_untrained_trajectories.ipynb": UNTRAINED, "06_training.ipynb": TRAINING,
-             "07_controllers.ipynb": CONTROLLERS}
+             "07_controllers.ipynb": CONTROLLERS, "08_transfer.ipynb": TRANSFER}
 
 
 def main(argv=None) -> None:

@@ -312,6 +312,15 @@ def _gaits(*argv: str) -> int:
     return main(list(argv))
 
 
+def _inconsistent_gait(t: Path) -> Path:
+    """The nominal gait with a Bezier coefficient moved by 0.01 rad: it loads, and fails gait_consistency."""
+    from rabbit_hzd.gait import load_gait
+
+    d = load_gait("nominal").to_dict()
+    d["alpha"][0][0] += 0.01
+    return _write(t / "bad_gait.json", json.dumps(d))
+
+
 def _with_env(env: dict, call: Callable[[], int]) -> int:
     import os
 
@@ -558,9 +567,26 @@ OTHER_ROWS = [
     ("simulate-sensing-period-not-a-multiple", lambda t: _sim("simulate", "--engine", "mujoco", "--sensing",
                                                               "control_period=0.00033", "--steps", "1", "-o",
                                                               str(t / "r.npz")), 2, "whole multiple", []),
-    ("simulate-mujoco-rl-enhanced-qp", lambda t: _sim("simulate", "--engine", "mujoco", "--gait", "rl_trajectory1",
-                                                      "--scale", "3", "--controller", "clf-qp-contact+rl:scale3-qp155c",
-                                                      "--steps", "1"), 2, "not yet on MuJoCo", []),
+    ("simulate-mujoco-delay-beyond-the-hold", lambda t: _sim("simulate", "--engine", "mujoco", "--sensing", "delay=2",
+                                                             "--steps", "1"), 2, "must not exceed touchdown_hold", []),
+    ("cache-max-not-a-count", lambda t: _with_env({"RABBIT_HZD_CACHE_MAX": "abc"}, lambda: _sim("simulate", "--steps",
+                                                                                             "1")), 2,
+     "RABBIT_HZD_CACHE_MAX must be a positive integer", []),
+    ("cache-max-zero-rl", lambda t: _with_env({"RABBIT_HZD_CACHE_MAX": "0"},
+                                              lambda: _rl("quality", "scale3", "--quick")), 2,
+     "RABBIT_HZD_CACHE_MAX must be a positive integer", []),
+    ("optimize-scale-nan", lambda t: _gaits("optimize", "--scale", "nan", "-o", str(t / "g.json")), 2,
+     "--scale: scale must be a finite positive number", []),
+    ("animate-dpi-huge", lambda t: _sim("animate", "x.npz", "--dpi", "100000", "-o", str(t / "a.gif")), 2,
+     "--dpi 100000 is more than 600", []),
+    ("evaluate-a-billion-episodes", lambda t: _rl("evaluate", str(POLICY_DIR / "scale3.pt"), "--episodes",
+                                                  "1000000000"), 2, "give a count from 1 to 100000", []),
+    ("sweep-gait-fails-its-checks", lambda t: _sim("sweep", "--gait", str(_inconsistent_gait(t)), "--steps", "1",
+                                                   "--workers", "1", "--quiet", "-o", str(t / "s.csv")), 2,
+     "fails its consistency checks", []),
+    ("demo-out-not-a-png", lambda t: _sim("demo", "--out", str(t / "d.txt")), 2, "use a .png file name", []),
+    ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
+     "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),
     ("cache-parent-is-a-file", lambda t: _with_env({"RABBIT_HZD_CACHE": str(_write(t / "f", "x") / "cache")},
                                                    lambda: _sim("simulate", "--steps", "1")), 2,
@@ -742,3 +768,116 @@ def test_an_interrupted_compiler_interrupts_instead_of_falling_back(monkeypatch,
     monkeypatch.setattr(compiled.subprocess, "run", lambda cmd, **kw: subprocess.CompletedProcess(cmd, -9, "", ""))
     with pytest.raises(RuntimeError, match="killed by signal 9"):
         compiled.build_or_fallback("interrupt_test", [f], "interrupt-test-key2")
+
+
+def test_the_cache_touches_only_the_packages_own_libraries(monkeypatch, tmp_path, capsys):
+    """44: `cache --clear` and the eviction beyond RABBIT_HZD_CACHE_MAX deleted a user's own *.so files in the
+    cache folder; only NAME_<24 hex>.so files with their checksum are the package's."""
+    import os
+    import time
+
+    from rabbit_hzd import compiled
+    from rabbit_lab.cli import main
+
+    d = tmp_path / "mylibs"
+    d.mkdir()
+    mine = [_write(d / "mine.so", b"user"), _write(d / "libfoo_0123456789abcdef01234567.so", b"no checksum")]
+    ours = []
+    for k in range(3):
+        lib = _write(d / f"rabbit_model_{k:024x}.so", b"lib%d" % k)
+        _write(d / (lib.name + ".sha256"), hashlib.sha256(lib.read_bytes()).hexdigest() + "\n")
+        os.utime(lib, (time.time() - 3600 * (k + 1),) * 2)  # old: eviction may take them
+        ours.append(lib)
+    for m in mine:
+        os.utime(m, (time.time() - 7200,) * 2)
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(d))
+    monkeypatch.setenv("RABBIT_HZD_CACHE_MAX", "1")
+    assert compiled.package_libraries(d) == sorted(ours)
+    removed = compiled._evict(d, keep=ours[0])
+    assert sorted(removed) == sorted(ours[1:]) and all(m.exists() for m in mine) and ours[0].exists()
+    assert main(["cache", "--clear"]) == 0
+    assert not ours[0].exists() and all(m.exists() for m in mine)
+    assert "removed 1 libraries" in capsys.readouterr().out
+
+
+def test_outputs_are_written_whole_or_not_at_all(tmp_path):
+    """44: two `simulate -o same.npz` at once left a torn file; every output is now a temporary file renamed
+    over the old one (rabbit_hzd.files): an error while writing leaves the old file and no temporary."""
+    from rabbit_hzd.files import atomic_path, write_text
+
+    out = tmp_path / "r.json"
+    write_text(out, "old")
+    with pytest.raises(RuntimeError):
+        with atomic_path(out) as staged:
+            staged.write_text("half")
+            raise RuntimeError("killed")
+    assert out.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
+    assert _sim("simulate", "--steps", "1", "-o", str(tmp_path / "run.npz"), "--plot", str(tmp_path / "run.png")) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "run.npz", "run.png"]
+    with np.load(tmp_path / "run.npz") as z:
+        assert int(z["phase"].max()) >= 0 and z["x"].shape[1] == 14
+
+
+def test_library_calls_refuse_bad_values_in_one_clear_error():
+    """44: silent or traceback library calls: a record period of 0 / -3 / 2.5, a NaN state for a policy's
+    correction, analyze_gait(None) and tol=nan, the vector env's step before reset and 10**7 environments, a
+    sub-microsecond RK4 step, 10 000 torch threads."""
+    import gymnasium as gym
+    from gymnasium.error import ResetNeeded
+
+    import rl  # noqa: F401  (registers the environments)
+    from poincare import analyze_gait
+    from rabbit_hzd import IOController, RabbitModel, Simulator
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.walking import WalkConfig
+    from rl.ddpg_config import DDPGConfig
+
+    g = load_gait("nominal")
+    sim = Simulator(RabbitModel(g.params), IOController(g))
+    for bad in (0, -3, 2.5):
+        with pytest.raises(ValueError, match="record_every must be a whole number >= 1"):
+            sim.run(g.x_plus, max_steps=1, record_every=bad)
+    with pytest.raises(ValueError, match="non-finite"):
+        load_policy("scale3").correction(np.full(14, np.nan))
+    with pytest.raises(TypeError, match="gait must be a Gait"):
+        analyze_gait(None)
+    with pytest.raises(ValueError, match="tol must be a finite number"):
+        analyze_gait(g, tol=float("nan"))
+    with pytest.raises(ValueError, match="num_envs 10000000 is more than"):
+        gym.make_vec("RabbitIO-v0", num_envs=10 ** 7)
+    with pytest.raises(ResetNeeded):
+        gym.make_vec("RabbitIO-v0", num_envs=2).step(np.zeros((2, 20)))
+    with pytest.raises(ValueError, match="below 1e-06 s"):
+        WalkConfig(dt=1e-12)
+    with pytest.raises(ValueError, match="torch_threads 10000 is more than"):
+        DDPGConfig(torch_threads=10_000)
+
+
+@pytest.mark.parametrize("cli, argv", [("rabbit_lab.cli", ["simulate", "--steps", "1", "--json"]),
+                                       ("rl.__main__", ["evaluate", "any.pt", "--json"])])
+def test_json_into_a_closed_pipe_ends_quietly(cli, argv, monkeypatch):
+    """44: `simulate --json | head -c 10` and `rl quality --json | head` ended in BrokenPipeError."""
+    import importlib
+    import io
+    import os
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # the reader left
+    out = io.TextIOWrapper(os.fdopen(w, "wb", buffering=0), write_through=True)
+    monkeypatch.setattr(sys, "stdout", out)
+    mod = importlib.import_module(cli)
+    if argv[0] == "evaluate":  # the command's own work replaced by a long answer (the pipe is rl's main's)
+        monkeypatch.setattr(mod, "_evaluate", lambda args: print("x" * 100_000) or 0)
+    try:
+        assert mod.main(argv) == 0
+    finally:
+        monkeypatch.undo()
+        with contextlib_suppress():
+            out.close()
+
+
+def contextlib_suppress():
+    import contextlib
+
+    return contextlib.suppress(OSError, ValueError)

@@ -197,3 +197,23 @@ def test_a_non_finite_solution_fails_the_kkt_check():
     z = np.array([np.nan, 0, 0, 0, 0])
     assert _kkt_residual(H, g, np.zeros((1, 5)), np.array([1.0]), -np.ones(5), np.ones(5), z,
                          np.zeros(1), np.zeros(5)) == float("inf")
+
+
+def test_a_correction_as_the_qps_model_is_the_plants_qp_when_it_is_the_exact_one(gait, states):
+    """ClfQp.solve(correction=): the QP of the nominal model with the exact correction of a uniform scale s,
+    alpha* = (s - 1) (LgLf y)^-1, beta* = (1 - s) (LgLf y)^-1 Lf^2 y, is the QP of the plant's own model; a
+    zero correction is no correction."""
+    from rabbit_hzd import RabbitModel
+
+    s = 1.5
+    nominal = IOController(gait)
+    oracle = IOController.oracle(gait, RabbitModel(gait.params.scaled(s)))
+    qp, ref = ClfQp(nominal), ClfQp(oracle)
+    for x in states[:4]:
+        ev = nominal.evaluate(x)
+        A_inv = np.linalg.inv(ev["LgLfy"])
+        corr = np.concatenate([((s - 1) * A_inv).ravel(order="F"), (1 - s) * A_inv @ ev["Lf2y"]])
+        got, want = qp.solve(x, 80.0, correction=corr), ref.solve(x, 80.0)
+        assert got.ok and want.ok
+        np.testing.assert_allclose(got.u, want.u, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(qp.solve(x, 80.0, correction=np.zeros(20)).u, qp.solve(x, 80.0).u, atol=1e-9)

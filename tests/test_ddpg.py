@@ -406,3 +406,22 @@ def test_cli_errors_are_one_line_and_runs_are_not_lost(tmp_path):
     made = list((tmp_path / "runs").glob("Pendulum-v1-s0-*"))
     assert len(made) == 1 and (made[0] / "checkpoint.pt").exists()
     assert "runs/Pendulum-v1-s0-" in default.stderr
+
+
+def test_a_resume_from_an_older_checkpoint_drops_the_rows_written_after_it(tmp_path):
+    """44: a run interrupted after its last checkpoint had written rows past it; `--resume` appended them again
+    (an episode twice). The logs are cut back to the checkpoint's step first."""
+    import shutil
+
+    straight = tmp_path / "straight"
+    train(TINY, out_dir=straight)
+    run = tmp_path / "run"
+    train(TINY, out_dir=run, total_steps=200)
+    shutil.copy(run / "checkpoint.pt", tmp_path / "at200.pt")
+    train(TINY, out_dir=run, resume=run / "checkpoint.pt")  # on to 400: rows past the step-200 checkpoint
+    shutil.copy(tmp_path / "at200.pt", run / "checkpoint.pt")  # as if killed right after step 200's checkpoint
+    train(TINY, out_dir=run, resume=run / "checkpoint.pt")
+    for name in ("episodes.csv", "losses.csv"):
+        assert (run / name).read_text() == (straight / name).read_text(), name
+    steps = [line.split(",")[0] for line in (run / "evals.csv").read_text().splitlines()[1:]]
+    assert steps == ["200", "400"]  # the 200-step run's own final evaluation, then the resumed run's: none twice

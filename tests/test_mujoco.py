@@ -133,6 +133,13 @@ def test_bad_engine_settings_are_refused():
         WalkConfig(contact=MujocoContact())
     with pytest.raises(ValueError, match="delay"):
         MujocoSensing(delay=-1)
+    with pytest.raises(ValueError, match="must not exceed touchdown_hold"):
+        MujocoSensing(delay=2)  # 2 ms of delay, a 1 ms hold
+    with pytest.raises(ValueError, match="driver must be one of"):
+        from rabbit_hzd.mujoco_sim import run_mujoco
+        from rabbit_hzd.walking import build_closed_loop
+        loop = build_closed_loop(load_gait("nominal"), WalkConfig(engine="mujoco"))
+        run_mujoco(loop.mujoco_plant, loop.simulator.law, loop.gait.x_plus, driver="fortran")
     with pytest.raises(ValueError, match="whole multiple"):
         walk(load_gait("nominal"), WalkConfig(steps=1, engine="mujoco", sensing=MujocoSensing(control_period=3.3e-4)))
 
@@ -171,7 +178,7 @@ def test_the_c_loop_is_the_python_loop_sample_for_sample(case):
     g = load_gait("rl_trajectory1")
     controller, scale, steps, sensing = "io", 1.0, 2, None
     if case == "io-delay-noise":
-        sensing = MujocoSensing(delay=2, encoder_noise=1e-3, imu_noise=1e-3, seed=5)
+        sensing = MujocoSensing(delay=2, touchdown_hold=2e-3, encoder_noise=1e-3, imu_noise=1e-3, seed=5)
     elif case == "policy-hold":
         controller, scale, steps = "rl:scale3", 3.0, 1
     elif case == "falls":
@@ -205,3 +212,105 @@ def test_walk_on_mujoco_runs_the_c_loop_and_a_long_record_is_kept_whole():
     # every sample recorded (record_every 1), in order, none lost across the record buffer's refills
     assert len(r.t) == r.stats["control_samples"] + 1 and np.all(np.diff(r.t) > 0)
     np.testing.assert_allclose(np.diff(r.t), 1e-3, atol=1e-9)
+
+
+def test_the_sim_to_sim_table_holds_every_controller_setting_and_engine():
+    """docs/sim_to_sim.json (relied on outside the package): a result per controller, setting and engine, with
+    the walked count, the runs and the medians; the page's transfer table is its results' comparison."""
+    import json
+    from pathlib import Path
+
+    from rabbit_lab.experiments.sim_to_sim import (
+        ENGINES,
+        SETTINGS,
+        controllers,
+        single_plant_only,
+        summarize,
+        transfers,
+    )
+
+    data = json.loads((Path(__file__).resolve().parents[1] / "docs" / "sim_to_sim.json").read_text())["data"]
+    names = controllers()
+    got = {(r["controller"], r["setting"], r["engine"]): r for r in data["results"]}
+    for n in names:
+        for setting in SETTINGS:
+            if setting == "family" and single_plant_only(n):
+                assert (n, setting, "mujoco") not in got
+                continue
+            for e in (ENGINES if setting != "family" else ENGINES[:2]):
+                r = got[(n, setting, e)]
+                assert set(r) >= {"walked", "runs", "stops", "rms_median", "peak_median"}
+                assert r["runs"] == (data["plants"] if setting == "family" else 1)
+                assert r["walked"] + sum(r["stops"].values()) == r["runs"]
+    # the summary and the transfers are what the saved runs give
+    again = summarize(data["runs"])
+    assert {k: v["walked"] for k, v in again.items()} == {k: v["walked"] for k, v in got.items()}
+    assert transfers(again, names) == data["transfers"]
+
+
+def test_a_sweep_on_mujoco_carries_its_engine_and_is_another_grid_than_the_rigid_one(tmp_path, cli):
+    """sweep --engine mujoco: the rows say 'mujoco' (a new last column), and its runs are other runs than the
+    rigid engine's (another key): resuming a rigid file with a MuJoCo grid is refused, a file written before the
+    engine column reads as rigid."""
+    import csv
+
+    from rabbit_lab.sweep import FIELD_ROW_FIELDS, ROW_FIELDS, make_grid, read_rows, run_sweep
+
+    assert ROW_FIELDS[-1] == "engine" and ROW_FIELDS[:-1] == FIELD_ROW_FIELDS
+    args = ["sweep", "--gait", "rl_trajectory1", "--controllers", "io", "--scales", "1,3", "--steps", "2",
+            "--workers", "1", "--quiet"]
+    r = cli("rabbit_hzd", *args, "--engine", "mujoco", "-o", tmp_path / "m.csv")
+    assert r.returncode == 0, r.stderr
+    rows = read_rows(tmp_path / "m.csv")
+    assert [row["engine"] for row in rows] == ["mujoco", "mujoco"]
+    by_scale = {row["scale"]: row for row in rows}
+    assert by_scale["1.0"]["steps_walked"] == "2" and by_scale["3.0"]["stop_reason"] in ("foot_slip", "foot_lift")
+    rigid = run_sweep(make_grid("rl_trajectory1", ["io"], [1.0, 3.0], [None], [0.1], steps=2), tmp_path / "r.csv",
+                      workers=1)
+    assert {row["engine"] for row in rigid} == {"rigid"}
+    again = cli("rabbit_hzd", *args, "--engine", "mujoco", "-o", tmp_path / "r.csv")
+    assert again.returncode == 2 and "another grid" in again.stderr
+    # a file of the header before the engine column: read as the rigid engine's
+    old = tmp_path / "old.csv"
+    with open(tmp_path / "r.csv") as fh, open(old, "w", newline="") as out:
+        w = csv.DictWriter(out, fieldnames=FIELD_ROW_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for row in csv.DictReader(fh):
+            w.writerow(row)
+    assert [row["engine"] for row in read_rows(old)] == ["rigid", "rigid"]
+    bad = cli("rabbit_hzd", *args, "--engine", "bullet", "-o", tmp_path / "b.csv")
+    assert bad.returncode == 2 and "--engine must be one of rigid, mujoco" in bad.stderr
+
+
+def test_rl_quality_on_a_family_walks_mujoco_and_says_why_each_plant_falls(cli):
+    import json
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    r = cli("rl", "quality", "family", "--plants", "2", "--steps", "3", "--perturbed-starts", "0",
+            "--engine", "mujoco", "--json", cwd=root)
+    assert r.returncode == 0, r.stderr
+    q = json.loads(r.stdout)
+    assert q["config"]["engine"] == "mujoco" and all(row["engine"] == "mujoco" for row in q["rows"])
+    for row in q["rows"]:
+        for c in row["controllers"].values():
+            assert len(c["stops"]) == sum(n < 3 for n in c["walked"])
+            assert all(s in ("foot_slip", "foot_lift", "hip_too_low", "torso_limit", "step_timeout",
+                             "non_finite_state", "non_finite_torque") for s in c["stops"])
+    bad = cli("rl", "quality", "family", "--plants", "2", "--engine", "bullet", cwd=root)
+    assert bad.returncode == 2 and "--engine 'bullet'" in bad.stderr
+    alone = cli("rl", "quality", "family", "--engine", "mujoco", cwd=root)
+    assert alone.returncode == 2 and "--engine belongs to the family measure" in alone.stderr
+
+
+def test_the_rl_enhanced_clf_qp_runs_on_mujoco_with_the_policy_as_the_qps_model():
+    """clf-qp+rl:P on MuJoCo: the QP solved from Python every 1 ms with the policy's correction as its model
+    (ClfQp.solve(correction=...)), the correction sampled afresh after each touchdown; it walks scale 3
+    where the CLF-QP on the nominal model falls."""
+    from rabbit_hzd.controllers import resolve
+
+    g = load_gait("rl_trajectory1")
+    c, _ = resolve("clf-qp+rl:scale3-qp")
+    r = walk(g, WalkConfig(scale=3.0, controller=c, steps=2, engine="mujoco"))
+    assert r.steps_completed == 2 and r.result.stats["driver"] == "c"
+    plain = walk(g, WalkConfig(scale=3.0, controller=resolve("clf-qp")[0], steps=2, engine="mujoco"))
+    assert plain.steps_completed < 2

@@ -66,7 +66,8 @@ def test_a_damaged_page_names_the_file(tmp_path, text, fragment):
     assert "p.json" in str(e.value)
 
 
-@pytest.mark.parametrize("name", ["rl_results", "rl_env", "controllers", "plant_families", "family_quality"])
+@pytest.mark.parametrize("name", ["rl_results", "rl_env", "controllers", "plant_families", "family_quality",
+                                  "mujoco_contact", "sim_to_sim"])
 def test_the_shipped_pages_are_the_rendering_of_their_data(name):
     assert (ROOT / "docs" / f"{name}.md").read_text() == render(read_page(ROOT / "docs" / f"{name}.json"))
 

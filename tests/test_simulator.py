@@ -398,8 +398,11 @@ def test_nan_torque_is_not_hidden_by_saturation(model, method):
 
 
 def test_cache_command_lists_and_clears(tmp_path, monkeypatch):
-    lib = tmp_path / "rabbit_model_dummy.so"
+    import hashlib
+
+    lib = tmp_path / ("rabbit_model_" + "0" * 24 + ".so")  # a library as compile_library publishes it
     lib.write_bytes(b"x")
+    (tmp_path / (lib.name + ".sha256")).write_text(hashlib.sha256(b"x").hexdigest() + "\n")
     monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
     r = run_cli("rabbit_hzd", "cache", "--clear")
     assert r.returncode == 0 and "1 libraries" in r.stdout and not lib.exists()

@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from rabbit_hzd.files import write_text
+
 # (row name, base recipe, env changes, DDPG changes, what the row undoes)
 VARIANTS = (
     ("scale3 with the paper's output metric", "scale3", {"loss_metric": "output"}, {},
@@ -135,7 +137,7 @@ def main(argv=None) -> int:
                        "seeds": [measure_run(Path(args.out) / rec.name / f"seed{s}") for s in args.seeds]})
         print(row[0], [(r["first_walker"], r.get("measures", {}).get("core_goals_met")) for r in result[-1]["seeds"]],
               flush=True)
-    Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    write_text(args.json, json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.json}")
     return 0
 

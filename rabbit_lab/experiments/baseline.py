@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from rabbit_hzd.files import write_text
 from rabbit_hzd.gait import load_gait
 from rabbit_lab.paper import Case, table_row
 
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         data = measure(args.steps, quick=args.quick)
         data_path.parent.mkdir(parents=True, exist_ok=True)
-        data_path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+        write_text(data_path, json.dumps(data, indent=1, allow_nan=False) + "\n")
         print(f"wrote {data_path}")
     try:
         text = render(data)
@@ -193,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
+        write_text(out, text)
     except OSError as exc:
         print(f"error: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2

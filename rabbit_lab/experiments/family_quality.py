@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rabbit_hzd.files import write_text
 from rabbit_lab.pages import Page, rerender
 
 POLICY = "family-adaptive-damping"
@@ -532,7 +533,7 @@ def main(argv=None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
         Path(dest).parent.mkdir(parents=True, exist_ok=True)
-        Path(dest).write_text(json.dumps(res, indent=1) + "\n")
+        write_text(dest, json.dumps(res, indent=1) + "\n")
         print(f"wrote {dest}")
         return 0
     t0 = time.perf_counter()

@@ -45,6 +45,7 @@ import numpy as np
 
 from rabbit_hzd import RabbitModel
 from rabbit_hzd.controllers import named_controller
+from rabbit_hzd.files import save_figure, write_text
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import WalkConfig, walk
@@ -744,7 +745,7 @@ def training_table(lines, runs: Path, docs: Path):
         for a_ in (ax, ax2):
             a_.grid(alpha=0.3)
         fig.tight_layout()
-        fig.savefig(docs / "rl_training.png", dpi=80)
+        save_figure(fig, docs / "rl_training.png", dpi=80)
         lines += ["Training curves (top: the walking evaluation; bottom: the added-torque error of the",
                   "20-step walk, goal 0.2 dotted):", "", "![training curves](rl_training.png)", ""]
 
@@ -821,7 +822,7 @@ def quality_table(lines, policies, old: Path | None, docs: Path):
                   "walk it, with the environment's start noise one of two), so no change tried here",
                   "makes it reliable, and selecting on it would train on the test.", ""]
     if Path(docs).is_dir():
-        (docs / "rl_quality.json").write_text(json.dumps(QUALITY, indent=1) + "\n")
+        write_text(docs / "rl_quality.json", json.dumps(QUALITY, indent=1) + "\n")
 
 
 def ablation_table(lines, path: Path):

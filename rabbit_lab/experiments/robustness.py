@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from rabbit_hzd.files import write_text
+
 CONTROLLERS = ("io", "oracle", "rl:scale1.5", "rl:scale3", "rl:sat45")
 SWEEP = ["--gait", "rl_trajectory1", "--controllers", ",".join(CONTROLLERS), "--scales", "1:4:0.25",
          "--torque-limits", "none,45,105,155", "--epsilons", "0.1", "--steps", "50", "--seeds", "3",
@@ -111,7 +113,7 @@ def main(argv=None) -> int:
               "delete the sweep file (this report was written from a fresh one).",
               "- 50 steps is shorter than the 200 of docs/rl_results.md: a cell that walks here can "
               "still fall later.", ""]
-    (docs / "robustness.md").write_text("\n".join(lines))
+    write_text(docs / "robustness.md", "\n".join(lines))
     print("wrote docs/robustness.md")
     return 0
 
