@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args: argparse.Namespace) -> str | None:
     """The first error of the controller and integrator flags (``--rtol``), or None."""
+    if args.gait is not None and not str(args.gait).strip():
+        return "--gait '': give a shipped gait name or a gait file, or drop --gait"
     if getattr(args, "controller", None) == "adaptive-io":
         return ("--controller adaptive-io carries its mass-scale estimate from step to step: its return map is not "
                 "a function of the robot's state alone; analyze io, oracle, clf-qp, clf-qp-oracle or rl")

@@ -91,12 +91,14 @@ def quiet_pipe(run: Callable[[], int]) -> int:
 def cache_problem() -> str | None:
     """The compile cache's problem (an unusable ``$RABBIT_HZD_CACHE``, a bad ``$RABBIT_HZD_CACHE_MAX``), checked
     before any work, or None."""
-    from .compiled import CacheDirError, cache_limit, check_cache_dir, compilation_enabled
+    from .compiled import CacheDirError, cache_limit, check_cache_dir, compilation_enabled, compiler_problem
 
     try:
         cache_limit()
     except ValueError as exc:
         return str(exc)
+    if compiler_problem():
+        return compiler_problem()
     if not compilation_enabled():
         return None
     try:
@@ -120,6 +122,8 @@ def load_gait_or_exit(name_or_path: str):
 
 def check_simulate_args(args: argparse.Namespace) -> str | None:
     """The first error of ``simulate``'s integration flags (``--seed``, ``--rtol``), or None."""
+    if args.gait is not None and not str(args.gait).strip():
+        return "--gait '': give a shipped gait name (rabbit_hzd.gait.available_gaits()) or a gait file, or drop --gait"
     if args.seed < 0:
         return f"--seed must be a non-negative integer, got {args.seed}"
     if args.rtol is not None and args.method not in ("dopri5", "dop853"):
@@ -232,7 +236,7 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
                       title=f"gait '{gait.name}'")
     if args.json:
         print(json.dumps(summary, allow_nan=False))
-        return numerical_exit(r)
+        return numerical_exit(r, cfg)
     lim = "none" if spec.torque_limit is None else f"{spec.torque_limit:g} N m"
     plant = f"plant scale {cfg.scale:g}" if cfg.plant.is_uniform else f"plant {cfg.plant.describe()}"
     print(f"gait '{gait.name}', {plant}, torque limit {lim}, controller "
@@ -262,17 +266,33 @@ def cmd_simulate(args: argparse.Namespace, spec: Controller | None = None,
         print(f"saved {args.output}")
     if args.plot:
         print(f"plot {args.plot}")
-    return numerical_exit(r)
+    return numerical_exit(r, cfg)
 
 
-def numerical_exit(result) -> int:
-    """Exit code 3 with a warning when the integration (not the robot) failed, else 0."""
-    if result.numerical_failure:
-        print(f"warning: the simulation stopped on a numerical failure ({result.stop_reason}: "
-              f"{result.stop_detail}), not a fall: use a smaller --dt or a larger --epsilon",
-              file=sys.stderr)
-        return 3
-    return 0
+def numerical_exit(result, config=None) -> int:
+    """Exit code 3 with a warning when the integration (not the robot) failed, else 0. The hint names only the
+    changes that can help at ``config`` (a :class:`~rabbit_hzd.walking.WalkConfig`): a smaller ``--dt`` above
+    the shortest step, a larger ``--epsilon`` below 1 s (psi_a's gains are 1/epsilon^2), the adaptive method."""
+    if not result.numerical_failure:
+        return 0
+    hints = []
+    if config is None:
+        hints = ["a smaller --dt", "a larger --epsilon"]
+    else:
+        from .walking import MIN_DT
+
+        eps = config.controller.epsilon
+        if config.method == "rk4" and config.dt > 2 * MIN_DT:
+            hints.append(f"a smaller --dt (now {config.dt:g} s)")
+        if eps is not None and eps < 1.0:
+            hints.append(f"a larger --epsilon (now {eps:g} s)")
+        if config.method == "rk4":
+            hints.append("--method dop853")
+    hint = (": use " + " or ".join(hints)) if hints else (": the settings leave nothing to change for the "
+                                                          "integrator; check the controller and the plant")
+    print(f"warning: the simulation stopped on a numerical failure ({result.stop_reason}: "
+          f"{result.stop_detail}), not a fall{hint}", file=sys.stderr)
+    return 3
 
 
 def cli_names(message: str) -> str:

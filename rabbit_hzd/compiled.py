@@ -37,7 +37,7 @@ __all__ = [
     "cache_dir", "source_digest", "compile_library", "load_functions", "FastFunction",
     "CompilerUnavailable", "compiler_path", "build_or_fallback", "cse_function",
     "compilation_enabled", "cache_limit", "check_cache_dir", "CacheDirError", "CFLAGS", "DEFAULT_CACHE_MAX",
-    "shared_build", "package_libraries",
+    "shared_build", "package_libraries", "compiler_problem",
 ]
 
 
@@ -193,16 +193,26 @@ def compilation_enabled() -> bool:
 
 
 def compiler_path() -> str | None:
-    """The C compiler used (``$CC``, else ``cc``/``gcc``/``clang`` on PATH), or None."""
+    """The C compiler used (``$CC``, else ``cc``/``gcc``/``clang`` on PATH), or None: also when ``$CC`` names a
+    compiler that is not there (never another one in its place; :func:`compiler_problem` says so)."""
     if not compilation_enabled():
         return None
     cc = os.environ.get("CC")
-    if cc and shutil.which(cc):
+    if cc:
         return shutil.which(cc)
     for name in ("cc", "gcc", "clang"):
         found = shutil.which(name)
         if found:
             return found
+    return None
+
+
+def compiler_problem() -> str | None:
+    """A ``$CC`` that names no compiler (a typo would otherwise build with another one, or not at all), or None."""
+    cc = os.environ.get("CC")
+    if cc and compilation_enabled() and shutil.which(cc) is None:
+        return (f"CC={cc}: no such compiler on PATH; point CC at a C compiler (e.g. CC=gcc), or unset it to use cc, "
+                "gcc or clang")
     return None
 
 
@@ -248,7 +258,7 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         raise CompilerUnavailable("compilation disabled by RABBIT_HZD_COMPILE=0")
     cc = compiler_path()
     if cc is None:
-        raise CompilerUnavailable("no C compiler found (set $CC or install gcc)")
+        raise CompilerUnavailable(compiler_problem() or "no C compiler found (set $CC or install gcc)")
     opts: dict[str, Any] = {"with_header": True, "casadi_real": "double", "casadi_int": "long long int"}
 
     def generator() -> ca.CodeGenerator:

@@ -74,6 +74,10 @@ def finite_time_feedback(y, dy, eps, a):
     return psi_a(y, eps * dy, a) / eps ** 2
 
 
+MAX_EPSILON = 100.0
+"""Largest psi_a epsilon accepted [s]."""
+
+
 def check_psi_parameters(epsilon: float, a: float, owner: str = "") -> None:
     """Raise ``ValueError`` unless epsilon > 0 [s] and 0 < a < 1 (the domain of psi_a).
 
@@ -88,6 +92,9 @@ def check_psi_parameters(epsilon: float, a: float, owner: str = "") -> None:
 
     if not (real(epsilon) and np.isfinite(epsilon) and epsilon > 0):
         raise ValueError(f"{owner}epsilon must be positive (seconds), got {epsilon!r}")
+    if epsilon > MAX_EPSILON:
+        raise ValueError(f"{owner}epsilon = {epsilon:g} s is more than {MAX_EPSILON:g} s (psi_a's time scale: a step "
+                         "lasts about 0.5 s, and psi_a's gains 1/epsilon^2 underflow); give 0.01 to 1 s, e.g. 0.1")
     if not (real(a) and np.isfinite(a) and 0 < a < 1):
         raise ValueError(f"{owner}a must lie in (0, 1) (the exponent of psi_a), got {a!r}")
 

@@ -81,10 +81,15 @@ class RabbitParams:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.name == "rotor_inertia_on":
+                if isinstance(v, np.bool_):
+                    v = bool(v)
+                    object.__setattr__(self, f.name, v)
                 if not isinstance(v, bool):
                     raise ValueError(f"RabbitParams.rotor_inertia_on must be a bool, got {v!r}")
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if isinstance(v, (np.floating, np.integer)):  # numpy scalars are numbers too
+                v = float(v)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float)):
                 raise ValueError(f"RabbitParams.{f.name} must be a real number, got {v!r}")
             if not math.isfinite(v):
                 raise ValueError(f"RabbitParams.{f.name} must be finite, got {v!r}")
@@ -112,6 +117,8 @@ class RabbitParams:
         -------
         RabbitParams
         """
+        if isinstance(scale, (np.floating, np.integer)):
+            scale = float(scale)
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale):
             raise ValueError(f"scale must be a finite positive number, got {scale!r}")
         if scale <= 0:

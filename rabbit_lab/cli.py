@@ -169,8 +169,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         return 2
     runs, model = {}, None
     for k, path in enumerate(args.runs):
-        try:
-            data = np.load(path, allow_pickle=False)
+        try:  # from memory: a damaged file leaves no open handle behind (np.load of a path can)
+            import io
+
+            data = np.load(io.BytesIO(Path(path).read_bytes()), allow_pickle=False)
         except Exception as exc:  # OSError, ValueError, zipfile.BadZipFile, EOFError ...
             print(f"error: {path}: not a run file written by `simulate -o` ({type(exc).__name__}: "
                   f"{str(exc).splitlines()[0][:100] if str(exc) else ''})", file=sys.stderr)

@@ -341,7 +341,8 @@ _REASON_MARK = {"max_steps": "", "friction_cone": "F", "inadmissible_impact": "I
 
 
 def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
-    """Heat maps, one per controller and epsilon: scale x torque limit, colour = steps walked
+    """Heat maps, one per controller, epsilon and plant (a plant axis: one per value): scale x torque limit,
+    colour = steps walked
     (mean over seeds) of the maximum; letters mark the most common stop reason of the cell
     (F friction cone, I inadmissible impact, S swing-foot scuff, P stance foot pulling, H hip
     too low, T torso limit, O step timeout, others (numerical failures) N); the paper's
@@ -355,20 +356,24 @@ def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
     def f(v):
         return None if str(v).lower() == "none" else float(v)
 
-    panels = sorted({(r["controller"], f(r["epsilon"])) for r in rows}, key=lambda p: (p[1], p[0]))
+    # one panel per controller, epsilon and plant (a --plant-axis is a panel per value, never averaged in a cell)
+    panels = sorted({(r["controller"], f(r["epsilon"]), str(r.get("plant", ""))) for r in rows},
+                    key=lambda p: (p[2], p[1], p[0]))
+    several_plants = len({p[2] for p in panels}) > 1
     scales = sorted({f(r["scale"]) for r in rows})
     limits = sorted({f(r["torque_limit"]) for r in rows}, key=lambda v: (v is not None, v or 0))
     fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 0.55 * len(limits) * len(panels) + 1.5,
                                                      1.6 + 0.32 * len(scales)),
                              squeeze=False, layout="constrained")
     im = None
-    for ax, (ctl, eps) in zip(axes[0], panels):
+    for ax, (ctl, eps, plant) in zip(axes[0], panels):
         M = np.full((len(scales), len(limits)), np.nan)
         marks = [["" for _ in limits] for _ in scales]
         for i, s in enumerate(scales):
             for j, lim in enumerate(limits):
                 cell = [r for r in rows if r["controller"] == ctl and f(r["epsilon"]) == eps
-                        and f(r["scale"]) == s and f(r["torque_limit"]) == lim]
+                        and f(r["scale"]) == s and f(r["torque_limit"]) == lim
+                        and str(r.get("plant", "")) == plant]
                 if not cell:
                     continue
                 M[i, j] = np.mean([int(r["steps_walked"]) / int(r["steps"]) for r in cell])
@@ -391,7 +396,7 @@ def plot_sweep(rows: Sequence[dict], path=None, title: str = ""):
         ax.set_yticks(range(len(scales)), [f"{v:g}" for v in scales])
         ax.set_xlabel("torque limit [N m]")
         ax.set_ylabel("mass/inertia scale")
-        ax.set_title(f"{ctl}, ε = {eps:g} s", fontsize=9)
+        ax.set_title(f"{ctl}, ε = {eps:g} s" + (f"\n{plant or 'the model'}" if several_plants else ""), fontsize=9)
     fig.colorbar(im, ax=axes[0].tolist(), label="steps walked / steps")
     fig.suptitle(title or "where each controller keeps walking (red: the paper's settings; "
                  "letters: stop reason)", fontsize=10)

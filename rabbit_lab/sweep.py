@@ -248,7 +248,21 @@ def make_grid(gait: str, controllers: Sequence, scales: Sequence[float],
             raise ValueError("family_plants must be PlantSpec values (PlantFamily.sample)")
         points = [(p.scale, p.text(scale=False)) for p in family_plants]
         if len(set(points)) != len(points):
-            raise ValueError("the plant family repeats a plant: give each once (a range, not a set)")
+            from rabbit_hzd.plant import MIN_LAG
+
+            seen: dict = {}
+            for i, pt in enumerate(points):
+                if pt in seen:
+                    break
+                seen[pt] = i
+            j, spec = seen[pt], family_plants[i]
+            if spec.actuator_lag == 0.0:
+                raise ValueError(f"the plant family draws plants {j} and {i} the same: a drawn actuator_lag below "
+                                 f"{MIN_LAG:g} s is 0 (no lag), and the family varies nothing else; start the lag's "
+                                 f"range at {MIN_LAG:g} (e.g. actuator_lag={MIN_LAG:g}:0.002), or sweep it with "
+                                 "--plant-axis")
+            raise ValueError(f"the plant family repeats a plant (plants {j} and {i}): give each once (a range, not a "
+                             "set)")
         scales = sorted({s for s, _ in points})
     else:
         if not plants:

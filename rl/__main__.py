@@ -189,7 +189,7 @@ def _fail(message: str) -> int:
 
 def _load_checkpoint_or_fail(path: str) -> tuple[dict | None, str]:
     """The checkpoint at ``path``, or (None, a one-line reason)."""
-    from .train import load_checkpoint
+    from .train import CheckpointError, load_checkpoint
 
     p = Path(path)
     if not p.exists():
@@ -199,6 +199,8 @@ def _load_checkpoint_or_fail(path: str) -> tuple[dict | None, str]:
         return None, f"{path} is a directory, not a checkpoint file{hint}"
     try:
         ckpt = load_checkpoint(p)
+    except CheckpointError as exc:  # loaded, but not usable (check_checkpoint)
+        return None, str(exc).splitlines()[0]
     except Exception as exc:  # torch raises several types for files that are not checkpoints
         first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else ""
         if not first or first.isdigit():  # e.g. KeyError: 101 for a text file
@@ -244,7 +246,14 @@ def _env_refusal(env_id: str, kwargs: dict) -> str:
         first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
         return (f"cannot make {env_id!r} with --env-kwargs {json.dumps(kwargs)}: {first}"
                 + (f" (close ids: {', '.join(close)})" if close else ""))
-    env.close()
+    try:  # a keyword the constructor keeps without a check (e.g. Pendulum's g="x") fails at the first step
+        env.reset(seed=0)
+        env.step(env.action_space.sample() * 0)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        return f"{env_id!r} with --env-kwargs {json.dumps(kwargs)} fails at its first step: {first}"
+    finally:
+        env.close()
     return ""
 
 
@@ -594,12 +603,16 @@ def _train(args: argparse.Namespace) -> int:
     print(f"run directory: {out}", file=sys.stderr)
     from .recipe_runs import RunLock
     from .recipes import RecipeError
+    from .train import TrainingDiverged
 
     try:
         with RunLock(out_path):  # one training at a time in a directory
             result = train(config, out_dir=out, resume=args.resume)
     except RecipeError as exc:
         return _fail(str(exc))
+    except TrainingDiverged as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
     if args.json:
         print(json.dumps({"mean_return": mean, "std_return": std, "steps": result.steps,
@@ -673,6 +686,8 @@ def _train_seeds(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from .train import agent_from_checkpoint, evaluate_policy
 
     if not 1 <= args.episodes <= MAX_EVAL_EPISODES:
@@ -689,7 +704,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     from .train import evaluation_env, make_env
 
     env_id, kwargs = evaluation_env(agent.config, args.env, args.env_kwargs)
-
+    if args.env_kwargs:  # changed keywords: tried for one step first (the constructor may not check them)
+        why = _env_refusal(env_id, kwargs)
+        if why:
+            return _fail(why)
     try:
         env = make_env(env_id, **kwargs)
     except Exception as exc:  # gymnasium raises its own error types for unknown ids
@@ -704,6 +722,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     seed = agent.config.eval_seed if args.seed is None else args.seed
     returns = evaluate_policy(agent.act, env_id, args.episodes, seed, env=env)
     env.close()
+    if not np.all(np.isfinite(returns)):
+        print(f"error: {args.checkpoint}: the episodes' returns are not finite ({returns.tolist()[:5]}): the "
+              "environment or the agent gives NaN or inf", file=sys.stderr)
+        return 1
     res = {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
            "returns": [float(r) for r in returns], "episodes": int(args.episodes),
            "env_id": env_id, "env_kwargs": kwargs, "step": int(ckpt["step"])}

@@ -23,6 +23,9 @@ MAX_TOTAL_STEPS = 1_000_000_000
 """Largest training budget [environment steps]."""
 MAX_BUFFER = 50_000_000
 
+MAX_HIDDEN_UNITS = 16_384
+"""Most units of one hidden layer (``--actor-hidden``, ``--critic-hidden``)."""
+
 MAX_TORCH_THREADS = 256
 """Most torch intra-op threads (``torch.set_num_threads``: 10 000 hung and 100 000 crashed torch)."""
 """Largest replay buffer [transitions]."""
@@ -116,6 +119,9 @@ class DDPGConfig:
                 raise ValueError(f"{name} must be a sequence of positive ints, got {value!r}") from None
             if len(value) == 0 or any(v <= 0 for v in value):
                 raise ValueError(f"{name} must be a non-empty sequence of positive ints, got {value!r}")
+            if len(value) > 16 or max(value) > MAX_HIDDEN_UNITS:
+                raise ValueError(f"{name} {list(value)}: at most 16 layers of at most {MAX_HIDDEN_UNITS} units (a "
+                                 "layer of 10^8 units does not fit in memory; the paper's is 400-300)")
             object.__setattr__(self, name, value)
         if not isinstance(self.init_from, str):
             raise ValueError(f"init_from must be a checkpoint path or empty, got {self.init_from!r}")

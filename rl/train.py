@@ -41,6 +41,9 @@ from rabbit_hzd.files import write_text
 from .ddpg import DDPGAgent, DDPGConfig, ReplayBuffer, make_noise
 
 __all__ = [
+    "CheckpointError",
+    "TrainingDiverged",
+    "check_checkpoint",
     "TrainResult",
     "train",
     "evaluate_policy",
@@ -200,17 +203,78 @@ def save_checkpoint(path: str | os.PathLike[str], agent: DDPGAgent, step: int,
         "agent": agent.state_dict(),
         "train": extra or {},
     }
+    bad = _non_finite(payload["agent"], "agent")
+    if bad:  # never over a good checkpoint
+        raise TrainingDiverged(f"training diverged by step {step}: {bad} is not finite (lower --actor-lr / "
+                               "--critic-lr); the last checkpoint is kept")
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)
 
 
+class CheckpointError(ValueError):
+    """A file that loads but is not a usable checkpoint (:func:`check_checkpoint` says why)."""
+
+
+class TrainingDiverged(RuntimeError):
+    """The agent's weights or actions became non-finite (a learning rate too large, a reward that blows up)."""
+
+
+def _non_finite(tree: Any, where: str = "") -> str | None:
+    """The first place in a nested dict / list of tensors and numbers holding a NaN or an infinity, or None."""
+    if isinstance(tree, torch.Tensor):
+        if tree.is_floating_point() and not bool(torch.isfinite(tree).all()):
+            return where or "a tensor"
+        return None
+    if isinstance(tree, float):
+        return None if np.isfinite(tree) else (where or "a number")
+    if isinstance(tree, dict):
+        items = tree.items()
+    elif isinstance(tree, (list, tuple)):
+        items = enumerate(tree)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite(v, f"{where}.{k}" if where else str(k))
+        if found:
+            return found
+    return None
+
+
+def check_checkpoint(ckpt: Any) -> str | None:
+    """What makes a loaded checkpoint unusable, or None: not a checkpoint's dict, another format version, a step
+    that is not a whole number >= 0, or a non-finite weight (a run that diverged, or an edited file)."""
+    if not isinstance(ckpt, dict) or not {"config", "agent", "obs_dim", "step"} <= set(ckpt):
+        return "a torch file but not a checkpoint of 'python -m rl train'"
+    version = ckpt.get("version", CHECKPOINT_VERSION)
+    if version != CHECKPOINT_VERSION:
+        return (f"a checkpoint of format version {version!r}; this package reads version {CHECKPOINT_VERSION} "
+                "(train it again, or use the package version that wrote it)")
+    step = ckpt["step"]
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        return f"its step {step!r} is not a whole number >= 0 (an edited file?)"
+    bad = _non_finite(ckpt["agent"], "agent")
+    if bad:
+        return f"{bad} holds non-finite values (NaN or inf): the run diverged, or the file was edited"
+    return None
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Load a checkpoint with ``torch.load(..., weights_only=True)`` (never full pickle)."""
+    """Load a checkpoint with ``torch.load(..., weights_only=True)`` (never full pickle).
+
+    Raises
+    ------
+    CheckpointError
+        When the file loads but is not a usable checkpoint (:func:`check_checkpoint`).
+    """
     from .policy import safe_torch_load
 
-    return safe_torch_load(path)
+    ckpt = safe_torch_load(path)
+    problem = check_checkpoint(ckpt)
+    if problem:
+        raise CheckpointError(f"{path}: {problem}")
+    return ckpt
 
 
 def agent_from_checkpoint(ckpt: dict[str, Any]) -> DDPGAgent:
@@ -468,6 +532,10 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
                 action = rng.uniform(low, high).astype(np.float32)
             else:
                 action = agent.act(obs)
+                if not np.all(np.isfinite(action)):
+                    raise TrainingDiverged(f"training diverged at step {step}: the actor's action is not finite "
+                                           "(lower --actor-lr / --critic-lr, or check the reward's scale); the "
+                                           "last checkpoint is kept")
                 if noise is not None:
                     action = np.clip(action + noise(rng), low, high).astype(np.float32)
 

@@ -585,6 +585,18 @@ OTHER_ROWS = [
                                                    "--workers", "1", "--quiet", "-o", str(t / "s.csv")), 2,
      "fails its consistency checks", []),
     ("demo-out-not-a-png", lambda t: _sim("demo", "--out", str(t / "d.txt")), 2, "use a .png file name", []),
+    ("simulate-gait-empty", lambda t: _sim("simulate", "--gait", "", "--steps", "1"), 2, "--gait ''", []),
+    ("poincare-gait-empty", lambda t: _poincare("--gait", ""), 2, "--gait ''", []),
+    ("cc-not-there", lambda t: _with_env({"CC": "/nonexistent/cc"}, lambda: _sim("simulate", "--steps", "1")), 2,
+     "CC=/nonexistent/cc: no such compiler", []),
+    ("simulate-epsilon-1e300", lambda t: _sim("simulate", "--epsilon", "1e300", "--steps", "1"), 2,
+     "is more than 100 s", []),
+    ("sweep-family-lag-floor", lambda t: _sim("sweep", "--plant-family", "actuator_lag=0:0.002", "--plants", "5",
+                                              "--plant-seed", "0", "--steps", "1", "-o", str(t / "f.csv")), 2,
+     "below 0.0001 s is 0 (no lag)", []),
+    ("train-env-kwargs-fail-at-the-first-step", lambda t: _rl("train", "--env", "Pendulum-v1", "--env-kwargs",
+                                                               '{"g": "x"}', "--steps", "10", "--out", str(t / "r")), 2,
+     "fails at its first step", []),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
      "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),
@@ -881,3 +893,19 @@ def contextlib_suppress():
     import contextlib
 
     return contextlib.suppress(OSError, ValueError)
+
+
+def test_numpy_numbers_are_numbers_and_a_plant_axis_gets_its_own_panels(tmp_path):
+    """44: RabbitParams refused numpy float32 / int64; `sweep --plant-axis torso_scale=1,3 --plot` averaged the
+    axis into one cell."""
+    from rabbit_hzd import RabbitParams
+    from rabbit_lab.plots import plot_sweep
+    from rabbit_lab.sweep import make_grid, plant_axis, run_sweep
+
+    p = RabbitParams(m_torso=np.float32(12.0), l_femur=np.int64(1)).scaled(np.float64(1.5))
+    assert p.m_torso == 18.0 and isinstance(p.l_femur, float)
+    rows = run_sweep(make_grid("nominal", ["io"], [1.0], [None], [0.1], steps=1,
+                               plants=plant_axis(None, "torso_scale=1,3")), tmp_path / "s.csv", workers=1)
+    fig = plot_sweep(rows)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert len(titles) == 2 and any("torso_scale=3" in t for t in titles), titles

@@ -425,3 +425,29 @@ def test_a_resume_from_an_older_checkpoint_drops_the_rows_written_after_it(tmp_p
         assert (run / name).read_text() == (straight / name).read_text(), name
     steps = [line.split(",")[0] for line in (run / "evals.csv").read_text().splitlines()[1:]]
     assert steps == ["200", "400"]  # the 200-step run's own final evaluation, then the resumed run's: none twice
+
+
+def test_a_diverged_or_edited_checkpoint_is_refused_and_divergence_is_an_error(tmp_path):
+    """44: learning rates of 1e30 ended in an 'action contains non-finite values' traceback and a diverged run
+    saved a NaN checkpoint with exit 0; edited checkpoints (NaN weights, step -5, version 99) were accepted."""
+    from rl.__main__ import main
+    from rl.train import CheckpointError, TrainingDiverged, load_checkpoint
+
+    with pytest.raises(TrainingDiverged, match="diverged"):
+        train(replace(TINY, actor_lr=1e30, critic_lr=1e30), out_dir=tmp_path / "div")
+    assert not (tmp_path / "div" / "checkpoint.pt").exists()  # nothing saved from a diverged agent
+    train(TINY, out_dir=tmp_path / "ok", total_steps=200)
+    good = torch.load(tmp_path / "ok" / "checkpoint.pt", weights_only=True)
+    for name, edit, fragment in (
+            ("nan", lambda c: c["agent"]["actor"].__setitem__(next(iter(c["agent"]["actor"])), torch.tensor(
+                [float("nan")])), "non-finite"),
+            ("step", lambda c: c.__setitem__("step", -5), "step -5"),
+            ("version", lambda c: c.__setitem__("version", 99), "format version 99")):
+        ckpt = torch.load(tmp_path / "ok" / "checkpoint.pt", weights_only=True)
+        edit(ckpt)
+        path = tmp_path / f"{name}.pt"
+        torch.save(ckpt, path)
+        with pytest.raises(CheckpointError, match=fragment):
+            load_checkpoint(path)
+        assert main(["evaluate", str(path), "--episodes", "1"]) == 2
+    assert good["step"] == 200
