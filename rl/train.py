@@ -229,10 +229,11 @@ def _non_finite(tree: Any, where: str = "") -> str | None:
         return None
     if isinstance(tree, float):
         return None if np.isfinite(tree) else (where or "a number")
+    items: list[tuple[Any, Any]]
     if isinstance(tree, dict):
-        items = tree.items()
+        items = list(tree.items())
     elif isinstance(tree, (list, tuple)):
-        items = enumerate(tree)
+        items = list(enumerate(tree))
     else:
         return None
     for k, v in items:
