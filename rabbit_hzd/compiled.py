@@ -279,6 +279,9 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
         h.update(fname.encode() + b"\0" + text.encode() + b"\0")
     cache_limit()  # a bad $RABBIT_HZD_CACHE_MAX is refused before anything is built or published
     out = cache_dir() / f"{name}_{h.hexdigest()[:24]}.so"
+    if out.is_dir() and not out.is_symlink():  # never replaced or deleted: it is not the package's to remove
+        raise CacheDirError(f"the compile cache entry {out} is a directory, not a library: remove it (or set "
+                            "RABBIT_HZD_CACHE to another folder)")
     if _intact(out):
         try:
             os.utime(out)  # most recently used
@@ -289,6 +292,9 @@ def compile_library(name: str, functions: Sequence[ca.Function], key: str,
     with _build_lock(out):
         if _intact(out):  # another process built it while this one waited
             return out
+        if out.exists() and not os.access(out, os.R_OK):  # unreadable is not damaged: say what it is
+            raise CacheDirError(f"the cached library {out} cannot be read (permission denied): fix its permissions "
+                                "or set RABBIT_HZD_CACHE to another folder")
         if out.exists():  # damaged (truncated, overwritten): loading it could crash the process
             why = "does not match its checksum" if _checksum_path(out).exists() else "has no checksum"
             warnings.warn(f"rabbit_hzd: the cached library {out.name} {why}; rebuilding it", RuntimeWarning,
@@ -379,8 +385,18 @@ def _build(name, generator, out: Path, cc: str, extra_sources, headers, compile_
         os.replace(staged_sum, _checksum_path(out))
         fd, staged = tempfile.mkstemp(dir=out.parent, suffix=".so.tmp")
         os.close(fd)
-        shutil.copyfile(tmp_so, staged)
-        os.replace(staged, out)
+        try:
+            shutil.copyfile(tmp_so, staged)
+            os.replace(staged, out)
+        except OSError as exc:  # the entry became a directory, the disk filled: no temporary left behind
+            for leftover in (staged, _checksum_path(out)):
+                try:
+                    os.unlink(leftover)
+                except OSError:
+                    pass
+            raise CacheDirError(f"cannot publish {out.name} in the compile cache {out.parent}: "
+                                f"{exc.strerror or exc}; free the entry or set RABBIT_HZD_CACHE to another "
+                                "folder") from None
 
 
 def load_functions(lib: Path, names: Sequence[str]) -> dict[str, ca.Function]:
@@ -481,7 +497,20 @@ def build_or_fallback(name: str, functions: Sequence[ca.Function], key: str,
         warnings.warn(f"rabbit_hzd: {first}; using the (slower) CasADi SX virtual machine",
                       RuntimeWarning, stacklevel=3)
         return {f.name(): f for f in functions}, None
-    return load_functions(lib, [f.name() for f in functions]), lib
+    names = [f.name() for f in functions]
+    try:
+        return load_functions(lib, names), lib
+    except RuntimeError as exc:  # it passed its checksum but does not load (not a library of this machine)
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        warnings.warn(f"rabbit_hzd: the cached library {lib.name} does not load ({first}); rebuilding it",
+                      RuntimeWarning, stacklevel=3)
+        for stale in (lib, _checksum_path(lib)):
+            try:
+                stale.unlink()
+            except OSError:
+                pass
+        lib = compile_library(name, functions, key, extra_sources, headers, compile_args, link_args)
+        return load_functions(lib, names), lib
 
 
 

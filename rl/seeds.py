@@ -183,6 +183,19 @@ def train_recipe_seeds(recipe, seeds: Sequence[int], out: str | Path, *, steps: 
     return summary
 
 
+def _seed_worker_init() -> None:
+    """A seed's worker: it ends with its parent, and Ctrl-C ends it at once (exit 130) instead of failing its
+    seed and taking the next one (the pool would hand it the next seed and wait for it to finish); the seed's
+    last checkpoint stays for ``--resume``."""
+    import os
+    import signal
+
+    from rabbit_hzd.processes import die_with_parent
+
+    die_with_parent()
+    signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+
+
 def _run_jobs(fn, jobs: list[tuple], workers: int, use_ray: bool, ray_address: str | None) -> list:
     """``fn(*job)`` for every job: in this process, a spawned process pool, or on Ray."""
     if use_ray:
@@ -198,11 +211,14 @@ def _run_jobs(fn, jobs: list[tuple], workers: int, use_ray: bool, ray_address: s
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        from rabbit_hzd.processes import die_with_parent
-
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=die_with_parent) as pool:  # workers end with this process
-            return list(pool.map(fn, *zip(*jobs)))
+                                 initializer=_seed_worker_init) as pool:  # workers end with this process
+            futures = [pool.submit(fn, *j) for j in jobs]
+            try:
+                return [f.result() for f in futures]
+            except BaseException:  # Ctrl-C or a failed seed: the seeds not started yet are not started
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
     return [fn(*j) for j in jobs]
 
 

@@ -909,3 +909,51 @@ def test_numpy_numbers_are_numbers_and_a_plant_axis_gets_its_own_panels(tmp_path
     fig = plot_sweep(rows)
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert len(titles) == 2 and any("torso_scale=3" in t for t in titles), titles
+
+
+def test_a_cache_entry_that_is_a_directory_or_junk_leaves_no_temporary_and_is_named(monkeypatch, tmp_path):
+    """44: an entry replaced by a directory ended in a traceback and left a tmp*.so.tmp; a junk library whose
+    checksum file matches it ended in CasADi's dlopen traceback."""
+    import casadi as ca
+
+    from rabbit_hzd import compiled
+
+    monkeypatch.setenv("RABBIT_HZD_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+    fns = [ca.Function("f_cache_entry_test", [x], [x * x])]
+    lib = compiled.compile_library("entry_test", fns, "entry-test")
+    lib.unlink()
+    lib.mkdir()
+    with pytest.warns(RuntimeWarning, match="is a directory, not a library"):
+        got, path = compiled.build_or_fallback("entry_test", fns, "entry-test")
+    assert path is None and float(got["f_cache_entry_test"](3.0)) == 9.0  # the SX machine, the same function
+    assert lib.is_dir() and not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    lib.rmdir()
+    lib = compiled.compile_library("entry_test", fns, "entry-test")
+    lib.write_bytes(b"not a library")
+    compiled._checksum_path(lib).write_text(hashlib.sha256(b"not a library").hexdigest() + "\n")
+    with pytest.warns(RuntimeWarning, match="does not load"):
+        got, path = compiled.build_or_fallback("entry_test", fns, "entry-test")
+    assert path == lib and float(got["f_cache_entry_test"](3.0)) == 9.0 and lib.read_bytes() != b"not a library"
+
+
+def test_a_failed_or_interrupted_seed_starts_no_further_seed(tmp_path):
+    """44: Ctrl-C on `rl train --seeds 0-3 --workers 2` started the next seed and trained it to the end: the
+    queued seeds of a pool are cancelled when one fails or the run is interrupted."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from rl.seeds import _run_jobs
+
+    from ._pool_jobs import interrupted_job, marker_job
+
+    with pytest.raises(ValueError, match="job 0 fails"):
+        _run_jobs(marker_job, [(str(tmp_path), k) for k in range(7)], workers=2, use_ray=False, ray_address=None)
+    ran = sorted(p.name for p in tmp_path.iterdir())
+    # the pool had handed at most one job beyond its two workers to its queue (jobs 2 and 3); the rest never ran
+    assert not {"job4", "job5", "job6"} & set(ran), ran
+    (tmp_path / "int").mkdir()
+    with pytest.raises(BrokenProcessPool):  # the interrupted worker ended; the pool stops
+        _run_jobs(interrupted_job, [(str(tmp_path / "int"), k) for k in range(7)], workers=2, use_ray=False,
+                  ray_address=None)
+    ran = sorted(p.name for p in (tmp_path / "int").iterdir())
+    assert "job0" not in ran and not {"job4", "job5", "job6"} & set(ran), ran
