@@ -312,6 +312,12 @@ def _gaits(*argv: str) -> int:
     return main(list(argv))
 
 
+def _experiment(name: str, *argv: str) -> int:
+    import importlib
+
+    return importlib.import_module(f"rabbit_lab.experiments.{name}").main(list(argv))
+
+
 def _inconsistent_gait(t: Path) -> Path:
     """The nominal gait with a Bezier coefficient moved by 0.01 rad: it loads, and fails gait_consistency."""
     from rabbit_hzd.gait import load_gait
@@ -597,6 +603,10 @@ OTHER_ROWS = [
     ("train-env-kwargs-fail-at-the-first-step", lambda t: _rl("train", "--env", "Pendulum-v1", "--env-kwargs",
                                                                '{"g": "x"}', "--steps", "10", "--out", str(t / "r")), 2,
      "fails at its first step", []),
+    ("experiment-baseline-steps-0", lambda t: _experiment("baseline", "--steps", "0", "--docs", str(t)), 2,
+     "steps must be a positive integer", []),
+    ("experiment-figures-docs-missing", lambda t: _experiment("figures", "--docs", str(t / "nosuch"), "--out",
+                                                              str(t / "f")), 2, "No such file or directory", []),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
      "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from rabbit_hzd.files import write_text
+from rabbit_lab.experiments import command_line
 
 # (row name, base recipe, env changes, DDPG changes, what the row undoes)
 VARIANTS = (
@@ -98,6 +99,7 @@ def _train(rec_dict: dict, seed: int, out: str) -> str:
     return out
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/ablation")

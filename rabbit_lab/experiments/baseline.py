@@ -23,6 +23,7 @@ from pathlib import Path
 
 from rabbit_hzd.files import write_text
 from rabbit_hzd.gait import load_gait
+from rabbit_lab.experiments import command_line
 from rabbit_lab.paper import Case, table_row
 
 CASES = [(1.0, None), (1.5, None), (3.0, None), (1.5, 105.0), (3.0, 155.0), (1.0, 45.0)]
@@ -151,6 +152,7 @@ def render(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+@command_line
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=200)

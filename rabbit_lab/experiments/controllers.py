@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from rabbit_hzd.processes import die_with_parent
+from rabbit_lab.experiments import command_line
 from rabbit_lab.pages import Page, rerender
 
 EXACT_MODEL = {"clf-qp+exact@10ms": 0.01, "clf-qp+exact@1ms": 0.001}
@@ -713,6 +714,7 @@ def qp_rl_section(page: Page, rows: list[dict], ladder: list[dict], steps: int,
                           "smallest_limit_ladder": grid}
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", default="docs", help="the results directory (default ./docs)")

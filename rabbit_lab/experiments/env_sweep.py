@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_lab.experiments import command_line
 from rabbit_lab.pages import Page
 from rl.rabbit_env import DEFAULT_AGENT_PERIOD, RabbitIOEnv
 
@@ -55,6 +56,7 @@ def walk(env: RabbitIOEnv, exact: bool) -> dict:
             "peak": peak, "reason": reason, "amax": amax}
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="write docs/rl_env.json and docs/rl_env.md")

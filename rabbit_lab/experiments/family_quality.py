@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from rabbit_hzd.files import write_text
+from rabbit_lab.experiments import command_line
 from rabbit_lab.pages import Page, rerender
 
 POLICY = "family-adaptive-damping"
@@ -481,6 +482,7 @@ def lag_check(policies: list[str], family: str | None = None, steps: int = 20) -
     return out
 
 
+@command_line
 def main(argv=None) -> int:
     from rl.family_quality import UNCERTAIN_ROBOT, FamilyQualityConfig, family_quality
 

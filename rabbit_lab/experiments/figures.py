@@ -27,9 +27,12 @@ import sys
 import time
 from pathlib import Path
 
+from rabbit_lab.experiments import command_line
+
 FIGURES = ("fig2", "eigenvalues", "fig3", "fig4", "training", "correction", "gif")
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=None, help="output directory")

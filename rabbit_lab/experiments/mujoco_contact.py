@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_lab.experiments import command_line
+
 __all__ = ["measure", "rigid_walk", "settings", "build_page", "main", "TIME_CONSTANTS", "RATIOS", "TIMESTEPS",
            "INTEGRATORS", "RADII"]
 
@@ -153,6 +155,7 @@ def _num(v, spec: str) -> str:
     return "—" if v is None else format(v, spec)
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", default="docs", help="the results directory (default ./docs)")

@@ -25,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+from rabbit_lab.experiments import command_line
 from rabbit_lab.pages import Page, rerender
 
 __all__ = ["MAIN_FAMILY", "TYPES", "CONTROLLERS", "main"]
@@ -74,6 +75,7 @@ def _reasons(rows: list[dict], ctl: str) -> str:
     return ", ".join(f"{k} {v}" for k, v in c.most_common(3)) or "-"
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", default="docs", help="the results directory (default ./docs)")

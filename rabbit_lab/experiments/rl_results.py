@@ -49,6 +49,7 @@ from rabbit_hzd.files import save_figure, write_text
 from rabbit_hzd.gait import load_gait
 from rabbit_hzd.states import perturb_post_impact
 from rabbit_hzd.walking import WalkConfig, walk
+from rabbit_lab.experiments import command_line
 from rabbit_lab.pages import Page, rerender
 from rabbit_lab.paper import PAPER_DOMINANT_EIGENVALUE as PAPER_EIG
 from rabbit_lab.paper import Case, table_row
@@ -884,6 +885,7 @@ def recipe_text(page: Page) -> None:
     page += out
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=None, help="run directories of train_rabbit_policies.py")

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from rabbit_hzd.files import write_text
+from rabbit_lab.experiments import command_line
 
 CONTROLLERS = ("io", "oracle", "rl:scale1.5", "rl:scale3", "rl:sat45")
 SWEEP = ["--gait", "rl_trajectory1", "--controllers", ",".join(CONTROLLERS), "--scales", "1:4:0.25",
@@ -22,6 +23,7 @@ NAMES = {"io": "original IO", "oracle": "oracle", "rl:scale1.5": "RL-enhanced, p
          "rl:scale3": "RL-enhanced, policy scale3", "rl:sat45": "RL-enhanced, policy sat45"}
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", default="2")

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rabbit_lab.experiments import command_line
+
 __all__ = ["SETTINGS", "ENGINES", "controllers", "single_plant_only", "run_task", "build_page", "main", "NOISE",
            "DELAY", "estimator_drift", "summarize", "transfers"]
 
@@ -320,6 +322,7 @@ def _why(page, summary: dict, names: list[str], drift: dict | None) -> None:
     page += lines
 
 
+@command_line
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", default="docs", help="the results directory (default ./docs)")
