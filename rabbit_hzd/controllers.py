@@ -334,7 +334,7 @@ class HeldCorrection:
     """
 
     hold: Callable[[float, np.ndarray], np.ndarray] | None
-    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] [N m per rad/s^2, N m]; None: the caller
+    """(t [s], x (14)) -> [vec(alpha) (16), beta (4)] (N m per rad/s^2, N m); None: the caller
     supplies the terms period by period (an environment stepping :meth:`ClosedLoop.start`)."""
     period: float
     """Sampling period of the hold [s]."""

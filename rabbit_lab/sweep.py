@@ -638,6 +638,8 @@ def run_sweep(tasks: Iterable[SweepTask], out: str | Path | None = None, *, work
     append : bool
         Add this grid's rows to a file that holds another grid's (:func:`check_grid_file`).
 
+    Notes
+    -----
     The output is locked for the whole sweep (:class:`output_lock`).
     """
     tasks = list(tasks)

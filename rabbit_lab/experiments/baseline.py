@@ -1,6 +1,6 @@
 """The paper's section 4.3 baseline experiments; writes docs/results.json and, from it, docs/results.md.
 
-Run:  python scripts/baseline_experiments.py [--steps 200] [--render]
+Run: ``python scripts/baseline_experiments.py [--steps 200] [--render]``
 
 For the original IO controller (nominal model) and the oracle (plant's model),
 on the nominal gait and on the demanding gait: plant scale 1, 1.5 and 3 without

@@ -1,6 +1,6 @@
 """IO, CLF-QP, RL-enhanced and oracle controllers side by side; writes docs/controllers.json and .md.
 
-Run:  python scripts/controllers_report.py [--workers 2] [--steps 200] [--render]
+Run: ``python scripts/controllers_report.py [--workers 2] [--steps 200] [--render]``
 
 1. The CLF-QP's rate c (``ClfQpSettings.rate``): the CLF-QP on the true model (``clf-qp-oracle``),
    unsaturated, on both shipped gaits at scales 1, 1.5 and 3, for each c of :data:`RATES`;

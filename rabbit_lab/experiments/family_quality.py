@@ -1,7 +1,7 @@
 """One controller for the uncertain robot's family: the family policy, the specialists and the references on
 plants of the family, against issue 27's goals: docs/family_quality.md.
 
-Run:  python scripts/family_quality_report.py [--workers 2] [--plants 100] [--plant-seed 2027] [--render]
+Run: ``python scripts/family_quality_report.py [--workers 2] [--plants 100] [--plant-seed 2027] [--render]``
 
 Two measurements of :func:`rl.family_quality.family_quality` (the ``rl quality POLICY --plants N``
 command), the family policy ``family-adaptive-damping`` with ``scale3`` and ``family-dr`` against it,

@@ -1,6 +1,6 @@
 """The paper's figures from the shipped gaits and policies, written to docs/figures/.
 
-Run:  python scripts/make_figures.py [--out docs/figures] [--only fig2,fig3,...] [--no-check]
+Run: ``python scripts/make_figures.py [--out docs/figures] [--only fig2,fig3,...] [--no-check]``
 
 ==========================  ======================================================
 file                        content

@@ -1,6 +1,6 @@
 """The MuJoCo engine's contact settings, swept: docs/mujoco_contact.md (and .json).
 
-Run:  python scripts/mujoco_contact_report.py [--steps 20] [--gait rl_trajectory1]
+Run: ``python scripts/mujoco_contact_report.py [--steps 20] [--gait rl_trajectory1]``
 
 The IO controller walks the gait on the nominal plant in MuJoCo under each setting, against the same walk in
 the package's rigid engine. Three sweeps, each around the defaults of

@@ -1,6 +1,6 @@
 """Controllers over plant families: writes docs/plant_families.json and renders plant_families.md.
 
-Run:  python scripts/plant_families_report.py [--workers 2] [--plants 100] [--steps 50] [--render]
+Run: ``python scripts/plant_families_report.py [--workers 2] [--plants 100] [--steps 50] [--render]``
 
 A robot's parameters are known to within ranges, not exactly. Each family here
 (:class:`rabbit_hzd.plant.PlantFamily`) is sampled with a fixed seed, and the original IO

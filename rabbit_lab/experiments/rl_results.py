@@ -1,7 +1,7 @@
 """The paper's RL results (section 4.3, figures 2-4, the eigenvalue table), reproduced; writes docs/rl_results.json
 and renders docs/rl_results.md from it (:mod:`rabbit_lab.pages`).
 
-Run:  python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep] [--render]
+Run: ``python scripts/rl_experiments.py [--runs runs/rabbit] [--out docs/rl_results.md] [--no-sweep] [--render]``
 
 1. The training gait: a speed sweep of minimum-torque gaits (``bezier_gaits optimize``)
    with the original IO controller at scales 1.5 and 3 and at 45 N m, and the oracle at

@@ -1,6 +1,6 @@
 """The robustness map of docs/robustness.md: runs (or resumes) the sweep, then writes the tables.
 
-Run:  python scripts/robustness_report.py [--workers 2] [--ray [ADDRESS]]
+Run: ``python scripts/robustness_report.py [--workers 2] [--ray [ADDRESS]]``
 
 The sweep (``SWEEP`` below, quoted in the document) writes docs/robustness/sweep.csv and
 docs/robustness/map.png; rows already in the CSV are not run again.

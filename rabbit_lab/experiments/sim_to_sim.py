@@ -1,7 +1,7 @@
 """Sim-to-sim: every controller in the package's rigid engine and in MuJoCo, on the same plants
 (docs/sim_to_sim.md and docs/sim_to_sim.json; the JSON is relied on outside the package).
 
-Run:  python scripts/sim_to_sim_report.py [--plants 40] [--steps 20] [--single-steps 50] [--workers 2]
+Run: ``python scripts/sim_to_sim_report.py [--plants 40] [--steps 20] [--single-steps 50] [--workers 2]``
 
 Settings, all on ``rl_trajectory1`` from x+:
 
