@@ -53,6 +53,7 @@ nav:
       - "MuJoCo: the contact": mujoco_contact.md
       - "MuJoCo: sim to sim": sim_to_sim.md
       - Benchmarks: benchmarks.md
+      - Bad inputs and faults: bad_inputs.md
   - API reference:
       - rabbit_hzd: api/rabbit_hzd.md
       - bezier_gaits: api/bezier_gaits.md

@@ -8,7 +8,6 @@ docs/robustness/map.png; rows already in the CSV are not run again.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 from pathlib import Path
 
@@ -43,10 +42,11 @@ def main(argv=None) -> int:
             sweep[sweep.index(flag) + 1] = value
     out_csv, out_png = docs.resolve() / "robustness" / "sweep.csv", docs.resolve() / "robustness" / "map.png"
     sweep[sweep.index("-o") + 1], sweep[sweep.index("--plot") + 1] = str(out_csv), str(out_png)
-    done = subprocess.run([sys.executable, "-m", "rabbit_hzd", "sweep", *sweep, *extra, "--quiet"],
-                          cwd=docs.resolve().parent)
-    if done.returncode:  # the sweep said why on stderr
-        return done.returncode
+    from rabbit_lab.cli import main as cli_main
+
+    code = cli_main(["sweep", *sweep, *extra, "--quiet"])  # in this process: its workers are the sweep's own
+    if code:  # the sweep said why on stderr
+        return code
     from rabbit_lab.sweep import read_rows
 
     rows = read_rows(docs / "robustness" / "sweep.csv")
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
               "- 50 steps is shorter than the 200 of docs/rl_results.md: a cell that walks here can "
               "still fall later.", ""]
     write_text(docs / "robustness.md", "\n".join(lines))
-    print("wrote docs/robustness.md")
+    print(f"wrote {docs / 'robustness.md'}")
     return 0
 
 
