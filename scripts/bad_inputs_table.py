@@ -18,6 +18,9 @@ PAGE = ROOT / "docs" / "bad_inputs.md"
 
 def render() -> str:
     sys.path.insert(0, str(ROOT))
+    import inspect
+
+    from tests import test_bad_inputs, test_ddpg
     from tests.test_bad_inputs import ROWS
 
     lines = ["# Bad inputs and faults", "",
@@ -30,6 +33,16 @@ def render() -> str:
     for name, _call, code, fragment, _files in ROWS:
         frag = fragment.replace("|", "\\|").replace("\n", " ")
         lines.append(f"| `{name}` | {code} | {frag or '—'} |")
+    others = [(n, f) for n, f in vars(test_bad_inputs).items()
+              if n.startswith("test_") and n != "test_bad_input" and inspect.isfunction(f) and f.__doc__]
+    others += [(f"test_ddpg.{n}", f) for n, f in vars(test_ddpg).items()  # training's own (issue 44's rows)
+               if n.startswith("test_") and inspect.isfunction(f) and (f.__doc__ or "").startswith("44:")]
+    lines += ["", "## Faults tested on their own", "",
+              "Cases a row cannot hold (several steps, concurrency, a library call's state), each a test of the same "
+              "file (or of tests/test_ddpg.py, named so):", ""]
+    for n, f in others:
+        doc = " ".join(inspect.getdoc(f).split("\n\n")[0].split())
+        lines.append(f"- `{n}`: {doc}")
     return "\n".join(lines) + "\n"
 
 

@@ -607,6 +607,13 @@ OTHER_ROWS = [
      "steps must be a positive integer", []),
     ("experiment-figures-docs-missing", lambda t: _experiment("figures", "--docs", str(t / "nosuch"), "--out",
                                                               str(t / "f")), 2, "No such file or directory", []),
+    ("simulate-dt-1e-12", lambda t: _sim("simulate", "--dt", "1e-12", "--steps", "1"), 2, "below 1e-06 s", []),
+    ("poincare-dt-1e-9", lambda t: _poincare("--dt", "1e-9"), 2, "below 1e-06 s", []),
+    ("train-torch-threads-10000", lambda t: _rl("train", "--env", "Pendulum-v1", "--torch-threads", "10000",
+                                                "--steps", "10", "--out", str(t / "r")), 2,
+     "torch_threads 10000 is more than", []),
+    ("train-actor-hidden-10-8", lambda t: _rl("train", "--env", "Pendulum-v1", "--actor-hidden", "100000000",
+                                              "--steps", "10", "--out", str(t / "r")), 2, "at most 16 layers", []),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
      "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),
@@ -967,3 +974,33 @@ def test_a_failed_or_interrupted_seed_starts_no_further_seed(tmp_path):
                   ray_address=None)
     ran = sorted(p.name for p in (tmp_path / "int").iterdir())
     assert "job0" not in ran and not {"job4", "job5", "job6"} & set(ran), ran
+
+
+def test_an_animation_of_a_huge_run_draws_a_bounded_ground_and_the_exit3_hint_names_what_can_help(capsys, tmp_path):
+    """44: `animate` of a run scaled x1e6 drew millions of ground ticks (the window follows the hip now: a fixed
+    number of ticks); the exit-3 hint suggested a larger --epsilon even at 1e300 (now only what can help)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from types import SimpleNamespace
+
+    from rabbit_hzd.cli import numerical_exit
+    from rabbit_hzd.walking import MIN_DT, WalkConfig, walk
+    from rabbit_lab.plots import animate
+
+    rep = walk(load_gait_nominal(), WalkConfig(steps=1))
+    run = {"t": rep.result.t, "x": rep.result.x * 1e6, "phase": rep.result.phase}
+    anim = animate({"huge": run}, t_max=0.08, fps=25, path=tmp_path / "huge.gif")
+    hatch = [a for a in anim.frame_artists if hasattr(a, "get_xdata") and len(a.get_xdata()) > 10]
+    assert hatch and all(len(a.get_xdata()) < 200 for a in hatch)  # the ground's ticks: a window's worth
+    failed = SimpleNamespace(numerical_failure=True, stop_reason="non_finite_torque", stop_detail="t = 0")
+    assert numerical_exit(failed, WalkConfig(dt=MIN_DT, controller="io@epsilon=50")) == 3
+    hint = capsys.readouterr().err
+    assert "--epsilon" not in hint and "smaller --dt" not in hint and "--method dop853" in hint
+    assert numerical_exit(failed, WalkConfig()) == 3 and "a larger --epsilon (now 0.1 s)" in capsys.readouterr().err
+
+
+def load_gait_nominal():
+    from rabbit_hzd.gait import load_gait
+
+    return load_gait("nominal")
