@@ -614,6 +614,8 @@ OTHER_ROWS = [
      "torch_threads 10000 is more than", []),
     ("train-actor-hidden-10-8", lambda t: _rl("train", "--env", "Pendulum-v1", "--actor-hidden", "100000000",
                                               "--steps", "10", "--out", str(t / "r")), 2, "at most 16 layers", []),
+    ("experiment-figures-out-a-file", lambda t: _experiment("figures", "--out", str(_write(t / "f", "x")), "--only",
+                                                            "fig3", "--no-check"), 2, "File exists", ["f"]),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
      "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),
