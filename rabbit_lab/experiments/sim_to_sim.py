@@ -37,7 +37,7 @@ import numpy as np
 from rabbit_lab.experiments import command_line
 
 __all__ = ["SETTINGS", "ENGINES", "controllers", "single_plant_only", "run_task", "build_page", "main", "NOISE",
-           "DELAY", "estimator_drift", "summarize", "transfers"]
+           "DELAY", "estimator_drift", "summarize", "transfers", "DRIFT_CONTACTS"]
 
 GAIT = "rl_trajectory1"
 SETTINGS = {"nominal": (1.0, None), "scale1.5@105": (1.5, 105.0), "scale3@155": (3.0, 155.0), "family": None}
@@ -236,28 +236,37 @@ def build_page(rows: list[dict], names: list[str], plants: int, steps: int, sing
     return page, results, tr
 
 
+DRIFT_CONTACTS = {"rigid": None, "mujoco": {}, "mujoco, 1 mm foot": {"foot_radius": 1e-3},
+                  "mujoco, 1 mm foot, 0.5 ms contact": {"foot_radius": 1e-3, "time_constant": 5e-4,
+                                                        "timestep": 1.25e-4}}
+"""The engines of :func:`estimator_drift`: the rigid one, MuJoCo's defaults, and two MuJoCo feet closer to a pinned
+point (smaller, then also stiffer)."""
+
+
 def estimator_drift(steps: int = 20) -> dict:
-    """The inertial estimator on the nominal plant in both engines: the largest deviation of its nine ratios
-    from 1 (the truth) over ``steps`` steps, and the steps walked."""
+    """The inertial estimator on the nominal plant (every ratio 1) in :data:`DRIFT_CONTACTS`' engines over
+    ``steps`` steps: the steps walked, the largest deviation of its nine ratios from 1 over the walk (the
+    transients after touchdowns included) and the median deviation over its last 50 samples."""
     import warnings
 
     from rabbit_hzd.controllers import resolve
     from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.mujoco_plant import MujocoContact
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
     out = {}
     g = load_gait(GAIT)
-    for engine in ("rigid", "mujoco"):
+    for label, contact in DRIFT_CONTACTS.items():
+        kw = {} if contact is None else {"engine": "mujoco", "contact": MujocoContact(**contact)}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            loop = build_closed_loop(g, WalkConfig(controller=resolve("adaptive-io-inertial")[0], steps=steps,
-                                                   **({} if engine == "rigid" else {"engine": "mujoco"})))
-        kw = loop.run_kwargs()
-        r = loop.run(steps=steps, hold=kw["hold"])
-        est = np.array(kw["hold"].history_body)[:, :9]
-        out[engine] = {"steps": r.steps_completed, "stop_reason": r.stop_reason,
-                       "max_ratio_error": float(np.max(np.abs(est - 1.0))),
-                       "final_ratio_error": float(np.max(np.abs(est[-1] - 1.0)))}
+            loop = build_closed_loop(g, WalkConfig(controller=resolve("adaptive-io-inertial")[0], steps=steps, **kw))
+        hold = loop.run_kwargs()["hold"]
+        r = loop.run(steps=steps, hold=hold)
+        est = np.array(hold.history_body)[:, :9]
+        out[label] = {"steps": r.steps_completed, "stop_reason": r.stop_reason,
+                      "max_ratio_error": float(np.max(np.abs(est - 1.0))),
+                      "final_ratio_error": float(np.median(np.abs(est[-50:] - 1.0)))}
     return out
 
 
@@ -301,10 +310,15 @@ def _why(page, summary: dict, names: list[str], drift: dict | None) -> None:
                   "milliseconds, so the nine inertial ratios are fitted to a model the data do not follow. Family "
                   "walk rates: " + ", ".join(f"`{n}` {_rate(fam[n][0])} -> {_rate(fam[n][1])}" for n in inertial)
                   + "."]
-        if drift:
-            lines[-1] += (f" On the nominal plant (every ratio 1) its largest ratio error over 20 steps is "
-                          f"{drift['rigid']['max_ratio_error']:.3f} in the rigid engine and "
-                          f"{drift['mujoco']['max_ratio_error']:.3f} in MuJoCo.")
+        if drift and "mujoco, 1 mm foot" in drift:
+            meds = [d["final_ratio_error"] for label, d in drift.items() if label != "rigid"]
+            trend = ("the median error falls as MuJoCo's foot nears a pinned point, and the largest stays far above "
+                     "the rigid engine's" if meds == sorted(meds, reverse=True) else "no trend with the foot")
+            lines[-1] += (f" On the nominal plant (every ratio 1), over {drift['rigid']['steps']} steps, its ratios' "
+                          "median error over the "
+                          "last 50 samples (and the largest over the walk) is " + "; ".join(
+                              f"{label} {d['final_ratio_error']:.3f} ({d['max_ratio_error']:.3f})"
+                              for label, d in drift.items()) + f": {trend}.")
         kept = [n for n in damping if not tr[n]["lost"]]
         if kept:
             lines += ["The damping estimator (a mass scale and the joint damping, fitted from the output dynamics) "
@@ -332,6 +346,8 @@ def main(argv=None) -> int:
                     help="steps on the single plants (default 50)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--controllers", default=None, help="comma-separated names (default: every one of the table)")
+    ap.add_argument("--drift-steps", dest="drift_steps", type=int, default=20,
+                    help="steps of the inertial estimator's drift walks (default 20)")
     ap.add_argument("--render", action="store_true",
                     help="rebuild the page from docs/sim_to_sim.json's runs (no walks; the estimator's drift is kept)")
     args = ap.parse_args(argv)
@@ -346,7 +362,9 @@ def main(argv=None) -> int:
             data = read_page(src)["data"]
         except (OSError, ValueError) as exc:
             ap.error(f"--render: {exc}")
-        drift = data.get("estimator_drift") or estimator_drift()
+        drift = data.get("estimator_drift")
+        if not drift or set(drift) != set(DRIFT_CONTACTS):  # measured afresh when its engines changed
+            drift = estimator_drift()
         names = list(dict.fromkeys(r["controller"] for r in data["runs"]))
         page, results, tr = build_page(data["runs"], names, data["plants"], data["steps"], data["single_steps"],
                                        drift)
@@ -356,7 +374,8 @@ def main(argv=None) -> int:
         del json
         return 0
     for flag, v, lo in (("--plants", args.plants, 0), ("--steps", args.steps, 1),
-                        ("--single-steps", args.single_steps, 1), ("--workers", args.workers, 1)):
+                        ("--single-steps", args.single_steps, 1), ("--workers", args.workers, 1),
+                        ("--drift-steps", args.drift_steps, 1)):
         if v < lo:
             ap.error(f"{flag} must be at least {lo}, got {v}")
     t0 = time.perf_counter()
@@ -377,7 +396,7 @@ def main(argv=None) -> int:
         for i, task in enumerate(todo):
             rows += run_task(task)
             print(f"{i + 1}/{len(todo)} {task[0]}", file=sys.stderr, flush=True)
-    drift = estimator_drift()
+    drift = estimator_drift(args.drift_steps)
     page, results, tr = build_page(rows, names, args.plants, args.steps, args.single_steps, drift)
     docs.mkdir(parents=True, exist_ok=True)
     page.finish(docs / "sim_to_sim.json", docs / "sim_to_sim.md", time.perf_counter() - t0, gait=GAIT,
