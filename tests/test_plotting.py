@@ -97,6 +97,8 @@ def test_animation_is_real_time_follows_the_hip_and_writes_a_gif(runs, tmp_path)
     slow = animate(nominal, t_max=1.0, fps=10, speed=0.5)
     assert slow.n_frames == 21
     plt.close(slow._fig)
+    for a in (anim, slow):  # inspected, never rendered on purpose (matplotlib warns when such an object is freed)
+        a._draw_was_started = True
     gif = tmp_path / "w.gif"
     animate(AnimatedRun.of(nominal, "nominal"), t_max=0.3, fps=10, path=gif)
     from PIL import Image

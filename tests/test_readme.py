@@ -9,12 +9,46 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FENCE = re.compile(r"(?:<!-- not run: (?P<reason>[^>]+?) -->\s*\n)?```python\n(?P<code>.*?)```", re.S)
+SHELL = re.compile(r"(?:<!-- not run: (?P<reason>[^>]+?) -->\s*\n)?```sh\n(?P<code>.*?)```", re.S)
+
+SMALL = {"--steps": "1", "--plants": "1", "--seeds": "1", "--workers": "1", "--episodes": "1"}
+"""The documented substitution of a shell block's commands: each of these flags' values becomes the small one;
+``--scales`` and ``--torque-limits`` keep their first value; ``rabbit_hzd simulate`` without ``--steps`` walks 1
+step, and a ``sweep`` without ``--workers`` runs in this process. Files a command writes go to a scratch directory
+(the block's commands run there in order)."""
 
 
 def readme_blocks(text: str) -> list[tuple[int, str, str | None]]:
     """(line, code, reason not run or None) of every fenced python block."""
     return [(text[:m.start("code")].count("\n") + 1, m.group("code"), m.group("reason"))
             for m in FENCE.finditer(text)]
+
+
+def shell_blocks(text: str) -> list[tuple[int, list[str], str | None]]:
+    """(line, commands, reason not run or None) of every fenced sh block: a command per line, continued lines
+    joined, comments dropped."""
+    out = []
+    for m in SHELL.finditer(text):
+        joined = m.group("code").replace("\\\n", " ")
+        cmds = [c for c in (line.split(" #")[0].strip() for line in joined.splitlines()) if c and not c.startswith("#")]
+        out.append((text[:m.start("code")].count("\n") + 1, cmds, m.group("reason")))
+    return out
+
+
+def small(argv: list[str]) -> list[str]:
+    """:data:`SMALL`'s substitution of one command's arguments (after ``python -m MODULE``)."""
+    out = list(argv)
+    for i, a in enumerate(out[:-1]):
+        if a in SMALL:
+            out[i + 1] = SMALL[a]
+        elif a in ("--scales", "--torque-limits"):
+            v = out[i + 1]
+            out[i + 1] = v.split(":")[0] if ":" in v else v.split(",")[0]
+    if out[:1] == ["simulate"] and "--steps" not in out:
+        out += ["--steps", "1"]
+    if out[:1] == ["sweep"] and "--workers" not in out:
+        out += ["--workers", "1"]
+    return out
 
 
 def test_the_collector_sees_every_python_block_and_its_marker():
@@ -59,3 +93,36 @@ def test_the_api_reference_has_a_section_for_every_public_module():
         for m in pkgutil.iter_modules(pkg.__path__):
             if not m.name.startswith("_"):
                 assert f"::: {name}.{m.name}\n" in page, f"docs/api/{name}.md misses {name}.{m.name}"
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_the_pages_commands_run_at_a_small_size(page, tmp_path):
+    """Every fenced sh block of the README and the guides runs (its ``python -m`` lines, in order, in one scratch
+    directory, in this process through the CLIs' own ``main``, :func:`small`'s substitution applied), or is marked not
+    run with its reason; a ``make`` or ``python scripts/...`` line needs the marker (make is the suite itself, the
+    scripts run in tests/test_smoke_scripts.py)."""
+    import shlex
+
+    import matplotlib
+
+    from .conftest import run_cli
+
+    matplotlib.use("Agg")
+    text = (ROOT / page).read_text()
+    blocks = shell_blocks(text)
+    # no command block left unfenced: an indented block of commands is neither run nor marked
+    assert not re.search(r"\n\n    python -m ", text), f"{page}: an indented command block (fence it as ```sh)"
+    ran = 0
+    for line, cmds, reason in blocks:
+        if reason is not None:
+            assert reason.strip(), f"{page}:{line}: a block not run needs its reason"
+            continue
+        for cmd in cmds:
+            words = shlex.split(cmd)
+            assert words[:2] == ["python", "-m"], f"{page}:{line}: {cmd!r} needs a not-run marker"
+            module, argv = words[2], small(words[3:])
+            r = run_cli(module, *argv, cwd=tmp_path)
+            assert r.returncode == 0, f"{page}:{line}: {module} {' '.join(argv)}: {r.stderr[-800:]}"
+            assert "Traceback" not in r.stderr, r.stderr[-800:]
+            ran += 1
+    assert ran >= (15 if page == "README.md" else 0)
