@@ -610,9 +610,8 @@ def _train(args: argparse.Namespace) -> int:
             result = train(config, out_dir=out, resume=args.resume)
     except RecipeError as exc:
         return _fail(str(exc))
-    except TrainingDiverged as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    except TrainingDiverged as exc:  # the settings' fault (learning rates, the reward's scale): named, exit 2
+        return _fail(str(exc))
     mean, std = result.final_eval if result.final_eval else (float("nan"), float("nan"))
     if args.json:
         print(json.dumps({"mean_return": mean, "std_return": std, "steps": result.steps,
@@ -723,9 +722,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     returns = evaluate_policy(agent.act, env_id, args.episodes, seed, env=env)
     env.close()
     if not np.all(np.isfinite(returns)):
-        print(f"error: {args.checkpoint}: the episodes' returns are not finite ({returns.tolist()[:5]}): the "
-              "environment or the agent gives NaN or inf", file=sys.stderr)
-        return 1
+        return _fail(f"{args.checkpoint}: the episodes' returns are not finite ({returns.tolist()[:5]}): the "
+                     "environment or the agent gives NaN or inf (check --env-kwargs)")
     res = {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
            "returns": [float(r) for r in returns], "episodes": int(args.episodes),
            "env_id": env_id, "env_kwargs": kwargs, "step": int(ckpt["step"])}

@@ -584,6 +584,10 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
                 save_checkpoint(out / "checkpoint.pt", agent, step, checkpoint_extra(obs is None))
             if bar is not None:
                 bar.update(1)
+    except BaseException:  # a diverged agent, Ctrl-C: the logs closed with what they hold
+        for log in logs.values():
+            log.close()
+        raise
     finally:
         if bar is not None:
             bar.close()
