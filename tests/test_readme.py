@@ -11,8 +11,10 @@ ROOT = Path(__file__).resolve().parents[1]
 FENCE = re.compile(r"(?:<!-- not run: (?P<reason>[^>]+?) -->\s*\n)?```python\n(?P<code>.*?)```", re.S)
 SHELL = re.compile(r"(?:<!-- not run: (?P<reason>[^>]+?) -->\s*\n)?```sh\n(?P<code>.*?)```", re.S)
 
-SMALL = {"--steps": "1", "--plants": "1", "--seeds": "1", "--workers": "1", "--episodes": "1"}
+SMALL = {"--plants": "1", "--seeds": "1", "--workers": "1", "--episodes": "1"}
 """The documented substitution of a shell block's commands: each of these flags' values becomes the small one;
+``--steps N`` becomes ``max(1, N // 10000)`` (a walk of 1 step, a training of 2 where the page trains 20 000 and
+resumes to 4 where it resumes to 40 000);
 ``--scales`` and ``--torque-limits`` keep their first value; ``rabbit_hzd simulate`` without ``--steps`` walks 1
 step, and a ``sweep`` without ``--workers`` runs in this process. Files a command writes go to a scratch directory
 (the block's commands run there in order)."""
@@ -41,6 +43,8 @@ def small(argv: list[str]) -> list[str]:
     for i, a in enumerate(out[:-1]):
         if a in SMALL:
             out[i + 1] = SMALL[a]
+        elif a == "--steps" and out[i + 1].isdigit():
+            out[i + 1] = str(max(1, int(out[i + 1]) // 10000))
         elif a in ("--scales", "--torque-limits"):
             v = out[i + 1]
             out[i + 1] = v.split(":")[0] if ":" in v else v.split(",")[0]
@@ -59,6 +63,8 @@ def test_the_collector_sees_every_python_block_and_its_marker():
 
 
 PAGES = ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs" / "guide").glob("*.md"))]
+SHELL_PAGES = [*PAGES, "docs/ddpg.md"]
+"""The pages whose command blocks run (the results pages' blocks are their generators' outputs)."""
 
 
 @pytest.mark.parametrize("page", PAGES)
@@ -95,7 +101,7 @@ def test_the_api_reference_has_a_section_for_every_public_module():
                 assert f"::: {name}.{m.name}\n" in page, f"docs/api/{name}.md misses {name}.{m.name}"
 
 
-@pytest.mark.parametrize("page", PAGES)
+@pytest.mark.parametrize("page", SHELL_PAGES)
 def test_the_pages_commands_run_at_a_small_size(page, tmp_path):
     """Every fenced sh block of the README and the guides runs (its ``python -m`` lines, in order, in one scratch
     directory, in this process through the CLIs' own ``main``, :func:`small`'s substitution applied), or is marked not
