@@ -206,9 +206,7 @@ def _load_checkpoint_or_fail(path: str) -> tuple[dict | None, str]:
         if not first or first.isdigit():  # e.g. KeyError: 101 for a text file
             first = "not a torch file"
         return None, f"{path} is not a checkpoint written by 'python -m rl train' ({first})"
-    if not isinstance(ckpt, dict) or not {"config", "agent", "obs_dim", "step"} <= set(ckpt):
-        return None, f"{path} is a torch file but not a checkpoint of 'python -m rl train'"
-    return ckpt, ""
+    return ckpt, ""  # (load_checkpoint checked it: check_checkpoint)
 
 
 def _other_run(out: Path, ckpt: dict) -> str:

@@ -161,16 +161,16 @@ def _starts(loop, n_perturbed: int, seed: int, index: int) -> list[np.ndarray]:
 
 def _walks(run: Callable[[np.ndarray], Any], starts: Sequence[np.ndarray], steps: int,
            stops: list[str] | None = None) -> list[int]:
-    """Steps walked from each start (a fall from x+ ends the list there). ``run`` returns the steps or a
-    result with ``steps_completed`` and ``stop_reason``; ``stops`` (given) collects the reason of each start
-    that falls."""
+    """Steps walked from each start (a fall from x+ ends the list there). ``run`` returns a
+    :class:`~rabbit_hzd.simulator.SimulationResult`; ``stops`` (given) collects the stop reason of each start that
+    falls."""
     walked = []
     for k, x0 in enumerate(starts):
         r = run(x0)
-        n = int(getattr(r, "steps_completed", r))
+        n = int(r.steps_completed)
         walked.append(n)
         if n < steps and stops is not None:
-            stops.append(str(getattr(r, "stop_reason", "fell")))
+            stops.append(str(r.stop_reason))
         if k == 0 and n < steps:
             break
     return walked

@@ -315,7 +315,10 @@ def _gaits(*argv: str) -> int:
 def _experiment(name: str, *argv: str) -> int:
     import importlib
 
-    return importlib.import_module(f"rabbit_lab.experiments.{name}").main(list(argv))
+    try:
+        return importlib.import_module(f"rabbit_lab.experiments.{name}").main(list(argv))
+    except SystemExit as exc:  # argparse's refusals
+        return int(exc.code) if isinstance(exc.code, int) else 2
 
 
 def _inconsistent_gait(t: Path) -> Path:
@@ -620,6 +623,14 @@ OTHER_ROWS = [
                                                 "50", "--batch-size", "16", "--actor-lr", "1e30", "--critic-lr", "1e30",
                                                 "--eval-every", "0", "--out", str(t / "r")), 2,
      "training diverged", []),
+    ("quality-engine-unknown", lambda t: _rl("quality", "family", "--plants", "2", "--engine", "bullet"), 2,
+     "--engine 'bullet'", []),
+    ("sim-to-sim-drift-steps-0", lambda t: _experiment("sim_to_sim", "--docs", str(t), "--drift-steps", "0"), 2,
+     "--drift-steps must be at least 1", []),
+    ("sim-to-sim-render-without-a-page", lambda t: _experiment("sim_to_sim", "--docs", str(t / "none"), "--render"),
+     2, "--render", []),
+    ("mujoco-contact-steps-1", lambda t: _experiment("mujoco_contact", "--docs", str(t), "--steps", "1"), 2,
+     "--steps must be at least 2", []),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
      "--engine must be one of rigid, mujoco", []),
     ("gait-plot-xyz", lambda t: _gaits("plot", "nominal", "-o", str(t / "x.xyz")), 2, ".png", []),

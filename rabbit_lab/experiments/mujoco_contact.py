@@ -89,9 +89,6 @@ def rigid_walk(gait, steps: int) -> dict:
 
 def settings(quick: bool = False) -> list[tuple[str, dict]]:
     """(sweep, MujocoContact fields) of every row: the three sweeps of the module docstring."""
-    from rabbit_hzd.mujoco_plant import MujocoContact
-
-    base = MujocoContact()
     rows: list[tuple[str, dict]] = []
     tcs, ratios = (TIME_CONSTANTS[:1], RATIOS[2:3]) if quick else (TIME_CONSTANTS, RATIOS)
     for tc in tcs:
@@ -104,7 +101,6 @@ def settings(quick: bool = False) -> list[tuple[str, dict]]:
             rows.append(("physics step", {"timestep": 5e-4, "integrator": integ, "time_constant": 2e-3}))
     for r in RADII[1:2] if quick else RADII:
         rows.append(("foot", {"foot_radius": r}))
-    del base
     return rows
 
 

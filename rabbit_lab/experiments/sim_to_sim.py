@@ -353,8 +353,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     if args.render:
-        import json
-
         from rabbit_lab.pages import read_page
 
         src = docs / "sim_to_sim.json"
@@ -371,7 +369,6 @@ def main(argv=None) -> int:
         keep = {k: v for k, v in data.items() if k not in ("results", "transfers", "estimator_drift", "wall_s")}
         page.finish(src, docs / "sim_to_sim.md", float(data.get("wall_s", 0.0)),
                     **{**keep, "results": results, "transfers": tr, "estimator_drift": drift})
-        del json
         return 0
     for flag, v, lo in (("--plants", args.plants, 0), ("--steps", args.steps, 1),
                         ("--single-steps", args.single_steps, 1), ("--workers", args.workers, 1),
