@@ -32,7 +32,7 @@ from torch import nn
 
 from .ddpg_config import DDPGConfig, config_field_docs
 from .noise import GaussianNoise, OrnsteinUhlenbeckNoise, make_noise
-from .optim import FusedAdamStep, make_adam, polyak_update
+from .optim import Adam, polyak_update
 from .replay_buffer import Batch, ReplayBuffer
 
 __all__ = [
@@ -194,10 +194,8 @@ class DDPGAgent:
         self.critic_params = list(self.critic.parameters())
         self._online = self.actor_params + self.critic_params
         self._targets = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
-        self.actor_opt = make_adam(self.actor_params, config.actor_lr)
-        self.critic_opt = make_adam(self.critic_params, config.critic_lr)
-        self._actor_step = FusedAdamStep(self.actor_opt)
-        self._critic_step = FusedAdamStep(self.critic_opt)
+        self.actor_opt = Adam(self.actor_params, config.actor_lr)
+        self.critic_opt = Adam(self.critic_params, config.critic_lr)
         self.n_updates = 0
         self._np_layers: list[tuple[np.ndarray, np.ndarray]] | None = None
 
@@ -299,7 +297,7 @@ class DDPGAgent:
         critic_loss.backward()
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.critic_params, cfg.grad_clip, foreach=True)
-        self._critic_step()
+        self.critic_opt.step()
 
         actor_loss = -self.critic(obs, self.actor(obs)).mean()
         for p in self.actor_params:
@@ -310,7 +308,7 @@ class DDPGAgent:
         actor_loss.backward(inputs=self.actor_params)
         if cfg.grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(self.actor_params, cfg.grad_clip, foreach=True)
-        self._actor_step()
+        self.actor_opt.step()
 
         polyak_update(self._targets, self._online, cfg.tau)
         self.n_updates += 1
@@ -343,6 +341,4 @@ class DDPGAgent:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.n_updates = int(state["n_updates"])
-        self._actor_step.refresh()
-        self._critic_step.refresh()
         self._np_layers = None

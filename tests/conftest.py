@@ -81,12 +81,11 @@ def cli():
 # the other finishes its last long file. The files below (each about 10 s or more on the CI machine,
 # measured with --durations=0) go first, slowest first: the longest-first order of a two-machine schedule. A
 # file not named keeps its place after them; the order within a file is unchanged.
-SLOW_FILES_FIRST = ("test_smoke_scripts.py", "test_experiment_policies.py", "test_cli.py", "test_ray.py",
-                    "test_readme.py", "test_quality.py", "test_recipes.py", "test_smoke_benchmarks.py", "test_paper.py",
-                    "test_notebooks.py", "test_family_quality.py", "test_plant.py", "test_seeds.py",
-                    "test_poincare.py", "test_ddpg.py")
-"""Measured 2026-12-25 (warm cache, --durations=0 summed per file): 24, 22, 22, 21, 19, 19, 18, 18, 17, 11, 8, 7,
-7, 7 s."""
+SLOW_FILES_FIRST = ("test_smoke_scripts.py", "test_smoke_benchmarks.py", "test_paper.py", "test_experiment_policies.py",
+                    "test_seeds.py", "test_recipes.py", "test_quality.py", "test_notebooks.py", "test_readme.py",
+                    "test_cli.py", "test_family_quality.py", "test_ddpg.py", "test_plant.py", "test_poincare.py")
+"""Measured 2026-12-25 (warm cache, --durations=0 summed per file): 21, 20, 20, 20, 17, 16, 16, 14, 14, 12, 11, 10,
+7, 6 s."""
 
 
 def pytest_collection_modifyitems(config, items):

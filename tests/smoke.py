@@ -8,8 +8,8 @@ rows of a folder in one fresh interpreter, each by ``runpy`` with its own ``sys.
 directory), with arguments that make it small, and checks its exit code and what it must print (a benchmark's last
 line is relied on
 outside the package).  Outputs go to a temporary directory; the repository's files are checked
-unchanged.  ``make_figures.py``, ``import_graph.py`` and ``train_rabbit_policies.py`` run in
-``test_cli``, ``test_structure`` and ``test_recipes``.
+unchanged.  ``import_graph.py`` and ``train_rabbit_policies.py`` run in ``test_structure`` and
+``test_recipes``.
 """
 from __future__ import annotations
 
@@ -51,12 +51,15 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
                                         str(ROOT / "docs" / "behaviour" / "after_issue30.json")], ""),
         ("scripts/controllers_report.py", ["--docs", str(t / "fresh"), "--steps", "1", "--workers", "1", "--quick"],
          "wrote"),
+        # section 4 (the paper's settings) is smoke-run by the --seed-test row below
         ("scripts/family_quality_report.py", ["--docs", str(t / "fresh"), "--plants", "1", "--steps", "1",
-                                              "--perturbed", "0", "--workers", "1"], "wrote"),
+                                              "--perturbed", "0", "--workers", "1", "--no-paper-tests"], "wrote"),
         ("scripts/family_quality_report.py", ["--docs", str(docs), "--seed-test", "scale1.5", str(t / "seed.json"),
                                               "--plants", "1", "--steps", "1", "--workers", "1"], "wrote"),
         ("scripts/family_quality_report.py", ["--docs", str(docs), "--lag-check", str(t / "lag.json"), "family",
                                               "--steps", "1"], "wrote"),
+        ("scripts/make_figures.py", ["--only", "fig3", "--out", str(t / "figs")],
+         "every number checked agrees with docs/rl_results.md"),
         ("scripts/make_gait_library.py", ["--only", "nominal", "--out", str(t / "gaits")], "gaits.md"),
         ("scripts/make_notebooks.py", ["--only", "01_gaits.ipynb", "--out", str(t / "nb")], "01_gaits.ipynb"),
         ("scripts/mujoco_contact_report.py", ["--docs", str(t / "fresh"), "--quick", "--steps", "2"], "wrote"),

@@ -202,19 +202,32 @@ def test_animate_cli_refuses_bad_values(tmp_path):
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 
 
-def test_make_figures_checks_its_numbers_against_the_documented_tables(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_figures.py"), "--only", "fig3",
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    assert (tmp_path / "fig3_saturation.png").exists()
-    assert "every number checked agrees with docs/rl_results.md" in r.stdout
+def _wait_until_walking(pid: int, timeout: float = 30.0) -> None:
+    """Until the process ``pid`` has mapped a library of the compile cache (its imports done, its walk
+    starting; Linux's /proc), then 0.2 s more; without /proc, 4 s."""
+    import time
+
+    from rabbit_hzd.compiled import cache_dir
+
+    maps = Path(f"/proc/{pid}/maps")
+    if not maps.exists():
+        time.sleep(4.0)
+        return
+    cache, end = str(cache_dir().resolve()), time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            if cache in maps.read_text():
+                break
+        except OSError:  # the process ended
+            return
+        time.sleep(0.05)
+    time.sleep(0.2)
 
 
 def test_ctrl_c_ends_a_command_in_one_line_not_a_traceback():
     import signal
     import subprocess
     import sys
-    import time
 
     # a shell's background job (e.g. `make test &`) inherits SIGINT ignored, and Python then installs no handler:
     # the child gets the terminal's default disposition, as a command typed at a prompt has
@@ -222,7 +235,7 @@ def test_ctrl_c_ends_a_command_in_one_line_not_a_traceback():
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        time.sleep(4.0)  # past the imports, walking
+        _wait_until_walking(p.pid)
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=60)
     finally:

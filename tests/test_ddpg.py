@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from rl.ddpg import Actor, Batch, DDPGAgent, DDPGConfig, GaussianNoise, OrnsteinUhlenbeckNoise, ReplayBuffer, td_target
+from rl.optim import Adam
 from rl.testing import PlainDDPG
 from rl.train import agent_from_checkpoint, load_checkpoint, train
 
@@ -297,26 +298,66 @@ def test_cli_train_and_evaluate_json(tmp_path):
     assert bad.returncode != 0 and "gamma" in bad.stderr
 
 
-def test_direct_fused_adam_step_is_bit_identical_to_optimizer_step(tmp_path):
+def test_the_agents_adam_is_torchs_fused_adam_bit_for_bit_and_shares_its_checkpoints(tmp_path):
+    """rl.optim.Adam (the agent's, no torch.optim.Optimizer) gives the updates of torch.optim.Adam(fused=True)
+    exactly, before and after a save and load; either's state_dict loads into the other."""
     cfg = replace(TINY, seed=4)
     fast = DDPGAgent(3, -np.ones(2), np.ones(2), cfg)
     slow = DDPGAgent(3, -np.ones(2), np.ones(2), cfg)
-    assert fast._actor_step.ok and fast._critic_step.ok
-    slow._actor_step.ok = slow._critic_step.ok = False  # use torch.optim.Adam.step()
+    assert isinstance(fast.actor_opt, Adam) and fast.actor_opt.fused and fast.critic_opt.fused
+    slow.actor_opt = torch.optim.Adam(slow.actor_params, lr=cfg.actor_lr, fused=True)
+    slow.critic_opt = torch.optim.Adam(slow.critic_params, lr=cfg.critic_lr, fused=True)
     buf = _random_buffer(64, 3, 2)
     rng = np.random.default_rng(0)
     for _ in range(10):
         idx = rng.integers(0, 64, 16)
         assert torch.equal(fast.update(buf.gather(idx))[0], slow.update(buf.gather(idx))[0])
     _assert_same_weights(fast, slow)
-    # After load_state_dict the direct step must act on the *loaded* optimiser state.
+    ours, theirs = fast.critic_opt.state_dict(), slow.critic_opt.state_dict()
+    assert ours["param_groups"] == theirs["param_groups"] and ours["state"].keys() == theirs["state"].keys()
+    for i, entry in theirs["state"].items():
+        for key, value in entry.items():
+            assert torch.equal(ours["state"][i][key], value), (i, key)
+    # a checkpoint of the agent (our Adam's state) and torch's Adam state both load into a fresh agent
     torch.save(fast.state_dict(), tmp_path / "a.pt")
     fresh = DDPGAgent(3, -np.ones(2), np.ones(2), replace(cfg, seed=9))
     fresh.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
+    other = DDPGAgent(3, -np.ones(2), np.ones(2), replace(cfg, seed=9))
+    other.load_state_dict(slow.state_dict())
     for _ in range(5):
         idx = rng.integers(0, 64, 16)
-        assert torch.equal(fresh.update(buf.gather(idx))[0], slow.update(buf.gather(idx))[0])
+        batch = buf.gather(idx)
+        loss = slow.update(batch)[0]
+        assert torch.equal(fresh.update(batch)[0], loss) and torch.equal(other.update(batch)[0], loss)
     _assert_same_weights(fresh, slow)
+    slow.actor_opt.load_state_dict(fresh.actor_opt.state_dict())  # and ours into torch's
+
+
+def test_the_unfused_adam_is_torchs_foreach_adam_to_rounding_and_bad_states_are_refused():
+    torch.manual_seed(0)
+    net = torch.nn.Linear(5, 3)
+    twin = torch.nn.Linear(5, 3)
+    twin.load_state_dict(net.state_dict())
+    ours = Adam(list(net.parameters()), lr=1e-2, fused=False)
+    ref = torch.optim.Adam(twin.parameters(), lr=1e-2, foreach=True)
+    for _ in range(20):
+        x = torch.randn(8, 5)
+        for m, opt in ((net, ours), (twin, ref)):
+            for p in m.parameters():
+                p.grad = None
+            m(x).pow(2).sum().backward()
+            opt.step()
+    for a, b in zip(net.parameters(), twin.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+    with pytest.raises(ValueError, match="2 parameters, this optimiser 1"):
+        Adam([torch.nn.Parameter(torch.zeros(3))], lr=1e-3).load_state_dict(ours.state_dict())
+    with pytest.raises(ValueError, match="shape"):
+        Adam([torch.nn.Parameter(torch.zeros(3)), torch.nn.Parameter(torch.zeros(2))],
+             lr=1e-3).load_state_dict(ours.state_dict())
+    with pytest.raises(ValueError, match="lr"):
+        Adam(net.parameters(), lr=float("nan"))
+    with pytest.raises(ValueError, match="gradient"):
+        Adam([torch.nn.Parameter(torch.zeros(3))], lr=1e-3).step()
 
 
 def test_zero_init_actor_warmup_from_the_actor_and_on_eval_hook():

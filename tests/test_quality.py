@@ -21,8 +21,9 @@ GAIT = "rl_trajectory1"
 LADDERS = {
     "scale1.5": QualityConfig(torque_ladder=(105.0,), scale_ladder=(1.25, 1.5, 1.75),
                               untrained_gaits=(), untrained_steps=1, walking_perturbed=1),
+    # the untrained gait's 200-step walk is tests/test_paper.py's (Fig. 4, against docs/rl_results.md): 20 here
     "scale3": QualityConfig(torque_ladder=(155.0,), scale_ladder=(1.5, 3.0, 4.0),
-                            untrained_gaits=("rl_trajectory2",), untrained_steps=200, walking_perturbed=1),
+                            untrained_gaits=("rl_trajectory2",), untrained_steps=20, walking_perturbed=1),
     "sat45": QualityConfig(torque_ladder=(45.0,), scale_ladder=(1.0,),
                            untrained_gaits=(), untrained_steps=1, walking_perturbed=1),
 }
@@ -130,10 +131,10 @@ def test_scale_band(measured, name, lo, hi):
 
 
 def test_untrained_trajectory2(measured):
-    """scale3 walks the untrained trajectory 2 (the paper's claim); its peak torque there is
-    reported, and misses the goal of 1.2 x the oracle's (docs/rl_results.md, section 8)."""
+    """scale3 walks the untrained trajectory 2 (the paper's claim: 200 steps in tests/test_paper.py, 20 here); its
+    peak torque there is reported, and misses the goal of 1.2 x the oracle's (docs/rl_results.md, section 8)."""
     u = measured["scale3"]["untrained"]["rl_trajectory2"]
-    assert u["steps"] == 200 and u["oracle_steps"] == 200
+    assert u["steps"] == u["of"] == 20 and u["oracle_steps"] == 20
     assert u["peak_torque_ratio_oracle"] > 0 and u["peak_torque"] >= u["peak_torque_oracle"] * 0.5
 
 

@@ -1,4 +1,5 @@
-"""Multi-seed training: one run directory per seed, a summary, the same results locally and on Ray."""
+"""Multi-seed training: one run directory per seed, a summary, the same results in one process, in a pool and on
+Ray (the one test that starts Ray: the [cluster] extra, part of the dev install, tested for real)."""
 import json
 from pathlib import Path
 
@@ -26,19 +27,25 @@ def test_parse_seeds():
             parse_seeds(bad)
 
 
-def test_seeds_in_one_process_and_in_a_pool_give_the_same_runs(tmp_path):
-    """(On Ray too: tests/test_ray.py, the one test that starts Ray.)"""
-    one = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
+@pytest.fixture(scope="module")
+def seeds_one(tmp_path_factory):
+    """Seeds 0 and 1 trained in one process: the runs the pool and Ray must give (the run directory, the summary)."""
+    out = tmp_path_factory.mktemp("seeds") / "one"
+    return out, _train(out.parent, "--seeds", "0-1", "--out", str(out))
+
+
+def test_seeds_in_one_process_and_in_a_pool_give_the_same_runs(tmp_path, seeds_one):
+    one_dir, one = seeds_one
     pool = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "pool"), "--workers", "2")
     for s in (one, pool):
         assert s["seeds"] == [0, 1] and s["steps"] == [120, 120] and s["walking_evaluation"] is False
     assert one["final_mean_return"] == pool["final_mean_return"]
     assert one["final_mean_return"][0] != one["final_mean_return"][1]  # the seeds differ
-    for d in ("one", "pool"):
-        assert (tmp_path / d / SUMMARY_NAME).exists()
-        assert (tmp_path / d / "seed1" / "checkpoint.pt").exists()
+    for d in (one_dir, tmp_path / "pool"):
+        assert (d / SUMMARY_NAME).exists()
+        assert (d / "seed1" / "checkpoint.pt").exists()
     # a finished seed directory is not trained again
-    again = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "one"))
+    again = _train(tmp_path, "--seeds", "0-1", "--out", str(one_dir))
     assert again["final_mean_return"] == one["final_mean_return"] and again["wall_s"] == one["wall_s"]
 
 
@@ -67,3 +74,31 @@ def test_rabbit_seeds_record_the_walking_evaluation(tmp_path):
     ev = state["evaluations"]
     assert len(ev) == 1 and ev[0]["step"] == 200 and ev[0]["walked"][0] < 200
     assert ev[0]["reasons"][0] != "walking"
+
+
+def _strip(rows):
+    from rabbit_lab.sweep import _format, task_key
+    return sorted(({k: v for k, v in _format(r).items() if k != "wall_seconds"} for r in rows), key=task_key)
+
+
+@pytest.mark.slow
+def test_sweep_and_seeds_on_ray_are_the_runs_of_one_process(tmp_path, seeds_one):
+    """A robustness sweep and multi-seed training on a local Ray instance give exactly what they give in one process
+    (tests/test_sweep.py compares one process with a pool for the sweep)."""
+    import ray  # a dev dependency: never skipped
+
+    from rabbit_lab.sweep import make_grid, run_sweep
+
+    grid = make_grid("rl_trajectory1", ["io", "rl:scale3"], [1.0, 3.0], [None], [0.1], steps=3)
+    one = run_sweep(grid, tmp_path / "one.csv", workers=1)
+    _, seeds_one = seeds_one
+    try:
+        on_ray = run_sweep(grid, tmp_path / "ray.csv", workers=2, use_ray=True)
+        seeds_ray = _train(tmp_path, "--seeds", "0-1", "--out", str(tmp_path / "seeds_ray"), "--ray")
+    finally:
+        ray.shutdown()
+    assert _strip(one) == _strip(on_ray)
+    walked = {(row["controller"], row["scale"]): row["steps_walked"] for row in one if row["torque_limit"] is None}
+    assert walked[("io", 3.0)] == 0 and walked[("rl:scale3", 3.0)] == 3  # the policy's rows ran too
+    assert seeds_ray["seeds"] == [0, 1] and seeds_ray["final_mean_return"] == seeds_one["final_mean_return"]
+    assert (tmp_path / "seeds_ray" / "seed1" / "checkpoint.pt").exists()

@@ -17,3 +17,11 @@ def results(tmp_path_factory):
 @pytest.mark.parametrize("index", [i for i, _ in ROWS], ids=[n for _, n in ROWS])
 def test_runs_at_a_tiny_size(index, results):
     check_row(index, *results[index])
+
+
+def test_make_figures_writes_the_figure_it_checked(results):
+    """make_figures.py --only fig3 checks its numbers against docs/rl_results.md (its row's line) and writes the
+    figure."""
+    index = next(i for i, n in ROWS if n.startswith("make_figures-"))
+    _, row_dir = results[index]
+    assert (row_dir / "figs" / "fig3_saturation.png").stat().st_size > 10_000

@@ -77,7 +77,7 @@ def test_a_row_has_the_metrics_of_walk():
 
 
 def test_same_rows_on_one_worker_and_a_pool(tmp_path):
-    """(On Ray too: tests/test_ray.py, the one test that starts Ray.)"""
+    """(On Ray too: tests/test_seeds.py, the one test that starts Ray.)"""
     grid = _grid()
     one = run_sweep(grid, tmp_path / "one.csv", workers=1)
     pool = run_sweep(grid, tmp_path / "pool.csv", workers=2)
