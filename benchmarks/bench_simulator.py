@@ -10,6 +10,8 @@ strikes, about 0.74 s) with our integrators (fixed-step RK4, adaptive DOPRI5) an
 the same compiled vector field through the buffer path, a terminal guard event) and compares
 wall time per simulated second at equal final-state accuracy against a tight reference.
 The last line is ``speedup_vs_solve_ivp=<number>`` (read by scripts outside the project).
+``--counts PATH`` also writes the stance table's f evals (deterministic) as JSON with the command, the CPU and
+the date: ``docs/benchmark_counts.json``'s ``simulator`` entry (held by ``tests/test_benchmark_counts.py``).
 """
 from __future__ import annotations
 
@@ -60,7 +62,13 @@ def part1(model: RabbitModel, quick: bool = False) -> None:
     print()
 
 
-def part2(model: RabbitModel, quick: bool = False) -> float:
+RK4_STEPS = (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4)
+DOPRI5_RTOLS = (1e-7, 1e-8, 1e-9, 1e-10)
+
+
+def stance_phase(model: RabbitModel):
+    """The stance phase's two integrations: ``ours(dt, method, rtol)`` (our integrator's return) and
+    ``scipy_run(method, rtol, atol)`` (impact time, state, f evals)."""
     x0 = standing_state(model)
     law = JointPD(x0[2:6], kp=300.0, kd=30.0)
     sim = Simulator(model, law, dt=1e-3)
@@ -87,6 +95,21 @@ def part2(model: RabbitModel, quick: bool = False) -> float:
         assert sol.status == 1, f"solve_ivp {method} did not reach the guard: {sol.message}"
         return sol.t_events[0][0], sol.y_events[0][0], sol.nfev
 
+    return ours, scipy_run
+
+
+def stance_counts(model: RabbitModel) -> dict[str, int]:
+    """The stance table's f evals per row label (no timing)."""
+    ours, scipy_run = stance_phase(model)
+    out = {f"solve_ivp {m} rtol=1e-8": int(scipy_run(m, 1e-8, 1e-10)[2]) for m in ("RK45", "DOP853")}
+    out.update({f"ours RK4 dt={dt:g}": int(ours(dt)[4][INFO_INDEX["evaluations"]]) for dt in RK4_STEPS})
+    out.update({f"ours DOPRI5 rtol={r:g}": int(ours(1e-3, "dopri5", r)[4][INFO_INDEX["evaluations"]])
+                for r in DOPRI5_RTOLS})
+    return out
+
+
+def part2(model: RabbitModel, quick: bool = False) -> tuple[float, dict[str, int]]:
+    ours, scipy_run = stance_phase(model)
     # tight reference: DOP853 at rtol 1e-13 (cross-checked against our RK4 at 1e-5 s)
     t_ref, x_ref, _ = scipy_run("DOP853", 1e-13, 1e-13)
     st, t_rk, x_rk, _, _ = ours(1e-5)
@@ -106,12 +129,12 @@ def part2(model: RabbitModel, quick: bool = False) -> float:
     # ours: every setting of a ladder; at equal accuracy the fastest one whose error is at
     # most that of the faster solve_ivp method
     candidates = []
-    for dt in (4e-3, 2e-3, 1.5e-3, 1.25e-3, 1e-3, 8e-4, 6e-4, 5e-4, 2.5e-4):
+    for dt in RK4_STEPS:
         wall, (st, te, xe, _, info) = timed(lambda: ours(dt), 1 if quick else 21)
         e = err(te, xe)
         rows.append((f"ours RK4 dt={dt:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
         candidates.append((f"RK4 dt={dt:g}", wall, e))
-    for rtol in (1e-7, 1e-8, 1e-9, 1e-10):
+    for rtol in DOPRI5_RTOLS:
         wall, (st, te, xe, _, info) = timed(lambda: ours(1e-3, "dopri5", rtol), 1 if quick else 21)
         e = err(te, xe)
         rows.append((f"ours DOPRI5 rtol={rtol:g}", wall, e, int(info[INFO_INDEX["evaluations"]])))
@@ -133,7 +156,7 @@ def part2(model: RabbitModel, quick: bool = False) -> float:
         best_rk4 = min(rk4_ok, key=lambda c: c[1])
         print(f"fixed-step RK4 alone at equal accuracy ({best_rk4[0]}): "
               f"{scipy_best[1] / best_rk4[1]:.1f}x")
-    return speedup
+    return speedup, {name: int(nfev) for name, _, _, nfev in rows}
 
 
 def main(argv=None) -> None:
@@ -142,10 +165,15 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one repeat of everything (a smoke test; the "
                     "numbers mean nothing)")
+    ap.add_argument("--counts", metavar="PATH", help="also write the stance table's f evals as JSON")
     args = ap.parse_args(argv)
     model = RabbitModel(RabbitParams())
     part1(model, args.quick)
-    speedup = part2(model, args.quick)
+    speedup, counts = part2(model, args.quick)
+    if args.counts:
+        from bench_walking import write_counts
+
+        write_counts(args.counts, {"stance_f_evals": counts}, sys.argv)
     print(f"speedup_vs_solve_ivp={speedup:.1f}")
 
 

@@ -17,6 +17,11 @@ the other solve_ivp method's best at that target without reaching it (a tighter 
 only costs more).  The last line is ``walk200_seconds=<n> speedup_vs_solve_ivp=<n>
 poincare_seconds=<n> speedup_1e-6=<n> speedup_1e-8=<n>``; ``speedup_vs_solve_ivp`` is the
 ratio at the strictest target, 1e-8.
+
+``--counts PATH`` also writes the run's counting figures (every f-evals column, the periods, the return-map
+evaluations: deterministic, the same on every machine) as JSON with the command, the CPU and the date;
+``docs/benchmark_counts.json``'s ``walking`` entry is that file, and ``tests/test_benchmark_counts.py``
+regenerates its cheap part (:func:`count_figures`) and holds the page to it.
 """
 from __future__ import annotations
 
@@ -40,6 +45,7 @@ from rabbit_hzd.gait import load_gait  # noqa: E402
 from rabbit_hzd.walking import WalkConfig  # noqa: E402
 
 STEPS = 200
+DEFAULT_LABEL = "ours RK4 dt=1e-3 (default)"
 
 
 TARGETS = (1e-6, 1e-8)
@@ -76,6 +82,84 @@ def scipy_walk(sim: Simulator, x0, method, steps=None, rtol=1e-8):
     return x, nfev
 
 
+def ours_simulators(model: RabbitModel, ctl: IOController, rk4=None, dop853=None) -> list[tuple[str, Simulator]]:
+    """Our 200-step rows' simulators as the table labels them: the default, the RK4 ladder, the DOP853 ladder."""
+    out = [(DEFAULT_LABEL, Simulator(model, ctl, dt=1e-3))]
+    out += [(f"ours RK4 dt={dt:g}", Simulator(model, ctl, dt=dt)) for dt in (RK4_LADDER if rk4 is None else rk4)]
+    out += [(f"ours DOP853 rtol={r:g}", Simulator(model, ctl, method="dop853", rtol=r, atol=r * 1e-2))
+            for r in (DOP853_LADDER if dop853 is None else dop853)]
+    return out
+
+
+def hook_walk(model: RabbitModel, gait, steps: int):
+    """The sampled learned-term hook's walk (alpha = beta = 0, sampled every 2 ms): a thunk of ``steps`` steps."""
+    hooked = Simulator(model, IOController(gait, correction=True), dt=1e-3)
+    zero = np.zeros(20)
+    hooked.run(gait.x_plus, max_steps=1, hold=lambda t, x: zero, control_period=2e-3, record=False)
+    return lambda: hooked.run(gait.x_plus, max_steps=steps, hold=lambda t, x: zero, control_period=2e-3,
+                              record=False)
+
+
+def rl_path_configs(quick: bool = False) -> list[tuple[str, str, dict]]:
+    """(label, method, settings) of the RL environment's path table."""
+    configs = [("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}), ("RK4 dt=5e-4", "rk4", {"dt": 5e-4})]
+    configs += [(f"DOP853 rtol={r:g}", "dop853", {"rtol": r, "atol": r * 1e-2})
+                for r in (1e-4, 3e-5, 1e-5, 1e-6)[:1 if quick else None]]
+    configs += [(f"DOPRI5 rtol={r:g}", "dopri5", {"rtol": r, "atol": r * 1e-2}) for r in (1e-5, 1e-6)]
+    return configs
+
+
+def rl_path_walk(method: str, steps: int, pol=None, heavy: RabbitModel | None = None, **kw):
+    """The RL environment's path: the scale-3 policy's terms (``pol``, loaded when None) held for its agent period
+    on the x 3 plant (``heavy``, built when None)."""
+    from rabbit_hzd import RabbitParams
+    from rl.policy import load_policy
+
+    pol = load_policy("scale3") if pol is None else pol
+    heavy = RabbitModel(RabbitParams().scaled(3.0)) if heavy is None else heavy
+    g1 = load_gait(pol.gait)
+    s = Simulator(heavy, IOController(g1, correction=True, epsilon=pol.epsilon), method=method, **kw)
+    s.run(g1.x_plus, max_steps=1, hold=pol.hold, control_period=pol.agent_period, record=False)
+    return lambda: s.run(g1.x_plus, max_steps=steps, hold=pol.hold, control_period=pol.agent_period, record=False)
+
+
+def count_figures(walk_rows: tuple[str, ...] | None = None, short: int = 20) -> dict:
+    """The deterministic counts of the page's configuration, without timing: f evals of our 200-step rows
+    (``walk_rows``: those labels only; None: all), the hook's and the RL path's periods, the RL path's f evals,
+    the Poincare analysis's return-map evaluations (solve_ivp's rows are the full run's, ``--counts``)."""
+    gait = load_gait("nominal")
+    model = RabbitModel()
+    ctl = IOController(gait)
+    walk = {label: int(s.run(gait.x_plus, max_steps=STEPS, record=False).stats["field_evaluations"])
+            for label, s in ours_simulators(model, ctl) if walk_rows is None or label in walk_rows}
+    from rabbit_hzd import RabbitParams
+    from rl.policy import load_policy
+
+    pol, heavy = load_policy("scale3"), RabbitModel(RabbitParams().scaled(3.0))
+    rl = {label: rl_path_walk(m, short, pol, heavy, **kw)() for label, m, kw in rl_path_configs()}
+    an, _ = analyze_walking(Simulator(model, ctl, dt=1e-3), gait.x_plus)
+    return {"walk200_f_evals": walk,
+            "hook_periods": int(hook_walk(model, gait, short)().stats["integrator_calls"]),
+            "rl_path_periods": int(rl["RK4 dt=1e-3 (env default)"].stats["integrator_calls"]),
+            "rl_path_f_evals": {label: int(r.stats["field_evaluations"]) for label, r in rl.items()},
+            "poincare_evaluations": int(an.evaluations)}
+
+
+def write_counts(path: str, counts: dict, argv) -> None:
+    """``counts`` as JSON at ``path`` with the command, the CPU and the date."""
+    import datetime
+    import json
+    import platform
+
+    from rabbit_hzd.files import write_text
+
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else \
+        platform.processor()
+    write_text(path, json.dumps({"command": " ".join(["python", *argv]), "cpu": cpu,
+                                 "date": datetime.date.today().isoformat(), "counts": counts}, indent=1) + "\n")
+
+
 def main(argv=None) -> None:
     import argparse
 
@@ -83,6 +167,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 steps, one repeat, the ladders' first rungs (a smoke "
                     "test: the numbers mean nothing)")
+    ap.add_argument("--counts", metavar="PATH", help="also write the run's counting figures (f evals, periods, "
+                    "return-map evaluations) as JSON")
     args = ap.parse_args(argv)
     quick = args.quick
     if quick:
@@ -94,7 +180,8 @@ def main(argv=None) -> None:
     gait = load_gait("nominal")
     model = RabbitModel()
     ctl = IOController(gait)
-    sim = Simulator(model, ctl, dt=1e-3)
+    sims = dict(ours_simulators(model, ctl))
+    sim = sims[DEFAULT_LABEL]
     sim.run(gait.x_plus, max_steps=1, record=False)  # load the compiled libraries
     ref = Simulator(model, ctl, method="dop853", rtol=1e-13, atol=1e-15).run(
         gait.x_plus, max_steps=STEPS, record=False)
@@ -106,7 +193,7 @@ def main(argv=None) -> None:
     wall_ours, res = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS, record=False), reps(5))
     assert res.steps_completed == STEPS
     err_ours = float(np.abs(res.post_impact_states[-1] - x_ref).max())
-    rows.append(("ours RK4 dt=1e-3 (default)", wall_ours, err_ours, res.stats["field_evaluations"]))
+    rows.append((DEFAULT_LABEL, wall_ours, err_ours, res.stats["field_evaluations"]))
     wall_rec, res_rec = timed(lambda: sim.run(gait.x_plus, max_steps=STEPS), reps(3))
     rows.append(("ours dt=1e-3, full history", wall_rec,
                  float(np.abs(res_rec.post_impact_states[-1] - x_ref).max()),
@@ -114,14 +201,14 @@ def main(argv=None) -> None:
     ladder = []
     d8_runs = []  # (label, wall, error) of the DOP853 ladder, loosest first
     for dt in RK4_LADDER:
-        s_dt = Simulator(model, ctl, dt=dt)
+        s_dt = sims[f"ours RK4 dt={dt:g}"]
         wall, r = timed(lambda: s_dt.run(gait.x_plus, max_steps=STEPS, record=False), reps(3))
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
         ladder.append((dt, wall, e))
         rows.append((f"ours RK4 dt={dt:g}", wall, e, r.stats["field_evaluations"]))
     ladder.append((1e-3, wall_ours, err_ours))
     for rtol in DOP853_LADDER:
-        s8 = Simulator(model, ctl, method="dop853", rtol=rtol, atol=rtol * 1e-2)
+        s8 = sims[f"ours DOP853 rtol={rtol:g}"]
         s8.run(gait.x_plus, max_steps=1, record=False)
         wall, r = timed(lambda: s8.run(gait.x_plus, max_steps=STEPS, record=False), reps(3))
         e = float(np.abs(r.post_impact_states[-1] - x_ref).max())
@@ -223,12 +310,8 @@ def main(argv=None) -> None:
           f"method (the smaller of the two ratios)")
 
     # the RL path: the learned-term hook sampled from Python every 2 ms (alpha = beta = 0)
-    hooked = Simulator(model, IOController(gait, correction=True), dt=1e-3)
-    zero = np.zeros(20)
-    hooked.run(gait.x_plus, max_steps=1, hold=lambda t, x: zero, control_period=2e-3, record=False)
     short = 2 if quick else 20  # steps of the hook and RL-path walks
-    wall_h, res_h = timed(lambda: hooked.run(gait.x_plus, max_steps=short, hold=lambda t, x: zero,
-                                             control_period=2e-3, record=False), reps(5))
+    wall_h, res_h = timed(hook_walk(model, gait, short), reps(5))
     calls = res_h.stats["integrator_calls"]
     print(f"\nsampled learned-term hook, 2 ms period, {short} steps: {wall_h:.3f} s, {calls} controller "
           f"periods, {wall_h / calls * 1e6:.1f} us per period (Python callback included)")
@@ -239,22 +322,13 @@ def main(argv=None) -> None:
     from rl.policy import load_policy
 
     pol = load_policy("scale3")
-    g1 = load_gait(pol.gait)
     heavy = RabbitModel(RabbitParams().scaled(3.0))
-    corr = IOController(g1, correction=True, epsilon=pol.epsilon)
 
     def held(method, **kw):
-        s = Simulator(heavy, corr, method=method, **kw)
-        s.run(g1.x_plus, max_steps=1, hold=pol.hold, control_period=pol.agent_period, record=False)
-        return lambda: s.run(g1.x_plus, max_steps=short, hold=pol.hold,
-                             control_period=pol.agent_period, record=False)
+        return rl_path_walk(method, short, pol, heavy, **kw)
 
     held_ref = held("dop853", rtol=1e-12, atol=1e-14)()
-    configs = [("RK4 dt=1e-3 (env default)", "rk4", {"dt": 1e-3}),
-               ("RK4 dt=5e-4", "rk4", {"dt": 5e-4})]
-    configs += [(f"DOP853 rtol={r:g}", "dop853", {"rtol": r, "atol": r * 1e-2})
-                for r in (1e-4, 3e-5, 1e-5, 1e-6)[:1 if quick else None]]
-    configs += [(f"DOPRI5 rtol={r:g}", "dopri5", {"rtol": r, "atol": r * 1e-2}) for r in (1e-5, 1e-6)]
+    configs = rl_path_configs(quick)
     runners = {label: held(m, **kw) for label, m, kw in configs}
     times = {label: [] for label in runners}
     last = {}
@@ -296,6 +370,13 @@ def main(argv=None) -> None:
         mags = an_s.eigenvalue_magnitudes
         print(f"  {label:<24} {wall:>7.2f} {info_s['newton_tol']:>10.0e} {an_s.step:>8.0e} "
               f"{mags[0]:>10.6f} {mags[1]:>10.6f} {mags[3]:>10.6f}")
+    if args.counts:
+        write_counts(args.counts, {"walk200_f_evals": {name: int(n) for name, _, _, n in rows},
+                                   "hook_periods": int(calls),
+                                   "rl_path_periods": int(last[configs[0][0]].stats["integrator_calls"]),
+                                   "rl_path_f_evals": {label: int(last[label].stats["field_evaluations"])
+                                                       for label, _, _ in configs},
+                                   "poincare_evaluations": int(an.evaluations)}, sys.argv)
     print(f"walk200_seconds={wall_ours:.3f} speedup_vs_solve_ivp={speedup:.1f} poincare_seconds={pt:.3f} "
           f"speedup_1e-6={speedups.get(1e-6, float('nan')):.1f} "
           f"speedup_1e-8={speedups.get(1e-8, float('nan')):.1f}")

@@ -45,6 +45,8 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
         ("benchmarks/ddpg_returns.py", ["--task", "pendulum", "--seeds", "0", "--jobs", "1", "--steps", "200",
                                         "--no-doc", "--out", str(t / "returns")], "Pendulum-v1: 200 steps"),
         ("scripts/bad_inputs_table.py", ["--check"], "is current"),
+        ("scripts/benchmark_counts.py", ["--docs", str(docs), "--quick"], "wrote"),
+        ("scripts/benchmark_counts.py", ["--docs", str(docs), "--render"], "wrote"),
         ("scripts/baseline_experiments.py", ["--docs", str(t / "fresh"), "--steps", "1", "--quick"], "wrote"),
         ("scripts/behaviour_check.py", ["record", "--quick", "--out", str(t / "b.json")], "1 walks"),
         ("scripts/behaviour_check.py", ["compare", str(ROOT / "docs" / "behaviour" / "after_issue30.json"),

@@ -1,0 +1,102 @@
+"""docs/benchmarks.md's counting figures are the counts the benchmarks produce (issue 45).
+
+Field evaluations, controller periods and return-map evaluations do not depend on the machine, only on the
+code and the configuration. ``docs/benchmark_counts.json`` holds those of the page's runs, as the benchmarks'
+``--counts PATH`` wrote them, with the printed outputs, the CPU and the date (``python scripts/benchmark_counts.py``
+runs both and renders the page's two blocks from the JSON). Here: the page's blocks are the stored outputs, every
+count is in its row or its line, and the counts are regenerated and compared exactly: the
+stance table and the RL path's whole, the 200-step walks for a sample of rows (the whole ladder takes about
+15 s of our runs and 40 s of solve_ivp's: the benchmark's own run regenerates those).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+COUNTS = ROOT / "docs" / "benchmark_counts.json"
+PAGE = ROOT / "docs" / "benchmarks.md"
+WALK_SAMPLE = ("ours RK4 dt=1e-3 (default)", "ours RK4 dt=0.002", "ours DOP853 rtol=1e-05", "ours DOP853 rtol=1e-08")
+"""The 200-step rows regenerated here (about 1 s together)."""
+
+
+def _bench(name: str):
+    """``benchmarks/NAME.py`` as a module (the folder is not a package)."""
+    folder = str(ROOT / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _section(title: str) -> list[str]:
+    """The lines of the page's section ``## `python benchmarks/TITLE...```."""
+    lines = PAGE.read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(f"## `python benchmarks/{title}"))
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return lines[start:end]
+
+
+def _row_counts(lines: list[str], label: str) -> list[str]:
+    """The last cell of every table row of ``lines`` labelled ``label``."""
+    return [ln.split()[-1] for ln in lines if ln.strip().startswith(label + "  ")]
+
+
+@pytest.fixture(scope="module")
+def stored() -> dict:
+    data = json.loads(COUNTS.read_text())
+    for entry in ("simulator", "walking"):
+        assert {"command", "cpu", "date", "counts", "output"} <= set(data[entry]), entry
+    return data
+
+
+def test_the_pages_blocks_are_the_stored_outputs(stored):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import benchmark_counts
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    page = PAGE.read_text()
+    assert benchmark_counts.render(page, stored) == page
+
+
+def test_the_page_shows_every_stored_count(stored):
+    sim = _section("bench_simulator.py")
+    for label, n in stored["simulator"]["counts"]["stance_f_evals"].items():
+        assert _row_counts(sim, label) == [str(n)], label
+    walk = _section("bench_walking.py")
+    counts = stored["walking"]["counts"]
+    for label, n in counts["walk200_f_evals"].items():
+        assert _row_counts(walk, label) == [str(n)], label
+    rl_start = next(i for i, ln in enumerate(walk) if ln.startswith("the RL environment's path"))
+    rl_table = walk[rl_start:walk.index("", rl_start)]
+    for label, n in counts["rl_path_f_evals"].items():
+        assert _row_counts(rl_table, label) == [str(n)], label
+    text = "\n".join(walk)
+    assert f"{counts['hook_periods']} controller periods" in text
+    assert f"20 steps, {counts['rl_path_periods']} periods;" in text
+    assert f"{counts['poincare_evaluations']} return-map evaluations" in text
+    # each section names the run its counts come from
+    for entry, lines in (("simulator", sim), ("walking", walk)):
+        assert stored[entry]["date"] in "\n".join(lines), entry
+
+
+def test_the_stance_table_counts_regenerate_exactly(stored):
+    from rabbit_hzd import RabbitModel, RabbitParams
+
+    counts = _bench("bench_simulator").stance_counts(RabbitModel(RabbitParams()))
+    assert counts == stored["simulator"]["counts"]["stance_f_evals"]
+
+
+def test_the_walking_counts_regenerate_exactly(stored):
+    want = stored["walking"]["counts"]
+    got = _bench("bench_walking").count_figures(walk_rows=WALK_SAMPLE)
+    assert got["walk200_f_evals"] == {k: want["walk200_f_evals"][k] for k in WALK_SAMPLE}
+    for key in ("hook_periods", "rl_path_periods", "rl_path_f_evals", "poincare_evaluations"):
+        assert got[key] == want[key], key
