@@ -2,7 +2,8 @@
 
 Run:  python scripts/benchmark_counts.py [--docs DIR] [--quick] [--render]
 
-Runs ``benchmarks/bench_simulator.py --counts`` and ``benchmarks/bench_walking.py --counts`` (about 4 minutes on
+Runs ``benchmarks/bench_simulator.py --counts`` and ``benchmarks/bench_walking.py --counts`` in this process, as
+``python FILE`` would (about 4 minutes on
 an idle machine; ``--quick``: their smoke sizes, for a trial, the numbers meaningless), writes
 ``DIR/benchmark_counts.json`` (per benchmark: the command, the CPU, the date, the counting figures, the printed
 output) and replaces the code blocks of the two sections of ``DIR/benchmarks.md`` by the stored outputs.
@@ -12,8 +13,10 @@ regenerates the counts. The prose around the blocks is hand-written: re-read it 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
-import subprocess
+import runpy
 import sys
 import tempfile
 from pathlib import Path
@@ -42,6 +45,22 @@ def render(page: str, stored: dict) -> str:
     return page
 
 
+def run_benchmark(script: str, args: list[str]) -> str:
+    """``python benchmarks/SCRIPT ARGS`` in this process (``runpy``, its own ``sys.argv``): what it printed."""
+    path = ROOT / "benchmarks" / script
+    out, old = io.StringIO(), sys.argv
+    sys.argv = [str(path), *args]
+    try:
+        with contextlib.redirect_stdout(out):
+            runpy.run_path(str(path), run_name="__main__")
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise SystemExit(f"error: {script} failed (exit {exc.code})") from None
+    finally:
+        sys.argv = old
+    return out.getvalue()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--docs", default=str(ROOT / "docs"), help="the results directory (default ./docs)")
@@ -65,16 +84,13 @@ def main(argv: list[str] | None = None) -> int:
         for entry, script in BENCHMARKS.items():
             with tempfile.TemporaryDirectory() as tmp:
                 counts = Path(tmp) / "counts.json"
-                cmd = [sys.executable, str(ROOT / "benchmarks" / script), "--counts", str(counts),
-                       *(["--quick"] if args.quick else [])]
-                print("running", " ".join(cmd[1:]), flush=True)
-                r = subprocess.run(cmd, capture_output=True, text=True)
-                if r.returncode != 0:
-                    raise SystemExit(f"error: {script} failed (exit {r.returncode}): {r.stderr.strip()[-2000:]}")
+                print(f"running benchmarks/{script}" + (" --quick" if args.quick else ""), flush=True)
+                output = run_benchmark(script, ["--counts", str(counts), *(["--quick"] if args.quick else [])])
                 data = json.loads(counts.read_text())
             data["command"] = f"python benchmarks/{script}" + (" --quick" if args.quick else "")
-            data["output"] = r.stdout
+            data["output"] = output
             stored[entry] = data
+            print(output.strip().splitlines()[-1], flush=True)  # the benchmark's last line
         write_text(json_path, json.dumps(stored, indent=1) + "\n")
     write_text(page_path, render(page_path.read_text(), stored))
     print(f"wrote {json_path} and the blocks of {page_path}")

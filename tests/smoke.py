@@ -39,12 +39,11 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
         ("benchmarks/bench_rl_learners.py", ["--setting", "scale3", "--seeds", "0", "--steps", "20",
                                              "--eval-every", "20", "--algos", "DDPG", "--workers", "1",
                                              "--out", str(t / "learners")], "ours_steps_to_walker="),
-        ("benchmarks/bench_simulator.py", ["--quick"], "speedup_vs_solve_ivp="),
         ("benchmarks/bench_sweep.py", ["--repeats", "1", "--no-ray", "--steps", "1"], "runs_per_s"),
-        ("benchmarks/bench_walking.py", ["--quick"], "walk200_seconds="),
         ("benchmarks/ddpg_returns.py", ["--task", "pendulum", "--seeds", "0", "--jobs", "1", "--steps", "200",
                                         "--no-doc", "--out", str(t / "returns")], "Pendulum-v1: 200 steps"),
         ("scripts/bad_inputs_table.py", ["--check"], "is current"),
+        # bench_simulator.py and bench_walking.py run (--quick) inside this one: it prints their last lines
         ("scripts/benchmark_counts.py", ["--docs", str(docs), "--quick"], "wrote"),
         ("scripts/benchmark_counts.py", ["--docs", str(docs), "--render"], "wrote"),
         ("scripts/baseline_experiments.py", ["--docs", str(t / "fresh"), "--steps", "1", "--quick"], "wrote"),

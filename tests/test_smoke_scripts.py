@@ -25,3 +25,36 @@ def test_make_figures_writes_the_figure_it_checked(results):
     index = next(i for i, n in ROWS if n.startswith("make_figures-"))
     _, row_dir = results[index]
     assert (row_dir / "figs" / "fig3_saturation.png").stat().st_size > 10_000
+
+
+def test_the_benchmark_counts_script_ran_both_benchmarks_and_printed_their_last_lines(results):
+    """benchmark_counts.py --quick runs bench_simulator.py and bench_walking.py (their smoke rows): both last lines
+    (relied on outside the package), and a JSON with both entries."""
+    import json
+
+    index = next(i for i, n in ROWS if n.startswith("benchmark_counts-"))
+    result, row_dir = results[index]
+    assert "speedup_vs_solve_ivp=" in result["out"] and "walk200_seconds=" in result["out"]
+    stored = json.loads((row_dir / "docs" / "benchmark_counts.json").read_text())
+    assert stored["walking"]["counts"]["poincare_evaluations"] > 0 and stored["simulator"]["counts"]["stance_f_evals"]
+
+
+RUN_ELSEWHERE = {
+    "benchmarks/_timing.py": "a helper the benchmarks import",
+    "benchmarks/bench_simulator.py": "run by scripts/benchmark_counts.py's row (--quick), its last line checked",
+    "benchmarks/bench_walking.py": "run by scripts/benchmark_counts.py's row (--quick), its last line checked",
+    "scripts/import_graph.py": "tests/test_structure.py",
+    "scripts/mkdocs_hooks.py": "make docs (mkdocs.yml's hook), in .ci/run",
+    "scripts/train_rabbit_policies.py": "tests/test_recipes.py",
+}
+
+
+def test_every_benchmark_and_script_runs_somewhere():
+    """Each file of benchmarks/ and scripts/ has a smoke row or is named here with where it runs."""
+    from pathlib import Path
+
+    from .smoke import ROOT, _rows
+
+    ran = {f for f, _, _ in _rows(Path("/x"))}
+    files = {str(p.relative_to(ROOT)) for folder in ("benchmarks", "scripts") for p in (ROOT / folder).glob("*.py")}
+    assert files - ran == set(RUN_ELSEWHERE), files - ran
