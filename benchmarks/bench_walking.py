@@ -82,13 +82,14 @@ def scipy_walk(sim: Simulator, x0, method, steps=None, rtol=1e-8):
     return x, nfev
 
 
-def ours_simulators(model: RabbitModel, ctl: IOController, rk4=None, dop853=None) -> list[tuple[str, Simulator]]:
-    """Our 200-step rows' simulators as the table labels them: the default, the RK4 ladder, the DOP853 ladder."""
-    out = [(DEFAULT_LABEL, Simulator(model, ctl, dt=1e-3))]
-    out += [(f"ours RK4 dt={dt:g}", Simulator(model, ctl, dt=dt)) for dt in (RK4_LADDER if rk4 is None else rk4)]
-    out += [(f"ours DOP853 rtol={r:g}", Simulator(model, ctl, method="dop853", rtol=r, atol=r * 1e-2))
-            for r in (DOP853_LADDER if dop853 is None else dop853)]
-    return out
+def ours_simulators(model: RabbitModel, ctl: IOController, labels: tuple[str, ...] | None = None,
+                    ) -> list[tuple[str, Simulator]]:
+    """Our 200-step rows' simulators as the table labels them: the default, the RK4 ladder, the DOP853 ladder
+    (``labels``: those rows only)."""
+    rows = [(DEFAULT_LABEL, {"dt": 1e-3})]
+    rows += [(f"ours RK4 dt={dt:g}", {"dt": dt}) for dt in RK4_LADDER]
+    rows += [(f"ours DOP853 rtol={r:g}", {"method": "dop853", "rtol": r, "atol": r * 1e-2}) for r in DOP853_LADDER]
+    return [(label, Simulator(model, ctl, **kw)) for label, kw in rows if labels is None or label in labels]
 
 
 def hook_walk(model: RabbitModel, gait, steps: int):
@@ -131,7 +132,7 @@ def count_figures(walk_rows: tuple[str, ...] | None = None, short: int = 20) -> 
     model = RabbitModel()
     ctl = IOController(gait)
     walk = {label: int(s.run(gait.x_plus, max_steps=STEPS, record=False).stats["field_evaluations"])
-            for label, s in ours_simulators(model, ctl) if walk_rows is None or label in walk_rows}
+            for label, s in ours_simulators(model, ctl, walk_rows)}
     from rabbit_hzd import RabbitParams
     from rl.policy import load_policy
 
