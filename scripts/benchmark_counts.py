@@ -70,12 +70,14 @@ def main(argv: list[str] | None = None) -> int:
     docs = Path(args.docs)
     page_path, json_path = docs / "benchmarks.md", docs / "benchmark_counts.json"
     if not page_path.exists():
-        raise SystemExit(f"error: --docs {docs}: no benchmarks.md there")
+        print(f"error: --docs {docs}: no benchmarks.md there (give the results directory)", file=sys.stderr)
+        return 2
     from rabbit_hzd.files import write_text
 
     if args.render:
         if not json_path.exists():
-            raise SystemExit(f"error: --render: no {json_path} (run without --render first)")
+            print(f"error: --render: no {json_path} (run without --render first)", file=sys.stderr)
+            return 2
         stored = json.loads(json_path.read_text())
     else:
         stored = {"schema": 1, "about": "The counting figures of docs/benchmarks.md (f evals, periods, return-map "

@@ -321,6 +321,19 @@ def _experiment(name: str, *argv: str) -> int:
         return int(exc.code) if isinstance(exc.code, int) else 2
 
 
+def _script(name: str, *argv: str) -> int:
+    """``python scripts/NAME.py ARGV``'s exit code, in this process."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"_script_{name}", ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    try:
+        return module.main(list(argv))
+    except SystemExit as exc:  # argparse's refusals
+        return int(exc.code) if isinstance(exc.code, int) else 2
+
+
 def _inconsistent_gait(t: Path) -> Path:
     """The nominal gait with a Bezier coefficient moved by 0.01 rad: it loads, and fails gait_consistency."""
     from rabbit_hzd.gait import load_gait
@@ -629,6 +642,11 @@ OTHER_ROWS = [
      "--drift-steps must be at least 1", []),
     ("sim-to-sim-render-without-a-page", lambda t: _experiment("sim_to_sim", "--docs", str(t / "none"), "--render"),
      2, "--render", []),
+    ("benchmark-counts-docs-without-the-page", lambda t: _script("benchmark_counts", "--docs", str(t), "--render"), 2,
+     "no benchmarks.md there", []),
+    ("benchmark-counts-render-without-its-json",
+     lambda t: _script("benchmark_counts", "--docs", str(_write(t / "d" / "benchmarks.md", "x").parent), "--render"),
+     2, "run without --render first", []),
     ("mujoco-contact-steps-1", lambda t: _experiment("mujoco_contact", "--docs", str(t), "--steps", "1"), 2,
      "--steps must be at least 2", []),
     ("sweep-engine-unknown", lambda t: _sim("sweep", "--engine", "bullet", "--steps", "1", "-o", str(t / "s.csv")), 2,
