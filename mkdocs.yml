@@ -50,6 +50,7 @@ nav:
       - The RL environment: rl_env.md
       - DDPG: ddpg.md
       - Gaits: gaits.md
+      - "A gait for the uncertain robot": family_gait.md
       - "MuJoCo: the contact": mujoco_contact.md
       - "MuJoCo: sim to sim": sim_to_sim.md
       - Benchmarks: benchmarks.md

@@ -13,12 +13,15 @@ from rabbit_hzd import bezier
 from rabbit_hzd.gait import Gait, GaitFileError, available_gaits, load_gait
 
 __all__ = ["bezier", "Gait", "GaitFileError", "load_gait", "available_gaits", "optimize_gait", "GaitSpec",
-           "check_gait"]
+           "check_gait", "optimize_family_gait", "FamilyDesign", "plant_gait"]
 
 _LAZY = {
     "optimize_gait": "bezier_gaits.optimizer",
     "GaitSpec": "bezier_gaits.optimizer",
     "check_gait": "bezier_gaits.check",
+    "optimize_family_gait": "bezier_gaits.family",
+    "FamilyDesign": "bezier_gaits.family",
+    "plant_gait": "bezier_gaits.plant_gait",
 }
 
 

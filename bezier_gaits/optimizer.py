@@ -45,7 +45,7 @@ import math
 import shlex
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -53,6 +53,7 @@ import casadi as ca
 import numpy as np
 
 from rabbit_hzd.bezier import bernstein_basis
+from rabbit_hzd.dynamics import input_matrix
 from rabbit_hzd.gait import Gait
 from rabbit_hzd.kinematics import (
     IQ1,
@@ -73,7 +74,7 @@ from rabbit_hzd.kinematics import (
 )
 from rabbit_hzd.model import RabbitModel
 from rabbit_hzd.outputs import outputs
-from rabbit_hzd.params import RabbitParams
+from rabbit_hzd.params import BODY_FIELDS, RabbitParams
 
 __all__ = ["GaitSpec", "GaitOptimizationError", "optimize_gait", "initial_guess"]
 
@@ -99,7 +100,11 @@ class GaitSpec:
     clearance: float = 0.04
     """Minimum swing-foot height at mid-step [m]."""
     mu: float = 0.5
-    """Design friction coefficient for stance force and impulse (margin below the physical 0.6)."""
+    """Design friction coefficient of the stance force, |lambda_t| <= mu lambda_n at every point (the margin
+    below the physical 0.6 is 0.6 - mu)."""
+    impulse_mu: float | None = None
+    """Design friction coefficient of the impact impulse, |F_t| <= impulse_mu F_n (None: ``mu``); a margin of its
+    own, because exact tracking on a heavier or lighter plant moves the impulse more than the stance force."""
     min_normal_force: float = 20.0
     """Minimum stance normal force [N]."""
     min_liftoff_velocity: float = 0.05
@@ -110,6 +115,13 @@ class GaitSpec:
     """Bounds on the torso angle q5 [rad]."""
     knee_range: tuple[float, float] = (0.0, 1.4)
     """Bounds on the knee angles q3, q4 [rad] (0 straight, positive flexed)."""
+    held_torque_mu: float | None = None
+    """Design friction coefficient of the stance force just after the impact under the pre-impact torques, held
+    through the leg swap (on each plant of a family at its own post-impact state), also kept above
+    ``min_normal_force``; None: not imposed.  A motor with a lag cannot change its torque at the impact (the
+    force is affine in the torque at a fixed state, so the cone then holds along the lag's move from one torque
+    to the other, to first order in the lag); a margin of its own, as the post-impact state of a plant off the
+    design moves this force the most."""
     max_iter: int = 500
     """IPOPT iteration limit."""
     tol: float = 1e-9
@@ -121,7 +133,7 @@ class GaitSpec:
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"GaitSpec.{name} must be a positive number, got {v!r}")
         for name in ("speed", "step_length", "duration", "max_hip_height", "torque_limit", "mu",
-                     "tol", "min_theta_rate"):
+                     "impulse_mu", "held_torque_mu", "tol", "min_theta_rate"):
             pos(name)
         for name in ("clearance", "min_normal_force", "min_liftoff_velocity"):
             v = getattr(self, name)
@@ -141,6 +153,11 @@ class GaitSpec:
             if abs(self.step_length / self.duration - self.speed) > 1e-9:
                 raise ValueError("GaitSpec: step_length / duration must equal speed when all "
                                  "three are given; leave one of them None")
+
+    @property
+    def impulse_cone(self) -> float:
+        """The impulse's design friction coefficient (``impulse_mu``, else ``mu``)."""
+        return self.mu if self.impulse_mu is None else float(self.impulse_mu)
 
     def to_dict(self) -> dict:
         """JSON-compatible form (stored in the gait file's ``spec``)."""
@@ -192,15 +209,157 @@ class _Layout:
 def _model_functions(model: RabbitModel) -> dict[str, ca.Function]:
     s = model.symbolic
     q, dq, x = s.q, s.dq, s.x
+    bias = s.coriolis + s.G
+    b = model.params.joint_damping
+    if b != 0.0:  # viscous joint friction: D ddq + C dq + G = B (u - b dq_a) + J^T lambda
+        bias = bias + ca.mtimes(ca.SX(s.B), b * dq[IQ1:IQ1 + NU])
     return {
         "D": ca.Function("D", [q], [s.D]),
-        "cor_G": ca.Function("cor_G", [q, dq], [s.coriolis + s.G]),
+        "cor_G": ca.Function("cor_G", [q, dq], [bias]),
         "J1": ca.Function("J1", [q], [s.J_stance]),
         "dJ1": ca.Function("dJ1", [q, dq], [s.dJdq_stance]),
         "J2": ca.Function("J2", [q], [s.J_swing]),
         "feet": ca.Function("feet", [q], [s.stance_foot, s.swing_foot]),
         "x": ca.Function("xx", [x], [x]),
     }
+
+
+def _hermite_simpson(lay: _Layout, pre: str, X: list, A: list, h, N: int) -> None:
+    """The separated Hermite-Simpson equations of the module docstring on ``N`` intervals of length ``h``
+    (points: node, midpoint, node, ...; f = [dq; ddq])."""
+    for k in range(N):
+        j0, jm, j1 = 2 * k, 2 * k + 1, 2 * k + 2
+        f0 = ca.vertcat(X[j0][NQ:], A[j0])
+        fm = ca.vertcat(X[jm][NQ:], A[jm])
+        f1 = ca.vertcat(X[j1][NQ:], A[j1])
+        lay.eq(f"{pre}simpson@{k}", X[j1] - X[j0] - h / 6 * (f0 + 4 * fm + f1))
+        lay.eq(f"{pre}hermite@{k}", X[jm] - 0.5 * (X[j0] + X[j1]) - h / 8 * (f0 - f1))
+
+
+TORQUE_RELABEL = [1, 0, 3, 2]
+"""The joints' torques after the leg swap: u+ = u-[TORQUE_RELABEL] (the stance hip's motor was the swing
+hip's; :func:`rabbit_hzd.kinematics.relabel_indices` on the actuated coordinates)."""
+
+
+def _held_torque_cone(lay: _Layout, pre: str, spec: GaitSpec, u_end, D, bias, J1, dJ1, B) -> None:
+    """The stance force just after the impact (the terms ``D``, ``bias``, ``J1``, ``dJ1`` at the post-impact
+    state) under ``u_end`` (the step's last torques) held through the leg swap, inside the cone and above the
+    minimum normal force (:attr:`GaitSpec.held_torque_mu`): its accelerations and force are variables tied by
+    the constrained dynamics."""
+    u_held = ca.vertcat(*[u_end[k] for k in TORQUE_RELABEL])
+    ddq = lay.var(pre + "held_ddq", NQ, 0.0, -400.0, 400.0)
+    lam = lay.var(pre + "held_lam", 2, [0.0, 200.0])
+    lay.eq(pre + "held_dynamics", ca.mtimes(D, ddq) + bias - ca.mtimes(B, u_held) - ca.mtimes(J1.T, lam))
+    lay.eq(pre + "held_holonomic", ca.mtimes(J1, ddq) + dJ1)
+    lay.con(pre + "held_normal_force", lam[1], spec.min_normal_force, np.inf)
+    mu = spec.held_torque_mu
+    lay.con(pre + "held_friction_cone", ca.vertcat(mu * lam[1] - lam[0], mu * lam[1] + lam[0]), 0.0, np.inf)
+
+
+def _family_functions() -> dict[str, ca.Function]:
+    """The run-time form's functions of (q, dq, body): one derivation for every plant of a family NLP
+    (:func:`rabbit_hzd.dynamics.runtime_model`), the body vector a numeric constant per plant."""
+    from rabbit_hzd.dynamics import angular_momentum_about, runtime_model
+
+    s = runtime_model()
+    q, dq = s.q, s.dq
+    body = s.body
+    if body is None:  # the run-time form always has its body vector symbol
+        raise RuntimeError("rabbit_hzd.dynamics.runtime_model() has no body symbol")
+    point = ca.SX.sym("point", 2)
+    damping = s.body_values[BODY_FIELDS.index("joint_damping")]
+    bias = s.coriolis + s.G + ca.mtimes(ca.SX(s.B), damping * dq[IQ1:IQ1 + NU])
+    return {
+        "D": ca.Function("D", [q, body], [s.D]),
+        "cor_G": ca.Function("cor_G", [q, dq, body], [bias]),
+        "J1": ca.Function("J1", [q, body], [s.J_stance]),
+        "dJ1": ca.Function("dJ1", [q, dq, body], [s.dJdq_stance]),
+        "J2": ca.Function("J2", [q, body], [s.J_swing]),
+        "feet": ca.Function("feet", [q, body], [s.stance_foot, s.swing_foot]),
+        "sigma": ca.Function("sigma", [q, dq, point, body], [angular_momentum_about(s, point)]),
+    }
+
+
+def _plant_block(lay: _Layout, fam: dict[str, ca.Function], i: int, params: RabbitParams, spec: GaitSpec,
+                 constraints: tuple, X0: np.ndarray, T0: float, N: int, bounds: tuple) -> dict[str, Any]:
+    """Plant ``i``'s orbit along the shared virtual constraints: its own collocation points (state, torque,
+    contact force, accelerations), step time and impact, under its own dynamics (``params``), with the
+    design's torque, friction, clearance and liftoff constraints.
+
+    Its start is on the constraint surface at theta+ with the stance foot at rest at the origin, and with the
+    angular momentum about the stance foot sigma of its own post-impact state.  A plant whose mass distribution
+    differs from the design model's is not impact-invariant on these constraints (its post-impact velocity
+    leaves the surface by the defect :func:`optimize_gait` reports); the start is that state's projection
+    keeping sigma, which the IO controller's fast output transient leaves nearly unchanged: dsigma/dt =
+    -m g x_com depends on the configuration alone, not on the torques.  The design model itself is
+    periodic exactly."""
+    alpha_m, th_plus, th_minus = constraints
+    lbx, ubx = bounds
+    pre = f"plant{i}."
+    body = ca.DM(params.body_vector())
+    B = np.array(input_matrix())
+    npts = 2 * N + 1
+    m_ratio = params.total_mass / RabbitParams().total_mass
+    mg = params.total_mass * params.g
+    T = lay.var(pre + "T", 1, T0, 0.15, 2.0)
+    X, U, LAM, A = [], [], [], []
+    for j in range(npts):
+        X.append(lay.var(f"{pre}x{j}", NX, X0[j], lbx, ubx))
+        U.append(lay.var(f"{pre}u{j}", NU, 0.0, -spec.torque_limit, spec.torque_limit))
+        LAM.append(lay.var(f"{pre}lam{j}", 2, [0.0, mg]))
+        A.append(lay.var(f"{pre}ddq{j}", NQ, 0.0, -200.0, 200.0))
+    dq_plus = lay.var(pre + "dq_plus", NQ, X0[0, NQ:][np.argsort(relabel_indices())])
+    F = lay.var(pre + "impulse", 2, [0.0, 0.2 * params.total_mass * spec.speed * m_ratio])
+    for j in range(npts):
+        q, dq = X[j][:NQ], X[j][NQ:]
+        lay.eq(f"{pre}dynamics@{j}", ca.mtimes(fam["D"](q, body), A[j]) + fam["cor_G"](q, dq, body)
+               - ca.mtimes(B, U[j]) - ca.mtimes(fam["J1"](q, body).T, LAM[j]))
+        lay.eq(f"{pre}holonomic@{j}", ca.mtimes(fam["J1"](q, body), A[j]) + fam["dJ1"](q, dq, body))
+    h = T / N
+    _hermite_simpson(lay, pre, X, A, h, N)
+    cost = 0
+    for k in range(N):
+        j0, jm, j1 = 2 * k, 2 * k + 1, 2 * k + 2
+        cost = cost + h / 6 * (ca.sumsqr(U[j0]) + 4 * ca.sumsqr(U[jm]) + ca.sumsqr(U[j1])) / m_ratio ** 2
+    for j in range(0, npts, 2):
+        y, dy = outputs(X[j][:NQ], X[j][NQ:], alpha_m, th_plus, th_minus)
+        lay.eq(f"{pre}y@node{j // 2}", y)
+        lay.eq(f"{pre}dy@node{j // 2}", dy)
+    lay.eq(pre + "theta_plus", stance_leg_angle(X[0][:NQ]) - th_plus)
+    lay.eq(pre + "theta_minus", stance_leg_angle(X[-1][:NQ]) - th_minus)
+    for j in range(npts):
+        q = X[j][:NQ]
+        st, sw = fam["feet"](q, body)
+        if 0 < j < npts - 1:
+            lay.con(f"{pre}swing_height@{j}", sw[1] - st[1], spec.clearance if j == N else 0.0, np.inf)
+        lay.con(f"{pre}normal_force@{j}", LAM[j][1], spec.min_normal_force, np.inf)
+        lay.con(f"{pre}friction_cone@{j}", ca.vertcat(spec.mu * LAM[j][1] - LAM[j][0],
+                                                      spec.mu * LAM[j][1] + LAM[j][0]), 0.0, np.inf)
+        lay.con(f"{pre}theta_rate@{j}", stance_leg_rate(X[j]), spec.min_theta_rate, np.inf)
+        if spec.max_hip_height is not None:
+            lay.con(f"{pre}max_hip_height@{j}", q[IY], -np.inf, spec.max_hip_height)
+    # -- the start: the stance foot at rest at the origin, sigma of the post-impact state
+    q0, dq0 = X[0][:NQ], X[0][NQ:]
+    st0, _ = fam["feet"](q0, body)
+    lay.eq(pre + "stance_foot@start", st0)
+    lay.eq(pre + "stance_foot_at_rest@start", ca.mtimes(fam["J1"](q0, body), dq0))
+    qN, dqN = X[-1][:NQ], X[-1][NQ:]
+    _, swN = fam["feet"](qN, body)
+    # sigma is continuous through the impact about the touching foot (the impulse acts there)
+    lay.eq(pre + "sigma@start", fam["sigma"](q0, dq0, st0, body) - fam["sigma"](qN, dqN, swN, body))
+    E2 = fam["J2"](qN, body)
+    lay.eq(pre + "impact_momentum", ca.mtimes(fam["D"](qN, body), dq_plus - dqN) - ca.mtimes(E2.T, F))
+    lay.eq(pre + "impact_foot_at_rest", ca.mtimes(E2, dq_plus))
+    lay.con(pre + "impulse_normal", F[1], 1e-3, np.inf)
+    mu_f = spec.impulse_cone
+    lay.con(pre + "impulse_cone", ca.vertcat(mu_f * F[1] - F[0], mu_f * F[1] + F[0]), 0.0, np.inf)
+    v_trail = ca.mtimes(fam["J1"](qN, body), dq_plus)
+    lay.con(pre + "trailing_foot_liftoff", v_trail[1], spec.min_liftoff_velocity, np.inf)
+    if spec.held_torque_mu is not None:  # at the plant's actual post-impact state (off the surface by the defect)
+        qa, dqa = relabel(qN, dq_plus, (swN[0], swN[1]))
+        _held_torque_cone(lay, pre, spec, U[-1], fam["D"](qa, body), fam["cor_G"](qa, dqa, body),
+                          fam["J1"](qa, body), fam["dJ1"](qa, dqa, body), B)
+    return {"cost": cost, "prefix": pre, "params": params}
 
 
 def initial_guess(spec: GaitSpec, params: RabbitParams, n_points: int) -> dict[str, np.ndarray]:
@@ -286,6 +445,7 @@ class _IterationPrinter(ca.Callback):
 def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None = None,
                   name: str = "gait", description: str = "", command: str | None = None,
                   progress: Callable[[str], None] | None = None, initial: Gait | None = None,
+                  plants: Sequence[RabbitParams] = (), family: Mapping[str, Any] | None = None,
                   ) -> Gait:
     """Optimize a periodic HZD walking gait for RABBIT.
 
@@ -303,6 +463,16 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         Receives one line per IPOPT iteration; None prints nothing.
     initial : Gait, optional
         Warm start from an existing gait with the same number of nodes.
+    plants : sequence of RabbitParams, optional
+        A family's plants (masses, inertias, damping; the design's lengths and gravity): one gait whose
+        constraints hold for every one of them and for ``params``.  Each plant has its own collocation
+        points and step time along the same virtual constraints (see :func:`_plant_block` for its start); the
+        cost is the mean over ``params`` and the plants, each plant's divided by the square of its total mass
+        over the nominal's (a plant s times heavier needs s times the torque: every plant weighs alike).  The
+        design model ``params`` alone is periodic exactly, and the gait stores it.
+    family : mapping, optional
+        How ``plants`` were drawn (e.g. the family's text, the count and the seed), stored in the gait's
+        ``solver["family"]`` with each plant's figures (``solver["plants"]``).
 
     Returns
     -------
@@ -317,6 +487,15 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     """
     spec = spec or GaitSpec()
     params = params or RabbitParams()
+    plants = list(plants)
+    for k, pl in enumerate(plants):
+        if not isinstance(pl, RabbitParams):
+            raise ValueError(f"plants[{k}] must be a RabbitParams (e.g. PlantSpec.apply(params)), got "
+                             f"{type(pl).__name__}")
+        changed = [f for f in ("l_torso", "l_femur", "l_tibia", "g") if getattr(pl, f) != getattr(params, f)]
+        if changed:
+            raise ValueError(f"plants[{k}] changes {', '.join(changed)}: a family's plants share the design model's "
+                             "lengths and gravity (the virtual constraints fix the configuration along the step)")
     model = RabbitModel(params)
     fn = _model_functions(model)
     N = spec.nodes - 1
@@ -335,7 +514,8 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         X0[0::2] = initial.nodes_x
         X0[1::2] = initial.mid_x
     lay = _Layout()
-    T = lay.var("T", 1, initial.duration if initial is not None else guess["T"], 0.15, 2.0)
+    guess_T = float(initial.duration if initial is not None else guess["T"])
+    T = lay.var("T", 1, guess_T, 0.15, 2.0)
     s_guess = np.linspace(0, 1, npts)
     th_g = stance_leg_angle(X0.T)
     th_plus = lay.var("theta_plus", 1, th_g[0], 2.0, math.pi)
@@ -377,13 +557,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         lay.eq(f"holonomic@{j}", ca.mtimes(fn["J1"](q), A[j]) + fn["dJ1"](q, dq))
     # -- Hermite-Simpson collocation
     h = T / N
-    for k in range(N):
-        j0, jm, j1 = 2 * k, 2 * k + 1, 2 * k + 2
-        f0 = ca.vertcat(X[j0][NQ:], A[j0])
-        fm = ca.vertcat(X[jm][NQ:], A[jm])
-        f1 = ca.vertcat(X[j1][NQ:], A[j1])
-        lay.eq(f"simpson@{k}", X[j1] - X[j0] - h / 6 * (f0 + 4 * fm + f1))
-        lay.eq(f"hermite@{k}", X[jm] - 0.5 * (X[j0] + X[j1]) - h / 8 * (f0 - f1))
+    _hermite_simpson(lay, "", X, A, h, N)
     # -- virtual constraints at the nodes
     for j in range(0, npts, 2):
         y, dy = outputs(X[j][:NQ], X[j][NQ:], alpha_m, th_plus, th_minus)
@@ -416,11 +590,16 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     lay.eq("impact_momentum", ca.mtimes(fn["D"](qN), dq_plus - dqN) - ca.mtimes(E2.T, F))
     lay.eq("impact_foot_at_rest", ca.mtimes(E2, dq_plus))
     lay.con("impulse_normal", F[1], 1e-3, np.inf)
-    lay.con("impulse_cone", ca.vertcat(spec.mu * F[1] - F[0], spec.mu * F[1] + F[0]), 0.0, np.inf)
+    mu_f = spec.impulse_cone
+    lay.con("impulse_cone", ca.vertcat(mu_f * F[1] - F[0], mu_f * F[1] + F[0]), 0.0, np.inf)
     v_trail = ca.mtimes(fn["J1"](qN), dq_plus)
     lay.con("trailing_foot_liftoff", v_trail[1], spec.min_liftoff_velocity, np.inf)
     q_new, dq_new = relabel(qN, dq_plus, (swN[0], swN[1]))
     lay.eq("periodicity", X[0] - ca.vertcat(q_new, dq_new))
+    if spec.held_torque_mu is not None:
+        q0, dq0 = X[0][:NQ], X[0][NQ:]
+        _held_torque_cone(lay, "", spec, U[-1], fn["D"](q0), fn["cor_G"](q0, dq0), fn["J1"](q0),
+                          fn["dJ1"](q0, dq0), B)
     # -- requested properties
     lay.eq("speed", L - spec.speed * T)
     if spec.step_length is not None:
@@ -431,7 +610,17 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     J = 0
     for k in range(N):
         J = J + h / 6 * (ca.sumsqr(U[2 * k]) + 4 * ca.sumsqr(U[2 * k + 1]) + ca.sumsqr(U[2 * k + 2]))
-    J = J / L
+    # -- the family's plants: each its own orbit along the same virtual constraints
+    fam = _family_functions() if plants else {}
+    blocks = [_plant_block(lay, fam, i, p, spec, (alpha_m, th_plus, th_minus), X0, guess_T, N,
+                           (np.r_[qlo, -vmax * np.ones(NQ)], np.r_[qhi, vmax * np.ones(NQ)]))
+              for i, p in enumerate(plants)]
+    if blocks:  # the mean over the design model and the plants
+        for blk in blocks:
+            J = J + blk["cost"]
+        J = J / L / (1 + len(blocks))
+    else:
+        J = J / L
 
     w = ca.vertcat(*lay.w)
     g = ca.vertcat(*lay.g)
@@ -493,6 +682,12 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     st_end, sw_end = model.foot_positions(xN[:NQ])
     L_opt = float(sw_end[0] - st_end[0])
     alpha_opt = vals["alpha"].reshape(M + 1, NU).T
+    solver_info: dict[str, Any] = {"status": status, "iterations": int(stats.get("iter_count", -1)),
+                                   "solve_seconds": float(t_solve - t_build), "constraint_violation": viol,
+                                   "build_seconds": float(t_build)}
+    if plants:
+        solver_info["family"] = dict(family or {})
+        solver_info["plants"] = [_plant_figures(vals, blk, npts, L_opt) for blk in blocks]
     if command is None:
         command = " ".join(shlex.quote(a) for a in sys.argv) if sys.argv else ""
     gait = Gait(
@@ -503,9 +698,38 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         nodes_t=t_pts[0::2], nodes_x=Xs[0::2], nodes_u=Us[0::2], nodes_lambda=Ls[0::2],
         mid_t=t_pts[1::2], mid_x=Xs[1::2], mid_u=Us[1::2],
         cost=float(sol["f"]),
-        solver={"status": status, "iterations": int(stats.get("iter_count", -1)),
-                "solve_seconds": float(t_solve - t_build), "constraint_violation": viol,
-                "build_seconds": float(t_build)},
+        solver=solver_info,
         command=command, spec=spec.to_dict(),
     )
     return gait
+
+
+def _plant_figures(vals: Mapping[str, np.ndarray], blk: Mapping[str, Any], npts: int,
+                   step_length: float) -> dict[str, float]:
+    """One plant's orbit in numbers: step time [s], speed [m/s], peak |u| [N m], the largest stance
+    |lambda_t| / lambda_n and the impulse's |F_t| / F_n, the smallest normal force [N], the cost
+    (1/L) int |u|^2 dt [N^2 m s], the impact-invariance defect: the largest entry of its relabelled
+    post-impact velocity minus its start's (the projection) [rad/s or m/s]; with
+    :attr:`GaitSpec.held_torque_mu`, the stance force's |lambda_t| / lambda_n and lambda_n [N] just after the
+    impact under the held torques."""
+    pre = blk["prefix"]
+    X = np.array([vals[f"{pre}x{j}"] for j in range(npts)])
+    U = np.array([vals[f"{pre}u{j}"] for j in range(npts)])
+    lam = np.array([vals[f"{pre}lam{j}"] for j in range(npts)])
+    T = float(vals[pre + "T"][0])
+    F = vals[pre + "impulse"]
+    dq_new = np.asarray(vals[pre + "dq_plus"])[relabel_indices()]
+    N = (npts - 1) // 2
+    h = T / N
+    cost = sum(h / 6 * (U[2 * k] @ U[2 * k] + 4 * U[2 * k + 1] @ U[2 * k + 1] + U[2 * k + 2] @ U[2 * k + 2])
+               for k in range(N))
+    held = {}
+    if pre + "held_lam" in vals:
+        lam_h = vals[pre + "held_lam"]
+        held = {"held_friction_ratio": float(abs(lam_h[0]) / lam_h[1]), "held_normal_force": float(lam_h[1])}
+    return {"duration": T, "speed": step_length / T, "peak_torque": float(np.abs(U).max()),
+            "stance_friction_ratio": float(np.max(np.abs(lam[:, 0]) / lam[:, 1])),
+            "min_normal_force": float(lam[:, 1].min()),
+            "impulse_friction_ratio": float(abs(F[0]) / F[1]),
+            "cost": float(cost / step_length),
+            "impact_invariance_defect": float(np.max(np.abs(dq_new - X[0, NQ:]))), **held}

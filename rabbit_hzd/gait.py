@@ -390,6 +390,37 @@ class Gait:
         return peak
 
     @property
+    def torque_cost(self) -> float:
+        r"""The gait's own integrated squared torque per step length, :math:`\frac1L\int_0^T |u|^2 dt`
+        [N^2 m s] (Simpson over nodes and midpoints, else trapezoids): the optimizer's objective for one model;
+        a family gait's ``cost`` is the mean over its plants instead."""
+        sq = np.sum(self.nodes_u ** 2, axis=1)
+        if self.mid_u is not None:
+            h = np.diff(self.nodes_t)
+            total = float(np.sum(h / 6 * (sq[:-1] + 4 * np.sum(self.mid_u ** 2, axis=1) + sq[1:])))
+        else:
+            total = float(np.trapezoid(sq, self.nodes_t))
+        return total / self.step_length
+
+    @property
+    def cost_of_transport(self) -> float:
+        r"""Mechanical cost of transport of one step, :math:`\frac{1}{m g L}\int_0^T \sum_i |u_i \dot q_{a,i}|\,dt`
+        (dimensionless; m the model's total mass, L the step length): Simpson's rule over nodes and midpoints,
+        the trapezoidal rule over the nodes when the file has no midpoints."""
+        from .kinematics import IQ1, NQ, NU
+
+        def power(x, u):
+            return np.sum(np.abs(u * x[:, NQ + IQ1:NQ + IQ1 + NU]), axis=1)
+
+        p_nodes = power(self.nodes_x, self.nodes_u)
+        if self.mid_x is not None and self.mid_u is not None:
+            h = np.diff(self.nodes_t)
+            work = float(np.sum(h / 6 * (p_nodes[:-1] + 4 * power(self.mid_x, self.mid_u) + p_nodes[1:])))
+        else:
+            work = float(np.trapezoid(p_nodes, self.nodes_t))
+        return work / (self.params.total_mass * self.params.g * self.step_length)
+
+    @property
     def max_hip_height(self) -> float:
         """Largest hip height y (state index 1) over the nodes and midpoints [m]."""
         top = float(np.max(self.nodes_x[:, 1]))

@@ -149,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "sensing; the walks only, not the rigid engine's loss and torque keys)")
     p_q.add_argument("--steps", type=int, default=None, metavar="N",
                      help="steps a controller must walk from each start (with --plants; default 200)")
+    p_q.add_argument("--gait-oracle", action="store_true",
+                     help="also walk the gait-oracle (with --plants): the oracle on each plant's own gait, the "
+                     "policy's gait's request optimized on the plant's rigid-body model (cached per plant)")
     p_q.add_argument("--untrained", default=None, metavar="GAITS",
                      help="comma-separated gaits of the untrained key, or 'none' (default "
                      "rl_trajectory2,rl_trajectory3)")
@@ -320,6 +323,8 @@ def _family_quality(args: argparse.Namespace) -> int:
             return _fail(f"--perturbed-starts {args.perturbed_starts}: give a count from 0 to "
                          f"{MAX_PERTURBED_STARTS}")
         kw["perturbed"] = args.perturbed_starts
+    if args.gait_oracle:
+        kw["gait_oracle"] = True
     against = [] if not args.against else [a.strip() for a in args.against.split(",") if a.strip()]
     if args.against_controllers is not None:
         from rabbit_hzd.controllers import ControllerDefinitionError, UserLaw, parse
@@ -365,7 +370,8 @@ def _quality(args: argparse.Namespace) -> int:
         return _family_quality(args)
     for flag, value in (("--plant-seed", args.plant_seed), ("--plant-family", args.plant_family),
                         ("--against", args.against), ("--steps", args.steps),
-                        ("--against-controllers", args.against_controllers), ("--engine", args.engine)):
+                        ("--against-controllers", args.against_controllers), ("--engine", args.engine),
+                        ("--gait-oracle", args.gait_oracle or None)):
         if value is not None:
             return _fail(f"{flag} belongs to the family measure: add --plants N (or drop {flag})")
     if args.workers != 1:

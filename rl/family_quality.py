@@ -30,11 +30,15 @@ walk_rate                            fraction of the plants it walks
 walk_rate_where_oracle_walks         the same over the plants the oracle walks
 oracle_walk_rate, io_walk_rate,      the references' walk rates (top level)
 clf_qp_walk_rate
+gait_oracle_walk_rate                the oracle on each plant's own gait (``gait_oracle``; absent without)
 loss_ratio_exact_median / _p90       per plant, mean per-period ||v - ydd||^2 / the held exact
                                      correction's (20 steps from x+; plants without a lag)
 peak_torque_ratio_oracle_median /    per plant, peak |u_i| / the oracle's (20 steps from x+;
 _p90                                 plants where both walk them)
 saturated_fraction                   fraction of action components with |a| > 0.99 (20 steps)
+fall_causes                          per controller (top level: every controller by name), the plants it
+                                     does not walk by the stop reason of their first fall
+                                     (friction_cone, inadmissible_impact, torso_fell, ...)
 added_references, added_against      the references and policies added to a saved result by
                                      :func:`add_reference` / :func:`add_against` (absent if none)
 ===================================  ==========================================================
@@ -44,6 +48,7 @@ the IO law: another one is refused, not walked in a setting it was not trained f
 """
 from __future__ import annotations
 
+import collections
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -54,7 +59,7 @@ import numpy as np
 
 __all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality", "add_reference",
            "add_against",
-           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE"]
+           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE", "GAIT_ORACLE"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
                    "torso_com_shift=-0.05:0.05,payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")
@@ -93,6 +98,10 @@ class FamilyQualityConfig:
     engine: str = "rigid"
     """The engine of the walks: 'rigid' or 'mujoco' (MuJoCo's default contact and sensing). On MuJoCo only the
     walks are measured (the 20-step loss and torque keys are the rigid engine's rollouts: None)."""
+    gait_oracle: bool = False
+    """Also walk the ``gait-oracle``: the oracle on the plant's own gait (:func:`bezier_gaits.plant_gait.plant_gait`:
+    the gait's request optimized on the plant's rigid-body model, cached), from its x+ and the same perturbations:
+    the ceiling of the plant rather than of one gait's friction margin."""
 
     def __post_init__(self) -> None:
         from rabbit_hzd.walking import ENGINES
@@ -237,6 +246,8 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
 
     for name in cfg.references:
         row["controllers"][name] = walks(loop_of(name))
+    if cfg.gait_oracle:
+        row["controllers"][GAIT_ORACLE] = _gait_oracle_walks(gait, spec, cfg, seed, index, dt)
     for name in cfg.controllers:  # others by name (a user's law too): walked like the references
         row["controllers"][name] = walks(loop_of(name))
     for name, pol in policies.items():
@@ -286,6 +297,31 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
         c["peak_torque_ratio_oracle"] = (c["peak_torque"] / row["oracle_peak_torque"]
                                          if c["peak_torque"] is not None and row["oracle_peak_torque"] else None)
     return row
+
+
+GAIT_ORACLE = "gait-oracle"
+"""The name of :attr:`FamilyQualityConfig.gait_oracle`'s walks in the rows."""
+
+
+def _gait_oracle_walks(gait, spec, cfg: FamilyQualityConfig, seed: int, index: int, dt: float) -> dict[str, Any]:
+    """The oracle on the plant's own gait (the lag kept on the plant), from its x+ and the perturbations of
+    :func:`_starts`; a plant for which IPOPT finds no gait does not walk (stop ``gait_optimization_failed``)."""
+    from bezier_gaits.optimizer import GaitOptimizationError
+    from bezier_gaits.plant_gait import plant_gait
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.plant import PlantSpec
+    from rabbit_hzd.walking import WalkConfig, build_closed_loop
+
+    try:
+        own = plant_gait(gait, spec)
+    except GaitOptimizationError:
+        return {"walked": [0], "walks": False, "stops": ["gait_optimization_failed"]}
+    loop = build_closed_loop(own, WalkConfig(plant=PlantSpec(actuator_lag=spec.actuator_lag), dt=dt,
+                                             controller=named_controller("oracle"), engine=cfg.engine))
+    stops: list[str] = []
+    walked = _walks(lambda x0: loop.run(x0, steps=cfg.steps, record=False), _starts(loop, cfg.perturbed, seed, index),
+                    cfg.steps, stops)
+    return {"walked": walked, "walks": min(walked) >= cfg.steps and len(walked) == cfg.perturbed + 1, "stops": stops}
 
 
 def controller_measures(loop, steps: int, nominal, oracle) -> dict[str, Any]:
@@ -359,9 +395,12 @@ def summarize(rows: list[dict], name: str, oracle: str = "oracle") -> dict[str, 
     """The family keys of one controller over the plant rows."""
     walks = [r["controllers"][name]["walks"] for r in rows]
     where = [r["controllers"][name]["walks"] for r in rows if r["controllers"][oracle]["walks"]]
+    causes = collections.Counter(r["controllers"][name]["stops"][0] for r in rows
+                                 if not r["controllers"][name]["walks"] and r["controllers"][name].get("stops"))
     out: dict[str, Any] = {"walk_rate": float(np.mean(walks)) if walks else None,
                            "walk_rate_where_oracle_walks": float(np.mean(where)) if where else None,
-                           "plants_where_oracle_walks": len(where)}
+                           "plants_where_oracle_walks": len(where),
+                           "fall_causes": dict(sorted(causes.items(), key=lambda kv: (-kv[1], kv[0])))}
     c0 = rows[0]["controllers"][name] if rows else {}
     if "loss_ratio_exact" in c0:
         lr = [r["controllers"][name]["loss_ratio_exact"] for r in rows]
@@ -432,9 +471,12 @@ def family_quality(policy, *, plants: int, plant_seed: int, family=None, against
             out[ref.replace("-", "_")] = summarize(rows, ref)
         else:
             out[ref.replace("-", "_") + "_walk_rate"] = summarize(rows, ref)["walk_rate"]
+    if cfg.gait_oracle:
+        out["gait_oracle_walk_rate"] = summarize(rows, GAIT_ORACLE)["walk_rate"]
     out["against"] = {n: summarize(rows, n) for n in names if n != pol.name}
     if cfg.controllers:
         out["against_controllers"] = {n: summarize(rows, n) for n in cfg.controllers}
+    out["fall_causes"] = {n: summarize(rows, n)["fall_causes"] for n in rows[0]["controllers"]} if rows else {}
     out["rows"] = rows
     return out
 
@@ -504,6 +546,7 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
         out[key] = summarize(out["rows"], name)
     else:
         out[key + "_walk_rate"] = summarize(out["rows"], name)["walk_rate"]
+    out["fall_causes"] = {n: summarize(out["rows"], n)["fall_causes"] for n in out["rows"][0]["controllers"]}
     return out
 
 
@@ -534,6 +577,7 @@ def add_against(q: dict[str, Any], policy: str, workers: int = 1,
     out = _merged(q, new, pol.name, "add_against")
     out["against"][pol.name] = summarize(out["rows"], pol.name)
     out["added_against"] = list(out.get("added_against", [])) + [pol.name]  # not of the original command
+    out["fall_causes"] = {n: summarize(out["rows"], n)["fall_causes"] for n in out["rows"][0]["controllers"]}
     return out
 
 
@@ -554,13 +598,19 @@ def format_family_quality(q: dict[str, Any]) -> str:
                       f(s.get("loss_ratio_exact_median")), f(s.get("loss_ratio_exact_p90")),
                       f(s.get("peak_torque_ratio_oracle_median")), f(s.get("peak_torque_ratio_oracle_p90")),
                       f(s.get("saturated_fraction"))))
-    for ref in ("oracle", "io", "clf-qp"):
+    for ref in ("oracle", GAIT_ORACLE, "io", "clf-qp"):
         key = ref.replace("-", "_") + "_walk_rate"
         if key in q:
             table.append((ref, f(q[key]), "", "", "", "", "", ""))
     widths = [max(len(r[i]) for r in [head] + table) for i in range(len(head))]
     for r in [head] + table:
         lines.append("  " + "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    causes = q.get("fall_causes") or {}
+    if causes:
+        lines.append("  falls (the first stop reason on each plant not walked):")
+        width = max(len(n) for n in causes)
+        for name, c in causes.items():
+            lines.append(f"    {name.ljust(width)}  " + (", ".join(f"{k} {v}" for k, v in c.items()) or "none"))
     return "\n".join(lines)
 
 

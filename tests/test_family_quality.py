@@ -29,6 +29,13 @@ def test_the_family_keys_of_a_policy_and_its_rivals_on_the_same_plants():
     assert 0 < q["loss_ratio_exact_median"] and q["peak_torque_ratio_oracle_median"] > 0
     text = format_family_quality(q)
     assert "adaptive-io" in text and "scale1.5" in text
+    # every controller's falls by cause, counted from the rows' stop reasons (the first of each plant not walked)
+    assert set(q["fall_causes"]) == set(rows[0]["controllers"])
+    for name, causes in q["fall_causes"].items():
+        falls = [r["controllers"][name]["stops"][0] for r in rows if not r["controllers"][name]["walks"]]
+        assert sum(causes.values()) == len(falls) and all(causes[f] == falls.count(f) for f in falls)
+    assert q["fall_causes"]["io"] and q["fall_causes"]["oracle"] == {}  # IO falls at these scales, the oracle not
+    assert "falls (the first stop reason" in text
     again = family_quality("scale3", plants=2, plant_seed=3, family="scale=2.5:3.5", against=["scale1.5"],
                            config=cfg, workers=2)
     assert json.dumps(again["rows"]) == json.dumps(rows)  # the same numbers from worker processes
@@ -119,3 +126,35 @@ def test_a_policy_added_to_a_saved_result_is_the_one_measured_against_it():
     bad["rows"][0]["controllers"]["oracle"]["walked"] = [1]
     with pytest.raises(ValueError, match="the oracle's walks"):
         add_against(bad, "scale1.5")
+
+
+def test_the_gait_oracle_walks_each_plants_own_gait_where_the_oracle_falls_on_the_policys():
+    """Issue 42's ceiling: on a plant of issue 27's family where the oracle falls on rl_trajectory1 in its first
+    step (friction), the oracle on the plant's own gait (the same request optimized on its model, cached) walks;
+    its falls are counted like every controller's."""
+    from bezier_gaits.plant_gait import plant_gait, plant_gait_key
+    from rabbit_hzd.gait import load_gait
+
+    plant = ("scale=1.02401638122,torso_scale=0.931529530531,femur_scale=0.749512369365,tibia_scale=0.998740951458,"
+             "torso_com_shift=-0.00512543665436,payload_mass=3.52714171713,joint_damping=0.595576974401")
+    cfg = FamilyQualityConfig(steps=3, perturbed=0, measure_steps=1, references=("oracle",), gait_oracle=True)
+    q = family_quality("scale3", plants=1, plant_seed=0, family=plant, config=cfg)
+    row = q["rows"][0]["controllers"]
+    assert row["oracle"]["walked"] == [0] and row["oracle"]["stops"] == ["friction_cone"]
+    assert row["gait-oracle"]["walks"] and q["gait_oracle_walk_rate"] == 1.0 and q["oracle_walk_rate"] == 0.0
+    assert q["fall_causes"]["oracle"] == {"friction_cone": 1} and q["fall_causes"]["gait-oracle"] == {}
+    from rabbit_hzd.plant import parse_plant
+
+    base, spec = load_gait("rl_trajectory1"), parse_plant(plant)
+    from rabbit_hzd.compiled import cache_dir
+
+    cached = cache_dir() / "plant_gaits" / f"rl_trajectory1_{plant_gait_key(base, spec)}.json"
+    assert cached.exists()
+    own = plant_gait(base, spec)  # from the cache: the same gait, on the plant's model, its request kept
+    assert own.params == spec.apply(base.params) and own.spec["speed"] == base.spec["speed"]
+    ratio = spec.apply(base.params).total_mass / base.params.total_mass  # a lighter plant: the same bound
+    assert ratio < 1 and own.spec["torque_limit"] == base.spec["torque_limit"]
+    heavy = parse_plant("scale=2")
+    from bezier_gaits.plant_gait import plant_gait_spec
+
+    assert plant_gait_spec(base, heavy).torque_limit == 2 * base.spec["torque_limit"]

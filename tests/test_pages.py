@@ -67,6 +67,7 @@ def test_a_damaged_page_names_the_file(tmp_path, text, fragment):
 
 
 @pytest.mark.parametrize("name", ["rl_results", "rl_env", "controllers", "plant_families", "family_quality",
+                                  "family_gait",
                                   "mujoco_contact", "sim_to_sim"])
 def test_the_shipped_pages_are_the_rendering_of_their_data(name):
     assert (ROOT / "docs" / f"{name}.md").read_text() == render(read_page(ROOT / "docs" / f"{name}.json"))

@@ -47,8 +47,9 @@ def test_import_graph_has_no_cycle():
     assert out["packages"]["rabbit_hzd"] == {}
     assert set(out["packages"]["bezier_gaits"]) == {"rabbit_hzd"}
     assert set(out["packages"]["poincare"]) == {"rabbit_hzd"}
-    assert set(out["packages"]["rl"]) == {"rabbit_hzd"}
-    assert set(out["packages"]["rabbit_lab"]) == {"rabbit_hzd", "poincare", "rl"}
+    # rl: the family measure's gait-oracle optimizes each plant's own gait (bezier_gaits.plant_gait)
+    assert set(out["packages"]["rl"]) == {"rabbit_hzd", "bezier_gaits"}
+    assert set(out["packages"]["rabbit_lab"]) == {"rabbit_hzd", "bezier_gaits", "poincare", "rl"}
     assert out["entry_points"]["rabbit_hzd.__main__"] == ["rabbit_lab"]
 
 

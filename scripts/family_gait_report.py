@@ -1,0 +1,8 @@
+"""Thin entry point of :mod:`rabbit_lab.experiments.family_gait` on this repository's ``docs/`` (see there)."""
+import sys
+from pathlib import Path
+
+from rabbit_lab.experiments.family_gait import main
+
+if __name__ == "__main__":
+    sys.exit(main(["--docs", str(Path(__file__).resolve().parents[1] / "docs"), *sys.argv[1:]]))
