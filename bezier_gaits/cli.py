@@ -147,8 +147,9 @@ def _design_models(args: argparse.Namespace, params):
         field = str(exc).split()[0].removeprefix("FamilyDesign.")
         flag = next(f for f, d in _FAMILY_FLAGS.items() if d.removeprefix("family_") == field)
         raise ValueError(f"{flag}: {str(exc).split(' ', 1)[1]}") from None
-    try:
-        for s in fam.sample(design.plants, design.seed):
+    try:  # the first draw and the pool (walked after the first solve) are physical bodies, before any solve
+        for s in fam.sample(design.plants, design.seed) + (fam.sample(design.pool, design.seed + 1)
+                                                            if design.rounds else []):
             s.apply(params)
     except ValueError as exc:
         raise ValueError(f"--plant-family: {exc}") from None

@@ -8,8 +8,9 @@ legs under a heavy payload), where the margins run out first.  :func:`optimize_f
 2. walks the IO controller on each plant's exact model (the oracle, the family's own motor lag included) over a
    pool of ``pool`` plants drawn with ``seed + 1``, ``pool_steps`` steps from the gait's x+;
 3. adds the pool plants it falls on (at most ``per_round``, the earliest falls first, their rigid bodies: a lag
-   is a motor's dynamics) and solves again from the last gait, for at most ``rounds`` rounds or until the oracle
-   walks the whole pool.
+   is a motor's dynamics) and solves again from the last gait, for at most ``rounds`` rounds, until the oracle
+   walks the whole pool, or until it falls only on plants the NLP holds already (their lag, which the NLP leaves
+   out, is what fells them: the round is recorded ``stalled``).
 
 Every step is deterministic (the draws are seeded, the walks fixed-step), so the command that made a gait makes it
 again.  The pool chooses the design; it is neither the validation nor the test plants of a measure.
@@ -103,10 +104,12 @@ def optimize_family_gait(spec: GaitSpec, family: PlantFamily, design: FamilyDesi
         added = [pool[i] for i, _, _ in falls if pool[i].text() not in have][:design.per_round]
         if rnd == design.rounds:
             added = []
+        stalled = bool(falls) and not added and rnd < design.rounds
         history.append({"round": rnd, "plants": len(chosen), "pool_falls": len(falls),
                         "falls": [{"plant": pool[i].text(), "steps": k, "stop_reason": why} for i, k, why in falls],
-                        "added": [s.text() for s in added]})
-        say(f"  the oracle falls on {len(falls)} of {len(pool)} pool plants; {len(added)} added")
+                        "added": [s.text() for s in added], "stalled": stalled})
+        say(f"  the oracle falls on {len(falls)} of {len(pool)} pool plants; {len(added)} added"
+            + (" (stalled: every fall is on a plant the NLP holds)" if stalled else ""))
         if not added:
             break
         chosen = chosen + added

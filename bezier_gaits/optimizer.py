@@ -281,7 +281,8 @@ def _family_functions() -> dict[str, ca.Function]:
 
 
 def _plant_block(lay: _Layout, fam: dict[str, ca.Function], i: int, params: RabbitParams, spec: GaitSpec,
-                 constraints: tuple, X0: np.ndarray, T0: float, N: int, bounds: tuple) -> dict[str, Any]:
+                 constraints: tuple, X0: np.ndarray, T0: float, N: int, bounds: tuple,
+                 design_mass: float) -> dict[str, Any]:
     """Plant ``i``'s orbit along the shared virtual constraints: its own collocation points (state, torque,
     contact force, accelerations), step time and impact, under its own dynamics (``params``), with the
     design's torque, friction, clearance and liftoff constraints.
@@ -291,15 +292,15 @@ def _plant_block(lay: _Layout, fam: dict[str, ca.Function], i: int, params: Rabb
     differs from the design model's is not impact-invariant on these constraints (its post-impact velocity
     leaves the surface by the defect :func:`optimize_gait` reports); the start is that state's projection
     keeping sigma, which the IO controller's fast output transient leaves nearly unchanged: dsigma/dt =
-    -m g x_com depends on the configuration alone, not on the torques.  The design model itself is
-    periodic exactly."""
+    m g x_com (clockwise positive, x_com from the stance foot) depends on the configuration alone, not on the
+    torques.  The design model itself is periodic exactly."""
     alpha_m, th_plus, th_minus = constraints
     lbx, ubx = bounds
     pre = f"plant{i}."
     body = ca.DM(params.body_vector())
     B = np.array(input_matrix())
     npts = 2 * N + 1
-    m_ratio = params.total_mass / RabbitParams().total_mass
+    m_ratio = params.total_mass / design_mass  # the cost's weight; also in the impulse's (rough) guess
     mg = params.total_mass * params.g
     T = lay.var(pre + "T", 1, T0, 0.15, 2.0)
     X, U, LAM, A = [], [], [], []
@@ -468,7 +469,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
         constraints hold for every one of them and for ``params``.  Each plant has its own collocation
         points and step time along the same virtual constraints (see :func:`_plant_block` for its start); the
         cost is the mean over ``params`` and the plants, each plant's divided by the square of its total mass
-        over the nominal's (a plant s times heavier needs s times the torque: every plant weighs alike).  The
+        over the design model's (a plant s times heavier needs s times the torque: every plant weighs alike).  The
         design model ``params`` alone is periodic exactly, and the gait stores it.
     family : mapping, optional
         How ``plants`` were drawn (e.g. the family's text, the count and the seed), stored in the gait's
@@ -613,7 +614,7 @@ def optimize_gait(spec: GaitSpec | None = None, *, params: RabbitParams | None =
     # -- the family's plants: each its own orbit along the same virtual constraints
     fam = _family_functions() if plants else {}
     blocks = [_plant_block(lay, fam, i, p, spec, (alpha_m, th_plus, th_minus), X0, guess_T, N,
-                           (np.r_[qlo, -vmax * np.ones(NQ)], np.r_[qhi, vmax * np.ones(NQ)]))
+                           (np.r_[qlo, -vmax * np.ones(NQ)], np.r_[qhi, vmax * np.ones(NQ)]), params.total_mass)
               for i, p in enumerate(plants)]
     if blocks:  # the mean over the design model and the plants
         for blk in blocks:

@@ -50,13 +50,14 @@ def plant_gait_spec(base: Gait, plant: PlantSpec) -> GaitSpec:
 
 
 def plant_gait_key(base: Gait, plant: PlantSpec) -> str:
-    """The cache key: SHA-256 of the base gait's orbit (Bezier coefficients, theta range) and request, the
-    plant's body vector and :data:`PLANT_GAIT_VERSION` (first 24 hex digits)."""
+    """The cache key: SHA-256 of the base gait's orbit (Bezier coefficients, theta range), request and model,
+    the plant's body vector and :data:`PLANT_GAIT_VERSION` (first 24 hex digits)."""
     h = hashlib.sha256()
     h.update(f"v{PLANT_GAIT_VERSION}".encode())
     h.update(np.ascontiguousarray(base.alpha, dtype=float).tobytes())
     h.update(np.array([base.theta_plus, base.theta_minus], dtype=float).tobytes())
     h.update(json.dumps(dict(base.spec), sort_keys=True).encode())
+    h.update(np.ascontiguousarray(base.params.body_vector(), dtype=float).tobytes())  # the mass ratio's base
     h.update(np.ascontiguousarray(plant.apply(base.params).body_vector(), dtype=float).tobytes())
     return h.hexdigest()[:24]
 
@@ -88,7 +89,14 @@ def plant_gait(base: Gait, plant: PlantSpec, cache: Path | str | None = None) ->
                                      "(its lag left out)",
                          command=f"bezier_gaits.plant_gait.plant_gait({base.name!r}, {plant.text()!r})")
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    gait.save(tmp)
-    os.replace(tmp, path)  # whole or not at all, with processes racing for the same entry
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        gait.save(tmp)
+        os.replace(tmp, path)  # whole or not at all, with processes (or threads) racing for the same entry
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return gait

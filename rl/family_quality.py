@@ -247,7 +247,7 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
     for name in cfg.references:
         row["controllers"][name] = walks(loop_of(name))
     if cfg.gait_oracle:
-        row["controllers"][GAIT_ORACLE] = _gait_oracle_walks(gait, spec, cfg, seed, index, dt)
+        row["controllers"][GAIT_ORACLE] = _gait_oracle_walks(gait, spec, cfg, seed, index, dt, common)
     for name in cfg.controllers:  # others by name (a user's law too): walked like the references
         row["controllers"][name] = walks(loop_of(name))
     for name, pol in policies.items():
@@ -303,9 +303,11 @@ GAIT_ORACLE = "gait-oracle"
 """The name of :attr:`FamilyQualityConfig.gait_oracle`'s walks in the rows."""
 
 
-def _gait_oracle_walks(gait, spec, cfg: FamilyQualityConfig, seed: int, index: int, dt: float) -> dict[str, Any]:
+def _gait_oracle_walks(gait, spec, cfg: FamilyQualityConfig, seed: int, index: int, dt: float,
+                       common: dict[str, Any]) -> dict[str, Any]:
     """The oracle on the plant's own gait (the lag kept on the plant), from its x+ and the perturbations of
-    :func:`_starts`; a plant for which IPOPT finds no gait does not walk (stop ``gait_optimization_failed``)."""
+    :func:`_starts`, with the walks' epsilon, a and torque limit (``common``, the oracle reference's); a plant
+    for which IPOPT finds no gait does not walk (stop ``gait_optimization_failed``)."""
     from bezier_gaits.optimizer import GaitOptimizationError
     from bezier_gaits.plant_gait import plant_gait
     from rabbit_hzd.controllers import named_controller
@@ -317,7 +319,7 @@ def _gait_oracle_walks(gait, spec, cfg: FamilyQualityConfig, seed: int, index: i
     except GaitOptimizationError:
         return {"walked": [0], "walks": False, "stops": ["gait_optimization_failed"]}
     loop = build_closed_loop(own, WalkConfig(plant=PlantSpec(actuator_lag=spec.actuator_lag), dt=dt,
-                                             controller=named_controller("oracle"), engine=cfg.engine))
+                                             controller=named_controller("oracle", **common), engine=cfg.engine))
     stops: list[str] = []
     walked = _walks(lambda x0: loop.run(x0, steps=cfg.steps, record=False), _starts(loop, cfg.perturbed, seed, index),
                     cfg.steps, stops)

@@ -117,7 +117,7 @@ def test_the_generator_writes_its_page_at_a_tiny_size(tmp_path):
     page = read_page(tmp_path / "family_gait.json")
     assert (tmp_path / "family_gait.md").read_text() == render(page)
     assert len(page["data"]["choice"]) == 1
-    assert (tmp_path / "family_gait" / "candidates" / "plants1_rounds0_held0.35.json").exists()
+    assert (tmp_path / "family_gait" / "candidates" / "plants1_rounds0_held0.35_nodes7.json").exists()
     (tmp_path / "family_gait.md").write_text("stale")
     assert main(["--docs", str(tmp_path), "--render"]) == 0
     assert (tmp_path / "family_gait.md").read_text() == render(page)

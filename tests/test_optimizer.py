@@ -264,6 +264,8 @@ def test_constraint_generation_adds_the_pool_plants_the_oracle_falls_on_until_it
     (["--plant-family", "payload_mass=0:1", "--family-seed", "-1"], "--family-seed: must be an integer >= 0"),
     (["--plant-family", "mass=0:1"], "--plant-family:"),
     (["--plant", "payload=1"], "--plant:"),
+    # the first draw holds physical bodies, 4 of the pool's 100 do not: refused before the first solve
+    (["--plant-family", "torso_com_shift=-0.245:0", "--family-rounds", "1"], "--plant-family: PlantSpec.torso_com"),
     (["--impulse-mu", "-1"], "GaitSpec.impulse_mu must be a positive"),
 ])
 def test_cli_refuses_a_bad_plant_or_family_in_one_line(tmp_path, argv, message):
