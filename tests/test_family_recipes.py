@@ -135,3 +135,29 @@ def test_the_family_measures_are_taken_where_the_oracle_walks(monkeypatch):
     assert m["oracle_plants"] == len(settings) - 1 and m["walk_rate_oracle_plants"] == 1.0
     assert m["peak_torque_ratio_oracle_max"] == 1.1 and m["loss_ratio_exact"] == 1.5 and m["core_goals_met"]
     assert [p["counted"] for p in m["per_plant"]] == [p["plant"] != fallen for p in settings]
+
+
+def test_the_family_robust_runs_walk_every_validation_start_on_the_robust_gait():
+    """Recipe ``family-robust`` (issue 42: ``family`` on ``family_trajectory1``), 3 seeds
+    (docs/rl_runs/family/family-robust): each run's ranking picks the checkpoint it recorded, a walker of all five
+    validation starts, every one of which the oracle walks on this gait too (on ``rl_trajectory1`` it falls on
+    the second: tests/test_recipes.py), meeting the core goals."""
+    import json
+    from pathlib import Path
+
+    from rl.recipes import EXPERIMENTS
+    from rl.selection import FAMILY_GOALS, selection_key
+
+    assert EXPERIMENTS["family-robust"].env.gait == "family_trajectory1"
+    runs = sorted((Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "family-robust").glob("seed*"))
+    assert len(runs) == 3
+    for run in runs:
+        state = json.loads((run / "state.json").read_text())
+        assert state["done"] and state["recipe"]["env"]["gait"] == "family_trajectory1"
+        evals = [json.loads(x) for x in (run / "evals.jsonl").read_text().splitlines() if x.strip()]
+        best = max(evals, key=selection_key)
+        assert best["step"] == state["best"]["step"]
+        assert best["walked"] == best["oracle_walked"] == [200] * 5 and best["success_all_starts"]
+        m = best["measures"]
+        assert m["core_goals_met"] and m["oracle_plants"] == 4
+        assert m["loss_ratio_exact"] <= FAMILY_GOALS["loss_ratio_exact"]
