@@ -161,3 +161,22 @@ def test_the_family_robust_runs_walk_every_validation_start_on_the_robust_gait()
         m = best["measures"]
         assert m["core_goals_met"] and m["oracle_plants"] == 4
         assert m["loss_ratio_exact"] <= FAMILY_GOALS["loss_ratio_exact"]
+
+
+def test_the_family_robust_seed0_measure_on_16_validation_plants_is_counted_from_its_rows():
+    """docs/rl_runs/family/family-robust/seed0/validation16.json (``python -m rl quality
+    runs/robust/family-robust/seed0/best.pt --plants 16 --plant-seed 10000 --workers 2 --gait-oracle --json``):
+    every walk rate and fall count is its rows'; on the robust gait the oracle walks every plant from every start."""
+    import json
+    from pathlib import Path
+
+    q = json.loads((Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "family-robust" / "seed0"
+                    / "validation16.json").read_text())
+    rows = q["rows"]
+    assert q["plants"] == len(rows) == 16 and q["plant_seed"] == 10000 and q["setting"]["gait"] == "family_trajectory1"
+    for name, causes in q["fall_causes"].items():
+        walks = [r["controllers"][name]["walks"] for r in rows]
+        assert sum(causes.values()) == walks.count(False)
+    assert q["oracle_walk_rate"] == 1.0 == sum(r["controllers"]["oracle"]["walks"] for r in rows) / 16
+    assert q["gait_oracle_walk_rate"] == sum(r["controllers"]["gait-oracle"]["walks"] for r in rows) / 16
+    assert q["walk_rate"] == sum(r["controllers"][q["policy"]]["walks"] for r in rows) / 16
