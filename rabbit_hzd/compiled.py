@@ -97,8 +97,11 @@ def source_digest(*extra: str) -> str:
 CFLAGS = ("-O1", "-fPIC", "-shared")
 """Compiler flags of the generated libraries (part of the cache key)."""
 
-DEFAULT_CACHE_MAX = 64
-"""Libraries kept in the cache (``$RABBIT_HZD_CACHE_MAX``); the least recently used go first."""
+DEFAULT_CACHE_MAX = 256
+"""Libraries kept in the cache (``$RABBIT_HZD_CACHE_MAX``); the least recently used go first.  The suite alone
+builds about 40 (counted in an empty cache), the benchmarks, MuJoCo and training add theirs, about 70 KB each: the
+development machine's cache stood at the earlier limit, 64, after a day's work, so a run could rebuild what
+another had evicted."""
 
 
 def cache_limit() -> int:
