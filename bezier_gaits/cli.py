@@ -217,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     for field_name, (flag, typ, text) in _SPEC_FLAGS.items():
         default = getattr(defaults, field_name)
         o.add_argument(flag, dest=field_name, type=typ, default=None,
-                       help=f"{text} (default {default})")
+                       help=text if "(default" in text else f"{text} (default {default})")
     o.add_argument("--scale", type=float, default=1.0,
                    help="optimize for the plant with masses/inertias times this (default 1)")
     o.add_argument("--plant", default=None, metavar="SPEC",
