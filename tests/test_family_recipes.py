@@ -163,15 +163,21 @@ def test_the_family_robust_runs_walk_every_validation_start_on_the_robust_gait()
         assert m["loss_ratio_exact"] <= FAMILY_GOALS["loss_ratio_exact"]
 
 
-def test_the_family_robust_seed0_measure_on_16_validation_plants_is_counted_from_its_rows():
-    """docs/rl_runs/family/family-robust/seed0/validation16.json (``python -m rl quality
-    runs/robust/family-robust/seed0/best.pt --plants 16 --plant-seed 10000 --workers 2 --gait-oracle --json``):
-    every walk rate and fall count is its rows'; on the robust gait the oracle walks every plant from every start."""
+def test_the_family_robust_measures_on_16_validation_plants_are_counted_from_their_rows():
+    """docs/rl_runs/family/family-robust/seedS/validation16.json (``python -m rl quality
+    runs/robust/family-robust/seedS/best.pt --plants 16 --plant-seed 10000 --gait-oracle --json``): every walk
+    rate and fall count is its rows'; on the robust gait the oracle walks every plant from every start."""
     import json
     from pathlib import Path
 
-    q = json.loads((Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "family-robust" / "seed0"
-                    / "validation16.json").read_text())
+    found = sorted((Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "family-robust")
+                   .glob("seed*/validation16.json"))
+    assert found
+    for path in found:
+        _check_family_measure(json.loads(path.read_text()))
+
+
+def _check_family_measure(q: dict) -> None:
     rows = q["rows"]
     assert q["plants"] == len(rows) == 16 and q["plant_seed"] == 10000 and q["setting"]["gait"] == "family_trajectory1"
     for name, causes in q["fall_causes"].items():
