@@ -52,6 +52,8 @@ def small(argv: list[str]) -> list[str]:
         out += ["--steps", "1"]
     if out[:1] == ["sweep"] and "--workers" not in out:
         out += ["--workers", "1"]
+    if out[:1] == ["sweep"] and "--steps" not in out:  # the sweep's default is 50 steps a run
+        out += ["--steps", "1"]
     return out
 
 
