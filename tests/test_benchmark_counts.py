@@ -100,3 +100,22 @@ def test_the_walking_counts_regenerate_exactly(stored):
     assert got["walk200_f_evals"] == {k: want["walk200_f_evals"][k] for k in WALK_SAMPLE}
     for key in ("hook_periods", "rl_path_periods", "rl_path_f_evals", "poincare_evaluations"):
         assert got[key] == want[key], key
+
+
+def test_the_gait_optimizer_sections_counts_are_the_solves_and_the_shipped_family_gait():
+    """bench_gait_optimizer's section (a pasted output): the nominal gait's IPOPT iterations are a fresh solve's
+    (IPOPT is deterministic here), and the family row's plants and last-solve iterations are those recorded in
+    ``family_trajectory1``, which its command made."""
+    import re
+
+    from bezier_gaits.optimizer import GaitSpec, optimize_gait
+    from rabbit_hzd.gait import load_gait
+
+    text = "\n".join(_section("bench_gait_optimizer.py"))
+    nominal = int(re.search(r"  IPOPT iterations: (\d+) \(all runs: \[(\d+)\]\)", text).group(1))
+    assert nominal == optimize_gait(GaitSpec(speed=0.75, nodes=21)).solver["iterations"]
+    fam = load_gait("family_trajectory1").solver
+    first, last = (int(v) for v in re.search(r"(\d+) plants first, (\d+) at the end", text).groups())
+    assert (first, last) == (fam["family"]["design"]["plants"], fam["family"]["plants"])
+    assert int(re.search(r"IPOPT iterations \(last solve\): (\d+)", text).group(1)) == fam["iterations"]
+    assert f"{len(fam['family']['rounds'])} solve(s)" in text
