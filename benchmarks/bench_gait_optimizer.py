@@ -87,36 +87,26 @@ def main(argv=None) -> None:
 def family_row(plants: int | None, rounds: int | None, nodes: int):
     """``family_trajectory1``'s recorded command run in this process (``--family-plants``, ``--family-rounds``
     and ``--nodes`` replaced where given): (the gait, wall seconds of the whole command)."""
-    import shlex
-
     from bezier_gaits.cli import main as cli_main
+    from bezier_gaits.cli import recorded_arguments
     from rabbit_hzd.gait import load_gait
 
-    words = shlex.split(load_gait("family_trajectory1").command)[3:]  # after `python -m bezier_gaits`
-    keep = []
-    skip = {"-o", "--output", "--name", "--description", "--nodes"}
-    skip |= {"--family-plants"} if plants is not None else set()
-    skip |= {"--family-rounds"} if rounds is not None else set()
-    it = iter(words)
-    for w in it:
-        if w in skip:
-            next(it)
-        elif w != "--quiet":
-            keep.append(w)
+    drop = ("--nodes", *(("--family-plants",) if plants is not None else ()),
+            *(("--family-rounds",) if rounds is not None else ()))
+    keep = recorded_arguments(load_gait("family_trajectory1").command, drop)
     keep += ["--family-plants", str(plants)] if plants is not None else []
     keep += ["--family-rounds", str(rounds)] if rounds is not None else []
+    import contextlib
+    import io
+
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "family.json"
-        import contextlib
-        import io
-
         t0 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()) as err:
             code = cli_main([*keep, "--nodes", str(nodes), "--quiet", "-o", str(out)])
         wall = time.perf_counter() - t0
         if code != 0:
             print(err.getvalue(), file=sys.stderr)
-        if code != 0:
             raise SystemExit(f"error: the family gait's command exited {code}")
         return load_gait(str(out)), wall
 

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "recorded_arguments"]
 
 # CLI flag -> GaitSpec field (the dataclass is the single source of defaults)
 _SPEC_FLAGS = {
@@ -163,6 +163,23 @@ _FAMILY_FLAGS = {"--family-plants": "family_plants", "--family-seed": "family_se
                  "--family-rounds": "family_rounds", "--family-pool": "family_pool",
                  "--family-pool-steps": "family_pool_steps", "--family-per-round": "family_per_round"}
 """The flags of :class:`~bezier_gaits.family.FamilyDesign`'s fields (``family_`` + the field)."""
+
+
+def recorded_arguments(command: str, drop: tuple[str, ...] = ()) -> list[str]:
+    """The arguments after ``python -m bezier_gaits`` of a gait's recorded ``command`` (``Gait.command``), without
+    ``-o``/``--output``, ``--name``, ``--description``, ``--quiet`` and the flags of ``drop`` (each with its
+    value): what a re-run with other values of those flags starts from."""
+    words = shlex.split(command)
+    if words[:3] != ["python", "-m", "bezier_gaits"]:
+        raise ValueError(f"not a bezier_gaits command: {command[:60]!r}")
+    skip = {"-o", "--output", "--name", "--description", *drop}
+    out, it = [], iter(words[3:])
+    for w in it:
+        if w in skip:
+            next(it, None)
+        elif w != "--quiet":
+            out.append(w)
+    return out
 
 
 def _load(path: str):

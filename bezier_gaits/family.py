@@ -53,6 +53,19 @@ class FamilyDesign:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"FamilyDesign.{name} must be an integer >= {low}, got {v!r}")
+            high, why = DESIGN_BOUNDS.get(name, (None, ""))
+            if high is not None and v > high:
+                raise ValueError(f"FamilyDesign.{name} must be an integer <= {high}, got {v!r} ({why})")
+
+
+DESIGN_BOUNDS = {
+    "plants": (200, "each plant adds about 1 100 NLP variables; 48 plants took 2.4 GB while the NLP was built"),
+    "per_round": (200, "the same NLP bound"),
+    "rounds": (100, "each round is a solve of the growing NLP"),
+    "pool": (10_000, "each pool plant is an oracle walk per round"),
+    "pool_steps": (100_000, "about 14 hours of walking per pool plant"),
+}
+"""The largest value of each :class:`FamilyDesign` count (and why)."""
 
 
 def oracle_falls(gait: Gait, specs: list[PlantSpec], steps: int) -> list[tuple[int, int, str]]:

@@ -1,12 +1,17 @@
 """A plant's own gait: the base gait's request optimized on the plant's rigid-body model, cached on disk.
 
-The ceiling of a controller on a plant is not the oracle on *one* gait (whose friction margin was chosen for
-another model) but the oracle on the gait the plant itself would be given: :func:`plant_gait` re-optimizes the
+Beside the oracle on *one* gait (whose friction margin was chosen for another model), the oracle on the gait the
+plant itself would be given: :func:`plant_gait` re-optimizes the
 base gait's :class:`~bezier_gaits.optimizer.GaitSpec` (its speed, margins, bounds, transcription) for the plant's
 masses, inertias and damping (``PlantSpec.apply``; a motor lag is a motor's dynamics and is left out), warm-started
 from the base gait.  The torque bound grows with the plant's mass (a plant s times heavier needs s times the
 torque).  The family measure's ``gait-oracle`` (``rl quality P --plants N --gait-oracle``) walks it with the IO
 controller on the plant's exact model.
+
+It is the plant's own optimum, not a ceiling: that optimum rides its own cones, and a perturbed start or a lag
+can push it out.  Measured on 16 validation plants of issue 27's family (``family_trajectory1``'s request,
+``docs/rl_runs/family/family-robust/seed0/validation16.json``): the gait-oracle walks 13, every fall a friction
+fall from the first perturbed start after x+ was walked, where the oracle on the family gait walks all 16.
 
 The gaits are cached as files keyed by the base gait's orbit and request and the plant's body, under
 ``$RABBIT_HZD_CACHE/plant_gaits`` (the compile cache's directory): a family measured again optimizes nothing.

@@ -101,7 +101,9 @@ class FamilyQualityConfig:
     gait_oracle: bool = False
     """Also walk the ``gait-oracle``: the oracle on the plant's own gait (:func:`bezier_gaits.plant_gait.plant_gait`:
     the gait's request optimized on the plant's rigid-body model, cached), from its x+ and the same perturbations:
-    the ceiling of the plant rather than of one gait's friction margin."""
+    the plant's own optimum beside one gait's friction margin.  Not a ceiling: the optimum rides its cones, and on
+    16 validation plants it walked 13 where the oracle on ``family_trajectory1`` walked 16 (the module
+    :mod:`bezier_gaits.plant_gait` says how)."""
 
     def __post_init__(self) -> None:
         from rabbit_hzd.walking import ENGINES

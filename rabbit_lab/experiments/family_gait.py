@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import shlex
 import sys
 import time
 from pathlib import Path
@@ -51,16 +50,10 @@ held-torque constraint) of section 3."""
 def candidate_command(plants: int, rounds: int, held_mu: float | None) -> list[str]:
     """The shipped gait's recorded ``optimize`` arguments with ``--family-plants``, ``--family-rounds`` and
     ``--held-torque-mu`` replaced (no ``-o``, ``--name``, ``--description``, ``--quiet``)."""
+    from bezier_gaits.cli import recorded_arguments
     from rabbit_hzd.gait import load_gait
 
-    words = shlex.split(load_gait(GAIT).command)[3:]  # after `python -m bezier_gaits`
-    out, it = [], iter(words)
-    for w in it:
-        if w in ("-o", "--output", "--name", "--description", "--family-plants", "--family-rounds",
-                 "--held-torque-mu"):
-            next(it)
-        elif w != "--quiet":
-            out.append(w)
+    out = recorded_arguments(load_gait(GAIT).command, ("--family-plants", "--family-rounds", "--held-torque-mu"))
     held = [] if held_mu is None else ["--held-torque-mu", format(held_mu, "g")]
     return [*out, "--family-plants", str(plants), "--family-rounds", str(rounds), *held]
 
