@@ -94,14 +94,11 @@ that the first period, run before any data, is off by at most a factor of 2 eith
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .estimator_functions import inertial_regressor
 from .params import BODY_FIELDS
-
-if TYPE_CHECKING:
-    from .compiled import FastFunction
 
 __all__ = ["AdaptiveSettings", "AdaptiveMassScale", "AdaptiveInertial", "PARAMETERS", "adaptive_hold",
            "inertial_regressor", "N_FEATURES"]
@@ -190,7 +187,10 @@ class AdaptiveMassScale:
     """The held correction ``hold(t, x)`` of the adaptive IO controller (see the module docstring).
 
     Stateful: one object per walk (a call at a time earlier than the last one starts a new walk
-    from the model, s_hat = 1).
+    from the model, s_hat = 1).  Its memory is one vector (:func:`rabbit_hzd.estimator_functions.state_layout`)
+    updated at each sample by the compiled ``rh_estimator_sample``; the compiled closed loop runs the same
+    function at every sample of a walk without calling Python (:meth:`compiled_sampler`), and ``history``
+    holds every sample's (t, s_hat) either way.
 
     Parameters
     ----------
@@ -208,6 +208,9 @@ class AdaptiveMassScale:
 
     def __init__(self, controller, period: float, torque_limit: float | None = None,
                  settings: AdaptiveSettings | None = None, inner=None) -> None:
+        from .compiled import FastFunction
+        from .estimator_functions import SETTING_FIELDS, estimator_kind, sample_functions, state_layout
+
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive number of seconds, got {period!r}")
         if inner is not None and not callable(inner):
@@ -218,18 +221,66 @@ class AdaptiveMassScale:
         self.period = float(period)
         self.limit = None if torque_limit is None else np.asarray(torque_limit, float)
         self.settings = settings or AdaptiveSettings()
+        st = self.settings
+        self.kind = estimator_kind(st.parameters, st.damping)
+        """The estimator's structure (:data:`~rabbit_hzd.estimator_functions.ESTIMATOR_KINDS`)."""
+        self._layout = state_layout(self.kind)
+        self._i_t, self._i_has = self._layout["t_prev"].start, self._layout["has_prev"].start
+        fns, self._library = sample_functions(controller, self.kind)
+        self._sample = FastFunction(fns["rh_estimator_sample"])
+        lim = np.full(4, np.inf) if self.limit is None else np.broadcast_to(self.limit, (4,)).astype(float)
+        self._params = np.concatenate([np.asarray(controller.parameters(), float), lim,
+                                       [float(getattr(st, k) if k != "period" else self.period)
+                                        for k in SETTING_FIELDS]])
+        self._zero_inner = np.zeros(20)
+        self.state: np.ndarray = self._initial_state()
+        """The estimator's memory (:func:`~rabbit_hzd.estimator_functions.state_layout`), updated in place."""
         self.reset()
+
+    # ------------------------------------------------------------------ state
+    def _initial_state(self) -> np.ndarray:
+        from .estimator_functions import state_layout, state_size
+
+        s = np.zeros(state_size(self.kind))
+        lay = state_layout(self.kind)
+        p0 = float(self.settings.p0)
+        s[lay["theta"]] = 1.0
+        s[lay["var"]] = p0
+        s[lay["info"]] = (np.eye(2) / p0).ravel(order="F")
+        return s
+
+    def _get(self, name: str) -> np.ndarray:
+        return self.state[self._layout[name]]
 
     def reset(self) -> None:
         """Start from the model: theta = 1 (and b = 0), variance p0, no previous sample."""
-        self.theta = 1.0
-        self.var = float(self.settings.p0)
-        self.psi = 0.0  # b / s (with settings.damping)
-        self._info = np.eye(2) / float(self.settings.p0)  # the inverse covariance of (theta, psi)
-        self.updates = 0
-        self._prev: tuple[Any, ...] | None = None  # (t, dy, Lf2y, LgLfy @ u at the period start)
-        self._w: np.ndarray | None = None  # the correction held since the last sample
+        self.state[:] = self._initial_state()  # in place: a compiled sampler holds this array
         self.history: list[tuple[float, float]] = []  # (t, s_hat) at each sample
+
+    @property
+    def theta(self) -> float:
+        """The estimate of 1 / s."""
+        return float(self._get("theta")[0])
+
+    @property
+    def psi(self) -> float:
+        """The estimate of b / s (with ``settings.damping``)."""
+        return float(self._get("psi")[0])
+
+    @property
+    def var(self) -> float:
+        """The variance of theta's estimate."""
+        return float(self._get("var")[0])
+
+    @property
+    def updates(self) -> int:
+        """Periods that updated the estimate since the walk began."""
+        return int(round(float(self._get("updates")[0])))
+
+    @property
+    def last_sample_time(self) -> float | None:
+        """Time of the latest sample [s] (None before the first of a walk)."""
+        return float(self._get("t_prev")[0]) if self._get("has_prev")[0] > 0.5 else None
 
     @property
     def scale(self) -> float:
@@ -245,19 +296,10 @@ class AdaptiveMassScale:
             return 0.0
         return float(np.clip(self.psi / self.theta, 0.0, self.settings.damping_max))
 
-    def _torque(self, ev: dict, w: np.ndarray) -> np.ndarray:
-        u = ev["u_io"] + w[:16].reshape(4, 4, order="F") @ ev["v"] + w[16:20]
-        return u if self.limit is None else np.clip(u, -self.limit, self.limit)
-
-    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
-        that ends here (with the inner correction's terms at ``x``, if one was given)."""
-        if self.inner is None:
-            return self.compose(t, x, None)
-        if self._prev is not None and float(t) < self._prev[0]:
-            self.reset()  # a new walk: the inner correction sees the starting estimate
-        obs = np.concatenate([np.asarray(x, float), self.features()]) if self.settings.observe else x
-        return self.compose(t, x, self.inner(t, obs))
+    @property
+    def lag(self) -> float:
+        """The estimated motor lag [s] (0: this estimator has none)."""
+        return 0.0
 
     def features(self) -> np.ndarray:
         """The estimate as an observation (:data:`N_FEATURES`): log s_hat, b_hat / (2 N m s/rad), lag / 10 ms
@@ -265,115 +307,65 @@ class AdaptiveMassScale:
         start of a walk: no data yet, the estimate is the starting one)."""
         return np.array([np.log(self.scale), self.damping / 2.0, self.lag / 0.01, min(self.updates, 10) / 10.0])
 
-    @property
-    def lag(self) -> float:
-        """The estimated motor lag [s] (0: this estimator has none)."""
-        return 0.0
+    # ------------------------------------------------------------------ sampling
+    def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period
+        that ends here (with the inner correction's terms at ``x``, if one was given)."""
+        if self.inner is None:
+            return self.compose(t, x, None)
+        st = self.state
+        if st[self._i_has] > 0.5 and float(t) < st[self._i_t]:
+            self.reset()  # a new walk: the inner correction sees the starting estimate
+        obs = np.concatenate([np.asarray(x, float), self.features()]) if self.settings.observe else x
+        return self.compose(t, x, self.inner(t, obs))
 
     def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
         """The held input [vec(alpha), beta] (20) at a sampling instant with the inner correction
         ``w_inner`` = [vec(alpha_r), beta_r] (20, or None: none), after the update on the period that
-        ends here: ``u = s_hat (u_IO + alpha_r v + beta_r)`` (``+ b_hat dq_a`` with ``settings.damping``)."""
+        ends here (the module docstring's terms, one call of the compiled sample function)."""
+        from .controller import SingularDecouplingError
+        from .model import check_vector
+
         t = float(t)
-        if self._prev is not None and t < self._prev[0]:
+        st = self.state
+        if st[self._i_has] > 0.5 and t < st[self._i_t]:
             self.reset()  # a new walk
-        ev = self.controller.evaluate(x)
-        x = np.asarray(x, float)
-        dq_a = x[7 + 2:7 + 6]  # the actuated joints' rates (q1..q4)
-        if self._prev is not None and self._w is not None:
-            t0, dy0, b0, phi0, fric0 = self._prev
-            if abs((t - t0) - self.period) <= 1e-9 * max(1.0, self.period):  # a whole period, no impact in it
-                z = (ev["dy"] - dy0) / (t - t0) - 0.5 * (b0 + ev["Lf2y"])
-                phi = 0.5 * (phi0 + ev["LgLfy"] @ self._torque(ev, self._w))
-                if self.settings.damping:
-                    self._update2(z, np.column_stack([phi, -0.5 * (fric0 + ev["LgLfy"] @ dq_a)]))
-                else:
-                    self._update(z, phi)
-        s_hat = self.scale
-        a_inv = np.linalg.inv(ev["LgLfy"])
-        alpha = (s_hat - 1.0) * a_inv
-        beta = -(s_hat - 1.0) * (a_inv @ ev["Lf2y"]) + self.damping * dq_a
-        w = self._with_inner(np.concatenate([alpha.ravel(order="F"), beta]), w_inner, s_hat)
-        self._w = w
-        self._prev = (t, ev["dy"].copy(), ev["Lf2y"].copy(), ev["LgLfy"] @ self._torque(ev, w), ev["LgLfy"] @ dq_a)
-        self.history.append((t, s_hat))
+        x = check_vector(x, 14, "x")
+        if w_inner is None:
+            wi = self._zero_inner
+        else:
+            wi = np.asarray(w_inner, float)
+            if wi.shape != (20,) or not np.isfinite(wi).all():
+                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
+        w, s_next, trace, ok = self._sample(np.array([t]), x, self.state, self._params, wi)
+        if not ok[0] > 0.5:
+            raise SingularDecouplingError(f"{type(self).__name__}: L_gL_f y is singular at the sample t = {t:.6f} s")
+        self.state[:] = s_next
+        self.record_trace(trace[None, :])
         return w
 
-    @staticmethod
-    def _with_inner(w: np.ndarray, w_inner: np.ndarray | None, scale: float) -> np.ndarray:
-        """The held terms w plus ``scale`` times the inner correction (checked: 20 finite numbers), if one is given."""
-        if w_inner is None:
-            return w
-        wi = np.asarray(w_inner, float)
-        if wi.shape != (20,) or not np.isfinite(wi).all():
-            raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
-        return w + scale * wi
+    def record_trace(self, rows: np.ndarray) -> None:
+        """Append samples' traces (rows of t, s_hat[, the inertial estimates]) to the history (the compiled loop's
+        samples come here)."""
+        for r in rows:
+            self.history.append((float(r[0]), float(r[1])))
 
-    def _update(self, z: np.ndarray, phi: np.ndarray) -> None:
-        """One recursive-least-squares step of z = theta phi (vector measurement, scalar theta)."""
-        pp = float(phi @ phi)
-        if not np.isfinite(pp) or pp < self.settings.min_excitation or not np.all(np.isfinite(z)):
-            return
-        lam = self.settings.forgetting
-        gain = self.var / (lam + self.var * pp)
-        self.theta += gain * float(phi @ (z - self.theta * phi))
-        self.var = (self.var - gain * self.var * pp) / lam
-        self.updates += 1
+    def compiled_sampler(self, period: float):
+        """The compiled sample function for the closed loop's C driver (:class:`rabbit_hzd.simulator.CompiledHold`),
+        or None where it must be sampled from Python: an inner correction (a Python callable), another sampling
+        period than its own, or no compiled library (no C compiler)."""
+        if self.inner is not None or self._library is None or abs(float(period) - self.period) > 1e-12:
+            return None
+        from .simulator import CompiledHold
 
-    def _update2(self, z: np.ndarray, phi: np.ndarray) -> None:
-        """One recursive-least-squares step of z = phi (theta, psi) (phi 4 x 2), in information form:
-        I <- lambda I + phi^T phi, (theta, psi) += I^-1 phi^T (z - phi (theta, psi))."""
-        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(z))) or float(np.sum(phi[:, 0] ** 2)) < \
-                self.settings.min_excitation:
-            return
-        info = self.settings.forgetting * self._info + phi.T @ phi
-        est = np.array([self.theta, self.psi])
-        est = est + np.linalg.solve(info, phi.T @ (z - phi @ est))
-        self._info = info
-        self.theta, self.psi = float(est[0]), float(est[1])
-        self.var = float(np.linalg.inv(info)[0, 0])
-        self.updates += 1
+        return CompiledHold(library=self._library, symbol="rh_estimator_sample", state=self.state,
+                            params=self._params, period=self.period, n_trace=self._trace_size(),
+                            on_trace=self.record_trace, n_held=20)
 
+    def _trace_size(self) -> int:
+        from .estimator_functions import trace_size
 
-def _inertial_regressor_functions():
-    """``inertial_regressor(x, body) -> (Y_M, Y_F, M_rest, F_rest)``: the pinned stance dynamics' momentum and
-    force regressors (5 x 9) in the inertial entries of the body vector, and their parts that do not
-    depend on them (the reflected rotor inertia)."""
-    import casadi as ca
-
-    from .compiled import cse_function
-    from .dynamics import runtime_model
-    from .kinematics import NQ, NX
-
-    s = runtime_model()
-    x = ca.SX.sym("x", NX)
-    th, dth = x[2:NQ], x[NQ + 2:]
-    energy = ca.Function("energy", [s.q, s.dq, s.body], [s.kinetic, s.potential, s.stance_foot])
-    q0 = ca.vertcat(0, 0, th)
-    _, _, r = energy(q0, ca.SX.zeros(NQ), s.body)  # the stance foot from the hip, as a function of the angles
-    q_pin = ca.vertcat(-r, th)  # the stance foot at the origin
-    dq_pin = ca.jtimes(q_pin, th, dth)
-    T, V, _ = energy(q_pin, dq_pin, s.body)
-    M = ca.gradient(T, dth)
-    F = -ca.gradient(T, th) + ca.gradient(V, th)
-    inert = s.body[:N_INERTIAL]
-    YM, YF = ca.jacobian(M, inert), ca.jacobian(F, inert)
-    zero = ca.vertcat(ca.SX.zeros(N_INERTIAL), s.body[N_INERTIAL:])
-    M0, F0 = ca.substitute([M, F], [s.body], [zero])
-    return [cse_function("inertial_regressor", [x, s.body], [YM, YF, M0, F0],
-                         ["x", "body"], ["Y_M", "Y_F", "M_rest", "F_rest"])]
-
-
-def inertial_regressor() -> FastFunction:
-    """The compiled ``inertial_regressor(x, body)`` (:class:`~rabbit_hzd.compiled.FastFunction`; the library is
-    built once per process and cache directory, :func:`~rabbit_hzd.compiled.shared_build`): at a stance state x, the
-    pinned momentum ``M = Y_M pi + M_rest`` and force
-    ``F = Y_F pi + F_rest`` (5 each, over q1..q5) with pi the body vector's nine inertial entries
-    (the regressors are exact: the Lagrangian is linear in them; lengths and g from ``body``)."""
-    from .compiled import FastFunction, shared_build
-
-    fns, _ = shared_build("rabbit_adaptive", "inertial-regressor-v1", _inertial_regressor_functions)
-    return FastFunction(fns["inertial_regressor"])
+        return trace_size(self.kind)
 
 
 class AdaptiveInertial(AdaptiveMassScale):
@@ -401,122 +393,86 @@ class AdaptiveInertial(AdaptiveMassScale):
                              f"{got!r}")
         self._body0 = np.asarray(controller.model_params.body_vector(), float)
         self._pi0 = self._body0[:N_INERTIAL].copy()
-        self._p_law = np.asarray(controller.parameters(), float)
-        self._model = controller.model_slice()
-        from .dynamics import input_matrix
-
-        self._Ba = np.asarray(input_matrix())[2:, :]  # the angle rows of B (5 x 4)
-        self._regressor = inertial_regressor()
         super().__init__(controller, period, torque_limit, settings, inner)
+
+    def _initial_state(self) -> np.ndarray:
+        from .estimator_functions import state_layout, state_size
+
+        s = np.zeros(state_size(self.kind))
+        s0 = float(self.settings.initial_scale)
+        s[state_layout(self.kind)["estimate"]] = np.r_[np.full(N_INERTIAL, s0), 0.0, 0.0]
+        return s
 
     def reset(self) -> None:
         """Start from the model scaled by ``initial_scale`` (every ratio that scale), no damping, no lag, no data."""
         super().reset()
-        n = N_INERTIAL + 3  # the uniform scale s, the ratios' deviations from it, b, the lag
-        s0 = float(self.settings.initial_scale)
-        self.estimate = np.r_[np.full(N_INERTIAL, s0), 0.0, 0.0]  # ratios to the model's pi, b [N m s/rad], lag [s]
-        self._prior = np.r_[s0, np.zeros(N_INERTIAL), 0.0, 0.0]
-        self._info = np.zeros((n, n))
-        self._rhs = np.zeros(n)
-        self._reg_prev: tuple[Any, ...] | None = None
         self.history_body: list[np.ndarray] = []
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The nine ratios to the model's pi, the damping b [N m s/rad] and the lag [s] (a copy)."""
+        return self._get("estimate").copy()
+
+    @property
+    def theta(self) -> float:
+        """1 / the estimated total mass scale."""
+        return 1.0 / self.scale
 
     @property
     def body(self) -> np.ndarray:
         """The estimated model's body vector (the model's lengths, g and rotor; the estimated pi and b)."""
+        est = self._get("estimate")
         b = self._body0.copy()
-        b[:N_INERTIAL] = self._pi0 * self.estimate[:N_INERTIAL]
-        b[BODY_FIELDS.index("joint_damping")] = self.estimate[N_INERTIAL]
+        b[:N_INERTIAL] = self._pi0 * est[:N_INERTIAL]
+        b[BODY_FIELDS.index("joint_damping")] = est[N_INERTIAL]
         return b
 
     @property
     def scale(self) -> float:
         """The estimated total mass over the model's (torso + 2 femurs + 2 tibias)."""
-        m = self._pi0[:3] * self.estimate[:3]
+        m = self._pi0[:3] * self._get("estimate")[:3]
         return float((m[0] + 2 * m[1] + 2 * m[2]) / (self._pi0[0] + 2 * self._pi0[1] + 2 * self._pi0[2]))
 
     @property
     def damping(self) -> float:
         """The joint damping compensated [N m s/rad]."""
-        return float(self.estimate[N_INERTIAL])
+        return float(self._get("estimate")[N_INERTIAL])
 
     @property
     def lag(self) -> float:
         """The estimated first-order motor lag [s] (in the regression only)."""
-        return float(self.estimate[N_INERTIAL + 1])
+        return float(self._get("estimate")[N_INERTIAL + 1])
 
-    def compose(self, t: float, x: np.ndarray, w_inner: np.ndarray | None = None) -> np.ndarray:
-        """The held input [vec(alpha), beta] (20) at a sampling instant, after the update on the period that
-        ends here: the IO controller of the estimated model, plus ``scale * w_inner`` if given."""
-        t = float(t)
-        if self._prev is not None and t < self._prev[0]:
-            self.reset()  # a new walk
-        x = np.asarray(x, float)
-        if not np.all(np.isfinite(x)):
-            raise ValueError("AdaptiveInertial: the state must be finite")
-        ev = self.controller.evaluate(x)
-        YM, YF, M0, F0 = self._regressor(x, self._body0)
-        whole = False  # this sample ends a whole period (no impact in it)
-        if self._prev is not None and self._w is not None and self._reg_prev is not None:
-            t0 = self._prev[0]
-            T = t - t0
-            whole = abs(T - self.period) <= 1e-9 * max(1.0, self.period)
-            YM0, YF0, M00, F00, Bu0, qa0, Bm0, minus_ok = self._reg_prev
-            if whole and minus_ok:  # and the command before its start is known (not an impact sample)
-                u1 = self._torque(ev, self._w)
-                ratios = ((YM - YM0) + 0.5 * T * (YF0 + YF)) * self._pi0
-                phi = np.column_stack([ratios.sum(axis=1), ratios, self._Ba @ (x[2:6] - qa0), self._Ba @ u1 - Bm0])
-                z = 0.5 * T * (Bu0 + self._Ba @ u1) - (M0 - M00) - 0.5 * T * (F00 + F0)
-                self._update_inertial(z, phi)
-        w = self._with_inner(self._held(x, ev), w_inner, self.scale)
-        # the command just before the sample: the old hold here after a whole period, the first command at the
-        # start of a walk; after an impact the motors hold the pre-impact command relabelled, which this state
-        # does not give, so the period that follows is not used
-        first = self._w is None
-        u_minus = self._torque(ev, w if self._w is None else self._w)
-        self._w = w
-        self._prev = (t,)
-        self._reg_prev = (YM, YF, M0, F0, self._Ba @ self._torque(ev, w), x[2:6].copy(), self._Ba @ u_minus,
-                          first or whole)
-        self.history.append((t, self.scale))
-        self.history_body.append(self.estimate.copy())
-        return w
-
-    def _held(self, x: np.ndarray, ev: dict) -> np.ndarray:
-        """[vec(alpha), beta] that turn the model's u_IO into the estimated model's at x (zero if the
-        estimated model's decoupling matrix is singular there: the model's controller)."""
-        p = self._p_law.copy()
-        p[self._model] = self.body
-        _, _, _, _, lf2, A = self.controller._numeric(x, p)
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(lf2))) or np.linalg.cond(A) > 1e10:
-            return np.zeros(20)
-        a_hat, a_m = np.linalg.inv(A), np.linalg.inv(ev["LgLfy"])
-        alpha = a_hat - a_m
-        beta = a_m @ ev["Lf2y"] - a_hat @ lf2
-        return np.concatenate([alpha.ravel(order="F"), beta])
+    def record_trace(self, rows: np.ndarray) -> None:
+        for r in rows:
+            self.history.append((float(r[0]), float(r[1])))
+            self.history_body.append(np.array(r[2:], float))
 
     def _update_inertial(self, z: np.ndarray, phi: np.ndarray) -> None:
-        """The forgetting-weighted least squares with the fixed ridge at the model, then the bounds."""
-        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(z))) or float(np.sum(phi ** 2)) < \
-                self.settings.min_excitation:
+        """One least-squares step on the equations ``phi est = z`` (k x 12; a period gives 5), with the bounds and
+        the physical projection: the symbolic step of the compiled sample
+        (:func:`~rabbit_hzd.estimator_functions.inertial_update`), evaluated here for a test of its bounds."""
+        import casadi as ca
+
+        from .estimator_functions import SETTING_FIELDS, _project, inertial_update
+
+        n = N_INERTIAL + 3
+        st = {k: float(getattr(self.settings, k)) for k in SETTING_FIELDS if k != "period"}
+        info0, rhs0, est0 = ca.SX.sym("info", n, n), ca.SX.sym("rhs", n), ca.SX.sym("est", n - 1)
+        z, phi = np.asarray(z, float).reshape(-1), np.asarray(phi, float)
+        zs, ph = ca.SX.sym("z", z.size), ca.SX.sym("phi", z.size, n)
+        prior = ca.DM(np.r_[self.settings.initial_scale, np.zeros(n - 1)])
+        info1, rhs1, est1, good1 = inertial_update(info0, rhs0, est0, zs, ph, 1.0, st, prior)
+        f = ca.Function("inertial_update", [info0, rhs0, est0, zs, ph],
+                        [info1, rhs1, _project(est1, ca.DM(self._pi0)), good1])
+        info, rhs, est, good = f(self._get("info").reshape(n, n, order="F"), self._get("rhs"), self._get("estimate"),
+                                 z, phi)
+        if not float(good) > 0.5:
             return
-        st = self.settings
-        lam = st.forgetting
-        self._info = lam * self._info + phi.T @ phi
-        self._rhs = lam * self._rhs + phi.T @ z
-        ridge = st.ridge * np.eye(N_INERTIAL + 3)
-        ridge[0, 0] = 1e-6 * st.ridge  # the uniform scale: the data decide
-        sol = np.linalg.solve(self._info + ridge, self._rhs + ridge @ self._prior)
-        est = np.r_[sol[0] + sol[1:1 + N_INERTIAL], sol[1 + N_INERTIAL:]]
-        est[:N_INERTIAL] = np.clip(est[:N_INERTIAL], st.scale_min, st.scale_max)
-        est[N_INERTIAL] = float(np.clip(est[N_INERTIAL], 0.0, st.damping_max))
-        est[N_INERTIAL + 1] = float(np.clip(est[N_INERTIAL + 1], 0.0, 0.05))
-        pi = self._pi0 * est[:N_INERTIAL]
-        m, mc, J = pi[:3], pi[3:6], pi[6:9]
-        J = np.maximum(J, mc ** 2 / m + 0.05 * (self._pi0[6:9] - self._pi0[3:6] ** 2 / self._pi0[:3]))
-        est[6:9] = J / self._pi0[6:9]
-        self.estimate = est
-        self.updates += 1
+        self._get("info")[:] = np.asarray(info).ravel(order="F")
+        self._get("rhs")[:] = np.asarray(rhs).ravel()
+        self._get("estimate")[:] = np.asarray(est).ravel()
+        self._get("updates")[:] += 1
 
 
 def adaptive_hold(controller, period: float, torque_limit: float | None = None,

@@ -30,6 +30,8 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
         ("benchmarks/bench_clf_qp.py", ["--repeat", "1", "--steps", "1", "--states", "4"], "ratio="),
         ("benchmarks/bench_ddpg.py", ["--threads", "1", "--repeats", "1", "--updates", "2", "--batches", "8",
                                       "--no-sb3"], "update_ms"),
+        ("benchmarks/bench_family_measure.py", ["--plants", "1", "--workers", "1", "--repeat", "1", "--steps", "1"],
+         "family_measure_s="),
         ("benchmarks/bench_gait_optimizer.py", ["--repeat", "1", "--processes", "1", "--nodes", "9",
                                                 "--family-plants", "1", "--family-rounds", "0"], "solve_seconds="),
         ("benchmarks/bench_mujoco.py", ["--steps", "2", "--python-steps", "1", "--repeat", "1"], "mujoco_ratio="),

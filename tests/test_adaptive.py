@@ -96,14 +96,14 @@ def test_an_inner_correction_is_scaled_with_the_estimate(gait):
     assert res.steps_completed == 2 and abs(ad.scale - 2.5) < 0.05  # the estimate is not disturbed by the inner one
     x = gait.x_plus
     s_hat = ad.scale
-    w = ad.compose(ad._prev[0] + 0.01, x, w_r)  # one more sample, at x
+    w = ad.compose(ad.last_sample_time + 0.01, x, w_r)  # one more sample, at x
     s_hat = ad.history[-1][1]
     ev = loop.nominal.evaluate(x)
     u = ev["u_io"] + w[:16].reshape(4, 4, order="F") @ ev["v"] + w[16:]
     u_r = ev["u_io"] + w_r[:16].reshape(4, 4, order="F") @ ev["v"] + w_r[16:]
     assert np.allclose(u, s_hat * u_r, rtol=1e-10, atol=1e-9)
     with pytest.raises(ValueError, match="inner correction must be 20 finite"):
-        ad.compose(ad._prev[0] + 0.01, x, np.full(20, np.nan))
+        ad.compose(ad.last_sample_time + 0.01, x, np.full(20, np.nan))
     with pytest.raises(ValueError, match="inner must be callable"):
         AdaptiveMassScale(loop.nominal, 0.01, inner=3.0)
 

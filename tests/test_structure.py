@@ -149,7 +149,8 @@ def test_c_layouts_are_generated_from_the_python_layout():
                    "SWING_FOOT_SCUFF": "RH_SCUFF", "FIELD_ERROR": "RH_FIELD_ERROR",
                    "ALLOCATION": "RH_ALLOC", "NON_FINITE_TORQUE": "RH_BAD_TORQUE",
                    "STEP_TOO_SMALL": "RH_STEP_TOO_SMALL", "RECORD_FULL": "RH_REC_FULL",
-                   "DIVERGED": "RH_DIVERGED", "QP_FAILED": "RH_QP_FAILED"}
+                   "DIVERGED": "RH_DIVERGED", "QP_FAILED": "RH_QP_FAILED",
+                   "SAMPLE_FAILED": "RH_SAMPLE_FAILED"}
     assert len(enum) == len(Status) == len(c_of_status)
     for status in Status:
         assert enum[c_of_status[status.name]] == status.value, status
@@ -162,14 +163,15 @@ def test_the_sampled_drivers_layouts_and_status_codes_are_generated_too():
     from rabbit_hzd.clf_qp import ClfQp, ClfQpLaw, ClfQpSettings
     from rabbit_hzd.feedback import QP_OPTION_FIELDS
     from rabbit_hzd.gait import load_gait
-    from rabbit_hzd.stance_field import QP_STAT_FIELDS, Status, sampled_layout_header
+    from rabbit_hzd.stance_field import QP_STAT_FIELDS, Status, c_layout_header, sampled_layout_header
 
     text = (ROOT / "rabbit_hzd" / "csrc" / "sampled.c").read_text()
     assert '#include "rh_sampled.h"' in text and '#include "rh_layout.h"' in text
     assert not re.search(r"^#define (RH\w*|QP\w*|NSAMPLED)\b", text, re.M)
     for contact in (False, True):
         law = ClfQpLaw(ClfQp(IOController(load_gait("nominal")), ClfQpSettings(contact=contact)))
-        defs = {k: float(v) for k, v in re.findall(r"^#define (\w+) ([\d.]+)$", sampled_layout_header(law), re.M)}
+        headers = sampled_layout_header(law) + c_layout_header()
+        defs = {k: float(v) for k, v in re.findall(r"^#define (\w+) ([\d.]+)$", headers, re.M)}
         assert (defs["QPN"], defs["QPM"], defs["NSAMPLED"]) == (5, 4 if contact else 1, 4)
         assert [defs[f"QPO_{n.upper()}"] for n in QP_OPTION_FIELDS] == list(range(len(QP_OPTION_FIELDS)))
         assert [defs[f"QPS_{n.upper()}"] for n in QP_STAT_FIELDS] == list(range(len(QP_STAT_FIELDS)))

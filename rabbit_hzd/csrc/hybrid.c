@@ -59,7 +59,8 @@ enum {
     RH_STEP_TOO_SMALL = 11, /* adaptive step size underflow */
     RH_REC_FULL = 12,    /* recording buffer full: call again from the returned (t, x) */
     RH_DIVERGED = 13,    /* commanded torque beyond any physical bound: the integration diverged */
-    RH_QP_FAILED = 14    /* a sampled QP law (sampled.c) failed a solve with its strict option */
+    RH_QP_FAILED = 14,   /* a sampled QP law (sampled.c) failed a solve with its strict option */
+    RH_SAMPLE_FAILED = 15 /* a compiled held correction (held.c) is undefined at its sample */
 };
 
 typedef struct {
