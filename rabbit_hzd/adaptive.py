@@ -87,6 +87,13 @@ The controller is the IO controller of the estimated model, held:
 ``u = hat A^-1 (v - hat L_f^2 y)`` at each sample: the held exact correction of the estimated plant.
 An inner correction is scaled by the estimated total mass over the model's.
 
+**Where it runs.** Each estimator's sample (the update on the period just ended and the held correction of the
+next) is one compiled CasADi function over an explicit state vector (:mod:`rabbit_hzd.estimator_functions`):
+the classes below call it from Python, and the compiled closed loop calls the same code at every sample of a
+stance phase (``csrc/held.c``, :class:`rabbit_hzd.simulator.CompiledHold`), so a walk of an adaptive reference
+makes no Python call per period and walks bit for bit as the Python-sampled one.  An inner correction (a
+Python callable, e.g. a policy) is sampled from Python.
+
 A walk starts from the model scaled by ``initial_scale`` (1: the model itself; 2, the controller
 ``adaptive-io-inertial-s2``: the geometric middle of a robot whose masses are known to a factor of 4, so
 that the first period, run before any data, is off by at most a factor of 2 either way).
