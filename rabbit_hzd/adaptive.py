@@ -345,8 +345,9 @@ class AdaptiveMassScale:
             if wi.shape != (20,) or not np.isfinite(wi).all():
                 raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
         w, s_next, trace, ok = self._sample(np.array([t]), x, self.state, self._params, wi)
-        if not ok[0] > 0.5:
-            raise SingularDecouplingError(f"{type(self).__name__}: L_gL_f y is singular at the sample t = {t:.6f} s")
+        if not ok[0] > 0.5 or not np.all(np.isfinite(w)):  # as the compiled loop's driver: nothing stored
+            raise SingularDecouplingError(f"{type(self).__name__}: the correction is undefined at the sample "
+                                          f"t = {t:.6f} s (L_gL_f y singular there, or a non-finite term)")
         self.state[:] = s_next
         self.record_trace(trace[None, :])
         return w
@@ -424,6 +425,16 @@ class AdaptiveInertial(AdaptiveMassScale):
     def theta(self) -> float:
         """1 / the estimated total mass scale."""
         return 1.0 / self.scale
+
+    @property
+    def psi(self) -> float:
+        """Not an estimate of this estimator (the mass-scale one's b / s)."""
+        raise AttributeError("AdaptiveInertial estimates the damping itself (.damping), not psi = b / s")
+
+    @property
+    def var(self) -> float:
+        """Not an estimate of this estimator (the mass-scale one's variance of 1 / s)."""
+        raise AttributeError("AdaptiveInertial keeps the information matrix of its 12 unknowns, not var")
 
     @property
     def body(self) -> np.ndarray:

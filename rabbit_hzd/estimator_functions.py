@@ -123,8 +123,8 @@ def _torque(u_io, v, w, lim):
 
 
 def _inv4(A: ca.SX) -> ca.SX:
-    """Inverse of a 4 x 4 matrix (Gaussian elimination written out; no pivoting is needed where the
-    decoupling matrix is regular, and a singular one is caught by the condition bound)."""
+    """Inverse of a 4 x 4 matrix (CasADi's symbolic solve against the identity; a singular or nearly singular
+    matrix is caught by the condition bound)."""
     return ca.solve(A, ca.SX.eye(A.shape[0]))
 
 

@@ -496,7 +496,7 @@ class Stepper:
 
             self._finish("sample_failed", f"the held correction is undefined at t = {t:.6f} s")
             raise SingularDecouplingError(f"the compiled held correction is undefined at the sample t = {t:.6f} s "
-                                          f"(step {self.steps + 1}): L_gL_f y is singular there")
+                                          f"(step {self.steps + 1}): L_gL_f y singular there, or a non-finite term")
         return self._end(t0, t_phase_end, status, t, x, rows, info)
 
     def _begin(self, w, duration, check: bool, pieces: bool = False):

@@ -530,7 +530,7 @@ class StanceIntegrator:
                                     vp, ctypes.c_long, ctypes.c_long, vp, vp, ctypes.c_int, ctypes.c_double,
                                     ctypes.c_double, vp, vp, vp]
                 self._sampled = sampled
-        self._held_libraries: dict[tuple[str, str], tuple[Any, int, int]] = {}
+        self._held_libraries: dict[tuple[Any, ...], tuple[Any, int, int]] = {}
         self._t = np.zeros(1)
         self._x = np.zeros(loop.nz)
         self._info = np.zeros(N_INFO)
@@ -705,24 +705,26 @@ class StanceIntegrator:
         """:meth:`_integrate` with the compiled held correction ``hold`` sampled in C (``csrc/held.c``) on the
         clock ``clock`` = [next sample time, period] (in/out). Returns its five results and the samples' trace
         rows."""
-        lib = self._held_libraries.get((str(hold.library), hold.symbol))
-        if lib is None:
-            dll = ctypes.CDLL(str(hold.library))
-            fn = ctypes.cast(getattr(dll, hold.symbol), ctypes.c_void_p).value
-            work = ctypes.cast(getattr(dll, hold.symbol + "_work"), ctypes.c_void_p).value
-            lib = self._held_libraries.setdefault((str(hold.library), hold.symbol), (dll, fn, work))
         for name, arr in (("state", hold.state), ("params", hold.params)):
             if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.c_contiguous
                     and arr.ndim == 1):
                 raise ValueError(f"CompiledHold.{name} must be a contiguous 1-d float64 array")
-        cap = int(np.ceil(max(t_end - t, 0.0) / hold.period)) + 4
-        trace = np.zeros((cap, hold.n_trace))
-        n_traced = ctypes.c_long(0)
-        held = (lib, hold, clock, trace, n_traced)
+        key = (str(hold.library), hold.symbol, hold.state.size, hold.params.size, hold.n_trace, hold.n_held)
+        lib = self._held_libraries.get(key)
+        if lib is None:  # the function's sizes checked once per library, symbol and sizes
+            _check_held_function(hold, self.loop.nw)
+            dll = ctypes.CDLL(str(hold.library))
+            fn = ctypes.cast(getattr(dll, hold.symbol), ctypes.c_void_p).value
+            work = ctypes.cast(getattr(dll, hold.symbol + "_work"), ctypes.c_void_p).value
+            lib = self._held_libraries.setdefault(key, (dll, fn, work))
+        # at most 4096 rows a call: a full buffer returns RECORD_FULL before its next sample, emptied in _call
+        cap = int(min(np.ceil(max(t_end - t, 0.0) / hold.period) + 4, 4096))
+        traces = []  # the trace rows of each C call
+        held = (lib, hold, clock, np.zeros((cap, hold.n_trace)), ctypes.c_long(0), traces)
         status, t, x, rec, info = self._integrate(t, x, p, w, t_end, h, lim, record_every, method, rtol, atol,
                                                   obs_out, None, held)
-        n = min(n_traced.value, cap)
-        return status, t, x, rec, info, trace[:n]
+        rows = np.concatenate(traces) if traces else np.zeros((0, hold.n_trace))
+        return status, t, x, rec, info, rows
 
     def _integrate(self, t, x, p, w, t_end, h, lim, record_every, method, rtol, atol, obs_out, sampler=None,
                    held=None):
@@ -788,13 +790,15 @@ class StanceIntegrator:
             cap = int(min(np.ceil(expected if method_id == 0 else 4 * expected), 2 ** 18)) + 8
             rec = np.empty((cap, self.loop.n_record))
         if held is not None:
-            (_, fn, work), hold, clock, trace, n_traced = held
+            (_, fn, work), hold, clock, trace, n_traced, traces = held
             status = self._held(a["_t"], a["_x"], a["_p"], a["_w"], self.loop.nw, clock.ctypes.data, t_end, h,
                                 a["_lim"], rec.ctypes.data if rec is not None else None, cap, max(record_every, 1),
                                 a["_nrec"] if rec is not None else None, a["_info"], method_id, rtol, atol,
                                 a["_obs"], fn, work, hold.state.ctypes.data, hold.state.size,
                                 hold.params.ctypes.data, hold.n_held, trace.ctypes.data, hold.n_trace,
                                 trace.shape[0], ctypes.addressof(n_traced))
+            traces.append(trace[:n_traced.value].copy())
+            n_traced.value = 0
         elif sampler is None:
             status = self._c(a["_t"], a["_x"], a["_p"], a["_w"], t_end, h, a["_lim"],
                              rec.ctypes.data if rec is not None else None, cap, max(record_every, 1),
@@ -808,6 +812,24 @@ class StanceIntegrator:
                                    rtol, atol, a["_obs"], sampler.options.ctypes.data, sampler.stats.ctypes.data)
         out_rec = rec[:self._nrec.value] if rec is not None else None
         return Status(status), float(self._t[0]), self._x.copy(), out_rec, self._info.copy()
+
+
+def _check_held_function(hold, nw: int) -> None:
+    """Refuse a :class:`~rabbit_hzd.simulator.CompiledHold` whose sizes are not its function's: the C driver would
+    read or write past its buffers (``t`` 1, ``x`` 14, ``s``, ``p``, ``w_inner`` -> ``w``, ``s_next``, ``trace``,
+    ``ok`` 1; at most 64 held entries, and no more than the field's ``nw``)."""
+    try:
+        f = ca.external(hold.symbol, str(hold.library))
+    except RuntimeError as exc:
+        raise ValueError(f"CompiledHold: no function {hold.symbol!r} in {hold.library}: {exc}") from None
+    n = hold.n_held
+    want_in = (1, NX, hold.state.size, hold.params.size, n)
+    want_out = (n, hold.state.size, hold.n_trace, 1)
+    got_in = tuple(f.nnz_in(i) for i in range(f.n_in()))
+    got_out = tuple(f.nnz_out(i) for i in range(f.n_out()))
+    if got_in != want_in or got_out != want_out or not 1 <= n <= min(64, nw):
+        raise ValueError(f"CompiledHold {hold.symbol!r}: the function takes {got_in} and gives {got_out} numbers, "
+                         f"the hold says {want_in} and {want_out} (held entries 1..{min(64, nw)})")
 
 
 class QpSamplerState:

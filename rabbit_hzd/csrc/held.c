@@ -43,7 +43,8 @@ typedef int (*rh_work_fn)(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int 
  *   fn, work  the sample function and its work-size query (pointers into another library),
  *   s, ns     the sample's state (in/out), ps its parameters, nh the held entries it writes (<= nw),
  *   trace     rows of n_trace numbers, one per sample, trace_cap rows, *n_traced counts them (in/out;
- *             a sample beyond the capacity is not traced, and counted in *n_traced all the same).
+ *             a sample that finds it full returns RHS_RECORD_FULL before sampling: the caller takes the
+ *             rows, sets *n_traced to 0 and calls again from the returned time and state).
  * Returns rh_integrate's status, or RHS_SAMPLE_FAILED (a sample's ok is 0 or its w not finite),
  * RHS_ALLOCATION.
  */
@@ -75,12 +76,13 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
     iw = (rh_int *)(trace_row + n_trace + 1);
     arg = (const double **)(iw + sz_iw + 1);
     res = (double **)(arg + sz_arg + 1);
-    for (i = 0; i < nh; i++) w_inner[i] = 0.0;
+    for (i = 0; i < RH_HELD_MAX; i++) w_inner[i] = 0.0;
     if (info) for (i = 0; i < NINFO; i++) info[i] = 0.0;
     for (;;) {
         double seg_end;
         if (*t >= clock[0] - 1e-12 * (1.0 + fabs(*t))) {
             int bad = 0;
+            if (*n_traced >= trace_cap) { status = RHS_RECORD_FULL; break; }  /* the caller empties it, calls again */
             arg[0] = t; arg[1] = x; arg[2] = s; arg[3] = ps; arg[4] = w_inner;
             res[0] = w_new; res[1] = s_next; res[2] = trace_row; res[3] = &ok;
             if (sample(arg, res, iw, fwork, 0)) { status = RHS_SAMPLE_FAILED; break; }
@@ -88,7 +90,7 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
             if (!(ok > 0.5) || bad) { status = RHS_SAMPLE_FAILED; break; }
             memcpy(s, s_next, sizeof(double) * (size_t)ns);
             memcpy(w, w_new, sizeof(double) * (size_t)nh);
-            if (*n_traced < trace_cap) memcpy(trace + *n_traced * n_trace, trace_row, sizeof(double) * (size_t)n_trace);
+            memcpy(trace + *n_traced * n_trace, trace_row, sizeof(double) * (size_t)n_trace);
             (*n_traced)++;
             clock[0] = *t + period;
             /* the previous segment's last row carries the old torque: the next segment records
