@@ -51,6 +51,7 @@ nav:
       - DDPG: ddpg.md
       - Gaits: gaits.md
       - "A gait for the uncertain robot": family_gait.md
+      - "The family policy on the robust gait": family_robust.md
       - "MuJoCo: the contact": mujoco_contact.md
       - "MuJoCo: sim to sim": sim_to_sim.md
       - Benchmarks: benchmarks.md
