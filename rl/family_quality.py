@@ -522,7 +522,7 @@ def _merged(q: dict[str, Any], new: list[dict], name: str, who: str) -> dict[str
 
 def add_reference(q: dict[str, Any], name: str, workers: int = 1,
                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Measure one more reference of :data:`REFERENCES` on the plants and starts of a saved
+    """Measure one more reference of :data:`REFERENCES` (or the :data:`GAIT_ORACLE`) on the plants and starts of a saved
     :func:`family_quality` result ``q`` and return the result with its rows and keys added (``q`` itself is
     not changed): what :func:`family_quality` with the reference in ``config.references`` gives, without
     walking the other controllers again.  The oracle is walked again and must walk as it did.
@@ -533,17 +533,21 @@ def add_reference(q: dict[str, Any], name: str, workers: int = 1,
         If ``name`` is no reference, is measured already, or the oracle's walks differ from the saved ones
         (another version of the code or of the plants).
     """
-    if name not in REFERENCES or name == "oracle":
-        raise ValueError(f"add_reference: {name!r} is not one of the references {REFERENCES[1:]}")
+    own_gait = name == GAIT_ORACLE
+    if not own_gait and (name not in REFERENCES or name == "oracle"):
+        raise ValueError(f"add_reference: {name!r} is not one of the references {REFERENCES[1:]} or {GAIT_ORACLE!r}")
     specs = _saved_plants(q, "add_reference", workers)
     if name in q["rows"][0]["controllers"]:
         raise ValueError(f"add_reference: {name!r} is measured already")
-    cfg = dict(q["config"], references=("oracle", name))
+    cfg = dict(q["config"], references=("oracle",) if own_gait else ("oracle", name), gait_oracle=own_gait)
     tasks: list[tuple[Any, ...]] = [(s.to_dict(), {}, q["setting"], cfg, int(q["plant_seed"]), i)
                                     for i, s in enumerate(specs)]
     new = _measure_plants(tasks, workers, progress, lambda i: f"{name}: plant {i + 1}/{len(tasks)}")
     out = _merged(q, new, name, "add_reference")
-    out["config"]["references"] = list(out["config"]["references"]) + [name]
+    if own_gait:
+        out["config"]["gait_oracle"] = True
+    else:
+        out["config"]["references"] = list(out["config"]["references"]) + [name]
     out["added_references"] = list(out.get("added_references", [])) + [name]  # not of the original command
     key = name.replace("-", "_")
     if name in ADAPTIVE:

@@ -158,3 +158,12 @@ def test_the_gait_oracle_walks_each_plants_own_gait_where_the_oracle_falls_on_th
     from bezier_gaits.plant_gait import plant_gait_spec
 
     assert plant_gait_spec(base, heavy).torque_limit == 2 * base.spec["torque_limit"]
+    # the gait-oracle added to a saved result (rl.family_quality.add_reference): the rows of the measure with it
+    from rl.family_quality import add_reference
+
+    saved = family_quality("scale3", plants=1, plant_seed=0, family=plant,
+                           config=FamilyQualityConfig(steps=3, perturbed=0, measure_steps=1, references=("oracle",)))
+    got = add_reference(saved, "gait-oracle")
+    assert got["rows"][0]["controllers"]["gait-oracle"] == row["gait-oracle"]
+    assert got["gait_oracle_walk_rate"] == 1.0 and got["config"]["gait_oracle"] and "gait_oracle_walk_rate" not in saved
+    assert got["fall_causes"]["gait-oracle"] == {}

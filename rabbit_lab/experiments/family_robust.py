@@ -38,7 +38,8 @@ RUNS = Path("rl_runs") / "family" / "family-robust"
 COMMANDS = {
     "test100.json": "python -m rl quality runs/robust/test100/family-robust-s0.pt --plants 100 --plant-seed 2027 "
                     "--workers 2 --json, then python scripts/family_robust_report.py --add-against "
-                    "runs/robust/test100/family-robust-sS.pt --workers 2 for S = 1, 2",
+                    "runs/robust/test100/family-robust-sS.pt --workers 2 for S = 1, 2, and "
+                    "python scripts/family_robust_report.py --add-reference gait-oracle --workers 2",
     "rigid100.json": "python -m rl quality runs/robust/test100/family-robust-s0.pt --plants 100 --plant-seed 2027 "
                      "--plant-family FAMILY_LAG_0 --workers 2 --steps 20 --perturbed-starts 0 --against "
                      "runs/robust/test100/family-robust-s1.pt,runs/robust/test100/family-robust-s2.pt --json",
@@ -225,20 +226,29 @@ def main(argv=None) -> int:
     ap.add_argument("--add-against", dest="add_against", default=None, metavar="POLICY",
                     help="walk one more policy (a .pt with its card) on test100.json's plants and starts and add it "
                          "there (rl.family_quality.add_against), then write the page")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes of --add-against (default 1)")
+    ap.add_argument("--add-reference", dest="add_reference", default=None, metavar="NAME",
+                    help="walk one more reference (e.g. gait-oracle) on test100.json's plants and starts and add it "
+                         "there (rl.family_quality.add_reference), then write the page")
+    ap.add_argument("--workers", type=int, default=1, help="worker processes of --add-against / --add-reference "
+                                                             "(default 1)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
     data_path, out = docs / "family_robust.json", docs / "family_robust.md"
     if args.render:
         return rerender(data_path, out, "family_robust_report")
-    if args.add_against is not None:
+    if args.add_against is not None or args.add_reference is not None:
         from rabbit_hzd.files import write_text
-        from rl.family_quality import add_against
+        from rl.family_quality import add_against, add_reference
 
         path = docs / RUNS / "test100.json"
-        q = add_against(json.loads(path.read_text()), args.add_against, workers=args.workers)
+        q = json.loads(path.read_text())
+        if args.add_against is not None:
+            q = add_against(q, args.add_against, workers=args.workers)
+            print(f"added {q['added_against'][-1]} to {path}")
+        if args.add_reference is not None:
+            q = add_reference(q, args.add_reference, workers=args.workers)
+            print(f"added {q['added_references'][-1]} to {path}")
         write_text(path, json.dumps(q) + "\n")
-        print(f"added {q['added_against'][-1]} to {path}")
     t0 = time.perf_counter()
     page = build_page(docs)
     page.finish(data_path, out, time.perf_counter() - t0)
