@@ -53,11 +53,26 @@ def unit_walk(gait: str, repeat: int) -> float:
 
 
 def run_measure(tree: Path, args, plants: int) -> tuple[float, dict]:
-    """Seconds of the whole command on ``tree`` (its packages first on the path), and its JSON."""
+    """Seconds of the whole command on ``tree`` (its packages first on the path), and its JSON; with
+    ``args.in_process`` this tree's ``rl`` main in this interpreter."""
     cmd = [sys.executable, "-m", "rl", "quality", args.policy, "--plants", str(plants), "--plant-seed",
            str(args.plant_seed), "--workers", str(args.workers), "--json"]
     if args.steps is not None:
         cmd += ["--steps", str(args.steps)]
+    if args.in_process and tree == ROOT:
+        import contextlib
+        import io
+
+        from rl.__main__ import main as rl_main
+
+        buf, err = io.StringIO(), io.StringIO()
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
+            code = rl_main(cmd[3:])
+        seconds = time.perf_counter() - t0
+        if code:
+            raise SystemExit(f"{' '.join(cmd[3:])} failed ({code}): {err.getvalue().strip()[-2000:]}")
+        return seconds, json.loads(buf.getvalue())
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0 = time.perf_counter()
     out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
@@ -75,6 +90,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--steps", type=int, default=None, help="steps a walk must walk (default the measure's, 200)")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of the unit walk (median; default 3)")
+    ap.add_argument("--in-process", action="store_true",
+                    help="run the command's main in this interpreter (no start-up of a fresh one): a smoke run's")
     ap.add_argument("--baseline-tree", type=Path, default=None,
                     help="also run the command on this checkout (an older commit), in the same run")
     ap.add_argument("--baseline-plants", type=int, default=8, help="plants of the baseline's run (default 8)")
