@@ -433,6 +433,21 @@ def _family_page(t: Path, *args: str) -> int:
     return main(["--docs", str(t / "docs"), *args])
 
 
+ROBUST_RESULT = "docs/rl_runs/family/family-robust/test100.json"
+"""The saved result scripts/family_robust_report.py adds to (relative to a row's directory)."""
+
+
+def _robust_page(t: Path, *args: str) -> int:
+    """scripts/family_robust_report.py's main on a copy of the page's saved results in ``t``."""
+    from rabbit_lab.experiments.family_robust import main
+
+    for name in ("test100.json", "rigid100.json"):
+        dest = t / "docs" / "rl_runs" / "family" / "family-robust" / name
+        if not dest.exists():
+            _write(dest, (ROOT / "docs" / "rl_runs" / "family" / "family-robust" / name).read_text())
+    return main(["--docs", str(t / "docs"), *args])
+
+
 def _family_mode(t: Path, *args: str) -> int:
     """scripts/family_quality_report.py's --seed-test / --lag-check on a copy of the shipped page's data in
     ``t/docs``; 99 if the mode wrote its output ``t/out.json`` although it failed."""
@@ -466,6 +481,17 @@ OTHER_ROWS = [
     ("family-page-add-measured-reference", lambda t: _family_page(
         t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-reference", "adaptive-io-inertial"), 2,
      "measured already", ["lag.json", "rigid.json"]),
+    # scripts/family_robust_report.py: --add-reference / --add-against refused before anything is walked or written
+    ("robust-page-add-unknown-reference", lambda t: _robust_page(t, "--add-reference", "mpc"), 2,
+     "not one of the references", [ROBUST_RESULT]),
+    ("robust-page-add-measured-reference", lambda t: _robust_page(t, "--add-reference", "gait-oracle"), 2,
+     "measured already", [ROBUST_RESULT]),
+    ("robust-page-add-reference-workers-0", lambda t: _robust_page(t, "--add-reference", "clf-qp", "--workers", "0"),
+     2, "workers must be an integer from 1 to 64", [ROBUST_RESULT]),
+    ("robust-page-add-unknown-policy", lambda t: _robust_page(t, "--add-against", "nosuch.pt"), 2, "no policy",
+     [ROBUST_RESULT]),
+    ("robust-page-render-without-data", lambda t: __import__("rabbit_lab.experiments.family_robust", fromlist=["main"])
+     .main(["--docs", str(t), "--render"]), 2, "cannot read", []),
     # 10 and 11: simulate flags
     ("simulate-seed-negative", lambda t: _sim("simulate", "--perturb", "0.01", "--seed", "-1", "--steps", "1"),
      2, "--seed", []),
