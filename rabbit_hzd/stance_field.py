@@ -169,6 +169,7 @@ def c_layout_header(nx: int = NX) -> str:
         start = where.start if isinstance(where, slice) else where
         lines.append(f"#define OBS_{name.upper()} {start}")
     lines += [f"#define RHS_{status.name} {status.value}" for status in Status]  # hybrid.c's status codes
+    lines.append("#define RH_SEG_N 6")  # the accumulator of hybrid.c's rh_segment (checked there at compile time)
     return "\n".join(lines + ["#endif", ""])
 
 

@@ -31,6 +31,11 @@ typedef long long int rh_int;
 int rh_integrate(double *t, double *x, const double *p, const double *w, double t_end, double h,
                  const double *lim, double *rec, long rec_cap, long rec_every, long *n_rec,
                  double *info, int method, double rtol, double atol, double *obs_out);
+void rh_segments_start(double *acc, double *info);
+int rh_segment(double *t, double *x, const double *p, const double *w, double seg_end, double *h,
+               const double *lim, double *rec, long rec_cap, long rec_every, long *n_rec, double *info,
+               int method, double rtol, double atol, double *obs_out, double *acc);
+void rh_segments_finish(const double *acc, double *info, double *obs_out);
 
 typedef int (*rh_sample_fn)(const double **arg, double **res, rh_int *iw, double *w, int mem);
 typedef int (*rh_work_fn)(rh_int *sz_arg, rh_int *sz_res, rh_int *sz_iw, rh_int *sz_w);
@@ -54,7 +59,7 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
                       void *fn, void *work, double *s, long ns, const double *ps, long nh, double *trace,
                       long n_trace, long trace_cap, long *n_traced) {
     rh_int sz_arg, sz_res, sz_iw, sz_w;
-    double info1[NINFO], obs1[NOBS_OUT], loss_int = 0.0, fuse = 0.0, fy = INFINITY;
+    double acc[RH_SEG_N];
     double w_inner[RH_HELD_MAX], w_new[RH_HELD_MAX], ok = 0.0, *s_next, *trace_row, *fwork;
     double period = clock[1];
     const double **arg;
@@ -62,7 +67,6 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
     rh_int *iw;
     void *mem;
     int status = RHS_END, first = 1, i;
-    long steps = 0, evals = 0, rejected = 0;
     rh_sample_fn sample = (rh_sample_fn)fn;
 
     if (nh > RH_HELD_MAX || nh > nw || nh < 1 || !(period > 0)) return RHS_FIELD_ERROR;
@@ -77,7 +81,7 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
     arg = (const double **)(iw + sz_iw + 1);
     res = (double **)(arg + sz_arg + 1);
     for (i = 0; i < RH_HELD_MAX; i++) w_inner[i] = 0.0;
-    if (info) for (i = 0; i < NINFO; i++) info[i] = 0.0;
+    rh_segments_start(acc, info);
     for (;;) {
         double seg_end;
         if (*t >= clock[0] - 1e-12 * (1.0 + fabs(*t))) {
@@ -98,34 +102,12 @@ int rh_integrate_held(double *t, double *x, const double *p, double *w, long nw,
             if (n_rec && !first && *n_rec > 0) (*n_rec)--;
         }
         seg_end = clock[0] < t_end ? clock[0] : t_end;
-        status = rh_integrate(t, x, p, w, seg_end, h, lim, rec, rec_cap, rec_every, n_rec, info1, method,
-                              rtol, atol, obs1);
+        status = rh_segment(t, x, p, w, seg_end, &h, lim, rec, rec_cap, rec_every, n_rec, info, method, rtol,
+                            atol, obs_out, acc);
         first = 0;
-        steps += (long)info1[INFO_STEPS];
-        evals += (long)info1[INFO_EVALUATIONS];
-        rejected += (long)info1[INFO_REJECTED];
-        if (info) {
-            info[INFO_FINAL_GUARD] = info1[INFO_FINAL_GUARD];
-            info[INFO_EVENT_BRACKET] = info1[INFO_EVENT_BRACKET];
-            info[INFO_NEXT_STEP] = info1[INFO_NEXT_STEP];
-        }
-        if (method != 0) h = info1[INFO_NEXT_STEP];
-        loss_int += obs1[OBS_LOSS_INTEGRAL];
-        fuse = fmax(fuse, obs1[OBS_FRICTION_USE_MAX]);
-        fy = fmin(fy, obs1[OBS_NORMAL_FORCE_MIN]);
-        if (obs_out) memcpy(obs_out, obs1, sizeof obs1);
         if (status != RHS_END || *t >= t_end - 1e-12 * (1.0 + fabs(t_end))) break;
     }
-    if (obs_out) {
-        obs_out[OBS_LOSS_INTEGRAL] = loss_int;
-        obs_out[OBS_FRICTION_USE_MAX] = fuse;
-        obs_out[OBS_NORMAL_FORCE_MIN] = fy;
-    }
-    if (info) {
-        info[INFO_STEPS] = (double)steps;
-        info[INFO_EVALUATIONS] = (double)evals;
-        info[INFO_REJECTED] = (double)rejected;
-    }
+    rh_segments_finish(acc, info, obs_out);
     free(mem);
     return status;
 }

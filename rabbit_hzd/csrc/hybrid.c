@@ -468,6 +468,59 @@ done:
 }
 
 /*
+ * The segments of a sampled driver (sampled.c, held.c): a phase integrated by rh_integrate in pieces
+ * between samples, its counts and observations merged over the pieces in acc[RH_SEG_N] (rh_layout.h):
+ * rh_segments_start zeroes them (and info), rh_segment integrates one piece to seg_end (the step size
+ * h carried for the adaptive methods, info's latest entries and obs_out the piece's),
+ * rh_segments_finish writes the sums (steps, evaluations, rejected) to info and the loss integral, the
+ * largest friction use and the smallest normal force over the pieces to obs_out.
+ */
+enum { RH_SEG_STEPS, RH_SEG_EVALS, RH_SEG_REJECTED, RH_SEG_LOSS, RH_SEG_FUSE, RH_SEG_FY, RH_SEG_COUNT };
+typedef char rh_seg_size_check[RH_SEG_COUNT == RH_SEG_N ? 1 : -1];  /* rh_layout.h's RH_SEG_N: the drivers' acc */
+
+void rh_segments_start(double *acc, double *info) {
+    int i;
+    for (i = 0; i < RH_SEG_COUNT; i++) acc[i] = 0.0;
+    acc[RH_SEG_FY] = INFINITY;
+    if (info) for (i = 0; i < NINFO; i++) info[i] = 0.0;
+}
+
+int rh_segment(double *t, double *x, const double *p, const double *w, double seg_end, double *h,
+               const double *lim, double *rec, long rec_cap, long rec_every, long *n_rec, double *info,
+               int method, double rtol, double atol, double *obs_out, double *acc) {
+    double info1[NINFO], obs1[NOBS_OUT];
+    int status = rh_integrate(t, x, p, w, seg_end, *h, lim, rec, rec_cap, rec_every, n_rec, info1, method,
+                              rtol, atol, obs1);
+    acc[RH_SEG_STEPS] += info1[INFO_STEPS];
+    acc[RH_SEG_EVALS] += info1[INFO_EVALUATIONS];
+    acc[RH_SEG_REJECTED] += info1[INFO_REJECTED];
+    if (info) {
+        info[INFO_FINAL_GUARD] = info1[INFO_FINAL_GUARD];
+        info[INFO_EVENT_BRACKET] = info1[INFO_EVENT_BRACKET];
+        info[INFO_NEXT_STEP] = info1[INFO_NEXT_STEP];
+    }
+    if (method != 0) *h = info1[INFO_NEXT_STEP];
+    acc[RH_SEG_LOSS] += obs1[OBS_LOSS_INTEGRAL];
+    acc[RH_SEG_FUSE] = fmax(acc[RH_SEG_FUSE], obs1[OBS_FRICTION_USE_MAX]);
+    acc[RH_SEG_FY] = fmin(acc[RH_SEG_FY], obs1[OBS_NORMAL_FORCE_MIN]);
+    if (obs_out) memcpy(obs_out, obs1, sizeof obs1);
+    return status;
+}
+
+void rh_segments_finish(const double *acc, double *info, double *obs_out) {
+    if (obs_out) {
+        obs_out[OBS_LOSS_INTEGRAL] = acc[RH_SEG_LOSS];
+        obs_out[OBS_FRICTION_USE_MAX] = acc[RH_SEG_FUSE];
+        obs_out[OBS_NORMAL_FORCE_MIN] = acc[RH_SEG_FY];
+    }
+    if (info) {
+        info[INFO_STEPS] = acc[RH_SEG_STEPS];
+        info[INFO_EVALUATIONS] = acc[RH_SEG_EVALS];
+        info[INFO_REJECTED] = acc[RH_SEG_REJECTED];
+    }
+}
+
+/*
  * rh_integrate_many: n independent closed loops of this library (one per sub-environment of a
  * vector environment: each its own plant and law parameters p, held inputs w, time and state),
  * each integrated by rh_integrate until its t_end, an event or a failure, without recording.
