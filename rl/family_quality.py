@@ -41,6 +41,8 @@ fall_causes                          per controller (top level: every controller
                                      (friction_cone, inadmissible_impact, torso_fell, ...)
 added_references, added_against      the references and policies added to a saved result by
                                      :func:`add_reference` / :func:`add_against` (absent if none)
+stops_added                          the controllers :func:`add_stops` walked again for the stop reasons
+                                     of a result saved without them, and the walks that ended elsewhere
 ===================================  ==========================================================
 
 Every ``--against`` policy walks in the policy's setting (gait, epsilon, a, agent period, torque limit) and
@@ -59,7 +61,7 @@ import numpy as np
 
 __all__ = ["FamilyQualityConfig", "family_quality", "plant_measures", "format_family_quality", "add_reference",
            "add_against",
-           "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE", "GAIT_ORACLE"]
+           "add_stops", "MAX_PLANTS", "REFERENCES", "summarize", "UNCERTAIN_ROBOT", "ADAPTIVE", "GAIT_ORACLE"]
 
 UNCERTAIN_ROBOT = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,"
                    "torso_com_shift=-0.05:0.05,payload_mass=0:5,joint_damping=0:2,actuator_lag=0:0.01")
@@ -187,16 +189,12 @@ def _walks(run: Callable[[np.ndarray], Any], starts: Sequence[np.ndarray], steps
     return walked
 
 
-def plant_measures(spec, policies: dict[str, Any], setting: dict, config: FamilyQualityConfig, seed: int,
-                   index: int) -> dict[str, Any]:
-    """Every controller on one plant: steps walked from each start, and the 20-step measures.
-
-    ``policies`` maps a name to a loaded :class:`rl.policy.Policy`; ``setting`` holds the gait,
-    epsilon, a, the agent period and the torque limit of the walks (the main policy's card).
-    """
+def _loop_factory(gait, spec, setting: dict, engine: str) -> Callable[..., Any]:
+    """``loop_of(name, hold=None, base="io")``: the closed loop on plant ``spec`` of a reference by its core name
+    (an adaptive one sampled at the agent period), or of a policy's held terms ``hold`` inside its ``base``, with the
+    walks' epsilon, a, agent period and torque limit (``setting``)."""
     from dataclasses import replace
 
-    from rabbit_hzd.adaptive import adaptive_hold
     from rabbit_hzd.controllers import (
         Controller,
         EstimatedModel,
@@ -207,20 +205,13 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
         estimator_of_base,
         named_controller,
     )
-    from rabbit_hzd.gait import load_gait
     from rabbit_hzd.walking import WalkConfig, build_closed_loop
 
-    from .quality import EXACT, rollout
-
-    cfg = config
-    gait = load_gait(setting["gait"])
     lim, period = setting["torque_limit"], setting["agent_period"]
     common = dict(epsilon=setting["epsilon"], a=setting["a"], torque_limit=lim)
     dt = spec.rk4_step()
 
     def loop_of(name: str, hold=None, base: str = "io"):
-        """A reference by its core name (``adaptive-io`` sampled at the agent period), or a policy's held terms
-        (``base="adaptive"``: inside the adaptive IO controller's mass scale)."""
         if hold is None:
             ctl = named_controller(name, **common)
             if ctl.adaptive is not None:
@@ -230,8 +221,32 @@ def plant_measures(spec, policies: dict[str, Any], setting: dict, config: Family
             ctl = Controller(law=IOLaw(epsilon=setting["epsilon"], a=setting["a"]),
                              model=NominalModel() if est is None else EstimatedModel(est),
                              correction=HeldCorrection(hold, period, kind="rl", source=name), limit=TorqueLimit(lim))
-        return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt, engine=cfg.engine))
+        return build_closed_loop(gait, WalkConfig(plant=spec, controller=ctl, dt=dt, engine=engine))
 
+    return loop_of
+
+
+def plant_measures(spec, policies: dict[str, Any], setting: dict, config: FamilyQualityConfig, seed: int,
+                   index: int) -> dict[str, Any]:
+    """Every controller on one plant: steps walked from each start, and the 20-step measures.
+
+    ``policies`` maps a name to a loaded :class:`rl.policy.Policy`; ``setting`` holds the gait,
+    epsilon, a, the agent period and the torque limit of the walks (the main policy's card).
+    """
+    from dataclasses import replace
+
+    from rabbit_hzd.adaptive import adaptive_hold
+    from rabbit_hzd.controllers import named_controller
+    from rabbit_hzd.gait import load_gait
+
+    from .quality import EXACT, rollout
+
+    cfg = config
+    gait = load_gait(setting["gait"])
+    lim, period = setting["torque_limit"], setting["agent_period"]
+    common = dict(epsilon=setting["epsilon"], a=setting["a"], torque_limit=lim)
+    dt = spec.rk4_step()
+    loop_of = _loop_factory(gait, spec, setting, cfg.engine)
     ref_loop = loop_of("oracle")
     starts = _starts(ref_loop, cfg.perturbed, seed, index)
     row: dict[str, Any] = {"index": int(index), "plant": spec.text(), "controllers": {}, "engine": cfg.engine}
@@ -585,6 +600,106 @@ def add_against(q: dict[str, Any], policy: str, workers: int = 1,
     out = _merged(q, new, pol.name, "add_against")
     out["against"][pol.name] = summarize(out["rows"], pol.name)
     out["added_against"] = list(out.get("added_against", [])) + [pol.name]  # not of the original command
+    out["fall_causes"] = {n: summarize(out["rows"], n)["fall_causes"] for n in out["rows"][0]["controllers"]}
+    return out
+
+
+def _stops_task(args) -> dict[str, dict[str, list]]:
+    """Each named controller walked again on one plant from the starts it fell from: ``{name: {"stops": [...],
+    "walked": [...]}}`` (the stop reason and the steps of each such start, in the order of :func:`_starts`)."""
+    spec_d, entries, policies, setting, config, seed, index = args
+    from rabbit_hzd.gait import load_gait
+    from rabbit_hzd.plant import parse_plant
+
+    from .policy import load_policy
+
+    spec = parse_plant(spec_d)
+    steps, engine = int(config["steps"]), str(config.get("engine", "rigid"))
+    loop_of = _loop_factory(load_gait(setting["gait"]), spec, setting, engine)
+    starts = _starts(loop_of("oracle"), int(config["perturbed"]), seed, index)
+    out: dict[str, dict[str, list]] = {}
+    for name, walked in entries.items():
+        if name in policies:
+            pol = load_policy(policies[name])
+            loop = loop_of(name, hold=pol.hold, base=pol.base)
+        else:
+            loop = loop_of(name)
+        stops: list[str] = []
+        now: list[int] = []
+        for k, n in enumerate(walked):
+            if n >= steps:
+                continue
+            r = loop.run(starts[k], steps=steps, record=False)
+            now.append(int(r.steps_completed))
+            stops.append(str(r.stop_reason))
+        out[name] = {"stops": stops, "walked": now}
+    return out
+
+
+def add_stops(q: dict[str, Any], workers: int = 1,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The stop reasons of a saved :func:`family_quality` result measured before its rows carried them: every
+    controller entry without ``stops`` gets them, by walking the controller again on the plant from each start it
+    fell from (the walks it finished need none), and ``fall_causes`` is counted from them; ``q`` itself is not
+    changed.  Each walk again must end where the saved one did (its steps), or the entry gets ``stops_differ``:
+    the steps of the walks now, a sign of other code than the saved result's (the result's ``stops_added`` gives
+    the controllers walked again and those entries). Policies are loaded by their names in the rows (the result's
+    policy and its ``against`` ones, shipped names); references and the gait-oracle carry their stops already
+    when measured with them.
+
+    Raises
+    ------
+    ValueError
+        If ``q`` is no saved result, or a controller without stops is none of its references or policies.
+    """
+    specs = _saved_plants(q, "add_stops", workers)
+    if all("stops" in c for r in q["rows"] for c in r["controllers"].values()):
+        raise ValueError("add_stops: every controller entry of the saved result carries its stops already")
+    policies = {name: name for name in [q["policy"], *q.get("against", {})]}
+    known = set(REFERENCES) | set(policies) | set(q["config"].get("controllers", []))
+    tasks, where = [], []
+    for i, (row, spec) in enumerate(zip(q["rows"], specs)):
+        entries = {n: list(c["walked"]) for n, c in row["controllers"].items() if "stops" not in c and not c["walks"]}
+        unknown = sorted(set(entries) - known)
+        if unknown:
+            raise ValueError(f"add_stops: plant {i}: {unknown} without stops are no references or policies of the "
+                             "saved result")
+        if entries:
+            tasks.append((spec.to_dict(), entries, {n: policies[n] for n in entries if n in policies}, q["setting"],
+                          dict(q["config"]), int(q["plant_seed"]), i))
+            where.append(i)
+    say = progress or (lambda _m: None)
+    if workers == 1 or len(tasks) < 2:
+        found = []
+        for k, t in enumerate(tasks):
+            found.append(_stops_task(t))
+            say(f"stops: plant {where[k] + 1} ({k + 1}/{len(tasks)})")
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        found = []
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_worker_init) as ex:
+            for k, r in enumerate(ex.map(_stops_task, tasks)):
+                found.append(r)
+                say(f"stops: plant {where[k] + 1} ({k + 1}/{len(tasks)})")
+    out = json.loads(json.dumps(q))
+    walked_again: set[str] = set()
+    differ = []
+    for i, got in zip(where, found):
+        for name, again in got.items():
+            c = out["rows"][i]["controllers"][name]
+            c["stops"] = again["stops"]
+            walked_again.add(name)
+            saved = [n for n in c["walked"] if n < int(q["config"]["steps"])]
+            if again["walked"] != saved:
+                c["stops_differ"] = again["walked"]
+                differ.append({"plant": i, "controller": name, "saved": saved, "now": again["walked"]})
+    for row in out["rows"]:
+        for c in row["controllers"].values():
+            c.setdefault("stops", [])  # a controller that walks the plant has no stop
+    out["stops_added"] = {"controllers": sorted(walked_again), "differ": differ}
     out["fall_causes"] = {n: summarize(out["rows"], n)["fall_causes"] for n in out["rows"][0]["controllers"]}
     return out
 

@@ -469,9 +469,19 @@ OTHER_ROWS = [
     # --add-reference, --add-against: without saved results, an unknown reference, one measured already
     # (nothing walked)
     ("family-page-add-reference-alone", lambda t: _family_page(t, "--add-reference", "adaptive-io-inertial"), 2,
-     "--add-reference and --add-against need --from-json", []),
+     "need --from-json or --from-page", []),
     ("family-page-add-against-alone", lambda t: _family_page(t, "--add-against", "scale1.5"), 2,
-     "--add-reference and --add-against need --from-json", []),
+     "need --from-json or --from-page", []),
+    ("family-page-add-stops-alone", lambda t: _family_page(t, "--add-stops"), 2, "need --from-json or --from-page",
+     []),
+    ("family-page-add-stops-again", lambda t: _family_page(
+        t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-stops"), 2, "carries its stops already",
+     ["lag.json", "rigid.json"]),
+    ("family-page-from-page-and-json", lambda t: _family_page(
+        t, "--from-page", "--from-json", str(t / "lag.json"), str(t / "rigid.json")), 2, "give one",
+     ["lag.json", "rigid.json"]),
+    ("family-page-from-page-without-data", lambda t: _family_page(t, "--from-page", "--add-stops"), 2,
+     "holds no saved page data", []),
     ("family-page-add-measured-against", lambda t: _family_page(
         t, "--from-json", str(t / "lag.json"), str(t / "rigid.json"), "--add-against", "scale3"), 2,
      "measured already", ["lag.json", "rigid.json"]),

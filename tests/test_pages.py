@@ -94,6 +94,25 @@ def test_the_family_page_rebuilt_from_its_data_is_the_shipped_one():
     assert render(rebuilt.as_dict()).split("Sections 1 and 2 are")[0] == shipped
 
 
+def test_the_family_pages_falls_by_cause_are_counted_from_its_rows():
+    """Every controller's falls on the family page, by the first stop reason of each plant it does not walk,
+    counted from the rows' stops (added by --add-stops, each walk again ending where the saved one did); the
+    oracle's 24 falls are the friction issue 42 found: 15 stance cones and 9 impulses with the lag, 20 and 4
+    without it."""
+    import collections
+
+    d = read_page(ROOT / "docs" / "family_quality.json")["data"]
+    for key in ("lag", "rigid"):
+        q = d[key]
+        assert q["stops_added"]["differ"] == []
+        for name in q["rows"][0]["controllers"]:
+            falls = [r["controllers"][name] for r in q["rows"] if not r["controllers"][name]["walks"]]
+            assert all(c["stops"] for c in falls), name  # a fall has its reason
+            assert collections.Counter(c["stops"][0] for c in falls) == q["fall_causes"][name], name
+    assert d["lag"]["fall_causes"]["oracle"] == {"friction_cone": 15, "inadmissible_impact": 9}
+    assert d["rigid"]["fall_causes"]["oracle"] == {"friction_cone": 20, "inadmissible_impact": 4}
+
+
 def test_the_family_recipe_table_reads_its_runs_and_tolerates_a_partial_measurement(tmp_path):
     """docs/rl_results.md section 11's seeds of recipe ``family``: a seed counts as meeting issue 27's goals only
     with all four family goals and the paper's settings met on the test plants; a seed not measured yet, or

@@ -14,7 +14,10 @@ unless ``--no-paper-tests``); ``--add-reference NAME`` then walks one more refer
 (:func:`rl.family_quality.add_reference`: the page of this repository gained ``adaptive-io-inertial`` so,
 ``--from-json LAG.json RIGID.json --add-reference adaptive-io-inertial --workers 2``, 25 min);
 ``--add-against POLICY`` walks one more policy there as an ``--against`` one
-(:func:`rl.family_quality.add_against`).
+(:func:`rl.family_quality.add_against`). ``--from-page`` starts from the page's own saved data instead (sections 1-4,
+nothing walked again), and ``--add-stops`` gives rows saved before they carried stop reasons their stops
+(:func:`rl.family_quality.add_stops`), so that the tables count every controller's falls by cause: the shipped page
+so, ``--from-page --add-stops --workers 2``, 28 s.
 
 Two modes measure a policy without writing the page (:func:`seed_test`, :func:`lag_check`):
 ``--seed-test POLICY OUT.json`` walks one seed of a recipe (a ``.pt`` of its run, e.g.
@@ -74,23 +77,34 @@ def _pct(v) -> str:
 
 def table(page: Page, q: dict[str, Any]) -> None:
     """One row per controller: walk rates and the 20-step measures."""
-    t = page.table(["controller", "walk rate", "where the oracle walks", "loss / exact (median, p90)",
-                    "peak / oracle (median, p90)", "saturated"])
-    named = [(q["policy"], q)] + list(q["against"].items())
+    causes = q.get("fall_causes") if all("stops" in c for r in q["rows"] for c in r["controllers"].values()) else None
+    cols = ["controller", "walk rate", "where the oracle walks", "loss / exact (median, p90)",
+            "peak / oracle (median, p90)", "saturated"] + (["falls by their first stop reason"] if causes else [])
+
+    def falls(name: str) -> list[str]:
+        return [] if causes is None else [", ".join(f"{k} {v}" for k, v in causes.get(name, {}).items()) or "-"]
+
+    t = page.table(cols)
+    named = [(q["policy"], q["policy"], q)] + [(n, n, s) for n, s in q["against"].items()]
     for key, label in ADAPTIVE_LABELS:
         if key in q:
-            named.append((label, q[key]))
-    for name, s in named:
+            named.append((label, key.replace("_", "-"), q[key]))
+    for label, name, s in named:
         loss = (f"{_f(s.get('loss_ratio_exact_median'))}, {_f(s.get('loss_ratio_exact_p90'))}"
                 if s.get("loss_ratio_exact_median") is not None else "n/a (a lag: no exact correction)")
-        t.row([name, _pct(s["walk_rate"]), _pct(s["walk_rate_where_oracle_walks"]), loss,
+        t.row([label, _pct(s["walk_rate"]), _pct(s["walk_rate_where_oracle_walks"]), loss,
                f"{_f(s.get('peak_torque_ratio_oracle_median'))}, {_f(s.get('peak_torque_ratio_oracle_p90'))}",
-               _f(s.get("saturated_fraction"), ".3f")],
-              {"name": name, **{k: v for k, v in s.items() if k not in ("rows", "against", "config", "setting",
-                                                                        *(key for key, _ in ADAPTIVE_LABELS))}})
+               _f(s.get("saturated_fraction"), ".3f")] + falls(name),
+              {"name": label, **{k: v for k, v in s.items() if k not in ("rows", "against", "config", "setting",
+                                                                         "fall_causes",
+                                                                         *(key for key, _ in ADAPTIVE_LABELS))},
+               **({"fall_causes": causes.get(name, {})} if causes else {})})
     for ref in ("oracle", "io", "clf_qp"):
-        t.row([ref.replace("_", "-") + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
-               _pct(q.get(f"{ref}_walk_rate"))], {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate")})
+        name = ref.replace("_", "-")
+        t.row([name + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
+               _pct(q.get(f"{ref}_walk_rate"))] + (["", "", "", ""] + falls(name) if causes else []),
+              {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate"),
+               **({"fall_causes": causes.get(name, {})} if causes else {})})
 
 
 def counted(q: dict[str, Any]) -> dict[str, int]:
@@ -502,6 +516,13 @@ def main(argv=None) -> int:
     ap.add_argument("--add-against", dest="add_against", action="append", default=[], metavar="POLICY",
                     help="with --from-json: measure this policy (a shipped name or a .pt path) on the saved results' "
                     "plants and starts as an --against policy (rl.family_quality.add_against); repeatable")
+    ap.add_argument("--from-page", dest="from_page", action="store_true",
+                    help="build from this page's own saved data (family_quality.json: sections 1-4, nothing walked "
+                    "again) instead of --from-json, then apply --add-reference / --add-against / --add-stops")
+    ap.add_argument("--add-stops", dest="add_stops", action="store_true",
+                    help="with --from-json or --from-page: walk each controller again from the starts it fell from "
+                    "on saved rows without stop reasons, checked to fall where saved (rl.family_quality.add_stops), "
+                    "and count every controller's falls by cause")
     ap.add_argument("--no-paper-tests", dest="paper_tests", action="store_false",
                     help="leave out section 4 (the paper's settings, about a minute per controller)")
     ap.add_argument("--render", action="store_true", help="re-render family_quality.md from its JSON")
@@ -539,17 +560,34 @@ def main(argv=None) -> int:
         print(f"wrote {dest}")
         return 0
     t0 = time.perf_counter()
-    if args.from_json:
-        if len(args.from_json) != 2:
-            print("error: --from-json takes 2 files (the family with the lag, without it)", file=sys.stderr)
-            return 2
-        try:
-            saved = [json.loads(Path(p).read_text()) for p in args.from_json]
-        except (OSError, ValueError) as exc:
-            print(f"error: --from-json: {exc}", file=sys.stderr)
-            return 2
+    saved_paper, saved_wall = None, 0.0
+    if args.from_page and args.from_json:
+        print("error: --from-page and --from-json each give the saved results: give one", file=sys.stderr)
+        return 2
+    if args.from_page or args.from_json:
+        if args.from_page:
+            try:
+                page_data = json.loads(data_path.read_text())["data"]
+                saved, sources = [page_data["lag"], page_data["rigid"]], [f"{data_path} (lag)",
+                                                                          f"{data_path} (rigid)"]
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                print(f"error: --from-page: {data_path} holds no saved page data ({exc!r}): run the report without "
+                      "--from-page first", file=sys.stderr)
+                return 2
+            saved_paper = page_data.get("paper_tests")
+            saved_wall = float(page_data.get("wall_s") or 0.0)
+        else:
+            if len(args.from_json) != 2:
+                print("error: --from-json takes 2 files (the family with the lag, without it)", file=sys.stderr)
+                return 2
+            try:
+                saved = [json.loads(Path(p).read_text()) for p in args.from_json]
+            except (OSError, ValueError) as exc:
+                print(f"error: --from-json: {exc}", file=sys.stderr)
+                return 2
+            sources = list(args.from_json)
         lag, rig = saved
-        for name, q in zip(args.from_json, saved):
+        for name, q in zip(sources, saved):
             if not isinstance(q, dict) or not {"rows", "against", "family", "config", "plants", "plant_seed",
                                                "setting"} <= set(q):
                 print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
@@ -567,9 +605,18 @@ def main(argv=None) -> int:
                 print(f"error: {flag}: {exc!r}" if not isinstance(exc, ValueError) else f"error: {flag}: {exc}",
                       file=sys.stderr)
                 return 2
-    elif args.add_reference or args.add_against:
-        print("error: --add-reference and --add-against need --from-json (a fresh measurement walks every "
-              "controller)", file=sys.stderr)
+        if args.add_stops:
+            from rl.family_quality import add_stops
+
+            try:
+                lag, rig = (add_stops(q, workers=args.workers, progress=lambda m: print(m, file=sys.stderr))
+                            for q in (lag, rig))
+            except (ValueError, KeyError, TypeError) as exc:
+                print(f"error: --add-stops: {exc}", file=sys.stderr)
+                return 2
+    elif args.add_reference or args.add_against or args.add_stops:
+        print("error: --add-reference, --add-against and --add-stops need --from-json or --from-page (a fresh "
+              "measurement walks every controller, with its stops)", file=sys.stderr)
         return 2
     else:
         cfg = FamilyQualityConfig(steps=args.steps, perturbed=args.perturbed)
@@ -585,9 +632,9 @@ def main(argv=None) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     figure(lag, folder / "lag.png")
     figure(rig, folder / "rigid.png")
-    page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper_steps=args.steps,
-                 paper_tests_run=args.paper_tests)
-    if args.from_json:
+    page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper=saved_paper,
+                 paper_steps=args.steps, paper_tests_run=args.paper_tests)
+    if args.from_page or args.from_json:
         n_first = (len(lag["rows"][0]["controllers"]) - len(lag.get("added_references", []))
                    - len(lag.get("added_against", [])))  # walked by the rl quality command itself
         page.append("Sections 1 and 2 are the `--json` outputs of the `rl quality ... --plants 100` commands, "
@@ -598,7 +645,19 @@ def main(argv=None) -> int:
                               for names, how, flag in ((lag.get("added_references", []), "measured", "--add-reference"),
                                                        (lag.get("added_against", []), "added as `--against` "
                                                         "policies", "--add-against")) if names) + ".")
-    page.finish(data_path, out, time.perf_counter() - t0)
+        added = [q["stops_added"] for q in (lag, rig) if "stops_added" in q]
+        if added:
+            differ = sum(len(a["differ"]) for a in added)
+            page.append("The falls by cause come from `--add-stops` (`rl.family_quality.add_stops`): these rows were "
+                        "saved before a row carried its stop reasons, so each controller was walked again on each "
+                        "plant from the starts it fell from, and the first stop reason of each fall counted; "
+                        + ("every walk again ended on the step the saved one did."
+                           if differ == 0 else f"{differ} walks again ended on another step than the saved ones "
+                           "(each marked `stops_differ` in the rows, with the steps now)."))
+    if args.from_page:  # the page's own measurement took its time; this run only adds to it
+        page.append(f"This page was rebuilt from its own saved data (`--from-page`) in {time.perf_counter() - t0:.0f} "
+                    f"s; the time below adds that to the {saved_wall:.0f} s the page's measurement took.")
+    page.finish(data_path, out, saved_wall + time.perf_counter() - t0)
     return 0
 
 
