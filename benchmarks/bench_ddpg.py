@@ -116,6 +116,13 @@ def _bench_sb3(batch: int, updates: int, repeats: int, n_fill: int) -> tuple[flo
     return t_update, t_act
 
 
+def _machine_line() -> str:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _timing import machine_line
+
+    return machine_line()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and print the table (see module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -126,6 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
     args = parser.parse_args(argv)
+    print(_machine_line(), flush=True)
     if 64 not in args.batches:
         args.batches = [64, *args.batches]
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import timed  # noqa: E402
+from _timing import machine_line, timed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,6 +96,7 @@ def main(argv=None) -> int:
                     help="also run the command on this checkout (an older commit), in the same run")
     ap.add_argument("--baseline-plants", type=int, default=8, help="plants of the baseline's run (default 8)")
     args = ap.parse_args(argv)
+    print(machine_line(), flush=True)
     if args.plants < 1 or args.workers < 1 or args.repeat < 1:
         ap.error("--plants, --workers and --repeat must be positive")
 

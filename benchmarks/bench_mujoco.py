@@ -26,7 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import timed  # noqa: E402
+from _timing import machine_line, timed  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -35,6 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--python-steps", dest="python_steps", type=int, default=20)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
+    print(machine_line(), flush=True)
     import numpy as np
 
     from rabbit_hzd.gait import load_gait

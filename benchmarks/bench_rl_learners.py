@@ -131,6 +131,13 @@ def _steps_to_walker(r: dict) -> int:
     return r["first_walker"]["step"] if r["first_walker"] else r["steps"] + 1
 
 
+def _machine_line() -> str:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _timing import machine_line
+
+    return machine_line()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--setting", default="scale3", choices=("scale1.5", "scale3", "sat45"))
@@ -141,6 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/bench_rl_learners")
     args = ap.parse_args(argv)
+    print(_machine_line(), flush=True)
     from rl.seeds import MAX_SEEDS
 
     problems = [msg for bad, msg in (

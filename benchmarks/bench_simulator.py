@@ -26,7 +26,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import timed  # noqa: E402
+from _timing import machine_line, timed  # noqa: E402
 
 from rabbit_hzd import JointPD, RabbitModel, RabbitParams, Simulator  # noqa: E402
 from rabbit_hzd.compiled import FastFunction  # noqa: E402
@@ -167,6 +167,7 @@ def main(argv=None) -> None:
                     "numbers mean nothing)")
     ap.add_argument("--counts", metavar="PATH", help="also write the stance table's f evals as JSON")
     args = ap.parse_args(argv)
+    print(machine_line(), flush=True)
     model = RabbitModel(RabbitParams())
     part1(model, args.quick)
     speedup, counts = part2(model, args.quick)

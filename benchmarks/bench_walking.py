@@ -36,7 +36,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import timed  # noqa: E402
+from _timing import machine_line, timed  # noqa: E402
 
 from poincare import analyze_gait, analyze_walking, integrator_settings  # noqa: E402
 from rabbit_hzd import RabbitModel, Simulator  # noqa: E402
@@ -171,6 +171,7 @@ def main(argv=None) -> None:
     ap.add_argument("--counts", metavar="PATH", help="also write the run's counting figures (f evals, periods, "
                     "return-map evaluations) as JSON")
     args = ap.parse_args(argv)
+    print(machine_line(), flush=True)
     quick = args.quick
     if quick:
         STEPS, RK4_LADDER, DOP853_LADDER, SCIPY_LADDER = 3, RK4_LADDER[:1], DOP853_LADDER[:2], SCIPY_LADDER[:2]

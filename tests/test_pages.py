@@ -111,6 +111,13 @@ def test_the_family_pages_falls_by_cause_are_counted_from_its_rows():
             assert collections.Counter(c["stops"][0] for c in falls) == q["fall_causes"][name], name
     assert d["lag"]["fall_causes"]["oracle"] == {"friction_cone": 15, "inadmissible_impact": 9}
     assert d["rigid"]["fall_causes"]["oracle"] == {"friction_cone": 20, "inadmissible_impact": 4}
+    # the gait-oracle (each plant's own gait, added by --add-reference gait-oracle): its rate is its rows', and it is
+    # no ceiling: it falls on plants the oracle walks on the policy's gait
+    for key in ("lag", "rigid"):
+        q = d[key]
+        walks = [(r["controllers"]["oracle"]["walks"], r["controllers"]["gait-oracle"]["walks"]) for r in q["rows"]]
+        assert q["gait_oracle_walk_rate"] == sum(g for _, g in walks) / len(walks)
+        assert any(o and not g for o, g in walks)
 
 
 def test_the_family_recipe_table_reads_its_runs_and_tolerates_a_partial_measurement(tmp_path):

@@ -17,3 +17,14 @@ def results(tmp_path_factory):
 @pytest.mark.parametrize("index", [i for i, _ in ROWS], ids=[n for _, n in ROWS])
 def test_runs_at_a_tiny_size(index, results):
     check_row(index, *results[index])
+
+
+def test_every_benchmark_names_its_machine_and_day_first(results):
+    """Issue 45: a pasted table names the CPU it ran on and its date: each benchmark's first line is
+    ``machine: CPU, N CPUs; YYYY-MM-DD HH:MM UTC; Python ..., numpy ...`` (benchmarks/_timing.py's machine_line)."""
+    import re
+
+    for index, name in ROWS:
+        first = results[index][0]["out"].splitlines()[0]
+        assert re.fullmatch(r"machine: .+, \d+ CPUs; \d{4}-\d\d-\d\d \d\d:\d\d UTC; Python \S+, numpy \S+", first), \
+            (name, first)

@@ -99,12 +99,34 @@ def table(page: Page, q: dict[str, Any]) -> None:
                                                                          "fall_causes",
                                                                          *(key for key, _ in ADAPTIVE_LABELS))},
                **({"fall_causes": causes.get(name, {})} if causes else {})})
-    for ref in ("oracle", "io", "clf_qp"):
+    refs = ("oracle", "gait_oracle", "io", "clf_qp") if "gait_oracle_walk_rate" in q else ("oracle", "io", "clf_qp")
+    what = {"oracle": " (the plant's rigid-body model)",
+            "gait_oracle": " (the oracle on a gait optimized for each plant's own model: that plant's optimum)"}
+    for ref in refs:
         name = ref.replace("_", "-")
-        t.row([name + (" (the plant's rigid-body model)" if ref == "oracle" else " (nominal model)"),
-               _pct(q.get(f"{ref}_walk_rate"))] + (["", "", "", ""] + falls(name) if causes else []),
+        t.row([name + what.get(ref, " (nominal model)"),
+               _pct(q.get(f"{ref}_walk_rate")), _pct(summarize_where(q, name)) if ref == "gait_oracle" else ""]
+              + (["", "", ""] + falls(name) if causes else []),
               {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate"),
                **({"fall_causes": causes.get(name, {})} if causes else {})})
+    if "gait_oracle_walk_rate" in q:
+        walks = [(r["controllers"]["oracle"]["walks"], r["controllers"]["gait-oracle"]["walks"]) for r in q["rows"]]
+        fell = [r["controllers"]["gait-oracle"]["walked"] for r in q["rows"]
+                if not r["controllers"]["gait-oracle"]["walks"]]
+        from_x_plus = sum(w[0] < q["config"]["steps"] for w in fell)
+        page.append(f"The gait-oracle walks {sum(g for _, g in walks)} of the {len(walks)} plants: "
+                    f"{sum(g and not o for o, g in walks)} that the oracle falls on, and it falls on "
+                    f"{sum(o and not g for o, g in walks)} that the oracle walks. Of its {len(fell)} falls "
+                    f"{from_x_plus} are from x+ and {len(fell) - from_x_plus} from a perturbed start after walking "
+                    f"x+: each plant's own gait is the base gait's request (`{q['setting']['gait']}`'s friction "
+                    "coefficient among it) optimized on the plant's rigid model, its lag left out, so it is that "
+                    "plant's optimum on the orbit, not a ceiling on what a controller can walk from other starts.")
+
+
+def summarize_where(q: dict[str, Any], name: str) -> float | None:
+    """The walk rate of controller ``name`` over the plants where the oracle walks (from the rows)."""
+    where = [r["controllers"][name]["walks"] for r in q["rows"] if r["controllers"]["oracle"]["walks"]]
+    return sum(where) / len(where) if where else None
 
 
 def counted(q: dict[str, Any]) -> dict[str, int]:
@@ -656,7 +678,8 @@ def main(argv=None) -> int:
                            "(each marked `stops_differ` in the rows, with the steps now)."))
     if args.from_page:  # the page's own measurement took its time; this run only adds to it
         page.append(f"This page was rebuilt from its own saved data (`--from-page`) in {time.perf_counter() - t0:.0f} "
-                    f"s; the time below adds that to the {saved_wall:.0f} s the page's measurement took.")
+                    f"s; the time below adds that to the {saved_wall:.0f} s of the saved data (the measurement and "
+                    "what was added to it).")
     page.finish(data_path, out, saved_wall + time.perf_counter() - t0)
     return 0
 
