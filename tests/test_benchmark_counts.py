@@ -6,7 +6,9 @@ code and the configuration. ``docs/benchmark_counts.json`` holds those of the pa
 runs both and renders the page's two blocks from the JSON). Here: the page's blocks are the stored outputs, every
 count is in its row or its line, and the counts are regenerated and compared exactly: the
 stance table and the RL path's whole, the 200-step walks for a sample of rows (the whole ladder takes about
-15 s of our runs and 40 s of solve_ivp's: the benchmark's own run regenerates those).
+15 s of our runs and 40 s of solve_ivp's: the benchmark's own run regenerates those). The pasted sections' counts
+are held to fresh runs too: the gait optimizer's iterations, the CLF-QP walk's solves and its solver table's
+states, the sweep's grid.
 """
 from __future__ import annotations
 
@@ -119,3 +121,36 @@ def test_the_gait_optimizer_sections_counts_are_the_solves_and_the_shipped_famil
     assert (first, last) == (fam["family"]["design"]["plants"], fam["family"]["plants"])
     assert int(re.search(r"IPOPT iterations \(last solve\): (\d+)", text).group(1)) == fam["iterations"]
     assert f"{len(fam['family']['rounds'])} solve(s)" in text
+
+
+def test_the_clf_qp_sections_counts_are_a_fresh_walks_and_its_state_set():
+    """bench_clf_qp's section (a pasted output): the 200-step compiled CLF-QP walk's solves, failed and relaxed
+    solves (counted in C, the same on any machine) and the solver table's number of states are what the benchmark's
+    own functions give now."""
+    import re
+
+    from rabbit_hzd.gait import load_gait
+
+    bench = _bench("bench_clf_qp")
+    gait = load_gait(bench.GAIT)
+    text = "\n".join(_section("bench_clf_qp.py"))
+    row = next(ln for ln in text.splitlines() if ln.startswith("| CLF-QP, compiled loop"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    solves, failed, relaxed = (int(c.replace(" ", "")) for c in cells[3:6])
+    stats = bench.walking(gait, 200, 1, python=False)["stats"]
+    assert (solves, failed, relaxed) == (stats["solves"], stats["failed"], stats["relaxed"])
+    states = {int(n) for n in re.findall(r"\| (?:goldfarb-idnani|daqp|qpoases|osqp|proxqp) \| [^|]+ \| [^|]+ \| "
+                                         r"[^|]+ \| \d+ / (\d+) \|", text)}
+    assert states == {len(bench.sample_states(gait))} == {868}
+    assert "solved at 868 states" in text and f"{solves:,}".replace(",", " ") in text  # the prose's figures
+
+
+def test_the_sweep_sections_run_count_is_the_benchmarks_grid():
+    """bench_sweep's section: every block and the prose count the grid the benchmark builds (48 runs of 50 steps)."""
+    import re
+
+    grid = _bench("bench_sweep").grid()
+    text = "\n".join(_section("bench_sweep.py"))
+    counts = {int(n) for n in re.findall(r"(\d+) runs of 50 steps", text)} | {
+        int(n) for n in re.findall(r"A fixed (\d+)-run grid", text)}
+    assert counts == {len(grid)} and {t.steps for t in grid} == {50}
