@@ -301,3 +301,33 @@ def test_the_family_policy_adds_less_peak_torque_on_a_lagging_plant_than_in_the_
         assert m["walk"]["steps"] == 20 and m["oracle_walk_steps"] >= 20, name
         peaks[name] = m["peak_torque_ratio_oracle"]
     assert peaks["family"] <= 1.2 < peaks["family-box100"], peaks
+
+
+def test_the_robust_family_policy_is_the_one_its_page_measured_on_the_robust_gait():
+    """Issue 42, item 3: recipe family-robust's seed 0, shipped as ``family-robust`` (the page's ``family-robust-s0``,
+    docs/family_robust.md), trained on ``family_trajectory1``, whose card names that gait, so that ``rl quality
+    family-robust --plants N`` measures it there. Walked again on the first two test plants (with their lag), its
+    20-step measures are the ones of the page's saved result, to round-off (1e-9 relative: the saved result predates
+    changes of the compiled loop that moved its peak torque by 2e-12)."""
+    import json
+    from pathlib import Path
+
+    from rabbit_hzd.plant import parse_plant
+    from rl.family_quality import FamilyQualityConfig, plant_measures
+
+    pol = load_policy("family-robust")
+    assert pol.gait == "family_trajectory1" and pol.card["recipe"]["name"] == "family-robust"
+    assert pol.base == "adaptive-inertial-s2-obs" and pol.card["seed"] == 0
+    saved = json.loads((Path(__file__).resolve().parents[1] / "docs" / "rl_runs" / "family" / "family-robust"
+                        / "test100.json").read_text())
+    assert saved["policy"] == "family-robust-s0" and saved["setting"]["gait"] == pol.gait
+    cfg = FamilyQualityConfig(steps=1, perturbed=0, measure_steps=saved["config"]["measure_steps"],
+                              references=("oracle",))
+    for row in saved["rows"][:2]:
+        got = plant_measures(parse_plant(row["plant"]), {"family-robust": pol}, saved["setting"], cfg,
+                             saved["plant_seed"], row["index"])
+        want, now = row["controllers"]["family-robust-s0"], got["controllers"]["family-robust"]
+        assert now["walk_20"] == want["walk_20"] == cfg.measure_steps
+        assert got["oracle_peak_torque"] == pytest.approx(row["oracle_peak_torque"], rel=1e-9)
+        assert now["peak_torque_ratio_oracle"] == pytest.approx(want["peak_torque_ratio_oracle"], rel=1e-9)
+        assert now["loss"] == pytest.approx(want["loss"], rel=1e-9)
