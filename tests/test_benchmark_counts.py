@@ -154,3 +154,20 @@ def test_the_sweep_sections_run_count_is_the_benchmarks_grid():
     counts = {int(n) for n in re.findall(r"(\d+) runs of 50 steps", text)} | {
         int(n) for n in re.findall(r"A fixed (\d+)-run grid", text)}
     assert counts == {len(grid)} and {t.steps for t in grid} == {50}
+
+
+def test_the_rl_env_sections_impact_counts_are_a_fresh_loops():
+    """bench_rl_env's section (pasted outputs): the impacts of its timed loops (400 periods of the zero action at
+    scale 1.5 from reset(seed=0), at 10 ms and 2 ms) are what the same loop of the environment counts now."""
+    import numpy as np
+
+    from rl.rabbit_env import RabbitIOEnv
+
+    text = _section("bench_rl_env.py")
+    for label, period in (("10ms", 0.01), ("2ms", 0.002)):
+        shown = {int(ln.split()[-1]) for ln in text if ln.strip().startswith(label + " ")}
+        env = RabbitIOEnv(scale=1.5, agent_period=period, episode="walk", max_steps=10_000, init_noise=0.0)
+        env.reset(seed=0)
+        for _ in range(400):
+            env.step(np.zeros(20, np.float32))
+        assert shown == {env._stepper.steps}, (label, shown, env._stepper.steps)
