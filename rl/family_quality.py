@@ -384,14 +384,15 @@ def _plant_task(args) -> dict:
 
 
 def _measure_plants(tasks: list, workers: int, progress: Callable[[str], None] | None,
-                    label: Callable[[int], str]) -> list[dict]:
-    """The rows of :func:`_plant_task` for each task, in order, here (one worker) or in spawned worker processes;
-    ``progress(label(i))`` after each."""
+                    label: Callable[[int], str], task: Callable[[Any], Any] | None = None) -> list[Any]:
+    """``task`` (default :func:`_plant_task`) of each task, in order, here (one worker or one task) or in spawned
+    worker processes; ``progress(label(i))`` after each."""
     say = progress or (lambda _m: None)
-    rows: list[dict] = []
-    if workers == 1:
+    fn = task or _plant_task
+    rows: list[Any] = []
+    if workers == 1 or len(tasks) < 2:
         for i, t in enumerate(tasks):
-            rows.append(_plant_task(t))
+            rows.append(fn(t))
             say(label(i))
         return rows
     import multiprocessing as mp
@@ -399,7 +400,7 @@ def _measure_plants(tasks: list, workers: int, progress: Callable[[str], None] |
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                              initializer=_worker_init) as ex:
-        for i, r in enumerate(ex.map(_plant_task, tasks)):
+        for i, r in enumerate(ex.map(fn, tasks)):
             rows.append(r)
             say(label(i))
     return rows
@@ -636,71 +637,93 @@ def _stops_task(args) -> dict[str, dict[str, list]]:
     return out
 
 
-def add_stops(q: dict[str, Any], workers: int = 1,
-              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def add_stops(q: dict[str, Any], workers: int = 1, progress: Callable[[str], None] | None = None,
+              policies: dict[str, str] | None = None) -> dict[str, Any]:
     """The stop reasons of a saved :func:`family_quality` result measured before its rows carried them: every
     controller entry without ``stops`` gets them, by walking the controller again on the plant from each start it
-    fell from (the walks it finished need none), and ``fall_causes`` is counted from them; ``q`` itself is not
-    changed.  Each walk again must end where the saved one did (its steps), or the entry gets ``stops_differ``:
-    the steps of the walks now, a sign of other code than the saved result's (the result's ``stops_added`` gives
-    the controllers walked again and those entries). Policies are loaded by their names in the rows (the result's
-    policy and its ``against`` ones, shipped names); references and the gait-oracle carry their stops already
-    when measured with them.
+    fell from (the walks it finished need none), and every ``fall_causes`` (the top level's and each controller
+    summary's) is counted from them; ``q`` itself is not changed.
+
+    Each walk again must end where the saved one did (its steps). One that ends elsewhere is a sign of other code
+    than the saved result's: its entry keeps empty ``stops`` (it is not counted as a cause) and gets
+    ``stops_differ`` (the steps and stop reasons now), and the result's ``stops_added`` lists it beside the
+    controllers walked again.
+
+    Parameters
+    ----------
+    q : dict
+        A saved :func:`family_quality` result.
+    workers : int
+        Worker processes (one plant a task).
+    progress : callable (str) -> None, optional
+        Called after each plant.
+    policies : dict, optional
+        The file (or shipped name) of each policy of the rows, by its name there; the default is the name itself
+        (a shipped policy's). Each is loaded once here and must walk in the result's setting.
 
     Raises
     ------
     ValueError
-        If ``q`` is no saved result, or a controller without stops is none of its references or policies.
+        If ``q`` is no saved result, its plants are not the ones its family and seed draw, every entry carries its
+        stops already, a controller without stops is none of its references or policies, or a policy does not load
+        or walk in the result's setting.
     """
+    from .policy import PolicyError, load_policy
+
     specs = _saved_plants(q, "add_stops", workers)
+    for row, spec in zip(q["rows"], specs):
+        if spec.text() != row["plant"]:
+            raise ValueError(f"add_stops: plant {row['index']} is {row['plant']!r} in the saved result, "
+                             f"{spec.text()!r} drawn now: not the same family, seed or code")
     if all("stops" in c for r in q["rows"] for c in r["controllers"].values()):
         raise ValueError("add_stops: every controller entry of the saved result carries its stops already")
-    policies = {name: name for name in [q["policy"], *q.get("against", {})]}
-    known = set(REFERENCES) | set(policies) | set(q["config"].get("controllers", []))
+    names = [q["policy"], *q.get("against", {})]
+    sources = {n: str((policies or {}).get(n, n)) for n in names}
+    falling = {n for r in q["rows"] for n, c in r["controllers"].items() if "stops" not in c and not c["walks"]}
+    for name in sorted(falling & set(names)):  # loaded and checked once, before any walk
+        try:
+            _check_walkable(load_policy(sources[name]), q["setting"], "add_stops")
+        except PolicyError as exc:
+            raise ValueError(f"add_stops: policy {name!r} of the rows: {exc} (give its file with "
+                             "policies={name: path})") from None
+    known = set(REFERENCES) | set(names) | set(q["config"].get("controllers", []))
+    unknown = sorted(falling - known)
+    if unknown:
+        raise ValueError(f"add_stops: {unknown} without stops are no references or policies of the saved result")
     tasks, where = [], []
     for i, (row, spec) in enumerate(zip(q["rows"], specs)):
         entries = {n: list(c["walked"]) for n, c in row["controllers"].items() if "stops" not in c and not c["walks"]}
-        unknown = sorted(set(entries) - known)
-        if unknown:
-            raise ValueError(f"add_stops: plant {i}: {unknown} without stops are no references or policies of the "
-                             "saved result")
         if entries:
-            tasks.append((spec.to_dict(), entries, {n: policies[n] for n in entries if n in policies}, q["setting"],
+            tasks.append((spec.to_dict(), entries, {n: sources[n] for n in entries if n in sources}, q["setting"],
                           dict(q["config"]), int(q["plant_seed"]), i))
             where.append(i)
-    say = progress or (lambda _m: None)
-    if workers == 1 or len(tasks) < 2:
-        found = []
-        for k, t in enumerate(tasks):
-            found.append(_stops_task(t))
-            say(f"stops: plant {where[k] + 1} ({k + 1}/{len(tasks)})")
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        found = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init) as ex:
-            for k, r in enumerate(ex.map(_stops_task, tasks)):
-                found.append(r)
-                say(f"stops: plant {where[k] + 1} ({k + 1}/{len(tasks)})")
+    found = _measure_plants(tasks, workers, progress, lambda k: f"stops: plant {where[k] + 1} ({k + 1}/{len(tasks)})",
+                            task=_stops_task)
     out = json.loads(json.dumps(q))
     walked_again: set[str] = set()
     differ = []
     for i, got in zip(where, found):
         for name, again in got.items():
             c = out["rows"][i]["controllers"][name]
-            c["stops"] = again["stops"]
             walked_again.add(name)
             saved = [n for n in c["walked"] if n < int(q["config"]["steps"])]
-            if again["walked"] != saved:
-                c["stops_differ"] = again["walked"]
+            if again["walked"] == saved:
+                c["stops"] = again["stops"]
+            else:
+                c["stops"] = []
+                c["stops_differ"] = again
                 differ.append({"plant": i, "controller": name, "saved": saved, "now": again["walked"]})
     for row in out["rows"]:
         for c in row["controllers"].values():
             c.setdefault("stops", [])  # a controller that walks the plant has no stop
     out["stops_added"] = {"controllers": sorted(walked_again), "differ": differ}
     out["fall_causes"] = {n: summarize(out["rows"], n)["fall_causes"] for n in out["rows"][0]["controllers"]}
+    for name, summary in out.get("against", {}).items():
+        summary["fall_causes"] = out["fall_causes"][name]
+    for name in ADAPTIVE:
+        key = name.replace("-", "_")
+        if isinstance(out.get(key), dict) and name in out["fall_causes"]:
+            out[key]["fall_causes"] = out["fall_causes"][name]
     return out
 
 

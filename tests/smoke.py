@@ -61,6 +61,8 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
                                               "--plants", "1", "--steps", "1", "--workers", "1"], "wrote"),
         ("scripts/family_quality_report.py", ["--docs", str(docs), "--lag-check", str(t / "lag.json"), "family",
                                               "--steps", "1"], "wrote"),
+        # the page rebuilt from its own saved data, as the shipped one was (--from-page; nothing walked)
+        ("scripts/family_quality_report.py", ["--docs", str(docs), "--from-page"], "wrote"),
         ("scripts/family_robust_report.py", ["--docs", str(docs)], "wrote"),
         ("scripts/family_robust_report.py", ["--docs", str(docs), "--render"], "wrote"),
         ("scripts/family_gait_report.py", ["--docs", str(t / "fresh"), "--plants", "1", "--steps", "1",

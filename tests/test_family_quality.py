@@ -130,38 +130,48 @@ def test_a_policy_added_to_a_saved_result_is_the_one_measured_against_it():
 
 def test_stops_added_to_a_result_saved_without_them_are_the_ones_measured_with_it():
     """add_stops walks each controller again from the starts it fell from, on a result saved before rows carried
-    stop reasons: the stops and fall causes of a measurement that carried them; a walk that now ends elsewhere
-    is marked, not hidden, and a controller that is none of the result's is refused."""
+    stop reasons: the result of a measurement that carried them (every summary's fall causes too); a walk that now
+    ends elsewhere is marked and not counted, and other plants, a controller that is none of the result's, a
+    policy that does not load and a second call are refused."""
     from rl.family_quality import add_stops
 
     fam = "scale=2:3,joint_damping=0:1"
     cfg = FamilyQualityConfig(steps=3, perturbed=1, measure_steps=2, references=("oracle", "io", "adaptive-io"))
-    want = family_quality("scale3", plants=2, plant_seed=5, family=fam, against=["scale1.5"], config=cfg)
+    want = json.loads(json.dumps(family_quality("scale3", plants=2, plant_seed=5, family=fam, against=["scale1.5"],
+                                                config=cfg)))  # as saved
     falls = [(r["index"], n) for r in want["rows"] for n, c in r["controllers"].items() if not c["walks"]]
-    assert ("io" in {n for _, n in falls}) and all(want["rows"][i]["controllers"][n]["stops"] for i, n in falls)
+    assert {"io", "scale1.5"} <= {n for _, n in falls}  # a reference and a policy (loaded by name) walk again
     old = json.loads(json.dumps(want))
     for row in old["rows"]:
         for c in row["controllers"].values():
             del c["stops"]
-    del old["fall_causes"]
+    for summary in [old, *old["against"].values(), old["adaptive_io"]]:
+        del summary["fall_causes"]
     got = add_stops(old, workers=1)
     assert "stops" not in old["rows"][0]["controllers"]["io"]  # the saved result is left alone
-    assert got["rows"] == want["rows"] and got["fall_causes"] == want["fall_causes"]
-    assert got["stops_added"] == {"controllers": sorted({n for _, n in falls}), "differ": []}
+    stops_added = got.pop("stops_added")
+    assert got == want  # rows, the top level's fall causes and each summary's
+    assert stops_added == {"controllers": sorted({n for _, n in falls}), "differ": []}
     with pytest.raises(ValueError, match="carries its stops already"):
-        add_stops(got)
-    i, name = falls[0]
+        add_stops(dict(got, stops_added=stops_added))
+    i, name = next((i, n) for i, n in falls if n == "io")
     bad = json.loads(json.dumps(old))
-    bad["rows"][i]["controllers"][name]["walked"][-1] -= 1  # saved by other code: it fell a step earlier
+    bad["rows"][i]["controllers"][name]["walked"][-1] += 1  # saved by other code: it fell a step later
     marked = add_stops(bad)
+    entry = marked["rows"][i]["controllers"][name]
     assert marked["stops_added"]["differ"] == [{"plant": i, "controller": name,
                                                 "saved": [bad["rows"][i]["controllers"][name]["walked"][-1]],
-                                                "now": [want["rows"][i]["controllers"][name]["walked"][-1]]}]
-    assert marked["rows"][i]["controllers"][name]["stops_differ"] == marked["stops_added"]["differ"][0]["now"]
-    bad = json.loads(json.dumps(old))
-    bad["rows"][i]["controllers"]["mpc"] = {"walked": [0], "walks": False}
-    with pytest.raises(ValueError, match="mpc"):
-        add_stops(bad)
+                                                "now": entry["stops_differ"]["walked"]}]
+    assert entry["stops"] == [] and entry["stops_differ"]["stops"]  # kept, not counted
+    assert sum(marked["fall_causes"][name].values()) == sum(want["fall_causes"][name].values()) - 1
+    for edit, match in ((lambda b: b["rows"][0]["controllers"].update(mpc={"walked": [0], "walks": False}), "mpc"),
+                        (lambda b: b["rows"][0].update(plant="scale=2.5"), "drawn now"),
+                        (lambda b: b.update(policy="no-such-policy") or b["rows"][0]["controllers"].update(
+                            {"no-such-policy": {"walked": [0], "walks": False}}), "no-such-policy")):
+        bad = json.loads(json.dumps(old))
+        edit(bad)
+        with pytest.raises(ValueError, match=match):
+            add_stops(bad)
 
 
 def test_the_gait_oracle_walks_each_plants_own_gait_where_the_oracle_falls_on_the_policys():

@@ -58,3 +58,16 @@ def test_every_benchmark_and_script_runs_somewhere():
     ran = {f for f, _, _ in _rows(Path("/x"))}
     files = {str(p.relative_to(ROOT)) for folder in ("benchmarks", "scripts") for p in (ROOT / folder).glob("*.py")}
     assert files - ran == set(RUN_ELSEWHERE), files - ran
+
+
+def test_the_family_page_rebuilt_from_its_page_data_is_the_shipped_one(results):
+    """family_quality_report.py --from-page (its row) rebuilds docs/family_quality.md from the page's own saved data,
+    as the shipped page was made: every line is the shipped page's but the two that give this run's time."""
+    from .smoke import ROOT, _rows
+
+    index = next(i for i, n in ROWS if n.startswith("family_quality_report-") and "--from-page" in _rows(ROOT)[i][1])
+    _, row_dir = results[index]
+    timed = ("This page was rebuilt from its own saved data", "Generated in ")
+    rebuilt, shipped = ([ln for ln in (d / "docs" / "family_quality.md").read_text().splitlines()
+                         if not ln.startswith(timed)] for d in (row_dir, ROOT))
+    assert rebuilt == shipped

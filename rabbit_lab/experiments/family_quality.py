@@ -110,17 +110,23 @@ def table(page: Page, q: dict[str, Any]) -> None:
               {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate"),
                **({"fall_causes": causes.get(name, {})} if causes else {})})
     if "gait_oracle_walk_rate" in q:
+        from rabbit_hzd.plant import parse_plant
+
         walks = [(r["controllers"]["oracle"]["walks"], r["controllers"]["gait-oracle"]["walks"]) for r in q["rows"]]
-        fell = [r["controllers"]["gait-oracle"]["walked"] for r in q["rows"]
-                if not r["controllers"]["gait-oracle"]["walks"]]
+        entries = [r["controllers"]["gait-oracle"] for r in q["rows"] if not r["controllers"]["gait-oracle"]["walks"]]
+        no_gait = sum(c.get("stops") == ["gait_optimization_failed"] for c in entries)
+        fell = [c["walked"] for c in entries if c.get("stops") != ["gait_optimization_failed"]]
         from_x_plus = sum(w[0] < q["config"]["steps"] for w in fell)
+        lagging = any(parse_plant(r["plant"]).actuator_lag > 0 for r in q["rows"])
         page.append(f"The gait-oracle walks {sum(g for _, g in walks)} of the {len(walks)} plants: "
                     f"{sum(g and not o for o, g in walks)} that the oracle falls on, and it falls on "
                     f"{sum(o and not g for o, g in walks)} that the oracle walks. Of its {len(fell)} falls "
                     f"{from_x_plus} are from x+ and {len(fell) - from_x_plus} from a perturbed start after walking "
-                    f"x+: each plant's own gait is the base gait's request (`{q['setting']['gait']}`'s friction "
-                    "coefficient among it) optimized on the plant's rigid model, its lag left out, so it is that "
-                    "plant's optimum on the orbit, not a ceiling on what a controller can walk from other starts.")
+                    f"x+" + (f" (on {no_gait} plants IPOPT found no gait)" if no_gait else "")
+                    + f": each plant's own gait is the base gait's request (`{q['setting']['gait']}`'s friction "
+                    "coefficient among it) optimized on the plant's rigid model"
+                    + (", its lag left out" if lagging else "") + ", so it is that plant's optimum on the orbit, "
+                    "not a ceiling on what a controller can walk from other starts.")
 
 
 def summarize_where(q: dict[str, Any], name: str) -> float | None:
@@ -597,7 +603,12 @@ def main(argv=None) -> int:
                       "--from-page first", file=sys.stderr)
                 return 2
             saved_paper = page_data.get("paper_tests")
-            saved_wall = float(page_data.get("wall_s") or 0.0)
+            wall = page_data.get("wall_s") or 0.0
+            if isinstance(wall, bool) or not isinstance(wall, (int, float)):
+                print(f"error: --from-page: {data_path}: wall_s must be a number of seconds, got {wall!r}",
+                      file=sys.stderr)
+                return 2
+            saved_wall = float(wall)
         else:
             if len(args.from_json) != 2:
                 print("error: --from-json takes 2 files (the family with the lag, without it)", file=sys.stderr)
@@ -612,7 +623,7 @@ def main(argv=None) -> int:
         for name, q in zip(sources, saved):
             if not isinstance(q, dict) or not {"rows", "against", "family", "config", "plants", "plant_seed",
                                                "setting"} <= set(q):
-                print(f"error: --from-json {name}: not the output of `rl quality POLICY --plants N --json`",
+                print(f"error: {name}: not the output of `rl quality POLICY --plants N --json`",
                       file=sys.stderr)
                 return 2
         from rl.family_quality import add_against, add_reference
@@ -634,7 +645,8 @@ def main(argv=None) -> int:
                 lag, rig = (add_stops(q, workers=args.workers, progress=lambda m: print(m, file=sys.stderr))
                             for q in (lag, rig))
             except (ValueError, KeyError, TypeError) as exc:
-                print(f"error: --add-stops: {exc}", file=sys.stderr)
+                print(f"error: --add-stops: {exc}" if isinstance(exc, ValueError) else f"error: --add-stops: {exc!r}",
+                      file=sys.stderr)
                 return 2
     elif args.add_reference or args.add_against or args.add_stops:
         print("error: --add-reference, --add-against and --add-stops need --from-json or --from-page (a fresh "
@@ -655,7 +667,8 @@ def main(argv=None) -> int:
     figure(lag, folder / "lag.png")
     figure(rig, folder / "rigid.png")
     page = build(lag, rig, ("family_quality/lag.png", "family_quality/rigid.png"), paper=saved_paper,
-                 paper_steps=args.steps, paper_tests_run=args.paper_tests)
+                 paper_steps=int(lag["config"]["steps"]) if args.from_page else args.steps,
+                 paper_tests_run=args.paper_tests)
     if args.from_page or args.from_json:
         n_first = (len(lag["rows"][0]["controllers"]) - len(lag.get("added_references", []))
                    - len(lag.get("added_against", [])))  # walked by the rl quality command itself
@@ -670,16 +683,23 @@ def main(argv=None) -> int:
         added = [q["stops_added"] for q in (lag, rig) if "stops_added" in q]
         if added:
             differ = sum(len(a["differ"]) for a in added)
+            again = sorted({n for a in added for n in a["controllers"]})
             page.append("The falls by cause come from `--add-stops` (`rl.family_quality.add_stops`): these rows were "
-                        "saved before a row carried its stop reasons, so each controller was walked again on each "
-                        "plant from the starts it fell from, and the first stop reason of each fall counted; "
+                        "saved before a row carried its stop reasons, so "
+                        + ", ".join(f"`{n}`" for n in again) + " were walked again on each plant from the starts "
+                        "they fell from, and the first stop reason of each fall counted (a controller added later "
+                        "carries its own); "
                         + ("every walk again ended on the step the saved one did."
                            if differ == 0 else f"{differ} walks again ended on another step than the saved ones "
-                           "(each marked `stops_differ` in the rows, with the steps now)."))
+                           "(each marked `stops_differ` in the rows, with the steps now, and not counted)."))
     if args.from_page:  # the page's own measurement took its time; this run only adds to it
-        page.append(f"This page was rebuilt from its own saved data (`--from-page`) in {time.perf_counter() - t0:.0f} "
-                    f"s; the time below adds that to the {saved_wall:.0f} s of the saved data (the measurement and "
-                    "what was added to it).")
+        added_now = bool(args.add_reference or args.add_against or args.add_stops)
+        page.append("This page was rebuilt from its own saved data (`--from-page`"
+                    + (", with this run's additions" if added_now else "")
+                    + f") in {time.perf_counter() - t0:.0f} s; the time below adds that to the {saved_wall:.0f} s "
+                    "the saved data record (`wall_s`: the "
+                    "run that assembled them and each run that rebuilt or added to them since, not the `rl quality` "
+                    "measurements behind sections 1 and 2).")
     page.finish(data_path, out, saved_wall + time.perf_counter() - t0)
     return 0
 
