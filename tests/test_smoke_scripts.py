@@ -37,6 +37,9 @@ def test_the_benchmark_counts_script_ran_both_benchmarks_and_printed_their_last_
     assert "speedup_vs_solve_ivp=" in result["out"] and "walk200_seconds=" in result["out"]
     stored = json.loads((row_dir / "docs" / "benchmark_counts.json").read_text())
     assert stored["walking"]["counts"]["poincare_evaluations"] > 0 and stored["simulator"]["counts"]["stance_f_evals"]
+    for entry in ("simulator", "walking"):  # issue 45: the stored outputs name their machine and day first
+        first = stored[entry]["output"].splitlines()[0]
+        assert first.startswith("machine: ") and "UTC; Python" in first, first
 
 
 RUN_ELSEWHERE = {

@@ -52,14 +52,18 @@ FAMILY_SEED = 2027
 
 def controllers() -> list[str]:
     """The table's controllers: the registry's concrete names (not the ``-obs`` bases) and ``rl:P`` of the
-    shipped policies that correct the IO law."""
+    shipped policies that correct the IO law, those trained on the table's gait :data:`GAIT` (a policy of another
+    gait, ``family-robust`` on ``family_trajectory1``, corrects another orbit: it is left out, not walked off it)."""
     from rabbit_hzd.controllers import NAMES
     from rl.policy import experiment_policies, read_card, shipped_policies
 
     names = [n for n in NAMES if not n.endswith("-obs")]
     qp = []
     for p in shipped_policies() + experiment_policies():
-        law = read_card(p).get("env_kwargs", {}).get("law", "io")
+        kw = read_card(p).get("env_kwargs", {})
+        if kw.get("gait", GAIT) != GAIT:
+            continue
+        law = kw.get("law", "io")
         (names if law == "io" else qp).append(f"rl:{p}" if law == "io" else f"{law}+rl:{p}")
     return names + qp
 
