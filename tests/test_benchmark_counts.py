@@ -171,3 +171,17 @@ def test_the_rl_env_sections_impact_counts_are_a_fresh_loops():
         for _ in range(400):
             env.step(np.zeros(20, np.float32))
         assert shown == {env._stepper.steps}, (label, shown, env._stepper.steps)
+
+
+def test_every_timing_section_names_its_cpu_and_date():
+    """Issue 45, item 3: each section of docs/benchmarks.md names the CPU its tables ran on and their date (in its
+    prose, or in a block's machine line, benchmarks/_timing.py's machine_line)."""
+    import re
+
+    lines = PAGE.read_text().splitlines()
+    heads = [i for i, ln in enumerate(lines) if ln.startswith("## `python benchmarks/")]
+    assert len(heads) >= 11
+    for k, start in enumerate(heads):
+        text = "\n".join(lines[start:heads[k + 1] if k + 1 < len(heads) else len(lines)])
+        assert re.search(r"20\d\d-\d\d-\d\d", text), lines[start]
+        assert "AMD EPYC" in text or re.search(r"^machine: .+ CPUs; ", text, re.M), lines[start]
