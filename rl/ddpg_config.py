@@ -72,6 +72,10 @@ class DDPGConfig:
     init_from: str = ""
     """Checkpoint whose actor and critic (with their targets and observation normalization)
     start this run (fine-tuning; optimisers, buffer and counters start fresh); empty: none."""
+    init_actor_from: str = ""
+    """Instead of ``init_from``: a policy (a shipped name or a ``.pt`` with its card, ``rl.policy``) whose actor and
+    observation normalization start the actor and its target; the critic starts fresh (a policy file holds no
+    critic). The environment's action box must be the policy's. Empty: none."""
     actor_zero_init: bool = False
     """Zero the actor's last layer, so the initial policy is the box centre (RabbitIO-v0: no correction)."""
     train_freq: int = 1
@@ -125,6 +129,11 @@ class DDPGConfig:
             object.__setattr__(self, name, value)
         if not isinstance(self.init_from, str):
             raise ValueError(f"init_from must be a checkpoint path or empty, got {self.init_from!r}")
+        if not isinstance(self.init_actor_from, str):
+            raise ValueError(f"init_actor_from must be a policy name or path, or empty, got {self.init_actor_from!r}")
+        if self.init_from and self.init_actor_from:
+            raise ValueError("init_from and init_actor_from each start the networks: give one (init_from a checkpoint "
+                             "with its critic, init_actor_from a policy)")
         if not isinstance(self.env_id, str) or not self.env_id:
             raise ValueError(f"env_id must be a non-empty string, got {self.env_id!r}")
         if not isinstance(self.env_kwargs, dict) or not all(isinstance(k, str) for k in self.env_kwargs):

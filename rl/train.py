@@ -380,6 +380,37 @@ def _tensorboard_writer(log_dir: Path) -> Any:
     return SummaryWriter(str(log_dir))
 
 
+def _start_actor_from_policy(agent: DDPGAgent, policy: str, env: Any) -> None:
+    """The actor and its target of ``agent`` from a policy's layers, the networks' observation normalization from
+    its (``DDPGConfig.init_actor_from``); the critic keeps its fresh start. Refused (ValueError) unless the policy's
+    layers fit the actor and, on an environment with an action box, the box is the policy's."""
+    from torch import nn
+
+    from .policy import PolicyError, load_policy
+
+    try:
+        pol = load_policy(policy)
+    except PolicyError as exc:
+        raise ValueError(f"init_actor_from: {exc}") from None
+    box = getattr(env.unwrapped, "action_scale", None)
+    if box is not None and (np.shape(box) != np.shape(pol.action_scale)
+                            or not np.allclose(box, pol.action_scale, rtol=1e-12, atol=0.0)):
+        raise ValueError(f"init_actor_from: the environment's action box is not policy {pol.name!r}'s: its actions "
+                         "would mean other terms (give the environment the card's action_scale)")
+    linear = [m for m in agent.actor.modules() if isinstance(m, nn.Linear)]
+    shapes = [tuple(m.weight.shape) for m in linear]
+    if shapes != [W.shape for W, _ in pol.layers]:
+        raise ValueError(f"init_actor_from: policy {pol.name!r}'s layers {[W.shape for W, _ in pol.layers]} do not "
+                         f"fit the actor {shapes} (actor_hidden and the observation must be the policy's)")
+    with torch.no_grad():
+        for m, (W, b) in zip(linear, pol.layers):
+            m.weight.copy_(torch.as_tensor(W, dtype=m.weight.dtype))
+            m.bias.copy_(torch.as_tensor(b, dtype=m.bias.dtype))
+    agent.set_obs_normalization(pol.obs_mean, pol.obs_std)
+    agent.actor_target.load_state_dict(agent.actor.state_dict())
+    agent._np_layers = None
+
+
 def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
           resume: str | os.PathLike[str] | None = None, total_steps: int | None = None,
           on_eval: Callable[[int, DDPGAgent], Any] | None = None) -> TrainResult:
@@ -439,6 +470,8 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
             net_state.setdefault("obs_std", torch.ones(obs_dim))
             getattr(agent, name).load_state_dict(net_state)
         agent._np_layers = None
+    if cfg.init_actor_from and ckpt is None:
+        _start_actor_from_policy(agent, cfg.init_actor_from, env)
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim)  # np.zeros: pages are committed lazily
     noise = make_noise(cfg, scale)
     rng = np.random.default_rng(cfg.seed)
@@ -547,7 +580,7 @@ def train(config: DDPGConfig, out_dir: str | os.PathLike[str] | None = None,
             ep_len += 1
             step += 1
 
-            if step == max(cfg.learning_starts, 1) and cfg.normalize_obs and not cfg.init_from:
+            if step == max(cfg.learning_starts, 1) and cfg.normalize_obs and not (cfg.init_from or cfg.init_actor_from):
                 n = len(buffer)
                 mean = buffer.obs[:n].mean(axis=0)
                 std = np.maximum(buffer.obs[:n].std(axis=0), 1e-2)

@@ -492,3 +492,29 @@ def test_a_diverged_or_edited_checkpoint_is_refused_and_divergence_is_an_error(t
             load_checkpoint(path)
         assert main(["evaluate", str(path), "--episodes", "1"]) == 2
     assert good["step"] == 200
+
+
+def test_a_run_started_from_a_policy_acts_as_the_policy_until_it_learns():
+    """init_actor_from: the actor and its target start as a shipped policy's actor (its observation normalization
+    kept, not recomputed), the critic fresh; a run that has not updated yet acts as the policy. An environment whose
+    action box is not the policy's, an actor of other layers, a policy that does not load and init_from beside it
+    are refused."""
+    from rl.ddpg_config import DDPGConfig
+    from rl.policy import load_policy
+
+    pol = load_policy("scale3")
+    kw = dict(pol.env_kwargs, episode="step")  # the card's action box
+    base = dict(env_id="RabbitIO-v0", total_steps=2, learning_starts=1_000, warmup_random=False,
+                normalize_obs=True, eval_every=1_000, eval_episodes=1, progress=False, init_actor_from="scale3")
+    res = train(DDPGConfig(env_kwargs=kw, **base))
+    assert res.steps == 2
+    obs = pol.obs_mean + pol.obs_std * np.random.default_rng(0).normal(size=(8, pol.obs_mean.size))
+    np.testing.assert_allclose(res.agent.act(obs), pol.act(obs), atol=2e-6)
+    np.testing.assert_allclose(res.agent.actor_target.obs_mean.numpy(), pol.obs_mean, rtol=1e-6)
+    for cfg_kw, match in ((dict(env_kwargs=dict(kw, action_scale=[1.0] * 20)), "action box"),
+                          (dict(env_kwargs=kw, actor_hidden=(64, 64)), "do not fit"),
+                          (dict(env_kwargs=kw, init_actor_from="no-such-policy"), "no-such-policy")):
+        with pytest.raises(ValueError, match=match):
+            train(DDPGConfig(**{**base, **cfg_kw}))
+    with pytest.raises(ValueError, match="give one"):
+        DDPGConfig(**{**base, "init_from": "a.pt"}, env_kwargs=kw)
