@@ -59,14 +59,14 @@ def goals_met_count(measures: dict) -> int:
     from .quality import GOALS, QP_GOALS
 
     m = measures or {}
+    if "rms_y_ratio_oracle" in m:  # a model for the CLF-QP (on a family: its largest ratio over the plants)
+        v = m["rms_y_ratio_oracle"]
+        return int(v is not None and v <= QP_GOALS["rms_y_ratio_oracle"])
     if "oracle_plants" in m or "peak_torque_ratio_oracle_max" in m:  # a family's (before oracle_plants was kept too)
         pairs = (("loss_ratio_exact", FAMILY_GOALS["loss_ratio_exact"]),
                  ("peak_torque_ratio_oracle_max", FAMILY_GOALS["peak_torque_ratio_oracle"]),
                  ("saturated_fraction", FAMILY_GOALS["saturated_fraction"]))
         return sum(m.get(k) is not None and m[k] <= bound for k, bound in pairs)
-    if "rms_y_ratio_oracle" in m:
-        v = m["rms_y_ratio_oracle"]
-        return int(v is not None and v <= QP_GOALS["rms_y_ratio_oracle"])
     keys = ("loss_ratio_exact", "saturated_fraction", "mean_torque_ratio_oracle", "peak_torque_ratio_oracle",
             "added_torque_rel_error")
     return sum(k in m and (m[k] is None or m[k] <= GOALS[k]) for k in keys)
@@ -119,7 +119,10 @@ def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references:
     the median and largest peak torque against the oracle's, the mean saturation; ``core_goals_met`` when
     every plant walks its 20 steps and the three goals hold. As the goals, every measure is taken on the
     validation plants where the oracle walks its 20 steps from x+ (``oracle_plants`` of them; a plant it falls on
-    has no reference torque); ``per_plant`` lists every plant, ``counted`` those."""
+    has no reference torque); ``per_plant`` lists every plant, ``counted`` those. A correction read as the CLF-QP's
+    model (``law`` not ``io``) is judged by its goal instead: ``rms_y_ratio_oracle`` is the largest of its plants'
+    RMS ||y|| against the CLF-QP on each plant's model (None if one of them fell), ``core_goals_met`` when every
+    plant walks and that largest ratio is at most :data:`rl.quality.QP_GOALS`'s."""
     import numpy as np
 
     from rabbit_hzd.plant import parse_plant
@@ -159,6 +162,15 @@ def family_measures(hold: Callable, act: Callable, env_kwargs: dict, references:
                                  and out["saturated_fraction"] is not None
                                  and out["saturated_fraction"] <= g["saturated_fraction"])
     out["core_goals_met_plants"] = sum(p["core_goals_met"] for p in per)
+    if env_kwargs.get("law", "io") != "io":  # a model for the CLF-QP: its goal on every plant (issue 42, item 6)
+        from .quality import QP_GOALS
+
+        qp = [p["rms_y_ratio_oracle"] for p in per]
+        out["rms_y_ratio_oracle"] = float(max(qp)) if qp and all(r is not None for r in qp) else None
+        out["rms_y_ratio_oracle_median"] = (float(np.median([r for r in qp if r is not None]))
+                                            if any(r is not None for r in qp) else None)
+        out["core_goals_met"] = bool(per and walked and out["rms_y_ratio_oracle"] is not None
+                                     and out["rms_y_ratio_oracle"] <= QP_GOALS["rms_y_ratio_oracle"])
     rigid_of = {id(p): r for p, r in zip(per, rigid)}
     out["per_plant"] = [{"plant": kw_p.get("plant"), "scale": kw_p["scale"], "walk_20": p["walk"]["steps"],
                          "oracle_walk_20": p["oracle_walk_steps"], "counted": id(p) in rigid_of,

@@ -98,7 +98,13 @@ def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS
     from .rabbit_env import NX
 
     env = _walk_env(env_kwargs, max_steps)
-    ctl = named_controller("oracle", epsilon=env.epsilon, a=env.a, torque_limit=env_kwargs.get("torque_limit"))
+    lim = env_kwargs.get("torque_limit")
+    if lim is not None:  # the environment's resolved limit is one per joint; the oracle's is one for all
+        per_joint = np.broadcast_to(np.asarray(lim, float), (4,))
+        if not np.all(per_joint == per_joint[0]):
+            raise ValueError(f"oracle_walks: the oracle takes one torque limit for the four joints, got {lim!r}")
+        lim = float(per_joint[0])
+    ctl = named_controller("oracle", epsilon=env.epsilon, a=env.a, torque_limit=lim)
     out = []
     for k in range(n_perturbed + 1):
         obs = _reset_start(env, k)

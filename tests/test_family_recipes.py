@@ -137,6 +137,46 @@ def test_the_family_measures_are_taken_where_the_oracle_walks(monkeypatch):
     assert [p["counted"] for p in m["per_plant"]] == [p["plant"] != fallen for p in settings]
 
 
+def test_a_qp_model_on_a_family_is_selected_by_its_worst_tracking_ratio(monkeypatch):
+    """A correction read as the CLF-QP's model on a family (recipe scale3-qp155cq-range, issue 42 item 6) is judged
+    by its goal on every validation plant: the largest RMS ||y|| ratio against the CLF-QP on the plant's model,
+    ``core_goals_met`` only when every plant is within 1.5, ranked by that largest ratio; an IO family keeps its
+    goals. The walking evaluation's oracle takes the family's torque limit (one number for the four joints)."""
+    import rl.quality as quality
+    import rl.selection as recipes
+    from rl.recipes import EXPERIMENTS
+
+    rec = EXPERIMENTS["scale3-qp155cq-range"]
+    kw = rec.env_kwargs()
+    assert kw["law"] == "clf-qp-contact" and rec.ddpg.init_actor_from == "scale3-qp155cq"
+    settings = recipes.validation_settings(kw)
+    ratios = dict(zip((p["plant"] or str(p["scale"]) for p in settings), (1.2, 1.4, 1.1, 1.3)))
+
+    def fake(hold, act, kw_p, references=None):
+        r = ratios[kw_p["plant"] or str(kw_p["scale"])]
+        return {"walk": {"steps": 20, "of": 20}, "oracle_walk_steps": 20, "loss_ratio_exact": None,
+                "peak_torque_ratio_oracle": 1.0, "mean_torque_ratio_oracle": 1.0, "added_torque_rel_error": None,
+                "saturated_fraction": 0.0, "core_goals_met": r <= 1.5, "rms_y_ratio_oracle": r}
+
+    monkeypatch.setattr(quality, "core_measures", fake)
+    m = recipes.family_measures(None, None, kw, {})
+    assert m["rms_y_ratio_oracle"] == 1.4 and m["rms_y_ratio_oracle_median"] == 1.25 and m["core_goals_met"]
+    assert recipes.goals_met_count(m) == 1
+    ratios[next(iter(ratios))] = 1.6  # one plant over the goal: the family misses it
+    worse = recipes.family_measures(None, None, kw, {})
+    assert worse["rms_y_ratio_oracle"] == 1.6 and not worse["core_goals_met"] and recipes.goals_met_count(worse) == 0
+    ev = {"success": True, "loss": 1.0}
+    assert recipes.selection_key(dict(ev, measures=m)) > recipes.selection_key(dict(ev, measures=worse))
+    io = recipes.family_measures(None, None, dict(kw, law="io"), {})
+    assert "rms_y_ratio_oracle" not in io  # an IO family's goals are the family goals
+    from rl.walk_eval import oracle_walks
+
+    walk_kw = dict(kw, plant_seed=recipes.VALIDATION_SEED, v_noise=0.0, torque_limit=[155.0] * 4)
+    assert len(oracle_walks(walk_kw, 0, 1)) == 1  # a resolved per-joint limit is the oracle's one limit
+    with pytest.raises(ValueError, match="one torque limit"):
+        oracle_walks(dict(walk_kw, torque_limit=[155.0, 150.0, 155.0, 155.0]), 0, 1)
+
+
 def test_the_family_robust_runs_walk_every_validation_start_on_the_robust_gait():
     """Recipe ``family-robust`` (issue 42: ``family`` on ``family_trajectory1``), 3 seeds
     (docs/rl_runs/family/family-robust): each run's ranking picks the checkpoint it recorded, a walker of all five
