@@ -138,17 +138,18 @@ def test_the_family_measures_are_taken_where_the_oracle_walks(monkeypatch):
 
 
 def test_a_qp_model_on_a_family_is_selected_by_its_worst_tracking_ratio(monkeypatch):
-    """A correction read as the CLF-QP's model on a family (recipe scale3-qp155cq-range, issue 42 item 6) is judged
-    by its goal on every validation plant: the largest RMS ||y|| ratio against the CLF-QP on the plant's model,
-    ``core_goals_met`` only when every plant is within 1.5, ranked by that largest ratio; an IO family keeps its
-    goals. The walking evaluation's oracle takes the family's torque limit (one number for the four joints)."""
+    """A correction read as the CLF-QP's model on a family (issue 42 item 6: scale3-qp155cq's setting on uniform
+    scales 2 to 3.5) is judged by its goal on every validation plant: the largest RMS ||y|| ratio against the
+    CLF-QP on the plant's model, ``core_goals_met`` only when every plant is within 1.5, ranked by that largest
+    ratio; an IO family keeps its goals. The walking evaluation's oracle takes the family's torque limit (one
+    number for the four joints)."""
     import rl.quality as quality
     import rl.selection as recipes
-    from rl.recipes import EXPERIMENTS
+    from rl.policy import load_policy
 
-    rec = EXPERIMENTS["scale3-qp155cq-range"]
-    kw = rec.env_kwargs()
-    assert kw["law"] == "clf-qp-contact" and rec.ddpg.init_actor_from == "scale3-qp155cq"
+    card = load_policy("scale3-qp155cq").env_kwargs
+    kw = dict({k: v for k, v in card.items() if k != "scale"}, plant_family="scale=2:3.5")
+    assert kw["law"] == "clf-qp-contact"
     settings = recipes.validation_settings(kw)
     ratios = dict(zip((p["plant"] or str(p["scale"]) for p in settings), (1.2, 1.4, 1.1, 1.3)))
 
@@ -171,7 +172,7 @@ def test_a_qp_model_on_a_family_is_selected_by_its_worst_tracking_ratio(monkeypa
     assert "rms_y_ratio_oracle" not in io  # an IO family's goals are the family goals
     from rl.walk_eval import oracle_walks
 
-    walk_kw = dict(kw, plant_seed=recipes.VALIDATION_SEED, v_noise=0.0, torque_limit=[155.0] * 4)
+    walk_kw = dict(kw, plant_seed=recipes.VALIDATION_SEED, v_noise=0.0, torque_limit=[155.0] * 4, loss_scale=None)
     assert len(oracle_walks(walk_kw, 0, 1)) == 1  # a resolved per-joint limit is the oracle's one limit
     with pytest.raises(ValueError, match="one torque limit"):
         oracle_walks(dict(walk_kw, torque_limit=[155.0, 150.0, 155.0, 155.0]), 0, 1)
