@@ -593,6 +593,18 @@ def _train(args: argparse.Namespace) -> int:
                          "that run's. Resume into the checkpoint's own directory or an empty --out")
     if out_path.is_dir() and any(out_path.iterdir()) and not args.force and not resuming_here:
         return _fail(f"--out {out} is not empty: pass --force to overwrite it, or another --out")
+    if config.init_actor_from and not resuming_here:  # refused before anything is written
+        from .train import actor_start_refusal, make_env
+
+        try:
+            probe = make_env(config.env_id, **config.env_kwargs)
+        except Exception:  # noqa: BLE001 - the environment's own refusal is reported below, in one line
+            probe = None
+        if probe is not None:
+            _, why = actor_start_refusal(config.init_actor_from, probe)
+            probe.close()
+            if why:
+                return _fail(f"--init-actor-from: {why}")
     try:
         out_path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

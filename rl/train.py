@@ -380,23 +380,41 @@ def _tensorboard_writer(log_dir: Path) -> Any:
     return SummaryWriter(str(log_dir))
 
 
-def _start_actor_from_policy(agent: DDPGAgent, policy: str, env: Any) -> None:
-    """The actor and its target of ``agent`` from a policy's layers, the networks' observation normalization from
-    its (``DDPGConfig.init_actor_from``); the critic keeps its fresh start. Refused (ValueError) unless the policy's
-    layers fit the actor and, on an environment with an action box, the box is the policy's."""
-    from torch import nn
-
+def actor_start_refusal(policy: str, env: Any) -> tuple[Any, str]:
+    """``(policy, "")`` when the policy ``policy`` (a shipped name or a ``.pt`` with its card) can start the actor of
+    a run on ``env`` (``DDPGConfig.init_actor_from``), else ``(None, a one-line reason)``: the policy must load, the
+    environment's action box must be its, and so must the law, the action map and the base its actions are read
+    in (on an environment that resolves its arguments, RabbitIO-v0)."""
     from .policy import PolicyError, load_policy
 
     try:
         pol = load_policy(policy)
     except PolicyError as exc:
-        raise ValueError(f"init_actor_from: {exc}") from None
+        return None, str(exc)
     box = getattr(env.unwrapped, "action_scale", None)
     if box is not None and (np.shape(box) != np.shape(pol.action_scale)
                             or not np.allclose(box, pol.action_scale, rtol=1e-12, atol=0.0)):
-        raise ValueError(f"init_actor_from: the environment's action box is not policy {pol.name!r}'s: its actions "
-                         "would mean other terms (give the environment the card's action_scale)")
+        return None, (f"the environment's action box is not policy {pol.name!r}'s: its actions would mean other "
+                      "terms (give the environment the card's action_scale)")
+    resolved = getattr(env.unwrapped, "resolved_kwargs", None)
+    if callable(resolved):
+        have, card = resolved(), pol.env_kwargs
+        for key, default in (("law", "io"), ("action_map", "alpha_beta"), ("base", "io")):
+            if card.get(key, default) != have.get(key, default):
+                return None, (f"policy {pol.name!r} acts in {key} {card.get(key, default)!r}, the environment in "
+                              f"{have.get(key, default)!r}: its actions would be read otherwise")
+    return pol, ""
+
+
+def _start_actor_from_policy(agent: DDPGAgent, policy: str, env: Any) -> None:
+    """The actor and its target of ``agent`` from a policy's layers, the networks' observation normalization from
+    its (``DDPGConfig.init_actor_from``); the critic keeps its fresh start. Refused (ValueError) unless
+    :func:`actor_start_refusal` accepts the policy and its layers fit the actor."""
+    from torch import nn
+
+    pol, why = actor_start_refusal(policy, env)
+    if pol is None:
+        raise ValueError(f"init_actor_from: {why}")
     linear = [m for m in agent.actor.modules() if isinstance(m, nn.Linear)]
     shapes = [tuple(m.weight.shape) for m in linear]
     if shapes != [W.shape for W, _ in pol.layers]:

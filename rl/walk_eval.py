@@ -87,7 +87,9 @@ def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS
     """Steps the oracle walks (of ``max_steps``) from the starts of :func:`walk_score`.
 
     The oracle is the IO controller on the plant's own rigid-body model (``named_controller("oracle")``),
-    the reference of issue 27's family goals ("on the plants where the oracle walks"). Each start is the
+    the reference of issue 27's family goals ("on the plants where the oracle walks"); for a correction read as
+    the CLF-QP's model (``law`` ``clf-qp`` or ``clf-qp-contact``) it is the CLF-QP of that law on the plant's model,
+    the reference of its tracking goal (:func:`rl.quality.core_measures`). Each start is the
     one :func:`walk_score` walks with the same ``env_kwargs``: the same reset seeds, so on a plant family
     the same plant of the environment's stream and the same perturbed state. Every start is walked (the
     list has ``n_perturbed + 1`` entries), so that a policy's starts can be matched to the oracle's.
@@ -104,7 +106,9 @@ def oracle_walks(env_kwargs: dict, n_perturbed: int, max_steps: int = WALK_STEPS
         if not np.all(per_joint == per_joint[0]):
             raise ValueError(f"oracle_walks: the oracle takes one torque limit for the four joints, got {lim!r}")
         lim = float(per_joint[0])
-    ctl = named_controller("oracle", epsilon=env.epsilon, a=env.a, torque_limit=lim)
+    law = env_kwargs.get("law", "io")  # a CLF-QP model's reference: the CLF-QP of its law on the plant's model
+    ref = {"io": "oracle", "clf-qp": "clf-qp-oracle", "clf-qp-contact": "clf-qp-oracle-contact"}[law]
+    ctl = named_controller(ref, epsilon=env.epsilon, a=env.a, torque_limit=lim)
     out = []
     for k in range(n_perturbed + 1):
         obs = _reset_start(env, k)

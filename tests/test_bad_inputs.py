@@ -286,6 +286,12 @@ ROWS: list[tuple[str, Callable[[Path], int], int, str, list]] = [
     ("train-init-from-pickle", lambda t: (_pickle_payload(t / "evil.pt"),
                                           _rl("train", "--env", "Pendulum-v1", "--init-from", str(t / "evil.pt"),
                                               "--steps", "10", "--out", str(t / "r")))[-1], 2, "--init-from", []),
+    ("train-init-actor-from-unknown", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0",
+                                                   "--init-actor-from", "no-such-policy", "--steps", "10", "--out",
+                                                   str(t / "r")), 2, "--init-actor-from", []),
+    ("train-init-actor-from-other-box", lambda t: _rl("train", "--no-recipe", "--env", "RabbitIO-v0", "--env-kwargs",
+                                                     '{"scale": 1.5}', "--init-actor-from", "scale3", "--steps", "10",
+                                                     "--out", str(t / "r")), 2, "action box", []),
     ("evaluate-seed-negative", lambda t: (
         _rl("train", "--env", "Pendulum-v1", "--steps", "40", "--learning-starts", "20", "--eval-every", "0",
             "--eval-episodes", "1", "--no-progress", "--out", str(t / "p")),

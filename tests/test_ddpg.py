@@ -504,14 +504,17 @@ def test_a_run_started_from_a_policy_acts_as_the_policy_until_it_learns():
 
     pol = load_policy("scale3")
     kw = dict(pol.env_kwargs, episode="step")  # the card's action box
-    base = dict(env_id="RabbitIO-v0", total_steps=2, learning_starts=1_000, warmup_random=False,
+    # learning_starts = total_steps: the step at which a run would set its observation normalization is reached
+    base = dict(env_id="RabbitIO-v0", total_steps=2, learning_starts=2, warmup_random=False,
                 normalize_obs=True, eval_every=1_000, eval_episodes=1, progress=False, init_actor_from="scale3")
     res = train(DDPGConfig(env_kwargs=kw, **base))
     assert res.steps == 2
     obs = pol.obs_mean + pol.obs_std * np.random.default_rng(0).normal(size=(8, pol.obs_mean.size))
-    np.testing.assert_allclose(res.agent.act(obs), pol.act(obs), atol=2e-6)
-    np.testing.assert_allclose(res.agent.actor_target.obs_mean.numpy(), pol.obs_mean, rtol=1e-6)
+    np.testing.assert_allclose(res.agent.act(obs), pol.act(obs), atol=1e-5)  # float32 actor against float64
+    for net in (res.agent.actor, res.agent.critic, res.agent.actor_target, res.agent.critic_target):
+        np.testing.assert_allclose(net.obs_mean.numpy(), pol.obs_mean, rtol=1e-6)  # kept, not recomputed
     for cfg_kw, match in ((dict(env_kwargs=dict(kw, action_scale=[1.0] * 20)), "action box"),
+                          (dict(env_kwargs=dict(kw, law="clf-qp")), "acts in law"),
                           (dict(env_kwargs=kw, actor_hidden=(64, 64)), "do not fit"),
                           (dict(env_kwargs=kw, init_actor_from="no-such-policy"), "no-such-policy")):
         with pytest.raises(ValueError, match=match):

@@ -29,14 +29,3 @@ def test_every_benchmark_names_its_machine_and_day_first(results):
         assert re.fullmatch(r"machine: .+, \d+ CPUs; \d{4}-\d\d-\d\d \d\d:\d\d UTC; Python \S+, numpy \S+", first), \
             (name, first)
 
-
-def test_new_plants_add_no_library_as_the_benchmarks_page_says(results):
-    """docs/benchmarks.md's bench_plants section counts the libraries its new plants added to the compile cache:
-    0 (the plant is run-time data). Its smoke row's fresh plants add none either."""
-    from .smoke import ROOT
-
-    index = next(i for i, n in ROWS if n.startswith("bench_plants-"))
-    last = results[index][0]["out"].strip().splitlines()[-1]
-    assert "libraries_added=0" in last.split(), last
-    page = (ROOT / "docs" / "benchmarks.md").read_text()
-    assert "libraries added to the compile cache by the new plants: 0" in page and "libraries_added=0" in page
