@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 from rabbit_hzd.clf_qp import QP_SOLVERS, ClfQp, ClfQpSettings  # noqa: E402
 from rabbit_hzd.controllers import named_controller
@@ -164,11 +164,6 @@ def walking(gait, steps: int, repeat: int, python: bool = True) -> dict:
     return out
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
 
 
 def main(argv=None) -> int:
@@ -178,7 +173,7 @@ def main(argv=None) -> int:
     ap.add_argument("--states", type=int, default=None, help="the solver table's first N states (default all 868)")
     ap.add_argument("--no-exact", action="store_true", help="skip the 30-digit reference solutions (mpmath)")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     if not (1 <= args.repeat <= 100 and 1 <= args.steps <= 100_000 and (args.states is None or args.states >= 1)):
         print("error: --repeat 1 to 100, --steps 1 to 100000, --states at least 1", file=sys.stderr)
         return 2

@@ -32,6 +32,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 from rl.ddpg import DDPGAgent, DDPGConfig, ReplayBuffer  # noqa: E402
 from rl.testing import PlainDDPG  # noqa: E402
@@ -116,13 +118,6 @@ def _bench_sb3(batch: int, updates: int, repeats: int, n_fill: int) -> tuple[flo
     return t_update, t_act
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and print the table (see module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -133,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[64, 128, 256])
     parser.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
     args = parser.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     if 64 not in args.batches:
         args.batches = [64, *args.batches]
 

@@ -23,15 +23,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 from bezier_gaits.optimizer import GaitSpec, optimize_gait  # noqa: E402
-
-
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
 
 
 def main(argv=None) -> None:
@@ -46,7 +42,7 @@ def main(argv=None) -> None:
     ap.add_argument("--family-rounds", type=int, default=None, metavar="R",
                     help="its rounds of constraint generation (default: its own)")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     if not (1 <= args.repeat <= 100 and 1 <= args.processes <= 100 and 5 <= args.nodes <= 201):
         raise SystemExit("error: --repeat and --processes from 1 to 100, --nodes from 5 to 201")
     if args.family_plants is not None and not 0 <= args.family_plants <= 1000:

@@ -35,6 +35,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
+
 ROOT = Path(__file__).resolve().parents[1]
 FAMILY = ("scale=1:4,torso_scale=0.7:1.3,femur_scale=0.7:1.3,tibia_scale=0.7:1.3,torso_com_shift=-0.05:0.05,"
           "payload_mass=0:5,joint_damping=0:2,actuator_lag=0|0.005")
@@ -76,13 +79,6 @@ def run_child(plants, env: dict, tree: Path = ROOT) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--plants", type=int, default=50, help="new plants per repeat (each with io and oracle)")
@@ -91,7 +87,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-tree", type=Path, help="an older checkout to time on the same plants")
     ap.add_argument("--baseline-plants", type=int, default=3, help="new plants on the baseline tree")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     sys.path.insert(0, str(ROOT))
     from rabbit_hzd.plant import parse_plant_family
 

@@ -40,8 +40,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import gymnasium as gym  # noqa: E402
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 import rl  # noqa: E402,F401
 from rl.rabbit_env import DEFAULT_AGENT_PERIOD, RabbitIOEnv  # noqa: E402
@@ -198,13 +199,6 @@ def bench_training(steps: int, batch: int) -> tuple[float, float, float]:
     return steps / wall, wall, upd
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -213,7 +207,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=int, default=256)
     ap.add_argument("--num-envs", type=int, default=16, help="sub-environments of the vector env (default 16)")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     rows = {}
     for period in (DEFAULT_AGENT_PERIOD, 2e-3):
         rows[period] = bench_period(period, args.periods, args.repeats)

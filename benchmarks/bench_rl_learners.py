@@ -35,6 +35,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 ALGOS = ("DDPG", "TD3", "SAC")
 
@@ -131,13 +133,6 @@ def _steps_to_walker(r: dict) -> int:
     return r["first_walker"]["step"] if r["first_walker"] else r["steps"] + 1
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--setting", default="scale3", choices=("scale1.5", "scale3", "sat45"))
@@ -148,7 +143,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/bench_rl_learners")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     from rl.seeds import MAX_SEEDS
 
     problems = [msg for bad, msg in (

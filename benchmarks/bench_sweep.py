@@ -30,6 +30,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 from rabbit_lab import sweep  # noqa: E402
 
@@ -43,20 +45,13 @@ def _strip(rows):
     return sorted(tuple((k, repr(r[k])) for k in sweep.ROW_FIELDS if k != "wall_seconds") for r in rows)
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=1, help="timings per configuration (median)")
     ap.add_argument("--no-ray", action="store_true", help="skip Ray")
     ap.add_argument("--steps", type=int, default=50, help="steps per run (default 50; fewer for a smoke test)")
     args = ap.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     tasks = grid(args.steps)
     assert len(tasks) == 48, len(tasks)
     cores = os.cpu_count() or 1

@@ -29,6 +29,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import machine_line  # noqa: E402  (benchmarks/ is not a package)
 
 __all__ = ["TASKS", "run_ours", "run_sb3", "main"]
 
@@ -128,13 +130,6 @@ def update_doc(marker: str, text: str, doc: Path = DOC) -> None:
     doc.write_text(content)
 
 
-def _machine_line() -> str:
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _timing import machine_line
-
-    return machine_line()
-
-
 def main(argv: list[str] | None = None) -> None:
     """Command line entry point (see module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -148,7 +143,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--doc-only", action="store_true",
                         help="do not train: rebuild the table from the JSON of an earlier run")
     args = parser.parse_args(argv)
-    print(_machine_line(), flush=True)
+    print(machine_line(), flush=True)
     if args.steps is not None and not 2 <= args.steps <= 10_000_000:
         sys.exit(f"error: --steps {args.steps}: give a budget from 2 to 10000000")
     out = Path(args.out)

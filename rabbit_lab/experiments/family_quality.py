@@ -77,6 +77,8 @@ def _pct(v) -> str:
 
 def table(page: Page, q: dict[str, Any]) -> None:
     """One row per controller: walk rates and the 20-step measures."""
+    from rl.family_quality import summarize
+
     causes = q.get("fall_causes") if all("stops" in c for r in q["rows"] for c in r["controllers"].values()) else None
     cols = ["controller", "walk rate", "where the oracle walks", "loss / exact (median, p90)",
             "peak / oracle (median, p90)", "saturated"] + (["falls by their first stop reason"] if causes else [])
@@ -105,7 +107,8 @@ def table(page: Page, q: dict[str, Any]) -> None:
     for ref in refs:
         name = ref.replace("_", "-")
         t.row([name + what.get(ref, " (nominal model)"),
-               _pct(q.get(f"{ref}_walk_rate")), _pct(summarize_where(q, name)) if ref == "gait_oracle" else ""]
+               _pct(q.get(f"{ref}_walk_rate")),
+               _pct(summarize(q["rows"], name)["walk_rate_where_oracle_walks"]) if ref == "gait_oracle" else ""]
               + (["", "", ""] + falls(name) if causes else []),
               {"name": ref, "walk_rate": q.get(f"{ref}_walk_rate"),
                **({"fall_causes": causes.get(name, {})} if causes else {})})
@@ -128,11 +131,6 @@ def table(page: Page, q: dict[str, Any]) -> None:
                     + (", its lag left out" if lagging else "") + ", so it is that plant's optimum on the orbit, "
                     "not a ceiling on what a controller can walk from other starts.")
 
-
-def summarize_where(q: dict[str, Any], name: str) -> float | None:
-    """The walk rate of controller ``name`` over the plants where the oracle walks (from the rows)."""
-    where = [r["controllers"][name]["walks"] for r in q["rows"] if r["controllers"]["oracle"]["walks"]]
-    return sum(where) / len(where) if where else None
 
 
 def counted(q: dict[str, Any]) -> dict[str, int]:
