@@ -48,6 +48,7 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
         # bench_simulator.py and bench_walking.py run (--quick) inside this one: it prints their last lines
         ("scripts/benchmark_counts.py", ["--docs", str(docs), "--quick"], "wrote"),
         ("scripts/benchmark_counts.py", ["--docs", str(docs), "--render"], "wrote"),
+        ("scripts/benchmark_counts.py", ["--docs", str(docs), "--entry", "mujoco", "--quick"], "mujoco_ratio="),
         ("scripts/baseline_experiments.py", ["--docs", str(t / "fresh"), "--steps", "1", "--quick"], "wrote"),
         ("scripts/behaviour_check.py", ["record", "--quick", "--out", str(t / "b.json")], "1 walks"),
         ("scripts/behaviour_check.py", ["compare", str(ROOT / "docs" / "behaviour" / "after_issue30.json"),

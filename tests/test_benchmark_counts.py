@@ -58,14 +58,109 @@ def stored() -> dict:
     return data
 
 
-def test_the_pages_blocks_are_the_stored_outputs(stored):
+def _script():
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import benchmark_counts
     finally:
         sys.path.remove(str(ROOT / "scripts"))
+    return benchmark_counts
+
+
+def test_the_pages_blocks_are_the_stored_outputs(stored):
+    bc = _script()
     page = PAGE.read_text()
-    assert benchmark_counts.render(page, stored) == page
+    learners = json.loads((ROOT / "docs" / bc.LEARNERS_JSON).read_text())
+    assert bc.render(page, {**stored, "learners": learners}) == page
+
+
+def _pieces(run: dict) -> list[str]:
+    """What the page shows of a stored run: its fenced block, or each of its markdown tables."""
+    if run["shown"] == "block":
+        return [f"```\n{run['output']}```\n"]
+    import re
+
+    return re.findall(r"(?:^\|.*\n)+", run["output"], re.M)
+
+
+def test_every_block_table_and_quoted_last_line_of_the_page_is_a_stored_run():
+    """Issue 45, item 2: each section's code blocks and markdown tables are stored runs' outputs (each shown once, in
+    the stored order), every last line its prose quotes (in backticks, or an indented line) is a stored run's or a
+    quoted one's, and every stored run names its date, CPU and source, its date on its machine line where it has one."""
+    import re
+
+    bc = _script()
+    stored = json.loads(COUNTS.read_text())
+    page = PAGE.read_text()
+    assert set(stored["sections"]) == set(bc.SECTIONS)
+    learners = bc.learners_table(json.loads((ROOT / "docs" / bc.LEARNERS_JSON).read_text()))
+    for entry, data in stored["sections"].items():
+        s, e = bc.section_span(page, entry)
+        body = page[s:e]
+        pieces = [p for r in data["runs"] for p in _pieces(r)]
+        assert data["runs"] or entry == "rl_learners", entry
+        for r in data["runs"]:
+            assert {"date", "cpu", "source", "shown", "output"} <= set(r) and r["shown"] in ("block", "tables"), entry
+            first = r["output"].splitlines()[0]
+            if first.startswith("machine: "):
+                assert bc.machine_of(r["output"]) == (r["cpu"], r["date"]), entry
+        at = [body.index(p) for p in pieces]
+        assert at == sorted(at) and all(body.count(p) == 1 for p in pieces), entry
+        rest = body
+        for p in pieces + ([learners] if entry == "rl_learners" else []):
+            rest = rest.replace(p, "")
+        assert "```" not in rest, (entry, "a code block no stored run printed")
+        assert not re.search(r"^\|", rest, re.M), (entry, "a table no stored run printed")
+        lines = {ln for r in data["runs"] for ln in bc.run_last_lines(r)} | {q["line"] for q in data["quoted"]}
+        quoted = [" ".join(m.split()) for m in re.findall(r"`([^`]+)`", rest) if bc.is_last_line(m)]
+        quoted += [m.strip() for m in re.findall(r"^    (\S.*)$", rest, re.M) if bc.is_last_line(m)]
+        for line in quoted:
+            assert line in lines, (entry, line)
+        for q in data["quoted"]:  # and every stored quote is on the page
+            assert q["line"] in quoted and {"date", "note"} <= set(q), (entry, q["line"])
+
+
+def test_each_sections_summary_is_its_runs_ranges():
+    """Each section ends in its run summary: the dates of its stored runs and the range of each of its ratios over
+    them, rendered from the JSON (the runs' last lines), so a ratio's band on the page is what was measured."""
+    bc = _script()
+    stored = json.loads(COUNTS.read_text())
+    page = PAGE.read_text()
+    for entry, data in stored["sections"].items():
+        s, e = bc.section_span(page, entry)
+        text = bc.summary(entry, data)
+        assert text in page[s:e], entry
+        values = [bc.last_line_values(ln) for r in data["runs"] for ln in bc.run_last_lines(r)]
+        values += [bc.last_line_values(q["line"]) for q in data["quoted"] if "command" not in q]
+        for key in bc.SECTIONS[entry][3]:
+            got = [v[key] for v in values if key in v]
+            assert got, (entry, key)
+            lo, hi = min(got), max(got)
+            want = f"`{key}` {lo:g}-{hi:g} ({len(got)} runs)" if lo != hi else f"`{key}` {lo:g} ("
+            assert want in text, (entry, key)
+
+
+def test_a_run_added_to_a_section_is_stored_and_shown_before_its_summary(tmp_path):
+    """``--entry NAME``'s bookkeeping (:func:`add_run`): the new run is the section's last, its block comes after the
+    stored ones and before the summary, which counts it; a run without its machine line is refused."""
+    bc = _script()
+    stored = json.loads(COUNTS.read_text())
+    page = PAGE.read_text()
+    out = ("machine: Test CPU, 4 CPUs; 2031-01-02 10:00 UTC; Python 3.x, numpy 2.x\n"
+           "mujoco_ratio=9.5 mujoco_python_ratio=1\n")
+    ratios = [bc.last_line_values(ln)["mujoco_ratio"] for r in stored["sections"]["mujoco"]["runs"]
+              for ln in bc.run_last_lines(r)] + [bc.last_line_values(q["line"])["mujoco_ratio"]
+                                                  for q in stored["sections"]["mujoco"]["quoted"]]
+    new = bc.add_run(page, stored, "mujoco", out, "a test")
+    run = stored["sections"]["mujoco"]["runs"][-1]
+    assert (run["date"], run["cpu"], run["output"]) == ("2031-01-02", "Test CPU", out)
+    new = bc.render(new, stored)
+    s, e = bc.section_span(new, "mujoco")
+    body = new[s:e]
+    assert body.index("```\n" + out + "```") < body.index("<!-- runs:mujoco -->")
+    assert f"`mujoco_ratio` {min(ratios):g}-9.5 ({len(ratios) + 1} runs)" in body and "2026-12-25 to 2031-01-02" in body
+    with pytest.raises(SystemExit, match="machine line"):
+        bc.add_run(page, stored, "mujoco", "mujoco_ratio=1\n", "a test")
 
 
 def test_the_page_shows_every_stored_count(stored):

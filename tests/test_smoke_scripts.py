@@ -1,7 +1,7 @@
 """Every file of ``scripts/`` runs at a tiny size (the rows are in :mod:`tests.smoke`)."""
 import pytest
 
-from .smoke import GUARDED, _digest, _names, check_row, run_rows
+from .smoke import GUARDED, ROOT, _digest, _names, check_row, run_rows
 
 ROWS = _names("scripts/")
 
@@ -42,6 +42,21 @@ def test_the_benchmark_counts_script_ran_both_benchmarks_and_printed_their_last_
         assert first.startswith("machine: ") and "UTC; Python" in first, first
 
 
+def test_the_benchmark_counts_entry_row_stored_a_new_run_and_showed_it(results):
+    """benchmark_counts.py --entry mujoco --quick (its row) runs bench_mujoco.py at its smoke size and adds the run to
+    the section's stored runs and to the page, before the section's summary, which counts it."""
+    import json
+
+    index = next(i for i, n in ROWS if n.startswith("benchmark_counts-") and "mujoco_ratio=" in results[i][0]["out"])
+    _, row_dir = results[index]
+    before = json.loads((ROOT / "docs" / "benchmark_counts.json").read_text())["sections"]["mujoco"]["runs"]
+    runs = json.loads((row_dir / "docs" / "benchmark_counts.json").read_text())["sections"]["mujoco"]["runs"]
+    assert runs[:-1] == before and runs[-1]["source"].endswith("--entry mujoco --quick")
+    page = (row_dir / "docs" / "benchmarks.md").read_text()
+    assert "```\n" + runs[-1]["output"] + "```" in page
+    assert f"sections.mujoco`; `python scripts/benchmark_counts.py --entry mujoco` adds one): {len(runs) + 2}," in page
+
+
 RUN_ELSEWHERE = {
     "benchmarks/_timing.py": "a helper the benchmarks import",
     "benchmarks/bench_simulator.py": "run by scripts/benchmark_counts.py's row (--quick), its last line checked",
@@ -56,7 +71,7 @@ def test_every_benchmark_and_script_runs_somewhere():
     """Each file of benchmarks/ and scripts/ has a smoke row or is named here with where it runs."""
     from pathlib import Path
 
-    from .smoke import ROOT, _rows
+    from .smoke import _rows
 
     ran = {f for f, _, _ in _rows(Path("/x"))}
     files = {str(p.relative_to(ROOT)) for folder in ("benchmarks", "scripts") for p in (ROOT / folder).glob("*.py")}
@@ -66,7 +81,7 @@ def test_every_benchmark_and_script_runs_somewhere():
 def test_the_family_page_rebuilt_from_its_page_data_is_the_shipped_one(results):
     """family_quality_report.py --from-page (its row) rebuilds docs/family_quality.md from the page's own saved data,
     as the shipped page was made: every line is the shipped page's but the two that give this run's time."""
-    from .smoke import ROOT, _rows
+    from .smoke import _rows
 
     index = next(i for i, n in ROWS if n.startswith("family_quality_report-") and "--from-page" in _rows(ROOT)[i][1])
     _, row_dir = results[index]
