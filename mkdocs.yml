@@ -54,6 +54,7 @@ nav:
       - "The family policy on the robust gait": family_robust.md
       - "MuJoCo: the contact": mujoco_contact.md
       - "MuJoCo: sim to sim": sim_to_sim.md
+      - "The CLF-QP across plants": qp_range.md
       - Benchmarks: benchmarks.md
       - Bad inputs and faults: bad_inputs.md
   - API reference:

@@ -207,9 +207,9 @@ def analyze_gait(gait: Gait, config: WalkConfig | None = None, *, warmup_steps: 
     config = config or WalkConfig()
     config = replace(config, controller=resolve(config.controller)[0])
     if config.controller.adaptive is not None:
-        raise ValueError("the adaptive IO controller carries its estimate from step to step: its return map is not "
-                         "a function of the robot's state alone (analyze the IO controller, the oracle, a CLF-QP or "
-                         "an RL-enhanced one)")
+        raise ValueError(f"{config.controller.base_name} (an estimated model) carries its estimate from step to "
+                         "step: its return map is not a function of the robot's state alone (analyze the IO "
+                         "controller, the oracle, a CLF-QP or an RL-enhanced one)")
     loop = build_closed_loop(gait, replace(config, steps=max(warmup_steps, 1)))
     warm = loop.run(steps=warmup_steps, record=False)
     info = {"warmup_steps_completed": warm.steps_completed, "warmup_stop_reason": warm.stop_reason,

@@ -28,12 +28,14 @@ reads it back: ``parse(str(c)) == c``.  The grammar::
     base       := 'io' | 'oracle'
                 | 'clf-qp' ['-oracle'] ['-contact']
                 | 'adaptive-io' ['-damping' | '-inertial' ['-s' NUMBER]] ['-obs']
+                | 'adaptive-clf-qp' ['-damping'] ['-contact']      (the CLF-QP on the estimated mass scale)
                 | MODULE ':' ATTRIBUTE                      (a user's law)
     correction := 'rl:' POLICY                              (a shipped policy's name or a .pt path)
     option     := 'limit=' NUMBER | 'epsilon=' NUMBER | 'a=' NUMBER | 'loss=' ('output' | 'torque')
                 | 'period=' NUMBER                          (a user's plain-callable law)
                 | 'qp.' FIELD '=' VALUE                     (a ClfQpSettings field)
-                | 'est.' FIELD '=' VALUE                    (an AdaptiveSettings field)
+                | 'est.' FIELD '=' VALUE                    (an AdaptiveSettings field; the CLF-QP's
+                                                              estimator samples at qp.period)
 
 Options at their defaults are left out of a name; ``io@limit=45`` is the IO controller saturated at
 45 N m.  :data:`REGISTRY` maps every name of the package to a one-line description
@@ -376,14 +378,23 @@ class TorqueLimit:
 
 
 # -------------------------------------------------------------------------------------- composition
+def _estimated_model_rule(c: Controller) -> bool:
+    if not isinstance(c.model, EstimatedModel) or isinstance(c.law, IOLaw):
+        return True
+    e = c.model.settings
+    return (isinstance(c.law, QpLaw) and e.parameters == "scale" and not e.observe and e.initial_scale == 1.0
+            and abs(e.period - c.law.settings.period) <= 1e-12 and c.correction is None)
+
+
 def _qp_correction_rule(c: Controller) -> bool:
     return not (isinstance(c.law, QpLaw) and isinstance(c.correction, HeldCorrection)
                 and (not isinstance(c.model, NominalModel) or c.correction.v_offset or not c.law.settings.compiled))
 
 
 COMPOSITION_RULES: tuple[tuple[str, Callable[[Controller], bool]], ...] = (
-    ("an estimated model runs the IO law (the CLF-QP reads the nominal or the plant's model)",
-     lambda c: not (isinstance(c.model, EstimatedModel) and not isinstance(c.law, IOLaw))),
+    ("an estimated model runs the IO law, or the CLF-QP with the mass scale (and damping) estimated at the QP's "
+     "sample period (est.period = qp.period), from the model itself (initial scale 1), no observation and no "
+     "correction", _estimated_model_rule),
     ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams); a correction on it "
      "(u = u_user + alpha v + beta) takes no v_offset",
      lambda c: not (isinstance(c.law, UserLaw) and (not isinstance(c.model, NominalModel)
@@ -537,6 +548,9 @@ class Controller:
         if isinstance(model, PolicyBase):
             return ""
         if isinstance(law, QpLaw):
+            if isinstance(model, EstimatedModel):
+                return ("adaptive-clf-qp" + ("-damping" if model.settings.damping else "")
+                        + ("-contact" if law.settings.contact else ""))
             return ("clf-qp" + ("-oracle" if isinstance(model, PlantModel) else "")
                     + ("-contact" if law.settings.contact else ""))
         if isinstance(model, EstimatedModel):
@@ -611,8 +625,9 @@ def _options_of(c: Controller) -> list[str]:
         out.append(f"period={_fmt(law.period)}")
     if isinstance(law, QpLaw):
         out += _field_options("qp", law.settings, ClfQpSettings(), skip=("contact",))
-    if isinstance(c.model, EstimatedModel):
-        out += _field_options("est", c.model.settings, AdaptiveSettings(), skip=_EST_NAMED)
+    if isinstance(c.model, EstimatedModel):  # the CLF-QP's estimator samples at the QP's period (named by it)
+        skip = _EST_NAMED + (("period",) if isinstance(law, QpLaw) else ())
+        out += _field_options("est", c.model.settings, AdaptiveSettings(), skip=skip)
     return out
 
 
@@ -624,6 +639,7 @@ def _field_options(prefix: str, value: Any, default: Any, skip: tuple[str, ...])
 # ---------------------------------------------------------------------------------------------- parse
 _EST = re.compile(r"^adaptive-io(?P<kind>-damping|-inertial(?:-s(?P<s>[0-9.eE+-]+?))?)?(?P<obs>-obs)?$")
 _QP = re.compile(r"^clf-qp(?P<oracle>-oracle)?(?P<contact>-contact)?$")
+_AQP = re.compile(r"^adaptive-clf-qp(?P<damping>-damping)?(?P<contact>-contact)?$")
 
 
 def _parse_value(owner: str, key: str, text: str, default: Any) -> Any:
@@ -651,6 +667,10 @@ def _base(text: str, owner: str) -> tuple[Law, Model]:
     if m:
         return (QpLaw(ClfQpSettings(contact=bool(m["contact"]))),
                 PlantModel() if m["oracle"] else NominalModel())
+    m = _AQP.match(text)
+    if m:
+        qp = ClfQpSettings(contact=bool(m["contact"]))
+        return QpLaw(qp), EstimatedModel(AdaptiveSettings(period=qp.period, damping=bool(m["damping"])))
     m = _EST.match(text)
     if m:
         kind = m["kind"] or ""
@@ -735,6 +755,8 @@ def parse(text: str) -> Controller:
             law = replace(law, settings=replace(law.settings, **qp_kw))
         if law_kw:
             law = replace(law, **law_kw)
+        if isinstance(law, QpLaw) and isinstance(model, EstimatedModel) and "period" not in est_kw:
+            est_kw["period"] = law.settings.period  # the QP's estimator samples with the QP
         if est_kw:
             assert isinstance(model, EstimatedModel)
             model = EstimatedModel(replace(model.settings, **est_kw))
@@ -904,6 +926,11 @@ REGISTRY: dict[str, str] = {
     "adaptive-io-inertial-s2": "the same started from a uniform scale of 2 (a robot known to a factor of 4)",
     "adaptive-io-inertial-obs": "adaptive-io-inertial with its estimate in a policy's observation",
     "adaptive-io-inertial-s2-obs": "adaptive-io-inertial-s2 with its estimate in a policy's observation",
+    "adaptive-clf-qp": "the CLF-QP on the model of the mass scale estimated online from the torques the QP "
+                       "applied (every QP sample, 1 ms)",
+    "adaptive-clf-qp-contact": "the same with the QP's stance-force rows",
+    "adaptive-clf-qp-damping": "adaptive-clf-qp with the joint damping estimated too and in the QP's model",
+    "adaptive-clf-qp-damping-contact": "the same with the QP's stance-force rows",
 }
 """Every concrete name of the core and its one-line description."""
 

@@ -426,6 +426,13 @@ class ClosedLoop:
         if corr is not None and corr.hold is None:
             raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
                              "is None): step ClosedLoop.start(...) instead of running it")
+        if isinstance(spec.model, EstimatedModel) and spec.is_qp:  # the CLF-QP on the estimate, fitted to its torques
+            from .adaptive_qp import AdaptiveQp
+            from .stance_field import LIMIT_INDEX
+
+            assert self.qp is not None and spec.clf is not None
+            qp_hold = AdaptiveQp(self.qp, limit, float(self.simulator._lim[LIMIT_INDEX["mu"]]), spec.model.settings)
+            return {"torque_limit": limit, "hold": qp_hold, "control_period": spec.clf.period}
         if isinstance(spec.model, EstimatedModel):  # a fresh estimator per run, on the nominal model's terms
             from .adaptive import adaptive_hold
 
@@ -593,7 +600,8 @@ def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None =
     law: FeedbackLaw = ctl
     if isinstance(spec.law, QpLaw):
         qp = ClfQp(ctl, spec.law.settings)
-        law = ClfQpLaw(qp, correction=spec.correction is not None) if qp.settings.compiled else HeldTorque()
+        held = spec.correction is not None or isinstance(spec.model, EstimatedModel)  # the QP's model, held
+        law = ClfQpLaw(qp, correction=held) if qp.settings.compiled else HeldTorque()
     elif isinstance(spec.law, UserLaw):
         made = spec.law.build(gait, gait.params)
         if isinstance(made, tuple):
@@ -609,7 +617,8 @@ def build_closed_loop(gait: Gait, config: WalkConfig, *, policies: dict | None =
     sim = Simulator(plant, law, **kw)
     if isinstance(law, ClfQpLaw) and not sim.loop.compiled:  # no compiler: sample the QP from Python
         if law.correction:
-            raise ValueError("the RL-enhanced CLF-QP runs in the compiled loop only, and there is no C compiler here")
+            raise ValueError("the RL-enhanced CLF-QP and the CLF-QP on an estimated model run in the compiled loop "
+                             "only, and there is no C compiler here")
         sim = Simulator(plant, HeldTorque(), **kw)
     return ClosedLoop(gait=gait, config=config, plant=plant, controller=ctl, simulator=sim,
                       decoupling=decoupling, qp=qp, user=user)

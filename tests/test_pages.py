@@ -68,7 +68,7 @@ def test_a_damaged_page_names_the_file(tmp_path, text, fragment):
 
 @pytest.mark.parametrize("name", ["rl_results", "rl_env", "controllers", "plant_families", "family_quality",
                                   "family_gait",
-                                  "mujoco_contact", "sim_to_sim"])
+                                  "mujoco_contact", "sim_to_sim", "qp_range"])
 def test_the_shipped_pages_are_the_rendering_of_their_data(name):
     assert (ROOT / "docs" / f"{name}.md").read_text() == render(read_page(ROOT / "docs" / f"{name}.json"))
 
@@ -159,3 +159,25 @@ def test_a_seed_test_of_a_policy_the_family_page_measured_takes_the_pages_rows()
     assert out["from_page"] == "family" and out["plants"] == 100
     assert out["lag"] == data["lag"]["against"]["family"] and out["rigid"] == data["rigid"]["against"]["family"]
     assert out["paper"] == data["paper_tests"]["rl:family"]
+
+
+def test_the_qp_range_page_holds_its_goal_as_its_rows_give_it():
+    """docs/qp_range.md (issue 42 item 6): every controller walked every setting; a controller meets the goal where
+    its RMS is within 1.5 times the reference's at every setting the reference walks, recomputed from the rows;
+    the CLF-QP on the estimated mass scale meets it and the RL-enhanced CLF-QP trained at one setting does not."""
+    from rabbit_lab.experiments.qp_range import CONTROLLERS, GOAL, REFERENCE
+
+    d = read_page(ROOT / "docs" / "qp_range.json")["data"]
+    rows, steps = d["rows"], d["steps"]
+    settings = {(r["scale"], r["torque_limit"]) for r in rows}
+    assert {r["controller"] for r in rows} == set(CONTROLLERS)
+    assert len(rows) == len(CONTROLLERS) * len(settings) == len(CONTROLLERS) * len(d["scales"]) * len(d["limits"])
+    ref = {(r["scale"], r["torque_limit"]): r for r in rows if r["controller"] == REFERENCE}
+    for name, s in d["summary"].items():
+        mine = {(r["scale"], r["torque_limit"]): r for r in rows if r["controller"] == name}
+        ok = all(int(mine[k]["steps_walked"]) >= steps
+                 and float(mine[k]["rms_tracking_error"]) <= GOAL * float(ref[k]["rms_tracking_error"])
+                 for k in settings if int(ref[k]["steps_walked"]) >= steps)
+        assert s["goal_met"] == ok, name
+    assert d["summary"]["adaptive-clf-qp-contact"]["goal_met"]
+    assert not d["summary"]["clf-qp-contact+rl:scale3-qp155cq"]["goal_met"]

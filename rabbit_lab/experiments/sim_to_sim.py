@@ -354,8 +354,15 @@ def main(argv=None) -> int:
                     help="steps of the inertial estimator's drift walks (default 20)")
     ap.add_argument("--render", action="store_true",
                     help="rebuild the page from docs/sim_to_sim.json's runs (no walks; the estimator's drift is kept)")
+    ap.add_argument("--add-controllers", dest="add_controllers", default=None, metavar="NAMES",
+                    help="walk only these controllers (comma-separated) on the saved data's plants and settings and "
+                         "add their runs to docs/sim_to_sim.json (the others' runs and the drift kept)")
     args = ap.parse_args(argv)
     docs = Path(args.docs)
+    if args.add_controllers is not None and (args.render or args.controllers):
+        ap.error("--add-controllers adds to the saved runs: give it without --render and --controllers")
+    if args.add_controllers is not None:
+        return _add_controllers(ap, docs, [n for n in args.add_controllers.split(",") if n], args.workers)
     if args.render:
         from rabbit_lab.pages import read_page
 
@@ -381,22 +388,7 @@ def main(argv=None) -> int:
             ap.error(f"{flag} must be at least {lo}, got {v}")
     t0 = time.perf_counter()
     names = args.controllers.split(",") if args.controllers else controllers()
-    todo = tasks(names, args.plants, args.steps, args.single_steps)
-    rows: list[dict] = []
-    if args.workers > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        from rabbit_hzd.processes import die_with_parent
-
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent) as ex:
-            for i, out in enumerate(ex.map(run_task, todo)):
-                rows += out
-                print(f"{i + 1}/{len(todo)} {todo[i][0]}", file=sys.stderr, flush=True)
-    else:
-        for i, task in enumerate(todo):
-            rows += run_task(task)
-            print(f"{i + 1}/{len(todo)} {task[0]}", file=sys.stderr, flush=True)
+    rows = _walk_all(tasks(names, args.plants, args.steps, args.single_steps), args.workers)
     drift = estimator_drift(args.drift_steps)
     page, results, tr = build_page(rows, names, args.plants, args.steps, args.single_steps, drift)
     docs.mkdir(parents=True, exist_ok=True)
@@ -404,6 +396,52 @@ def main(argv=None) -> int:
                 plants=args.plants, family_seed=FAMILY_SEED, steps=args.steps, single_steps=args.single_steps,
                 engines=list(ENGINES), results=results, transfers=tr, runs=rows, cpus=os.cpu_count(),
                 estimator_drift=drift)
+    return 0
+
+
+def _walk_all(todo: list, workers: int) -> list[dict]:
+    rows: list[dict] = []
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        from rabbit_hzd.processes import die_with_parent
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent) as ex:
+            for i, out in enumerate(ex.map(run_task, todo)):
+                rows += out
+                print(f"{i + 1}/{len(todo)} {todo[i][0]}", file=sys.stderr, flush=True)
+    else:
+        for i, task in enumerate(todo):
+            rows += run_task(task)
+            print(f"{i + 1}/{len(todo)} {task[0]}", file=sys.stderr, flush=True)
+    return rows
+
+
+def _add_controllers(ap, docs: Path, new: list[str], workers: int) -> int:
+    """``--add-controllers``: the new controllers' runs on the saved data's plants and settings, added to its runs."""
+    from rabbit_lab.pages import read_page
+
+    src = docs / "sim_to_sim.json"
+    try:
+        data = read_page(src)["data"]
+    except (OSError, ValueError) as exc:
+        ap.error(f"--add-controllers: {exc}")
+    have = list(dict.fromkeys(r["controller"] for r in data["runs"]))
+    again = [n for n in new if n in have]
+    if not new or again:
+        ap.error(f"--add-controllers: give names the saved runs do not hold (already there: {', '.join(again)})"
+                 if again else "--add-controllers: give at least one name")
+    if workers < 1:
+        ap.error(f"--workers must be at least 1, got {workers}")
+    t0 = time.perf_counter()
+    rows = list(data["runs"]) + _walk_all(tasks(new, data["plants"], data["steps"], data["single_steps"]), workers)
+    names = have + new
+    page, results, tr = build_page(rows, names, data["plants"], data["steps"], data["single_steps"],
+                                   data["estimator_drift"])
+    keep = {k: v for k, v in data.items() if k not in ("results", "transfers", "runs", "wall_s")}
+    page.finish(src, docs / "sim_to_sim.md", float(data.get("wall_s", 0.0)) + time.perf_counter() - t0,
+                **{**keep, "results": results, "transfers": tr, "runs": rows})
     return 0
 
 

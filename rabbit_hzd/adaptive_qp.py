@@ -1,0 +1,149 @@
+"""The CLF-QP on an estimated model: the mass scale (and joint damping) fitted online to the torques the QP applied.
+
+On a plant whose masses and inertias are s times the model's, with viscous joint damping b_d at the four actuated
+joints, the output dynamics are
+
+.. math::
+
+    \\ddot y = L_f^2 y + \\tfrac{1}{s} L_gL_f y\\,(u - b_d \\dot q_a)
+
+(the drift is scale-free, the input gain is not; the Lie derivatives are the nominal model's). The QP of the model
+``(A_hat, b_hat) = (A / s_hat, b - (b_hat_d / s_hat) A dq_a)`` (A = L_gL_f y, b = L_f^2 y) is the CLF-QP on the
+estimated plant. As a correction read as the QP's model (:func:`rabbit_hzd.clf_qp.corrected_model`) it is the held
+correction of :mod:`rabbit_hzd.adaptive`,
+
+.. math::
+
+    \\alpha = (\\hat s - 1) A^{-1}, \\qquad \\beta = -(\\hat s - 1) A^{-1} L_f^2 y + \\hat b_d\\, \\dot q_a ,
+
+sampled at every QP sample (its ``period``): held for 10 ms, the QP's model mixes terms of two states and tracks
+4-11 times worse than the QP on the plant's model (measured on scales 2-3.5 at 140-170 N m).
+
+**The regression uses the torque the QP applied.** Over the sample period T just ended, with the torque u held,
+
+.. math::
+
+    z = \\frac{\\Delta \\dot y}{T} - \\overline{L_f^2 y}, \\qquad
+    \\Phi = [\\,\\overline{A}\\,u,\\; -\\overline{A \\dot q_a}\\,], \\qquad z \\approx \\Phi\\,(1/s,\\; b_d/s)
+
+(bars: trapezoids of the two end states), a forgetting-weighted least squares (``AdaptiveSettings.forgetting``,
+prior variance ``p0`` around 1/``initial_scale``). The torque is the QP's own solution at the previous sample,
+solved here with the same data and solver as the compiled loop's (:meth:`~rabbit_hzd.clf_qp.ClfQp.solve`). The
+IO controller's estimator (:class:`~rabbit_hzd.adaptive.AdaptiveMassScale`) assumes the IO torque instead: under a
+CLF-QP that bias made the estimate 2.86 on a plant of scale 3 at 140 N m, and the QP fell four steps earlier than the
+QP on the plant's model. A period that contains an impact (the hold is sampled again at each impact, so the period
+is shorter) is not used.
+
+The hold runs from Python at every QP sample (about 60 us each: the nominal model's terms and one QP solve); the
+QP itself runs in the compiled loop. Only the mass scale and the damping are estimated (``parameters="scale"``):
+a plant of per-link scales or a payload is fitted by its least-squares uniform scale.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .adaptive import AdaptiveSettings
+from .model import check_vector
+
+__all__ = ["AdaptiveQp"]
+
+NU = 4
+
+
+class AdaptiveQp:
+    """The held correction ``(t, x) -> [vec(alpha) (16, column-major), beta (4)]`` of the CLF-QP on the estimated model.
+
+    Parameters
+    ----------
+    qp : rabbit_hzd.clf_qp.ClfQp
+        The CLF-QP on the nominal model (its controller's terms are the regression's).
+    torque_limit : float or None
+        The plant's torque limit [N m] (the QP's box), as in the loop.
+    mu : float
+        The plant's friction coefficient (the QP's contact rows).
+    settings : AdaptiveSettings
+        The estimator's settings; ``period`` must be the QP's sample period.
+    """
+
+    def __init__(self, qp, torque_limit, mu: float, settings: AdaptiveSettings | None = None) -> None:
+        settings = settings or AdaptiveSettings(period=qp.settings.period)
+        if not isinstance(settings, AdaptiveSettings) or settings.parameters != "scale" or settings.observe:
+            raise ValueError("AdaptiveQp: settings must be an AdaptiveSettings estimating the mass scale "
+                             "(parameters='scale', observe=False)")
+        if abs(settings.period - qp.settings.period) > 1e-12:
+            raise ValueError(f"AdaptiveQp: the estimator samples with the QP: settings.period must be the QP's "
+                             f"{qp.settings.period:g} s, got {settings.period:g} s")
+        self.qp = qp
+        self.io = qp.controller
+        self.torque_limit = torque_limit
+        self.mu = float(mu)
+        self.settings = settings
+        self.period = float(settings.period)
+        self.history: list[tuple[float, float]] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """A new walk: the estimate back to its prior (1/``initial_scale``, no damping)."""
+        n = 2 if self.settings.damping else 1
+        self._S = np.eye(n) / self.settings.p0
+        theta0 = np.zeros(n)
+        theta0[0] = 1.0 / self.settings.initial_scale
+        self._r = self._S @ theta0
+        self._theta: np.ndarray = theta0
+        self._prev: tuple | None = None
+        self.updates = 0
+        self.history = []
+
+    @property
+    def scale(self) -> float:
+        """The estimated mass scale s_hat (clipped to [scale_min, scale_max])."""
+        th = self._theta[0]
+        s = self.settings
+        return float(np.clip(1.0 / th, s.scale_min, s.scale_max)) if th > 0 else float(s.scale_max)
+
+    @property
+    def damping(self) -> float:
+        """The estimated joint damping b_hat [N m s/rad] (0 without ``settings.damping``)."""
+        if not self.settings.damping or self._theta[0] <= 0:
+            return 0.0
+        return float(np.clip(self._theta[1] / self._theta[0], 0.0, self.settings.damping_max))
+
+    def _update(self, t: float, A, b, dy, dq_a) -> None:
+        if self._prev is None:
+            return
+        tp, Ap, bp, dyp, dqp, up = self._prev
+        if abs((t - tp) - self.period) > 1e-9:  # the period holds an impact (or the walk restarted): not used
+            return
+        z = (dy - dyp) / self.period - 0.5 * (b + bp)
+        cols = [0.5 * (A + Ap) @ up]
+        if self.settings.damping:
+            cols.append(-0.5 * (A @ dq_a + Ap @ dqp))
+        Phi = np.column_stack(cols)
+        weak = Phi[:, 0] @ Phi[:, 0] < self.settings.min_excitation
+        if weak or not (np.isfinite(z).all() and np.isfinite(Phi).all()):
+            return
+        lam = self.settings.forgetting
+        self._S = lam * self._S + Phi.T @ Phi
+        self._r = lam * self._r + Phi.T @ z
+        self._theta = np.asarray(np.linalg.solve(self._S, self._r), dtype=float)
+        self.updates += 1
+
+    def __call__(self, t: float, x) -> np.ndarray:
+        """The held correction at a QP sample, after the update on the period that ends here."""
+        t = float(t)
+        x = check_vector(x, 14, "x")
+        if self._prev is not None and t < self._prev[0]:
+            self.reset()  # a new walk
+        ev = self.io.evaluate(x)
+        A, b, dy = ev["LgLfy"], ev["Lf2y"], ev["dy"]
+        dq_a = x[9:13]
+        self._update(t, A, b, dy, dq_a)
+        s, bd = self.scale, self.damping
+        a_inv = np.linalg.inv(A)
+        alpha = (s - 1.0) * a_inv
+        beta = -(s - 1.0) * (a_inv @ b) + bd * dq_a
+        w = np.concatenate([alpha.ravel(order="F"), beta])
+        u = self.qp.solve(x, self.torque_limit, self.mu, correction=w).u
+        self._prev = (t, A, b, dy, dq_a, np.asarray(u, float))
+        self.history.append((t, s))
+        return w

@@ -1,0 +1,153 @@
+"""The CLF-QP on an estimated model (rabbit_hzd.adaptive_qp, adaptive-clf-qp...): its estimate, its tracking against the
+QP on the plant's model, its names and its refusals."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rabbit_hzd.adaptive import AdaptiveSettings
+from rabbit_hzd.adaptive_qp import AdaptiveQp
+from rabbit_hzd.clf_qp import ClfQpSettings
+from rabbit_hzd.controllers import (
+    COMPOSITION_RULES,
+    Controller,
+    ControllerDefinitionError,
+    EstimatedModel,
+    QpLaw,
+    TorqueLimit,
+    parse,
+)
+from rabbit_hzd.gait import load_gait
+from rabbit_hzd.plant import PlantSpec
+from rabbit_hzd.walking import WalkConfig, build_closed_loop
+
+GAIT = "rl_trajectory1"
+NAMES = ("adaptive-clf-qp", "adaptive-clf-qp-contact", "adaptive-clf-qp-damping", "adaptive-clf-qp-damping-contact")
+
+
+def _run(name: str, plant: PlantSpec, steps: int):
+    """A walk of ``name`` on ``plant`` and the estimator that ran it."""
+    loop = build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(name), plant=plant, steps=steps))
+    kw = loop.run_kwargs()
+    res = loop.run(**kw)
+    return loop.report(res), kw["hold"]
+
+
+def test_the_estimate_is_the_plants_scale_and_the_qp_tracks_as_the_qp_on_the_plants_model():
+    """Fitted to the torques the QP applied, the mass scale of a uniform plant is found to 1e-3 within a step, and
+    the QP on it tracks as the QP on the plant's model: RMS ||y|| over 3 steps within 10 % (1.07 measured, the first
+    step's transient included; issue 42 item 6's goal is 1.5x; docs/qp_range.md: 20 steps on scales 2-3.5 at
+    140-170 N m)."""
+    steps, scale = 3, 3.0
+    rep, hold = _run("adaptive-clf-qp-contact@limit=155", PlantSpec(scale=scale), steps)
+    oracle = build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse("clf-qp-oracle-contact@limit=155"),
+                                                           plant=PlantSpec(scale=scale), steps=steps))
+    ro = oracle.report(oracle.run())
+    assert rep.steps_completed == ro.steps_completed == steps
+    assert hold.scale == pytest.approx(scale, abs=1e-3) and hold.updates > 1000
+    step1 = next(s for t, s in hold.history if t > 0.45)  # after the first step
+    assert step1 == pytest.approx(scale, abs=1e-3)
+    ratio = rep.tracking_error_over(steps) / ro.tracking_error_over(steps)
+    assert 0.95 <= ratio <= 1.1, ratio
+
+
+def test_the_io_estimators_torque_would_bias_it():
+    """Why the regression takes the QP's torque: the IO controller's estimator (which assumes the saturated IO
+    torque) read as the QP's model, sampled at the same 1 ms, settles elsewhere on a torque-limited plant."""
+    from rabbit_hzd.adaptive import adaptive_hold
+    from rabbit_hzd.controller import IOController
+    from rabbit_hzd.controllers import HeldCorrection
+    from rabbit_hzd.params import RabbitParams
+
+    gait = load_gait(GAIT)
+    est = adaptive_hold(IOController(gait, RabbitParams(), correction=True), 0.001, 140.0,
+                        AdaptiveSettings(period=0.001))
+    c = Controller(law=QpLaw(ClfQpSettings(contact=True)), correction=HeldCorrection(est, 0.001, kind="est"),
+                   limit=TorqueLimit(140.0))
+    loop = build_closed_loop(gait, WalkConfig(controller=c, plant=PlantSpec(scale=3.0), steps=2))
+    loop.run()
+    _, ours = _run("adaptive-clf-qp-contact@limit=140", PlantSpec(scale=3.0), 2)
+    assert abs(ours.scale - 3.0) < 1e-3 < abs(est.scale - 3.0)
+
+
+def test_the_damping_is_estimated_and_in_the_qps_model():
+    """On a plant of scale 2 with joint damping 1 N m s/rad, -damping finds both (to 2 %) and the QP walks; without
+    it, the damping is read as a larger scale."""
+    rep, hold = _run("adaptive-clf-qp-damping", PlantSpec(scale=2.0, joint_damping=1.0), 2)
+    assert rep.steps_completed == 2
+    assert hold.scale == pytest.approx(2.0, rel=0.02) and hold.damping == pytest.approx(1.0, rel=0.02)
+    _, plain = _run("adaptive-clf-qp", PlantSpec(scale=2.0, joint_damping=1.0), 2)
+    assert plain.damping == 0.0 and abs(plain.scale - 2.0) > abs(hold.scale - 2.0)
+
+
+def test_a_new_walk_starts_from_the_prior():
+    """The hold of a loop is reused across runs (a sweep's): a walk that starts again resets the estimate."""
+    loop = build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse("adaptive-clf-qp"),
+                                                         plant=PlantSpec(scale=2.0), steps=1))
+    kw = loop.run_kwargs()
+    loop.run(**kw)
+    hold = kw["hold"]
+    assert hold.scale == pytest.approx(2.0, abs=1e-3)
+    first = hold(0.0, loop.gait.x_plus)  # time went back: a new walk
+    assert hold.scale == 1.0 and hold.updates == 0 and np.allclose(first, 0.0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_names_round_trip_and_the_estimator_samples_with_the_qp(name):
+    c = parse(name)
+    assert str(c) == name and parse(str(c)) == c and isinstance(c.model, EstimatedModel)
+    assert c.adaptive.period == c.clf.period == 0.001 and c.adaptive.damping == ("damping" in name)
+    assert c.clf.contact == name.endswith("-contact")
+    d = parse(f"{name}@limit=140,qp.period=0.002,est.forgetting=0.9")
+    assert d.adaptive.period == 0.002 and d.adaptive.forgetting == 0.9
+    assert parse(str(d)) == d and str(d) == f"{name}@limit=140,qp.period=0.002,est.forgetting=0.9"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.booleans(), st.booleans(), st.floats(1e-4, 0.05), st.floats(0.5, 1.0),
+       st.one_of(st.none(), st.floats(1, 500)))
+def test_every_qp_on_an_estimated_model_round_trips(contact, damping, period, forgetting, limit):
+    c = Controller(law=QpLaw(ClfQpSettings(contact=contact, period=period)),
+                   model=EstimatedModel(AdaptiveSettings(period=period, damping=damping, forgetting=forgetting)),
+                   limit=TorqueLimit(limit))
+    assert parse(str(c)) == c and str(parse(str(c))) == str(c)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("adaptive-clf-qp@est.period=0.01", "est.period = qp.period"),
+    ("adaptive-clf-qp+rl:scale3", "no correction"),
+    ("adaptive-clf-qp@est.initial_scale=2", "unknown option"),
+])
+def test_what_the_qp_on_an_estimated_model_refuses(text, match):
+    with pytest.raises(ControllerDefinitionError, match=match):
+        parse(text)
+    rule = next(t for t, _ in COMPOSITION_RULES if t.startswith("an estimated model"))
+    with pytest.raises(ControllerDefinitionError, match="initial scale 1"):
+        Controller(law=QpLaw(ClfQpSettings(period=0.01)),
+                   model=EstimatedModel(AdaptiveSettings(parameters="inertial", damping=True)))
+    assert "CLF-QP" in rule
+
+
+def test_the_hold_refuses_an_estimator_of_another_period_or_kind():
+    from rabbit_hzd.clf_qp import ClfQp
+    from rabbit_hzd.controller import IOController
+    from rabbit_hzd.params import RabbitParams
+
+    qp = ClfQp(IOController(load_gait(GAIT), RabbitParams()))
+    with pytest.raises(ValueError, match="the QP's 0.001 s"):
+        AdaptiveQp(qp, None, 0.6, AdaptiveSettings(period=0.01))
+    with pytest.raises(ValueError, match="parameters='scale'"):
+        AdaptiveQp(qp, None, 0.6, AdaptiveSettings(period=0.001, parameters="inertial", damping=True))
+
+
+def test_an_environment_and_the_poincare_analysis_refuse_it():
+    """No correction is learned on it yet (RabbitIO-v0's bases are the IO law's), and its estimate is carried from
+    step to step (no return map of the state alone)."""
+    from rl.rabbit_env import RabbitIOEnv
+
+    with pytest.raises(ValueError, match="base must be the IO law"):
+        RabbitIOEnv(base="adaptive-clf-qp")
+    from poincare.rabbit import analyze_gait
+
+    with pytest.raises(ValueError, match="adaptive-clf-qp .an estimated model. carries its estimate"):
+        analyze_gait(load_gait(GAIT), WalkConfig(controller=parse("adaptive-clf-qp")))
