@@ -16,8 +16,7 @@ correction of :mod:`rabbit_hzd.adaptive`,
 
     \\alpha = (\\hat s - 1) A^{-1}, \\qquad \\beta = -(\\hat s - 1) A^{-1} L_f^2 y + \\hat b_d\\, \\dot q_a ,
 
-sampled at every QP sample (its ``period``): held for 10 ms, the QP's model mixes terms of two states and tracks
-4-11 times worse than the QP on the plant's model (measured on scales 2-3.5 at 140-170 N m).
+sampled at every QP sample (its ``period``): held longer, the QP's model would mix terms of two states.
 
 **The regression uses the torque the QP applied.** Over the sample period T just ended, with the torque u held,
 
@@ -29,14 +28,16 @@ sampled at every QP sample (its ``period``): held for 10 ms, the QP's model mixe
 (bars: trapezoids of the two end states), a forgetting-weighted least squares (``AdaptiveSettings.forgetting``,
 prior variance ``p0`` around 1/``initial_scale``). The torque is the QP's own solution at the previous sample,
 solved here with the same data and solver as the compiled loop's (:meth:`~rabbit_hzd.clf_qp.ClfQp.solve`). The
-IO controller's estimator (:class:`~rabbit_hzd.adaptive.AdaptiveMassScale`) assumes the IO torque instead: under a
-CLF-QP that bias made the estimate 2.86 on a plant of scale 3 at 140 N m, and the QP fell four steps earlier than the
-QP on the plant's model. A period that contains an impact (the hold is sampled again at each impact, so the period
-is shorter) is not used.
+IO controller's estimator (:class:`~rabbit_hzd.adaptive.AdaptiveMassScale`) assumes the saturated IO torque instead,
+which is not the QP's: read as the QP's model it settles elsewhere on a torque-limited plant
+(``tests/test_adaptive_qp.py``). A period that contains an impact (the hold is sampled again at each impact, so the
+period is shorter) is not used.
 
-The hold runs from Python at every QP sample (about 60 us each: the nominal model's terms and one QP solve); the
-QP itself runs in the compiled loop. Only the mass scale and the damping are estimated (``parameters="scale"``):
-a plant of per-link scales or a payload is fitted by its least-squares uniform scale.
+The hold runs from Python at every QP sample (the nominal model's terms and one QP solve); the QP itself runs in
+the compiled loop (on MuJoCo both are sampled from Python). With an actuator lag the applied torque is not the
+commanded one and the estimate is biased; with ``ClfQpSettings.strict`` a failed solve in the hold raises. Only the
+mass scale and the damping are estimated (``parameters="scale"``): a plant of per-link scales or a payload is fitted
+by its least-squares uniform scale.
 """
 from __future__ import annotations
 

@@ -352,7 +352,8 @@ CONTROLLER_HELP = ("io: the IO controller on the nominal model; oracle: on the p
                    "controller with the mass scale estimated online; adaptive-io-damping: the joint damping "
                    "estimated and compensated too; adaptive-io-inertial: the IO controller of the model whose "
                    "inertial parameters, damping and motor lag are estimated online; adaptive-io-inertial-s2: the same "
-                   "started from a uniform scale of 2")
+                   "started from a uniform scale of 2; adaptive-clf-qp[-damping][-contact]: the CLF-QP on the mass "
+                   "scale (and damping) estimated every 1 ms from the torques it applied")
 """Help of ``--controller`` for the core's controllers."""
 
 

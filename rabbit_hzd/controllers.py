@@ -382,8 +382,8 @@ def _estimated_model_rule(c: Controller) -> bool:
     if not isinstance(c.model, EstimatedModel) or isinstance(c.law, IOLaw):
         return True
     e = c.model.settings
-    return (isinstance(c.law, QpLaw) and e.parameters == "scale" and not e.observe and e.initial_scale == 1.0
-            and abs(e.period - c.law.settings.period) <= 1e-12 and c.correction is None)
+    return (isinstance(c.law, QpLaw) and c.law.settings.compiled and e.parameters == "scale" and not e.observe
+            and e.initial_scale == 1.0 and e.period == c.law.settings.period and c.correction is None)
 
 
 def _qp_correction_rule(c: Controller) -> bool:
@@ -392,9 +392,9 @@ def _qp_correction_rule(c: Controller) -> bool:
 
 
 COMPOSITION_RULES: tuple[tuple[str, Callable[[Controller], bool]], ...] = (
-    ("an estimated model runs the IO law, or the CLF-QP with the mass scale (and damping) estimated at the QP's "
-     "sample period (est.period = qp.period), from the model itself (initial scale 1), no observation and no "
-     "correction", _estimated_model_rule),
+    ("an estimated model runs the IO law, or the CLF-QP of the compiled solver with the mass scale (and damping) "
+     "estimated at the QP's sample period (est.period = qp.period), from the model itself (initial scale 1), no "
+     "observation and no correction", _estimated_model_rule),
     ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams); a correction on it "
      "(u = u_user + alpha v + beta) takes no v_offset",
      lambda c: not (isinstance(c.law, UserLaw) and (not isinstance(c.model, NominalModel)
@@ -535,6 +535,8 @@ class Controller:
             if not isinstance(law, QpLaw):
                 raise ControllerDefinitionError(f"controller {c}: clf settings are the CLF-QP's (clf-qp...)")
             law = replace(law, settings=replace(clf, contact=law.settings.contact or clf.contact))
+            if isinstance(c.model, EstimatedModel):  # the CLF-QP's estimator samples with the QP
+                c = replace(c, law=law, model=EstimatedModel(replace(c.model.settings, period=law.settings.period)))
         return replace(c, law=law) if law is not c.law else c
 
     # -------------------------------------------------------------------------- names

@@ -492,7 +492,7 @@ class ClosedLoop:
         """The law run on MuJoCo (the loop's, or a held torque for the compiled CLF-QP, sampled from Python
         there) made ready for the MuJoCo loop, once per loop."""
         law = self.simulator.law
-        if isinstance(law, ClfQpLaw):  # (not the RL-enhanced one: WalkConfig refuses it on MuJoCo)
+        if isinstance(law, ClfQpLaw):  # its model held from Python too (a policy's, an estimator's): see _run_mujoco
             law = HeldTorque()
         return MujocoLoop(law)
 
@@ -514,6 +514,10 @@ class ClosedLoop:
             assert self.qp is not None and spec.clf is not None
             mu = self.mujoco_plant.contact.friction(self.plant.params)
             corr = kw.get("hold") if self.simulator.law.correction else None  # a policy as the QP's model
+            from .adaptive_qp import AdaptiveQp
+
+            if isinstance(corr, AdaptiveQp):  # its regression's QP solves with MuJoCo's contact friction
+                corr.mu = float(mu)
             kw = {"torque_limit": kw.get("torque_limit"),
                   "hold": self.qp.sampler(kw.get("torque_limit"), mu, correction=corr,
                                           correction_period=kw.get("control_period") if corr else None),

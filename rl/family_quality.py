@@ -214,7 +214,7 @@ def _loop_factory(gait, spec, setting: dict, engine: str) -> Callable[..., Any]:
     def loop_of(name: str, hold=None, base: str = "io"):
         if hold is None:
             ctl = named_controller(name, **common)
-            if ctl.adaptive is not None:
+            if ctl.adaptive is not None and not ctl.is_qp:  # (the CLF-QP's estimator samples with the QP)
                 ctl = replace(ctl, model=EstimatedModel(replace(ctl.adaptive, period=period)))
         else:
             est = estimator_of_base(base, period)

@@ -148,13 +148,16 @@ def summary(entry: str, data: dict) -> str:
     dated = [(r["date"], last_line_values(ln)) for r in data["runs"] for ln in run_last_lines(r)]
     own = [q for q in data.get("quoted", []) if "command" not in q]  # not the lines of other benchmarks it quotes
     dated += [(q["date"], last_line_values(q["line"])) for q in own]
-    dates = sorted({d for d, _ in dated})
+    dates = sorted({r["date"] for r in data["runs"]} | {q["date"] for q in own})
+    if not dates:
+        return (f"<!-- runs:{entry} -->\n*Stored runs*: none yet (`python scripts/benchmark_counts.py --entry {entry}` "
+                "adds one).\n<!-- /runs -->\n")
     parts = []
     for key in keys:
         vals = [v[key] for _, v in dated if isinstance(v.get(key), float)]
         if vals:
             parts.append(f"`{key}` {_fmt_range(vals)} ({len(vals)} run{'s' if len(vals) > 1 else ''})")
-    n = len(data["runs"]) + len(own)
+    n = len(data["runs"]) + sum(1 for q in own if "of_run" not in q)  # a quote of a stored run is that run
     return (f"<!-- runs:{entry} -->\n*Stored runs* (`docs/benchmark_counts.json`, `sections.{entry}`; "
             f"`python scripts/benchmark_counts.py --entry {entry}` adds one): {n}, "
             f"{dates[0] if len(dates) == 1 else dates[0] + ' to ' + dates[-1]}; over them "
@@ -239,6 +242,10 @@ def main(argv: list[str] | None = None) -> int:
     bad = [e for e in args.entry if e not in SECTIONS]
     if bad:
         print(f"error: --entry {bad[0]}: not a section of the page; one of {', '.join(SECTIONS)}", file=sys.stderr)
+        return 2
+    if args.entry and args.quick and docs.resolve() == (ROOT / "docs").resolve():
+        print("error: --entry with --quick would store a smoke-size run in the repository's own docs/; give --docs "
+              "a copy for a trial", file=sys.stderr)
         return 2
     if args.render and args.entry:
         print("error: --render runs nothing; give it without --entry", file=sys.stderr)

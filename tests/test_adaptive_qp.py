@@ -53,7 +53,9 @@ def test_the_estimate_is_the_plants_scale_and_the_qp_tracks_as_the_qp_on_the_pla
 
 def test_the_io_estimators_torque_would_bias_it():
     """Why the regression takes the QP's torque: the IO controller's estimator (which assumes the saturated IO
-    torque) read as the QP's model, sampled at the same 1 ms, settles elsewhere on a torque-limited plant."""
+    torque) read as the QP's model, sampled at the same 1 ms, settles elsewhere on a torque-limited plant (2.94
+    after 2 steps of scale 3 at 140 N m; 2.86 after 8, where that QP fell, 4 steps before the QP on the plant's
+    model)."""
     from rabbit_hzd.adaptive import adaptive_hold
     from rabbit_hzd.controller import IOController
     from rabbit_hzd.controllers import HeldCorrection
@@ -67,7 +69,7 @@ def test_the_io_estimators_torque_would_bias_it():
     loop = build_closed_loop(gait, WalkConfig(controller=c, plant=PlantSpec(scale=3.0), steps=2))
     loop.run()
     _, ours = _run("adaptive-clf-qp-contact@limit=140", PlantSpec(scale=3.0), 2)
-    assert abs(ours.scale - 3.0) < 1e-3 < abs(est.scale - 3.0)
+    assert abs(ours.scale - 3.0) < 1e-3 and abs(est.scale - 3.0) > 0.03, est.scale
 
 
 def test_the_damping_is_estimated_and_in_the_qps_model():
@@ -113,19 +115,32 @@ def test_every_qp_on_an_estimated_model_round_trips(contact, damping, period, fo
     assert parse(str(c)) == c and str(parse(str(c))) == str(c)
 
 
-@pytest.mark.parametrize("text, match", [
-    ("adaptive-clf-qp@est.period=0.01", "est.period = qp.period"),
-    ("adaptive-clf-qp+rl:scale3", "no correction"),
-    ("adaptive-clf-qp@est.initial_scale=2", "unknown option"),
-])
-def test_what_the_qp_on_an_estimated_model_refuses(text, match):
-    with pytest.raises(ControllerDefinitionError, match=match):
+@pytest.mark.parametrize("text", ["adaptive-clf-qp@est.period=0.01", "adaptive-clf-qp+rl:scale3",
+                                  "adaptive-clf-qp@qp.solver=osqp"])
+def test_what_the_qp_on_an_estimated_model_refuses(text):
+    """Each refusal by its own condition: the rule holds with that one part changed back."""
+    with pytest.raises(ControllerDefinitionError, match="an estimated model runs the IO law, or the CLF-QP"):
         parse(text)
-    rule = next(t for t, _ in COMPOSITION_RULES if t.startswith("an estimated model"))
-    with pytest.raises(ControllerDefinitionError, match="initial scale 1"):
-        Controller(law=QpLaw(ClfQpSettings(period=0.01)),
-                   model=EstimatedModel(AdaptiveSettings(parameters="inertial", damping=True)))
-    assert "CLF-QP" in rule
+    fixed = {"adaptive-clf-qp@est.period=0.01": "adaptive-clf-qp@est.period=0.001",
+             "adaptive-clf-qp+rl:scale3": "adaptive-clf-qp", "adaptive-clf-qp@qp.solver=osqp": "adaptive-clf-qp"}
+    assert parse(fixed[text]) == parse("adaptive-clf-qp")
+
+
+def test_the_rules_other_conditions_and_options():
+    from dataclasses import replace
+
+    rule = next(f for t, f in COMPOSITION_RULES if t.startswith("an estimated model"))
+    good = parse("adaptive-clf-qp")
+    assert rule(good)
+    for model in (AdaptiveSettings(period=0.001, parameters="inertial", damping=True),
+                  AdaptiveSettings(period=0.001, observe=True)):
+        with pytest.raises(ControllerDefinitionError, match="an estimated model runs the IO law, or the CLF-QP"):
+            replace(good, model=EstimatedModel(model))
+    with pytest.raises(ControllerDefinitionError, match="unknown option 'est.initial_scale'"):
+        parse("adaptive-clf-qp@est.initial_scale=2")
+    # a new QP period carries the estimator's (as a name's qp.period does)
+    c = good.with_options(clf=ClfQpSettings(period=0.002))
+    assert c.adaptive.period == c.clf.period == 0.002 and parse(str(c)) == c
 
 
 def test_the_hold_refuses_an_estimator_of_another_period_or_kind():

@@ -692,6 +692,8 @@ OTHER_ROWS = [
     ("benchmark-counts-entry-unknown",
      lambda t: _script("benchmark_counts", "--docs", str(_write(t / "d" / "benchmarks.md", "x").parent), "--entry",
                        "bullet"), 2, "--entry bullet: not a section of the page", []),
+    ("benchmark-counts-quick-entry-into-the-repositorys-docs",
+     lambda t: _script("benchmark_counts", "--entry", "mujoco", "--quick"), 2, "give --docs a copy for a trial", []),
     ("benchmark-counts-render-with-an-entry",
      lambda t: _script("benchmark_counts", "--docs", str(_write(t / "d" / "benchmarks.md", "x").parent), "--render",
                        "--entry", "mujoco"), 2, "--render runs nothing", []),

@@ -118,6 +118,8 @@ def test_every_block_table_and_quoted_last_line_of_the_page_is_a_stored_run():
             assert line in lines, (entry, line)
         for q in data["quoted"]:  # and every stored quote is on the page
             assert q["line"] in quoted and {"date", "note"} <= set(q), (entry, q["line"])
+            if "of_run" in q:  # a quote of a stored run's last line (its output a table): that run's day
+                assert data["runs"][q["of_run"]]["date"] == q["date"], (entry, q["line"])
 
 
 def test_each_sections_summary_is_its_runs_ranges():

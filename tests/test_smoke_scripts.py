@@ -49,12 +49,14 @@ def test_the_benchmark_counts_entry_row_stored_a_new_run_and_showed_it(results):
 
     index = next(i for i, n in ROWS if n.startswith("benchmark_counts-") and "mujoco_ratio=" in results[i][0]["out"])
     _, row_dir = results[index]
-    before = json.loads((ROOT / "docs" / "benchmark_counts.json").read_text())["sections"]["mujoco"]["runs"]
+    shipped = json.loads((ROOT / "docs" / "benchmark_counts.json").read_text())["sections"]["mujoco"]
+    before = shipped["runs"]
     runs = json.loads((row_dir / "docs" / "benchmark_counts.json").read_text())["sections"]["mujoco"]["runs"]
     assert runs[:-1] == before and runs[-1]["source"].endswith("--entry mujoco --quick")
     page = (row_dir / "docs" / "benchmarks.md").read_text()
     assert "```\n" + runs[-1]["output"] + "```" in page
-    assert f"sections.mujoco`; `python scripts/benchmark_counts.py --entry mujoco` adds one): {len(runs) + 2}," in page
+    n = len(runs) + sum(1 for q in shipped["quoted"] if "command" not in q and "of_run" not in q)
+    assert f"sections.mujoco`; `python scripts/benchmark_counts.py --entry mujoco` adds one): {n}," in page
 
 
 RUN_ELSEWHERE = {
