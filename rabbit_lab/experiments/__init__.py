@@ -13,6 +13,7 @@ module              writes                                               thin wr
 ``figures``         ``figures/``                                         ``scripts/make_figures.py``
 ``mujoco_contact``  ``mujoco_contact.json`` -> ``.md``                   ``scripts/mujoco_contact_report.py``
 ``sim_to_sim``      ``sim_to_sim.json`` -> ``.md``                       ``scripts/sim_to_sim_report.py``
+``qp_range``        ``qp_range.json`` -> ``.md``                         ``scripts/qp_range_report.py``
 ==================  ===================================================  ===================================
 
 A page's numbers are data first: ``baseline``, ``rl_results``, ``controllers`` and ``env_sweep``
