@@ -166,3 +166,15 @@ def test_an_environment_and_the_poincare_analysis_refuse_it():
 
     with pytest.raises(ValueError, match="adaptive-clf-qp .an estimated model. carries its estimate"):
         analyze_gait(load_gait(GAIT), WalkConfig(controller=parse("adaptive-clf-qp")))
+
+
+def test_the_family_measure_walks_it_at_the_qps_period():
+    """rl quality --against-controllers adaptive-clf-qp...: the family measure's loops sample an IO estimator at the
+    agent period, and leave the CLF-QP's at the QP's (its rule refuses another)."""
+    from rl.family_quality import _loop_factory
+
+    setting = {"torque_limit": 155.0, "agent_period": 0.01, "epsilon": 0.1, "a": 0.9}
+    loop_of = _loop_factory(load_gait(GAIT), PlantSpec(scale=2.0), setting, "rigid")
+    qp, io = loop_of("adaptive-clf-qp-contact"), loop_of("adaptive-io")
+    assert qp.config.controller.adaptive.period == 0.001 and io.config.controller.adaptive.period == 0.01
+    assert qp.config.controller.torque_limit == 155.0
