@@ -74,7 +74,7 @@ def _rows(t: Path) -> list[tuple[str, list[str], str]]:
         ("scripts/make_notebooks.py", ["--only", "01_gaits.ipynb", "--out", str(t / "nb")], "01_gaits.ipynb"),
         ("scripts/mujoco_contact_report.py", ["--docs", str(t / "fresh"), "--quick", "--steps", "2"], "wrote"),
         ("scripts/qp_range_report.py", ["--docs", str(t / "fresh"), "--steps", "1", "--workers", "1", "--scales",
-                                        "3", "--limits", "155"], "wrote"),
+                                        "3", "--limits", "155", "--family-plants", "1"], "wrote"),
         ("scripts/qp_range_report.py", ["--docs", str(docs), "--render"], "wrote"),
         ("scripts/sim_to_sim_report.py", ["--docs", str(t / "fresh"), "--plants", "1", "--steps", "1",
                                           "--single-steps", "1", "--workers", "1", "--controllers", "io,rl:scale3",

@@ -181,3 +181,13 @@ def test_the_qp_range_page_holds_its_goal_as_its_rows_give_it():
         assert s["goal_met"] == ok, name
     assert d["summary"]["adaptive-clf-qp-contact"]["goal_met"]
     assert not d["summary"]["clf-qp-contact+rl:scale3-qp155cq"]["goal_met"]
+    # the family section: each controller's walks and ratios over the plants the reference walks, from its rows
+    fam = d["family_rows"]
+    assert {r["controller"] for r in fam} == set(CONTROLLERS) and len(fam) == len(CONTROLLERS) * d["family_plants"]
+    fref = {r["plant"]: r for r in fam if r["controller"] == REFERENCE}
+    walked = [i for i, r in fref.items() if int(r["steps_walked"]) >= steps]
+    for name, s in d["family_summary"].items():
+        mine = {r["plant"]: r for r in fam if r["controller"] == name}
+        ratios = [float(mine[i]["rms_tracking_error"]) / float(fref[i]["rms_tracking_error"]) for i in walked
+                  if int(mine[i]["steps_walked"]) >= steps]
+        assert (s["walks"], s["of"], s["within_goal"]) == (len(ratios), len(walked), sum(v <= GOAL for v in ratios))
