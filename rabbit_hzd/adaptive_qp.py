@@ -131,6 +131,13 @@ class AdaptiveQp:
 
     def __call__(self, t: float, x) -> np.ndarray:
         """The held correction at a QP sample, after the update on the period that ends here."""
+        return self.compose(t, x, None)
+
+    def compose(self, t: float, x, w_inner=None) -> np.ndarray:
+        """The held correction at a QP sample with an inner correction ``w_inner`` = [vec(alpha_r), beta_r] (20, or
+        None) of the plant divided by its estimated scale (as :meth:`rabbit_hzd.adaptive.AdaptiveMassScale.compose`):
+        ``alpha = (s_hat - 1) A^-1 + s_hat alpha_r``, ``beta = ... + s_hat beta_r``, read as the QP's model, which is
+        ``A_hat^-1 = s_hat (A^-1 + alpha_r)``. The regression's torque is the QP's with the whole correction."""
         t = float(t)
         x = check_vector(x, 14, "x")
         if self._prev is not None and t < self._prev[0]:
@@ -144,6 +151,11 @@ class AdaptiveQp:
         alpha = (s - 1.0) * a_inv
         beta = -(s - 1.0) * (a_inv @ b) + bd * dq_a
         w = np.concatenate([alpha.ravel(order="F"), beta])
+        if w_inner is not None:
+            wi = np.asarray(w_inner, float)
+            if wi.shape != (20,) or not np.isfinite(wi).all():
+                raise ValueError(f"the inner correction must be 20 finite numbers [vec(alpha_r), beta_r], got {wi!r}")
+            w = w + s * wi
         u = self.qp.solve(x, self.torque_limit, self.mu, correction=w).u
         self._prev = (t, A, b, dy, dq_a, np.asarray(u, float))
         self.history.append((t, s))

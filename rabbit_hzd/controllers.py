@@ -833,11 +833,13 @@ def base_controller(base: str) -> Controller:
                                         f"(python -m rabbit_hzd controllers) or a user's law module:attribute, got "
                                         f"{base!r}") from None
     options = (not c.is_user) and str(c) != BASE_NAMES.get(base, base)
-    if (c.correction is not None or c.is_qp or isinstance(c.model, (PlantModel, PolicyBase))
+    qp_estimated = c.is_qp and isinstance(c.model, EstimatedModel) and c.clf is not None and not c.clf.contact
+    if (c.correction is not None or (c.is_qp and not qp_estimated) or isinstance(c.model, (PlantModel, PolicyBase))
             or c.limit.value is not None or options):
         raise ControllerDefinitionError(f"base must be the IO law on the nominal or an estimated model (without "
-                                        f"options or a correction), or a user's law module:attribute; got {base!r} "
-                                        f"(bases: {', '.join(BASE_NAMES)})")
+                                        f"options or a correction), the CLF-QP's estimated model (adaptive-clf-qp, "
+                                        f"adaptive-clf-qp-damping: the law gives the contact rows), or a user's law "
+                                        f"module:attribute; got {base!r} (bases: {', '.join(BASE_NAMES)})")
     return c
 
 

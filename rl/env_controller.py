@@ -45,6 +45,13 @@ def check_law_and_base(law: Any, base: Any, settings: dict) -> Controller:
         b = base_controller(base)
     except ControllerDefinitionError as exc:
         raise ValueError(str(exc)) from None
+    if b.is_qp:  # the CLF-QP's estimated model: a correction of the plant divided by its estimated scale
+        assert b.clf is not None
+        if law == "io" or plain or abs(settings["agent_period"] - b.clf.period) > 1e-12:
+            raise ValueError(f"base {base!r} (the CLF-QP's estimated model, sampled with the QP) takes a CLF-QP law "
+                             f"({', '.join(x for x in CORRECTABLE_LAWS if x != 'io')}), the paper's action map, no "
+                             f"noise and agent_period = the QP's period ({b.clf.period:g} s)")
+        return b
     if str(b) != "io" and (law != "io" or plain):
         kind = ("the correction added to a user's law" if b.is_user else
                 "the correction scaled by the adaptive controller's mass scale")
@@ -84,6 +91,13 @@ def estimator(env):
     model = env.base_controller.model
     if not isinstance(model, EstimatedModel):
         return None
+    if env.base_controller.is_qp:  # fitted to the torques the env's CLF-QP applies, with its model composed
+        from rabbit_hzd.adaptive_qp import AdaptiveQp
+        from rabbit_hzd.stance_field import LIMIT_INDEX
+
+        mu = float(env.loop.simulator._lim[LIMIT_INDEX["mu"]])
+        return AdaptiveQp(env.loop.qp, env.torque_limit, mu, dataclasses.replace(model.settings,
+                                                                                 period=env.agent_period))
     from rabbit_hzd.adaptive import adaptive_hold
 
     return adaptive_hold(env._original, env.agent_period, env.torque_limit,

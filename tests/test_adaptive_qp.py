@@ -155,12 +155,12 @@ def test_the_hold_refuses_an_estimator_of_another_period_or_kind():
         AdaptiveQp(qp, None, 0.6, AdaptiveSettings(period=0.001, parameters="inertial", damping=True))
 
 
-def test_an_environment_and_the_poincare_analysis_refuse_it():
-    """No correction is learned on it yet (RabbitIO-v0's bases are the IO law's), and its estimate is carried from
-    step to step (no return map of the state alone)."""
+def test_the_poincare_analysis_refuses_it_and_the_io_law_is_no_base_for_it():
+    """Its estimate is carried from step to step (no return map of the state alone); RabbitIO-v0 takes it as a base
+    only under a CLF-QP law."""
     from rl.rabbit_env import RabbitIOEnv
 
-    with pytest.raises(ValueError, match="base must be the IO law"):
+    with pytest.raises(ValueError, match="takes a CLF-QP law"):
         RabbitIOEnv(base="adaptive-clf-qp")
     from poincare.rabbit import analyze_gait
 
@@ -178,3 +178,33 @@ def test_the_family_measure_walks_it_at_the_qps_period():
     qp, io = loop_of("adaptive-clf-qp-contact"), loop_of("adaptive-io")
     assert qp.config.controller.adaptive.period == 0.001 and io.config.controller.adaptive.period == 0.01
     assert qp.config.controller.torque_limit == 155.0
+
+
+def test_the_environment_learns_inside_the_qps_estimated_model():
+    """RabbitIO-v0(law='clf-qp-contact', base='adaptive-clf-qp-damping', agent_period=0.001): the agent's correction
+    is composed inside the estimated model (a correction of the plant divided by its estimated scale); with the zero
+    action it walks as adaptive-clf-qp-damping-contact does (the same estimates, the same impact times)."""
+    from rl.rabbit_env import RabbitIOEnv
+
+    kw = dict(gait=GAIT, scale=2.5, torque_limit=155.0, law="clf-qp-contact", base="adaptive-clf-qp-damping",
+              agent_period=0.001, dt=0.001, episode="walk", max_steps=1, init_noise=0.0, loss_metric="torque")
+    env = RabbitIOEnv(**kw)
+    env.reset(seed=0, options={"x0": env.gait.x_plus})
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(20, np.float32))
+        if term or trunc:
+            break
+    assert info["steps"] == 1
+    rep, hold = _run("adaptive-clf-qp-damping-contact@limit=155", PlantSpec(scale=2.5), 1)
+    assert env._stepper.t == pytest.approx(rep.result.t[-1], abs=1e-12)
+    assert env._adaptive.scale == pytest.approx(hold.scale, abs=1e-9) and abs(hold.scale - 2.5) < 1e-3
+    assert env._adaptive.damping == pytest.approx(hold.damping, abs=1e-9)
+    # an inner correction enters scaled by the estimate
+    w0 = env._adaptive.compose(env._stepper.t + 0.001, env._stepper.x[:14], None)
+    wi = np.full(20, 1e-3)
+    w1 = env._adaptive.compose(env._stepper.t + 0.001, env._stepper.x[:14], wi)  # (a period shorter: no update)
+    np.testing.assert_allclose(w1 - w0, env._adaptive.scale * wi, atol=1e-12)
+    for bad, match in ((dict(kw, law="io"), "takes a CLF-QP law"), (dict(kw, agent_period=0.01), "the QP's period"),
+                       (dict(kw, base="adaptive-clf-qp-contact"), "the law gives the contact rows")):
+        with pytest.raises(ValueError, match=match):
+            RabbitIOEnv(**bad)
