@@ -155,7 +155,10 @@ environment are :func:`rabbit_hzd.walking.build_closed_loop`'s (``env.loop``).
 controller (``"io"``), an estimated model (``"adaptive"``, ``"adaptive-inertial-s2"`` or the registry's
 ``adaptive-io-...`` names: u = s_hat (u_IO + alpha v + beta)), or a user's law ``module:attribute``
 (:class:`rabbit_hzd.controllers.UserLaw`): u = u_user + alpha v + beta, with v psi_a's virtual input of the
-nominal IO controller and a plain-callable law sampled at the period start and held.
+nominal IO controller and a plain-callable law sampled at the period start and held. Under a CLF-QP law
+(``law="clf-qp"`` or ``"clf-qp-contact"``) the base may be the CLF-QP's estimated model (``"adaptive-clf-qp"``,
+``"adaptive-clf-qp-damping"``, :class:`rabbit_hzd.adaptive_qp.AdaptiveQp`), with ``agent_period`` the QP's: the
+action corrects the plant divided by its estimated scale, inside the QP's model.
 """
 from __future__ import annotations
 
