@@ -64,9 +64,15 @@ class AdaptiveQp:
         The plant's friction coefficient (the QP's contact rows).
     settings : AdaptiveSettings
         The estimator's settings; ``period`` must be the QP's sample period.
+    inner : callable, optional
+        An inner correction ``(t, x) -> [vec(alpha_r), beta_r]`` of the plant divided by its estimated scale (a
+        policy's hold, ``adaptive-clf-qp...+rl:POLICY``), sampled with the QP and composed by :meth:`compose`.
     """
 
-    def __init__(self, qp, torque_limit, mu: float, settings: AdaptiveSettings | None = None) -> None:
+    def __init__(self, qp, torque_limit, mu: float, settings: AdaptiveSettings | None = None, inner=None) -> None:
+        if inner is not None and not callable(inner):
+            raise ValueError(f"AdaptiveQp: inner must be callable (t, x) -> 20 numbers, got {type(inner).__name__}")
+        self.inner = inner
         settings = settings or AdaptiveSettings(period=qp.settings.period)
         if not isinstance(settings, AdaptiveSettings) or settings.parameters != "scale" or settings.observe:
             raise ValueError("AdaptiveQp: settings must be an AdaptiveSettings estimating the mass scale "
@@ -130,8 +136,13 @@ class AdaptiveQp:
         self.updates += 1
 
     def __call__(self, t: float, x) -> np.ndarray:
-        """The held correction at a QP sample, after the update on the period that ends here."""
-        return self.compose(t, x, None)
+        """The held correction at a QP sample, after the update on the period that ends here (with the inner
+        correction's terms at ``x``, if one was given)."""
+        if self.inner is None:
+            return self.compose(t, x, None)
+        if self._prev is not None and float(t) < self._prev[0]:
+            self.reset()  # a new walk (before the inner correction sees it)
+        return self.compose(t, x, np.asarray(self.inner(float(t), np.asarray(x, float)), float))
 
     def compose(self, t: float, x, w_inner=None) -> np.ndarray:
         """The held correction at a QP sample with an inner correction ``w_inner`` = [vec(alpha_r), beta_r] (20, or

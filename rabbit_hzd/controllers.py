@@ -382,19 +382,24 @@ def _estimated_model_rule(c: Controller) -> bool:
     if not isinstance(c.model, EstimatedModel) or isinstance(c.law, IOLaw):
         return True
     e = c.model.settings
+    corr = c.correction
+    held_ok = corr is None or isinstance(corr, PolicyCorrection) or (
+        isinstance(corr, HeldCorrection) and corr.period == e.period and not corr.v_offset)
     return (isinstance(c.law, QpLaw) and c.law.settings.compiled and e.parameters == "scale" and not e.observe
-            and e.initial_scale == 1.0 and e.period == c.law.settings.period and c.correction is None)
+            and e.initial_scale == 1.0 and e.period == c.law.settings.period and held_ok)
 
 
 def _qp_correction_rule(c: Controller) -> bool:
     return not (isinstance(c.law, QpLaw) and isinstance(c.correction, HeldCorrection)
-                and (not isinstance(c.model, NominalModel) or c.correction.v_offset or not c.law.settings.compiled))
+                and (not isinstance(c.model, (NominalModel, EstimatedModel)) or c.correction.v_offset
+                     or not c.law.settings.compiled))
 
 
 COMPOSITION_RULES: tuple[tuple[str, Callable[[Controller], bool]], ...] = (
     ("an estimated model runs the IO law, or the CLF-QP of the compiled solver with the mass scale (and damping) "
      "estimated at the QP's sample period (est.period = qp.period), from the model itself (initial scale 1), no "
-     "observation and no correction", _estimated_model_rule),
+     "observation, and a correction (+rl:POLICY) only one held at that period without v_offset",
+     _estimated_model_rule),
     ("a user's law is built on the nominal model (its factory gets the nominal RabbitParams); a correction on it "
      "(u = u_user + alpha v + beta) takes no v_offset",
      lambda c: not (isinstance(c.law, UserLaw) and (not isinstance(c.model, NominalModel)
@@ -402,8 +407,8 @@ COMPOSITION_RULES: tuple[tuple[str, Callable[[Controller], bool]], ...] = (
                                                         and c.correction.v_offset)))),
     ("a correction corrects the nominal or an estimated model, not the plant's own (the oracle needs none)",
      lambda c: not (isinstance(c.model, PlantModel) and c.correction is not None)),
-    ("the CLF-QP with a held correction (the correction read as the QP's model) needs the nominal model, no "
-     "v_offset and the compiled solver", _qp_correction_rule),
+    ("the CLF-QP with a held correction (the correction read as the QP's model) needs the nominal or its estimated "
+     "model, no v_offset and the compiled solver", _qp_correction_rule),
     ("a held correction inside an estimated model is sampled at the estimator's instants: its period is "
      "the estimator's, and it takes no v_offset",
      lambda c: not (isinstance(c.model, EstimatedModel) and isinstance(c.correction, HeldCorrection)
@@ -891,6 +896,10 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
     law, model = c.law, c.model
     if isinstance(model, PolicyBase):
         base = base_controller(found.base)
+        if base.is_qp:
+            raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the CLF-QP's estimated model (base "
+                                            f"{found.base!r}, law {found.law!r}): write {base.base_name}"
+                                            f"{'-contact' if found.law.endswith('-contact') else ''}+rl:{corr.policy}")
         model = base.model
         if base.is_user:
             law = base.law
@@ -902,6 +911,14 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
             warnings.warn(f"policy {corr.policy!r} was trained as the CLF-QP's model (law {found.law!r}) and runs "
                           f"here on the IO controller ({c}); use {found.law}+rl:{corr.policy}", RuntimeWarning,
                           stacklevel=2)
+    elif isinstance(law, QpLaw) and isinstance(model, EstimatedModel):  # inside the CLF-QP's estimated model
+        want = "adaptive-clf-qp" + ("-damping" if model.settings.damping else "")
+        qp_law = "clf-qp" + ("-contact" if law.settings.contact else "")
+        if found.base != want or found.law != qp_law or found.correction.period != model.settings.period:
+            raise ControllerDefinitionError(
+                f"policy {corr.policy!r} was trained with law {found.law!r}, base {found.base!r} and agent period "
+                f"{found.correction.period:g} s; {c.base_name}+rl:POLICY needs law {qp_law!r}, base {want!r} and "
+                f"the QP's period {model.settings.period:g} s")
     elif isinstance(law, QpLaw) and found.base != "io":
         raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the adaptive IO controller (base "
                                         f"{found.base!r}: its correction is one of the plant divided by its "

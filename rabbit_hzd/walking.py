@@ -431,7 +431,8 @@ class ClosedLoop:
             from .stance_field import LIMIT_INDEX
 
             assert self.qp is not None and spec.clf is not None
-            qp_hold = AdaptiveQp(self.qp, limit, float(self.simulator._lim[LIMIT_INDEX["mu"]]), spec.model.settings)
+            qp_hold = AdaptiveQp(self.qp, limit, float(self.simulator._lim[LIMIT_INDEX["mu"]]), spec.model.settings,
+                                 inner=None if corr is None else corr.hold)
             return {"torque_limit": limit, "hold": qp_hold, "control_period": spec.clf.period}
         if isinstance(spec.model, EstimatedModel):  # a fresh estimator per run, on the nominal model's terms
             from .adaptive import adaptive_hold

@@ -115,15 +115,29 @@ def test_every_qp_on_an_estimated_model_round_trips(contact, damping, period, fo
     assert parse(str(c)) == c and str(parse(str(c))) == str(c)
 
 
-@pytest.mark.parametrize("text", ["adaptive-clf-qp@est.period=0.01", "adaptive-clf-qp+rl:scale3",
-                                  "adaptive-clf-qp@qp.solver=osqp"])
+@pytest.mark.parametrize("text", ["adaptive-clf-qp@est.period=0.01", "adaptive-clf-qp@qp.solver=osqp"])
 def test_what_the_qp_on_an_estimated_model_refuses(text):
     """Each refusal by its own condition: the rule holds with that one part changed back."""
     with pytest.raises(ControllerDefinitionError, match="an estimated model runs the IO law, or the CLF-QP"):
         parse(text)
     fixed = {"adaptive-clf-qp@est.period=0.01": "adaptive-clf-qp@est.period=0.001",
-             "adaptive-clf-qp+rl:scale3": "adaptive-clf-qp", "adaptive-clf-qp@qp.solver=osqp": "adaptive-clf-qp"}
+             "adaptive-clf-qp@qp.solver=osqp": "adaptive-clf-qp"}
     assert parse(fixed[text]) == parse("adaptive-clf-qp")
+
+
+def test_a_held_correction_inside_it_is_sampled_with_the_qp():
+    from rabbit_hzd.controllers import HeldCorrection
+
+    c = parse("adaptive-clf-qp-contact")
+    ok = Controller(law=c.law, model=c.model, correction=HeldCorrection(lambda t, x: np.zeros(20), 0.001, kind="rl"))
+    assert ok.name == "adaptive-clf-qp-contact+rl"
+    for held in (HeldCorrection(lambda t, x: np.zeros(20), 0.01, kind="rl"),
+                 HeldCorrection(lambda t, x: np.zeros(20), 0.001, kind="rl", v_offset=True)):
+        with pytest.raises(ControllerDefinitionError, match="a correction .+rl:POLICY. only one held at that period"):
+            Controller(law=c.law, model=c.model, correction=held)
+    # a shipped policy of the IO law is no model for it
+    with pytest.raises(ControllerDefinitionError, match="needs law 'clf-qp', base 'adaptive-clf-qp'"):
+        build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse("adaptive-clf-qp+rl:scale3")))
 
 
 def test_the_rules_other_conditions_and_options():
@@ -208,3 +222,44 @@ def test_the_environment_learns_inside_the_qps_estimated_model():
                        (dict(kw, base="adaptive-clf-qp-contact"), "the law gives the contact rows")):
         with pytest.raises(ValueError, match=match):
             RabbitIOEnv(**bad)
+
+
+def _qp_policy(tmp_path, **env_kw):
+    """A small random policy trained (nominally) inside the CLF-QP's estimated model: its card's law, base, period."""
+    from rl.ddpg import DDPGAgent, DDPGConfig
+    from rl.policy import save_policy
+    from rl.rabbit_env import RabbitIOEnv
+
+    kw = dict(gait=GAIT, law="clf-qp-contact", base="adaptive-clf-qp-damping", agent_period=0.001, dt=0.001,
+              loss_metric="torque", init_noise=0.0, episode="walk", max_steps=1, **env_kw)
+    env = RabbitIOEnv(**kw)
+    agent = DDPGAgent(14, -np.ones(20, np.float32), np.ones(20, np.float32),
+                      DDPGConfig(actor_hidden=(8, 8), critic_hidden=(8, 8), seed=3))
+    card = {"env_id": "RabbitIO-v0", "env_kwargs": env.resolved_kwargs(), "hidden": [8, 8], "steps": 0, "seed": 3,
+            "command": "test"}
+    return env, save_policy(tmp_path / "aqp", agent, card)
+
+
+def test_a_policy_learned_inside_the_estimated_qp_walks_by_its_name_as_in_its_environment(tmp_path):
+    """adaptive-clf-qp-damping-contact+rl:P: the policy's terms composed inside the estimated model, in walk() as in
+    the environment it was made in (the same estimate, the same impact); rl:P alone and another base are refused
+    with the name to write."""
+    from rl.policy import load_policy
+
+    env, path = _qp_policy(tmp_path, scale=2.0, torque_limit=155.0)
+    pol = load_policy(path)
+    obs, _ = env.reset(seed=0, options={"x0": env.gait.x_plus})
+    while True:
+        obs, _, term, trunc, info = env.step(pol.act(obs))
+        if term or trunc:
+            break
+    name = f"adaptive-clf-qp-damping-contact+rl:{path}"
+    assert str(parse(name)) == name and parse(str(parse(name))) == parse(name)
+    rep, hold = _run(f"{name}@limit=155", PlantSpec(scale=2.0), 1)
+    assert hold.inner is not None and rep.result.stop_reason == info["stop_reason"]  # (a random policy: it falls)
+    assert rep.result.t[-1] == pytest.approx(env._stepper.t, abs=1e-12) and rep.result.t[-1] > 0.05
+    assert hold.scale == pytest.approx(env._adaptive.scale, abs=1e-9)
+    with pytest.raises(ControllerDefinitionError, match=r"write adaptive-clf-qp-damping-contact\+rl:"):
+        build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(f"rl:{path}"), plant=PlantSpec(scale=2.0)))
+    with pytest.raises(ControllerDefinitionError, match="needs law 'clf-qp', base 'adaptive-clf-qp'"):
+        build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(f"adaptive-clf-qp+rl:{path}")))

@@ -117,7 +117,7 @@ def test_named_controllers_and_bad_specs():
     for bad in ({"model": PlantModel()}, {"law": QpLaw(ClfQpSettings(solver="daqp"))},
                 {"correction": HeldCorrection(lambda t, x: np.zeros(24), 0.01, v_offset=True)}):
         with pytest.raises(ValueError,
-                           match="not the plant's own|needs the nominal model, no v_offset and the compiled"):
+                           match="not the plant's own|needs the nominal or its estimated model, no v_offset and the compiled"):
             Controller(**{"law": QpLaw(), "correction": corr, **bad})
 
 
