@@ -116,8 +116,8 @@ def test_named_controllers_and_bad_specs():
     assert Controller(law=QpLaw(), correction=corr).name == "clf-qp+corrected"  # the RL-enhanced CLF-QP
     for bad in ({"model": PlantModel()}, {"law": QpLaw(ClfQpSettings(solver="daqp"))},
                 {"correction": HeldCorrection(lambda t, x: np.zeros(24), 0.01, v_offset=True)}):
-        with pytest.raises(ValueError,
-                           match="not the plant's own|needs the nominal or its estimated model, no v_offset and the compiled"):
+        with pytest.raises(ValueError, match="not the plant's own|needs the nominal or its estimated model, no "
+                                             "v_offset and the compiled"):
             Controller(**{"law": QpLaw(), "correction": corr, **bad})
 
 
