@@ -135,19 +135,24 @@ def solver_table(gait, states, exact: bool = True) -> list[dict]:
     return rows
 
 
-def walking(gait, steps: int, repeat: int, python: bool = True) -> dict:
-    """200 steps (``steps``) of IO, the compiled CLF-QP and (``python``) the CLF-QP sampled from
-    Python with daqp, the path before the compiled one; medians of ``repeat`` runs each, interleaved."""
+def walking(gait, steps: int, repeat: int, python: bool = True, adaptive: bool = False) -> dict:
+    """200 steps (``steps``) of IO, the compiled CLF-QP, (``python``) the CLF-QP sampled from
+    Python with daqp, the path before the compiled one, and (``adaptive``) the CLF-QP on the estimated mass scale
+    (``adaptive-clf-qp``: the compiled QP, its model held from Python every sample); medians of ``repeat`` runs
+    each, interleaved."""
     io = build_closed_loop(gait, WalkConfig(controller=named_controller("io"), steps=steps))
     qp = build_closed_loop(gait, WalkConfig(controller=named_controller("clf-qp"), steps=steps))
     py = build_closed_loop(gait, WalkConfig(controller=named_controller(
         "clf-qp", clf=ClfQpSettings(solver="daqp")), steps=steps)) if python else None
-    for loop in (io, qp) + ((py,) if py else ()):
+    ad = build_closed_loop(gait, WalkConfig(controller=named_controller("adaptive-clf-qp"), steps=steps)) \
+        if adaptive else None
+    extra = ((("py", py),) if py else ()) + ((("ad", ad),) if ad else ())
+    for _, loop in (("io", io), ("qp", qp)) + extra:
         loop.run(steps=1, record=False)  # build, load, warm
-    walls = {"io": [], "qp": [], "py": []}
+    walls: dict[str, list[float]] = {"io": [], "qp": [], "py": [], "ad": []}
     stats = {}
     for _ in range(repeat):
-        for key, loop in (("io", io), ("qp", qp)) + ((("py", py),) if py else ()):
+        for key, loop in (("io", io), ("qp", qp)) + extra:
             t0 = time.perf_counter()
             res = loop.run(record=False)
             walls[key].append(time.perf_counter() - t0)
@@ -161,6 +166,8 @@ def walking(gait, steps: int, repeat: int, python: bool = True) -> dict:
     out["stats"] = s
     if py:
         out["py_stats"] = stats["py"][-1]
+    if ad:
+        out["ad_stats"] = stats["ad"][-1]
     return out
 
 
@@ -192,8 +199,8 @@ def main(argv=None) -> int:
     if not args.no_exact:
         print(f"(u_exact: 30-digit solutions on the active set, {rows[0]['exact_n']} / {len(states)} states "
               "confirmed optimal at the first bound)")
-    w = walking(gait, args.steps, args.repeat)
-    s, p = w["stats"], w["py_stats"]
+    w = walking(gait, args.steps, args.repeat, adaptive=True)
+    s, p, a = w["stats"], w["py_stats"], w["ad_stats"]
     print(f"\n{args.steps} steps of {GAIT}, nominal plant, RK4 1 ms (median of {args.repeat}, interleaved)")
     print("| controller | wall [s] | ratio to IO | QP solves | failed | relaxed | solve median [us] | solver share |")
     print("|---|---|---|---|---|---|---|---|")
@@ -202,8 +209,11 @@ def main(argv=None) -> int:
           f"{s['failed']} | {s['relaxed']} | {s['solve_us_median']:.2f} | {w['qp_share']:.3f} |")
     print(f"| CLF-QP, sampled from Python ({p['solver']}) | {w['py']:.2f} | {w['py'] / w['io']:.1f} | {p['solves']} | "
           f"{p['failed']} | {p['relaxed']} | {p['solve_us_median']:.1f} | |")
+    print(f"| CLF-QP on the estimated mass scale (adaptive-clf-qp: its model held from Python) | {w['ad']:.2f} | "
+          f"{w['ad'] / w['io']:.1f} | {a['solves']} | {a['failed']} | {a['relaxed']} | {a['solve_us_median']:.2f} | |")
     print(f"clf_qp_seconds={w['qp']:.2f} io_seconds={w['io']:.2f} ratio={w['qp'] / w['io']:.2f} "
-          f"qp_share={w['qp_share']:.3f} solver={s['solver']} python_seconds={w['py']:.2f}")
+          f"qp_share={w['qp_share']:.3f} solver={s['solver']} python_seconds={w['py']:.2f} "
+          f"adaptive_seconds={w['ad']:.2f} adaptive_ratio={w['ad'] / w['io']:.1f}")
     return 0
 
 

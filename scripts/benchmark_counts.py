@@ -205,8 +205,19 @@ def add_run(page: str, stored: dict, entry: str, output: str, source: str) -> st
     return page[:start] + body + page[end:]
 
 
+QPOASES_BANNER = re.compile(r"\nqpOASES -- An Implementation of the Online Active Set Strategy\.\n.*?"
+                            r"See the GNU Lesser General Public License for more details\.\n\n", re.S)
+"""The license banner qpOASES prints at each solver's construction (dropped from a stored output)."""
+
+
+def without_banners(output: str) -> str:
+    """A benchmark's output without qpOASES's license banners (printed by the library, not the benchmark)."""
+    return QPOASES_BANNER.sub("", output)
+
+
 def run_benchmark(script: str, args: list[str]) -> str:
-    """``python benchmarks/SCRIPT ARGS`` in this process (``runpy``, its own ``sys.argv``): what it printed."""
+    """``python benchmarks/SCRIPT ARGS`` in this process (``runpy``, its own ``sys.argv``): what it printed, without
+    qpOASES's license banners (:func:`without_banners`)."""
     path = ROOT / "benchmarks" / script
     out, old = io.StringIO(), sys.argv
     sys.argv = [str(path), *args]
@@ -218,7 +229,7 @@ def run_benchmark(script: str, args: list[str]) -> str:
             raise SystemExit(f"error: {script} failed (exit {exc.code})") from None
     finally:
         sys.argv = old
-    return out.getvalue()
+    return without_banners(out.getvalue())
 
 
 def _learners(docs: Path) -> list[dict] | None:
