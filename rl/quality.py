@@ -178,7 +178,9 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[..., np.ndarray] |
     (:class:`rabbit_hzd.adaptive.AdaptiveMassScale`, ``u = s_hat (u_IO + alpha v + beta)``; a policy
     trained with ``RabbitIO-v0(base="adaptive")``; ``"adaptive-damping"``: the joint damping estimated too;
     ``"adaptive-inertial"``: :class:`rabbit_hzd.adaptive.AdaptiveInertial`; ``"adaptive-inertial-obs"``: the same,
-    ``hold`` and ``action`` then see [x, the estimate's features]).
+    ``hold`` and ``action`` then see [x, the estimate's features]); ``"adaptive-clf-qp[-damping]"`` with a CLF-QP
+    ``law`` and ``agent_period`` the QP's: inside the CLF-QP's estimated model
+    (:class:`rabbit_hzd.adaptive_qp.AdaptiveQp`).
     """
     from rabbit_hzd.controllers import Controller, HeldCorrection, IOLaw, PlantModel, QpLaw
     from rabbit_hzd.gait import load_gait
@@ -205,22 +207,31 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[..., np.ndarray] |
     if hold == EXACT and not spec.has_exact_correction:
         raise ValueError(f"rollout(hold=EXACT): the plant's actuator lag ({spec.actuator_lag:g} s) has no exact "
                          "correction")
-    from rabbit_hzd.controllers import estimator_of_base
+    from rabbit_hzd.controllers import base_controller, estimator_of_base
 
     try:
         settings = estimator_of_base(base, agent_period)
+        qp_base = settings is not None and base_controller(base).is_qp  # the CLF-QP's estimated model
     except ValueError as exc:
         raise ValueError(f"rollout: {exc}") from None
-    if settings is not None and (hold is None or isinstance(hold, str) or law != "io"):
-        raise ValueError(f"rollout(base={base!r}) needs a held correction (the inner one) and law 'io'")
+    if settings is not None and (hold is None or isinstance(hold, str) or (law != "io") != qp_base):
+        need = "a CLF-QP law" if qp_base else "law 'io'"
+        raise ValueError(f"rollout(base={base!r}) needs a held correction (the inner one) and {need}")
     loop = build_closed_loop(g, WalkConfig(plant=spec, controller=ctl, dt=spec.rk4_step() if dt is None else dt))
     fn: Any = hold  # the held terms: x -> w, or (t, x) -> w when timed
     if settings is not None:
-        from rabbit_hzd.adaptive import adaptive_hold
-
         inner: Any = hold
-        fn = adaptive_hold(loop.nominal, agent_period, torque_limit, settings,
-                           inner=inner if timed else (lambda t, x: inner(x)))
+        timed_inner = inner if timed else (lambda t, x: inner(x))
+        if qp_base:  # fitted to the torques the loop's CLF-QP applies (rabbit_hzd.adaptive_qp)
+            from rabbit_hzd.adaptive_qp import AdaptiveQp
+            from rabbit_hzd.stance_field import LIMIT_INDEX
+
+            fn = AdaptiveQp(loop.qp, torque_limit, float(loop.simulator._lim[LIMIT_INDEX["mu"]]), settings,
+                            inner=timed_inner)
+        else:
+            from rabbit_hzd.adaptive import adaptive_hold
+
+            fn = adaptive_hold(loop.nominal, agent_period, torque_limit, settings, inner=timed_inner)
         timed = True
     st = loop.start(g.x_plus if x0 is None else x0, torque_limit=torque_limit, record=record)
     if fn is None:

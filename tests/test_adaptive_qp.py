@@ -263,3 +263,21 @@ def test_a_policy_learned_inside_the_estimated_qp_walks_by_its_name_as_in_its_en
         build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(f"rl:{path}"), plant=PlantSpec(scale=2.0)))
     with pytest.raises(ControllerDefinitionError, match="needs law 'clf-qp', base 'adaptive-clf-qp'"):
         build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(f"adaptive-clf-qp+rl:{path}")))
+
+
+def test_the_quality_rollout_walks_such_a_policy_as_its_name_does(tmp_path):
+    """rl.quality.rollout(base='adaptive-clf-qp-damping', law='clf-qp-contact'): the measures of `rl quality P` walk a
+    policy learned inside the estimated QP model as walk() does by its name (same stop, same time)."""
+    from rl.policy import load_policy
+    from rl.quality import rollout
+
+    _, path = _qp_policy(tmp_path, scale=2.0)
+    pol = load_policy(path)
+    r = rollout(GAIT, 2.0, steps=1, hold=lambda x: pol.hold(0.0, x), action=pol.act, agent_period=0.001,
+                law="clf-qp-contact", base="adaptive-clf-qp-damping", loss_metric="torque")
+    rep, _ = _run(f"adaptive-clf-qp-damping-contact+rl:{path}", PlantSpec(scale=2.0), 1)
+    assert (r.steps, r.stop_reason) == (rep.steps_completed, rep.result.stop_reason)
+    assert r.rms_y == pytest.approx(rep.tracking_error_over(1), rel=1e-6)
+    with pytest.raises(ValueError, match="needs a held correction .the inner one. and a CLF-QP law"):
+        rollout(GAIT, 2.0, steps=1, hold=lambda x: pol.hold(0.0, x), agent_period=0.001,
+                base="adaptive-clf-qp-damping")
