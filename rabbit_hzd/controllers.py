@@ -894,8 +894,13 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
     fn = resolver if callable(resolver) else load_entry_point(resolver or POLICY_RESOLVER, "policy resolver")
     found: ResolvedPolicy = fn(corr.policy, policies)
     law, model = c.law, c.model
+    own_base = base_controller(found.base)
+    if own_base.is_qp and not (isinstance(law, QpLaw) and isinstance(model, EstimatedModel)):
+        raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the CLF-QP's estimated model (base "
+                                        f"{found.base!r}, law {found.law!r}): write {own_base.base_name}"
+                                        f"{'-contact' if found.law.endswith('-contact') else ''}+rl:{corr.policy}")
     if isinstance(model, PolicyBase):
-        base = base_controller(found.base)
+        base = own_base
         if base.is_qp:
             raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the CLF-QP's estimated model (base "
                                             f"{found.base!r}, law {found.law!r}): write {base.base_name}"
@@ -919,6 +924,8 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
                 f"policy {corr.policy!r} was trained with law {found.law!r}, base {found.base!r} and agent period "
                 f"{found.correction.period:g} s; {c.base_name}+rl:POLICY needs law {qp_law!r}, base {want!r} and "
                 f"the QP's period {model.settings.period:g} s")
+        if law.epsilon is None:  # the QP of its training (RabbitIO-v0 gives the law the card's epsilon)
+            law = replace(law, epsilon=found.epsilon)
     elif isinstance(law, QpLaw) and found.base != "io":
         raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the adaptive IO controller (base "
                                         f"{found.base!r}: its correction is one of the plant divided by its "

@@ -217,6 +217,8 @@ def _loop_factory(gait, spec, setting: dict, engine: str) -> Callable[..., Any]:
             if ctl.adaptive is not None and not ctl.is_qp:  # (the CLF-QP's estimator samples with the QP)
                 ctl = replace(ctl, model=EstimatedModel(replace(ctl.adaptive, period=period)))
         else:
+            if base.startswith("adaptive-clf-qp"):  # (refused before: _check_walkable) not an IO estimator's
+                raise ValueError(f"the family measure walks policies of the IO law; base {base!r} is the CLF-QP's")
             est = estimator_of_base(base, period)
             ctl = Controller(law=IOLaw(epsilon=setting["epsilon"], a=setting["a"]),
                              model=NominalModel() if est is None else EstimatedModel(est),

@@ -160,7 +160,8 @@ class Policy:
         (inside the IO controller of the online-estimated inertial parameters, damping and lag) or
         ``"adaptive-inertial-obs"`` (the same, the estimate in the observation) or ``"adaptive-inertial-s2"``
         (the inertial one started from a uniform scale of 2; ``"adaptive-inertial-s2-obs"`` with its estimate
-        observed)."""
+        observed), or under a CLF-QP law ``"adaptive-clf-qp"`` / ``"adaptive-clf-qp-damping"`` (inside the CLF-QP's
+        estimated model: run it as ``adaptive-clf-qp[-damping][-contact]+rl:P``)."""
         return str(self.card.get("env_kwargs", {}).get("base", "io"))
 
     @property

@@ -281,3 +281,37 @@ def test_the_quality_rollout_walks_such_a_policy_as_its_name_does(tmp_path):
     with pytest.raises(ValueError, match="needs a held correction .the inner one. and a CLF-QP law"):
         rollout(GAIT, 2.0, steps=1, hold=lambda x: pol.hold(0.0, x), agent_period=0.001,
                 base="adaptive-clf-qp-damping")
+
+
+def test_an_exact_inner_correction_makes_the_qps_model_the_plants():
+    """The composition's physics: with s_hat = 2 and, inside, the exact correction of the plant divided by 2 (femurs
+    x 1.2), the QP's model is the plant's own (scale 2, femurs x 1.2): its torque is the clf-qp-oracle's to 1e-9 N m."""
+    from rabbit_hzd.clf_qp import ClfQp
+    from rabbit_hzd.controller import IOController
+    from rabbit_hzd.params import RabbitParams
+    from rabbit_hzd.walking import exact_correction_of_plant
+
+    gait = load_gait(GAIT)
+    big = build_closed_loop(gait, WalkConfig(controller=parse("clf-qp-oracle"),
+                                             plant=PlantSpec(scale=2.0, femur_scale=1.2)))
+    small = build_closed_loop(gait, WalkConfig(controller=parse("oracle"), plant=PlantSpec(femur_scale=1.2)))
+    x = gait.x_plus.copy()
+    x[7:] *= 1.1
+    gs, bs = exact_correction_of_plant(small.nominal, small.oracle, x)
+    qp = ClfQp(IOController(gait, RabbitParams()))
+    est = AdaptiveQp(qp, None, 0.6, AdaptiveSettings(period=0.001))
+    est._theta = np.array([0.5])  # s_hat = 2
+    w = est.compose(0.0, x, np.concatenate([gs.ravel(order="F"), bs]))
+    u, u_oracle = qp.solve(x, None, 0.6, correction=w).u, big.qp.solve(x, None, 0.6).u
+    np.testing.assert_allclose(u, u_oracle, atol=1e-9)
+    assert np.abs(u - qp.solve(x, None, 0.6, correction=est.compose(0.0, x, None)).u).max() > 1.0  # it matters
+
+
+def test_such_a_policy_is_refused_under_any_other_name(tmp_path):
+    env, path = _qp_policy(tmp_path, scale=2.0)
+    for name in (f"io+rl:{path}", f"adaptive-io+rl:{path}", f"clf-qp-contact+rl:{path}"):
+        with pytest.raises(ControllerDefinitionError, match=r"write adaptive-clf-qp-damping-contact\+rl:"):
+            build_closed_loop(load_gait(GAIT), WalkConfig(controller=parse(name)))
+    from rabbit_lab.experiments.sim_to_sim import single_plant_only
+
+    assert single_plant_only(f"adaptive-clf-qp-damping-contact+rl:{path}")

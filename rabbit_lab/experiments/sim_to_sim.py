@@ -63,15 +63,19 @@ def controllers() -> list[str]:
         kw = read_card(p).get("env_kwargs", {})
         if kw.get("gait", GAIT) != GAIT:
             continue
-        law = kw.get("law", "io")
+        law, base = kw.get("law", "io"), kw.get("base", "io")
+        if base.startswith("adaptive-clf-qp"):  # inside the CLF-QP's estimated model
+            qp.append(f"{base}{'-contact' if law.endswith('-contact') else ''}+rl:{p}")
+            continue
         (names if law == "io" else qp).append(f"rl:{p}" if law == "io" else f"{law}+rl:{p}")
     return names + qp
 
 
 def single_plant_only(name: str) -> bool:
     """The RL-enhanced CLF-QP (a policy as the QP's model: the paper's scale-3 specialists) walks the single
-    plants only: on MuJoCo its QP is solved from Python every 1 ms (about 0.7 s per step)."""
-    return "+rl:" in name and name.startswith("clf-qp")
+    plants only: on MuJoCo its QP is solved from Python every 1 ms (about 0.7 s per step); so does a policy inside the
+    CLF-QP's estimated model (``adaptive-clf-qp...+rl:P``)."""
+    return "+rl:" in name and (name.startswith("clf-qp") or name.startswith("adaptive-clf-qp"))
 
 
 def _sensing(engine: str):
