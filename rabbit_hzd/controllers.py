@@ -899,12 +899,8 @@ def resolve(controller: Controller | str, *, policies: dict | None = None,
         raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the CLF-QP's estimated model (base "
                                         f"{found.base!r}, law {found.law!r}): write {own_base.base_name}"
                                         f"{'-contact' if found.law.endswith('-contact') else ''}+rl:{corr.policy}")
-    if isinstance(model, PolicyBase):
+    if isinstance(model, PolicyBase):  # (a policy of the CLF-QP's estimated model was refused above)
         base = own_base
-        if base.is_qp:
-            raise ControllerDefinitionError(f"policy {corr.policy!r} corrects the CLF-QP's estimated model (base "
-                                            f"{found.base!r}, law {found.law!r}): write {base.base_name}"
-                                            f"{'-contact' if found.law.endswith('-contact') else ''}+rl:{corr.policy}")
         model = base.model
         if base.is_user:
             law = base.law

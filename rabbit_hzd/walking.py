@@ -427,12 +427,8 @@ class ClosedLoop:
             raise ValueError("this correction is supplied period by period by its caller (HeldCorrection.hold "
                              "is None): step ClosedLoop.start(...) instead of running it")
         if isinstance(spec.model, EstimatedModel) and spec.is_qp:  # the CLF-QP on the estimate, fitted to its torques
-            from .adaptive_qp import AdaptiveQp
-            from .stance_field import LIMIT_INDEX
-
-            assert self.qp is not None and spec.clf is not None
-            qp_hold = AdaptiveQp(self.qp, limit, float(self.simulator._lim[LIMIT_INDEX["mu"]]), spec.model.settings,
-                                 inner=None if corr is None else corr.hold)
+            assert spec.clf is not None
+            qp_hold = self.adaptive_qp(limit, spec.model.settings, inner=None if corr is None else corr.hold)
             return {"torque_limit": limit, "hold": qp_hold, "control_period": spec.clf.period}
         if isinstance(spec.model, EstimatedModel):  # a fresh estimator per run, on the nominal model's terms
             from .adaptive import adaptive_hold
@@ -455,16 +451,31 @@ class ClosedLoop:
                 return np.concatenate([np.asarray(held(t, x), float), user(t, x)])
             return {"torque_limit": limit, "hold": both, "control_period": corr.period}
         if spec.is_qp and not isinstance(self.simulator.law, ClfQpLaw):  # the QP sampled from Python
-            from .stance_field import LIMIT_INDEX
-
-            # the compiled sampler's: FailureLimits.mu or the plant's
-            mu = float(self.simulator._lim[LIMIT_INDEX["mu"]])
             assert self.qp is not None and spec.clf is not None
-            return {"torque_limit": limit, "hold": self.qp.sampler(limit, mu), "control_period": spec.clf.period}
+            return {"torque_limit": limit, "hold": self.qp.sampler(limit, self.friction),
+                    "control_period": spec.clf.period}
         out: dict = {"torque_limit": limit}
         if corr is not None:  # the IO law's held terms, or the compiled QP's learned model
             out.update(hold=corr.hold, control_period=corr.period)
         return out
+
+    @property
+    def friction(self) -> float:
+        """The friction coefficient of the QP's contact rows: the compiled sampler's, ``FailureLimits.mu`` or the
+        plant's."""
+        from .stance_field import LIMIT_INDEX
+
+        return float(self.simulator._lim[LIMIT_INDEX["mu"]])
+
+    def adaptive_qp(self, torque_limit, settings, inner=None):
+        """A fresh :class:`~rabbit_hzd.adaptive_qp.AdaptiveQp` on this loop's CLF-QP (the hold of the CLF-QP on an
+        estimated model; ``inner``: a correction composed inside it), with the loop's friction: the one assembly
+        that walks, the environment and :func:`rl.quality.rollout` use."""
+        from .adaptive_qp import AdaptiveQp
+
+        if self.qp is None:
+            raise ValueError("ClosedLoop.adaptive_qp: this loop runs no CLF-QP (law 'clf-qp...')")
+        return AdaptiveQp(self.qp, torque_limit, self.friction, settings, inner=inner)
 
     def run(self, x0=None, steps: int | None = None, **kwargs) -> SimulationResult:
         """Simulate from ``x0`` (default x+) for ``steps`` (default ``config.steps``) steps.

@@ -92,12 +92,7 @@ def estimator(env):
     if not isinstance(model, EstimatedModel):
         return None
     if env.base_controller.is_qp:  # fitted to the torques the env's CLF-QP applies, with its model composed
-        from rabbit_hzd.adaptive_qp import AdaptiveQp
-        from rabbit_hzd.stance_field import LIMIT_INDEX
-
-        mu = float(env.loop.simulator._lim[LIMIT_INDEX["mu"]])
-        return AdaptiveQp(env.loop.qp, env.torque_limit, mu, dataclasses.replace(model.settings,
-                                                                                 period=env.agent_period))
+        return env.loop.adaptive_qp(env.torque_limit, dataclasses.replace(model.settings, period=env.agent_period))
     from rabbit_hzd.adaptive import adaptive_hold
 
     return adaptive_hold(env._original, env.agent_period, env.torque_limit,

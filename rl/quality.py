@@ -223,11 +223,7 @@ def rollout(gait, scale: float, *, steps: int, hold: Callable[..., np.ndarray] |
         inner: Any = hold
         timed_inner = inner if timed else (lambda t, x: inner(x))
         if qp_base:  # fitted to the torques the loop's CLF-QP applies (rabbit_hzd.adaptive_qp)
-            from rabbit_hzd.adaptive_qp import AdaptiveQp
-            from rabbit_hzd.stance_field import LIMIT_INDEX
-
-            fn = AdaptiveQp(loop.qp, torque_limit, float(loop.simulator._lim[LIMIT_INDEX["mu"]]), settings,
-                            inner=timed_inner)
+            fn = loop.adaptive_qp(torque_limit, settings, inner=timed_inner)
         else:
             from rabbit_hzd.adaptive import adaptive_hold
 
